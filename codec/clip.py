@@ -1,0 +1,155 @@
+"""A geometry video in and out of a .gvs file: GOFs -> 3D DWT -> 3D-SPECK -> container.
+
+``encode_clip`` takes frames ``(T, H, W, 3)`` (xyz per pixel) and returns the file's bytes;
+``ClipDecoder`` turns any prefix of a GOF's payload back into frames. Both take a transform
+backend (``dwt`` numpy reference or ``dwt_cl`` OpenCL) with ``forward``/``inverse`` methods.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from . import container, dwt, speck
+from .container import ClipHeader, GofEntry
+
+DEFAULT_PLANES = 20
+"""Bit-planes below the largest coefficient of the clip that the full stream codes."""
+
+
+class NumpyTransform:
+    """The reference transform behind the same interface as ``dwt_cl.OpenCLTransform``."""
+
+    name = "numpy"
+
+    def forward(self, gof: np.ndarray, plan: dwt.Plan) -> np.ndarray:
+        return dwt.forward(gof, plan)
+
+    def inverse(self, coeffs: np.ndarray, plan: dwt.Plan, scale: float = 1.0) -> np.ndarray:
+        return dwt.inverse(coeffs * np.float32(scale), plan)
+
+
+def default_transform():
+    """OpenCL when a device is available, the numpy reference otherwise."""
+    try:
+        from .dwt_cl import OpenCLTransform
+
+        return OpenCLTransform()
+    except Exception:  # no OpenCL platform: the reference still works, only slower
+        return NumpyTransform()
+
+
+def bits_per_vertex(nbytes: int, vertices: int, frames: int) -> float:
+    return 8.0 * nbytes / (vertices * frames)
+
+
+def _gof_plan(header: ClipHeader, frames: int) -> dwt.Plan:
+    return dwt.Plan.for_shape(frames, header.height, header.width, header.spatial_levels, header.temporal_levels)
+
+
+def encode_clip(
+    frames: np.ndarray,
+    vertices: int = 0,
+    gof_size: int = 16,
+    spatial_levels: int = 4,
+    temporal_levels: int = 4,
+    max_bpv: float | None = None,
+    planes: int = DEFAULT_PLANES,
+    frame_rate: float = 30.0,
+    transform=None,
+    progress: Callable[[str], None] | None = None,
+) -> bytes:
+    """Encode a geometry video ``(T, H, W, 3)`` into the bytes of a .gvs file.
+
+    ``vertices`` is the source mesh's vertex count (bpv is counted against it; 0 uses the
+    grid's H * W). ``max_bpv`` caps the whole file, header and index included.
+    """
+    frames = np.asarray(frames)
+    if frames.ndim != 4 or frames.shape[3] != 3:
+        raise ValueError(f"frames must be (T, H, W, 3), got {frames.shape}")
+    if not np.all(np.isfinite(frames)):
+        raise ValueError("frames contain NaN or infinite coordinates")
+    if not 1 <= planes <= 30:
+        raise ValueError("planes must be in 1..30")
+    T, H, W, _ = frames.shape
+    transform = transform or default_transform()
+    lo, hi = frames.min(axis=(0, 1, 2)).astype(np.float64), frames.max(axis=(0, 1, 2)).astype(np.float64)
+    center = ((lo + hi) / 2).astype(np.float32)
+    probe = ClipHeader(
+        T, vertices, H, W, gof_size, spatial_levels, temporal_levels, 1.0, tuple(lo), tuple(hi), frame_rate
+    )
+    container.validate_header(probe)
+
+    coeffs = []
+    for k in range(probe.gof_count):
+        chunk = frames[k * gof_size : k * gof_size + probe.gof_frames(k)]
+        gof = np.ascontiguousarray(np.moveaxis(chunk - center, 3, 0), dtype=np.float32)
+        coeffs.append(transform.forward(gof, _gof_plan(probe, len(chunk))))
+        if progress:
+            progress(f"transform GOF {k + 1}/{probe.gof_count}")
+    peak = max(float(np.abs(c).max()) for c in coeffs)
+    step = 2.0 ** (math.floor(math.log2(peak)) + 1 - planes) if peak > 0 else 1.0
+    header = ClipHeader(
+        T, vertices, H, W, gof_size, spatial_levels, temporal_levels, step, tuple(lo), tuple(hi), frame_rate
+    )
+    budgets = _budgets(header, max_bpv, planes)
+    payloads, breakpoints = [], []
+    for k, c in enumerate(coeffs):
+        data, points = speck.encode(c / np.float32(step), max_bytes=budgets[k])
+        payloads.append(data)
+        breakpoints.append([(p.bytes, p.sqerr * step * step / c.size) for p in points])
+        coeffs[k] = None  # free as we go
+        if progress:
+            progress(f"code GOF {k + 1}/{header.gof_count}: {len(data)} bytes")
+    return container.pack(header, payloads, breakpoints)
+
+
+def _budgets(header: ClipHeader, max_bpv: float | None, planes: int) -> list[int | None]:
+    """Payload bytes per GOF so that the whole file stays within ``max_bpv`` (the index
+    holds at most one breakpoint per bit-plane)."""
+    if max_bpv is None:
+        return [None] * header.gof_count
+    if max_bpv <= 0:
+        raise ValueError("max_bpv must be positive")
+    vertices = header.vertices or header.height * header.width
+    worst_index = container.index_size([planes] * header.gof_count)
+    total = max_bpv * vertices * header.frames / 8 - worst_index
+    if total <= 0:
+        raise ValueError(f"{max_bpv} bpv does not even pay for the header and index")
+    return [int(total * header.gof_frames(k) / header.frames) for k in range(header.gof_count)]
+
+
+def prefix_for_bpv(header: ClipHeader, gofs: list[GofEntry], bpv: float, index_bytes: int) -> list[int]:
+    """Bytes to take from each GOF so that header, index and prefixes come to ``bpv``."""
+    vertices = header.vertices or header.height * header.width
+    total = bpv * vertices * header.frames / 8 - index_bytes
+    return [max(0, min(g.length, int(total * g.frames / header.frames))) for g in gofs]
+
+
+class ClipDecoder:
+    """Decodes GOFs of one clip from whatever prefix of their payload is at hand."""
+
+    def __init__(self, header: ClipHeader, transform=None):
+        self.header = header
+        self.transform = transform or default_transform()
+        self._buffers: dict[tuple, np.ndarray] = {}
+
+    def decode_coefficients(self, k: int, data: bytes) -> tuple[np.ndarray, speck.DecodeInfo]:
+        """SPECK-decode GOF ``k`` from a prefix of its payload, in quantization steps."""
+        shape = (3, self.header.gof_frames(k), self.header.height, self.header.width)
+        buf = self._buffers.get(shape)
+        if buf is None:
+            buf = self._buffers[shape] = np.empty(shape, dtype=np.float32)
+        return speck.decode(data, *shape[1:], out=buf)
+
+    def decode_gof(self, k: int, data: bytes) -> tuple[np.ndarray, speck.DecodeInfo]:
+        """Frames ``(t, H, W, 3)`` float32 of GOF ``k`` from a prefix of its payload."""
+        if not 0 <= k < self.header.gof_count:
+            raise IndexError(f"GOF {k} of {self.header.gof_count}")
+        coeffs, info = self.decode_coefficients(k, data)
+        plan = _gof_plan(self.header, coeffs.shape[1])
+        samples = self.transform.inverse(coeffs, plan, scale=self.header.step)
+        frames = np.moveaxis(samples, 0, 3)
+        return frames + np.asarray(self.header.center, dtype=np.float32), info

@@ -1,0 +1,194 @@
+"""The .gvs container: header, index, GOF payloads. ``FORMAT.md`` documents every byte.
+
+Reading never trusts a field before checking it: sizes against the format's limits, counts
+against each other, offsets against the file's length, and a CRC over header and index.
+Everything wrong raises :class:`FormatError` with the field's name.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import zlib
+from dataclasses import dataclass, field
+
+from .errors import FormatError
+
+MAGIC = b"\x89GVS\r\n\x1a\n"
+VERSION = 1
+HEADER = struct.Struct("<8sHHIIHHBBBBId3f3ffI")  # everything up to the index
+GOF_ENTRY = struct.Struct("<QIHB")  # offset, length, frames, breakpoints
+BREAKPOINT = struct.Struct("<If")  # bytes, mean squared error per sample
+CRC = struct.Struct("<I")
+
+MAX_FRAMES = 1 << 20
+MAX_GRID = 4096
+MAX_GOF = 64
+MAX_LEVELS = 8
+MAX_BREAKPOINTS = 31
+MAX_GOF_SAMPLES = 1 << 28  # 3 * gof * height * width: bounds the decoder's buffers (1 GiB)
+MAX_INDEX = GOF_ENTRY.size + MAX_BREAKPOINTS * BREAKPOINT.size  # per GOF
+
+
+@dataclass(frozen=True)
+class ClipHeader:
+    """What a decoder needs before the first GOF. Lengths in samples, coordinates in model units."""
+
+    frames: int
+    vertices: int  # of the source mesh; 0 if unknown
+    height: int
+    width: int
+    gof_size: int
+    spatial_levels: int
+    temporal_levels: int
+    step: float  # quantization step of the coefficients
+    bbox_min: tuple[float, float, float]
+    bbox_max: tuple[float, float, float]
+    frame_rate: float = 30.0
+
+    @property
+    def gof_count(self) -> int:
+        return -(-self.frames // self.gof_size)
+
+    def gof_frames(self, k: int) -> int:
+        """Frames in GOF ``k`` (the last one may be shorter)."""
+        return min(self.gof_size, self.frames - k * self.gof_size)
+
+    @property
+    def center(self) -> tuple[float, float, float]:
+        return tuple((a + b) / 2 for a, b in zip(self.bbox_min, self.bbox_max))
+
+    @property
+    def diagonal(self) -> float:
+        return math.dist(self.bbox_min, self.bbox_max)
+
+
+@dataclass(frozen=True)
+class GofEntry:
+    offset: int  # from the start of the file
+    length: int
+    frames: int
+    breakpoints: tuple[tuple[int, float], ...] = field(default=())  # (bytes, MSE per sample)
+
+
+def index_size(gof_breakpoints: list[int]) -> int:
+    """Bytes of header + index for GOFs with these numbers of breakpoints."""
+    return HEADER.size + sum(GOF_ENTRY.size + n * BREAKPOINT.size for n in gof_breakpoints) + CRC.size
+
+
+def _check(cond: bool, message: str) -> None:
+    if not cond:
+        raise FormatError(message)
+
+
+def validate_header(h: ClipHeader) -> None:
+    _check(1 <= h.frames <= MAX_FRAMES, f"frames {h.frames} not in 1..{MAX_FRAMES}")
+    _check(1 <= h.height <= MAX_GRID and 1 <= h.width <= MAX_GRID, f"grid {h.height}x{h.width} not in 1..{MAX_GRID}")
+    _check(1 <= h.gof_size <= MAX_GOF, f"GOF size {h.gof_size} not in 1..{MAX_GOF}")
+    _check(0 <= h.vertices < 1 << 32, f"vertex count {h.vertices} out of range")
+    _check(3 * h.gof_size * h.height * h.width <= MAX_GOF_SAMPLES, "GOF size x grid exceeds the format's limit")
+    _check(h.spatial_levels <= MAX_LEVELS and h.temporal_levels <= MAX_LEVELS, "too many wavelet levels")
+    _check(math.isfinite(h.step) and h.step > 0, f"quantization step {h.step} is not a positive number")
+    box = (*h.bbox_min, *h.bbox_max)
+    _check(all(math.isfinite(v) for v in box), "bounding box is not finite")
+    _check(all(a <= b for a, b in zip(h.bbox_min, h.bbox_max)), "bounding box min exceeds max")
+    _check(math.isfinite(h.frame_rate) and 0 < h.frame_rate <= 1000, f"frame rate {h.frame_rate} out of range")
+
+
+def pack(header: ClipHeader, payloads: list[bytes], breakpoints: list[list[tuple[int, float]]]) -> bytes:
+    """The whole file: header, index and payloads."""
+    validate_header(header)
+    _check(len(payloads) == header.gof_count == len(breakpoints), "one payload and breakpoint list per GOF")
+    head = index_size([len(b) for b in breakpoints])
+    fixed = HEADER.pack(
+        MAGIC, VERSION, HEADER.size, header.frames, header.vertices, header.height, header.width,
+        header.gof_size, header.spatial_levels, header.temporal_levels, 0, header.gof_count, header.step,
+        *header.bbox_min, *header.bbox_max, header.frame_rate, head,
+    )  # fmt: skip
+    parts, offset = [fixed], head
+    for k, (data, points) in enumerate(zip(payloads, breakpoints)):
+        _check(len(points) <= MAX_BREAKPOINTS, "too many breakpoints")
+        parts.append(GOF_ENTRY.pack(offset, len(data), header.gof_frames(k), len(points)))
+        parts.extend(BREAKPOINT.pack(b, e) for b, e in points)
+        offset += len(data)
+    index = b"".join(parts)
+    return index + CRC.pack(zlib.crc32(index)) + b"".join(payloads)
+
+
+def header_length(prefix: bytes) -> int | None:
+    """Total bytes of header + index, from the file's first ``HEADER.size`` bytes (None if
+    ``prefix`` is shorter): a client's first request can then fetch exactly that much."""
+    if len(prefix) < HEADER.size:
+        return None
+    fields = HEADER.unpack_from(prefix)
+    _check(fields[0] == MAGIC, "not a .gvs file (bad magic)")
+    _check(fields[1] == VERSION, f"unsupported version {fields[1]} (this reader knows {VERSION})")
+    _check(fields[2] == HEADER.size, f"header size {fields[2]} is not {HEADER.size}")
+    length, gofs = fields[-1], fields[11]
+    _check(1 <= gofs <= MAX_FRAMES, f"GOF count {gofs} out of range")
+    lo, hi = HEADER.size + gofs * GOF_ENTRY.size + CRC.size, HEADER.size + gofs * MAX_INDEX + CRC.size
+    _check(lo <= length <= hi, f"index length {length} impossible for {gofs} GOFs")
+    return length
+
+
+def parse(prefix: bytes, file_size: int | None = None) -> tuple[ClipHeader, list[GofEntry]]:
+    """Header and index from the start of a file (at least :func:`header_length` bytes).
+
+    ``file_size``, when known, bounds every GOF's extent.
+    """
+    length = header_length(prefix)
+    _check(length is not None and len(prefix) >= length, "file too short for its header and index")
+    f = HEADER.unpack_from(prefix)
+    stored = CRC.unpack_from(prefix, length - CRC.size)[0]
+    _check(zlib.crc32(prefix[: length - CRC.size]) == stored, "header or index corrupt (CRC mismatch)")
+    _check(f[10] == 0, f"reserved flags {f[10]} are not 0")
+    header = ClipHeader(
+        frames=f[3], vertices=f[4], height=f[5], width=f[6], gof_size=f[7], spatial_levels=f[8],
+        temporal_levels=f[9], step=f[12], bbox_min=tuple(f[13:16]), bbox_max=tuple(f[16:19]), frame_rate=f[19],
+    )  # fmt: skip
+    validate_header(header)
+    _check(f[11] == header.gof_count, f"GOF count {f[11]} but {header.frames} frames make {header.gof_count}")
+    gofs, pos, expect = [], HEADER.size, length
+    for k in range(header.gof_count):
+        _check(pos + GOF_ENTRY.size <= length - CRC.size, f"index ends inside GOF {k}'s entry")
+        offset, size, frames, count = GOF_ENTRY.unpack_from(prefix, pos)
+        pos += GOF_ENTRY.size
+        _check(offset == expect, f"GOF {k} starts at {offset}, expected {expect}")
+        _check(frames == header.gof_frames(k), f"GOF {k} has {frames} frames, expected {header.gof_frames(k)}")
+        _check(count <= MAX_BREAKPOINTS, f"GOF {k} has {count} breakpoints (at most {MAX_BREAKPOINTS})")
+        _check(pos + count * BREAKPOINT.size <= length - CRC.size, f"index ends inside GOF {k}'s breakpoints")
+        points = tuple(BREAKPOINT.unpack_from(prefix, pos + i * BREAKPOINT.size) for i in range(count))
+        pos += count * BREAKPOINT.size
+        _check(all(0 < b <= size for b, _ in points), f"GOF {k} has a breakpoint outside its {size} bytes")
+        _check(all(a[0] <= b[0] for a, b in zip(points, points[1:])), f"GOF {k}'s breakpoints are not in order")
+        _check(all(math.isfinite(e) and e >= 0 for _, e in points), f"GOF {k} has a negative or NaN error")
+        gofs.append(GofEntry(offset, size, frames, points))
+        expect = offset + size
+    _check(pos == length - CRC.size, f"index has {length - CRC.size - pos} stray bytes")
+    if file_size is not None:
+        _check(expect <= file_size, f"GOFs end at byte {expect}, past the end of the {file_size}-byte file")
+    return header, gofs
+
+
+class GvsFile:
+    """A .gvs file on disk: the parsed header and index, and GOF payloads read on demand."""
+
+    def __init__(self, path):
+        self.path = path
+        with open(path, "rb") as fh:
+            fh.seek(0, 2)
+            self.size = fh.tell()
+            fh.seek(0)
+            first = fh.read(HEADER.size)
+            length = header_length(first)
+            _check(length is not None and length <= self.size, "file too short for its header and index")
+            self.header, self.gofs = parse(first + fh.read(length - len(first)), self.size)
+        self.index_bytes = length
+
+    def payload(self, k: int, max_bytes: int | None = None) -> bytes:
+        """The first ``max_bytes`` bytes (all by default) of GOF ``k``'s stream."""
+        g = self.gofs[k]
+        n = g.length if max_bytes is None else max(0, min(g.length, int(max_bytes)))
+        with open(self.path, "rb") as fh:
+            fh.seek(g.offset)
+            return fh.read(n)

@@ -1,0 +1,188 @@
+// 3D DWT kernels: the OpenCL twin of dwt.py (read that file for the transform itself).
+//
+// A GOF is `slices` = 3 * T planes of H x W floats, plane after plane. One level of the
+// 2D transform works on the top-left h x w region of every plane: rows, then columns
+// (the inverse: columns, then rows). Kernels read `src` and write `dst`, ping-pong buffers
+// of the same layout; outside the region they touch nothing.
+//
+// Every kernel is launched with work-groups of one work-item: each work-item's inner loops
+// run over CB contiguous floats (or a whole row), which the compiler vectorizes, and PoCL
+// then compiles one variant per kernel instead of one per grid size (about 1.5 s each).
+//
+// Lifting uses whole-sample symmetric extension: sample -1 is sample 1 and sample n is
+// sample n - 2, so a boundary sample's two neighbours are the same one.
+
+#define ALPHA (-1.586134342059924f)
+#define BETA (-0.052980118572961f)
+#define GAMMA (0.882911075530934f)
+#define DELTA (0.443506852043971f)
+#define KAPPA (1.230174104914001f)
+#define RSQRT2 (0.70710678118654752f)
+#define MAX_T 64
+
+#define CB 16 // columns (or samples) one work-item handles side by side: the vector width
+
+// One lifting step on a contiguous line r[0..n): odd samples (odd = 1) or even samples
+// (odd = 0) get c times the sum of their two neighbours, mirrored at the ends.
+static inline void lift_line(__global float *r, int n, float c, int odd) {
+    if (odd) {
+        const int last = (n & 1) ? n : n - 1; // r[i + 1] exists for odd i < last
+        for (int i = 1; i < last; i += 2) r[i] += c * (r[i - 1] + r[i + 1]);
+        if (!(n & 1)) r[n - 1] += 2.0f * c * r[n - 2];
+    } else {
+        r[0] += 2.0f * c * r[1];
+        const int last = (n & 1) ? n - 1 : n;
+        for (int i = 2; i < last; i += 2) r[i] += c * (r[i - 1] + r[i + 1]);
+        if (n & 1) r[n - 1] += 2.0f * c * r[n - 2];
+    }
+}
+
+// The same step on a column block: row i of the block is p + i * W, cw <= CB columns wide.
+static inline void lift_block(__global float *p, int W, int n, int cw, float c, int odd) {
+    for (int i = odd; i < n; i += 2) {
+        __global float *row = p + (size_t)i * W;
+        __global const float *up = p + (size_t)(i > 0 ? i - 1 : 1) * W;
+        __global const float *down = p + (size_t)(i + 1 < n ? i + 1 : n - 2) * W;
+        for (int k = 0; k < cw; k++) row[k] += c * (up[k] + down[k]);
+    }
+}
+
+// ---------------------------------------------------------------------------- rows
+// One work-item per row (global size: h x slices): lifting in place in `src`, then the
+// row is written to `dst` split into low and high halves (the inverse: the reverse).
+__kernel void rows_forward(__global float *src, __global float *dst, int H, int W, int w) {
+    const size_t base = ((size_t)get_global_id(1) * H + get_global_id(0)) * W;
+    __global float *r = src + base, *o = dst + base;
+    const int ns = (w + 1) / 2, nd = w / 2;
+    if (w >= 2) {
+        lift_line(r, w, ALPHA, 1);
+        lift_line(r, w, BETA, 0);
+        lift_line(r, w, GAMMA, 1);
+        lift_line(r, w, DELTA, 0);
+    }
+    if (w < 2) {
+        for (int j = 0; j < w; j++) o[j] = r[j];
+        return;
+    }
+    for (int j = 0; j < ns; j++) o[j] = r[2 * j] * (1.0f / KAPPA);
+    for (int j = 0; j < nd; j++) o[ns + j] = r[2 * j + 1] * KAPPA;
+}
+
+__kernel void rows_inverse(__global const float *src, __global float *dst, int H, int W, int w) {
+    const size_t base = ((size_t)get_global_id(1) * H + get_global_id(0)) * W;
+    __global const float *r = src + base;
+    __global float *o = dst + base;
+    const int ns = (w + 1) / 2, nd = w / 2;
+    if (w < 2) {
+        for (int j = 0; j < w; j++) o[j] = r[j];
+        return;
+    }
+    for (int j = 0; j < ns; j++) o[2 * j] = r[j] * KAPPA;
+    for (int j = 0; j < nd; j++) o[2 * j + 1] = r[ns + j] * (1.0f / KAPPA);
+    lift_line(o, w, -DELTA, 0);
+    lift_line(o, w, -GAMMA, 1);
+    lift_line(o, w, -BETA, 0);
+    lift_line(o, w, -ALPHA, 1);
+}
+
+// ---------------------------------------------------------------------------- columns
+// One work-item per block of CB columns (global size: ceil(w / CB) x slices), so that the
+// inner loops run along rows, contiguous and vectorizable.
+__kernel void columns_forward(__global float *src, __global float *dst, int H, int W, int h, int w) {
+    const int x0 = get_global_id(0) * CB, cw = min(CB, w - x0);
+    const size_t base = (size_t)get_global_id(1) * H * W + x0;
+    __global float *p = src + base, *o = dst + base;
+    const int ns = (h + 1) / 2, nd = h / 2;
+    if (h < 2) {
+        for (int k = 0; k < cw; k++) o[k] = p[k];
+        return;
+    }
+    lift_block(p, W, h, cw, ALPHA, 1);
+    lift_block(p, W, h, cw, BETA, 0);
+    lift_block(p, W, h, cw, GAMMA, 1);
+    lift_block(p, W, h, cw, DELTA, 0);
+    for (int j = 0; j < ns; j++)
+        for (int k = 0; k < cw; k++) o[(size_t)j * W + k] = p[(size_t)2 * j * W + k] * (1.0f / KAPPA);
+    for (int j = 0; j < nd; j++)
+        for (int k = 0; k < cw; k++) o[(size_t)(ns + j) * W + k] = p[(size_t)(2 * j + 1) * W + k] * KAPPA;
+}
+
+__kernel void columns_inverse(__global const float *src, __global float *dst, int H, int W, int h, int w) {
+    const int x0 = get_global_id(0) * CB, cw = min(CB, w - x0);
+    const size_t base = (size_t)get_global_id(1) * H * W + x0;
+    __global const float *p = src + base;
+    __global float *o = dst + base;
+    const int ns = (h + 1) / 2, nd = h / 2;
+    if (h < 2) {
+        for (int k = 0; k < cw; k++) o[k] = p[k];
+        return;
+    }
+    for (int j = 0; j < ns; j++)
+        for (int k = 0; k < cw; k++) o[(size_t)2 * j * W + k] = p[(size_t)j * W + k] * KAPPA;
+    for (int j = 0; j < nd; j++)
+        for (int k = 0; k < cw; k++) o[(size_t)(2 * j + 1) * W + k] = p[(size_t)(ns + j) * W + k] * (1.0f / KAPPA);
+    lift_block(o, W, h, cw, -DELTA, 0);
+    lift_block(o, W, h, cw, -GAMMA, 1);
+    lift_block(o, W, h, cw, -BETA, 0);
+    lift_block(o, W, h, cw, -ALPHA, 1);
+}
+
+// ---------------------------------------------------------------------------- time
+// Orthonormal Haar along time, all levels at once: one work-item per block of CB pixels of
+// one coordinate (global size: ceil(H * W / CB) x 3). An odd last sample stays at the end
+// of the low band.
+__kernel void haar_forward(__global float *x, int T, int levels, int plane) {
+    const int i0 = get_global_id(0) * CB, cw = min(CB, plane - i0);
+    __global float *p = x + (size_t)get_global_id(1) * T * plane + i0;
+    float v[MAX_T][CB], t[MAX_T][CB];
+    for (int i = 0; i < T; i++)
+        for (int k = 0; k < cw; k++) v[i][k] = p[(size_t)i * plane + k];
+    for (int l = 0, n = T; l < levels && n >= 2; l++, n = (n + 1) / 2) {
+        const int nd = n / 2, ns = (n + 1) / 2;
+        for (int i = 0; i < nd; i++)
+            for (int k = 0; k < CB; k++) {
+                t[i][k] = (v[2 * i][k] + v[2 * i + 1][k]) * RSQRT2;
+                t[ns + i][k] = (v[2 * i][k] - v[2 * i + 1][k]) * RSQRT2;
+            }
+        if (n & 1)
+            for (int k = 0; k < CB; k++) t[ns - 1][k] = v[n - 1][k];
+        for (int i = 0; i < n; i++)
+            for (int k = 0; k < CB; k++) v[i][k] = t[i][k];
+    }
+    for (int i = 0; i < T; i++)
+        for (int k = 0; k < cw; k++) p[(size_t)i * plane + k] = v[i][k];
+}
+
+__kernel void haar_inverse(__global float *x, int T, int levels, int plane) {
+    const int i0 = get_global_id(0) * CB, cw = min(CB, plane - i0);
+    __global float *p = x + (size_t)get_global_id(1) * T * plane + i0;
+    float v[MAX_T][CB], t[MAX_T][CB];
+    int len[9];
+    len[0] = T;
+    for (int l = 0; l < levels; l++) len[l + 1] = (len[l] + 1) / 2;
+    for (int i = 0; i < T; i++)
+        for (int k = 0; k < cw; k++) v[i][k] = p[(size_t)i * plane + k];
+    for (int l = levels - 1; l >= 0; l--) {
+        const int n = len[l], nd = n / 2, ns = (n + 1) / 2;
+        if (n < 2) continue;
+        for (int i = 0; i < nd; i++)
+            for (int k = 0; k < CB; k++) {
+                t[2 * i][k] = (v[i][k] + v[ns + i][k]) * RSQRT2;
+                t[2 * i + 1][k] = (v[i][k] - v[ns + i][k]) * RSQRT2;
+            }
+        if (n & 1)
+            for (int k = 0; k < CB; k++) t[n - 1][k] = v[ns - 1][k];
+        for (int i = 0; i < n; i++)
+            for (int k = 0; k < CB; k++) v[i][k] = t[i][k];
+    }
+    for (int i = 0; i < T; i++)
+        for (int k = 0; k < cw; k++) p[(size_t)i * plane + k] = v[i][k];
+}
+
+// ---------------------------------------------------------------------------- weights
+// x[s, y, x] *= factor * weight[y, x] over all slices; global size: ceil(H * W / CB) x slices.
+__kernel void scale(__global float *x, __global const float *weight, float factor, int plane) {
+    const int i0 = get_global_id(0) * CB, cw = min(CB, plane - i0);
+    __global float *p = x + (size_t)get_global_id(1) * plane + i0;
+    for (int k = 0; k < cw; k++) p[k] *= factor * weight[i0 + k];
+}

@@ -1,0 +1,245 @@
+"""3D wavelet transform of one group of frames (paper, Sect. 3.2): the numpy reference.
+
+A GOF is an array ``(3, T, H, W)``: the x, y and z planes of T geometry images. The forward
+transform applies an orthonormal Haar transform along time (``temporal_levels`` dyadic
+levels), then a 2D CDF 9/7 transform by lifting with whole-sample symmetric extension to
+every temporal slice (``spatial_levels`` Mallat levels), and finally scales every subband by
+the l2 norm of its synthesis functions so that the transform is energy preserving: an error
+of energy E added to the coefficients of any subband comes back as an error of about E in the
+samples. That is what makes the bit-planes of all subbands comparable for 3D-SPECK.
+
+Layout after the transform, along each axis: ``[low | high]`` with the low band first and
+``ceil(n / 2)`` long, recursively on the low band (Mallat order). Any length ``n >= 1`` works;
+an axis shorter than 2 is not split further.
+
+The OpenCL version in ``dwt_cl.py`` computes the same thing; tests compare the two.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+
+# CDF 9/7 lifting constants (Daubechies & Sweldens 1998; JPEG 2000 Part 1, Annex F).
+ALPHA = -1.586134342059924
+BETA = -0.052980118572961
+GAMMA = 0.882911075530934
+DELTA = 0.443506852043971
+KAPPA = 1.230174104914001
+LOW_SCALE = 1.0 / KAPPA
+HIGH_SCALE = KAPPA
+
+MAX_LEVELS = 8
+
+
+def max_levels(n: int) -> int:
+    """How many dyadic levels an axis of length ``n`` allows (each needs a length >= 2)."""
+    levels = 0
+    while n >= 2 and levels < MAX_LEVELS:
+        n = (n + 1) // 2
+        levels += 1
+    return levels
+
+
+def band_lengths(n: int, levels: int) -> list[int]:
+    """Lengths of the low band after 0, 1, ..., ``levels`` levels: ``[n, ceil(n/2), ...]``."""
+    lengths = [n]
+    for _ in range(levels):
+        lengths.append((lengths[-1] + 1) // 2)
+    return lengths
+
+
+# --------------------------------------------------------------------------- 1D lifting
+def _neighbours(ns: int, nd: int):
+    """Index arrays implementing whole-sample symmetric extension in the lifting steps.
+
+    For odd sample d[i] (position 2i+1) the right even neighbour s[i+1] mirrors to s[i] past
+    the end; for even sample s[i] the odd neighbours d[i-1], d[i] mirror to d[0] at the start
+    and to d[nd-1] past the end.
+    """
+    s_right = np.minimum(np.arange(1, nd + 1), ns - 1)
+    d_left = np.clip(np.arange(-1, ns - 1), 0, nd - 1)
+    d_right = np.minimum(np.arange(ns), nd - 1)
+    return s_right, d_left, d_right
+
+
+def cdf97_forward_1d(x: np.ndarray) -> np.ndarray:
+    """One level of CDF 9/7 along the last axis: ``(..., n) -> (..., n)`` as [low | high]."""
+    n = x.shape[-1]
+    if n < 2:
+        return x.copy()
+    s = x[..., 0::2].astype(np.float64)
+    d = x[..., 1::2].astype(np.float64)
+    nd = d.shape[-1]
+    s_right, d_left, d_right = _neighbours(s.shape[-1], nd)
+    d += ALPHA * (s[..., :nd] + s[..., s_right])
+    s += BETA * (d[..., d_left] + d[..., d_right])
+    d += GAMMA * (s[..., :nd] + s[..., s_right])
+    s += DELTA * (d[..., d_left] + d[..., d_right])
+    return np.concatenate([s * LOW_SCALE, d * HIGH_SCALE], axis=-1)
+
+
+def cdf97_inverse_1d(y: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`cdf97_forward_1d` along the last axis."""
+    n = y.shape[-1]
+    if n < 2:
+        return y.copy()
+    ns = (n + 1) // 2
+    s = y[..., :ns].astype(np.float64) / LOW_SCALE
+    d = y[..., ns:].astype(np.float64) / HIGH_SCALE
+    nd = d.shape[-1]
+    s_right, d_left, d_right = _neighbours(ns, nd)
+    s -= DELTA * (d[..., d_left] + d[..., d_right])
+    d -= GAMMA * (s[..., :nd] + s[..., s_right])
+    s -= BETA * (d[..., d_left] + d[..., d_right])
+    d -= ALPHA * (s[..., :nd] + s[..., s_right])
+    x = np.empty(y.shape, dtype=np.float64)
+    x[..., 0::2] = s
+    x[..., 1::2] = d
+    return x
+
+
+def haar_forward_1d(x: np.ndarray) -> np.ndarray:
+    """One orthonormal Haar level along the last axis, [low | high]; an odd last sample is
+    copied to the end of the low band (so the transform stays orthonormal)."""
+    n = x.shape[-1]
+    if n < 2:
+        return x.astype(np.float64)
+    a = x[..., 0 : n - 1 : 2].astype(np.float64)
+    b = x[..., 1::2].astype(np.float64)
+    low = (a + b) * np.sqrt(0.5)
+    high = (a - b) * np.sqrt(0.5)
+    if n % 2:
+        low = np.concatenate([low, x[..., -1:].astype(np.float64)], axis=-1)
+    return np.concatenate([low, high], axis=-1)
+
+
+def haar_inverse_1d(y: np.ndarray) -> np.ndarray:
+    n = y.shape[-1]
+    if n < 2:
+        return y.astype(np.float64)
+    ns, nd = (n + 1) // 2, n // 2
+    low, high = y[..., :nd].astype(np.float64), y[..., ns:].astype(np.float64)
+    x = np.empty(y.shape, dtype=np.float64)
+    x[..., 0 : 2 * nd : 2] = (low + high) * np.sqrt(0.5)
+    x[..., 1 : 2 * nd : 2] = (low - high) * np.sqrt(0.5)
+    if n % 2:
+        x[..., -1] = y[..., ns - 1]
+    return x
+
+
+def _multilevel(x: np.ndarray, axis: int, levels: int, step) -> np.ndarray:
+    """Apply ``step`` on the low band of ``axis`` for ``levels`` levels (forward order)."""
+    x = np.moveaxis(np.array(x, dtype=np.float64), axis, -1)
+    for n in band_lengths(x.shape[-1], levels)[:-1]:
+        x[..., :n] = step(x[..., :n])
+    return np.moveaxis(x, -1, axis)
+
+
+def _multilevel_inverse(x: np.ndarray, axis: int, levels: int, step) -> np.ndarray:
+    x = np.moveaxis(np.array(x, dtype=np.float64), axis, -1)
+    for n in reversed(band_lengths(x.shape[-1], levels)[:-1]):
+        x[..., :n] = step(x[..., :n])
+    return np.moveaxis(x, -1, axis)
+
+
+# --------------------------------------------------------------------------- subband weights
+@functools.lru_cache(maxsize=32)
+def synthesis_norms(n: int, levels: int) -> tuple[np.ndarray, np.ndarray]:
+    """RMS l2 norm of the 1D synthesis functions of each band after ``l`` levels.
+
+    Returns ``(low, high)``, each ``(levels + 1,)`` float64: ``low[l]`` for the low band of an
+    ``l``-level decomposition of a length-``n`` signal, ``high[l]`` for its level-``l`` high
+    band (``high[0]`` unused). Computed exactly, by synthesizing every impulse, in chunks.
+    """
+    low = np.ones(levels + 1)
+    high = np.ones(levels + 1)
+    lengths = band_lengths(n, levels)
+    for lev in range(1, levels + 1):
+        sums = np.zeros(2)
+        for start in range(0, lengths[lev - 1], 256):
+            idx = np.arange(start, min(start + 256, lengths[lev - 1]))
+            impulses = np.zeros((idx.size, n))
+            impulses[np.arange(idx.size), idx] = 1.0
+            synth = _multilevel_inverse(impulses, -1, lev, cdf97_inverse_1d)
+            energy = np.sum(synth**2, axis=-1)
+            is_high = idx >= lengths[lev]
+            sums += [energy[~is_high].sum(), energy[is_high].sum()]
+        n_low, n_high = lengths[lev], lengths[lev - 1] - lengths[lev]
+        low[lev] = np.sqrt(sums[0] / n_low)
+        high[lev] = np.sqrt(sums[1] / n_high) if n_high else 1.0
+    return low, high
+
+
+def _band_levels(n: int, levels: int) -> np.ndarray:
+    """``(n,)`` int: the level whose high band holds each index, ``levels + 1`` for the low band."""
+    lev = np.full(n, levels + 1)
+    for level, (a, b) in enumerate(zip(band_lengths(n, levels)[1:], band_lengths(n, levels)), 1):
+        lev[a:b] = level
+    return lev
+
+
+@functools.lru_cache(maxsize=16)
+def spatial_weights(h: int, w: int, levels: int) -> np.ndarray:
+    """``(h, w)`` float32: the factor applied to each coefficient of a 2D Mallat transform so
+    that every subband's synthesis functions have unit RMS norm."""
+    lev_y, lev_x = _band_levels(h, levels), _band_levels(w, levels)
+    low_y, high_y = synthesis_norms(h, levels)
+    low_x, high_x = synthesis_norms(w, levels)
+    # The 2D level at which (i, j) was split off: the finer of its two 1D levels.
+    lev = np.minimum(np.minimum.outer(lev_y, lev_x), levels)
+    fy = np.where(lev_y[:, None] == lev, high_y[lev], low_y[lev])
+    fx = np.where(lev_x[None, :] == lev, high_x[lev], low_x[lev])
+    return (fy * fx).astype(np.float32)
+
+
+# --------------------------------------------------------------------------- the 3D transform
+@dataclass(frozen=True)
+class Plan:
+    """Shape and depth of the transform of one GOF: ``(3, frames, height, width)``."""
+
+    frames: int
+    height: int
+    width: int
+    spatial_levels: int = 4
+    temporal_levels: int = 4
+
+    @classmethod
+    def for_shape(cls, frames: int, height: int, width: int, spatial: int = 4, temporal: int = 4):
+        """The plan with as many levels as requested and the sizes allow."""
+        spatial = min(spatial, max_levels(height), max_levels(width))
+        return cls(frames, height, width, spatial, min(temporal, max_levels(frames)))
+
+    @property
+    def shape(self) -> tuple[int, int, int, int]:
+        return (3, self.frames, self.height, self.width)
+
+    def weights(self) -> np.ndarray:
+        return spatial_weights(self.height, self.width, self.spatial_levels)
+
+
+def forward(gof: np.ndarray, plan: Plan) -> np.ndarray:
+    """``(3, T, H, W)`` samples -> ``(3, T, H, W)`` float32 energy-preserving coefficients."""
+    if gof.shape != plan.shape:
+        raise ValueError(f"GOF shape {gof.shape} does not match the plan's {plan.shape}")
+    x = _multilevel(gof, 1, plan.temporal_levels, haar_forward_1d)
+    h, w = x.shape[2], x.shape[3]
+    for hl, wl in zip(band_lengths(h, plan.spatial_levels)[:-1], band_lengths(w, plan.spatial_levels)[:-1]):
+        x[..., :hl, :wl] = cdf97_forward_1d(x[..., :hl, :wl])
+        x[..., :hl, :wl] = np.swapaxes(cdf97_forward_1d(np.swapaxes(x[..., :hl, :wl], -1, -2)), -1, -2)
+    return (x * plan.weights()).astype(np.float32)
+
+
+def inverse(coeffs: np.ndarray, plan: Plan) -> np.ndarray:
+    """Inverse of :func:`forward`: ``(3, T, H, W)`` coefficients -> float32 samples."""
+    if coeffs.shape != plan.shape:
+        raise ValueError(f"coefficient shape {coeffs.shape} does not match the plan's {plan.shape}")
+    x = coeffs.astype(np.float64) / plan.weights()
+    h, w = x.shape[2], x.shape[3]
+    levels = list(zip(band_lengths(h, plan.spatial_levels)[:-1], band_lengths(w, plan.spatial_levels)[:-1]))
+    for hl, wl in reversed(levels):
+        x[..., :hl, :wl] = np.swapaxes(cdf97_inverse_1d(np.swapaxes(x[..., :hl, :wl], -1, -2)), -1, -2)
+        x[..., :hl, :wl] = cdf97_inverse_1d(x[..., :hl, :wl])
+    return _multilevel_inverse(x, 1, plan.temporal_levels, haar_inverse_1d).astype(np.float32)

@@ -1,0 +1,138 @@
+"""The 3D DWT of ``dwt.py`` on OpenCL (kernels in ``dwt.cl``), PoCL by default.
+
+The device is chosen by the environment variable ``GEOVIDEO_CL_DEVICE``: a substring of the
+platform or device name (``"pthread"``, ``"NVIDIA"``), or ``"P:D"`` platform and device
+indices. Unset, the first GPU is taken, else the first device of any kind.
+
+Contexts and queues are passed in or made once per :class:`OpenCLTransform`; programs and
+buffers are cached per transform, so one object should serve a whole clip.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pyopencl as cl
+
+from . import dwt
+
+DEVICE_ENV = "GEOVIDEO_CL_DEVICE"
+BLOCK = 16  # CB in dwt.cl: columns or pixels per work-item
+ONE = (1, 1)  # work-group size of every launch (see dwt.cl)
+
+
+def choose_device(spec: str | None = None) -> cl.Device:
+    """The OpenCL device named by ``spec`` (see the module docstring), else the default."""
+    spec = os.environ.get(DEVICE_ENV, "") if spec is None else spec
+    platforms = cl.get_platforms()
+    if not platforms:
+        raise RuntimeError("no OpenCL platform found (pip install pocl-binary-distribution)")
+    devices = [(p, d) for p in platforms for d in p.get_devices()]
+    if spec:
+        if ":" in spec and all(part.isdigit() for part in spec.split(":")):
+            pi, di = (int(v) for v in spec.split(":"))
+            try:
+                return platforms[pi].get_devices()[di]
+            except IndexError:
+                raise RuntimeError(f"{DEVICE_ENV}={spec}: no such platform:device") from None
+        for p, d in devices:
+            if spec.lower() in p.name.lower() or spec.lower() in d.name.lower():
+                return d
+        names = ", ".join(f"{p.name}: {d.name}" for p, d in devices)
+        raise RuntimeError(f"{DEVICE_ENV}={spec!r} matches no device (have: {names})")
+    gpus = [d for _, d in devices if d.type & cl.device_type.GPU]
+    return (gpus or [d for _, d in devices])[0]
+
+
+def _blocks(n: int) -> int:
+    return -(-n // BLOCK)
+
+
+class OpenCLTransform:
+    """Forward and inverse 3D DWT of ``(3, T, H, W)`` float32 GOFs on one OpenCL queue."""
+
+    name = "opencl"
+
+    def __init__(self, queue: cl.CommandQueue | None = None):
+        if queue is None:
+            device = choose_device()
+            queue = cl.CommandQueue(cl.Context([device]))
+        self.queue = queue
+        self.context = queue.context
+        self.device = queue.device
+        source = (Path(__file__).with_name("dwt.cl")).read_text()
+        self.program = cl.Program(self.context, source).build()
+        self._k = {name: getattr(self.program, name) for name in (
+            "rows_forward", "rows_inverse", "columns_forward", "columns_inverse",
+            "haar_forward", "haar_inverse", "scale")}  # fmt: skip
+        self._weights: dict[tuple, tuple[cl.Buffer, cl.Buffer]] = {}
+        self._buffers: dict[int, tuple[cl.Buffer, cl.Buffer]] = {}
+
+    def _weight_buffers(self, plan: dwt.Plan):
+        key = (plan.height, plan.width, plan.spatial_levels)
+        if key not in self._weights:
+            w = plan.weights()
+            flags = cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR
+            self._weights[key] = (
+                cl.Buffer(self.context, flags, hostbuf=w),
+                cl.Buffer(self.context, flags, hostbuf=(1.0 / w).astype(np.float32)),
+            )
+        return self._weights[key]
+
+    def _pair(self, nbytes: int):
+        if nbytes not in self._buffers:
+            if len(self._buffers) > 2:
+                self._buffers.clear()
+            mf = cl.mem_flags.READ_WRITE
+            self._buffers[nbytes] = (cl.Buffer(self.context, mf, nbytes), cl.Buffer(self.context, mf, nbytes))
+        return self._buffers[nbytes]
+
+    def _levels(self, plan: dwt.Plan):
+        hs = dwt.band_lengths(plan.height, plan.spatial_levels)[:-1]
+        ws = dwt.band_lengths(plan.width, plan.spatial_levels)[:-1]
+        return list(zip(hs, ws))
+
+    # The enqueue_* methods work on device buffers, for callers that keep data on the device.
+    def enqueue_forward(self, a: cl.Buffer, b: cl.Buffer, plan: dwt.Plan) -> None:
+        """Transform the GOF in ``a`` in place (``b`` is scratch of the same size)."""
+        q, k, (T, H, W) = self.queue, self._k, (plan.frames, plan.height, plan.width)
+        slices, i32 = 3 * T, np.int32
+        if plan.temporal_levels:
+            k["haar_forward"](q, (_blocks(H * W), 3), ONE, a, i32(T), i32(plan.temporal_levels), i32(H * W))
+        for h, w in self._levels(plan):
+            k["rows_forward"](q, (h, slices), ONE, a, b, i32(H), i32(W), i32(w))
+            k["columns_forward"](q, (_blocks(w), slices), ONE, b, a, i32(H), i32(W), i32(h), i32(w))
+        k["scale"](q, (_blocks(H * W), slices), ONE, a, self._weight_buffers(plan)[0], np.float32(1.0), i32(H * W))
+
+    def enqueue_inverse(self, a: cl.Buffer, b: cl.Buffer, plan: dwt.Plan, scale: float = 1.0) -> None:
+        """Inverse-transform the coefficients in ``a`` (times ``scale``) in place."""
+        q, k, (T, H, W) = self.queue, self._k, (plan.frames, plan.height, plan.width)
+        slices, i32 = 3 * T, np.int32
+        k["scale"](q, (_blocks(H * W), slices), ONE, a, self._weight_buffers(plan)[1], np.float32(scale), i32(H * W))
+        for h, w in reversed(self._levels(plan)):
+            k["columns_inverse"](q, (_blocks(w), slices), ONE, a, b, i32(H), i32(W), i32(h), i32(w))
+            k["rows_inverse"](q, (h, slices), ONE, b, a, i32(H), i32(W), i32(w))
+        if plan.temporal_levels:
+            k["haar_inverse"](q, (_blocks(H * W), 3), ONE, a, i32(T), i32(plan.temporal_levels), i32(H * W))
+
+    def _run(self, x: np.ndarray, plan: dwt.Plan, inverse: bool, scale: float = 1.0) -> np.ndarray:
+        if x.shape != plan.shape:
+            raise ValueError(f"array shape {x.shape} does not match the plan's {plan.shape}")
+        host = np.ascontiguousarray(x, dtype=np.float32)
+        a, b = self._pair(host.nbytes)
+        cl.enqueue_copy(self.queue, a, host)
+        if inverse:
+            self.enqueue_inverse(a, b, plan, scale)
+        else:
+            self.enqueue_forward(a, b, plan)
+        out = np.empty_like(host)
+        cl.enqueue_copy(self.queue, out, a)
+        return out
+
+    def forward(self, gof: np.ndarray, plan: dwt.Plan) -> np.ndarray:
+        return self._run(gof, plan, inverse=False)
+
+    def inverse(self, coeffs: np.ndarray, plan: dwt.Plan, scale: float = 1.0) -> np.ndarray:
+        return self._run(coeffs, plan, inverse=True, scale=scale)

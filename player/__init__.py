@@ -1,0 +1,1 @@
+"""geovideo.player: the command line now; the decode pipeline and renderer come next."""

@@ -1,0 +1,15 @@
+"""Builds the 3D-SPECK C core; everything else is in pyproject.toml."""
+
+from setuptools import Extension, setup
+
+setup(
+    ext_modules=[
+        Extension(
+            "geovideo.codec._speck",
+            sources=["codec/c/_speck.c", "codec/c/speck.c"],
+            depends=["codec/c/speck.h", "codec/c/rangecoder.h"],
+            include_dirs=["codec/c"],
+            extra_compile_args=["-O3", "-std=c11", "-Wall", "-Wextra"],
+        )
+    ]
+)

@@ -1,0 +1,85 @@
+"""The whole codec on a clip: GOFs, rates, embedded decoding, both transforms."""
+
+import numpy as np
+import pytest
+from geovideo.codec import ClipDecoder, container, encode_clip, synthetic
+from geovideo.codec.clip import NumpyTransform, bits_per_vertex, prefix_for_bpv
+
+
+def _decode_all(data, transform, bpv=None):
+    header, gofs = container.parse(data, len(data))
+    n = container.header_length(data)
+    cuts = [g.length for g in gofs] if bpv is None else prefix_for_bpv(header, gofs, bpv, n)
+    dec = ClipDecoder(header, transform)
+    frames = [dec.decode_gof(k, data[g.offset : g.offset + c])[0] for k, (g, c) in enumerate(zip(gofs, cuts))]
+    return np.concatenate(frames), n + sum(cuts), header
+
+
+def _rms(a, b):
+    return float(np.sqrt(np.mean((a.astype(np.float64) - b) ** 2)))
+
+
+@pytest.mark.parametrize("frames, gof", [(35, 16), (16, 16), (5, 1), (20, 64), (9, 4)])
+def test_full_stream_is_near_lossless_for_any_gof_split(frames, gof):
+    clip = synthetic.wobbling_sphere(frames, 24)
+    data = encode_clip(clip, gof_size=gof, transform=NumpyTransform())
+    rec, _, header = _decode_all(data, NumpyTransform())
+    assert rec.shape == clip.shape
+    assert header.gof_count == -(-frames // gof)
+    assert _rms(rec, clip) < 1e-5 * header.diagonal
+
+
+def test_error_falls_with_the_rate_and_matches_the_index():
+    clip = synthetic.wobbling_sphere(32, 32)
+    data = encode_clip(clip, vertices=500, transform=NumpyTransform())
+    header, gofs = container.parse(data, len(data))
+    errors = []
+    for bpv in (0.5, 1, 2, 4, 8, 16):
+        rec, used, _ = _decode_all(data, NumpyTransform(), bpv)
+        assert bits_per_vertex(used, 500, 32) <= bpv + 1e-9
+        errors.append(_rms(rec, clip))
+    assert errors == sorted(errors, reverse=True) and errors[-1] < errors[0] / 10
+    # The index's breakpoints predict the error the decoder gets at those bytes (within 25%:
+    # they are counted on the coefficients, and the transform preserves energy on average,
+    # not coefficient by coefficient; at the first planes a few boundary coefficients rule).
+    dec = ClipDecoder(header, NumpyTransform())
+    g = gofs[0]
+    for nbytes, mse in g.breakpoints[4::3]:
+        rec, _ = dec.decode_gof(0, data[g.offset : g.offset + nbytes])
+        measured = np.mean((rec.astype(np.float64) - clip[:16]) ** 2)
+        assert measured == pytest.approx(mse, rel=0.25)
+
+
+def test_max_bpv_caps_the_file():
+    clip = synthetic.wobbling_sphere(20, 32)
+    for cap in (0.5, 2.0):
+        data = encode_clip(clip, vertices=1000, max_bpv=cap, transform=NumpyTransform())
+        assert cap * 0.8 <= bits_per_vertex(len(data), 1000, 20) <= cap
+    with pytest.raises(ValueError, match="does not even pay"):
+        encode_clip(clip, vertices=300, max_bpv=0.001, transform=NumpyTransform())
+
+
+def test_bad_clips_are_refused():
+    with pytest.raises(ValueError, match=r"\(T, H, W, 3\)"):
+        encode_clip(np.zeros((4, 8, 8), np.float32))
+    bad = synthetic.wobbling_sphere(4, 8)
+    bad[1, 2, 3, 0] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        encode_clip(bad)
+    with pytest.raises(container.FormatError, match="GOF size"):
+        encode_clip(synthetic.wobbling_sphere(4, 8), gof_size=65)
+
+
+def test_constant_clip():
+    clip = np.ones((4, 8, 8, 3), np.float32)
+    rec, _, _ = _decode_all(encode_clip(clip, transform=NumpyTransform()), NumpyTransform())
+    np.testing.assert_allclose(rec, clip)
+
+
+def test_opencl_and_numpy_decode_alike(cl_transform):
+    clip = synthetic.wobbling_sphere(20, 40)
+    data = encode_clip(clip, transform=cl_transform)
+    a, _, header = _decode_all(data, cl_transform, bpv=4)
+    b, _, _ = _decode_all(data, NumpyTransform(), bpv=4)
+    np.testing.assert_allclose(a, b, atol=1e-5 * header.diagonal)
+    assert data == encode_clip(clip, transform=NumpyTransform()) or _rms(a, clip) < 1e-2

@@ -1,0 +1,162 @@
+"""The .gvs container: round trip, and every malformed file rejected with FormatError."""
+
+import struct
+import zlib
+
+import numpy as np
+import pytest
+from geovideo.codec import FormatError, GvsFile, container, encode_clip, synthetic
+from geovideo.codec.clip import NumpyTransform
+from geovideo.codec.container import HEADER, ClipHeader
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+
+@pytest.fixture(scope="module")
+def stream():
+    """A real, small .gvs file: 20 frames of 16x16 in GOFs of 8 (the last has 4)."""
+    return encode_clip(synthetic.wobbling_sphere(20, 16), vertices=100, gof_size=8, transform=NumpyTransform())
+
+
+def test_round_trip(stream, tmp_path):
+    header, gofs = container.parse(stream, len(stream))
+    assert (header.frames, header.vertices, header.height, header.gof_size, header.gof_count) == (20, 100, 16, 8, 3)
+    assert [g.frames for g in gofs] == [8, 8, 4]
+    assert gofs[0].offset == container.header_length(stream)
+    assert gofs[-1].offset + gofs[-1].length == len(stream)
+    for g in gofs:
+        assert g.breakpoints and g.breakpoints[-1][0] == g.length
+        errors = [e for _, e in g.breakpoints]
+        assert errors == sorted(errors, reverse=True)
+    path = tmp_path / "clip.gvs"
+    path.write_bytes(stream)
+    f = GvsFile(path)
+    assert f.header == header and f.gofs == gofs
+    assert f.payload(1) == stream[gofs[1].offset : gofs[1].offset + gofs[1].length]
+    assert f.payload(1, 10) == f.payload(1)[:10]
+    assert f.payload(1, -5) == b""
+
+
+def _with_crc(data: bytes) -> bytes:
+    """Recompute the CRC so that a mutation reaches the check behind it."""
+    n = struct.unpack_from("<I", data, HEADER.size - 4)[0]
+    body = data[: n - 4]
+    return body + struct.pack("<I", zlib.crc32(body)) + data[n:]
+
+
+def _set(fmt: str, offset: int, value, crc: bool = True):
+    def mutate(data: bytes) -> bytes:
+        b = bytearray(data)
+        struct.pack_into(fmt, b, offset, value)
+        return _with_crc(bytes(b)) if crc else bytes(b)
+
+    return mutate
+
+
+def _gof_field(fmt: str, field_offset: int, value, gof: int = 0):
+    def mutate(data: bytes) -> bytes:
+        header, gofs = container.parse(data)
+        pos = HEADER.size + sum(container.GOF_ENTRY.size + 8 * len(g.breakpoints) for g in gofs[:gof])
+        b = bytearray(data)
+        struct.pack_into(fmt, b, pos + field_offset, value)
+        return _with_crc(bytes(b))
+
+    return mutate
+
+
+# Each corrupt input that must be rejected, with the reason the reader must give.
+CORRUPT = [
+    ("empty file", lambda d: b"", "too short"),
+    ("truncated header", lambda d: d[:40], "too short"),
+    ("truncated index", lambda d: d[: HEADER.size + 5], "too short"),
+    ("bad magic", lambda d: b"GIF89a!!" + d[8:], "bad magic"),
+    ("future version", lambda d: d[:8] + b"\x02\x00" + d[10:], "unsupported version"),
+    ("wrong header size", lambda d: d[:10] + b"\x10\x00" + d[12:], "header size"),
+    (
+        "flipped index bit",
+        lambda d: d[: HEADER.size + 3] + bytes([d[HEADER.size + 3] ^ 4]) + d[HEADER.size + 4 :],
+        "CRC",
+    ),
+    ("zero frames", _set("<I", 12, 0), "frames 0"),
+    ("absurd frame count", _set("<I", 12, 2**31), "frames"),
+    ("zero grid", _set("<H", 20, 0), "grid"),
+    ("grid too large", _set("<H", 22, 60000), "grid"),
+    ("GOF size 0", _set("<B", 24, 0), "GOF size"),
+    ("GOF size 65", _set("<B", 24, 65), "GOF size"),
+    ("too many levels", _set("<B", 25, 40), "levels"),
+    ("nonzero flags", _set("<B", 27, 1), "flags"),
+    ("GOF count mismatch", _set("<I", 28, 2), "GOF count"),
+    ("absurd GOF count", _set("<I", 28, 2**30), "GOF count"),
+    ("NaN step", _set("<d", 32, float("nan")), "quantization step"),
+    ("negative step", _set("<d", 32, -1.0), "quantization step"),
+    ("infinite bbox", _set("<f", 40, float("inf")), "bounding box"),
+    ("inverted bbox", _set("<f", 40, 1e9), "min exceeds max"),
+    ("zero frame rate", _set("<f", 64, 0.0), "frame rate"),
+    ("index length too small", _set("<I", 68, 10, crc=False), "index length"),
+    ("index length absurd", _set("<I", 68, 2**31, crc=False), "index length"),
+    ("GOF offset off", _gof_field("<Q", 0, 12345), "starts at"),
+    ("GOF frames wrong", _gof_field("<H", 12, 3), "frames, expected"),
+    ("too many breakpoints", _gof_field("<B", 14, 200), "breakpoints"),
+    ("breakpoint past GOF", _gof_field("<I", 15, 2**31), "outside"),
+    ("NaN breakpoint error", _gof_field("<f", 19, float("nan")), "NaN"),
+    ("GOF past end of file", lambda d: d[:-1], "past the end"),
+]
+
+
+@pytest.mark.parametrize("mutate, reason", [(m, r) for _, m, r in CORRUPT], ids=[n for n, _, _ in CORRUPT])
+def test_corrupt_file_is_rejected(stream, tmp_path, mutate, reason):
+    data = mutate(stream)
+    path = tmp_path / "bad.gvs"
+    path.write_bytes(data)
+    with pytest.raises(FormatError, match=reason):
+        GvsFile(path)
+
+
+def test_header_length_needs_only_the_fixed_header(stream):
+    assert container.header_length(stream[: HEADER.size - 1]) is None
+    n = container.header_length(stream[: HEADER.size])
+    header, gofs = container.parse(stream[:n])
+    assert len(gofs) == header.gof_count
+
+
+def test_writer_refuses_what_the_reader_would(stream):
+    h = ClipHeader(10, 0, 8, 8, 4, 4, 4, 1.0, (0, 0, 0), (1, 1, 1))
+    with pytest.raises(FormatError, match="one payload"):
+        container.pack(h, [b""], [[]])
+    with pytest.raises(FormatError, match="grid"):
+        container.pack(ClipHeader(1, 0, 5000, 8, 4, 4, 4, 1.0, (0, 0, 0), (1, 1, 1)), [b""], [[]])
+
+
+@settings(max_examples=150, deadline=None)
+@given(data=st.data())
+def test_random_mutations_raise_format_error_or_parse(stream, data):
+    """Any mutation of a real file: FormatError, or a file whose payloads decode (wrongly)."""
+    from geovideo.codec.clip import ClipDecoder
+
+    b = bytearray(stream)
+    for _ in range(data.draw(st.integers(1, 6))):
+        kind = data.draw(st.sampled_from(["flip", "byte", "cut", "crc"]))
+        if kind == "flip" and b:
+            i = data.draw(st.integers(0, len(b) - 1))
+            b[i] ^= 1 << data.draw(st.integers(0, 7))
+        elif kind == "byte" and b:
+            b[data.draw(st.integers(0, len(b) - 1))] = data.draw(st.integers(0, 255))
+        elif kind == "cut":
+            del b[data.draw(st.integers(0, len(b))) :]
+        elif kind == "crc" and len(b) >= HEADER.size:
+            try:
+                b = bytearray(_with_crc(bytes(b)))
+            except struct.error:
+                pass
+    try:
+        header, gofs = container.parse(bytes(b), len(b))
+    except FormatError:
+        return
+    dec = ClipDecoder(header, NumpyTransform())
+    for k, g in enumerate(gofs[:2]):
+        try:
+            frames, _ = dec.decode_gof(k, bytes(b[g.offset : g.offset + g.length]))
+        except FormatError:
+            continue
+        assert frames.shape == (g.frames, header.height, header.width, 3)
+        assert np.all(np.isfinite(frames))

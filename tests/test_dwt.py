@@ -1,0 +1,101 @@
+import numpy as np
+import pytest
+from geovideo.codec import dwt
+
+SIZES = [1, 2, 3, 7, 8, 9, 15, 16, 17, 31, 32, 33]
+
+
+@pytest.mark.parametrize("n", SIZES)
+def test_1d_lifting_and_haar_reconstruct(n, rng):
+    x = rng.standard_normal((3, n))
+    levels = dwt.max_levels(n)
+    y = dwt._multilevel(x, -1, levels, dwt.cdf97_forward_1d)
+    np.testing.assert_allclose(dwt._multilevel_inverse(y, -1, levels, dwt.cdf97_inverse_1d), x, atol=1e-12)
+    h = dwt._multilevel(x, -1, levels, dwt.haar_forward_1d)
+    np.testing.assert_allclose(np.sum(h**2), np.sum(x**2))  # orthonormal
+    np.testing.assert_allclose(dwt._multilevel_inverse(h, -1, levels, dwt.haar_inverse_1d), x, atol=1e-12)
+
+
+def test_cdf97_is_symmetric_extension():
+    """A constant signal has zero high band; a linear ramp too, away from nothing (WSS keeps
+    the ramp's mirror linear only up to the boundary sample, so test the constant exactly)."""
+    for n in (5, 8, 13):
+        y = dwt.cdf97_forward_1d(np.full(n, 2.5))
+        np.testing.assert_allclose(y[(n + 1) // 2 :], 0, atol=1e-12)
+
+
+def test_levels_follow_the_sizes():
+    assert dwt.Plan.for_shape(16, 512, 512) == dwt.Plan(16, 512, 512, 4, 4)
+    assert dwt.Plan.for_shape(1, 512, 512).temporal_levels == 0
+    assert dwt.Plan.for_shape(3, 5, 512).spatial_levels == 3  # 5 -> 3 -> 2 -> 1
+    assert dwt.Plan.for_shape(15, 64, 64).temporal_levels == 4
+    assert dwt.Plan.for_shape(64, 64, 64, temporal=6).temporal_levels == 6
+
+
+@pytest.mark.parametrize("shape", [(16, 64, 64), (15, 33, 47), (1, 65, 31), (4, 17, 17)])
+def test_3d_reconstructs_and_preserves_error_energy(shape, rng):
+    plan = dwt.Plan.for_shape(*shape)
+    gof = rng.standard_normal(plan.shape).astype(np.float32)
+    coeffs = dwt.forward(gof, plan)
+    np.testing.assert_allclose(dwt.inverse(coeffs, plan), gof, atol=1e-5)
+    # White noise on the coefficients comes back with the same energy, within 2%.
+    noise = rng.standard_normal(plan.shape).astype(np.float32)
+    error = dwt.inverse(coeffs + noise, plan).astype(np.float64) - dwt.inverse(coeffs, plan)
+    assert abs(np.sum(error**2) / np.sum(noise.astype(np.float64) ** 2) - 1) < 0.02
+
+
+@pytest.mark.parametrize("hw", [(64, 64), (33, 47), (17, 16)])
+def test_every_subband_synthesizes_with_unit_mean_energy(hw):
+    """Each subband's unit impulses, inverse transformed, carry energy 1 on average: the
+    weights make every subband's bit-planes worth the same to the reconstruction."""
+    h, w = hw
+    levels = dwt.Plan.for_shape(1, h, w).spatial_levels
+    hs, ws = dwt.band_lengths(h, levels), dwt.band_lengths(w, levels)
+    bands = [(slice(0, hs[-1]), slice(0, ws[-1]))]  # LL
+    for lev in range(1, levels + 1):  # HL, LH, HH of each level
+        lo_y, hi_y = slice(0, hs[lev]), slice(hs[lev], hs[lev - 1])
+        lo_x, hi_x = slice(0, ws[lev]), slice(ws[lev], ws[lev - 1])
+        bands += [(lo_y, hi_x), (hi_y, lo_x), (hi_y, hi_x)]
+    for ys, xs in bands:
+        positions = [(y, x) for y in range(h)[ys] for x in range(w)[xs]]
+        if not positions:
+            continue
+        plan = dwt.Plan(len(positions), h, w, levels, 0)
+        impulses = np.zeros(plan.shape, np.float32)
+        for k, (y, x) in enumerate(positions):
+            impulses[0, k, y, x] = 1
+        energy = np.sum(dwt.inverse(impulses, plan)[0].astype(np.float64) ** 2) / len(positions)
+        assert abs(energy - 1) < 1e-3, (ys, xs, energy)
+
+
+def test_smooth_data_compacts_into_the_low_band():
+    t, y, x = np.meshgrid(np.arange(16), np.arange(64), np.arange(64), indexing="ij")
+    gof = np.stack([np.sin(x / 20.0 + t / 10.0), np.cos(y / 15.0), x * y / 4096.0]).astype(np.float32)
+    plan = dwt.Plan.for_shape(16, 64, 64)
+    c = dwt.forward(gof, plan).astype(np.float64)
+    low = c[:, :4, :16, :16]  # 1/64 of the volume: the coarsest temporal and spatial bands
+    assert np.sum(low**2) > 0.99 * np.sum(c**2)
+
+
+@pytest.mark.parametrize(
+    "shape", [(1, 1, 1), (2, 2, 2), (16, 64, 64), (15, 33, 47), (3, 31, 17), (5, 65, 129), (7, 127, 1), (17, 16, 63)]
+)
+def test_opencl_matches_numpy(shape, cl_transform, rng):
+    plan = dwt.Plan.for_shape(*shape)
+    gof = rng.standard_normal(plan.shape).astype(np.float32)
+    ref = dwt.forward(gof, plan)
+    got = cl_transform.forward(gof, plan)
+    np.testing.assert_allclose(got, ref, atol=2e-5 * np.abs(ref).max())
+    back = cl_transform.inverse(ref, plan, scale=0.5)
+    want = dwt.inverse(ref * np.float32(0.5), plan)
+    np.testing.assert_allclose(back, want, atol=2e-5 * np.abs(want).max())
+
+
+def test_opencl_device_choice_errors_are_clear(monkeypatch, cl_transform):
+    from geovideo.codec import dwt_cl
+
+    with pytest.raises(RuntimeError, match="matches no device"):
+        dwt_cl.choose_device("no-such-device-anywhere")
+    with pytest.raises(RuntimeError, match="no such platform"):
+        dwt_cl.choose_device("99:0")
+    assert dwt_cl.choose_device("0:0") is not None
