@@ -102,7 +102,7 @@ class Encoder:
 class Decoder:
     def __init__(self, data: bytes, raw: bool):
         self.data, self.pos, self.raw = data, 0, raw
-        self.range, self.code, self.overrun, self.ok = MASK32, 0, False, True
+        self.range, self.code, self.overrun = MASK32, 0, False
         if not raw:
             for _ in range(INIT_BYTES):
                 self.code = ((self.code << 8) | self._byte()) & MASK32
@@ -117,7 +117,7 @@ class Decoder:
     def _rawbit(self) -> int:
         byte, self.pos = self.pos >> 3, self.pos + 1
         if byte >= len(self.data):
-            self.ok = False
+            self.overrun = True
             return 0
         return (self.data[byte] >> (7 - ((self.pos - 1) & 7))) & 1
 
@@ -126,10 +126,15 @@ class Decoder:
             self.range = (self.range << 8) & MASK32
             self.code = ((self.code << 8) | self._byte()) & MASK32
 
+    @property
+    def ok(self) -> bool:
+        """Whether every decision so far rests on input bytes only (see rangecoder.h)."""
+        return not self.overrun
+
     def bit(self, probs: list, i: int) -> int:
         if self.raw:
             return self._rawbit()
-        self.ok = not self.overrun
+        self._normalize()
         bound = (self.range >> PROB_BITS) * probs[i]
         if self.code < bound:
             self.range, bit = bound, 0
@@ -138,7 +143,6 @@ class Decoder:
             self.range -= bound
             bit = 1
         _prob_update(probs, i, bit)
-        self._normalize()
         return bit
 
     def symbol(self, m: SymbolModel) -> int:
@@ -147,7 +151,7 @@ class Decoder:
             for _ in range(m.nbits):
                 s = (s << 1) | self._rawbit()
             return min(s, len(m.freq) - 1)
-        self.ok = not self.overrun
+        self._normalize()
         r = self.range // m.total
         v = min(self.code // r, m.total - 1)
         s = cum = 0
@@ -157,7 +161,6 @@ class Decoder:
         self.code -= r * cum
         self.range = r * m.freq[s]
         m.update(s)
-        self._normalize()
         return s
 
     def tell(self) -> int:
@@ -167,15 +170,13 @@ class Decoder:
 
 # --------------------------------------------------------------------------- SPECK
 def _split(box):
-    """Offspring of ``box = (c, t, y, x, nt, ny, nx)`` in t, y, x order."""
+    """Offspring of ``box = (c, t, y, x, nt, ny, nx)`` in t, y, x order (x fastest)."""
     c, t, y, x, nt, ny, nx = box
 
     def halves(a, n):
         return [(a, n)] if n == 1 else [(a, (n + 1) // 2), (a + (n + 1) // 2, n // 2)]
 
-    return [
-        (c, t0, y0, x0, ct, cy, cx) for t0, ct in halves(t, nt) for y0, cy in halves(y, ny) for x0, cx in halves(x, nx)
-    ]
+    return [(c, t0, y0, x0, ct, cy, cx) for t0, ct in halves(t, nt) for y0, cy in halves(y, ny) for x0, cx in halves(x, nx)]
 
 
 class _Models:
@@ -185,18 +186,38 @@ class _Models:
         self.pat = [{k: SymbolModel((1 << k) - 1, k) for k in range(2, 9)} for _ in range(MAX_DEPTH)]
 
 
-def _sig_context(models, sigmap, box, depth):
-    """(model list, index) for ProcessS on ``box``: by depth, or by significant neighbours."""
-    c, t, y, x, nt, ny, nx = box
-    if nt * ny * nx != 1:
-        return models.sig, depth
-    _, T, H, W = sigmap.shape
-    n = sum(
-        int(sigmap[c, tt, yy, xx])
-        for tt, yy, xx in ((t, y, x - 1), (t, y, x + 1), (t, y - 1, x), (t, y + 1, x), (t - 1, y, x), (t + 1, y, x))
-        if 0 <= tt < T and 0 <= yy < H and 0 <= xx < W
-    )
-    return models.sigpx, min(n, 3)
+class _Lists:
+    """LIP (single coefficients, as (c, t, y, x)), LIS by depth, LSP, significance map."""
+
+    def __init__(self, shape):
+        self.shape = shape
+        self.lip, self.lis, self.lsp = [], [[] for _ in range(MAX_DEPTH)], []
+        self.sigmap = np.zeros((3, shape[1] + 2, shape[2] + 2, shape[3] + 2), np.uint8)
+        for c in range(3):
+            self.add((c, 0, 0, 0, *shape[1:]), 0)
+
+    def add(self, box, depth):
+        """An insignificant set joins the LIP or the LIS at ``depth``."""
+        if box[4] * box[5] * box[6] == 1:
+            self.lip.append(box[:4])
+        else:
+            self.lis[depth].append(box)
+
+    def index(self, px):
+        c, t, y, x = px
+        _, T, H, W = self.shape
+        return ((c * T + t) * H + y) * W + x
+
+    def pixel_context(self, models, px):
+        c, t, y, x = px
+        m = self.sigmap[c]
+        n = int(m[t + 1, y + 1, x] + m[t + 1, y + 1, x + 2] + m[t + 1, y, x + 1] + m[t + 1, y + 2, x + 1])
+        n += int(m[t, y + 1, x + 1] + m[t + 2, y + 1, x + 1])
+        return models.sigpx, min(n, 3)
+
+    def significant(self, px):
+        self.sigmap[px[0], px[1] + 1, px[2] + 1, px[3] + 1] = 1
+        self.lsp.append(self.index(px))
 
 
 def _midpoint(mag: int, n: int, bias: float) -> float:
@@ -206,31 +227,25 @@ def _midpoint(mag: int, n: int, bias: float) -> float:
 def encode(coef: np.ndarray, max_bytes: int, bias: float = -0.125, raw: bool = False):
     """Same contract as ``geovideo.codec._speck.encode`` for ``coef`` of shape (3, T, H, W)."""
     coef = np.asarray(coef, dtype=np.float32)
-    mag = np.abs(coef.astype(np.float64)).astype(np.int64)
-    if not np.all(np.abs(coef.astype(np.float64)) < 2.0**31):
+    absval = np.abs(coef.astype(np.float64))
+    if not np.all(absval < 2.0**31):
         raise ValueError("a coefficient is NaN, infinite or needs more than 31 bit-planes")
-    flat_c, flat_m = coef.ravel(), mag.ravel()
-    block = coef[0].size
-    T, H, W = coef.shape[1:]
-    state = {"sqerr": float(np.sum(np.abs(coef.astype(np.float64)) ** 2)), "lsp": []}
-    models, enc = _Models(), Encoder(raw)
+    mag = absval.astype(np.int64)
+    flat_c, flat_m, block = coef.ravel(), mag.ravel(), coef[0].size
+    models, enc, lists = _Models(), Encoder(raw), _Lists(coef.shape)
+    sqerr = [float(np.sum(absval**2))]
     limit = max(max_bytes - 1, 0)
-
-    def index(b):
-        c, t, y, x = b[:4]
-        return c * block + (t * H + y) * W + x
 
     def bits(b):
         c, t, y, x, nt, ny, nx = b
         return int(mag[c, t : t + nt, y : y + ny, x : x + nx].max()).bit_length()
 
-    def pixel(b, n):
-        i = index(b)
-        enc.bit(models.sign, b[0], int(np.signbit(flat_c[i])))
-        state["lsp"].append(i)
-        sigmap.flat[i] = 1
+    def significant(px, n):
+        i = lists.index(px)
+        enc.bit(models.sign, px[0], int(np.signbit(flat_c[i])))
+        lists.significant(px)
         x, xh = abs(float(flat_c[i])), (1.5 + bias) * 2.0**n
-        state["sqerr"] += (x - xh) ** 2 - x * x
+        sqerr[0] += (x - xh) ** 2 - x * x
 
     def codes(b, depth, n):
         kids = _split(b)
@@ -238,128 +253,125 @@ def encode(coef: np.ndarray, max_bytes: int, bias: float = -0.125, raw: bool = F
         pattern = sum(1 << i for i, kb in enumerate(kbits) if kb > n)
         enc.symbol(models.pat[depth][len(kids)], pattern - 1)
         for i, k in enumerate(kids):
-            if not (pattern >> i) & 1:
-                lis[depth + 1].append((k, kbits[i]))
-            elif k[4] * k[5] * k[6] == 1:
-                pixel(k, n)
-            else:
+            sig = (pattern >> i) & 1
+            if k[4] * k[5] * k[6] == 1 and sig:
+                significant(k[:4], n)
+            elif sig:
                 codes(k, depth + 1, n)
+            else:
+                lists.add(k, depth + 1)
 
-    lis = [[] for _ in range(MAX_DEPTH)]
-    sigmap = np.zeros(coef.shape, np.uint8)
-    for c in range(3):
-        root = (c, 0, 0, 0, T, H, W)
-        lis[0].append((root, bits(root)))
     planes = int(mag.max()).bit_length() if mag.size else 0
-    points, full = [], lambda: len(enc.out) >= limit
-    cut, older = max_bytes == 0, 0
-    for n in range(planes - 1, -1, -1):
-        if cut:
-            break
-        old = len(state["lsp"])
-        for d in range(MAX_DEPTH - 1, -1, -1):
-            keep = []
-            for b, bb in lis[d]:
-                if cut or full():
-                    cut = True
-                    break
-                sig = int(bb > n)
-                enc.bit(*_sig_context(models, sigmap, b, d), sig)
-                if not sig:
-                    keep.append((b, bb))
-                elif b[4] * b[5] * b[6] == 1:
-                    pixel(b, n)
+    points, older = [], 0
+
+    def run():
+        nonlocal older
+        for n in range(planes - 1, -1, -1):
+            old, keep = len(lists.lsp), []
+            for px in lists.lip:
+                if len(enc.out) >= limit:
+                    return True
+                sig = int((int(mag[px]) >> n) != 0)
+                enc.bit(*lists.pixel_context(models, px), sig)
+                if sig:
+                    significant(px, n)
                 else:
-                    codes(b, d, n)
-            if cut:
-                break
-            lis[d] = keep
-        for j, i in enumerate(state["lsp"][:old]):
-            if cut or full():
-                cut = True
-                break
-            m = int(flat_m[i])
-            enc.bit(models.refine, 2 * (i // block) + (j >= older), (m >> n) & 1)
-            x = abs(float(flat_c[i]))
-            state["sqerr"] += (x - _midpoint(m, n, bias)) ** 2 - (x - _midpoint(m, n + 1, bias)) ** 2
-        if cut:
-            break
-        older = old
-        points.append((1 + enc.tell(), max(state["sqerr"], 0.0)))
+                    keep.append(px)
+            lists.lip = keep
+            for d in range(MAX_DEPTH - 1, -1, -1):
+                keep = []
+                for b in lists.lis[d]:
+                    if len(enc.out) >= limit:
+                        return True
+                    sig = int(bits(b) > n)
+                    enc.bit(models.sig, d, sig)
+                    if sig:
+                        codes(b, d, n)
+                    else:
+                        keep.append(b)
+                lists.lis[d] = keep
+            for j, i in enumerate(lists.lsp[:old]):
+                if len(enc.out) >= limit:
+                    return True
+                m = int(flat_m[i])
+                enc.bit(models.refine, 2 * (i // block) + (j >= older), (m >> n) & 1)
+                x = abs(float(flat_c[i]))
+                sqerr[0] += (x - _midpoint(m, n, bias)) ** 2 - (x - _midpoint(m, n + 1, bias)) ** 2
+            older = old
+            points.append((1 + enc.tell(), max(sqerr[0], 0.0)))
+        return False
+
+    cut = max_bytes == 0 or run()
     if not cut:
         enc.flush()
     data = (bytes([planes]) + bytes(enc.out))[:max_bytes]
     return data, [p for p in points if p[0] <= len(data)]
 
 
+class _Stop(Exception):
+    pass
+
+
 def decode(data: bytes, frames: int, height: int, width: int, bias: float = -0.125, raw: bool = False):
     """Returns ``(values (3, T, H, W) float64, bytes_used, planes, planes_complete)``."""
-    out = np.zeros((3, frames, height, width))
-    flat = out.reshape(-1)
-    block = frames * height * width
+    shape = (3, frames, height, width)
+    out = np.zeros(shape)
+    flat, block = out.reshape(-1), frames * height * width
     if not data:
         return out, 0, 0, 0
     if data[0] > MAX_PLANES:
         raise ValueError("corrupt stream: more than 31 bit-planes")
-    planes, dec, models = data[0], Decoder(bytes(data[1:]), raw), _Models()
-    lsp, lis = [], [[] for _ in range(MAX_DEPTH)]
-    sigmap = np.zeros(out.shape, np.uint8)
-    lis[0] = [(c, 0, 0, 0, frames, height, width) for c in range(3)]
+    planes, dec, models, lists = data[0], Decoder(bytes(data[1:]), raw), _Models(), _Lists(shape)
     complete, used = 0, 1
 
-    class Stop(Exception):
-        pass
-
-    def pixel(b, n):
-        c, t, y, x = b[:4]
-        i = c * block + (t * height + y) * width + x
-        negative = dec.bit(models.sign, c)
+    def checked(value):
         if not dec.ok:
-            raise Stop
+            raise _Stop
+        return value
+
+    def significant(px, n):
+        negative = checked(dec.bit(models.sign, px[0]))
         v = (1.5 + bias) * 2.0**n
-        flat[i] = -v if negative else v
-        lsp.append(i)
-        sigmap.flat[i] = 1
+        flat[lists.index(px)] = -v if negative else v
+        lists.significant(px)
 
     def codes(b, depth, n):
         kids = _split(b)
-        pattern = dec.symbol(models.pat[depth][len(kids)]) + 1
-        if not dec.ok:
-            raise Stop
+        pattern = checked(dec.symbol(models.pat[depth][len(kids)])) + 1
         for i, k in enumerate(kids):
-            if not (pattern >> i) & 1:
-                lis[depth + 1].append(k)
-            elif k[4] * k[5] * k[6] == 1:
-                pixel(k, n)
-            else:
+            sig = (pattern >> i) & 1
+            if k[4] * k[5] * k[6] == 1 and sig:
+                significant(k[:4], n)
+            elif sig:
                 codes(k, depth + 1, n)
+            else:
+                lists.add(k, depth + 1)
 
     older = 0
     try:
         for n in range(planes - 1, -1, -1):
-            old = len(lsp)
+            old, keep = len(lists.lsp), []
+            for px in lists.lip:
+                if checked(dec.bit(*lists.pixel_context(models, px))):
+                    significant(px, n)
+                else:
+                    keep.append(px)
+            lists.lip = keep
             for d in range(MAX_DEPTH - 1, -1, -1):
                 keep = []
-                for b in lis[d]:
-                    sig = dec.bit(*_sig_context(models, sigmap, b, d))
-                    if not dec.ok:
-                        raise Stop
-                    if not sig:
-                        keep.append(b)
-                    elif b[4] * b[5] * b[6] == 1:
-                        pixel(b, n)
-                    else:
+                for b in lists.lis[d]:
+                    if checked(dec.bit(models.sig, d)):
                         codes(b, d, n)
-                lis[d] = keep
-            for j, i in enumerate(lsp[:old]):
-                bit = dec.bit(models.refine, 2 * (i // block) + (j >= older))
-                if not dec.ok:
-                    raise Stop
+                    else:
+                        keep.append(b)
+                lists.lis[d] = keep
+            for j, i in enumerate(lists.lsp[:old]):
+                bit = checked(dec.bit(models.refine, 2 * (i // block) + (j >= older)))
                 step = (0.5 - bias) * 2.0**n if bit else -(0.5 + bias) * 2.0**n
                 flat[i] += -step if flat[i] < 0 else step
             older = old
             complete += 1
             used = 1 + dec.tell()
-    except Stop:
+    except _Stop:
         used = 1 + dec.tell()
     return out, used, planes, complete

@@ -4,9 +4,9 @@
  * below only. Carries are resolved the LZMA way (a cached byte and a run of pending 0xFF
  * bytes), so every byte is final once written: a prefix of the output is a prefix of the
  * full stream. The decoder reads 0 past the end of its input, which is exactly what the
- * encoder's flush would have written, and after each decision `ok` says whether that
- * decision was determined by the input alone (no byte past the end was in its register):
- * the caller stops at the first decision that was not.
+ * encoder's flush would have written. It renormalizes before each decision rather than
+ * after, so that once a decision returns, gv_dec_ok() says whether every byte in its
+ * register came from the input: the caller stops at the first decision that did not.
  *
  * A "raw" coder writes every binary decision as one bit and every symbol as `nbits` bits,
  * ignoring the models: the same decisions without entropy coding, for comparison.
@@ -188,8 +188,7 @@ typedef struct {
     uint32_t range;
     uint32_t code;
     int raw;
-    int overrun;     /* a byte past the end has been read */
-    int ok;          /* the last decision rests on input bytes only */
+    int overrun;     /* a byte (or raw bit) past the end has been read */
 } gv_dec;
 
 static inline uint8_t gv_dec_byte(gv_dec *d) {
@@ -209,7 +208,6 @@ static inline void gv_dec_init(gv_dec *d, const uint8_t *buf, size_t len, int ra
     d->code = 0;
     d->raw = raw;
     d->overrun = 0;
-    d->ok = 1;
     if (!raw)
         for (int i = 0; i < GV_RC_INIT_BYTES; i++) d->code = (d->code << 8) | gv_dec_byte(d);
 }
@@ -220,7 +218,7 @@ static inline unsigned gv_dec_rawbit(gv_dec *d) {
     if (byte < d->len)
         bit = (d->buf[byte] >> (7 - (d->pos & 7))) & 1u;
     else
-        d->ok = 0;
+        d->overrun = 1;
     d->pos++;
     return bit;
 }
@@ -232,9 +230,12 @@ static inline void gv_dec_normalize(gv_dec *d) {
     }
 }
 
+/* Whether the decisions so far were all determined by the input. */
+static inline int gv_dec_ok(const gv_dec *d) { return !d->overrun; }
+
 static inline int gv_dec_bit(gv_dec *d, gv_prob *p) {
     if (d->raw) return (int)gv_dec_rawbit(d);
-    d->ok = !d->overrun;
+    gv_dec_normalize(d);
     uint32_t bound = (d->range >> GV_PROB_BITS) * *p;
     int bit;
     if (d->code < bound) {
@@ -246,7 +247,6 @@ static inline int gv_dec_bit(gv_dec *d, gv_prob *p) {
         bit = 1;
     }
     gv_prob_update(p, bit);
-    gv_dec_normalize(d);
     return bit;
 }
 
@@ -256,7 +256,7 @@ static inline unsigned gv_dec_symbol(gv_dec *d, gv_symmodel *m) {
         for (int i = 0; i < m->nbits; i++) s = (s << 1) | gv_dec_rawbit(d);
         return s < m->nsym ? s : m->nsym - 1u; /* a corrupt stream may name no symbol */
     }
-    d->ok = !d->overrun;
+    gv_dec_normalize(d);
     uint32_t r = d->range / m->total;
     uint32_t v = d->code / r;
     if (v >= m->total) v = m->total - 1; /* only on corrupt input */
@@ -266,7 +266,6 @@ static inline unsigned gv_dec_symbol(gv_dec *d, gv_symmodel *m) {
     d->code -= r * cum;
     d->range = r * m->freq[s];
     gv_symmodel_update(m, s);
-    gv_dec_normalize(d);
     return s;
 }
 

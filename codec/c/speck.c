@@ -2,10 +2,13 @@
  *
  * Sets are boxes of one coordinate block. A set splits every axis longer than 1 at
  * ceil(n / 2) (the low band's length, so splits follow the subbands): 8 offspring while it
- * spans several frames, 4 after, fewer on thin boxes. The LIS is one list per split depth;
- * a sorting pass visits the deepest (smallest) sets first (Sect. 3.3.3) and each list in
- * the order its sets were added. Offspring of a set split at depth d go to depth d + 1,
- * which the pass has already visited, so they wait for the next pass as Algorithm 1 says.
+ * spans several frames, 4 after, fewer on thin boxes.
+ *
+ * The LIS is kept as one list of single coefficients (the LIP) and one list of larger sets
+ * per split depth. A sorting pass visits the sets in increasing size (Sect. 3.3.3): the LIP
+ * first, then the deepest sets up to the three roots, each list in the order its entries
+ * were added. Offspring of a set split at depth d go to depth d + 1 or to the LIP, which
+ * the pass has already visited, so they wait for the next pass as Algorithm 1 says.
  *
  * Models (Sect. 3.3.4): the significance pattern of the k offspring of a set split at depth
  * d is one symbol (pattern - 1; a split set has a significant offspring) of an adaptive
@@ -13,7 +16,7 @@
  * single coefficients one per count of significant neighbours (x, y, t +- 1; 0..3+); signs
  * have a model per coordinate, refinement bits per coordinate and whether it is the
  * coefficient's first refinement. The neighbour and first-refinement contexts are ours, not
- * the paper's: on a 16x64x64 synthetic GOF at 40 KB they make the stream 8% smaller.
+ * the paper's (see tests/bench/codec.py for what the coder gains over raw bits).
  *
  * Reconstruction (Eqs. 2-3): a magnitude known to lie in [m, m + 2^n) is m + (0.5 + b) 2^n.
  */
@@ -23,12 +26,13 @@
 
 #include "rangecoder.h"
 
-#define GV_MAX_DEPTH 20
+#define GV_MAX_DEPTH 20 /* a dimension <= 65535 splits at most 16 times */
 
 typedef struct {
     uint16_t t, y, x, nt, ny, nx;
     uint8_t c;
     uint8_t bits; /* encoder: bit length of the largest magnitude in the set */
+    uint16_t pad;
 } gv_set;
 
 typedef struct {
@@ -37,14 +41,33 @@ typedef struct {
 } gv_setlist;
 
 typedef struct {
+    uint32_t idx; /* into the coefficients */
+    uint32_t map; /* into the padded significance map */
+} gv_pixel;
+
+typedef struct {
+    gv_pixel *v;
+    size_t n, cap;
+} gv_pixellist;
+
+typedef struct {
+    uint32_t idx;
+    float value; /* decoder: the coefficient's reconstruction, kept here until the end */
+} gv_significant;
+
+typedef struct {
     size_t T, H, W, block; /* block = T * H * W coefficients per coordinate */
+    size_t mrow, mplane;   /* strides of the significance map, padded by 1 on every side */
     double bias;
     gv_prob sig[GV_MAX_DEPTH], sigpx[4], sign[3], refine[3][2];
     gv_symmodel pat[GV_MAX_DEPTH][7]; /* k = 2..8 offspring */
     gv_setlist lis[GV_MAX_DEPTH];
-    uint32_t *lsp;
-    size_t nlsp, caplsp;
-    uint8_t *sigmap; /* 1 where a coefficient is significant */
+    gv_pixellist lip;
+    struct {
+        gv_significant *v;
+        size_t n, cap;
+    } lsp;
+    uint8_t *sigmap; /* 1 where a coefficient is significant; 0 on the padding */
     int oom;
     /* encoder */
     gv_enc enc;
@@ -57,17 +80,20 @@ typedef struct {
 } gv_speck;
 
 static int gv_speck_setup(gv_speck *s, const gv_speck_params *p) {
+    memset(s, 0, sizeof *s);
     if (p->frames < 1 || p->height < 1 || p->width < 1 || p->frames > GV_MAX_DIM ||
         p->height > GV_MAX_DIM || p->width > GV_MAX_DIM)
         return GV_ERR_ARGS;
     uint64_t block = (uint64_t)p->frames * (uint64_t)p->height * (uint64_t)p->width;
-    if (3 * block > GV_MAX_COEFFS) return GV_ERR_ARGS;
+    uint64_t padded = 3ull * (p->frames + 2ull) * (p->height + 2ull) * (p->width + 2ull);
+    if (3 * block > GV_MAX_COEFFS || padded > 0xFFFFFFFFull) return GV_ERR_ARGS;
     if (!(p->bias > -0.5f && p->bias <= 0.0f)) return GV_ERR_ARGS;
-    memset(s, 0, sizeof *s);
     s->T = (size_t)p->frames;
     s->H = (size_t)p->height;
     s->W = (size_t)p->width;
     s->block = (size_t)block;
+    s->mrow = s->W + 2;
+    s->mplane = (s->H + 2) * s->mrow;
     s->bias = p->bias;
     for (int d = 0; d < GV_MAX_DEPTH; d++) {
         s->sig[d] = GV_PROB_INIT;
@@ -75,81 +101,70 @@ static int gv_speck_setup(gv_speck *s, const gv_speck_params *p) {
     }
     for (int i = 0; i < 4; i++) s->sigpx[i] = GV_PROB_INIT;
     for (int c = 0; c < 3; c++) s->sign[c] = s->refine[c][0] = s->refine[c][1] = GV_PROB_INIT;
-    s->sigmap = (uint8_t *)calloc(3 * s->block, 1);
+    s->sigmap = (uint8_t *)calloc((size_t)padded, 1);
     return s->sigmap ? GV_OK : GV_ERR_NOMEM;
 }
 
 static void gv_speck_free(gv_speck *s) {
     for (int d = 0; d < GV_MAX_DEPTH; d++) free(s->lis[d].v);
-    free(s->lsp);
+    free(s->lip.v);
+    free(s->lsp.v);
     free(s->sigmap);
 }
 
-static void lis_push(gv_speck *s, int depth, const gv_set *set) {
-    gv_setlist *l = &s->lis[depth];
-    if (l->n == l->cap) {
-        size_t cap = l->cap ? 2 * l->cap : 64;
-        gv_set *v = (gv_set *)realloc(l->v, cap * sizeof *v);
-        if (!v) {
-            s->oom = 1;
-            return;
-        }
-        l->v = v;
-        l->cap = cap;
-    }
-    l->v[l->n++] = *set;
-}
+/* Room for one more entry in a list, doubling it when full; 0 (and oom) if it cannot grow. */
+#define GV_RESERVE(s, list)                                                       \
+    ((list)->n < (list)->cap || gv_grow((s), (void **)&(list)->v, &(list)->cap, \
+                                        sizeof *(list)->v))
 
-static void lsp_push(gv_speck *s, uint32_t idx) {
-    if (s->nlsp == s->caplsp) {
-        size_t cap = s->caplsp ? 2 * s->caplsp : 1024;
-        uint32_t *v = (uint32_t *)realloc(s->lsp, cap * sizeof *v);
-        if (!v) {
-            s->oom = 1;
-            return;
-        }
-        s->lsp = v;
-        s->caplsp = cap;
+static int gv_grow(gv_speck *s, void **v, size_t *cap, size_t item) {
+    size_t n = *cap ? 2 * *cap : 256;
+    void *w = realloc(*v, n * item);
+    if (!w) {
+        s->oom = 1;
+        return 0;
     }
-    s->lsp[s->nlsp++] = idx;
+    *v = w;
+    *cap = n;
+    return 1;
 }
 
 static inline size_t set_size(const gv_set *r) { return (size_t)r->nt * r->ny * r->nx; }
 
-static inline uint32_t set_index(const gv_speck *s, const gv_set *r) {
-    return (uint32_t)(r->c * s->block + ((size_t)r->t * s->H + r->y) * s->W + r->x);
+static inline gv_pixel pixel_of(const gv_speck *s, const gv_set *r) {
+    gv_pixel p;
+    p.idx = (uint32_t)(r->c * s->block + ((size_t)r->t * s->H + r->y) * s->W + r->x);
+    p.map = (uint32_t)(((r->c * (s->T + 2) + r->t + 1) * (s->H + 2) + r->y + 1) * s->mrow + r->x + 1);
+    return p;
 }
 
-/* Offspring in t, y, x order; every axis longer than 1 is split at ceil(n / 2). */
-static int split(const gv_set *r, gv_set child[8]) {
-    uint16_t t0[2], nt[2], y0[2], ny[2], x0[2], nx[2];
-    int kt = 1, ky = 1, kx = 1, k = 0;
-    t0[0] = r->t, nt[0] = r->nt, y0[0] = r->y, ny[0] = r->ny, x0[0] = r->x, nx[0] = r->nx;
-    if (r->nt > 1) nt[0] = (uint16_t)((r->nt + 1) / 2), t0[1] = (uint16_t)(r->t + nt[0]), nt[1] = (uint16_t)(r->nt - nt[0]), kt = 2;
-    if (r->ny > 1) ny[0] = (uint16_t)((r->ny + 1) / 2), y0[1] = (uint16_t)(r->y + ny[0]), ny[1] = (uint16_t)(r->ny - ny[0]), ky = 2;
-    if (r->nx > 1) nx[0] = (uint16_t)((r->nx + 1) / 2), x0[1] = (uint16_t)(r->x + nx[0]), nx[1] = (uint16_t)(r->nx - nx[0]), kx = 2;
-    for (int a = 0; a < kt; a++)
-        for (int b = 0; b < ky; b++)
-            for (int c = 0; c < kx; c++) {
-                gv_set *o = &child[k++];
-                o->c = r->c, o->bits = 0;
-                o->t = t0[a], o->nt = nt[a], o->y = y0[b], o->ny = ny[b], o->x = x0[c], o->nx = nx[c];
-            }
-    return k;
+/* The coordinate block of coefficient idx, without a division. */
+static inline unsigned coord_of(const gv_speck *s, size_t idx) {
+    return (unsigned)(idx >= s->block) + (unsigned)(idx >= 2 * s->block);
 }
 
-/* The model for ProcessS on set r at depth d: by depth, or for a single coefficient by its
- * number of significant neighbours. */
-static inline gv_prob *sig_model(gv_speck *s, const gv_set *r, int d) {
-    if (set_size(r) != 1) return &s->sig[d];
-    size_t i = set_index(s, r), plane = s->H * s->W;
-    unsigned n = 0;
-    if (r->x > 0) n += s->sigmap[i - 1];
-    if (r->x + 1u < s->W) n += s->sigmap[i + 1];
-    if (r->y > 0) n += s->sigmap[i - s->W];
-    if (r->y + 1u < s->H) n += s->sigmap[i + s->W];
-    if (r->t > 0) n += s->sigmap[i - plane];
-    if (r->t + 1u < s->T) n += s->sigmap[i + plane];
+/* How many offspring a set has: every axis longer than 1 is split in two. */
+static inline int offspring(const gv_set *r) {
+    return (r->nt > 1 ? 2 : 1) * (r->ny > 1 ? 2 : 1) * (r->nx > 1 ? 2 : 1);
+}
+
+/* Offspring i of r, in t, y, x order (x fastest); an axis of n > 1 splits at ceil(n / 2). */
+static inline void child_of(const gv_set *r, int i, gv_set *o) {
+    int sx = r->nx > 1, sy = r->ny > 1; /* whether x, y are split: the low bits of i */
+    int cx = i & sx, cy = (i >> sx) & sy, ct = i >> (sx + sy);
+    uint16_t ax = (uint16_t)((r->nx + 1) / 2), ay = (uint16_t)((r->ny + 1) / 2), at = (uint16_t)((r->nt + 1) / 2);
+    o->x = (uint16_t)(cx ? r->x + ax : r->x), o->nx = (uint16_t)(!sx ? r->nx : cx ? r->nx - ax : ax);
+    o->y = (uint16_t)(cy ? r->y + ay : r->y), o->ny = (uint16_t)(!sy ? r->ny : cy ? r->ny - ay : ay);
+    o->t = (uint16_t)(ct ? r->t + at : r->t), o->nt = (uint16_t)(r->nt == 1 ? 1 : ct ? r->nt - at : at);
+    o->c = r->c;
+    o->bits = 0;
+    o->pad = 0;
+}
+
+/* ProcessS model of a single coefficient: its number of significant neighbours, 0..3+. */
+static inline gv_prob *pixel_model(gv_speck *s, uint32_t map) {
+    const uint8_t *m = s->sigmap + map;
+    unsigned n = m[-1] + m[1] + m[-(ptrdiff_t)s->mrow] + m[s->mrow] + m[-(ptrdiff_t)s->mplane] + m[s->mplane];
     return &s->sigpx[n < 3 ? n : 3];
 }
 
@@ -164,6 +179,20 @@ static inline double midpoint(uint32_t mag, int n, double bias) {
     return (double)m + (0.5 + bias) * (double)(1u << n);
 }
 
+static void lip_push(gv_speck *s, gv_pixel p) {
+    if (GV_RESERVE(s, &s->lip)) s->lip.v[s->lip.n++] = p;
+}
+
+static void lis_push(gv_speck *s, int depth, const gv_set *r) {
+    if (GV_RESERVE(s, &s->lis[depth])) s->lis[depth].v[s->lis[depth].n++] = *r;
+}
+
+/* A coefficient becomes significant: it joins the LSP and the significance map. */
+static void lsp_push(gv_speck *s, gv_pixel p, float value) {
+    s->sigmap[p.map] = 1;
+    if (GV_RESERVE(s, &s->lsp)) s->lsp.v[s->lsp.n++] = (gv_significant){p.idx, value};
+}
+
 /* ------------------------------------------------------------------------- encoder */
 static uint8_t region_bits(const gv_speck *s, const gv_set *r) {
     uint32_t acc = 0;
@@ -175,31 +204,35 @@ static uint8_t region_bits(const gv_speck *s, const gv_set *r) {
     return (uint8_t)bit_length(acc);
 }
 
-static void enc_pixel(gv_speck *s, const gv_set *r, int n) {
-    uint32_t idx = set_index(s, r);
-    gv_enc_bit(&s->enc, &s->sign[r->c], signbit(s->coef[idx]) != 0);
-    lsp_push(s, idx);
-    s->sigmap[idx] = 1;
-    double x = fabs((double)s->coef[idx]), xh = (1.5 + s->bias) * (double)(1u << n);
+static void enc_significant(gv_speck *s, gv_pixel p, int n) {
+    gv_enc_bit(&s->enc, &s->sign[coord_of(s, p.idx)], signbit(s->coef[p.idx]) != 0);
+    lsp_push(s, p, 0.0f);
+    double x = fabs((double)s->coef[p.idx]), xh = (1.5 + s->bias) * (double)(1u << n);
     s->sqerr += (x - xh) * (x - xh) - x * x;
 }
 
 static void enc_codes(gv_speck *s, const gv_set *r, int depth, int n) {
     gv_set child[8];
-    int k = split(r, child);
+    int k = offspring(r);
     unsigned pattern = 0;
     for (int i = 0; i < k; i++) {
+        child_of(r, i, &child[i]);
         child[i].bits = region_bits(s, &child[i]);
         if (child[i].bits > n) pattern |= 1u << i;
     }
     gv_enc_symbol(&s->enc, &s->pat[depth][k - 2], pattern - 1);
     for (int i = 0; i < k; i++) {
-        if (!(pattern >> i & 1u))
-            lis_push(s, depth + 1, &child[i]);
-        else if (set_size(&child[i]) == 1)
-            enc_pixel(s, &child[i], n);
-        else
+        int sig = pattern >> i & 1u;
+        if (set_size(&child[i]) == 1) {
+            if (sig)
+                enc_significant(s, pixel_of(s, &child[i]), n);
+            else
+                lip_push(s, pixel_of(s, &child[i]));
+        } else if (sig) {
             enc_codes(s, &child[i], depth + 1, n);
+        } else {
+            lis_push(s, depth + 1, &child[i]);
+        }
     }
 }
 
@@ -208,29 +241,37 @@ static int enc_full(const gv_speck *s) { return s->enc.len >= s->enc.limit || s-
 static int enc_run(gv_speck *s, int planes, gv_breakpoint *bp, int *nbp) {
     size_t older_lsp = 0; /* LSP entries from before the previous pass */
     for (int n = planes - 1; n >= 0; n--) {
-        size_t old_lsp = s->nlsp;
+        size_t old_lsp = s->lsp.n, keep = 0;
+        for (size_t i = 0; i < s->lip.n; i++) {
+            gv_pixel p = s->lip.v[i];
+            if (enc_full(s)) return 1;
+            int sig = (s->mag[p.idx] >> n) != 0;
+            gv_enc_bit(&s->enc, pixel_model(s, p.map), sig);
+            if (sig)
+                enc_significant(s, p, n);
+            else
+                s->lip.v[keep++] = p;
+        }
+        s->lip.n = keep;
         for (int d = GV_MAX_DEPTH - 1; d >= 0; d--) {
             gv_setlist *l = &s->lis[d];
-            size_t keep = 0;
+            keep = 0;
             for (size_t i = 0; i < l->n; i++) {
                 gv_set r = l->v[i];
                 if (enc_full(s)) return 1;
                 int sig = r.bits > n;
-                gv_enc_bit(&s->enc, sig_model(s, &r, d), sig);
-                if (!sig)
-                    l->v[keep++] = r;
-                else if (set_size(&r) == 1)
-                    enc_pixel(s, &r, n);
+                gv_enc_bit(&s->enc, &s->sig[d], sig);
+                if (sig)
+                    enc_codes(s, &r, d, n); /* pushes only to depth d + 1 and the LIP */
                 else
-                    enc_codes(s, &r, d, n);
-                /* enc_codes never pushes to depth d, so l->v stays valid */
+                    l->v[keep++] = r;
             }
             l->n = keep;
         }
         for (size_t i = 0; i < old_lsp; i++) {
             if (enc_full(s)) return 1;
-            uint32_t idx = s->lsp[i], mag = s->mag[idx];
-            gv_enc_bit(&s->enc, &s->refine[idx / s->block][i >= older_lsp], (int)(mag >> n & 1u));
+            uint32_t idx = s->lsp.v[i].idx, mag = s->mag[idx];
+            gv_enc_bit(&s->enc, &s->refine[coord_of(s, idx)][i >= older_lsp], (int)(mag >> n & 1u));
             double x = fabs((double)s->coef[idx]);
             double before = x - midpoint(mag, n + 1, s->bias), after = x - midpoint(mag, n, s->bias);
             s->sqerr += after * after - before * before;
@@ -243,42 +284,54 @@ static int enc_run(gv_speck *s, int planes, gv_breakpoint *bp, int *nbp) {
     return 0;
 }
 
+/* The three coordinate blocks start the LIS (or the LIP, for 1 x 1 x 1 blocks). */
+static void add_roots(gv_speck *s) {
+    for (int c = 0; c < 3; c++) {
+        gv_set r = {0, 0, 0, (uint16_t)s->T, (uint16_t)s->H, (uint16_t)s->W, (uint8_t)c, 0, 0};
+        if (s->mag) r.bits = region_bits(s, &r);
+        if (set_size(&r) == 1)
+            lip_push(s, pixel_of(s, &r));
+        else
+            lis_push(s, 0, &r);
+    }
+}
+
 int gv_speck_encode(const float *coef, const gv_speck_params *p, size_t max_bytes, uint8_t **out,
                     size_t *out_len, gv_breakpoint *bp, int *nbp) {
     gv_speck s;
     int err = gv_speck_setup(&s, p);
     *out = NULL, *out_len = 0, *nbp = 0;
-    if (err) return err;
+    if (err) {
+        gv_speck_free(&s);
+        return err;
+    }
     size_t total = 3 * s.block;
     s.coef = coef;
     s.mag = (uint32_t *)malloc(total * sizeof *s.mag);
-    if (!s.mag) return GV_ERR_NOMEM;
+    if (!s.mag) {
+        gv_speck_free(&s);
+        return GV_ERR_NOMEM;
+    }
     uint32_t all = 0;
-    for (size_t i = 0; i < total; i++) {
+    for (size_t i = 0; i < total && !err; i++) {
         double a = fabs((double)coef[i]);
-        if (!(a < 2147483648.0)) { /* NaN too */
-            free(s.mag);
-            return GV_ERR_RANGE;
-        }
-        s.mag[i] = (uint32_t)a;
+        if (!(a < 2147483648.0)) err = GV_ERR_RANGE; /* NaN too */
+        s.mag[i] = err ? 0 : (uint32_t)a;
         all |= s.mag[i];
         s.sqerr += a * a;
     }
-    int planes = (int)bit_length(all);
-    if (planes > GV_MAX_PLANES) planes = GV_MAX_PLANES; /* unreachable: mag < 2^31 */
+    int planes = (int)bit_length(all); /* <= 31 since every magnitude < 2^31 */
     gv_enc_init(&s.enc, p->raw, max_bytes > 1 ? max_bytes - 1 : 0);
-    for (int c = 0; c < 3; c++) {
-        gv_set r = {0, 0, 0, (uint16_t)s.T, (uint16_t)s.H, (uint16_t)s.W, (uint8_t)c, 0};
-        r.bits = region_bits(&s, &r);
-        lis_push(&s, 0, &r);
+    if (!err) {
+        add_roots(&s);
+        int cut = max_bytes == 0 || enc_run(&s, planes, bp, nbp);
+        if (!cut) gv_enc_flush(&s.enc);
+        err = (s.enc.oom || s.oom) ? GV_ERR_NOMEM : GV_OK;
     }
-    int cut = max_bytes == 0 || enc_run(&s, planes, bp, nbp);
-    if (!cut) gv_enc_flush(&s.enc);
-    err = (s.enc.oom || s.oom) ? GV_ERR_NOMEM : GV_OK;
     size_t len = s.enc.len + 1;
     if (len > max_bytes) len = max_bytes; /* a complete stream may pass the cap by its tail */
     while (*nbp > 0 && bp[*nbp - 1].bytes > len) --*nbp;
-    if (!err && max_bytes > 0) {
+    if (!err && len > 0) {
         *out = (uint8_t *)malloc(len);
         if (!*out) {
             err = GV_ERR_NOMEM;
@@ -295,27 +348,51 @@ int gv_speck_encode(const float *coef, const gv_speck_params *p, size_t max_byte
 }
 
 /* ------------------------------------------------------------------------- decoder */
-static int dec_pixel(gv_speck *s, const gv_set *r, int n) {
-    uint32_t idx = set_index(s, r);
-    int negative = gv_dec_bit(&s->dec, &s->sign[r->c]);
-    if (!s->dec.ok) return 1;
+/* Returns nonzero to stop: the input ran out (or memory did). */
+static int dec_significant(gv_speck *s, gv_pixel p, int n) {
+    int negative = gv_dec_bit(&s->dec, &s->sign[coord_of(s, p.idx)]);
+    if (!gv_dec_ok(&s->dec)) return 1;
     float v = (float)((1.5 + s->bias) * (double)(1u << n));
-    s->out[idx] = negative ? -v : v;
-    lsp_push(s, idx);
-    s->sigmap[idx] = 1;
+    lsp_push(s, p, negative ? -v : v);
     return s->oom;
 }
 
 static int dec_codes(gv_speck *s, const gv_set *r, int depth, int n) {
-    gv_set child[8];
-    int k = split(r, child);
+    int k = offspring(r);
     unsigned pattern = gv_dec_symbol(&s->dec, &s->pat[depth][k - 2]) + 1;
-    if (!s->dec.ok) return 1;
+    if (!gv_dec_ok(&s->dec)) return 1;
+    if ((size_t)k == set_size(r)) {
+        /* Every offspring is one coefficient (the commonest split): offsets from the first. */
+        gv_pixel first = pixel_of(s, r);
+        int sx = r->nx > 1, sy = r->ny > 1;
+        for (int i = 0; i < k; i++) {
+            unsigned cx = (unsigned)(i & sx), cy = (unsigned)((i >> sx) & sy), ct = (unsigned)(i >> (sx + sy));
+            gv_pixel px = {first.idx + (uint32_t)((ct * s->H + cy) * s->W + cx),
+                           first.map + (uint32_t)(ct * s->mplane + cy * s->mrow + cx)};
+            if (!(pattern >> i & 1u))
+                lip_push(s, px);
+            else if (dec_significant(s, px, n))
+                return 1;
+        }
+        return s->oom;
+    }
     for (int i = 0; i < k; i++) {
-        if (!(pattern >> i & 1u))
-            lis_push(s, depth + 1, &child[i]);
-        else if (set_size(&child[i]) == 1 ? dec_pixel(s, &child[i], n) : dec_codes(s, &child[i], depth + 1, n))
-            return 1;
+        gv_set child;
+        child_of(r, i, &child);
+        int sig = pattern >> i & 1u;
+        if (set_size(&child) == 1) {
+            gv_pixel px = pixel_of(s, &child);
+            if (!sig)
+                lip_push(s, px);
+            else if (dec_significant(s, px, n))
+                return 1;
+        } else if (sig) {
+            if (dec_codes(s, &child, depth + 1, n)) return 1;
+        } else if (GV_RESERVE(s, &s->lis[depth + 1])) {
+            /* Built again in place: copying `child` whole right after its narrow stores
+             * would stall store forwarding. */
+            child_of(r, i, &s->lis[depth + 1].v[s->lis[depth + 1].n++]);
+        }
     }
     return s->oom;
 }
@@ -323,17 +400,27 @@ static int dec_codes(gv_speck *s, const gv_set *r, int depth, int n) {
 static int dec_run(gv_speck *s, int planes, gv_decode_info *info) {
     size_t older_lsp = 0;
     for (int n = planes - 1; n >= 0; n--) {
-        size_t old_lsp = s->nlsp;
+        size_t old_lsp = s->lsp.n, keep = 0;
+        for (size_t i = 0; i < s->lip.n; i++) {
+            gv_pixel p = s->lip.v[i];
+            int sig = gv_dec_bit(&s->dec, pixel_model(s, p.map));
+            if (!gv_dec_ok(&s->dec)) return 1;
+            if (!sig)
+                s->lip.v[keep++] = p;
+            else if (dec_significant(s, p, n))
+                return 1;
+        }
+        s->lip.n = keep;
         for (int d = GV_MAX_DEPTH - 1; d >= 0; d--) {
             gv_setlist *l = &s->lis[d];
-            size_t keep = 0;
+            keep = 0;
             for (size_t i = 0; i < l->n; i++) {
                 gv_set r = l->v[i];
-                int sig = gv_dec_bit(&s->dec, sig_model(s, &r, d));
-                if (!s->dec.ok) return 1;
+                int sig = gv_dec_bit(&s->dec, &s->sig[d]);
+                if (!gv_dec_ok(&s->dec)) return 1;
                 if (!sig)
                     l->v[keep++] = r;
-                else if (set_size(&r) == 1 ? dec_pixel(s, &r, n) : dec_codes(s, &r, d, n))
+                else if (dec_codes(s, &r, d, n))
                     return 1;
             }
             l->n = keep;
@@ -341,12 +428,13 @@ static int dec_run(gv_speck *s, int planes, gv_decode_info *info) {
         float up = (float)((0.5 - s->bias) * (double)(1u << n));
         float down = (float)((0.5 + s->bias) * (double)(1u << n));
         for (size_t i = 0; i < old_lsp; i++) {
-            uint32_t idx = s->lsp[i];
-            int bit = gv_dec_bit(&s->dec, &s->refine[idx / s->block][i >= older_lsp]);
-            if (!s->dec.ok) return 1;
-            /* Eq. (3): the new midpoint is (r - 0.5 - b) 2^n away from the old one. */
+            gv_significant *e = &s->lsp.v[i];
+            int bit = gv_dec_bit(&s->dec, &s->refine[coord_of(s, e->idx)][i >= older_lsp]);
+            if (!gv_dec_ok(&s->dec)) return 1;
+            /* Eq. (3): the new midpoint is (r - 0.5 - b) 2^n away from the old one.
+             * Branch-free: the sign is a coin toss the branch predictor would lose. */
             float step = bit ? up : -down;
-            s->out[idx] += s->out[idx] < 0 ? -step : step;
+            e->value += copysignf(1.0f, e->value) * step;
         }
         older_lsp = old_lsp;
         info->planes_complete++;
@@ -360,21 +448,18 @@ int gv_speck_decode(const uint8_t *data, size_t len, const gv_speck_params *p, f
     gv_speck s;
     int err = gv_speck_setup(&s, p);
     memset(info, 0, sizeof *info);
-    if (err) return err;
-    memset(out, 0, 3 * s.block * sizeof *out);
-    if (len == 0) return GV_OK;
-    if (data[0] > GV_MAX_PLANES) return GV_ERR_STREAM;
-    info->planes = data[0];
-    info->bytes_used = 1;
-    s.out = out;
-    gv_dec_init(&s.dec, data + 1, len - 1, p->raw);
-    for (int c = 0; c < 3; c++) {
-        gv_set r = {0, 0, 0, (uint16_t)s.T, (uint16_t)s.H, (uint16_t)s.W, (uint8_t)c, 0};
-        lis_push(&s, 0, &r);
+    if (!err) memset(out, 0, 3 * s.block * sizeof *out);
+    if (!err && len > 0 && data[0] > GV_MAX_PLANES) err = GV_ERR_STREAM;
+    if (!err && len > 0) {
+        info->planes = data[0];
+        info->bytes_used = 1;
+        s.out = out;
+        gv_dec_init(&s.dec, data + 1, len - 1, p->raw);
+        add_roots(&s);
+        if (dec_run(&s, info->planes, info)) info->bytes_used = 1 + gv_dec_tell(&s.dec);
+        for (size_t i = 0; i < s.lsp.n; i++) out[s.lsp.v[i].idx] = s.lsp.v[i].value;
+        err = s.oom ? GV_ERR_NOMEM : GV_OK;
     }
-    if (dec_run(&s, info->planes, info))
-        info->bytes_used = 1 + gv_dec_tell(&s.dec);
-    err = s.oom ? GV_ERR_NOMEM : GV_OK;
     gv_speck_free(&s);
     return err;
 }

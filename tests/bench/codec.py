@@ -1,0 +1,164 @@
+"""Codec benchmark on a synthetic smooth GOF: DWT and SPECK speed, rate-distortion, and the
+gain of the arithmetic coder over the same decisions written as raw bits.
+
+    python tests/bench/codec.py [--size 512] [--frames 16] [--repeat 5]
+
+Units: times are medians over --repeat runs, in ms; a sample is one coordinate of one pixel
+(3 x frames x size^2 per GOF); PSNR = 20 log10(peak / RMSE) with peak the largest extent of
+the GOF's bounding box. Targets (issue 2, on 2 cores): inverse DWT on OpenCL <= 150 ms and
+>= 5x numpy; SPECK decode of a 256 KB prefix <= 60 ms; SPECK + inverse DWT >= 60 frames/s at
+256 KB per GOF; full SPECK encode >= 15 frames/s; arithmetic-coded >= 10% smaller than raw
+bits at equal PSNR.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import time
+
+import numpy as np
+
+from geovideo.codec import dwt, speck, synthetic
+from geovideo.codec.clip import DEFAULT_PLANES, NumpyTransform
+
+
+def median_ms(fn, repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(1000 * (time.perf_counter() - t0))
+    return statistics.median(times)
+
+
+def psnr(rec: np.ndarray, ref: np.ndarray, peak: float) -> float:
+    mse = float(np.mean((rec.astype(np.float64) - ref) ** 2))
+    return math.inf if mse == 0 else 20 * math.log10(peak / math.sqrt(mse))
+
+
+def smallest_prefix_with_error(data: bytes, shape, raw: bool, target: float, coeffs: np.ndarray) -> int:
+    """Bisection: the shortest prefix of ``data`` whose coefficient error is <= ``target``."""
+    lo, hi, out = 0, len(data), np.empty(shape, np.float32)
+    while lo < hi:
+        mid = (lo + hi) // 2
+        speck.decode(data[:mid], *shape[1:], out=out, raw=raw)
+        if float(np.sum((out.astype(np.float64) - coeffs) ** 2)) <= target:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--size", type=int, default=512)
+    ap.add_argument("--frames", type=int, default=16)
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--facets", type=int, default=96, help="the synthetic surface's mesh resolution (creases)")
+    ap.add_argument("--numpy-repeat", type=int, default=3, help="runs of the (slow) numpy transform")
+    args = ap.parse_args()
+
+    T, N = args.frames, args.size
+    frames = synthetic.wobbling_sphere(T, N, facets=args.facets)
+    gof = np.ascontiguousarray(np.moveaxis(frames - frames.mean(axis=(0, 1, 2)), 3, 0))
+    plan = dwt.Plan.for_shape(T, N, N)
+    samples = gof.size
+    peak = float(np.max(np.ptp(frames.reshape(-1, 3), axis=0)))
+    print(f"GOF 3 x {T} x {N} x {N} = {samples / 1e6:.2f} M samples, {plan.spatial_levels} spatial / "
+          f"{plan.temporal_levels} temporal levels")  # fmt: skip
+
+    # --- 3D DWT
+    ref = NumpyTransform()
+    coeffs = ref.forward(gof, plan)
+    rows = [("numpy", median_ms(lambda: ref.forward(gof, plan), args.numpy_repeat),
+             median_ms(lambda: ref.inverse(coeffs, plan), args.numpy_repeat))]  # fmt: skip
+    try:
+        import pyopencl as cl
+
+        from geovideo.codec.dwt_cl import OpenCLTransform
+
+        ocl = OpenCLTransform()
+        ocl.inverse(coeffs, plan)  # build and warm
+        a, b = ocl._pair(coeffs.nbytes)
+
+        def kernels_only():
+            ocl.enqueue_inverse(a, b, plan)
+            ocl.queue.finish()
+
+        cl.enqueue_copy(ocl.queue, a, coeffs)
+        rows.append((f"OpenCL ({ocl.device.name.strip()})", median_ms(lambda: ocl.forward(gof, plan), args.repeat),
+                     median_ms(lambda: ocl.inverse(coeffs, plan), args.repeat)))  # fmt: skip
+        inv_kernels = median_ms(kernels_only, args.repeat)
+    except Exception as e:  # no OpenCL: report the reference only
+        print(f"OpenCL unavailable: {e}")
+        ocl, inv_kernels = None, None
+    print("\n3D DWT per GOF (ms, median; OpenCL figures include host<->device copies)")
+    print(f"  {'backend':44s} {'forward':>9s} {'inverse':>9s}")
+    for name, f, i in rows:
+        print(f"  {name:44s} {f:9.1f} {i:9.1f}")
+    if ocl is not None:
+        print(f"  OpenCL inverse, kernels only: {inv_kernels:.1f} ms; speed-up of inverse over numpy: "
+              f"{rows[0][2] / rows[1][2]:.1f}x (with copies), {rows[0][2] / inv_kernels:.1f}x (kernels)")  # fmt: skip
+    transform = ocl or ref
+
+    # --- SPECK
+    step = 2.0 ** (math.floor(math.log2(float(np.abs(coeffs).max()))) + 1 - DEFAULT_PLANES)
+    x = coeffs / np.float32(step)
+    enc_ms = median_ms(lambda: speck.encode(x), args.repeat)
+    data, points = speck.encode(x)
+    raw, raw_points = speck.encode(x, raw=True)
+    print(f"\nSPECK encode of the full stream ({len(data)} bytes, {len(points)} bit-planes): {enc_ms:.1f} ms = "
+          f"{T / (enc_ms / 1000):.1f} frames/s, {samples / enc_ms / 1000:.1f} Msamples/s")  # fmt: skip
+
+    out = np.empty_like(x)
+    print("\nSPECK decode (ms, median)")
+    print(f"  {'prefix bytes':>12s} {'ms':>8s} {'Msamples/s':>11s} {'MB/s':>8s} {'+ inverse DWT':>14s} {'frames/s':>9s}")
+    for nbytes in sorted({16 << 10, 64 << 10, 256 << 10, 1 << 20, len(data)}):
+        if nbytes > len(data):
+            continue
+        prefix = data[:nbytes]
+        ms = median_ms(lambda prefix=prefix: speck.decode(prefix, T, N, N, out=out), args.repeat)
+
+        def whole(prefix=prefix):
+            c, _ = speck.decode(prefix, T, N, N, out=out)
+            transform.inverse(c, plan, scale=step)
+
+        whole_ms = median_ms(whole, args.repeat)
+        print(f"  {nbytes:12d} {ms:8.1f} {samples / ms / 1000:11.1f} {nbytes / ms / 1000:8.2f} "
+              f"{whole_ms:14.1f} {T / (whole_ms / 1000):9.1f}")  # fmt: skip
+
+    # --- rate-distortion and the arithmetic coder's gain
+    print("\nRate-distortion (PSNR in dB) and raw bits needed for the same reconstruction")
+    print(f"  {'bits/sample':>11s} {'bytes':>9s} {'PSNR':>7s} {'raw bytes':>10s} {'AC / raw':>9s}")
+    for rate in (0.01, 0.05, 0.1, 0.5, 1.0):
+        nbytes = int(rate * samples / 8)
+        if nbytes > len(data):
+            print(f"  {rate:11.2f} beyond the full stream ({len(data)} bytes)")
+            continue
+        c, _ = speck.decode(data[:nbytes], T, N, N, out=out)
+        err = float(np.sum((c.astype(np.float64) - x) ** 2))
+        rec = transform.inverse(c, plan, scale=step)
+        need = smallest_prefix_with_error(raw, x.shape, True, err, x)
+        print(f"  {rate:11.2f} {nbytes:9d} {psnr(rec, gof, peak):7.2f} {need:10d} {nbytes / need:9.3f}")
+
+    # --- GOF size: compression against latency
+    print("\nGOF size against compression (64 frames of 128x128, 48x48 facets, 0.1 bits/sample, numpy)")
+    print(f"  {'GOF':>4s} {'PSNR':>7s} {'latency ms at 30 fps':>21s}")
+    clip = synthetic.wobbling_sphere(64, 128, facets=48)
+    from geovideo.codec import container
+    from geovideo.codec.clip import ClipDecoder, encode_clip
+
+    for g in (1, 4, 8, 16, 32, 64):
+        blob = encode_clip(clip, gof_size=g, transform=ref)
+        header, gofs = container.parse(blob, len(blob))
+        dec = ClipDecoder(header, ref)
+        budget = 0.1 * 3 * 128 * 128 / 8
+        recs = [dec.decode_gof(k, blob[e.offset : e.offset + int(budget * e.frames)])[0] for k, e in enumerate(gofs)]
+        p = psnr(np.concatenate(recs), clip, float(np.max(np.ptp(clip.reshape(-1, 3), axis=0))))
+        print(f"  {g:4d} {p:7.2f} {1000 * g / 30:21.0f}")
+
+
+if __name__ == "__main__":
+    main()
