@@ -176,7 +176,9 @@ def _split(box):
     def halves(a, n):
         return [(a, n)] if n == 1 else [(a, (n + 1) // 2), (a + (n + 1) // 2, n // 2)]
 
-    return [(c, t0, y0, x0, ct, cy, cx) for t0, ct in halves(t, nt) for y0, cy in halves(y, ny) for x0, cx in halves(x, nx)]
+    return [
+        (c, t0, y0, x0, ct, cy, cx) for t0, ct in halves(t, nt) for y0, cy in halves(y, ny) for x0, cx in halves(x, nx)
+    ]
 
 
 class _Models:

@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+
 from geovideo.codec import clip as clipmod
 from geovideo.codec import synthetic
 from geovideo.codec.container import GvsFile, header_length

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from geovideo.codec import synthetic
 from geovideo.player.cli import main
 

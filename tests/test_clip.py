@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from geovideo.codec import ClipDecoder, container, encode_clip, synthetic
 from geovideo.codec.clip import NumpyTransform, bits_per_vertex, prefix_for_bpv
 

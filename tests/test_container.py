@@ -5,11 +5,12 @@ import zlib
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from geovideo.codec import FormatError, GvsFile, container, encode_clip, synthetic
 from geovideo.codec.clip import NumpyTransform
 from geovideo.codec.container import HEADER, ClipHeader
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 
 @pytest.fixture(scope="module")

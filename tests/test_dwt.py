@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+
 from geovideo.codec import dwt
 
 SIZES = [1, 2, 3, 7, 8, 9, 15, 16, 17, 31, 32, 33]

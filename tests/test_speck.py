@@ -4,10 +4,11 @@ import hashlib
 
 import numpy as np
 import pytest
-from geovideo.codec import FormatError, speck
-from geovideo.codec import speck_reference as ref
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+
+from geovideo.codec import FormatError, speck
+from geovideo.codec import speck_reference as ref
 
 
 def smooth_block(shape, seed=0, planes=12):

@@ -114,7 +114,8 @@ def main() -> None:
 
     out = np.empty_like(x)
     print("\nSPECK decode (ms, median)")
-    print(f"  {'prefix bytes':>12s} {'ms':>8s} {'Msamples/s':>11s} {'MB/s':>8s} {'+ inverse DWT':>14s} {'frames/s':>9s}")
+    head = ("prefix bytes", "ms", "Msamples/s", "MB/s", "+ inverse DWT", "frames/s")
+    print("  " + " ".join(f"{h:>{w}s}" for h, w in zip(head, (12, 8, 11, 8, 14, 9))))
     for nbytes in sorted({16 << 10, 64 << 10, 256 << 10, 1 << 20, len(data)}):
         if nbytes > len(data):
             continue
