@@ -184,7 +184,7 @@ def _split(box):
 class _Models:
     def __init__(self):
         init = 1 << (PROB_BITS - 1)
-        self.sig, self.sigpx, self.sign, self.refine = [init] * MAX_DEPTH, [init] * 4, [init] * 3, [init] * 6
+        self.sig, self.sigpx, self.sign, self.refine = [init] * MAX_DEPTH, [init] * 4, [init] * 27, [init] * 6
         self.pat = [{k: SymbolModel((1 << k) - 1, k) for k in range(2, 9)} for _ in range(MAX_DEPTH)]
 
 
@@ -211,14 +211,22 @@ class _Lists:
         return ((c * T + t) * H + y) * W + x
 
     def pixel_context(self, models, px):
+        """The ProcessS model of a coefficient: how many of its 6 neighbours are significant."""
         c, t, y, x = px
         m = self.sigmap[c]
-        n = int(m[t + 1, y + 1, x] + m[t + 1, y + 1, x + 2] + m[t + 1, y, x + 1] + m[t + 1, y + 2, x + 1])
-        n += int(m[t, y + 1, x + 1] + m[t + 2, y + 1, x + 1])
+        near = (m[t + 1, y + 1, x], m[t + 1, y + 1, x + 2], m[t + 1, y, x + 1], m[t + 1, y + 2, x + 1])
+        n = sum(int(v) & 1 for v in (*near, m[t, y + 1, x + 1], m[t + 2, y + 1, x + 1]))
         return models.sigpx, min(n, 3)
 
-    def significant(self, px):
-        self.sigmap[px[0], px[1] + 1, px[2] + 1, px[3] + 1] = 1
+    def sign_context(self, models, px):
+        """The sign model: coordinate, and the signs (none, +, -) of the x - 1 and y - 1 neighbours."""
+        c, t, y, x = px
+        left, up = (int(self.sigmap[c, t + 1, y + 1, x]) + 1) >> 1, (int(self.sigmap[c, t + 1, y, x + 1]) + 1) >> 1
+        return models.sign, 9 * c + 3 * left + up
+
+    def significant(self, px, negative):
+        """The map holds 1 for a positive significant coefficient, 3 for a negative one."""
+        self.sigmap[px[0], px[1] + 1, px[2] + 1, px[3] + 1] = 3 if negative else 1
         self.lsp.append(self.index(px))
 
 
@@ -244,8 +252,9 @@ def encode(coef: np.ndarray, max_bytes: int, bias: float = -0.125, raw: bool = F
 
     def significant(px, n):
         i = lists.index(px)
-        enc.bit(models.sign, px[0], int(np.signbit(flat_c[i])))
-        lists.significant(px)
+        negative = int(np.signbit(flat_c[i]))
+        enc.bit(*lists.sign_context(models, px), negative)
+        lists.significant(px, negative)
         x, xh = abs(float(flat_c[i])), (1.5 + bias) * 2.0**n
         sqerr[0] += (x - xh) ** 2 - x * x
 
@@ -332,10 +341,10 @@ def decode(data: bytes, frames: int, height: int, width: int, bias: float = -0.1
         return value
 
     def significant(px, n):
-        negative = checked(dec.bit(models.sign, px[0]))
+        negative = checked(dec.bit(*lists.sign_context(models, px)))
         v = (1.5 + bias) * 2.0**n
         flat[lists.index(px)] = -v if negative else v
-        lists.significant(px)
+        lists.significant(px, negative)
 
     def codes(b, depth, n):
         kids = _split(b)

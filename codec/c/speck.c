@@ -14,8 +14,8 @@
  * d is one symbol (pattern - 1; a split set has a significant offspring) of an adaptive
  * frequency model per (d, k); ProcessS significance has a binary model per depth, and for
  * single coefficients one per count of significant neighbours (x, y, t +- 1; 0..3+); signs
- * have a model per coordinate, refinement bits per coordinate and whether it is the
- * coefficient's first refinement. The neighbour and first-refinement contexts are ours, not
+ * have a model per coordinate and signs of the x - 1 and y - 1 neighbours, refinement bits
+ * per coordinate and whether it is the coefficient's first refinement. The neighbour and first-refinement contexts are ours, not
  * the paper's (see tests/bench/codec.py for what the coder gains over raw bits).
  *
  * Reconstruction (Eqs. 2-3): a magnitude known to lie in [m, m + 2^n) is m + (0.5 + b) 2^n.
@@ -59,7 +59,7 @@ typedef struct {
     size_t T, H, W, block; /* block = T * H * W coefficients per coordinate */
     size_t mrow, mplane;   /* strides of the significance map, padded by 1 on every side */
     double bias;
-    gv_prob sig[GV_MAX_DEPTH], sigpx[4], sign[3], refine[3][2];
+    gv_prob sig[GV_MAX_DEPTH], sigpx[4], sign[3][9], refine[3][2];
     gv_symmodel pat[GV_MAX_DEPTH][7]; /* k = 2..8 offspring */
     gv_setlist lis[GV_MAX_DEPTH];
     gv_pixellist lip;
@@ -67,7 +67,7 @@ typedef struct {
         gv_significant *v;
         size_t n, cap;
     } lsp;
-    uint8_t *sigmap; /* 1 where a coefficient is significant; 0 on the padding */
+    uint8_t *sigmap; /* 1 (positive) or 3 (negative) where significant; 0 elsewhere and on the padding */
     int oom;
     /* encoder */
     gv_enc enc;
@@ -100,7 +100,10 @@ static int gv_speck_setup(gv_speck *s, const gv_speck_params *p) {
         for (unsigned k = 2; k <= 8; k++) gv_symmodel_init(&s->pat[d][k - 2], (1u << k) - 1, k);
     }
     for (int i = 0; i < 4; i++) s->sigpx[i] = GV_PROB_INIT;
-    for (int c = 0; c < 3; c++) s->sign[c] = s->refine[c][0] = s->refine[c][1] = GV_PROB_INIT;
+    for (int c = 0; c < 3; c++) {
+        for (int i = 0; i < 9; i++) s->sign[c][i] = GV_PROB_INIT;
+        s->refine[c][0] = s->refine[c][1] = GV_PROB_INIT;
+    }
     s->sigmap = (uint8_t *)calloc((size_t)padded, 1);
     return s->sigmap ? GV_OK : GV_ERR_NOMEM;
 }
@@ -164,8 +167,18 @@ static inline void child_of(const gv_set *r, int i, gv_set *o) {
 /* ProcessS model of a single coefficient: its number of significant neighbours, 0..3+. */
 static inline gv_prob *pixel_model(gv_speck *s, uint32_t map) {
     const uint8_t *m = s->sigmap + map;
-    unsigned n = m[-1] + m[1] + m[-(ptrdiff_t)s->mrow] + m[s->mrow] + m[-(ptrdiff_t)s->mplane] + m[s->mplane];
+    unsigned n = (m[-1] & 1u) + (m[1] & 1u) + (m[-(ptrdiff_t)s->mrow] & 1u) + (m[s->mrow] & 1u) +
+                 (m[-(ptrdiff_t)s->mplane] & 1u) + (m[s->mplane] & 1u);
     return &s->sigpx[n < 3 ? n : 3];
+}
+
+/* Sign model: by coordinate and the signs (none, +, -) of the neighbours at x - 1 and y - 1,
+ * which agree with it far more often than not on geometry (88% along y on the synthetic
+ * faceted clip); this context is ours, not the paper's. */
+static inline gv_prob *sign_model(gv_speck *s, gv_pixel p) {
+    const uint8_t *m = s->sigmap + p.map;
+    unsigned left = (m[-1] + 1u) >> 1, up = (m[-(ptrdiff_t)s->mrow] + 1u) >> 1; /* 0, 1, 3 -> 0, 1, 2 */
+    return &s->sign[coord_of(s, p.idx)][3 * left + up];
 }
 
 static inline unsigned bit_length(uint32_t v) {
@@ -188,8 +201,8 @@ static void lis_push(gv_speck *s, int depth, const gv_set *r) {
 }
 
 /* A coefficient becomes significant: it joins the LSP and the significance map. */
-static void lsp_push(gv_speck *s, gv_pixel p, float value) {
-    s->sigmap[p.map] = 1;
+static void lsp_push(gv_speck *s, gv_pixel p, int negative, float value) {
+    s->sigmap[p.map] = negative ? 3 : 1;
     if (GV_RESERVE(s, &s->lsp)) s->lsp.v[s->lsp.n++] = (gv_significant){p.idx, value};
 }
 
@@ -205,8 +218,9 @@ static uint8_t region_bits(const gv_speck *s, const gv_set *r) {
 }
 
 static void enc_significant(gv_speck *s, gv_pixel p, int n) {
-    gv_enc_bit(&s->enc, &s->sign[coord_of(s, p.idx)], signbit(s->coef[p.idx]) != 0);
-    lsp_push(s, p, 0.0f);
+    int negative = signbit(s->coef[p.idx]) != 0;
+    gv_enc_bit(&s->enc, sign_model(s, p), negative);
+    lsp_push(s, p, negative, 0.0f);
     double x = fabs((double)s->coef[p.idx]), xh = (1.5 + s->bias) * (double)(1u << n);
     s->sqerr += (x - xh) * (x - xh) - x * x;
 }
@@ -350,10 +364,10 @@ int gv_speck_encode(const float *coef, const gv_speck_params *p, size_t max_byte
 /* ------------------------------------------------------------------------- decoder */
 /* Returns nonzero to stop: the input ran out (or memory did). */
 static int dec_significant(gv_speck *s, gv_pixel p, int n) {
-    int negative = gv_dec_bit(&s->dec, &s->sign[coord_of(s, p.idx)]);
+    int negative = gv_dec_bit(&s->dec, sign_model(s, p));
     if (!gv_dec_ok(&s->dec)) return 1;
     float v = (float)((1.5 + s->bias) * (double)(1u << n));
-    lsp_push(s, p, negative ? -v : v);
+    lsp_push(s, p, negative, negative ? -v : v);
     return s->oom;
 }
 
