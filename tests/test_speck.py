@@ -183,5 +183,5 @@ def test_golden_stream():
     assert hashlib.sha256(got.tobytes()).hexdigest()[:16] == GOLDEN_DECODED
 
 
-GOLDEN_SHA = "840ba3219841a8ac"
+GOLDEN_SHA = "2816a05284bfc963"
 GOLDEN_DECODED = "ab66dbaea8232b79"

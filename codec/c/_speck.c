@@ -62,18 +62,19 @@ static PyObject *speck_encode(PyObject *self, PyObject *args, PyObject *kw) {
     size_t len;
     gv_breakpoint bp[GV_MAX_PLANES];
     int nbp, err;
-    Py_BEGIN_ALLOW_THREADS
-    err = gv_speck_encode((const float *)view.buf, &p, (size_t)max_bytes, &out, &len, bp, &nbp);
-    Py_END_ALLOW_THREADS
-    PyBuffer_Release(&view);
+    Py_BEGIN_ALLOW_THREADS err =
+        gv_speck_encode((const float *)view.buf, &p, (size_t)max_bytes, &out, &len, bp, &nbp);
+    Py_END_ALLOW_THREADS PyBuffer_Release(&view);
     if (err) return speck_error(err);
     PyObject *data = PyBytes_FromStringAndSize((const char *)out, (Py_ssize_t)len);
     free(out);
     PyObject *points = data ? PyList_New(nbp) : NULL;
     for (int i = 0; points && i < nbp; i++) {
         PyObject *item = Py_BuildValue("(Kd)", (unsigned long long)bp[i].bytes, bp[i].sqerr);
-        if (!item) Py_CLEAR(points);
-        else PyList_SET_ITEM(points, i, item);
+        if (!item)
+            Py_CLEAR(points);
+        else
+            PyList_SET_ITEM(points, i, item);
     }
     if (!points) {
         Py_XDECREF(data);
@@ -87,8 +88,8 @@ static PyObject *speck_decode(PyObject *self, PyObject *args, PyObject *kw) {
     Py_buffer data, out;
     gv_speck_params p = {0, 0, 0, -0.125f, 0};
     (void)self;
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "y*iiiw*|fp", names, &data, &p.frames, &p.height, &p.width, &out,
-                                     &p.bias, &p.raw))
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "y*iiiw*|fp", names, &data, &p.frames, &p.height, &p.width,
+                                     &out, &p.bias, &p.raw))
         return NULL;
     if (expect_floats(&out, &p, "out")) {
         PyBuffer_Release(&data);
@@ -97,10 +98,9 @@ static PyObject *speck_decode(PyObject *self, PyObject *args, PyObject *kw) {
     }
     gv_decode_info info;
     int err;
-    Py_BEGIN_ALLOW_THREADS
-    err = gv_speck_decode((const uint8_t *)data.buf, (size_t)data.len, &p, (float *)out.buf, &info);
-    Py_END_ALLOW_THREADS
-    PyBuffer_Release(&data);
+    Py_BEGIN_ALLOW_THREADS err =
+        gv_speck_decode((const uint8_t *)data.buf, (size_t)data.len, &p, (float *)out.buf, &info);
+    Py_END_ALLOW_THREADS PyBuffer_Release(&data);
     PyBuffer_Release(&out);
     if (err) return speck_error(err);
     return Py_BuildValue("(Kii)", (unsigned long long)info.bytes_used, info.planes, info.planes_complete);
@@ -108,15 +108,17 @@ static PyObject *speck_decode(PyObject *self, PyObject *args, PyObject *kw) {
 
 static PyMethodDef methods[] = {
     {"encode", (PyCFunction)(void (*)(void))speck_encode, METH_VARARGS | METH_KEYWORDS,
-     "encode(coefficients, frames, height, width, max_bytes, bias=-0.125, raw=False) -> (bytes, [(bytes, sqerr)])\n"
+     "encode(coefficients, frames, height, width, max_bytes, bias=-0.125, raw=False) -> (bytes, [(bytes, "
+     "sqerr)])\n"
      "Code 3 x frames x height x width float32 coefficients (units of the quantization step)."},
     {"decode", (PyCFunction)(void (*)(void))speck_decode, METH_VARARGS | METH_KEYWORDS,
-     "decode(data, frames, height, width, out, bias=-0.125, raw=False) -> (bytes_used, planes, planes_complete)\n"
+     "decode(data, frames, height, width, out, bias=-0.125, raw=False) -> (bytes_used, planes, "
+     "planes_complete)\n"
      "Decode any prefix of a stream into the float32 buffer out."},
     {NULL, NULL, 0, NULL},
 };
 
-static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_speck", "3D-SPECK C core.", -1, methods,
-                                    NULL, NULL, NULL, NULL};
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "_speck", "3D-SPECK C core.", -1, methods, NULL, NULL, NULL, NULL};
 
 PyMODINIT_FUNC PyInit__speck(void) { return PyModule_Create(&module); }

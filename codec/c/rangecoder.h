@@ -22,13 +22,13 @@
 #include <stdlib.h>
 #include <string.h>
 
-#define GV_PROB_BITS 12
-#define GV_PROB_INIT (1u << (GV_PROB_BITS - 1))
-#define GV_PROB_SHIFT 5
-#define GV_TOP (1u << 24)
-#define GV_SYM_MAX 255
-#define GV_SYM_INC 24
-#define GV_SYM_LIMIT (1u << 16)
+#define GV_PROB_BITS     12
+#define GV_PROB_INIT     (1u << (GV_PROB_BITS - 1))
+#define GV_PROB_SHIFT    5
+#define GV_TOP           (1u << 24)
+#define GV_SYM_MAX       255
+#define GV_SYM_INC       24
+#define GV_SYM_LIMIT     (1u << 16)
 #define GV_RC_INIT_BYTES 5 /* bytes the decoder reads before its first decision */
 
 typedef uint16_t gv_prob; /* probability that the bit is 0, in units of 2^-12 */
@@ -36,8 +36,8 @@ typedef uint16_t gv_prob; /* probability that the bit is 0, in units of 2^-12 */
 typedef struct {
     uint16_t freq[GV_SYM_MAX];
     uint32_t total;
-    uint16_t nsym;  /* symbols are 0 .. nsym - 1, nsym <= GV_SYM_MAX */
-    uint8_t nbits;  /* raw mode: bits written per symbol */
+    uint16_t nsym; /* symbols are 0 .. nsym - 1, nsym <= GV_SYM_MAX */
+    uint8_t nbits; /* raw mode: bits written per symbol */
 } gv_symmodel;
 
 static inline void gv_symmodel_init(gv_symmodel *m, unsigned nsym, unsigned nbits) {
@@ -69,9 +69,9 @@ static inline void gv_prob_update(gv_prob *p, int bit) {
 /* ------------------------------------------------------------------------- encoder */
 typedef struct {
     uint8_t *buf;
-    size_t len;    /* bytes written (final) */
-    size_t cap;    /* bytes allocated */
-    size_t limit;  /* the caller stops coding once len >= limit */
+    size_t len;   /* bytes written (final) */
+    size_t cap;   /* bytes allocated */
+    size_t limit; /* the caller stops coding once len >= limit */
     uint64_t low;
     uint64_t cache_size;
     uint64_t shifts; /* shift_low calls so far: the decoder has read INIT + shifts bytes */
@@ -184,11 +184,11 @@ static inline void gv_enc_flush(gv_enc *e) {
 typedef struct {
     const uint8_t *buf;
     size_t len;
-    size_t pos;      /* bytes read, padding included */
+    size_t pos; /* bytes read, padding included */
     uint32_t range;
     uint32_t code;
     int raw;
-    int overrun;     /* a byte (or raw bit) past the end has been read */
+    int overrun; /* a byte (or raw bit) past the end has been read */
 } gv_dec;
 
 static inline uint8_t gv_dec_byte(gv_dec *d) {

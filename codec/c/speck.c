@@ -15,8 +15,8 @@
  * frequency model per (d, k); ProcessS significance has a binary model per depth, and for
  * single coefficients one per count of significant neighbours (x, y, t +- 1; 0..3+); signs
  * have a model per coordinate and signs of the x - 1 and y - 1 neighbours, refinement bits
- * per coordinate and whether it is the coefficient's first refinement. The neighbour and first-refinement contexts are ours, not
- * the paper's (see tests/bench/codec.py for what the coder gains over raw bits).
+ * per coordinate and whether it is the coefficient's first refinement. The neighbour and first-refinement
+ * contexts are ours, not the paper's (see tests/bench/codec.py for what the coder gains over raw bits).
  *
  * Reconstruction (Eqs. 2-3): a magnitude known to lie in [m, m + 2^n) is m + (0.5 + b) 2^n.
  */
@@ -59,8 +59,8 @@ typedef struct {
     size_t T, H, W, block; /* block = T * H * W coefficients per coordinate */
     size_t mrow, mplane;   /* strides of the significance map, padded by 1 on every side */
     double bias;
-    gv_prob sig[GV_MAX_DEPTH], sigpx[4], sign[3][9], refine[3][2];
-    gv_symmodel pat[GV_MAX_DEPTH][7]; /* k = 2..8 offspring */
+    gv_prob sig[GV_MAX_DEPTH][2], sigpx[4], sign[3][9], refine[3][2];
+    gv_symmodel pat[GV_MAX_DEPTH][7][2]; /* k = 2..8 offspring; corner context */
     gv_setlist lis[GV_MAX_DEPTH];
     gv_pixellist lip;
     struct {
@@ -81,8 +81,8 @@ typedef struct {
 
 static int gv_speck_setup(gv_speck *s, const gv_speck_params *p) {
     memset(s, 0, sizeof *s);
-    if (p->frames < 1 || p->height < 1 || p->width < 1 || p->frames > GV_MAX_DIM ||
-        p->height > GV_MAX_DIM || p->width > GV_MAX_DIM)
+    if (p->frames < 1 || p->height < 1 || p->width < 1 || p->frames > GV_MAX_DIM || p->height > GV_MAX_DIM ||
+        p->width > GV_MAX_DIM)
         return GV_ERR_ARGS;
     uint64_t block = (uint64_t)p->frames * (uint64_t)p->height * (uint64_t)p->width;
     uint64_t padded = 3ull * (p->frames + 2ull) * (p->height + 2ull) * (p->width + 2ull);
@@ -96,8 +96,9 @@ static int gv_speck_setup(gv_speck *s, const gv_speck_params *p) {
     s->mplane = (s->H + 2) * s->mrow;
     s->bias = p->bias;
     for (int d = 0; d < GV_MAX_DEPTH; d++) {
-        s->sig[d] = GV_PROB_INIT;
-        for (unsigned k = 2; k <= 8; k++) gv_symmodel_init(&s->pat[d][k - 2], (1u << k) - 1, k);
+        s->sig[d][0] = s->sig[d][1] = GV_PROB_INIT;
+        for (unsigned k = 2; k <= 8; k++)
+            for (int ctx = 0; ctx < 2; ctx++) gv_symmodel_init(&s->pat[d][k - 2][ctx], (1u << k) - 1, k);
     }
     for (int i = 0; i < 4; i++) s->sigpx[i] = GV_PROB_INIT;
     for (int c = 0; c < 3; c++) {
@@ -116,9 +117,8 @@ static void gv_speck_free(gv_speck *s) {
 }
 
 /* Room for one more entry in a list, doubling it when full; 0 (and oom) if it cannot grow. */
-#define GV_RESERVE(s, list)                                                       \
-    ((list)->n < (list)->cap || gv_grow((s), (void **)&(list)->v, &(list)->cap, \
-                                        sizeof *(list)->v))
+#define GV_RESERVE(s, list)                                                                                  \
+    ((list)->n < (list)->cap || gv_grow((s), (void **)&(list)->v, &(list)->cap, sizeof *(list)->v))
 
 static int gv_grow(gv_speck *s, void **v, size_t *cap, size_t item) {
     size_t n = *cap ? 2 * *cap : 256;
@@ -155,7 +155,8 @@ static inline int offspring(const gv_set *r) {
 static inline void child_of(const gv_set *r, int i, gv_set *o) {
     int sx = r->nx > 1, sy = r->ny > 1; /* whether x, y are split: the low bits of i */
     int cx = i & sx, cy = (i >> sx) & sy, ct = i >> (sx + sy);
-    uint16_t ax = (uint16_t)((r->nx + 1) / 2), ay = (uint16_t)((r->ny + 1) / 2), at = (uint16_t)((r->nt + 1) / 2);
+    uint16_t ax = (uint16_t)((r->nx + 1) / 2), ay = (uint16_t)((r->ny + 1) / 2),
+             at = (uint16_t)((r->nt + 1) / 2);
     o->x = (uint16_t)(cx ? r->x + ax : r->x), o->nx = (uint16_t)(!sx ? r->nx : cx ? r->nx - ax : ax);
     o->y = (uint16_t)(cy ? r->y + ay : r->y), o->ny = (uint16_t)(!sy ? r->ny : cy ? r->ny - ay : ay);
     o->t = (uint16_t)(ct ? r->t + at : r->t), o->nt = (uint16_t)(r->nt == 1 ? 1 : ct ? r->nt - at : at);
@@ -179,6 +180,21 @@ static inline gv_prob *sign_model(gv_speck *s, gv_pixel p) {
     const uint8_t *m = s->sigmap + p.map;
     unsigned left = (m[-1] + 1u) >> 1, up = (m[-(ptrdiff_t)s->mrow] + 1u) >> 1; /* 0, 1, 3 -> 0, 1, 2 */
     return &s->sign[coord_of(s, p.idx)][3 * left + up];
+}
+
+/* Whether a neighbour of a set's first coefficient (x - 1, y - 1, t - 1) is significant:
+ * the context of the set's ProcessS and CodeS models, with its depth. */
+static inline unsigned corner(const gv_speck *s, const gv_set *r) {
+    const uint8_t *m = s->sigmap + pixel_of(s, r).map;
+    return (m[-1] | m[-(ptrdiff_t)s->mrow] | m[-(ptrdiff_t)s->mplane]) & 1u;
+}
+
+static inline gv_prob *set_model(gv_speck *s, const gv_set *r, int depth) {
+    return &s->sig[depth][corner(s, r)];
+}
+
+static inline gv_symmodel *pattern_model(gv_speck *s, const gv_set *r, int depth, int k) {
+    return &s->pat[depth][k - 2][corner(s, r)];
 }
 
 static inline unsigned bit_length(uint32_t v) {
@@ -234,7 +250,7 @@ static void enc_codes(gv_speck *s, const gv_set *r, int depth, int n) {
         child[i].bits = region_bits(s, &child[i]);
         if (child[i].bits > n) pattern |= 1u << i;
     }
-    gv_enc_symbol(&s->enc, &s->pat[depth][k - 2], pattern - 1);
+    gv_enc_symbol(&s->enc, pattern_model(s, r, depth, k), pattern - 1);
     for (int i = 0; i < k; i++) {
         int sig = pattern >> i & 1u;
         if (set_size(&child[i]) == 1) {
@@ -274,7 +290,7 @@ static int enc_run(gv_speck *s, int planes, gv_breakpoint *bp, int *nbp) {
                 gv_set r = l->v[i];
                 if (enc_full(s)) return 1;
                 int sig = r.bits > n;
-                gv_enc_bit(&s->enc, &s->sig[d], sig);
+                gv_enc_bit(&s->enc, set_model(s, &r, d), sig);
                 if (sig)
                     enc_codes(s, &r, d, n); /* pushes only to depth d + 1 and the LIP */
                 else
@@ -312,37 +328,40 @@ static void add_roots(gv_speck *s) {
 
 int gv_speck_encode(const float *coef, const gv_speck_params *p, size_t max_bytes, uint8_t **out,
                     size_t *out_len, gv_breakpoint *bp, int *nbp) {
-    gv_speck s;
-    int err = gv_speck_setup(&s, p);
+    gv_speck *s = (gv_speck *)malloc(sizeof *s); /* ~150 KB of models: not on the stack */
+    if (!s) return GV_ERR_NOMEM;
+    int err = gv_speck_setup(s, p);
     *out = NULL, *out_len = 0, *nbp = 0;
     if (err) {
-        gv_speck_free(&s);
+        gv_speck_free(s);
+        free(s);
         return err;
     }
-    size_t total = 3 * s.block;
-    s.coef = coef;
-    s.mag = (uint32_t *)malloc(total * sizeof *s.mag);
-    if (!s.mag) {
-        gv_speck_free(&s);
+    size_t total = 3 * s->block;
+    s->coef = coef;
+    s->mag = (uint32_t *)malloc(total * sizeof *s->mag);
+    if (!s->mag) {
+        gv_speck_free(s);
+        free(s);
         return GV_ERR_NOMEM;
     }
     uint32_t all = 0;
     for (size_t i = 0; i < total && !err; i++) {
         double a = fabs((double)coef[i]);
         if (!(a < 2147483648.0)) err = GV_ERR_RANGE; /* NaN too */
-        s.mag[i] = err ? 0 : (uint32_t)a;
-        all |= s.mag[i];
-        s.sqerr += a * a;
+        s->mag[i] = err ? 0 : (uint32_t)a;
+        all |= s->mag[i];
+        s->sqerr += a * a;
     }
     int planes = (int)bit_length(all); /* <= 31 since every magnitude < 2^31 */
-    gv_enc_init(&s.enc, p->raw, max_bytes > 1 ? max_bytes - 1 : 0);
+    gv_enc_init(&s->enc, p->raw, max_bytes > 1 ? max_bytes - 1 : 0);
     if (!err) {
-        add_roots(&s);
-        int cut = max_bytes == 0 || enc_run(&s, planes, bp, nbp);
-        if (!cut) gv_enc_flush(&s.enc);
-        err = (s.enc.oom || s.oom) ? GV_ERR_NOMEM : GV_OK;
+        add_roots(s);
+        int cut = max_bytes == 0 || enc_run(s, planes, bp, nbp);
+        if (!cut) gv_enc_flush(&s->enc);
+        err = (s->enc.oom || s->oom) ? GV_ERR_NOMEM : GV_OK;
     }
-    size_t len = s.enc.len + 1;
+    size_t len = s->enc.len + 1;
     if (len > max_bytes) len = max_bytes; /* a complete stream may pass the cap by its tail */
     while (*nbp > 0 && bp[*nbp - 1].bytes > len) --*nbp;
     if (!err && len > 0) {
@@ -351,13 +370,14 @@ int gv_speck_encode(const float *coef, const gv_speck_params *p, size_t max_byte
             err = GV_ERR_NOMEM;
         } else {
             (*out)[0] = (uint8_t)planes;
-            if (len > 1) memcpy(*out + 1, s.enc.buf, len - 1);
+            if (len > 1) memcpy(*out + 1, s->enc.buf, len - 1);
             *out_len = len;
         }
     }
-    free(s.enc.buf);
-    free(s.mag);
-    gv_speck_free(&s);
+    free(s->enc.buf);
+    free(s->mag);
+    gv_speck_free(s);
+    free(s);
     return err;
 }
 
@@ -373,14 +393,15 @@ static int dec_significant(gv_speck *s, gv_pixel p, int n) {
 
 static int dec_codes(gv_speck *s, const gv_set *r, int depth, int n) {
     int k = offspring(r);
-    unsigned pattern = gv_dec_symbol(&s->dec, &s->pat[depth][k - 2]) + 1;
+    unsigned pattern = gv_dec_symbol(&s->dec, pattern_model(s, r, depth, k)) + 1;
     if (!gv_dec_ok(&s->dec)) return 1;
     if ((size_t)k == set_size(r)) {
         /* Every offspring is one coefficient (the commonest split): offsets from the first. */
         gv_pixel first = pixel_of(s, r);
         int sx = r->nx > 1, sy = r->ny > 1;
         for (int i = 0; i < k; i++) {
-            unsigned cx = (unsigned)(i & sx), cy = (unsigned)((i >> sx) & sy), ct = (unsigned)(i >> (sx + sy));
+            unsigned cx = (unsigned)(i & sx), cy = (unsigned)((i >> sx) & sy),
+                     ct = (unsigned)(i >> (sx + sy));
             gv_pixel px = {first.idx + (uint32_t)((ct * s->H + cy) * s->W + cx),
                            first.map + (uint32_t)(ct * s->mplane + cy * s->mrow + cx)};
             if (!(pattern >> i & 1u))
@@ -430,7 +451,7 @@ static int dec_run(gv_speck *s, int planes, gv_decode_info *info) {
             keep = 0;
             for (size_t i = 0; i < l->n; i++) {
                 gv_set r = l->v[i];
-                int sig = gv_dec_bit(&s->dec, &s->sig[d]);
+                int sig = gv_dec_bit(&s->dec, set_model(s, &r, d));
                 if (!gv_dec_ok(&s->dec)) return 1;
                 if (!sig)
                     l->v[keep++] = r;
@@ -459,21 +480,23 @@ static int dec_run(gv_speck *s, int planes, gv_decode_info *info) {
 
 int gv_speck_decode(const uint8_t *data, size_t len, const gv_speck_params *p, float *out,
                     gv_decode_info *info) {
-    gv_speck s;
-    int err = gv_speck_setup(&s, p);
+    gv_speck *s = (gv_speck *)malloc(sizeof *s); /* ~150 KB of models: not on the stack */
+    if (!s) return GV_ERR_NOMEM;
+    int err = gv_speck_setup(s, p);
     memset(info, 0, sizeof *info);
-    if (!err) memset(out, 0, 3 * s.block * sizeof *out);
+    if (!err) memset(out, 0, 3 * s->block * sizeof *out);
     if (!err && len > 0 && data[0] > GV_MAX_PLANES) err = GV_ERR_STREAM;
     if (!err && len > 0) {
         info->planes = data[0];
         info->bytes_used = 1;
-        s.out = out;
-        gv_dec_init(&s.dec, data + 1, len - 1, p->raw);
-        add_roots(&s);
-        if (dec_run(&s, info->planes, info)) info->bytes_used = 1 + gv_dec_tell(&s.dec);
-        for (size_t i = 0; i < s.lsp.n; i++) out[s.lsp.v[i].idx] = s.lsp.v[i].value;
-        err = s.oom ? GV_ERR_NOMEM : GV_OK;
+        s->out = out;
+        gv_dec_init(&s->dec, data + 1, len - 1, p->raw);
+        add_roots(s);
+        if (dec_run(s, info->planes, info)) info->bytes_used = 1 + gv_dec_tell(&s->dec);
+        for (size_t i = 0; i < s->lsp.n; i++) out[s->lsp.v[i].idx] = s->lsp.v[i].value;
+        err = s->oom ? GV_ERR_NOMEM : GV_OK;
     }
-    gv_speck_free(&s);
+    gv_speck_free(s);
+    free(s);
     return err;
 }

@@ -13,7 +13,7 @@
 #include <stdint.h>
 
 #define GV_MAX_PLANES 31
-#define GV_MAX_DIM 65535
+#define GV_MAX_DIM    65535
 #define GV_MAX_COEFFS 0x7FFFFFFFu
 
 enum {
@@ -36,17 +36,17 @@ typedef struct {
 } gv_breakpoint;
 
 typedef struct {
-    uint64_t bytes_used;  /* bytes the decoded decisions rest on */
-    int planes;           /* bit-planes in the stream */
-    int planes_complete;  /* bit-planes decoded to the end of their refinement pass */
+    uint64_t bytes_used; /* bytes the decoded decisions rest on */
+    int planes;          /* bit-planes in the stream */
+    int planes_complete; /* bit-planes decoded to the end of their refinement pass */
 } gv_decode_info;
 
 /* Encodes until the stream is complete or `max_bytes` bytes are final; the output (malloc'd,
  * the caller frees it) is then cut to at most `max_bytes` and is a prefix of the full stream.
  * `bp` receives one breakpoint per completed bit-plane inside the output (at most
  * GV_MAX_PLANES). */
-int gv_speck_encode(const float *coef, const gv_speck_params *p, size_t max_bytes,
-                    uint8_t **out, size_t *out_len, gv_breakpoint *bp, int *nbp);
+int gv_speck_encode(const float *coef, const gv_speck_params *p, size_t max_bytes, uint8_t **out,
+                    size_t *out_len, gv_breakpoint *bp, int *nbp);
 
 /* Decodes any prefix into `out` (3 x frames x height x width floats, overwritten). */
 int gv_speck_decode(const uint8_t *data, size_t len, const gv_speck_params *p, float *out,
