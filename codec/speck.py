@@ -14,9 +14,12 @@ import numpy as np
 from . import _speck
 from .errors import FormatError
 
-BIAS = -0.125
+BIAS = -0.0625
 """b of Eqs. (2)-(3): a magnitude known to lie in [m, m + 2^n) is reconstructed as
-m + (0.5 + b) 2^n, a little towards zero where the density of magnitudes is higher."""
+m + (0.5 + b) 2^n, a little towards zero where the density of magnitudes is higher.
+The paper asks only b < 0; measured on a faceted 16x256x256 synthetic GOF at 0.005 to 0.3
+bits per sample, b = -1/16 leaves 0.3-3% less squared error than -1/8, and 5-20% less
+than -1/4 (tests/bench/codec.py prints PSNR per rate)."""
 
 
 @dataclass(frozen=True)

@@ -249,7 +249,7 @@ def _midpoint(mag: int, n: int, bias: float) -> float:
     return float(mag & ~((1 << n) - 1)) + (0.5 + bias) * 2.0**n
 
 
-def encode(coef: np.ndarray, max_bytes: int, bias: float = -0.125, raw: bool = False):
+def encode(coef: np.ndarray, max_bytes: int, bias: float = -0.0625, raw: bool = False):
     """Same contract as ``geovideo.codec._speck.encode`` for ``coef`` of shape (3, T, H, W)."""
     coef = np.asarray(coef, dtype=np.float32)
     absval = np.abs(coef.astype(np.float64))
@@ -338,7 +338,7 @@ class _Stop(Exception):
     pass
 
 
-def decode(data: bytes, frames: int, height: int, width: int, bias: float = -0.125, raw: bool = False):
+def decode(data: bytes, frames: int, height: int, width: int, bias: float = -0.0625, raw: bool = False):
     """Returns ``(values (3, T, H, W) float64, bytes_used, planes, planes_complete)``."""
     shape = (3, frames, height, width)
     out = np.zeros(shape)

@@ -120,7 +120,7 @@ def test_zero_block_and_single_coefficient():
     assert not got.any() and info.planes == 0
     one = np.array([5.7, -1.2, 0.4], np.float32).reshape(3, 1, 1, 1)
     got, _ = speck.decode(speck.encode(one)[0], 1, 1, 1)
-    np.testing.assert_allclose(got.ravel(), [5.375, -1.375, 0.0])
+    np.testing.assert_allclose(got.ravel(), [5.4375, -1.4375, 0.0])
 
 
 def test_bad_arguments_and_streams():
@@ -184,4 +184,4 @@ def test_golden_stream():
 
 
 GOLDEN_SHA = "2816a05284bfc963"
-GOLDEN_DECODED = "ab66dbaea8232b79"
+GOLDEN_DECODED = "ba3c151418740cd8"

@@ -43,7 +43,7 @@ static int expect_floats(Py_buffer *view, const gv_speck_params *p, const char *
 static PyObject *speck_encode(PyObject *self, PyObject *args, PyObject *kw) {
     static char *names[] = {"coefficients", "frames", "height", "width", "max_bytes", "bias", "raw", NULL};
     Py_buffer view;
-    gv_speck_params p = {0, 0, 0, -0.125f, 0};
+    gv_speck_params p = {0, 0, 0, -0.0625f, 0};
     Py_ssize_t max_bytes;
     (void)self;
     if (!PyArg_ParseTupleAndKeywords(args, kw, "y*iiin|fp", names, &view, &p.frames, &p.height, &p.width,
@@ -86,7 +86,7 @@ static PyObject *speck_encode(PyObject *self, PyObject *args, PyObject *kw) {
 static PyObject *speck_decode(PyObject *self, PyObject *args, PyObject *kw) {
     static char *names[] = {"data", "frames", "height", "width", "out", "bias", "raw", NULL};
     Py_buffer data, out;
-    gv_speck_params p = {0, 0, 0, -0.125f, 0};
+    gv_speck_params p = {0, 0, 0, -0.0625f, 0};
     (void)self;
     if (!PyArg_ParseTupleAndKeywords(args, kw, "y*iiiw*|fp", names, &data, &p.frames, &p.height, &p.width,
                                      &out, &p.bias, &p.raw))
@@ -108,11 +108,11 @@ static PyObject *speck_decode(PyObject *self, PyObject *args, PyObject *kw) {
 
 static PyMethodDef methods[] = {
     {"encode", (PyCFunction)(void (*)(void))speck_encode, METH_VARARGS | METH_KEYWORDS,
-     "encode(coefficients, frames, height, width, max_bytes, bias=-0.125, raw=False) -> (bytes, [(bytes, "
+     "encode(coefficients, frames, height, width, max_bytes, bias=-0.0625, raw=False) -> (bytes, [(bytes, "
      "sqerr)])\n"
      "Code 3 x frames x height x width float32 coefficients (units of the quantization step)."},
     {"decode", (PyCFunction)(void (*)(void))speck_decode, METH_VARARGS | METH_KEYWORDS,
-     "decode(data, frames, height, width, out, bias=-0.125, raw=False) -> (bytes_used, planes, "
+     "decode(data, frames, height, width, out, bias=-0.0625, raw=False) -> (bytes_used, planes, "
      "planes_complete)\n"
      "Decode any prefix of a stream into the float32 buffer out."},
     {NULL, NULL, 0, NULL},
