@@ -34,13 +34,14 @@
 typedef uint16_t gv_prob; /* probability that the bit is 0, in units of 2^-12 */
 
 typedef struct {
-    uint16_t freq[GV_SYM_MAX];
+    uint16_t *freq; /* nsym counts, in storage the caller owns */
     uint32_t total;
     uint16_t nsym; /* symbols are 0 .. nsym - 1, nsym <= GV_SYM_MAX */
     uint8_t nbits; /* raw mode: bits written per symbol */
 } gv_symmodel;
 
-static inline void gv_symmodel_init(gv_symmodel *m, unsigned nsym, unsigned nbits) {
+static inline void gv_symmodel_init(gv_symmodel *m, uint16_t *storage, unsigned nsym, unsigned nbits) {
+    m->freq = storage;
     m->nsym = (uint16_t)nsym;
     m->nbits = (uint8_t)nbits;
     for (unsigned i = 0; i < nsym; i++) m->freq[i] = 1;
@@ -258,11 +259,11 @@ static inline unsigned gv_dec_symbol(gv_dec *d, gv_symmodel *m) {
     }
     gv_dec_normalize(d);
     uint32_t r = d->range / m->total;
-    uint32_t v = d->code / r;
-    if (v >= m->total) v = m->total - 1; /* only on corrupt input */
-    unsigned s = 0;
+    /* The symbol whose [cum, cum + freq) holds code / r, found without that division; a
+     * corrupt stream whose code / r passes the total gets the last symbol. */
+    unsigned s = 0, last = m->nsym - 1u;
     uint32_t cum = 0;
-    while (cum + m->freq[s] <= v) cum += m->freq[s++];
+    while (s < last && r * (cum + m->freq[s]) <= d->code) cum += m->freq[s++];
     d->code -= r * cum;
     d->range = r * m->freq[s];
     gv_symmodel_update(m, s);

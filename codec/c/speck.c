@@ -26,13 +26,16 @@
 
 #include "rangecoder.h"
 
-#define GV_MAX_DEPTH 20 /* a dimension <= 65535 splits at most 16 times */
+#define GV_MAX_DEPTH      20  /* a dimension <= 65535 splits at most 16 times */
+#define GV_PATTERN_COUNTS 501 /* symbols of the models for k = 2..8: sum of 2^k - 1 */
 
+/* A box of one coordinate block: where its first coefficient is, in the coefficients and in
+ * the padded significance map, and its extent. */
 typedef struct {
-    uint16_t t, y, x, nt, ny, nx;
-    uint8_t c;
+    uint32_t idx, map;
+    uint16_t nt, ny, nx;
     uint8_t bits; /* encoder: bit length of the largest magnitude in the set */
-    uint16_t pad;
+    uint8_t pad;
 } gv_set;
 
 typedef struct {
@@ -60,7 +63,8 @@ typedef struct {
     size_t mrow, mplane;   /* strides of the significance map, padded by 1 on every side */
     double bias;
     gv_prob sig[GV_MAX_DEPTH][2], sigpx[4], sign[3][9], refine[3][2];
-    gv_symmodel pat[GV_MAX_DEPTH][7][2]; /* k = 2..8 offspring; corner context */
+    gv_symmodel pat[GV_MAX_DEPTH][7][2];                   /* k = 2..8 offspring; corner context */
+    uint16_t counts[GV_MAX_DEPTH * 2 * GV_PATTERN_COUNTS]; /* the pattern models' frequencies */
     gv_setlist lis[GV_MAX_DEPTH];
     gv_pixellist lip;
     struct {
@@ -97,8 +101,11 @@ static int gv_speck_setup(gv_speck *s, const gv_speck_params *p) {
     s->bias = p->bias;
     for (int d = 0; d < GV_MAX_DEPTH; d++) {
         s->sig[d][0] = s->sig[d][1] = GV_PROB_INIT;
-        for (unsigned k = 2; k <= 8; k++)
-            for (int ctx = 0; ctx < 2; ctx++) gv_symmodel_init(&s->pat[d][k - 2][ctx], (1u << k) - 1, k);
+        for (int ctx = 0; ctx < 2; ctx++) {
+            uint16_t *counts = s->counts + (2 * d + ctx) * GV_PATTERN_COUNTS;
+            for (unsigned k = 2; k <= 8; counts += (1u << k) - 1, k++)
+                gv_symmodel_init(&s->pat[d][k - 2][ctx], counts, (1u << k) - 1, k);
+        }
     }
     for (int i = 0; i < 4; i++) s->sigpx[i] = GV_PROB_INIT;
     for (int c = 0; c < 3; c++) {
@@ -134,12 +141,7 @@ static int gv_grow(gv_speck *s, void **v, size_t *cap, size_t item) {
 
 static inline size_t set_size(const gv_set *r) { return (size_t)r->nt * r->ny * r->nx; }
 
-static inline gv_pixel pixel_of(const gv_speck *s, const gv_set *r) {
-    gv_pixel p;
-    p.idx = (uint32_t)(r->c * s->block + ((size_t)r->t * s->H + r->y) * s->W + r->x);
-    p.map = (uint32_t)(((r->c * (s->T + 2) + r->t + 1) * (s->H + 2) + r->y + 1) * s->mrow + r->x + 1);
-    return p;
-}
+static inline gv_pixel pixel_of(const gv_set *r) { return (gv_pixel){r->idx, r->map}; }
 
 /* The coordinate block of coefficient idx, without a division. */
 static inline unsigned coord_of(const gv_speck *s, size_t idx) {
@@ -152,15 +154,16 @@ static inline int offspring(const gv_set *r) {
 }
 
 /* Offspring i of r, in t, y, x order (x fastest); an axis of n > 1 splits at ceil(n / 2). */
-static inline void child_of(const gv_set *r, int i, gv_set *o) {
+static inline void child_of(const gv_speck *s, const gv_set *r, int i, gv_set *o) {
     int sx = r->nx > 1, sy = r->ny > 1; /* whether x, y are split: the low bits of i */
     int cx = i & sx, cy = (i >> sx) & sy, ct = i >> (sx + sy);
-    uint16_t ax = (uint16_t)((r->nx + 1) / 2), ay = (uint16_t)((r->ny + 1) / 2),
-             at = (uint16_t)((r->nt + 1) / 2);
-    o->x = (uint16_t)(cx ? r->x + ax : r->x), o->nx = (uint16_t)(!sx ? r->nx : cx ? r->nx - ax : ax);
-    o->y = (uint16_t)(cy ? r->y + ay : r->y), o->ny = (uint16_t)(!sy ? r->ny : cy ? r->ny - ay : ay);
-    o->t = (uint16_t)(ct ? r->t + at : r->t), o->nt = (uint16_t)(r->nt == 1 ? 1 : ct ? r->nt - at : at);
-    o->c = r->c;
+    uint32_t ax = (r->nx + 1u) / 2, ay = (r->ny + 1u) / 2, at = (r->nt + 1u) / 2;
+    uint32_t dx = cx ? ax : 0, dy = cy ? ay : 0, dt = ct ? at : 0;
+    o->idx = r->idx + (uint32_t)((dt * s->H + dy) * s->W + dx);
+    o->map = r->map + (uint32_t)(dt * s->mplane + dy * s->mrow + dx);
+    o->nx = (uint16_t)(!sx ? r->nx : cx ? r->nx - ax : ax);
+    o->ny = (uint16_t)(!sy ? r->ny : cy ? r->ny - ay : ay);
+    o->nt = (uint16_t)(r->nt == 1 ? 1 : ct ? r->nt - at : at);
     o->bits = 0;
     o->pad = 0;
 }
@@ -185,7 +188,7 @@ static inline gv_prob *sign_model(gv_speck *s, gv_pixel p) {
 /* Whether a neighbour of a set's first coefficient (x - 1, y - 1, t - 1) is significant:
  * the context of the set's ProcessS and CodeS models, with its depth. */
 static inline unsigned corner(const gv_speck *s, const gv_set *r) {
-    const uint8_t *m = s->sigmap + pixel_of(s, r).map;
+    const uint8_t *m = s->sigmap + r->map;
     return (m[-1] | m[-(ptrdiff_t)s->mrow] | m[-(ptrdiff_t)s->mplane]) & 1u;
 }
 
@@ -225,9 +228,9 @@ static void lsp_push(gv_speck *s, gv_pixel p, int negative, float value) {
 /* ------------------------------------------------------------------------- encoder */
 static uint8_t region_bits(const gv_speck *s, const gv_set *r) {
     uint32_t acc = 0;
-    for (size_t t = r->t; t < (size_t)r->t + r->nt; t++)
-        for (size_t y = r->y; y < (size_t)r->y + r->ny; y++) {
-            const uint32_t *row = s->mag + r->c * s->block + (t * s->H + y) * s->W + r->x;
+    for (size_t t = 0; t < r->nt; t++)
+        for (size_t y = 0; y < r->ny; y++) {
+            const uint32_t *row = s->mag + r->idx + (t * s->H + y) * s->W;
             for (size_t x = 0; x < r->nx; x++) acc |= row[x];
         }
     return (uint8_t)bit_length(acc);
@@ -246,7 +249,7 @@ static void enc_codes(gv_speck *s, const gv_set *r, int depth, int n) {
     int k = offspring(r);
     unsigned pattern = 0;
     for (int i = 0; i < k; i++) {
-        child_of(r, i, &child[i]);
+        child_of(s, r, i, &child[i]);
         child[i].bits = region_bits(s, &child[i]);
         if (child[i].bits > n) pattern |= 1u << i;
     }
@@ -255,9 +258,9 @@ static void enc_codes(gv_speck *s, const gv_set *r, int depth, int n) {
         int sig = pattern >> i & 1u;
         if (set_size(&child[i]) == 1) {
             if (sig)
-                enc_significant(s, pixel_of(s, &child[i]), n);
+                enc_significant(s, pixel_of(&child[i]), n);
             else
-                lip_push(s, pixel_of(s, &child[i]));
+                lip_push(s, pixel_of(&child[i]));
         } else if (sig) {
             enc_codes(s, &child[i], depth + 1, n);
         } else {
@@ -317,10 +320,11 @@ static int enc_run(gv_speck *s, int planes, gv_breakpoint *bp, int *nbp) {
 /* The three coordinate blocks start the LIS (or the LIP, for 1 x 1 x 1 blocks). */
 static void add_roots(gv_speck *s) {
     for (int c = 0; c < 3; c++) {
-        gv_set r = {0, 0, 0, (uint16_t)s->T, (uint16_t)s->H, (uint16_t)s->W, (uint8_t)c, 0, 0};
+        uint32_t map = (uint32_t)((c * (s->T + 2) + 1) * s->mplane + s->mrow + 1); /* (c, 0, 0, 0) */
+        gv_set r = {(uint32_t)(c * s->block), map, (uint16_t)s->T, (uint16_t)s->H, (uint16_t)s->W, 0, 0};
         if (s->mag) r.bits = region_bits(s, &r);
         if (set_size(&r) == 1)
-            lip_push(s, pixel_of(s, &r));
+            lip_push(s, pixel_of(&r));
         else
             lis_push(s, 0, &r);
     }
@@ -397,7 +401,7 @@ static int dec_codes(gv_speck *s, const gv_set *r, int depth, int n) {
     if (!gv_dec_ok(&s->dec)) return 1;
     if ((size_t)k == set_size(r)) {
         /* Every offspring is one coefficient (the commonest split): offsets from the first. */
-        gv_pixel first = pixel_of(s, r);
+        gv_pixel first = pixel_of(r);
         int sx = r->nx > 1, sy = r->ny > 1;
         for (int i = 0; i < k; i++) {
             unsigned cx = (unsigned)(i & sx), cy = (unsigned)((i >> sx) & sy),
@@ -413,10 +417,10 @@ static int dec_codes(gv_speck *s, const gv_set *r, int depth, int n) {
     }
     for (int i = 0; i < k; i++) {
         gv_set child;
-        child_of(r, i, &child);
+        child_of(s, r, i, &child);
         int sig = pattern >> i & 1u;
         if (set_size(&child) == 1) {
-            gv_pixel px = pixel_of(s, &child);
+            gv_pixel px = pixel_of(&child);
             if (!sig)
                 lip_push(s, px);
             else if (dec_significant(s, px, n))
@@ -426,7 +430,7 @@ static int dec_codes(gv_speck *s, const gv_set *r, int depth, int n) {
         } else if (GV_RESERVE(s, &s->lis[depth + 1])) {
             /* Built again in place: copying `child` whole right after its narrow stores
              * would stall store forwarding. */
-            child_of(r, i, &s->lis[depth + 1].v[s->lis[depth + 1].n++]);
+            child_of(s, r, i, &s->lis[depth + 1].v[s->lis[depth + 1].n++]);
         }
     }
     return s->oom;
