@@ -134,15 +134,15 @@ class ClipDecoder:
     def __init__(self, header: ClipHeader, transform=None):
         self.header = header
         self.transform = transform or default_transform()
-        self._buffers: dict[tuple, np.ndarray] = {}
+        self._buffers: dict[tuple, tuple[np.ndarray, bytearray]] = {}
 
     def decode_coefficients(self, k: int, data: bytes) -> tuple[np.ndarray, speck.DecodeInfo]:
         """SPECK-decode GOF ``k`` from a prefix of its payload, in quantization steps."""
         shape = (3, self.header.gof_frames(k), self.header.height, self.header.width)
-        buf = self._buffers.get(shape)
-        if buf is None:
-            buf = self._buffers[shape] = np.empty(shape, dtype=np.float32)
-        return speck.decode(data, *shape[1:], out=buf)
+        if shape not in self._buffers:
+            self._buffers[shape] = (np.empty(shape, dtype=np.float32), speck.scratch_for(*shape[1:]))
+        out, scratch = self._buffers[shape]
+        return speck.decode(data, *shape[1:], out=out, scratch=scratch)
 
     def decode_gof(self, k: int, data: bytes) -> tuple[np.ndarray, speck.DecodeInfo]:
         """Frames ``(t, H, W, 3)`` float32 of GOF ``k`` from a prefix of its payload."""

@@ -53,11 +53,26 @@ def encode(coefficients: np.ndarray, max_bytes: int | None = None, raw: bool = F
     return data, [Breakpoint(b, e) for b, e in points]
 
 
-def decode(data, frames: int, height: int, width: int, out: np.ndarray | None = None, raw: bool = False):
+def scratch_for(frames: int, height: int, width: int) -> bytearray:
+    """Reusable decoder memory for blocks of this shape (see :func:`decode`)."""
+    return bytearray(_speck.scratch_size(frames, height, width))
+
+
+def decode(
+    data,
+    frames: int,
+    height: int,
+    width: int,
+    out: np.ndarray | None = None,
+    raw: bool = False,
+    scratch: bytearray | None = None,
+):
     """Decode any prefix of a stream; returns ``((3, T, H, W) float32, DecodeInfo)``.
 
-    Raises FormatError if the stream's first byte is impossible; everything else about a
-    corrupt payload gives a (wrong) reconstruction, never a crash.
+    ``out`` and ``scratch`` (from :func:`scratch_for`), when given, are reused: a caller that
+    decodes GOF after GOF of one shape keeps both. Raises FormatError if the stream's first
+    byte is impossible; everything else about a corrupt payload gives a (wrong)
+    reconstruction, never a crash.
     """
     shape = (3, frames, height, width)
     if out is None:
@@ -65,7 +80,7 @@ def decode(data, frames: int, height: int, width: int, out: np.ndarray | None = 
     elif out.shape != shape or out.dtype != np.float32 or not out.flags.c_contiguous:
         raise ValueError(f"out must be a C-contiguous float32 array of shape {shape}")
     try:
-        used, planes, complete = _speck.decode(data, frames, height, width, out, BIAS, raw)
+        used, planes, complete = _speck.decode(data, frames, height, width, out, BIAS, raw, scratch)
     except ValueError as e:
         if "corrupt stream" in str(e):
             raise FormatError(f"GOF stream: {e}") from None

@@ -185,3 +185,17 @@ def test_golden_stream():
 
 GOLDEN_SHA = "2816a05284bfc963"
 GOLDEN_DECODED = "ba3c151418740cd8"
+
+
+def test_scratch_reuse_gives_the_same_decode():
+    c = smooth_block((3, 4, 16, 16), seed=8, planes=12)
+    data, _ = speck.encode(c)
+    scratch = speck.scratch_for(4, 16, 16)
+    plain, _ = speck.decode(data[: len(data) // 2], 4, 16, 16)
+    for _ in range(2):  # a dirty scratch from the previous call is cleared by the decoder
+        again, _ = speck.decode(data[: len(data) // 2], 4, 16, 16, scratch=scratch)
+        np.testing.assert_array_equal(again, plain)
+    small, _ = speck.decode(data[: len(data) // 2], 4, 16, 16, scratch=bytearray(10))  # too small: ignored
+    np.testing.assert_array_equal(small, plain)
+    with pytest.raises(TypeError):
+        speck.decode(data, 4, 16, 16, scratch=b"read-only bytes")

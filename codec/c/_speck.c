@@ -62,9 +62,10 @@ static PyObject *speck_encode(PyObject *self, PyObject *args, PyObject *kw) {
     size_t len;
     gv_breakpoint bp[GV_MAX_PLANES];
     int nbp, err;
-    Py_BEGIN_ALLOW_THREADS err =
-        gv_speck_encode((const float *)view.buf, &p, (size_t)max_bytes, &out, &len, bp, &nbp);
-    Py_END_ALLOW_THREADS PyBuffer_Release(&view);
+    Py_BEGIN_ALLOW_THREADS
+    err = gv_speck_encode((const float *)view.buf, &p, (size_t)max_bytes, &out, &len, bp, &nbp);
+    Py_END_ALLOW_THREADS
+    PyBuffer_Release(&view);
     if (err) return speck_error(err);
     PyObject *data = PyBytes_FromStringAndSize((const char *)out, (Py_ssize_t)len);
     free(out);
@@ -84,26 +85,40 @@ static PyObject *speck_encode(PyObject *self, PyObject *args, PyObject *kw) {
 }
 
 static PyObject *speck_decode(PyObject *self, PyObject *args, PyObject *kw) {
-    static char *names[] = {"data", "frames", "height", "width", "out", "bias", "raw", NULL};
-    Py_buffer data, out;
+    static char *names[] = {"data", "frames", "height", "width", "out", "bias", "raw", "scratch", NULL};
+    Py_buffer data, out, scratch = {0};
+    PyObject *scratch_obj = Py_None;
     gv_speck_params p = {0, 0, 0, -0.0625f, 0};
     (void)self;
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "y*iiiw*|fp", names, &data, &p.frames, &p.height, &p.width,
-                                     &out, &p.bias, &p.raw))
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "y*iiiw*|fpO", names, &data, &p.frames, &p.height, &p.width,
+                                     &out, &p.bias, &p.raw, &scratch_obj))
         return NULL;
-    if (expect_floats(&out, &p, "out")) {
+    if (expect_floats(&out, &p, "out") ||
+        (scratch_obj != Py_None && PyObject_GetBuffer(scratch_obj, &scratch, PyBUF_WRITABLE) < 0)) {
         PyBuffer_Release(&data);
         PyBuffer_Release(&out);
         return NULL;
     }
     gv_decode_info info;
     int err;
-    Py_BEGIN_ALLOW_THREADS err =
-        gv_speck_decode((const uint8_t *)data.buf, (size_t)data.len, &p, (float *)out.buf, &info);
-    Py_END_ALLOW_THREADS PyBuffer_Release(&data);
+    uint8_t *scratch_buf = (uint8_t *)scratch.buf; /* too small a scratch is ignored */
+    size_t scratch_len = scratch.buf ? (size_t)scratch.len : 0;
+    Py_BEGIN_ALLOW_THREADS
+    err = gv_speck_decode((const uint8_t *)data.buf, (size_t)data.len, &p, (float *)out.buf, scratch_buf,
+                          scratch_len, &info);
+    Py_END_ALLOW_THREADS
+    PyBuffer_Release(&data);
     PyBuffer_Release(&out);
+    if (scratch.buf) PyBuffer_Release(&scratch);
     if (err) return speck_error(err);
     return Py_BuildValue("(Kii)", (unsigned long long)info.bytes_used, info.planes, info.planes_complete);
+}
+
+static PyObject *speck_scratch_size(PyObject *self, PyObject *args) {
+    gv_speck_params p = {0, 0, 0, -0.0625f, 0};
+    (void)self;
+    if (!PyArg_ParseTuple(args, "iii", &p.frames, &p.height, &p.width)) return NULL;
+    return PyLong_FromSize_t(gv_speck_scratch_size(&p));
 }
 
 static PyMethodDef methods[] = {
@@ -112,9 +127,13 @@ static PyMethodDef methods[] = {
      "sqerr)])\n"
      "Code 3 x frames x height x width float32 coefficients (units of the quantization step)."},
     {"decode", (PyCFunction)(void (*)(void))speck_decode, METH_VARARGS | METH_KEYWORDS,
-     "decode(data, frames, height, width, out, bias=-0.0625, raw=False) -> (bytes_used, planes, "
+     "decode(data, frames, height, width, out, bias=-0.0625, raw=False, scratch=None) -> (bytes_used, "
+     "planes, "
      "planes_complete)\n"
-     "Decode any prefix of a stream into the float32 buffer out."},
+     "Decode any prefix of a stream into the float32 buffer out; scratch (a writable buffer of\n"
+     "scratch_size(frames, height, width) bytes) spares the decoder a fresh allocation."},
+    {"scratch_size", (PyCFunction)(void (*)(void))speck_scratch_size, METH_VARARGS,
+     "scratch_size(frames, height, width) -> bytes of decoder scratch for that block shape"},
     {NULL, NULL, 0, NULL},
 };
 

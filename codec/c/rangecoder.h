@@ -33,29 +33,33 @@
 
 typedef uint16_t gv_prob; /* probability that the bit is 0, in units of 2^-12 */
 
+/* Adaptive frequencies, kept as cumulative counts: symbol s owns [cum[s], cum[s + 1]), and
+ * cum[nsym] is the total. Every frequency starts at 1 and grows by GV_SYM_INC when its
+ * symbol is coded; all are halved (rounding up, so none reaches 0) once the total passes
+ * GV_SYM_LIMIT. Cumulative storage makes both the search and the update branch-free loops. */
 typedef struct {
-    uint16_t *freq; /* nsym counts, in storage the caller owns */
-    uint32_t total;
+    uint32_t *cum; /* nsym + 1 entries, in storage the caller owns */
     uint16_t nsym; /* symbols are 0 .. nsym - 1, nsym <= GV_SYM_MAX */
     uint8_t nbits; /* raw mode: bits written per symbol */
 } gv_symmodel;
 
-static inline void gv_symmodel_init(gv_symmodel *m, uint16_t *storage, unsigned nsym, unsigned nbits) {
-    m->freq = storage;
+static inline void gv_symmodel_init(gv_symmodel *m, uint32_t *storage, unsigned nsym, unsigned nbits) {
+    m->cum = storage;
     m->nsym = (uint16_t)nsym;
     m->nbits = (uint8_t)nbits;
-    for (unsigned i = 0; i < nsym; i++) m->freq[i] = 1;
-    m->total = nsym;
+    for (unsigned i = 0; i <= nsym; i++) m->cum[i] = i;
 }
 
 static inline void gv_symmodel_update(gv_symmodel *m, unsigned s) {
-    m->freq[s] += GV_SYM_INC;
-    m->total += GV_SYM_INC;
-    if (m->total > GV_SYM_LIMIT) {
-        m->total = 0;
-        for (unsigned i = 0; i < m->nsym; i++) {
-            m->freq[i] = (uint16_t)((m->freq[i] + 1) >> 1);
-            m->total += m->freq[i];
+    uint32_t *cum = m->cum;
+    for (unsigned i = s + 1; i <= m->nsym; i++) cum[i] += GV_SYM_INC;
+    if (cum[m->nsym] > GV_SYM_LIMIT) {
+        uint32_t prev = 0, total = 0;
+        for (unsigned i = 1; i <= m->nsym; i++) {
+            uint32_t f = cum[i] - prev;
+            prev = cum[i];
+            total += (f + 1) >> 1;
+            cum[i] = total;
         }
     }
 }
@@ -157,11 +161,10 @@ static inline void gv_enc_symbol(gv_enc *e, gv_symmodel *m, unsigned s) {
         for (int i = m->nbits - 1; i >= 0; i--) gv_enc_rawbit(e, s >> i);
         return;
     }
-    uint32_t cum = 0;
-    for (unsigned i = 0; i < s; i++) cum += m->freq[i];
-    uint32_t r = e->range / m->total;
+    uint32_t cum = m->cum[s];
+    uint32_t r = e->range / m->cum[m->nsym];
     e->low += (uint64_t)r * cum;
-    e->range = r * m->freq[s];
+    e->range = r * (m->cum[s + 1] - cum);
     gv_symmodel_update(m, s);
     gv_enc_normalize(e);
 }
@@ -258,14 +261,14 @@ static inline unsigned gv_dec_symbol(gv_dec *d, gv_symmodel *m) {
         return s < m->nsym ? s : m->nsym - 1u; /* a corrupt stream may name no symbol */
     }
     gv_dec_normalize(d);
-    uint32_t r = d->range / m->total;
-    /* The symbol whose [cum, cum + freq) holds code / r, found without that division; a
-     * corrupt stream whose code / r passes the total gets the last symbol. */
-    unsigned s = 0, last = m->nsym - 1u;
-    uint32_t cum = 0;
-    while (s < last && r * (cum + m->freq[s]) <= d->code) cum += m->freq[s++];
-    d->code -= r * cum;
-    d->range = r * m->freq[s];
+    uint32_t r = d->range / m->cum[m->nsym];
+    uint32_t v = d->code / r;
+    /* s = how many of cum[1 .. nsym - 1] are <= v: the symbol whose interval holds v (the
+     * last one too when a corrupt stream puts v past the total). */
+    unsigned s = 0;
+    for (unsigned i = 1; i < m->nsym; i++) s += m->cum[i] <= v;
+    d->code -= r * m->cum[s];
+    d->range = r * (m->cum[s + 1] - m->cum[s]);
     gv_symmodel_update(m, s);
     return s;
 }

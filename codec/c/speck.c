@@ -27,7 +27,7 @@
 #include "rangecoder.h"
 
 #define GV_MAX_DEPTH      20  /* a dimension <= 65535 splits at most 16 times */
-#define GV_PATTERN_COUNTS 501 /* symbols of the models for k = 2..8: sum of 2^k - 1 */
+#define GV_PATTERN_COUNTS 508 /* cumulative counts of the models for k = 2..8: sum of 2^k */
 
 /* A box of one coordinate block: where its first coefficient is, in the coefficients and in
  * the padded significance map, and its extent. */
@@ -64,7 +64,7 @@ typedef struct {
     double bias;
     gv_prob sig[GV_MAX_DEPTH][2], sigpx[4], sign[3][9], refine[3][2];
     gv_symmodel pat[GV_MAX_DEPTH][7][2];                   /* k = 2..8 offspring; corner context */
-    uint16_t counts[GV_MAX_DEPTH * 2 * GV_PATTERN_COUNTS]; /* the pattern models' frequencies */
+    uint32_t counts[GV_MAX_DEPTH * 2 * GV_PATTERN_COUNTS]; /* the pattern models' frequencies */
     gv_setlist lis[GV_MAX_DEPTH];
     gv_pixellist lip;
     struct {
@@ -72,6 +72,7 @@ typedef struct {
         size_t n, cap;
     } lsp;
     uint8_t *sigmap; /* 1 (positive) or 3 (negative) where significant; 0 elsewhere and on the padding */
+    int own_sigmap;  /* allocated here, not the caller's scratch */
     int oom;
     /* encoder */
     gv_enc enc;
@@ -83,7 +84,12 @@ typedef struct {
     float *out;
 } gv_speck;
 
-static int gv_speck_setup(gv_speck *s, const gv_speck_params *p) {
+size_t gv_speck_scratch_size(const gv_speck_params *p) {
+    if (p->frames < 1 || p->height < 1 || p->width < 1) return 0;
+    return (size_t)(3ull * (p->frames + 2ull) * (p->height + 2ull) * (p->width + 2ull));
+}
+
+static int gv_speck_setup(gv_speck *s, const gv_speck_params *p, uint8_t *scratch, size_t scratch_len) {
     memset(s, 0, sizeof *s);
     if (p->frames < 1 || p->height < 1 || p->width < 1 || p->frames > GV_MAX_DIM || p->height > GV_MAX_DIM ||
         p->width > GV_MAX_DIM)
@@ -102,8 +108,8 @@ static int gv_speck_setup(gv_speck *s, const gv_speck_params *p) {
     for (int d = 0; d < GV_MAX_DEPTH; d++) {
         s->sig[d][0] = s->sig[d][1] = GV_PROB_INIT;
         for (int ctx = 0; ctx < 2; ctx++) {
-            uint16_t *counts = s->counts + (2 * d + ctx) * GV_PATTERN_COUNTS;
-            for (unsigned k = 2; k <= 8; counts += (1u << k) - 1, k++)
+            uint32_t *counts = s->counts + (2 * d + ctx) * GV_PATTERN_COUNTS;
+            for (unsigned k = 2; k <= 8; counts += 1u << k, k++)
                 gv_symmodel_init(&s->pat[d][k - 2][ctx], counts, (1u << k) - 1, k);
         }
     }
@@ -112,7 +118,13 @@ static int gv_speck_setup(gv_speck *s, const gv_speck_params *p) {
         for (int i = 0; i < 9; i++) s->sign[c][i] = GV_PROB_INIT;
         s->refine[c][0] = s->refine[c][1] = GV_PROB_INIT;
     }
+    if (scratch && scratch_len >= padded) { /* the caller's memory: no fresh pages to fault in */
+        s->sigmap = scratch;
+        memset(scratch, 0, (size_t)padded);
+        return GV_OK;
+    }
     s->sigmap = (uint8_t *)calloc((size_t)padded, 1);
+    s->own_sigmap = 1;
     return s->sigmap ? GV_OK : GV_ERR_NOMEM;
 }
 
@@ -120,7 +132,7 @@ static void gv_speck_free(gv_speck *s) {
     for (int d = 0; d < GV_MAX_DEPTH; d++) free(s->lis[d].v);
     free(s->lip.v);
     free(s->lsp.v);
-    free(s->sigmap);
+    if (s->own_sigmap) free(s->sigmap);
 }
 
 /* Room for one more entry in a list, doubling it when full; 0 (and oom) if it cannot grow. */
@@ -334,7 +346,7 @@ int gv_speck_encode(const float *coef, const gv_speck_params *p, size_t max_byte
                     size_t *out_len, gv_breakpoint *bp, int *nbp) {
     gv_speck *s = (gv_speck *)malloc(sizeof *s); /* ~150 KB of models: not on the stack */
     if (!s) return GV_ERR_NOMEM;
-    int err = gv_speck_setup(s, p);
+    int err = gv_speck_setup(s, p, NULL, 0);
     *out = NULL, *out_len = 0, *nbp = 0;
     if (err) {
         gv_speck_free(s);
@@ -482,11 +494,11 @@ static int dec_run(gv_speck *s, int planes, gv_decode_info *info) {
     return 0;
 }
 
-int gv_speck_decode(const uint8_t *data, size_t len, const gv_speck_params *p, float *out,
-                    gv_decode_info *info) {
+int gv_speck_decode(const uint8_t *data, size_t len, const gv_speck_params *p, float *out, uint8_t *scratch,
+                    size_t scratch_len, gv_decode_info *info) {
     gv_speck *s = (gv_speck *)malloc(sizeof *s); /* ~150 KB of models: not on the stack */
     if (!s) return GV_ERR_NOMEM;
-    int err = gv_speck_setup(s, p);
+    int err = gv_speck_setup(s, p, scratch, scratch_len);
     memset(info, 0, sizeof *info);
     if (!err) memset(out, 0, 3 * s->block * sizeof *out);
     if (!err && len > 0 && data[0] > GV_MAX_PLANES) err = GV_ERR_STREAM;

@@ -48,8 +48,13 @@ typedef struct {
 int gv_speck_encode(const float *coef, const gv_speck_params *p, size_t max_bytes, uint8_t **out,
                     size_t *out_len, gv_breakpoint *bp, int *nbp);
 
-/* Decodes any prefix into `out` (3 x frames x height x width floats, overwritten). */
-int gv_speck_decode(const uint8_t *data, size_t len, const gv_speck_params *p, float *out,
-                    gv_decode_info *info);
+/* Decodes any prefix into `out` (3 x frames x height x width floats, overwritten). `scratch`
+ * (may be NULL) is memory for the significance map, at least gv_speck_scratch_size() bytes:
+ * a caller that decodes many GOFs of one shape saves the page faults of a fresh map. */
+int gv_speck_decode(const uint8_t *data, size_t len, const gv_speck_params *p, float *out, uint8_t *scratch,
+                    size_t scratch_len, gv_decode_info *info);
+
+/* Bytes of decoder scratch for a block of this shape (0 if the shape is invalid). */
+size_t gv_speck_scratch_size(const gv_speck_params *p);
 
 #endif /* GV_SPECK_H */
