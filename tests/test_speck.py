@@ -197,5 +197,5 @@ def test_scratch_reuse_gives_the_same_decode():
         np.testing.assert_array_equal(again, plain)
     small, _ = speck.decode(data[: len(data) // 2], 4, 16, 16, scratch=bytearray(10))  # too small: ignored
     np.testing.assert_array_equal(small, plain)
-    with pytest.raises(TypeError):
+    with pytest.raises(BufferError):
         speck.decode(data, 4, 16, 16, scratch=b"read-only bytes")
