@@ -28,6 +28,7 @@ MAX_LEVELS = 8
 MAX_BREAKPOINTS = 31
 MAX_GOF_SAMPLES = 1 << 28  # 3 * gof * height * width: bounds the decoder's buffers (1 GiB)
 MAX_INDEX = GOF_ENTRY.size + MAX_BREAKPOINTS * BREAKPOINT.size  # per GOF
+MIN_STEP, MAX_STEP = 1e-30, 1e20  # so that 2^31 steps, the largest magnitude, stay finite in float32
 
 
 @dataclass(frozen=True)
@@ -88,7 +89,7 @@ def validate_header(h: ClipHeader) -> None:
     _check(0 <= h.vertices < 1 << 32, f"vertex count {h.vertices} out of range")
     _check(3 * h.gof_size * h.height * h.width <= MAX_GOF_SAMPLES, "GOF size x grid exceeds the format's limit")
     _check(h.spatial_levels <= MAX_LEVELS and h.temporal_levels <= MAX_LEVELS, "too many wavelet levels")
-    _check(math.isfinite(h.step) and h.step > 0, f"quantization step {h.step} is not a positive number")
+    _check(MIN_STEP <= h.step <= MAX_STEP, f"quantization step {h.step} not in [{MIN_STEP}, {MAX_STEP}]")
     box = (*h.bbox_min, *h.bbox_max)
     _check(all(math.isfinite(v) for v in box), "bounding box is not finite")
     _check(all(a <= b for a, b in zip(h.bbox_min, h.bbox_max)), "bounding box min exceeds max")

@@ -90,6 +90,7 @@ CORRUPT = [
     ("absurd GOF count", _set("<I", 28, 2**30), "GOF count"),
     ("NaN step", _set("<d", 32, float("nan")), "quantization step"),
     ("negative step", _set("<d", 32, -1.0), "quantization step"),
+    ("huge step", _set("<d", 32, 1e300), "quantization step"),
     ("infinite bbox", _set("<f", 40, float("inf")), "bounding box"),
     ("inverted bbox", _set("<f", 40, 1e9), "min exceeds max"),
     ("zero frame rate", _set("<f", 64, 0.0), "frame rate"),

@@ -1,0 +1,65 @@
+"""atheris harness for the .gvs reader and the decode path behind it.
+
+    pip install atheris && python tests/fuzz/fuzz_container.py [-max_total_time=60]
+
+Every input is a would-be .gvs file: parsing must either succeed or raise FormatError, and
+a parsed file's GOFs must decode to finite frames of the promised shape. Clips too large to
+decode quickly are only parsed, so the fuzzer explores logic rather than allocation. Half
+the inputs get their CRC recomputed, so that mutations reach the checks behind it; the
+corpus (tests/fuzz/corpus-gvs, ignored by git) is seeded with a real stream.
+"""
+
+import os
+import struct
+import sys
+import zlib
+
+import atheris
+
+with atheris.instrument_imports():
+    import numpy as np
+
+    from geovideo.codec import FormatError, container, encode_clip, synthetic
+    from geovideo.codec.clip import ClipDecoder, NumpyTransform
+
+CORPUS = os.path.join(os.path.dirname(__file__), "corpus-gvs")
+
+
+def with_crc(data: bytes) -> bytes:
+    if len(data) < container.HEADER.size:
+        return data
+    n = struct.unpack_from("<I", data, container.HEADER.size - 4)[0]
+    if not container.HEADER.size + 4 <= n <= len(data):
+        return data
+    body = data[: n - 4]
+    return body + struct.pack("<I", zlib.crc32(body)) + data[n:]
+
+
+def one_input(data: bytes) -> None:
+    if data and data[-1] & 1:
+        data = with_crc(data)
+    try:
+        header, gofs = container.parse(data, len(data))
+    except FormatError:
+        return
+    if 3 * header.gof_size * header.height * header.width > 1 << 16:
+        return  # a valid but large clip: decoding it explores allocation, not logic
+    dec = ClipDecoder(header, NumpyTransform())
+    for k, g in enumerate(gofs[:4]):
+        try:
+            frames, _ = dec.decode_gof(k, data[g.offset : g.offset + g.length])
+        except FormatError:
+            continue
+        assert frames.shape == (g.frames, header.height, header.width, 3)
+        assert np.all(np.isfinite(frames))
+
+
+if __name__ == "__main__":
+    if not os.path.isdir(CORPUS):
+        os.makedirs(CORPUS)
+        seed = encode_clip(synthetic.wobbling_sphere(9, 8), gof_size=4, transform=NumpyTransform())
+        with open(os.path.join(CORPUS, "seed.gvs"), "wb") as f:
+            f.write(seed)
+    args = sys.argv + ([CORPUS] if not any(os.path.isdir(a) for a in sys.argv[1:]) else [])
+    atheris.Setup(args, one_input)
+    atheris.Fuzz()
