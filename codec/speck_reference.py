@@ -184,10 +184,8 @@ def _split(box):
 class _Models:
     def __init__(self):
         init = 1 << (PROB_BITS - 1)
-        self.sig, self.sigpx, self.sign, self.refine = [init] * (2 * MAX_DEPTH), [init] * 4, [init] * 27, [init] * 6
-        self.pat = [
-            [{k: SymbolModel((1 << k) - 1, k) for k in range(2, 9)} for _ in range(2)] for _ in range(MAX_DEPTH)
-        ]
+        self.sig, self.sigpx, self.sign, self.refine = [init] * MAX_DEPTH, [init] * 4, [init] * 27, [init] * 6
+        self.pat = [{k: SymbolModel((1 << k) - 1, k) for k in range(2, 9)} for _ in range(MAX_DEPTH)]
 
 
 class _Lists:
@@ -220,18 +218,6 @@ class _Lists:
         n = sum(int(v) & 1 for v in (*near, m[t, y + 1, x + 1], m[t + 2, y + 1, x + 1]))
         return models.sigpx, min(n, 3)
 
-    def corner(self, box):
-        """Whether a neighbour of the set's first coefficient (x - 1, y - 1, t - 1) is significant."""
-        c, t, y, x = box[:4]
-        m = self.sigmap[c]
-        return (int(m[t + 1, y + 1, x]) | int(m[t + 1, y, x + 1]) | int(m[t, y + 1, x + 1])) & 1
-
-    def set_context(self, models, box, depth):
-        """The ProcessS model of a larger set: by depth and corner."""
-        return models.sig, 2 * depth + self.corner(box)
-
-    def pattern_model(self, models, box, depth, k):
-        return models.pat[depth][self.corner(box)][k]
 
     def sign_context(self, models, px):
         """The sign model: coordinate, and the signs (none, +, -) of the x - 1 and y - 1 neighbours."""
@@ -277,7 +263,7 @@ def encode(coef: np.ndarray, max_bytes: int, bias: float = -0.0625, raw: bool = 
         kids = _split(b)
         kbits = [bits(k) for k in kids]
         pattern = sum(1 << i for i, kb in enumerate(kbits) if kb > n)
-        enc.symbol(lists.pattern_model(models, b, depth, len(kids)), pattern - 1)
+        enc.symbol(models.pat[depth][len(kids)], pattern - 1)
         for i, k in enumerate(kids):
             sig = (pattern >> i) & 1
             if k[4] * k[5] * k[6] == 1 and sig:
@@ -310,7 +296,7 @@ def encode(coef: np.ndarray, max_bytes: int, bias: float = -0.0625, raw: bool = 
                     if len(enc.out) >= limit:
                         return True
                     sig = int(bits(b) > n)
-                    enc.bit(*lists.set_context(models, b, d), sig)
+                    enc.bit(models.sig, d, sig)
                     if sig:
                         codes(b, d, n)
                     else:
@@ -363,7 +349,7 @@ def decode(data: bytes, frames: int, height: int, width: int, bias: float = -0.0
 
     def codes(b, depth, n):
         kids = _split(b)
-        pattern = checked(dec.symbol(lists.pattern_model(models, b, depth, len(kids)))) + 1
+        pattern = checked(dec.symbol(models.pat[depth][len(kids)])) + 1
         for i, k in enumerate(kids):
             sig = (pattern >> i) & 1
             if k[4] * k[5] * k[6] == 1 and sig:
@@ -386,7 +372,7 @@ def decode(data: bytes, frames: int, height: int, width: int, bias: float = -0.0
             for d in range(MAX_DEPTH - 1, -1, -1):
                 keep = []
                 for b in lists.lis[d]:
-                    if checked(dec.bit(*lists.set_context(models, b, d))):
+                    if checked(dec.bit(models.sig, d)):
                         codes(b, d, n)
                     else:
                         keep.append(b)

@@ -183,7 +183,7 @@ def test_golden_stream():
     assert hashlib.sha256(got.tobytes()).hexdigest()[:16] == GOLDEN_DECODED
 
 
-GOLDEN_SHA = "2816a05284bfc963"
+GOLDEN_SHA = "499db1cc28ed4d86"
 GOLDEN_DECODED = "ba3c151418740cd8"
 
 

@@ -62,9 +62,9 @@ typedef struct {
     size_t T, H, W, block; /* block = T * H * W coefficients per coordinate */
     size_t mrow, mplane;   /* strides of the significance map, padded by 1 on every side */
     double bias;
-    gv_prob sig[GV_MAX_DEPTH][2], sigpx[4], sign[3][9], refine[3][2];
-    gv_symmodel pat[GV_MAX_DEPTH][7][2];                   /* k = 2..8 offspring; corner context */
-    uint32_t counts[GV_MAX_DEPTH * 2 * GV_PATTERN_COUNTS]; /* the pattern models' frequencies */
+    gv_prob sig[GV_MAX_DEPTH], sigpx[4], sign[3][9], refine[3][2];
+    gv_symmodel pat[GV_MAX_DEPTH][7];                  /* k = 2..8 offspring */
+    uint32_t counts[GV_MAX_DEPTH * GV_PATTERN_COUNTS]; /* the pattern models' frequencies */
     gv_setlist lis[GV_MAX_DEPTH];
     gv_pixellist lip;
     struct {
@@ -106,12 +106,10 @@ static int gv_speck_setup(gv_speck *s, const gv_speck_params *p, uint8_t *scratc
     s->mplane = (s->H + 2) * s->mrow;
     s->bias = p->bias;
     for (int d = 0; d < GV_MAX_DEPTH; d++) {
-        s->sig[d][0] = s->sig[d][1] = GV_PROB_INIT;
-        for (int ctx = 0; ctx < 2; ctx++) {
-            uint32_t *counts = s->counts + (2 * d + ctx) * GV_PATTERN_COUNTS;
-            for (unsigned k = 2; k <= 8; counts += 1u << k, k++)
-                gv_symmodel_init(&s->pat[d][k - 2][ctx], counts, (1u << k) - 1, k);
-        }
+        s->sig[d] = GV_PROB_INIT;
+        uint32_t *counts = s->counts + d * GV_PATTERN_COUNTS;
+        for (unsigned k = 2; k <= 8; counts += 1u << k, k++)
+            gv_symmodel_init(&s->pat[d][k - 2], counts, (1u << k) - 1, k);
     }
     for (int i = 0; i < 4; i++) s->sigpx[i] = GV_PROB_INIT;
     for (int c = 0; c < 3; c++) {
@@ -197,20 +195,12 @@ static inline gv_prob *sign_model(gv_speck *s, gv_pixel p) {
     return &s->sign[coord_of(s, p.idx)][3 * left + up];
 }
 
-/* Whether a neighbour of a set's first coefficient (x - 1, y - 1, t - 1) is significant:
- * the context of the set's ProcessS and CodeS models, with its depth. */
-static inline unsigned corner(const gv_speck *s, const gv_set *r) {
-    const uint8_t *m = s->sigmap + r->map;
-    return (m[-1] | m[-(ptrdiff_t)s->mrow] | m[-(ptrdiff_t)s->mplane]) & 1u;
-}
+/* Larger sets are modelled by depth alone. A context from the significance of the
+ * neighbours of a set's first coefficient was tried: 2% fewer bytes at equal error, but
+ * 18% more decode time for a 256 KB prefix (its map reads miss the cache), so not kept. */
+static inline gv_prob *set_model(gv_speck *s, int depth) { return &s->sig[depth]; }
 
-static inline gv_prob *set_model(gv_speck *s, const gv_set *r, int depth) {
-    return &s->sig[depth][corner(s, r)];
-}
-
-static inline gv_symmodel *pattern_model(gv_speck *s, const gv_set *r, int depth, int k) {
-    return &s->pat[depth][k - 2][corner(s, r)];
-}
+static inline gv_symmodel *pattern_model(gv_speck *s, int depth, int k) { return &s->pat[depth][k - 2]; }
 
 static inline unsigned bit_length(uint32_t v) {
     unsigned n = 0;
@@ -265,7 +255,7 @@ static void enc_codes(gv_speck *s, const gv_set *r, int depth, int n) {
         child[i].bits = region_bits(s, &child[i]);
         if (child[i].bits > n) pattern |= 1u << i;
     }
-    gv_enc_symbol(&s->enc, pattern_model(s, r, depth, k), pattern - 1);
+    gv_enc_symbol(&s->enc, pattern_model(s, depth, k), pattern - 1);
     for (int i = 0; i < k; i++) {
         int sig = pattern >> i & 1u;
         if (set_size(&child[i]) == 1) {
@@ -305,7 +295,7 @@ static int enc_run(gv_speck *s, int planes, gv_breakpoint *bp, int *nbp) {
                 gv_set r = l->v[i];
                 if (enc_full(s)) return 1;
                 int sig = r.bits > n;
-                gv_enc_bit(&s->enc, set_model(s, &r, d), sig);
+                gv_enc_bit(&s->enc, set_model(s, d), sig);
                 if (sig)
                     enc_codes(s, &r, d, n); /* pushes only to depth d + 1 and the LIP */
                 else
@@ -409,7 +399,7 @@ static int dec_significant(gv_speck *s, gv_pixel p, int n) {
 
 static int dec_codes(gv_speck *s, const gv_set *r, int depth, int n) {
     int k = offspring(r);
-    unsigned pattern = gv_dec_symbol(&s->dec, pattern_model(s, r, depth, k)) + 1;
+    unsigned pattern = gv_dec_symbol(&s->dec, pattern_model(s, depth, k)) + 1;
     if (!gv_dec_ok(&s->dec)) return 1;
     if ((size_t)k == set_size(r)) {
         /* Every offspring is one coefficient (the commonest split): offsets from the first. */
@@ -467,7 +457,7 @@ static int dec_run(gv_speck *s, int planes, gv_decode_info *info) {
             keep = 0;
             for (size_t i = 0; i < l->n; i++) {
                 gv_set r = l->v[i];
-                int sig = gv_dec_bit(&s->dec, set_model(s, &r, d));
+                int sig = gv_dec_bit(&s->dec, set_model(s, d));
                 if (!gv_dec_ok(&s->dec)) return 1;
                 if (!sig)
                     l->v[keep++] = r;

@@ -51,6 +51,52 @@ def smallest_prefix_with_error(data: bytes, shape, raw: bool, target: float, coe
     return lo
 
 
+def speck_section(name: str, gof: np.ndarray, plan: dwt.Plan, transform, peak: float, repeat: int) -> None:
+    """SPECK encode and decode speed, rate-distortion and the coder's gain on one GOF."""
+    T, N, samples = plan.frames, plan.height, gof.size
+    coeffs = transform.forward(gof, plan)
+    step = 2.0 ** (math.floor(math.log2(float(np.abs(coeffs).max()))) + 1 - DEFAULT_PLANES)
+    x = coeffs / np.float32(step)
+    enc_ms = median_ms(lambda: speck.encode(x), repeat)
+    data, points = speck.encode(x)
+    raw, _ = speck.encode(x, raw=True)
+    print(f"\n=== {name} GOF: full stream {len(data)} bytes ({8 * len(data) / samples:.3f} bits/sample), "
+          f"{len(points)} bit-planes")  # fmt: skip
+    print(f"SPECK encode of the full stream: {enc_ms:.1f} ms = {T / (enc_ms / 1000):.1f} frames/s, "
+          f"{samples / enc_ms / 1000:.1f} Msamples/s")  # fmt: skip
+
+    out, scratch = np.empty_like(x), speck.scratch_for(T, N, N)
+    print("SPECK decode (ms, median; reused output and scratch, as ClipDecoder does)")
+    head = ("prefix bytes", "ms", "Msamples/s", "MB/s", "+ inverse DWT", "frames/s")
+    print("  " + " ".join(f"{h:>{w}s}" for h, w in zip(head, (12, 8, 11, 8, 14, 9))))
+    for nbytes in sorted({16 << 10, 64 << 10, 256 << 10, 1 << 20, len(data)}):
+        if nbytes > len(data):
+            continue
+        prefix = data[:nbytes]
+        ms = median_ms(lambda prefix=prefix: speck.decode(prefix, T, N, N, out=out, scratch=scratch), repeat)
+
+        def whole(prefix=prefix):
+            c, _ = speck.decode(prefix, T, N, N, out=out, scratch=scratch)
+            transform.inverse(c, plan, scale=step)
+
+        whole_ms = median_ms(whole, repeat)
+        print(f"  {nbytes:12d} {ms:8.1f} {samples / ms / 1000:11.1f} {nbytes / ms / 1000:8.2f} "
+              f"{whole_ms:14.1f} {T / (whole_ms / 1000):9.1f}")  # fmt: skip
+
+    print("Rate-distortion (PSNR in dB) and the raw bits the same decisions need")
+    print(f"  {'bits/sample':>11s} {'bytes':>9s} {'PSNR':>7s} {'raw bytes':>10s} {'AC / raw':>9s}")
+    for rate in (0.01, 0.05, 0.1, 0.5, 1.0):
+        nbytes = int(rate * samples / 8)
+        if nbytes > len(data):
+            print(f"  {rate:11.2f} beyond the full stream")
+            continue
+        c, _ = speck.decode(data[:nbytes], T, N, N, out=out)
+        err = float(np.sum((c.astype(np.float64) - x) ** 2))
+        rec = transform.inverse(c, plan, scale=step)
+        need = smallest_prefix_with_error(raw, x.shape, True, err, x)
+        print(f"  {rate:11.2f} {nbytes:9d} {psnr(rec, gof, peak):7.2f} {need:10d} {nbytes / need:9.3f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--size", type=int, default=512)
@@ -103,46 +149,11 @@ def main() -> None:
               f"{rows[0][2] / rows[1][2]:.1f}x (with copies), {rows[0][2] / inv_kernels:.1f}x (kernels)")  # fmt: skip
     transform = ocl or ref
 
-    # --- SPECK
-    step = 2.0 ** (math.floor(math.log2(float(np.abs(coeffs).max()))) + 1 - DEFAULT_PLANES)
-    x = coeffs / np.float32(step)
-    enc_ms = median_ms(lambda: speck.encode(x), args.repeat)
-    data, points = speck.encode(x)
-    raw, raw_points = speck.encode(x, raw=True)
-    print(f"\nSPECK encode of the full stream ({len(data)} bytes, {len(points)} bit-planes): {enc_ms:.1f} ms = "
-          f"{T / (enc_ms / 1000):.1f} frames/s, {samples / enc_ms / 1000:.1f} Msamples/s")  # fmt: skip
-
-    out = np.empty_like(x)
-    print("\nSPECK decode (ms, median)")
-    head = ("prefix bytes", "ms", "Msamples/s", "MB/s", "+ inverse DWT", "frames/s")
-    print("  " + " ".join(f"{h:>{w}s}" for h, w in zip(head, (12, 8, 11, 8, 14, 9))))
-    for nbytes in sorted({16 << 10, 64 << 10, 256 << 10, 1 << 20, len(data)}):
-        if nbytes > len(data):
-            continue
-        prefix = data[:nbytes]
-        ms = median_ms(lambda prefix=prefix: speck.decode(prefix, T, N, N, out=out), args.repeat)
-
-        def whole(prefix=prefix):
-            c, _ = speck.decode(prefix, T, N, N, out=out)
-            transform.inverse(c, plan, scale=step)
-
-        whole_ms = median_ms(whole, args.repeat)
-        print(f"  {nbytes:12d} {ms:8.1f} {samples / ms / 1000:11.1f} {nbytes / ms / 1000:8.2f} "
-              f"{whole_ms:14.1f} {T / (whole_ms / 1000):9.1f}")  # fmt: skip
-
-    # --- rate-distortion and the arithmetic coder's gain
-    print("\nRate-distortion (PSNR in dB) and raw bits needed for the same reconstruction")
-    print(f"  {'bits/sample':>11s} {'bytes':>9s} {'PSNR':>7s} {'raw bytes':>10s} {'AC / raw':>9s}")
-    for rate in (0.01, 0.05, 0.1, 0.5, 1.0):
-        nbytes = int(rate * samples / 8)
-        if nbytes > len(data):
-            print(f"  {rate:11.2f} beyond the full stream ({len(data)} bytes)")
-            continue
-        c, _ = speck.decode(data[:nbytes], T, N, N, out=out)
-        err = float(np.sum((c.astype(np.float64) - x) ** 2))
-        rec = transform.inverse(c, plan, scale=step)
-        need = smallest_prefix_with_error(raw, x.shape, True, err, x)
-        print(f"  {rate:11.2f} {nbytes:9d} {psnr(rec, gof, peak):7.2f} {need:10d} {nbytes / need:9.3f}")
+    for name, facets in (("smooth", None), (f"faceted ({args.facets}x{args.facets} mesh)", args.facets)):
+        clip = synthetic.wobbling_sphere(T, N, facets=facets)
+        gof = np.ascontiguousarray(np.moveaxis(clip - clip.mean(axis=(0, 1, 2)), 3, 0))
+        peak = float(np.max(np.ptp(clip.reshape(-1, 3), axis=0)))
+        speck_section(name, gof, plan, transform, peak, args.repeat)
 
     # --- GOF size: compression against latency
     print("\nGOF size against compression (64 frames of 128x128, 48x48 facets, 0.1 bits/sample, numpy)")
