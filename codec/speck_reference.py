@@ -218,7 +218,6 @@ class _Lists:
         n = sum(int(v) & 1 for v in (*near, m[t, y + 1, x + 1], m[t + 2, y + 1, x + 1]))
         return models.sigpx, min(n, 3)
 
-
     def sign_context(self, models, px):
         """The sign model: coordinate, and the signs (none, +, -) of the x - 1 and y - 1 neighbours."""
         c, t, y, x = px
