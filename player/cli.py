@@ -74,8 +74,8 @@ def cmd_info(args) -> int:
     print(f"  header + index {f.index_bytes} bytes")
     for k, g in enumerate(f.gofs):
         last = g.breakpoints[-1] if g.breakpoints else (0, float("nan"))
-        print(f"  GOF {k:3d}: {g.frames:2d} frames, {g.length:9d} bytes at {g.offset}, "
-              f"{len(g.breakpoints)} breakpoints, RMS at full {np.sqrt(last[1]):.3e}")  # fmt: skip
+        print(f"  GOF {k:3d}: {g.frames:2d} frames, {g.length:9d} bytes at {g.offset}, {len(g.breakpoints)} "
+              f"breakpoints, the last at {last[0]} bytes leaving RMS {np.sqrt(last[1]):.3e}")  # fmt: skip
     return 0
 
 

@@ -5,7 +5,9 @@ gain of the arithmetic coder over the same decisions written as raw bits.
 
 Units: times are medians over --repeat runs, in ms; a sample is one coordinate of one pixel
 (3 x frames x size^2 per GOF); PSNR = 20 log10(peak / RMSE) with peak the largest extent of
-the GOF's bounding box. Targets (issue 2, on 2 cores): inverse DWT on OpenCL <= 150 ms and
+the GOF's bounding box. The SPECK sections run on two GOFs: the smooth synthetic sphere, and
+the same surface sampled from a 96 x 96-vertex mesh (the creases of a real geometry video).
+This machine's speed drifts by +-25% over minutes: compare figures of one run only. Targets (issue 2, on 2 cores): inverse DWT on OpenCL <= 150 ms and
 >= 5x numpy; SPECK decode of a 256 KB prefix <= 60 ms; SPECK + inverse DWT >= 60 frames/s at
 256 KB per GOF; full SPECK encode >= 15 frames/s; arithmetic-coded >= 10% smaller than raw
 bits at equal PSNR.
@@ -22,6 +24,8 @@ import numpy as np
 
 from geovideo.codec import dwt, speck, synthetic
 from geovideo.codec.clip import DEFAULT_PLANES, NumpyTransform
+
+RD_PLANES = 28
 
 
 def median_ms(fn, repeat: int) -> float:
@@ -83,12 +87,17 @@ def speck_section(name: str, gof: np.ndarray, plan: dwt.Plan, transform, peak: f
         print(f"  {nbytes:12d} {ms:8.1f} {samples / ms / 1000:11.1f} {nbytes / ms / 1000:8.2f} "
               f"{whole_ms:14.1f} {T / (whole_ms / 1000):9.1f}")  # fmt: skip
 
-    print("Rate-distortion (PSNR in dB) and the raw bits the same decisions need")
+    # The default 20 planes stop short of 0.5 bits/sample on smooth data: code 28 for this table.
+    step = 2.0 ** (math.floor(math.log2(float(np.abs(coeffs).max()))) + 1 - RD_PLANES)
+    x = coeffs / np.float32(step)
+    data, _ = speck.encode(x)
+    raw, _ = speck.encode(x, raw=True)
+    print(f"Rate-distortion with {RD_PLANES} bit-planes (PSNR in dB) and the raw bits the same decisions need")
     print(f"  {'bits/sample':>11s} {'bytes':>9s} {'PSNR':>7s} {'raw bytes':>10s} {'AC / raw':>9s}")
     for rate in (0.01, 0.05, 0.1, 0.5, 1.0):
         nbytes = int(rate * samples / 8)
         if nbytes > len(data):
-            print(f"  {rate:11.2f} beyond the full stream")
+            print(f"  {rate:11.2f} beyond the full stream ({len(data)} bytes)")
             continue
         c, _ = speck.decode(data[:nbytes], T, N, N, out=out)
         err = float(np.sum((c.astype(np.float64) - x) ** 2))
