@@ -7,10 +7,12 @@ Units: times are medians over --repeat runs, in ms; a sample is one coordinate o
 (3 x frames x size^2 per GOF); PSNR = 20 log10(peak / RMSE) with peak the largest extent of
 the GOF's bounding box. The SPECK sections run on two GOFs: the smooth synthetic sphere, and
 the same surface sampled from a 96 x 96-vertex mesh (the creases of a real geometry video).
-This machine's speed drifts by +-25% over minutes: compare figures of one run only. Targets (issue 2, on 2 cores): inverse DWT on OpenCL <= 150 ms and
->= 5x numpy; SPECK decode of a 256 KB prefix <= 60 ms; SPECK + inverse DWT >= 60 frames/s at
-256 KB per GOF; full SPECK encode >= 15 frames/s; arithmetic-coded >= 10% smaller than raw
-bits at equal PSNR.
+This machine's speed drifts by +-25% over minutes: compare figures of one run only.
+
+Targets (issue 2, on 2 cores): inverse DWT on OpenCL <= 150 ms and >= 5x numpy; SPECK
+decode of a 256 KB prefix <= 60 ms; SPECK + inverse DWT >= 60 frames/s at 256 KB per GOF;
+full SPECK encode >= 15 frames/s; arithmetic-coded >= 10% smaller than raw bits at equal
+PSNR.
 """
 
 from __future__ import annotations
