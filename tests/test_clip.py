@@ -84,3 +84,12 @@ def test_opencl_and_numpy_decode_alike(cl_transform):
     b, _, _ = _decode_all(data, NumpyTransform(), bpv=4)
     np.testing.assert_allclose(a, b, atol=1e-5 * header.diagonal)
     assert data == encode_clip(clip, transform=NumpyTransform()) or _rms(a, clip) < 1e-2
+
+
+def test_full_stream_codes_at_least_16_planes_below_the_largest_coefficient():
+    clip = synthetic.wobbling_sphere(16, 32)
+    data = encode_clip(clip, transform=NumpyTransform())
+    header, gofs = container.parse(data, len(data))
+    dec = ClipDecoder(header, NumpyTransform())
+    _, info = dec.decode_gof(0, data[gofs[0].offset : gofs[0].offset + gofs[0].length])
+    assert info.planes >= 17 and info.planes_complete == info.planes
