@@ -1,1 +1,6 @@
-"""geovideo.net: HTTP streaming of .gvs files (server, range client, ABR). Not built yet."""
+"""geovideo.net: .gvs files over HTTP.
+
+``server`` serves a folder with byte ranges, ETags, CORS and per-connection bandwidth
+shaping (``shaping``: rates, traces, token bucket). The range-fetching client and its ABR
+rule come next.
+"""

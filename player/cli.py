@@ -1,7 +1,7 @@
-"""The ``geovideo`` command line. Subcommands: encode, info, decode, demo.
+"""The ``geovideo`` command line. Subcommands: encode, info, decode, serve, demo.
 
-Mesh input and output (convert, eval), streaming (serve, play) and rendering come with
-their own modules; until then ``demo`` runs an encode/decode round trip on a built-in clip.
+Mesh input and output (convert, eval), playback (play) and rendering come with their own
+modules; until then ``demo`` runs an encode/decode round trip on a built-in clip.
 """
 
 from __future__ import annotations
@@ -127,6 +127,29 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def cmd_serve(args) -> int:
+    import asyncio
+
+    from geovideo.net.server import Server, serve
+    from geovideo.net.shaping import Schedule, parse_rate
+
+    if args.trace:
+        schedule = Schedule.parse(Path(args.trace).read_text(), args.trace)
+    else:
+        schedule = Schedule.constant(parse_rate(args.rate)) if args.rate else None
+    server = Server(args.dir, schedule, args.latency / 1000)
+    shaping = f", rate {args.rate}" if args.rate else (f", trace {args.trace}" if args.trace else "")
+
+    def ready(port):
+        _say(f"serving {args.dir} on http://{args.host}:{port}/{shaping} (Ctrl-C stops)")
+
+    try:
+        asyncio.run(serve(server, args.host, args.port, ready))
+    except KeyboardInterrupt:
+        pass
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="geovideo", description="Geometry-video codec for animated meshes.")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -166,6 +189,16 @@ def build_parser() -> argparse.ArgumentParser:
     rate.add_argument("--fraction", type=float, default=1.0, help="decode this fraction of each GOF (default 1)")
     d.add_argument("--backend", **backend)
     d.set_defaults(func=cmd_decode)
+
+    v = sub.add_parser("serve", help="serve a folder of .gvs files over HTTP with byte ranges and shaping")
+    v.add_argument("dir", help="the folder; nothing outside it is ever served")
+    v.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    v.add_argument("--port", type=int, default=8000, help="port (default 8000; 0 picks a free one)")
+    shape = v.add_mutually_exclusive_group()
+    shape.add_argument("--rate", help="pace every connection at this rate, e.g. 4Mbit or 500kbit")
+    shape.add_argument("--trace", help="pace by a bandwidth trace: lines 'SECONDS RATE' (see geovideo.net.shaping)")
+    v.add_argument("--latency", type=float, default=0.0, help="milliseconds added before each response")
+    v.set_defaults(func=cmd_serve)
 
     m = sub.add_parser("demo", help="encode a built-in synthetic clip and decode it at several rates")
     m.add_argument("--frames", type=int, default=32, help="frames of the synthetic clip (default 32)")

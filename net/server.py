@@ -1,0 +1,212 @@
+"""``geovideo serve``: a directory of .gvs files over HTTP/1.1, with byte ranges and shaping.
+
+GET and HEAD of the files in one directory (never outside it), single byte ranges (206 with
+Content-Range, 416 when unsatisfiable; a multi-range or malformed Range header is ignored,
+as RFC 9110 allows), strong ETags and If-Range, CORS for players in browsers, a JSON listing
+of the clips at ``/``. Bodies are streamed in chunks paced by a per-connection token bucket
+(``--rate`` or ``--trace``) after an optional added latency; nothing is buffered whole.
+Units as in :mod:`geovideo.net.shaping`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import re
+import threading
+import time
+import weakref
+from email.utils import formatdate
+from pathlib import Path
+from urllib.parse import unquote
+
+from aiohttp import web
+
+from geovideo.codec import FormatError, GvsFile
+
+from .shaping import Schedule, TokenBucket
+
+CHUNK = 16384  # bytes per write: small enough to pace smoothly at low rates
+WRITE_TIMEOUT = 10.0  # a client that takes longer to accept one chunk is dropped
+KEEPALIVE_TIMEOUT = 15.0  # an idle keep-alive connection is closed after this
+UNSATISFIABLE = "unsatisfiable"
+CORS = {
+    "Access-Control-Allow-Origin": "*",
+    "Access-Control-Allow-Headers": "Range, If-Range",
+    "Access-Control-Expose-Headers": "Content-Range, Content-Length, Accept-Ranges, ETag",
+}
+
+
+def resolve(root: Path, raw_path: str) -> Path | None:
+    """The file a request path names inside ``root``, or None for anything else: encoded
+    slashes or backslashes, NUL, ``.`` or ``..`` segments, hidden files, and any path whose
+    real location (symlinks followed) is outside ``root``."""
+    raw = raw_path.split("?", 1)[0]
+    if re.search(r"%(2f|5c|00)", raw, re.IGNORECASE) or "\\" in raw or "\x00" in raw:
+        return None
+    parts = unquote(raw).split("/")
+    if parts[0] != "" or any(p in ("", ".", "..") or p.startswith(".") for p in parts[1:]):
+        return None
+    base = root.resolve()
+    path = base.joinpath(*parts[1:]).resolve()
+    if not path.is_relative_to(base) or path == base or not path.is_file():
+        return None
+    return path
+
+
+def parse_range(value: str, size: int):
+    """``(first, last)`` inclusive for a single satisfiable range, UNSATISFIABLE, or None to
+    ignore the header (malformed, or several ranges)."""
+    m = re.fullmatch(r"\s*bytes\s*=\s*(\d*)\s*-\s*(\d*)\s*", value)
+    if not m or m.group(1) == m.group(2) == "":
+        return None
+    first, last = m.groups()
+    if first == "":  # the last N bytes
+        n = int(last)
+        return (max(0, size - n), size - 1) if n > 0 and size > 0 else UNSATISFIABLE
+    start = int(first)
+    if last and int(last) < start:
+        return None
+    if start >= size:
+        return UNSATISFIABLE
+    return (start, min(int(last), size - 1) if last else size - 1)
+
+
+def clip_listing(root: Path) -> list[dict]:
+    """What ``GET /`` returns: one record per .gvs file, with its header's essentials."""
+    items = []
+    for path in sorted(root.glob("*.gvs")):
+        if path.name.startswith(".") or not resolve(root, "/" + path.name):
+            continue
+        item = {"name": path.name, "bytes": path.stat().st_size}
+        try:
+            f = GvsFile(path)
+            h = f.header
+            vertices = h.vertices or h.height * h.width
+            item.update(frames=h.frames, gofs=h.gof_count, grid=[h.height, h.width], vertices=h.vertices,
+                        frame_rate=h.frame_rate, bpv=round(8 * f.size / (vertices * h.frames), 4))  # fmt: skip
+        except (FormatError, OSError) as e:
+            item["error"] = str(e)
+        items.append(item)
+    return items
+
+
+class Server:
+    """The request handler and its settings; :meth:`app` builds the aiohttp application."""
+
+    def __init__(self, root, schedule: Schedule | None = None, latency: float = 0.0):
+        self.root = Path(root)
+        if not self.root.is_dir():
+            raise ValueError(f"{root} is not a directory")
+        self.schedule, self.latency = schedule, latency
+        self.started = time.monotonic()  # traces run from here
+        self._buckets: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+    def app(self) -> web.Application:
+        app = web.Application()
+        app.router.add_route("*", "/{tail:.*}", self.handle)
+        return app
+
+    def _bucket(self, request: web.Request) -> TokenBucket | None:
+        if self.schedule is None:
+            return None
+        conn = request.transport  # one per connection: keep-alive requests share a bucket
+        if conn is None:
+            return TokenBucket(self.schedule, self.started)
+        if conn not in self._buckets:
+            self._buckets[conn] = TokenBucket(self.schedule, self.started)
+        return self._buckets[conn]
+
+    async def handle(self, request: web.Request) -> web.StreamResponse:
+        if request.method == "OPTIONS":
+            return web.Response(status=204, headers={**CORS, "Allow": "GET, HEAD, OPTIONS"})
+        if request.method not in ("GET", "HEAD"):
+            return web.Response(status=405, headers={**CORS, "Allow": "GET, HEAD, OPTIONS"})
+        if self.latency:
+            await asyncio.sleep(self.latency)
+        if request.raw_path.split("?", 1)[0] == "/":
+            body = json.dumps({"clips": clip_listing(self.root)}, indent=1).encode()
+            return web.Response(body=body, content_type="application/json", headers=CORS)
+        path = resolve(self.root, request.raw_path)
+        if path is None:
+            return web.Response(status=404, text="not found\n", headers=CORS)
+        stat = path.stat()
+        size = stat.st_size
+        etag = f'"{size:x}-{stat.st_mtime_ns:x}"'
+        last_modified = formatdate(stat.st_mtime, usegmt=True)
+        headers = {**CORS, "Accept-Ranges": "bytes", "ETag": etag, "Last-Modified": last_modified,
+                   "Content-Type": "application/octet-stream"}  # fmt: skip
+        span = None
+        if "Range" in request.headers:
+            if_range = request.headers.get("If-Range")
+            if if_range is None or if_range in (etag, last_modified):
+                span = parse_range(request.headers["Range"], size)
+        if span == UNSATISFIABLE:
+            return web.Response(status=416, headers={**headers, "Content-Range": f"bytes */{size}"})
+        first, last = span if span else (0, size - 1)
+        if span:
+            headers["Content-Range"] = f"bytes {first}-{last}/{size}"
+        resp = web.StreamResponse(status=206 if span else 200, headers=headers)
+        resp.content_length = last - first + 1
+        await resp.prepare(request)
+        if request.method == "HEAD":
+            return resp
+        await self._send(request, resp, path, first, last - first + 1)
+        return resp
+
+    async def _send(self, request, resp, path: Path, offset: int, length: int) -> None:
+        bucket = self._bucket(request)
+        with open(path, "rb") as fh:
+            fh.seek(offset)
+            while length > 0:
+                chunk = fh.read(min(CHUNK, length))
+                if not chunk:  # the file shrank under us: end the response short
+                    break
+                if bucket:
+                    await bucket.take(len(chunk))
+                await asyncio.wait_for(resp.write(chunk), WRITE_TIMEOUT)
+                length -= len(chunk)
+
+
+async def _start(server: Server, host: str, port: int) -> tuple[web.AppRunner, int]:
+    runner = web.AppRunner(server.app(), keepalive_timeout=KEEPALIVE_TIMEOUT, access_log=None)
+    await runner.setup()
+    site = web.TCPSite(runner, host, port)
+    await site.start()
+    return runner, site._server.sockets[0].getsockname()[1]
+
+
+async def serve(server: Server, host: str = "127.0.0.1", port: int = 8000, ready=None) -> None:
+    """Serve until cancelled; ``ready(port)`` is called once listening."""
+    runner, port = await _start(server, host, port)
+    if ready:
+        ready(port)
+    try:
+        await asyncio.Event().wait()
+    finally:
+        await runner.cleanup()
+
+
+class BackgroundServer:
+    """A server on its own thread and event loop, for tests, benchmarks and the demo.
+
+    ``with BackgroundServer(Server(folder)) as url: ...`` serves on 127.0.0.1 at a free port.
+    """
+
+    def __init__(self, server: Server, host: str = "127.0.0.1", port: int = 0):
+        self.server, self.host, self.port = server, host, port
+        self._loop = asyncio.new_event_loop()
+        self._thread = threading.Thread(target=self._loop.run_forever, daemon=True)
+        self._runner = None
+
+    def __enter__(self) -> str:
+        self._thread.start()
+        future = asyncio.run_coroutine_threadsafe(_start(self.server, self.host, self.port), self._loop)
+        self._runner, self.port = future.result(timeout=10)
+        return f"http://{self.host}:{self.port}"
+
+    def __exit__(self, *exc) -> None:
+        asyncio.run_coroutine_threadsafe(self._runner.cleanup(), self._loop).result(timeout=10)
+        self._loop.call_soon_threadsafe(self._loop.stop)
+        self._thread.join(timeout=10)
+        self._loop.close()

@@ -1,0 +1,198 @@
+"""The HTTP server: Range semantics, caching headers, CORS, the listing, path safety, shaping."""
+
+import http.client
+import json
+import os
+import socket
+import time
+from urllib.parse import urlparse
+
+import pytest
+
+pytest.importorskip("aiohttp")
+
+from geovideo.codec import encode_clip, synthetic  # noqa: E402
+from geovideo.codec.clip import NumpyTransform  # noqa: E402
+from geovideo.net.server import BackgroundServer, Server, parse_range, resolve  # noqa: E402
+from geovideo.net.shaping import Schedule, parse_rate  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory):
+    root = tmp_path_factory.mktemp("clips")
+    (root / "a.gvs").write_bytes(encode_clip(synthetic.wobbling_sphere(20, 16), transform=NumpyTransform()))
+    (root / "blob.bin").write_bytes(bytes(range(256)) * 1000)  # 256000 bytes
+    (root / "broken.gvs").write_bytes(b"not a geometry video")
+    (root / ".hidden").write_bytes(b"secret")
+    (root / "sub").mkdir()
+    (root / "sub" / "inner.bin").write_bytes(b"inner")
+    outside = tmp_path_factory.mktemp("outside")
+    (outside / "secret.txt").write_bytes(b"secret")
+    os.symlink(outside / "secret.txt", root / "link.bin")
+    return root
+
+
+@pytest.fixture(scope="module")
+def url(folder):
+    with BackgroundServer(Server(folder)) as u:
+        yield u
+
+
+def request(url, path, method="GET", headers=None):
+    u = urlparse(url)
+    conn = http.client.HTTPConnection(u.hostname, u.port, timeout=10)
+    conn.putrequest(method, path, skip_accept_encoding=True)  # the path goes out exactly as given
+    for k, v in (headers or {}).items():
+        conn.putheader(k, v)
+    conn.endheaders()
+    resp = conn.getresponse()
+    body = resp.read()
+    conn.close()
+    return resp, body
+
+
+def test_whole_file_with_caching_and_cors_headers(url, folder):
+    resp, body = request(url, "/blob.bin")
+    assert resp.status == 200 and body == (folder / "blob.bin").read_bytes()
+    assert resp.getheader("Accept-Ranges") == "bytes"
+    assert resp.getheader("Content-Length") == "256000"
+    assert resp.getheader("ETag").startswith('"') and resp.getheader("Last-Modified")
+    assert resp.getheader("Access-Control-Allow-Origin") == "*"
+    assert "Content-Range" in resp.getheader("Access-Control-Expose-Headers")
+    assert resp.getheader("Content-Encoding") in (None, "identity")
+
+
+@pytest.mark.parametrize(
+    "spec, first, last",
+    [("bytes=0-99", 0, 99), ("bytes=1000-", 1000, 255999), ("bytes=-10", 255990, 255999),
+     ("bytes=255990-999999", 255990, 255999), ("bytes=5-5", 5, 5)],
+)  # fmt: skip
+def test_single_ranges(url, folder, spec, first, last):
+    resp, body = request(url, "/blob.bin", headers={"Range": spec})
+    assert resp.status == 206
+    assert resp.getheader("Content-Range") == f"bytes {first}-{last}/256000"
+    assert body == (folder / "blob.bin").read_bytes()[first : last + 1]
+
+
+@pytest.mark.parametrize("spec", ["bytes=256000-", "bytes=999999-1000000", "bytes=-0"])
+def test_unsatisfiable_range_is_416(url, spec):
+    resp, _ = request(url, "/blob.bin", headers={"Range": spec})
+    assert resp.status == 416 and resp.getheader("Content-Range") == "bytes */256000"
+
+
+@pytest.mark.parametrize("spec", ["bytes=0-1,5-6", "items=0-5", "bytes=9-3", "bytes=-", "garbage"])
+def test_multi_or_malformed_range_is_ignored(url, spec):
+    resp, body = request(url, "/blob.bin", headers={"Range": spec})
+    assert resp.status == 200 and len(body) == 256000
+
+
+def test_if_range(url):
+    etag = request(url, "/blob.bin", "HEAD")[0].getheader("ETag")
+    resp, body = request(url, "/blob.bin", headers={"Range": "bytes=0-9", "If-Range": etag})
+    assert resp.status == 206 and len(body) == 10
+    resp, body = request(url, "/blob.bin", headers={"Range": "bytes=0-9", "If-Range": '"stale"'})
+    assert resp.status == 200 and len(body) == 256000  # the file changed: send it whole
+
+
+def test_head_and_methods(url):
+    resp, body = request(url, "/blob.bin", "HEAD", headers={"Range": "bytes=0-9"})
+    assert resp.status == 206 and body == b"" and resp.getheader("Content-Length") == "10"
+    resp, _ = request(url, "/blob.bin", "OPTIONS")
+    assert resp.status == 204 and "Range" in resp.getheader("Access-Control-Allow-Headers")
+    resp, _ = request(url, "/blob.bin", "DELETE")
+    assert resp.status == 405 and "GET" in resp.getheader("Allow")
+
+
+def test_listing(url):
+    resp, body = request(url, "/")
+    clips = {c["name"]: c for c in json.loads(body)["clips"]}
+    assert resp.status == 200 and set(clips) == {"a.gvs", "broken.gvs"}
+    assert clips["a.gvs"]["frames"] == 20 and clips["a.gvs"]["grid"] == [16, 16]
+    assert "too short" in clips["broken.gvs"]["error"]
+
+
+@pytest.mark.parametrize(
+    "path",
+    ["/../outside/secret.txt", "/%2e%2e/secret.txt", "/sub/..%2fblob.bin", "/sub%2finner.bin", "/%2Fetc/passwd",
+     "//etc/passwd", "/etc/passwd", "/link.bin", "/.hidden", "/sub/./inner.bin", "/sub\\inner.bin", "/nope.gvs",
+     "/blob.bin%00", "/sub", "/..", "/%2e%2e%2f%2e%2e%2fetc%2fpasswd"],
+)  # fmt: skip
+def test_nothing_outside_the_folder(url, path):
+    resp, body = request(url, path)
+    assert resp.status == 404 and b"secret" not in body and b"root:" not in body
+
+
+def test_subfolders_are_served(url):
+    resp, body = request(url, "/sub/inner.bin")
+    assert resp.status == 200 and body == b"inner"
+
+
+def test_resolve_and_parse_range_directly(folder):
+    assert resolve(folder, "/blob.bin") == (folder / "blob.bin").resolve()
+    assert resolve(folder, "/blob.bin?x=1") == (folder / "blob.bin").resolve()
+    assert resolve(folder, "/") is None and resolve(folder, "") is None
+    assert parse_range("bytes=0-0", 0) == "unsatisfiable"
+    assert parse_range("bytes=-5", 3) == (0, 2)
+
+
+def test_rates_and_traces():
+    assert parse_rate("4Mbit") == 4e6 and parse_rate("500kbit") == 5e5 and parse_rate("2e6") == 2e6
+    for bad in ("fast", "4 Mbyte", "0", "-3Mbit"):
+        with pytest.raises(ValueError):
+            parse_rate(bad)
+    s = Schedule.parse("# step down and up\n0 4Mbit\n10 1Mbit  # dip\n20 4Mbit\n")
+    assert [s.rate_at(t) for t in (0, 9.9, 10, 15, 25, 1e6)] == [4e6, 4e6, 1e6, 1e6, 4e6, 4e6]
+    with pytest.raises(ValueError, match="line 2"):
+        Schedule.parse("0 4Mbit\n0 1Mbit\n")
+    with pytest.raises(ValueError, match="no steps"):
+        Schedule.parse("# nothing\n")
+
+
+def test_shaping_paces_the_body(folder):
+    # 256000 bytes at 2 Mbit/s is about 1.0 s; the bucket's 16 KB burst comes first.
+    with BackgroundServer(Server(folder, Schedule.constant(2e6))) as u:
+        t0 = time.monotonic()
+        resp, body = request(u, "/blob.bin")
+        elapsed = time.monotonic() - t0
+    assert resp.status == 200 and len(body) == 256000
+    assert elapsed >= 0.8 * (256000 - 16384) * 8 / 2e6  # never faster than the rate
+
+
+def test_latency_is_added(folder):
+    with BackgroundServer(Server(folder, latency=0.3)) as u:
+        t0 = time.monotonic()
+        request(u, "/blob.bin", headers={"Range": "bytes=0-0"})
+        assert time.monotonic() - t0 >= 0.3
+
+
+def test_a_client_that_hangs_up_does_not_hurt_the_server(url):
+    u = urlparse(url)
+    with socket.create_connection((u.hostname, u.port), timeout=5) as s:
+        s.sendall(b"GET /blob.bin HTTP/1.1\r\nHost: x\r\n\r\n")
+        s.recv(100)  # take the headers' start, then vanish mid-body
+    resp, body = request(url, "/blob.bin", headers={"Range": "bytes=0-3"})
+    assert resp.status == 206 and body == bytes(range(4))
+
+
+def test_serve_command(folder, tmp_path):
+    import subprocess
+    import sys
+
+    trace = tmp_path / "trace.txt"
+    trace.write_text("0 8Mbit\n5 2Mbit\n")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "geovideo.player.cli", "serve", str(folder), "--port", "0", "--trace", str(trace)],
+        stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        line = proc.stderr.readline()
+        assert "serving" in line and "trace" in line
+        port = int(line.split("http://127.0.0.1:")[1].split("/")[0])
+        resp, body = request(f"http://127.0.0.1:{port}", "/")
+        assert resp.status == 200 and "a.gvs" in body.decode()
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+    bad = subprocess.run([sys.executable, "-m", "geovideo.player.cli", "serve", str(folder), "--rate", "fast"],
+                         capture_output=True, text=True, timeout=30)  # fmt: skip
+    assert bad.returncode == 2 and "not a rate" in bad.stderr
