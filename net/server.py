@@ -26,7 +26,7 @@ from geovideo.codec import FormatError, GvsFile
 
 from .shaping import Schedule, TokenBucket
 
-CHUNK = 16384  # bytes per write: small enough to pace smoothly at low rates
+CHUNK = 16384  # bytes per write at most; at low rates, 50 ms' worth (1 KB at least)
 WRITE_TIMEOUT = 10.0  # a client that takes longer to accept one chunk is dropped
 KEEPALIVE_TIMEOUT = 15.0  # an idle keep-alive connection is closed after this
 UNSATISFIABLE = "unsatisfiable"
@@ -156,10 +156,13 @@ class Server:
 
     async def _send(self, request, resp, path: Path, offset: int, length: int) -> None:
         bucket = self._bucket(request)
+        size = CHUNK
         with open(path, "rb") as fh:
             fh.seek(offset)
             while length > 0:
-                chunk = fh.read(min(CHUNK, length))
+                if bucket:
+                    size = int(min(CHUNK, max(1024, bucket.rate() * 0.05 / 8)))
+                chunk = fh.read(min(size, length))
                 if not chunk:  # the file shrank under us: end the response short
                     break
                 if bucket:

@@ -81,6 +81,10 @@ class TokenBucket:
         self.schedule, self.start, self.burst_bits = schedule, start, 8 * burst
         self.tokens, self.stamp = float(self.burst_bits), time.monotonic()
 
+    def rate(self) -> float:
+        """The rate now, in bits per second."""
+        return self.schedule.rate_at(time.monotonic() - self.start)
+
     def _refill(self) -> None:
         now = time.monotonic()
         rate = self.schedule.rate_at(now - self.start)

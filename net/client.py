@@ -1,0 +1,160 @@
+"""The range-fetching client: a clip's header and index, then GOF prefixes, topped up later.
+
+Works against any server that answers HTTP Range requests. Units as in
+:mod:`geovideo.net.shaping` (bytes, bits per second, seconds).
+
+``RangeFetcher.open()`` reads header and index with one range request (two if the index is
+longer than the first guess); ``fetch(start, end)`` gets bytes ``[start, end)`` of the file,
+resuming after resets and truncated responses, and stops at a deadline with what it has:
+every prefix of a GOF is a valid stream, so an abandoned download still counts.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import re
+import time
+from dataclasses import dataclass
+
+import aiohttp
+
+from geovideo.codec import FormatError, container
+from geovideo.codec.container import ClipHeader, GofEntry
+
+FIRST_REQUEST = 16384  # bytes asked for first: the header, the index of ~90 GOFs, then GOF 0's start
+CHUNK = 16384
+
+
+class StreamError(Exception):
+    """A clip could not be fetched: an HTTP error, a malformed file, a file that changed on
+    the server, or a server that stayed unreachable through every retry."""
+
+
+@dataclass(frozen=True)
+class RemoteClip:
+    url: str
+    size: int  # bytes of the whole file
+    etag: str | None
+    header: ClipHeader
+    gofs: list[GofEntry]
+    index_bytes: int
+    first_bytes: bytes = b""  # what the first request brought beyond the index: GOF 0's start
+
+    def gof_seconds(self, k: int) -> float:
+        return self.gofs[k].frames / self.header.frame_rate
+
+
+class RangeFetcher:
+    """Range requests for one URL over one keep-alive connection."""
+
+    def __init__(self, url: str, stall_timeout: float = 2.0, retries: int = 5, backoff: float = 0.1):
+        self.url, self.stall_timeout, self.retries, self.backoff = url, stall_timeout, retries, backoff
+        self.session: aiohttp.ClientSession | None = None
+        self.etag: str | None = None
+        self.size: int | None = None
+        self.bytes_received = 0
+
+    async def __aenter__(self) -> RangeFetcher:
+        self.session = aiohttp.ClientSession(
+            connector=aiohttp.TCPConnector(limit=1, force_close=False),
+            timeout=aiohttp.ClientTimeout(total=None, sock_connect=5, sock_read=self.stall_timeout),
+            auto_decompress=False,
+        )
+        return self
+
+    async def __aexit__(self, *exc) -> None:
+        if self.session:
+            await self.session.close()
+
+    async def open(self) -> RemoteClip:
+        """Header and index, validated against the file's size."""
+        first = await self.fetch(0, FIRST_REQUEST, allow_short=True)
+        try:
+            length = container.header_length(first)
+            if length is None:
+                raise FormatError(f"{len(first)} bytes is too short for a .gvs header")
+            if length > len(first):
+                first += await self.fetch(len(first), length)
+            header, gofs = container.parse(first[:length], self.size)
+        except FormatError as e:
+            raise StreamError(f"{self.url}: {e}") from e
+        size = self.size or len(first)
+        return RemoteClip(
+            self.url, size, self.etag, header, gofs, length, first[length : gofs[0].offset + gofs[0].length]
+        )
+
+    async def fetch(self, start: int, end: int, deadline: float | None = None, allow_short: bool = False) -> bytes:
+        """Bytes ``[start, end)``; fewer if ``deadline`` (monotonic) passes first, or, with
+        ``allow_short``, if the file ends before ``end``."""
+        got, failures = bytearray(), 0
+        while start + len(got) < end:
+            if deadline is not None and time.monotonic() >= deadline:
+                break
+            held = len(got)
+            try:
+                done = await self._one_request(start + len(got), end, got, deadline)
+                failures = 0
+                if done:
+                    break
+            except (TimeoutError, aiohttp.ClientError, ConnectionError) as e:
+                failures = 0 if len(got) > held else failures + 1  # progress resets the count
+                if failures > self.retries:
+                    raise StreamError(f"{self.url}: gave up after {self.retries} retries: {e!r}") from e
+                await asyncio.sleep(self.backoff * 2 ** (failures - 1))
+            if self.size is not None and start + len(got) >= self.size:
+                if not allow_short and start + len(got) < end:
+                    raise StreamError(f"{self.url}: the file ends at byte {self.size}, before {end}")
+                break
+        return bytes(got)
+
+    async def _one_request(self, pos: int, end: int, got: bytearray, deadline: float | None) -> bool:
+        """One GET from ``pos``; appends to ``got``. True when no further request can help."""
+        headers = {"Range": f"bytes={pos}-{end - 1}", "Accept-Encoding": "identity"}
+        if self.etag:
+            headers["If-Range"] = self.etag
+        async with self.session.get(self.url, headers=headers) as resp:
+            if resp.status == 416:
+                self._learn_size(resp.headers.get("Content-Range", ""), None)
+                return True  # nothing at pos: the caller decides whether that is short
+            if resp.status == 200:
+                if self.etag and resp.headers.get("ETag") != self.etag:
+                    raise StreamError(f"{self.url}: the file changed on the server")
+                skip = pos  # a server without ranges sends it all: skip to pos, read no further than end
+                self.size = resp.content_length
+            elif resp.status == 206:
+                first = self._learn_size(resp.headers.get("Content-Range", ""), pos)
+                if first != pos:
+                    raise StreamError(f"{self.url}: asked for byte {pos}, got a range from {first}")
+                skip = 0
+            else:
+                raise StreamError(f"{self.url}: HTTP {resp.status} {resp.reason}")
+            self.etag = self.etag or resp.headers.get("ETag")
+            remaining = end - pos
+            while remaining > 0:
+                if deadline is None:
+                    chunk = await resp.content.readany()
+                else:
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        return True  # abandoned: what arrived is a valid prefix
+                    try:
+                        chunk = await asyncio.wait_for(resp.content.readany(), left)
+                    except TimeoutError:
+                        return True
+                if not chunk:
+                    return False  # the response ended early: the caller resumes, or sees the end
+                self.bytes_received += len(chunk)
+                if skip:
+                    drop = min(skip, len(chunk))
+                    chunk, skip = chunk[drop:], skip - drop
+                take = chunk[:remaining]
+                got += take
+                remaining -= len(take)
+        return True
+
+    def _learn_size(self, content_range: str, pos: int | None) -> int | None:
+        m = re.fullmatch(r"bytes (?:(\d+)-(\d+)|\*)/(\d+)", content_range.strip())
+        if not m:
+            raise StreamError(f"{self.url}: bad Content-Range {content_range!r}")
+        self.size = int(m.group(3))
+        return int(m.group(1)) if m.group(1) is not None else None
