@@ -151,7 +151,10 @@ class Server:
         await resp.prepare(request)
         if request.method == "HEAD":
             return resp
-        await self._send(request, resp, path, first, last - first + 1)
+        try:
+            await self._send(request, resp, path, first, last - first + 1)
+        except (TimeoutError, ConnectionError):  # the client left, or stopped reading
+            request.transport and request.transport.close()
         return resp
 
     async def _send(self, request, resp, path: Path, offset: int, length: int) -> None:

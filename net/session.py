@@ -1,0 +1,173 @@
+"""A streaming session in real time without rendering: one download loop, one playback clock.
+
+The download loop asks the rule for the next GOF's byte budget, fetches it (abandoning at
+the GOF's play time when the rule's streams are playable from any prefix), tells the
+estimator and the rule, and in spare time tops up buffered GOFs. The playback clock shows
+GOF after GOF at the clip's frame rate as soon as it holds something playable, stalling
+otherwise; a GOF's quality is what it held when it started playing. A clip shorter than the
+requested duration is played in a loop (GOF i of the play order is GOF i mod n of the file).
+
+Units as in :mod:`geovideo.net.shaping`. Memory: bytes are counted, not kept, unless a
+``sink`` is given (the player's decode pipeline), and at most ``max_buffer`` seconds ahead.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from dataclasses import dataclass, field
+
+from .abr import Download, ThroughputEstimator, rms_at
+from .client import RangeFetcher, RemoteClip
+
+
+@dataclass
+class PlaybackStats:
+    startup_s: float = math.nan
+    stalls: int = 0
+    stall_s: float = 0.0
+    shown_bytes: list[int] = field(default_factory=list)  # per GOF, when it started playing
+    shown_rms: list[float] = field(default_factory=list)
+    downloads: list[Download] = field(default_factory=list)
+    bytes_fetched: int = 0
+
+    @property
+    def mean_bytes(self) -> float:
+        return sum(self.shown_bytes) / max(1, len(self.shown_bytes))
+
+    @property
+    def mean_rms(self) -> float:
+        return sum(self.shown_rms) / max(1, len(self.shown_rms))
+
+    @property
+    def switches(self) -> int:
+        """GOF-to-GOF changes of the shown RMS by more than 25% either way."""
+        r = self.shown_rms
+        return sum(1 for a, b in zip(r, r[1:]) if max(a, b) > 1.25 * min(a, b))
+
+
+class Session:
+    def __init__(self, url: str, rule, duration_s: float, sink=None, startup_wait: float = 0.8):
+        self.url, self.rule, self.duration_s, self.sink = url, rule, duration_s, sink
+        self.startup_wait = startup_wait
+        self.stats = PlaybackStats()
+        self.held: dict[int, int] = {}  # play index -> bytes held
+        self.playing = -1  # play index on screen
+        self.play_started: float | None = None
+        self.gof_started = 0.0  # when the GOF on screen started
+        self.estimator = ThroughputEstimator()
+
+    def _file_gof(self, clip: RemoteClip, i: int):
+        return clip.gofs[i % len(clip.gofs)]
+
+    def _playable(self, clip, i: int) -> bool:
+        g, have = self._file_gof(clip, i), self.held.get(i, 0)
+        first = g.breakpoints[0][0] if g.breakpoints else 1
+        if self.rule.prefix_is_playable:
+            return have >= min(first, g.length)
+        return i in self._complete
+
+    def _ready_to_start(self, clip, t0: float) -> bool:
+        """Start once two GOFs are playable (a second of video at 30 fps), or after
+        ``startup_wait`` seconds with the first one: a little patience buys a buffer."""
+        if time.monotonic() - t0 >= self.startup_wait:
+            return True
+        return len(clip.gofs) < 2 and self._playable(clip, 0) or self._playable(clip, 1)
+
+    def _buffer_s(self, clip, fetched: int) -> float:
+        """Seconds of video held ahead of the playhead."""
+        now = time.monotonic()
+        ahead = sum(clip.gof_seconds(i % len(clip.gofs)) for i in range(self.playing + 1, fetched))
+        if self.playing >= 0:
+            ahead += max(0.0, clip.gof_seconds(self.playing % len(clip.gofs)) - (now - self.gof_started))
+        return ahead
+
+    async def run(self) -> PlaybackStats:
+        self._complete: set[int] = set()
+        t0 = time.monotonic()
+        async with RangeFetcher(self.url) as f:
+            clip = await f.open()  # not a throughput sample: it is mostly the server's burst
+            gof_s = clip.gof_seconds(0)
+            total = max(1, math.ceil(self.duration_s / gof_s))
+            if clip.first_bytes and self.rule.prefix_is_playable:
+                self._got(0, len(clip.first_bytes), clip.first_bytes)
+            player = asyncio.create_task(self._playback(clip, total, t0))
+            try:
+                await self._downloads(f, clip, total)
+                await player
+            finally:
+                player.cancel()
+            self.stats.bytes_fetched = f.bytes_received
+        return self.stats
+
+    def _got(self, i: int, have: int, data: bytes | None, complete: bool = False) -> None:
+        self.held[i] = have
+        if complete:
+            self._complete.add(i)
+        if self.sink and data:
+            self.sink(i, data)
+
+    async def _downloads(self, f: RangeFetcher, clip: RemoteClip, total: int) -> None:
+        nxt = 0  # the next GOF, in play order, not fetched yet
+        while self.playing < total - 1:
+            await asyncio.sleep(0)  # let the playback clock run between requests
+            due = self.playing + 1
+            if 0 <= due < nxt and not self._playable(clip, due):  # stalled on a GOF cut to nothing
+                g = self._file_gof(clip, due)
+                await self._fetch(f, clip, due, min(g.length, max(4096, self.held.get(due, 0))), urgent=True)
+                continue
+            buffer_s = self._buffer_s(clip, nxt)
+            if nxt < total and buffer_s < self.rule.max_buffer:
+                g = self._file_gof(clip, nxt)
+                want = self.rule.choose(nxt, g.length, buffer_s, self.estimator.estimate)
+                await self._fetch(f, clip, nxt, max(want, self.held.get(nxt, 0)))
+                nxt += 1
+                continue
+            ahead = {i: (self.held.get(i, 0), self._file_gof(clip, i).length) for i in range(self.playing + 2, nxt)}
+            plan = self.rule.top_up(ahead, buffer_s, self.estimator.estimate)
+            if plan is None:
+                await asyncio.sleep(0.02)
+            else:
+                await self._fetch(f, clip, *plan)
+
+    def _deadline(self, clip, i: int) -> float | None:
+        """When play index ``i`` starts playing, if playback runs; None before start-up."""
+        if self.play_started is None or not self.rule.prefix_is_playable:
+            return None
+        return self.gof_started + sum(clip.gof_seconds(j % len(clip.gofs)) for j in range(self.playing, i))
+
+    async def _fetch(self, f: RangeFetcher, clip: RemoteClip, i: int, want: int, urgent: bool = False) -> None:
+        g = self._file_gof(clip, i)
+        have = self.held.get(i, 0)
+        if want <= have:
+            self._got(i, have, None, complete=True)
+            return
+        deadline = None if urgent else self._deadline(clip, i)
+        t = time.monotonic()
+        data = await f.fetch(g.offset + have, g.offset + want, deadline=deadline)
+        seconds = time.monotonic() - t
+        d = Download(i, len(data), seconds, have + len(data) < want)
+        self.stats.downloads.append(d)
+        self.estimator.add(len(data), seconds)
+        self.rule.on_download(d)
+        if i > self.playing:  # bytes for a GOF already on screen come too late to count
+            self._got(i, have + len(data), data, complete=not d.abandoned)
+
+    async def _playback(self, clip: RemoteClip, total: int, t0: float) -> None:
+        for i in range(total):
+            waited = time.monotonic()
+            while not self._playable(clip, i) or (i == 0 and not self._ready_to_start(clip, t0)):
+                await asyncio.sleep(0.005)
+            now = time.monotonic()
+            if self.play_started is None:
+                self.play_started = now
+                self.stats.startup_s = now - t0
+            elif now - waited > 0.01:
+                self.stats.stalls += 1
+                self.stats.stall_s += now - waited
+            self.playing, self.gof_started = i, now
+            g = self._file_gof(clip, i)
+            self.stats.shown_bytes.append(self.held.get(i, 0))
+            self.stats.shown_rms.append(rms_at(g.breakpoints, self.held.get(i, 0)))
+            await asyncio.sleep(clip.gof_seconds(i % len(clip.gofs)))
