@@ -52,34 +52,36 @@ class Download:
 
 
 class EmbeddedRule:
-    """Ours: fetch each new GOF at a byte budget that tracks the throughput, spending less
-    than it while the buffer is below ``target`` seconds and up to 30% more above, then use
-    spare time to top up the buffered GOF held at the fewest bytes."""
+    """Ours: fetch each new GOF at a byte budget that tracks the throughput (a little below
+    it while the buffer is under ``target`` seconds), then spend spare time where the index
+    says a byte buys the most: the buffered GOF whose next breakpoint lowers its RMS error
+    the most per byte. Even quality beats even bytes, since the error is convex in them."""
 
     prefix_is_playable = True  # a cut-short download still shows
 
-    def __init__(self, gof_seconds: float, target: float = 2.5, max_buffer: float = 6.0, safety: float = 0.85):
+    def __init__(self, gof_seconds: float, target: float = 2.0, max_buffer: float = 4.0, safety: float = 0.9):
         self.gof_seconds, self.target, self.max_buffer, self.safety = gof_seconds, target, max_buffer, safety
 
-    def choose(self, gof: int, length: int, buffer_s: float, estimate: float | None) -> int:
-        if estimate is None:
-            return min(length, 4096)
-        level = min(1.3, max(0.3, (buffer_s - 0.3) / (self.target - 0.3)))
+    def choose(self, gof: int, length: int, buffer_s: float, estimate: float) -> int:
+        level = min(1.0, max(0.5, 0.5 + 0.5 * buffer_s / self.target))
         return int(min(length, max(512, self.safety * estimate * self.gof_seconds * level / 8)))
 
-    def top_up(self, held: dict[int, tuple[int, int]], buffer_s: float, estimate: float | None):
-        """``held``: play index -> (bytes held, GOF length) of the GOFs buffered ahead of the
-        one playing, in play order. Returns ``(play index, bytes wanted)`` or None."""
-        if estimate is None or buffer_s < self.target or not held:
+    def top_up(self, held: dict, buffer_s: float, estimate: float):
+        """``held``: play index -> (bytes held, breakpoints) of the GOFs buffered ahead of the
+        one playing. Returns ``(play index, bytes wanted)`` or None."""
+        if buffer_s < self.target or not held:
             return None
-        candidates = [(have / max(1, length), k) for k, (have, length) in held.items() if have < length]
-        if not candidates:
-            return None
-        _, k = min(candidates)
-        have, length = held[k]
-        spare = buffer_s - self.target + self.gof_seconds  # seconds we may spend before dipping below target
-        want = int(min(length, have + self.safety * estimate * spare / 8))
-        return (k, want) if want > have else None
+        budget = self.safety * estimate * (buffer_s - self.target + self.gof_seconds) / 8
+        best, plan = 0.0, None
+        for k, (have, points) in held.items():
+            nxt = next((b for b, _ in points if b > have), None)
+            if nxt is None:
+                continue
+            want = int(min(nxt, have + budget))
+            gain = (rms_at(points, have) - rms_at(points, want)) / max(1, want - have)
+            if gain > best:
+                best, plan = gain, (k, want)
+        return plan
 
     def on_download(self, d: Download) -> None:
         pass

@@ -124,7 +124,9 @@ class Session:
                 await self._fetch(f, clip, nxt, max(want, self.held.get(nxt, 0)))
                 nxt += 1
                 continue
-            ahead = {i: (self.held.get(i, 0), self._file_gof(clip, i).length) for i in range(self.playing + 2, nxt)}
+            ahead = {
+                i: (self.held.get(i, 0), self._file_gof(clip, i).breakpoints) for i in range(self.playing + 2, nxt)
+            }
             plan = self.rule.top_up(ahead, buffer_s, self.estimator.estimate)
             if plan is None:
                 await asyncio.sleep(0.02)

@@ -36,12 +36,16 @@ def test_estimator_believes_drops_at_once_and_rises_slowly():
 def test_rules_choose_within_the_gof_and_the_throughput():
     rule = EmbeddedRule(gof_seconds=0.5, target=2.0)
     low, high = rule.choose(0, 10**6, 0.0, 2e6), rule.choose(0, 10**6, 3.0, 2e6)
-    assert 512 <= low < high <= 1.3 * 2e6 * 0.5 / 8
+    assert 512 <= low < high <= 2e6 * 0.5 / 8
     assert rule.choose(0, 1000, 3.0, 1e9) == 1000  # never past the GOF's end
     assert rule.top_up({}, 5.0, 2e6) is None
-    assert rule.top_up({3: (100, 5000), 4: (4000, 5000)}, 1.0, 2e6) is None  # buffer below target
-    k, want = rule.top_up({3: (100, 5000), 4: (4000, 5000)}, 3.0, 2e6)
-    assert k == 3 and 100 < want <= 5000  # the GOF held at the smallest fraction
+    steep = ((100, 1e-2), (5000, 1e-6))  # a GOF whose next bytes buy a lot
+    flat = ((100, 1e-6), (5000, 9e-7))  # one already near its floor
+    held = {3: (100, flat), 4: (100, steep)}
+    assert rule.top_up(held, 1.0, 2e6) is None  # buffer below target
+    k, want = rule.top_up(held, 3.0, 2e6)
+    assert k == 4 and 100 < want <= 5000  # the largest error drop per byte
+    assert rule.top_up({3: (5000, steep)}, 3.0, 2e6) is None  # nothing left to refine
     ladder = LadderRule(gof_seconds=0.5)
     rungs = [ladder.choose(0, 10**7, 1.0, r) for r in (1e5, 1e6, 2e6, 1e8)]
     assert rungs == [int(3e5 * 0.5 / 8), int(8e5 * 0.5 / 8), int(1.6e6 * 0.5 / 8), int(6.4e6 * 0.5 / 8)]
