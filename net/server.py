@@ -28,7 +28,7 @@ from .shaping import Schedule, TokenBucket
 
 CHUNK = 16384  # bytes per write at most; at low rates, 50 ms' worth (1 KB at least)
 WRITE_TIMEOUT = 10.0  # a client that takes longer to accept one chunk is dropped
-KEEPALIVE_TIMEOUT = 15.0  # an idle keep-alive connection is closed after this
+KEEPALIVE_TIMEOUT = 15.0  # an idle connection, or one whose headers do not complete, closes after this
 UNSATISFIABLE = "unsatisfiable"
 CORS = {
     "Access-Control-Allow-Origin": "*",

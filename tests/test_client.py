@@ -203,3 +203,36 @@ def test_against_nginx(folder, tmp_path):
     finally:
         proc.terminate()
         proc.wait(timeout=10)
+
+
+def test_a_stalled_response_is_abandoned_at_the_deadline(folder):
+    """A server that sends 1000 body bytes and then nothing: the client keeps the 1000."""
+    data = (folder / "a.gvs").read_bytes()
+    sock = socket.socket()
+    sock.bind(("127.0.0.1", 0))
+    sock.listen(4)
+    port = sock.getsockname()[1]
+
+    def stall():
+        conn, _ = sock.accept()
+        conn.recv(4096)
+        head = (
+            f"HTTP/1.1 206 Partial Content\r\nContent-Length: 5000\r\nContent-Range: bytes 100-5099/{len(data)}\r\n\r\n"
+        )
+        conn.sendall(head.encode() + data[100:1100])
+        time.sleep(5)
+        conn.close()
+
+    threading.Thread(target=stall, daemon=True).start()
+
+    async def go():
+        async with RangeFetcher(f"http://127.0.0.1:{port}/a.gvs", stall_timeout=10) as f:
+            t0 = time.monotonic()
+            got = await f.fetch(100, 5100, deadline=time.monotonic() + 0.5)
+            return got, time.monotonic() - t0
+
+    try:
+        got, elapsed = run(go())
+    finally:
+        sock.close()
+    assert got == data[100:1100] and elapsed < 2

@@ -196,3 +196,17 @@ def test_serve_command(folder, tmp_path):
     bad = subprocess.run([sys.executable, "-m", "geovideo.player.cli", "serve", str(folder), "--rate", "fast"],
                          capture_output=True, text=True, timeout=30)  # fmt: skip
     assert bad.returncode == 2 and "not a rate" in bad.stderr
+
+
+def test_idle_and_slow_header_clients_are_dropped(folder, monkeypatch):
+    import geovideo.net.server as srv
+
+    monkeypatch.setattr(srv, "KEEPALIVE_TIMEOUT", 1.0)
+    with BackgroundServer(Server(folder)) as u:
+        host, port = urlparse(u).hostname, urlparse(u).port
+        for partial in (b"", b"GET /blob.bin HTTP/1.1\r\nHost: x\r\n"):  # idle; headers never finished
+            with socket.create_connection((host, port), timeout=10) as s:
+                s.sendall(partial)
+                t0 = time.monotonic()
+                assert s.recv(100) == b""  # closed by the server...
+                assert time.monotonic() - t0 < 5  # ...soon after the timeout
