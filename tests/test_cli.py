@@ -26,7 +26,8 @@ def test_encode_info_decode(clip, tmp_path, capsys):
     text = capsys.readouterr().out
     assert "frames 20" in text and "grid 24x24" in text and "GOF   2:  4 frames" in text
     assert main(["decode", str(gvs), "-o", str(out), "--bpv", "2", "--backend", "numpy"]) == 0
-    assert "(2.000 bpv)" in capsys.readouterr().err or True
+    bpv = float(capsys.readouterr().err.split("bytes (")[1].split(" bpv")[0])
+    assert 1.8 <= bpv <= 2.0
     with np.load(out) as z:
         assert z["frames"].shape == (20, 24, 24, 3) and int(z["vertices"]) == 400
     assert main(["decode", str(gvs), "-o", str(out), "--fraction", "0", "--backend", "numpy"]) == 0

@@ -83,7 +83,10 @@ def test_opencl_and_numpy_decode_alike(cl_transform):
     a, _, header = _decode_all(data, cl_transform, bpv=4)
     b, _, _ = _decode_all(data, NumpyTransform(), bpv=4)
     np.testing.assert_allclose(a, b, atol=1e-5 * header.diagonal)
-    assert data == encode_clip(clip, transform=NumpyTransform()) or _rms(a, clip) < 1e-2
+    # Encoding with either transform gives streams of the same quality (bytes may differ
+    # where float rounding moves a coefficient across a quantization step).
+    ref, _, _ = _decode_all(encode_clip(clip, transform=NumpyTransform()), NumpyTransform(), bpv=4)
+    assert _rms(a, clip) == pytest.approx(_rms(ref, clip), rel=0.05)
 
 
 def test_full_stream_codes_at_least_16_planes_below_the_largest_coefficient():
