@@ -18,8 +18,8 @@ def test_1d_lifting_and_haar_reconstruct(n, rng):
 
 
 def test_cdf97_is_symmetric_extension():
-    """A constant signal has zero high band; a linear ramp too, away from nothing (WSS keeps
-    the ramp's mirror linear only up to the boundary sample, so test the constant exactly)."""
+    """With whole-sample symmetric extension a constant stays constant past both ends, so its
+    high band is exactly zero for any length (a wrong mirror would leak at the boundaries)."""
     for n in (5, 8, 13):
         y = dwt.cdf97_forward_1d(np.full(n, 2.5))
         np.testing.assert_allclose(y[(n + 1) // 2 :], 0, atol=1e-12)
