@@ -90,12 +90,10 @@ class RangeFetcher:
         while start + len(got) < end:
             if deadline is not None and time.monotonic() >= deadline:
                 break
-            held = len(got)
+            held, done = len(got), False
             try:
                 done = await self._one_request(start + len(got), end, got, deadline)
                 failures = 0
-                if done:
-                    break
             except (TimeoutError, aiohttp.ClientError, ConnectionError) as e:
                 failures = 0 if len(got) > held else failures + 1  # progress resets the count
                 if failures > self.retries:
@@ -104,6 +102,8 @@ class RangeFetcher:
             if self.size is not None and start + len(got) >= self.size:
                 if not allow_short and start + len(got) < end:
                     raise StreamError(f"{self.url}: the file ends at byte {self.size}, before {end}")
+                break
+            if done:
                 break
         return bytes(got)
 

@@ -71,9 +71,7 @@ class Session:
     def _ready_to_start(self, clip, t0: float) -> bool:
         """Start once two GOFs are playable (a second of video at 30 fps), or after
         ``startup_wait`` seconds with the first one: a little patience buys a buffer."""
-        if time.monotonic() - t0 >= self.startup_wait:
-            return True
-        return len(clip.gofs) < 2 and self._playable(clip, 0) or self._playable(clip, 1)
+        return time.monotonic() - t0 >= self.startup_wait or self._playable(clip, 1)
 
     def _buffer_s(self, clip, fetched: int) -> float:
         """Seconds of video held ahead of the playhead."""

@@ -71,6 +71,20 @@ def test_deadline_abandons_with_the_prefix_kept(folder):
     assert clip.first_bytes == (folder / "big.gvs").read_bytes()[clip.index_bytes : 16384]
 
 
+def test_a_range_past_the_end_is_a_stream_error(folder):
+    size = (folder / "a.gvs").stat().st_size
+
+    async def go(url, start, end, allow_short=False):
+        async with RangeFetcher(url + "/a.gvs") as f:
+            return await f.fetch(start, end, allow_short=allow_short)
+
+    with BackgroundServer(Server(folder)) as url:
+        for start in (size - 10, size, size + 100):  # ends inside, at and past the end (206 and 416)
+            with pytest.raises(StreamError, match="the file ends"):
+                run(go(url, start, size + 200))
+        assert len(run(go(url, size - 10, size + 200, allow_short=True))) == 10
+
+
 def test_errors_are_stream_errors(folder):
     async def go(url, name):
         async with RangeFetcher(url + name, retries=1, backoff=0.01) as f:

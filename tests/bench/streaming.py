@@ -54,7 +54,7 @@ async def play(url: str, rule, seconds: float):
     return await asyncio.wait_for(Session(url, rule, seconds).run(), timeout=3 * seconds + 30)
 
 
-async def load_test(url: str, clients: int, gof) -> tuple[int, int, float]:
+async def load_test(url: str, clients: int) -> tuple[int, int, float]:
     """``clients`` at once, each: header and index, then one GOF prefix. (ok, failed, s)."""
 
     async def one(k: int) -> bool:
@@ -107,7 +107,7 @@ def main() -> None:
     try:
         line = proc.stderr.readline()
         port = int(line.split("http://127.0.0.1:")[1].split("/")[0])
-        ok, failed, s = asyncio.run(load_test(f"http://127.0.0.1:{port}/clip.gvs", args.clients, None))
+        ok, failed, s = asyncio.run(load_test(f"http://127.0.0.1:{port}/clip.gvs", args.clients))
         print(f"\nload: {args.clients} concurrent clients (index + one 20 KB GOF prefix each): "
               f"{ok} ok, {failed} failed, {s:.2f} s")  # fmt: skip
     finally:
