@@ -1,4 +1,4 @@
-"""Builds the 3D-SPECK C core; everything else is in pyproject.toml."""
+"""Builds the C parts (the 3D-SPECK core, exact point-triangle distances); the rest is in pyproject.toml."""
 
 from setuptools import Extension, setup
 
@@ -10,6 +10,11 @@ setup(
             depends=["codec/c/speck.h", "codec/c/rangecoder.h"],
             include_dirs=["codec/c"],
             extra_compile_args=["-O3", "-std=c11", "-Wall", "-Wextra"],
-        )
+        ),
+        Extension(
+            "geovideo.codec._geometry",
+            sources=["codec/c/_geometry.c"],
+            extra_compile_args=["-O3", "-std=c11", "-Wall", "-Wextra"],
+        ),
     ]
 )

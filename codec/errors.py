@@ -1,4 +1,4 @@
-"""The codec's one exception type for malformed streams."""
+"""The codec's exception types: ``FormatError`` for malformed streams, ``MeshError`` for bad meshes."""
 
 
 class FormatError(ValueError):
@@ -7,3 +7,9 @@ class FormatError(ValueError):
     The message says which field was wrong and why. Running out of bytes inside a GOF's
     embedded stream is *not* an error: a prefix simply decodes to a coarser reconstruction.
     """
+
+
+class MeshError(ValueError):
+    """A mesh sequence cannot become a geometry video: unreadable, inconsistent between
+    frames, or of the wrong topology. The message names the file or frame and the problem
+    (for example ``frame 3 (0003.obj): 8431 vertices, frame 1 has 8430``)."""

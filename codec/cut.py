@@ -1,0 +1,249 @@
+"""One cut for all frames: the mesh opened into a topological disk along a set of edges.
+
+Following Gu, Gortler & Hoppe (2002) as extended to sequences by Briceño et al. (2003):
+start from a cut that makes the surface a disk, then repeatedly parametrize, find the vertex
+of largest stretch averaged over frames, and add the shortest path (Dijkstra on edge lengths
+averaged over frames) from it to the current cut, while the parametrization's average
+stretch improves.
+
+The initial cut of a genus-0 surface, which is all Gu et al.'s face-peeling leaves of it
+once straightened, is a tree joining the boundary loops: here each loop is joined to the
+others by the shortest path, and a closed surface (where that tree is a single vertex)
+starts from the path between the two ends of its approximate geodesic diameter.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import sparse
+from scipy.sparse import csgraph
+
+from . import parametrize
+from .errors import MeshError
+from .mesh import Topology, half_edges, topology
+
+
+@dataclass
+class Disk:
+    """A mesh opened along a cut.
+
+    ``faces (F', 3)`` index the disk's vertices; ``lift (V', V)`` sparse maps the original
+    vertices to them (a copy of a vertex, or the midpoint of a split chord);
+    ``face_origin (F',)`` the original face each disk face lies in; ``boundary (B,)`` the
+    boundary loop (disk vertices, counter-clockwise); ``boundary_source (B,)`` the original
+    vertex of each.
+    """
+
+    faces: np.ndarray
+    lift: sparse.csr_matrix
+    face_origin: np.ndarray
+    boundary: np.ndarray
+    boundary_source: np.ndarray
+
+    def positions(self, xyz: np.ndarray) -> np.ndarray:
+        """``(T, V', 3)`` disk vertex positions from original ``xyz (T, V, 3)``."""
+        T, V, _ = xyz.shape
+        flat = np.moveaxis(xyz, 0, 1).reshape(V, -1)
+        return np.moveaxis((self.lift @ flat).reshape(-1, T, 3), 1, 0)
+
+
+def mean_edge_lengths(xyz: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """``(E,)`` length of each edge averaged over frames ``xyz (T, V, 3)``."""
+    return np.linalg.norm(xyz[:, edges[:, 0]] - xyz[:, edges[:, 1]], axis=-1).mean(axis=0)
+
+
+def open_disk(faces: np.ndarray, topo: Topology, cut: np.ndarray) -> Disk:
+    """Open ``faces`` along the edges where ``cut (E,) bool`` holds (boundary edges always
+    count as cut); ``MeshError`` unless the result is one disk."""
+    F, V = len(faces), int(faces.max()) + 1
+    corner = np.arange(3 * F).reshape(F, 3)
+    joined = ~cut & ~topo.boundary_edges
+    e = np.flatnonzero(joined)
+    f0, f1 = topo.edge_faces[e, 0], topo.edge_faces[e, 1]
+    rows, cols = [], []
+    for end in (0, 1):
+        v = topo.edges[e, end][:, None]
+        rows.append(corner[f0, np.argmax(faces[f0] == v, axis=1)])
+        cols.append(corner[f1, np.argmax(faces[f1] == v, axis=1)])
+    g = sparse.coo_matrix((np.ones(2 * len(e)), (np.concatenate(rows), np.concatenate(cols))), (3 * F, 3 * F))
+    n, label = csgraph.connected_components(g, directed=False)
+    dfaces = label.reshape(F, 3).astype(np.int64)
+    source = np.empty(n, dtype=np.int64)
+    source[label] = faces.ravel()
+    dtopo = topology(dfaces, n, "cut mesh")
+    if len(dtopo.loops) != 1 or dtopo.euler != 1:
+        raise MeshError(f"the cut leaves {len(dtopo.loops)} boundary loops and Euler characteristic {dtopo.euler}, not a disk")
+    dfaces, origin, lift = _split_chords(dfaces, n, source, V)
+    loop = topology(dfaces, lift.shape[0], "cut mesh").loops[0]
+    return Disk(dfaces, lift, origin, loop, source[loop])
+
+
+def _split_chords(faces: np.ndarray, n: int, source: np.ndarray, V: int):
+    """Split every interior edge whose two ends are on the boundary at its midpoint, so that
+    every face keeps an interior vertex and none can be flattened onto a side of the square.
+    Returns faces, each face's original face, and the ``(V', V)`` lift."""
+    rows, cols, vals = list(range(n)), source.tolist(), [1.0] * n
+    faces, origin = faces.copy(), np.arange(len(faces))
+    while True:
+        topo = topology(faces, n)
+        on_b = np.zeros(n, dtype=bool)
+        on_b[topo.edges[topo.boundary_edges].ravel()] = True
+        chord = ~topo.boundary_edges & on_b[topo.edges[:, 0]] & on_b[topo.edges[:, 1]]
+        if not chord.any():
+            break
+        touched = np.zeros(len(faces), dtype=bool)
+        new_faces, new_origin = [], []
+        for e in np.flatnonzero(chord):
+            pair = topo.edge_faces[e]
+            if touched[pair].any():
+                continue  # split in the next pass, once this face's new halves exist
+            touched[pair] = True
+            a, b = topo.edges[e]  # both on the boundary, so both plain copies of an original vertex
+            m, n = n, n + 1
+            rows += [m, m]
+            cols += [int(source[a]), int(source[b])]
+            vals += [0.5, 0.5]
+            for f in pair:
+                tri = faces[f]
+                k = int(np.flatnonzero((tri != a) & (tri != b))[0])  # the corner opposite the chord
+                p, q, c = tri[(k + 1) % 3], tri[(k + 2) % 3], tri[k]
+                faces[f] = (p, m, c)
+                new_faces.append((m, q, c))
+                new_origin.append(origin[f])
+        faces = np.concatenate([faces, np.array(new_faces, dtype=np.int64)])
+        origin = np.concatenate([origin, np.array(new_origin, dtype=np.int64)])
+    return faces, origin, sparse.coo_matrix((vals, (rows, cols)), shape=(n, V)).tocsr()
+
+
+# ---------------------------------------------------------------- the cut itself
+
+
+def _graph(topo: Topology, lengths: np.ndarray, V: int) -> sparse.csr_matrix:
+    g = sparse.coo_matrix((lengths, (topo.edges[:, 0], topo.edges[:, 1])), (V, V))
+    return (g + g.T).tocsr()
+
+
+def _edge_index(topo: Topology, V: int) -> dict:
+    return dict(zip((topo.edges[:, 0] * V + topo.edges[:, 1]).tolist(), range(len(topo.edges))))
+
+
+def _path_edges(pred: np.ndarray, target: int, index: dict, V: int) -> list[int]:
+    out, v = [], target
+    while pred[v] >= 0:
+        u = int(pred[v])
+        out.append(index[min(u, v) * V + max(u, v)])
+        v = u
+    return out
+
+
+def initial_cut(topo: Topology, lengths: np.ndarray, V: int) -> np.ndarray:
+    """``(E,) bool``: the boundary loops joined by shortest paths, or the diameter path."""
+    g = _graph(topo, lengths, V)
+    index = _edge_index(topo, V)
+    cut = topo.boundary_edges.copy()
+    if not topo.loops:
+        d = csgraph.dijkstra(g, indices=0)
+        a = int(np.argmax(d))
+        d, pred = csgraph.dijkstra(g, indices=a, return_predecessors=True)
+        cut[_path_edges(pred, int(np.argmax(d)), index, V)] = True
+        return cut
+    joined = set(topo.loops[0].tolist())
+    left = [set(loop.tolist()) for loop in topo.loops[1:]]
+    while left:
+        d, pred, _ = csgraph.dijkstra(g, indices=sorted(joined), return_predecessors=True, min_only=True)
+        k, v = min(((k, v) for k, loop in enumerate(left) for v in loop), key=lambda kv: d[kv[1]])
+        path = _path_edges(pred, v, index, V)
+        cut[path] = True
+        joined |= set(topo.edges[path].ravel().tolist()) | left.pop(k)
+    return cut
+
+
+@dataclass
+class CutResult:
+    cut: np.ndarray  # (E,) bool
+    disk: Disk
+    uv: np.ndarray  # (V', 2) on the disk's vertices
+    stretch: float  # normalized L2 stretch, averaged over frames
+    rounds: int  # paths added to the initial cut
+    history: list[float]  # the final parametrization's stretch, step by step
+
+
+def parametrize_disk(disk: Disk, xyz: np.ndarray, iterations: int, refine: int = 0, patience: int = 3, progress=None):
+    """Square boundary by arc length (mean over frames), then stretch minimization."""
+    pos = disk.positions(xyz)
+    loop = disk.boundary
+    edge_len = np.linalg.norm(pos[:, loop] - pos[:, np.roll(loop, -1)], axis=-1).mean(axis=0)
+    uv_b = parametrize.square_boundary(loop, edge_len)
+    return parametrize.minimize_stretch(disk.faces, pos, loop, uv_b, iterations, patience, refine, progress=progress)
+
+
+def _worst_vertex(disk: Disk, start: parametrize.Stretch, faces: np.ndarray, far: np.ndarray) -> int:
+    """The vertex of largest stretch in the mean-value map (which exaggerates stretch where
+    the surface still needs a cut, as Gu et al. use Floater's) among those ``far`` from the
+    cut: next to the cut the largest stretch sits at the tip of the last path, and a path
+    of one or two edges from there rarely helps (measured on horse-gallop: with no minimum
+    distance the search stalls at stretch 2.10; with 8% of the diagonal it reaches 1.73)."""
+    per_vertex = np.zeros(len(far))
+    np.maximum.at(per_vertex, faces[disk.face_origin].ravel(), np.repeat(start.l2sq, 3))
+    per_vertex[~far] = -1
+    return int(np.argmax(per_vertex)) if per_vertex.max() >= 0 else -1
+
+
+def global_cut(
+    xyz: np.ndarray,
+    faces: np.ndarray,
+    topo: Topology,
+    rounds: int = 10,
+    search_iterations: int = 12,
+    refine: int = 400,
+    min_distance: float = 0.08,
+    progress: Callable[[str], None] | None = None,
+) -> CutResult:
+    """Cut and parametrization for frames ``xyz (T, V, 3)`` (pass a subset of a long clip).
+
+    Each of ``rounds`` rounds adds the path to the worst vertex at least ``min_distance`` x
+    the bounding-box diagonal from the cut, and re-parametrizes (mean-value start and up to
+    ``search_iterations`` reweightings); the cut of least stretch is kept. Gu et al. stop
+    at the first round that does not improve; on elephant-gallop the stretch rises for
+    five rounds (2.42 to 3.23) before cutting the legs brings it to 1.56, so every round
+    is tried. The kept map then gets ``refine`` L-BFGS iterations on the stretch itself.
+    """
+    say = progress or (lambda msg: None)
+    V = xyz.shape[1]
+    diagonal = float(np.linalg.norm(np.ptp(xyz[0], axis=0)))
+    lengths = mean_edge_lengths(xyz, topo.edges)
+    g = _graph(topo, lengths, V)
+    index = _edge_index(topo, V)
+    cut = initial_cut(topo, lengths, V)
+    disk = open_disk(faces, topo, cut)
+    p = parametrize_disk(disk, xyz, search_iterations, patience=2)
+    say(f"cut round 0: {int(cut.sum())} cut edges, stretch {p.stretch:.4f}")
+    best = (cut, disk, p, 0)
+    for r in range(1, rounds + 1):
+        on_cut = np.zeros(V, dtype=bool)
+        on_cut[topo.edges[cut].ravel()] = True
+        dist, pred, _ = csgraph.dijkstra(g, indices=np.flatnonzero(on_cut), return_predecessors=True, min_only=True)
+        target = _worst_vertex(disk, p.start, faces, dist >= min_distance * diagonal)
+        if target < 0:
+            break
+        cut = cut.copy()
+        cut[_path_edges(pred, target, index, V)] = True
+        disk = open_disk(faces, topo, cut)
+        p = parametrize_disk(disk, xyz, search_iterations, patience=2)
+        say(f"cut round {r}: {int(cut.sum())} cut edges, stretch {p.stretch:.4f}")
+        if p.stretch < best[2].stretch:
+            best = (cut, disk, p, r)
+    cut, disk, p, done = best
+    say(f"cut: round {done} kept, {int(cut.sum())} edges, stretch {p.stretch:.4f}")
+    metric = parametrize.SurfaceMetric(disk.positions(xyz), disk.faces)
+    uv, more = parametrize.optimize_stretch(
+        p.uv, metric, disk.boundary, refine, progress=lambda what, s: say(f"{what}: stretch {s:.4f}")
+    )
+    history = p.history + more[1:]
+    return CutResult(cut, disk, uv, min(history), done, history)
+
+
+__all__ = ["CutResult", "Disk", "global_cut", "half_edges", "initial_cut", "open_disk"]

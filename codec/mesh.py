@@ -1,0 +1,352 @@
+"""Animated triangle meshes in and out: loading, validation, topology, OBJ/PLY writing.
+
+A sequence is ``vertices (T, V, 3) float64`` over one ``faces (F, 3) int64``. It loads from
+a folder or glob of OBJ frames (natural order: 2 before 10), or from one OBJ whose sibling
+``.pc2`` point cache holds every frame; vertex order is kept exactly as in the files.
+``validate`` checks what a geometry video needs and raises ``MeshError`` naming the frame and
+the problem: one connected, edge- and vertex-manifold, consistently oriented surface of
+genus 0 (boundaries allowed: they join the cut), finite coordinates, no degenerate faces.
+"""
+
+from __future__ import annotations
+
+import glob as globmod
+import re
+import struct
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy import sparse
+from scipy.sparse import csgraph
+
+from .errors import MeshError
+
+PC2_MAGIC = b"POINTCACHE2\0"
+PC2_HEADER = struct.Struct("<12siiffi")  # magic, version, points, start frame, sample rate, samples
+
+
+@dataclass
+class Sequence:
+    """An animated mesh: ``vertices (T, V, 3) float64``, ``faces (F, 3) int64``."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    names: list[str] = field(default_factory=list)  # one per frame, for messages
+
+    @property
+    def frames(self) -> int:
+        return self.vertices.shape[0]
+
+    def frame_name(self, t: int) -> str:
+        return f"frame {t + 1}" + (f" ({self.names[t]})" if t < len(self.names) and self.names[t] else "")
+
+
+# ---------------------------------------------------------------- reading
+
+
+def _natural_key(path: Path) -> list:
+    return [int(s) if s.isdigit() else s.lower() for s in re.split(r"(\d+)", path.name)]
+
+
+def read_obj(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """``vertices (V, 3) float64`` and ``faces (F, 3) int64`` of an OBJ file, in file order.
+
+    Polygons are split into triangle fans; texture and normal indices (``f 1/2/3``) and
+    negative (relative) indices are understood; every index is range-checked.
+    """
+    path = Path(path)
+    try:
+        lines = path.read_bytes().splitlines()
+    except OSError as e:
+        raise MeshError(f"{path}: cannot read: {e.strerror or e}") from None
+    vlines = [ln[2:] for ln in lines if ln.startswith(b"v ")]
+    flines = [ln[2:] for ln in lines if ln.startswith(b"f ")]
+    tokens = b" ".join(vlines).split()
+    try:
+        if len(tokens) == 3 * len(vlines):
+            vertices = np.array(tokens, dtype=np.float64).reshape(-1, 3)
+        else:  # some lines carry w or colours: keep the first three numbers of each
+            vertices = np.array([ln.split()[:3] for ln in vlines], dtype=np.float64)
+    except ValueError:
+        raise MeshError(f"{path}: a vertex line does not hold three numbers") from None
+    if vertices.ndim != 2 or vertices.shape[1] != 3:
+        raise MeshError(f"{path}: a vertex line does not hold three numbers")
+    return vertices, _parse_faces(flines, len(vertices), path)
+
+
+def _parse_faces(flines: list[bytes], n: int, path: Path) -> np.ndarray:
+    joined = b" ".join(flines)
+    tokens = joined.split()
+    if b"/" not in joined and b"-" not in joined and len(tokens) == 3 * len(flines):
+        faces = np.array(tokens, dtype=np.int64).reshape(-1, 3) - 1  # the common case: plain triangles
+    else:
+        tri: list[list[int]] = []
+        for k, ln in enumerate(flines):
+            try:
+                idx = [int(tok.split(b"/")[0]) for tok in ln.split()]
+            except ValueError:
+                raise MeshError(f"{path}: face {k + 1} has an index that is not an integer") from None
+            if len(idx) < 3:
+                raise MeshError(f"{path}: face {k + 1} has {len(idx)} vertices")
+            idx = [i - 1 if i > 0 else n + i for i in idx]
+            tri.extend([idx[0], idx[j], idx[j + 1]] for j in range(1, len(idx) - 1))
+        faces = np.array(tri, dtype=np.int64).reshape(-1, 3)
+    bad = np.flatnonzero((faces < 0).any(1) | (faces >= n).any(1))
+    if len(bad):
+        raise MeshError(f"{path}: face {bad[0] + 1} refers to a vertex outside 1..{n}")
+    return faces
+
+
+def read_pc2(path: str | Path, points: int) -> np.ndarray:
+    """Frames ``(T, points, 3) float64`` of a PC2 point cache, checked against its header."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise MeshError(f"{path}: cannot read: {e.strerror or e}") from None
+    if len(data) < PC2_HEADER.size:
+        raise MeshError(f"{path}: {len(data)} bytes, shorter than the 32-byte PC2 header")
+    magic, version, count, _start, _rate, samples = PC2_HEADER.unpack_from(data)
+    if magic != PC2_MAGIC:
+        raise MeshError(f"{path}: not a PC2 file (no POINTCACHE2 magic)")
+    if version != 1:
+        raise MeshError(f"{path}: PC2 version {version}, only 1 is known")
+    if count != points:
+        raise MeshError(f"{path}: {count} points per frame, the OBJ beside it has {points} vertices")
+    if samples < 1:
+        raise MeshError(f"{path}: {samples} frames")
+    expected = PC2_HEADER.size + samples * count * 12
+    if len(data) != expected:
+        raise MeshError(f"{path}: {len(data)} bytes, the header promises {expected} ({samples} frames)")
+    frames = np.frombuffer(data, dtype="<f4", offset=PC2_HEADER.size).reshape(samples, count, 3)
+    return frames.astype(np.float64)
+
+
+def mesh_files(spec: str | Path) -> list[Path]:
+    """The OBJ frames named by ``spec``: a folder, a glob, or one file; natural order."""
+    p = Path(spec)
+    if p.is_dir():
+        files = [f for f in p.iterdir() if f.suffix.lower() == ".obj" and f.is_file()]
+    elif p.is_file():
+        files = [p]
+    else:
+        files = [Path(f) for f in globmod.glob(str(spec)) if Path(f).is_file()]
+    if not files:
+        raise MeshError(f"{spec}: no OBJ files there")
+    return sorted(files, key=_natural_key)
+
+
+def load(spec: str | Path) -> Sequence:
+    """Load MESHES: a folder or glob of OBJ frames, or an OBJ with a sibling ``.pc2``."""
+    files = mesh_files(spec)
+    if len(files) == 1 and files[0].with_suffix(".pc2").is_file():
+        vertices, faces = read_obj(files[0])
+        frames = read_pc2(files[0].with_suffix(".pc2"), len(vertices))
+        pc2 = files[0].with_suffix(".pc2").name
+        return Sequence(frames, faces, [f"{pc2}[{t}]" for t in range(len(frames))])
+    first_v, faces = read_obj(files[0])
+    frames = np.empty((len(files), *first_v.shape))
+    frames[0] = first_v
+    for t, f in enumerate(files[1:], 1):
+        v, fc = read_obj(f)
+        if len(v) != len(first_v):
+            raise MeshError(f"frame {t + 1} ({f.name}): {len(v)} vertices, frame 1 has {len(first_v)}")
+        if fc.shape != faces.shape or not np.array_equal(fc, faces):
+            raise MeshError(f"frame {t + 1} ({f.name}): its faces differ from frame 1's")
+        frames[t] = v
+    return Sequence(frames, faces, [f.name for f in files])
+
+
+# ---------------------------------------------------------------- topology
+
+
+@dataclass
+class Topology:
+    """Edges of a manifold triangle mesh.
+
+    ``edges (E, 2)`` sorted vertex pairs; ``edge_faces (E, 2)`` the faces on each side
+    (``-1`` where the edge is on a boundary); ``face_edges (F, 3)`` edge ``k`` of a face is
+    the one opposite its corner ``k``; ``loops`` the boundary loops as vertex lists.
+    """
+
+    edges: np.ndarray
+    edge_faces: np.ndarray
+    face_edges: np.ndarray
+    loops: list[np.ndarray]
+
+    @property
+    def boundary_edges(self) -> np.ndarray:
+        return self.edge_faces[:, 1] < 0
+
+    @property
+    def euler(self) -> int:
+        vertices = int(self.edges.max()) + 1 if len(self.edges) else 0
+        return vertices - len(self.edges) + len(self.face_edges)
+
+
+def half_edges(faces: np.ndarray) -> np.ndarray:
+    """``(3F, 2)`` directed edges; row ``3f + k`` runs opposite corner ``k`` of face ``f``."""
+    return np.stack([faces[:, [1, 2, 0]], faces[:, [2, 0, 1]]], axis=-1).reshape(-1, 2)
+
+
+def topology(faces: np.ndarray, vertices: int, what: str = "mesh") -> Topology:
+    """Edges, their faces and the boundary loops; ``MeshError`` where the mesh is not an
+    oriented 2-manifold (an edge in three faces, two faces running an edge the same way,
+    or a vertex whose faces form more than one fan)."""
+    F = len(faces)
+    he = half_edges(faces)  # (3F, 2)
+    lo, hi = he.min(axis=1), he.max(axis=1)
+    codes, inverse, counts = np.unique(lo * np.int64(vertices) + hi, return_inverse=True, return_counts=True)
+    edges = np.stack([codes // vertices, codes % vertices], axis=1)
+    if (counts > 2).any():
+        a, b = edges[np.argmax(counts > 2)]
+        raise MeshError(f"{what}: non-manifold edge ({a + 1}, {b + 1}) is shared by {counts.max()} faces")
+    directed = he[:, 0] * np.int64(vertices) + he[:, 1]
+    uniq, dcount = np.unique(directed, return_counts=True)
+    if (dcount > 1).any():
+        d = int(uniq[np.argmax(dcount > 1)])
+        raise MeshError(
+            f"{what}: faces are inconsistently oriented: two faces run edge "
+            f"({d // vertices + 1}, {d % vertices + 1}) the same way"
+        )
+    order = np.argsort(inverse, kind="stable")
+    first = np.searchsorted(inverse[order], np.arange(len(edges)))
+    edge_faces = np.full((len(edges), 2), -1, dtype=np.int64)
+    edge_faces[:, 0] = order[first] // 3
+    two = counts == 2
+    edge_faces[two, 1] = order[first[two] + 1] // 3
+    face_edges = inverse.reshape(F, 3)
+
+    # Vertex manifoldness: corners around a vertex joined across its interior edges must
+    # form one group per vertex (a "bowtie" vertex has two).
+    corner = np.arange(3 * F).reshape(F, 3)
+    e_int = np.flatnonzero(two)
+    f0, f1 = edge_faces[e_int, 0], edge_faces[e_int, 1]
+    rows, cols = [], []
+    for end in (0, 1):
+        v = edges[e_int, end]
+        c0 = corner[f0, np.argmax(faces[f0] == v[:, None], axis=1)]
+        c1 = corner[f1, np.argmax(faces[f1] == v[:, None], axis=1)]
+        rows.append(c0)
+        cols.append(c1)
+    rows, cols = np.concatenate(rows), np.concatenate(cols)
+    g = sparse.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(3 * F, 3 * F))
+    n_groups, labels = csgraph.connected_components(g, directed=False)
+    used = np.unique(faces)
+    if n_groups != len(used):
+        per_vertex = np.zeros(vertices, dtype=np.int64)
+        first_corner = np.unique(labels, return_index=True)[1]
+        np.add.at(per_vertex, faces.ravel()[first_corner], 1)
+        v = int(np.argmax(per_vertex > 1))
+        raise MeshError(f"{what}: non-manifold vertex {v + 1}: its faces form {per_vertex[v]} separate fans")
+    return Topology(edges, edge_faces, face_edges, _boundary_loops(he, two[inverse]))
+
+
+def _boundary_loops(he: np.ndarray, interior: np.ndarray) -> list[np.ndarray]:
+    """Boundary loops as vertex lists, each in its faces' orientation."""
+    b = he[~interior]
+    if not len(b):
+        return []
+    nxt = dict(zip(b[:, 0].tolist(), b[:, 1].tolist()))
+    loops, seen = [], set()
+    for start in b[:, 0].tolist():
+        if start in seen:
+            continue
+        loop, v = [], start
+        while v not in seen:
+            seen.add(v)
+            loop.append(v)
+            v = nxt[v]
+        loops.append(np.array(loop, dtype=np.int64))
+    return loops
+
+
+# ---------------------------------------------------------------- validation
+
+
+def validate(seq: Sequence) -> Topology:
+    """Check ``seq`` for a geometry video; return its topology or raise ``MeshError``."""
+    V, F = seq.vertices.shape[1], len(seq.faces)
+    if seq.vertices.ndim != 3 or seq.vertices.shape[2] != 3:
+        raise MeshError(f"vertices must be (T, V, 3), got {seq.vertices.shape}")
+    if seq.frames < 1 or F < 1:
+        raise MeshError(f"{seq.frames} frames and {F} faces: nothing to convert")
+    bad = ~np.isfinite(seq.vertices).all(axis=2)
+    if bad.any():
+        t, v = np.argwhere(bad)[0]
+        raise MeshError(f"{seq.frame_name(t)}: vertex {v + 1} has a NaN or infinite coordinate")
+    rep = (seq.faces[:, 0] == seq.faces[:, 1]) | (seq.faces[:, 1] == seq.faces[:, 2]) | (seq.faces[:, 0] == seq.faces[:, 2])
+    if rep.any():
+        raise MeshError(f"face {np.argmax(rep) + 1} is degenerate: it repeats a vertex")
+    unused = np.setdiff1d(np.arange(V), seq.faces.ravel())
+    if len(unused):
+        raise MeshError(f"vertex {unused[0] + 1} is not in any face ({len(unused)} such vertices)")
+    for t in range(seq.frames):
+        area = face_areas(seq.vertices[t], seq.faces)
+        ext = np.ptp(seq.vertices[t], axis=0).max()
+        zero = area <= 1e-14 * ext * ext
+        if zero.any():
+            raise MeshError(f"{seq.frame_name(t)}: face {np.argmax(zero) + 1} is degenerate (zero area)")
+    topo = topology(seq.faces, V)
+    n_comp = csgraph.connected_components(_adjacency(topo.edges, V), directed=False)[0]
+    if n_comp > 1:
+        raise MeshError(f"the mesh has {n_comp} connected components; a geometry video needs one")
+    genus = (2 - topo.euler - len(topo.loops)) // 2
+    if genus > 0:
+        raise MeshError(
+            f"the mesh has genus {genus} (Euler characteristic {topo.euler}, {len(topo.loops)} boundary loops); "
+            "only genus 0 is supported"
+        )
+    return topo
+
+
+def _adjacency(edges: np.ndarray, n: int, weights: np.ndarray | None = None) -> sparse.csr_matrix:
+    w = np.ones(len(edges)) if weights is None else weights
+    return sparse.coo_matrix((w, (edges[:, 0], edges[:, 1])), shape=(n, n)).tocsr()
+
+
+def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """``(F,)`` areas of the triangles (``vertices (V, 3)``, or ``(..., V, 3)`` giving ``(..., F)``)."""
+    a, b, c = (vertices[..., faces[:, k], :] for k in range(3))
+    return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=-1)
+
+
+# ---------------------------------------------------------------- writing
+
+
+def split_quads(grid: np.ndarray) -> np.ndarray:
+    """Triangles of geometry image ``grid (H, W, 3)``: each quad split on its shorter 3D diagonal,
+    oriented like the grid (counter-clockwise in (column, row))."""
+    H, W = grid.shape[:2]
+    i, j = np.mgrid[0 : H - 1, 0 : W - 1]
+    a = (i * W + j).ravel()  # quad corners a b / c d: a at (row i, column j), b right of it, c below
+    b, c, d = a + 1, a + W, a + W + 1
+    p = grid.reshape(-1, 3)
+    ad = np.linalg.norm(p[a] - p[d], axis=1) <= np.linalg.norm(p[b] - p[c], axis=1)
+    t1 = np.where(ad[:, None], np.stack([a, b, d], 1), np.stack([a, b, c], 1))
+    t2 = np.where(ad[:, None], np.stack([a, d, c], 1), np.stack([b, d, c], 1))
+    return np.concatenate([t1, t2])
+
+
+def write_obj(path: str | Path, vertices: np.ndarray, faces: np.ndarray) -> None:
+    """An OBJ file of ``vertices (V, 3)`` and ``faces (F, 3)`` (0-based)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    with open(path, "w") as f:
+        f.write(("v %.7g %.7g %.7g\n" * len(v)) % tuple(v.ravel()))
+        f.write(("f %d %d %d\n" * len(faces)) % tuple((np.asarray(faces) + 1).ravel()))
+
+
+def write_ply(path: str | Path, vertices: np.ndarray, faces: np.ndarray) -> None:
+    """A binary little-endian PLY file of float32 ``vertices (V, 3)`` and ``faces (F, 3)``."""
+    head = (
+        "ply\nformat binary_little_endian 1.0\n"
+        f"element vertex {len(vertices)}\nproperty float x\nproperty float y\nproperty float z\n"
+        f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n"
+    )
+    rec = np.empty(len(faces), dtype=[("n", "u1"), ("i", "<i4", 3)])
+    rec["n"], rec["i"] = 3, faces
+    with open(path, "wb") as f:
+        f.write(head.encode())
+        f.write(np.asarray(vertices, dtype="<f4").tobytes())
+        f.write(rec.tobytes())
