@@ -75,7 +75,9 @@ def open_disk(faces: np.ndarray, topo: Topology, cut: np.ndarray) -> Disk:
     source[label] = faces.ravel()
     dtopo = topology(dfaces, n, "cut mesh")
     if len(dtopo.loops) != 1 or dtopo.euler != 1:
-        raise MeshError(f"the cut leaves {len(dtopo.loops)} boundary loops and Euler characteristic {dtopo.euler}, not a disk")
+        raise MeshError(
+            f"the cut leaves {len(dtopo.loops)} boundary loops and Euler characteristic {dtopo.euler}, not a disk"
+        )
     dfaces, origin, lift = _split_chords(dfaces, n, source, V)
     loop = topology(dfaces, lift.shape[0], "cut mesh").loops[0]
     return Disk(dfaces, lift, origin, loop, source[loop])

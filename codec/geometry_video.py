@@ -4,7 +4,8 @@ clip file (``.npz``) that carries the result to the encoder and the post-process
 The clip file holds ``frames (T, N, N, 3) float32``, ``vertices`` (the source mesh's vertex
 count, for bpv), ``partners (4 (N-1),) int64`` (each perimeter pixel's partner across the
 cut, see ``sampling``), ``features (N, N) float32`` (Sect. 4.2.1's feature content), and
-``stretch`` (the map's normalized L2 stretch, averaged over frames).
+``stretch`` (the map's normalized L2 stretch, averaged over frames) and ``gof`` (the GOF
+size asked for at conversion, 0 for the encoder's default).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ class GeometryVideo:
     partners: np.ndarray | None = None  # (4 (N-1),) int64
     features: np.ndarray | None = None  # (N, N) float32
     stretch: float = float("nan")
+    gof: int = 0  # frames per GOF the encoder should use; 0 = its default
     info: dict = field(default_factory=dict)  # what convert measured: times, cut, stretch history
 
     @property
@@ -75,7 +77,7 @@ def convert(
     say(f"sampled {seq.frames} frames on {size}x{size}: stretch {res.stretch:.4f}, "
         f"{int(res.cut.sum())} cut edges, {len(res.disk.boundary)} boundary vertices")  # fmt: skip
     info = {"times": times, "cut_edges": int(res.cut.sum()), "cut_rounds": res.rounds}
-    return GeometryVideo(frames, seq.vertices.shape[1], partners, features, res.stretch, info)
+    return GeometryVideo(frames, seq.vertices.shape[1], partners, features, res.stretch, info=info)
 
 
 def remeshing_error(
@@ -100,7 +102,8 @@ def save(path: str | Path, gv: GeometryVideo) -> None:
     if gv.features is not None:
         extra["features"] = gv.features
     with open(path, "wb") as f:
-        np.savez(f, frames=gv.frames, vertices=np.int64(gv.vertices), stretch=np.float64(gv.stretch), **extra)
+        np.savez(f, frames=gv.frames, vertices=np.int64(gv.vertices), stretch=np.float64(gv.stretch),
+                 gof=np.int64(gv.gof), **extra)  # fmt: skip
 
 
 def load(path: str | Path) -> GeometryVideo:
@@ -114,13 +117,20 @@ def load(path: str | Path) -> GeometryVideo:
             partners = np.asarray(z["partners"], dtype=np.int64) if "partners" in z else None
             features = np.asarray(z["features"], dtype=np.float32) if "features" in z else None
             stretch = float(z["stretch"]) if "stretch" in z else float("nan")
+            gof = int(z["gof"]) if "gof" in z else 0
+    except MeshError:
+        raise
     except (OSError, ValueError, EOFError) as e:
         raise MeshError(f"cannot read {path}: {e}") from None
     if frames.ndim != 4 or frames.shape[-1] != 3 or 0 in frames.shape:
         raise MeshError(f"{path}: 'frames' must be (T, H, W, 3), got {frames.shape}")
     N = frames.shape[1]
-    if partners is not None and (partners.shape != (4 * (N - 1),) or partners.min() < -1 or partners.max() >= 4 * (N - 1)):
+    if partners is not None and (
+        partners.shape != (4 * (N - 1),) or partners.min() < -1 or partners.max() >= 4 * (N - 1)
+    ):
         raise MeshError(f"{path}: 'partners' must be 4 (N-1) perimeter indices or -1")
     if features is not None and features.shape != frames.shape[1:3]:
         raise MeshError(f"{path}: 'features' must be {frames.shape[1:3]}, got {features.shape}")
-    return GeometryVideo(frames, vertices, partners, features, stretch)
+    if not 0 <= gof <= 64:
+        raise MeshError(f"{path}: 'gof' must be 0..64, got {gof}")
+    return GeometryVideo(frames, vertices, partners, features, stretch, gof)

@@ -78,9 +78,13 @@ def read_obj(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
 def _parse_faces(flines: list[bytes], n: int, path: Path) -> np.ndarray:
     joined = b" ".join(flines)
     tokens = joined.split()
+    faces = None
     if b"/" not in joined and b"-" not in joined and len(tokens) == 3 * len(flines):
-        faces = np.array(tokens, dtype=np.int64).reshape(-1, 3) - 1  # the common case: plain triangles
-    else:
+        try:
+            faces = np.array(tokens, dtype=np.int64).reshape(-1, 3) - 1  # the common case: plain triangles
+        except ValueError:
+            pass  # the slow path below names the bad face
+    if faces is None:
         tri: list[list[int]] = []
         for k, ln in enumerate(flines):
             try:
@@ -276,7 +280,11 @@ def validate(seq: Sequence) -> Topology:
     if bad.any():
         t, v = np.argwhere(bad)[0]
         raise MeshError(f"{seq.frame_name(t)}: vertex {v + 1} has a NaN or infinite coordinate")
-    rep = (seq.faces[:, 0] == seq.faces[:, 1]) | (seq.faces[:, 1] == seq.faces[:, 2]) | (seq.faces[:, 0] == seq.faces[:, 2])
+    rep = (
+        (seq.faces[:, 0] == seq.faces[:, 1])
+        | (seq.faces[:, 1] == seq.faces[:, 2])
+        | (seq.faces[:, 0] == seq.faces[:, 2])
+    )
     if rep.any():
         raise MeshError(f"face {np.argmax(rep) + 1} is degenerate: it repeats a vertex")
     unused = np.setdiff1d(np.arange(V), seq.faces.ravel())
@@ -350,3 +358,11 @@ def write_ply(path: str | Path, vertices: np.ndarray, faces: np.ndarray) -> None
         f.write(head.encode())
         f.write(np.asarray(vertices, dtype="<f4").tobytes())
         f.write(rec.tobytes())
+
+
+def write_pc2(path: str | Path, frames: np.ndarray, start: float = 0.0, rate: float = 1.0) -> None:
+    """A PC2 point cache of ``frames (T, V, 3)`` (float32, the format of ``read_pc2``)."""
+    frames = np.asarray(frames, dtype="<f4")
+    with open(path, "wb") as f:
+        f.write(PC2_HEADER.pack(PC2_MAGIC, 1, frames.shape[1], start, rate, frames.shape[0]))
+        f.write(frames.tobytes())

@@ -4,11 +4,9 @@ RMS forward (``rms_f``) is the root mean square, over area-uniform samples of th
 surface M, of the distance to the exact closest point on the reconstruction R's triangles;
 backward (``rms_b``) the same from R to M; ``rms`` their mean. Samples use a fixed seed.
 
-Closest points are exact, not nearest-vertex approximations: triangles are grouped by the
-radius of their bounding sphere around the centroid; for each group a k-d tree of centroids
-yields candidates, and a point is settled once the k-th candidate's centroid is farther
-than the best distance found plus the group's largest radius (no other triangle of the
-group can then be closer). Unsettled points ask for more candidates, up to the whole group.
+Closest points are exact, not nearest-vertex approximations: the C core
+(``_geometry.closest_sqdist``) searches a bounding-volume hierarchy of the triangles;
+``MeshDistance.sqdist_reference`` is the brute-force numpy twin it is tested against.
 """
 
 from __future__ import annotations
@@ -16,7 +14,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from . import _geometry
 from .mesh import face_areas, split_quads
@@ -73,58 +70,31 @@ def point_triangle_sqdist(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.nda
     return out
 
 
-@dataclass
-class _Group:
-    faces: np.ndarray  # indices into the mesh's faces
-    tree: cKDTree
-    radius: float
-
-
 class MeshDistance:
     """Exact distance from points to one triangle mesh ``vertices (V, 3)``, ``faces (F, 3)``."""
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray):
         self.tri = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64)[faces])  # (F, 3, 3)
-        centroid = self.tri.mean(axis=1)
-        radius = np.linalg.norm(self.tri - centroid[:, None], axis=-1).max(axis=1)
-        base = max(float(np.median(radius)) * 2, 1e-300)
-        klass = np.maximum(np.ceil(np.log(np.maximum(radius, 1e-300) / base) / np.log(4)), 0).astype(int)
-        self.groups = []
-        for k in np.unique(klass):
-            idx = np.flatnonzero(klass == k)
-            self.groups.append(_Group(idx, cKDTree(centroid[idx]), float(radius[idx].max())))
+        self.cell = float(np.median((self.tri.max(axis=1) - self.tri.min(axis=1)).max(axis=1)))  # a typical triangle
 
-    def _nearest(self, points: np.ndarray, cand: np.ndarray) -> np.ndarray:
-        """``(m,)`` least squared distance from each point to its ``cand (m, k)`` triangles (C)."""
-        cand = np.ascontiguousarray(cand, dtype=np.int64)
-        out = _geometry.triangle_sqdist(np.ascontiguousarray(points), self.tri, cand, cand.shape[1])
-        return np.frombuffer(out, dtype=np.float64)
-
-    def sqdist(self, points: np.ndarray, k: int = 8) -> np.ndarray:
-        """``(n,)`` squared distance from each of ``points (n, 3)`` to the closest triangle."""
+    def sqdist(self, points: np.ndarray) -> np.ndarray:
+        """``(n,)`` squared distance from each of ``points (n, 3)`` to the closest triangle (C, BVH)."""
         points = np.asarray(points, dtype=np.float64)
-        best = np.full(len(points), np.inf)
-        for g in self.groups:  # the largest (finest) group first: it sets a tight bound for the others
-            n = len(g.faces)
-            todo, kk = np.arange(len(points)), min(k, n)
-            known = np.sqrt(best[np.isfinite(best)])
-            # Centroids farther than ``bound`` are skipped; a point is settled when what was skipped
-            # or never asked for (farther than the k-th centroid) cannot hold a closer triangle.
-            bound = g.radius + float(np.quantile(known, 0.99)) if len(known) == len(points) else np.inf
-            while len(todo):
-                dist, cand = g.tree.query(points[todo], k=kk, distance_upper_bound=bound, workers=-1)
-                dist, cand = dist.reshape(len(todo), kk), cand.reshape(len(todo), kk)
-                cand = np.where(cand < n, cand, cand[:, :1] if np.all(cand[:, 0] < n) else 0)
-                best[todo] = np.minimum(best[todo], self._nearest(points[todo], g.faces[cand]))
-                reach = np.sqrt(best[todo]) + g.radius
-                settled = (dist[:, -1] >= reach) | (np.isinf(dist[:, -1]) & (reach <= bound))
-                todo = todo[~settled]
-                if kk == n:
-                    if bound == np.inf:
-                        break
-                    bound = np.inf
-                kk = min(kk * 4, n)
-        return best
+        out = np.empty(len(points))
+        if not len(points):
+            return out
+        key = np.floor((points - points.min(axis=0)) / max(4 * self.cell, 1e-300)).astype(np.int64)
+        order = np.lexsort((key[:, 2], key[:, 1], key[:, 0]))  # neighbours in space queried one after another
+        d = _geometry.closest_sqdist(np.ascontiguousarray(points[order]), self.tri)
+        out[order] = np.frombuffer(d, np.float64)
+        return out
+
+    def sqdist_reference(self, points: np.ndarray, chunk: int = 64) -> np.ndarray:
+        """The same by brute force in numpy, every point against every triangle (small inputs)."""
+        t = self.tri
+        out = [point_triangle_sqdist(points[i : i + chunk, None], t[None, :, 0], t[None, :, 1], t[None, :, 2]).min(1)
+               for i in range(0, len(points), chunk)]  # fmt: skip
+        return np.concatenate(out) if out else np.zeros(0)
 
 
 def surface_samples(vertices: np.ndarray, faces: np.ndarray, count: int, seed: int = 0) -> np.ndarray:

@@ -98,13 +98,13 @@ def mean_value_weights(xyz: np.ndarray, faces: np.ndarray) -> sparse.csr_matrix:
     ``xyz (V, 3)``: ``(V, V)``, positive on every edge, not symmetric."""
     rows, cols, vals = [], [], []
     for k in range(3):
-        i, j, l = faces[:, k], faces[:, (k + 1) % 3], faces[:, (k + 2) % 3]
-        e1, e2 = xyz[j] - xyz[i], xyz[l] - xyz[i]
+        i, j, m = faces[:, k], faces[:, (k + 1) % 3], faces[:, (k + 2) % 3]
+        e1, e2 = xyz[j] - xyz[i], xyz[m] - xyz[i]
         n1, n2 = np.linalg.norm(e1, axis=1), np.linalg.norm(e2, axis=1)
         cos = np.clip(np.einsum("fi,fi->f", e1, e2) / (n1 * n2), -1.0, 1.0)
         half_tan = np.sqrt((1 - cos) / (1 + cos + 1e-300))  # tan(angle / 2) at corner i
         rows += [i, i]
-        cols += [j, l]
+        cols += [j, m]
         vals += [half_tan / n1, half_tan / n2]
     n = len(xyz)
     return sparse.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), (n, n)).tocsr()

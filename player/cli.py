@@ -1,7 +1,7 @@
-"""The ``geovideo`` command line. Subcommands: encode, info, decode, serve, demo.
+"""The ``geovideo`` command line: convert, encode, info, decode, eval, serve, demo.
 
-Mesh input and output (convert, eval), playback (play) and rendering come with their own
-modules; until then ``demo`` runs an encode/decode round trip on a built-in clip.
+Playback (play) and rendering come with their own modules; until then ``demo`` runs an
+encode/decode round trip on a built-in clip.
 """
 
 from __future__ import annotations
@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 
 from geovideo.codec import clip as clipmod
-from geovideo.codec import synthetic
+from geovideo.codec import geometry_video, mesh, synthetic
 from geovideo.codec.container import GvsFile, header_length
-from geovideo.codec.errors import FormatError
+from geovideo.codec.errors import FormatError, MeshError
 
 
 def _say(msg: str) -> None:
@@ -33,26 +33,55 @@ def _transform(name: str):
     return clipmod.default_transform()
 
 
-def _load_clip(path: Path) -> tuple[np.ndarray, int]:
-    """``frames (T, N, N, 3)`` and the source vertex count (0 if absent) from a .npz."""
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            if "frames" not in z:
-                raise SystemExit(f"geovideo: error: {path} has no 'frames' array")
-            frames = np.asarray(z["frames"], dtype=np.float32)
-            vertices = int(z["vertices"]) if "vertices" in z else 0
-    except (OSError, ValueError) as e:
-        raise SystemExit(f"geovideo: error: cannot read {path}: {e}") from None
-    if frames.ndim != 4 or frames.shape[-1] != 3 or 0 in frames.shape:
-        raise SystemExit(f"geovideo: error: 'frames' must be (T, H, W, 3), got {frames.shape}")
-    return frames, vertices
+def _is_clip(path: str) -> bool:
+    return path.lower().endswith(".npz")
+
+
+def _convert(spec: str, args) -> tuple[geometry_video.GeometryVideo, mesh.Sequence]:
+    """Load MESHES and turn them into a geometry video, with progress on stderr."""
+    t0 = time.perf_counter()
+    quiet = getattr(args, "quiet", False)
+    say = (lambda msg: None) if quiet else (lambda msg: _say(f"[{time.perf_counter() - t0:6.1f} s] {msg}"))
+    seq = mesh.load(spec)
+    say(f"loaded {spec}: {seq.frames} frames")
+    gv = geometry_video.convert(seq, args.size, cut_rounds=args.cut_rounds, progress=say)
+    return gv, seq
+
+
+def _report_remeshing(seq: mesh.Sequence, gv: geometry_video.GeometryVideo, count: int) -> None:
+    if count <= 0:
+        return
+    which = geometry_video.cut_frames(seq.frames, count)
+    t0 = time.perf_counter()
+    errs = geometry_video.remeshing_error(seq, gv.frames, which)
+    worst = max(errs, key=lambda e: e.rms)
+    mean = float(np.mean([e.rms for e in errs]))
+    _say(f"remeshing error (RMS) over {len(which)} of {seq.frames} frames: mean {mean:.3e}, worst {worst.rms:.3e} "
+         f"({100 * worst.rms / worst.diagonal:.4f}% of the diagonal), {time.perf_counter() - t0:.1f} s")  # fmt: skip
+
+
+def cmd_convert(args) -> int:
+    if not 1 <= args.gof <= 64:
+        raise SystemExit("geovideo: error: --gof must be in 1..64")
+    t0 = time.perf_counter()
+    gv, seq = _convert(args.meshes, args)
+    gv.gof = args.gof
+    geometry_video.save(args.output, gv)
+    _say(f"wrote {args.output}: {gv.frames.shape[0]} frames of {gv.size}x{gv.size} in {time.perf_counter() - t0:.1f} s")
+    _report_remeshing(seq, gv, args.check_frames)
+    return 0
 
 
 def cmd_encode(args) -> int:
-    frames, vertices = _load_clip(Path(args.clip))
     t0 = time.perf_counter()
+    if _is_clip(args.source):
+        gv = geometry_video.load(args.source)
+    else:
+        gv, _ = _convert(args.source, args)
+    frames, vertices = gv.frames, gv.vertices
+    gof = args.gof or gv.gof or 16
     data = clipmod.encode_clip(
-        frames, vertices=vertices, gof_size=args.gof, spatial_levels=args.spatial_levels,
+        frames, vertices=vertices, gof_size=gof, spatial_levels=args.spatial_levels,
         temporal_levels=args.temporal_levels, max_bpv=args.max_bpv, planes=args.planes,
         frame_rate=args.frame_rate, transform=_transform(args.backend), progress=None if args.quiet else _say,
     )  # fmt: skip
@@ -79,6 +108,16 @@ def cmd_info(args) -> int:
     return 0
 
 
+def _decode_all(f: GvsFile, cuts: list[int], backend: str) -> np.ndarray:
+    h = f.header
+    dec = clipmod.ClipDecoder(h, _transform(backend))
+    out = np.empty((h.frames, h.height, h.width, 3), dtype=np.float32)
+    for k, n in enumerate(cuts):
+        frames, _ = dec.decode_gof(k, f.payload(k, n))
+        out[k * h.gof_size : k * h.gof_size + len(frames)] = frames
+    return out
+
+
 def cmd_decode(args) -> int:
     f = GvsFile(args.file)
     h = f.header
@@ -86,17 +125,58 @@ def cmd_decode(args) -> int:
         cuts = clipmod.prefix_for_bpv(h, f.gofs, args.bpv, f.index_bytes)
     else:
         cuts = [int(g.length * args.fraction) for g in f.gofs]
-    dec = clipmod.ClipDecoder(h, _transform(args.backend))
-    out = np.empty((h.frames, h.height, h.width, 3), dtype=np.float32)
     t0 = time.perf_counter()
-    for k, n in enumerate(cuts):
-        frames, _ = dec.decode_gof(k, f.payload(k, n))
-        out[k * h.gof_size : k * h.gof_size + len(frames)] = frames
+    out = _decode_all(f, cuts, args.backend)
     used = f.index_bytes + sum(cuts)
-    np.savez(args.output, frames=out, vertices=np.int64(h.vertices))
+    fmt = args.format or ("npz" if _is_clip(args.output) else "obj")
+    if fmt == "npz":
+        np.savez(args.output, frames=out, vertices=np.int64(h.vertices))
+    else:
+        folder = Path(args.output)
+        folder.mkdir(parents=True, exist_ok=True)
+        write = mesh.write_obj if fmt == "obj" else mesh.write_ply
+        for t in range(h.frames):
+            write(folder / f"frame_{t + 1:04d}.{fmt}", out[t].reshape(-1, 3), mesh.split_quads(out[t]))
     v = h.vertices or h.height * h.width
-    _say(f"wrote {args.output}: {h.frames} frames from {used} bytes "
+    _say(f"wrote {args.output}: {h.frames} frames ({fmt}) from {used} bytes "
          f"({clipmod.bits_per_vertex(used, v, h.frames):.3f} bpv) in {time.perf_counter() - t0:.2f} s")  # fmt: skip
+    return 0
+
+
+def cmd_eval(args) -> int:
+    import json
+
+    from geovideo.codec import evaluate
+
+    try:
+        rates = [float(r) for r in args.bpv.split(",") if r.strip()]
+    except ValueError:
+        raise SystemExit(f"geovideo: error: --bpv takes numbers separated by commas, got {args.bpv!r}") from None
+    if not rates or min(rates) <= 0:
+        raise SystemExit("geovideo: error: --bpv needs one or more positive rates")
+    seq = mesh.load(args.meshes)
+    f = GvsFile(args.file)
+    which = None if args.frames == 0 else geometry_video.cut_frames(seq.frames, args.frames)
+    floor = geometry_video.load(args.clip).frames if args.clip else None
+    t0 = time.perf_counter()
+    points, floor_point = evaluate.rate_distortion(
+        seq, f, rates, which, args.samples, _transform(args.backend), floor,
+        progress=None if args.quiet else lambda m: _say(f"[{time.perf_counter() - t0:6.1f} s] {m}"),
+    )  # fmt: skip
+    n = seq.frames if which is None else len(which)
+    print(f"{args.file} against {args.meshes} ({n} of {seq.frames} frames, {args.samples} samples per frame and side)")
+    print(f"{'bpv':>8} {'RMS fwd':>10} {'RMS bwd':>10} {'RMS':>10} {'% diag':>8} {'worst':>10}")
+    for p in points + ([floor_point] if floor_point else []):
+        label = f"{p.bpv:8.3f}" if np.isfinite(p.bpv) else f"{'floor':>8}"
+        print(f"{label} {p.rms_f:10.3e} {p.rms_b:10.3e} {p.rms:10.3e} {100 * p.rms_diag:8.4f} {p.worst_rms:10.3e}")
+    if args.json:
+        table = {"file": str(args.file), "meshes": str(args.meshes), "frames": n, "samples": args.samples,
+                 "rates": [p.as_dict() for p in points],
+                 "floor": floor_point.as_dict() if floor_point else None}  # fmt: skip
+        Path(args.json).write_text(json.dumps(table, indent=1))
+    if args.plot:
+        evaluate.plot(points, args.plot, Path(args.file).name, floor_point)
+        _say(f"wrote {args.plot}")
     return 0
 
 
@@ -159,11 +239,37 @@ def build_parser() -> argparse.ArgumentParser:
         help="wavelet transform: OpenCL (device from GEOVIDEO_CL_DEVICE) or the numpy reference",
     )
 
-    e = sub.add_parser("encode", help="encode a geometry video (.npz with 'frames') into a .gvs file")
-    e.add_argument("clip", help="CLIP.npz: float32 'frames' (T, N, N, 3), optional 'vertices' (source mesh)")
+    meshes_help = (
+        "MESHES: a folder or glob of OBJ frames (natural order), or an OBJ whose sibling .pc2 holds the frames"
+    )
+
+    def conversion(parser):
+        parser.add_argument("--size", type=int, default=512, help="geometry image size N, 8..4096 (default 512)")
+        parser.add_argument(
+            "--cut-rounds", type=int, default=10, help="paths the cut search may add to the initial cut (default 10)"
+        )
+
+    c = sub.add_parser("convert", help="turn a mesh sequence into a geometry video (CLIP.npz)", description=meshes_help)
+    c.add_argument("meshes", help="MESHES (see above)")
+    c.add_argument("-o", "--output", required=True, help="CLIP.npz to write (frames, partners, features)")
+    conversion(c)
+    c.add_argument("--gof", type=int, default=16, help="frames per GOF stored for the encoder, 1..64 (default 16)")
+    c.add_argument(
+        "--check-frames", type=int, default=3,
+        help="frames (evenly spaced) whose remeshing error is reported at the end; 0 skips it (default 3)",
+    )  # fmt: skip
+    c.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    c.set_defaults(func=cmd_convert)
+
+    e = sub.add_parser(
+        "encode", help="encode MESHES or a geometry video (CLIP.npz) into a .gvs file", description=meshes_help
+    )
+    e.add_argument("source", help="MESHES, or CLIP.npz: float32 'frames' (T, N, N, 3), optional 'vertices'")
     e.add_argument("-o", "--output", required=True, help="the .gvs file to write")
     e.add_argument("--max-bpv", type=float, default=None, help="cap the whole file at B bits per vertex per frame")
-    e.add_argument("--gof", type=int, default=16, help="frames per group of frames, 1..64 (default 16)")
+    e.add_argument(
+        "--gof", type=int, default=None, help="frames per group of frames, 1..64 (default: the clip's, or 16)"
+    )
     e.add_argument("--spatial-levels", type=int, default=4, help="CDF 9/7 levels (default 4)")
     e.add_argument("--temporal-levels", type=int, default=4, help="Haar levels along time (default 4)")
     e.add_argument(
@@ -173,6 +279,7 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"bit-planes below the largest coefficient (default {clipmod.DEFAULT_PLANES})",
     )
     e.add_argument("--frame-rate", type=float, default=30.0, help="playback rate stored in the file (default 30)")
+    conversion(e)
     e.add_argument("--backend", **backend)
     e.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     e.set_defaults(func=cmd_encode)
@@ -181,14 +288,34 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("file")
     i.set_defaults(func=cmd_info)
 
-    d = sub.add_parser("decode", help="decode a .gvs file (or a prefix of each GOF) into a .npz")
+    d = sub.add_parser("decode", help="decode a .gvs file (or a prefix of each GOF) into meshes or a .npz")
     d.add_argument("file")
-    d.add_argument("-o", "--output", required=True, help="OUT.npz with float32 'frames' (T, N, N, 3)")
+    d.add_argument("-o", "--output", required=True, help="a folder for one mesh per frame, or OUT.npz")
+    d.add_argument(
+        "--format", choices=["obj", "ply", "npz"], default=None,
+        help="obj or ply: one mesh per frame, each quad split on its shorter diagonal; npz: float32 'frames' "
+        "(default: npz when the output ends in .npz, else obj)",
+    )  # fmt: skip
     rate = d.add_mutually_exclusive_group()
     rate.add_argument("--bpv", type=float, default=None, help="decode only as many bytes as B bits per vertex")
     rate.add_argument("--fraction", type=float, default=1.0, help="decode this fraction of each GOF (default 1)")
     d.add_argument("--backend", **backend)
     d.set_defaults(func=cmd_decode)
+
+    x = sub.add_parser(
+        "eval", help="rate-distortion of a .gvs file against its meshes: RMS per rate", description=meshes_help
+    )
+    x.add_argument("meshes", help="MESHES the file was made from")
+    x.add_argument("file", help="the .gvs file")
+    x.add_argument("--bpv", default="0.5,1,2,4", help="rates to decode at, comma-separated (default 0.5,1,2,4)")
+    x.add_argument("--frames", type=int, default=0, help="evaluate K evenly spaced frames only (default 0: all)")
+    x.add_argument("--samples", type=int, default=100_000, help="surface samples per frame and side (default 100000)")
+    x.add_argument("--clip", default=None, help="CLIP.npz the file was encoded from: adds the remeshing floor")
+    x.add_argument("--json", default=None, help="write the table as JSON")
+    x.add_argument("--plot", default=None, help="draw RMS against bpv (log-log) into this PNG (needs matplotlib)")
+    x.add_argument("--backend", **backend)
+    x.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    x.set_defaults(func=cmd_eval)
 
     v = sub.add_parser("serve", help="serve a folder of .gvs files over HTTP with byte ranges and shaping")
     v.add_argument("dir", help="the folder; nothing outside it is ever served")
@@ -216,6 +343,9 @@ def main(argv: list[str] | None = None) -> int:
         return args.func(args)
     except FormatError as e:
         print(f"geovideo: error: malformed stream: {e}", file=sys.stderr)
+        return 2
+    except MeshError as e:
+        print(f"geovideo: error: {e}", file=sys.stderr)
         return 2
     except (ValueError, OSError) as e:
         print(f"geovideo: error: {e}", file=sys.stderr)

@@ -41,11 +41,11 @@ def test_bad_inputs_give_clear_errors(tmp_path, capsys):
     assert main(["info", str(tmp_path / "missing.gvs")]) == 2
     assert "No such file" in capsys.readouterr().err
     np.savez(tmp_path / "nofr.npz", other=np.zeros(3))
-    with pytest.raises(SystemExit, match="no 'frames'"):
-        main(["encode", str(tmp_path / "nofr.npz"), "-o", str(tmp_path / "x.gvs")])
+    assert main(["encode", str(tmp_path / "nofr.npz"), "-o", str(tmp_path / "x.gvs")]) == 2
+    assert "nofr.npz: no 'frames' array" in capsys.readouterr().err
     np.savez(tmp_path / "flat.npz", frames=np.zeros((3, 4, 4), np.float32))
-    with pytest.raises(SystemExit, match=r"\(T, H, W, 3\)"):
-        main(["encode", str(tmp_path / "flat.npz"), "-o", str(tmp_path / "x.gvs")])
+    assert main(["encode", str(tmp_path / "flat.npz"), "-o", str(tmp_path / "x.gvs")]) == 2
+    assert "(T, H, W, 3)" in capsys.readouterr().err
     with pytest.raises(SystemExit, match="fraction"):
         main(["decode", str(junk), "-o", str(tmp_path / "x.npz"), "--fraction", "2"])
 
@@ -69,3 +69,60 @@ def test_readme_and_ci_run_the_same_test_command():
     root = Path(__file__).resolve().parents[1]
     ci = [line for line in (root / ".ci/run").read_text().splitlines() if "pytest" in line]
     assert ci and ci[-1].strip() in (root / "README.md").read_text()
+
+
+@pytest.fixture(scope="module")
+def creature_files(tmp_path_factory):
+    """The synthetic creature as an OBJ with a sibling PC2, as a user would hand it over."""
+    from geovideo.codec import mesh
+
+    folder = tmp_path_factory.mktemp("creature")
+    v, f = synthetic.creature(16, subdivisions=3)
+    mesh.write_obj(folder / "creature.obj", v[0], f)
+    mesh.write_pc2(folder / "creature.pc2", v)
+    return folder / "creature.obj"
+
+
+def test_convert_encode_decode_eval_end_to_end(creature_files, tmp_path, capsys):
+    import json
+
+    from geovideo.codec import mesh
+
+    clip_path, gvs = tmp_path / "clip.npz", tmp_path / "c.gvs"
+    assert main(["convert", str(creature_files), "-o", str(clip_path), "--size", "32", "--gof", "8",
+                 "--cut-rounds", "2", "--check-frames", "2"]) == 0  # fmt: skip
+    err = capsys.readouterr().err
+    assert "cut round 1" in err and "stretch" in err and "remeshing error (RMS) over 2 of 16 frames" in err
+    assert main(["encode", str(clip_path), "-o", str(gvs), "-q", "--backend", "numpy"]) == 0
+    assert main(["info", str(gvs)]) == 0
+    assert "GOF   1:  8 frames" in capsys.readouterr().out  # the clip's GOF size was used
+    out = tmp_path / "meshes"
+    assert main(["decode", str(gvs), "-o", str(out), "--format", "obj", "--bpv", "4", "--backend", "numpy"]) == 0
+    files = sorted(out.glob("*.obj"))
+    assert len(files) == 16 and files[0].name == "frame_0001.obj"
+    v, f = mesh.read_obj(files[3])
+    assert v.shape == (32 * 32, 3) and f.shape == (2 * 31 * 31, 3)
+    assert main(["decode", str(gvs), "-o", str(tmp_path / "ply"), "--format", "ply", "--backend", "numpy"]) == 0
+    assert len(list((tmp_path / "ply").glob("*.ply"))) == 16
+    capsys.readouterr()
+    rd = tmp_path / "rd.json"
+    assert main(["eval", str(creature_files), str(gvs), "--bpv", "1,8", "--samples", "5000", "--frames", "4",
+                 "--clip", str(clip_path), "--json", str(rd), "-q", "--backend", "numpy"]) == 0  # fmt: skip
+    text = capsys.readouterr().out
+    assert "RMS fwd" in text and "floor" in text
+    table = json.loads(rd.read_text())
+    low, high = table["rates"]
+    assert low["bpv"] <= 1.0 and high["rms"] < low["rms"] and table["floor"]["rms"] <= high["rms"] * 1.05
+    # encode straight from MESHES (converted on the way)
+    assert main(["encode", str(creature_files), "-o", str(tmp_path / "d.gvs"), "--size", "16", "--cut-rounds", "1",
+                 "-q", "--backend", "numpy"]) == 0  # fmt: skip
+
+
+def test_mesh_errors_are_reported(tmp_path, capsys):
+    (tmp_path / "a.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n")
+    assert main(["convert", str(tmp_path / "a.obj"), "-o", str(tmp_path / "c.npz")]) == 2
+    assert "face 1 refers to a vertex outside 1..3" in capsys.readouterr().err
+    assert main(["convert", str(tmp_path / "none"), "-o", str(tmp_path / "c.npz")]) == 2
+    assert "no OBJ files" in capsys.readouterr().err
+    with pytest.raises(SystemExit, match="--bpv"):
+        main(["eval", str(tmp_path / "a.obj"), str(tmp_path / "x.gvs"), "--bpv", "one"])

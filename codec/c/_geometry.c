@@ -8,12 +8,17 @@
  *   stretch energy sum_T A_T N_T / (2 det_T^2) and its gradient; metric is F x 4 float64
  *   (m11, m12, m22, area); every face index is checked against V. energy is +inf when a face
  *   has det <= 0. Twin: parametrize.stretch_energy.
+ * closest_sqdist(points, triangles) -> bytes of n float64: for each point, the squared
+ *   distance to the closest of all F triangles, exact, through a bounding-volume hierarchy
+ *   (nearer child first, boxes farther than the best so far skipped). Each point starts from
+ *   the bound its predecessor's answer gives, so points given in spatial order (metrics
+ *   sorts them) prune most of the tree at once. Twin: metrics.MeshDistance.sqdist_reference.
  * max_step(uv, step, faces) -> the least t > 0 at which a face of uv + t * step has det = 0
  *   (inf if none). Twin: parametrize.max_step.
  */
-#include <math.h>
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <math.h>
 #include <stdint.h>
 
 static double dot3(const double *a, const double *b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
@@ -37,7 +42,8 @@ static double tri_sqdist(const double *p, const double *t) {
         bp[i] = p[i] - b[i];
         cp[i] = p[i] - c[i];
     }
-    double n[3] = {ab[1] * ac[2] - ab[2] * ac[1], ab[2] * ac[0] - ab[0] * ac[2], ab[0] * ac[1] - ab[1] * ac[0]};
+    double n[3] = {ab[1] * ac[2] - ab[2] * ac[1], ab[2] * ac[0] - ab[0] * ac[2],
+                   ab[0] * ac[1] - ab[1] * ac[0]};
     if (dot3(n, n) <= 1e-24 * dot3(ab, ab) * dot3(ac, ac) || dot3(n, n) == 0.0) {
         double d = seg_sqdist(p, a, b), e = seg_sqdist(p, b, c), f = seg_sqdist(p, c, a);
         return d < e ? (d < f ? d : f) : (e < f ? e : f);
@@ -77,10 +83,12 @@ static PyObject *triangle_sqdist(PyObject *self, PyObject *args) {
     (void)self;
     if (!PyArg_ParseTuple(args, "y*y*y*n", &pts, &tris, &cand, &k)) return NULL;
     PyObject *out = NULL;
-    Py_ssize_t n = pts.len / (Py_ssize_t)(3 * sizeof(double)), F = tris.len / (Py_ssize_t)(9 * sizeof(double));
+    Py_ssize_t n = pts.len / (Py_ssize_t)(3 * sizeof(double)),
+               F = tris.len / (Py_ssize_t)(9 * sizeof(double));
     if (k < 1 || pts.len % (3 * sizeof(double)) || tris.len % (9 * sizeof(double)) ||
         cand.len != n * k * (Py_ssize_t)sizeof(int64_t)) {
-        PyErr_SetString(PyExc_ValueError, "points must be n x 3 float64, triangles F x 9 float64, candidates n x k int64");
+        PyErr_SetString(PyExc_ValueError,
+                        "points must be n x 3 float64, triangles F x 9 float64, candidates n x k int64");
         goto done;
     }
     out = PyBytes_FromStringAndSize(NULL, n * (Py_ssize_t)sizeof(double));
@@ -121,8 +129,10 @@ static PyObject *stretch_energy(PyObject *self, PyObject *args) {
     if (!PyArg_ParseTuple(args, "y*y*y*", &uvb, &fb, &mb)) return NULL;
     PyObject *grad = NULL, *result = NULL;
     Py_ssize_t V = uvb.len / (Py_ssize_t)(2 * sizeof(double)), F = fb.len / (Py_ssize_t)(3 * sizeof(int64_t));
-    if (uvb.len % (2 * sizeof(double)) || fb.len % (3 * sizeof(int64_t)) || mb.len != F * 4 * (Py_ssize_t)sizeof(double)) {
-        PyErr_SetString(PyExc_ValueError, "uv must be V x 2 float64, faces F x 3 int64, metric F x 4 float64");
+    if (uvb.len % (2 * sizeof(double)) || fb.len % (3 * sizeof(int64_t)) ||
+        mb.len != F * 4 * (Py_ssize_t)sizeof(double)) {
+        PyErr_SetString(PyExc_ValueError,
+                        "uv must be V x 2 float64, faces F x 3 int64, metric F x 4 float64");
         goto done;
     }
     grad = PyBytes_FromStringAndSize(NULL, V * 2 * (Py_ssize_t)sizeof(double));
@@ -173,6 +183,172 @@ done:
     return result;
 }
 
+/* A bounding-volume hierarchy over triangles: nodes split at the midpoint of their centroids'
+ * longest extent (at the median where that leaves one side empty), leaves of <= LEAF triangles. */
+#define LEAF 4
+
+typedef struct {
+    double lo[3], hi[3];
+    int64_t left, right; /* children, or -1; a leaf holds order[first .. first + count - 1] */
+    int64_t first, count;
+} bvh_node;
+
+typedef struct {
+    bvh_node *nodes;
+    int64_t *order, n;
+} bvh;
+
+static double box_sqdist(const bvh_node *b, const double *q) {
+    double d = 0;
+    for (int a = 0; a < 3; a++) {
+        double e = q[a] < b->lo[a] ? b->lo[a] - q[a] : (q[a] > b->hi[a] ? q[a] - b->hi[a] : 0.0);
+        d += e * e;
+    }
+    return d;
+}
+
+static int bvh_build(bvh *h, const double *t, int64_t F) {
+    h->nodes = malloc((size_t)(2 * F) * sizeof(bvh_node));
+    h->order = malloc((size_t)F * sizeof(int64_t));
+    double *cen = malloc((size_t)(3 * F) * sizeof(double));
+    int64_t *stack = malloc((size_t)(2 * F + 1) * sizeof(int64_t));
+    if (!h->nodes || !h->order || !cen || !stack) {
+        free(cen);
+        free(stack);
+        return -1;
+    }
+    for (int64_t f = 0; f < F; f++) {
+        h->order[f] = f;
+        for (int a = 0; a < 3; a++)
+            cen[3 * f + a] = (t[9 * f + a] + t[9 * f + 3 + a] + t[9 * f + 6 + a]) / 3.0;
+    }
+    h->n = 1;
+    h->nodes[0] = (bvh_node){{0}, {0}, -1, -1, 0, F};
+    int64_t top = 0;
+    stack[top++] = 0;
+    while (top) {
+        bvh_node *nd = &h->nodes[stack[--top]];
+        double clo[3] = {INFINITY, INFINITY, INFINITY}, chi[3] = {-INFINITY, -INFINITY, -INFINITY};
+        for (int a = 0; a < 3; a++) nd->lo[a] = INFINITY, nd->hi[a] = -INFINITY;
+        for (int64_t k = nd->first; k < nd->first + nd->count; k++) {
+            int64_t f = h->order[k];
+            for (int a = 0; a < 3; a++) {
+                for (int v = 0; v < 3; v++) {
+                    nd->lo[a] = fmin(nd->lo[a], t[9 * f + 3 * v + a]);
+                    nd->hi[a] = fmax(nd->hi[a], t[9 * f + 3 * v + a]);
+                }
+                clo[a] = fmin(clo[a], cen[3 * f + a]);
+                chi[a] = fmax(chi[a], cen[3 * f + a]);
+            }
+        }
+        if (nd->count <= LEAF) continue;
+        int axis = 0;
+        for (int a = 1; a < 3; a++)
+            if (chi[a] - clo[a] > chi[axis] - clo[axis]) axis = a;
+        double mid = 0.5 * (clo[axis] + chi[axis]);
+        int64_t i = nd->first, j = nd->first + nd->count - 1;
+        while (i <= j) { /* partition by the midpoint */
+            if (cen[3 * h->order[i] + axis] < mid)
+                i++;
+            else {
+                int64_t tmp = h->order[i];
+                h->order[i] = h->order[j];
+                h->order[j--] = tmp;
+            }
+        }
+        int64_t nleft = i - nd->first;
+        if (nleft == 0 || nleft == nd->count) nleft = nd->count / 2; /* all centroids equal: split anyhow */
+        int64_t l = h->n++, r = h->n++;
+        h->nodes[l] = (bvh_node){{0}, {0}, -1, -1, nd->first, nleft};
+        h->nodes[r] = (bvh_node){{0}, {0}, -1, -1, nd->first + nleft, nd->count - nleft};
+        nd->left = l;
+        nd->right = r;
+        stack[top++] = l;
+        stack[top++] = r;
+    }
+    free(cen);
+    free(stack);
+    return 0;
+}
+
+/* Squared distance from q to the closest triangle, pruning with an upper bound `best`. */
+static double bvh_query(const bvh *h, const double *t, const double *q, double best, int64_t *stack) {
+    int64_t top = 0;
+    stack[top++] = 0;
+    while (top) {
+        const bvh_node *nd = &h->nodes[stack[--top]];
+        if (box_sqdist(nd, q) >= best) continue;
+        if (nd->left < 0) {
+            for (int64_t k = nd->first; k < nd->first + nd->count; k++) {
+                double e = tri_sqdist(q, t + 9 * h->order[k]);
+                if (e < best) best = e;
+            }
+            continue;
+        }
+        double dl = box_sqdist(&h->nodes[nd->left], q), dr = box_sqdist(&h->nodes[nd->right], q);
+        if (dl < dr) { /* the nearer child on top of the stack */
+            stack[top++] = nd->right;
+            stack[top++] = nd->left;
+        } else {
+            stack[top++] = nd->left;
+            stack[top++] = nd->right;
+        }
+    }
+    return best;
+}
+
+static PyObject *closest_sqdist(PyObject *self, PyObject *args) {
+    Py_buffer pb, tb;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*y*", &pb, &tb)) return NULL;
+    PyObject *out = NULL;
+    Py_ssize_t n = pb.len / (Py_ssize_t)(3 * sizeof(double)), F = tb.len / (Py_ssize_t)(9 * sizeof(double));
+    if (pb.len % (3 * sizeof(double)) || tb.len % (9 * sizeof(double)) || F < 1) {
+        PyErr_SetString(PyExc_ValueError, "points must be n x 3 float64, triangles F >= 1 x 9 float64");
+        goto done;
+    }
+    const double *p = pb.buf, *t = tb.buf;
+    for (Py_ssize_t i = 0; i < 9 * F; i++)
+        if (!isfinite(t[i])) {
+            PyErr_SetString(PyExc_ValueError, "a triangle has a NaN or infinite coordinate");
+            goto done;
+        }
+    out = PyBytes_FromStringAndSize(NULL, n * (Py_ssize_t)sizeof(double));
+    if (!out) goto done;
+    double *d = (double *)PyBytes_AS_STRING(out);
+    bvh h = {0};
+    int64_t *stack = NULL;
+    int err;
+    Py_BEGIN_ALLOW_THREADS
+    err = bvh_build(&h, t, F);
+    stack = err ? NULL : malloc((size_t)(2 * F + 2) * sizeof(int64_t));
+    if (!stack) err = -1;
+    for (Py_ssize_t i = 0; i < n && !err; i++) {
+        /* the previous point's answer bounds this one's: |q - closest(q_prev)| <= sqrt(prev) + |q - q_prev|
+         */
+        double best = INFINITY;
+        if (i > 0 && isfinite(d[i - 1])) {
+            double dx = p[3 * i] - p[3 * i - 3], dy = p[3 * i + 1] - p[3 * i - 2],
+                   dz = p[3 * i + 2] - p[3 * i - 1];
+            double b = sqrt(d[i - 1]) + sqrt(dx * dx + dy * dy + dz * dz);
+            best = b * b * (1 + 1e-12) + 1e-300;
+        }
+        d[i] = bvh_query(&h, t, p + 3 * i, best, stack);
+    }
+    Py_END_ALLOW_THREADS
+    free(h.nodes);
+    free(h.order);
+    free(stack);
+    if (err) {
+        Py_CLEAR(out);
+        PyErr_NoMemory();
+    }
+done:
+    PyBuffer_Release(&pb);
+    PyBuffer_Release(&tb);
+    return out;
+}
+
 /* The least positive root of c0 + c1 t + c2 t^2 (inf if none). */
 static double first_root(double c0, double c1, double c2) {
     double best = INFINITY;
@@ -213,7 +389,8 @@ static PyObject *max_step(PyObject *self, PyObject *args) {
         double b0 = uv[2 * i2] - uv[2 * i0], b1 = uv[2 * i2 + 1] - uv[2 * i0 + 1];
         double da0 = st[2 * i1] - st[2 * i0], da1 = st[2 * i1 + 1] - st[2 * i0 + 1];
         double db0 = st[2 * i2] - st[2 * i0], db1 = st[2 * i2 + 1] - st[2 * i0 + 1];
-        double r = first_root(a0 * b1 - b0 * a1, a0 * db1 + da0 * b1 - b0 * da1 - db0 * a1, da0 * db1 - db0 * da1);
+        double r =
+            first_root(a0 * b1 - b0 * a1, a0 * db1 + da0 * b1 - b0 * da1 - db0 * a1, da0 * db1 - db0 * da1);
         if (r < best) best = r;
     }
     Py_END_ALLOW_THREADS
@@ -229,12 +406,16 @@ done:
 }
 
 static PyMethodDef methods[] = {
-    {"triangle_sqdist", triangle_sqdist, METH_VARARGS, "least squared distance from each point to its candidate triangles"},
+    {"triangle_sqdist", triangle_sqdist, METH_VARARGS,
+     "least squared distance from each point to its candidate triangles"},
     {"stretch_energy", stretch_energy, METH_VARARGS, "L2 stretch energy of a uv map and its gradient"},
+    {"closest_sqdist", closest_sqdist, METH_VARARGS,
+     "squared distance from each point to the closest triangle"},
     {"max_step", max_step, METH_VARARGS, "the step length at which the first face of a uv map flips"},
     {NULL, NULL, 0, NULL},
 };
 
-static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_geometry", "inner loops of mesh processing", -1, methods};
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_geometry", "inner loops of mesh processing", -1,
+                                    methods};
 
 PyMODINIT_FUNC PyInit__geometry(void) { return PyModule_Create(&module); }

@@ -1,0 +1,114 @@
+"""Rate-distortion of a .gvs file against the mesh sequence it came from.
+
+For each rate, every GOF is decoded from the prefix that rate allows (header and index
+counted, as ``clip.prefix_for_bpv`` cuts it), each frame's geometry image is triangulated
+on the shorter diagonal of each quad, and compared with the original frame by
+``metrics`` (forward, backward and mean RMS). One decode per GOF and rate; the original
+frames' samples and distance structures are built once and shared by all rates.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from . import clip, metrics
+from .container import GvsFile
+from .errors import MeshError
+from .mesh import Sequence
+
+
+@dataclass
+class RatePoint:
+    bpv: float  # what the prefixes really cost, header and index included
+    bytes: int
+    rms_f: float
+    rms_b: float
+    rms: float
+    rms_diag: float  # rms as a fraction of the frames' mean bounding-box diagonal
+    worst_rms: float  # of the worst frame
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def check_match(seq: Sequence, gvs: GvsFile) -> None:
+    h = gvs.header
+    if h.frames != seq.frames:
+        raise MeshError(f"the meshes have {seq.frames} frames, the stream {h.frames}")
+    if h.vertices and h.vertices != seq.vertices.shape[1]:
+        raise MeshError(f"the meshes have {seq.vertices.shape[1]} vertices, the stream was made from {h.vertices}")
+
+
+def rate_distortion(
+    seq: Sequence,
+    gvs: GvsFile,
+    rates: list[float],
+    frames: np.ndarray | None = None,
+    samples: int = metrics.DEFAULT_SAMPLES,
+    transform=None,
+    floor: np.ndarray | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> tuple[list[RatePoint], RatePoint | None]:
+    """One ``RatePoint`` per rate in ``rates`` (bpv), over ``frames`` (all by default), and
+    the remeshing floor when the uncompressed geometry video ``floor (T, N, N, 3)`` is given."""
+    check_match(seq, gvs)
+    h = gvs.header
+    which = np.arange(h.frames) if frames is None else np.asarray(frames)
+    dec = clip.ClipDecoder(h, transform)
+    cuts = [clip.prefix_for_bpv(h, gvs.gofs, r, gvs.index_bytes) for r in rates]
+    errors = [[] for _ in rates]
+    floor_errors = []
+    for k, g in enumerate(gvs.gofs):
+        first = k * h.gof_size
+        mine = [t for t in which if first <= t < first + g.frames]
+        if not mine:
+            continue
+        refs = {t: metrics.OriginalFrame(seq.vertices[t], seq.faces, samples) for t in mine}
+        for r, cut in enumerate(cuts):
+            rec, _ = dec.decode_gof(k, gvs.payload(k, cut[k]))
+            for t in mine:
+                errors[r].append(refs[t].compare_grid(rec[t - first]))
+        if floor is not None:
+            floor_errors += [refs[t].compare_grid(floor[t]) for t in mine]
+        if progress:
+            progress(f"GOF {k + 1}/{len(gvs.gofs)}: {len(mine)} frames at {len(rates)} rates")
+    vertices = seq.vertices.shape[1]
+    points = []
+    for r, cut in enumerate(cuts):
+        used = gvs.index_bytes + sum(cut)
+        points.append(_point(errors[r], metrics.bits_per_vertex(used, vertices, h.frames), used))
+    floor_point = _point(floor_errors, float("inf"), 0) if floor is not None else None
+    return points, floor_point
+
+
+def _point(errs: list[metrics.FrameError], bpv: float, nbytes: int) -> RatePoint:
+    rms_f = float(np.mean([e.rms_f for e in errs]))
+    rms_b = float(np.mean([e.rms_b for e in errs]))
+    rms = float(np.mean([e.rms for e in errs]))
+    diag = float(np.mean([e.diagonal for e in errs]))
+    return RatePoint(bpv, nbytes, rms_f, rms_b, rms, rms / diag, float(max(e.rms for e in errs)))
+
+
+def plot(points: list[RatePoint], path: str, title: str = "", floor: RatePoint | None = None) -> None:
+    """A log-log plot of RMS against bpv (needs matplotlib: ``pip install 'geovideo[plot]'``)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    ax.loglog([p.bpv for p in points], [p.rms for p in points], "o-", label="geovideo (3D-SPECK)")
+    if floor is not None:
+        ax.axhline(floor.rms, ls="--", color="gray", label=f"remeshing floor {floor.rms:.3g}")
+    ax.set_xlabel("bits per vertex per frame")
+    ax.set_ylabel("RMS surface distance (model units)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

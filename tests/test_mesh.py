@@ -1,0 +1,160 @@
+"""Loading, validating and writing mesh sequences: hand-written OBJ and PC2 files, every bad case."""
+
+import numpy as np
+import pytest
+
+from geovideo.codec import mesh, synthetic
+from geovideo.codec.errors import MeshError
+
+TETRA = """# a tetrahedron, outward faces
+v 0 0 0
+v 1 0 0
+v 0 1 0
+v 0 0 1
+f 1 3 2
+f 1 2 4
+f 2 3 4
+f 1 4 3
+"""
+
+
+def write(path, text):
+    path.write_text(text)
+    return path
+
+
+def test_obj_plain_slashes_negative_and_polygons(tmp_path):
+    v, f = mesh.read_obj(write(tmp_path / "t.obj", TETRA))
+    assert v.shape == (4, 3) and f.tolist() == [[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]]
+    text = "v 0 0 0\nv 1 0 0 1.0\nv 1 1 0\nv 0 1 0\nvt 0 0\nf 1/1/1 2/1/1 3/1/1 4/1/1\nf -4 -2 -1\n"
+    v, f = mesh.read_obj(write(tmp_path / "q.obj", text))
+    assert v.shape == (4, 3) and f.tolist() == [[0, 1, 2], [0, 2, 3], [0, 2, 3]]
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("v 0 0\nf 1 1 1\n", "three numbers"),
+        ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 4\n", "face 1 refers to a vertex outside 1..3"),
+        ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2\n", "face 1 has 2 vertices"),
+        ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 x\n", "not an integer"),
+    ],
+)
+def test_bad_obj(tmp_path, text, message):
+    with pytest.raises(MeshError, match=message):
+        mesh.read_obj(write(tmp_path / "bad.obj", text))
+
+
+def test_folder_in_natural_order_and_frame_checks(tmp_path):
+    v, f = synthetic.icosphere(1)
+    for k in (1, 2, 10):
+        mesh.write_obj(tmp_path / f"f{k}.obj", v * k, f)
+    seq = mesh.load(tmp_path)
+    assert [n for n in seq.names] == ["f1.obj", "f2.obj", "f10.obj"]
+    assert np.allclose(seq.vertices[2], v * 10, atol=1e-5)
+    assert mesh.load(str(tmp_path / "f*.obj")).frames == 3
+    mesh.write_obj(tmp_path / "f11.obj", v[:-1], f[~(f == len(v) - 1).any(1)])
+    with pytest.raises(MeshError, match=r"frame 4 \(f11.obj\): 41 vertices, frame 1 has 42"):
+        mesh.load(tmp_path)
+    g = f.copy()
+    g[0] = g[0, [1, 2, 0]]
+    mesh.write_obj(tmp_path / "f11.obj", v, g[[1, 0, *range(2, len(g))]])
+    with pytest.raises(MeshError, match="faces differ from frame 1"):
+        mesh.load(tmp_path)
+    with pytest.raises(MeshError, match="no OBJ files"):
+        mesh.load(tmp_path / "nothing-*.obj")
+
+
+def test_pc2_round_trip_and_corruption(tmp_path):
+    v, f = synthetic.icosphere(1)
+    frames = np.stack([v, 2 * v, 3 * v])
+    mesh.write_obj(tmp_path / "s.obj", v, f)
+    mesh.write_pc2(tmp_path / "s.pc2", frames)
+    seq = mesh.load(tmp_path / "s.obj")
+    assert seq.frames == 3 and np.allclose(seq.vertices, frames, atol=1e-6)
+    data = (tmp_path / "s.pc2").read_bytes()
+    cases = [
+        (b"POINTCACHE3\0" + data[12:], "no POINTCACHE2 magic"),
+        (data[:12] + (2).to_bytes(4, "little") + data[16:], "version 2"),
+        (data[:16] + (41).to_bytes(4, "little") + data[20:], "41 points per frame, the OBJ beside it has 42"),
+        (data[:-4], "the header promises"),
+        (data[:20], "shorter than the 32-byte"),
+        (data[:28] + (0).to_bytes(4, "little") + data[32:], "0 frames"),
+    ]
+    for bad, message in cases:
+        (tmp_path / "s.pc2").write_bytes(bad)
+        with pytest.raises(MeshError, match=message):
+            mesh.load(tmp_path / "s.obj")
+
+
+def seq_of(v, f, frames=2):
+    return mesh.Sequence(np.stack([v * (1 + 0.1 * k) for k in range(frames)]), np.asarray(f))
+
+
+def test_validation_accepts_closed_and_open_genus_0():
+    v, f = synthetic.icosphere(2)
+    assert mesh.validate(seq_of(v, f)).loops == []
+    # remove two opposite faces: two boundary loops of 3 vertices, still genus 0 (like the horse)
+    c = v[f].mean(axis=1)
+    far = int(np.argmin(c @ c[0]))
+    topo = mesh.validate(seq_of(v, np.delete(f, [0, far], axis=0)))
+    assert sorted(len(loop) for loop in topo.loops) == [3, 3] and topo.euler == 0
+
+
+def torus(n=8, m=6):
+    i, j = np.mgrid[0:n, 0:m]
+    a, b = 2 * np.pi * i / n, 2 * np.pi * j / m
+    v = np.stack([(2 + np.cos(b)) * np.cos(a), (2 + np.cos(b)) * np.sin(a), np.sin(b)], -1).reshape(-1, 3)
+    k = lambda x, y: (x % n) * m + (y % m)  # noqa: E731
+    f = [[k(x, y), k(x + 1, y), k(x + 1, y + 1)] for x in range(n) for y in range(m)]
+    f += [[k(x, y), k(x + 1, y + 1), k(x, y + 1)] for x in range(n) for y in range(m)]
+    return v, np.array(f)
+
+
+def test_validation_names_each_problem():
+    v, f = synthetic.icosphere(1)
+    bad = seq_of(v, f)
+    bad.vertices[1, 5, 2] = np.nan
+    with pytest.raises(MeshError, match="frame 2: vertex 6 has a NaN or infinite coordinate"):
+        mesh.validate(bad)
+    with pytest.raises(MeshError, match="face 1 is degenerate: it repeats a vertex"):
+        mesh.validate(seq_of(v, np.vstack([[0, 0, 1], f])))
+    flat = seq_of(v, f)
+    flat.vertices[1, f[3, 2]] = (flat.vertices[1, f[3, 0]] + flat.vertices[1, f[3, 1]]) / 2
+    with pytest.raises(MeshError, match=r"frame 2: face \d+ is degenerate \(zero area\)"):
+        mesh.validate(flat)
+    with pytest.raises(MeshError, match="non-manifold edge"):
+        mesh.validate(seq_of(np.vstack([v, [[5, 5, 5]]]), np.vstack([f, [[f[0, 0], f[0, 1], len(v)]]])))
+    with pytest.raises(MeshError, match="inconsistently oriented"):
+        mesh.validate(seq_of(v, np.vstack([f[:1, ::-1], f[1:]])))
+    two = np.vstack([v, v + 5])
+    with pytest.raises(MeshError, match="2 connected components"):
+        mesh.validate(seq_of(two, np.vstack([f, f + len(v)])))
+    with pytest.raises(MeshError, match="vertex 43 is not in any face"):
+        mesh.validate(seq_of(np.vstack([v, [[9, 9, 9]]]), f))
+    tv, tf = torus()
+    with pytest.raises(MeshError, match="genus 1"):
+        mesh.validate(seq_of(tv, tf))
+    # two tetrahedra sharing one vertex: a bowtie
+    t = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
+    tv = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [-1, 0, 0], [0, -1, 0], [0, 0, -1]], float)
+    t2 = np.where(t == 0, 0, t + 3)[:, ::-1]
+    with pytest.raises(MeshError, match="non-manifold vertex 1"):
+        mesh.validate(seq_of(tv, np.vstack([t, t2])))
+
+
+def test_writers(tmp_path):
+    grid = np.random.default_rng(0).random((5, 6, 3))
+    faces = mesh.split_quads(grid)
+    assert faces.shape == (2 * 4 * 5, 3) and set(faces.ravel()) == set(range(30))
+    mesh.write_obj(tmp_path / "g.obj", grid.reshape(-1, 3), faces)
+    v, f = mesh.read_obj(tmp_path / "g.obj")
+    assert np.allclose(v, grid.reshape(-1, 3), atol=1e-6) and np.array_equal(f, faces)
+    mesh.write_ply(tmp_path / "g.ply", grid.reshape(-1, 3), faces)
+    data = (tmp_path / "g.ply").read_bytes()
+    body = data[data.index(b"end_header\n") + 11 :]
+    assert len(body) == 30 * 12 + len(faces) * 13
+    # every triangle counter-clockwise in (column, row)
+    ij = np.stack(np.unravel_index(faces, (5, 6)), -1)[..., ::-1].astype(float)  # (F, 3, 2) as (x=col, y=row)
+    e1, e2 = ij[:, 1] - ij[:, 0], ij[:, 2] - ij[:, 0]
+    assert np.all(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0] > 0)
