@@ -1,13 +1,16 @@
 """geovideo.codec: geometry videos to embedded bitstreams and back.
 
-Stages, one module each: ``dwt`` (3D wavelet transform, numpy reference) and ``dwt_cl``
-(the same on OpenCL), ``speck`` (3D-SPECK, C core) and ``speck_reference`` (its pure-Python
-twin), ``container`` (the .gvs file, see FORMAT.md), ``clip`` (the pipeline over a whole
-geometry video) and ``synthetic`` (built-in test clips).
+Stages, one module each: ``mesh`` (sequences in and out, validation), ``cut`` (one cut for
+all frames), ``parametrize`` (stretch-minimizing map onto the square), ``sampling`` (the
+N x N grid), ``geometry_video`` (the three together, and the clip file), ``dwt`` (3D wavelet
+transform, numpy reference) and ``dwt_cl`` (the same on OpenCL), ``speck`` (3D-SPECK, C
+core) and ``speck_reference`` (its pure-Python twin), ``container`` (the .gvs file, see
+FORMAT.md), ``clip`` (the pipeline over a whole geometry video), ``metrics`` (RMS surface
+distance, bpv), ``evaluate`` (rate-distortion) and ``synthetic`` (built-in test data).
 """
 
 from .clip import ClipDecoder, encode_clip
 from .container import ClipHeader, GofEntry, GvsFile
-from .errors import FormatError
+from .errors import FormatError, MeshError
 
-__all__ = ["ClipDecoder", "ClipHeader", "FormatError", "GofEntry", "GvsFile", "encode_clip"]
+__all__ = ["ClipDecoder", "ClipHeader", "FormatError", "GofEntry", "GvsFile", "MeshError", "encode_clip"]

@@ -198,9 +198,9 @@ def global_cut(
     xyz: np.ndarray,
     faces: np.ndarray,
     topo: Topology,
-    rounds: int = 10,
+    rounds: int = 8,
     search_iterations: int = 12,
-    refine: int = 400,
+    refine: int = 1500,
     min_distance: float = 0.08,
     progress: Callable[[str], None] | None = None,
 ) -> CutResult:
@@ -210,8 +210,11 @@ def global_cut(
     the bounding-box diagonal from the cut, and re-parametrizes (mean-value start and up to
     ``search_iterations`` reweightings); the cut of least stretch is kept. Gu et al. stop
     at the first round that does not improve; on elephant-gallop the stretch rises for
-    five rounds (2.42 to 3.23) before cutting the legs brings it to 1.56, so every round
-    is tried. The kept map then gets ``refine`` L-BFGS iterations on the stretch itself.
+    five rounds (2.42 to 3.23) before cutting the legs brings it to 1.59 in round 8, so
+    every round is tried. When no vertex is that far from the cut any more, the distance
+    is halved (twice at most). The kept map then gets ``refine`` L-BFGS iterations on the
+    stretch itself (elephant-gallop: 1.59 after the search, 1.51 after 400 iterations,
+    1.38 after 1500; its remeshing error 1.87e-4 at 400, 1.60e-4 at 1500).
     """
     say = progress or (lambda msg: None)
     V = xyz.shape[1]
@@ -223,12 +226,15 @@ def global_cut(
     disk = open_disk(faces, topo, cut)
     p = parametrize_disk(disk, xyz, search_iterations, patience=2)
     say(f"cut round 0: {int(cut.sum())} cut edges, stretch {p.stretch:.4f}")
-    best = (cut, disk, p, 0)
+    best, reach = (cut, disk, p, 0), min_distance
     for r in range(1, rounds + 1):
         on_cut = np.zeros(V, dtype=bool)
         on_cut[topo.edges[cut].ravel()] = True
         dist, pred, _ = csgraph.dijkstra(g, indices=np.flatnonzero(on_cut), return_predecessors=True, min_only=True)
-        target = _worst_vertex(disk, p.start, faces, dist >= min_distance * diagonal)
+        target = _worst_vertex(disk, p.start, faces, dist >= reach * diagonal)
+        while target < 0 and reach > min_distance / 4:  # every vertex is near the cut: look closer
+            reach /= 2
+            target = _worst_vertex(disk, p.start, faces, dist >= reach * diagonal)
         if target < 0:
             break
         cut = cut.copy()

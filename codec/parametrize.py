@@ -255,7 +255,7 @@ def optimize_stretch(
     metric: SurfaceMetric,
     boundary: np.ndarray,
     iterations: int = 200,
-    tolerance: float = 1e-5,
+    tolerance: float = 1e-6,
     progress=None,
 ) -> tuple[np.ndarray, list[float]]:
     """Minimize the L2 stretch energy directly (what Sander et al. and Gu et al. minimize,

@@ -15,7 +15,7 @@ import numpy as np
 
 from geovideo.codec import clip as clipmod
 from geovideo.codec import geometry_video, mesh, synthetic
-from geovideo.codec.container import GvsFile, header_length
+from geovideo.codec.container import GvsFile
 from geovideo.codec.errors import FormatError, MeshError
 
 
@@ -181,29 +181,38 @@ def cmd_eval(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    frames = synthetic.wobbling_sphere(args.frames, args.size)
-    T, N = frames.shape[0], frames.shape[1]
-    _say(f"demo: synthetic clip, {T} frames of {N}x{N} (the mesh, streaming and player stages are not built yet)")
-    t0 = time.perf_counter()
-    transform = _transform(args.backend)
-    data = clipmod.encode_clip(frames, transform=transform)
-    _say(f"encoded {len(data)} bytes in {time.perf_counter() - t0:.2f} s with the {transform.name} transform")
-    from geovideo.codec.container import parse
+    import tempfile
 
-    header, gofs = parse(data[: header_length(data)], len(data))
-    dec = clipmod.ClipDecoder(header, transform)
-    diag = header.diagonal
-    print(f"{'bpv':>8} {'bytes':>9} {'RMS error':>10} {'% diag':>8}")
-    for bpv in (0.05, 0.1, 0.25, 0.5, 1, 2, 4, 8):
-        cuts = clipmod.prefix_for_bpv(header, gofs, bpv, header_length(data))
-        err, used = 0.0, header_length(data) + sum(cuts)
-        for k, (g, n) in enumerate(zip(gofs, cuts)):
-            rec, _ = dec.decode_gof(k, data[g.offset : g.offset + n])
-            ref = frames[k * header.gof_size : k * header.gof_size + g.frames]
-            err += float(np.sum((rec.astype(np.float64) - ref) ** 2))
-        rms = np.sqrt(err / frames.size)
-        real = clipmod.bits_per_vertex(used, N * N, T)
-        print(f"{real:8.3f} {used:9d} {rms:10.3e} {100 * rms / diag:8.4f}")
+    from geovideo.codec import evaluate
+
+    t0 = time.perf_counter()
+
+    def say(msg: str) -> None:
+        _say(f"[{time.perf_counter() - t0:6.1f} s] {msg}")
+
+    v, f = synthetic.creature(args.frames, args.subdivisions)
+    seq = mesh.Sequence(v, f)
+    say(f"demo: synthetic creature, {seq.frames} frames of {v.shape[1]} vertices (no streaming or player yet)")
+    quiet = {"progress": None} if args.quiet else {"progress": lambda m: say(m) if "L-BFGS" not in m else None}
+    gv = geometry_video.convert(seq, args.size, cut_rounds=args.cut_rounds, **quiet)
+    transform = _transform(args.backend)
+    data = clipmod.encode_clip(gv.frames, vertices=v.shape[1], transform=transform)
+    bpv = clipmod.bits_per_vertex(len(data), v.shape[1], seq.frames)
+    say(f"geometry video {args.size}x{args.size}, stretch {gv.stretch:.3f}; encoded {len(data)} bytes "
+        f"({bpv:.2f} bpv) with the {transform.name} transform")  # fmt: skip
+    rates = [0.25, 0.5, 1, 2, 4, 8]
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "demo.gvs"
+        path.write_bytes(data)
+        which = geometry_video.cut_frames(seq.frames, args.eval_frames)
+        points, floor = evaluate.rate_distortion(
+            seq, GvsFile(path), rates, which, args.samples, transform, gv.frames
+        )  # fmt: skip
+    say(f"RMS surface distance to the original meshes over {len(which)} frames ({args.samples} samples per side):")
+    print(f"{'bpv':>8} {'bytes':>9} {'RMS':>10} {'% diag':>8}")
+    for p in points:
+        print(f"{p.bpv:8.3f} {p.bytes:9d} {p.rms:10.3e} {100 * p.rms_diag:8.4f}")
+    print(f"{'floor':>8} {'':>9} {floor.rms:10.3e} {100 * floor.rms_diag:8.4f}   (remeshing error, uncompressed)")
     return 0
 
 
@@ -246,7 +255,7 @@ def build_parser() -> argparse.ArgumentParser:
     def conversion(parser):
         parser.add_argument("--size", type=int, default=512, help="geometry image size N, 8..4096 (default 512)")
         parser.add_argument(
-            "--cut-rounds", type=int, default=10, help="paths the cut search may add to the initial cut (default 10)"
+            "--cut-rounds", type=int, default=8, help="paths the cut search may add to the initial cut (default 8)"
         )
 
     c = sub.add_parser("convert", help="turn a mesh sequence into a geometry video (CLIP.npz)", description=meshes_help)
@@ -327,10 +336,17 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--latency", type=float, default=0.0, help="milliseconds added before each response")
     v.set_defaults(func=cmd_serve)
 
-    m = sub.add_parser("demo", help="encode a built-in synthetic clip and decode it at several rates")
-    m.add_argument("--frames", type=int, default=32, help="frames of the synthetic clip (default 32)")
-    m.add_argument("--size", type=int, default=128, help="grid size N (default 128)")
+    m = sub.add_parser("demo", help="built-in synthetic animation -> geometry video -> encode -> RMS at several rates")
+    m.add_argument("--frames", type=int, default=32, help="frames of the synthetic creature (default 32)")
+    m.add_argument(
+        "--subdivisions", type=int, default=5, help="icosphere subdivisions of its mesh (default 5: 10242 vertices)"
+    )
+    m.add_argument("--size", type=int, default=128, help="geometry image size N (default 128)")
+    m.add_argument("--cut-rounds", type=int, default=6, help="cut search rounds (default 6)")
+    m.add_argument("--eval-frames", type=int, default=4, help="frames the error is measured on (default 4)")
+    m.add_argument("--samples", type=int, default=20_000, help="surface samples per frame and side (default 20000)")
     m.add_argument("--backend", **backend)
+    m.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     m.set_defaults(func=cmd_demo)
     return p
 

@@ -58,11 +58,13 @@ def test_help_explains_every_subcommand():
 
 
 def test_demo_runs(capsys):
-    assert main(["demo", "--frames", "16", "--size", "32"]) == 0
+    assert main(["demo", "--frames", "16", "--subdivisions", "3", "--size", "32", "--cut-rounds", "2",
+                 "--samples", "4000", "--eval-frames", "2", "-q"]) == 0  # fmt: skip
     table = capsys.readouterr().out.splitlines()
-    assert table[0].split() == ["bpv", "bytes", "RMS", "error", "%", "diag"]
-    errors = [float(line.split()[2]) for line in table[1:]]
-    assert errors == sorted(errors, reverse=True)
+    assert table[0].split() == ["bpv", "bytes", "RMS", "%", "diag"]
+    errors = [float(line.split()[2]) for line in table[1:-1]]
+    assert errors == sorted(errors, reverse=True) and table[-1].startswith("   floor")
+    assert float(table[-1].split()[1]) <= errors[-1] * 1.05
 
 
 def test_readme_and_ci_run_the_same_test_command():
