@@ -34,9 +34,13 @@ class Sampler:
     def sample(self, xyz: np.ndarray) -> np.ndarray:
         """Frames ``(T, N, N, 3) float32`` from mesh frames ``xyz (T, V, 3)``."""
         T, V, _ = xyz.shape
-        flat = np.moveaxis(xyz, 0, 1).reshape(V, T * 3)
-        img = (self.matrix @ flat).reshape(self.size, self.size, T, 3)
-        return np.ascontiguousarray(np.moveaxis(img, 2, 0), dtype=np.float32)
+        out = np.empty((T, self.size, self.size, 3), dtype=np.float32)
+        for t0 in range(0, T, 16):  # 16 frames at a time: float64 temporaries stay small on long clips
+            part = xyz[t0 : t0 + 16]
+            flat = np.moveaxis(part, 0, 1).reshape(V, -1)
+            img = (self.matrix @ flat).reshape(self.size, self.size, len(part), 3)
+            out[t0 : t0 + len(part)] = np.moveaxis(img, 2, 0)
+        return out
 
 
 def rasterize(uv: np.ndarray, faces: np.ndarray, size: int, chunk: int = 20000) -> tuple[np.ndarray, np.ndarray]:
