@@ -23,7 +23,7 @@ from scipy.sparse import csgraph
 
 from . import parametrize
 from .errors import MeshError
-from .mesh import Topology, half_edges, topology
+from .mesh import Topology, half_edges, normal_curvature, topology
 
 
 @dataclass
@@ -170,7 +170,7 @@ class CutResult:
     uv: np.ndarray  # (V', 2) on the disk's vertices
     stretch: float  # normalized L2 stretch, averaged over frames
     rounds: int  # paths added to the initial cut
-    history: list[float]  # the final parametrization's stretch, step by step
+    history: list[float]  # stretch step by step: plain in the search, signal-weighted in the L-BFGS
 
 
 def parametrize_disk(disk: Disk, xyz: np.ndarray, iterations: int, refine: int = 0, patience: int = 3, progress=None):
@@ -202,6 +202,7 @@ def global_cut(
     search_iterations: int = 12,
     refine: int = 1500,
     min_distance: float = 0.08,
+    signal: float = 1.5,
     progress: Callable[[str], None] | None = None,
 ) -> CutResult:
     """Cut and parametrization for frames ``xyz (T, V, 3)`` (pass a subset of a long clip).
@@ -213,8 +214,11 @@ def global_cut(
     five rounds (2.42 to 3.23) before cutting the legs brings it to 1.59 in round 8, so
     every round is tried. When no vertex is that far from the cut any more, the distance
     is halved (twice at most). The kept map then gets ``refine`` L-BFGS iterations on the
-    stretch itself (elephant-gallop: 1.59 after the search, 1.51 after 400 iterations,
-    1.38 after 1500; its remeshing error 1.87e-4 at 400, 1.60e-4 at 1500).
+    stretch itself, each face's term weighted by ``(curvature / mean curvature) ** signal``
+    (0 for plain geometric stretch). Measured on elephant-gallop, remeshing error over
+    frames 1, 21, 41: 400 plain iterations 1.87e-4, 1500 plain 1.54-1.61e-4, 1500 with
+    signal 1.0 1.11-1.16e-4, 1.5 1.04-1.09e-4, 2.0 1.08-1.15e-4; horse-gallop 9.7-9.8e-5
+    plain, 7.4-7.8e-5 at 1.5; samba 6.8e-5 plain, 4.9-5.0e-5 at 1.5.
     """
     say = progress or (lambda msg: None)
     V = xyz.shape[1]
@@ -246,12 +250,20 @@ def global_cut(
             best = (cut, disk, p, r)
     cut, disk, p, done = best
     say(f"cut: round {done} kept, {int(cut.sum())} edges, stretch {p.stretch:.4f}")
-    metric = parametrize.SurfaceMetric(disk.positions(xyz), disk.faces)
+    pos = disk.positions(xyz)
+    weights = None
+    if signal:
+        # Signal-specialized (Sander et al. 2002): stretch weighted by curvature, so curved parts
+        # get more pixels and flat ones fewer; the floor keeps flat parts from losing all of theirs.
+        kappa = np.mean([normal_curvature(x, faces, topo.edges) for x in xyz[:: max(1, len(xyz) // 4)]], axis=0)
+        per_face = kappa[faces[disk.face_origin]].mean(axis=1)
+        weights = np.clip(per_face / np.mean(per_face), 0.1, 20.0) ** signal
+    metric = parametrize.SurfaceMetric(pos, disk.faces, weights)
     uv, more = parametrize.optimize_stretch(
-        p.uv, metric, disk.boundary, refine, progress=lambda what, s: say(f"{what}: stretch {s:.4f}")
+        p.uv, metric, disk.boundary, refine, progress=lambda what, s: say(f"{what}: weighted stretch {s:.4f}")
     )
-    history = p.history + more[1:]
-    return CutResult(cut, disk, uv, min(history), done, history)
+    final = parametrize.stretch(uv, parametrize.SurfaceMetric(pos, disk.faces)).norm
+    return CutResult(cut, disk, uv, final, done, p.history + more[1:])
 
 
 __all__ = ["CutResult", "Disk", "global_cut", "half_edges", "initial_cut", "open_disk"]

@@ -19,7 +19,7 @@ import numpy as np
 
 from . import cut, metrics, sampling
 from .errors import MeshError
-from .mesh import Sequence, validate
+from .mesh import Sequence, normal_curvature, validate
 
 
 @dataclass
@@ -71,7 +71,7 @@ def convert(
     smp = sampling.sampler(res.disk, res.uv, size)
     frames = smp.sample(seq.vertices)
     partners = sampling.partners(res.disk, res.uv, size)
-    per_vertex = np.mean([sampling.vertex_features(x, seq.faces, topo.edges) for x in sub], axis=0)
+    per_vertex = np.mean([normal_curvature(x, seq.faces, topo.edges) for x in sub], axis=0)
     features = sampling.pixel_features(smp, sub[0], seq.faces, per_vertex)
     times["sample"] = time.perf_counter() - t0
     say(f"sampled {seq.frames} frames on {size}x{size}: stretch {res.stretch:.4f}, "

@@ -320,6 +320,26 @@ def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=-1)
 
 
+def normal_curvature(xyz: np.ndarray, faces: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """``(V,)`` mean absolute normal curvature ``|2 N_v . (v_i - v)| / |v_i - v|^2`` over
+    each vertex's edges, from one frame ``xyz (V, 3)``: the feature content of Sect. 4.2.1
+    (the paper's way of combining the per-edge curvatures is lost from our copy; the mean
+    of their magnitudes is our choice), and what the parametrization spends pixels on."""
+    V = len(xyz)
+    fn = np.cross(xyz[faces[:, 1]] - xyz[faces[:, 0]], xyz[faces[:, 2]] - xyz[faces[:, 0]])  # area-weighted
+    normal = np.zeros((V, 3))
+    for k in range(3):
+        np.add.at(normal, faces[:, k], fn)
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
+    a, b = edges[:, 0], edges[:, 1]
+    d = xyz[b] - xyz[a]
+    inv = 2.0 / np.maximum(np.einsum("ei,ei->e", d, d), 1e-300)
+    ka = np.abs(np.einsum("ei,ei->e", normal[a], d)) * inv
+    kb = np.abs(np.einsum("ei,ei->e", normal[b], d)) * inv
+    total = np.bincount(a, ka, V) + np.bincount(b, kb, V)
+    return total / np.maximum(np.bincount(edges.ravel(), minlength=V), 1)
+
+
 # ---------------------------------------------------------------- writing
 
 

@@ -49,7 +49,7 @@ class SurfaceMetric:
     ``trace(E^-T M E^-1) / 2`` with ``E`` its uv edge matrix, the same as averaging the
     per-frame stretches (the trace is linear in ``M``), at the cost of one frame."""
 
-    def __init__(self, xyz: np.ndarray, faces: np.ndarray):
+    def __init__(self, xyz: np.ndarray, faces: np.ndarray, weights: np.ndarray | None = None):
         q = xyz[:, faces]  # (T, F, 3 corners, 3)
         e1, e2 = q[:, :, 1] - q[:, :, 0], q[:, :, 2] - q[:, :, 0]
         area = 0.5 * np.linalg.norm(np.cross(e1, e2), axis=-1)  # (T, F)
@@ -59,7 +59,10 @@ class SurfaceMetric:
         self.m22 = np.sum(w * np.einsum("tfi,tfi->tf", e2, e2), axis=0)
         self.area = area.mean(axis=0)
         self.faces = np.ascontiguousarray(faces, dtype=np.int64)
-        self.packed = np.ascontiguousarray(np.stack([self.m11, self.m12, self.m22, self.area], axis=1))
+        # the energy's per-face weight: the area, times a signal weight when one is given
+        w = self.area if weights is None else self.area * weights * self.area.sum() / np.sum(self.area * weights)
+        self.weight = w
+        self.packed = np.ascontiguousarray(np.stack([self.m11, self.m12, self.m22, w], axis=1))
 
 
 def stretch(uv: np.ndarray, metric: SurfaceMetric) -> Stretch:
@@ -209,16 +212,17 @@ def stretch_energy_c(uv: np.ndarray, metric: SurfaceMetric) -> tuple[float, np.n
 
 
 def stretch_energy(uv: np.ndarray, metric: SurfaceMetric) -> tuple[float, np.ndarray]:
-    """``sum_T A_T L2(T)^2`` and its gradient ``(V, 2)``. With ``E = [a b]`` a face's uv
-    edges, ``L2^2 = N / (2 det^2)`` where ``N = m11 |b|^2 - 2 m12 a.b + m22 |a|^2``; the
-    energy is infinite where a face is flipped or flat."""
+    """``sum_T w_T L2(T)^2`` (``w_T`` the area, or the signal-weighted area) and its
+    gradient ``(V, 2)``. With ``E = [a b]`` a face's uv edges, ``L2^2 = N / (2 det^2)``
+    where ``N = m11 |b|^2 - 2 m12 a.b + m22 |a|^2``; the energy is infinite where a face is
+    flipped or flat."""
     f = metric.faces
     a, b = uv[f[:, 1]] - uv[f[:, 0]], uv[f[:, 2]] - uv[f[:, 0]]
     det = a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1]
     if not np.all(det > 0):
         return np.inf, np.zeros_like(uv)
     num = metric.m11 * np.sum(b * b, 1) - 2 * metric.m12 * np.sum(a * b, 1) + metric.m22 * np.sum(a * a, 1)
-    w = metric.area
+    w = metric.weight
     energy = float(np.sum(w * 0.5 * num / det**2))
     dn_da = 2 * (metric.m22[:, None] * a - metric.m12[:, None] * b)
     dn_db = 2 * (metric.m11[:, None] * b - metric.m12[:, None] * a)

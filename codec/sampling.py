@@ -135,26 +135,6 @@ def partners(disk: Disk, uv: np.ndarray, size: int) -> np.ndarray:
     return np.where(j >= 0, out, -1)
 
 
-def vertex_features(xyz: np.ndarray, faces: np.ndarray, edges: np.ndarray) -> np.ndarray:
-    """``(V,)`` feature content of each vertex (Sect. 4.2.1): the mean absolute normal
-    curvature ``|2 N_v . (v_i - v)| / |v_i - v|^2`` over its edges, from one frame ``(V, 3)``.
-    (The paper's formula for combining the per-edge curvatures is lost from our copy; the
-    mean of their magnitudes is our choice.)"""
-    V = len(xyz)
-    fn = np.cross(xyz[faces[:, 1]] - xyz[faces[:, 0]], xyz[faces[:, 2]] - xyz[faces[:, 0]])  # area-weighted
-    normal = np.zeros((V, 3))
-    for k in range(3):
-        np.add.at(normal, faces[:, k], fn)
-    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
-    a, b = edges[:, 0], edges[:, 1]
-    d = xyz[b] - xyz[a]
-    inv = 2.0 / np.maximum(np.einsum("ei,ei->e", d, d), 1e-300)
-    ka = np.abs(np.einsum("ei,ei->e", normal[a], d)) * inv
-    kb = np.abs(np.einsum("ei,ei->e", normal[b], d)) * inv
-    total = np.bincount(a, ka, V) + np.bincount(b, kb, V)
-    return total / np.maximum(np.bincount(edges.ravel(), minlength=V), 1)
-
-
 def pixel_features(smp: Sampler, xyz: np.ndarray, faces: np.ndarray, per_vertex: np.ndarray) -> np.ndarray:
     """``(N, N) float32``: each pixel's feature content, interpolated from the corners of the
     original triangle it lies in with inverse-distance weights (Sect. 4.2.1; the pixel is

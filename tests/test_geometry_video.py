@@ -39,6 +39,11 @@ def test_stretch_fast_equals_reference_and_energy_twins(rng):
     from geovideo.codec import _geometry
 
     assert _geometry.max_step(uv, step, metric.faces) == pytest.approx(parametrize.max_step(uv, step, f), rel=1e-12)
+    weighted = parametrize.SurfaceMetric(xyz, f, rng.random(len(f)) + 0.5)  # signal-specialized weights
+    e_np, g_np = parametrize.stretch_energy(uv, weighted)
+    e_c, g_c = parametrize.stretch_energy_c(uv, weighted)
+    assert e_c == pytest.approx(e_np, rel=1e-12) and np.allclose(g_c, g_np, rtol=1e-9, atol=1e-9 * abs(g_np).max())
+    assert weighted.weight.sum() == pytest.approx(weighted.area.sum())  # weights keep the total
     flipped = uv.copy()
     flipped[f[0, 0]] = flipped[f[0, 1]]
     assert parametrize.stretch_energy_c(flipped, metric)[0] == np.inf
