@@ -98,11 +98,14 @@ def plot(points: list[RatePoint], path: str, title: str = "", floor: RatePoint |
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     fig, ax = plt.subplots(figsize=(6, 4.5))
     ax.loglog([p.bpv for p in points], [p.rms for p in points], "o-", label="geovideo (3D-SPECK)")
     if floor is not None:
         ax.axhline(floor.rms, ls="--", color="gray", label=f"remeshing floor {floor.rms:.3g}")
+    ax.set_xticks([p.bpv for p in points], [f"{p.bpv:.3g}" for p in points])
+    ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     ax.set_xlabel("bits per vertex per frame")
     ax.set_ylabel("RMS surface distance (model units)")
     ax.grid(True, which="both", alpha=0.3)

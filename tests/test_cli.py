@@ -113,6 +113,15 @@ def test_convert_encode_decode_eval_end_to_end(creature_files, tmp_path, capsys)
     text = capsys.readouterr().out
     assert "RMS fwd" in text and "floor" in text
     table = json.loads(rd.read_text())
+    try:
+        import matplotlib  # noqa: F401  (the 'plot' extra)
+
+        png = tmp_path / "rd.png"
+        assert main(["eval", str(creature_files), str(gvs), "--bpv", "1,8", "--samples", "2000", "--frames", "1",
+                     "--plot", str(png), "-q", "--backend", "numpy"]) == 0  # fmt: skip
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    except ImportError:
+        pass
     low, high = table["rates"]
     assert low["bpv"] <= 1.0 and high["rms"] < low["rms"] and table["floor"]["rms"] <= high["rms"] * 1.05
     # encode straight from MESHES (converted on the way)
