@@ -31,6 +31,12 @@ static double seg_sqdist(const double *p, const double *a, const double *b) {
     return dot3(d, d);
 }
 
+/* |r - t d|^2: the squared distance from a point to the point t along an edge, both taken from one corner. */
+static double off_sqdist(const double *r, double t, const double *d) {
+    double q[3] = {r[0] - t * d[0], r[1] - t * d[1], r[2] - t * d[2]};
+    return dot3(q, q);
+}
+
 /* Ericson, Real-Time Collision Detection, 5.1.5; degenerate triangles fall back to edges. */
 static double tri_sqdist(const double *p, const double *t) {
     const double *a = t, *b = t + 3, *c = t + 6;
@@ -53,25 +59,15 @@ static double tri_sqdist(const double *p, const double *t) {
     double d3 = dot3(ab, bp), d4 = dot3(ac, bp);
     if (d3 >= 0 && d4 <= d3) return dot3(bp, bp);
     double vc = d1 * d4 - d3 * d2;
-    if (vc <= 0 && d1 >= 0 && d3 <= 0) {
-        double v = d1 / (d1 - d3);
-        for (int i = 0; i < 3; i++) q[i] = ap[i] - v * ab[i];
-        return dot3(q, q);
-    }
+    if (vc <= 0 && d1 >= 0 && d3 <= 0) return off_sqdist(ap, d1 / (d1 - d3), ab);
     double d5 = dot3(ab, cp), d6 = dot3(ac, cp);
     if (d6 >= 0 && d5 <= d6) return dot3(cp, cp);
     double vb = d5 * d2 - d1 * d6;
-    if (vb <= 0 && d2 >= 0 && d6 <= 0) {
-        double w = d2 / (d2 - d6);
-        for (int i = 0; i < 3; i++) q[i] = ap[i] - w * ac[i];
-        return dot3(q, q);
-    }
+    if (vb <= 0 && d2 >= 0 && d6 <= 0) return off_sqdist(ap, d2 / (d2 - d6), ac);
     double va = d3 * d6 - d5 * d4;
-    if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0) {
-        double w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
-        for (int i = 0; i < 3; i++) q[i] = bp[i] - w * (c[i] - b[i]);
-        return dot3(q, q);
-    }
+    double bc[3] = {c[0] - b[0], c[1] - b[1], c[2] - b[2]};
+    if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0)
+        return off_sqdist(bp, (d4 - d3) / ((d4 - d3) + (d5 - d6)), bc);
     double s = 1.0 / (va + vb + vc), v = vb * s, w = vc * s;
     for (int i = 0; i < 3; i++) q[i] = ap[i] - v * ab[i] - w * ac[i];
     return dot3(q, q);
