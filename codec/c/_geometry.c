@@ -411,7 +411,14 @@ static PyMethodDef methods[] = {
     {NULL, NULL, 0, NULL},
 };
 
-static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_geometry", "inner loops of mesh processing", -1,
-                                    methods};
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT,
+                                    "_geometry",
+                                    "inner loops of mesh processing",
+                                    -1,
+                                    methods,
+                                    NULL,
+                                    NULL,
+                                    NULL,
+                                    NULL};
 
 PyMODINIT_FUNC PyInit__geometry(void) { return PyModule_Create(&module); }
