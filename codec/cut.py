@@ -23,7 +23,7 @@ from scipy.sparse import csgraph
 
 from . import parametrize
 from .errors import MeshError
-from .mesh import Topology, half_edges, normal_curvature, topology
+from .mesh import Topology, normal_curvature, topology
 
 
 @dataclass
@@ -173,13 +173,13 @@ class CutResult:
     history: list[float]  # stretch step by step: plain in the search, signal-weighted in the L-BFGS
 
 
-def parametrize_disk(disk: Disk, xyz: np.ndarray, iterations: int, refine: int = 0, patience: int = 3, progress=None):
+def parametrize_disk(disk: Disk, xyz: np.ndarray, iterations: int, patience: int = 3, progress=None):
     """Square boundary by arc length (mean over frames), then stretch minimization."""
     pos = disk.positions(xyz)
     loop = disk.boundary
     edge_len = np.linalg.norm(pos[:, loop] - pos[:, np.roll(loop, -1)], axis=-1).mean(axis=0)
     uv_b = parametrize.square_boundary(loop, edge_len)
-    return parametrize.minimize_stretch(disk.faces, pos, loop, uv_b, iterations, patience, refine, progress=progress)
+    return parametrize.minimize_stretch(disk.faces, pos, loop, uv_b, iterations, patience, progress=progress)
 
 
 def _worst_vertex(disk: Disk, start: parametrize.Stretch, faces: np.ndarray, far: np.ndarray) -> int:
@@ -266,4 +266,4 @@ def global_cut(
     return CutResult(cut, disk, uv, final, done, p.history + more[1:])
 
 
-__all__ = ["CutResult", "Disk", "global_cut", "half_edges", "initial_cut", "open_disk"]
+__all__ = ["CutResult", "Disk", "global_cut", "initial_cut", "open_disk"]

@@ -157,7 +157,7 @@ def solve(weights: sparse.csr_matrix, boundary: np.ndarray, uv_boundary: np.ndar
 @dataclass
 class Parametrization:
     uv: np.ndarray  # (V, 2) the least-stretch map found
-    history: list[float]  # normalized stretch after each step: mean-value, reweightings, L-BFGS
+    history: list[float]  # normalized stretch after each step: mean-value, then each reweighting
     start: Stretch  # of the mean-value map, where the cut search looks for the worst stretch
 
     @property
@@ -172,11 +172,10 @@ def minimize_stretch(
     uv_boundary: np.ndarray,
     iterations: int = 25,
     patience: int = 3,
-    refine: int = 0,
     progress=None,
 ) -> Parametrization:
-    """Mean-value start, Yoshizawa's reweighting, then (``refine`` > 0) L-BFGS on the
-    stretch itself. ``xyz (T, V, 3)``: the frames stretch is averaged over (the mean-value
+    """Mean-value start, then Yoshizawa's reweighting (``optimize_stretch`` takes it from
+    there). ``xyz (T, V, 3)``: the frames stretch is averaged over (the mean-value
     weights come from the first). The reweighting is not monotone: it keeps the best map
     and stops after ``patience`` steps without a new best, or after ``iterations``."""
     base = mean_value_weights(xyz[0], faces)
@@ -199,9 +198,6 @@ def minimize_stretch(
             since += 1
             if since >= patience:
                 break
-    if refine:
-        best, more = optimize_stretch(best, metric, boundary, refine, progress=progress)
-        history += more[1:]
     return Parametrization(best, history, start)
 
 
