@@ -150,7 +150,12 @@ def initial_cut(topo: Topology, lengths: np.ndarray, V: int) -> np.ndarray:
         d = csgraph.dijkstra(g, indices=0)
         a = int(np.argmax(d))
         d, pred = csgraph.dijkstra(g, indices=a, return_predecessors=True)
-        cut[_path_edges(pred, int(np.argmax(d)), index, V)] = True
+        path = _path_edges(pred, int(np.argmax(d)), index, V)
+        if len(path) == 1:  # a one-edge cut opens nothing (a tetrahedron): go one edge further
+            u, w = topo.edges[path[0]]
+            nxt = next(e for e in np.flatnonzero((topo.edges == w).any(axis=1)) if u not in topo.edges[e])
+            path.append(int(nxt))
+        cut[path] = True
         return cut
     joined = set(topo.loops[0].tolist())
     left = [set(loop.tolist()) for loop in topo.loops[1:]]
@@ -257,7 +262,8 @@ def global_cut(
         # get more pixels and flat ones fewer; the floor keeps flat parts from losing all of theirs.
         kappa = np.mean([normal_curvature(x, faces, topo.edges) for x in xyz[:: max(1, len(xyz) // 4)]], axis=0)
         per_face = kappa[faces[disk.face_origin]].mean(axis=1)
-        weights = np.clip(per_face / np.mean(per_face), 0.1, 20.0) ** signal
+        if np.mean(per_face) > 0:  # a flat sheet has no curvature to follow
+            weights = np.clip(per_face / np.mean(per_face), 0.1, 20.0) ** signal
     metric = parametrize.SurfaceMetric(pos, disk.faces, weights)
     uv, more = parametrize.optimize_stretch(
         p.uv, metric, disk.boundary, refine, progress=lambda what, s: say(f"{what}: weighted stretch {s:.4f}")

@@ -169,3 +169,20 @@ def test_real_clips_map_one_to_one(name, spec):
     smp = sampling.sampler(res.disk, res.uv, 64)  # raises if a pixel is left uncovered
     assert smp.matrix.shape == (64 * 64, seq.vertices.shape[1])
     assert np.allclose(np.asarray(smp.matrix.sum(axis=1)).ravel(), 1.0)
+
+
+def test_smallest_and_flattest_inputs():
+    # a tetrahedron: the diameter path is one edge, which opens nothing; the cut goes one edge further
+    tet = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+    faces = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
+    seq = mesh.Sequence(tet[None], faces)
+    gv = geometry_video.convert(seq, 16)
+    err = geometry_video.remeshing_error(seq, gv.frames, samples=2000)[0]
+    assert np.all(np.isfinite(gv.frames)) and err.rms < 0.01 * err.diagonal  # its creases fall between pixels
+    # a flat open sheet: no curvature to weight by, one boundary loop, no partners across a cut
+    i, j = np.mgrid[0:10, 0:10] / 9.0
+    grid = np.stack([j, i, np.zeros_like(i)], axis=-1)
+    sheet = mesh.Sequence(grid.reshape(1, -1, 3), mesh.split_quads(grid))
+    gv = geometry_video.convert(sheet, 16)
+    assert gv.stretch == pytest.approx(1.0, abs=1e-6) and np.all(gv.partners == -1)
+    assert geometry_video.remeshing_error(sheet, gv.frames, samples=2000)[0].rms < 1e-9
