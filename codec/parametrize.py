@@ -314,7 +314,7 @@ def optimize_stretch(
         small = small + 1 if (energy - e_new) / energy < tolerance else 0
         uv, energy, grad = new, e_new, g_new
         history.append(norm(energy))
-        if progress and len(history) % 25 == 0:
+        if progress and len(history) % 100 == 0:
             progress(f"L-BFGS {len(history) - 1}", history[-1])
         if small >= 10:  # ten steps in a row that hardly helped
             break

@@ -154,6 +154,8 @@ def cmd_eval(args) -> int:
         raise SystemExit(f"geovideo: error: --bpv takes numbers separated by commas, got {args.bpv!r}") from None
     if not rates or min(rates) <= 0:
         raise SystemExit("geovideo: error: --bpv needs one or more positive rates")
+    if args.samples < 100 or args.frames < 0:
+        raise SystemExit("geovideo: error: --samples must be at least 100 and --frames at least 0")
     seq = mesh.load(args.meshes)
     f = GvsFile(args.file)
     which = None if args.frames == 0 else geometry_video.cut_frames(seq.frames, args.frames)

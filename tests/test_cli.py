@@ -137,3 +137,5 @@ def test_mesh_errors_are_reported(tmp_path, capsys):
     assert "no OBJ files" in capsys.readouterr().err
     with pytest.raises(SystemExit, match="--bpv"):
         main(["eval", str(tmp_path / "a.obj"), str(tmp_path / "x.gvs"), "--bpv", "one"])
+    with pytest.raises(SystemExit, match="--samples must be at least 100"):
+        main(["eval", str(tmp_path / "a.obj"), str(tmp_path / "x.gvs"), "--samples", "0"])
