@@ -218,6 +218,30 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def cmd_render(args) -> int:
+    from geovideo.player import render
+
+    f = GvsFile(args.file)
+    h = f.header
+    if not 0 <= args.frame < h.frames:
+        raise SystemExit(f"geovideo: error: --frame must be in 0..{h.frames - 1}")
+    if args.width < 16 or args.height < 16 or args.width > 8192 or args.height > 8192:
+        raise SystemExit("geovideo: error: --width and --height must be in 16..8192")
+    k = args.frame // h.gof_size
+    if args.bpv is not None:
+        n = clipmod.prefix_for_bpv(h, f.gofs, args.bpv, f.index_bytes)[k]
+    else:
+        n = f.gofs[k].length
+    frames, _ = clipmod.ClipDecoder(h, _transform(args.backend)).decode_gof(k, f.payload(k, n))
+    ctx = render.headless_context()
+    r = render.Renderer(ctx, args.width, args.height)
+    r.upload(frames[args.frame - k * h.gof_size])
+    camera = render.orbit_camera(h.bbox_min, h.bbox_max, args.azimuth, args.elevation, args.up)
+    render.save_png(args.output, r.draw(camera, args.mode))
+    _say(f"wrote {args.output}: frame {args.frame} from {n} of GOF {k}'s {f.gofs[k].length} bytes, {args.mode}")
+    return 0
+
+
 def cmd_serve(args) -> int:
     import asyncio
 
@@ -327,6 +351,22 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--backend", **backend)
     x.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     x.set_defaults(func=cmd_eval)
+
+    r = sub.add_parser("render", help="render one frame of a .gvs file to a PNG (headless, through EGL)")
+    r.add_argument("file", help="the .gvs file")
+    r.add_argument("--frame", type=int, default=0, help="frame K, counted from 0 (default 0)")
+    r.add_argument("-o", "--output", required=True, help="FRAME.png to write")
+    r.add_argument("--bpv", type=float, default=None, help="decode only the prefix of B bits per vertex (default: all)")
+    r.add_argument("--width", type=int, default=800, help="image width (default 800)")
+    r.add_argument("--height", type=int, default=600, help="image height (default 600)")
+    r.add_argument("--mode", choices=list(("shaded", "normals", "wireframe")), default="shaded", help="shading")
+    r.add_argument("--azimuth", type=float, default=30.0, help="camera azimuth about z, degrees (default 30)")
+    r.add_argument("--elevation", type=float, default=20.0, help="camera elevation, degrees (default 20)")
+    r.add_argument(
+        "--up", choices=["x", "y", "z"], default="z", help="the clip's up axis (default z; many OBJ are y-up)"
+    )
+    r.add_argument("--backend", **backend)
+    r.set_defaults(func=cmd_render)
 
     v = sub.add_parser("serve", help="serve a folder of .gvs files over HTTP with byte ranges and shaping")
     v.add_argument("dir", help="the folder; nothing outside it is ever served")

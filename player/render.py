@@ -1,0 +1,153 @@
+"""Rendering geometry images with moderngl, straight from an RGB32F texture.
+
+The vertex shader (``shaders/geometry_image.vert``) fetches grid vertex ``gl_VertexID``'s
+position from the texture and derives its normal from the neighbouring texels, so a frame
+costs one texture upload; the index buffer says how pixels are joined (the shorter-diagonal
+split, recomputed per frame, or any triangulation given). The camera orbits the centre of
+the clip's bounding box at a distance that fits the box's bounding sphere in view.
+
+``Renderer`` owns its GL objects; the context is passed in (``headless_context`` makes one
+through EGL, a glfw window provides its own).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from importlib import resources
+
+import numpy as np
+
+from geovideo.codec.mesh import split_quads
+
+MODES = {"shaded": 0, "normals": 1, "wireframe": 2}
+
+
+def shader(name: str) -> str:
+    return resources.files("geovideo.shaders").joinpath(name).read_text()
+
+
+def headless_context():
+    """A standalone OpenGL 3.3 context through EGL (no display needed); ``RuntimeError`` if none."""
+    import moderngl
+
+    try:
+        return moderngl.create_context(standalone=True, backend="egl", require=330)
+    except Exception as e:
+        raise RuntimeError(f"no headless OpenGL 3.3 context through EGL: {e}") from None
+
+
+@dataclass
+class Camera:
+    """A perspective camera looking at ``target`` from ``eye``; ``fov`` vertical, in degrees."""
+
+    eye: np.ndarray
+    target: np.ndarray
+    up: np.ndarray
+    fov: float = 35.0
+    near: float = 0.01
+    far: float = 100.0
+
+    def view(self) -> np.ndarray:
+        f = self.target - self.eye
+        f = f / np.linalg.norm(f)
+        s = np.cross(f, self.up)
+        s = s / np.linalg.norm(s)
+        u = np.cross(s, f)
+        m = np.eye(4)
+        m[0, :3], m[1, :3], m[2, :3] = s, u, -f
+        m[:3, 3] = -m[:3, :3] @ self.eye
+        return m
+
+    def projection(self, aspect: float) -> np.ndarray:
+        t = 1.0 / math.tan(math.radians(self.fov) / 2)
+        n, f = self.near, self.far
+        return np.array(
+            [[t / aspect, 0, 0, 0], [0, t, 0, 0], [0, 0, (f + n) / (n - f), 2 * f * n / (n - f)], [0, 0, -1, 0]]
+        )
+
+
+def orbit_camera(
+    lo, hi, azimuth: float = 30.0, elevation: float = 20.0, up: str = "z", fov: float = 35.0, margin: float = 1.1
+) -> Camera:
+    """A camera on a sphere around the box ``lo..hi``, far enough that the box's bounding
+    sphere (times ``margin``) fits the vertical field of view; angles in degrees about the
+    ``up`` axis ("x", "y" or "z")."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    center, radius = (lo + hi) / 2, max(float(np.linalg.norm(hi - lo)) / 2, 1e-9)
+    dist = margin * radius / math.sin(math.radians(fov) / 2)
+    a, e = math.radians(azimuth), math.radians(elevation)
+    k = "xyz".index(up)
+    h1, h2, vertical = np.eye(3)[[(k + 1) % 3, (k + 2) % 3, k]]  # a right-handed frame with ``up`` last
+    direction = math.cos(e) * (math.cos(a) * h1 + math.sin(a) * h2) + math.sin(e) * vertical
+    return Camera(center + dist * direction, center, vertical, fov, dist / 100, dist * 3)
+
+
+class Renderer:
+    """Draws N x N geometry images into an offscreen framebuffer of ``width`` x ``height``."""
+
+    def __init__(self, ctx, width: int = 800, height: int = 600):
+        self.ctx, self.width, self.height = ctx, width, height
+        self.program = ctx.program(
+            vertex_shader=shader("geometry_image.vert"), fragment_shader=shader("geometry_image.frag")
+        )
+        self.fbo = ctx.framebuffer(
+            ctx.renderbuffer((width, height), samples=0), ctx.depth_renderbuffer((width, height))
+        )
+        self.texture = None
+        self.ibo = self.vao = None
+        self.count = 0
+
+    def upload(self, frame: np.ndarray, faces: np.ndarray | None = None) -> None:
+        """Make ``frame (N, N, 3)`` current, joined by ``faces`` (the shorter-diagonal split by default)."""
+        n = frame.shape[0]
+        if frame.shape != (n, n, 3):
+            raise ValueError(f"a geometry image must be (N, N, 3), got {frame.shape}")
+        data = np.ascontiguousarray(frame, dtype="f4")
+        if self.texture is None or self.texture.size != (n, n):
+            if self.texture is not None:
+                self.texture.release()
+            self.texture = self.ctx.texture((n, n), 3, dtype="f4")
+            self.texture.filter = (self.ctx.NEAREST, self.ctx.NEAREST)
+        self.texture.write(data.tobytes())
+        faces = split_quads(frame) if faces is None else faces
+        indices = np.ascontiguousarray(faces, dtype="u4").tobytes()
+        if self.ibo is None or self.ibo.size != len(indices):
+            for obj in (self.vao, self.ibo):
+                if obj is not None:
+                    obj.release()
+            self.ibo = self.ctx.buffer(indices)
+            self.vao = self.ctx.vertex_array(self.program, [], index_buffer=self.ibo, index_element_size=4)
+        else:
+            self.ibo.write(indices)
+        self.count, self.size = len(faces) * 3, n
+
+    def draw(self, camera: Camera, mode: str = "shaded", background=(0.1, 0.1, 0.12)) -> np.ndarray:
+        """The current frame as seen by ``camera``: ``(height, width, 3) uint8``, row 0 at the top."""
+        if self.vao is None:
+            raise RuntimeError("upload a frame first")
+        self.fbo.use()
+        self.ctx.enable(self.ctx.DEPTH_TEST)
+        self.ctx.wireframe = mode == "wireframe"
+        self.fbo.clear(*background, 1.0, depth=1.0)
+        self.texture.use(0)
+        self.program["positions"].value = 0
+        self.program["size"].value = self.size
+        self.program["mode"].value = MODES[mode]
+        self.program["view"].write(camera.view().T.astype("f4").tobytes())
+        self.program["projection"].write(camera.projection(self.width / self.height).T.astype("f4").tobytes())
+        self.vao.render(vertices=self.count)
+        self.ctx.wireframe = False
+        raw = self.fbo.read(components=3, alignment=1)
+        return np.frombuffer(raw, dtype=np.uint8).reshape(self.height, self.width, 3)[::-1].copy()
+
+    def release(self) -> None:
+        for obj in (self.vao, self.ibo, self.texture, self.fbo, self.program):
+            if obj is not None:
+                obj.release()
+
+
+def save_png(path, image: np.ndarray) -> None:
+    from PIL import Image
+
+    Image.fromarray(image).save(path)

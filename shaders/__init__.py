@@ -1,0 +1,1 @@
+"""GLSL shaders of the player, loaded by path (``importlib.resources``)."""
