@@ -119,6 +119,21 @@ done:
     return out;
 }
 
+/* Face t's corners (each checked against V) and its uv edges e = (a0, a1, b0, b1), a = uv1 - uv0, b = uv2 -
+ * uv0. */
+static int face_uv(const int64_t *f, Py_ssize_t t, Py_ssize_t V, const double *uv, int64_t c[3],
+                   double e[4]) {
+    for (int k = 0; k < 3; k++) {
+        c[k] = f[3 * t + k];
+        if (c[k] < 0 || c[k] >= V) return -1;
+    }
+    e[0] = uv[2 * c[1]] - uv[2 * c[0]];
+    e[1] = uv[2 * c[1] + 1] - uv[2 * c[0] + 1];
+    e[2] = uv[2 * c[2]] - uv[2 * c[0]];
+    e[3] = uv[2 * c[2] + 1] - uv[2 * c[0] + 1];
+    return 0;
+}
+
 static PyObject *stretch_energy(PyObject *self, PyObject *args) {
     Py_buffer uvb, fb, mb;
     (void)self;
@@ -140,13 +155,14 @@ static PyObject *stretch_energy(PyObject *self, PyObject *args) {
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t i = 0; i < 2 * V; i++) g[i] = 0.0;
     for (Py_ssize_t t = 0; t < F && bad == 0; t++) {
-        int64_t i0 = f[3 * t], i1 = f[3 * t + 1], i2 = f[3 * t + 2];
-        if (i0 < 0 || i1 < 0 || i2 < 0 || i0 >= V || i1 >= V || i2 >= V) {
+        int64_t c[3];
+        double e[4];
+        if (face_uv(f, t, V, uv, c, e)) {
             bad = 1;
             break;
         }
-        double a0 = uv[2 * i1] - uv[2 * i0], a1 = uv[2 * i1 + 1] - uv[2 * i0 + 1];
-        double b0 = uv[2 * i2] - uv[2 * i0], b1 = uv[2 * i2 + 1] - uv[2 * i0 + 1];
+        int64_t i0 = c[0], i1 = c[1], i2 = c[2];
+        double a0 = e[0], a1 = e[1], b0 = e[2], b1 = e[3];
         double det = a0 * b1 - b0 * a1;
         if (!(det > 0)) {
             bad = 2;
@@ -376,15 +392,14 @@ static PyObject *max_step(PyObject *self, PyObject *args) {
     int bad = 0;
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t t = 0; t < F; t++) {
-        int64_t i0 = f[3 * t], i1 = f[3 * t + 1], i2 = f[3 * t + 2];
-        if (i0 < 0 || i1 < 0 || i2 < 0 || i0 >= V || i1 >= V || i2 >= V) {
+        int64_t c[3];
+        double e[4], d[4];
+        if (face_uv(f, t, V, uv, c, e)) {
             bad = 1;
             break;
         }
-        double a0 = uv[2 * i1] - uv[2 * i0], a1 = uv[2 * i1 + 1] - uv[2 * i0 + 1];
-        double b0 = uv[2 * i2] - uv[2 * i0], b1 = uv[2 * i2 + 1] - uv[2 * i0 + 1];
-        double da0 = st[2 * i1] - st[2 * i0], da1 = st[2 * i1 + 1] - st[2 * i0 + 1];
-        double db0 = st[2 * i2] - st[2 * i0], db1 = st[2 * i2 + 1] - st[2 * i0 + 1];
+        face_uv(f, t, V, st, c, d); /* the step's edges: the same corners, already checked */
+        double a0 = e[0], a1 = e[1], b0 = e[2], b1 = e[3], da0 = d[0], da1 = d[1], db0 = d[2], db1 = d[3];
         double r =
             first_root(a0 * b1 - b0 * a1, a0 * db1 + da0 * b1 - b0 * da1 - db0 * a1, da0 * db1 - db0 * da1);
         if (r < best) best = r;
