@@ -42,6 +42,7 @@ def default_transform():
 
 
 def bits_per_vertex(nbytes: int, vertices: int, frames: int) -> float:
+    """bpv: 8 x bytes / (vertices of the original mesh x frames), every byte counted."""
     return 8.0 * nbytes / (vertices * frames)
 
 

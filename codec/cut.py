@@ -3,8 +3,8 @@
 Following Gu, Gortler & Hoppe (2002) as extended to sequences by Briceño et al. (2003):
 start from a cut that makes the surface a disk, then repeatedly parametrize, find the vertex
 of largest stretch averaged over frames, and add the shortest path (Dijkstra on edge lengths
-averaged over frames) from it to the current cut, while the parametrization's average
-stretch improves.
+averaged over frames) from it to the current cut; the cut of least stretch is kept (see
+``global_cut`` for where and why we depart from the paper's stopping rule).
 
 The initial cut of a genus-0 surface, which is all Gu et al.'s face-peeling leaves of it
 once straightened, is a tree joining the boundary loops: here each loop is joined to the
@@ -123,34 +123,40 @@ def _split_chords(faces: np.ndarray, n: int, source: np.ndarray, V: int):
 # ---------------------------------------------------------------- the cut itself
 
 
-def _graph(topo: Topology, lengths: np.ndarray, V: int) -> sparse.csr_matrix:
-    g = sparse.coo_matrix((lengths, (topo.edges[:, 0], topo.edges[:, 1])), (V, V))
-    return (g + g.T).tocsr()
+@dataclass
+class EdgeGraph:
+    """The mesh's edges as a weighted graph (lengths averaged over frames) for Dijkstra,
+    and the way back from a predecessor tree to edge indices."""
+
+    graph: sparse.csr_matrix
+    index: dict  # min(u, v) * V + max(u, v) -> edge
+    V: int
+
+    @classmethod
+    def of(cls, topo: Topology, lengths: np.ndarray, V: int) -> EdgeGraph:
+        g = sparse.coo_matrix((lengths, (topo.edges[:, 0], topo.edges[:, 1])), (V, V))
+        index = dict(zip((topo.edges[:, 0] * V + topo.edges[:, 1]).tolist(), range(len(topo.edges))))
+        return cls((g + g.T).tocsr(), index, V)
+
+    def path(self, pred: np.ndarray, target: int) -> list[int]:
+        """Edges from ``target`` back to the root of Dijkstra's predecessor tree ``pred``."""
+        out, v = [], target
+        while pred[v] >= 0:
+            u = int(pred[v])
+            out.append(self.index[min(u, v) * self.V + max(u, v)])
+            v = u
+        return out
 
 
-def _edge_index(topo: Topology, V: int) -> dict:
-    return dict(zip((topo.edges[:, 0] * V + topo.edges[:, 1]).tolist(), range(len(topo.edges))))
-
-
-def _path_edges(pred: np.ndarray, target: int, index: dict, V: int) -> list[int]:
-    out, v = [], target
-    while pred[v] >= 0:
-        u = int(pred[v])
-        out.append(index[min(u, v) * V + max(u, v)])
-        v = u
-    return out
-
-
-def initial_cut(topo: Topology, lengths: np.ndarray, V: int) -> np.ndarray:
+def initial_cut(topo: Topology, edges: EdgeGraph) -> np.ndarray:
     """``(E,) bool``: the boundary loops joined by shortest paths, or the diameter path."""
-    g = _graph(topo, lengths, V)
-    index = _edge_index(topo, V)
+    g = edges.graph
     cut = topo.boundary_edges.copy()
     if not topo.loops:
         d = csgraph.dijkstra(g, indices=0)
         a = int(np.argmax(d))
         d, pred = csgraph.dijkstra(g, indices=a, return_predecessors=True)
-        path = _path_edges(pred, int(np.argmax(d)), index, V)
+        path = edges.path(pred, int(np.argmax(d)))
         if len(path) == 1:  # a one-edge cut opens nothing (a tetrahedron): go one edge further
             u, w = topo.edges[path[0]]
             nxt = next(e for e in np.flatnonzero((topo.edges == w).any(axis=1)) if u not in topo.edges[e])
@@ -162,10 +168,16 @@ def initial_cut(topo: Topology, lengths: np.ndarray, V: int) -> np.ndarray:
     while left:
         d, pred, _ = csgraph.dijkstra(g, indices=sorted(joined), return_predecessors=True, min_only=True)
         k, v = min(((k, v) for k, loop in enumerate(left) for v in loop), key=lambda kv: d[kv[1]])
-        path = _path_edges(pred, v, index, V)
+        path = edges.path(pred, v)
         cut[path] = True
         joined |= set(topo.edges[path].ravel().tolist()) | left.pop(k)
     return cut
+
+
+def curvature_of(xyz: np.ndarray, faces: np.ndarray, topo: Topology) -> np.ndarray:
+    """``(V,)`` mean absolute normal curvature per vertex, averaged over four of the frames
+    ``xyz (T, V, 3)``: what the signal weights follow (and the feature content of Sect. 4.2.1)."""
+    return np.mean([normal_curvature(x, faces, topo.edges) for x in xyz[:: max(1, len(xyz) // 4)]], axis=0)
 
 
 @dataclass
@@ -178,13 +190,13 @@ class CutResult:
     history: list[float]  # stretch step by step: plain in the search, signal-weighted in the L-BFGS
 
 
-def parametrize_disk(disk: Disk, xyz: np.ndarray, iterations: int, patience: int = 3, progress=None):
+def parametrize_disk(disk: Disk, xyz: np.ndarray, iterations: int, patience: int = 3):
     """Square boundary by arc length (mean over frames), then stretch minimization."""
     pos = disk.positions(xyz)
     loop = disk.boundary
     edge_len = np.linalg.norm(pos[:, loop] - pos[:, np.roll(loop, -1)], axis=-1).mean(axis=0)
     uv_b = parametrize.square_boundary(loop, edge_len)
-    return parametrize.minimize_stretch(disk.faces, pos, loop, uv_b, iterations, patience, progress=progress)
+    return parametrize.minimize_stretch(disk.faces, pos, loop, uv_b, iterations, patience)
 
 
 def _worst_vertex(disk: Disk, start: parametrize.Stretch, faces: np.ndarray, far: np.ndarray) -> int:
@@ -208,6 +220,7 @@ def global_cut(
     refine: int = 1500,
     min_distance: float = 0.08,
     signal: float = 1.5,
+    curvature: np.ndarray | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> CutResult:
     """Cut and parametrization for frames ``xyz (T, V, 3)`` (pass a subset of a long clip).
@@ -215,12 +228,13 @@ def global_cut(
     Each of ``rounds`` rounds adds the path to the worst vertex at least ``min_distance`` x
     the bounding-box diagonal from the cut, and re-parametrizes (mean-value start and up to
     ``search_iterations`` reweightings); the cut of least stretch is kept. Gu et al. stop
-    at the first round that does not improve; on elephant-gallop the stretch rises for
-    five rounds (2.42 to 3.23) before cutting the legs brings it to 1.59 in round 8, so
-    every round is tried. When no vertex is that far from the cut any more, the distance
+    at the first round that does not improve; on elephant-gallop the stretch stays above
+    round 0's 2.42 for five rounds (up to 4.04) before cutting the legs brings it to 1.59
+    in round 8, so every round is tried. When no vertex is that far from the cut any more, the distance
     is halved (twice at most). The kept map then gets ``refine`` L-BFGS iterations on the
     stretch itself, each face's term weighted by ``(curvature / mean curvature) ** signal``
-    (0 for plain geometric stretch). Measured on elephant-gallop, remeshing error over
+    (0 for plain geometric stretch; ``curvature (V,)`` per vertex, from
+    ``curvature_of(xyz, ...)`` unless given). Measured on elephant-gallop, remeshing error over
     frames 1, 21, 41: 400 plain iterations 1.87e-4, 1500 plain 1.54-1.61e-4, 1500 with
     signal 1.0 1.11-1.16e-4, 1.5 1.04-1.09e-4, 2.0 1.08-1.15e-4; horse-gallop 9.7-9.8e-5
     plain, 7.4-7.8e-5 at 1.5; samba 6.8e-5 plain, 4.9-5.0e-5 at 1.5.
@@ -228,10 +242,8 @@ def global_cut(
     say = progress or (lambda msg: None)
     V = xyz.shape[1]
     diagonal = float(np.linalg.norm(np.ptp(xyz[0], axis=0)))
-    lengths = mean_edge_lengths(xyz, topo.edges)
-    g = _graph(topo, lengths, V)
-    index = _edge_index(topo, V)
-    cut = initial_cut(topo, lengths, V)
+    edges = EdgeGraph.of(topo, mean_edge_lengths(xyz, topo.edges), V)
+    cut = initial_cut(topo, edges)
     disk = open_disk(faces, topo, cut)
     p = parametrize_disk(disk, xyz, search_iterations, patience=2)
     say(f"cut round 0: {int(cut.sum())} cut edges, stretch {p.stretch:.4f}")
@@ -239,7 +251,9 @@ def global_cut(
     for r in range(1, rounds + 1):
         on_cut = np.zeros(V, dtype=bool)
         on_cut[topo.edges[cut].ravel()] = True
-        dist, pred, _ = csgraph.dijkstra(g, indices=np.flatnonzero(on_cut), return_predecessors=True, min_only=True)
+        dist, pred, _ = csgraph.dijkstra(
+            edges.graph, indices=np.flatnonzero(on_cut), return_predecessors=True, min_only=True
+        )
         target = _worst_vertex(disk, p.start, faces, dist >= reach * diagonal)
         while target < 0 and reach > min_distance / 4:  # every vertex is near the cut: look closer
             reach /= 2
@@ -247,7 +261,7 @@ def global_cut(
         if target < 0:
             break
         cut = cut.copy()
-        cut[_path_edges(pred, target, index, V)] = True
+        cut[edges.path(pred, target)] = True
         disk = open_disk(faces, topo, cut)
         p = parametrize_disk(disk, xyz, search_iterations, patience=2)
         say(f"cut round {r}: {int(cut.sum())} cut edges, stretch {p.stretch:.4f}")
@@ -255,20 +269,19 @@ def global_cut(
             best = (cut, disk, p, r)
     cut, disk, p, done = best
     say(f"cut: round {done} kept, {int(cut.sum())} edges, stretch {p.stretch:.4f}")
-    pos = disk.positions(xyz)
     weights = None
     if signal:
         # Signal-specialized (Sander et al. 2002): stretch weighted by curvature, so curved parts
         # get more pixels and flat ones fewer; the floor keeps flat parts from losing all of theirs.
-        kappa = np.mean([normal_curvature(x, faces, topo.edges) for x in xyz[:: max(1, len(xyz) // 4)]], axis=0)
+        kappa = curvature_of(xyz, faces, topo) if curvature is None else curvature
         per_face = kappa[faces[disk.face_origin]].mean(axis=1)
         if np.mean(per_face) > 0:  # a flat sheet has no curvature to follow
             weights = np.clip(per_face / np.mean(per_face), 0.1, 20.0) ** signal
-    metric = parametrize.SurfaceMetric(pos, disk.faces, weights)
     uv, more = parametrize.optimize_stretch(
-        p.uv, metric, disk.boundary, refine, progress=lambda what, s: say(f"{what}: weighted stretch {s:.4f}")
-    )
-    final = parametrize.stretch(uv, parametrize.SurfaceMetric(pos, disk.faces)).norm
+        p.uv, p.metric.reweighted(weights), disk.boundary, refine,
+        progress=lambda what, s: say(f"{what}: weighted stretch {s:.4f}"),
+    )  # fmt: skip
+    final = parametrize.stretch(uv, p.metric).norm
     return CutResult(cut, disk, uv, final, done, p.history + more[1:])
 
 

@@ -22,7 +22,7 @@ from .mesh import Sequence
 
 @dataclass
 class RatePoint:
-    bpv: float  # what the prefixes really cost, header and index included
+    bpv: float | None  # what the prefixes really cost, header and index included; None for the floor
     bytes: int
     rms_f: float
     rms_b: float
@@ -79,12 +79,12 @@ def rate_distortion(
     points = []
     for r, cut in enumerate(cuts):
         used = gvs.index_bytes + sum(cut)
-        points.append(_point(errors[r], metrics.bits_per_vertex(used, vertices, h.frames), used))
-    floor_point = _point(floor_errors, float("inf"), 0) if floor is not None else None
+        points.append(_point(errors[r], clip.bits_per_vertex(used, vertices, h.frames), used))
+    floor_point = _point(floor_errors, None, 0) if floor is not None else None
     return points, floor_point
 
 
-def _point(errs: list[metrics.FrameError], bpv: float, nbytes: int) -> RatePoint:
+def _point(errs: list[metrics.FrameError], bpv: float | None, nbytes: int) -> RatePoint:
     rms_f = float(np.mean([e.rms_f for e in errs]))
     rms_b = float(np.mean([e.rms_b for e in errs]))
     rms = float(np.mean([e.rms for e in errs]))

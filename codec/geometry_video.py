@@ -19,7 +19,7 @@ import numpy as np
 
 from . import cut, metrics, sampling
 from .errors import MeshError
-from .mesh import Sequence, normal_curvature, validate
+from .mesh import Sequence, validate
 
 
 @dataclass
@@ -65,14 +65,14 @@ def convert(
         f"{len(topo.loops)} boundary loops")  # fmt: skip
     sub = seq.vertices[cut_frames(seq.frames, stretch_frames)]
     t0 = time.perf_counter()
-    res = cut.global_cut(sub, seq.faces, topo, rounds=cut_rounds, progress=say)
+    curvature = cut.curvature_of(sub, seq.faces, topo)  # the signal weights and the feature map both use it
+    res = cut.global_cut(sub, seq.faces, topo, rounds=cut_rounds, curvature=curvature, progress=say)
     times["cut and parametrize"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     smp = sampling.sampler(res.disk, res.uv, size)
     frames = smp.sample(seq.vertices)
     partners = sampling.partners(res.disk, res.uv, size)
-    per_vertex = np.mean([normal_curvature(x, seq.faces, topo.edges) for x in sub], axis=0)
-    features = sampling.pixel_features(smp, sub[0], seq.faces, per_vertex)
+    features = sampling.pixel_features(smp, sub[0], seq.faces, curvature)
     times["sample"] = time.perf_counter() - t0
     say(f"sampled {seq.frames} frames on {size}x{size}: stretch {res.stretch:.4f}, "
         f"{int(res.cut.sum())} cut edges, {len(res.disk.boundary)} boundary vertices")  # fmt: skip

@@ -309,9 +309,8 @@ def validate(seq: Sequence) -> Topology:
     return topo
 
 
-def _adjacency(edges: np.ndarray, n: int, weights: np.ndarray | None = None) -> sparse.csr_matrix:
-    w = np.ones(len(edges)) if weights is None else weights
-    return sparse.coo_matrix((w, (edges[:, 0], edges[:, 1])), shape=(n, n)).tocsr()
+def _adjacency(edges: np.ndarray, n: int) -> sparse.csr_matrix:
+    return sparse.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n)).tocsr()
 
 
 def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:

@@ -16,14 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _geometry
+from .clip import bits_per_vertex  # noqa: F401  (defined with the encoder, offered here with the metric)
 from .mesh import face_areas, split_quads
 
 DEFAULT_SAMPLES = 100_000
-
-
-def bits_per_vertex(nbytes: int, vertices: int, frames: int) -> float:
-    """bpv: 8 x bytes / (vertices of the original mesh x frames)."""
-    return 8.0 * nbytes / (vertices * frames)
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -4,14 +4,17 @@ The disk's boundary goes to the square's by arc length (four boundary vertices o
 corners), the interior starts from Floater's mean-value coordinates, and geometric stretch
 (Sander et al. 2001: the L2 norm of the singular values of the uv -> xyz Jacobian) is then
 lowered by Yoshizawa, Belyaev & Seidel's reweighting (2004): each weight ``w_ij`` is divided
-by the stretch at vertex ``j`` and the system re-solved, while the total stretch drops.
-Stretch is averaged over frames, so one map serves the whole clip. All weights stay
-positive and the boundary convex, so each solution is one-to-one (Floater 2003) provided no
-interior edge joins two boundary vertices: ``cut.open_disk`` splits such chords.
+by the stretch at vertex ``j`` and the system re-solved (``minimize_stretch``). All weights
+stay positive and the boundary convex, so each solution is one-to-one (Floater 2003)
+provided no interior edge joins two boundary vertices: ``cut.open_disk`` splits such chords.
+``optimize_stretch`` then minimizes the stretch energy itself by L-BFGS, optionally with
+per-face signal weights (Sander et al. 2002), every step short of the first flip.
+Stretch is averaged over frames, so one map serves the whole clip.
 """
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,9 +63,18 @@ class SurfaceMetric:
         self.area = area.mean(axis=0)
         self.faces = np.ascontiguousarray(faces, dtype=np.int64)
         # the energy's per-face weight: the area, times a signal weight when one is given
+        self._weigh(weights)
+
+    def _weigh(self, weights: np.ndarray | None) -> None:
         w = self.area if weights is None else self.area * weights * self.area.sum() / np.sum(self.area * weights)
         self.weight = w
         self.packed = np.ascontiguousarray(np.stack([self.m11, self.m12, self.m22, w], axis=1))
+
+    def reweighted(self, weights: np.ndarray | None) -> SurfaceMetric:
+        """The same frames with other per-face energy weights (no recomputation of the forms)."""
+        other = copy.copy(self)
+        other._weigh(weights)
+        return other
 
 
 def stretch(uv: np.ndarray, metric: SurfaceMetric) -> Stretch:
@@ -159,6 +171,7 @@ class Parametrization:
     uv: np.ndarray  # (V, 2) the least-stretch map found
     history: list[float]  # normalized stretch after each step: mean-value, then each reweighting
     start: Stretch  # of the mean-value map, where the cut search looks for the worst stretch
+    metric: SurfaceMetric  # of the frames it was made for (plain area weights)
 
     @property
     def stretch(self) -> float:
@@ -198,11 +211,12 @@ def minimize_stretch(
             since += 1
             if since >= patience:
                 break
-    return Parametrization(best, history, start)
+    return Parametrization(best, history, start, metric)
 
 
 def stretch_energy_c(uv: np.ndarray, metric: SurfaceMetric) -> tuple[float, np.ndarray]:
-    """``stretch_energy`` in C (``_geometry.stretch_energy``), 10-20x faster."""
+    """``stretch_energy`` in C (``_geometry.stretch_energy``): 0.40 ms instead of 4.7 ms on
+    horse-gallop's 16843 faces."""
     energy, grad = _geometry.stretch_energy(np.ascontiguousarray(uv, dtype=np.float64), metric.faces, metric.packed)
     return energy, np.frombuffer(grad, dtype=np.float64).reshape(-1, 2).copy()
 

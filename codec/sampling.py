@@ -24,12 +24,11 @@ from .cut import Disk
 @dataclass
 class Sampler:
     """``matrix (N*N, V)``: pixels from mesh vertices; ``face (N, N)``: the original face
-    each pixel lies in; ``bary (N, N, 3)``: its barycentric coordinates in that face."""
+    each pixel lies in."""
 
     size: int
     matrix: sparse.csr_matrix
     face: np.ndarray
-    bary: np.ndarray
 
     def sample(self, xyz: np.ndarray) -> np.ndarray:
         """Frames ``(T, N, N, 3) float32`` from mesh frames ``xyz (T, V, 3)``."""
@@ -94,7 +93,7 @@ def sampler(disk: Disk, uv: np.ndarray, size: int) -> Sampler:
     corners = disk.faces[face.ravel()]  # (N*N, 3) disk vertices
     rows = np.repeat(np.arange(size * size), 3)
     to_disk = sparse.coo_matrix((bary.ravel(), (rows, corners.ravel())), (size * size, disk.lift.shape[0]))
-    return Sampler(size, (to_disk.tocsr() @ disk.lift).tocsr(), disk.face_origin[face], bary)
+    return Sampler(size, (to_disk.tocsr() @ disk.lift).tocsr(), disk.face_origin[face])
 
 
 def perimeter(size: int) -> np.ndarray:

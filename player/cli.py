@@ -169,7 +169,7 @@ def cmd_eval(args) -> int:
     print(f"{args.file} against {args.meshes} ({n} of {seq.frames} frames, {args.samples} samples per frame and side)")
     print(f"{'bpv':>8} {'RMS fwd':>10} {'RMS bwd':>10} {'RMS':>10} {'% diag':>8} {'worst':>10}")
     for p in points + ([floor_point] if floor_point else []):
-        label = f"{p.bpv:8.3f}" if np.isfinite(p.bpv) else f"{'floor':>8}"
+        label = f"{p.bpv:8.3f}" if p.bpv is not None else f"{'floor':>8}"
         print(f"{label} {p.rms_f:10.3e} {p.rms_b:10.3e} {p.rms:10.3e} {100 * p.rms_diag:8.4f} {p.worst_rms:10.3e}")
     if args.json:
         table = {"file": str(args.file), "meshes": str(args.meshes), "frames": n, "samples": args.samples,

@@ -124,6 +124,7 @@ def test_convert_encode_decode_eval_end_to_end(creature_files, tmp_path, capsys)
         pass
     low, high = table["rates"]
     assert low["bpv"] <= 1.0 and high["rms"] < low["rms"] and table["floor"]["rms"] <= high["rms"] * 1.05
+    assert "Infinity" not in rd.read_text() and table["floor"]["bpv"] is None  # strict JSON
     # encode straight from MESHES (converted on the way)
     assert main(["encode", str(creature_files), "-o", str(tmp_path / "d.gvs"), "--size", "16", "--cut-rounds", "1",
                  "-q", "--backend", "numpy"]) == 0  # fmt: skip

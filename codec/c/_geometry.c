@@ -3,7 +3,8 @@
  * triangle_sqdist(points, triangles, candidates, k) -> bytes of n float64: for point i, the
  *   least squared distance to the k triangles candidates[i*k .. i*k+k-1]. points is n x 3,
  *   triangles F x 3 x 3 (float64), candidates n x k (int64), all C order; every candidate is
- *   checked against F before it indexes. Twin: metrics.point_triangle_sqdist.
+ *   checked against F before it indexes. Twin: metrics.point_triangle_sqdist. The metric itself
+ *   goes through closest_sqdist; this entry exposes the kernel to the tests (degenerate cases).
  * stretch_energy(uv, faces, metric) -> (energy, gradient bytes of V x 2 float64): the L2
  *   stretch energy sum_T A_T N_T / (2 det_T^2) and its gradient; metric is F x 4 float64
  *   (m11, m12, m22, area); every face index is checked against V. energy is +inf when a face
