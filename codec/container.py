@@ -7,6 +7,7 @@ Everything wrong raises :class:`FormatError` with the field's name.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import struct
 import zlib
@@ -28,6 +29,9 @@ MAX_LEVELS = 8
 MAX_BREAKPOINTS = 31
 MAX_GOF_SAMPLES = 1 << 28  # 3 * gof * height * width: bounds the decoder's buffers (1 GiB)
 MAX_INDEX = GOF_ENTRY.size + MAX_BREAKPOINTS * BREAKPOINT.size  # per GOF
+MAX_SIDE = 1 << 20  # bytes of side information (post-processing; see post.py)
+SIDE_LENGTH = struct.Struct("<I")
+HAS_SIDE = 1  # flags bit 0: a side-information block follows the index
 MIN_STEP, MAX_STEP = 1e-30, 1e20  # so that 2^31 steps, the largest magnitude, stay finite in float32
 
 
@@ -46,6 +50,7 @@ class ClipHeader:
     bbox_min: tuple[float, float, float]
     bbox_max: tuple[float, float, float]
     frame_rate: float = 30.0
+    side: bytes = b""  # side information for post-processing (post.py decodes it); b"" if none
 
     @property
     def gof_count(self) -> int:
@@ -72,9 +77,11 @@ class GofEntry:
     breakpoints: tuple[tuple[int, float], ...] = field(default=())  # (bytes, MSE per sample)
 
 
-def index_size(gof_breakpoints: list[int]) -> int:
-    """Bytes of header + index for GOFs with these numbers of breakpoints."""
-    return HEADER.size + sum(GOF_ENTRY.size + n * BREAKPOINT.size for n in gof_breakpoints) + CRC.size
+def index_size(gof_breakpoints: list[int], side: int = 0) -> int:
+    """Bytes of header + index for GOFs with these numbers of breakpoints and ``side`` bytes
+    of side information."""
+    entries = sum(GOF_ENTRY.size + n * BREAKPOINT.size for n in gof_breakpoints)
+    return HEADER.size + entries + (SIDE_LENGTH.size + side if side else 0) + CRC.size
 
 
 def _check(cond: bool, message: str) -> None:
@@ -94,16 +101,18 @@ def validate_header(h: ClipHeader) -> None:
     _check(all(math.isfinite(v) for v in box), "bounding box is not finite")
     _check(all(a <= b for a, b in zip(h.bbox_min, h.bbox_max)), "bounding box min exceeds max")
     _check(math.isfinite(h.frame_rate) and 0 < h.frame_rate <= 1000, f"frame rate {h.frame_rate} out of range")
+    _check(len(h.side) <= MAX_SIDE, f"{len(h.side)} bytes of side information (at most {MAX_SIDE})")
 
 
 def pack(header: ClipHeader, payloads: list[bytes], breakpoints: list[list[tuple[int, float]]]) -> bytes:
     """The whole file: header, index and payloads."""
     validate_header(header)
     _check(len(payloads) == header.gof_count == len(breakpoints), "one payload and breakpoint list per GOF")
-    head = index_size([len(b) for b in breakpoints])
+    head = index_size([len(b) for b in breakpoints], len(header.side))
+    flags = HAS_SIDE if header.side else 0
     fixed = HEADER.pack(
         MAGIC, VERSION, HEADER.size, header.frames, header.vertices, header.height, header.width,
-        header.gof_size, header.spatial_levels, header.temporal_levels, 0, header.gof_count, header.step,
+        header.gof_size, header.spatial_levels, header.temporal_levels, flags, header.gof_count, header.step,
         *header.bbox_min, *header.bbox_max, header.frame_rate, head,
     )  # fmt: skip
     parts, offset = [fixed], head
@@ -112,6 +121,8 @@ def pack(header: ClipHeader, payloads: list[bytes], breakpoints: list[list[tuple
         parts.append(GOF_ENTRY.pack(offset, len(data), header.gof_frames(k), len(points)))
         parts.extend(BREAKPOINT.pack(b, e) for b, e in points)
         offset += len(data)
+    if header.side:
+        parts += [SIDE_LENGTH.pack(len(header.side)), header.side]
     index = b"".join(parts)
     return index + CRC.pack(zlib.crc32(index)) + b"".join(payloads)
 
@@ -127,7 +138,8 @@ def header_length(prefix: bytes) -> int | None:
     _check(fields[2] == HEADER.size, f"header size {fields[2]} is not {HEADER.size}")
     length, gofs = fields[-1], fields[11]
     _check(1 <= gofs <= MAX_FRAMES, f"GOF count {gofs} out of range")
-    lo, hi = HEADER.size + gofs * GOF_ENTRY.size + CRC.size, HEADER.size + gofs * MAX_INDEX + CRC.size
+    side = SIDE_LENGTH.size + MAX_SIDE if fields[10] & HAS_SIDE else 0
+    lo, hi = HEADER.size + gofs * GOF_ENTRY.size + CRC.size, HEADER.size + gofs * MAX_INDEX + side + CRC.size
     _check(lo <= length <= hi, f"index length {length} impossible for {gofs} GOFs")
     return length
 
@@ -142,7 +154,7 @@ def parse(prefix: bytes, file_size: int | None = None) -> tuple[ClipHeader, list
     f = HEADER.unpack_from(prefix)
     stored = CRC.unpack_from(prefix, length - CRC.size)[0]
     _check(zlib.crc32(prefix[: length - CRC.size]) == stored, "header or index corrupt (CRC mismatch)")
-    _check(f[10] == 0, f"reserved flags {f[10]} are not 0")
+    _check(f[10] & ~HAS_SIDE == 0, f"reserved flags {f[10]:#x} are set")
     header = ClipHeader(
         frames=f[3], vertices=f[4], height=f[5], width=f[6], gof_size=f[7], spatial_levels=f[8],
         temporal_levels=f[9], step=f[12], bbox_min=tuple(f[13:16]), bbox_max=tuple(f[16:19]), frame_rate=f[19],
@@ -165,6 +177,14 @@ def parse(prefix: bytes, file_size: int | None = None) -> tuple[ClipHeader, list
         _check(all(math.isfinite(e) and e >= 0 for _, e in points), f"GOF {k} has a negative or NaN error")
         gofs.append(GofEntry(offset, size, frames, points))
         expect = offset + size
+    side = b""
+    if f[10] & HAS_SIDE:
+        _check(pos + SIDE_LENGTH.size <= length - CRC.size, "index ends inside the side-information length")
+        n = SIDE_LENGTH.unpack_from(prefix, pos)[0]
+        pos += SIDE_LENGTH.size
+        _check(0 < n <= MAX_SIDE and pos + n <= length - CRC.size, f"side information of {n} bytes does not fit")
+        side, pos = bytes(prefix[pos : pos + n]), pos + n
+        header = dataclasses.replace(header, side=side)
     _check(pos == length - CRC.size, f"index has {length - CRC.size - pos} stray bytes")
     if file_size is not None:
         _check(expect <= file_size, f"GOFs end at byte {expect}, past the end of the {file_size}-byte file")
