@@ -117,7 +117,7 @@ class OpenCLTransform:
         if plan.temporal_levels:
             k["haar_inverse"](q, (_blocks(H * W), 3), ONE, a, i32(T), i32(plan.temporal_levels), i32(H * W))
 
-    def _run(self, x: np.ndarray, plan: dwt.Plan, inverse: bool, scale: float = 1.0) -> np.ndarray:
+    def _run(self, x: np.ndarray, plan: dwt.Plan, inverse: bool, scale: float = 1.0, then=None) -> np.ndarray:
         if x.shape != plan.shape:
             raise ValueError(f"array shape {x.shape} does not match the plan's {plan.shape}")
         host = np.ascontiguousarray(x, dtype=np.float32)
@@ -125,6 +125,8 @@ class OpenCLTransform:
         cl.enqueue_copy(self.queue, a, host)
         if inverse:
             self.enqueue_inverse(a, b, plan, scale)
+            if then is not None:
+                then(a)
         else:
             self.enqueue_forward(a, b, plan)
         out = np.empty_like(host)
@@ -134,5 +136,7 @@ class OpenCLTransform:
     def forward(self, gof: np.ndarray, plan: dwt.Plan) -> np.ndarray:
         return self._run(gof, plan, inverse=False)
 
-    def inverse(self, coeffs: np.ndarray, plan: dwt.Plan, scale: float = 1.0) -> np.ndarray:
-        return self._run(coeffs, plan, inverse=True, scale=scale)
+    def inverse(self, coeffs: np.ndarray, plan: dwt.Plan, scale: float = 1.0, then=None) -> np.ndarray:
+        """The inverse transform; ``then(buffer)``, when given, is enqueued on the result on
+        the device before it is read back (the decoder's post-processing)."""
+        return self._run(coeffs, plan, inverse=True, scale=scale, then=then)

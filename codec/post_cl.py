@@ -1,0 +1,152 @@
+"""Stitching and directional Taubin smoothing on OpenCL (kernels in ``post.cl``): the twins
+of ``stitch.stitch`` and ``smooth.choose_pairs`` + ``smooth.taubin``.
+
+``enqueue`` works on a decoded GOF where the inverse DWT leaves it, a device buffer of
+``(3, T, H, W)`` floats, so a player's decode never copies frames to the host in between.
+The host methods ``stitch`` and ``smooth`` are for tests and for callers holding numpy frames.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pyopencl as cl
+
+from . import smooth as smoothing
+from .sampling import perimeter
+
+CB = 128  # pixels per work-item, as in post.cl
+ONE = (1, 1)
+
+
+def pair_offsets(pairs: np.ndarray) -> np.ndarray:
+    """``(N * N, 2) int32``: row-major offsets of ``pairs (N, N, 2)`` directions (0 for NONE)."""
+    N = pairs.shape[0]
+    table = np.append(smoothing.DIRECTIONS[:, 0] * N + smoothing.DIRECTIONS[:, 1], 0).astype(np.int32)
+    return np.ascontiguousarray(table[pairs.reshape(-1, 2)])
+
+
+class PostCL:
+    def __init__(self, queue: cl.CommandQueue | None = None):
+        if queue is None:
+            from .dwt_cl import choose_device
+
+            queue = cl.CommandQueue(cl.Context([choose_device()]))
+        self.queue, self.context = queue, queue.context
+        self.program = cl.Program(self.context, Path(__file__).with_name("post.cl").read_text()).build()
+        self._k = {
+            n: getattr(self.program, n)
+            for n in ("stitch_gather", "stitch_scatter", "xyzw", "choose_pairs", "taubin", "planes")
+        }
+        self._const: dict[tuple, cl.Buffer] = {}
+        self._scratch_size, self._scratch_bufs = 0, ()
+        self._means_count, self._means_buf = 0, None
+
+    def _buffer(self, key: tuple, array: np.ndarray) -> cl.Buffer:
+        """A read-only device copy of ``array``, made once per ``key``."""
+        if key not in self._const:
+            if len(self._const) > 16:
+                self._const.clear()
+            self._const[key] = cl.Buffer(
+                self.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=array
+            )
+        return self._const[key]
+
+    def _scratch(self, size: int) -> tuple[cl.Buffer, cl.Buffer, cl.Buffer]:
+        """The smoothing's buffers: pair offsets (int2 per pixel) and two float4 frames."""
+        if self._scratch_size != size:
+            mf, n = cl.mem_flags.READ_WRITE, size * size
+            self._scratch_bufs = tuple(cl.Buffer(self.context, mf, n * b) for b in (8, 16, 16))
+            self._scratch_size = size
+        return self._scratch_bufs
+
+    def _means(self, count: int) -> cl.Buffer:
+        if self._means_count < count:
+            self._means_buf = cl.Buffer(self.context, cl.mem_flags.READ_WRITE, 4 * count)
+            self._means_count = count
+        return self._means_buf
+
+    def enqueue(
+        self,
+        a: cl.Buffer,
+        frames: int,
+        size: int,
+        boundary_map: np.ndarray | None,
+        mask: np.ndarray | None,
+        iterations: int = smoothing.ITERATIONS,
+        pairs: np.ndarray | None = None,
+    ) -> None:
+        """Stitch (when ``boundary_map`` is given) and smooth (when ``mask`` is given) the
+        ``(3, frames, size, size)`` GOF in buffer ``a``, in place. The pairs are chosen on the
+        GOF's middle frame (``smooth.smooth_gof``) unless ``pairs (N, N, 2)`` directions are
+        given."""
+        q, k, i32 = self.queue, self._k, np.int32
+        HW = size * size
+        plane = i32(frames * HW)
+        if boundary_map is not None:
+            per = perimeter(size)
+            n = len(per)
+            per_buf = self._buffer(("per", size), (per[:, 0] * size + per[:, 1]).astype(np.int32))
+            m = np.ascontiguousarray(boundary_map, dtype=np.int32)
+            map_buf = self._buffer(("map", size, m.tobytes()), m)
+            means = self._means(3 * frames * n)
+            k["stitch_gather"](q, (n, 1, frames), None, a, means, per_buf, map_buf, i32(n), i32(HW), plane)
+            k["stitch_scatter"](q, (n, 1, frames), None, a, means, per_buf, i32(n), i32(HW), plane)
+        if mask is not None and iterations > 0:
+            offsets, x4, y4 = self._scratch(size)
+            grid = (-(-size // CB), size)
+            if pairs is None:
+                m8 = np.ascontiguousarray(mask, dtype=np.uint8)
+                mask_buf = self._buffer(("mask", size, m8.tobytes()), m8)
+                k["xyzw"](q, grid, ONE, a, x4, i32(size), i32(size), i32(frames // 2), plane)
+                k["choose_pairs"](q, grid, ONE, x4, mask_buf, offsets, i32(size), i32(size))
+            else:
+                cl.enqueue_copy(q, offsets, pair_offsets(pairs))
+            for t in range(frames):
+                k["xyzw"](q, grid, ONE, a, x4, i32(size), i32(size), i32(t), plane)
+                src, dst = x4, y4
+                for _ in range(iterations):
+                    for c in (smoothing.LAMBDA, smoothing.MU):
+                        k["taubin"](q, grid, ONE, src, dst, offsets, np.float32(c), i32(size))
+                        src, dst = dst, src
+                k["planes"](q, grid, ONE, src, a, i32(size), i32(size), i32(t), plane)
+        return a
+
+    def choose_pairs(self, frame: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """``smooth.choose_pairs`` on the device: ``(N, N, 2) uint8`` directions."""
+        N = frame.shape[0]
+        mf = cl.mem_flags
+        x4 = np.zeros((N, N, 4), dtype=np.float32)
+        x4[..., :3] = frame
+        xb = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=x4)
+        mb = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(mask, np.uint8))
+        ob = cl.Buffer(self.context, mf.WRITE_ONLY, N * N * 8)
+        self._k["choose_pairs"](self.queue, (-(-N // CB), N), ONE, xb, mb, ob, np.int32(N), np.int32(N))
+        offsets = np.empty((N * N, 2), dtype=np.int32)
+        cl.enqueue_copy(self.queue, offsets, ob)
+        lookup = {int(dy * N + dx): k for k, (dy, dx) in enumerate(smoothing.DIRECTIONS)} | {0: smoothing.NONE}
+        return np.vectorize(lookup.__getitem__, otypes=[np.uint8])(offsets).reshape(N, N, 2)
+
+    def _run(self, frames: np.ndarray, boundary_map, mask, iterations, pairs=None) -> np.ndarray:
+        T, N = frames.shape[0], frames.shape[1]
+        host = np.ascontiguousarray(np.moveaxis(frames, -1, 0), dtype=np.float32)  # (3, T, N, N)
+        mf = cl.mem_flags.READ_WRITE
+        a = cl.Buffer(self.context, mf, host.nbytes)
+        cl.enqueue_copy(self.queue, a, host)
+        self.enqueue(a, T, N, boundary_map, mask, iterations, pairs)
+        cl.enqueue_copy(self.queue, host, a)
+        return np.moveaxis(host, 0, -1)
+
+    def apply(self, frames: np.ndarray, boundary_map: np.ndarray | None, mask: np.ndarray | None) -> np.ndarray:
+        """Stitch, then smooth, ``frames (T, N, N, 3)`` (either step skipped when its argument is None)."""
+        return self._run(frames, boundary_map, mask, smoothing.ITERATIONS)
+
+    def stitch(self, frames: np.ndarray, boundary_map: np.ndarray) -> np.ndarray:
+        """``stitch.stitch`` of ``frames (T, N, N, 3)``."""
+        return self._run(frames, boundary_map, None, 0)
+
+    def smooth(self, frames: np.ndarray, mask: np.ndarray, pairs: np.ndarray | None = None) -> np.ndarray:
+        """``smooth.smooth_gof(frames, mask)`` (or ``smooth.taubin`` of each frame with the
+        given ``pairs``) of ``frames (T, N, N, 3)``."""
+        return self._run(frames, None, mask, smoothing.ITERATIONS, pairs)
