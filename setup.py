@@ -1,4 +1,5 @@
-"""Builds the C parts (the 3D-SPECK core, exact point-triangle distances); the rest is in pyproject.toml."""
+"""Builds the C parts (the 3D-SPECK core, geometry kernels, the stretch-adaptive triangulation);
+the rest is in pyproject.toml."""
 
 from setuptools import Extension, setup
 
@@ -14,6 +15,11 @@ setup(
         Extension(
             "geovideo.codec._geometry",
             sources=["codec/c/_geometry.c"],
+            extra_compile_args=["-O3", "-std=c11", "-Wall", "-Wextra"],
+        ),
+        Extension(
+            "geovideo.codec._triangulate",
+            sources=["codec/c/_triangulate.c"],
             extra_compile_args=["-O3", "-std=c11", "-Wall", "-Wextra"],
         ),
     ]
