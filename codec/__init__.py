@@ -5,8 +5,12 @@ all frames), ``parametrize`` (stretch-minimizing map onto the square), ``samplin
 N x N grid), ``geometry_video`` (the three together, and the clip file), ``dwt`` (3D wavelet
 transform, numpy reference) and ``dwt_cl`` (the same on OpenCL), ``speck`` (3D-SPECK, C
 core) and ``speck_reference`` (its pure-Python twin), ``container`` (the .gvs file, see
-FORMAT.md), ``clip`` (the pipeline over a whole geometry video), ``metrics`` (RMS surface
-distance, bpv), ``evaluate`` (rate-distortion) and ``synthetic`` (built-in test data).
+FORMAT.md), ``clip`` (the pipeline over a whole geometry video), the post-processing of
+Sect. 4 (``post``: side information and the decoder's steps; ``stitch`` the boundary map and
+stitching, ``smooth`` feature blocks and directional Taubin smoothing, ``post_cl`` both on
+OpenCL, ``triangulate`` the stretch-adaptive triangulation, C core; ``bits`` their bit
+codes), ``metrics`` (RMS surface distance, bpv), ``evaluate`` (rate-distortion) and
+``synthetic`` (built-in test data).
 """
 
 from .clip import ClipDecoder, encode_clip

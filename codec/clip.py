@@ -61,11 +61,13 @@ def encode_clip(
     frame_rate: float = 30.0,
     transform=None,
     progress: Callable[[str], None] | None = None,
+    side: bytes = b"",
 ) -> bytes:
     """Encode a geometry video ``(T, H, W, 3)`` into the bytes of a .gvs file.
 
     ``vertices`` is the source mesh's vertex count (bpv is counted against it; 0 uses the
-    grid's H * W). ``max_bpv`` caps the whole file, header and index included.
+    grid's H * W). ``max_bpv`` caps the whole file, header and index included. ``side`` is
+    the post-processing's side information (``post.pack_side``), stored in the header.
     """
     frames = np.asarray(frames)
     if frames.ndim != 4 or frames.shape[3] != 3:
@@ -79,7 +81,7 @@ def encode_clip(
     lo, hi = frames.min(axis=(0, 1, 2)).astype(np.float64), frames.max(axis=(0, 1, 2)).astype(np.float64)
     center = ((lo + hi) / 2).astype(np.float32)
     probe = ClipHeader(
-        T, vertices, H, W, gof_size, spatial_levels, temporal_levels, 1.0, tuple(lo), tuple(hi), frame_rate
+        T, vertices, H, W, gof_size, spatial_levels, temporal_levels, 1.0, tuple(lo), tuple(hi), frame_rate, side
     )
     container.validate_header(probe)
 
@@ -93,7 +95,7 @@ def encode_clip(
     peak = max(float(np.abs(c).max()) for c in coeffs)
     step = 2.0 ** (math.floor(math.log2(peak)) + 1 - planes) if peak > 0 else 1.0
     header = ClipHeader(
-        T, vertices, H, W, gof_size, spatial_levels, temporal_levels, step, tuple(lo), tuple(hi), frame_rate
+        T, vertices, H, W, gof_size, spatial_levels, temporal_levels, step, tuple(lo), tuple(hi), frame_rate, side
     )
     budgets = _budgets(header, max_bpv, planes)
     payloads, breakpoints = [], []
@@ -115,7 +117,7 @@ def _budgets(header: ClipHeader, max_bpv: float | None, planes: int) -> list[int
     if max_bpv <= 0:
         raise ValueError("max_bpv must be positive")
     vertices = header.vertices or header.height * header.width
-    worst_index = container.index_size([planes] * header.gof_count)
+    worst_index = container.index_size([planes] * header.gof_count, len(header.side))
     total = max_bpv * vertices * header.frames / 8 - worst_index
     if total <= 0:
         raise ValueError(f"{max_bpv} bpv does not even pay for the header and index")
@@ -145,12 +147,21 @@ class ClipDecoder:
         out, scratch = self._buffers[shape]
         return speck.decode(data, *shape[1:], out=out, scratch=scratch)
 
-    def decode_gof(self, k: int, data: bytes) -> tuple[np.ndarray, speck.DecodeInfo]:
-        """Frames ``(t, H, W, 3)`` float32 of GOF ``k`` from a prefix of its payload."""
+    def decode_gof(self, k: int, data: bytes, post=None) -> tuple[np.ndarray, speck.DecodeInfo]:
+        """Frames ``(t, H, W, 3)`` float32 of GOF ``k`` from a prefix of its payload, after
+        ``post`` (a ``post.PostProcessor``) when given: on the device, right after the
+        inverse DWT, when both run on the same OpenCL queue."""
         if not 0 <= k < self.header.gof_count:
             raise IndexError(f"GOF {k} of {self.header.gof_count}")
         coeffs, info = self.decode_coefficients(k, data)
         plan = _gof_plan(self.header, coeffs.shape[1])
-        samples = self.transform.inverse(coeffs, plan, scale=self.header.step)
+        on_device = post is not None and post.cl is not None and getattr(self.transform, "queue", None) is post.cl.queue
+        then = (lambda buf: post.enqueue(buf, coeffs.shape[1])) if on_device else None
+        if then is not None:
+            samples = self.transform.inverse(coeffs, plan, scale=self.header.step, then=then)
+        else:
+            samples = self.transform.inverse(coeffs, plan, scale=self.header.step)
         frames = np.moveaxis(samples, 0, 3)
+        if post is not None and not on_device:
+            frames = post.apply(frames)  # stitching and smoothing commute with the shift to the centre
         return frames + np.asarray(self.header.center, dtype=np.float32), info

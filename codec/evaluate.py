@@ -1,8 +1,10 @@
 """Rate-distortion of a .gvs file against the mesh sequence it came from.
 
 For each rate, every GOF is decoded from the prefix that rate allows (header and index
-counted, as ``clip.prefix_for_bpv`` cuts it), each frame's geometry image is triangulated
-on the shorter diagonal of each quad, and compared with the original frame by
+counted, as ``clip.prefix_for_bpv`` cuts it), post-processed when asked (``post.py``),
+each frame's geometry image triangulated (on the shorter diagonal of each quad, or by the
+stretch-adaptive triangulation when that step is asked for), and compared with the
+original frame by
 ``metrics`` (forward, backward and mean RMS). One decode per GOF and rate; the original
 frames' samples and distance structures are built once and shared by all rates.
 """
@@ -18,6 +20,7 @@ from . import clip, metrics
 from .container import GvsFile
 from .errors import MeshError
 from .mesh import Sequence
+from .post import PostProcessor, frame_faces
 
 
 @dataclass
@@ -51,9 +54,11 @@ def rate_distortion(
     transform=None,
     floor: np.ndarray | None = None,
     progress: Callable[[str], None] | None = None,
+    post: PostProcessor | None = None,
 ) -> tuple[list[RatePoint], RatePoint | None]:
     """One ``RatePoint`` per rate in ``rates`` (bpv), over ``frames`` (all by default), and
-    the remeshing floor when the uncompressed geometry video ``floor (T, N, N, 3)`` is given."""
+    the remeshing floor when the uncompressed geometry video ``floor (T, N, N, 3)`` is given
+    (never post-processed: it is the geometry video itself)."""
     check_match(seq, gvs)
     h = gvs.header
     which = np.arange(h.frames) if frames is None else np.asarray(frames)
@@ -68,9 +73,11 @@ def rate_distortion(
             continue
         refs = {t: metrics.OriginalFrame(seq.vertices[t], seq.faces, samples) for t in mine}
         for r, cut in enumerate(cuts):
-            rec, _ = dec.decode_gof(k, gvs.payload(k, cut[k]))
+            rec, _ = dec.decode_gof(k, gvs.payload(k, cut[k]), post)
+            faces = post.faces(rec) if post is not None else None
             for t in mine:
-                errors[r].append(refs[t].compare_grid(rec[t - first]))
+                x = rec[t - first]
+                errors[r].append(refs[t].compare(x.reshape(-1, 3).astype(np.float64), frame_faces(x, faces)))
         if floor is not None:
             floor_errors += [refs[t].compare_grid(floor[t]) for t in mine]
         if progress:

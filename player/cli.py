@@ -14,9 +14,14 @@ from pathlib import Path
 import numpy as np
 
 from geovideo.codec import clip as clipmod
-from geovideo.codec import geometry_video, mesh, synthetic
+from geovideo.codec import geometry_video, mesh, post, smooth, synthetic
 from geovideo.codec.container import GvsFile
 from geovideo.codec.errors import FormatError, MeshError
+
+POST_HELP = (
+    "post-processing after decoding, comma-separated: stitch (close the cut), smooth (adaptive directional "
+    "Taubin smoothing), triangulate (stretch-adaptive index buffer); all; or none (default none)"
+)
 
 
 def _say(msg: str) -> None:
@@ -80,10 +85,17 @@ def cmd_encode(args) -> int:
         gv, _ = _convert(args.source, args)
     frames, vertices = gv.frames, gv.vertices
     gof = args.gof or gv.gof or 16
+    side = b""
+    if not args.no_side_info:
+        side = post.pack_side(post.side_info(frames, gv.features, args.feature_threshold))
+        if not args.quiet:
+            what = "boundary map" + (" and feature blocks" if gv.features is not None else " (no features in the clip)")
+            _say(f"side information: {len(side)} bytes ({what})")
     data = clipmod.encode_clip(
         frames, vertices=vertices, gof_size=gof, spatial_levels=args.spatial_levels,
         temporal_levels=args.temporal_levels, max_bpv=args.max_bpv, planes=args.planes,
         frame_rate=args.frame_rate, transform=_transform(args.backend), progress=None if args.quiet else _say,
+        side=side,
     )  # fmt: skip
     Path(args.output).write_bytes(data)
     v = vertices or frames.shape[1] * frames.shape[2]
@@ -108,14 +120,34 @@ def cmd_info(args) -> int:
     return 0
 
 
-def _decode_all(f: GvsFile, cuts: list[int], backend: str) -> np.ndarray:
+def _steps(spec: str) -> tuple[str, ...]:
+    try:
+        return post.parse_steps(spec)
+    except ValueError as e:
+        raise SystemExit(f"geovideo: error: --post: {e}") from None
+
+
+def _processor(f: GvsFile, steps: tuple[str, ...], transform):
+    proc = post.processor(f.header, steps, transform)
+    if proc is not None and set(proc.active) != set(steps):
+        missing = ", ".join(s for s in steps if s not in proc.active)
+        _say(f"note: {f.path} has no side information for {missing}; skipped")
+    return proc
+
+
+def _decode_all(f: GvsFile, cuts: list[int], backend: str, steps: tuple[str, ...] = ()):
+    """All frames, and per GOF the index buffer when triangulating (else None)."""
     h = f.header
-    dec = clipmod.ClipDecoder(h, _transform(backend))
+    transform = _transform(backend)
+    dec = clipmod.ClipDecoder(h, transform)
+    proc = _processor(f, steps, transform)
     out = np.empty((h.frames, h.height, h.width, 3), dtype=np.float32)
+    faces = []
     for k, n in enumerate(cuts):
-        frames, _ = dec.decode_gof(k, f.payload(k, n))
+        frames, _ = dec.decode_gof(k, f.payload(k, n), proc)
         out[k * h.gof_size : k * h.gof_size + len(frames)] = frames
-    return out
+        faces.append(proc.faces(frames) if proc is not None else None)
+    return out, faces
 
 
 def cmd_decode(args) -> int:
@@ -126,7 +158,7 @@ def cmd_decode(args) -> int:
     else:
         cuts = [int(g.length * args.fraction) for g in f.gofs]
     t0 = time.perf_counter()
-    out = _decode_all(f, cuts, args.backend)
+    out, faces = _decode_all(f, cuts, args.backend, _steps(args.post))
     used = f.index_bytes + sum(cuts)
     fmt = args.format or ("npz" if _is_clip(args.output) else "obj")
     if fmt == "npz":
@@ -136,7 +168,8 @@ def cmd_decode(args) -> int:
         folder.mkdir(parents=True, exist_ok=True)
         write = mesh.write_obj if fmt == "obj" else mesh.write_ply
         for t in range(h.frames):
-            write(folder / f"frame_{t + 1:04d}.{fmt}", out[t].reshape(-1, 3), mesh.split_quads(out[t]))
+            tri = post.frame_faces(out[t], faces[t // h.gof_size])
+            write(folder / f"frame_{t + 1:04d}.{fmt}", out[t].reshape(-1, 3), tri)
     v = h.vertices or h.height * h.width
     _say(f"wrote {args.output}: {h.frames} frames ({fmt}) from {used} bytes "
          f"({clipmod.bits_per_vertex(used, v, h.frames):.3f} bpv) in {time.perf_counter() - t0:.2f} s")  # fmt: skip
@@ -160,19 +193,24 @@ def cmd_eval(args) -> int:
     f = GvsFile(args.file)
     which = None if args.frames == 0 else geometry_video.cut_frames(seq.frames, args.frames)
     floor = geometry_video.load(args.clip).frames if args.clip else None
+    transform = _transform(args.backend)
+    proc = _processor(f, _steps(args.post), transform)
     t0 = time.perf_counter()
     points, floor_point = evaluate.rate_distortion(
-        seq, f, rates, which, args.samples, _transform(args.backend), floor,
-        progress=None if args.quiet else lambda m: _say(f"[{time.perf_counter() - t0:6.1f} s] {m}"),
+        seq, f, rates, which, args.samples, transform, floor,
+        progress=None if args.quiet else lambda m: _say(f"[{time.perf_counter() - t0:6.1f} s] {m}"), post=proc,
     )  # fmt: skip
     n = seq.frames if which is None else len(which)
-    print(f"{args.file} against {args.meshes} ({n} of {seq.frames} frames, {args.samples} samples per frame and side)")
+    steps = ",".join(proc.active) if proc is not None else "none"
+    print(f"{args.file} against {args.meshes} ({n} of {seq.frames} frames, {args.samples} samples per frame and side, "
+          f"post-processing: {steps})")  # fmt: skip
     print(f"{'bpv':>8} {'RMS fwd':>10} {'RMS bwd':>10} {'RMS':>10} {'% diag':>8} {'worst':>10}")
     for p in points + ([floor_point] if floor_point else []):
         label = f"{p.bpv:8.3f}" if p.bpv is not None else f"{'floor':>8}"
         print(f"{label} {p.rms_f:10.3e} {p.rms_b:10.3e} {p.rms:10.3e} {100 * p.rms_diag:8.4f} {p.worst_rms:10.3e}")
     if args.json:
         table = {"file": str(args.file), "meshes": str(args.meshes), "frames": n, "samples": args.samples,
+                 "post": steps,
                  "rates": [p.as_dict() for p in points],
                  "floor": floor_point.as_dict() if floor_point else None}  # fmt: skip
         Path(args.json).write_text(json.dumps(table, indent=1))
@@ -314,6 +352,15 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"bit-planes below the largest coefficient (default {clipmod.DEFAULT_PLANES})",
     )
     e.add_argument("--frame-rate", type=float, default=30.0, help="playback rate stored in the file (default 30)")
+    e.add_argument(
+        "--no-side-info", action="store_true",
+        help="leave out the post-processing's side information (boundary map, feature blocks; a few hundred bytes)",
+    )  # fmt: skip
+    e.add_argument(
+        "--feature-threshold", type=float, default=smooth.THRESHOLD,
+        help="4x4 blocks whose feature content exceeds this many times the mean block's are not smoothed "
+        f"(default {smooth.THRESHOLD:g})",
+    )  # fmt: skip
     conversion(e)
     e.add_argument("--backend", **backend)
     e.add_argument("-q", "--quiet", action="store_true", help="no progress output")
@@ -328,9 +375,10 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("-o", "--output", required=True, help="a folder for one mesh per frame, or OUT.npz")
     d.add_argument(
         "--format", choices=["obj", "ply", "npz"], default=None,
-        help="obj or ply: one mesh per frame, each quad split on its shorter diagonal; npz: float32 'frames' "
-        "(default: npz when the output ends in .npz, else obj)",
+        help="obj or ply: one mesh per frame, each quad split on its shorter diagonal (or triangulated, see "
+        "--post); npz: float32 'frames' (default: npz when the output ends in .npz, else obj)",
     )  # fmt: skip
+    d.add_argument("--post", default="none", help=POST_HELP)
     rate = d.add_mutually_exclusive_group()
     rate.add_argument("--bpv", type=float, default=None, help="decode only as many bytes as B bits per vertex")
     rate.add_argument("--fraction", type=float, default=1.0, help="decode this fraction of each GOF (default 1)")
@@ -346,6 +394,7 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--frames", type=int, default=0, help="evaluate K evenly spaced frames only (default 0: all)")
     x.add_argument("--samples", type=int, default=100_000, help="surface samples per frame and side (default 100000)")
     x.add_argument("--clip", default=None, help="CLIP.npz the file was encoded from: adds the remeshing floor")
+    x.add_argument("--post", default="none", help=POST_HELP)
     x.add_argument("--json", default=None, help="write the table as JSON")
     x.add_argument("--plot", default=None, help="draw RMS against bpv (log-log) into this PNG (needs matplotlib)")
     x.add_argument("--backend", **backend)

@@ -1,0 +1,151 @@
+"""Post-processing of decoded geometry videos (paper, Sect. 4): the side information in the
+.gvs header, and the steps a decoder applies: ``stitch`` (Sect. 4.1, ``stitch.py``),
+``smooth`` (Sect. 4.2, ``smooth.py``) and ``triangulate`` (Sect. 4.3, ``triangulate.py``).
+
+The encoder makes the side information from the uncoded geometry video (``side_info``) and
+stores it in the header (``pack_side``; FORMAT.md has the layout); a decoder reads it back
+(``unpack_side``) and builds a ``PostProcessor``, which runs stitching and smoothing on
+OpenCL (``post_cl``) or numpy, and gives the index buffer of each GOF.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import mesh, smooth, stitch
+from .errors import FormatError
+
+STEPS = ("stitch", "smooth", "triangulate")
+RECORD = struct.Struct("<BI")  # kind, length
+BOUNDARY_MAP, FEATURE_BLOCKS = 1, 2
+
+
+@dataclass
+class SideInfo:
+    boundary_map: np.ndarray | None = None  # (4 (N - 1),) int64
+    feature_blocks: np.ndarray | None = None  # (ceil(N / block),) * 2 bool
+    block: int = smooth.BLOCK
+
+
+def side_info(frames: np.ndarray, features: np.ndarray | None, threshold: float = smooth.THRESHOLD) -> SideInfo:
+    """The side information of geometry video ``frames (T, N, N, 3)`` with per-pixel
+    ``features (N, N)`` (no feature blocks when None)."""
+    blocks = smooth.feature_blocks(features, threshold) if features is not None else None
+    return SideInfo(stitch.build_map(frames), blocks)
+
+
+def pack_side(side: SideInfo) -> bytes:
+    out = b""
+    if side.boundary_map is not None:
+        code = stitch.encode_map(side.boundary_map)
+        out += RECORD.pack(BOUNDARY_MAP, len(code)) + code
+    if side.feature_blocks is not None:
+        code = bytes([side.block]) + smooth.encode_blocks(side.feature_blocks)
+        out += RECORD.pack(FEATURE_BLOCKS, len(code)) + code
+    return out
+
+
+def unpack_side(data: bytes, size: int) -> SideInfo:
+    """The side information of an ``size`` x ``size`` clip (``FormatError`` if malformed)."""
+    side, pos, seen = SideInfo(), 0, set()
+    while pos < len(data):
+        if pos + RECORD.size > len(data):
+            raise FormatError("side information ends inside a record header")
+        kind, n = RECORD.unpack_from(data, pos)
+        pos += RECORD.size
+        if kind in seen or kind not in (BOUNDARY_MAP, FEATURE_BLOCKS):
+            raise FormatError(f"side information: unknown or repeated record kind {kind}")
+        if n > len(data) - pos:
+            raise FormatError(f"side information: record of {n} bytes runs past the end")
+        body, pos = data[pos : pos + n], pos + n
+        seen.add(kind)
+        if kind == BOUNDARY_MAP:
+            side.boundary_map = stitch.decode_map(body, size)
+        else:
+            if not body or not 1 <= body[0] <= 64:
+                raise FormatError("feature blocks: block size not in 1..64")
+            side.block = body[0]
+            side.feature_blocks = smooth.decode_blocks(body[1:], size, side.block)
+    return side
+
+
+def parse_steps(spec: str) -> tuple[str, ...]:
+    """``"stitch,smooth"`` -> ("stitch", "smooth"); "" or "none" -> (); "all" -> every step."""
+    spec = spec.strip().lower()
+    if spec in ("", "none"):
+        return ()
+    if spec == "all":
+        return STEPS
+    steps = tuple(s.strip() for s in spec.split(",") if s.strip())
+    bad = [s for s in steps if s not in STEPS]
+    if bad:
+        raise ValueError(f"unknown post-processing step {bad[0]!r} (choose from {', '.join(STEPS)}, all, none)")
+    return tuple(s for s in STEPS if s in steps)
+
+
+class PostProcessor:
+    """The steps ``steps`` for one clip: ``apply`` to decoded frames, ``faces`` for their
+    index buffer. A step whose side information the file lacks is skipped (``active`` says
+    which run). ``cl`` is a ``post_cl.PostCL`` (OpenCL) or None for the numpy reference."""
+
+    def __init__(self, size: int, side: SideInfo, steps: tuple[str, ...] = STEPS, cl=None):
+        self.size, self.side, self.cl = size, side, cl
+        self.active = tuple(
+            s for s in steps
+            if (s == "stitch" and side.boundary_map is not None)
+            or (s == "smooth" and side.feature_blocks is not None)
+            or s == "triangulate"
+        )  # fmt: skip
+        self.mask = smooth.smooth_mask(side.feature_blocks, size, side.block) if "smooth" in self.active else None
+        self.boundary_map = side.boundary_map if "stitch" in self.active else None
+
+    @classmethod
+    def for_header(cls, header, steps: tuple[str, ...] = STEPS, cl=None) -> PostProcessor:
+        return cls(header.height, unpack_side(header.side, header.height), steps, cl)
+
+    def apply(self, frames: np.ndarray) -> np.ndarray:
+        """Stitched and smoothed copies of one GOF's ``frames (T, N, N, 3)``."""
+        if self.cl is not None:
+            return self.cl.apply(frames, self.boundary_map, self.mask)
+        out = frames
+        if self.boundary_map is not None:
+            out = stitch.stitch(out, self.boundary_map)
+        if self.mask is not None:
+            out = smooth.smooth_gof(out, self.mask)
+        return out
+
+    def enqueue(self, buffer, frames: int) -> None:
+        """``apply`` on a device buffer ``(3, frames, N, N)`` in place (OpenCL only)."""
+        self.cl.enqueue(buffer, frames, self.size, self.boundary_map, self.mask)
+
+    def faces(self, frames: np.ndarray) -> np.ndarray | None:
+        """The index buffer of one GOF's (post-processed) ``frames (T, N, N, 3)``: the
+        stretch-adaptive triangulation of its middle frame, shared by the GOF (see
+        ``triangulate.py`` for the measurement behind sharing it); None when "triangulate"
+        is not asked for (each frame then takes ``mesh.split_quads`` of itself)."""
+        if "triangulate" not in self.active:
+            return None
+        from .triangulate import triangulate
+
+        return triangulate(frames[len(frames) // 2])
+
+
+def processor(header, steps: tuple[str, ...], transform=None) -> PostProcessor | None:
+    """A ``PostProcessor`` for a clip's header (None when ``steps`` is empty), on the OpenCL
+    queue of ``transform`` when it has one, else on numpy."""
+    if not steps:
+        return None
+    cl = None
+    if getattr(transform, "queue", None) is not None:
+        from .post_cl import PostCL
+
+        cl = PostCL(transform.queue)
+    return PostProcessor.for_header(header, steps, cl)
+
+
+def frame_faces(frame: np.ndarray, faces: np.ndarray | None) -> np.ndarray:
+    """``faces`` if given, else the shorter-diagonal split of ``frame``."""
+    return mesh.split_quads(frame) if faces is None else faces
