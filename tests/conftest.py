@@ -16,3 +16,20 @@ def cl_transform():
 @pytest.fixture
 def rng():
     return np.random.default_rng(1234)
+
+
+@pytest.fixture(scope="session")
+def creature():
+    """A small synthetic animation: 16 frames of the creature at 2562 vertices."""
+    from geovideo.codec import mesh, synthetic
+
+    v, f = synthetic.creature(16, subdivisions=4)
+    return mesh.Sequence(v, f)
+
+
+@pytest.fixture(scope="session")
+def converted(creature):
+    """Its geometry video on a 64 x 64 grid."""
+    from geovideo.codec import geometry_video
+
+    return geometry_video.convert(creature, 64, cut_rounds=4)

@@ -106,7 +106,16 @@ def test_convert_encode_decode_eval_end_to_end(creature_files, tmp_path, capsys)
     assert v.shape == (32 * 32, 3) and f.shape == (2 * 31 * 31, 3)
     assert main(["decode", str(gvs), "-o", str(tmp_path / "ply"), "--format", "ply", "--backend", "numpy"]) == 0
     assert len(list((tmp_path / "ply").glob("*.ply"))) == 16
+    post = tmp_path / "post"  # with every post-processing step: the faces are the adaptive triangulation
+    assert main(["decode", str(gvs), "-o", str(post), "--bpv", "4", "--post", "all", "--backend", "numpy"]) == 0
+    v2, f2 = mesh.read_obj(post / "frame_0004.obj")
+    assert v2.shape == v.shape and f2.shape == f.shape and not np.array_equal(v2, v)
+    with pytest.raises(SystemExit, match="unknown post-processing step"):
+        main(["decode", str(gvs), "-o", str(post), "--post", "sharpen"])
     capsys.readouterr()
+    assert main(["eval", str(creature_files), str(gvs), "--bpv", "1", "--samples", "2000", "--frames", "2",
+                 "--post", "stitch,smooth", "-q", "--backend", "numpy"]) == 0  # fmt: skip
+    assert "post-processing: stitch,smooth" in capsys.readouterr().out
     rd = tmp_path / "rd.json"
     assert main(["eval", str(creature_files), str(gvs), "--bpv", "1,8", "--samples", "5000", "--frames", "4",
                  "--clip", str(clip_path), "--json", str(rd), "-q", "--backend", "numpy"]) == 0  # fmt: skip

@@ -73,17 +73,6 @@ def check_map(disk, uv, xyz):
     return st
 
 
-@pytest.fixture(scope="module")
-def creature():
-    v, f = synthetic.creature(16, subdivisions=4)
-    return mesh.Sequence(v, f)
-
-
-@pytest.fixture(scope="module")
-def converted(creature):
-    return geometry_video.convert(creature, 64, cut_rounds=4)
-
-
 def test_creature_is_a_closed_genus_0_animation():
     v, f = synthetic.creature()
     assert v.shape == (64, 10242, 3) and 5000 <= v.shape[1] <= 20000

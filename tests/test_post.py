@@ -1,0 +1,242 @@
+"""Post-processing (paper, Sect. 4): the side-information codes, stitching, smoothing and
+the stretch-adaptive triangulation, each OpenCL kernel against its numpy reference."""
+
+import numpy as np
+import pytest
+
+from geovideo.codec import clip, container, mesh, post, sampling, smooth, stitch, triangulate
+from geovideo.codec.bits import BitReader, BitWriter
+from geovideo.codec.errors import FormatError
+
+
+@pytest.fixture(scope="module")
+def post_cl(cl_transform):
+    from geovideo.codec.post_cl import PostCL
+
+    return PostCL(cl_transform.queue)
+
+
+def test_bit_codes_round_trip_and_overruns_are_format_errors():
+    w = BitWriter()
+    values = [1, 2, 3, 7, 8, 1000, 65535]
+    for v in values:
+        w.gamma(v)
+        w.unary(v % 5)
+        w.put(v % 16, 4)
+    r = BitReader(w.getvalue())
+    for v in values:
+        assert (r.gamma(1 << 20), r.unary(10), r.get(4)) == (v, v % 5, v % 16)
+    with pytest.raises(FormatError, match="ends early"):
+        BitReader(b"\x00").gamma(1 << 20)
+    with pytest.raises(FormatError, match="exceeds"):
+        BitReader(b"\xff\xff").unary(3)
+
+
+def test_boundary_map_agrees_with_the_exact_partners_and_its_code_round_trips(converted):
+    gv = converted
+    m = stitch.build_map(gv.frames)
+    n = 4 * (gv.size - 1)
+    assert m.shape == (n,) and m.min() >= 0 and m.max() < n
+    off = np.abs(stitch._sdiff(m, gv.partners, n))
+    assert np.mean(off <= 1) > 0.85  # the 3D nearest neighbour finds the other side of the cut
+    code = stitch.encode_map(m)
+    assert np.array_equal(stitch.decode_map(code, gv.size), m)
+    assert len(code) < n // 2  # under 4 bits per perimeter pixel (a plain index takes 8)
+
+
+def test_boundary_map_code_of_any_map_round_trips(rng):
+    for size in (2, 3, 17, 33):
+        n = 4 * (size - 1)
+        for _ in range(20):
+            m = rng.integers(0, n, n)
+            runs = rng.random(n) < 0.7  # long stretches of steps of -1, 0, 2 and 3
+            steps = rng.choice([-1, -1, -1, 0, -2, -3], n)
+            for i in range(1, n):
+                if runs[i]:
+                    m[i] = (m[i - 1] + steps[i]) % n
+            assert np.array_equal(stitch.decode_map(stitch.encode_map(m), size), m)
+
+
+def test_corrupt_boundary_map_codes_raise_format_error(converted, rng):
+    code = stitch.encode_map(stitch.build_map(converted.frames))
+    for n in range(len(code)):  # every truncation
+        try:
+            m = stitch.decode_map(code[:n], converted.size)
+        except FormatError:
+            continue
+        assert m.shape == (4 * (converted.size - 1),)
+    for _ in range(300):  # random bytes: a map or a FormatError, nothing else
+        blob = rng.integers(0, 256, rng.integers(0, 64)).astype(np.uint8).tobytes()
+        try:
+            stitch.decode_map(blob, converted.size)
+        except FormatError:
+            pass
+
+
+def test_stitching_closes_an_opened_seam(converted, rng):
+    gv = converted
+    m = stitch.build_map(gv.frames)
+    rim = sampling.perimeter(gv.size)
+    spacing = np.median(np.linalg.norm(np.diff(gv.frames[0], axis=1), axis=-1))
+    opened = gv.frames[:2].copy()
+    opened[:, rim[:, 0], rim[:, 1]] += rng.normal(0, 2 * spacing, (2, len(rim), 3)).astype(np.float32)
+
+    def gaps(x):  # distance across the cut, to the exact partner
+        p = x[:, rim[:, 0], rim[:, 1]]
+        return np.linalg.norm(p - p[:, gv.partners], axis=-1)
+
+    closed = stitch.stitch(opened, m)
+    assert np.median(gaps(closed)) < 0.25 * np.median(gaps(opened))
+    mutual = m[m] == np.arange(len(m))  # pixels that are each other's image meet exactly
+    p = closed[:, rim[:, 0], rim[:, 1]]
+    assert mutual.mean() > 0.5 and np.abs(p[:, mutual] - p[:, m[mutual]]).max() < 1e-6
+    inside = np.ones(gv.frames.shape[1:3], bool)
+    inside[rim[:, 0], rim[:, 1]] = False
+    assert np.array_equal(closed[:, inside], opened[:, inside])  # only the boundary moves
+
+
+def test_stitch_kernel_equals_reference(post_cl, converted, rng):
+    m = stitch.build_map(converted.frames)
+    x = converted.frames[:3] + rng.normal(0, 1e-3, converted.frames[:3].shape).astype(np.float32)
+    assert np.array_equal(post_cl.stitch(x, m), stitch.stitch(x, m))
+
+
+def test_feature_blocks_code_round_trips_and_rejects_garbage(converted, rng):
+    blocks = smooth.feature_blocks(converted.features)
+    assert blocks.shape == (16, 16) and 0.05 < blocks.mean() < 0.6
+    for b in (blocks, np.zeros((16, 16), bool), np.ones((16, 16), bool), rng.random((16, 16)) < 0.5):
+        assert np.array_equal(smooth.decode_blocks(smooth.encode_blocks(b), 64), b)
+    for size in (1, 5, 63, 65):
+        b = rng.random(smooth.block_grid(size)) < 0.3
+        assert np.array_equal(smooth.decode_blocks(smooth.encode_blocks(b), size), b)
+    code = smooth.encode_blocks(blocks)
+    with pytest.raises(FormatError):
+        smooth.decode_blocks(code[: len(code) // 2], 64)
+    with pytest.raises(FormatError):
+        smooth.decode_blocks(smooth.encode_blocks(rng.random((20, 20)) < 0.5), 64)  # too many blocks
+
+
+def _surface(size, rng, noise=0.0):
+    """A smooth bumpy sheet sampled unevenly, with optional noise: (N, N, 3) float32."""
+    v, u = np.meshgrid(np.linspace(0, 1, size) ** 1.3, np.linspace(0, 2, size), indexing="ij")
+    g = np.stack([u, v, 0.2 * np.sin(3 * u) * np.cos(4 * v)], -1)
+    return (g + rng.normal(0, noise, g.shape)).astype(np.float32)
+
+
+@pytest.mark.parametrize("size", [31, 32, 33, 130])
+def test_smoothing_kernels_equal_reference(post_cl, rng, size):
+    frames = np.stack([_surface(size, rng, 0.003) for _ in range(3)])
+    blocks = rng.random(smooth.block_grid(size)) < 0.3
+    mask = smooth.smooth_mask(blocks, size)
+    pairs = smooth.choose_pairs(frames[1], mask)
+    got = post_cl.choose_pairs(frames[1], mask)
+    assert np.mean(got == pairs) > 0.999  # identical up to float near-ties
+    assert np.all(pairs[~mask] == smooth.NONE)
+    ref = smooth.smooth_gof(frames, mask)
+    np.testing.assert_allclose(post_cl.smooth(frames, mask, pairs), ref, atol=2e-6)
+    out = post_cl.smooth(frames, mask)  # pairs chosen on the device
+    same = np.all(got == pairs, axis=-1)
+    np.testing.assert_allclose(out[:, same & ~mask], frames[:, same & ~mask])  # only smoothed pixels move
+    assert np.abs(out - ref).max() < 1e-3
+
+
+def test_smoothing_removes_noise_and_keeps_feature_blocks(rng):
+    clean = _surface(64, rng)
+    noisy = clean + rng.normal(0, 0.004, clean.shape).astype(np.float32)
+    blocks = np.zeros(smooth.block_grid(64), bool)
+    blocks[4:8, 4:8] = True
+    mask = smooth.smooth_mask(blocks, 64)
+    out = smooth.taubin(noisy, smooth.choose_pairs(noisy, mask))
+    err = lambda x: np.sqrt(np.mean(np.sum((x - clean)[mask] ** 2, -1)))  # noqa: E731
+    assert err(out) < 0.5 * err(noisy)
+    assert np.array_equal(out[~mask], noisy[~mask])
+
+
+@pytest.mark.parametrize("size", [2, 3, 17, 64])
+def test_triangulation_is_valid(rng, size):
+    for g in (rng.normal(size=(size, size, 3)).astype(np.float32), _surface(size, rng)):
+        f = triangulate.triangulate(g)
+        assert len(f) == 2 * (size - 1) ** 2 and triangulate.problems(f, size) == []
+
+
+def test_triangulation_of_the_creature_is_valid(converted):
+    f = triangulate.triangulate(converted.frames[0])
+    assert triangulate.problems(f, converted.size) == []
+    assert triangulate.problems(mesh.split_quads(converted.frames[0]), converted.size) == []  # the check itself
+
+
+def test_problems_are_found():
+    q = mesh.split_quads(np.zeros((4, 4, 3), np.float32))
+    assert triangulate.problems(q[1:], 4)  # a hole
+    assert triangulate.problems(np.concatenate([q, q[:1]]), 4)  # an overlap
+    assert triangulate.problems(q[:, ::-1], 4)  # clockwise
+
+
+def test_triangulation_removes_serration_on_an_anisotropic_helix():
+    # A cylinder sampled along helices: every quad is a long, twisted parallelogram, the case
+    # of Sect. 4.3 where splitting quads on the shorter diagonal serrates a smooth surface.
+    N = 64
+    u, v = np.meshgrid(np.linspace(0, 1, N), np.linspace(0, 1, N))
+    th = 2 * np.pi * (0.9 * v + 3 * u)
+    g = np.stack([2 * u, np.cos(th), np.sin(th)], -1).astype(np.float32)
+    adaptive, quads = triangulate.triangulate(g), mesh.split_quads(g)
+    assert triangulate.problems(adaptive, N) == []
+
+    def angles(f, margin):  # dihedral angles between faces at least `margin` pixels inside
+        x, y = f % N, f // N
+        keep = (x.min(1) >= margin) & (x.max(1) < N - margin) & (y.min(1) >= margin) & (y.max(1) < N - margin)
+        return np.degrees(triangulate.dihedral_angles(g, f[keep]))
+
+    a, q = angles(adaptive, 0), angles(quads, 0)
+    assert np.mean(a) < 0.2 * np.mean(q) and np.percentile(a, 99) < 0.6 * np.percentile(q, 99)
+    # the largest angle away from the border (along it the region must close on a fixed row)
+    assert angles(adaptive, 6).max() < angles(quads, 6).max()
+
+
+def test_side_information_travels_in_the_header_and_counts_in_the_rate(converted, tmp_path):
+    gv = converted
+    side = post.side_info(gv.frames, gv.features)
+    blob = post.pack_side(side)
+    back = post.unpack_side(blob, gv.size)
+    assert np.array_equal(back.boundary_map, side.boundary_map)
+    assert np.array_equal(back.feature_blocks, side.feature_blocks)
+    plain = clip.encode_clip(gv.frames, vertices=gv.vertices, transform=clip.NumpyTransform())
+    data = clip.encode_clip(gv.frames, vertices=gv.vertices, transform=clip.NumpyTransform(), side=blob)
+    header, gofs = container.parse(data, len(data))
+    assert header.side == blob and len(data) - len(plain) == len(blob) + 4
+    assert gofs[0].offset == container.index_size([len(g.breakpoints) for g in gofs], len(blob))
+    with pytest.raises(FormatError, match="record"):
+        post.unpack_side(b"\x07\x01\x00\x00\x00x", gv.size)  # an unknown kind
+    with pytest.raises(FormatError):
+        post.unpack_side(blob[: len(blob) // 2], gv.size)
+    path = tmp_path / "c.gvs"
+    path.write_bytes(data)
+    f = container.GvsFile(path)
+    proc = post.processor(f.header, post.STEPS, clip.NumpyTransform())
+    assert proc.active == post.STEPS
+    dec = clip.ClipDecoder(f.header, clip.NumpyTransform())
+    raw, _ = dec.decode_gof(0, f.payload(0, f.gofs[0].length // 8))
+    done, _ = dec.decode_gof(0, f.payload(0, f.gofs[0].length // 8), proc)
+    np.testing.assert_allclose(
+        done, proc.apply(raw - np.float32(f.header.center)) + np.float32(f.header.center), atol=1e-5
+    )
+    assert triangulate.problems(proc.faces(done), gv.size) == []
+
+
+def test_decoding_on_the_device_equals_the_host_path(cl_transform, converted):
+    gv = converted
+    blob = post.pack_side(post.side_info(gv.frames, gv.features))
+    data = clip.encode_clip(gv.frames, vertices=gv.vertices, transform=cl_transform, side=blob)
+    header, gofs = container.parse(data, len(data))
+    payload = data[gofs[0].offset : gofs[0].offset + gofs[0].length // 4]
+    dec = clip.ClipDecoder(header, cl_transform)
+    on_device, _ = dec.decode_gof(0, payload, post.processor(header, ("stitch", "smooth"), cl_transform))
+    on_host, _ = dec.decode_gof(0, payload, post.processor(header, ("stitch", "smooth"), clip.NumpyTransform()))
+    assert np.abs(on_device - on_host).max() < 1e-3
+
+
+def test_parse_steps():
+    assert post.parse_steps("smooth,stitch") == ("stitch", "smooth")
+    assert post.parse_steps("none") == () and post.parse_steps("all") == post.STEPS
+    with pytest.raises(ValueError, match="unknown"):
+        post.parse_steps("stitch,sharpen")
