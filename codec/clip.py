@@ -7,12 +7,13 @@ backend (``dwt`` numpy reference or ``dwt_cl`` OpenCL) with ``forward``/``invers
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 
 import numpy as np
 
-from . import container, dwt, speck
+from . import container, dwt, post, speck
 from .container import ClipHeader, GofEntry
 
 DEFAULT_PLANES = 20
@@ -61,13 +62,14 @@ def encode_clip(
     frame_rate: float = 30.0,
     transform=None,
     progress: Callable[[str], None] | None = None,
-    side: bytes = b"",
+    side=None,
 ) -> bytes:
     """Encode a geometry video ``(T, H, W, 3)`` into the bytes of a .gvs file.
 
     ``vertices`` is the source mesh's vertex count (bpv is counted against it; 0 uses the
     grid's H * W). ``max_bpv`` caps the whole file, header and index included. ``side`` is
-    the post-processing's side information (``post.pack_side``), stored in the header.
+    the post-processing's side information (a ``post.SideInfo``), stored in the header; its
+    smoothing limits are measured here, once the GOFs are coded (``post.smoothing_limits``).
     """
     frames = np.asarray(frames)
     if frames.ndim != 4 or frames.shape[3] != 3:
@@ -80,8 +82,12 @@ def encode_clip(
     transform = transform or default_transform()
     lo, hi = frames.min(axis=(0, 1, 2)).astype(np.float64), frames.max(axis=(0, 1, 2)).astype(np.float64)
     center = ((lo + hi) / 2).astype(np.float32)
+    gof_count = -(-T // gof_size)
+    if side is not None and side.feature_blocks is not None:  # room for the limits, measured below
+        side.smoothing_limits = [post.ALWAYS] * gof_count
+    side_bytes = post.pack_side(side) if side is not None else b""
     probe = ClipHeader(
-        T, vertices, H, W, gof_size, spatial_levels, temporal_levels, 1.0, tuple(lo), tuple(hi), frame_rate, side
+        T, vertices, H, W, gof_size, spatial_levels, temporal_levels, 1.0, tuple(lo), tuple(hi), frame_rate, side_bytes
     )
     container.validate_header(probe)
 
@@ -95,7 +101,7 @@ def encode_clip(
     peak = max(float(np.abs(c).max()) for c in coeffs)
     step = 2.0 ** (math.floor(math.log2(peak)) + 1 - planes) if peak > 0 else 1.0
     header = ClipHeader(
-        T, vertices, H, W, gof_size, spatial_levels, temporal_levels, step, tuple(lo), tuple(hi), frame_rate, side
+        T, vertices, H, W, gof_size, spatial_levels, temporal_levels, step, tuple(lo), tuple(hi), frame_rate, side_bytes
     )
     budgets = _budgets(header, max_bpv, planes)
     payloads, breakpoints = [], []
@@ -106,6 +112,19 @@ def encode_clip(
         coeffs[k] = None  # free as we go
         if progress:
             progress(f"code GOF {k + 1}/{header.gof_count}: {len(data)} bytes")
+    if side is not None and side.feature_blocks is not None:
+        dec = ClipDecoder(header, transform)
+
+        def decoded(k: int, nbytes: int, proc) -> np.ndarray:
+            return dec.decode_gof(k, payloads[k][:nbytes], proc)[0]
+
+        side.smoothing_limits = post.smoothing_limits(
+            header, side, lambda k: frames[k * gof_size : k * gof_size + header.gof_frames(k)],
+            [[b for b, _ in points] + [len(data)] for points, data in zip(breakpoints, payloads)], decoded, transform,
+        )  # fmt: skip
+        header = dataclasses.replace(header, side=post.pack_side(side))
+        if progress:
+            progress(f"smoothing limits: {side.smoothing_limits}")
     return container.pack(header, payloads, breakpoints)
 
 
@@ -147,21 +166,26 @@ class ClipDecoder:
         out, scratch = self._buffers[shape]
         return speck.decode(data, *shape[1:], out=out, scratch=scratch)
 
-    def decode_gof(self, k: int, data: bytes, post=None) -> tuple[np.ndarray, speck.DecodeInfo]:
+    def decode_gof(
+        self, k: int, data: bytes, processor: post.PostProcessor | None = None
+    ) -> tuple[np.ndarray, speck.DecodeInfo]:
         """Frames ``(t, H, W, 3)`` float32 of GOF ``k`` from a prefix of its payload, after
-        ``post`` (a ``post.PostProcessor``) when given: on the device, right after the
+        ``processor`` (a ``post.PostProcessor``) when given: on the device, right after the
         inverse DWT, when both run on the same OpenCL queue."""
         if not 0 <= k < self.header.gof_count:
             raise IndexError(f"GOF {k} of {self.header.gof_count}")
         coeffs, info = self.decode_coefficients(k, data)
         plan = _gof_plan(self.header, coeffs.shape[1])
-        on_device = post is not None and post.cl is not None and getattr(self.transform, "queue", None) is post.cl.queue
-        then = (lambda buf: post.enqueue(buf, coeffs.shape[1])) if on_device else None
+        queue = getattr(self.transform, "queue", None)
+        on_device = processor is not None and processor.cl is not None and queue is processor.cl.queue
+        then = (lambda buf: processor.enqueue(buf, coeffs.shape[1], k, len(data))) if on_device else None
         if then is not None:
             samples = self.transform.inverse(coeffs, plan, scale=self.header.step, then=then)
         else:
             samples = self.transform.inverse(coeffs, plan, scale=self.header.step)
         frames = np.moveaxis(samples, 0, 3)
-        if post is not None and not on_device:
-            frames = post.apply(frames)  # stitching and smoothing commute with the shift to the centre
+        if processor is not None and not on_device:
+            frames = processor.apply(
+                frames, k, len(data)
+            )  # stitching and smoothing commute with the shift to the centre
         return frames + np.asarray(self.header.center, dtype=np.float32), info

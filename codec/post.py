@@ -20,7 +20,8 @@ from .errors import FormatError
 
 STEPS = ("stitch", "smooth", "triangulate")
 RECORD = struct.Struct("<BI")  # kind, length
-BOUNDARY_MAP, FEATURE_BLOCKS = 1, 2
+BOUNDARY_MAP, FEATURE_BLOCKS, SMOOTHING_LIMITS = 1, 2, 3
+ALWAYS = 0xFFFFFFFF  # a smoothing limit that no prefix reaches
 
 
 @dataclass
@@ -28,6 +29,7 @@ class SideInfo:
     boundary_map: np.ndarray | None = None  # (4 (N - 1),) int64
     feature_blocks: np.ndarray | None = None  # (ceil(N / block),) * 2 bool
     block: int = smooth.BLOCK
+    smoothing_limits: list[int] | None = None  # per GOF: smooth only prefixes shorter than this
 
 
 def side_info(frames: np.ndarray, features: np.ndarray | None, threshold: float = smooth.THRESHOLD) -> SideInfo:
@@ -45,18 +47,22 @@ def pack_side(side: SideInfo) -> bytes:
     if side.feature_blocks is not None:
         code = bytes([side.block]) + smooth.encode_blocks(side.feature_blocks)
         out += RECORD.pack(FEATURE_BLOCKS, len(code)) + code
+    if side.smoothing_limits is not None:
+        code = struct.pack(f"<{len(side.smoothing_limits)}I", *side.smoothing_limits)
+        out += RECORD.pack(SMOOTHING_LIMITS, len(code)) + code
     return out
 
 
-def unpack_side(data: bytes, size: int) -> SideInfo:
-    """The side information of an ``size`` x ``size`` clip (``FormatError`` if malformed)."""
+def unpack_side(data: bytes, size: int, gofs: int | None = None) -> SideInfo:
+    """The side information of an ``size`` x ``size`` clip of ``gofs`` GOFs (``FormatError``
+    if malformed)."""
     side, pos, seen = SideInfo(), 0, set()
     while pos < len(data):
         if pos + RECORD.size > len(data):
             raise FormatError("side information ends inside a record header")
         kind, n = RECORD.unpack_from(data, pos)
         pos += RECORD.size
-        if kind in seen or kind not in (BOUNDARY_MAP, FEATURE_BLOCKS):
+        if kind in seen or kind not in (BOUNDARY_MAP, FEATURE_BLOCKS, SMOOTHING_LIMITS):
             raise FormatError(f"side information: unknown or repeated record kind {kind}")
         if n > len(data) - pos:
             raise FormatError(f"side information: record of {n} bytes runs past the end")
@@ -64,6 +70,10 @@ def unpack_side(data: bytes, size: int) -> SideInfo:
         seen.add(kind)
         if kind == BOUNDARY_MAP:
             side.boundary_map = stitch.decode_map(body, size)
+        elif kind == SMOOTHING_LIMITS:
+            if len(body) % 4 or (gofs is not None and len(body) != 4 * gofs):
+                raise FormatError(f"smoothing limits: {len(body)} bytes for {gofs} GOFs")
+            side.smoothing_limits = list(struct.unpack(f"<{len(body) // 4}I", body))
         else:
             if not body or not 1 <= body[0] <= 64:
                 raise FormatError("feature blocks: block size not in 1..64")
@@ -104,22 +114,33 @@ class PostProcessor:
 
     @classmethod
     def for_header(cls, header, steps: tuple[str, ...] = STEPS, cl=None) -> PostProcessor:
-        return cls(header.height, unpack_side(header.side, header.height), steps, cl)
+        return cls(header.height, unpack_side(header.side, header.height, header.gof_count), steps, cl)
 
-    def apply(self, frames: np.ndarray) -> np.ndarray:
-        """Stitched and smoothed copies of one GOF's ``frames (T, N, N, 3)``."""
+    def smooths(self, k: int | None, nbytes: int | None) -> bool:
+        """Whether GOF ``k`` decoded from ``nbytes`` bytes is smoothed: below the limit the
+        encoder measured for it (always when either is unknown)."""
+        limits = self.side.smoothing_limits
+        if self.mask is None:
+            return False
+        return limits is None or k is None or nbytes is None or not 0 <= k < len(limits) or nbytes < limits[k]
+
+    def apply(self, frames: np.ndarray, k: int | None = None, nbytes: int | None = None) -> np.ndarray:
+        """Stitched and smoothed copies of GOF ``k``'s ``frames (T, N, N, 3)``, decoded from
+        ``nbytes`` bytes of its payload."""
+        mask = self.mask if self.smooths(k, nbytes) else None
         if self.cl is not None:
-            return self.cl.apply(frames, self.boundary_map, self.mask)
+            return self.cl.apply(frames, self.boundary_map, mask)
         out = frames
         if self.boundary_map is not None:
             out = stitch.stitch(out, self.boundary_map)
-        if self.mask is not None:
-            out = smooth.smooth_gof(out, self.mask)
+        if mask is not None:
+            out = smooth.smooth_gof(out, mask)
         return out
 
-    def enqueue(self, buffer, frames: int) -> None:
+    def enqueue(self, buffer, frames: int, k: int | None = None, nbytes: int | None = None) -> None:
         """``apply`` on a device buffer ``(3, frames, N, N)`` in place (OpenCL only)."""
-        self.cl.enqueue(buffer, frames, self.size, self.boundary_map, self.mask)
+        mask = self.mask if self.smooths(k, nbytes) else None
+        self.cl.enqueue(buffer, frames, self.size, self.boundary_map, mask)
 
     def faces(self, frames: np.ndarray) -> np.ndarray | None:
         """The index buffer of one GOF's (post-processed) ``frames (T, N, N, 3)``: the
@@ -131,6 +152,58 @@ class PostProcessor:
         from .triangulate import triangulate
 
         return triangulate(frames[len(frames) // 2])
+
+
+def _normals(frames: np.ndarray) -> np.ndarray:
+    """Unit normals ``(..., N, N, 3)`` of geometry images from their grid derivatives."""
+    du, dv = np.gradient(frames.astype(np.float64), axis=(-3, -2))
+    n = np.cross(du, dv)
+    return n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-300)
+
+
+def smoothing_limits(header, side: SideInfo, uncoded, cuts, decoded, transform=None) -> list[int]:
+    """Per GOF, the payload bytes from which smoothing stops paying (``ALWAYS`` if never),
+    measured by the encoder: ``uncoded(k)`` gives GOF ``k``'s frames, ``cuts[k]`` the prefix
+    lengths to try (its breakpoints), ``decoded(k, nbytes, processor)`` the GOF decoded
+    from a prefix and post-processed.
+
+    Beyond the paper, which smooths at every rate: on the elephant at 4 bpv smoothing raised
+    the RMS by 20% (tests/bench/post.py). The test is the error along the uncoded surface's
+    normals (a stand-in for the surface distance that ignores sliding along the surface),
+    stitched against stitched and smoothed, on three frames around the middle one (whose
+    pairs the decoder uses for the whole GOF); smoothing is assumed to keep losing above the
+    first prefix where it loses, so the prefixes are searched by bisection."""
+    cl = None
+    if getattr(transform, "queue", None) is not None:
+        from .post_cl import PostCL
+
+        cl = PostCL(transform.queue)
+    size = header.height
+    stitched = PostProcessor(size, side, ("stitch",), cl)
+    smoothing = PostProcessor(size, side, ("smooth",), cl)
+    limits = []
+    for k, candidates in enumerate(cuts):
+        ref = uncoded(k)
+        T = len(ref)
+        pick = sorted({max(0, T // 2 - 2), T // 2, min(T - 1, T // 2 + 2)})  # centred on frame T // 2
+        ref, normals = ref[pick].astype(np.float64), _normals(ref[pick])
+
+        def loses(nbytes: int, k=k, pick=pick, ref=ref, normals=normals) -> bool:
+            x = decoded(k, nbytes, stitched)[pick]
+            y = smoothing.cl.apply(x, None, smoothing.mask) if cl is not None else smooth.smooth_gof(x, smoothing.mask)
+            err = [np.mean(np.sum((z - ref) * normals, axis=-1) ** 2) for z in (x, y)]
+            return err[1] > err[0]
+
+        c = sorted(set(candidates))
+        lo, hi = 0, len(c)  # the first candidate where smoothing loses lies in c[lo:hi], or nowhere
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if loses(c[mid]):
+                hi = mid
+            else:
+                lo = mid + 1
+        limits.append(c[lo] if lo < len(c) else ALWAYS)
+    return limits
 
 
 def processor(header, steps: tuple[str, ...], transform=None) -> PostProcessor | None:

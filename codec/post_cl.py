@@ -130,7 +130,7 @@ class PostCL:
 
     def _run(self, frames: np.ndarray, boundary_map, mask, iterations, pairs=None) -> np.ndarray:
         T, N = frames.shape[0], frames.shape[1]
-        host = np.ascontiguousarray(np.moveaxis(frames, -1, 0), dtype=np.float32)  # (3, T, N, N)
+        host = np.array(np.moveaxis(frames, -1, 0), dtype=np.float32, order="C")  # (3, T, N, N), always a copy
         mf = cl.mem_flags.READ_WRITE
         a = cl.Buffer(self.context, mf, host.nbytes)
         cl.enqueue_copy(self.queue, a, host)

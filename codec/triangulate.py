@@ -13,15 +13,17 @@ import numpy as np
 from . import _triangulate
 
 MAX_SIZE = 2048
+REACH = 1 << 30
 
 
-def triangulate(frame: np.ndarray) -> np.ndarray:
-    """``(F, 3) int32``: the greedy region-growing triangulation of ``frame (N, N, 3)``."""
+def triangulate(frame: np.ndarray, reach: int = REACH) -> np.ndarray:
+    """``(F, 3) int32``: the greedy region-growing triangulation of ``frame (N, N, 3)``, no
+    edge longer than ``reach`` pixels along a row or a column."""
     N = frame.shape[0]
     if frame.shape != (N, N, 3) or not 2 <= N <= MAX_SIZE:
         raise ValueError(f"frame must be (N, N, 3) with 2 <= N <= {MAX_SIZE}, got {frame.shape}")
     xyz = np.ascontiguousarray(frame, dtype=np.float32)
-    return np.frombuffer(_triangulate.triangulate(xyz, N), dtype=np.int32).reshape(-1, 3)
+    return np.frombuffer(_triangulate.triangulate(xyz, N, int(reach)), dtype=np.int32).reshape(-1, 3)
 
 
 def problems(faces: np.ndarray, size: int) -> list[str]:

@@ -85,12 +85,14 @@ def cmd_encode(args) -> int:
         gv, _ = _convert(args.source, args)
     frames, vertices = gv.frames, gv.vertices
     gof = args.gof or gv.gof or 16
-    side = b""
+    if not args.feature_threshold > 0:
+        raise SystemExit("geovideo: error: --feature-threshold must be positive")
+    side = None
     if not args.no_side_info:
-        side = post.pack_side(post.side_info(frames, gv.features, args.feature_threshold))
+        side = post.side_info(frames, gv.features, args.feature_threshold)
         if not args.quiet:
             what = "boundary map" + (" and feature blocks" if gv.features is not None else " (no features in the clip)")
-            _say(f"side information: {len(side)} bytes ({what})")
+            _say(f"side information: {what}")
     data = clipmod.encode_clip(
         frames, vertices=vertices, gof_size=gof, spatial_levels=args.spatial_levels,
         temporal_levels=args.temporal_levels, max_bpv=args.max_bpv, planes=args.planes,
@@ -354,7 +356,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--frame-rate", type=float, default=30.0, help="playback rate stored in the file (default 30)")
     e.add_argument(
         "--no-side-info", action="store_true",
-        help="leave out the post-processing's side information (boundary map, feature blocks; a few hundred bytes)",
+        help="leave out the post-processing's side information (boundary map and feature blocks: about 2 KB at 512^2)",
     )  # fmt: skip
     e.add_argument(
         "--feature-threshold", type=float, default=smooth.THRESHOLD,

@@ -196,14 +196,15 @@ def test_triangulation_removes_serration_on_an_anisotropic_helix():
 def test_side_information_travels_in_the_header_and_counts_in_the_rate(converted, tmp_path):
     gv = converted
     side = post.side_info(gv.frames, gv.features)
-    blob = post.pack_side(side)
-    back = post.unpack_side(blob, gv.size)
-    assert np.array_equal(back.boundary_map, side.boundary_map)
-    assert np.array_equal(back.feature_blocks, side.feature_blocks)
     plain = clip.encode_clip(gv.frames, vertices=gv.vertices, transform=clip.NumpyTransform())
-    data = clip.encode_clip(gv.frames, vertices=gv.vertices, transform=clip.NumpyTransform(), side=blob)
+    data = clip.encode_clip(gv.frames, vertices=gv.vertices, transform=clip.NumpyTransform(), side=side)
+    blob = post.pack_side(side)  # now with the smoothing limits the encoder measured
     header, gofs = container.parse(data, len(data))
     assert header.side == blob and len(data) - len(plain) == len(blob) + 4
+    back = post.unpack_side(blob, gv.size, header.gof_count)
+    assert np.array_equal(back.boundary_map, side.boundary_map)
+    assert np.array_equal(back.feature_blocks, side.feature_blocks)
+    assert back.smoothing_limits == side.smoothing_limits and len(back.smoothing_limits) == 1
     assert gofs[0].offset == container.index_size([len(g.breakpoints) for g in gofs], len(blob))
     with pytest.raises(FormatError, match="record"):
         post.unpack_side(b"\x07\x01\x00\x00\x00x", gv.size)  # an unknown kind
@@ -215,18 +216,20 @@ def test_side_information_travels_in_the_header_and_counts_in_the_rate(converted
     proc = post.processor(f.header, post.STEPS, clip.NumpyTransform())
     assert proc.active == post.STEPS
     dec = clip.ClipDecoder(f.header, clip.NumpyTransform())
-    raw, _ = dec.decode_gof(0, f.payload(0, f.gofs[0].length // 8))
-    done, _ = dec.decode_gof(0, f.payload(0, f.gofs[0].length // 8), proc)
-    np.testing.assert_allclose(
-        done, proc.apply(raw - np.float32(f.header.center)) + np.float32(f.header.center), atol=1e-5
-    )
+    n = f.gofs[0].length // 8
+    raw, _ = dec.decode_gof(0, f.payload(0, n))
+    done, _ = dec.decode_gof(0, f.payload(0, n), proc)
+    copy = raw.copy()
+    np.testing.assert_allclose(done, proc.apply(raw, 0, n), atol=1e-5)
+    assert np.array_equal(raw, copy)  # apply leaves its input alone
     assert triangulate.problems(proc.faces(done), gv.size) == []
 
 
 def test_decoding_on_the_device_equals_the_host_path(cl_transform, converted):
     gv = converted
-    blob = post.pack_side(post.side_info(gv.frames, gv.features))
-    data = clip.encode_clip(gv.frames, vertices=gv.vertices, transform=cl_transform, side=blob)
+    data = clip.encode_clip(
+        gv.frames, vertices=gv.vertices, transform=cl_transform, side=post.side_info(gv.frames, gv.features)
+    )
     header, gofs = container.parse(data, len(data))
     payload = data[gofs[0].offset : gofs[0].offset + gofs[0].length // 4]
     dec = clip.ClipDecoder(header, cl_transform)

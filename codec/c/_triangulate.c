@@ -38,7 +38,7 @@ typedef struct {
 } Entry;
 
 typedef struct {
-    int N;
+    int N, reach; // reach: the longest edge allowed, in pixels along a row or column
     const float *xyz; // (N * N, 3)
     Slot *slots;
     uint64_t mask;  // slots - 1, a power of two
@@ -175,6 +175,9 @@ static int32_t best_option(Tri *t, int32_t p, int32_t q, float *cost) {
                 if (nx < 0 || nx >= N || ny < 0 || ny >= N) continue;
                 const int32_t n = ny * N + nx;
                 if (n == p || n == q || orient(N, p, n, q) <= 0) continue;
+                if (abs(nx - px) > t->reach || abs(ny - py) > t->reach || abs(nx - qx) > t->reach ||
+                    abs(ny - qy) > t->reach)
+                    continue;
                 opts[k++] = n;
             }
     }
@@ -293,12 +296,12 @@ static int run(Tri *t) {
     return 0;
 }
 
-// triangulate(xyz: (N, N, 3) float32 buffer, N) -> bytes of (F, 3) int32 faces
+// triangulate(xyz: (N, N, 3) float32 buffer, N, reach) -> bytes of (F, 3) int32 faces
 static PyObject *py_triangulate(PyObject *self, PyObject *args) {
     (void)self;
     Py_buffer buf;
-    int N;
-    if (!PyArg_ParseTuple(args, "y*i", &buf, &N)) return NULL;
+    int N, reach;
+    if (!PyArg_ParseTuple(args, "y*ii", &buf, &N, &reach)) return NULL;
     if (N < 2 || N > 2048 || buf.len != (Py_ssize_t)N * N * 3 * (Py_ssize_t)sizeof(float)) {
         PyBuffer_Release(&buf);
         PyErr_SetString(PyExc_ValueError, "xyz must be N x N x 3 float32 with 2 <= N <= 2048");
@@ -307,6 +310,7 @@ static PyObject *py_triangulate(PyObject *self, PyObject *args) {
     Tri t;
     memset(&t, 0, sizeof t);
     t.N = N;
+    t.reach = reach < 1 ? 1 : reach;
     t.xyz = buf.buf;
     const size_t halves =
         6 * (size_t)(N - 1) * (N - 1) + 4 * (size_t)N; // every half-edge of a complete region

@@ -59,16 +59,19 @@ def bench_clip(name: str, frames_k: int, samples: int, tmp: Path) -> dict:
     transform = OpenCLTransform()
     cl = PostCL(transform.queue)
     side = post.side_info(gv.frames, gv.features)
-    blob = post.pack_side(side)
     path = tmp / f"{name}.gvs"
-    path.write_bytes(clip.encode_clip(gv.frames, vertices=gv.vertices, transform=transform, side=blob))
+    t0 = time.perf_counter()
+    path.write_bytes(clip.encode_clip(gv.frames, vertices=gv.vertices, transform=transform, side=side))
+    t_encode = time.perf_counter() - t0
+    blob = post.pack_side(side)
     f = GvsFile(path)
     h = f.header
     res = {"clip": name, "vertices": gv.vertices, "frames": h.frames,
            "side_bytes": len(blob), "side_bpv": clip.bits_per_vertex(len(blob) + 4, gv.vertices, h.frames),
            "map_code_bytes": len(stitch.encode_map(side.boundary_map)),
            "block_code_bytes": len(smooth.encode_blocks(side.feature_blocks)),
-           "feature_block_fraction": float(side.feature_blocks.mean())}  # fmt: skip
+           "feature_block_fraction": float(side.feature_blocks.mean()), "encode_s": t_encode,
+           "smoothing_limits": side.smoothing_limits, "gof_bytes": [g.length for g in f.gofs]}  # fmt: skip
     full = post.PostProcessor(h.height, side, post.STEPS, cl)
 
     # speed, on GOF 0 decoded at 1 bpv
@@ -76,6 +79,8 @@ def bench_clip(name: str, frames_k: int, samples: int, tmp: Path) -> dict:
     cuts = clip.prefix_for_bpv(h, f.gofs, 1.0, f.index_bytes)
     gof, _ = dec.decode_gof(0, f.payload(0, cuts[0]))
     T = len(gof)
+    print(f"  encoded in {t_encode:.1f} s; smoothing limits {side.smoothing_limits} of GOF bytes "
+          f"{[g.length for g in f.gofs]}", flush=True)  # fmt: skip
     t_stitch = median_time(lambda: cl.apply(gof, full.boundary_map, None))
     t_smooth = median_time(lambda: cl.apply(gof, None, full.mask))
     t_copy = median_time(lambda: cl.apply(gof, None, None))  # the host<->device copies apply() makes
@@ -104,7 +109,7 @@ def bench_clip(name: str, frames_k: int, samples: int, tmp: Path) -> dict:
             raw, _ = dec.decode_gof(k, f.payload(k, cuts[k]))
             mine = [int(t) for t in which if int(t) // h.gof_size == k]
             for c, proc in procs.items():
-                x = proc.apply(raw) if c not in ("none", "triangulate") else raw
+                x = proc.apply(raw, k, cuts[k]) if c not in ("none", "triangulate") else raw
                 faces = proc.faces(x)
                 for t in mine:
                     g = x[t - k * h.gof_size]

@@ -19,7 +19,7 @@ import atheris
 with atheris.instrument_imports():
     import numpy as np
 
-    from geovideo.codec import FormatError, container, encode_clip, synthetic
+    from geovideo.codec import FormatError, container, encode_clip, post, synthetic
     from geovideo.codec.clip import ClipDecoder, NumpyTransform
 
 CORPUS = os.path.join(os.path.dirname(__file__), "corpus-gvs")
@@ -42,6 +42,10 @@ def one_input(data: bytes) -> None:
         header, gofs = container.parse(data, len(data))
     except FormatError:
         return
+    try:
+        post.unpack_side(header.side, header.height)  # the side information, when there is any
+    except FormatError:
+        pass
     if 3 * header.gof_size * header.height * header.width > 1 << 16:
         return  # a valid but large clip: decoding it explores allocation, not logic
     dec = ClipDecoder(header, NumpyTransform())
