@@ -38,7 +38,7 @@ typedef struct {
 } Entry;
 
 typedef struct {
-    int N, reach; // reach: the longest edge allowed, in pixels along a row or column
+    int N, reach;     // reach: the longest edge allowed, in pixels along a row or column
     const float *xyz; // (N * N, 3)
     Slot *slots;
     uint64_t mask;  // slots - 1, a power of two

@@ -51,7 +51,7 @@ def median_time(fn, runs=5) -> float:
     return statistics.median(ts)
 
 
-def bench_clip(name: str, frames_k: int, samples: int, tmp: Path) -> dict:
+def bench_clip(name: str, frames_k: int, samples: int, tmp: Path, speed_only: bool = False) -> dict:
     seq = mesh.load(str(data_dir() / name))
     t0 = time.perf_counter()
     gv = geometry_video.convert(seq, 512)
@@ -81,17 +81,30 @@ def bench_clip(name: str, frames_k: int, samples: int, tmp: Path) -> dict:
     T = len(gof)
     print(f"  encoded in {t_encode:.1f} s; smoothing limits {side.smoothing_limits} of GOF bytes "
           f"{[g.length for g in f.gofs]}", flush=True)  # fmt: skip
-    t_stitch = median_time(lambda: cl.apply(gof, full.boundary_map, None))
-    t_smooth = median_time(lambda: cl.apply(gof, None, full.mask))
-    t_copy = median_time(lambda: cl.apply(gof, None, None))  # the host<->device copies apply() makes
+    import pyopencl
+
+    host = np.ascontiguousarray(np.moveaxis(gof - np.float32(h.center), -1, 0))  # (3, T, N, N), as the IDWT leaves it
+    buf = pyopencl.Buffer(cl.context, pyopencl.mem_flags.READ_WRITE, host.nbytes)
+
+    def on_device(boundary_map, mask):  # from the inverse DWT's buffer, as the decoder runs it
+        pyopencl.enqueue_copy(cl.queue, buf, host)
+        cl.queue.finish()
+        t0 = time.perf_counter()
+        cl.enqueue(buf, T, h.height, boundary_map, mask)
+        cl.queue.finish()
+        return time.perf_counter() - t0
+
+    t_stitch = statistics.median(on_device(full.boundary_map, None) for _ in range(7))
+    t_smooth = statistics.median(on_device(None, full.mask) for _ in range(5))
     t_stitch_np = median_time(lambda: stitch.stitch(gof, side.boundary_map))
     t_smooth_np = median_time(lambda: smooth.smooth_gof(gof[:2], full.mask), runs=3) / 2 * T
     t_tri = median_time(lambda: triangulate.triangulate(gof[T // 2]), runs=3)
     res["ms_per_frame"] = {
-        "stitch_opencl": 1e3 * (t_stitch - t_copy) / T, "smooth_opencl": 1e3 * (t_smooth - t_copy) / T,
-        "copies_opencl": 1e3 * t_copy / T, "stitch_numpy": 1e3 * t_stitch_np / T,
-        "smooth_numpy": 1e3 * t_smooth_np / T, "triangulate": 1e3 * t_tri,
+        "stitch_opencl": 1e3 * t_stitch / T, "smooth_opencl": 1e3 * t_smooth / T,
+        "stitch_numpy": 1e3 * t_stitch_np / T, "smooth_numpy": 1e3 * t_smooth_np / T, "triangulate": 1e3 * t_tri,
     }  # fmt: skip
+    if speed_only:
+        return res
     print(f"  side information {len(blob)} bytes = {res['side_bpv']:.4f} bpv; ms per frame: "
           + ", ".join(f"{k} {v:.2f}" for k, v in res["ms_per_frame"].items()), flush=True)  # fmt: skip
 
@@ -149,6 +162,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=4, help="frames evaluated per clip (evenly spaced)")
     ap.add_argument("--samples", type=int, default=metrics.DEFAULT_SAMPLES)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--speed-only", action="store_true", help="side information and times only, no RMS")
     args = ap.parse_args()
     import tempfile
 
@@ -158,7 +172,7 @@ def main() -> None:
             if not (data_dir() / name).exists():
                 print(f"{name}: not in {data_dir()}, skipped")
                 continue
-            out.append(bench_clip(name, args.frames, args.samples, Path(tmp)))
+            out.append(bench_clip(name, args.frames, args.samples, Path(tmp), args.speed_only))
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1))
 
