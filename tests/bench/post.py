@@ -103,10 +103,10 @@ def bench_clip(name: str, frames_k: int, samples: int, tmp: Path, speed_only: bo
         "stitch_opencl": 1e3 * t_stitch / T, "smooth_opencl": 1e3 * t_smooth / T,
         "stitch_numpy": 1e3 * t_stitch_np / T, "smooth_numpy": 1e3 * t_smooth_np / T, "triangulate": 1e3 * t_tri,
     }  # fmt: skip
-    if speed_only:
-        return res
     print(f"  side information {len(blob)} bytes = {res['side_bpv']:.4f} bpv; ms per frame: "
           + ", ".join(f"{k} {v:.2f}" for k, v in res["ms_per_frame"].items()), flush=True)  # fmt: skip
+    if speed_only:
+        return res
 
     which = geometry_video.cut_frames(h.frames, frames_k)
     refs = {t: metrics.OriginalFrame(seq.vertices[t], seq.faces, samples) for t in which}
