@@ -1,0 +1,199 @@
+"""The player's decode pipeline: the bytes a client holds per GOF -> frames, in the background.
+
+The download side calls :meth:`DecodePipeline.add` with each chunk it receives for a play
+index ``i`` (GOF ``i mod n`` of the file: a clip plays in a loop); a worker thread decodes
+(3D-SPECK -> inverse DWT -> stitching and smoothing, on the device when the transform is
+OpenCL) and keeps the newest decode of each GOF in a store of ``capacity`` GOFs from the
+playhead on. A GOF is decoded again when its bytes have grown by ``growth`` (or it is
+complete), so the picture sharpens in place; the earliest GOF comes first, since its play
+time is nearest. The display side asks :meth:`DecodePipeline.frame` for the best decode
+ready and never waits for a better one; :class:`PlaybackClock` turns wall time into frames.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from geovideo.codec import clip as clipmod
+from geovideo.codec import post
+from geovideo.codec.container import ClipHeader
+
+
+@dataclass(frozen=True)
+class Decoded:
+    index: int  # play index
+    nbytes: int  # payload bytes it was decoded from
+    frames: np.ndarray  # (t, N, N, 3) float32
+    faces: np.ndarray | None  # the GOF's index buffer when triangulating, else None
+    seconds: float  # how long the decode took
+
+
+class DecodePipeline:
+    def __init__(
+        self,
+        header: ClipHeader,
+        gof_lengths: list[int],
+        transform=None,
+        steps: tuple[str, ...] = ("stitch", "smooth"),
+        capacity: int = 4,
+        growth: float = 1.25,
+    ):
+        if capacity < 1 or growth <= 1:
+            raise ValueError("capacity must be at least 1 and growth above 1")
+        self.header, self.lengths, self.capacity, self.growth = header, list(gof_lengths), capacity, growth
+        self.transform = transform or clipmod.default_transform()
+        self.decoder = clipmod.ClipDecoder(header, self.transform)
+        self.post = post.processor(header, steps, self.transform)
+        self._held: dict[int, bytearray] = {}
+        self._store: dict[int, Decoded] = {}
+        self._playhead = 0
+        self._closed = False
+        self.decodes = 0  # decodes done, re-decodes included
+        self.error: BaseException | None = None
+        self._cv = threading.Condition()
+        self._thread = threading.Thread(target=self._run, name="geovideo-decode", daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------ the download side
+    def add(self, i: int, data: bytes) -> None:
+        """``data``: the next bytes of play index ``i``'s payload (a ``Session`` sink)."""
+        if i < 0 or not data:
+            return
+        with self._cv:
+            held = self._held.setdefault(i, bytearray())
+            room = self.lengths[i % len(self.lengths)] - len(held)
+            held += data[: max(0, room)]  # never more than the GOF holds
+            self._cv.notify()
+
+    def held(self, i: int) -> int:
+        with self._cv:
+            return len(self._held.get(i, b""))
+
+    # ------------------------------------------------------------ the display side
+    def set_playhead(self, i: int) -> None:
+        """Play index ``i`` is on screen: what lies behind it is dropped."""
+        with self._cv:
+            self._playhead = i
+            for j in [j for j in self._store if j < i]:
+                del self._store[j]
+            for j in [j for j in self._held if j < i]:
+                del self._held[j]
+            self._cv.notify()
+
+    def best(self, i: int) -> Decoded | None:
+        """The newest decode of play index ``i``, or None if there is none yet."""
+        with self._cv:
+            return self._store.get(i)
+
+    def wait_for(self, i: int, nbytes: int = 1, timeout: float = 10.0) -> Decoded | None:
+        """Block until play index ``i`` is decoded from at least ``nbytes`` (for tests and
+        headless playback, which may wait; the window never does)."""
+        end = time.monotonic() + timeout
+        with self._cv:
+            while True:
+                d = self._store.get(i)
+                if d is not None and d.nbytes >= min(nbytes, len(self._held.get(i, b""))):
+                    return d
+                if self.error is not None:
+                    raise RuntimeError("the decode thread failed") from self.error
+                left = end - time.monotonic()
+                if left <= 0:
+                    return d
+                self._cv.wait(left)
+
+    def close(self) -> None:
+        with self._cv:
+            self._closed = True
+            self._cv.notify_all()
+        self._thread.join(timeout=30)
+
+    def __enter__(self) -> DecodePipeline:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ------------------------------------------------------------ the worker
+    def _job(self) -> tuple[int, bytes] | None:
+        """The next GOF to decode: within the store's window, not decoded yet or grown by
+        ``growth`` (or complete) since; the earliest first."""
+        for i in range(self._playhead, self._playhead + self.capacity):
+            held = self._held.get(i)
+            if not held:
+                continue
+            done = self._store.get(i)
+            complete = len(held) >= self.lengths[i % len(self.lengths)]
+            if done is None or len(held) >= self.growth * done.nbytes or (complete and len(held) > done.nbytes):
+                return i, bytes(held)
+        return None
+
+    def _run(self) -> None:
+        try:
+            while True:
+                with self._cv:
+                    job = self._job()
+                    while job is None and not self._closed:
+                        self._cv.wait()
+                        job = self._job()
+                    if self._closed:
+                        return
+                i, data = job
+                t0 = time.perf_counter()
+                frames, _ = self.decoder.decode_gof(i % len(self.lengths), data, self.post)
+                faces = self.post.faces(frames) if self.post is not None else None
+                d = Decoded(i, len(data), frames, faces, time.perf_counter() - t0)
+                with self._cv:
+                    if i >= self._playhead:
+                        self._store[i] = d
+                    self.decodes += 1
+                    self._cv.notify_all()
+        except BaseException as e:  # surfaced to the display side by wait_for
+            with self._cv:
+                self.error = e
+                self._cv.notify_all()
+
+
+class PlaybackClock:
+    """Frames of a clip at its frame rate from wall time, with pause and seek. ``stall``
+    holds the clock while nothing at all can be shown."""
+
+    def __init__(self, frame_rate: float, now=time.monotonic):
+        self.rate, self._now = frame_rate, now
+        self._origin, self._paused_at = now(), None
+
+    def frame(self) -> int:
+        t = self._paused_at if self._paused_at is not None else self._now()
+        return int((t - self._origin) * self.rate)
+
+    @property
+    def paused(self) -> bool:
+        return self._paused_at is not None
+
+    def pause(self) -> None:
+        if self._paused_at is None:
+            self._paused_at = self._now()
+
+    def resume(self) -> None:
+        if self._paused_at is not None:
+            self._origin += self._now() - self._paused_at
+            self._paused_at = None
+
+    def seek(self, frame: int) -> None:
+        """Continue from ``frame`` (0 or later)."""
+        t = self._paused_at if self._paused_at is not None else self._now()
+        self._origin = t - max(0, frame) / self.rate
+
+    def stall(self, seconds: float) -> None:
+        """Shift the clock back by ``seconds`` spent waiting."""
+        self._origin += seconds
+
+
+def locate(header: ClipHeader, frame: int) -> tuple[int, int]:
+    """(play index, frame within the GOF) of clip frame ``frame``, the clip played in a loop."""
+    loop, f = divmod(frame, header.frames)
+    k = f // header.gof_size
+    return loop * header.gof_count + k, f - k * header.gof_size

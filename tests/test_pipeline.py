@@ -1,0 +1,89 @@
+"""The player's decode pipeline and playback clock (no rendering)."""
+
+import numpy as np
+import pytest
+
+from geovideo.codec import clip, container, post
+from geovideo.player.pipeline import DecodePipeline, PlaybackClock, locate
+
+
+@pytest.fixture(scope="module")
+def stream(converted):
+    gv = converted
+    data = clip.encode_clip(gv.frames, vertices=gv.vertices, gof_size=8, transform=clip.NumpyTransform(),
+                            side=post.side_info(gv.frames, gv.features))  # fmt: skip
+    header, gofs = container.parse(data, len(data))
+    return data, header, gofs
+
+
+def test_growing_bytes_are_decoded_again_and_sharpen(stream):
+    data, header, gofs = stream
+    g = gofs[0]
+    full, _ = clip.ClipDecoder(header, clip.NumpyTransform()).decode_gof(0, data[g.offset : g.offset + g.length])
+    errors = []
+    with DecodePipeline(header, [g.length for g in gofs], clip.NumpyTransform(), steps=()) as p:
+        done = 0
+        for part in (g.length // 64, g.length // 16, g.length // 4, g.length):
+            p.add(0, data[g.offset + done : g.offset + part])
+            done = part
+            d = p.wait_for(0, part)
+            assert d is not None and d.nbytes == part
+            errors.append(float(np.abs(d.frames - full).mean()))
+        assert p.decodes == 4
+        p.add(0, data[g.offset : g.offset + 100])  # more than the GOF holds is ignored
+        assert p.held(0) == g.length
+    assert errors == sorted(errors, reverse=True) and errors[-1] == 0
+
+
+def test_small_growth_waits_and_the_store_follows_the_playhead(stream):
+    data, header, gofs = stream
+    lengths = [g.length for g in gofs]
+    with DecodePipeline(header, lengths, clip.NumpyTransform(), capacity=1, growth=2.0) as p:
+        g = gofs[0]
+        p.add(0, data[g.offset : g.offset + 1000])
+        assert p.wait_for(0, 1000).nbytes == 1000
+        p.add(0, data[g.offset + 1000 : g.offset + 1500])  # 1.5x: not worth a decode yet
+        assert p.wait_for(0, 1500, timeout=0.3).nbytes == 1000
+        g1 = gofs[1 % len(gofs)]
+        p.add(1, data[g1.offset : g1.offset + 800])  # beyond the window of one GOF: not decoded
+        assert p.wait_for(1, 800, timeout=0.3) is None
+        p.set_playhead(1)
+        assert p.best(0) is None and p.wait_for(1, 800).nbytes == 800
+    with pytest.raises(ValueError):
+        DecodePipeline(header, lengths, clip.NumpyTransform(), capacity=0)
+
+
+def test_post_processing_runs_in_the_pipeline(stream):
+    data, header, gofs = stream
+    g = gofs[0]
+    n = g.length // 8
+    proc = post.processor(header, ("stitch", "smooth", "triangulate"), clip.NumpyTransform())
+    ref, _ = clip.ClipDecoder(header, clip.NumpyTransform()).decode_gof(0, data[g.offset : g.offset + n], proc)
+    with DecodePipeline(header, [g.length for g in gofs], clip.NumpyTransform(), steps=post.STEPS) as p:
+        p.add(0, data[g.offset : g.offset + n])
+        d = p.wait_for(0, n)
+    np.testing.assert_allclose(d.frames, ref, atol=1e-6)
+    assert d.faces is not None and d.faces.shape == (2 * (header.height - 1) ** 2, 3)
+
+
+def test_playback_clock_pauses_seeks_and_stalls():
+    t = [100.0]
+    c = PlaybackClock(30.0, now=lambda: t[0])
+    t[0] += 1.0
+    assert c.frame() == 30
+    c.pause()
+    t[0] += 5.0
+    assert c.frame() == 30 and c.paused
+    c.resume()
+    t[0] += 0.5
+    assert c.frame() == 45
+    c.seek(300)
+    assert c.frame() == 300
+    c.stall(1.0)
+    assert c.frame() == 270
+
+
+def test_locate_loops_over_the_clip(stream):
+    _, header, _ = stream  # 16 frames in GOFs of 8
+    assert locate(header, 0) == (0, 0) and locate(header, 9) == (1, 1)
+    assert locate(header, 16) == (2, 0) and locate(header, 33) == (4, 1)
