@@ -1,4 +1,4 @@
-"""The ``geovideo`` command line: convert, encode, info, decode, eval, serve, demo.
+"""The ``geovideo`` command line: convert, encode, info, decode, eval, render, play, serve, demo.
 
 Playback (play) and rendering come with their own modules; until then ``demo`` runs an
 encode/decode round trip on a built-in clip.
@@ -282,6 +282,27 @@ def cmd_render(args) -> int:
     return 0
 
 
+def cmd_play(args) -> int:
+    from geovideo.player import play
+
+    if not args.headless:
+        raise SystemExit("geovideo: error: play needs --headless for now (the window front end is not built yet)")
+    if args.frames < 1 or not (16 <= args.width <= 8192 and 16 <= args.height <= 8192):
+        raise SystemExit("geovideo: error: --frames must be positive and --width/--height in 16..8192")
+    if args.bpv is not None and args.source.startswith(("http://", "https://")):
+        raise SystemExit("geovideo: error: --bpv applies to files; a URL is streamed at what the network allows")
+    t0 = time.perf_counter()
+    stats = play.play(
+        args.source, Path(args.out), args.frames, _steps(args.post), args.bpv, _transform(args.backend),
+        args.width, args.height, args.mode, (args.azimuth, args.elevation, args.up),
+        progress=None if args.quiet else _say,
+    )  # fmt: skip
+    _say(f"wrote {stats.frames} frames to {args.out} in {time.perf_counter() - t0:.1f} s: {stats.stalls} stalls "
+         f"({stats.stall_s:.2f} s), {stats.bpv:.3f} bpv shown, decode {np.median(stats.decode_s):.3f} s per GOF, "
+         f"render {np.median(stats.render_s) * 1e3:.0f} ms per frame (median)")  # fmt: skip
+    return 0
+
+
 def cmd_serve(args) -> int:
     import asyncio
 
@@ -418,6 +439,25 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--backend", **backend)
     r.set_defaults(func=cmd_render)
+
+    y = sub.add_parser("play", help="play a .gvs file or URL (headless for now: PNG frames through EGL)")
+    y.add_argument("source", help="a .gvs file, or an http:// URL served by 'geovideo serve' (streamed with ABR)")
+    y.add_argument("--headless", action="store_true", help="render offscreen and write PNG frames (required for now)")
+    y.add_argument("--frames", type=int, default=48, help="frames to show (default 48; the clip loops)")
+    y.add_argument("--out", default="frames", help="folder for frame_NNNN.png (default ./frames)")
+    y.add_argument("--bpv", type=float, default=None, help="a file only: play the prefix of B bits per vertex")
+    y.add_argument(
+        "--post", default="stitch,smooth", help="post-processing steps (default stitch,smooth); " + POST_HELP
+    )
+    y.add_argument("--width", type=int, default=640, help="image width (default 640)")
+    y.add_argument("--height", type=int, default=480, help="image height (default 480)")
+    y.add_argument("--mode", choices=["shaded", "normals", "wireframe"], default="shaded", help="shading")
+    y.add_argument("--azimuth", type=float, default=30.0, help="camera azimuth, degrees (default 30)")
+    y.add_argument("--elevation", type=float, default=20.0, help="camera elevation, degrees (default 20)")
+    y.add_argument("--up", choices=["x", "y", "z"], default="z", help="the clip's up axis (default z)")
+    y.add_argument("--backend", **backend)
+    y.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    y.set_defaults(func=cmd_play)
 
     v = sub.add_parser("serve", help="serve a folder of .gvs files over HTTP with byte ranges and shaping")
     v.add_argument("dir", help="the folder; nothing outside it is ever served")

@@ -112,6 +112,10 @@ def test_convert_encode_decode_eval_end_to_end(creature_files, tmp_path, capsys)
     assert v2.shape == v.shape and f2.shape == f.shape and not np.array_equal(v2, v)
     with pytest.raises(SystemExit, match="unknown post-processing step"):
         main(["decode", str(gvs), "-o", str(post), "--post", "sharpen"])
+    with pytest.raises(SystemExit, match="needs --headless"):
+        main(["play", str(gvs), "--frames", "2"])
+    with pytest.raises(SystemExit, match="--bpv applies to files"):
+        main(["play", "http://127.0.0.1:1/c.gvs", "--headless", "--bpv", "1"])
     capsys.readouterr()
     assert main(["eval", str(creature_files), str(gvs), "--bpv", "1", "--samples", "2000", "--frames", "2",
                  "--post", "stitch,smooth", "-q", "--backend", "numpy"]) == 0  # fmt: skip

@@ -1,0 +1,46 @@
+"""Headless playback, from a file and streamed from a local server (skipped without EGL)."""
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from geovideo.codec import encode_clip, synthetic
+from geovideo.codec.clip import NumpyTransform
+from geovideo.net.server import BackgroundServer, Server
+from geovideo.net.shaping import Schedule
+
+
+@pytest.fixture(scope="module")
+def player():
+    try:
+        from geovideo.player import play, render
+
+        render.headless_context()
+    except Exception as e:  # no moderngl, no EGL, no GL 3.3
+        pytest.skip(f"no headless OpenGL: {e}")
+    return play
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory):
+    root = tmp_path_factory.mktemp("clips")
+    clip = synthetic.wobbling_sphere(24, 32, facets=24)
+    (root / "c.gvs").write_bytes(encode_clip(clip, gof_size=8, transform=NumpyTransform()))
+    return root
+
+
+def test_play_a_file_writes_every_frame(player, folder, tmp_path):
+    stats = player.play(str(folder / "c.gvs"), tmp_path, 30, (), bpv=2.0, transform=NumpyTransform(),
+                        width=96, height=64)  # fmt: skip
+    files = sorted(tmp_path.glob("frame_*.png"))
+    assert stats.frames == 30 and len(files) == 30 and stats.stalls == 0
+    assert stats.bpv == pytest.approx(2.0, rel=0.02)
+    a, b = (np.asarray(Image.open(files[k]), dtype=float) for k in (0, 12))
+    assert a.shape == (64, 96, 3) and np.abs(a - b).mean() > 0.1  # it moves (and loops past frame 24)
+
+
+def test_play_a_stream_from_a_local_server(player, folder, tmp_path):
+    with BackgroundServer(Server(folder, Schedule.constant(4e6))) as url:
+        stats = player.play(url + "/c.gvs", tmp_path, 24, ("stitch",), transform=NumpyTransform(), width=64, height=48)
+    assert stats.frames == 24 and len(list(tmp_path.glob("frame_*.png"))) == 24
+    assert stats.shown_bytes and all(b > 0 for b in stats.shown_bytes.values()) and np.isfinite(stats.bpv)
