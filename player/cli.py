@@ -115,6 +115,11 @@ def cmd_info(args) -> int:
           f"levels {h.spatial_levels} spatial / {h.temporal_levels} temporal")  # fmt: skip
     print(f"  source vertices {h.vertices or 'unknown'}, quantization step {h.step:.3e}, diagonal {h.diagonal:.4g}")
     print(f"  header + index {f.index_bytes} bytes")
+    if h.side:
+        side = post.unpack_side(h.side, h.height, h.gof_count)
+        parts = [name for name, v in (("boundary map", side.boundary_map), ("feature blocks", side.feature_blocks),
+                                      ("smoothing limits", side.smoothing_limits)) if v is not None]  # fmt: skip
+        print(f"  side information {len(h.side)} bytes: {', '.join(parts)}")
     for k, g in enumerate(f.gofs):
         last = g.breakpoints[-1] if g.breakpoints else (0, float("nan"))
         print(f"  GOF {k:3d}: {g.frames:2d} frames, {g.length:9d} bytes at {g.offset}, {len(g.breakpoints)} "

@@ -97,7 +97,9 @@ def test_convert_encode_decode_eval_end_to_end(creature_files, tmp_path, capsys)
     assert "cut round 1" in err and "stretch" in err and "remeshing error (RMS) over 2 of 16 frames" in err
     assert main(["encode", str(clip_path), "-o", str(gvs), "-q", "--backend", "numpy"]) == 0
     assert main(["info", str(gvs)]) == 0
-    assert "GOF   1:  8 frames" in capsys.readouterr().out  # the clip's GOF size was used
+    text = capsys.readouterr().out
+    assert "GOF   1:  8 frames" in text  # the clip's GOF size was used
+    assert "side information" in text and "boundary map, feature blocks, smoothing limits" in text
     out = tmp_path / "meshes"
     assert main(["decode", str(gvs), "-o", str(out), "--format", "obj", "--bpv", "4", "--backend", "numpy"]) == 0
     files = sorted(out.glob("*.obj"))
