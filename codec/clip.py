@@ -68,8 +68,9 @@ def encode_clip(
 
     ``vertices`` is the source mesh's vertex count (bpv is counted against it; 0 uses the
     grid's H * W). ``max_bpv`` caps the whole file, header and index included. ``side`` is
-    the post-processing's side information (a ``post.SideInfo``), stored in the header; its
-    smoothing limits are measured here, once the GOFs are coded (``post.smoothing_limits``).
+    the post-processing's side information (a ``post.SideInfo``, left unchanged), stored in
+    the header with the smoothing limits measured here once the GOFs are coded
+    (``post.smoothing_limits``).
     """
     frames = np.asarray(frames)
     if frames.ndim != 4 or frames.shape[3] != 3:
@@ -84,7 +85,7 @@ def encode_clip(
     center = ((lo + hi) / 2).astype(np.float32)
     gof_count = -(-T // gof_size)
     if side is not None and side.feature_blocks is not None:  # room for the limits, measured below
-        side.smoothing_limits = [post.ALWAYS] * gof_count
+        side = dataclasses.replace(side, smoothing_limits=[post.ALWAYS] * gof_count)
     side_bytes = post.pack_side(side) if side is not None else b""
     probe = ClipHeader(
         T, vertices, H, W, gof_size, spatial_levels, temporal_levels, 1.0, tuple(lo), tuple(hi), frame_rate, side_bytes
@@ -118,13 +119,13 @@ def encode_clip(
         def decoded(k: int, nbytes: int, proc) -> np.ndarray:
             return dec.decode_gof(k, payloads[k][:nbytes], proc)[0]
 
-        side.smoothing_limits = post.smoothing_limits(
+        limits = post.smoothing_limits(
             header, side, lambda k: frames[k * gof_size : k * gof_size + header.gof_frames(k)],
             [[b for b, _ in points] + [len(data)] for points, data in zip(breakpoints, payloads)], decoded, transform,
         )  # fmt: skip
-        header = dataclasses.replace(header, side=post.pack_side(side))
+        header = dataclasses.replace(header, side=post.pack_side(dataclasses.replace(side, smoothing_limits=limits)))
         if progress:
-            progress(f"smoothing limits: {side.smoothing_limits}")
+            progress(f"smoothing limits: {limits}")
     return container.pack(header, payloads, breakpoints)
 
 
@@ -178,14 +179,10 @@ class ClipDecoder:
         plan = _gof_plan(self.header, coeffs.shape[1])
         queue = getattr(self.transform, "queue", None)
         on_device = processor is not None and processor.cl is not None and queue is processor.cl.queue
-        then = (lambda buf: processor.enqueue(buf, coeffs.shape[1], k, len(data))) if on_device else None
-        if then is not None:
-            samples = self.transform.inverse(coeffs, plan, scale=self.header.step, then=then)
-        else:
-            samples = self.transform.inverse(coeffs, plan, scale=self.header.step)
+        then = {"then": lambda buf: processor.enqueue(buf, coeffs.shape[1], k, len(data))} if on_device else {}
+        samples = self.transform.inverse(coeffs, plan, scale=self.header.step, **then)
         frames = np.moveaxis(samples, 0, 3)
         if processor is not None and not on_device:
-            frames = processor.apply(
-                frames, k, len(data)
-            )  # stitching and smoothing commute with the shift to the centre
+            # stitching and smoothing commute with the shift to the centre
+            frames = processor.apply(frames, k, len(data))
         return frames + np.asarray(self.header.center, dtype=np.float32), info

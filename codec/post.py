@@ -128,6 +128,8 @@ class PostProcessor:
         """Stitched and smoothed copies of GOF ``k``'s ``frames (T, N, N, 3)``, decoded from
         ``nbytes`` bytes of its payload."""
         mask = self.mask if self.smooths(k, nbytes) else None
+        if self.boundary_map is None and mask is None:
+            return frames
         if self.cl is not None:
             return self.cl.apply(frames, self.boundary_map, mask)
         out = frames
@@ -173,11 +175,7 @@ def smoothing_limits(header, side: SideInfo, uncoded, cuts, decoded, transform=N
     stitched against stitched and smoothed, on three frames around the middle one (whose
     pairs the decoder uses for the whole GOF); smoothing is assumed to keep losing above the
     first prefix where it loses, so the prefixes are searched by bisection."""
-    cl = None
-    if getattr(transform, "queue", None) is not None:
-        from .post_cl import PostCL
-
-        cl = PostCL(transform.queue)
+    cl = _device(transform)
     size = header.height
     stitched = PostProcessor(size, side, ("stitch",), cl)
     smoothing = PostProcessor(size, side, ("smooth",), cl)
@@ -190,7 +188,7 @@ def smoothing_limits(header, side: SideInfo, uncoded, cuts, decoded, transform=N
 
         def loses(nbytes: int, k=k, pick=pick, ref=ref, normals=normals) -> bool:
             x = decoded(k, nbytes, stitched)[pick]
-            y = smoothing.cl.apply(x, None, smoothing.mask) if cl is not None else smooth.smooth_gof(x, smoothing.mask)
+            y = smoothing.apply(x)
             err = [np.mean(np.sum((z - ref) * normals, axis=-1) ** 2) for z in (x, y)]
             return err[1] > err[0]
 
@@ -211,12 +209,16 @@ def processor(header, steps: tuple[str, ...], transform=None) -> PostProcessor |
     queue of ``transform`` when it has one, else on numpy."""
     if not steps:
         return None
-    cl = None
-    if getattr(transform, "queue", None) is not None:
-        from .post_cl import PostCL
+    return PostProcessor.for_header(header, steps, _device(transform))
 
-        cl = PostCL(transform.queue)
-    return PostProcessor.for_header(header, steps, cl)
+
+def _device(transform):
+    """A ``post_cl.PostCL`` on ``transform``'s OpenCL queue, or None when it has none."""
+    if getattr(transform, "queue", None) is None:
+        return None
+    from .post_cl import PostCL
+
+    return PostCL(transform.queue)
 
 
 def frame_faces(frame: np.ndarray, faces: np.ndarray | None) -> np.ndarray:

@@ -20,11 +20,14 @@ CB = 128  # pixels per work-item, as in post.cl
 ONE = (1, 1)
 
 
+def _offset_table(N: int) -> np.ndarray:
+    """``(17,) int32``: the row-major offset of each direction in an N-wide image (NONE: 0)."""
+    return np.append(smoothing.DIRECTIONS[:, 0] * N + smoothing.DIRECTIONS[:, 1], 0).astype(np.int32)
+
+
 def pair_offsets(pairs: np.ndarray) -> np.ndarray:
     """``(N * N, 2) int32``: row-major offsets of ``pairs (N, N, 2)`` directions (0 for NONE)."""
-    N = pairs.shape[0]
-    table = np.append(smoothing.DIRECTIONS[:, 0] * N + smoothing.DIRECTIONS[:, 1], 0).astype(np.int32)
-    return np.ascontiguousarray(table[pairs.reshape(-1, 2)])
+    return np.ascontiguousarray(_offset_table(pairs.shape[0])[pairs.reshape(-1, 2)])
 
 
 class PostCL:
@@ -111,7 +114,6 @@ class PostCL:
                         k["taubin"](q, grid, ONE, src, dst, offsets, np.float32(c), i32(size))
                         src, dst = dst, src
                 k["planes"](q, grid, ONE, src, a, i32(size), i32(size), i32(t), plane)
-        return a
 
     def choose_pairs(self, frame: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """``smooth.choose_pairs`` on the device: ``(N, N, 2) uint8`` directions."""
@@ -125,8 +127,8 @@ class PostCL:
         self._k["choose_pairs"](self.queue, (-(-N // CB), N), ONE, xb, mb, ob, np.int32(N), np.int32(N))
         offsets = np.empty((N * N, 2), dtype=np.int32)
         cl.enqueue_copy(self.queue, offsets, ob)
-        lookup = {int(dy * N + dx): k for k, (dy, dx) in enumerate(smoothing.DIRECTIONS)} | {0: smoothing.NONE}
-        return np.vectorize(lookup.__getitem__, otypes=[np.uint8])(offsets).reshape(N, N, 2)
+        directions = np.argmax(offsets[..., None] == _offset_table(N), axis=-1)  # offsets are distinct for N > 6
+        return directions.astype(np.uint8).reshape(N, N, 2)
 
     def _run(self, frames: np.ndarray, boundary_map, mask, iterations, pairs=None) -> np.ndarray:
         T, N = frames.shape[0], frames.shape[1]

@@ -7,7 +7,7 @@ curvature) exceeds ``threshold`` times the mean block's is a *feature block* and
 alone. One bit per block, coded as runs: the first bit, then the lengths of the runs of
 equal bits in serpentine order (row 0 left to right, row 1 right to left, ...) in Elias
 gamma code (the paper says only "a single bit" per block; the runs are ours, and bring the
-horse's 16384 blocks from 2048 bytes to a few hundred).
+horse's 16384 blocks from 2048 bytes to 1018).
 
 Directional Taubin smoothing (Sect. 4.2.2): every non-boundary pixel of a non-feature block
 is smoothed with the two best of the 16 symmetric pairs of its 7 x 7 neighbourhood (one pair
@@ -26,7 +26,6 @@ from __future__ import annotations
 import numpy as np
 
 from .bits import BitReader, BitWriter
-from .errors import FormatError
 
 BLOCK = 4
 LAMBDA, MU = 0.6307, -0.6347
@@ -134,8 +133,3 @@ def smooth_gof(frames: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """Each frame of ``frames (T, N, N, 3)`` smoothed with the pairs of the middle frame."""
     pairs = choose_pairs(frames[len(frames) // 2], mask)
     return np.stack([taubin(f, pairs) for f in frames])
-
-
-def check_blocks(blocks: np.ndarray, size: int) -> None:
-    if blocks.shape != block_grid(size):
-        raise FormatError(f"feature blocks are {blocks.shape}, the image needs {block_grid(size)}")

@@ -1,7 +1,8 @@
 """The ``geovideo`` command line: convert, encode, info, decode, eval, render, play, serve, demo.
 
-Playback (play) and rendering come with their own modules; until then ``demo`` runs an
-encode/decode round trip on a built-in clip.
+Rendering and headless playback live in ``render.py`` and ``play.py``; the window front
+end and the streaming demo are still to come, so ``demo`` runs an encode/decode round trip
+on a built-in clip.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from geovideo.codec.errors import FormatError, MeshError
 
 POST_HELP = (
     "post-processing after decoding, comma-separated: stitch (close the cut), smooth (adaptive directional "
-    "Taubin smoothing), triangulate (stretch-adaptive index buffer); all; or none (default none)"
+    "Taubin smoothing), triangulate (stretch-adaptive index buffer); all; or none"
 )
 
 
@@ -78,6 +79,8 @@ def cmd_convert(args) -> int:
 
 
 def cmd_encode(args) -> int:
+    if not args.feature_threshold > 0:
+        raise SystemExit("geovideo: error: --feature-threshold must be positive")
     t0 = time.perf_counter()
     if _is_clip(args.source):
         gv = geometry_video.load(args.source)
@@ -85,8 +88,6 @@ def cmd_encode(args) -> int:
         gv, _ = _convert(args.source, args)
     frames, vertices = gv.frames, gv.vertices
     gof = args.gof or gv.gof or 16
-    if not args.feature_threshold > 0:
-        raise SystemExit("geovideo: error: --feature-threshold must be positive")
     side = None
     if not args.no_side_info:
         side = post.side_info(frames, gv.features, args.feature_threshold)
@@ -263,6 +264,11 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def _check_view(args) -> None:
+    if not (16 <= args.width <= 8192 and 16 <= args.height <= 8192):
+        raise SystemExit("geovideo: error: --width and --height must be in 16..8192")
+
+
 def cmd_render(args) -> int:
     from geovideo.player import render
 
@@ -270,8 +276,7 @@ def cmd_render(args) -> int:
     h = f.header
     if not 0 <= args.frame < h.frames:
         raise SystemExit(f"geovideo: error: --frame must be in 0..{h.frames - 1}")
-    if args.width < 16 or args.height < 16 or args.width > 8192 or args.height > 8192:
-        raise SystemExit("geovideo: error: --width and --height must be in 16..8192")
+    _check_view(args)
     k = args.frame // h.gof_size
     if args.bpv is not None:
         n = clipmod.prefix_for_bpv(h, f.gofs, args.bpv, f.index_bytes)[k]
@@ -292,8 +297,9 @@ def cmd_play(args) -> int:
 
     if not args.headless:
         raise SystemExit("geovideo: error: play needs --headless for now (the window front end is not built yet)")
-    if args.frames < 1 or not (16 <= args.width <= 8192 and 16 <= args.height <= 8192):
-        raise SystemExit("geovideo: error: --frames must be positive and --width/--height in 16..8192")
+    if args.frames < 1:
+        raise SystemExit("geovideo: error: --frames must be positive")
+    _check_view(args)
     if args.bpv is not None and args.source.startswith(("http://", "https://")):
         raise SystemExit("geovideo: error: --bpv applies to files; a URL is streamed at what the network allows")
     t0 = time.perf_counter()
@@ -406,7 +412,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="obj or ply: one mesh per frame, each quad split on its shorter diagonal (or triangulated, see "
         "--post); npz: float32 'frames' (default: npz when the output ends in .npz, else obj)",
     )  # fmt: skip
-    d.add_argument("--post", default="none", help=POST_HELP)
+    d.add_argument("--post", default="none", help=POST_HELP + " (default none)")
     rate = d.add_mutually_exclusive_group()
     rate.add_argument("--bpv", type=float, default=None, help="decode only as many bytes as B bits per vertex")
     rate.add_argument("--fraction", type=float, default=1.0, help="decode this fraction of each GOF (default 1)")
@@ -422,26 +428,31 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--frames", type=int, default=0, help="evaluate K evenly spaced frames only (default 0: all)")
     x.add_argument("--samples", type=int, default=100_000, help="surface samples per frame and side (default 100000)")
     x.add_argument("--clip", default=None, help="CLIP.npz the file was encoded from: adds the remeshing floor")
-    x.add_argument("--post", default="none", help=POST_HELP)
+    x.add_argument("--post", default="none", help=POST_HELP + " (default none)")
     x.add_argument("--json", default=None, help="write the table as JSON")
     x.add_argument("--plot", default=None, help="draw RMS against bpv (log-log) into this PNG (needs matplotlib)")
     x.add_argument("--backend", **backend)
     x.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     x.set_defaults(func=cmd_eval)
 
+    def view(parser, width, height):  # what render and play draw, and from where
+        parser.add_argument("--width", type=int, default=width, help=f"image width (default {width})")
+        parser.add_argument("--height", type=int, default=height, help=f"image height (default {height})")
+        parser.add_argument("--mode", choices=["shaded", "normals", "wireframe"], default="shaded", help="shading")
+        parser.add_argument(
+            "--azimuth", type=float, default=30.0, help="camera azimuth about the up axis, degrees (default 30)"
+        )
+        parser.add_argument("--elevation", type=float, default=20.0, help="camera elevation, degrees (default 20)")
+        parser.add_argument(
+            "--up", choices=["x", "y", "z"], default="z", help="the clip's up axis (default z; many OBJ are y-up)"
+        )
+
     r = sub.add_parser("render", help="render one frame of a .gvs file to a PNG (headless, through EGL)")
     r.add_argument("file", help="the .gvs file")
     r.add_argument("--frame", type=int, default=0, help="frame K, counted from 0 (default 0)")
     r.add_argument("-o", "--output", required=True, help="FRAME.png to write")
     r.add_argument("--bpv", type=float, default=None, help="decode only the prefix of B bits per vertex (default: all)")
-    r.add_argument("--width", type=int, default=800, help="image width (default 800)")
-    r.add_argument("--height", type=int, default=600, help="image height (default 600)")
-    r.add_argument("--mode", choices=list(("shaded", "normals", "wireframe")), default="shaded", help="shading")
-    r.add_argument("--azimuth", type=float, default=30.0, help="camera azimuth about z, degrees (default 30)")
-    r.add_argument("--elevation", type=float, default=20.0, help="camera elevation, degrees (default 20)")
-    r.add_argument(
-        "--up", choices=["x", "y", "z"], default="z", help="the clip's up axis (default z; many OBJ are y-up)"
-    )
+    view(r, 800, 600)
     r.add_argument("--backend", **backend)
     r.set_defaults(func=cmd_render)
 
@@ -451,15 +462,8 @@ def build_parser() -> argparse.ArgumentParser:
     y.add_argument("--frames", type=int, default=48, help="frames to show (default 48; the clip loops)")
     y.add_argument("--out", default="frames", help="folder for frame_NNNN.png (default ./frames)")
     y.add_argument("--bpv", type=float, default=None, help="a file only: play the prefix of B bits per vertex")
-    y.add_argument(
-        "--post", default="stitch,smooth", help="post-processing steps (default stitch,smooth); " + POST_HELP
-    )
-    y.add_argument("--width", type=int, default=640, help="image width (default 640)")
-    y.add_argument("--height", type=int, default=480, help="image height (default 480)")
-    y.add_argument("--mode", choices=["shaded", "normals", "wireframe"], default="shaded", help="shading")
-    y.add_argument("--azimuth", type=float, default=30.0, help="camera azimuth, degrees (default 30)")
-    y.add_argument("--elevation", type=float, default=20.0, help="camera elevation, degrees (default 20)")
-    y.add_argument("--up", choices=["x", "y", "z"], default="z", help="the clip's up axis (default z)")
+    y.add_argument("--post", default="stitch,smooth", help=POST_HELP + " (default stitch,smooth)")
+    view(y, 640, 480)
     y.add_argument("--backend", **backend)
     y.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     y.set_defaults(func=cmd_play)

@@ -198,13 +198,14 @@ def test_side_information_travels_in_the_header_and_counts_in_the_rate(converted
     side = post.side_info(gv.frames, gv.features)
     plain = clip.encode_clip(gv.frames, vertices=gv.vertices, transform=clip.NumpyTransform())
     data = clip.encode_clip(gv.frames, vertices=gv.vertices, transform=clip.NumpyTransform(), side=side)
-    blob = post.pack_side(side)  # now with the smoothing limits the encoder measured
     header, gofs = container.parse(data, len(data))
-    assert header.side == blob and len(data) - len(plain) == len(blob) + 4
+    blob = header.side  # with the smoothing limits the encoder measured
     back = post.unpack_side(blob, gv.size, header.gof_count)
+    assert post.pack_side(back) == blob and len(data) - len(plain) == len(blob) + 4
     assert np.array_equal(back.boundary_map, side.boundary_map)
     assert np.array_equal(back.feature_blocks, side.feature_blocks)
-    assert back.smoothing_limits == side.smoothing_limits and len(back.smoothing_limits) == 1
+    assert side.smoothing_limits is None and len(back.smoothing_limits) == 1  # the caller's side is left alone
+    assert back.smoothing_limits[0] in {b for b, _ in gofs[0].breakpoints} | {gofs[0].length, post.ALWAYS}
     assert gofs[0].offset == container.index_size([len(g.breakpoints) for g in gofs], len(blob))
     with pytest.raises(FormatError, match="record"):
         post.unpack_side(b"\x07\x01\x00\x00\x00x", gv.size)  # an unknown kind

@@ -58,14 +58,17 @@ def bench_clip(name: str, frames_k: int, samples: int, tmp: Path, speed_only: bo
     print(f"{name}: converted in {time.perf_counter() - t0:.1f} s", flush=True)
     transform = OpenCLTransform()
     cl = PostCL(transform.queue)
-    side = post.side_info(gv.frames, gv.features)
     path = tmp / f"{name}.gvs"
     t0 = time.perf_counter()
-    path.write_bytes(clip.encode_clip(gv.frames, vertices=gv.vertices, transform=transform, side=side))
+    data = clip.encode_clip(
+        gv.frames, vertices=gv.vertices, transform=transform, side=post.side_info(gv.frames, gv.features)
+    )
+    path.write_bytes(data)
     t_encode = time.perf_counter() - t0
-    blob = post.pack_side(side)
     f = GvsFile(path)
     h = f.header
+    blob = h.side
+    side = post.unpack_side(blob, h.height, h.gof_count)  # what a decoder reads, smoothing limits included
     res = {"clip": name, "vertices": gv.vertices, "frames": h.frames,
            "side_bytes": len(blob), "side_bpv": clip.bits_per_vertex(len(blob) + 4, gv.vertices, h.frames),
            "map_code_bytes": len(stitch.encode_map(side.boundary_map)),
@@ -97,7 +100,9 @@ def bench_clip(name: str, frames_k: int, samples: int, tmp: Path, speed_only: bo
     t_stitch = statistics.median(on_device(full.boundary_map, None) for _ in range(7))
     t_smooth = statistics.median(on_device(None, full.mask) for _ in range(5))
     t_stitch_np = median_time(lambda: stitch.stitch(gof, side.boundary_map))
-    t_smooth_np = median_time(lambda: smooth.smooth_gof(gof[:2], full.mask), runs=3) / 2 * T
+    pairs = smooth.choose_pairs(gof[T // 2], full.mask)
+    t_choose_np = median_time(lambda: smooth.choose_pairs(gof[T // 2], full.mask), runs=3)
+    t_smooth_np = T * median_time(lambda: smooth.taubin(gof[0], pairs), runs=3) + t_choose_np  # one GOF, as smooth_gof
     t_tri = median_time(lambda: triangulate.triangulate(gof[T // 2]), runs=3)
     res["ms_per_frame"] = {
         "stitch_opencl": 1e3 * t_stitch / T, "smooth_opencl": 1e3 * t_smooth / T,
