@@ -78,8 +78,8 @@ __kernel void choose_pairs(__global const float4 *p, __global const uchar *mask,
 
 // Global size (ceil(W / CB), H): one Taubin pass over a float4 frame, dst = src + c *
 // (mean of the two pairs - src), copying the pixels smoothing leaves alone. Measured on the
-// horse's 512^2 frame (2 cores, 50 passes): 108 ms with three planes and a direction table,
-// 31-38 ms with float4, 26 ms skipping the pixels left alone; and a frame at a time, which
+// horse's 512^2 frame (2 cores, 50 passes): 86-108 ms with three planes and a direction
+// table, 31-42 ms with float4, 26.5 ms skipping the pixels left alone; and a frame at a time, which
 // keeps the two float4 frames (8 MB) in cache: a whole 16-frame GOF per launch took 117 ms
 // per frame.
 __kernel void taubin(__global const float4 *src, __global float4 *dst, __global const int2 *offsets, float c,
