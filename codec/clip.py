@@ -28,8 +28,8 @@ class NumpyTransform:
     def forward(self, gof: np.ndarray, plan: dwt.Plan) -> np.ndarray:
         return dwt.forward(gof, plan)
 
-    def inverse(self, coeffs: np.ndarray, plan: dwt.Plan, scale: float = 1.0) -> np.ndarray:
-        return dwt.inverse(coeffs * np.float32(scale), plan)
+    def inverse(self, coeffs: np.ndarray, plan: dwt.Plan, scale: float = 1.0, lod: int = 0) -> np.ndarray:
+        return dwt.inverse(coeffs * np.float32(scale), plan, lod)
 
 
 def default_transform():
@@ -168,18 +168,29 @@ class ClipDecoder:
         return speck.decode(data, *shape[1:], out=out, scratch=scratch)
 
     def decode_gof(
-        self, k: int, data: bytes, processor: post.PostProcessor | None = None
+        self, k: int, data: bytes, processor: post.PostProcessor | None = None, lod: int = 0
     ) -> tuple[np.ndarray, speck.DecodeInfo]:
         """Frames ``(t, H, W, 3)`` float32 of GOF ``k`` from a prefix of its payload, after
         ``processor`` (a ``post.PostProcessor``) when given: on the device, right after the
-        inverse DWT, when both run on the same OpenCL queue."""
+        inverse DWT, when both run on the same OpenCL queue.
+
+        ``lod`` > 0 gives coarser frames (``dwt.lod_shape``: N/2, N/4, ...) from the low band
+        of the ``lod`` finest levels, which are not synthesized. Every coefficient is still
+        entropy-decoded (each bit's context depends on the ones before it); the inverse DWT's
+        finest levels, and the renderer's work, are what it saves. The side information
+        describes full-size frames, so ``processor`` must be None."""
         if not 0 <= k < self.header.gof_count:
             raise IndexError(f"GOF {k} of {self.header.gof_count}")
+        if lod and processor is not None:
+            raise ValueError("post-processing runs on full-size frames only (lod 0)")
         coeffs, info = self.decode_coefficients(k, data)
         plan = _gof_plan(self.header, coeffs.shape[1])
+        dwt.lod_shape(plan, lod)  # ValueError past the transform's depth
         queue = getattr(self.transform, "queue", None)
         on_device = processor is not None and processor.cl is not None and queue is processor.cl.queue
         then = {"then": lambda buf: processor.enqueue(buf, coeffs.shape[1], k, len(data))} if on_device else {}
+        if lod:
+            then["lod"] = lod
         samples = self.transform.inverse(coeffs, plan, scale=self.header.step, **then)
         frames = np.moveaxis(samples, 0, 3)
         if processor is not None and not on_device:

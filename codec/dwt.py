@@ -232,14 +232,36 @@ def forward(gof: np.ndarray, plan: Plan) -> np.ndarray:
     return (x * plan.weights()).astype(np.float32)
 
 
-def inverse(coeffs: np.ndarray, plan: Plan) -> np.ndarray:
-    """Inverse of :func:`forward`: ``(3, T, H, W)`` coefficients -> float32 samples."""
+def lod_shape(plan: Plan, lod: int) -> tuple[int, int]:
+    """Height and width of the geometry images at level of detail ``lod`` (0: full size,
+    1: the low band of the finest level, ``ceil(n / 2)``, ...); ``ValueError`` past the
+    transform's depth."""
+    if not 0 <= lod <= plan.spatial_levels:
+        raise ValueError(f"level of detail {lod} is outside 0..{plan.spatial_levels}")
+    return band_lengths(plan.height, plan.spatial_levels)[lod], band_lengths(plan.width, plan.spatial_levels)[lod]
+
+
+def lod_gain(lod: int) -> float:
+    """What ``lod`` levels of the 2D low-pass multiply a constant by (the inverse divides it out)."""
+    return float(cdf97_forward_1d(np.ones(8))[0]) ** (2 * lod)
+
+
+def inverse(coeffs: np.ndarray, plan: Plan, lod: int = 0) -> np.ndarray:
+    """Inverse of :func:`forward`: ``(3, T, H, W)`` coefficients -> float32 samples.
+
+    With ``lod`` > 0 the ``lod`` finest spatial levels are not synthesized: the result is
+    the low band ``(3, T) + lod_shape(plan, lod)``, divided by the low-pass gain so it holds
+    positions, sampled at pixels ``0, 2^lod, 2 * 2^lod, ...`` of the full grid (low-pass
+    filtered: a coarser surface, not a subsampled one).
+    """
     if coeffs.shape != plan.shape:
         raise ValueError(f"coefficient shape {coeffs.shape} does not match the plan's {plan.shape}")
+    hl, wl = lod_shape(plan, lod)
     x = coeffs.astype(np.float64) / plan.weights()
     h, w = x.shape[2], x.shape[3]
     levels = list(zip(band_lengths(h, plan.spatial_levels)[:-1], band_lengths(w, plan.spatial_levels)[:-1]))
-    for hl, wl in reversed(levels):
-        x[..., :hl, :wl] = np.swapaxes(cdf97_inverse_1d(np.swapaxes(x[..., :hl, :wl], -1, -2)), -1, -2)
-        x[..., :hl, :wl] = cdf97_inverse_1d(x[..., :hl, :wl])
+    for a, b in reversed(levels[lod:]):
+        x[..., :a, :b] = np.swapaxes(cdf97_inverse_1d(np.swapaxes(x[..., :a, :b], -1, -2)), -1, -2)
+        x[..., :a, :b] = cdf97_inverse_1d(x[..., :a, :b])
+    x = x[..., :hl, :wl] / lod_gain(lod)
     return _multilevel_inverse(x, 1, plan.temporal_levels, haar_inverse_1d).astype(np.float32)

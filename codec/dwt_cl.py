@@ -106,37 +106,44 @@ class OpenCLTransform:
             k["columns_forward"](q, (_blocks(w), slices), ONE, b, a, i32(H), i32(W), i32(h), i32(w))
         k["scale"](q, (_blocks(H * W), slices), ONE, a, self._weight_buffers(plan)[0], np.float32(1.0), i32(H * W))
 
-    def enqueue_inverse(self, a: cl.Buffer, b: cl.Buffer, plan: dwt.Plan, scale: float = 1.0) -> None:
-        """Inverse-transform the coefficients in ``a`` (times ``scale``) in place."""
+    def enqueue_inverse(self, a: cl.Buffer, b: cl.Buffer, plan: dwt.Plan, scale: float = 1.0, lod: int = 0) -> None:
+        """Inverse-transform the coefficients in ``a`` (times ``scale``) in place; with
+        ``lod`` > 0 the finest levels are skipped and the low band (top left of each plane,
+        ``dwt.lod_shape``) holds the positions, as in ``dwt.inverse``."""
         q, k, (T, H, W) = self.queue, self._k, (plan.frames, plan.height, plan.width)
         slices, i32 = 3 * T, np.int32
-        k["scale"](q, (_blocks(H * W), slices), ONE, a, self._weight_buffers(plan)[1], np.float32(scale), i32(H * W))
-        for h, w in reversed(self._levels(plan)):
+        scale = np.float32(scale / dwt.lod_gain(lod))
+        k["scale"](q, (_blocks(H * W), slices), ONE, a, self._weight_buffers(plan)[1], scale, i32(H * W))
+        for h, w in reversed(self._levels(plan)[lod:]):
             k["columns_inverse"](q, (_blocks(w), slices), ONE, a, b, i32(H), i32(W), i32(h), i32(w))
             k["rows_inverse"](q, (h, slices), ONE, b, a, i32(H), i32(W), i32(w))
         if plan.temporal_levels:
             k["haar_inverse"](q, (_blocks(H * W), 3), ONE, a, i32(T), i32(plan.temporal_levels), i32(H * W))
 
-    def _run(self, x: np.ndarray, plan: dwt.Plan, inverse: bool, scale: float = 1.0, then=None) -> np.ndarray:
+    def _run(self, x: np.ndarray, plan: dwt.Plan, inverse: bool, scale: float = 1.0, then=None, lod: int = 0):
         if x.shape != plan.shape:
             raise ValueError(f"array shape {x.shape} does not match the plan's {plan.shape}")
+        hl, wl = dwt.lod_shape(plan, lod)
+        if then is not None and lod:
+            raise ValueError("post-processing runs on full-size frames only")
         host = np.ascontiguousarray(x, dtype=np.float32)
         a, b = self._pair(host.nbytes)
         cl.enqueue_copy(self.queue, a, host)
         if inverse:
-            self.enqueue_inverse(a, b, plan, scale)
+            self.enqueue_inverse(a, b, plan, scale, lod)
             if then is not None:
                 then(a)
         else:
             self.enqueue_forward(a, b, plan)
         out = np.empty_like(host)
         cl.enqueue_copy(self.queue, out, a)
-        return out
+        return out if not lod else np.ascontiguousarray(out[..., :hl, :wl])
 
     def forward(self, gof: np.ndarray, plan: dwt.Plan) -> np.ndarray:
         return self._run(gof, plan, inverse=False)
 
-    def inverse(self, coeffs: np.ndarray, plan: dwt.Plan, scale: float = 1.0, then=None) -> np.ndarray:
-        """The inverse transform; ``then(buffer)``, when given, is enqueued on the result on
-        the device before it is read back (the decoder's post-processing)."""
-        return self._run(coeffs, plan, inverse=True, scale=scale, then=then)
+    def inverse(self, coeffs: np.ndarray, plan: dwt.Plan, scale: float = 1.0, then=None, lod: int = 0) -> np.ndarray:
+        """The inverse transform (at level of detail ``lod``, see ``dwt.inverse``);
+        ``then(buffer)``, when given, is enqueued on the result on the device before it is
+        read back (the decoder's post-processing)."""
+        return self._run(coeffs, plan, inverse=True, scale=scale, then=then, lod=lod)

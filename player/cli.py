@@ -19,6 +19,10 @@ from geovideo.codec import geometry_video, mesh, post, smooth, synthetic
 from geovideo.codec.container import GvsFile
 from geovideo.codec.errors import FormatError, MeshError
 
+PLAY_KEYS = (
+    "space pauses, left/right seek one GOF, W wireframe, S smoothing on/off, N normal colours, Q or Esc quits; "
+    "drag with the left button to orbit, the wheel zooms"
+)
 POST_HELP = (
     "post-processing after decoding, comma-separated: stitch (close the cut), smooth (adaptive directional "
     "Taubin smoothing), triangulate (stretch-adaptive index buffer); all; or none"
@@ -282,35 +286,61 @@ def cmd_render(args) -> int:
         n = clipmod.prefix_for_bpv(h, f.gofs, args.bpv, f.index_bytes)[k]
     else:
         n = f.gofs[k].length
-    frames, _ = clipmod.ClipDecoder(h, _transform(args.backend)).decode_gof(k, f.payload(k, n))
+    _check_lod(args, h)
+    frames, _ = clipmod.ClipDecoder(h, _transform(args.backend)).decode_gof(k, f.payload(k, n), lod=args.lod)
     ctx = render.headless_context()
     r = render.Renderer(ctx, args.width, args.height)
     r.upload(frames[args.frame - k * h.gof_size])
     camera = render.orbit_camera(h.bbox_min, h.bbox_max, args.azimuth, args.elevation, args.up)
     render.save_png(args.output, r.draw(camera, args.mode))
-    _say(f"wrote {args.output}: frame {args.frame} from {n} of GOF {k}'s {f.gofs[k].length} bytes, {args.mode}")
+    _say(f"wrote {args.output}: frame {args.frame} from {n} of GOF {k}'s {f.gofs[k].length} bytes, {args.mode}, "
+         f"{frames.shape[1]}x{frames.shape[2]} grid")  # fmt: skip
     return 0
+
+
+def _check_lod(args, h) -> None:
+    if not 0 <= args.lod <= h.spatial_levels:
+        raise SystemExit(f"geovideo: error: --lod must be in 0..{h.spatial_levels} for this clip")
 
 
 def cmd_play(args) -> int:
     from geovideo.player import play
 
-    if not args.headless:
-        raise SystemExit("geovideo: error: play needs --headless for now (the window front end is not built yet)")
-    if args.frames < 1:
-        raise SystemExit("geovideo: error: --frames must be positive")
+    frames = args.frames if args.frames is not None else (48 if args.headless else 0)
+    if frames < (1 if args.headless else 0):
+        raise SystemExit("geovideo: error: --frames must be positive (0, in a window: until it is closed)")
     _check_view(args)
-    if args.bpv is not None and args.source.startswith(("http://", "https://")):
+    if args.bpv is not None and play.is_url(args.source):
         raise SystemExit("geovideo: error: --bpv applies to files; a URL is streamed at what the network allows")
+    if not 0 <= args.lod <= 8:
+        raise SystemExit("geovideo: error: --lod must be in 0..8")
+    steps = _steps(args.post if args.post is not None else ("none" if args.lod else "stitch,smooth"))
+    if args.lod and steps:
+        _say("note: post-processing works on full-size frames only; --lod plays without it")
+        steps = ()
     t0 = time.perf_counter()
-    stats = play.play(
-        args.source, Path(args.out), args.frames, _steps(args.post), args.bpv, _transform(args.backend),
-        args.width, args.height, args.mode, (args.azimuth, args.elevation, args.up),
-        progress=None if args.quiet else _say,
+    common = dict(
+        steps=steps, bpv=args.bpv, transform=_transform(args.backend), width=args.width, height=args.height,
+        mode=args.mode, view=(args.azimuth, args.elevation, args.up), progress=None if args.quiet else _say,
+        lod=args.lod,
     )  # fmt: skip
-    _say(f"wrote {stats.frames} frames to {args.out} in {time.perf_counter() - t0:.1f} s: {stats.stalls} stalls "
-         f"({stats.stall_s:.2f} s), {stats.bpv:.3f} bpv shown, decode {np.median(stats.decode_s):.3f} s per GOF, "
-         f"render {np.median(stats.render_s) * 1e3:.0f} ms per frame (median)")  # fmt: skip
+    if args.headless:
+        stats = play.play(args.source, Path(args.out), frames, **common)
+        what = f"wrote {stats.frames} frames to {args.out}"
+    else:
+        from geovideo.player import window
+
+        try:
+            stats = window.run(args.source, frames, screenshot=args.screenshot, **common)
+        except window.DisplayError as e:
+            raise SystemExit(f"geovideo: error: {e}") from None
+        what = f"showed {stats.frames} frames"
+    if not stats.frames:
+        _say(f"{what} in {time.perf_counter() - t0:.1f} s")
+        return 0
+    _say(f"{what} in {time.perf_counter() - t0:.1f} s: {stats.stalls} stalls ({stats.stall_s:.2f} s), "
+         f"{stats.bpv:.3f} bpv shown, decode {np.median(stats.decode_s):.3f} s per GOF, "
+         f"draw {np.median(stats.render_s) * 1e3:.0f} ms per frame (median)")  # fmt: skip
     return 0
 
 
@@ -452,17 +482,31 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--frame", type=int, default=0, help="frame K, counted from 0 (default 0)")
     r.add_argument("-o", "--output", required=True, help="FRAME.png to write")
     r.add_argument("--bpv", type=float, default=None, help="decode only the prefix of B bits per vertex (default: all)")
+    r.add_argument("--lod", type=int, default=0, help="level of detail: 0 full size, 1 N/2, 2 N/4... (default 0)")
     view(r, 800, 600)
     r.add_argument("--backend", **backend)
     r.set_defaults(func=cmd_render)
 
-    y = sub.add_parser("play", help="play a .gvs file or URL (headless for now: PNG frames through EGL)")
+    y = sub.add_parser(
+        "play", help="play a .gvs file or URL in a window (glfw), or headless into PNG frames",
+        description="In the window: " + PLAY_KEYS + ". The title shows frames drawn per second, the bpv of the "
+        "GOF on screen and the seconds buffered.",
+    )  # fmt: skip
     y.add_argument("source", help="a .gvs file, or an http:// URL served by 'geovideo serve' (streamed with ABR)")
-    y.add_argument("--headless", action="store_true", help="render offscreen and write PNG frames (required for now)")
-    y.add_argument("--frames", type=int, default=48, help="frames to show (default 48; the clip loops)")
-    y.add_argument("--out", default="frames", help="folder for frame_NNNN.png (default ./frames)")
+    y.add_argument("--headless", action="store_true", help="no window: render offscreen (EGL) and write PNG frames")
+    y.add_argument(
+        "--frames", type=int, default=None,
+        help="frames to show (the clip loops); default 48 headless, and in a window 0: until it is closed",
+    )  # fmt: skip
+    y.add_argument("--out", default="frames", help="headless: folder for frame_NNNN.png (default ./frames)")
+    y.add_argument("--screenshot", default=None, help="window: save the last picture drawn to this PNG")
     y.add_argument("--bpv", type=float, default=None, help="a file only: play the prefix of B bits per vertex")
-    y.add_argument("--post", default="stitch,smooth", help=POST_HELP + " (default stitch,smooth)")
+    y.add_argument("--post", default=None, help=POST_HELP + " (default stitch,smooth; none with --lod)")
+    y.add_argument(
+        "--lod", type=int, default=0,
+        help="level of detail: 0 full size, 1 half (N/2), 2 a quarter...; the coarse frames come from the wavelet "
+        "low band (no finest-level synthesis, no post-processing, a quarter of the vertices per level)",
+    )  # fmt: skip
     view(y, 640, 480)
     y.add_argument("--backend", **backend)
     y.add_argument("-q", "--quiet", action="store_true", help="no progress output")

@@ -6,8 +6,13 @@ index ``i`` (GOF ``i mod n`` of the file: a clip plays in a loop); a worker thre
 OpenCL) and keeps the newest decode of each GOF in a store of ``capacity`` GOFs from the
 playhead on. A GOF is decoded again when its bytes have grown by ``growth`` (or it is
 complete), so the picture sharpens in place; the earliest GOF comes first, since its play
-time is nearest. The display side asks :meth:`DecodePipeline.frame` for the best decode
+time is nearest. The display side asks :meth:`DecodePipeline.best` for the best decode
 ready and never waits for a better one; :class:`PlaybackClock` turns wall time into frames.
+
+``lod`` > 0 decodes coarser frames (N/2, N/4: ``ClipDecoder.decode_gof``), without the
+post-processing, whose side information describes full-size frames. ``set_steps`` switches
+the post-processing while playing: what is stored stays on screen until its GOF has been
+decoded again with the new steps.
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ class Decoded:
     frames: np.ndarray  # (t, N, N, 3) float32
     faces: np.ndarray | None  # the GOF's index buffer when triangulating, else None
     seconds: float  # how long the decode took
+    steps: tuple[str, ...] = ()  # the post-processing it went through
 
 
 class DecodePipeline:
@@ -41,13 +47,19 @@ class DecodePipeline:
         steps: tuple[str, ...] = ("stitch", "smooth"),
         capacity: int = 4,
         growth: float = 1.25,
+        lod: int = 0,
     ):
         if capacity < 1 or growth <= 1:
             raise ValueError("capacity must be at least 1 and growth above 1")
+        if not 0 <= lod <= header.spatial_levels:
+            raise ValueError(f"level of detail must be in 0..{header.spatial_levels}")
         self.header, self.lengths, self.capacity, self.growth = header, list(gof_lengths), capacity, growth
+        self.lod = lod
         self.transform = transform or clipmod.default_transform()
         self.decoder = clipmod.ClipDecoder(header, self.transform)
-        self.post = post.processor(header, steps, self.transform)
+        self._processors: dict[tuple[str, ...], post.PostProcessor | None] = {}
+        self.steps: tuple[str, ...] = ()
+        self.post = None
         self._held: dict[int, bytearray] = {}
         self._store: dict[int, Decoded] = {}
         self._playhead = 0
@@ -55,6 +67,7 @@ class DecodePipeline:
         self.decodes = 0  # decodes done, re-decodes included
         self.error: BaseException | None = None
         self._cv = threading.Condition()
+        self.set_steps(steps)
         self._thread = threading.Thread(target=self._run, name="geovideo-decode", daemon=True)
         self._thread.start()
 
@@ -73,7 +86,26 @@ class DecodePipeline:
         with self._cv:
             return len(self._held.get(i, b""))
 
+    def buffered(self, i: int) -> int:
+        """How many play indices from ``i`` on hold bytes without a gap."""
+        with self._cv:
+            n = 0
+            while self._held.get(i + n):
+                n += 1
+            return n
+
     # ------------------------------------------------------------ the display side
+    def set_steps(self, steps: tuple[str, ...]) -> None:
+        """Post-process with ``steps`` from now on (none at ``lod`` > 0); the stored GOFs are
+        decoded again, and shown as they are until then."""
+        steps = tuple(steps) if self.lod == 0 else ()
+        if steps not in self._processors:
+            self._processors[steps] = post.processor(self.header, steps, self.transform)
+        with self._cv:
+            self.post = self._processors[steps]
+            self.steps = tuple(self.post.active) if self.post is not None else ()
+            self._cv.notify()
+
     def set_playhead(self, i: int) -> None:
         """Play index ``i`` is on screen: what lies behind it is dropped."""
         with self._cv:
@@ -127,8 +159,13 @@ class DecodePipeline:
                 continue
             done = self._store.get(i)
             complete = len(held) >= self.lengths[i % len(self.lengths)]
-            if done is None or len(held) >= self.growth * done.nbytes or (complete and len(held) > done.nbytes):
-                return i, bytes(held)
+            if (
+                done is None
+                or done.steps != self.steps
+                or len(held) >= self.growth * done.nbytes
+                or (complete and len(held) > done.nbytes)
+            ):
+                return i, bytes(held), self.post, self.steps
         return None
 
     def _run(self) -> None:
@@ -141,11 +178,11 @@ class DecodePipeline:
                         job = self._job()
                     if self._closed:
                         return
-                i, data = job
+                i, data, proc, steps = job
                 t0 = time.perf_counter()
-                frames, _ = self.decoder.decode_gof(i % len(self.lengths), data, self.post)
-                faces = self.post.faces(frames) if self.post is not None else None
-                d = Decoded(i, len(data), frames, faces, time.perf_counter() - t0)
+                frames, _ = self.decoder.decode_gof(i % len(self.lengths), data, proc, self.lod)
+                faces = proc.faces(frames) if proc is not None else None
+                d = Decoded(i, len(data), frames, faces, time.perf_counter() - t0, steps)
                 with self._cv:
                     if i >= self._playhead:
                         self._store[i] = d
@@ -167,7 +204,7 @@ class PlaybackClock:
 
     def frame(self) -> int:
         t = self._paused_at if self._paused_at is not None else self._now()
-        return int((t - self._origin) * self.rate)
+        return int((t - self._origin) * self.rate + 1e-6)  # a frame due now is not one short by rounding
 
     @property
     def paused(self) -> bool:
@@ -187,6 +224,13 @@ class PlaybackClock:
         t = self._paused_at if self._paused_at is not None else self._now()
         self._origin = t - max(0, frame) / self.rate
 
+    def until_next(self) -> float:
+        """Seconds until the next frame is due (a long time while paused)."""
+        if self._paused_at is not None:
+            return 1.0
+        t = (self._now() - self._origin) * self.rate
+        return (int(t) + 1 - t) / self.rate
+
     def stall(self, seconds: float) -> None:
         """Shift the clock back by ``seconds`` spent waiting."""
         self._origin += seconds
@@ -197,3 +241,9 @@ def locate(header: ClipHeader, frame: int) -> tuple[int, int]:
     loop, f = divmod(frame, header.frames)
     k = f // header.gof_size
     return loop * header.gof_count + k, f - k * header.gof_size
+
+
+def first_frame(header: ClipHeader, i: int) -> int:
+    """The clip frame (counted over the loops) at which play index ``i`` starts."""
+    loop, k = divmod(i, header.gof_count)
+    return loop * header.frames + k * header.gof_size

@@ -1,10 +1,11 @@
-"""Headless playback: a .gvs file or URL -> decode pipeline -> renderer -> PNG frames.
+"""Playback of a .gvs file or URL: where the bytes come from (``Feed``) and the headless
+front end (decode pipeline -> renderer -> PNG frames); the window is ``window.py``.
 
-From a file every GOF is fed whole (or cut to ``bpv``) and each frame waits for its GOF's
-decode: the output is the same whatever the machine's speed. From a URL a ``net`` session
-streams in real time (embedded ABR rule) into the pipeline, and the playback clock decides
-which frame is shown: the best decode ready, waiting (a stall, which holds the clock) only
-when its GOF has none. The window front end is still to come (issue 6).
+From a file, every GOF is fed whole (or cut to ``bpv``) a few GOFs ahead of the playhead,
+and headless playback waits for each frame's GOF to decode: the output is the same whatever
+the machine's speed. From a URL a ``net`` session streams in real time (embedded ABR rule)
+into the pipeline, and the playback clock decides which frame is shown: the best decode
+ready, waiting (a stall, which holds the clock) only when its GOF has none.
 """
 
 from __future__ import annotations
@@ -22,6 +23,10 @@ from . import render
 from .pipeline import DecodePipeline, PlaybackClock, locate
 
 
+def is_url(source: str) -> bool:
+    return source.startswith(("http://", "https://"))
+
+
 @dataclass
 class PlayStats:
     frames: int = 0
@@ -32,10 +37,108 @@ class PlayStats:
     render_s: list[float] = field(default_factory=list)
     bpv: float = float("nan")  # of what was shown: its GOFs' bytes and the header
 
+    def shown(self, d, seconds: float) -> None:
+        """Count a frame of decode ``d`` on screen, drawn in ``seconds``."""
+        self.render_s.append(seconds)
+        if d.index not in self.shown_bytes:
+            self.decode_s.append(d.seconds)
+        self.shown_bytes[d.index] = max(self.shown_bytes.get(d.index, 0), d.nbytes)
+        self.frames += 1
 
-def _renderer(header, width: int, height: int, azimuth: float, elevation: float, up: str):
-    r = render.Renderer(render.headless_context(), width, height)
-    return r, render.orbit_camera(header.bbox_min, header.bbox_max, azimuth, elevation, up)
+    def finish(self, h, index_bytes: int) -> PlayStats:
+        shown = len(self.shown_bytes)
+        if shown:
+            per_gof = sum(self.shown_bytes.values()) / shown
+            frames = sum(h.gof_frames(i % h.gof_count) for i in self.shown_bytes) / shown
+            self.bpv = clipmod.bits_per_vertex(per_gof + index_bytes * h.gof_size / h.frames, vertices(h), frames)
+        return self
+
+
+def vertices(h) -> int:
+    return h.vertices or h.height * h.width
+
+
+class Feed:
+    """The bytes of a file or a stream, into a ``DecodePipeline``.
+
+    ``header``, ``lengths`` (payload bytes per GOF) and ``index_bytes`` are known once made;
+    ``start(pipeline, seconds)`` begins (a stream downloads for ``seconds`` of play in a
+    thread), ``follow(pipeline, i)`` is called as play index ``i`` comes on screen (a file
+    feeds the GOFs up to the pipeline's capacity ahead), ``check()`` raises what the
+    download failed with, ``close()`` waits for the download to end, ``stop()`` ends it.
+    """
+
+    def __init__(self, source: str, bpv: float | None = None):
+        self.source, self.stream = source, is_url(source)
+        self._fed: set[int] = set()
+        self._failed: list[BaseException] = []
+        self._thread = self._session = None
+        if self.stream:
+            from geovideo.net.client import RangeFetcher
+
+            async def header():
+                async with RangeFetcher(source) as fetcher:
+                    return await fetcher.open()
+
+            self.remote = asyncio.run(header())
+            self.header, self.index_bytes = self.remote.header, self.remote.index_bytes
+            self.lengths = [g.length for g in self.remote.gofs]
+            self.cuts = self.lengths
+        else:
+            self.file = GvsFile(source)
+            self.header, self.index_bytes = self.file.header, self.file.index_bytes
+            self.lengths = [g.length for g in self.file.gofs]
+            h = self.header
+            self.cuts = clipmod.prefix_for_bpv(h, self.file.gofs, bpv, self.index_bytes) if bpv else self.lengths
+
+    def start(self, p: DecodePipeline, seconds: float) -> None:
+        if not self.stream:
+            return
+        from geovideo.net.abr import EmbeddedRule
+        from geovideo.net.session import Session
+
+        self._session = Session(self.source, EmbeddedRule(self.remote.gof_seconds(0)), seconds, sink=p.add)
+        self._loop = asyncio.new_event_loop()
+        self._task = self._loop.create_task(self._session.run())
+
+        def run():
+            try:
+                self._loop.run_until_complete(self._task)
+            except asyncio.CancelledError:  # stop()
+                pass
+            except BaseException as e:  # reported by check()
+                self._failed.append(e)
+            finally:
+                self._loop.close()
+
+        self._thread = threading.Thread(target=run, name="geovideo-download", daemon=True)
+        self._thread.start()
+
+    def follow(self, p: DecodePipeline, i: int) -> None:
+        if self.stream:
+            return
+        n = self.header.gof_count
+        for ahead in range(i, i + p.capacity):
+            if ahead not in self._fed:
+                p.add(ahead, self.file.payload(ahead % n, self.cuts[ahead % n]))
+                self._fed.add(ahead)
+        self._fed = {j for j in self._fed if j >= i}
+
+    def check(self) -> None:
+        if self._failed:
+            raise self._failed[0]
+
+    def stop(self) -> None:
+        """End the download now (the window closed)."""
+        if self._thread is not None and self._thread.is_alive():
+            self._loop.call_soon_threadsafe(self._task.cancel)
+        self.close(timeout=5.0)
+
+    def close(self, timeout: float = 60.0) -> None:
+        """Wait for the download to finish (it ends with the requested seconds of play)."""
+        if self._thread is not None:
+            self._thread.join(timeout=timeout)
+        self.check()
 
 
 def play(
@@ -50,97 +153,42 @@ def play(
     mode: str = "shaded",
     view: tuple[float, float, str] = (30.0, 20.0, "z"),
     progress=None,
+    lod: int = 0,
 ) -> PlayStats:
     """Write ``frames`` PNG frames of ``source`` (a .gvs path or an http URL) into ``out``."""
     out.mkdir(parents=True, exist_ok=True)
-    if source.startswith(("http://", "https://")):
-        return _play_url(source, out, frames, steps, transform, width, height, mode, view, progress)
-    f = GvsFile(source)
-    h = f.header
-    cuts = clipmod.prefix_for_bpv(h, f.gofs, bpv, f.index_bytes) if bpv else [g.length for g in f.gofs]
+    feed = Feed(source, bpv)
+    h = feed.header
     stats = PlayStats()
-    r, camera = _renderer(h, width, height, *view)
-    with DecodePipeline(h, [g.length for g in f.gofs], transform, steps) as p:
-        fed = set()
-        for n in range(frames):
-            i, j = locate(h, n)
-            for ahead in range(i, i + p.capacity):  # keep the worker busy while we render
-                if ahead not in fed:
-                    p.add(ahead, f.payload(ahead % h.gof_count, cuts[ahead % h.gof_count]))
-                    fed.add(ahead)
-            p.set_playhead(i)
-            d = p.wait_for(i, cuts[i % h.gof_count], timeout=120)
-            if d is None:
-                raise RuntimeError(f"GOF {i % h.gof_count} did not decode")
-            _show(r, camera, mode, d, j, out / f"frame_{n:04d}.png", stats)
-            if progress and n % 16 == 0:
-                progress(f"frame {n + 1}/{frames}")
-    return _finish(stats, h, f.index_bytes)
-
-
-def _show(r, camera, mode, d, j, path, stats) -> None:
-    t0 = time.perf_counter()
-    r.upload(d.frames[j], d.faces)
-    render.save_png(path, r.draw(camera, mode))
-    stats.render_s.append(time.perf_counter() - t0)
-    if d.index not in stats.shown_bytes:
-        stats.decode_s.append(d.seconds)
-    stats.shown_bytes[d.index] = max(stats.shown_bytes.get(d.index, 0), d.nbytes)
-    stats.frames += 1
-
-
-def _finish(stats: PlayStats, h, index_bytes: int) -> PlayStats:
-    shown = len(stats.shown_bytes)
-    if shown:
-        per_gof = sum(stats.shown_bytes.values()) / shown
-        frames = sum(h.gof_frames(i % h.gof_count) for i in stats.shown_bytes) / shown
-        vertices = h.vertices or h.height * h.width
-        stats.bpv = clipmod.bits_per_vertex(per_gof + index_bytes * h.gof_size / h.frames, vertices, frames)
-    return stats
-
-
-def _play_url(url, out, frames, steps, transform, width, height, mode, view, progress) -> PlayStats:
-    from geovideo.net.abr import EmbeddedRule
-    from geovideo.net.client import RangeFetcher
-    from geovideo.net.session import Session
-
-    async def header():
-        async with RangeFetcher(url) as fetcher:
-            return await fetcher.open()
-
-    remote = asyncio.run(header())
-    h = remote.header
-    stats = PlayStats()
-    r, camera = _renderer(h, width, height, *view)
-    with DecodePipeline(h, [g.length for g in remote.gofs], transform, steps) as p:
-        session = Session(url, EmbeddedRule(remote.gof_seconds(0)), frames / h.frame_rate + 1.0, sink=p.add)
-        failed: list[BaseException] = []
-
-        def stream():
-            try:
-                asyncio.run(session.run())
-            except BaseException as e:  # reported after playback
-                failed.append(e)
-
-        downloader = threading.Thread(target=stream, name="geovideo-download", daemon=True)
-        downloader.start()
+    r = render.Renderer(render.headless_context(), width, height)
+    camera = render.orbit_camera(h.bbox_min, h.bbox_max, *view)
+    with DecodePipeline(h, feed.lengths, transform, steps, lod=lod) as p:
+        feed.start(p, frames / h.frame_rate + 1.0)
         clock = PlaybackClock(h.frame_rate)
         for n in range(frames):
-            i, j = locate(h, clock.frame())
+            i, j = locate(h, clock.frame() if feed.stream else n)
+            feed.follow(p, i)
             p.set_playhead(i)
             d = p.best(i)
-            if d is None:  # nothing of this GOF yet: a stall
+            if not feed.stream:  # a file: always the frame's own GOF, as cut
+                d = p.wait_for(i, feed.cuts[i % h.gof_count], timeout=120)
+                if d is None:
+                    raise RuntimeError(f"GOF {i % h.gof_count} did not decode")
+            elif d is None:  # nothing of this GOF yet: a stall
                 t0 = time.monotonic()
                 d = p.wait_for(i, 1, timeout=30)
+                feed.check()
                 if d is None:
                     raise RuntimeError(f"no bytes of GOF {i % h.gof_count} arrived in 30 s")
                 clock.stall(time.monotonic() - t0)
                 stats.stalls += 1
                 stats.stall_s += time.monotonic() - t0
-            _show(r, camera, mode, d, j, out / f"frame_{n:04d}.png", stats)
+            t0 = time.perf_counter()
+            r.upload(d.frames[j], d.faces)
+            render.save_png(out / f"frame_{n:04d}.png", r.draw(camera, mode))
+            stats.shown(d, time.perf_counter() - t0)
             if progress and n % 16 == 0:
                 progress(f"frame {n + 1}/{frames}: GOF {i}, {d.nbytes} bytes")
-        downloader.join(timeout=60)
-        if failed:
-            raise failed[0]
-    return _finish(stats, h, remote.index_bytes)
+        feed.close()
+    r.release()
+    return stats.finish(h, feed.index_bytes)

@@ -21,6 +21,7 @@ import numpy as np
 from geovideo.codec.mesh import split_quads
 
 MODES = {"shaded": 0, "normals": 1, "wireframe": 2}
+BACKGROUND = (0.1, 0.1, 0.12)
 
 
 def shader(name: str) -> str:
@@ -122,29 +123,42 @@ class Renderer:
             self.ibo.write(indices)
         self.count, self.size = len(faces) * 3, n
 
-    def draw(self, camera: Camera, mode: str = "shaded", background=(0.1, 0.1, 0.12)) -> np.ndarray:
-        """The current frame as seen by ``camera``: ``(height, width, 3) uint8``, row 0 at the top."""
+    def render(self, target, camera: Camera, mode: str = "shaded", background=BACKGROUND) -> None:
+        """Draw the current frame as seen by ``camera`` into the framebuffer ``target`` (the
+        offscreen one, or a window's ``ctx.screen``), over its whole viewport."""
         if self.vao is None:
             raise RuntimeError("upload a frame first")
-        self.fbo.use()
+        width, height = target.viewport[2:]
+        target.use()
         self.ctx.enable(self.ctx.DEPTH_TEST)
         self.ctx.wireframe = mode == "wireframe"
-        self.fbo.clear(*background, 1.0, depth=1.0)
+        target.clear(*background, 1.0, depth=1.0)
         self.texture.use(0)
         self.program["positions"].value = 0
         self.program["size"].value = self.size
         self.program["mode"].value = MODES[mode]
         self.program["view"].write(camera.view().T.astype("f4").tobytes())
-        self.program["projection"].write(camera.projection(self.width / self.height).T.astype("f4").tobytes())
+        self.program["projection"].write(camera.projection(width / max(1, height)).T.astype("f4").tobytes())
         self.vao.render(vertices=self.count)
         self.ctx.wireframe = False
-        raw = self.fbo.read(components=3, alignment=1)
-        return np.frombuffer(raw, dtype=np.uint8).reshape(self.height, self.width, 3)[::-1].copy()
+
+    def draw(self, camera: Camera, mode: str = "shaded", background=BACKGROUND) -> np.ndarray:
+        """The current frame as seen by ``camera``, offscreen: ``(height, width, 3) uint8``,
+        row 0 at the top."""
+        self.render(self.fbo, camera, mode, background)
+        return read_pixels(self.fbo)
 
     def release(self) -> None:
         for obj in (self.vao, self.ibo, self.texture, self.fbo, self.program):
             if obj is not None:
                 obj.release()
+
+
+def read_pixels(target) -> np.ndarray:
+    """What ``target`` (a framebuffer) holds: ``(height, width, 3) uint8``, row 0 at the top."""
+    width, height = target.viewport[2:]
+    raw = target.read(viewport=target.viewport, components=3, alignment=1)
+    return np.frombuffer(raw, dtype=np.uint8).reshape(height, width, 3)[::-1].copy()
 
 
 def save_png(path, image: np.ndarray) -> None:

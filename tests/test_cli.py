@@ -114,7 +114,9 @@ def test_convert_encode_decode_eval_end_to_end(creature_files, tmp_path, capsys)
     assert v2.shape == v.shape and f2.shape == f.shape and not np.array_equal(v2, v)
     with pytest.raises(SystemExit, match="unknown post-processing step"):
         main(["decode", str(gvs), "-o", str(post), "--post", "sharpen"])
-    with pytest.raises(SystemExit, match="needs --headless"):
+    with pytest.MonkeyPatch.context() as m, pytest.raises(SystemExit, match="no display.*--headless"):
+        m.delenv("DISPLAY", raising=False)
+        m.delenv("WAYLAND_DISPLAY", raising=False)
         main(["play", str(gvs), "--frames", "2"])
     with pytest.raises(SystemExit, match="--bpv applies to files"):
         main(["play", "http://127.0.0.1:1/c.gvs", "--headless", "--bpv", "1"])

@@ -100,3 +100,23 @@ def test_opencl_device_choice_errors_are_clear(monkeypatch, cl_transform):
     with pytest.raises(RuntimeError, match="no such platform"):
         dwt_cl.choose_device("99:0")
     assert dwt_cl.choose_device("0:0") is not None
+
+
+@pytest.mark.parametrize("shape", [(16, 64, 64), (5, 33, 47)])
+def test_a_coarser_level_of_detail_is_the_surface_at_every_other_pixel(shape, cl_transform):
+    """``lod`` 1 and 2 keep the low bands: for a smooth surface they hold (nearly) the
+    positions at pixels 0, 2, 4, ... and 0, 4, 8, ... of the full grid, and OpenCL agrees."""
+    t, y, x = np.meshgrid(*(np.arange(n, dtype=np.float64) for n in shape), indexing="ij")
+    gof = np.stack([x / 10, y / 10 + 0.1 * t, np.sin(x / 15) * np.cos(y / 15)]).astype(np.float32)
+    plan = dwt.Plan.for_shape(*shape)
+    coeffs = dwt.forward(gof, plan)
+    for lod in (1, 2):
+        h, w = dwt.lod_shape(plan, lod)
+        coarse = dwt.inverse(coeffs, plan, lod)
+        assert coarse.shape == (3, shape[0], h, w)
+        step = 2**lod
+        sub = gof[..., ::step, ::step]
+        assert np.abs(coarse - sub)[..., 2:-2, 2:-2].max() < 0.02  # interior: the smooth surface itself
+        np.testing.assert_allclose(cl_transform.inverse(coeffs, plan, lod=lod), coarse, atol=1e-4)
+    with pytest.raises(ValueError, match="outside 0..4"):
+        dwt.inverse(coeffs, plan, 5)

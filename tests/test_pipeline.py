@@ -87,3 +87,21 @@ def test_locate_loops_over_the_clip(stream):
     _, header, _ = stream  # 16 frames in GOFs of 8
     assert locate(header, 0) == (0, 0) and locate(header, 9) == (1, 1)
     assert locate(header, 16) == (2, 0) and locate(header, 33) == (4, 1)
+
+
+def test_a_coarser_level_of_detail_decodes_smaller_frames_without_post_processing(stream):
+    data, header, gofs = stream
+    g = gofs[0]
+    dec = clip.ClipDecoder(header, clip.NumpyTransform())
+    full, _ = dec.decode_gof(0, data[g.offset : g.offset + g.length])
+    with DecodePipeline(header, [g.length for g in gofs], clip.NumpyTransform(), ("stitch", "smooth"), lod=1) as p:
+        assert p.steps == ()  # the side information is for full-size frames
+        p.add(0, data[g.offset : g.offset + g.length])
+        d = p.wait_for(0, g.length)
+    assert d.frames.shape == (full.shape[0], 32, 32, 3)
+    assert np.abs(d.frames - full[:, ::2, ::2]).mean() < 0.1 * np.abs(full - full.mean()).mean()
+    proc = post.processor(header, ("stitch",), clip.NumpyTransform())
+    with pytest.raises(ValueError, match="full-size"):
+        dec.decode_gof(0, data[g.offset : g.offset + 100], proc, lod=1)
+    with pytest.raises(ValueError, match="level of detail"):
+        DecodePipeline(header, [g.length for g in gofs], clip.NumpyTransform(), lod=9)

@@ -1,0 +1,82 @@
+"""The glfw window: opens, draws and closes under Xvfb (skipped without Xvfb or glfw); the
+keys' effects on the clock and the pipeline, without a window."""
+
+import shutil
+import subprocess
+import sys
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from geovideo.codec import encode_clip, synthetic
+from geovideo.codec.clip import NumpyTransform
+from geovideo.player import window
+from geovideo.player.pipeline import PlaybackClock
+
+
+@pytest.fixture(scope="module")
+def gvs(tmp_path_factory):
+    path = tmp_path_factory.mktemp("w") / "s.gvs"
+    path.write_bytes(encode_clip(synthetic.wobbling_sphere(16, 32, facets=24), gof_size=8, transform=NumpyTransform()))
+    return path
+
+
+def test_a_window_opens_draws_and_closes_under_xvfb(gvs, tmp_path):
+    pytest.importorskip("glfw")
+    if shutil.which("xvfb-run") is None:
+        pytest.skip("no xvfb-run (Debian's xvfb package)")
+    shot = tmp_path / "shot.png"
+    cmd = ["xvfb-run", "-a", "-s", "-screen 0 640x480x24", sys.executable, "-m", "geovideo.player.cli", "play",
+           str(gvs), "--frames", "12", "--screenshot", str(shot), "--width", "160", "--height", "120",
+           "--backend", "numpy"]  # fmt: skip
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "showed 12 frames" in done.stderr
+    img = np.asarray(Image.open(shot))
+    assert img.shape == (120, 160, 3)
+    background = np.round(np.array([0.1, 0.1, 0.12]) * 255)
+    covered = np.mean(np.abs(img - background).max(axis=2) > 30)
+    assert 0.05 < covered < 0.9  # the sphere, in the middle of the background
+
+
+class _Pipe:
+    def __init__(self, buffered=10):
+        self.steps, self.lod, self._buffered, self.asked = ("stitch", "smooth"), 0, buffered, []
+
+    def buffered(self, i):
+        return self._buffered
+
+    def set_steps(self, steps):
+        self.asked.append(steps)
+        self.steps = steps
+
+
+def test_keys_pause_seek_and_toggle_smoothing():
+    h = SimpleNamespace(frames=32, gof_size=8, gof_count=4)
+    now = [100.0]
+    clock = PlaybackClock(30.0, now=lambda: now[0])
+    now[0] += 10 / 30  # frame 10: GOF 1
+    state = window._View((0, 0, "z"), "shaded", ("stitch", "smooth"))
+    pipe, file_feed = _Pipe(), SimpleNamespace(stream=False)
+    state.seek = 2
+    window._apply_input(state, clock, pipe, file_feed, h)
+    assert clock.frame() == 26
+    state.seek = -5
+    window._apply_input(state, clock, pipe, file_feed, h)
+    assert clock.frame() == 0
+    state.toggle_pause = True
+    window._apply_input(state, clock, pipe, file_feed, h)
+    now[0] += 1.0
+    assert clock.paused and clock.frame() == 0
+    state.toggle_smooth = True
+    window._apply_input(state, clock, pipe, file_feed, h)
+    state.toggle_smooth = True
+    window._apply_input(state, clock, pipe, file_feed, h)
+    assert pipe.asked == [("stitch",), ("stitch", "smooth")]
+    # a stream seeks only within what it holds: 2 GOFs from the one on screen
+    stream_pipe = _Pipe(buffered=2)
+    state.seek = 3
+    window._apply_input(state, clock, stream_pipe, SimpleNamespace(stream=True), h)
+    assert clock.frame() == 8
