@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from geovideo.codec import clip as clipmod
-from geovideo.codec import geometry_video, mesh, post, smooth, synthetic
+from geovideo.codec import geometry_video, mesh, post, smooth
 from geovideo.codec.container import GvsFile
 from geovideo.codec.errors import FormatError, MeshError
 
@@ -233,38 +233,29 @@ def cmd_eval(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    import tempfile
+    from geovideo.player import demo
 
-    from geovideo.codec import evaluate
-
+    if not (1 <= args.seconds <= 600 and 2 <= args.frames <= 1024 and 8 <= args.size <= 1024):
+        raise SystemExit("geovideo: error: --seconds must be in 1..600, --frames in 2..1024, --size in 8..1024")
+    _check_view(args)
     t0 = time.perf_counter()
 
     def say(msg: str) -> None:
-        _say(f"[{time.perf_counter() - t0:6.1f} s] {msg}")
+        if not args.quiet:
+            _say(f"[{time.perf_counter() - t0:6.1f} s] {msg}")
 
-    v, f = synthetic.creature(args.frames, args.subdivisions)
-    seq = mesh.Sequence(v, f)
-    say(f"demo: synthetic creature, {seq.frames} frames of {v.shape[1]} vertices (no streaming or player yet)")
-    quiet = {"progress": None} if args.quiet else {"progress": lambda m: say(m) if "L-BFGS" not in m else None}
-    gv = geometry_video.convert(seq, args.size, cut_rounds=args.cut_rounds, **quiet)
-    transform = _transform(args.backend)
-    data = clipmod.encode_clip(gv.frames, vertices=v.shape[1], transform=transform)
-    bpv = clipmod.bits_per_vertex(len(data), v.shape[1], seq.frames)
-    say(f"geometry video {args.size}x{args.size}, stretch {gv.stretch:.3f}; encoded {len(data)} bytes "
-        f"({bpv:.2f} bpv) with the {transform.name} transform")  # fmt: skip
-    rates = [0.25, 0.5, 1, 2, 4, 8]
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "demo.gvs"
-        path.write_bytes(data)
-        which = geometry_video.cut_frames(seq.frames, args.eval_frames)
-        points, floor = evaluate.rate_distortion(
-            seq, GvsFile(path), rates, which, args.samples, transform, gv.frames
-        )  # fmt: skip
-    say(f"RMS surface distance to the original meshes over {len(which)} frames ({args.samples} samples per side):")
-    print(f"{'bpv':>8} {'bytes':>9} {'RMS':>10} {'% diag':>8}")
-    for p in points:
-        print(f"{p.bpv:8.3f} {p.bytes:9d} {p.rms:10.3e} {100 * p.rms_diag:8.4f}")
-    print(f"{'floor':>8} {'':>9} {floor.rms:10.3e} {100 * floor.rms_diag:8.4f}   (remeshing error, uncompressed)")
+    opt = demo.Options(
+        frames=args.frames, subdivisions=args.subdivisions, size=args.size, cut_rounds=args.cut_rounds,
+        seconds=args.seconds, out=Path(args.out) if args.out else None, window=not args.headless,
+        width=args.width, height=args.height, samples=args.samples, transform=_transform(args.backend),
+    )  # fmt: skip
+    summary = demo.run(opt, say)
+    print(demo.report(summary))
+    if args.json:
+        import json
+
+        Path(args.json).write_text(json.dumps(summary, indent=1))
+    say("done")
     return 0
 
 
@@ -465,7 +456,11 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     x.set_defaults(func=cmd_eval)
 
-    def view(parser, width, height):  # what render and play draw, and from where
+    from geovideo.player.demo import HIGH_BPV, LOW_BPV
+
+    demo_bpv = (HIGH_BPV, LOW_BPV)
+
+    def view(parser, width, height):  # what render, play and demo draw, and from where
         parser.add_argument("--width", type=int, default=width, help=f"image width (default {width})")
         parser.add_argument("--height", type=int, default=height, help=f"image height (default {height})")
         parser.add_argument("--mode", choices=["shaded", "normals", "wireframe"], default="shaded", help="shading")
@@ -522,17 +517,27 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--latency", type=float, default=0.0, help="milliseconds added before each response")
     v.set_defaults(func=cmd_serve)
 
-    m = sub.add_parser("demo", help="built-in synthetic animation -> geometry video -> encode -> RMS at several rates")
+    m = sub.add_parser(
+        "demo", help="synthetic animation -> geometry video -> encode -> stream through a bandwidth drop -> play",
+        description="The built-in galloping creature is converted, encoded, served on 127.0.0.1 through a "
+        f"bandwidth trace ({demo_bpv[0]:g} bpv, then {demo_bpv[1]:g}, then {demo_bpv[0]:g} again, a third of the "
+        "time each) and played as it streams: in a window where a display exists, else as PNG frames. Then a "
+        "summary: frames shown, bpv per GOF, stalls, the surface error of what was shown and the remeshing error.",
+    )  # fmt: skip
     m.add_argument("--frames", type=int, default=32, help="frames of the synthetic creature (default 32)")
     m.add_argument(
         "--subdivisions", type=int, default=5, help="icosphere subdivisions of its mesh (default 5: 10242 vertices)"
     )
     m.add_argument("--size", type=int, default=128, help="geometry image size N (default 128)")
     m.add_argument("--cut-rounds", type=int, default=6, help="cut search rounds (default 6)")
-    m.add_argument("--eval-frames", type=int, default=4, help="frames the error is measured on (default 4)")
+    m.add_argument("--seconds", type=float, default=9.0, help="seconds played, the clip looping (default 9)")
+    m.add_argument("--headless", action="store_true", help="no window even where a display exists: PNG frames")
+    m.add_argument("--out", default=None, help="headless: folder for the PNG frames (default ./demo-frames)")
+    m.add_argument("--json", default=None, help="also write the summary as JSON")
     m.add_argument("--samples", type=int, default=20_000, help="surface samples per frame and side (default 20000)")
+    view(m, 640, 480)
     m.add_argument("--backend", **backend)
-    m.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    m.add_argument("-q", "--quiet", action="store_true", help="no progress output (the summary is still printed)")
     m.set_defaults(func=cmd_demo)
     return p
 

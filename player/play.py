@@ -5,7 +5,9 @@ From a file, every GOF is fed whole (or cut to ``bpv``) a few GOFs ahead of the 
 and headless playback waits for each frame's GOF to decode: the output is the same whatever
 the machine's speed. From a URL a ``net`` session streams in real time (embedded ABR rule)
 into the pipeline, and the playback clock decides which frame is shown: the best decode
-ready, waiting (a stall, which holds the clock) only when its GOF has none.
+ready, waiting (a stall, which holds the clock) only when its GOF has none. A stream plays
+``frames`` frames of clip time: each frame due is written once, as ``frame_NNNN.png`` with
+its frame number, and frames that came due while the last one was drawn are skipped.
 """
 
 from __future__ import annotations
@@ -165,8 +167,15 @@ def play(
     with DecodePipeline(h, feed.lengths, transform, steps, lod=lod) as p:
         feed.start(p, frames / h.frame_rate + 1.0)
         clock = PlaybackClock(h.frame_rate)
-        for n in range(frames):
-            i, j = locate(h, clock.frame() if feed.stream else n)
+        n, last = 0, -1
+        while n < frames:
+            if feed.stream:  # real time: the clock's frame, each once (later ones are skipped when drawing lags)
+                while clock.frame() <= last:
+                    time.sleep(clock.until_next())
+                n = last = clock.frame()
+                if n >= frames:
+                    break
+            i, j = locate(h, n)
             feed.follow(p, i)
             p.set_playhead(i)
             d = p.best(i)
@@ -174,21 +183,23 @@ def play(
                 d = p.wait_for(i, feed.cuts[i % h.gof_count], timeout=120)
                 if d is None:
                     raise RuntimeError(f"GOF {i % h.gof_count} did not decode")
-            elif d is None:  # nothing of this GOF yet: a stall
+            elif d is None:  # nothing of this GOF yet: a stall (start-up is not one)
                 t0 = time.monotonic()
                 d = p.wait_for(i, 1, timeout=30)
                 feed.check()
                 if d is None:
                     raise RuntimeError(f"no bytes of GOF {i % h.gof_count} arrived in 30 s")
                 clock.stall(time.monotonic() - t0)
-                stats.stalls += 1
-                stats.stall_s += time.monotonic() - t0
+                if stats.frames:
+                    stats.stalls += 1
+                    stats.stall_s += time.monotonic() - t0
             t0 = time.perf_counter()
             r.upload(d.frames[j], d.faces)
             render.save_png(out / f"frame_{n:04d}.png", r.draw(camera, mode))
             stats.shown(d, time.perf_counter() - t0)
-            if progress and n % 16 == 0:
+            if progress and stats.frames % 16 == 1:
                 progress(f"frame {n + 1}/{frames}: GOF {i}, {d.nbytes} bytes")
+            n += not feed.stream
         feed.close()
     r.release()
     return stats.finish(h, feed.index_bytes)

@@ -154,7 +154,7 @@ def run(
                         stalled_at = now
                 else:
                     stalled_at = None
-                    key = (d.index, d.nbytes, d.steps, j)
+                    key = (d.index, d.nbytes, d.steps, j)  # a new frame, or the same one decoded better
                     if key != shown_key or state.changed:
                         t0 = time.perf_counter()
                         if key != shown_key:
@@ -166,9 +166,11 @@ def run(
                             ctx.finish()
                             last = render.read_pixels(ctx.screen)
                         glfw.swap_buffers(win)
-                        if key != shown_key:
-                            stats.shown(d, time.perf_counter() - t0)
+                        if shown_key is None or key[0] != shown_key[0] or key[3] != shown_key[3]:
+                            stats.shown(d, time.perf_counter() - t0)  # counted once per clip frame
                             drawn_at.append(now)
+                        else:
+                            stats.shown_bytes[d.index] = max(stats.shown_bytes[d.index], d.nbytes)
                         shown_key, state.changed = key, False
                 if now - title_at > 0.5:
                     drawn_at = [t for t in drawn_at if t > now - 2.0]

@@ -57,16 +57,6 @@ def test_help_explains_every_subcommand():
         assert word in out.stdout
 
 
-def test_demo_runs(capsys):
-    assert main(["demo", "--frames", "16", "--subdivisions", "3", "--size", "32", "--cut-rounds", "2",
-                 "--samples", "4000", "--eval-frames", "2", "-q"]) == 0  # fmt: skip
-    table = capsys.readouterr().out.splitlines()
-    assert table[0].split() == ["bpv", "bytes", "RMS", "%", "diag"]
-    errors = [float(line.split()[2]) for line in table[1:-1]]
-    assert errors == sorted(errors, reverse=True) and table[-1].startswith("   floor")
-    assert float(table[-1].split()[1]) <= errors[-1] * 1.05
-
-
 def test_readme_and_ci_run_the_same_test_command():
     root = Path(__file__).resolve().parents[1]
     ci = [line for line in (root / ".ci/run").read_text().splitlines() if "pytest" in line]

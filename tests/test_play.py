@@ -42,5 +42,7 @@ def test_play_a_file_writes_every_frame(player, folder, tmp_path):
 def test_play_a_stream_from_a_local_server(player, folder, tmp_path):
     with BackgroundServer(Server(folder, Schedule.constant(4e6))) as url:
         stats = player.play(url + "/c.gvs", tmp_path, 24, ("stitch",), transform=NumpyTransform(), width=64, height=48)
-    assert stats.frames == 24 and len(list(tmp_path.glob("frame_*.png"))) == 24
+    # real time: each frame due is written once, by its number; those due while drawing lagged are skipped
+    names = sorted(f.name for f in tmp_path.glob("frame_*.png"))
+    assert 6 <= stats.frames == len(names) <= 24 and names[-1] <= "frame_0023.png"
     assert stats.shown_bytes and all(b > 0 for b in stats.shown_bytes.values()) and np.isfinite(stats.bpv)

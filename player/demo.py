@@ -1,0 +1,153 @@
+"""``geovideo demo``: the whole chain on the built-in synthetic animation.
+
+The galloping creature (``codec.synthetic``) -> geometry video -> encode (with the
+post-processing's side information) -> served on 127.0.0.1 through a bandwidth trace that
+drops and recovers -> played as it streams (a window where a display exists, PNG frames
+otherwise) -> a summary: frames shown, the bpv of each GOF as shown, stalls, and the surface
+error of what was shown next to the remeshing error (the uncompressed geometry video's).
+
+The trace is set in bpv of this clip (bits per second = bpv x vertices x frame rate), so
+the drop is the same whatever the mesh: ``HIGH_BPV`` for the first third, ``LOW_BPV`` for
+the second, ``HIGH_BPV`` again.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from geovideo.codec import clip as clipmod
+from geovideo.codec import geometry_video, mesh, metrics, post, synthetic
+from geovideo.codec.container import GvsFile
+
+HIGH_BPV, LOW_BPV = 6.0, 0.4
+
+
+@dataclass
+class Options:
+    frames: int = 32  # of the synthetic creature
+    subdivisions: int = 5  # of its icosphere: 10242 vertices
+    size: int = 128  # geometry image N
+    cut_rounds: int = 6
+    seconds: float = 9.0  # played
+    out: Path | None = None  # PNG folder when headless
+    window: bool = True  # a window if a display exists
+    width: int = 640
+    height: int = 480
+    samples: int = 20_000  # surface samples per frame and side for the RMS
+    transform: object = None
+
+
+def run(opt: Options, say) -> dict:
+    """Run the demo, reporting through ``say``; returns the summary's figures."""
+    from geovideo.net.server import BackgroundServer, Server
+    from geovideo.net.shaping import Schedule
+
+    from . import play, window
+
+    v, f = synthetic.creature(opt.frames, opt.subdivisions)
+    seq = mesh.Sequence(v, f)
+    nv = v.shape[1]
+    say(f"synthetic creature: {seq.frames} frames of {nv} vertices")
+    gv = geometry_video.convert(seq, opt.size, cut_rounds=opt.cut_rounds,
+                                progress=lambda m: say(m) if "L-BFGS" not in m else None)  # fmt: skip
+    transform = opt.transform or clipmod.default_transform()
+    side = post.side_info(gv.frames, gv.features)
+    data = clipmod.encode_clip(gv.frames, vertices=nv, transform=transform, side=side)
+    bpv = clipmod.bits_per_vertex(len(data), nv, seq.frames)
+    say(f"geometry video {opt.size}x{opt.size}; encoded {len(data)} bytes ({bpv:.2f} bpv), {transform.name} transform")
+
+    fps = 30.0
+    third = opt.seconds / 3
+    rates = [b * nv * fps for b in (HIGH_BPV, LOW_BPV, HIGH_BPV)]
+    schedule = Schedule((0.0, third, 2 * third), tuple(rates))
+    use_window = opt.window and window.can_open()
+    with tempfile.TemporaryDirectory() as tmp:
+        (Path(tmp) / "creature.gvs").write_bytes(data)
+        gvs = GvsFile(Path(tmp) / "creature.gvs")
+        say(f"serving on 127.0.0.1 through a trace: {rates[0] / 1e6:.2f} Mbit/s ({HIGH_BPV:g} bpv), from "
+            f"{third:.0f} s {rates[1] / 1e6:.2f} Mbit/s ({LOW_BPV:g} bpv), from {2 * third:.0f} s back up")  # fmt: skip
+        steps = ("stitch", "smooth")
+        frames = int(opt.seconds * fps)
+        t0 = time.perf_counter()
+        with BackgroundServer(Server(tmp, schedule)) as url:
+            if use_window:
+                say("playing in a window (" + window.HELP + ")")
+                stats = window.run(url + "/creature.gvs", frames=0, steps=steps, transform=transform,
+                                   width=opt.width, height=opt.height, seconds=opt.seconds)  # fmt: skip
+            else:
+                out = opt.out or Path("demo-frames")
+                say(f"no display: playing headless into {out}/")
+                stats = play.play(url + "/creature.gvs", out, frames, steps, transform=transform,
+                                  width=opt.width, height=opt.height)  # fmt: skip
+        played = time.perf_counter() - t0
+        say(f"played {played:.1f} s; measuring the surface error of what was shown")
+        shown = dict(sorted(stats.shown_bytes.items()))
+        coding = _shown_rms(seq, gvs, shown, transform, opt.samples)
+        floor = _floor_rms(seq, gv.frames, sorted({i % gvs.header.gof_count for i in shown}), gvs.header, opt.samples)
+    per_gof = [
+        clipmod.bits_per_vertex(b, nv, gvs.header.gof_frames(i % gvs.header.gof_count)) for i, b in shown.items()
+    ]
+    summary = {
+        "frames_shown": stats.frames,
+        "frames_due": frames,
+        "window": use_window,
+        "mean_bpv": stats.bpv,
+        "bpv_per_gof": per_gof,
+        "stalls": stats.stalls,
+        "stall_s": stats.stall_s,
+        "coding_rms": coding,
+        "remeshing_rms": floor,
+        "diagonal": float(np.linalg.norm(np.ptp(v.reshape(-1, 3), axis=0))),
+    }
+    return summary
+
+
+def _frame_of(h, i: int) -> tuple[int, int]:
+    """(GOF of the file, its middle frame) for play index ``i``."""
+    k = i % h.gof_count
+    return k, k * h.gof_size + h.gof_frames(k) // 2
+
+
+def _shown_rms(seq, gvs: GvsFile, shown: dict[int, int], transform, samples: int) -> float:
+    """Mean RMS over the GOFs shown, each decoded (and post-processed) from the bytes it was
+    shown from, on its middle frame."""
+    h = gvs.header
+    dec = clipmod.ClipDecoder(h, transform)
+    proc = post.processor(h, ("stitch", "smooth"), transform)
+    errs = []
+    for i, nbytes in shown.items():
+        k, t = _frame_of(h, i)
+        rec, _ = dec.decode_gof(k, gvs.payload(k, nbytes), proc)
+        x = rec[t - k * h.gof_size]
+        ref = metrics.OriginalFrame(seq.vertices[t], seq.faces, samples)
+        errs.append(ref.compare(x.reshape(-1, 3).astype(np.float64), post.frame_faces(x, None)).rms)
+    return float(np.mean(errs)) if errs else float("nan")
+
+
+def _floor_rms(seq, frames: np.ndarray, gofs: list[int], h, samples: int) -> float:
+    errs = []
+    for k in gofs:
+        _, t = _frame_of(h, k)
+        errs.append(metrics.OriginalFrame(seq.vertices[t], seq.faces, samples).compare_grid(frames[t]).rms)
+    return float(np.mean(errs)) if errs else float("nan")
+
+
+def report(s: dict) -> str:
+    """The summary as text."""
+    bpvs = " ".join(f"{b:.2g}" for b in s["bpv_per_gof"])
+    where = "in the window" if s["window"] else "as PNG frames"
+    d = s["diagonal"]
+    return "\n".join([
+        f"frames shown     {s['frames_shown']} of {s['frames_due']} due ({where})",
+        f"mean bpv shown   {s['mean_bpv']:.3f}   (per GOF, in play order: {bpvs})",
+        f"stalls           {s['stalls']} ({s['stall_s']:.2f} s)",
+        f"coding RMS       {s['coding_rms']:.3e} ({100 * s['coding_rms'] / d:.4f}% of the diagonal): "
+        "what was shown, against the original meshes",
+        f"remeshing RMS    {s['remeshing_rms']:.3e} ({100 * s['remeshing_rms'] / d:.4f}% of the diagonal): "
+        "the uncompressed geometry video, the floor",
+    ])  # fmt: skip
