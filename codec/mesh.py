@@ -344,16 +344,19 @@ def normal_curvature(xyz: np.ndarray, faces: np.ndarray, edges: np.ndarray) -> n
 
 def split_quads(grid: np.ndarray) -> np.ndarray:
     """Triangles of geometry image ``grid (H, W, 3)``: each quad split on its shorter 3D diagonal,
-    oriented like the grid (counter-clockwise in (column, row))."""
+    oriented like the grid (counter-clockwise in (column, row)); a quad's two triangles are
+    next to each other, row by row (a renderer's vertex cache then reuses: 90 against 109 ms
+    per 512^2 draw on llvmpipe with all first triangles before all second ones)."""
     H, W = grid.shape[:2]
-    i, j = np.mgrid[0 : H - 1, 0 : W - 1]
-    a = (i * W + j).ravel()  # quad corners a b / c d: a at (row i, column j), b right of it, c below
+    # quad corners a b / c d: a at (row i, column j), b right of it, c below, d below b
+    ad = np.sum((grid[:-1, :-1] - grid[1:, 1:]) ** 2, axis=2) <= np.sum((grid[:-1, 1:] - grid[1:, :-1]) ** 2, axis=2)
+    ad = ad.ravel()
+    a = (np.arange(H - 1)[:, None] * W + np.arange(W - 1)[None, :]).ravel()
     b, c, d = a + 1, a + W, a + W + 1
-    p = grid.reshape(-1, 3)
-    ad = np.linalg.norm(p[a] - p[d], axis=1) <= np.linalg.norm(p[b] - p[c], axis=1)
-    t1 = np.where(ad[:, None], np.stack([a, b, d], 1), np.stack([a, b, c], 1))
-    t2 = np.where(ad[:, None], np.stack([a, d, c], 1), np.stack([b, d, c], 1))
-    return np.concatenate([t1, t2])
+    out = np.empty((a.size, 2, 3), dtype=np.int64)
+    out[:, 0, 0], out[:, 0, 1], out[:, 0, 2] = a, b, np.where(ad, d, c)  # abd or abc
+    out[:, 1, 0], out[:, 1, 1], out[:, 1, 2] = np.where(ad, a, b), d, c  # adc or bdc
+    return out.reshape(-1, 3)
 
 
 def write_obj(path: str | Path, vertices: np.ndarray, faces: np.ndarray) -> None:

@@ -26,6 +26,7 @@ import numpy as np
 from geovideo.codec import clip as clipmod
 from geovideo.codec import post
 from geovideo.codec.container import ClipHeader
+from geovideo.codec.mesh import split_quads
 
 
 @dataclass(frozen=True)
@@ -33,7 +34,7 @@ class Decoded:
     index: int  # play index
     nbytes: int  # payload bytes it was decoded from
     frames: np.ndarray  # (t, N, N, 3) float32
-    faces: np.ndarray | None  # the GOF's index buffer when triangulating, else None
+    faces: np.ndarray  # the GOF's index buffer (see DecodePipeline._faces)
     seconds: float  # how long the decode took
     steps: tuple[str, ...] = ()  # the post-processing it went through
 
@@ -168,6 +169,15 @@ class DecodePipeline:
                 return i, bytes(held), self.post, self.steps
         return None
 
+    @staticmethod
+    def _faces(frames: np.ndarray, proc) -> np.ndarray:
+        """The GOF's index buffer: the stretch-adaptive triangulation when asked for, else the
+        shorter-diagonal split of its middle frame (once per GOF, not per frame: 40 ms at
+        512^2, and the renderer then uploads only each frame's texture)."""
+        if proc is not None and "triangulate" in proc.active:
+            return proc.faces(frames).astype(np.uint32)
+        return split_quads(frames[len(frames) // 2]).astype(np.uint32)  # what the renderer uploads
+
     def _run(self) -> None:
         try:
             while True:
@@ -181,7 +191,7 @@ class DecodePipeline:
                 i, data, proc, steps = job
                 t0 = time.perf_counter()
                 frames, _ = self.decoder.decode_gof(i % len(self.lengths), data, proc, self.lod)
-                faces = proc.faces(frames) if proc is not None else None
+                faces = self._faces(frames, proc)
                 d = Decoded(i, len(data), frames, faces, time.perf_counter() - t0, steps)
                 with self._cv:
                     if i >= self._playhead:

@@ -96,11 +96,12 @@ class Renderer:
             ctx.renderbuffer((width, height), samples=0), ctx.depth_renderbuffer((width, height))
         )
         self.texture = None
-        self.ibo = self.vao = None
+        self.ibo = self.vao = self._faces = None
         self.count = 0
 
     def upload(self, frame: np.ndarray, faces: np.ndarray | None = None) -> None:
-        """Make ``frame (N, N, 3)`` current, joined by ``faces`` (the shorter-diagonal split by default)."""
+        """Make ``frame (N, N, 3)`` current, joined by ``faces`` (the shorter-diagonal split of
+        ``frame`` by default); passing the same ``faces`` array again uploads only the texture."""
         n = frame.shape[0]
         if frame.shape != (n, n, 3):
             raise ValueError(f"a geometry image must be (N, N, 3), got {frame.shape}")
@@ -111,6 +112,9 @@ class Renderer:
             self.texture = self.ctx.texture((n, n), 3, dtype="f4")
             self.texture.filter = (self.ctx.NEAREST, self.ctx.NEAREST)
         self.texture.write(data.tobytes())
+        if faces is not None and faces is self._faces:  # the same index buffer (a GOF's): only the texture
+            return
+        self._faces = faces
         faces = split_quads(frame) if faces is None else faces
         indices = np.ascontiguousarray(faces, dtype="u4").tobytes()
         if self.ibo is None or self.ibo.size != len(indices):

@@ -1,0 +1,229 @@
+"""Player benchmark (issue 6): decode-pipeline throughput, render speed, peak memory.
+
+    python tests/bench/player.py [--clip elephant-gallop] [--bpv 2] [--gofs 12] [--cache DIR] [--json F]
+
+The clip (from ../shared/data, or $GEOVIDEO_DATA) is converted at 512^2 and encoded with
+side information once, into --cache (default /tmp/geovideo-bench). Then, on 2 cores with
+OpenCL on the default device (PoCL here):
+
+1. Decode pipeline: ``DecodePipeline`` fed as the file player feeds it (each GOF's prefix
+   for --bpv, up to 4 GOFs ahead of a playhead that advances as soon as its GOF is
+   decoded), over --gofs GOFs (the clip loops): frames per second of decoded output, medians
+   of 3 runs, for stitch + smooth (what the player does by default), stitch only, none,
+   --lod 1 and --lod 2.
+2. The same GOF's stages, medians of 5: SPECK decode; inverse DWT (upload, transform, read
+   back); inverse DWT + stitching + smoothing on the device.
+3. Rendering on this machine's OpenGL (llvmpipe without a GPU) of the clip's own frames at
+   512^2, 256^2 and 128^2 (the --lod 0/1/2 decodes) into 960 x 720: texture upload + draw +
+   finish (what the window does before swapping; the index buffer is the GOF's, uploaded
+   once) and the same + read back (headless), medians of 15 after 3 warm-up frames.
+4. Peak memory (max RSS) of ``geovideo play`` as a process: headless from the file at --bpv
+   (96 frames), and in a 960 x 720 window under Xvfb when xvfb-run exists (96 frames drawn, at
+   --lod 0 and 1; the figure is the largest process of the run, Xvfb included), with the
+   window's frames drawn per second (decoding and drawing share the 2 cores).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from geovideo.codec import clip, geometry_video, mesh, post
+from geovideo.codec.container import GvsFile
+from geovideo.codec.dwt_cl import OpenCLTransform
+from geovideo.codec.mesh import split_quads
+from geovideo.player import render
+from geovideo.player.pipeline import DecodePipeline
+
+CONFIGS = (("stitch + smooth", ("stitch", "smooth"), 0), ("stitch", ("stitch",), 0), ("none", (), 0),
+           ("lod 1 (256^2)", (), 1), ("lod 2 (128^2)", (), 2))  # fmt: skip
+
+
+def data_dir() -> Path:
+    return Path(os.environ.get("GEOVIDEO_DATA", Path(__file__).resolve().parents[3] / "shared" / "data"))
+
+
+def median_s(fn, runs: int, warmup: int = 1) -> float:
+    for _ in range(warmup):
+        fn()
+    ts = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts)
+
+
+def prepare(name: str, cache: Path) -> Path:
+    cache.mkdir(parents=True, exist_ok=True)
+    path = cache / f"{name}.gvs"
+    if path.exists():
+        return path
+    t0 = time.perf_counter()
+    seq = mesh.load(str(data_dir() / name))
+    gv = geometry_video.convert(seq, 512)
+    side = post.side_info(gv.frames, gv.features)
+    path.write_bytes(clip.encode_clip(gv.frames, vertices=gv.vertices, transform=OpenCLTransform(), side=side))
+    print(f"{name}: converted and encoded in {time.perf_counter() - t0:.0f} s into {path}", flush=True)
+    return path
+
+
+def pipeline_fps(f: GvsFile, cuts: list[int], gofs: int, steps, lod: int, transform) -> float:
+    h = f.header
+    with DecodePipeline(h, [g.length for g in f.gofs], transform, steps, lod=lod) as p:
+        fed = set()
+        t0 = time.perf_counter()
+        frames = 0
+        for i in range(gofs):
+            for ahead in range(i, min(gofs, i + p.capacity)):
+                if ahead not in fed:
+                    k = ahead % h.gof_count
+                    p.add(ahead, f.payload(k, cuts[k]))
+                    fed.add(ahead)
+            p.set_playhead(i)
+            d = p.wait_for(i, cuts[i % h.gof_count], timeout=120)
+            frames += d.frames.shape[0]
+        return frames / (time.perf_counter() - t0)
+
+
+def stages(f: GvsFile, cuts: list[int], transform) -> dict:
+    h = f.header
+    dec = clip.ClipDecoder(h, transform)
+    proc = post.processor(h, ("stitch", "smooth"), transform)
+    data = f.payload(0, cuts[0])
+    coeffs, _ = dec.decode_coefficients(0, data)
+    plan = clip._gof_plan(h, coeffs.shape[1])
+    t = coeffs.shape[1]
+    out = {
+        "speck_ms": median_s(lambda: dec.decode_coefficients(0, data), 5) * 1e3 / t,
+        "idwt_ms": median_s(lambda: transform.inverse(coeffs, plan, h.step), 5) * 1e3 / t,
+        "idwt_stitch_smooth_ms": median_s(
+            lambda: transform.inverse(coeffs, plan, h.step, then=lambda b: proc.enqueue(b, t, 0, len(data))), 5
+        )
+        * 1e3
+        / t,  # fmt: skip
+        "smoothing_on": bool(proc.smooths(0, len(data))),
+    }
+    return out
+
+
+def render_speed(f: GvsFile, cuts: list[int], transform) -> dict:
+    ctx = render.headless_context()
+    r = render.Renderer(ctx, 960, 720)
+    h = f.header
+    dec = clip.ClipDecoder(h, transform)
+    cam = render.orbit_camera(h.bbox_min, h.bbox_max, up="y")
+    out = {"renderer": ctx.info["GL_RENDERER"]}
+    for lod in (0, 1, 2):
+        frame = dec.decode_gof(0, f.payload(0, cuts[0]), lod=lod)[0][0]
+        n = frame.shape[0]
+        faces = split_quads(frame)  # once per GOF, as the pipeline does: each frame uploads its texture only
+
+        def window_like(frame=frame, faces=faces):
+            r.upload(frame, faces)
+            r.render(r.fbo, cam)
+            ctx.finish()
+
+        def headless(frame=frame, faces=faces):
+            r.upload(frame, faces)
+            r.draw(cam)
+
+        a, b = median_s(window_like, 15, 3), median_s(headless, 15, 3)
+        out[f"{n}"] = {"upload_draw_ms": a * 1e3, "fps": 1 / a, "with_readback_ms": b * 1e3, "readback_fps": 1 / b}
+    r.release()
+    return out
+
+
+def peak_memory(path: Path, bpv: float) -> dict:
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, "-m", "geovideo.player.cli", "play", str(path), "--bpv", str(bpv), "--up", "y",
+               "--frames", "96", "-q"]  # fmt: skip
+        runs = [("headless", cmd + ["--headless", "--out", tmp])]
+        if shutil.which("xvfb-run"):
+            xvfb = ["xvfb-run", "-a", "-s", "-screen 0 1280x1024x24"]
+            size = ["--width", "960", "--height", "720"]
+            runs += [(f"window, lod {lod}", xvfb + cmd + size + ["--lod", str(lod)]) for lod in (0, 1)]
+        for name, c in runs:
+            t0 = time.perf_counter()
+            proc = subprocess.Popen(c, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            _, _, usage = os.wait4(proc.pid, 0)
+            err = proc.stderr.read()
+            if proc.returncode not in (0, None) and "showed" not in err and "wrote" not in err:
+                out[name] = {"error": err.strip()[-300:]}
+                continue
+            entry = {"max_rss_mb": usage.ru_maxrss / 1024, "seconds": time.perf_counter() - t0}
+            m = re.search(r"(showed|wrote) (\d+) frames.* in ([0-9.]+) s", err)
+            if m and name.startswith("window"):
+                entry["frames_drawn_per_s"] = int(m.group(2)) / float(m.group(3))
+            out[name] = entry
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--clip", default="elephant-gallop")
+    ap.add_argument("--bpv", type=float, default=2.0)
+    ap.add_argument("--gofs", type=int, default=12, help="GOFs played per pipeline run (the clip loops)")
+    ap.add_argument("--cache", default="/tmp/geovideo-bench")
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+    if not (data_dir() / args.clip).exists():
+        print(f"no {data_dir() / args.clip}: nothing to measure", file=sys.stderr)
+        return 1
+    path = prepare(args.clip, Path(args.cache))
+    f = GvsFile(path)
+    h = f.header
+    cuts = clip.prefix_for_bpv(h, f.gofs, args.bpv, f.index_bytes)
+    transform = OpenCLTransform()
+    print(f"{args.clip}: {h.height}^2, {h.frames} frames in {h.gof_count} GOFs, {args.bpv:g} bpv "
+          f"({sum(cuts)} payload bytes); OpenCL on {transform.device.name}", flush=True)  # fmt: skip
+    result = {"clip": args.clip, "bpv": args.bpv, "device": transform.device.name, "pipeline_fps": {}}
+
+    print("1. decode pipeline, frames/s (medians of 3 runs of", args.gofs, "GOFs)")
+    for name, steps, lod in CONFIGS:
+        runs = [pipeline_fps(f, cuts, args.gofs, steps, lod, transform) for _ in range(3)]
+        result["pipeline_fps"][name] = {"median": statistics.median(runs), "runs": runs}
+        each = ", ".join(f"{x:.1f}" for x in runs)
+        print(f"   {name:16s} {statistics.median(runs):6.1f}   (runs {each})", flush=True)
+
+    s = stages(f, cuts, transform)
+    result["stages_ms_per_frame"] = s
+    print(f"2. per frame (GOF 0, medians of 5): SPECK decode {s['speck_ms']:.1f} ms, "
+          f"inverse DWT {s['idwt_ms']:.1f} ms, "
+          f"inverse DWT + stitch + smooth {s['idwt_stitch_smooth_ms']:.1f} ms (smoothing "
+          f"{'on' if s['smoothing_on'] else 'off: above the limit'} at this rate)", flush=True)  # fmt: skip
+
+    rs = render_speed(f, cuts, transform)
+    result["render"] = rs
+    print(f"3. render into 960 x 720 on {rs['renderer']} (medians of 15):")
+    for n in ("512", "256", "128"):
+        e = rs[n]
+        print(f"   {n}^2: upload + draw {e['upload_draw_ms']:6.1f} ms ({e['fps']:5.1f} frames/s); with read back "
+              f"{e['with_readback_ms']:6.1f} ms ({e['readback_fps']:5.1f} frames/s)", flush=True)  # fmt: skip
+
+    mem = peak_memory(path, args.bpv)
+    result["memory"] = mem
+    print("4. geovideo play, 96 frames at", args.bpv, "bpv:")
+    for name, e in mem.items():
+        if "error" in e:
+            print(f"   {name}: failed: {e['error']}")
+            continue
+        extra = f", {e['frames_drawn_per_s']:.1f} frames drawn/s" if "frames_drawn_per_s" in e else ""
+        print(f"   {name}: peak RSS {e['max_rss_mb']:.0f} MB, {e['seconds']:.1f} s{extra}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
