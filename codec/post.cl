@@ -3,8 +3,8 @@
 //
 // A GOF is three planes (x, y, z) of T frames of H x W floats, (3, T, H, W) as the inverse
 // DWT leaves it, `plane` = T * H * W floats apart; the kernels run on that buffer as it is,
-// one frame per global id 2 or a frame at a time. Smoothing works on a float4 copy
-// (x, y, z, 0) of one frame at a time, with one choice of pairs for the whole GOF.
+// one frame per global id 2, or (smoothing) on a packed copy of FP frames at a time, with
+// one choice of pairs for the whole GOF.
 //
 // As in dwt.cl, work-groups are one work-item and each work-item handles CB pixels of a
 // row side by side (CB = 128: the fastest of 32, 128 and 512 for the Taubin pass); PoCL
@@ -12,6 +12,7 @@
 
 #define CB   128
 #define NONE 16
+#define FP   (4 * G) // frames per smoothing pass; G is set when building (post_cl.FRAMES_PER_PASS / 4)
 
 // (row, column) offsets of smooth.DIRECTIONS; entry NONE is (0, 0).
 __constant int DY[17] = {0, 1, 1, 1, 1, 2, 1, 2, 1, 3, 1, 3, 2, 3, 2, 3, 0};
@@ -36,8 +37,8 @@ __kernel void stitch_scatter(__global float *frames, __global const float *means
     for (int c = 0; c < 3; c++) frames[c * plane + t * HW + per[k]] = means[(c * T + t) * n + k];
 }
 
-// Global size (ceil(W / CB), H): frame t of the GOF as float4 (x, y, z, 0), the layout of
-// the smoothing (one load per neighbour instead of three).
+// Global size (ceil(W / CB), H): frame t of the GOF as float4 (x, y, z, 0), what
+// choose_pairs reads.
 __kernel void xyzw(__global const float *frames, __global float4 *dst, int H, int W, int t, int plane) {
     const int y = get_global_id(1), x0 = get_global_id(0) * CB;
     __global const float *src = frames + t * H * W;
@@ -76,35 +77,60 @@ __kernel void choose_pairs(__global const float4 *p, __global const uchar *mask,
     }
 }
 
-// Global size (ceil(W / CB), H): one Taubin pass over a float4 frame, dst = src + c *
-// (mean of the two pairs - src), copying the pixels smoothing leaves alone. Measured on the
-// horse's 512^2 frame (2 cores, 50 passes): 86-108 ms with three planes and a direction
-// table, 31-42 ms with float4, 26.5 ms skipping the pixels left alone; and a frame at a time, which
-// keeps the two float4 frames (8 MB) in cache: a whole 16-frame GOF per launch took 117 ms
-// per frame.
-__kernel void taubin(__global const float4 *src, __global float4 *dst, __global const int2 *offsets, float c,
-                     int W) {
+// Smoothing works on FP frames at once (FP = 4 * G), packed per pixel: pixel i's frames
+// are float4s FP * i .. FP * i + FP - 1, (x, y, z, 0) each, so one pass loads each pixel's
+// pair offsets once for all FP frames and each neighbour's FP frames as one run of memory
+// (the operator is the same for every frame of a GOF: one choice of pairs per GOF).
+
+// Global size (ceil(W / CB), H): frames t0 .. t0 + n - 1 of the GOF, packed, into both
+// buffers (slots past n are zeros), so that pixels the passes skip hold their value in both.
+__kernel void pack(__global const float *frames, __global float4 *a, __global float4 *b, int H, int W, int t0,
+                   int n, int plane) {
+    const int y = get_global_id(1), x0 = get_global_id(0) * CB;
+    for (int x = x0; x < min(x0 + CB, W); x++) {
+        const int i = y * W + x;
+        for (int f = 0; f < FP; f++) {
+            const int s = (t0 + f) * H * W + i;
+            const float4 v =
+                f < n ? (float4)(frames[s], frames[plane + s], frames[2 * plane + s], 0.0f) : 0.0f;
+            a[i * FP + f] = v, b[i * FP + f] = v;
+        }
+    }
+}
+
+// Global size (ceil(W / CB), H): one Taubin pass over packed frames, dst = src + c * (mean
+// of the two pairs - src); pixels smoothing leaves alone (offsets 0) are skipped: pack made
+// them equal in both buffers. Measured on the elephant at 2 bpv (a 16-frame 512^2 GOF, 2
+// cores, 50 passes, ms per frame, each run against the frame-at-a-time float4 kernel this
+// replaced, 34.5-40.5 ms in those runs): FP 1: 34.1-42.5, FP 2: 20.6-27.6, FP 4: 15.8-20.2,
+// FP 8: 16.8, FP 16: 22.6 (out of the 4 MB L2). Earlier, frame at a time (horse): three
+// planes and a direction table 86-108 ms, float4 31-42 ms, skipping untouched pixels 26.5 ms.
+__kernel void taubin(__global const float16 *src, __global float16 *dst, __global const int2 *offsets,
+                     float c, int W) {
     const int y = get_global_id(1), x0 = get_global_id(0) * CB;
     for (int x = x0; x < min(x0 + CB, W); x++) {
         const int i = y * W + x;
         const int2 o = offsets[i];
-        const float4 v = src[i];
-        if (o.x == 0) {
-            dst[i] = v;
-            continue;
+        if (o.x == 0) continue;
+        for (int g = 0; g < G; g++) {
+            const float16 v = src[i * G + g];
+            const float16 mean = 0.25f * ((src[(i + o.x) * G + g] + src[(i - o.x) * G + g]) +
+                                          (src[(i + o.y) * G + g] + src[(i - o.y) * G + g]));
+            dst[i * G + g] = v + c * (mean - v);
         }
-        const float4 mean = 0.25f * ((src[i + o.x] + src[i - o.x]) + (src[i + o.y] + src[i - o.y]));
-        dst[i] = v + c * (mean - v);
     }
 }
 
-// Global size (ceil(W / CB), H): a float4 frame back into frame t of the GOF's planes.
-__kernel void planes(__global const float4 *src, __global float *frames, int H, int W, int t, int plane) {
+// Global size (ceil(W / CB), H): the first n packed frames back into frames t0 .. of the GOF.
+__kernel void unpack(__global const float4 *src, __global float *frames, int H, int W, int t0, int n,
+                     int plane) {
     const int y = get_global_id(1), x0 = get_global_id(0) * CB;
-    __global float *dst = frames + t * H * W;
     for (int x = x0; x < min(x0 + CB, W); x++) {
         const int i = y * W + x;
-        const float4 v = src[i];
-        dst[i] = v.x, dst[plane + i] = v.y, dst[2 * plane + i] = v.z;
+        for (int f = 0; f < n; f++) {
+            const int s = (t0 + f) * H * W + i;
+            const float4 v = src[i * FP + f];
+            frames[s] = v.x, frames[plane + s] = v.y, frames[2 * plane + s] = v.z;
+        }
     }
 }

@@ -18,6 +18,7 @@ from .sampling import perimeter
 
 CB = 128  # pixels per work-item, as in post.cl
 ONE = (1, 1)
+FRAMES_PER_PASS = 8  # frames smoothed together (a multiple of 4; see the taubin kernel for the measurements)
 
 
 def _offset_table(N: int) -> np.ndarray:
@@ -37,10 +38,11 @@ class PostCL:
 
             queue = cl.CommandQueue(cl.Context([choose_device()]))
         self.queue, self.context = queue, queue.context
-        self.program = cl.Program(self.context, Path(__file__).with_name("post.cl").read_text()).build()
+        source = Path(__file__).with_name("post.cl").read_text()
+        self.program = cl.Program(self.context, source).build(options=[f"-DG={FRAMES_PER_PASS // 4}"])
         self._k = {
-            n: getattr(self.program, n)
-            for n in ("stitch_gather", "stitch_scatter", "xyzw", "choose_pairs", "taubin", "planes")
+            n: cl.Kernel(self.program, n)
+            for n in ("stitch_gather", "stitch_scatter", "xyzw", "choose_pairs", "pack", "taubin", "unpack")
         }
         self._const: dict[tuple, cl.Buffer] = {}
         self._scratch_size, self._scratch_bufs = 0, ()
@@ -57,10 +59,12 @@ class PostCL:
         return self._const[key]
 
     def _scratch(self, size: int) -> tuple[cl.Buffer, cl.Buffer, cl.Buffer]:
-        """The smoothing's buffers: pair offsets (int2 per pixel) and two float4 frames."""
+        """The smoothing's buffers: pair offsets (int2 per pixel) and two of FRAMES_PER_PASS
+        packed float4 frames."""
         if self._scratch_size != size:
             mf, n = cl.mem_flags.READ_WRITE, size * size
-            self._scratch_bufs = tuple(cl.Buffer(self.context, mf, n * b) for b in (8, 16, 16))
+            packed = 16 * FRAMES_PER_PASS
+            self._scratch_bufs = tuple(cl.Buffer(self.context, mf, n * b) for b in (8, packed, packed))
             self._scratch_size = size
         return self._scratch_bufs
 
@@ -106,14 +110,15 @@ class PostCL:
                 k["choose_pairs"](q, grid, ONE, x4, mask_buf, offsets, i32(size), i32(size))
             else:
                 cl.enqueue_copy(q, offsets, pair_offsets(pairs))
-            for t in range(frames):
-                k["xyzw"](q, grid, ONE, a, x4, i32(size), i32(size), i32(t), plane)
+            for t0 in range(0, frames, FRAMES_PER_PASS):
+                n = i32(min(FRAMES_PER_PASS, frames - t0))
+                k["pack"](q, grid, ONE, a, x4, y4, i32(size), i32(size), i32(t0), n, plane)
                 src, dst = x4, y4
                 for _ in range(iterations):
                     for c in (smoothing.LAMBDA, smoothing.MU):
                         k["taubin"](q, grid, ONE, src, dst, offsets, np.float32(c), i32(size))
                         src, dst = dst, src
-                k["planes"](q, grid, ONE, src, a, i32(size), i32(size), i32(t), plane)
+                k["unpack"](q, grid, ONE, src, a, i32(size), i32(size), i32(t0), n, plane)
 
     def choose_pairs(self, frame: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """``smooth.choose_pairs`` on the device: ``(N, N, 2) uint8`` directions."""

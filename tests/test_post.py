@@ -125,11 +125,13 @@ def _surface(size, rng, noise=0.0):
 
 @pytest.mark.parametrize("size", [31, 32, 33, 130])
 def test_smoothing_kernels_equal_reference(post_cl, rng, size):
-    frames = np.stack([_surface(size, rng, 0.003) for _ in range(3)])
+    count = 11 if size == 33 else 3  # the device smooths 8 frames per pass: one full group and a partial one
+    frames = np.stack([_surface(size, rng, 0.003) for _ in range(count)])
     blocks = rng.random(smooth.block_grid(size)) < 0.3
     mask = smooth.smooth_mask(blocks, size)
-    pairs = smooth.choose_pairs(frames[1], mask)
-    got = post_cl.choose_pairs(frames[1], mask)
+    mid = count // 2  # smooth_gof chooses the pairs on the middle frame
+    pairs = smooth.choose_pairs(frames[mid], mask)
+    got = post_cl.choose_pairs(frames[mid], mask)
     assert np.mean(got == pairs) > 0.999  # identical up to float near-ties
     assert np.all(pairs[~mask] == smooth.NONE)
     ref = smooth.smooth_gof(frames, mask)
