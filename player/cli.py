@@ -247,7 +247,8 @@ def cmd_demo(args) -> int:
     opt = demo.Options(
         frames=args.frames, subdivisions=args.subdivisions, size=args.size, cut_rounds=args.cut_rounds,
         seconds=args.seconds, out=Path(args.out) if args.out else None, window=not args.headless,
-        width=args.width, height=args.height, samples=args.samples, transform=_transform(args.backend),
+        width=args.width, height=args.height, mode=args.mode, view=(args.azimuth, args.elevation, args.up),
+        samples=args.samples, transform=_transform(args.backend),
     )  # fmt: skip
     summary = demo.run(opt, say)
     print(demo.report(summary))

@@ -38,6 +38,8 @@ class Options:
     window: bool = True  # a window if a display exists
     width: int = 640
     height: int = 480
+    mode: str = "shaded"
+    view: tuple[float, float, str] = (30.0, 20.0, "z")  # azimuth, elevation, up axis
     samples: int = 20_000  # surface samples per frame and side for the RMS
     transform: object = None
 
@@ -78,12 +80,13 @@ def run(opt: Options, say) -> dict:
             if use_window:
                 say("playing in a window (" + window.HELP + ")")
                 stats = window.run(url + "/creature.gvs", frames=0, steps=steps, transform=transform,
-                                   width=opt.width, height=opt.height, seconds=opt.seconds)  # fmt: skip
+                                   width=opt.width, height=opt.height, mode=opt.mode, view=opt.view,
+                                   seconds=opt.seconds)  # fmt: skip
             else:
                 out = opt.out or Path("demo-frames")
                 say(f"no display: playing headless into {out}/")
                 stats = play.play(url + "/creature.gvs", out, frames, steps, transform=transform,
-                                  width=opt.width, height=opt.height)  # fmt: skip
+                                  width=opt.width, height=opt.height, mode=opt.mode, view=opt.view)  # fmt: skip
         played = time.perf_counter() - t0
         say(f"played {played:.1f} s; measuring the surface error of what was shown")
         shown = dict(sorted(stats.shown_bytes.items()))
