@@ -37,6 +37,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from common import data_dir, median_s  # tests/bench/common.py, beside this script
+
 from geovideo.codec import clip, geometry_video, mesh, post
 from geovideo.codec.container import GvsFile
 from geovideo.codec.dwt_cl import OpenCLTransform
@@ -46,21 +48,6 @@ from geovideo.player.pipeline import DecodePipeline
 
 CONFIGS = (("stitch + smooth", ("stitch", "smooth"), 0), ("stitch", ("stitch",), 0), ("none", (), 0),
            ("lod 1 (256^2)", (), 1), ("lod 2 (128^2)", (), 2))  # fmt: skip
-
-
-def data_dir() -> Path:
-    return Path(os.environ.get("GEOVIDEO_DATA", Path(__file__).resolve().parents[3] / "shared" / "data"))
-
-
-def median_s(fn, runs: int, warmup: int = 1) -> float:
-    for _ in range(warmup):
-        fn()
-    ts = []
-    for _ in range(runs):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts)
 
 
 def prepare(name: str, cache: Path) -> Path:
@@ -104,10 +91,10 @@ def stages(f: GvsFile, cuts: list[int], transform) -> dict:
     plan = clip._gof_plan(h, coeffs.shape[1])
     t = coeffs.shape[1]
     out = {
-        "speck_ms": median_s(lambda: dec.decode_coefficients(0, data), 5) * 1e3 / t,
-        "idwt_ms": median_s(lambda: transform.inverse(coeffs, plan, h.step), 5) * 1e3 / t,
+        "speck_ms": median_s(lambda: dec.decode_coefficients(0, data), 5, 1) * 1e3 / t,
+        "idwt_ms": median_s(lambda: transform.inverse(coeffs, plan, h.step), 5, 1) * 1e3 / t,
         "idwt_stitch_smooth_ms": median_s(
-            lambda: transform.inverse(coeffs, plan, h.step, then=lambda b: proc.enqueue(b, t, 0, len(data))), 5
+            lambda: transform.inverse(coeffs, plan, h.step, then=lambda b: proc.enqueue(b, t, 0, len(data))), 5, 1
         )
         * 1e3
         / t,  # fmt: skip

@@ -21,12 +21,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
 import time
 from pathlib import Path
 
 import numpy as np
+from common import data_dir, median_s  # tests/bench/common.py, beside this script
 
 from geovideo.codec import clip, geometry_video, mesh, metrics, post, sampling, smooth, stitch, triangulate
 from geovideo.codec.container import GvsFile
@@ -36,19 +36,6 @@ from geovideo.codec.post_cl import PostCL
 RATES = (0.5, 1, 2, 4)
 CONFIGS = {"none": (), "stitch": ("stitch",), "smooth": ("smooth",), "triangulate": ("triangulate",),
            "all": post.STEPS}  # fmt: skip
-
-
-def data_dir() -> Path:
-    return Path(os.environ.get("GEOVIDEO_DATA", Path(__file__).resolve().parents[3] / "shared" / "data"))
-
-
-def median_time(fn, runs=5) -> float:
-    ts = []
-    for _ in range(runs):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts)
 
 
 def bench_clip(name: str, frames_k: int, samples: int, tmp: Path, speed_only: bool = False) -> dict:
@@ -99,11 +86,11 @@ def bench_clip(name: str, frames_k: int, samples: int, tmp: Path, speed_only: bo
 
     t_stitch = statistics.median(on_device(full.boundary_map, None) for _ in range(7))
     t_smooth = statistics.median(on_device(None, full.mask) for _ in range(5))
-    t_stitch_np = median_time(lambda: stitch.stitch(gof, side.boundary_map))
+    t_stitch_np = median_s(lambda: stitch.stitch(gof, side.boundary_map))
     pairs = smooth.choose_pairs(gof[T // 2], full.mask)
-    t_choose_np = median_time(lambda: smooth.choose_pairs(gof[T // 2], full.mask), runs=3)
-    t_smooth_np = T * median_time(lambda: smooth.taubin(gof[0], pairs), runs=3) + t_choose_np  # one GOF, as smooth_gof
-    t_tri = median_time(lambda: triangulate.triangulate(gof[T // 2]), runs=3)
+    t_choose_np = median_s(lambda: smooth.choose_pairs(gof[T // 2], full.mask), runs=3)
+    t_smooth_np = T * median_s(lambda: smooth.taubin(gof[0], pairs), runs=3) + t_choose_np  # one GOF, as smooth_gof
+    t_tri = median_s(lambda: triangulate.triangulate(gof[T // 2]), runs=3)
     res["ms_per_frame"] = {
         "stitch_opencl": 1e3 * t_stitch / T, "smooth_opencl": 1e3 * t_smooth / T,
         "stitch_numpy": 1e3 * t_stitch_np / T, "smooth_numpy": 1e3 * t_smooth_np / T, "triangulate": 1e3 * t_tri,

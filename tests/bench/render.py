@@ -10,25 +10,17 @@ read back). Medians of 15 after 3 warm-up frames.
 
 from __future__ import annotations
 
-import statistics
 import sys
-import time
 
 import numpy as np
+from common import median_s  # tests/bench/common.py, beside this script
 
 from geovideo.codec import synthetic
 from geovideo.player import render
 
 
 def median_ms(fn, repeat: int = 15, warmup: int = 3) -> float:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1000 * statistics.median(times)
+    return 1000 * median_s(fn, repeat, warmup)
 
 
 def main() -> int:
