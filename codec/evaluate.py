@@ -99,6 +99,37 @@ def _point(errs: list[metrics.FrameError], bpv: float | None, nbytes: int) -> Ra
     return RatePoint(bpv, nbytes, rms_f, rms_b, rms, rms / diag, float(max(e.rms for e in errs)))
 
 
+def pareto(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """The (bpv, rms) points no other point beats on both, by increasing bpv (RMS then falls)."""
+    out: list[tuple[float, float]] = []
+    for bpv, rms in sorted(points):
+        if not out or rms < out[-1][1]:
+            out.append((bpv, rms))
+    return out
+
+
+def bd_rate(reference: list[tuple[float, float]], test: list[tuple[float, float]], samples: int = 256) -> float:
+    """The Bjontegaard delta rate of ``test`` against ``reference``, each a list of (bpv, RMS):
+    the mean relative difference in rate at equal RMS over the RMS range both cover (log rate
+    as a monotone cubic (PCHIP) of log RMS, the curve-fitting variant of VCEG-M33 that
+    current reports use). -0.3 means ``test`` needs 30% fewer bits. NaN when the ranges do
+    not overlap or a curve has fewer than two points."""
+    from scipy.interpolate import PchipInterpolator
+
+    curves = []
+    for pts in (reference, test):
+        front = pareto([(b, r) for b, r in pts if b > 0 and r > 0])
+        if len(front) < 2:
+            return float("nan")
+        d = np.log([r for _, r in front])[::-1]  # increasing
+        curves.append((d, PchipInterpolator(d, np.log([b for b, _ in front])[::-1])))
+    lo, hi = max(c[0][0] for c in curves), min(c[0][-1] for c in curves)
+    if not lo < hi:
+        return float("nan")
+    grid = np.linspace(lo, hi, samples)
+    return float(np.exp(np.mean(curves[1][1](grid) - curves[0][1](grid))) - 1)
+
+
 def plot(points: list[RatePoint], path: str, title: str = "", floor: RatePoint | None = None) -> None:
     """A log-log plot of RMS against bpv (needs matplotlib: ``pip install 'geovideo[plot]'``)."""
     import matplotlib

@@ -86,3 +86,14 @@ def test_samples_are_area_uniform_and_deterministic(rng):
 
 def test_bits_per_vertex():
     assert metrics.bits_per_vertex(1000, 100, 10) == 8.0
+
+
+def test_bd_rate_of_a_curve_against_itself_scaled():
+    from geovideo.codec.evaluate import bd_rate, pareto
+
+    ref = [(b, 1e-2 / b**1.3) for b in (0.5, 1, 2, 4, 8)]
+    assert bd_rate(ref, [(0.7 * b, r) for b, r in ref]) == pytest.approx(-0.3, abs=1e-9)
+    assert bd_rate(ref, [(b, r) for b, r in ref]) == pytest.approx(0.0, abs=1e-12)
+    # only the RMS range both cover counts; disjoint ranges give NaN
+    assert np.isnan(bd_rate(ref, [(b, r * 1e-3) for b, r in ref]))
+    assert pareto([(1, 5), (2, 6), (3, 2), (0.5, 9)]) == [(0.5, 9), (1, 5), (3, 2)]

@@ -1,0 +1,305 @@
+"""Rate-distortion against the peers a user would pick (issue 7), on ../shared/data.
+
+    python tests/bench/rd.py [--clips horse-gallop,elephant-gallop,samba] [--max-frames 48]
+                             [--eval-frames 3] [--samples 100000] [--x265-preset slow]
+                             [--cache DIR] [--out DIR]
+
+Per sequence (its first --max-frames frames: samba has 175, the others 48), every method is
+measured with the same metric (``metrics``: RMS of the METRO-style two-sided distance to the
+original meshes, --samples per frame and side, on --eval-frames evenly spaced frames, the
+same reference structures for every method) and the same bpv (8 x bytes / (original
+vertices x frames), every frame's bytes counted, the first frame's included: all methods are
+intra at frame 0):
+
+- ours: one encode at 512^2 with side information (header, index and side information
+  counted), truncated to 12 rates from 0.25 to 16 bpv, stitched and smoothed as the player
+  shows it;
+- Draco per frame (DracoPy, quantization 8..14 bits, compression level 10): each frame a
+  complete mesh, so its connectivity is paid in every frame (that is what per-frame Draco
+  sends);
+- x265 Main 4:4:4 12-bit on our geometry video (PyAV's libx265, gbrp12le, a crf sweep): each
+  coordinate quantized to 12 bits over the clip's range (24 bytes of range counted);
+  connectivity is the grid's, implicit, as for ours;
+- JPEG 2000 per frame on our geometry video (imagecodecs/OpenJPEG, 12 bits, irreversible
+  9/7, fixed-quality layers in dB), the same quantization and accounting as x265;
+- 12- and 16-bit quantization of the original vertices + frame differences + zstd-19, with the
+  connectivity (the faces, zstd-19) counted once.
+
+Output: a table per sequence on stdout and in --out/rd.json (bpv, RMS, RMS as % of the
+diagonal, encode and decode seconds for the whole sequence), a log-log plot per sequence
+(--out/rd_NAME.png, the remeshing floor dashed) and the BD-rate of ours against each peer
+over the RMS range both cover (``evaluate.bd_rate``). Geometry videos and encodes are cached
+in --cache.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from common import data_dir
+
+from geovideo.codec import clip, evaluate, geometry_video, mesh, metrics, post
+from geovideo.codec.container import GvsFile
+from geovideo.codec.dwt_cl import OpenCLTransform
+
+OUR_RATES = (0.25, 0.4, 0.6, 1, 1.5, 2, 3, 4, 6, 8, 11, 16)
+DRACO_BITS = (8, 9, 10, 11, 12, 13, 14)
+X265_CRF = (0, 6, 12, 18, 24, 30)
+J2K_DB = (40, 50, 60, 70, 80, 90)
+ZSTD_BITS = (12, 16)
+RANGE_BYTES = 24  # the clip's per-axis range (2 x 3 float32) a quantizing method sends
+
+
+class Scorer:
+    """The reference structures of the evaluated frames, shared by every method."""
+
+    def __init__(self, seq: mesh.Sequence, which, samples: int):
+        self.which = list(which)
+        self.refs = {t: metrics.OriginalFrame(seq.vertices[t], seq.faces, samples) for t in self.which}
+
+    def mesh(self, meshes) -> tuple[float, float]:
+        """Mean RMS and mean diagonal over the frames; ``meshes[t]``: (vertices, faces)."""
+        errs = [self.refs[t].compare(np.asarray(meshes[t][0], np.float64), meshes[t][1]) for t in self.which]
+        return float(np.mean([e.rms for e in errs])), float(np.mean([e.diagonal for e in errs]))
+
+    def grid(self, images) -> tuple[float, float]:
+        """The same for geometry images: ``images[t]``: (N, N, 3)."""
+        errs = [self.refs[t].compare_grid(np.asarray(images[t], np.float64)) for t in self.which]
+        return float(np.mean([e.rms for e in errs])), float(np.mean([e.diagonal for e in errs]))
+
+
+def point(method, param, nbytes, vertices, frames, rms_diag, enc_s, dec_s) -> dict:
+    rms, diag = rms_diag
+    return {"method": method, "param": param, "bytes": int(nbytes), "bpv": 8.0 * nbytes / (vertices * frames),
+            "rms": rms, "rms_diag_pct": 100 * rms / diag, "encode_s": enc_s, "decode_s": dec_s}  # fmt: skip
+
+
+def prepared(name: str, seq: mesh.Sequence, cache: Path, transform) -> tuple[geometry_video.GeometryVideo, Path, float]:
+    """The 512^2 geometry video and its full encode (cached), and the encode's seconds."""
+    cache.mkdir(parents=True, exist_ok=True)
+    npz, gvs = cache / f"{name}-{seq.frames}.npz", cache / f"{name}-{seq.frames}.gvs"
+    if not npz.exists():
+        t0 = time.perf_counter()
+        geometry_video.save(npz, geometry_video.convert(seq, 512))
+        print(f"  converted in {time.perf_counter() - t0:.0f} s", flush=True)
+    gv = geometry_video.load(npz)
+    timing = cache / f"{name}-{seq.frames}.encode_s"
+    if not gvs.exists():
+        t0 = time.perf_counter()
+        side = post.side_info(gv.frames, gv.features)
+        gvs.write_bytes(clip.encode_clip(gv.frames, vertices=seq.vertices.shape[1], transform=transform, side=side))
+        timing.write_text(f"{time.perf_counter() - t0:.3f}")
+    return gv, gvs, float(timing.read_text()) if timing.exists() else float("nan")
+
+
+def ours(seq, gv, gvs_path, enc_s, sc: Scorer, transform) -> list[dict]:
+    f = GvsFile(gvs_path)
+    h = f.header
+    dec = clip.ClipDecoder(h, transform)
+    proc = post.processor(h, ("stitch", "smooth"), transform)
+    out = []
+    for rate in OUR_RATES:
+        cuts = clip.prefix_for_bpv(h, f.gofs, rate, f.index_bytes)
+        t0 = time.perf_counter()
+        frames = np.concatenate([dec.decode_gof(k, f.payload(k, cuts[k]), proc)[0] for k in range(h.gof_count)])
+        dec_s = time.perf_counter() - t0
+        used = f.index_bytes + sum(cuts)
+        out.append(point("ours", rate, used, seq.vertices.shape[1], seq.frames, sc.grid(frames), enc_s,
+                         dec_s))  # fmt: skip
+    return out
+
+
+def draco(seq, sc: Scorer) -> list[dict]:
+    import DracoPy
+
+    out = []
+    faces = seq.faces.astype(np.uint32)
+    for bits in DRACO_BITS:
+        t0 = time.perf_counter()
+        blobs = [DracoPy.encode(seq.vertices[t].astype(np.float32), faces, quantization_bits=bits,
+                                compression_level=10) for t in range(seq.frames)]  # fmt: skip
+        enc_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        decoded = {t: DracoPy.decode(blobs[t]) for t in range(seq.frames)}
+        dec_s = time.perf_counter() - t0
+        err = sc.mesh({t: (d.points, np.asarray(d.faces).reshape(-1, 3)) for t, d in decoded.items()})
+        out.append(point("draco", bits, sum(map(len, blobs)), seq.vertices.shape[1], seq.frames, err, enc_s, dec_s))
+    return out
+
+
+def quantize(frames: np.ndarray, bits: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each coordinate to ``bits`` bits over the clip's own range: (codes uint16, lo, step)."""
+    lo = frames.reshape(-1, 3).min(0).astype(np.float64)
+    step = np.maximum(frames.reshape(-1, 3).max(0) - lo, 1e-12) / (2**bits - 1)
+    return np.round((frames - lo) / step).astype(np.uint16), lo, step
+
+
+def x265(seq, gv, sc: Scorer, preset: str) -> list[dict]:
+    import av
+
+    codes, lo, step = quantize(gv.frames, 12)
+    N = gv.size
+    out = []
+    for crf in X265_CRF:
+        t0 = time.perf_counter()
+        buf = io.BytesIO()
+        with av.open(buf, "w", format="hevc") as c:
+            s = c.add_stream("libx265", rate=30)
+            s.width = s.height = N
+            s.pix_fmt = "gbrp12le"
+            s.options = {"preset": preset, "crf": str(crf), "x265-params": "log-level=error"}
+            for t in range(seq.frames):
+                for p in s.encode(av.VideoFrame.from_ndarray(codes[t], format="gbrp12le")):
+                    c.mux(p)
+            for p in s.encode(None):
+                c.mux(p)
+        data = buf.getvalue()
+        enc_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        with av.open(io.BytesIO(data), format="hevc") as d:
+            dec = [fr.to_ndarray(format="gbrp12le") for fr in d.decode(video=0)]
+        dec_s = time.perf_counter() - t0
+        if len(dec) != seq.frames:
+            raise RuntimeError(f"x265 crf {crf}: {len(dec)} frames decoded of {seq.frames}")
+        err = sc.grid({t: lo + dec[t] * step for t in sc.which})
+        out.append(point("x265", crf, len(data) + RANGE_BYTES, seq.vertices.shape[1], seq.frames, err, enc_s, dec_s))
+    return out
+
+
+def jpeg2000(seq, gv, sc: Scorer) -> list[dict]:
+    import imagecodecs
+
+    codes, lo, step = quantize(gv.frames, 12)
+    out = []
+    for db in J2K_DB:
+        t0 = time.perf_counter()
+        blobs = [imagecodecs.jpeg2k_encode(codes[t], level=db, bitspersample=12, reversible=False, mct=False)
+                 for t in range(seq.frames)]  # fmt: skip
+        enc_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        dec = {t: imagecodecs.jpeg2k_decode(blobs[t]) for t in range(seq.frames)}
+        dec_s = time.perf_counter() - t0
+        err = sc.grid({t: lo + dec[t] * step for t in sc.which})
+        nbytes = sum(map(len, blobs)) + RANGE_BYTES
+        out.append(point("jpeg2000", db, nbytes, seq.vertices.shape[1], seq.frames, err, enc_s, dec_s))
+    return out
+
+
+def zstd_deltas(seq, sc: Scorer) -> list[dict]:
+    import zstandard
+
+    out = []
+    faces_bytes = len(zstandard.ZstdCompressor(level=19).compress(seq.faces.astype(np.int32).tobytes()))
+    for bits in ZSTD_BITS:
+        t0 = time.perf_counter()
+        codes, lo, step = quantize(seq.vertices, bits)
+        deltas = np.diff(codes.astype(np.int32), axis=0, prepend=0)  # frame 0 intra, then differences
+        data = zstandard.ZstdCompressor(level=19).compress(deltas.astype(np.int32).tobytes())
+        enc_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        back = np.cumsum(np.frombuffer(zstandard.ZstdDecompressor().decompress(data), np.int32).reshape(codes.shape),
+                         axis=0)  # fmt: skip
+        dec_s = time.perf_counter() - t0
+        err = sc.mesh({t: (lo + back[t] * step, seq.faces) for t in sc.which})
+        nbytes = len(data) + faces_bytes + RANGE_BYTES
+        out.append(point("zstd", bits, nbytes, seq.vertices.shape[1], seq.frames, err, enc_s, dec_s))
+    return out
+
+
+def plot(name: str, rows: list[dict], floor: float, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 5))
+    for method in dict.fromkeys(r["method"] for r in rows):
+        pts = sorted((r["bpv"], r["rms"]) for r in rows if r["method"] == method)
+        ax.loglog(*zip(*pts), "o-" if method == "ours" else ".-", label=method, lw=2 if method == "ours" else 1)
+    ax.axhline(floor, ls="--", color="gray", label=f"remeshing floor {floor:.3g}")
+    ax.set_xlabel("bits per vertex per frame (every byte counted)")
+    ax.set_ylabel("RMS surface distance (model units)")
+    ax.set_title(name)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--clips", default="horse-gallop,elephant-gallop,samba")
+    ap.add_argument("--max-frames", type=int, default=48, help="frames of each sequence used (default 48)")
+    ap.add_argument("--eval-frames", type=int, default=3, help="evenly spaced frames the RMS is measured on")
+    ap.add_argument("--samples", type=int, default=100_000, help="surface samples per frame and side")
+    ap.add_argument("--x265-preset", default="slow", help="x265 preset (the paper: veryslow, ~5x slower here)")
+    ap.add_argument("--methods", default="ours,draco,x265,jpeg2000,zstd")
+    ap.add_argument("--cache", default="/tmp/geovideo-bench")
+    ap.add_argument("--out", default="rd-out")
+    args = ap.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    methods = args.methods.split(",")
+    transform = OpenCLTransform()
+    report = {}
+    t_all = time.perf_counter()
+    for name in args.clips.split(","):
+        folder = data_dir() / name
+        if not folder.exists():
+            print(f"{name}: not in {data_dir()}, skipped")
+            continue
+        t0 = time.perf_counter()
+        seq = mesh.load(str(folder))
+        if seq.frames > args.max_frames:
+            seq = mesh.Sequence(seq.vertices[: args.max_frames], seq.faces)
+        print(f"{name}: {seq.frames} frames of {seq.vertices.shape[1]} vertices", flush=True)
+        gv, gvs, enc_s = prepared(name, seq, Path(args.cache), transform)
+        sc = Scorer(seq, geometry_video.cut_frames(seq.frames, args.eval_frames), args.samples)
+        floor = sc.grid(gv.frames)
+        rows = []
+        for m in methods:
+            t1 = time.perf_counter()
+            if m == "ours":
+                rows += ours(seq, gv, gvs, enc_s, sc, transform)
+            elif m == "draco":
+                rows += draco(seq, sc)
+            elif m == "x265":
+                rows += x265(seq, gv, sc, args.x265_preset)
+            elif m == "jpeg2000":
+                rows += jpeg2000(seq, gv, sc)
+            elif m == "zstd":
+                rows += zstd_deltas(seq, sc)
+            else:
+                raise SystemExit(f"unknown method {m!r}")
+            print(f"  {m}: {time.perf_counter() - t1:.0f} s", flush=True)
+        print(f"  {'method':9s} {'param':>6s} {'bpv':>8s} {'RMS':>10s} {'% diag':>8s} {'enc s':>7s} {'dec s':>7s}")
+        for r in rows:
+            print(f"  {r['method']:9s} {r['param']:>6g} {r['bpv']:8.3f} {r['rms']:10.3e} {r['rms_diag_pct']:8.4f} "
+                  f"{r['encode_s']:7.2f} {r['decode_s']:7.2f}")  # fmt: skip
+        print(f"  remeshing floor: {floor[0]:.3e} ({100 * floor[0] / floor[1]:.4f}% of the diagonal)")
+        mine = [(r["bpv"], r["rms"]) for r in rows if r["method"] == "ours"]
+        bd = {}
+        for m in methods:
+            if m != "ours" and mine:
+                bd[m] = evaluate.bd_rate([(r["bpv"], r["rms"]) for r in rows if r["method"] == m], mine)
+        if bd:
+            print("  BD-rate of ours against: " + ", ".join(f"{m} {100 * v:+.1f}%" for m, v in bd.items()))
+        plot(name, rows, floor[0], out / f"rd_{name}.png")
+        report[name] = {"frames": seq.frames, "vertices": int(seq.vertices.shape[1]), "eval_frames": sc.which,
+                        "samples": args.samples, "floor_rms": floor[0], "floor_rms_diag_pct": 100 * floor[0] / floor[1],
+                        "rows": rows, "bd_rate": bd, "seconds": time.perf_counter() - t0}  # fmt: skip
+        (out / "rd.json").write_text(json.dumps(report, indent=1, default=int))
+        print(f"  {name}: {time.perf_counter() - t0:.0f} s; wrote {out / f'rd_{name}.png'}", flush=True)
+    print(f"all: {time.perf_counter() - t_all:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
