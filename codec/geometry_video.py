@@ -42,6 +42,18 @@ def cut_frames(count: int, limit: int) -> np.ndarray:
     return np.unique(np.linspace(0, count - 1, min(count, limit)).round().astype(int))
 
 
+def auto_size(vertices: int) -> int:
+    """The grid size for a mesh of ``vertices``: the smallest power of two N with N^2 >= 4 x
+    vertices, 64..512. Measured on horse-gallop (8431 vertices; tests/bench/rd.py, RMS at
+    equal bpv, 3 frames): 256^2 against 512^2 gives 1.95e-3 vs 2.93e-3 at 1 bpv, 1.09e-3 vs
+    1.42e-3 at 2, 8.1e-4 vs 9.0e-4 at 3, equal at 4 to 8 and 2.5e-4 vs 2.2e-4 at 16 bpv: on a
+    small mesh the finer grid spends its bits on pixels the mesh does not need."""
+    n = 64
+    while n < 512 and n * n < 4 * vertices:
+        n *= 2
+    return n
+
+
 def convert(
     seq: Sequence,
     size: int = 512,

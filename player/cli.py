@@ -43,6 +43,16 @@ def _transform(name: str):
     return clipmod.default_transform()
 
 
+def _size(text: str):
+    """--size: a number or "auto"."""
+    if text == "auto":
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or auto, got {text!r}") from None
+
+
 def _is_clip(path: str) -> bool:
     return path.lower().endswith(".npz")
 
@@ -54,7 +64,10 @@ def _convert(spec: str, args) -> tuple[geometry_video.GeometryVideo, mesh.Sequen
     say = (lambda msg: None) if quiet else (lambda msg: _say(f"[{time.perf_counter() - t0:6.1f} s] {msg}"))
     seq = mesh.load(spec)
     say(f"loaded {spec}: {seq.frames} frames")
-    gv = geometry_video.convert(seq, args.size, cut_rounds=args.cut_rounds, progress=say)
+    size = geometry_video.auto_size(seq.vertices.shape[1]) if args.size == "auto" else int(args.size)
+    if args.size == "auto":
+        say(f"grid size {size} for {seq.vertices.shape[1]} vertices (--size auto)")
+    gv = geometry_video.convert(seq, size, cut_rounds=args.cut_rounds, progress=say)
     return gv, seq
 
 
@@ -373,7 +386,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     def conversion(parser):
-        parser.add_argument("--size", type=int, default=512, help="geometry image size N, 8..4096 (default 512)")
+        parser.add_argument(
+            "--size", type=_size, default=512,
+            help="geometry image size N, 8..4096, or auto: the smallest power of two with N^2 >= 4 x the mesh's "
+            "vertices, 64..512 (smaller meshes gain below ~4 bpv; default 512)",
+        )  # fmt: skip
         parser.add_argument(
             "--cut-rounds", type=int, default=8, help="paths the cut search may add to the initial cut (default 8)"
         )

@@ -175,3 +175,14 @@ def test_smallest_and_flattest_inputs():
     gv = geometry_video.convert(sheet, 16)
     assert gv.stretch == pytest.approx(1.0, abs=1e-6) and np.all(gv.partners == -1)
     assert geometry_video.remeshing_error(sheet, gv.frames, samples=2000)[0].rms < 1e-9
+
+
+def test_auto_size_follows_the_vertex_count():
+    from geovideo.player.cli import build_parser
+
+    assert [geometry_video.auto_size(v) for v in (100, 1024, 1025, 8431, 9971, 42321, 10**6)] == [
+        64, 64, 128, 256, 256, 512, 512]  # fmt: skip
+    assert build_parser().parse_args(["convert", "m", "-o", "c.npz", "--size", "auto"]).size == "auto"
+    assert build_parser().parse_args(["encode", "m", "-o", "c.gvs", "--size", "256"]).size == 256
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["convert", "m", "-o", "c.npz", "--size", "big"])

@@ -80,16 +80,17 @@ def point(method, param, nbytes, vertices, frames, rms_diag, enc_s, dec_s) -> di
             "rms": rms, "rms_diag_pct": 100 * rms / diag, "encode_s": enc_s, "decode_s": dec_s}  # fmt: skip
 
 
-def prepared(name: str, seq: mesh.Sequence, cache: Path, transform) -> tuple[geometry_video.GeometryVideo, Path, float]:
-    """The 512^2 geometry video and its full encode (cached), and the encode's seconds."""
+def prepared(name: str, seq: mesh.Sequence, cache: Path, transform, size: int = 512):
+    """The N x N geometry video and its full encode (cached), and the encode's seconds."""
     cache.mkdir(parents=True, exist_ok=True)
-    npz, gvs = cache / f"{name}-{seq.frames}.npz", cache / f"{name}-{seq.frames}.gvs"
+    stem = f"{name}-{seq.frames}" + ("" if size == 512 else f"-{size}")
+    npz, gvs = cache / f"{stem}.npz", cache / f"{stem}.gvs"
     if not npz.exists():
         t0 = time.perf_counter()
-        geometry_video.save(npz, geometry_video.convert(seq, 512))
+        geometry_video.save(npz, geometry_video.convert(seq, size))
         print(f"  converted in {time.perf_counter() - t0:.0f} s", flush=True)
     gv = geometry_video.load(npz)
-    timing = cache / f"{name}-{seq.frames}.encode_s"
+    timing = cache / f"{stem}.encode_s"
     if not gvs.exists():
         t0 = time.perf_counter()
         side = post.side_info(gv.frames, gv.features)
@@ -98,7 +99,7 @@ def prepared(name: str, seq: mesh.Sequence, cache: Path, transform) -> tuple[geo
     return gv, gvs, float(timing.read_text()) if timing.exists() else float("nan")
 
 
-def ours(seq, gv, gvs_path, enc_s, sc: Scorer, transform) -> list[dict]:
+def ours(seq, gv, gvs_path, enc_s, sc: Scorer, transform, label: str = "ours") -> list[dict]:
     f = GvsFile(gvs_path)
     h = f.header
     dec = clip.ClipDecoder(h, transform)
@@ -110,7 +111,7 @@ def ours(seq, gv, gvs_path, enc_s, sc: Scorer, transform) -> list[dict]:
         frames = np.concatenate([dec.decode_gof(k, f.payload(k, cuts[k]), proc)[0] for k in range(h.gof_count)])
         dec_s = time.perf_counter() - t0
         used = f.index_bytes + sum(cuts)
-        out.append(point("ours", rate, used, seq.vertices.shape[1], seq.frames, sc.grid(frames), enc_s,
+        out.append(point(label, rate, used, seq.vertices.shape[1], seq.frames, sc.grid(frames), enc_s,
                          dec_s))  # fmt: skip
     return out
 
@@ -221,7 +222,8 @@ def plot(name: str, rows: list[dict], floor: float, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(7, 5))
     for method in dict.fromkeys(r["method"] for r in rows):
         pts = sorted((r["bpv"], r["rms"]) for r in rows if r["method"] == method)
-        ax.loglog(*zip(*pts), "o-" if method == "ours" else ".-", label=method, lw=2 if method == "ours" else 1)
+        mine = method.startswith("ours")
+        ax.loglog(*zip(*pts), "o-" if mine else ".-", label=method, lw=2 if mine else 1)
     ax.axhline(floor, ls="--", color="gray", label=f"remeshing floor {floor:.3g}")
     ax.set_xlabel("bits per vertex per frame (every byte counted)")
     ax.set_ylabel("RMS surface distance (model units)")
@@ -240,7 +242,10 @@ def main() -> int:
     ap.add_argument("--eval-frames", type=int, default=3, help="evenly spaced frames the RMS is measured on")
     ap.add_argument("--samples", type=int, default=100_000, help="surface samples per frame and side")
     ap.add_argument("--x265-preset", default="slow", help="x265 preset (the paper: veryslow, ~5x slower here)")
-    ap.add_argument("--methods", default="ours,draco,x265,jpeg2000,zstd")
+    ap.add_argument(
+        "--methods", default="ours,draco,x265,jpeg2000,zstd",
+        help="comma-separated; ours-N adds ours on an N x N grid (ours is 512^2)",
+    )  # fmt: skip
     ap.add_argument("--cache", default="/tmp/geovideo-bench")
     ap.add_argument("--out", default="rd-out")
     args = ap.parse_args()
@@ -268,6 +273,10 @@ def main() -> int:
             t1 = time.perf_counter()
             if m == "ours":
                 rows += ours(seq, gv, gvs, enc_s, sc, transform)
+            elif m.startswith("ours-"):  # another grid size, e.g. ours-256
+                size = int(m.split("-")[1])
+                g, path, seconds = prepared(name, seq, Path(args.cache), transform, size)
+                rows += ours(seq, g, path, seconds, sc, transform, m)
             elif m == "draco":
                 rows += draco(seq, sc)
             elif m == "x265":
@@ -284,13 +293,11 @@ def main() -> int:
             print(f"  {r['method']:9s} {r['param']:>6g} {r['bpv']:8.3f} {r['rms']:10.3e} {r['rms_diag_pct']:8.4f} "
                   f"{r['encode_s']:7.2f} {r['decode_s']:7.2f}")  # fmt: skip
         print(f"  remeshing floor: {floor[0]:.3e} ({100 * floor[0] / floor[1]:.4f}% of the diagonal)")
-        mine = [(r["bpv"], r["rms"]) for r in rows if r["method"] == "ours"]
+        curves = {m: [(r["bpv"], r["rms"]) for r in rows if r["method"] == m] for m in methods}
         bd = {}
-        for m in methods:
-            if m != "ours" and mine:
-                bd[m] = evaluate.bd_rate([(r["bpv"], r["rms"]) for r in rows if r["method"] == m], mine)
-        if bd:
-            print("  BD-rate of ours against: " + ", ".join(f"{m} {100 * v:+.1f}%" for m, v in bd.items()))
+        for mine in (m for m in methods if m.startswith("ours")):
+            bd[mine] = {m: evaluate.bd_rate(c, curves[mine]) for m, c in curves.items() if m != mine}
+            print(f"  BD-rate of {mine} against: " + ", ".join(f"{m} {100 * v:+.1f}%" for m, v in bd[mine].items()))
         plot(name, rows, floor[0], out / f"rd_{name}.png")
         report[name] = {"frames": seq.frames, "vertices": int(seq.vertices.shape[1]), "eval_frames": sc.which,
                         "samples": args.samples, "floor_rms": floor[0], "floor_rms_diag_pct": 100 * floor[0] / floor[1],
