@@ -244,7 +244,7 @@ def main() -> int:
     ap.add_argument("--x265-preset", default="slow", help="x265 preset (the paper: veryslow, ~5x slower here)")
     ap.add_argument(
         "--methods", default="ours,draco,x265,jpeg2000,zstd",
-        help="comma-separated; ours-N adds ours on an N x N grid (ours is 512^2)",
+        help="comma-separated; ours-N and x265-N add ours and x265 on an N x N geometry video (default: 512^2)",
     )  # fmt: skip
     ap.add_argument("--cache", default="/tmp/geovideo-bench")
     ap.add_argument("--out", default="rd-out")
@@ -281,6 +281,9 @@ def main() -> int:
                 rows += draco(seq, sc)
             elif m == "x265":
                 rows += x265(seq, gv, sc, args.x265_preset)
+            elif m.startswith("x265-"):  # on our geometry video of another size, e.g. x265-256
+                g = prepared(name, seq, Path(args.cache), transform, int(m.split("-")[1]))[0]
+                rows += [dict(r, method=m) for r in x265(seq, g, sc, args.x265_preset)]
             elif m == "jpeg2000":
                 rows += jpeg2000(seq, gv, sc)
             elif m == "zstd":
