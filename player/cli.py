@@ -417,7 +417,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--gof", type=int, default=None, help="frames per group of frames, 1..64 (default: the clip's, or 16)"
     )
     e.add_argument("--spatial-levels", type=int, default=4, help="CDF 9/7 levels (default 4)")
-    e.add_argument("--temporal-levels", type=int, default=4, help="Haar levels along time (default 4)")
+    e.add_argument(
+        "--temporal-levels", type=int, default=4,
+        help="Haar levels along time (default 4). For storage rather than streaming, --gof 48 --temporal-levels 6 "
+        "needs 18%% fewer bits at equal RMS (BD-rate on horse, elephant, samba; tests/bench/rd.py), at the cost of "
+        "48-frame random access and 3x the player's memory per GOF",
+    )  # fmt: skip
     e.add_argument(
         "--planes",
         type=int,

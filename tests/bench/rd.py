@@ -80,21 +80,27 @@ def point(method, param, nbytes, vertices, frames, rms_diag, enc_s, dec_s) -> di
             "rms": rms, "rms_diag_pct": 100 * rms / diag, "encode_s": enc_s, "decode_s": dec_s}  # fmt: skip
 
 
+GOF = (16, 4)  # frames per GOF and temporal levels of our encodes (--gof, --temporal-levels)
+
+
 def prepared(name: str, seq: mesh.Sequence, cache: Path, transform, size: int = 512):
     """The N x N geometry video and its full encode (cached), and the encode's seconds."""
     cache.mkdir(parents=True, exist_ok=True)
     stem = f"{name}-{seq.frames}" + ("" if size == 512 else f"-{size}")
-    npz, gvs = cache / f"{stem}.npz", cache / f"{stem}.gvs"
+    coded = stem + ("" if GOF == (16, 4) else f"-g{GOF[0]}t{GOF[1]}")
+    npz, gvs = cache / f"{stem}.npz", cache / f"{coded}.gvs"
     if not npz.exists():
         t0 = time.perf_counter()
         geometry_video.save(npz, geometry_video.convert(seq, size))
         print(f"  converted in {time.perf_counter() - t0:.0f} s", flush=True)
     gv = geometry_video.load(npz)
-    timing = cache / f"{stem}.encode_s"
+    timing = cache / f"{coded}.encode_s"
     if not gvs.exists():
         t0 = time.perf_counter()
         side = post.side_info(gv.frames, gv.features)
-        gvs.write_bytes(clip.encode_clip(gv.frames, vertices=seq.vertices.shape[1], transform=transform, side=side))
+        data = clip.encode_clip(gv.frames, vertices=seq.vertices.shape[1], gof_size=GOF[0], temporal_levels=GOF[1],
+                                transform=transform, side=side)  # fmt: skip
+        gvs.write_bytes(data)
         timing.write_text(f"{time.perf_counter() - t0:.3f}")
     return gv, gvs, float(timing.read_text()) if timing.exists() else float("nan")
 
@@ -246,12 +252,16 @@ def main() -> int:
         "--methods", default="ours,draco,x265,jpeg2000,zstd",
         help="comma-separated; ours-N and x265-N add ours and x265 on an N x N geometry video (default: 512^2)",
     )  # fmt: skip
+    ap.add_argument("--gof", type=int, default=16, help="our encodes' frames per GOF (default 16)")
+    ap.add_argument("--temporal-levels", type=int, default=4, help="our encodes' Haar levels (default 4)")
     ap.add_argument("--cache", default="/tmp/geovideo-bench")
     ap.add_argument("--out", default="rd-out")
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     methods = args.methods.split(",")
+    global GOF
+    GOF = (args.gof, args.temporal_levels)
     transform = OpenCLTransform()
     report = {}
     t_all = time.perf_counter()
