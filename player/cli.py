@@ -420,7 +420,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--temporal-levels", type=int, default=4,
         help="Haar levels along time (default 4). For storage rather than streaming, --gof 48 --temporal-levels 6 "
-        "needs 18%% fewer bits at equal RMS (BD-rate on horse, elephant, samba; tests/bench/rd.py), at the cost of "
+        "needs 17-18%% fewer bits at equal RMS (BD-rate on horse, elephant, samba; tests/bench/rd.py), at the cost of "
         "48-frame random access and 3x the player's memory per GOF",
     )  # fmt: skip
     e.add_argument(
