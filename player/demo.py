@@ -90,8 +90,7 @@ def run(opt: Options, say) -> dict:
         played = time.perf_counter() - t0
         say(f"played {played:.1f} s; measuring the surface error of what was shown")
         shown = dict(sorted(stats.shown_bytes.items()))
-        coding = _shown_rms(seq, gvs, shown, transform, opt.samples)
-        floor = _floor_rms(seq, gv.frames, sorted({i % gvs.header.gof_count for i in shown}), gvs.header, opt.samples)
+        coding, floor, diagonal = _errors(seq, gvs, gv.frames, shown, transform, opt.samples)
     per_gof = [
         clipmod.bits_per_vertex(b, nv, gvs.header.gof_frames(i % gvs.header.gof_count)) for i, b in shown.items()
     ]
@@ -105,7 +104,7 @@ def run(opt: Options, say) -> dict:
         "stall_s": stats.stall_s,
         "coding_rms": coding,
         "remeshing_rms": floor,
-        "diagonal": float(np.linalg.norm(np.ptp(v.reshape(-1, 3), axis=0))),
+        "diagonal": diagonal,  # the frames' mean bounding-box diagonal, as every RMS % is reported
     }
     return summary
 
@@ -116,28 +115,26 @@ def _frame_of(h, i: int) -> tuple[int, int]:
     return k, k * h.gof_size + h.gof_frames(k) // 2
 
 
-def _shown_rms(seq, gvs: GvsFile, shown: dict[int, int], transform, samples: int) -> float:
-    """Mean RMS over the GOFs shown, each decoded (and post-processed) from the bytes it was
-    shown from, on its middle frame."""
+def _errors(seq, gvs: GvsFile, frames: np.ndarray, shown: dict[int, int], transform, samples: int):
+    """(RMS of what was shown, remeshing RMS, diagonal): means over the GOFs shown, on each
+    one's middle frame, decoded and post-processed from the bytes it was shown from; the
+    floor from the uncompressed geometry video ``frames``; one reference per frame for both."""
     h = gvs.header
     dec = clipmod.ClipDecoder(h, transform)
     proc = post.processor(h, ("stitch", "smooth"), transform)
-    errs = []
+    refs, coding, floor = {}, [], []
     for i, nbytes in shown.items():
         k, t = _frame_of(h, i)
+        if t not in refs:
+            refs[t] = metrics.OriginalFrame(seq.vertices[t], seq.faces, samples)
+            floor.append(refs[t].compare_grid(frames[t]))
         rec, _ = dec.decode_gof(k, gvs.payload(k, nbytes), proc)
         x = rec[t - k * h.gof_size]
-        ref = metrics.OriginalFrame(seq.vertices[t], seq.faces, samples)
-        errs.append(ref.compare(x.reshape(-1, 3).astype(np.float64), post.frame_faces(x, None)).rms)
-    return float(np.mean(errs)) if errs else float("nan")
-
-
-def _floor_rms(seq, frames: np.ndarray, gofs: list[int], h, samples: int) -> float:
-    errs = []
-    for k in gofs:
-        _, t = _frame_of(h, k)
-        errs.append(metrics.OriginalFrame(seq.vertices[t], seq.faces, samples).compare_grid(frames[t]).rms)
-    return float(np.mean(errs)) if errs else float("nan")
+        coding.append(refs[t].compare(x.reshape(-1, 3).astype(np.float64), post.frame_faces(x, None)))
+    if not coding:
+        return float("nan"), float("nan"), float("nan")
+    return (float(np.mean([e.rms for e in coding])), float(np.mean([e.rms for e in floor])),
+            float(np.mean([e.diagonal for e in floor])))  # fmt: skip
 
 
 def report(s: dict) -> str:

@@ -126,6 +126,11 @@ class Feed:
                 self._fed.add(ahead)
         self._fed = {j for j in self._fed if j >= i}
 
+    @property
+    def finished(self) -> bool:
+        """Whether a stream's download has ended (a file's bytes are always there)."""
+        return self._thread is not None and not self._thread.is_alive()
+
     def check(self) -> None:
         if self._failed:
             raise self._failed[0]
@@ -189,10 +194,11 @@ def play(
                 feed.check()
                 if d is None:
                     raise RuntimeError(f"no bytes of GOF {i % h.gof_count} arrived in 30 s")
-                clock.stall(time.monotonic() - t0)
+                waited = time.monotonic() - t0
+                clock.stall(waited)
                 if stats.frames:
                     stats.stalls += 1
-                    stats.stall_s += time.monotonic() - t0
+                    stats.stall_s += waited
             t0 = time.perf_counter()
             r.upload(d.frames[j], d.faces)
             render.save_png(out / f"frame_{n:04d}.png", r.draw(camera, mode))

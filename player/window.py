@@ -114,9 +114,10 @@ def run(
     screenshot=None,
     seconds: float = 3600.0,
 ) -> PlayStats:
-    """Play ``source`` in a window until it is closed, or ``frames`` frames were drawn (0:
-    no limit), or a stream's ``seconds`` have played; ``screenshot``: a PNG path that gets
-    the last picture drawn."""
+    """Play ``source`` in a window until it is closed, or ``frames`` frames were drawn from a
+    file (0: no limit), or a stream has played ``frames`` frames of clip time (0: ``seconds``),
+    as headless playback counts them: drawing slower than the clip skips frames, and the
+    stream brings only what was asked for; ``screenshot``: a PNG path for the last picture."""
     feed = Feed(source, bpv)
     h = feed.header
     name = source.rsplit("/", 1)[-1]
@@ -127,13 +128,14 @@ def run(
     stats = PlayStats()
     if progress:
         progress(HELP)
-    limit = frames / h.frame_rate + 1.0 if frames else seconds
+    if feed.stream and frames:
+        seconds = frames / h.frame_rate
     try:
         with DecodePipeline(h, feed.lengths, transform, steps, lod=lod) as p:
-            feed.start(p, limit)
+            feed.start(p, seconds + 1.0)
             clock = PlaybackClock(h.frame_rate)
             shown_key, stalled_at, title_at, drawn_at = None, None, 0.0, []
-            while not glfw.window_should_close(win) and (not frames or stats.frames < frames):
+            while not glfw.window_should_close(win) and (feed.stream or not frames or stats.frames < frames):
                 _apply_input(state, clock, p, feed, h)
                 n = clock.frame()
                 if feed.stream and n >= seconds * h.frame_rate:
@@ -145,6 +147,8 @@ def run(
                 now = time.monotonic()
                 if d is None:  # a stall (start-up, before anything is shown, is not): hold the clock
                     feed.check()
+                    if feed.finished:  # the download has ended: nothing more will come
+                        break
                     if stalled_at is None:
                         stalled_at = now
                         stats.stalls += shown_key is not None
@@ -174,7 +178,7 @@ def run(
                         shown_key, state.changed = key, False
                 if now - title_at > 0.5:
                     drawn_at = [t for t in drawn_at if t > now - 2.0]
-                    glfw.set_window_title(win, _title(name, h, p, i, j, d, drawn_at, clock, feed))
+                    glfw.set_window_title(win, _title(name, h, p, i, j, d, drawn_at, clock))
                     title_at = now
                 glfw.wait_events_timeout(max(0.001, min(0.05, clock.until_next())))
             feed.stop()
@@ -187,7 +191,7 @@ def run(
     return stats.finish(h, feed.index_bytes)
 
 
-def _title(name, h, p, i, j, d, drawn_at, clock, feed) -> str:
+def _title(name, h, p, i, j, d, drawn_at, clock) -> str:
     fps = (len(drawn_at) - 1) / (drawn_at[-1] - drawn_at[0]) if len(drawn_at) > 1 else 0.0
     bpv = 8.0 * d.nbytes / (vertices(h) * h.gof_frames(i % h.gof_count)) if d is not None else 0.0
     ahead = p.buffered(i)

@@ -1,6 +1,7 @@
 """The glfw window: opens, draws and closes under Xvfb (skipped without Xvfb or glfw); the
 keys' effects on the clock and the pipeline, without a window."""
 
+import re
 import shutil
 import subprocess
 import sys
@@ -39,6 +40,25 @@ def test_a_window_opens_draws_and_closes_under_xvfb(gvs, tmp_path):
     background = np.round(np.array([0.1, 0.1, 0.12]) * 255)
     covered = np.mean(np.abs(img - background).max(axis=2) > 30)
     assert 0.05 < covered < 0.9  # the sphere, in the middle of the background
+
+
+def test_a_window_plays_a_stream_for_the_clip_time_asked_and_closes(gvs, tmp_path):
+    """A stream plays in the window, which closes once it has played --frames frames of clip
+    time (each frame due drawn once, or skipped when drawing lags)."""
+    pytest.importorskip("glfw")
+    if shutil.which("xvfb-run") is None:
+        pytest.skip("no xvfb-run (Debian's xvfb package)")
+    from geovideo.net.server import BackgroundServer, Server
+    from geovideo.net.shaping import Schedule
+
+    with BackgroundServer(Server(gvs.parent, Schedule.constant(4e6))) as url:
+        cmd = ["xvfb-run", "-a", "-s", "-screen 0 640x480x24", sys.executable, "-m", "geovideo.player.cli", "play",
+               f"{url}/{gvs.name}", "--frames", "24", "--width", "96", "--height", "72",
+               "--backend", "numpy"]  # fmt: skip
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    shown = int(re.search(r"showed (\d+) frames", done.stderr).group(1))
+    assert 1 <= shown <= 24
 
 
 class _Pipe:

@@ -45,6 +45,7 @@ from geovideo.codec.dwt_cl import OpenCLTransform
 from geovideo.codec.mesh import split_quads
 from geovideo.player import render
 from geovideo.player.pipeline import DecodePipeline
+from geovideo.player.play import Feed
 
 CONFIGS = (("stitch + smooth", ("stitch", "smooth"), 0), ("stitch", ("stitch",), 0), ("none", (), 0),
            ("lod 1 (256^2)", (), 1), ("lod 2 (128^2)", (), 2))  # fmt: skip
@@ -64,21 +65,17 @@ def prepare(name: str, cache: Path) -> Path:
     return path
 
 
-def pipeline_fps(f: GvsFile, cuts: list[int], gofs: int, steps, lod: int, transform) -> float:
-    h = f.header
-    with DecodePipeline(h, [g.length for g in f.gofs], transform, steps, lod=lod) as p:
-        fed = set()
+def pipeline_fps(path: Path, bpv: float, gofs: int, steps, lod: int, transform) -> float:
+    """Frames per second out of the pipeline fed as ``play`` feeds it from a file."""
+    feed = Feed(str(path), bpv)
+    h = feed.header
+    with DecodePipeline(h, feed.lengths, transform, steps, lod=lod) as p:
         t0 = time.perf_counter()
         frames = 0
         for i in range(gofs):
-            for ahead in range(i, min(gofs, i + p.capacity)):
-                if ahead not in fed:
-                    k = ahead % h.gof_count
-                    p.add(ahead, f.payload(k, cuts[k]))
-                    fed.add(ahead)
+            feed.follow(p, i)
             p.set_playhead(i)
-            d = p.wait_for(i, cuts[i % h.gof_count], timeout=120)
-            frames += d.frames.shape[0]
+            frames += p.wait_for(i, feed.cuts[i % h.gof_count], timeout=120).frames.shape[0]
         return frames / (time.perf_counter() - t0)
 
 
@@ -142,11 +139,14 @@ def peak_memory(path: Path, bpv: float) -> dict:
             runs += [(f"window, lod {lod}", xvfb + cmd + size + ["--lod", str(lod)]) for lod in (0, 1)]
         for name, c in runs:
             t0 = time.perf_counter()
-            proc = subprocess.Popen(c, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-            _, _, usage = os.wait4(proc.pid, 0)
-            err = proc.stderr.read()
-            if proc.returncode not in (0, None) and "showed" not in err and "wrote" not in err:
-                out[name] = {"error": err.strip()[-300:]}
+            with tempfile.TemporaryFile("w+") as log:
+                proc = subprocess.Popen(c, stdout=subprocess.DEVNULL, stderr=log, text=True)
+                _, status, usage = os.wait4(proc.pid, 0)  # the rusage of what ran: Popen.wait has none
+                proc.returncode = os.waitstatus_to_exitcode(status)
+                log.seek(0)
+                err = log.read()
+            if proc.returncode != 0:
+                out[name] = {"error": f"exit {proc.returncode}: {err.strip()[-300:]}"}
                 continue
             entry = {"max_rss_mb": usage.ru_maxrss / 1024, "seconds": time.perf_counter() - t0}
             m = re.search(r"(showed|wrote) (\d+) frames.* in ([0-9.]+) s", err)
@@ -178,7 +178,7 @@ def main() -> int:
 
     print("1. decode pipeline, frames/s (medians of 3 runs of", args.gofs, "GOFs)")
     for name, steps, lod in CONFIGS:
-        runs = [pipeline_fps(f, cuts, args.gofs, steps, lod, transform) for _ in range(3)]
+        runs = [pipeline_fps(path, args.bpv, args.gofs, steps, lod, transform) for _ in range(3)]
         result["pipeline_fps"][name] = {"median": statistics.median(runs), "runs": runs}
         each = ", ".join(f"{x:.1f}" for x in runs)
         print(f"   {name:16s} {statistics.median(runs):6.1f}   (runs {each})", flush=True)

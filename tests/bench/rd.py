@@ -80,25 +80,31 @@ def point(method, param, nbytes, vertices, frames, rms_diag, enc_s, dec_s) -> di
             "rms": rms, "rms_diag_pct": 100 * rms / diag, "encode_s": enc_s, "decode_s": dec_s}  # fmt: skip
 
 
-GOF = (16, 4)  # frames per GOF and temporal levels of our encodes (--gof, --temporal-levels)
-
-
-def prepared(name: str, seq: mesh.Sequence, cache: Path, transform, size: int = 512):
-    """The N x N geometry video and its full encode (cached), and the encode's seconds."""
+def geometry_video_of(name: str, seq: mesh.Sequence, cache: Path, size: int = 512):
+    """The N x N geometry video of ``seq`` (cached in ``cache``)."""
     cache.mkdir(parents=True, exist_ok=True)
-    stem = f"{name}-{seq.frames}" + ("" if size == 512 else f"-{size}")
-    coded = stem + ("" if GOF == (16, 4) else f"-g{GOF[0]}t{GOF[1]}")
-    npz, gvs = cache / f"{stem}.npz", cache / f"{coded}.gvs"
+    npz = cache / (f"{name}-{seq.frames}" + ("" if size == 512 else f"-{size}") + ".npz")
     if not npz.exists():
         t0 = time.perf_counter()
         geometry_video.save(npz, geometry_video.convert(seq, size))
         print(f"  converted in {time.perf_counter() - t0:.0f} s", flush=True)
-    gv = geometry_video.load(npz)
-    timing = cache / f"{coded}.encode_s"
+    return geometry_video.load(npz)
+
+
+def encoded(name: str, seq: mesh.Sequence, cache: Path, transform, size: int = 512, gof: tuple[int, int] = (16, 4)):
+    """(geometry video, its full encode with side information and ``gof`` = (frames per GOF,
+    temporal levels), cached, the encode's seconds)."""
+    gv = geometry_video_of(name, seq, cache, size)
+    stem = (
+        f"{name}-{seq.frames}"
+        + ("" if size == 512 else f"-{size}")
+        + ("" if gof == (16, 4) else f"-g{gof[0]}t{gof[1]}")
+    )
+    gvs, timing = cache / f"{stem}.gvs", cache / f"{stem}.encode_s"
     if not gvs.exists():
         t0 = time.perf_counter()
         side = post.side_info(gv.frames, gv.features)
-        data = clip.encode_clip(gv.frames, vertices=seq.vertices.shape[1], gof_size=GOF[0], temporal_levels=GOF[1],
+        data = clip.encode_clip(gv.frames, vertices=seq.vertices.shape[1], gof_size=gof[0], temporal_levels=gof[1],
                                 transform=transform, side=side)  # fmt: skip
         gvs.write_bytes(data)
         timing.write_text(f"{time.perf_counter() - t0:.3f}")
@@ -260,8 +266,7 @@ def main() -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     methods = args.methods.split(",")
-    global GOF
-    GOF = (args.gof, args.temporal_levels)
+    gof = (args.gof, args.temporal_levels)
     transform = OpenCLTransform()
     report = {}
     t_all = time.perf_counter()
@@ -275,24 +280,22 @@ def main() -> int:
         if seq.frames > args.max_frames:
             seq = mesh.Sequence(seq.vertices[: args.max_frames], seq.faces)
         print(f"{name}: {seq.frames} frames of {seq.vertices.shape[1]} vertices", flush=True)
-        gv, gvs, enc_s = prepared(name, seq, Path(args.cache), transform)
+        gv = geometry_video_of(name, seq, Path(args.cache))
         sc = Scorer(seq, geometry_video.cut_frames(seq.frames, args.eval_frames), args.samples)
         floor = sc.grid(gv.frames)
         rows = []
         for m in methods:
             t1 = time.perf_counter()
-            if m == "ours":
-                rows += ours(seq, gv, gvs, enc_s, sc, transform)
-            elif m.startswith("ours-"):  # another grid size, e.g. ours-256
-                size = int(m.split("-")[1])
-                g, path, seconds = prepared(name, seq, Path(args.cache), transform, size)
+            if m == "ours" or m.startswith("ours-"):  # ours-256: on a 256^2 geometry video
+                size = int(m.split("-")[1]) if "-" in m else 512
+                g, path, seconds = encoded(name, seq, Path(args.cache), transform, size, gof)
                 rows += ours(seq, g, path, seconds, sc, transform, m)
             elif m == "draco":
                 rows += draco(seq, sc)
             elif m == "x265":
                 rows += x265(seq, gv, sc, args.x265_preset)
             elif m.startswith("x265-"):  # on our geometry video of another size, e.g. x265-256
-                g = prepared(name, seq, Path(args.cache), transform, int(m.split("-")[1]))[0]
+                g = geometry_video_of(name, seq, Path(args.cache), int(m.split("-")[1]))
                 rows += [dict(r, method=m) for r in x265(seq, g, sc, args.x265_preset)]
             elif m == "jpeg2000":
                 rows += jpeg2000(seq, gv, sc)
