@@ -48,7 +48,9 @@ def bits_per_vertex(nbytes: int, vertices: int, frames: int) -> float:
 
 
 def _gof_plan(header: ClipHeader, frames: int) -> dwt.Plan:
-    return dwt.Plan.for_shape(frames, header.height, header.width, header.spatial_levels, header.temporal_levels)
+    return dwt.Plan.for_shape(
+        frames, header.height, header.width, header.spatial_levels, header.temporal_levels, header.temporal_filter
+    )
 
 
 def encode_clip(
@@ -57,6 +59,7 @@ def encode_clip(
     gof_size: int = 16,
     spatial_levels: int = 4,
     temporal_levels: int = 4,
+    temporal_filter: str = "cdf97",
     max_bpv: float | None = None,
     planes: int = DEFAULT_PLANES,
     frame_rate: float = 30.0,
@@ -67,10 +70,11 @@ def encode_clip(
     """Encode a geometry video ``(T, H, W, 3)`` into the bytes of a .gvs file.
 
     ``vertices`` is the source mesh's vertex count (bpv is counted against it; 0 uses the
-    grid's H * W). ``max_bpv`` caps the whole file, header and index included. ``side`` is
-    the post-processing's side information (a ``post.SideInfo``, left unchanged), stored in
-    the header with the smoothing limits measured here once the GOFs are coded
-    (``post.smoothing_limits``).
+    grid's H * W). ``temporal_filter`` is ``"cdf97"`` (ours, the default) or ``"haar"`` (the
+    paper's): see ``dwt.py`` for what 9/7 along time gains. ``max_bpv`` caps the whole file,
+    header and index included. ``side`` is the post-processing's side information (a
+    ``post.SideInfo``, left unchanged), stored in the header with the smoothing limits
+    measured here once the GOFs are coded (``post.smoothing_limits``).
     """
     frames = np.asarray(frames)
     if frames.ndim != 4 or frames.shape[3] != 3:
@@ -88,8 +92,9 @@ def encode_clip(
         side = dataclasses.replace(side, smoothing_limits=[post.ALWAYS] * gof_count)
     side_bytes = post.pack_side(side) if side is not None else b""
     probe = ClipHeader(
-        T, vertices, H, W, gof_size, spatial_levels, temporal_levels, 1.0, tuple(lo), tuple(hi), frame_rate, side_bytes
-    )
+        T, vertices, H, W, gof_size, spatial_levels, temporal_levels, 1.0, tuple(lo), tuple(hi), frame_rate, side_bytes,
+        temporal_filter,
+    )  # fmt: skip
     container.validate_header(probe)
 
     coeffs = []
@@ -101,9 +106,7 @@ def encode_clip(
             progress(f"transform GOF {k + 1}/{probe.gof_count}")
     peak = max(float(np.abs(c).max()) for c in coeffs)
     step = 2.0 ** (math.floor(math.log2(peak)) + 1 - planes) if peak > 0 else 1.0
-    header = ClipHeader(
-        T, vertices, H, W, gof_size, spatial_levels, temporal_levels, step, tuple(lo), tuple(hi), frame_rate, side_bytes
-    )
+    header = dataclasses.replace(probe, step=step)
     budgets = _budgets(header, max_bpv, planes)
     payloads, breakpoints = [], []
     for k, c in enumerate(coeffs):

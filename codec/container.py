@@ -32,6 +32,7 @@ MAX_INDEX = GOF_ENTRY.size + MAX_BREAKPOINTS * BREAKPOINT.size  # per GOF
 MAX_SIDE = 1 << 20  # bytes of side information (post-processing; see post.py)
 SIDE_LENGTH = struct.Struct("<I")
 HAS_SIDE = 1  # flags bit 0: a side-information block follows the index
+TEMPORAL_97 = 2  # flags bit 1: CDF 9/7 along time, not the paper's Haar (dwt.py)
 MIN_STEP, MAX_STEP = 1e-30, 1e20  # so that 2^31 steps, the largest magnitude, stay finite in float32
 
 
@@ -51,6 +52,7 @@ class ClipHeader:
     bbox_max: tuple[float, float, float]
     frame_rate: float = 30.0
     side: bytes = b""  # side information for post-processing (post.py decodes it); b"" if none
+    temporal_filter: str = "haar"  # along time: "haar" (the paper's) or "cdf97" (dwt.TEMPORAL_FILTERS)
 
     @property
     def gof_count(self) -> int:
@@ -102,6 +104,7 @@ def validate_header(h: ClipHeader) -> None:
     _check(all(a <= b for a, b in zip(h.bbox_min, h.bbox_max)), "bounding box min exceeds max")
     _check(math.isfinite(h.frame_rate) and 0 < h.frame_rate <= 1000, f"frame rate {h.frame_rate} out of range")
     _check(len(h.side) <= MAX_SIDE, f"{len(h.side)} bytes of side information (at most {MAX_SIDE})")
+    _check(h.temporal_filter in ("haar", "cdf97"), f"temporal filter {h.temporal_filter!r} is not haar or cdf97")
 
 
 def pack(header: ClipHeader, payloads: list[bytes], breakpoints: list[list[tuple[int, float]]]) -> bytes:
@@ -109,7 +112,7 @@ def pack(header: ClipHeader, payloads: list[bytes], breakpoints: list[list[tuple
     validate_header(header)
     _check(len(payloads) == header.gof_count == len(breakpoints), "one payload and breakpoint list per GOF")
     head = index_size([len(b) for b in breakpoints], len(header.side))
-    flags = HAS_SIDE if header.side else 0
+    flags = (HAS_SIDE if header.side else 0) | (TEMPORAL_97 if header.temporal_filter == "cdf97" else 0)
     fixed = HEADER.pack(
         MAGIC, VERSION, HEADER.size, header.frames, header.vertices, header.height, header.width,
         header.gof_size, header.spatial_levels, header.temporal_levels, flags, header.gof_count, header.step,
@@ -154,10 +157,11 @@ def parse(prefix: bytes, file_size: int | None = None) -> tuple[ClipHeader, list
     f = HEADER.unpack_from(prefix)
     stored = CRC.unpack_from(prefix, length - CRC.size)[0]
     _check(zlib.crc32(prefix[: length - CRC.size]) == stored, "header or index corrupt (CRC mismatch)")
-    _check(f[10] & ~HAS_SIDE == 0, f"reserved flags {f[10]:#x} are set")
+    _check(f[10] & ~(HAS_SIDE | TEMPORAL_97) == 0, f"reserved flags {f[10]:#x} are set")
     header = ClipHeader(
         frames=f[3], vertices=f[4], height=f[5], width=f[6], gof_size=f[7], spatial_levels=f[8],
         temporal_levels=f[9], step=f[12], bbox_min=tuple(f[13:16]), bbox_max=tuple(f[16:19]), frame_rate=f[19],
+        temporal_filter="cdf97" if f[10] & TEMPORAL_97 else "haar",
     )  # fmt: skip
     validate_header(header)
     _check(f[11] == header.gof_count, f"GOF count {f[11]} but {header.frames} frames make {header.gof_count}")

@@ -128,10 +128,19 @@ __kernel void columns_inverse(__global const float *src, __global float *dst, in
 }
 
 // ---------------------------------------------------------------------------- time
-// Orthonormal Haar along time, all levels at once: one work-item per block of CB pixels of
-// one coordinate (global size: ceil(H * W / CB) x 3). An odd last sample stays at the end
-// of the low band.
-__kernel void haar_forward(__global float *x, int T, int levels, int plane) {
+// Along time, all levels at once: one work-item per block of CB pixels of one coordinate
+// (global size: ceil(H * W / CB) x 3), its T samples in private memory. `filter` 0 is
+// orthonormal Haar (an odd last sample stays at the end of the low band), 1 is CDF 9/7.
+
+// One lifting step along time on samples v[0..n) of CB pixels, mirrored as lift_line.
+static inline void lift_time(float (*v)[CB], int n, float c, int odd) {
+    for (int i = odd; i < n; i += 2) {
+        const int a = i > 0 ? i - 1 : 1, b = i + 1 < n ? i + 1 : n - 2;
+        for (int k = 0; k < CB; k++) v[i][k] += c * (v[a][k] + v[b][k]);
+    }
+}
+
+__kernel void time_forward(__global float *x, int T, int levels, int plane, int filter) {
     const int i0 = get_global_id(0) * CB, cw = min(CB, plane - i0);
     __global float *p = x + (size_t)get_global_id(1) * T * plane + i0;
     float v[MAX_T][CB], t[MAX_T][CB];
@@ -139,13 +148,24 @@ __kernel void haar_forward(__global float *x, int T, int levels, int plane) {
         for (int k = 0; k < cw; k++) v[i][k] = p[(size_t)i * plane + k];
     for (int l = 0, n = T; l < levels && n >= 2; l++, n = (n + 1) / 2) {
         const int nd = n / 2, ns = (n + 1) / 2;
-        for (int i = 0; i < nd; i++)
-            for (int k = 0; k < CB; k++) {
-                t[i][k] = (v[2 * i][k] + v[2 * i + 1][k]) * RSQRT2;
-                t[ns + i][k] = (v[2 * i][k] - v[2 * i + 1][k]) * RSQRT2;
-            }
-        if (n & 1)
-            for (int k = 0; k < CB; k++) t[ns - 1][k] = v[n - 1][k];
+        if (filter) {
+            lift_time(v, n, ALPHA, 1);
+            lift_time(v, n, BETA, 0);
+            lift_time(v, n, GAMMA, 1);
+            lift_time(v, n, DELTA, 0);
+            for (int i = 0; i < ns; i++)
+                for (int k = 0; k < CB; k++) t[i][k] = v[2 * i][k] * (1.0f / KAPPA);
+            for (int i = 0; i < nd; i++)
+                for (int k = 0; k < CB; k++) t[ns + i][k] = v[2 * i + 1][k] * KAPPA;
+        } else {
+            for (int i = 0; i < nd; i++)
+                for (int k = 0; k < CB; k++) {
+                    t[i][k] = (v[2 * i][k] + v[2 * i + 1][k]) * RSQRT2;
+                    t[ns + i][k] = (v[2 * i][k] - v[2 * i + 1][k]) * RSQRT2;
+                }
+            if (n & 1)
+                for (int k = 0; k < CB; k++) t[ns - 1][k] = v[n - 1][k];
+        }
         for (int i = 0; i < n; i++)
             for (int k = 0; k < CB; k++) v[i][k] = t[i][k];
     }
@@ -153,7 +173,7 @@ __kernel void haar_forward(__global float *x, int T, int levels, int plane) {
         for (int k = 0; k < cw; k++) p[(size_t)i * plane + k] = v[i][k];
 }
 
-__kernel void haar_inverse(__global float *x, int T, int levels, int plane) {
+__kernel void time_inverse(__global float *x, int T, int levels, int plane, int filter) {
     const int i0 = get_global_id(0) * CB, cw = min(CB, plane - i0);
     __global float *p = x + (size_t)get_global_id(1) * T * plane + i0;
     float v[MAX_T][CB], t[MAX_T][CB];
@@ -165,13 +185,24 @@ __kernel void haar_inverse(__global float *x, int T, int levels, int plane) {
     for (int l = levels - 1; l >= 0; l--) {
         const int n = len[l], nd = n / 2, ns = (n + 1) / 2;
         if (n < 2) continue;
-        for (int i = 0; i < nd; i++)
-            for (int k = 0; k < CB; k++) {
-                t[2 * i][k] = (v[i][k] + v[ns + i][k]) * RSQRT2;
-                t[2 * i + 1][k] = (v[i][k] - v[ns + i][k]) * RSQRT2;
-            }
-        if (n & 1)
-            for (int k = 0; k < CB; k++) t[n - 1][k] = v[ns - 1][k];
+        if (filter) {
+            for (int i = 0; i < ns; i++)
+                for (int k = 0; k < CB; k++) t[2 * i][k] = v[i][k] * KAPPA;
+            for (int i = 0; i < nd; i++)
+                for (int k = 0; k < CB; k++) t[2 * i + 1][k] = v[ns + i][k] * (1.0f / KAPPA);
+            lift_time(t, n, -DELTA, 0);
+            lift_time(t, n, -GAMMA, 1);
+            lift_time(t, n, -BETA, 0);
+            lift_time(t, n, -ALPHA, 1);
+        } else {
+            for (int i = 0; i < nd; i++)
+                for (int k = 0; k < CB; k++) {
+                    t[2 * i][k] = (v[i][k] + v[ns + i][k]) * RSQRT2;
+                    t[2 * i + 1][k] = (v[i][k] - v[ns + i][k]) * RSQRT2;
+                }
+            if (n & 1)
+                for (int k = 0; k < CB; k++) t[n - 1][k] = v[ns - 1][k];
+        }
         for (int i = 0; i < n; i++)
             for (int k = 0; k < CB; k++) v[i][k] = t[i][k];
     }
@@ -180,9 +211,13 @@ __kernel void haar_inverse(__global float *x, int T, int levels, int plane) {
 }
 
 // ---------------------------------------------------------------------------- weights
-// x[s, y, x] *= factor * weight[y, x] over all slices; global size: ceil(H * W / CB) x slices.
-__kernel void scale(__global float *x, __global const float *weight, float factor, int plane) {
+// x[s, y, x] *= factor * tweight[s % T] * weight[y, x] over all slices s (T frames per
+// coordinate); global size: ceil(H * W / CB) x slices.
+__kernel void scale(__global float *x, __global const float *weight, __global const float *tweight, float factor,
+                    int plane, int T) {
     const int i0 = get_global_id(0) * CB, cw = min(CB, plane - i0);
-    __global float *p = x + (size_t)get_global_id(1) * plane + i0;
-    for (int k = 0; k < cw; k++) p[k] *= factor * weight[i0 + k];
+    const size_t s = get_global_id(1);
+    __global float *p = x + s * plane + i0;
+    const float f = factor * tweight[s % T];
+    for (int k = 0; k < cw; k++) p[k] *= f * weight[i0 + k];
 }

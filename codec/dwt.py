@@ -1,12 +1,20 @@
 """3D wavelet transform of one group of frames (paper, Sect. 3.2): the numpy reference.
 
 A GOF is an array ``(3, T, H, W)``: the x, y and z planes of T geometry images. The forward
-transform applies an orthonormal Haar transform along time (``temporal_levels`` dyadic
-levels), then a 2D CDF 9/7 transform by lifting with whole-sample symmetric extension to
-every temporal slice (``spatial_levels`` Mallat levels), and finally scales every subband by
-the l2 norm of its synthesis functions so that the transform is energy preserving: an error
-of energy E added to the coefficients of any subband comes back as an error of about E in the
-samples. That is what makes the bit-planes of all subbands comparable for 3D-SPECK.
+transform applies a 1D transform along time (``temporal_levels`` dyadic levels), then a 2D
+CDF 9/7 transform by lifting with whole-sample symmetric extension to every temporal slice
+(``spatial_levels`` Mallat levels), and finally scales every subband by the l2 norm of its
+synthesis functions so that the transform is energy preserving: an error of energy E added
+to the coefficients of any subband comes back as an error of about E in the samples. That is
+what makes the bit-planes of all subbands comparable for 3D-SPECK.
+
+Along time the paper uses orthonormal Haar (``"haar"``). CDF 9/7 along time too (``"cdf97"``,
+the same lifting as in space) is ours and the encoder's default: a pixel of a geometry video
+follows one point of the surface, whose trajectory is smooth, and the longer filter predicts
+it far better than a two-frame average. Measured on our 256^2 geometry videos (48 frames,
+same coder, sample-domain RMS at equal bytes; /tmp/exp/temporal.py in the issue 7 notes):
+at 1-3 bpv, 16-frame GOFs, horse 7% and samba 14% less error; 48-frame GOFs with 6 levels,
+19% and 23% less.
 
 Layout after the transform, along each axis: ``[low | high]`` with the low band first and
 ``ceil(n / 2)`` long, recursively on the low band (Mallat order). Any length ``n >= 1`` works;
@@ -195,6 +203,19 @@ def spatial_weights(h: int, w: int, levels: int) -> np.ndarray:
     return (fy * fx).astype(np.float32)
 
 
+@functools.lru_cache(maxsize=16)
+def temporal_weights(n: int, levels: int, temporal_filter: str) -> np.ndarray:
+    """``(n,)`` float32: the factor of each temporal band, as ``spatial_weights`` in 1D."""
+    if temporal_filter == "haar":
+        return np.ones(n, np.float32)
+    lev = _band_levels(n, levels)
+    low, high = synthesis_norms(n, levels)
+    return np.where(lev > levels, low[levels], high[np.minimum(lev, levels)]).astype(np.float32)
+
+
+TEMPORAL_FILTERS = ("haar", "cdf97")
+
+
 # --------------------------------------------------------------------------- the 3D transform
 @dataclass(frozen=True)
 class Plan:
@@ -205,31 +226,48 @@ class Plan:
     width: int
     spatial_levels: int = 4
     temporal_levels: int = 4
+    temporal_filter: str = "haar"  # one of TEMPORAL_FILTERS
+
+    def __post_init__(self):
+        if self.temporal_filter not in TEMPORAL_FILTERS:
+            raise ValueError(f"temporal filter {self.temporal_filter!r} is not one of {TEMPORAL_FILTERS}")
 
     @classmethod
-    def for_shape(cls, frames: int, height: int, width: int, spatial: int = 4, temporal: int = 4):
+    def for_shape(
+        cls, frames: int, height: int, width: int, spatial: int = 4, temporal: int = 4, temporal_filter: str = "haar"
+    ):
         """The plan with as many levels as requested and the sizes allow."""
         spatial = min(spatial, max_levels(height), max_levels(width))
-        return cls(frames, height, width, spatial, min(temporal, max_levels(frames)))
+        return cls(frames, height, width, spatial, min(temporal, max_levels(frames)), temporal_filter)
 
     @property
     def shape(self) -> tuple[int, int, int, int]:
         return (3, self.frames, self.height, self.width)
 
     def weights(self) -> np.ndarray:
+        """``(H, W)`` float32: the spatial subbands' factors (``spatial_weights``)."""
         return spatial_weights(self.height, self.width, self.spatial_levels)
+
+    def temporal_weights(self) -> np.ndarray:
+        """``(T,)`` float32: the temporal subbands' factors (all 1 for orthonormal Haar)."""
+        return temporal_weights(self.frames, self.temporal_levels, self.temporal_filter)
+
+    def _temporal_steps(self):
+        if self.temporal_filter == "haar":
+            return haar_forward_1d, haar_inverse_1d
+        return cdf97_forward_1d, cdf97_inverse_1d
 
 
 def forward(gof: np.ndarray, plan: Plan) -> np.ndarray:
     """``(3, T, H, W)`` samples -> ``(3, T, H, W)`` float32 energy-preserving coefficients."""
     if gof.shape != plan.shape:
         raise ValueError(f"GOF shape {gof.shape} does not match the plan's {plan.shape}")
-    x = _multilevel(gof, 1, plan.temporal_levels, haar_forward_1d)
+    x = _multilevel(gof, 1, plan.temporal_levels, plan._temporal_steps()[0])
     h, w = x.shape[2], x.shape[3]
     for hl, wl in zip(band_lengths(h, plan.spatial_levels)[:-1], band_lengths(w, plan.spatial_levels)[:-1]):
         x[..., :hl, :wl] = cdf97_forward_1d(x[..., :hl, :wl])
         x[..., :hl, :wl] = np.swapaxes(cdf97_forward_1d(np.swapaxes(x[..., :hl, :wl], -1, -2)), -1, -2)
-    return (x * plan.weights()).astype(np.float32)
+    return (x * plan.weights() * plan.temporal_weights()[:, None, None]).astype(np.float32)
 
 
 def lod_shape(plan: Plan, lod: int) -> tuple[int, int]:
@@ -257,11 +295,11 @@ def inverse(coeffs: np.ndarray, plan: Plan, lod: int = 0) -> np.ndarray:
     if coeffs.shape != plan.shape:
         raise ValueError(f"coefficient shape {coeffs.shape} does not match the plan's {plan.shape}")
     hl, wl = lod_shape(plan, lod)
-    x = coeffs.astype(np.float64) / plan.weights()
+    x = coeffs.astype(np.float64) / plan.weights() / plan.temporal_weights()[:, None, None]
     h, w = x.shape[2], x.shape[3]
     levels = list(zip(band_lengths(h, plan.spatial_levels)[:-1], band_lengths(w, plan.spatial_levels)[:-1]))
     for a, b in reversed(levels[lod:]):
         x[..., :a, :b] = np.swapaxes(cdf97_inverse_1d(np.swapaxes(x[..., :a, :b], -1, -2)), -1, -2)
         x[..., :a, :b] = cdf97_inverse_1d(x[..., :a, :b])
     x = x[..., :hl, :wl] / lod_gain(lod)
-    return _multilevel_inverse(x, 1, plan.temporal_levels, haar_inverse_1d).astype(np.float32)
+    return _multilevel_inverse(x, 1, plan.temporal_levels, plan._temporal_steps()[1]).astype(np.float32)

@@ -50,6 +50,11 @@ def _blocks(n: int) -> int:
     return -(-n // BLOCK)
 
 
+def _filter(plan: dwt.Plan) -> np.int32:
+    """The time kernels' ``filter`` argument."""
+    return np.int32(dwt.TEMPORAL_FILTERS.index(plan.temporal_filter))
+
+
 class OpenCLTransform:
     """Forward and inverse 3D DWT of ``(3, T, H, W)`` float32 GOFs on one OpenCL queue."""
 
@@ -66,19 +71,22 @@ class OpenCLTransform:
         self.program = cl.Program(self.context, source).build()
         self._k = {name: getattr(self.program, name) for name in (
             "rows_forward", "rows_inverse", "columns_forward", "columns_inverse",
-            "haar_forward", "haar_inverse", "scale")}  # fmt: skip
-        self._weights: dict[tuple, tuple[cl.Buffer, cl.Buffer]] = {}
+            "time_forward", "time_inverse", "scale")}  # fmt: skip
+        self._weights: dict[tuple, tuple] = {}
         self._buffers: dict[int, tuple[cl.Buffer, cl.Buffer]] = {}
 
     def _weight_buffers(self, plan: dwt.Plan):
-        key = (plan.height, plan.width, plan.spatial_levels)
+        """(spatial, temporal) weights for the forward transform and their inverses."""
+        key = (plan.frames, plan.height, plan.width, plan.spatial_levels, plan.temporal_levels, plan.temporal_filter)
         if key not in self._weights:
-            w = plan.weights()
+            if len(self._weights) > 8:
+                self._weights.clear()
             flags = cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR
-            self._weights[key] = (
-                cl.Buffer(self.context, flags, hostbuf=w),
-                cl.Buffer(self.context, flags, hostbuf=(1.0 / w).astype(np.float32)),
-            )
+            self._weights[key] = tuple(
+                tuple(cl.Buffer(self.context, flags, hostbuf=np.ascontiguousarray(w ** sign, np.float32))
+                      for w in (plan.weights(), plan.temporal_weights()))
+                for sign in (1, -1)
+            )  # fmt: skip
         return self._weights[key]
 
     def _pair(self, nbytes: int):
@@ -100,11 +108,14 @@ class OpenCLTransform:
         q, k, (T, H, W) = self.queue, self._k, (plan.frames, plan.height, plan.width)
         slices, i32 = 3 * T, np.int32
         if plan.temporal_levels:
-            k["haar_forward"](q, (_blocks(H * W), 3), ONE, a, i32(T), i32(plan.temporal_levels), i32(H * W))
+            k["time_forward"](
+                q, (_blocks(H * W), 3), ONE, a, i32(T), i32(plan.temporal_levels), i32(H * W), _filter(plan)
+            )
         for h, w in self._levels(plan):
             k["rows_forward"](q, (h, slices), ONE, a, b, i32(H), i32(W), i32(w))
             k["columns_forward"](q, (_blocks(w), slices), ONE, b, a, i32(H), i32(W), i32(h), i32(w))
-        k["scale"](q, (_blocks(H * W), slices), ONE, a, self._weight_buffers(plan)[0], np.float32(1.0), i32(H * W))
+        spatial, temporal = self._weight_buffers(plan)[0]
+        k["scale"](q, (_blocks(H * W), slices), ONE, a, spatial, temporal, np.float32(1.0), i32(H * W), i32(T))
 
     def enqueue_inverse(self, a: cl.Buffer, b: cl.Buffer, plan: dwt.Plan, scale: float = 1.0, lod: int = 0) -> None:
         """Inverse-transform the coefficients in ``a`` (times ``scale``) in place; with
@@ -113,12 +124,15 @@ class OpenCLTransform:
         q, k, (T, H, W) = self.queue, self._k, (plan.frames, plan.height, plan.width)
         slices, i32 = 3 * T, np.int32
         scale = np.float32(scale / dwt.lod_gain(lod))
-        k["scale"](q, (_blocks(H * W), slices), ONE, a, self._weight_buffers(plan)[1], scale, i32(H * W))
+        spatial, temporal = self._weight_buffers(plan)[1]
+        k["scale"](q, (_blocks(H * W), slices), ONE, a, spatial, temporal, scale, i32(H * W), i32(T))
         for h, w in reversed(self._levels(plan)[lod:]):
             k["columns_inverse"](q, (_blocks(w), slices), ONE, a, b, i32(H), i32(W), i32(h), i32(w))
             k["rows_inverse"](q, (h, slices), ONE, b, a, i32(H), i32(W), i32(w))
         if plan.temporal_levels:
-            k["haar_inverse"](q, (_blocks(H * W), 3), ONE, a, i32(T), i32(plan.temporal_levels), i32(H * W))
+            k["time_inverse"](
+                q, (_blocks(H * W), 3), ONE, a, i32(T), i32(plan.temporal_levels), i32(H * W), _filter(plan)
+            )
 
     def _run(self, x: np.ndarray, plan: dwt.Plan, inverse: bool, scale: float = 1.0, then=None, lod: int = 0):
         if x.shape != plan.shape:

@@ -113,7 +113,8 @@ def cmd_encode(args) -> int:
             _say(f"side information: {what}")
     data = clipmod.encode_clip(
         frames, vertices=vertices, gof_size=gof, spatial_levels=args.spatial_levels,
-        temporal_levels=args.temporal_levels, max_bpv=args.max_bpv, planes=args.planes,
+        temporal_levels=args.temporal_levels, temporal_filter=args.temporal_filter, max_bpv=args.max_bpv,
+        planes=args.planes,
         frame_rate=args.frame_rate, transform=_transform(args.backend), progress=None if args.quiet else _say,
         side=side,
     )  # fmt: skip
@@ -130,7 +131,7 @@ def cmd_info(args) -> int:
     v = h.vertices or h.height * h.width
     print(f"{args.file}: {f.size} bytes, {clipmod.bits_per_vertex(f.size, v, h.frames):.3f} bpv")
     print(f"  frames {h.frames} at {h.frame_rate:g} fps, grid {h.height}x{h.width}, GOF {h.gof_size}, "
-          f"levels {h.spatial_levels} spatial / {h.temporal_levels} temporal")  # fmt: skip
+          f"levels {h.spatial_levels} spatial / {h.temporal_levels} temporal ({h.temporal_filter})")  # fmt: skip
     print(f"  source vertices {h.vertices or 'unknown'}, quantization step {h.step:.3e}, diagonal {h.diagonal:.4g}")
     print(f"  header + index {f.index_bytes} bytes")
     if h.side:
@@ -419,9 +420,14 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--spatial-levels", type=int, default=4, help="CDF 9/7 levels (default 4)")
     e.add_argument(
         "--temporal-levels", type=int, default=4,
-        help="Haar levels along time (default 4). For storage rather than streaming, --gof 48 --temporal-levels 6 "
+        help="wavelet levels along time (default 4). For storage rather than streaming, --gof 48 --temporal-levels 6 "
         "needs 17-18%% fewer bits at equal RMS (BD-rate on horse, elephant, samba; tests/bench/rd.py), at the cost of "
         "48-frame random access and 3x the player's memory per GOF",
+    )  # fmt: skip
+    e.add_argument(
+        "--temporal-filter", choices=("cdf97", "haar"), default="cdf97",
+        help="the wavelet along time: cdf97 (default; ours) or haar (the paper's). On horse, elephant and samba "
+        "cdf97 needs fewer bits at equal RMS (BD-rate in codec/dwt.py's docstring)",
     )  # fmt: skip
     e.add_argument(
         "--planes",

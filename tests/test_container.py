@@ -23,6 +23,7 @@ def test_round_trip(stream, tmp_path):
     header, gofs = container.parse(stream, len(stream))
     assert (header.frames, header.vertices, header.height, header.gof_size, header.gof_count) == (20, 100, 16, 8, 3)
     assert [g.frames for g in gofs] == [8, 8, 4]
+    assert header.temporal_filter == "cdf97" and stream[27] & container.TEMPORAL_97
     assert gofs[0].offset == container.header_length(stream)
     assert gofs[-1].offset + gofs[-1].length == len(stream)
     for g in gofs:
@@ -85,7 +86,7 @@ CORRUPT = [
     ("GOF size 0", _set("<B", 24, 0), "GOF size"),
     ("GOF size 65", _set("<B", 24, 65), "GOF size"),
     ("too many levels", _set("<B", 25, 40), "levels"),
-    ("reserved flag bit", _set("<B", 27, 2), "flags"),
+    ("reserved flag bit", _set("<B", 27, 4), "flags"),
     ("side-information flag without a block", _set("<B", 27, 1), "side"),
     ("GOF count mismatch", _set("<I", 28, 2), "GOF count"),
     ("absurd GOF count", _set("<I", 28, 2**30), "GOF count"),
@@ -113,6 +114,16 @@ def test_corrupt_file_is_rejected(stream, tmp_path, mutate, reason):
     path.write_bytes(data)
     with pytest.raises(FormatError, match=reason):
         GvsFile(path)
+
+
+def test_the_temporal_filter_is_one_flag_bit_and_haar_without_it():
+    """Files written before 9/7 along time have the bit clear and still decode as Haar."""
+    clip = synthetic.wobbling_sphere(8, 16)
+    for f in ("haar", "cdf97"):
+        data = encode_clip(clip, gof_size=8, temporal_filter=f, transform=NumpyTransform())
+        header, _ = container.parse(data, len(data))
+        assert header.temporal_filter == f
+        assert bool(data[27] & container.TEMPORAL_97) == (f == "cdf97")
 
 
 def test_header_length_needs_only_the_fixed_header(stream):

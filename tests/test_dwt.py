@@ -33,9 +33,10 @@ def test_levels_follow_the_sizes():
     assert dwt.Plan.for_shape(64, 64, 64, temporal=6).temporal_levels == 6
 
 
-@pytest.mark.parametrize("shape", [(16, 64, 64), (15, 33, 47), (1, 65, 31), (4, 17, 17)])
-def test_3d_reconstructs_and_preserves_error_energy(shape, rng):
-    plan = dwt.Plan.for_shape(*shape)
+@pytest.mark.parametrize("temporal_filter", dwt.TEMPORAL_FILTERS)
+@pytest.mark.parametrize("shape", [(16, 64, 64), (15, 33, 47), (1, 65, 31), (4, 17, 17), (48, 16, 16)])
+def test_3d_reconstructs_and_preserves_error_energy(shape, temporal_filter, rng):
+    plan = dwt.Plan.for_shape(*shape, temporal=6, temporal_filter=temporal_filter)
     gof = rng.standard_normal(plan.shape).astype(np.float32)
     coeffs = dwt.forward(gof, plan)
     np.testing.assert_allclose(dwt.inverse(coeffs, plan), gof, atol=1e-5)
@@ -69,6 +70,34 @@ def test_every_subband_synthesizes_with_unit_mean_energy(hw):
         assert abs(energy - 1) < 1e-3, (ys, xs, energy)
 
 
+@pytest.mark.parametrize("frames", [16, 13, 48])
+def test_every_temporal_band_synthesizes_with_unit_mean_energy(frames):
+    """The same along time, for CDF 9/7 (Haar is orthonormal: every weight is 1)."""
+    plan = dwt.Plan.for_shape(frames, 1, 1, temporal=6, temporal_filter="cdf97")
+    lengths = dwt.band_lengths(frames, plan.temporal_levels)
+    bands = [(0, lengths[-1])] + [(lengths[lev], lengths[lev - 1]) for lev in range(1, plan.temporal_levels + 1)]
+    for a, b in bands:
+        energy = 0.0
+        for t in range(a, b):
+            impulse = np.zeros(plan.shape, np.float32)
+            impulse[0, t] = 1
+            energy += np.sum(dwt.inverse(impulse, plan).astype(np.float64) ** 2)
+        assert abs(energy / (b - a) - 1) < 1e-3, (a, b, energy)
+    np.testing.assert_array_equal(dwt.Plan.for_shape(frames, 1, 1, temporal=6).temporal_weights(), 1)
+
+
+def test_cdf97_along_time_predicts_smooth_trajectories_better_than_haar():
+    """What it is for: a point moving on a smooth path leaves less energy in the two finest
+    temporal high bands of 9/7 than of Haar (0.34 against 0.79 here)."""
+    t = np.arange(16, dtype=np.float64)
+    path = np.stack([np.sin(t / 5), np.cos(t / 7), t**2 / 200]).reshape(3, 16, 1, 1).astype(np.float32)
+    high = {}
+    for f in dwt.TEMPORAL_FILTERS:
+        c = dwt.forward(path, dwt.Plan.for_shape(16, 1, 1, temporal_filter=f)).astype(np.float64)
+        high[f] = np.sum(c[:, 4:] ** 2)
+    assert high["cdf97"] < 0.5 * high["haar"]
+
+
 def test_smooth_data_compacts_into_the_low_band():
     t, y, x = np.meshgrid(np.arange(16), np.arange(64), np.arange(64), indexing="ij")
     gof = np.stack([np.sin(x / 20.0 + t / 10.0), np.cos(y / 15.0), x * y / 4096.0]).astype(np.float32)
@@ -79,10 +108,13 @@ def test_smooth_data_compacts_into_the_low_band():
 
 
 @pytest.mark.parametrize(
-    "shape", [(1, 1, 1), (2, 2, 2), (16, 64, 64), (15, 33, 47), (3, 31, 17), (5, 65, 129), (7, 127, 1), (17, 16, 63)]
-)
-def test_opencl_matches_numpy(shape, cl_transform, rng):
-    plan = dwt.Plan.for_shape(*shape)
+    "shape",
+    [(1, 1, 1), (2, 2, 2), (16, 64, 64), (15, 33, 47), (3, 31, 17), (5, 65, 129), (7, 127, 1), (17, 16, 63),
+     (48, 8, 20)],
+)  # fmt: skip
+@pytest.mark.parametrize("temporal_filter", dwt.TEMPORAL_FILTERS)
+def test_opencl_matches_numpy(shape, temporal_filter, cl_transform, rng):
+    plan = dwt.Plan.for_shape(*shape, temporal_filter=temporal_filter)
     gof = rng.standard_normal(plan.shape).astype(np.float32)
     ref = dwt.forward(gof, plan)
     got = cl_transform.forward(gof, plan)

@@ -91,21 +91,24 @@ def geometry_video_of(name: str, seq: mesh.Sequence, cache: Path, size: int = 51
     return geometry_video.load(npz)
 
 
-def encoded(name: str, seq: mesh.Sequence, cache: Path, transform, size: int = 512, gof: tuple[int, int] = (16, 4)):
+def encoded(
+    name: str, seq: mesh.Sequence, cache: Path, transform, size: int = 512, gof: tuple[int, int, str] = (16, 4, "cdf97")
+):
     """(geometry video, its full encode with side information and ``gof`` = (frames per GOF,
-    temporal levels), cached, the encode's seconds)."""
+    temporal levels, temporal filter), cached, the encode's seconds)."""
     gv = geometry_video_of(name, seq, cache, size)
     stem = (
         f"{name}-{seq.frames}"
         + ("" if size == 512 else f"-{size}")
-        + ("" if gof == (16, 4) else f"-g{gof[0]}t{gof[1]}")
+        + ("" if gof[:2] == (16, 4) else f"-g{gof[0]}t{gof[1]}")
+        + ("" if gof[2] == "cdf97" else f"-{gof[2]}")
     )
     gvs, timing = cache / f"{stem}.gvs", cache / f"{stem}.encode_s"
-    if not gvs.exists():
+    if not gvs.exists() or GvsFile(gvs).header.temporal_filter != gof[2]:  # a cache from before 9/7 along time
         t0 = time.perf_counter()
         side = post.side_info(gv.frames, gv.features)
         data = clip.encode_clip(gv.frames, vertices=seq.vertices.shape[1], gof_size=gof[0], temporal_levels=gof[1],
-                                transform=transform, side=side)  # fmt: skip
+                                temporal_filter=gof[2], transform=transform, side=side)  # fmt: skip
         gvs.write_bytes(data)
         timing.write_text(f"{time.perf_counter() - t0:.3f}")
     return gv, gvs, float(timing.read_text()) if timing.exists() else float("nan")
@@ -256,17 +259,19 @@ def main() -> int:
     ap.add_argument("--x265-preset", default="slow", help="x265 preset (the paper: veryslow, ~5x slower here)")
     ap.add_argument(
         "--methods", default="ours,draco,x265,jpeg2000,zstd",
-        help="comma-separated; ours-N and x265-N add ours and x265 on an N x N geometry video (default: 512^2)",
+        help="comma-separated; ours-N and x265-N add ours and x265 on an N x N geometry video (default: 512^2), "
+        "ours-haar and ours-N-haar ours with the paper's Haar along time",
     )  # fmt: skip
     ap.add_argument("--gof", type=int, default=16, help="our encodes' frames per GOF (default 16)")
-    ap.add_argument("--temporal-levels", type=int, default=4, help="our encodes' Haar levels (default 4)")
+    ap.add_argument("--temporal-levels", type=int, default=4, help="our encodes' levels along time (default 4)")
+    ap.add_argument("--temporal-filter", default="cdf97", choices=("cdf97", "haar"), help="ours along time (cdf97)")
     ap.add_argument("--cache", default="/tmp/geovideo-bench")
     ap.add_argument("--out", default="rd-out")
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     methods = args.methods.split(",")
-    gof = (args.gof, args.temporal_levels)
+    gof = (args.gof, args.temporal_levels, args.temporal_filter)
     transform = OpenCLTransform()
     report = {}
     t_all = time.perf_counter()
@@ -286,9 +291,12 @@ def main() -> int:
         rows = []
         for m in methods:
             t1 = time.perf_counter()
-            if m == "ours" or m.startswith("ours-"):  # ours-256: on a 256^2 geometry video
-                size = int(m.split("-")[1]) if "-" in m else 512
-                g, path, seconds = encoded(name, seq, Path(args.cache), transform, size, gof)
+            if m == "ours" or m.startswith("ours-"):  # ours-256: on a 256^2 geometry video; ours-haar: Haar in time
+                parts = m.split("-")[1:]
+                size = next((int(p) for p in parts if p.isdigit()), 512)
+                g, path, seconds = encoded(
+                    name, seq, Path(args.cache), transform, size, gof[:2] + ("haar" if "haar" in parts else gof[2],)
+                )
                 rows += ours(seq, g, path, seconds, sc, transform, m)
             elif m == "draco":
                 rows += draco(seq, sc)
