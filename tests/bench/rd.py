@@ -12,14 +12,16 @@ vertices x frames), every frame's bytes counted, the first frame's included: all
 intra at frame 0):
 
 - ours: one encode at 512^2 with side information (header, index and side information
-  counted), truncated to 12 rates from 0.25 to 16 bpv, stitched and smoothed as the player
-  shows it;
+  counted), truncated to 12 rates from 0.25 to 16 bpv (the bytes shared among the GOFs by
+  ``clip.prefix_for_bpv``), stitched and smoothed as the player shows it;
 - Draco per frame (DracoPy, quantization 8..14 bits, compression level 10): each frame a
   complete mesh, so its connectivity is paid in every frame (that is what per-frame Draco
   sends);
 - x265 Main 4:4:4 12-bit on our geometry video (PyAV's libx265, gbrp12le, a crf sweep): each
   coordinate quantized to 12 bits over the clip's range (24 bytes of range counted);
-  connectivity is the grid's, implicit, as for ours;
+  connectivity is the grid's, implicit, as for ours. By default x265 codes the 48 frames as
+  one open GOP (one intra frame): the random access of ours with ``--gof 48``; ``x265-k16``
+  closes a GOP every 16 frames, as our default 16-frame GOFs are;
 - JPEG 2000 per frame on our geometry video (imagecodecs/OpenJPEG, 12 bits, irreversible
   9/7, fixed-quality layers in dB), the same quantization and accounting as x265;
 - 12- and 16-bit quantization of the original vertices + frame differences + zstd-19, with the
@@ -27,7 +29,7 @@ intra at frame 0):
 
 Output: a table per sequence on stdout and in --out/rd.json (bpv, RMS, RMS as % of the
 diagonal, encode and decode seconds for the whole sequence), a log-log plot per sequence
-(--out/rd_NAME.png, the remeshing floor dashed) and the BD-rate of ours against each peer
+(--out/rd_NAME.png, the remeshing floor of each grid size dashed) and the BD-rate of ours against each peer
 over the RMS range both cover (``evaluate.bd_rate``). Geometry videos and encodes are cached
 in --cache.
 """
@@ -114,14 +116,14 @@ def encoded(
     return gv, gvs, float(timing.read_text()) if timing.exists() else float("nan")
 
 
-def ours(seq, gv, gvs_path, enc_s, sc: Scorer, transform, label: str = "ours") -> list[dict]:
+def ours(seq, gv, gvs_path, enc_s, sc: Scorer, transform, label: str = "ours", uniform: bool = False) -> list[dict]:
     f = GvsFile(gvs_path)
     h = f.header
     dec = clip.ClipDecoder(h, transform)
     proc = post.processor(h, ("stitch", "smooth"), transform)
     out = []
     for rate in OUR_RATES:
-        cuts = clip.prefix_for_bpv(h, f.gofs, rate, f.index_bytes)
+        cuts = clip.prefix_for_bpv(h, f.gofs, rate, f.index_bytes, uniform)
         t0 = time.perf_counter()
         frames = np.concatenate([dec.decode_gof(k, f.payload(k, cuts[k]), proc)[0] for k in range(h.gof_count)])
         dec_s = time.perf_counter() - t0
@@ -156,7 +158,10 @@ def quantize(frames: np.ndarray, bits: int) -> tuple[np.ndarray, np.ndarray, np.
     return np.round((frames - lo) / step).astype(np.uint16), lo, step
 
 
-def x265(seq, gv, sc: Scorer, preset: str) -> list[dict]:
+def x265(seq, gv, sc: Scorer, preset: str, keyint: int = 0) -> list[dict]:
+    """``keyint`` > 0: a closed GOP of that many frames (an intra frame every ``keyint``, no
+    reference across), the random access of our ``keyint``-frame GOFs; 0: x265's default
+    (one intra frame at the start of these 48 frames, open GOPs)."""
     import av
 
     codes, lo, step = quantize(gv.frames, 12)
@@ -169,7 +174,8 @@ def x265(seq, gv, sc: Scorer, preset: str) -> list[dict]:
             s = c.add_stream("libx265", rate=30)
             s.width = s.height = N
             s.pix_fmt = "gbrp12le"
-            s.options = {"preset": preset, "crf": str(crf), "x265-params": "log-level=error"}
+            gop = f"keyint={keyint}:min-keyint={keyint}:open-gop=0:scenecut=0:" if keyint else ""
+            s.options = {"preset": preset, "crf": str(crf), "x265-params": gop + "log-level=error"}
             for t in range(seq.frames):
                 for p in s.encode(av.VideoFrame.from_ndarray(codes[t], format="gbrp12le")):
                     c.mux(p)
@@ -228,7 +234,7 @@ def zstd_deltas(seq, sc: Scorer) -> list[dict]:
     return out
 
 
-def plot(name: str, rows: list[dict], floor: float, path: Path) -> None:
+def plot(name: str, rows: list[dict], floors: dict[int, float], path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -239,7 +245,8 @@ def plot(name: str, rows: list[dict], floor: float, path: Path) -> None:
         pts = sorted((r["bpv"], r["rms"]) for r in rows if r["method"] == method)
         mine = method.startswith("ours")
         ax.loglog(*zip(*pts), "o-" if mine else ".-", label=method, lw=2 if mine else 1)
-    ax.axhline(floor, ls="--", color="gray", label=f"remeshing floor {floor:.3g}")
+    for (size, floor), shade in zip(sorted(floors.items(), reverse=True), ("0.4", "0.6", "0.75", "0.85")):
+        ax.axhline(floor, ls="--", color=shade, label=f"remeshing floor {size}\u00b2: {floor:.3g}")
     ax.set_xlabel("bits per vertex per frame (every byte counted)")
     ax.set_ylabel("RMS surface distance (model units)")
     ax.set_title(name)
@@ -260,7 +267,9 @@ def main() -> int:
     ap.add_argument(
         "--methods", default="ours,draco,x265,jpeg2000,zstd",
         help="comma-separated; ours-N and x265-N add ours and x265 on an N x N geometry video (default: 512^2), "
-        "ours-haar and ours-N-haar ours with the paper's Haar along time",
+        "ours-haar and ours-N-haar ours with the paper's Haar along time, ours-even and ours-N-even with the "
+        "paper's even split of the bytes over the GOFs (and both: ours-N-haar-even); x265-kK and x265-N-kK x265 "
+        "with a closed GOP of K frames (our K-frame GOFs' random access)",
     )  # fmt: skip
     ap.add_argument("--gof", type=int, default=16, help="our encodes' frames per GOF (default 16)")
     ap.add_argument("--temporal-levels", type=int, default=4, help="our encodes' levels along time (default 4)")
@@ -288,6 +297,7 @@ def main() -> int:
         gv = geometry_video_of(name, seq, Path(args.cache))
         sc = Scorer(seq, geometry_video.cut_frames(seq.frames, args.eval_frames), args.samples)
         floor = sc.grid(gv.frames)
+        floors = {512: floor[0]}  # the floor of every grid size used, each a method's own limit
         rows = []
         for m in methods:
             t1 = time.perf_counter()
@@ -297,14 +307,17 @@ def main() -> int:
                 g, path, seconds = encoded(
                     name, seq, Path(args.cache), transform, size, gof[:2] + ("haar" if "haar" in parts else gof[2],)
                 )
-                rows += ours(seq, g, path, seconds, sc, transform, m)
+                rows += ours(seq, g, path, seconds, sc, transform, m, uniform="even" in parts)
+                floors.setdefault(size, sc.grid(g.frames)[0])
             elif m == "draco":
                 rows += draco(seq, sc)
-            elif m == "x265":
-                rows += x265(seq, gv, sc, args.x265_preset)
-            elif m.startswith("x265-"):  # on our geometry video of another size, e.g. x265-256
-                g = geometry_video_of(name, seq, Path(args.cache), int(m.split("-")[1]))
-                rows += [dict(r, method=m) for r in x265(seq, g, sc, args.x265_preset)]
+            elif m == "x265" or m.startswith("x265-"):  # x265-256: on the 256^2 video; x265-k16: keyint 16
+                parts = m.split("-")[1:]
+                size = next((int(p) for p in parts if p.isdigit()), 512)
+                keyint = next((int(p[1:]) for p in parts if p[:1] == "k" and p[1:].isdigit()), 0)
+                g = geometry_video_of(name, seq, Path(args.cache), size)
+                rows += [dict(r, method=m) for r in x265(seq, g, sc, args.x265_preset, keyint)]
+                floors.setdefault(size, sc.grid(g.frames)[0])
             elif m == "jpeg2000":
                 rows += jpeg2000(seq, gv, sc)
             elif m == "zstd":
@@ -316,15 +329,17 @@ def main() -> int:
         for r in rows:
             print(f"  {r['method']:9s} {r['param']:>6g} {r['bpv']:8.3f} {r['rms']:10.3e} {r['rms_diag_pct']:8.4f} "
                   f"{r['encode_s']:7.2f} {r['decode_s']:7.2f}")  # fmt: skip
-        print(f"  remeshing floor: {floor[0]:.3e} ({100 * floor[0] / floor[1]:.4f}% of the diagonal)")
+        print(f"  remeshing floor: {floor[0]:.3e} ({100 * floor[0] / floor[1]:.4f}% of the diagonal)", end="")
+        print("".join(f"; at {n}^2: {v:.3e}" for n, v in floors.items() if n != 512))
         curves = {m: [(r["bpv"], r["rms"]) for r in rows if r["method"] == m] for m in methods}
         bd = {}
         for mine in (m for m in methods if m.startswith("ours")):
             bd[mine] = {m: evaluate.bd_rate(c, curves[mine]) for m, c in curves.items() if m != mine}
             print(f"  BD-rate of {mine} against: " + ", ".join(f"{m} {100 * v:+.1f}%" for m, v in bd[mine].items()))
-        plot(name, rows, floor[0], out / f"rd_{name}.png")
+        plot(name, rows, floors, out / f"rd_{name}.png")
         report[name] = {"frames": seq.frames, "vertices": int(seq.vertices.shape[1]), "eval_frames": sc.which,
                         "samples": args.samples, "floor_rms": floor[0], "floor_rms_diag_pct": 100 * floor[0] / floor[1],
+                        "floor_rms_by_size": floors,
                         "rows": rows, "bd_rate": bd, "seconds": time.perf_counter() - t0}  # fmt: skip
         (out / "rd.json").write_text(json.dumps(report, indent=1, default=int))
         print(f"  {name}: {time.perf_counter() - t0:.0f} s; wrote {out / f'rd_{name}.png'}", flush=True)
