@@ -11,10 +11,10 @@ what makes the bit-planes of all subbands comparable for 3D-SPECK.
 Along time the paper uses orthonormal Haar (``"haar"``). CDF 9/7 along time too (``"cdf97"``,
 the same lifting as in space) is ours and the encoder's default: a pixel of a geometry video
 follows one point of the surface, whose trajectory is smooth, and the longer filter predicts
-it far better than a two-frame average. Measured on our 256^2 geometry videos (48 frames,
-same coder, sample-domain RMS at equal bytes; /tmp/exp/temporal.py in the issue 7 notes):
-at 1-3 bpv, 16-frame GOFs, horse 7% and samba 14% less error; 48-frame GOFs with 6 levels,
-19% and 23% less.
+it better than a two-frame average does. Measured with ``tests/bench/rd.py`` (BD-rate of the
+surface RMS against bpv, 48 frames, 256^2): 16-frame GOFs, horse -2.0%, samba -8.6%;
+48-frame GOFs with 6 levels, horse -11.9%, samba -18.0%. The sample-domain error falls more
+(7-23%): much of it lies along the surface, which the surface distance does not see.
 
 Layout after the transform, along each axis: ``[low | high]`` with the low band first and
 ``ceil(n / 2)`` long, recursively on the low band (Mallat order). Any length ``n >= 1`` works;
