@@ -48,9 +48,21 @@ def bits_per_vertex(nbytes: int, vertices: int, frames: int) -> float:
 
 
 def _gof_plan(header: ClipHeader, frames: int) -> dwt.Plan:
+    basis = header.basis(frames) if header.temporal_filter == "klt" else b""
     return dwt.Plan.for_shape(
-        frames, header.height, header.width, header.spatial_levels, header.temporal_levels, header.temporal_filter
-    )
+        frames, header.height, header.width, header.spatial_levels, header.temporal_levels, header.temporal_filter,
+        basis,
+    )  # fmt: skip
+
+
+def _klt_bases(frames: np.ndarray, center: np.ndarray, header: ClipHeader) -> bytes:
+    """The header's KLT bases (float16): one per GOF length, from every GOF of that length."""
+    out = []
+    for n in header.basis_lengths:
+        starts = [k * header.gof_size for k in range(header.gof_count) if header.gof_frames(k) == n]
+        gofs = (np.moveaxis(frames[a : a + n] - center, 3, 0) for a in starts)
+        out.append(dwt.klt_basis(gofs).astype("<f2").tobytes())
+    return b"".join(out)
 
 
 def encode_clip(
@@ -59,7 +71,7 @@ def encode_clip(
     gof_size: int = 16,
     spatial_levels: int = 4,
     temporal_levels: int = 4,
-    temporal_filter: str = "cdf97",
+    temporal_filter: str = "klt",
     max_bpv: float | None = None,
     planes: int = DEFAULT_PLANES,
     frame_rate: float = 30.0,
@@ -70,8 +82,9 @@ def encode_clip(
     """Encode a geometry video ``(T, H, W, 3)`` into the bytes of a .gvs file.
 
     ``vertices`` is the source mesh's vertex count (bpv is counted against it; 0 uses the
-    grid's H * W). ``temporal_filter`` is ``"cdf97"`` (ours, the default) or ``"haar"`` (the
-    paper's): see ``dwt.py`` for what 9/7 along time gains. ``max_bpv`` caps the whole file,
+    grid's H * W). ``temporal_filter`` is ``"klt"`` (ours, the default: one basis per GOF
+    length, estimated here from the whole clip and stored in the header), ``"cdf97"`` (ours)
+    or ``"haar"`` (the paper's): see ``dwt.py`` for what each gains. ``max_bpv`` caps the whole file,
     header and index included. ``side`` is the post-processing's side information (a
     ``post.SideInfo``, left unchanged), stored in the header with the smoothing limits
     measured here once the GOFs are coded (``post.smoothing_limits``).
@@ -95,7 +108,11 @@ def encode_clip(
         T, vertices, H, W, gof_size, spatial_levels, temporal_levels, 1.0, tuple(lo), tuple(hi), frame_rate, side_bytes,
         temporal_filter,
     )  # fmt: skip
-    container.validate_header(probe)
+    container.validate_header(probe, with_basis=False)
+    if temporal_filter == "klt":
+        probe = dataclasses.replace(probe, temporal_basis=_klt_bases(frames, center, probe))
+        if progress:
+            progress(f"KLT along time: {len(probe.temporal_basis)} bytes of basis")
 
     coeffs = []
     for k in range(probe.gof_count):
@@ -140,7 +157,7 @@ def _budgets(header: ClipHeader, max_bpv: float | None, planes: int) -> list[int
     if max_bpv <= 0:
         raise ValueError("max_bpv must be positive")
     vertices = header.vertices or header.height * header.width
-    worst_index = container.index_size([planes] * header.gof_count, len(header.side))
+    worst_index = container.index_size([planes] * header.gof_count, len(header.side), len(header.temporal_basis))
     total = max_bpv * vertices * header.frames / 8 - worst_index
     if total <= 0:
         raise ValueError(f"{max_bpv} bpv does not even pay for the header and index")

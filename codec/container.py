@@ -13,6 +13,8 @@ import struct
 import zlib
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from .errors import FormatError
 
 MAGIC = b"\x89GVS\r\n\x1a\n"
@@ -32,7 +34,9 @@ MAX_INDEX = GOF_ENTRY.size + MAX_BREAKPOINTS * BREAKPOINT.size  # per GOF
 MAX_SIDE = 1 << 20  # bytes of side information (post-processing; see post.py)
 SIDE_LENGTH = struct.Struct("<I")
 HAS_SIDE = 1  # flags bit 0: a side-information block follows the index
-TEMPORAL_97 = 2  # flags bit 1: CDF 9/7 along time, not the paper's Haar (dwt.py)
+TEMPORAL_SHIFT, TEMPORAL_MASK = 1, 6  # flags bits 1-2: the transform along time (dwt.py), by code:
+TEMPORAL_CODES = {"haar": 0, "cdf97": 1, "klt": 2}  # Haar (the paper's), CDF 9/7, KLT (a basis block follows)
+MAX_BASIS = 2 * 2 * MAX_GOF**2  # bytes of KLT bases: at most two GOF lengths, float16
 MIN_STEP, MAX_STEP = 1e-30, 1e20  # so that 2^31 steps, the largest magnitude, stay finite in float32
 
 
@@ -52,7 +56,8 @@ class ClipHeader:
     bbox_max: tuple[float, float, float]
     frame_rate: float = 30.0
     side: bytes = b""  # side information for post-processing (post.py decodes it); b"" if none
-    temporal_filter: str = "haar"  # along time: "haar" (the paper's) or "cdf97" (dwt.TEMPORAL_FILTERS)
+    temporal_filter: str = "haar"  # along time: "haar" (the paper's), "cdf97" or "klt" (dwt.TEMPORAL_FILTERS)
+    temporal_basis: bytes = b""  # "klt": the synthesis matrices, float16, for each GOF length (basis_lengths)
 
     @property
     def gof_count(self) -> int:
@@ -61,6 +66,21 @@ class ClipHeader:
     def gof_frames(self, k: int) -> int:
         """Frames in GOF ``k`` (the last one may be shorter)."""
         return min(self.gof_size, self.frames - k * self.gof_size)
+
+    @property
+    def basis_lengths(self) -> list[int]:
+        """The GOF lengths a KLT basis is stored for, in order: the GOF size, then the last
+        GOF's when it is shorter."""
+        return list(dict.fromkeys(self.gof_frames(k) for k in (0, self.gof_count - 1)))
+
+    def basis(self, frames: int) -> bytes:
+        """The KLT synthesis matrix for GOFs of ``frames`` frames, as float32 bytes (dwt.Plan)."""
+        offset = 0
+        for n in self.basis_lengths:
+            if n == frames:
+                return np.frombuffer(self.temporal_basis, "<f2", n * n, offset).astype(np.float32).tobytes()
+            offset += 2 * n * n
+        raise ValueError(f"no basis for {frames}-frame GOFs")
 
     @property
     def center(self) -> tuple[float, float, float]:
@@ -79,11 +99,11 @@ class GofEntry:
     breakpoints: tuple[tuple[int, float], ...] = field(default=())  # (bytes, MSE per sample)
 
 
-def index_size(gof_breakpoints: list[int], side: int = 0) -> int:
-    """Bytes of header + index for GOFs with these numbers of breakpoints and ``side`` bytes
-    of side information."""
+def index_size(gof_breakpoints: list[int], side: int = 0, basis: int = 0) -> int:
+    """Bytes of header + index for GOFs with these numbers of breakpoints, ``side`` bytes of
+    side information and ``basis`` bytes of KLT bases."""
     entries = sum(GOF_ENTRY.size + n * BREAKPOINT.size for n in gof_breakpoints)
-    return HEADER.size + entries + (SIDE_LENGTH.size + side if side else 0) + CRC.size
+    return HEADER.size + entries + (SIDE_LENGTH.size + side if side else 0) + basis + CRC.size
 
 
 def _check(cond: bool, message: str) -> None:
@@ -91,7 +111,7 @@ def _check(cond: bool, message: str) -> None:
         raise FormatError(message)
 
 
-def validate_header(h: ClipHeader) -> None:
+def validate_header(h: ClipHeader, with_basis: bool = True) -> None:
     _check(1 <= h.frames <= MAX_FRAMES, f"frames {h.frames} not in 1..{MAX_FRAMES}")
     _check(1 <= h.height <= MAX_GRID and 1 <= h.width <= MAX_GRID, f"grid {h.height}x{h.width} not in 1..{MAX_GRID}")
     _check(1 <= h.gof_size <= MAX_GOF, f"GOF size {h.gof_size} not in 1..{MAX_GOF}")
@@ -104,15 +124,27 @@ def validate_header(h: ClipHeader) -> None:
     _check(all(a <= b for a, b in zip(h.bbox_min, h.bbox_max)), "bounding box min exceeds max")
     _check(math.isfinite(h.frame_rate) and 0 < h.frame_rate <= 1000, f"frame rate {h.frame_rate} out of range")
     _check(len(h.side) <= MAX_SIDE, f"{len(h.side)} bytes of side information (at most {MAX_SIDE})")
-    _check(h.temporal_filter in ("haar", "cdf97"), f"temporal filter {h.temporal_filter!r} is not haar or cdf97")
+    _check(h.temporal_filter in TEMPORAL_CODES, f"temporal filter {h.temporal_filter!r} is not one of {TEMPORAL_CODES}")
+    if with_basis:
+        _check_basis(h)
+
+
+def _basis_size(h: ClipHeader) -> int:
+    return 2 * sum(n * n for n in h.basis_lengths) if h.temporal_filter == "klt" else 0
+
+
+def _check_basis(h: ClipHeader) -> None:
+    want = _basis_size(h)
+    _check(len(h.temporal_basis) == want, f"{len(h.temporal_basis)} bytes of KLT basis, expected {want}")
+    _check(bool(np.all(np.isfinite(np.frombuffer(h.temporal_basis, "<f2")))), "KLT basis is not finite")
 
 
 def pack(header: ClipHeader, payloads: list[bytes], breakpoints: list[list[tuple[int, float]]]) -> bytes:
     """The whole file: header, index and payloads."""
     validate_header(header)
     _check(len(payloads) == header.gof_count == len(breakpoints), "one payload and breakpoint list per GOF")
-    head = index_size([len(b) for b in breakpoints], len(header.side))
-    flags = (HAS_SIDE if header.side else 0) | (TEMPORAL_97 if header.temporal_filter == "cdf97" else 0)
+    head = index_size([len(b) for b in breakpoints], len(header.side), len(header.temporal_basis))
+    flags = (HAS_SIDE if header.side else 0) | TEMPORAL_CODES[header.temporal_filter] << TEMPORAL_SHIFT
     fixed = HEADER.pack(
         MAGIC, VERSION, HEADER.size, header.frames, header.vertices, header.height, header.width,
         header.gof_size, header.spatial_levels, header.temporal_levels, flags, header.gof_count, header.step,
@@ -126,6 +158,7 @@ def pack(header: ClipHeader, payloads: list[bytes], breakpoints: list[list[tuple
         offset += len(data)
     if header.side:
         parts += [SIDE_LENGTH.pack(len(header.side)), header.side]
+    parts.append(header.temporal_basis)
     index = b"".join(parts)
     return index + CRC.pack(zlib.crc32(index)) + b"".join(payloads)
 
@@ -142,6 +175,7 @@ def header_length(prefix: bytes) -> int | None:
     length, gofs = fields[-1], fields[11]
     _check(1 <= gofs <= MAX_FRAMES, f"GOF count {gofs} out of range")
     side = SIDE_LENGTH.size + MAX_SIDE if fields[10] & HAS_SIDE else 0
+    side += MAX_BASIS if fields[10] & TEMPORAL_MASK else 0
     lo, hi = HEADER.size + gofs * GOF_ENTRY.size + CRC.size, HEADER.size + gofs * MAX_INDEX + side + CRC.size
     _check(lo <= length <= hi, f"index length {length} impossible for {gofs} GOFs")
     return length
@@ -157,14 +191,16 @@ def parse(prefix: bytes, file_size: int | None = None) -> tuple[ClipHeader, list
     f = HEADER.unpack_from(prefix)
     stored = CRC.unpack_from(prefix, length - CRC.size)[0]
     _check(zlib.crc32(prefix[: length - CRC.size]) == stored, "header or index corrupt (CRC mismatch)")
-    _check(f[10] & ~(HAS_SIDE | TEMPORAL_97) == 0, f"reserved flags {f[10]:#x} are set")
+    code = (f[10] & TEMPORAL_MASK) >> TEMPORAL_SHIFT
+    _check(f[10] & ~(HAS_SIDE | TEMPORAL_MASK) == 0 and code in TEMPORAL_CODES.values(), f"reserved flags {f[10]:#x}")
     header = ClipHeader(
         frames=f[3], vertices=f[4], height=f[5], width=f[6], gof_size=f[7], spatial_levels=f[8],
         temporal_levels=f[9], step=f[12], bbox_min=tuple(f[13:16]), bbox_max=tuple(f[16:19]), frame_rate=f[19],
-        temporal_filter="cdf97" if f[10] & TEMPORAL_97 else "haar",
+        temporal_filter=next(name for name, c in TEMPORAL_CODES.items() if c == code),
     )  # fmt: skip
-    validate_header(header)
+    validate_header(header, with_basis=False)
     _check(f[11] == header.gof_count, f"GOF count {f[11]} but {header.frames} frames make {header.gof_count}")
+    basis = _basis_size(header)
     gofs, pos, expect = [], HEADER.size, length
     for k in range(header.gof_count):
         _check(pos + GOF_ENTRY.size <= length - CRC.size, f"index ends inside GOF {k}'s entry")
@@ -189,6 +225,10 @@ def parse(prefix: bytes, file_size: int | None = None) -> tuple[ClipHeader, list
         _check(0 < n <= MAX_SIDE and pos + n <= length - CRC.size, f"side information of {n} bytes does not fit")
         side, pos = bytes(prefix[pos : pos + n]), pos + n
         header = dataclasses.replace(header, side=side)
+    _check(pos + basis <= length - CRC.size, "index ends inside the KLT basis")
+    header = dataclasses.replace(header, temporal_basis=bytes(prefix[pos : pos + basis]))
+    pos += basis
+    _check_basis(header)
     _check(pos == length - CRC.size, f"index has {length - CRC.size - pos} stray bytes")
     if file_size is not None:
         _check(expect <= file_size, f"GOFs end at byte {expect}, past the end of the {file_size}-byte file")

@@ -130,7 +130,21 @@ __kernel void columns_inverse(__global const float *src, __global float *dst, in
 // ---------------------------------------------------------------------------- time
 // Along time, all levels at once: one work-item per block of CB pixels of one coordinate
 // (global size: ceil(H * W / CB) x 3), its T samples in private memory. `filter` 0 is
-// orthonormal Haar (an odd last sample stays at the end of the low band), 1 is CDF 9/7.
+// orthonormal Haar (an odd last sample stays at the end of the low band), 1 is CDF 9/7,
+// 2 multiplies every time series by the T x T matrix `m` (row-major; the KLT's analysis
+// matrix forward, its synthesis matrix inverse), which the other two do not read.
+
+static inline void matrix_time(float (*v)[CB], float (*t)[CB], int T, __global const float *m) {
+    for (int i = 0; i < T; i++) {
+        for (int k = 0; k < CB; k++) t[i][k] = 0.0f;
+        for (int j = 0; j < T; j++) {
+            const float c = m[i * T + j];
+            for (int k = 0; k < CB; k++) t[i][k] += c * v[j][k];
+        }
+    }
+    for (int i = 0; i < T; i++)
+        for (int k = 0; k < CB; k++) v[i][k] = t[i][k];
+}
 
 // One lifting step along time on samples v[0..n) of CB pixels, mirrored as lift_line.
 static inline void lift_time(float (*v)[CB], int n, float c, int odd) {
@@ -140,13 +154,14 @@ static inline void lift_time(float (*v)[CB], int n, float c, int odd) {
     }
 }
 
-__kernel void time_forward(__global float *x, int T, int levels, int plane, int filter) {
+__kernel void time_forward(__global float *x, int T, int levels, int plane, int filter, __global const float *m) {
     const int i0 = get_global_id(0) * CB, cw = min(CB, plane - i0);
     __global float *p = x + (size_t)get_global_id(1) * T * plane + i0;
     float v[MAX_T][CB], t[MAX_T][CB];
     for (int i = 0; i < T; i++)
         for (int k = 0; k < cw; k++) v[i][k] = p[(size_t)i * plane + k];
-    for (int l = 0, n = T; l < levels && n >= 2; l++, n = (n + 1) / 2) {
+    if (filter == 2) matrix_time(v, t, T, m);
+    for (int l = 0, n = T; filter != 2 && l < levels && n >= 2; l++, n = (n + 1) / 2) {
         const int nd = n / 2, ns = (n + 1) / 2;
         if (filter) {
             lift_time(v, n, ALPHA, 1);
@@ -173,7 +188,7 @@ __kernel void time_forward(__global float *x, int T, int levels, int plane, int 
         for (int k = 0; k < cw; k++) p[(size_t)i * plane + k] = v[i][k];
 }
 
-__kernel void time_inverse(__global float *x, int T, int levels, int plane, int filter) {
+__kernel void time_inverse(__global float *x, int T, int levels, int plane, int filter, __global const float *m) {
     const int i0 = get_global_id(0) * CB, cw = min(CB, plane - i0);
     __global float *p = x + (size_t)get_global_id(1) * T * plane + i0;
     float v[MAX_T][CB], t[MAX_T][CB];
@@ -182,7 +197,8 @@ __kernel void time_inverse(__global float *x, int T, int levels, int plane, int 
     for (int l = 0; l < levels; l++) len[l + 1] = (len[l] + 1) / 2;
     for (int i = 0; i < T; i++)
         for (int k = 0; k < cw; k++) v[i][k] = p[(size_t)i * plane + k];
-    for (int l = levels - 1; l >= 0; l--) {
+    if (filter == 2) matrix_time(v, t, T, m);
+    for (int l = filter == 2 ? -1 : levels - 1; l >= 0; l--) {
         const int n = len[l], nd = n / 2, ns = (n + 1) / 2;
         if (n < 2) continue;
         if (filter) {

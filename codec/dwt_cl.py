@@ -76,16 +76,20 @@ class OpenCLTransform:
         self._buffers: dict[int, tuple[cl.Buffer, cl.Buffer]] = {}
 
     def _weight_buffers(self, plan: dwt.Plan):
-        """(spatial, temporal) weights for the forward transform and their inverses."""
-        key = (plan.frames, plan.height, plan.width, plan.spatial_levels, plan.temporal_levels, plan.temporal_filter)
+        """(spatial weights, temporal weights, matrix along time) for the forward transform, and
+        the inverses for the inverse transform (the matrix: the KLT's, else a placeholder)."""
+        key = (plan.frames, plan.height, plan.width, plan.spatial_levels, plan.temporal_levels, plan.temporal_filter,
+               plan.temporal_basis)  # fmt: skip
         if key not in self._weights:
             if len(self._weights) > 8:
                 self._weights.clear()
             flags = cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR
+            matrices = plan.temporal_matrices() if plan.temporal_filter == "klt" else (np.zeros(1), np.zeros(1))
             self._weights[key] = tuple(
                 tuple(cl.Buffer(self.context, flags, hostbuf=np.ascontiguousarray(w ** sign, np.float32))
                       for w in (plan.weights(), plan.temporal_weights()))
-                for sign in (1, -1)
+                + (cl.Buffer(self.context, flags, hostbuf=np.ascontiguousarray(matrix, np.float32)),)
+                for sign, matrix in zip((1, -1), matrices)
             )  # fmt: skip
         return self._weights[key]
 
@@ -107,14 +111,14 @@ class OpenCLTransform:
         """Transform the GOF in ``a`` in place (``b`` is scratch of the same size)."""
         q, k, (T, H, W) = self.queue, self._k, (plan.frames, plan.height, plan.width)
         slices, i32 = 3 * T, np.int32
-        if plan.temporal_levels:
+        spatial, temporal, matrix = self._weight_buffers(plan)[0]
+        if plan.temporal_levels or plan.temporal_filter == "klt":
             k["time_forward"](
-                q, (_blocks(H * W), 3), ONE, a, i32(T), i32(plan.temporal_levels), i32(H * W), _filter(plan)
+                q, (_blocks(H * W), 3), ONE, a, i32(T), i32(plan.temporal_levels), i32(H * W), _filter(plan), matrix
             )
         for h, w in self._levels(plan):
             k["rows_forward"](q, (h, slices), ONE, a, b, i32(H), i32(W), i32(w))
             k["columns_forward"](q, (_blocks(w), slices), ONE, b, a, i32(H), i32(W), i32(h), i32(w))
-        spatial, temporal = self._weight_buffers(plan)[0]
         k["scale"](q, (_blocks(H * W), slices), ONE, a, spatial, temporal, np.float32(1.0), i32(H * W), i32(T))
 
     def enqueue_inverse(self, a: cl.Buffer, b: cl.Buffer, plan: dwt.Plan, scale: float = 1.0, lod: int = 0) -> None:
@@ -124,14 +128,14 @@ class OpenCLTransform:
         q, k, (T, H, W) = self.queue, self._k, (plan.frames, plan.height, plan.width)
         slices, i32 = 3 * T, np.int32
         scale = np.float32(scale / dwt.lod_gain(lod))
-        spatial, temporal = self._weight_buffers(plan)[1]
+        spatial, temporal, matrix = self._weight_buffers(plan)[1]
         k["scale"](q, (_blocks(H * W), slices), ONE, a, spatial, temporal, scale, i32(H * W), i32(T))
         for h, w in reversed(self._levels(plan)[lod:]):
             k["columns_inverse"](q, (_blocks(w), slices), ONE, a, b, i32(H), i32(W), i32(h), i32(w))
             k["rows_inverse"](q, (h, slices), ONE, b, a, i32(H), i32(W), i32(w))
-        if plan.temporal_levels:
+        if plan.temporal_levels or plan.temporal_filter == "klt":
             k["time_inverse"](
-                q, (_blocks(H * W), 3), ONE, a, i32(T), i32(plan.temporal_levels), i32(H * W), _filter(plan)
+                q, (_blocks(H * W), 3), ONE, a, i32(T), i32(plan.temporal_levels), i32(H * W), _filter(plan), matrix
             )
 
     def _run(self, x: np.ndarray, plan: dwt.Plan, inverse: bool, scale: float = 1.0, then=None, lod: int = 0):

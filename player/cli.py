@@ -421,13 +421,15 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--temporal-levels", type=int, default=4,
         help="wavelet levels along time (default 4). For storage rather than streaming, --gof 48 --temporal-levels 6 "
-        "needs 17-18%% fewer bits at equal RMS (BD-rate on horse, elephant, samba; tests/bench/rd.py), at the cost of "
-        "48-frame random access and 3x the player's memory per GOF",
+        "needs 25-26%% fewer bits at equal RMS (BD-rate on horse and samba at 256^2; 17-18%% on all three with Haar; "
+        "tests/bench/rd.py), at the cost of 48-frame random access and 3x the player's memory per GOF",
     )  # fmt: skip
     e.add_argument(
-        "--temporal-filter", choices=("cdf97", "haar"), default="cdf97",
-        help="the wavelet along time: cdf97 (default; ours) or haar (the paper's). On horse, elephant and samba "
-        "cdf97 needs fewer bits at equal RMS (BD-rate in codec/dwt.py's docstring)",
+        "--temporal-filter", choices=("klt", "cdf97", "haar"), default="klt",
+        help="the transform along time: klt (default; ours: the clip's own Karhunen-Loeve basis, stored in the "
+        "header), cdf97 (ours) or haar (the paper's). Against haar, cdf97 needs 2-9%% fewer bits at equal RMS with "
+        "16-frame GOFs (BD-rate: horse 2.0%%, elephant 3.3%%, samba 8.6%%) and 12-18%% with 48-frame GOFs; klt "
+        "13-15%% fewer than cdf97 with 16-frame GOFs (horse 12.9%%, elephant 13.6%%, samba 15.2%%; tests/bench/rd.py)",
     )  # fmt: skip
     e.add_argument(
         "--planes",

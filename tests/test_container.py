@@ -23,7 +23,7 @@ def test_round_trip(stream, tmp_path):
     header, gofs = container.parse(stream, len(stream))
     assert (header.frames, header.vertices, header.height, header.gof_size, header.gof_count) == (20, 100, 16, 8, 3)
     assert [g.frames for g in gofs] == [8, 8, 4]
-    assert header.temporal_filter == "cdf97" and stream[27] & container.TEMPORAL_97
+    assert header.temporal_filter == "klt" and len(header.temporal_basis) == 2 * (8 * 8 + 4 * 4)
     assert gofs[0].offset == container.header_length(stream)
     assert gofs[-1].offset + gofs[-1].length == len(stream)
     for g in gofs:
@@ -66,6 +66,14 @@ def _gof_field(fmt: str, field_offset: int, value, gof: int = 0):
     return mutate
 
 
+def _nan_basis(data: bytes) -> bytes:
+    """A NaN in the KLT basis, the index's last bytes before its CRC."""
+    n = struct.unpack_from("<I", data, HEADER.size - 4)[0]
+    b = bytearray(data)
+    struct.pack_into("<H", b, n - 6, 0x7E00)  # float16 NaN
+    return _with_crc(bytes(b))
+
+
 # Each corrupt input that must be rejected, with the reason the reader must give.
 CORRUPT = [
     ("empty file", lambda d: b"", "too short"),
@@ -86,7 +94,10 @@ CORRUPT = [
     ("GOF size 0", _set("<B", 24, 0), "GOF size"),
     ("GOF size 65", _set("<B", 24, 65), "GOF size"),
     ("too many levels", _set("<B", 25, 40), "levels"),
-    ("reserved flag bit", _set("<B", 27, 4), "flags"),
+    ("reserved flag bit", _set("<B", 27, 8 | 4), "flags"),
+    ("reserved transform along time", _set("<B", 27, 6), "flags"),
+    ("Haar flags on a KLT file", _set("<B", 27, 0), "stray bytes"),
+    ("NaN in the KLT basis", _nan_basis, "basis is not finite"),
     ("side-information flag without a block", _set("<B", 27, 1), "side"),
     ("GOF count mismatch", _set("<I", 28, 2), "GOF count"),
     ("absurd GOF count", _set("<I", 28, 2**30), "GOF count"),
@@ -116,14 +127,15 @@ def test_corrupt_file_is_rejected(stream, tmp_path, mutate, reason):
         GvsFile(path)
 
 
-def test_the_temporal_filter_is_one_flag_bit_and_haar_without_it():
-    """Files written before 9/7 along time have the bit clear and still decode as Haar."""
+def test_the_transform_along_time_is_two_flag_bits_and_haar_without_them():
+    """Files written before 9/7 or the KLT along time have the bits clear and still decode as
+    Haar; only the KLT stores a basis (float16, one per GOF length)."""
     clip = synthetic.wobbling_sphere(8, 16)
-    for f in ("haar", "cdf97"):
+    for f, code in container.TEMPORAL_CODES.items():
         data = encode_clip(clip, gof_size=8, temporal_filter=f, transform=NumpyTransform())
         header, _ = container.parse(data, len(data))
-        assert header.temporal_filter == f
-        assert bool(data[27] & container.TEMPORAL_97) == (f == "cdf97")
+        assert header.temporal_filter == f and (data[27] & container.TEMPORAL_MASK) >> 1 == code
+        assert len(header.temporal_basis) == (2 * 64 if f == "klt" else 0)
 
 
 def test_header_length_needs_only_the_fixed_header(stream):

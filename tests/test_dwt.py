@@ -33,11 +33,17 @@ def test_levels_follow_the_sizes():
     assert dwt.Plan.for_shape(64, 64, 64, temporal=6).temporal_levels == 6
 
 
+def _plan(shape, temporal_filter, gof, temporal=6):
+    """A plan for ``gof``; a KLT along time gets ``gof``'s own basis."""
+    basis = dwt.klt_basis([gof]).astype(np.float32).tobytes() if temporal_filter == "klt" else b""
+    return dwt.Plan.for_shape(*shape, temporal=temporal, temporal_filter=temporal_filter, temporal_basis=basis)
+
+
 @pytest.mark.parametrize("temporal_filter", dwt.TEMPORAL_FILTERS)
 @pytest.mark.parametrize("shape", [(16, 64, 64), (15, 33, 47), (1, 65, 31), (4, 17, 17), (48, 16, 16)])
 def test_3d_reconstructs_and_preserves_error_energy(shape, temporal_filter, rng):
-    plan = dwt.Plan.for_shape(*shape, temporal=6, temporal_filter=temporal_filter)
-    gof = rng.standard_normal(plan.shape).astype(np.float32)
+    gof = rng.standard_normal((3, *shape)).astype(np.float32)
+    plan = _plan(shape, temporal_filter, gof)
     coeffs = dwt.forward(gof, plan)
     np.testing.assert_allclose(dwt.inverse(coeffs, plan), gof, atol=1e-5)
     # White noise on the coefficients comes back with the same energy, within 2%.
@@ -92,10 +98,31 @@ def test_cdf97_along_time_predicts_smooth_trajectories_better_than_haar():
     t = np.arange(16, dtype=np.float64)
     path = np.stack([np.sin(t / 5), np.cos(t / 7), t**2 / 200]).reshape(3, 16, 1, 1).astype(np.float32)
     high = {}
-    for f in dwt.TEMPORAL_FILTERS:
+    for f in ("haar", "cdf97"):
         c = dwt.forward(path, dwt.Plan.for_shape(16, 1, 1, temporal_filter=f)).astype(np.float64)
         high[f] = np.sum(c[:, 4:] ** 2)
     assert high["cdf97"] < 0.5 * high["haar"]
+
+
+def test_the_klt_decorrelates_time_and_orders_by_energy(rng):
+    """The KLT's coefficients along time are uncorrelated, their energies falling; a plan
+    without its basis (or with one for another length) is refused."""
+    t = np.arange(12, dtype=np.float64)[:, None, None]
+    phase = rng.uniform(0, 6, (1, 8, 8))
+    gof = np.stack([np.sin(t / 3 + phase), np.cos(t / 4 + phase), t / 12 + 0 * phase]).astype(np.float32)
+    plan = _plan((12, 8, 8), "klt", gof)
+    analysis, synthesis = plan.temporal_matrices()
+    np.testing.assert_allclose(analysis @ synthesis, np.eye(12), atol=1e-6)
+    c = dwt._along_time(gof.astype(np.float64), analysis)
+    flat = np.moveaxis(c, 1, 0).reshape(12, -1)
+    moment = flat @ flat.T
+    energy = np.diag(moment)
+    assert np.all(np.diff(energy) <= 1e-9 * energy[0])
+    assert np.abs(moment - np.diag(energy)).max() < 1e-5 * energy[0]
+    with pytest.raises(ValueError, match="basis"):
+        dwt.Plan.for_shape(12, 8, 8, temporal_filter="klt")
+    with pytest.raises(ValueError, match="basis"):
+        dwt.Plan.for_shape(11, 8, 8, temporal_filter="klt", temporal_basis=plan.temporal_basis)
 
 
 def test_smooth_data_compacts_into_the_low_band():
@@ -114,8 +141,8 @@ def test_smooth_data_compacts_into_the_low_band():
 )  # fmt: skip
 @pytest.mark.parametrize("temporal_filter", dwt.TEMPORAL_FILTERS)
 def test_opencl_matches_numpy(shape, temporal_filter, cl_transform, rng):
-    plan = dwt.Plan.for_shape(*shape, temporal_filter=temporal_filter)
-    gof = rng.standard_normal(plan.shape).astype(np.float32)
+    gof = rng.standard_normal((3, *shape)).astype(np.float32)
+    plan = _plan(shape, temporal_filter, gof, temporal=4)
     ref = dwt.forward(gof, plan)
     got = cl_transform.forward(gof, plan)
     np.testing.assert_allclose(got, ref, atol=2e-5 * np.abs(ref).max())

@@ -208,7 +208,8 @@ def test_side_information_travels_in_the_header_and_counts_in_the_rate(converted
     assert np.array_equal(back.feature_blocks, side.feature_blocks)
     assert side.smoothing_limits is None and len(back.smoothing_limits) == 1  # the caller's side is left alone
     assert back.smoothing_limits[0] in {b for b, _ in gofs[0].breakpoints} | {gofs[0].length, post.ALWAYS}
-    assert gofs[0].offset == container.index_size([len(g.breakpoints) for g in gofs], len(blob))
+    basis = len(header.temporal_basis)
+    assert gofs[0].offset == container.index_size([len(g.breakpoints) for g in gofs], len(blob), basis)
     with pytest.raises(FormatError, match="record"):
         post.unpack_side(b"\x07\x01\x00\x00\x00x", gv.size)  # an unknown kind
     with pytest.raises(FormatError):

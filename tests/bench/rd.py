@@ -94,7 +94,7 @@ def geometry_video_of(name: str, seq: mesh.Sequence, cache: Path, size: int = 51
 
 
 def encoded(
-    name: str, seq: mesh.Sequence, cache: Path, transform, size: int = 512, gof: tuple[int, int, str] = (16, 4, "cdf97")
+    name: str, seq: mesh.Sequence, cache: Path, transform, size: int = 512, gof: tuple[int, int, str] = (16, 4, "klt")
 ):
     """(geometry video, its full encode with side information and ``gof`` = (frames per GOF,
     temporal levels, temporal filter), cached, the encode's seconds)."""
@@ -103,10 +103,10 @@ def encoded(
         f"{name}-{seq.frames}"
         + ("" if size == 512 else f"-{size}")
         + ("" if gof[:2] == (16, 4) else f"-g{gof[0]}t{gof[1]}")
-        + ("" if gof[2] == "cdf97" else f"-{gof[2]}")
+        + ("" if gof[2] == "klt" else f"-{gof[2]}")
     )
     gvs, timing = cache / f"{stem}.gvs", cache / f"{stem}.encode_s"
-    if not gvs.exists() or GvsFile(gvs).header.temporal_filter != gof[2]:  # a cache from before 9/7 along time
+    if not gvs.exists() or GvsFile(gvs).header.temporal_filter != gof[2]:  # a cache from before the KLT
         t0 = time.perf_counter()
         side = post.side_info(gv.frames, gv.features)
         data = clip.encode_clip(gv.frames, vertices=seq.vertices.shape[1], gof_size=gof[0], temporal_levels=gof[1],
@@ -267,13 +267,13 @@ def main() -> int:
     ap.add_argument(
         "--methods", default="ours,draco,x265,jpeg2000,zstd",
         help="comma-separated; ours-N and x265-N add ours and x265 on an N x N geometry video (default: 512^2), "
-        "ours-haar and ours-N-haar ours with the paper's Haar along time, ours-even and ours-N-even with the "
-        "paper's even split of the bytes over the GOFs (and both: ours-N-haar-even); x265-kK and x265-N-kK x265 "
-        "with a closed GOP of K frames (our K-frame GOFs' random access)",
+        "ours-haar and ours-N-haar ours with the paper's Haar along time (ours-cdf97: CDF 9/7), ours-even and "
+        "ours-N-even with the paper's even split of the bytes over the GOFs (and both: ours-N-haar-even); "
+        "x265-kK and x265-N-kK x265 with a closed GOP of K frames (our K-frame GOFs' random access)",
     )  # fmt: skip
     ap.add_argument("--gof", type=int, default=16, help="our encodes' frames per GOF (default 16)")
     ap.add_argument("--temporal-levels", type=int, default=4, help="our encodes' levels along time (default 4)")
-    ap.add_argument("--temporal-filter", default="cdf97", choices=("cdf97", "haar"), help="ours along time (cdf97)")
+    ap.add_argument("--temporal-filter", default="klt", choices=("klt", "cdf97", "haar"), help="ours along time (klt)")
     ap.add_argument("--cache", default="/tmp/geovideo-bench")
     ap.add_argument("--out", default="rd-out")
     args = ap.parse_args()
@@ -305,8 +305,9 @@ def main() -> int:
                 parts = m.split("-")[1:]
                 size = next((int(p) for p in parts if p.isdigit()), 512)
                 g, path, seconds = encoded(
-                    name, seq, Path(args.cache), transform, size, gof[:2] + ("haar" if "haar" in parts else gof[2],)
-                )
+                    name, seq, Path(args.cache), transform, size,
+                    gof[:2] + (next((p for p in parts if p in ("haar", "cdf97")), gof[2]),),
+                )  # fmt: skip
                 rows += ours(seq, g, path, seconds, sc, transform, m, uniform="even" in parts)
                 floors.setdefault(size, sc.grid(g.frames)[0])
             elif m == "draco":
