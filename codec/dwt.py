@@ -243,10 +243,12 @@ def klt_basis(gofs) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=8)
-def _klt_matrices(basis: bytes, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """(analysis, synthesis) float64 from a synthesis matrix's float32 bytes."""
+def _klt_matrix(basis: bytes, n: int, inverse: bool) -> np.ndarray:
+    """float64 ``(n, n)``: the synthesis matrix stored as float32 bytes (``inverse``), or its
+    inverse, the analysis matrix. Only the encoder asks for the latter: a decoder never
+    inverts the untrusted bytes of a file (which may well be singular)."""
     b = np.frombuffer(basis, np.float32).astype(np.float64).reshape(n, n)
-    return np.linalg.inv(b), b
+    return b if inverse else np.linalg.inv(b)
 
 
 def _along_time(x: np.ndarray, m: np.ndarray) -> np.ndarray:
@@ -296,13 +298,14 @@ class Plan:
         """``(T,)`` float32: the temporal subbands' factors (all 1 for orthonormal Haar)."""
         return temporal_weights(self.frames, self.temporal_levels, self.temporal_filter)
 
-    def temporal_matrices(self) -> tuple[np.ndarray, np.ndarray]:
-        """ "klt": the (analysis, synthesis) matrices along time, float64 ``(T, T)``."""
-        return _klt_matrices(self.temporal_basis, self.frames)
+    def temporal_matrix(self, inverse: bool) -> np.ndarray:
+        """The KLT's synthesis matrix along time (``inverse``) or its analysis matrix, float64
+        ``(T, T)``."""
+        return _klt_matrix(self.temporal_basis, self.frames, inverse)
 
     def _time(self, x: np.ndarray, inverse: bool) -> np.ndarray:
         if self.temporal_filter == "klt":
-            return _along_time(x, self.temporal_matrices()[inverse])
+            return _along_time(x, self.temporal_matrix(inverse))
         steps = {"haar": (haar_forward_1d, haar_inverse_1d), "cdf97": (cdf97_forward_1d, cdf97_inverse_1d)}
         multilevel = _multilevel_inverse if inverse else _multilevel
         return multilevel(x, 1, self.temporal_levels, steps[self.temporal_filter][inverse])

@@ -75,22 +75,21 @@ class OpenCLTransform:
         self._weights: dict[tuple, tuple] = {}
         self._buffers: dict[int, tuple[cl.Buffer, cl.Buffer]] = {}
 
-    def _weight_buffers(self, plan: dwt.Plan):
-        """(spatial weights, temporal weights, matrix along time) for the forward transform, and
-        the inverses for the inverse transform (the matrix: the KLT's, else a placeholder)."""
+    def _weight_buffers(self, plan: dwt.Plan, inverse: bool):
+        """(spatial weights, temporal weights, matrix along time) for the forward transform, or
+        their inverses for the inverse transform (the matrix: the KLT's, else a placeholder)."""
         key = (plan.frames, plan.height, plan.width, plan.spatial_levels, plan.temporal_levels, plan.temporal_filter,
-               plan.temporal_basis)  # fmt: skip
+               plan.temporal_basis, inverse)  # fmt: skip
         if key not in self._weights:
             if len(self._weights) > 8:
                 self._weights.clear()
             flags = cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR
-            matrices = plan.temporal_matrices() if plan.temporal_filter == "klt" else (np.zeros(1), np.zeros(1))
+            sign = -1 if inverse else 1
+            matrix = plan.temporal_matrix(inverse) if plan.temporal_filter == "klt" else np.zeros(1)
             self._weights[key] = tuple(
-                tuple(cl.Buffer(self.context, flags, hostbuf=np.ascontiguousarray(w ** sign, np.float32))
-                      for w in (plan.weights(), plan.temporal_weights()))
-                + (cl.Buffer(self.context, flags, hostbuf=np.ascontiguousarray(matrix, np.float32)),)
-                for sign, matrix in zip((1, -1), matrices)
-            )  # fmt: skip
+                cl.Buffer(self.context, flags, hostbuf=np.ascontiguousarray(a, np.float32))
+                for a in (plan.weights() ** sign, plan.temporal_weights() ** sign, matrix)
+            )
         return self._weights[key]
 
     def _pair(self, nbytes: int):
@@ -111,7 +110,7 @@ class OpenCLTransform:
         """Transform the GOF in ``a`` in place (``b`` is scratch of the same size)."""
         q, k, (T, H, W) = self.queue, self._k, (plan.frames, plan.height, plan.width)
         slices, i32 = 3 * T, np.int32
-        spatial, temporal, matrix = self._weight_buffers(plan)[0]
+        spatial, temporal, matrix = self._weight_buffers(plan, inverse=False)
         if plan.temporal_levels or plan.temporal_filter == "klt":
             k["time_forward"](
                 q, (_blocks(H * W), 3), ONE, a, i32(T), i32(plan.temporal_levels), i32(H * W), _filter(plan), matrix
@@ -128,7 +127,7 @@ class OpenCLTransform:
         q, k, (T, H, W) = self.queue, self._k, (plan.frames, plan.height, plan.width)
         slices, i32 = 3 * T, np.int32
         scale = np.float32(scale / dwt.lod_gain(lod))
-        spatial, temporal, matrix = self._weight_buffers(plan)[1]
+        spatial, temporal, matrix = self._weight_buffers(plan, inverse=True)
         k["scale"](q, (_blocks(H * W), slices), ONE, a, spatial, temporal, scale, i32(H * W), i32(T))
         for h, w in reversed(self._levels(plan)[lod:]):
             k["columns_inverse"](q, (_blocks(w), slices), ONE, a, b, i32(H), i32(W), i32(h), i32(w))

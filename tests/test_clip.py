@@ -119,3 +119,24 @@ def test_bytes_go_where_they_lower_the_error_most():
     # Without breakpoints the split is even.
     bare = [container.GofEntry(0, 3000, 16), container.GofEntry(3000, 3000, 16)]
     assert prefix_for_bpv(header, bare, 4, 50) == prefix_for_bpv(header, bare, 4, 50, uniform=True)
+
+
+def test_a_singular_klt_basis_decodes_without_error(cl_transform):
+    """The decoder never inverts a file's basis: all zeros decodes (to the centre), on both
+    transforms, instead of raising a linear-algebra error."""
+    import struct
+    import zlib
+
+    clip = synthetic.wobbling_sphere(12, 16)
+    data = bytearray(encode_clip(clip, gof_size=8, transform=NumpyTransform()))
+    header, gofs = container.parse(bytes(data), len(data))
+    n = container.header_length(bytes(data))
+    basis = len(header.temporal_basis)
+    data[n - 4 - basis : n - 4] = bytes(basis)
+    struct.pack_into("<I", data, n - 4, zlib.crc32(bytes(data[: n - 4])))
+    header, gofs = container.parse(bytes(data), len(data))
+    for transform in (NumpyTransform(), cl_transform):
+        dec = ClipDecoder(header, transform)
+        for k, g in enumerate(gofs):
+            frames, _ = dec.decode_gof(k, bytes(data[g.offset : g.offset + g.length]))
+            np.testing.assert_allclose(frames, np.broadcast_to(header.center, frames.shape), atol=1e-6)

@@ -111,7 +111,7 @@ def test_the_klt_decorrelates_time_and_orders_by_energy(rng):
     phase = rng.uniform(0, 6, (1, 8, 8))
     gof = np.stack([np.sin(t / 3 + phase), np.cos(t / 4 + phase), t / 12 + 0 * phase]).astype(np.float32)
     plan = _plan((12, 8, 8), "klt", gof)
-    analysis, synthesis = plan.temporal_matrices()
+    analysis, synthesis = plan.temporal_matrix(inverse=False), plan.temporal_matrix(inverse=True)
     np.testing.assert_allclose(analysis @ synthesis, np.eye(12), atol=1e-6)
     c = dwt._along_time(gof.astype(np.float64), analysis)
     flat = np.moveaxis(c, 1, 0).reshape(12, -1)
