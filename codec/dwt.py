@@ -24,7 +24,8 @@ for analysis. A gallop or a dance repeats a few modes of motion, which a fixed f
 cannot know; the basis learns them. Its components come out by falling energy, so
 3D-SPECK's splits along time separate the strong ones from the weak as they do bands.
 Against CDF 9/7 along time, same BD-rate measurement, 16-frame GOFs: horse -12.9%,
-elephant -13.6% (512^2), samba -15.2%.
+elephant -13.6% (512^2), samba -15.2%; 48-frame GOFs (its basis 4.6 KB): horse -43.0%
+(a gallop's whole cycle fits in the GOF), samba -11.3%.
 
 Layout after the transform, along each axis: ``[low | high]`` with the low band first and
 ``ceil(n / 2)`` long, recursively on the low band (Mallat order). Any length ``n >= 1`` works;

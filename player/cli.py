@@ -131,7 +131,8 @@ def cmd_info(args) -> int:
     v = h.vertices or h.height * h.width
     print(f"{args.file}: {f.size} bytes, {clipmod.bits_per_vertex(f.size, v, h.frames):.3f} bpv")
     print(f"  frames {h.frames} at {h.frame_rate:g} fps, grid {h.height}x{h.width}, GOF {h.gof_size}, "
-          f"levels {h.spatial_levels} spatial / {h.temporal_levels} temporal ({h.temporal_filter})")  # fmt: skip
+          f"{h.spatial_levels} spatial levels, along time " + (f"KLT ({len(h.temporal_basis)} bytes of basis)"
+          if h.temporal_filter == "klt" else f"{h.temporal_levels} levels of {h.temporal_filter}"))  # fmt: skip
     print(f"  source vertices {h.vertices or 'unknown'}, quantization step {h.step:.3e}, diagonal {h.diagonal:.4g}")
     print(f"  header + index {f.index_bytes} bytes")
     if h.side:
@@ -415,14 +416,16 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("-o", "--output", required=True, help="the .gvs file to write")
     e.add_argument("--max-bpv", type=float, default=None, help="cap the whole file at B bits per vertex per frame")
     e.add_argument(
-        "--gof", type=int, default=None, help="frames per group of frames, 1..64 (default: the clip's, or 16)"
-    )
+        "--gof", type=int, default=None,
+        help="frames per group of frames, 1..64 (default: the clip's, or 16). For storage rather than streaming, "
+        "--gof 48 needs 21-52%% fewer bits at equal RMS than 16 (BD-rate, KLT along time, 256^2: samba 21.2%%, horse "
+        "51.8%%: the gallop's whole cycle fits; tests/bench/rd.py), at the cost of 48-frame random access and 3x the "
+        "player's memory per GOF",
+    )  # fmt: skip
     e.add_argument("--spatial-levels", type=int, default=4, help="CDF 9/7 levels (default 4)")
     e.add_argument(
         "--temporal-levels", type=int, default=4,
-        help="wavelet levels along time (default 4). For storage rather than streaming, --gof 48 --temporal-levels 6 "
-        "needs 25-26%% fewer bits at equal RMS (BD-rate on horse and samba at 256^2; 17-18%% on all three with Haar; "
-        "tests/bench/rd.py), at the cost of 48-frame random access and 3x the player's memory per GOF",
+        help="wavelet levels along time for --temporal-filter cdf97 or haar (default 4; the KLT has none)",
     )  # fmt: skip
     e.add_argument(
         "--temporal-filter", choices=("klt", "cdf97", "haar"), default="klt",
