@@ -164,58 +164,15 @@ def _budgets(header: ClipHeader, max_bpv: float | None, planes: int) -> list[int
     return [int(total * header.gof_frames(k) / header.frames) for k in range(header.gof_count)]
 
 
-def prefix_for_bpv(
-    header: ClipHeader, gofs: list[GofEntry], bpv: float, index_bytes: int, uniform: bool = False
-) -> list[int]:
-    """Bytes to take from each GOF so that header, index and prefixes come to ``bpv``.
-
-    By default the bytes go where they lower the clip's squared error most: every GOF gets
-    its first bit-plane pass, then the segments between the index's breakpoints (each GOF's
-    lower convex hull of bytes against squared error, linear in between) are taken in order
-    of falling slope until the bytes run out, the Lagrangian allocation at equal slope. This
-    is ours; the paper gives every GOF the same bpv, which ``uniform`` (or an index without
-    breakpoints) does: bytes in proportion to frames. Measured on the bench clips (256^2,
-    16-frame GOFs, index errors): samba's dancing has quiet and busy GOFs and gets 5-11%
-    less RMS at equal bytes; the steady gallops of horse and elephant gain nothing (< 0.2%).
-    """
+def prefix_for_bpv(header: ClipHeader, gofs: list[GofEntry], bpv: float, index_bytes: int) -> list[int]:
+    """Bytes to take from each GOF so that header, index and prefixes come to ``bpv``: the
+    same bpv for every GOF, as the paper does. Sharing them at equal slope of the index's
+    error curves was tried: BD-rate -0.9% on samba, +1.0% on horse (tests/bench/rd.py, 12
+    evaluation frames; the index's errors are in the sample domain, and much of that error
+    lies along the surface, which the surface distance does not see), so not kept."""
     vertices = header.vertices or header.height * header.width
-    total = int(bpv * vertices * header.frames / 8 - index_bytes)
-    even = [max(0, min(g.length, int(total * g.frames / header.frames))) for g in gofs]
-    if uniform or total <= 0 or not all(g.breakpoints for g in gofs):
-        return even
-    cuts, segments = [], []
-    for k, g in enumerate(gofs):
-        hull: list[tuple[int, float]] = []
-        for b, e in g.breakpoints:  # error summed over the GOF's samples (the same H x W for every GOF)
-            point = (b, e * g.frames)
-            if hull and point[1] >= hull[-1][1]:  # no drop for these bytes
-                continue
-            if hull and hull[-1][0] == point[0]:
-                hull.pop()
-            while len(hull) >= 2 and _turns_up(hull[-2], hull[-1], point):
-                hull.pop()
-            hull.append(point)
-        cuts.append(min(hull[0][0], g.length))
-        segments += [((e0 - e1) / (b1 - b0), k, b1 - b0) for (b0, e0), (b1, e1) in zip(hull, hull[1:])]
-    left = total - sum(cuts)
-    if left < 0:
-        return even
-    for _, k, size in sorted(segments, key=lambda s: -s[0]):  # a GOF's own slopes fall: its segments stay in order
-        take = min(size, left)
-        cuts[k] += take
-        left -= take
-        if not left:
-            break
-    for k, g in enumerate(gofs):  # bytes left over: a stream cut past its last breakpoint has more
-        take = max(0, min(g.length - cuts[k], left))
-        cuts[k] += take
-        left -= take
-    return [min(c, g.length) for c, g in zip(cuts, gofs)]
-
-
-def _turns_up(a: tuple[int, float], b: tuple[int, float], c: tuple[int, float]) -> bool:
-    """Whether ``b`` lies on or above the chord from ``a`` to ``c`` (not on the lower hull)."""
-    return (b[1] - a[1]) * (c[0] - a[0]) >= (c[1] - a[1]) * (b[0] - a[0])
+    total = bpv * vertices * header.frames / 8 - index_bytes
+    return [max(0, min(g.length, int(total * g.frames / header.frames))) for g in gofs]
 
 
 class ClipDecoder:

@@ -98,29 +98,6 @@ def test_full_stream_codes_at_least_16_planes_below_the_largest_coefficient():
     assert info.planes >= 17 and info.planes_complete == info.planes
 
 
-def test_bytes_go_where_they_lower_the_error_most():
-    """``prefix_for_bpv`` spends exactly the budget, and the clip's error (the index's) is no
-    higher than an even split's: here the GOF whose error is soon spent gets fewer bytes."""
-    header = container.ClipHeader(32, 1000, 8, 8, 16, 3, 4, 1.0, (0, 0, 0), (1, 1, 1))
-    steep = tuple((b, 100.0 * 0.5 ** (b / 100)) for b in range(100, 3100, 300))
-    flat = tuple((b, 10.0 * 0.5 ** (b / 1000)) for b in range(100, 3100, 300))
-    gofs = [container.GofEntry(0, 3000, 16, steep), container.GofEntry(3000, 3000, 16, flat)]
-
-    def error(cuts):
-        return sum(np.interp(c, *zip(*g.breakpoints)) for g, c in zip(gofs, cuts))
-
-    for bpv in (0.5, 1, 2):
-        budget = int(bpv * 1000 * 32 / 8) - 50
-        cuts, even = prefix_for_bpv(header, gofs, bpv, 50), prefix_for_bpv(header, gofs, bpv, 50, uniform=True)
-        assert sum(cuts) == min(budget, 6000) and sum(even) <= budget
-        assert error(cuts) <= error(even) + 1e-9
-        if bpv == 1:
-            assert cuts[0] < even[0] and error(cuts) < 0.8 * error(even)
-    # Without breakpoints the split is even.
-    bare = [container.GofEntry(0, 3000, 16), container.GofEntry(3000, 3000, 16)]
-    assert prefix_for_bpv(header, bare, 4, 50) == prefix_for_bpv(header, bare, 4, 50, uniform=True)
-
-
 def test_a_singular_klt_basis_decodes_without_error(cl_transform):
     """The decoder never inverts a file's basis: all zeros decodes (to the centre), on both
     transforms, instead of raising a linear-algebra error."""

@@ -34,9 +34,7 @@ def test_play_a_file_writes_every_frame(player, folder, tmp_path):
                         width=96, height=64)  # fmt: skip
     files = sorted(tmp_path.glob("frame_*.png"))
     assert stats.frames == 30 and len(files) == 30 and stats.stalls == 0
-    # the mean over frames shown: the GOFs get unequal shares (clip.prefix_for_bpv), and the
-    # last 6 of the 30 frames replay GOF 0
-    assert stats.bpv == pytest.approx(2.0, rel=0.06)
+    assert stats.bpv == pytest.approx(2.0, rel=0.02)
     a, b = (np.asarray(Image.open(files[k]), dtype=float) for k in (0, 12))
     assert a.shape == (64, 96, 3) and np.abs(a - b).mean() > 0.1  # it moves (and loops past frame 24)
 

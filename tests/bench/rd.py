@@ -12,8 +12,8 @@ vertices x frames), every frame's bytes counted, the first frame's included: all
 intra at frame 0):
 
 - ours: one encode at 512^2 with side information (header, index and side information
-  counted), truncated to 12 rates from 0.25 to 16 bpv (the bytes shared among the GOFs by
-  ``clip.prefix_for_bpv``), stitched and smoothed as the player shows it;
+  counted), truncated to 12 rates from 0.25 to 16 bpv (``clip.prefix_for_bpv``), stitched
+  and smoothed as the player shows it;
 - Draco per frame (DracoPy, quantization 8..14 bits, compression level 10): each frame a
   complete mesh, so its connectivity is paid in every frame (that is what per-frame Draco
   sends);
@@ -116,14 +116,14 @@ def encoded(
     return gv, gvs, float(timing.read_text()) if timing.exists() else float("nan")
 
 
-def ours(seq, gv, gvs_path, enc_s, sc: Scorer, transform, label: str = "ours", uniform: bool = False) -> list[dict]:
+def ours(seq, gv, gvs_path, enc_s, sc: Scorer, transform, label: str = "ours") -> list[dict]:
     f = GvsFile(gvs_path)
     h = f.header
     dec = clip.ClipDecoder(h, transform)
     proc = post.processor(h, ("stitch", "smooth"), transform)
     out = []
     for rate in OUR_RATES:
-        cuts = clip.prefix_for_bpv(h, f.gofs, rate, f.index_bytes, uniform)
+        cuts = clip.prefix_for_bpv(h, f.gofs, rate, f.index_bytes)
         t0 = time.perf_counter()
         frames = np.concatenate([dec.decode_gof(k, f.payload(k, cuts[k]), proc)[0] for k in range(h.gof_count)])
         dec_s = time.perf_counter() - t0
@@ -267,8 +267,7 @@ def main() -> int:
     ap.add_argument(
         "--methods", default="ours,draco,x265,jpeg2000,zstd",
         help="comma-separated; ours-N and x265-N add ours and x265 on an N x N geometry video (default: 512^2), "
-        "ours-haar and ours-N-haar ours with the paper's Haar along time (ours-cdf97: CDF 9/7), ours-even and "
-        "ours-N-even with the paper's even split of the bytes over the GOFs (and both: ours-N-haar-even); "
+        "ours-haar and ours-N-haar ours with the paper's Haar along time (ours-cdf97: CDF 9/7); "
         "x265-kK and x265-N-kK x265 with a closed GOP of K frames (our K-frame GOFs' random access)",
     )  # fmt: skip
     ap.add_argument("--gof", type=int, default=16, help="our encodes' frames per GOF (default 16)")
@@ -308,7 +307,7 @@ def main() -> int:
                     name, seq, Path(args.cache), transform, size,
                     gof[:2] + (next((p for p in parts if p in ("haar", "cdf97")), gof[2]),),
                 )  # fmt: skip
-                rows += ours(seq, g, path, seconds, sc, transform, m, uniform="even" in parts)
+                rows += ours(seq, g, path, seconds, sc, transform, m)
                 floors.setdefault(size, sc.grid(g.frames)[0])
             elif m == "draco":
                 rows += draco(seq, sc)
