@@ -1,6 +1,7 @@
 """Player benchmark (issue 6): decode-pipeline throughput, render speed, peak memory.
 
     python tests/bench/player.py [--clip elephant-gallop] [--bpv 2] [--gofs 12] [--cache DIR] [--json F]
+                                 [--temporal-filter klt|cdf97|haar]
 
 The clip (from ../shared/data, or $GEOVIDEO_DATA) is converted at 512^2 and encoded with
 side information once, into --cache (default /tmp/geovideo-bench). Then, on 2 cores with
@@ -27,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import re
 import shutil
 import statistics
@@ -51,16 +51,20 @@ CONFIGS = (("stitch + smooth", ("stitch", "smooth"), 0), ("stitch", ("stitch",),
            ("lod 1 (256^2)", (), 1), ("lod 2 (128^2)", (), 2))  # fmt: skip
 
 
-def prepare(name: str, cache: Path) -> Path:
+def prepare(name: str, cache: Path, temporal_filter: str = "klt") -> Path:
     cache.mkdir(parents=True, exist_ok=True)
-    path = cache / f"{name}.gvs"
-    if path.exists():
+    path = cache / (f"{name}.gvs" if temporal_filter == "klt" else f"{name}-{temporal_filter}.gvs")
+    if path.exists() and GvsFile(path).header.temporal_filter == temporal_filter:  # not a cache from an older encoder
         return path
     t0 = time.perf_counter()
     seq = mesh.load(str(data_dir() / name))
     gv = geometry_video.convert(seq, 512)
     side = post.side_info(gv.frames, gv.features)
-    path.write_bytes(clip.encode_clip(gv.frames, vertices=gv.vertices, transform=OpenCLTransform(), side=side))
+    path.write_bytes(
+        clip.encode_clip(
+            gv.frames, vertices=gv.vertices, transform=OpenCLTransform(), side=side, temporal_filter=temporal_filter
+        )
+    )
     print(f"{name}: converted and encoded in {time.perf_counter() - t0:.0f} s into {path}", flush=True)
     return path
 
@@ -127,6 +131,18 @@ def render_speed(f: GvsFile, cuts: list[int], transform) -> dict:
     return out
 
 
+# Runs argv[1:] and reports its peak RSS. A child's ru_maxrss starts at its parent's RSS at
+# fork (Linux keeps the high-water mark across exec), so the bench, large after encoding,
+# would inflate every figure; this small process in between keeps the measure honest.
+MEASURE = (
+    "import os, subprocess, sys\n"
+    "p = subprocess.Popen(sys.argv[1:])\n"
+    "_, status, usage = os.wait4(p.pid, 0)\n"
+    "print(f'max_rss_kb {usage.ru_maxrss}', file=sys.stderr)\n"
+    "sys.exit(os.waitstatus_to_exitcode(status))\n"
+)
+
+
 def peak_memory(path: Path, bpv: float) -> dict:
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -140,15 +156,14 @@ def peak_memory(path: Path, bpv: float) -> dict:
         for name, c in runs:
             t0 = time.perf_counter()
             with tempfile.TemporaryFile("w+") as log:
-                proc = subprocess.Popen(c, stdout=subprocess.DEVNULL, stderr=log, text=True)
-                _, status, usage = os.wait4(proc.pid, 0)  # the rusage of what ran: Popen.wait has none
-                proc.returncode = os.waitstatus_to_exitcode(status)
+                proc = subprocess.run([sys.executable, "-c", MEASURE, *c], stdout=subprocess.DEVNULL, stderr=log)
                 log.seek(0)
                 err = log.read()
-            if proc.returncode != 0:
+            rss = re.findall(r"max_rss_kb (\d+)", err)
+            if proc.returncode != 0 or not rss:
                 out[name] = {"error": f"exit {proc.returncode}: {err.strip()[-300:]}"}
                 continue
-            entry = {"max_rss_mb": usage.ru_maxrss / 1024, "seconds": time.perf_counter() - t0}
+            entry = {"max_rss_mb": int(rss[-1]) / 1024, "seconds": time.perf_counter() - t0}
             m = re.search(r"(showed|wrote) (\d+) frames.* in ([0-9.]+) s", err)
             if m and name.startswith("window"):
                 entry["frames_drawn_per_s"] = int(m.group(2)) / float(m.group(3))
@@ -163,11 +178,14 @@ def main() -> int:
     ap.add_argument("--gofs", type=int, default=12, help="GOFs played per pipeline run (the clip loops)")
     ap.add_argument("--cache", default="/tmp/geovideo-bench")
     ap.add_argument("--json", default=None)
+    ap.add_argument(
+        "--temporal-filter", default="klt", choices=("klt", "cdf97", "haar"), help="the encode's (default klt)"
+    )
     args = ap.parse_args()
     if not (data_dir() / args.clip).exists():
         print(f"no {data_dir() / args.clip}: nothing to measure", file=sys.stderr)
         return 1
-    path = prepare(args.clip, Path(args.cache))
+    path = prepare(args.clip, Path(args.cache), args.temporal_filter)
     f = GvsFile(path)
     h = f.header
     cuts = clip.prefix_for_bpv(h, f.gofs, args.bpv, f.index_bytes)
