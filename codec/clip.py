@@ -16,8 +16,19 @@ import numpy as np
 from . import container, dwt, post, speck
 from .container import ClipHeader, GofEntry
 
-DEFAULT_PLANES = 20
-"""Bit-planes below the largest coefficient of the clip that the full stream codes."""
+DEFAULT_PLANES = 22
+"""Bit-planes below the largest coefficient of the clip that the full stream codes: 20 did
+with 4 spatial levels; each further level doubles the low band's peak, so 6 levels need 2
+more for the full stream to reach the same error (elephant 512^2: 1.10e-4 RMS, its
+remeshing floor 1.07e-4)."""
+
+DEFAULT_SPATIAL_LEVELS = 6
+"""CDF 9/7 levels in space, fewer where the coarsest band would be smaller than 4 x 4
+(``default_spatial_levels``). The paper uses 4; 6 leaves the coarsest band 4 x 4 at 256^2
+and 8 x 8 at 512^2, and measured with tests/bench/rd.py
+(16-frame GOFs, KLT along time) its BD-rate against 4 is elephant (512^2) -13.0%, horse
+(256^2) -6.3%, samba (256^2) -2.8%, most of it below 1 bpv (5 levels: -11.1%, -5.9%,
+-2.7%)."""
 
 
 class NumpyTransform:
@@ -40,6 +51,14 @@ def default_transform():
         return OpenCLTransform()
     except Exception:  # no OpenCL platform: the reference still works, only slower
         return NumpyTransform()
+
+
+def default_spatial_levels(height: int, width: int) -> int:
+    """``DEFAULT_SPATIAL_LEVELS``, or fewer so that the coarsest band keeps 4 x 4 samples."""
+    levels, n = 0, min(height, width)
+    while levels < DEFAULT_SPATIAL_LEVELS and (n + 1) // 2 >= 4:
+        n, levels = (n + 1) // 2, levels + 1
+    return levels
 
 
 def bits_per_vertex(nbytes: int, vertices: int, frames: int) -> float:
@@ -69,7 +88,7 @@ def encode_clip(
     frames: np.ndarray,
     vertices: int = 0,
     gof_size: int = 16,
-    spatial_levels: int = 4,
+    spatial_levels: int | None = None,
     temporal_levels: int = 4,
     temporal_filter: str = "klt",
     max_bpv: float | None = None,
@@ -82,11 +101,12 @@ def encode_clip(
     """Encode a geometry video ``(T, H, W, 3)`` into the bytes of a .gvs file.
 
     ``vertices`` is the source mesh's vertex count (bpv is counted against it; 0 uses the
-    grid's H * W). ``temporal_filter`` is ``"klt"`` (ours, the default: one basis per GOF
-    length, estimated here from the whole clip and stored in the header), ``"cdf97"`` (ours)
-    or ``"haar"`` (the paper's): see ``dwt.py`` for what each gains. ``max_bpv`` caps the whole file,
-    header and index included. ``side`` is the post-processing's side information (a
-    ``post.SideInfo``, left unchanged), stored in the header with the smoothing limits
+    grid's H * W). ``spatial_levels`` None is ``default_spatial_levels``. ``temporal_filter``
+    is ``"klt"`` (ours, the default: one basis per GOF length, estimated here from the whole
+    clip and stored in the header), ``"cdf97"`` (ours) or ``"haar"`` (the paper's): see
+    ``dwt.py`` for what each gains. ``max_bpv`` caps the whole file, header and index
+    included. ``side`` is the post-processing's side information (a ``post.SideInfo``, left
+    unchanged), stored in the header with the smoothing limits
     measured here once the GOFs are coded (``post.smoothing_limits``).
     """
     frames = np.asarray(frames)
@@ -97,6 +117,8 @@ def encode_clip(
     if not 1 <= planes <= 30:
         raise ValueError("planes must be in 1..30")
     T, H, W, _ = frames.shape
+    if spatial_levels is None:
+        spatial_levels = default_spatial_levels(H, W)
     transform = transform or default_transform()
     lo, hi = frames.min(axis=(0, 1, 2)).astype(np.float64), frames.max(axis=(0, 1, 2)).astype(np.float64)
     center = ((lo + hi) / 2).astype(np.float32)

@@ -422,7 +422,11 @@ def build_parser() -> argparse.ArgumentParser:
         "51.8%%: the gallop's whole cycle fits; tests/bench/rd.py), at the cost of 48-frame random access and 3x the "
         "player's memory per GOF",
     )  # fmt: skip
-    e.add_argument("--spatial-levels", type=int, default=4, help="CDF 9/7 levels (default 4)")
+    e.add_argument(
+        "--spatial-levels", type=int, default=None,
+        help=f"CDF 9/7 levels in space (default {clipmod.DEFAULT_SPATIAL_LEVELS}, fewer on grids under 256^2 so that "
+        "the coarsest band keeps 4 x 4; the paper's 4 needs 3-13%% more bits at equal RMS, tests/bench/rd.py)",
+    )  # fmt: skip
     e.add_argument(
         "--temporal-levels", type=int, default=4,
         help="wavelet levels along time for --temporal-filter cdf97 or haar (default 4; the KLT has none)",

@@ -53,7 +53,7 @@ def test_error_falls_with_the_rate_and_matches_the_index():
 
 def test_max_bpv_caps_the_file():
     clip = synthetic.wobbling_sphere(20, 32)
-    for cap in (0.5, 2.0):
+    for cap in (1.0, 2.0):  # the header holds 544 bytes of KLT bases here: 0.5 bpv (1250 bytes) is mostly index
         data = encode_clip(clip, vertices=1000, max_bpv=cap, transform=NumpyTransform())
         assert cap * 0.8 <= bits_per_vertex(len(data), 1000, 20) <= cap
     with pytest.raises(ValueError, match="does not even pay"):
@@ -117,3 +117,10 @@ def test_a_singular_klt_basis_decodes_without_error(cl_transform):
         for k, g in enumerate(gofs):
             frames, _ = dec.decode_gof(k, bytes(data[g.offset : g.offset + g.length]))
             np.testing.assert_allclose(frames, np.broadcast_to(header.center, frames.shape), atol=1e-6)
+
+
+def test_default_spatial_levels_keep_a_4x4_coarsest_band():
+    from geovideo.codec.clip import default_spatial_levels
+
+    assert [default_spatial_levels(n, n) for n in (512, 256, 128, 64, 32, 8, 4)] == [6, 6, 5, 4, 3, 1, 0]
+    assert default_spatial_levels(512, 100) == 5  # 100 -> 50 -> 25 -> 13 -> 7 -> 4

@@ -54,8 +54,10 @@ CONFIGS = (("stitch + smooth", ("stitch", "smooth"), 0), ("stitch", ("stitch",),
 def prepare(name: str, cache: Path, temporal_filter: str = "klt") -> Path:
     cache.mkdir(parents=True, exist_ok=True)
     path = cache / (f"{name}.gvs" if temporal_filter == "klt" else f"{name}-{temporal_filter}.gvs")
-    if path.exists() and GvsFile(path).header.temporal_filter == temporal_filter:  # not a cache from an older encoder
-        return path
+    if path.exists():  # unless it is a cache from an older encoder
+        h = GvsFile(path).header
+        if (h.temporal_filter, h.spatial_levels) == (temporal_filter, clip.default_spatial_levels(512, 512)):
+            return path
     t0 = time.perf_counter()
     seq = mesh.load(str(data_dir() / name))
     gv = geometry_video.convert(seq, 512)

@@ -106,7 +106,9 @@ def encoded(
         + ("" if gof[2] == "klt" else f"-{gof[2]}")
     )
     gvs, timing = cache / f"{stem}.gvs", cache / f"{stem}.encode_s"
-    if not gvs.exists() or GvsFile(gvs).header.temporal_filter != gof[2]:  # a cache from before the KLT
+    cached = GvsFile(gvs).header if gvs.exists() else None
+    want = (gof[2], clip.default_spatial_levels(size, size))
+    if not cached or (cached.temporal_filter, cached.spatial_levels) != want:
         t0 = time.perf_counter()
         side = post.side_info(gv.frames, gv.features)
         data = clip.encode_clip(gv.frames, vertices=seq.vertices.shape[1], gof_size=gof[0], temporal_levels=gof[1],
