@@ -391,7 +391,8 @@ def build_parser() -> argparse.ArgumentParser:
         parser.add_argument(
             "--size", type=_size, default=512,
             help="geometry image size N, 8..4096, or auto: the smallest power of two with N^2 >= 4 x the mesh's "
-            "vertices, 64..512 (smaller meshes gain below ~4 bpv; default 512)",
+            "vertices, 64..512 (on small meshes it ties 512 overall, wins below ~1.5 bpv and is 4x less work to "
+            "play; default 512)",
         )  # fmt: skip
         parser.add_argument(
             "--cut-rounds", type=int, default=8, help="paths the cut search may add to the initial cut (default 8)"
