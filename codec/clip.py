@@ -25,10 +25,10 @@ remeshing floor 1.07e-4)."""
 DEFAULT_SPATIAL_LEVELS = 6
 """CDF 9/7 levels in space, fewer where the coarsest band would be smaller than 4 x 4
 (``default_spatial_levels``). The paper uses 4; 6 leaves the coarsest band 4 x 4 at 256^2
-and 8 x 8 at 512^2, and measured with tests/bench/rd.py
-(16-frame GOFs, KLT along time) its BD-rate against 4 is elephant (512^2) -13.0%, horse
-(256^2) -6.3%, samba (256^2) -2.8%, most of it below 1 bpv (5 levels: -11.1%, -5.9%,
--2.7%)."""
+and 8 x 8 at 512^2. Its BD-rate against 4 (16-frame GOFs, KLT along time; the baseline is
+``tests/bench/rd.py --spatial-levels 4``) is elephant -12.1% (512^2), horse -6.3% (256^2)
+and -25.4% (512^2), samba -2.7% (256^2), most of it below 1 bpv. 5 levels gave about 90% of
+that in a one-off script."""
 
 
 class NumpyTransform:
@@ -106,8 +106,8 @@ def encode_clip(
     clip and stored in the header), ``"cdf97"`` (ours) or ``"haar"`` (the paper's): see
     ``dwt.py`` for what each gains. ``max_bpv`` caps the whole file, header and index
     included. ``side`` is the post-processing's side information (a ``post.SideInfo``, left
-    unchanged), stored in the header with the smoothing limits
-    measured here once the GOFs are coded (``post.smoothing_limits``).
+    unchanged), stored in the header with the smoothing limits measured here once the GOFs
+    are coded (``post.smoothing_limits``).
     """
     frames = np.asarray(frames)
     if frames.ndim != 4 or frames.shape[3] != 3:

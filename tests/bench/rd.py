@@ -2,7 +2,8 @@
 
     python tests/bench/rd.py [--clips horse-gallop,elephant-gallop,samba] [--max-frames 48]
                              [--eval-frames 3] [--samples 100000] [--x265-preset slow]
-                             [--cache DIR] [--out DIR]
+                             [--methods ours,draco,...] [--gof 16] [--temporal-levels 4]
+                             [--temporal-filter klt] [--spatial-levels N] [--cache DIR] [--out DIR]
 
 Per sequence (its first --max-frames frames: samba has 175, the others 48), every method is
 measured with the same metric (``metrics``: RMS of the METRO-style two-sided distance to the
@@ -29,9 +30,9 @@ intra at frame 0):
 
 Output: a table per sequence on stdout and in --out/rd.json (bpv, RMS, RMS as % of the
 diagonal, encode and decode seconds for the whole sequence), a log-log plot per sequence
-(--out/rd_NAME.png, the remeshing floor of each grid size dashed) and the BD-rate of ours against each peer
-over the RMS range both cover (``evaluate.bd_rate``). Geometry videos and encodes are cached
-in --cache.
+(--out/rd_NAME.png, the remeshing floor of each grid size dashed) and the BD-rate of ours
+against each peer over the RMS range both cover (``evaluate.bd_rate``). Geometry videos and
+encodes are cached in --cache.
 """
 
 from __future__ import annotations
@@ -94,25 +95,29 @@ def geometry_video_of(name: str, seq: mesh.Sequence, cache: Path, size: int = 51
 
 
 def encoded(
-    name: str, seq: mesh.Sequence, cache: Path, transform, size: int = 512, gof: tuple[int, int, str] = (16, 4, "klt")
-):
+    name: str, seq: mesh.Sequence, cache: Path, transform, size: int = 512,
+    gof: tuple[int, int, str, int | None] = (16, 4, "klt", None),
+):  # fmt: skip
     """(geometry video, its full encode with side information and ``gof`` = (frames per GOF,
-    temporal levels, temporal filter), cached, the encode's seconds)."""
+    temporal levels, temporal filter, spatial levels or None for the default), cached, the
+    encode's seconds)."""
     gv = geometry_video_of(name, seq, cache, size)
+    spatial = clip.default_spatial_levels(size, size) if gof[3] is None else gof[3]
     stem = (
         f"{name}-{seq.frames}"
         + ("" if size == 512 else f"-{size}")
         + ("" if gof[:2] == (16, 4) else f"-g{gof[0]}t{gof[1]}")
         + ("" if gof[2] == "klt" else f"-{gof[2]}")
+        + ("" if gof[3] is None else f"-s{spatial}")
     )
     gvs, timing = cache / f"{stem}.gvs", cache / f"{stem}.encode_s"
     cached = GvsFile(gvs).header if gvs.exists() else None
-    want = (gof[2], clip.default_spatial_levels(size, size))
-    if not cached or (cached.temporal_filter, cached.spatial_levels) != want:
+    if not cached or (cached.temporal_filter, cached.spatial_levels) != (gof[2], spatial):  # an older encoder's
         t0 = time.perf_counter()
         side = post.side_info(gv.frames, gv.features)
         data = clip.encode_clip(gv.frames, vertices=seq.vertices.shape[1], gof_size=gof[0], temporal_levels=gof[1],
-                                temporal_filter=gof[2], transform=transform, side=side)  # fmt: skip
+                                temporal_filter=gof[2], spatial_levels=spatial, transform=transform,
+                                side=side)  # fmt: skip
         gvs.write_bytes(data)
         timing.write_text(f"{time.perf_counter() - t0:.3f}")
     return gv, gvs, float(timing.read_text()) if timing.exists() else float("nan")
@@ -275,13 +280,14 @@ def main() -> int:
     ap.add_argument("--gof", type=int, default=16, help="our encodes' frames per GOF (default 16)")
     ap.add_argument("--temporal-levels", type=int, default=4, help="our encodes' levels along time (default 4)")
     ap.add_argument("--temporal-filter", default="klt", choices=("klt", "cdf97", "haar"), help="ours along time (klt)")
+    ap.add_argument("--spatial-levels", type=int, default=None, help="ours in space (default: the encoder's)")
     ap.add_argument("--cache", default="/tmp/geovideo-bench")
     ap.add_argument("--out", default="rd-out")
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     methods = args.methods.split(",")
-    gof = (args.gof, args.temporal_levels, args.temporal_filter)
+    gof = (args.gof, args.temporal_levels, args.temporal_filter, args.spatial_levels)
     transform = OpenCLTransform()
     report = {}
     t_all = time.perf_counter()
@@ -307,7 +313,7 @@ def main() -> int:
                 size = next((int(p) for p in parts if p.isdigit()), 512)
                 g, path, seconds = encoded(
                     name, seq, Path(args.cache), transform, size,
-                    gof[:2] + (next((p for p in parts if p in ("haar", "cdf97")), gof[2]),),
+                    (*gof[:2], next((p for p in parts if p in ("haar", "cdf97")), gof[2]), gof[3]),
                 )  # fmt: skip
                 rows += ours(seq, g, path, seconds, sc, transform, m)
                 floors.setdefault(size, sc.grid(g.frames)[0])
