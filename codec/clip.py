@@ -8,12 +8,13 @@ backend (``dwt`` numpy reference or ``dwt_cl`` OpenCL) with ``forward``/``invers
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable
 
 import numpy as np
 
-from . import container, dwt, post, speck
+from . import container, dwt, post, refine, source_mesh, speck
 from .container import ClipHeader, GofEntry
 
 DEFAULT_PLANES = 22
@@ -29,6 +30,27 @@ and 8 x 8 at 512^2. Its BD-rate against 4 (16-frame GOFs, KLT along time; the ba
 ``tests/bench/rd.py --spatial-levels 4``) is elephant -12.1% (512^2), horse -6.3% (256^2)
 and -25.4% (512^2), samba -2.7% (256^2), most of it below 1 bpv. 5 levels gave about 90% of
 that in a one-off script."""
+
+
+DEFAULT_PRECISION = 16
+"""``encode --precision``: the full stream keeps every source vertex within the bounding
+box's diagonal / 2^16 of where it was (about the float32 OBJ's own resolution at a model's
+scale is 2^-23; 16 bits is far below any visible or measurable surface error)."""
+
+LOWEST_BPV = 0.1
+"""The lowest rate the encoder weighs when it picks where a GOF's refinement starts
+(``_refined_gof``)."""
+
+
+@dataclasses.dataclass
+class Source:
+    """The source mesh an encoder codes beside the geometry video: its ``connectivity`` (a
+    ``source_mesh.Connectivity``) and ``positions (T, V, 3)``; ``precision`` bits (the full
+    stream's worst vertex error is the diagonal / 2^precision), or None for no refinement."""
+
+    connectivity: source_mesh.Connectivity
+    positions: np.ndarray
+    precision: int | None = DEFAULT_PRECISION
 
 
 class NumpyTransform:
@@ -97,6 +119,7 @@ def encode_clip(
     transform=None,
     progress: Callable[[str], None] | None = None,
     side=None,
+    source: Source | None = None,
 ) -> bytes:
     """Encode a geometry video ``(T, H, W, 3)`` into the bytes of a .gvs file.
 
@@ -107,7 +130,8 @@ def encode_clip(
     ``dwt.py`` for what each gains. ``max_bpv`` caps the whole file, header and index
     included. ``side`` is the post-processing's side information (a ``post.SideInfo``, left
     unchanged), stored in the header with the smoothing limits measured here once the GOFs
-    are coded (``post.smoothing_limits``).
+    are coded (``post.smoothing_limits``). ``source`` (a ``Source``) adds the connectivity
+    block and, with a precision, each GOF's refinement layer after its geometry video.
     """
     frames = np.asarray(frames)
     if frames.ndim != 4 or frames.shape[3] != 3:
@@ -155,6 +179,9 @@ def encode_clip(
         coeffs[k] = None  # free as we go
         if progress:
             progress(f"code GOF {k + 1}/{header.gof_count}: {len(data)} bytes")
+    if source is not None:
+        header, payloads, breakpoints = _add_source(header, frames, payloads, breakpoints, source, transform,
+                                                    budgets, progress)  # fmt: skip
     if side is not None and side.feature_blocks is not None:
         dec = ClipDecoder(header, transform)
 
@@ -169,6 +196,90 @@ def encode_clip(
         if progress:
             progress(f"smoothing limits: {limits}")
     return container.pack(header, payloads, breakpoints)
+
+
+def head_bytes(header: ClipHeader, k: int, nbytes: int) -> int:
+    """Of the first ``nbytes`` bytes of GOF ``k``'s payload, those of the geometry video."""
+    return min(nbytes, header.heads[k]) if header.heads else nbytes
+
+
+def _synthesis(header: ClipHeader, frames: int) -> np.ndarray | None:
+    """The refinement's basis along time for GOFs of ``frames``: the clip's KLT, else None."""
+    if header.temporal_filter != "klt":
+        return None
+    return np.frombuffer(header.basis(frames), np.float32).astype(np.float64).reshape(frames, frames)
+
+
+def _add_source(header, frames, payloads, breakpoints, source: Source, transform, budgets, progress):
+    """The header with the connectivity block, and each GOF's payload and breakpoints with its
+    refinement (``_refined_gof``); every breakpoint's error is then measured at the source
+    vertices (squared model units per coordinate)."""
+    conn = source.connectivity
+    positions = np.asarray(source.positions, dtype=np.float64)
+    if positions.shape != (header.frames, conn.vertices, 3) or conn.vertices != header.vertices:
+        raise ValueError(f"source positions {positions.shape} do not match {header.frames} frames of "
+                         f"{header.vertices} vertices")  # fmt: skip
+    header = dataclasses.replace(header, connectivity=source_mesh.pack(conn), heads=(0,) * header.gof_count)
+    step = 0.0
+    if source.precision is not None:
+        if not 4 <= source.precision <= 30:
+            raise ValueError("precision must be 4..30 bits")
+        gain = max(refine.basis_gain(_synthesis(header, n)) for n in header.basis_lengths)
+        step = 0.98 * header.diagonal / 2.0**source.precision / gain
+        header = dataclasses.replace(header, refine_step=step)
+    dec, layout = ClipDecoder(dataclasses.replace(header, heads=()), transform), refine.Layout.for_uv(conn.uv)
+    heads, out_payloads, out_points = [], [], []
+    for k, (data, points) in enumerate(zip(payloads, breakpoints)):
+        a = k * header.gof_size
+        src = positions[a : a + header.gof_frames(k)]
+        data, points, head = _refined_gof(dec, k, data, [b for b, _ in points], src, conn.uv, layout, step,
+                                          _synthesis(header, len(src)), budgets[k])  # fmt: skip
+        heads.append(head)
+        out_payloads.append(data)
+        out_points.append(points)
+        if progress:
+            rms = np.sqrt(points[-1][1]) if points else 0.0
+            progress(f"refine GOF {k + 1}/{header.gof_count}: geometry video {head} + refinement "
+                     f"{len(data) - head} bytes, RMS per coordinate {rms:.3e}")  # fmt: skip
+    return dataclasses.replace(header, heads=tuple(heads)), out_payloads, out_points
+
+
+def _refined_gof(dec, k, data, cuts, src, uv, layout, step, basis, budget):
+    """GOF ``k``'s payload: its geometry video's first ``head`` bytes, then the refinement
+    of what they leave at the source vertices. ``head`` is the one among the geometry
+    video's bit-plane ends (and its end) whose combined curve has the lowest mean log error
+    over log-spaced rates from ``LOWEST_BPV`` to the longest candidate: each one is coded.
+    Returns the payload, its breakpoints and ``head``."""
+    cuts = sorted(set(cuts) | {len(data)})
+    samples = {b: source_mesh.sample(dec.decode_gof(k, data[:b])[0], uv).astype(np.float64) for b in cuts}
+    head_points = [(b, float(np.mean((src - samples[b]) ** 2))) for b in cuts if b > 0]
+    if step == 0:  # connectivity only: the geometry video is the whole payload
+        return data, head_points[-1 - container.MAX_BREAKPOINTS + 1 :], len(data)
+    n = src.size
+    tries = []
+    for head in cuts:
+        limit = None if budget is None else max(0, budget - head)
+        tail, points = refine.encode(src - samples[head], layout, step, basis, limit)
+        curve = [p for p in head_points if p[0] <= head] + [(head + b, e / n) for b, e in points]
+        tries.append((head, tail, curve))
+    lo = max(1, int(LOWEST_BPV * src.shape[0] * src.shape[1] / 8))
+    hi = max(h + len(t) for h, t, _ in tries)
+    rates = np.geomspace(lo, max(hi, lo + 1), 96)
+
+    def score(curve):
+        b = np.array([p[0] for p in curve])
+        e = np.array([max(p[1], 1e-300) for p in curve])
+        at = np.searchsorted(b, rates, side="right") - 1  # the last breakpoint a rate reaches
+        return float(np.mean(np.log(e[np.maximum(at, 0)])))
+
+    head, tail, curve = min(tries, key=lambda t: score(t[2]))
+    payload = data[:head] + tail
+    if budget is not None:
+        payload = payload[:budget]
+    curve = [p for p in curve if p[0] <= len(payload)]
+    if len(curve) > container.MAX_BREAKPOINTS:  # keep the refinement's, drop the earliest of the video's
+        curve = curve[len(curve) - container.MAX_BREAKPOINTS :]
+    return payload, curve, head
 
 
 def _budgets(header: ClipHeader, max_bpv: float | None, planes: int) -> list[int | None]:
@@ -213,6 +324,34 @@ class ClipDecoder:
         out, scratch = self._buffers[shape]
         return speck.decode(data, *shape[1:], out=out, scratch=scratch)
 
+    @functools.cached_property
+    def _layout(self) -> refine.Layout:
+        return refine.Layout.for_uv(self.header.source.uv)
+
+    def decode_source(
+        self, k: int, data: bytes, processor: post.PostProcessor | None = None, lod: int = 0
+    ) -> tuple[np.ndarray, np.ndarray, speck.DecodeInfo]:
+        """GOF ``k`` at the source vertices from a prefix of its payload: ``(positions (t, V, 3)
+        float32, frames (t, H, W, 3), info)``. Within the geometry video's bytes the frames are
+        post-processed by ``processor`` and sampled; past them, the frames are the geometry
+        video's own (what the encoder measured its refinement against), the positions their
+        samples plus the refinement decoded from the rest."""
+        h = self.header
+        if h.source is None:
+            raise ValueError("the file has no connectivity block")
+        head = head_bytes(h, k, len(data))
+        refined = len(data) > head and h.refine_step > 0
+        frames, info = self.decode_gof(k, data[:head], None if refined else processor, lod)
+        positions = source_mesh.sample(frames, h.source.uv)
+        if refined:
+            positions += self.decode_refinement(k, data[head:])
+        return positions, frames, info
+
+    def decode_refinement(self, k: int, tail: bytes) -> np.ndarray:
+        """``(t, V, 3) float32``: GOF ``k``'s refinement from a prefix of its bytes."""
+        n = self.header.gof_frames(k)
+        return refine.decode(tail, n, self._layout, self.header.refine_step, _synthesis(self.header, n))
+
     def decode_gof(
         self, k: int, data: bytes, processor: post.PostProcessor | None = None, lod: int = 0
     ) -> tuple[np.ndarray, speck.DecodeInfo]:
@@ -229,6 +368,7 @@ class ClipDecoder:
             raise IndexError(f"GOF {k} of {self.header.gof_count}")
         if lod and processor is not None:
             raise ValueError("post-processing runs on full-size frames only (lod 0)")
+        data = data[: head_bytes(self.header, k, len(data))]  # a refinement is not the video's
         coeffs, info = self.decode_coefficients(k, data)
         plan = _gof_plan(self.header, coeffs.shape[1])
         dwt.lod_shape(plan, lod)  # ValueError past the transform's depth

@@ -8,6 +8,7 @@ Everything wrong raises :class:`FormatError` with the field's name.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import struct
 import zlib
@@ -28,7 +29,7 @@ MAX_FRAMES = 1 << 20
 MAX_GRID = 4096
 MAX_GOF = 64
 MAX_LEVELS = 8
-MAX_BREAKPOINTS = 31
+MAX_BREAKPOINTS = 63  # a bit-plane pass each, of the geometry video and then of the refinement
 MAX_GOF_SAMPLES = 1 << 28  # 3 * gof * height * width: bounds the decoder's buffers (1 GiB)
 MAX_INDEX = GOF_ENTRY.size + MAX_BREAKPOINTS * BREAKPOINT.size  # per GOF
 MAX_SIDE = 1 << 20  # bytes of side information (post-processing; see post.py)
@@ -38,6 +39,10 @@ TEMPORAL_SHIFT, TEMPORAL_MASK = 1, 6  # flags bits 1-2: the transform along time
 TEMPORAL_CODES = {"haar": 0, "cdf97": 1, "klt": 2}  # Haar (the paper's), CDF 9/7, KLT (a basis block follows)
 MAX_BASIS = 2 * 2 * MAX_GOF**2  # bytes of KLT bases: at most two GOF lengths, float16
 MIN_STEP, MAX_STEP = 1e-30, 1e20  # so that 2^31 steps, the largest magnitude, stay finite in float32
+HAS_SOURCE = 8  # flags bit 3: a source block (connectivity and refinement) follows the side information
+SOURCE_FIXED = struct.Struct("<Id")  # connectivity bytes, refinement step (0: no refinement)
+HEAD = struct.Struct("<I")  # per GOF: bytes of geometry video before its refinement
+MAX_SOURCE = 1 << 29  # bytes of connectivity
 
 
 @dataclass(frozen=True)
@@ -58,6 +63,19 @@ class ClipHeader:
     side: bytes = b""  # side information for post-processing (post.py decodes it); b"" if none
     temporal_filter: str = "haar"  # along time: "haar" (the paper's), "cdf97" or "klt" (dwt.TEMPORAL_FILTERS)
     temporal_basis: bytes = b""  # "klt": the synthesis matrices, float16, for each GOF length (basis_lengths)
+    connectivity: bytes = b""  # the source mesh (source_mesh.pack); b"" if the file has none
+    refine_step: float = 0.0  # the refinement layer's coefficient step (refine.py); 0 if none
+    heads: tuple[int, ...] = ()  # with connectivity: per GOF, the geometry video's bytes before the refinement
+
+    @functools.cached_property
+    def source(self):
+        """The source mesh's ``source_mesh.Connectivity`` (None without a connectivity block);
+        ``FormatError`` if the block is malformed."""
+        if not self.connectivity:
+            return None
+        from . import source_mesh
+
+        return source_mesh.unpack(self.connectivity, self.vertices)
 
     @property
     def gof_count(self) -> int:
@@ -127,6 +145,13 @@ def validate_header(h: ClipHeader, with_basis: bool = True) -> None:
     _check(h.temporal_filter in TEMPORAL_CODES, f"temporal filter {h.temporal_filter!r} is not one of {TEMPORAL_CODES}")
     if with_basis:
         _check_basis(h)
+    if h.connectivity:
+        _check(len(h.connectivity) <= MAX_SOURCE, f"{len(h.connectivity)} bytes of connectivity (at most {MAX_SOURCE})")
+        _check(len(h.heads) == h.gof_count, f"{len(h.heads)} refinement heads for {h.gof_count} GOFs")
+        _check(
+            h.refine_step == 0 or MIN_STEP <= h.refine_step <= MAX_STEP, f"refinement step {h.refine_step} out of range"
+        )
+        _check(h.vertices >= 3, "a connectivity block needs the source's vertex count")
 
 
 def _basis_size(h: ClipHeader) -> int:
@@ -144,7 +169,9 @@ def pack(header: ClipHeader, payloads: list[bytes], breakpoints: list[list[tuple
     validate_header(header)
     _check(len(payloads) == header.gof_count == len(breakpoints), "one payload and breakpoint list per GOF")
     head = index_size([len(b) for b in breakpoints], len(header.side), len(header.temporal_basis))
+    head += _source_size(header)
     flags = (HAS_SIDE if header.side else 0) | TEMPORAL_CODES[header.temporal_filter] << TEMPORAL_SHIFT
+    flags |= HAS_SOURCE if header.connectivity else 0
     fixed = HEADER.pack(
         MAGIC, VERSION, HEADER.size, header.frames, header.vertices, header.height, header.width,
         header.gof_size, header.spatial_levels, header.temporal_levels, flags, header.gof_count, header.step,
@@ -156,11 +183,20 @@ def pack(header: ClipHeader, payloads: list[bytes], breakpoints: list[list[tuple
         parts.append(GOF_ENTRY.pack(offset, len(data), header.gof_frames(k), len(points)))
         parts.extend(BREAKPOINT.pack(b, e) for b, e in points)
         offset += len(data)
+        if header.connectivity:
+            _check(header.heads[k] <= len(data), f"GOF {k}'s geometry video is longer than its payload")
     if header.side:
         parts += [SIDE_LENGTH.pack(len(header.side)), header.side]
+    if header.connectivity:
+        parts.append(SOURCE_FIXED.pack(len(header.connectivity), header.refine_step))
+        parts += [HEAD.pack(n) for n in header.heads] + [header.connectivity]
     parts.append(header.temporal_basis)
     index = b"".join(parts)
     return index + CRC.pack(zlib.crc32(index)) + b"".join(payloads)
+
+
+def _source_size(h: ClipHeader) -> int:
+    return SOURCE_FIXED.size + HEAD.size * h.gof_count + len(h.connectivity) if h.connectivity else 0
 
 
 def header_length(prefix: bytes) -> int | None:
@@ -176,6 +212,7 @@ def header_length(prefix: bytes) -> int | None:
     _check(1 <= gofs <= MAX_FRAMES, f"GOF count {gofs} out of range")
     side = SIDE_LENGTH.size + MAX_SIDE if fields[10] & HAS_SIDE else 0
     side += MAX_BASIS if fields[10] & TEMPORAL_MASK else 0
+    side += SOURCE_FIXED.size + HEAD.size * gofs + MAX_SOURCE if fields[10] & HAS_SOURCE else 0
     lo, hi = HEADER.size + gofs * GOF_ENTRY.size + CRC.size, HEADER.size + gofs * MAX_INDEX + side + CRC.size
     _check(lo <= length <= hi, f"index length {length} impossible for {gofs} GOFs")
     return length
@@ -192,7 +229,10 @@ def parse(prefix: bytes, file_size: int | None = None) -> tuple[ClipHeader, list
     stored = CRC.unpack_from(prefix, length - CRC.size)[0]
     _check(zlib.crc32(prefix[: length - CRC.size]) == stored, "header or index corrupt (CRC mismatch)")
     code = (f[10] & TEMPORAL_MASK) >> TEMPORAL_SHIFT
-    _check(f[10] & ~(HAS_SIDE | TEMPORAL_MASK) == 0 and code in TEMPORAL_CODES.values(), f"reserved flags {f[10]:#x}")
+    _check(
+        f[10] & ~(HAS_SIDE | TEMPORAL_MASK | HAS_SOURCE) == 0 and code in TEMPORAL_CODES.values(),
+        f"reserved flags {f[10]:#x}",
+    )
     header = ClipHeader(
         frames=f[3], vertices=f[4], height=f[5], width=f[6], gof_size=f[7], spatial_levels=f[8],
         temporal_levels=f[9], step=f[12], bbox_min=tuple(f[13:16]), bbox_max=tuple(f[16:19]), frame_rate=f[19],
@@ -225,11 +265,28 @@ def parse(prefix: bytes, file_size: int | None = None) -> tuple[ClipHeader, list
         _check(0 < n <= MAX_SIDE and pos + n <= length - CRC.size, f"side information of {n} bytes does not fit")
         side, pos = bytes(prefix[pos : pos + n]), pos + n
         header = dataclasses.replace(header, side=side)
+    if f[10] & HAS_SOURCE:
+        end = length - CRC.size
+        _check(pos + SOURCE_FIXED.size + HEAD.size * len(gofs) <= end, "index ends inside the source block")
+        n, refine_step = SOURCE_FIXED.unpack_from(prefix, pos)
+        pos += SOURCE_FIXED.size
+        heads = struct.unpack_from(f"<{len(gofs)}I", prefix, pos)
+        pos += HEAD.size * len(gofs)
+        _check(0 < n <= MAX_SOURCE and pos + n <= end, f"connectivity block of {n} bytes does not fit")
+        bad = [k for k, (a, g) in enumerate(zip(heads, gofs)) if a > g.length]
+        _check(not bad, f"GOF {bad[0] if bad else 0}'s geometry video is longer than its payload")
+        _check(math.isfinite(refine_step), "refinement step is not finite")
+        header = dataclasses.replace(header, connectivity=bytes(prefix[pos : pos + n]), refine_step=refine_step,
+                                     heads=tuple(heads))  # fmt: skip
+        pos += n
+        validate_header(header, with_basis=False)
     _check(pos + basis <= length - CRC.size, "index ends inside the KLT basis")
     header = dataclasses.replace(header, temporal_basis=bytes(prefix[pos : pos + basis]))
     pos += basis
     _check_basis(header)
     _check(pos == length - CRC.size, f"index has {length - CRC.size - pos} stray bytes")
+    if header.connectivity:
+        header.source  # noqa: B018 -- unpacked once here, so that a bad block is refused on reading
     if file_size is not None:
         _check(expect <= file_size, f"GOFs end at byte {expect}, past the end of the {file_size}-byte file")
     return header, gofs

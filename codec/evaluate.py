@@ -55,10 +55,13 @@ def rate_distortion(
     floor: np.ndarray | None = None,
     progress: Callable[[str], None] | None = None,
     post: PostProcessor | None = None,
+    source: bool = False,
 ) -> tuple[list[RatePoint], RatePoint | None]:
     """One ``RatePoint`` per rate in ``rates`` (bpv), over ``frames`` (all by default), and
     the remeshing floor when the uncompressed geometry video ``floor (T, N, N, 3)`` is given
-    (never post-processed: it is the geometry video itself)."""
+    (never post-processed: it is the geometry video itself). ``source`` measures the source
+    mesh a decoder returns (``ClipDecoder.decode_source``: the source faces, positions from
+    the geometry video and its refinement) instead of the grid."""
     check_match(seq, gvs)
     h = gvs.header
     which = np.arange(h.frames) if frames is None else np.asarray(frames)
@@ -73,6 +76,11 @@ def rate_distortion(
             continue
         refs = {t: metrics.OriginalFrame(seq.vertices[t], seq.faces, samples) for t in mine}
         for r, cut in enumerate(cuts):
+            if source:
+                pos, _, _ = dec.decode_source(k, gvs.payload(k, cut[k]), post)
+                for t in mine:
+                    errors[r].append(refs[t].compare(pos[t - first].astype(np.float64), seq.faces))
+                continue
             rec, _ = dec.decode_gof(k, gvs.payload(k, cut[k]), post)
             faces = post.faces(rec) if post is not None else None
             for t in mine:

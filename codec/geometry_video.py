@@ -5,7 +5,11 @@ The clip file holds ``frames (T, N, N, 3) float32``, ``vertices`` (the source me
 count, for bpv), ``partners (4 (N-1),) int64`` (each perimeter pixel's partner across the
 cut, see ``sampling``), ``features (N, N) float32`` (Sect. 4.2.1's feature content), and
 ``stretch`` (the map's normalized L2 stretch, averaged over frames) and ``gof`` (the GOF
-size asked for at conversion, 0 for the encoder's default).
+size asked for at conversion, 0 for the encoder's default). It also carries the source mesh
+for the connectivity block and the refinement (``source_mesh``): ``faces (F, 3) int64``,
+``uv (V, 2)`` each source vertex's place in the square on a grid of ``uv_bits`` bits,
+``positions (T, V, 3) float32`` the source frames, and ``texcoords (K, 2)`` with
+``corner_texcoords (F, 3)`` where the source has ``vt``.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import cut, metrics, sampling
+from . import cut, metrics, sampling, source_mesh
 from .errors import MeshError
 from .mesh import Sequence, validate
 
@@ -31,6 +35,8 @@ class GeometryVideo:
     stretch: float = float("nan")
     gof: int = 0  # frames per GOF the encoder should use; 0 = its default
     info: dict = field(default_factory=dict)  # what convert measured: times, cut, stretch history
+    connectivity: source_mesh.Connectivity | None = None  # the source mesh's faces, uv, vt
+    positions: np.ndarray | None = None  # (T, V, 3) float32: the source frames
 
     @property
     def size(self) -> int:
@@ -92,7 +98,11 @@ def convert(
     say(f"sampled {seq.frames} frames on {size}x{size}: stretch {res.stretch:.4f}, "
         f"{int(res.cut.sum())} cut edges, {len(res.disk.boundary)} boundary vertices")  # fmt: skip
     info = {"times": times, "cut_edges": int(res.cut.sum()), "cut_rounds": res.rounds}
-    return GeometryVideo(frames, seq.vertices.shape[1], partners, features, res.stretch, info=info)
+    bits = source_mesh.uv_bits_for(size)
+    uv = source_mesh.quantize_uv(source_mesh.source_uv(res.disk.lift, res.uv, seq.vertices.shape[1]), bits)
+    conn = source_mesh.Connectivity(seq.faces, uv, bits, seq.texcoords, seq.corner_texcoords)
+    return GeometryVideo(frames, seq.vertices.shape[1], partners, features, res.stretch, info=info,
+                         connectivity=conn, positions=seq.vertices.astype(np.float32))  # fmt: skip
 
 
 def remeshing_error(
@@ -116,6 +126,11 @@ def save(path: str | Path, gv: GeometryVideo) -> None:
         extra["partners"] = gv.partners
     if gv.features is not None:
         extra["features"] = gv.features
+    if gv.connectivity is not None:
+        c = gv.connectivity
+        extra.update(faces=c.faces, uv=c.uv, uv_bits=np.int64(c.uv_bits), positions=gv.positions)
+        if c.texcoords is not None:
+            extra.update(texcoords=c.texcoords, corner_texcoords=c.corner_texcoords)
     with open(path, "wb") as f:
         np.savez(f, frames=gv.frames, vertices=np.int64(gv.vertices), stretch=np.float64(gv.stretch),
                  gof=np.int64(gv.gof), **extra)  # fmt: skip
@@ -133,6 +148,7 @@ def load(path: str | Path) -> GeometryVideo:
             features = np.asarray(z["features"], dtype=np.float32) if "features" in z else None
             stretch = float(z["stretch"]) if "stretch" in z else float("nan")
             gof = int(z["gof"]) if "gof" in z else 0
+            source = {k: np.asarray(z[k]) for k in SOURCE_KEYS if k in z}
     except MeshError:
         raise
     except (OSError, ValueError, EOFError) as e:
@@ -148,4 +164,35 @@ def load(path: str | Path) -> GeometryVideo:
         raise MeshError(f"{path}: 'features' must be {frames.shape[1:3]}, got {features.shape}")
     if not 0 <= gof <= 64:
         raise MeshError(f"{path}: 'gof' must be 0..64, got {gof}")
-    return GeometryVideo(frames, vertices, partners, features, stretch, gof)
+    conn, positions = _source(path, source, frames.shape[0], vertices) if source else (None, None)
+    return GeometryVideo(frames, vertices, partners, features, stretch, gof, connectivity=conn, positions=positions)
+
+
+SOURCE_KEYS = ("faces", "uv", "uv_bits", "positions", "texcoords", "corner_texcoords")
+
+
+def _source(path, z: dict, frames: int, vertices: int):
+    """The clip file's source mesh, checked; ``MeshError`` naming the array that is wrong."""
+    missing = [k for k in SOURCE_KEYS[:4] if k not in z]
+    if missing:
+        raise MeshError(f"{path}: has a source mesh but no {missing[0]!r}")
+    faces, uv, positions = z["faces"].astype(np.int64), z["uv"].astype(np.float64), z["positions"]
+    if uv.shape != (vertices, 2) or not np.all((uv >= 0) & (uv <= 1)):
+        raise MeshError(f"{path}: 'uv' must be ({vertices}, 2) in [0, 1]")
+    if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0 or faces.min() < 0 or faces.max() >= vertices:
+        raise MeshError(f"{path}: 'faces' must be (F, 3) indices into {vertices} vertices")
+    if positions.shape != (frames, vertices, 3) or not np.all(np.isfinite(positions)):
+        raise MeshError(f"{path}: 'positions' must be ({frames}, {vertices}, 3) and finite")
+    bits = int(z["uv_bits"])
+    if not 8 <= bits <= 24:
+        raise MeshError(f"{path}: 'uv_bits' must be 8..24")
+    tc = ct = None
+    if "texcoords" in z or "corner_texcoords" in z:
+        tc, ct = z.get("texcoords"), z.get("corner_texcoords")
+        if tc is None or ct is None or tc.ndim != 2 or tc.shape[1] != 2 or ct.shape != faces.shape:
+            raise MeshError(f"{path}: 'texcoords' (K, 2) and 'corner_texcoords' (F, 3) go together")
+        if len(tc) == 0 or ct.min() < 0 or ct.max() >= len(tc):
+            raise MeshError(f"{path}: 'corner_texcoords' refer outside 'texcoords'")
+        tc, ct = tc.astype(np.float32), ct.astype(np.int64)
+    conn = source_mesh.Connectivity(faces, source_mesh.quantize_uv(uv, bits), bits, tc, ct)
+    return conn, positions.astype(np.float32)

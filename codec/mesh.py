@@ -33,6 +33,8 @@ class Sequence:
     vertices: np.ndarray
     faces: np.ndarray
     names: list[str] = field(default_factory=list)  # one per frame, for messages
+    texcoords: np.ndarray | None = None  # (K, 2) float32: the OBJ's vt, if it has them
+    corner_texcoords: np.ndarray | None = None  # (F, 3) int64: each face corner's vt
 
     @property
     def frames(self) -> int:
@@ -102,6 +104,41 @@ def _parse_faces(flines: list[bytes], n: int, path: Path) -> np.ndarray:
     return faces
 
 
+def read_texcoords(path: str | Path, faces: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """The OBJ's texture coordinates ``vt (K, 2) float32`` and each corner's index into them
+    ``(F, 3) int64``, with polygons split into the same fans as ``read_obj``; None when the
+    file has no ``vt`` or a face lacks them."""
+    path = Path(path)
+    lines = path.read_bytes().splitlines()
+    vt = [ln.split()[1:3] for ln in lines if ln.startswith(b"vt ")]
+    if not vt:
+        return None
+    try:
+        tc = np.array(vt, dtype=np.float64).reshape(-1, 2)
+    except ValueError:
+        raise MeshError(f"{path}: a vt line does not hold two numbers") from None
+    corners: list[list[int]] = []
+    for k, ln in enumerate(ln[2:] for ln in lines if ln.startswith(b"f ")):
+        parts = [tok.split(b"/") for tok in ln.split()]
+        if any(len(p) < 2 or not p[1] for p in parts):
+            return None  # some corner has no vt: the mesh is not fully textured
+        try:
+            idx = [int(p[1]) for p in parts]
+        except ValueError:
+            raise MeshError(f"{path}: face {k + 1} has a vt index that is not an integer") from None
+        idx = [i - 1 if i > 0 else len(tc) + i for i in idx]
+        corners.extend([idx[0], idx[j], idx[j + 1]] for j in range(1, len(idx) - 1))
+    ct = np.array(corners, dtype=np.int64).reshape(-1, 3)
+    if len(ct) != faces:
+        raise MeshError(f"{path}: {len(ct)} faces with texture coordinates, {faces} without")
+    bad = np.flatnonzero((ct < 0).any(1) | (ct >= len(tc)).any(1))
+    if len(bad):
+        raise MeshError(f"{path}: face {bad[0] + 1} refers to a vt outside 1..{len(tc)}")
+    if not np.all(np.isfinite(tc)):
+        raise MeshError(f"{path}: a texture coordinate is not finite")
+    return tc.astype(np.float32), ct
+
+
 def read_pc2(path: str | Path, points: int) -> np.ndarray:
     """Frames ``(T, points, 3) float64`` of a PC2 point cache, checked against its header."""
     path = Path(path)
@@ -148,7 +185,7 @@ def load(spec: str | Path) -> Sequence:
         vertices, faces = read_obj(files[0])
         frames = read_pc2(files[0].with_suffix(".pc2"), len(vertices))
         pc2 = files[0].with_suffix(".pc2").name
-        return Sequence(frames, faces, [f"{pc2}[{t}]" for t in range(len(frames))])
+        return Sequence(frames, faces, [f"{pc2}[{t}]" for t in range(len(frames))], *_texcoords(files[0], faces))
     first_v, faces = read_obj(files[0])
     frames = np.empty((len(files), *first_v.shape))
     frames[0] = first_v
@@ -159,7 +196,12 @@ def load(spec: str | Path) -> Sequence:
         if fc.shape != faces.shape or not np.array_equal(fc, faces):
             raise MeshError(f"frame {t + 1} ({f.name}): its faces differ from frame 1's")
         frames[t] = v
-    return Sequence(frames, faces, [f.name for f in files])
+    return Sequence(frames, faces, [f.name for f in files], *_texcoords(files[0], faces))
+
+
+def _texcoords(path: Path, faces: np.ndarray) -> tuple:
+    tex = read_texcoords(path, len(faces))
+    return tex if tex is not None else (None, None)
 
 
 # ---------------------------------------------------------------- topology
@@ -359,12 +401,21 @@ def split_quads(grid: np.ndarray) -> np.ndarray:
     return out.reshape(-1, 3)
 
 
-def write_obj(path: str | Path, vertices: np.ndarray, faces: np.ndarray) -> None:
-    """An OBJ file of ``vertices (V, 3)`` and ``faces (F, 3)`` (0-based)."""
+def write_obj(
+    path: str | Path, vertices: np.ndarray, faces: np.ndarray, texcoords: np.ndarray | None = None,
+    corner_texcoords: np.ndarray | None = None,
+) -> None:  # fmt: skip
+    """An OBJ file of ``vertices (V, 3)`` and ``faces (F, 3)`` (0-based), with ``vt`` lines
+    and ``f v/vt`` corners when ``texcoords (K, 2)`` and ``corner_texcoords (F, 3)`` are given."""
     v = np.asarray(vertices, dtype=np.float64)
     with open(path, "w") as f:
         f.write(("v %.7g %.7g %.7g\n" * len(v)) % tuple(v.ravel()))
-        f.write(("f %d %d %d\n" * len(faces)) % tuple((np.asarray(faces) + 1).ravel()))
+        if texcoords is None:
+            f.write(("f %d %d %d\n" * len(faces)) % tuple((np.asarray(faces) + 1).ravel()))
+            return
+        f.write(("vt %.9g %.9g\n" * len(texcoords)) % tuple(np.asarray(texcoords, np.float64).ravel()))
+        both = np.stack([np.asarray(faces) + 1, np.asarray(corner_texcoords) + 1], axis=-1)  # (F, 3, 2)
+        f.write(("f %d/%d %d/%d %d/%d\n" * len(faces)) % tuple(both.ravel()))
 
 
 def write_ply(path: str | Path, vertices: np.ndarray, faces: np.ndarray) -> None:

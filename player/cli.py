@@ -105,6 +105,13 @@ def cmd_encode(args) -> int:
         gv, _ = _convert(args.source, args)
     frames, vertices = gv.frames, gv.vertices
     gof = args.gof or gv.gof or 16
+    if args.precision and not 4 <= args.precision <= 30:
+        raise SystemExit("geovideo: error: --precision must be 0 or 4..30 bits")
+    source = None
+    if gv.connectivity is not None and not args.no_connectivity:
+        source = clipmod.Source(gv.connectivity, gv.positions, args.precision or None)
+    elif not args.quiet:
+        _say("note: no source mesh in the clip (made by an older convert?): the file decodes to the grid only")
     side = None
     if not args.no_side_info:
         side = post.side_info(frames, gv.features, args.feature_threshold)
@@ -116,7 +123,7 @@ def cmd_encode(args) -> int:
         temporal_levels=args.temporal_levels, temporal_filter=args.temporal_filter, max_bpv=args.max_bpv,
         planes=args.planes,
         frame_rate=args.frame_rate, transform=_transform(args.backend), progress=None if args.quiet else _say,
-        side=side,
+        side=side, source=source,
     )  # fmt: skip
     Path(args.output).write_bytes(data)
     v = vertices or frames.shape[1] * frames.shape[2]
@@ -135,6 +142,12 @@ def cmd_info(args) -> int:
           if h.temporal_filter == "klt" else f"{h.temporal_levels} levels of {h.temporal_filter}"))  # fmt: skip
     print(f"  source vertices {h.vertices or 'unknown'}, quantization step {h.step:.3e}, diagonal {h.diagonal:.4g}")
     print(f"  header + index {f.index_bytes} bytes")
+    if h.connectivity:
+        c = h.source
+        vt = f", {len(c.texcoords)} texture coordinates" if c.texcoords is not None else ", no texture coordinates"
+        refinement = f"refinement step {h.refine_step:.3e}" if h.refine_step else "no refinement"
+        print(f"  connectivity {len(h.connectivity)} bytes: {len(c.faces)} faces, uv on {c.uv_bits} bits{vt}; "
+              f"{refinement}")  # fmt: skip
     if h.side:
         side = post.unpack_side(h.side, h.height, h.gof_count)
         parts = [name for name, v in (("boundary map", side.boundary_map), ("feature blocks", side.feature_blocks),
@@ -142,7 +155,8 @@ def cmd_info(args) -> int:
         print(f"  side information {len(h.side)} bytes: {', '.join(parts)}")
     for k, g in enumerate(f.gofs):
         last = g.breakpoints[-1] if g.breakpoints else (0, float("nan"))
-        print(f"  GOF {k:3d}: {g.frames:2d} frames, {g.length:9d} bytes at {g.offset}, {len(g.breakpoints)} "
+        split = f" ({h.heads[k]} of geometry video)" if h.heads else ""
+        print(f"  GOF {k:3d}: {g.frames:2d} frames, {g.length:9d} bytes{split} at {g.offset}, {len(g.breakpoints)} "
               f"breakpoints, the last at {last[0]} bytes leaving RMS {np.sqrt(last[1]):.3e}")  # fmt: skip
     return 0
 
@@ -177,17 +191,47 @@ def _decode_all(f: GvsFile, cuts: list[int], backend: str, steps: tuple[str, ...
     return out, faces
 
 
+def _decode_source(f: GvsFile, cuts: list[int], backend: str, steps: tuple[str, ...] = ()) -> np.ndarray:
+    """``(T, V, 3) float32``: every frame at the source vertices."""
+    h = f.header
+    transform = _transform(backend)
+    dec = clipmod.ClipDecoder(h, transform)
+    proc = _processor(f, steps, transform)
+    out = np.empty((h.frames, h.vertices, 3), dtype=np.float32)
+    for k, n in enumerate(cuts):
+        positions, _, _ = dec.decode_source(k, f.payload(k, n), proc)
+        out[k * h.gof_size : k * h.gof_size + len(positions)] = positions
+    return out
+
+
 def cmd_decode(args) -> int:
     f = GvsFile(args.file)
     h = f.header
+    if args.bpv is not None and not args.bpv > 0:
+        raise SystemExit("geovideo: error: --bpv must be positive")
+    if not 0 <= args.fraction <= 1:
+        raise SystemExit("geovideo: error: --fraction must be in 0..1")
+    use_source = (args.mesh or ("source" if h.connectivity else "grid")) == "source"
+    if use_source and not h.connectivity:
+        raise SystemExit(f"geovideo: error: {args.file} has no connectivity block: use --mesh grid")
+    fmt = args.format or ("npz" if _is_clip(args.output) else "pc2" if args.output.lower().endswith(".pc2") else "obj")
+    if fmt == "pc2" and not use_source:
+        raise SystemExit(
+            "geovideo: error: --format pc2 needs the source mesh (a point cache of the grid is not a mesh)"
+        )
     if args.bpv is not None:
         cuts = clipmod.prefix_for_bpv(h, f.gofs, args.bpv, f.index_bytes)
     else:
         cuts = [int(g.length * args.fraction) for g in f.gofs]
     t0 = time.perf_counter()
-    out, faces = _decode_all(f, cuts, args.backend, _steps(args.post))
     used = f.index_bytes + sum(cuts)
-    fmt = args.format or ("npz" if _is_clip(args.output) else "obj")
+    if use_source:
+        _write_source(args.output, fmt, _decode_source(f, cuts, args.backend, _steps(args.post)), h)
+        v = h.vertices
+        _say(f"wrote {args.output}: {h.frames} frames of the source mesh ({fmt}) from {used} bytes "
+             f"({clipmod.bits_per_vertex(used, v, h.frames):.3f} bpv) in {time.perf_counter() - t0:.2f} s")  # fmt: skip
+        return 0
+    out, faces = _decode_all(f, cuts, args.backend, _steps(args.post))
     if fmt == "npz":
         np.savez(args.output, frames=out, vertices=np.int64(h.vertices))
     else:
@@ -201,6 +245,27 @@ def cmd_decode(args) -> int:
     _say(f"wrote {args.output}: {h.frames} frames ({fmt}) from {used} bytes "
          f"({clipmod.bits_per_vertex(used, v, h.frames):.3f} bpv) in {time.perf_counter() - t0:.2f} s")  # fmt: skip
     return 0
+
+
+def _write_source(output: str, fmt: str, positions: np.ndarray, h) -> None:
+    """The source mesh's frames ``positions (T, V, 3)``: one OBJ (with the source's vt) or PLY
+    per frame in the folder ``output``, one PC2 point cache, or an npz of 'positions' and
+    'faces'."""
+    conn = h.source
+    if fmt == "pc2":
+        mesh.write_pc2(output, positions, 0.0, 1.0)
+        return
+    if fmt == "npz":
+        np.savez(output, positions=positions, faces=conn.faces)
+        return
+    folder = Path(output)
+    folder.mkdir(parents=True, exist_ok=True)
+    for t in range(h.frames):
+        path = folder / f"frame_{t + 1:04d}.{fmt}"
+        if fmt == "obj":
+            mesh.write_obj(path, positions[t], conn.faces, conn.texcoords, conn.corner_texcoords)
+        else:
+            mesh.write_ply(path, positions[t], conn.faces)
 
 
 def cmd_eval(args) -> int:
@@ -222,15 +287,19 @@ def cmd_eval(args) -> int:
     floor = geometry_video.load(args.clip).frames if args.clip else None
     transform = _transform(args.backend)
     proc = _processor(f, _steps(args.post), transform)
+    use_source = (args.mesh or ("source" if f.header.connectivity else "grid")) == "source"
+    if use_source and not f.header.connectivity:
+        raise SystemExit(f"geovideo: error: {args.file} has no connectivity block: use --mesh grid")
     t0 = time.perf_counter()
     points, floor_point = evaluate.rate_distortion(
         seq, f, rates, which, args.samples, transform, floor,
         progress=None if args.quiet else lambda m: _say(f"[{time.perf_counter() - t0:6.1f} s] {m}"), post=proc,
+        source=use_source,
     )  # fmt: skip
     n = seq.frames if which is None else len(which)
     steps = ",".join(proc.active) if proc is not None else "none"
     print(f"{args.file} against {args.meshes} ({n} of {seq.frames} frames, {args.samples} samples per frame and side, "
-          f"post-processing: {steps})")  # fmt: skip
+          f"{'source mesh' if use_source else 'grid'}, post-processing: {steps})")  # fmt: skip
     print(f"{'bpv':>8} {'RMS fwd':>10} {'RMS bwd':>10} {'RMS':>10} {'% diag':>8} {'worst':>10}")
     for p in points + ([floor_point] if floor_point else []):
         label = f"{p.bpv:8.3f}" if p.bpv is not None else f"{'floor':>8}"
@@ -294,14 +363,26 @@ def cmd_render(args) -> int:
     else:
         n = f.gofs[k].length
     _check_lod(args, h)
-    frames, _ = clipmod.ClipDecoder(h, _transform(args.backend)).decode_gof(k, f.payload(k, n), lod=args.lod)
+    use_source = (args.mesh or ("source" if h.connectivity else "grid")) == "source"
+    if use_source and not h.connectivity:
+        raise SystemExit(f"geovideo: error: {args.file} has no connectivity block: use --mesh grid")
+    dec = clipmod.ClipDecoder(h, _transform(args.backend))
     ctx = render.headless_context()
     r = render.Renderer(ctx, args.width, args.height)
-    r.upload(frames[args.frame - k * h.gof_size])
+    t = args.frame - k * h.gof_size
+    if use_source:
+        _, frames, _ = dec.decode_source(k, f.payload(k, n), lod=args.lod)
+        head = clipmod.head_bytes(h, k, n)
+        offsets = dec.decode_refinement(k, f.payload(k, n)[head:])[t] if n > head and h.refine_step else None
+        r.upload_source(frames[t], h.source.uv, h.source.faces, offsets)
+    else:
+        frames, _ = dec.decode_gof(k, f.payload(k, n), lod=args.lod)
+        r.upload(frames[t])
     camera = render.orbit_camera(h.bbox_min, h.bbox_max, args.azimuth, args.elevation, args.up)
     render.save_png(args.output, r.draw(camera, args.mode))
-    _say(f"wrote {args.output}: frame {args.frame} from {n} of GOF {k}'s {f.gofs[k].length} bytes, {args.mode}, "
-         f"{frames.shape[1]}x{frames.shape[2]} grid")  # fmt: skip
+    what = f"the source mesh from a {frames.shape[1]}x{frames.shape[2]} grid" if use_source else (
+        f"{frames.shape[1]}x{frames.shape[2]} grid")  # fmt: skip
+    _say(f"wrote {args.output}: frame {args.frame} from {n} of GOF {k}'s {f.gofs[k].length} bytes, {args.mode}, {what}")
     return 0
 
 
@@ -389,10 +470,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     def conversion(parser):
         parser.add_argument(
-            "--size", type=_size, default=512,
-            help="geometry image size N, 8..4096, or auto: the smallest power of two with N^2 >= 4 x the mesh's "
-            "vertices, 64..512 (on small meshes it ties 512 overall, wins below ~1.5 bpv and is 4x less work to "
-            "play; default 512)",
+            "--size", type=_size, default="auto",
+            help="geometry image size N, 8..4096, or auto (the default): the smallest power of two with N^2 >= 4 x "
+            "the mesh's vertices, 64..512, so that the grid follows the mesh",
         )  # fmt: skip
         parser.add_argument(
             "--cut-rounds", type=int, default=8, help="paths the cut search may add to the initial cut (default 8)"
@@ -447,6 +527,16 @@ def build_parser() -> argparse.ArgumentParser:
         default=clipmod.DEFAULT_PLANES,
         help=f"bit-planes below the largest coefficient (default {clipmod.DEFAULT_PLANES})",
     )
+    e.add_argument(
+        "--precision", type=int, default=clipmod.DEFAULT_PRECISION,
+        help="the full stream keeps every source vertex within the bounding box's diagonal / 2^BITS: a refinement "
+        f"layer after each GOF's geometry video codes what it leaves (default {clipmod.DEFAULT_PRECISION}; "
+        "0: no refinement, the file decodes no closer than the geometry video's own floor)",
+    )  # fmt: skip
+    e.add_argument(
+        "--no-connectivity", action="store_true",
+        help="leave out the source mesh (faces, uv, vt) and the refinement: the file decodes to the grid only",
+    )  # fmt: skip
     e.add_argument("--frame-rate", type=float, default=30.0, help="playback rate stored in the file (default 30)")
     e.add_argument(
         "--no-side-info", action="store_true",
@@ -468,11 +558,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("decode", help="decode a .gvs file (or a prefix of each GOF) into meshes or a .npz")
     d.add_argument("file")
-    d.add_argument("-o", "--output", required=True, help="a folder for one mesh per frame, or OUT.npz")
+    d.add_argument("-o", "--output", required=True, help="a folder for one mesh per frame, OUT.npz or OUT.pc2")
     d.add_argument(
-        "--format", choices=["obj", "ply", "npz"], default=None,
-        help="obj or ply: one mesh per frame, each quad split on its shorter diagonal (or triangulated, see "
-        "--post); npz: float32 'frames' (default: npz when the output ends in .npz, else obj)",
+        "--mesh", choices=["source", "grid"], default=None,
+        help="source: the source's own mesh (its vertex order, faces and vt), positions from the geometry video "
+        "and its refinement; grid: the N x N geometry image as a mesh (default: source when the file carries the "
+        "connectivity, else grid)",
+    )  # fmt: skip
+    d.add_argument(
+        "--format", choices=["obj", "ply", "npz", "pc2"], default=None,
+        help="obj or ply: one mesh per frame (a grid's quads split on the shorter diagonal, or triangulated, see "
+        "--post); npz: float32 'positions' and 'faces' of the source, or 'frames' of the grid; pc2: one point "
+        "cache of the source's frames, as Blender and 3ds Max read it (default: from the output's extension, "
+        "else obj)",
     )  # fmt: skip
     d.add_argument("--post", default="none", help=POST_HELP + " (default none)")
     rate = d.add_mutually_exclusive_group()
@@ -491,6 +589,10 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--samples", type=int, default=100_000, help="surface samples per frame and side (default 100000)")
     x.add_argument("--clip", default=None, help="CLIP.npz the file was encoded from: adds the remeshing floor")
     x.add_argument("--post", default="none", help=POST_HELP + " (default none)")
+    x.add_argument(
+        "--mesh", choices=["source", "grid"], default=None,
+        help="measure the source mesh a decoder returns, or the grid (default: source when the file has one)",
+    )  # fmt: skip
     x.add_argument("--json", default=None, help="write the table as JSON")
     x.add_argument("--plot", default=None, help="draw RMS against bpv (log-log) into this PNG (needs matplotlib)")
     x.add_argument("--backend", **backend)
@@ -519,6 +621,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("-o", "--output", required=True, help="FRAME.png to write")
     r.add_argument("--bpv", type=float, default=None, help="decode only the prefix of B bits per vertex (default: all)")
     r.add_argument("--lod", type=int, default=0, help="level of detail: 0 full size, 1 N/2, 2 N/4... (default 0)")
+    r.add_argument(
+        "--mesh", choices=["source", "grid"], default=None,
+        help="draw the source mesh (its faces, positions sampled from the geometry image plus the refinement) or "
+        "the N x N grid (default: source when the file carries the connectivity)",
+    )  # fmt: skip
     view(r, 800, 600)
     r.add_argument("--backend", **backend)
     r.set_defaults(func=cmd_render)

@@ -6,6 +6,11 @@ costs one texture upload; the index buffer says how pixels are joined (the short
 split, recomputed per frame, or any triangulation given). The camera orbits the centre of
 the clip's bounding box at a distance that fits the box's bounding sphere in view.
 
+The source mesh (``upload_source``) is drawn from the same texture: each vertex carries
+its place in the square and fetches its position there (``shaders/source_mesh.vert``),
+plus a per-vertex refinement offset when one has arrived; its index buffer is the source's
+faces, uploaded once.
+
 ``Renderer`` owns its GL objects; the context is passed in (``headless_context`` makes one
 through EGL, a glfw window provides its own).
 """
@@ -98,20 +103,58 @@ class Renderer:
         self.texture = None
         self.ibo = self.vao = self._faces = None
         self.count = 0
+        self.source_program = None
+        self._source = None  # (uv vbo, offset vbo, ibo, vao, faces) of the source mesh
+        self.showing = "grid"
 
-    def upload(self, frame: np.ndarray, faces: np.ndarray | None = None) -> None:
-        """Make ``frame (N, N, 3)`` current, joined by ``faces`` (the shorter-diagonal split of
-        ``frame`` by default); passing the same ``faces`` array again uploads only the texture."""
+    def _texture(self, frame: np.ndarray) -> int:
         n = frame.shape[0]
         if frame.shape != (n, n, 3):
             raise ValueError(f"a geometry image must be (N, N, 3), got {frame.shape}")
-        data = np.ascontiguousarray(frame, dtype="f4")
         if self.texture is None or self.texture.size != (n, n):
             if self.texture is not None:
                 self.texture.release()
             self.texture = self.ctx.texture((n, n), 3, dtype="f4")
             self.texture.filter = (self.ctx.NEAREST, self.ctx.NEAREST)
-        self.texture.write(data.tobytes())
+        self.texture.write(np.ascontiguousarray(frame, dtype="f4").tobytes())
+        self.size = n
+        return n
+
+    def upload_source(
+        self, frame: np.ndarray, uv: np.ndarray, faces: np.ndarray, offsets: np.ndarray | None = None
+    ) -> None:
+        """Make the source mesh current: geometry image ``frame (N, N, 3)`` sampled at each
+        vertex's ``uv (V, 2)``, plus ``offsets (V, 3)`` (the refinement; zeros if None),
+        joined by the source's ``faces (F, 3)``. Passing the same ``faces`` array again
+        uploads only the texture and the offsets."""
+        self._texture(frame)
+        V = len(uv)
+        off = np.zeros((V, 3), "f4") if offsets is None else np.ascontiguousarray(offsets, "f4")
+        if self._source is None or self._source[4] is not faces:
+            if self._source is not None:
+                for obj in self._source[:4]:
+                    obj.release()
+            if self.source_program is None:
+                self.source_program = self.ctx.program(
+                    vertex_shader=shader("source_mesh.vert"), fragment_shader=shader("geometry_image.frag")
+                )
+            uv_vbo = self.ctx.buffer(np.ascontiguousarray(uv, "f4").tobytes())
+            off_vbo = self.ctx.buffer(off.tobytes())
+            ibo = self.ctx.buffer(np.ascontiguousarray(faces, "u4").tobytes())
+            vao = self.ctx.vertex_array(
+                self.source_program, [(uv_vbo, "2f", "uv"), (off_vbo, "3f", "offset")], index_buffer=ibo,
+                index_element_size=4,
+            )  # fmt: skip
+            self._source = (uv_vbo, off_vbo, ibo, vao, faces)
+        else:
+            self._source[1].write(off.tobytes())
+        self.showing = "source"
+
+    def upload(self, frame: np.ndarray, faces: np.ndarray | None = None) -> None:
+        """Make ``frame (N, N, 3)`` current, joined by ``faces`` (the shorter-diagonal split of
+        ``frame`` by default); passing the same ``faces`` array again uploads only the texture."""
+        n = self._texture(frame)
+        self.showing = "grid"
         if faces is not None and faces is self._faces:  # the same index buffer (a GOF's): only the texture
             return
         self._faces = faces
@@ -130,20 +173,25 @@ class Renderer:
     def render(self, target, camera: Camera, mode: str = "shaded", background=BACKGROUND) -> None:
         """Draw the current frame as seen by ``camera`` into the framebuffer ``target`` (the
         offscreen one, or a window's ``ctx.screen``), over its whole viewport."""
-        if self.vao is None:
+        source = self.showing == "source"
+        if (self._source if source else self.vao) is None:
             raise RuntimeError("upload a frame first")
+        program = self.source_program if source else self.program
         width, height = target.viewport[2:]
         target.use()
         self.ctx.enable(self.ctx.DEPTH_TEST)
         self.ctx.wireframe = mode == "wireframe"
         target.clear(*background, 1.0, depth=1.0)
         self.texture.use(0)
-        self.program["positions"].value = 0
-        self.program["size"].value = self.size
-        self.program["mode"].value = MODES[mode]
-        self.program["view"].write(camera.view().T.astype("f4").tobytes())
-        self.program["projection"].write(camera.projection(width / max(1, height)).T.astype("f4").tobytes())
-        self.vao.render(vertices=self.count)
+        program["positions"].value = 0
+        program["size"].value = self.size
+        program["mode"].value = MODES[mode]
+        program["view"].write(camera.view().T.astype("f4").tobytes())
+        program["projection"].write(camera.projection(width / max(1, height)).T.astype("f4").tobytes())
+        if source:
+            self._source[3].render(vertices=3 * len(self._source[4]))
+        else:
+            self.vao.render(vertices=self.count)
         self.ctx.wireframe = False
 
     def draw(self, camera: Camera, mode: str = "shaded", background=BACKGROUND) -> np.ndarray:
@@ -153,7 +201,8 @@ class Renderer:
         return read_pixels(self.fbo)
 
     def release(self) -> None:
-        for obj in (self.vao, self.ibo, self.texture, self.fbo, self.program):
+        for obj in (self.vao, self.ibo, self.texture, self.fbo, self.program, self.source_program,
+                    *(self._source[:4] if self._source else ())):  # fmt: skip
             if obj is not None:
                 obj.release()
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from geovideo.codec import synthetic
+from geovideo.codec import source_mesh, synthetic
 from geovideo.player.cli import main
 
 
@@ -90,16 +90,28 @@ def test_convert_encode_decode_eval_end_to_end(creature_files, tmp_path, capsys)
     text = capsys.readouterr().out
     assert "GOF   1:  8 frames" in text  # the clip's GOF size was used
     assert "side information" in text and "boundary map, feature blocks, smoothing limits" in text
-    out = tmp_path / "meshes"
-    assert main(["decode", str(gvs), "-o", str(out), "--format", "obj", "--bpv", "4", "--backend", "numpy"]) == 0
-    files = sorted(out.glob("*.obj"))
+    assert "connectivity" in text and "faces" in text
+    source_v, source_f = mesh.read_obj(creature_files)
+    src = tmp_path / "source"  # by default the source mesh: its vertex count and order, its triangles
+    assert main(["decode", str(gvs), "-o", str(src), "--bpv", "4", "--backend", "numpy"]) == 0
+    files = sorted(src.glob("*.obj"))
     assert len(files) == 16 and files[0].name == "frame_0001.obj"
-    v, f = mesh.read_obj(files[3])
+    v, f = mesh.read_obj(files[0])
+    assert v.shape == source_v.shape and np.array_equal(f, source_mesh.canonical(source_f)[0])
+    assert main(["decode", str(gvs), "-o", str(tmp_path / "all.pc2"), "--backend", "numpy"]) == 0
+    cache = mesh.read_pc2(tmp_path / "all.pc2", len(source_v))
+    assert cache.shape == (16, len(source_v), 3)
+    out = tmp_path / "meshes"
+    assert main(["decode", str(gvs), "-o", str(out), "--mesh", "grid", "--bpv", "4", "--backend", "numpy"]) == 0
+    v, f = mesh.read_obj(sorted(out.glob("*.obj"))[3])
     assert v.shape == (32 * 32, 3) and f.shape == (2 * 31 * 31, 3)
     assert main(["decode", str(gvs), "-o", str(tmp_path / "ply"), "--format", "ply", "--backend", "numpy"]) == 0
     assert len(list((tmp_path / "ply").glob("*.ply"))) == 16
+    with pytest.raises(SystemExit, match="pc2 needs the source mesh"):
+        main(["decode", str(gvs), "-o", str(tmp_path / "g.pc2"), "--mesh", "grid"])
     post = tmp_path / "post"  # with every post-processing step: the faces are the adaptive triangulation
-    assert main(["decode", str(gvs), "-o", str(post), "--bpv", "4", "--post", "all", "--backend", "numpy"]) == 0
+    assert main(["decode", str(gvs), "-o", str(post), "--mesh", "grid", "--bpv", "4", "--post", "all",
+                 "--backend", "numpy"]) == 0  # fmt: skip
     v2, f2 = mesh.read_obj(post / "frame_0004.obj")
     assert v2.shape == v.shape and f2.shape == f.shape and not np.array_equal(v2, v)
     with pytest.raises(SystemExit, match="unknown post-processing step"):
@@ -115,8 +127,31 @@ def test_convert_encode_decode_eval_end_to_end(creature_files, tmp_path, capsys)
                  "--post", "stitch,smooth", "-q", "--backend", "numpy"]) == 0  # fmt: skip
     assert "post-processing: stitch,smooth" in capsys.readouterr().out
     rd = tmp_path / "rd.json"
-    assert main(["eval", str(creature_files), str(gvs), "--bpv", "1,8", "--samples", "5000", "--frames", "4",
-                 "--clip", str(clip_path), "--json", str(rd), "-q", "--backend", "numpy"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "eval",
+                str(creature_files),
+                str(gvs),
+                "--bpv",
+                "1,8",
+                "--samples",
+                "5000",
+                "--frames",
+                "4",
+                "--clip",
+                str(clip_path),
+                "--json",
+                str(rd),
+                "--mesh",
+                "grid",
+                "-q",
+                "--backend",
+                "numpy",
+            ]
+        )
+        == 0
+    )
     text = capsys.readouterr().out
     assert "RMS fwd" in text and "floor" in text
     table = json.loads(rd.read_text())
@@ -130,8 +165,12 @@ def test_convert_encode_decode_eval_end_to_end(creature_files, tmp_path, capsys)
     except ImportError:
         pass
     low, high = table["rates"]
-    assert low["bpv"] <= 1.0 and high["rms"] < low["rms"] and table["floor"]["rms"] <= high["rms"] * 1.05
+    assert low["bpv"] < high["bpv"] and high["rms"] < low["rms"] and table["floor"]["rms"] <= high["rms"] * 1.05
     assert "Infinity" not in rd.read_text() and table["floor"]["bpv"] is None  # strict JSON
+    # the source mesh goes past the geometry video's floor (the connectivity of 642 vertices costs 2.5 bpv here)
+    assert main(["eval", str(creature_files), str(gvs), "--bpv", "12", "--samples", "5000", "--frames", "4",
+                 "--json", str(rd), "-q", "--backend", "numpy"]) == 0  # fmt: skip
+    assert json.loads(rd.read_text())["rates"][0]["rms"] < table["floor"]["rms"] / 2
     # encode straight from MESHES (converted on the way)
     assert main(["encode", str(creature_files), "-o", str(tmp_path / "d.gvs"), "--size", "16", "--cut-rounds", "1",
                  "-q", "--backend", "numpy"]) == 0  # fmt: skip
