@@ -1,0 +1,229 @@
+"""The source mesh in the stream: the connectivity block, sampling at the source vertices,
+and the refinement layer (every prefix decodes, the error falls, the full stream meets the
+precision asked for)."""
+
+import struct
+import zlib
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from geovideo.codec import FormatError, GvsFile, clip, container, geometry_video, mesh, source_mesh, synthetic
+from geovideo.codec.clip import ClipDecoder, NumpyTransform
+
+
+@pytest.fixture(scope="module")
+def creature():
+    """A closed synthetic creature (642 vertices, 20 frames) and its 32 x 32 geometry video."""
+    v, f = synthetic.creature(20, 3)
+    seq = mesh.Sequence(v, f)
+    return seq, geometry_video.convert(seq, 32, cut_rounds=2)
+
+
+@pytest.fixture(scope="module")
+def encoded(creature, tmp_path_factory):
+    seq, gv = creature
+    data = clip.encode_clip(
+        gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform(),
+        source=clip.Source(gv.connectivity, gv.positions, 14),
+    )  # fmt: skip
+    path = tmp_path_factory.mktemp("source") / "c.gvs"
+    path.write_bytes(data)
+    return seq, GvsFile(path)
+
+
+def _boundary_edges(faces: np.ndarray) -> int:
+    e = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    _, count = np.unique(e, axis=0, return_counts=True)
+    return int(np.sum(count == 1))
+
+
+def _textured(conn: source_mesh.Connectivity, seed: int = 0) -> source_mesh.Connectivity:
+    rng = np.random.default_rng(seed)
+    tc = rng.random((len(conn.faces) + 7, 2)).astype(np.float32)
+    ct = rng.integers(0, len(tc), conn.faces.shape)
+    return source_mesh.Connectivity(conn.faces, conn.uv, conn.uv_bits, tc, ct)
+
+
+def test_connectivity_round_trips_faces_order_uv_and_vt(creature):
+    _, gv = creature
+    conn = _textured(gv.connectivity)
+    back = source_mesh.unpack(source_mesh.pack(conn), conn.vertices)
+    faces, corners = source_mesh.canonical(conn.faces, conn.corner_texcoords)
+    assert np.array_equal(back.faces, faces) and np.array_equal(back.corner_texcoords, corners)
+    assert np.array_equal(back.uv, conn.uv) and back.uv_bits == conn.uv_bits
+    assert np.array_equal(back.texcoords, conn.texcoords)
+    # each corner keeps its vertex and its vt: the same textured triangles
+    same = {tuple(np.r_[f, c]) for f, c in zip(faces, corners)}
+    assert same == {tuple(np.r_[f, c]) for f, c in zip(*source_mesh.canonical(back.faces, back.corner_texcoords))}
+
+
+def test_canonical_keeps_every_triangle_and_its_orientation():
+    faces = np.array([[5, 2, 9], [1, 7, 3], [4, 0, 8]])
+    out, _ = source_mesh.canonical(faces)
+    assert out.tolist() == [[0, 8, 4], [1, 7, 3], [2, 9, 5]]  # each a rotation of a source face
+    for f in out:
+        assert any(np.array_equal(np.roll(g, r), f) for g in faces for r in range(3))
+
+
+def test_a_mesh_whose_uv_all_coincide_still_round_trips():
+    """Ties everywhere: every rank falls back to escapes, and nothing is lost."""
+    faces = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 1], [1, 3, 2]])
+    conn = source_mesh.Connectivity(faces, np.full((4, 2), 0.5), 12)
+    back = source_mesh.unpack(source_mesh.pack(conn), 4)
+    assert np.array_equal(back.faces, source_mesh.canonical(faces)[0])
+
+
+def test_corrupt_connectivity_is_a_format_error(creature):
+    _, gv = creature
+    data = source_mesh.pack(_textured(gv.connectivity))
+    V = gv.connectivity.vertices
+    cases = {
+        "shorter than its fixed part": data[:10],
+        "do not add up": data[:-1],
+        "out of range": struct.pack("<I", 0) + data[4:],
+        "streams do not match": data[:12] + struct.pack("<I", 3) + data[16:],
+        "is corrupt|does not hold": data[: source_mesh.FIXED.size + 24]
+        + bytes(40)
+        + data[source_mesh.FIXED.size + 64 :],
+    }
+    for reason, bad in cases.items():
+        with pytest.raises(FormatError, match=reason):
+            source_mesh.unpack(bad, V)
+    with pytest.raises(FormatError):
+        source_mesh.unpack(data, V + 5)  # the header's vertex count disagrees with the block
+
+
+@settings(max_examples=60, deadline=None)
+@given(data=st.data())
+def test_random_mutations_of_the_block_raise_format_error_or_decode(creature, data):
+    _, gv = creature
+    b = bytearray(source_mesh.pack(gv.connectivity))
+    for _ in range(data.draw(st.integers(1, 4))):
+        i = data.draw(st.integers(0, len(b) - 1))
+        b[i] = data.draw(st.integers(0, 255))
+    try:
+        conn = source_mesh.unpack(bytes(b), gv.connectivity.vertices)
+    except FormatError:
+        return
+    assert conn.faces.min() >= 0 and conn.faces.max() < gv.connectivity.vertices
+    assert np.all((conn.uv >= 0) & (conn.uv <= 1))
+
+
+def test_sample_is_bilinear_and_exact_on_pixels():
+    rng = np.random.default_rng(1)
+    frames = rng.random((2, 5, 7, 3)).astype(np.float32)
+    rows, cols = np.meshgrid(np.arange(5), np.arange(7), indexing="ij")
+    uv = np.stack([cols.ravel() / 6, rows.ravel() / 4], axis=1)
+    assert np.allclose(source_mesh.sample(frames, uv), frames.reshape(2, -1, 3), atol=1e-6)
+    mid = source_mesh.sample(frames, np.array([[0.5 / 6, 0.5 / 4]]))[:, 0]
+    assert np.allclose(mid, frames[:, :2, :2].mean(axis=(1, 2)), atol=1e-6)
+
+
+def test_every_prefix_decodes_with_falling_error_to_the_precision(encoded):
+    seq, f = encoded
+    h = f.header
+    dec = ClipDecoder(h, NumpyTransform())
+    tolerance = h.diagonal / 2**14
+    for k, g in enumerate(f.gofs):
+        src = seq.vertices[k * h.gof_size : k * h.gof_size + g.frames]
+        head = h.heads[k]
+        assert 0 < head < g.length  # a refinement follows the geometry video
+        cuts = sorted({0, 1, head // 2, head, head + 1, *np.linspace(head, g.length, 12).astype(int)[1:]})
+        cuts += [b for b, _ in g.breakpoints]
+        errors = []
+        for n in sorted(set(cuts)):
+            pos, frames, _ = dec.decode_source(k, f.payload(k, n))
+            assert pos.shape == src.shape and np.all(np.isfinite(pos))
+            errors.append(float(np.mean((pos - src) ** 2)))
+        assert all(b <= a * 1.01 + 1e-12 for a, b in zip(errors, errors[1:])), errors
+        assert np.abs(pos - src).max() <= tolerance  # the full stream meets --precision
+        # the index's errors are measured at the source vertices
+        assert g.breakpoints[-1][1] == pytest.approx(errors[-1], rel=0.05)
+
+
+def test_the_decoded_source_mesh_is_closed_where_the_source_is(encoded):
+    seq, f = encoded
+    assert _boundary_edges(seq.faces) == 0
+    assert np.array_equal(f.header.source.faces, source_mesh.canonical(seq.faces)[0])
+    assert _boundary_edges(f.header.source.faces) == 0  # one position per vertex: no seam to open
+
+
+def test_corrupt_connectivity_in_a_file_is_rejected(encoded, tmp_path):
+    _, f = encoded
+    data = bytearray(open(f.path, "rb").read())
+    L = f.index_bytes
+    start = data.index(f.header.connectivity[:64])
+    data[start + 30 : start + 60] = bytes(30)  # inside the lzma streams
+    data[L - 4 : L] = struct.pack("<I", zlib.crc32(bytes(data[: L - 4])))
+    path = tmp_path / "bad.gvs"
+    path.write_bytes(bytes(data))
+    with pytest.raises(FormatError, match="connectivity block"):
+        GvsFile(path)
+
+
+def test_a_head_longer_than_its_gof_is_rejected(encoded, tmp_path):
+    _, f = encoded
+    h = f.header
+    data = bytearray(open(f.path, "rb").read())
+    L = f.index_bytes
+    at = data.index(struct.pack("<Id", len(h.connectivity), h.refine_step)) + container.SOURCE_FIXED.size
+    data[at : at + 4] = struct.pack("<I", f.gofs[0].length + 1)
+    data[L - 4 : L] = struct.pack("<I", zlib.crc32(bytes(data[: L - 4])))
+    path = tmp_path / "bad.gvs"
+    path.write_bytes(bytes(data))
+    with pytest.raises(FormatError, match="longer than its payload"):
+        GvsFile(path)
+
+
+def test_without_refinement_the_file_is_the_geometry_video_plus_connectivity(creature):
+    _, gv = creature
+    plain = clip.encode_clip(gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform())
+    data = clip.encode_clip(
+        gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform(),
+        source=clip.Source(gv.connectivity, gv.positions, None),
+    )  # fmt: skip
+    h, gofs = container.parse(data, len(data))
+    h0, gofs0 = container.parse(plain, len(plain))
+    assert h.refine_step == 0 and list(h.heads) == [g.length for g in gofs]
+    assert [g.length for g in gofs] == [g.length for g in gofs0]
+    with pytest.raises(ValueError, match="no connectivity"):
+        ClipDecoder(h0, NumpyTransform()).decode_source(0, b"")
+
+
+def test_the_shader_samples_as_the_cpu_does(encoded):
+    """shaders/source_mesh.vert's positions, read back by transform feedback, against
+    source_mesh.sample plus the refinement."""
+    try:
+        from geovideo.player import render
+
+        ctx = render.headless_context()
+    except Exception as e:
+        pytest.skip(f"no headless OpenGL: {e}")
+    _, f = encoded
+    h = f.header
+    dec = ClipDecoder(h, NumpyTransform())
+    data = f.payload(0)
+    pos, frames, _ = dec.decode_source(0, data)
+    offsets = dec.decode_refinement(0, data[h.heads[0] :])
+    uv = h.source.uv
+    fbo = ctx.simple_framebuffer((4, 4))  # transform feedback needs a complete framebuffer bound
+    fbo.use()
+    prog = ctx.program(vertex_shader=render.shader("source_mesh.vert"), varyings=["eye_position"])
+    tex = ctx.texture((h.width, h.height), 3, np.ascontiguousarray(frames[2], "f4").tobytes(), dtype="f4")
+    tex.use(0)
+    prog["positions"].value = 0
+    prog["size"].value = h.height
+    prog["view"].write(np.eye(4, dtype="f4").tobytes())
+    prog["projection"].write(np.eye(4, dtype="f4").tobytes())
+    vbo_uv = ctx.buffer(np.ascontiguousarray(uv, "f4").tobytes())
+    vbo_off = ctx.buffer(np.ascontiguousarray(offsets[2], "f4").tobytes())
+    vao = ctx.vertex_array(prog, [(vbo_uv, "2f", "uv"), (vbo_off, "3f", "offset")])
+    out = ctx.buffer(reserve=len(uv) * 12)
+    vao.transform(out, vertices=len(uv))
+    got = np.frombuffer(out.read(), "f4").reshape(-1, 3)
+    assert np.allclose(got, pos[2], atol=1e-5 * h.diagonal)
+    for obj in (vao, out, vbo_uv, vbo_off, tex, prog, fbo):
+        obj.release()
