@@ -170,6 +170,11 @@ def encode_clip(
     peak = max(float(np.abs(c).max()) for c in coeffs)
     step = 2.0 ** (math.floor(math.log2(peak)) + 1 - planes) if peak > 0 else 1.0
     header = dataclasses.replace(probe, step=step)
+    if source is not None:  # counted in the budgets: the connectivity block is in the index
+        if source.precision is not None and not 4 <= source.precision <= 30:
+            raise ValueError("precision must be 4..30 bits")
+        header = dataclasses.replace(header, connectivity=source_mesh.pack(source.connectivity),
+                                     heads=(0,) * header.gof_count)  # fmt: skip
     budgets = _budgets(header, max_bpv, planes)
     payloads, breakpoints = [], []
     for k, c in enumerate(coeffs):
@@ -219,20 +224,18 @@ def _add_source(header, frames, payloads, breakpoints, source: Source, transform
     if positions.shape != (header.frames, conn.vertices, 3) or conn.vertices != header.vertices:
         raise ValueError(f"source positions {positions.shape} do not match {header.frames} frames of "
                          f"{header.vertices} vertices")  # fmt: skip
-    header = dataclasses.replace(header, connectivity=source_mesh.pack(conn), heads=(0,) * header.gof_count)
     step = 0.0
     if source.precision is not None:
-        if not 4 <= source.precision <= 30:
-            raise ValueError("precision must be 4..30 bits")
         gain = max(refine.basis_gain(_synthesis(header, n)) for n in header.basis_lengths)
-        step = 0.98 * header.diagonal / 2.0**source.precision / gain
+        step = refine.normal_step(header.diagonal / 2.0**source.precision, gain)
         header = dataclasses.replace(header, refine_step=step)
     dec, layout = ClipDecoder(dataclasses.replace(header, heads=()), transform), refine.Layout.for_uv(conn.uv)
+    faces = header.source.faces  # as the decoder will have them (canonical order): the same normals
     heads, out_payloads, out_points = [], [], []
     for k, (data, points) in enumerate(zip(payloads, breakpoints)):
         a = k * header.gof_size
         src = positions[a : a + header.gof_frames(k)]
-        data, points, head = _refined_gof(dec, k, data, [b for b, _ in points], src, conn.uv, layout, step,
+        data, points, head = _refined_gof(dec, k, data, [b for b, _ in points], src, conn.uv, faces, layout, step,
                                           _synthesis(header, len(src)), budgets[k])  # fmt: skip
         heads.append(head)
         out_payloads.append(data)
@@ -244,11 +247,12 @@ def _add_source(header, frames, payloads, breakpoints, source: Source, transform
     return dataclasses.replace(header, heads=tuple(heads)), out_payloads, out_points
 
 
-def _refined_gof(dec, k, data, cuts, src, uv, layout, step, basis, budget):
+def _refined_gof(dec, k, data, cuts, src, uv, faces, layout, step, basis, budget):
     """GOF ``k``'s payload: its geometry video's first ``head`` bytes, then the refinement
     of what they leave at the source vertices. ``head`` is the one among the geometry
     video's bit-plane ends (and its end) whose combined curve has the lowest mean log error
-    over log-spaced rates from ``LOWEST_BPV`` to the longest candidate: each one is coded.
+    over log-spaced rates from ``LOWEST_BPV`` to the longest candidate: each one is coded
+    (with the refinement's own estimate of its errors; the chosen one's are then measured).
     Returns the payload, its breakpoints and ``head``."""
     cuts = sorted(set(cuts) | {len(data)})
     samples = {b: source_mesh.sample(dec.decode_gof(k, data[:b])[0], uv).astype(np.float64) for b in cuts}
@@ -259,11 +263,12 @@ def _refined_gof(dec, k, data, cuts, src, uv, layout, step, basis, budget):
     tries = []
     for head in cuts:
         limit = None if budget is None else max(0, budget - head)
-        tail, points = refine.encode(src - samples[head], layout, step, basis, limit)
+        frames = refine.local_frames(samples[head], faces)
+        tail, points = refine.encode(src - samples[head], layout, step, basis, frames, limit)
         curve = [p for p in head_points if p[0] <= head] + [(head + b, e / n) for b, e in points]
-        tries.append((head, tail, curve))
+        tries.append((head, tail, curve, frames))
     lo = max(1, int(LOWEST_BPV * src.shape[0] * src.shape[1] / 8))
-    hi = max(h + len(t) for h, t, _ in tries)
+    hi = max(t[0] + len(t[1]) for t in tries)
     rates = np.geomspace(lo, max(hi, lo + 1), 96)
 
     def score(curve):
@@ -272,11 +277,15 @@ def _refined_gof(dec, k, data, cuts, src, uv, layout, step, basis, budget):
         at = np.searchsorted(b, rates, side="right") - 1  # the last breakpoint a rate reaches
         return float(np.mean(np.log(e[np.maximum(at, 0)])))
 
-    head, tail, curve = min(tries, key=lambda t: score(t[2]))
+    head, tail, curve, frames = min(tries, key=lambda t: score(t[2]))
     payload = data[:head] + tail
     if budget is not None:
         payload = payload[:budget]
-    curve = [p for p in curve if p[0] <= len(payload)]
+    curve = [p for p in curve if p[0] <= head]
+    for b in sorted({b for b, _ in points} | {len(tail)}):  # the refinement's own errors, measured
+        if 0 < b and head + b <= len(payload):
+            rec = samples[head] + refine.decode(tail[:b], len(src), layout, step, basis, frames)
+            curve.append((head + b, float(np.mean((src - rec) ** 2))))
     if len(curve) > container.MAX_BREAKPOINTS:  # keep the refinement's, drop the earliest of the video's
         curve = curve[len(curve) - container.MAX_BREAKPOINTS :]
     return payload, curve, head
@@ -290,7 +299,9 @@ def _budgets(header: ClipHeader, max_bpv: float | None, planes: int) -> list[int
     if max_bpv <= 0:
         raise ValueError("max_bpv must be positive")
     vertices = header.vertices or header.height * header.width
-    worst_index = container.index_size([planes] * header.gof_count, len(header.side), len(header.temporal_basis))
+    points = container.MAX_BREAKPOINTS if header.connectivity else planes
+    worst_index = container.index_size([points] * header.gof_count, len(header.side), len(header.temporal_basis))
+    worst_index += container.source_size(header)
     total = max_bpv * vertices * header.frames / 8 - worst_index
     if total <= 0:
         raise ValueError(f"{max_bpv} bpv does not even pay for the header and index")
@@ -344,13 +355,16 @@ class ClipDecoder:
         frames, info = self.decode_gof(k, data[:head], None if refined else processor, lod)
         positions = source_mesh.sample(frames, h.source.uv)
         if refined:
-            positions += self.decode_refinement(k, data[head:])
+            positions = positions + self.decode_refinement(k, data[head:], positions)
         return positions, frames, info
 
-    def decode_refinement(self, k: int, tail: bytes) -> np.ndarray:
-        """``(t, V, 3) float32``: GOF ``k``'s refinement from a prefix of its bytes."""
-        n = self.header.gof_frames(k)
-        return refine.decode(tail, n, self._layout, self.header.refine_step, _synthesis(self.header, n))
+    def decode_refinement(self, k: int, tail: bytes, head: np.ndarray) -> np.ndarray:
+        """``(t, V, 3) float32``: GOF ``k``'s refinement from a prefix of its bytes, on the
+        ``head`` positions ``(t, V, 3)`` (the geometry video's samples: they give its frames)."""
+        h = self.header
+        frames = refine.local_frames(head, h.source.faces)
+        n = h.gof_frames(k)
+        return refine.decode(tail, n, self._layout, h.refine_step, _synthesis(h, n), frames)
 
     def decode_gof(
         self, k: int, data: bytes, processor: post.PostProcessor | None = None, lod: int = 0

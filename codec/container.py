@@ -169,7 +169,7 @@ def pack(header: ClipHeader, payloads: list[bytes], breakpoints: list[list[tuple
     validate_header(header)
     _check(len(payloads) == header.gof_count == len(breakpoints), "one payload and breakpoint list per GOF")
     head = index_size([len(b) for b in breakpoints], len(header.side), len(header.temporal_basis))
-    head += _source_size(header)
+    head += source_size(header)
     flags = (HAS_SIDE if header.side else 0) | TEMPORAL_CODES[header.temporal_filter] << TEMPORAL_SHIFT
     flags |= HAS_SOURCE if header.connectivity else 0
     fixed = HEADER.pack(
@@ -195,7 +195,7 @@ def pack(header: ClipHeader, payloads: list[bytes], breakpoints: list[list[tuple
     return index + CRC.pack(zlib.crc32(index)) + b"".join(payloads)
 
 
-def _source_size(h: ClipHeader) -> int:
+def source_size(h: ClipHeader) -> int:
     return SOURCE_FIXED.size + HEAD.size * h.gof_count + len(h.connectivity) if h.connectivity else 0
 
 

@@ -4,12 +4,18 @@ remeshing floor down to a chosen precision.
 
 For one GOF of ``t`` frames, the residual ``r (t, V, 3)`` is the source positions minus the
 geometry video decoded from its first ``head`` bytes and sampled at the vertices
-(``source_mesh.sample``). It is transformed along time by the GOF's own synthesis basis B
-(the clip's KLT when it has one; the identity otherwise), laid out on a small 2D grid in the
-Morton order of the vertices' places in the square (neighbours on the surface land in the
-same quadtree blocks) and coded by the same 3D-SPECK as the geometry video. With a step
-``s`` the full stream leaves every coefficient within ``s``, hence every coordinate within
-``s * max_i sum_j |B_ij|`` (``step_for`` picks ``s`` from the precision asked for).
+(``source_mesh.sample``). Each vertex's residual is expressed in a frame of its own
+(``local_frames``: the normal of the head's mesh, then two tangents), so that what the eye
+and the surface distance see, the error along the normal, is coded first: the tangential
+components are divided by a step ``TANGENT_WEIGHT`` times the normal's and so reach each
+bit-plane that many planes later. It is then transformed along time by the GOF's synthesis
+basis B (the clip's KLT when it has one; the identity otherwise), laid out on a small 2D
+grid in the Morton order of the vertices' places in the square (neighbours on the surface
+land in the same quadtree blocks) and coded by the same 3D-SPECK as the geometry video.
+
+The full stream leaves every coefficient within its step, hence every vertex within
+``g * sqrt(s_n^2 + 2 s_t^2)`` of its source position (``g = max_i sum_j |B_ij|``;
+``steps_for`` picks the steps from the tolerance asked for).
 """
 
 from __future__ import annotations
@@ -19,6 +25,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import speck
+
+TANGENT_WEIGHT = 4.0
+"""The tangential components' step over the normal's. On horse-gallop (GOF 0, its head at
+the encoder's choice), against one step for x, y and z: the same surface RMS with about a
+third fewer refinement bytes between 1e-4 and 5e-4 (2 and 8 saw less, 16 no more)."""
 
 
 @dataclass(frozen=True)
@@ -75,33 +86,77 @@ def basis_gain(basis: np.ndarray | None) -> float:
     return 1.0 if basis is None else float(np.abs(basis).sum(axis=1).max())
 
 
-def step_for(tolerance: float, basis: np.ndarray | None) -> float:
-    """The coefficient step whose full stream keeps every coordinate within ``tolerance``
-    (a little under, for the float32 rounding of the decoder's own arithmetic)."""
-    return 0.98 * tolerance / basis_gain(basis)
+def normal_step(tolerance: float, gain: float) -> float:
+    """The normal component's step whose full stream keeps every vertex within ``tolerance``
+    (Euclidean), the tangential ones' being ``TANGENT_WEIGHT`` times it; a little under, for
+    the float32 rounding of the decoder's own arithmetic."""
+    return 0.98 * tolerance / (gain * np.sqrt(1 + 2 * TANGENT_WEIGHT**2))
+
+
+def _steps(step: float) -> np.ndarray:
+    return np.array([step, TANGENT_WEIGHT * step, TANGENT_WEIGHT * step])
+
+
+def vertex_normals(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """``(t, V, 3)`` unit area-weighted vertex normals of ``positions (t, V, 3)`` (float64);
+    (0, 0, 0) where a vertex's faces have no area."""
+    p = positions.astype(np.float64)
+    fn = np.cross(p[:, faces[:, 1]] - p[:, faces[:, 0]], p[:, faces[:, 2]] - p[:, faces[:, 0]])  # (t, F, 3)
+    t, V = p.shape[:2]
+    n = np.zeros((t, V, 3))
+    for k in range(3):
+        for c in range(3):
+            n[:, :, c] += np.stack([np.bincount(faces[:, k], fn[i, :, c], V) for i in range(t)])
+    length = np.linalg.norm(n, axis=-1, keepdims=True)
+    return np.where(length > 0, n / np.where(length > 0, length, 1), 0.0)
+
+
+def local_frames(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """``(t, V, 3, 3)``: per frame and vertex, orthonormal columns (normal, tangent,
+    bitangent) of the mesh ``positions (t, V, 3)`` with ``faces``. The tangent follows one
+    direction per vertex across the GOF (perpendicular to its normal in the middle frame),
+    so a residual that moves with the surface keeps its components; a vertex without a
+    normal gets the axes x, y, z."""
+    n = vertex_normals(positions, faces)
+    mid = n[len(n) // 2]
+    axis = np.eye(3)[np.argmin(np.abs(mid), axis=1)]  # (V, 3): the axis least along the normal
+    a = np.cross(mid, axis)
+    t1 = a[None] - np.sum(a[None] * n, -1, keepdims=True) * n
+    length = np.linalg.norm(t1, axis=-1, keepdims=True)
+    ok = (length[..., 0] > 1e-12) & (np.linalg.norm(n, axis=-1) > 0)
+    t1 = t1 / np.where(length > 0, length, 1)
+    frames = np.stack([n, t1, np.cross(n, t1)], axis=-1)
+    frames[~ok] = np.eye(3)
+    return frames
 
 
 def encode(
-    residual: np.ndarray, layout: Layout, step: float, basis: np.ndarray | None, max_bytes: int | None = None
-) -> tuple[bytes, list[tuple[int, float]]]:
-    """The embedded stream of ``residual (t, V, 3)`` and its breakpoints ``(bytes, squared
-    error summed over the t * V * 3 coordinates)``. ``basis`` is the ``(t, t)`` synthesis
-    matrix (None: identity); the encoder inverts it, a decoder never does."""
+    residual: np.ndarray, layout: Layout, step: float, basis: np.ndarray | None, frames: np.ndarray,
+    max_bytes: int | None = None,
+) -> tuple[bytes, list[tuple[int, float]]]:  # fmt: skip
+    """The embedded stream of ``residual (t, V, 3)`` in the ``local_frames`` ``frames`` with
+    normal step ``step``, and its breakpoints ``(bytes, squared error summed over the
+    t * V * 3 coordinates)``. ``basis`` is the ``(t, t)`` synthesis matrix (None: identity);
+    the encoder inverts it, a decoder never does."""
     t, V, _ = residual.shape
-    r = residual.astype(np.float64)
+    r = np.einsum("tvij,tvi->tvj", frames, residual.astype(np.float64)) / _steps(step)  # local components
     if basis is not None:
         r = np.einsum("ij,jvc->ivc", np.linalg.inv(basis), r)
     grid = np.zeros((3, t, layout.height * layout.width), dtype=np.float32)
-    grid[:, :, layout.slots] = np.moveaxis(r / step, 2, 0)
+    grid[:, :, layout.slots] = np.moveaxis(r, 2, 0)
     data, points = speck.encode(grid.reshape(3, t, layout.height, layout.width), max_bytes=max_bytes)
-    return data, [(p.bytes, p.sqerr * step * step) for p in points]
+    # SPECK's errors are in steps; weigh each block's by its step (an estimate: SPECK sums them)
+    scale = float(np.mean(_steps(step) ** 2))
+    return data, [(p.bytes, p.sqerr * scale) for p in points]
 
 
-def decode(data: bytes, frames: int, layout: Layout, step: float, basis: np.ndarray | None) -> np.ndarray:
-    """``(frames, V, 3) float32``: the residual from any prefix of its stream."""
-    grid, _ = speck.decode(data, frames, layout.height, layout.width)
-    c = grid.reshape(3, frames, -1)[:, :, layout.slots].astype(np.float64) * step  # (3, t, V)
-    c = np.moveaxis(c, 0, 2)
+def decode(
+    data: bytes, count: int, layout: Layout, step: float, basis: np.ndarray | None, frames: np.ndarray
+) -> np.ndarray:
+    """``(count, V, 3) float32``: the residual from any prefix of its stream, back in x, y, z
+    through the ``local_frames`` ``frames``."""
+    grid, _ = speck.decode(data, count, layout.height, layout.width)
+    c = np.moveaxis(grid.reshape(3, count, -1)[:, :, layout.slots].astype(np.float64), 0, 2)  # (t, V, 3)
     if basis is not None:
         c = np.einsum("ij,jvc->ivc", basis, c)
-    return c.astype(np.float32)
+    return np.einsum("tvij,tvj->tvi", frames, c * _steps(step)).astype(np.float32)

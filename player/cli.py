@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from geovideo.codec import clip as clipmod
-from geovideo.codec import geometry_video, mesh, post, smooth
+from geovideo.codec import geometry_video, mesh, post, smooth, source_mesh
 from geovideo.codec.container import GvsFile
 from geovideo.codec.errors import FormatError, MeshError
 
@@ -371,9 +371,8 @@ def cmd_render(args) -> int:
     r = render.Renderer(ctx, args.width, args.height)
     t = args.frame - k * h.gof_size
     if use_source:
-        _, frames, _ = dec.decode_source(k, f.payload(k, n), lod=args.lod)
-        head = clipmod.head_bytes(h, k, n)
-        offsets = dec.decode_refinement(k, f.payload(k, n)[head:])[t] if n > head and h.refine_step else None
+        positions, frames, _ = dec.decode_source(k, f.payload(k, n), lod=args.lod)
+        offsets = positions[t] - source_mesh.sample(frames[t : t + 1], h.source.uv)[0]  # the refinement
         r.upload_source(frames[t], h.source.uv, h.source.faces, offsets)
     else:
         frames, _ = dec.decode_gof(k, f.payload(k, n), lod=args.lod)

@@ -139,7 +139,7 @@ def test_every_prefix_decodes_with_falling_error_to_the_precision(encoded):
             assert pos.shape == src.shape and np.all(np.isfinite(pos))
             errors.append(float(np.mean((pos - src) ** 2)))
         assert all(b <= a * 1.01 + 1e-12 for a, b in zip(errors, errors[1:])), errors
-        assert np.abs(pos - src).max() <= tolerance  # the full stream meets --precision
+        assert np.linalg.norm(pos - src, axis=-1).max() <= tolerance  # the full stream meets --precision
         # the index's errors are measured at the source vertices
         assert g.breakpoints[-1][1] == pytest.approx(errors[-1], rel=0.05)
 
@@ -207,7 +207,7 @@ def test_the_shader_samples_as_the_cpu_does(encoded):
     dec = ClipDecoder(h, NumpyTransform())
     data = f.payload(0)
     pos, frames, _ = dec.decode_source(0, data)
-    offsets = dec.decode_refinement(0, data[h.heads[0] :])
+    offsets = pos - source_mesh.sample(frames, h.source.uv)  # the refinement
     uv = h.source.uv
     fbo = ctx.simple_framebuffer((4, 4))  # transform feedback needs a complete framebuffer bound
     fbo.use()

@@ -26,7 +26,19 @@ intra at frame 0):
 - JPEG 2000 per frame on our geometry video (imagecodecs/OpenJPEG, 12 bits, irreversible
   9/7, fixed-quality layers in dB), the same quantization and accounting as x265;
 - 12- and 16-bit quantization of the original vertices + frame differences + zstd-19, with the
-  connectivity (the faces, zstd-19) counted once.
+  connectivity (the faces, zstd-19) counted once;
+- source (``source-N`` at N^2; plain ``source`` at the encoder's default size, ``--size
+  auto``): the default encode, which carries the source connectivity and a refinement layer
+  to ``--precision 16``, decoded to the source mesh (its faces; positions sampled from the
+  stitched and smoothed geometry video, plus the refinement), at SOURCE_RATES and the full
+  stream, every byte counted (connectivity included);
+- famc: the MPEG-4 FAMC reference's points as measured in ../shared/DESIGN.md ("anchors":
+  openFAMC, 20-cluster affine partition, 48 frames, frame 0 as Draco 14-bit counted, surface
+  RMS of frames 0/23/47): fixed numbers, for the BD-rate only (no encode here).
+
+Beside the BD-rates, for each ``source`` method: the BD-rate against Draco over Draco's whole
+range (our curve covers it), the fraction of Draco q12's bits at which we reach its RMS, and
+the RMS at the full stream against the remeshing floor.
 
 Output: a table per sequence on stdout and in --out/rd.json (bpv, RMS, RMS as % of the
 diagonal, encode and decode seconds for the whole sequence), a log-log plot per sequence
@@ -52,6 +64,12 @@ from geovideo.codec.container import GvsFile
 from geovideo.codec.dwt_cl import OpenCLTransform
 
 OUR_RATES = (0.25, 0.4, 0.6, 1, 1.5, 2, 3, 4, 6, 8, 11, 16)
+SOURCE_RATES = OUR_RATES + (24,)  # and the full stream
+FAMC = {  # ../shared/DESIGN.md, "Anchors": (bpv, RMS) of openFAMC on the first 48 frames
+    "horse-gallop": [(0.64, 2.22e-3), (0.87, 1.40e-3), (1.61, 7.02e-4), (3.46, 1.93e-4), (6.59, 5.1e-5)],
+    "samba": [(0.72, 3.17e-3), (1.24, 1.19e-3), (2.46, 3.50e-4), (5.10, 9.58e-5), (9.25, 2.88e-5)],
+    "elephant-gallop": [(0.37, 1.91e-3), (0.50, 1.40e-3), (0.96, 6.62e-4), (2.18, 2.30e-4), (4.40, 6.40e-5)],
+}
 DRACO_BITS = (8, 9, 10, 11, 12, 13, 14)
 X265_CRF = (0, 6, 12, 18, 24, 30)
 J2K_DB = (40, 50, 60, 70, 80, 90)
@@ -87,7 +105,7 @@ def geometry_video_of(name: str, seq: mesh.Sequence, cache: Path, size: int = 51
     """The N x N geometry video of ``seq`` (cached in ``cache``)."""
     cache.mkdir(parents=True, exist_ok=True)
     npz = cache / (f"{name}-{seq.frames}" + ("" if size == 512 else f"-{size}") + ".npz")
-    if not npz.exists():
+    if not npz.exists() or geometry_video.load(npz).connectivity is None:  # an older convert's: no source mesh
         t0 = time.perf_counter()
         geometry_video.save(npz, geometry_video.convert(seq, size))
         print(f"  converted in {time.perf_counter() - t0:.0f} s", flush=True)
@@ -96,7 +114,7 @@ def geometry_video_of(name: str, seq: mesh.Sequence, cache: Path, size: int = 51
 
 def encoded(
     name: str, seq: mesh.Sequence, cache: Path, transform, size: int = 512,
-    gof: tuple[int, int, str, int | None] = (16, 4, "klt", None),
+    gof: tuple[int, int, str, int | None] = (16, 4, "klt", None), source: bool = False,
 ):  # fmt: skip
     """(geometry video, its full encode with side information and ``gof`` = (frames per GOF,
     temporal levels, temporal filter, spatial levels or None for the default), cached, the
@@ -109,15 +127,18 @@ def encoded(
         + ("" if gof[:2] == (16, 4) else f"-g{gof[0]}t{gof[1]}")
         + ("" if gof[2] == "klt" else f"-{gof[2]}")
         + ("" if gof[3] is None else f"-s{spatial}")
+        + ("-source" if source else "")
     )
     gvs, timing = cache / f"{stem}.gvs", cache / f"{stem}.encode_s"
     cached = GvsFile(gvs).header if gvs.exists() else None
-    if not cached or (cached.temporal_filter, cached.spatial_levels) != (gof[2], spatial):  # an older encoder's
+    stale = not cached or (cached.temporal_filter, cached.spatial_levels) != (gof[2], spatial)
+    if stale or bool(cached.connectivity) != source:  # an older encoder's
         t0 = time.perf_counter()
         side = post.side_info(gv.frames, gv.features)
+        src = clip.Source(gv.connectivity, gv.positions) if source else None
         data = clip.encode_clip(gv.frames, vertices=seq.vertices.shape[1], gof_size=gof[0], temporal_levels=gof[1],
                                 temporal_filter=gof[2], spatial_levels=spatial, transform=transform,
-                                side=side)  # fmt: skip
+                                side=side, source=src)  # fmt: skip
         gvs.write_bytes(data)
         timing.write_text(f"{time.perf_counter() - t0:.3f}")
     return gv, gvs, float(timing.read_text()) if timing.exists() else float("nan")
@@ -138,6 +159,36 @@ def ours(seq, gv, gvs_path, enc_s, sc: Scorer, transform, label: str = "ours") -
         out.append(point(label, rate, used, seq.vertices.shape[1], seq.frames, sc.grid(frames), enc_s,
                          dec_s))  # fmt: skip
     return out
+
+
+def ours_source(seq, gvs_path, enc_s, sc: Scorer, transform, label: str) -> list[dict]:
+    """Our default encode decoded to the source mesh, at SOURCE_RATES and the full stream."""
+    f = GvsFile(gvs_path)
+    h = f.header
+    dec = clip.ClipDecoder(h, transform)
+    proc = post.processor(h, ("stitch", "smooth"), transform)
+    full = 8 * f.size / (h.vertices * h.frames)
+    out = []
+    least = 8 * f.index_bytes / (h.vertices * h.frames)  # header and index: below that nothing decodes
+    for rate in [r for r in SOURCE_RATES if least < r < full] + [full]:
+        cuts = clip.prefix_for_bpv(h, f.gofs, rate, f.index_bytes)
+        t0 = time.perf_counter()
+        pos = np.concatenate([dec.decode_source(k, f.payload(k, cuts[k]), proc)[0] for k in range(h.gof_count)])
+        dec_s = time.perf_counter() - t0
+        used = f.index_bytes + sum(cuts)
+        err = sc.mesh({t: (pos[t], seq.faces) for t in sc.which})
+        out.append(point(label, round(rate, 3), used, seq.vertices.shape[1], seq.frames, err, enc_s, dec_s))
+    return out
+
+
+def rate_at(curve: list[tuple[float, float]], rms: float) -> float:
+    """The bpv at which ``curve`` (bpv, RMS) reaches ``rms`` (log-log interpolation; NaN outside)."""
+    pts = evaluate.pareto(curve)
+    for (b0, e0), (b1, e1) in zip(pts, pts[1:]):
+        if e1 <= rms <= e0:
+            w = (np.log(rms) - np.log(e0)) / (np.log(e1) - np.log(e0)) if e1 < e0 else 0.0
+            return float(np.exp(np.log(b0) + w * (np.log(b1) - np.log(b0))))
+    return float("nan")
 
 
 def draco(seq, sc: Scorer) -> list[dict]:
@@ -250,7 +301,7 @@ def plot(name: str, rows: list[dict], floors: dict[int, float], path: Path) -> N
     fig, ax = plt.subplots(figsize=(7, 5))
     for method in dict.fromkeys(r["method"] for r in rows):
         pts = sorted((r["bpv"], r["rms"]) for r in rows if r["method"] == method)
-        mine = method.startswith("ours")
+        mine = method.startswith(("ours", "source"))
         ax.loglog(*zip(*pts), "o-" if mine else ".-", label=method, lw=2 if mine else 1)
     for (size, floor), shade in zip(sorted(floors.items(), reverse=True), ("0.4", "0.6", "0.75", "0.85")):
         ax.axhline(floor, ls="--", color=shade, label=f"remeshing floor {size}\u00b2: {floor:.3g}")
@@ -273,7 +324,9 @@ def main() -> int:
     ap.add_argument("--x265-preset", default="slow", help="x265 preset (the paper: veryslow, ~5x slower here)")
     ap.add_argument(
         "--methods", default="ours,draco,x265,jpeg2000,zstd",
-        help="comma-separated; ours-N and x265-N add ours and x265 on an N x N geometry video (default: 512^2), "
+        help="comma-separated; source and source-N: the default encode decoded to the source mesh (at the "
+        "encoder's --size auto, or N^2); famc: the FAMC anchors of DESIGN.md; "
+        "ours-N and x265-N add ours and x265 on an N x N geometry video (default: 512^2), "
         "ours-haar and ours-N-haar ours with the paper's Haar along time (ours-cdf97: CDF 9/7); "
         "x265-kK and x265-N-kK x265 with a closed GOP of K frames (our K-frame GOFs' random access)",
     )  # fmt: skip
@@ -301,14 +354,24 @@ def main() -> int:
         if seq.frames > args.max_frames:
             seq = mesh.Sequence(seq.vertices[: args.max_frames], seq.faces)
         print(f"{name}: {seq.frames} frames of {seq.vertices.shape[1]} vertices", flush=True)
-        gv = geometry_video_of(name, seq, Path(args.cache))
+        grid_methods = [m for m in methods if not m.startswith("source") and m != "famc"]
+        auto = geometry_video.auto_size(seq.vertices.shape[1])
+        gv = geometry_video_of(name, seq, Path(args.cache), 512 if grid_methods else auto)
         sc = Scorer(seq, geometry_video.cut_frames(seq.frames, args.eval_frames), args.samples)
         floor = sc.grid(gv.frames)
-        floors = {512: floor[0]}  # the floor of every grid size used, each a method's own limit
+        floors = {gv.size: floor[0]}  # the floor of every grid size used, each a method's own limit
         rows = []
         for m in methods:
             t1 = time.perf_counter()
-            if m == "ours" or m.startswith("ours-"):  # ours-256: on a 256^2 geometry video; ours-haar: Haar in time
+            if m == "source" or m.startswith("source-"):
+                size = int(m.split("-")[1]) if "-" in m else auto
+                g, path, seconds = encoded(name, seq, Path(args.cache), transform, size, gof, source=True)
+                rows += ours_source(seq, path, seconds, sc, transform, m)
+                floors.setdefault(size, sc.grid(g.frames)[0])
+            elif m == "famc":
+                rows += [point("famc", 0, b * seq.vertices.shape[1] * seq.frames / 8, seq.vertices.shape[1], seq.frames,
+                               (e, 1.0), float("nan"), float("nan")) for b, e in FAMC.get(name, [])]  # fmt: skip
+            elif m == "ours" or m.startswith("ours-"):  # ours-256: on a 256^2 geometry video; ours-haar: Haar in time
                 parts = m.split("-")[1:]
                 size = next((int(p) for p in parts if p.isdigit()), 512)
                 g, path, seconds = encoded(
@@ -341,9 +404,21 @@ def main() -> int:
         print("".join(f"; at {n}^2: {v:.3e}" for n, v in floors.items() if n != 512))
         curves = {m: [(r["bpv"], r["rms"]) for r in rows if r["method"] == m] for m in methods}
         bd = {}
-        for mine in (m for m in methods if m.startswith("ours")):
+        for mine in (m for m in methods if m.startswith(("ours", "source"))):
             bd[mine] = {m: evaluate.bd_rate(c, curves[mine]) for m, c in curves.items() if m != mine}
             print(f"  BD-rate of {mine} against: " + ", ".join(f"{m} {100 * v:+.1f}%" for m, v in bd[mine].items()))
+        for mine in (m for m in methods if m.startswith("source")):
+            last = [r for r in rows if r["method"] == mine][-1]
+            own = floors[int(mine.split("-")[1]) if "-" in mine else auto]
+            line = f"  {mine}: full stream {last['bpv']:.2f} bpv at RMS {last['rms']:.3e}, its remeshing floor / "
+            line += f"{own / last['rms']:.1f}"
+            bd[mine]["floor_over_full_stream"] = own / last["rms"]
+            if "draco" in curves:
+                q12 = next(r for r in rows if r["method"] == "draco" and r["param"] == 12)
+                ratio = rate_at(curves[mine], q12["rms"]) / q12["bpv"]
+                line += f"; Draco q12's RMS {q12['rms']:.3e} at {ratio:.2f} x its {q12['bpv']:.2f} bpv"
+                bd[mine]["draco_q12_rate_ratio"] = ratio
+            print(line)
         plot(name, rows, floors, out / f"rd_{name}.png")
         report[name] = {"frames": seq.frames, "vertices": int(seq.vertices.shape[1]), "eval_frames": sc.which,
                         "samples": args.samples, "floor_rms": floor[0], "floor_rms_diag_pct": 100 * floor[0] / floor[1],
