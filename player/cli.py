@@ -20,7 +20,8 @@ from geovideo.codec.container import GvsFile
 from geovideo.codec.errors import FormatError, MeshError
 
 PLAY_KEYS = (
-    "space pauses, left/right seek one GOF, W wireframe, S smoothing on/off, N normal colours, Q or Esc quits; "
+    "space pauses, left/right seek one GOF, W wireframe, S smoothing on/off, N normal colours, G source mesh or "
+    "grid, Q or Esc quits; "
     "drag with the left button to orbit, the wheel zooms"
 )
 POST_HELP = (
@@ -409,7 +410,7 @@ def cmd_play(args) -> int:
     common = dict(
         steps=steps, bpv=args.bpv, transform=_transform(args.backend), width=args.width, height=args.height,
         mode=args.mode, view=(args.azimuth, args.elevation, args.up), progress=None if args.quiet else _say,
-        lod=args.lod,
+        lod=args.lod, mesh=args.mesh,
     )  # fmt: skip
     if args.headless:
         stats = play.play(args.source, Path(args.out), frames, **common)
@@ -602,7 +603,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     demo_bpv = (HIGH_BPV, LOW_BPV)
 
-    def view(parser, width, height):  # what render, play and demo draw, and from where
+    def view(parser, width, height, up="y"):  # what render, play and demo draw, and from where
         parser.add_argument("--width", type=int, default=width, help=f"image width (default {width})")
         parser.add_argument("--height", type=int, default=height, help=f"image height (default {height})")
         parser.add_argument("--mode", choices=["shaded", "normals", "wireframe"], default="shaded", help="shading")
@@ -611,8 +612,9 @@ def build_parser() -> argparse.ArgumentParser:
         )
         parser.add_argument("--elevation", type=float, default=20.0, help="camera elevation, degrees (default 20)")
         parser.add_argument(
-            "--up", choices=["x", "y", "z"], default="z", help="the clip's up axis (default z; many OBJ are y-up)"
-        )
+            "--up", choices=["x", "y", "z"], default=up,
+            help=f"the clip's up axis (default {up}" + ("; OBJ sequences are most often y-up)" if up == "y" else ")"),
+        )  # fmt: skip
 
     r = sub.add_parser("render", help="render one frame of a .gvs file to a PNG (headless, through EGL)")
     r.add_argument("file", help="the .gvs file")
@@ -644,6 +646,11 @@ def build_parser() -> argparse.ArgumentParser:
     y.add_argument("--screenshot", default=None, help="window: save the last picture drawn to this PNG")
     y.add_argument("--bpv", type=float, default=None, help="a file only: play the prefix of B bits per vertex")
     y.add_argument("--post", default=None, help=POST_HELP + " (default stitch,smooth; none with --lod)")
+    y.add_argument(
+        "--mesh", choices=["source", "grid"], default=None,
+        help="draw the source mesh (positions sampled from the geometry image, plus the refinement as it arrives) "
+        "or the N x N grid; G toggles in the window (default: source when the file carries the connectivity)",
+    )  # fmt: skip
     y.add_argument(
         "--lod", type=int, default=0,
         help="level of detail: 0 full size, 1 half (N/2), 2 a quarter...; the coarse frames come from the wavelet "
@@ -682,7 +689,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--out", default=None, help="headless: folder for the PNG frames (default ./demo-frames)")
     m.add_argument("--json", default=None, help="also write the summary as JSON")
     m.add_argument("--samples", type=int, default=20_000, help="surface samples per frame and side (default 20000)")
-    view(m, 640, 480)
+    view(m, 640, 480, up="z")  # the synthetic creature stands on z
     m.add_argument("--backend", **backend)
     m.add_argument("-q", "--quiet", action="store_true", help="no progress output (the summary is still printed)")
     m.set_defaults(func=cmd_demo)

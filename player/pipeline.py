@@ -12,7 +12,9 @@ ready and never waits for a better one; :class:`PlaybackClock` turns wall time i
 ``lod`` > 0 decodes coarser frames (N/2, N/4: ``ClipDecoder.decode_gof``), without the
 post-processing, whose side information describes full-size frames. ``set_steps`` switches
 the post-processing while playing: what is stored stays on screen until its GOF has been
-decoded again with the new steps.
+decoded again with the new steps. A file with the source connectivity is also decoded at its
+vertices (``ClipDecoder.decode_source``): past the geometry video's bytes, each decode then
+carries the refinement as per-vertex offsets from the geometry image's samples.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from geovideo.codec import clip as clipmod
-from geovideo.codec import post
+from geovideo.codec import post, source_mesh
 from geovideo.codec.container import ClipHeader
 from geovideo.codec.mesh import split_quads
 
@@ -37,6 +39,7 @@ class Decoded:
     faces: np.ndarray  # the GOF's index buffer (see DecodePipeline._faces)
     seconds: float  # how long the decode took
     steps: tuple[str, ...] = ()  # the post-processing it went through
+    offsets: np.ndarray | None = None  # (t, V, 3) float32: the refinement at the source vertices, if any
 
 
 class DecodePipeline:
@@ -190,9 +193,15 @@ class DecodePipeline:
                         return
                 i, data, proc, steps = job
                 t0 = time.perf_counter()
-                frames, _ = self.decoder.decode_gof(i % len(self.lengths), data, proc, self.lod)
+                k = i % len(self.lengths)
+                offsets = None
+                if self.header.connectivity and len(data) > clipmod.head_bytes(self.header, k, len(data)):
+                    positions, frames, _ = self.decoder.decode_source(k, data, proc, self.lod)
+                    offsets = positions - source_mesh.sample(frames, self.header.source.uv)
+                else:
+                    frames, _ = self.decoder.decode_gof(k, data, proc, self.lod)
                 faces = self._faces(frames, proc)
-                d = Decoded(i, len(data), frames, faces, time.perf_counter() - t0, steps)
+                d = Decoded(i, len(data), frames, faces, time.perf_counter() - t0, steps, offsets)
                 with self._cv:
                     if i >= self._playhead:
                         self._store[i] = d

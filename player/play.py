@@ -25,6 +25,18 @@ from . import render
 from .pipeline import DecodePipeline, PlaybackClock, locate
 
 
+def pick_mesh(h, mesh: str | None) -> str:
+    """What to draw: ``mesh`` as asked ("source" needs the file's connectivity), or by default
+    the source mesh where the file has it, else the grid."""
+    if mesh is None:
+        return "source" if h.connectivity else "grid"
+    if mesh == "source" and not h.connectivity:
+        raise ValueError("the file has no connectivity block: use --mesh grid")
+    if mesh not in ("source", "grid"):
+        raise ValueError(f"mesh must be source or grid, not {mesh!r}")
+    return mesh
+
+
 def is_url(source: str) -> bool:
     return source.startswith(("http://", "https://"))
 
@@ -161,11 +173,14 @@ def play(
     view: tuple[float, float, str] = (30.0, 20.0, "z"),
     progress=None,
     lod: int = 0,
+    mesh: str | None = None,
 ) -> PlayStats:
-    """Write ``frames`` PNG frames of ``source`` (a .gvs path or an http URL) into ``out``."""
+    """Write ``frames`` PNG frames of ``source`` (a .gvs path or an http URL) into ``out``;
+    ``mesh`` "source" or "grid" (None: the source mesh when the file carries it)."""
     out.mkdir(parents=True, exist_ok=True)
     feed = Feed(source, bpv)
     h = feed.header
+    mesh = pick_mesh(h, mesh)
     stats = PlayStats()
     r = render.Renderer(render.headless_context(), width, height)
     camera = render.orbit_camera(h.bbox_min, h.bbox_max, *view)
@@ -200,7 +215,7 @@ def play(
                     stats.stalls += 1
                     stats.stall_s += waited
             t0 = time.perf_counter()
-            r.upload(d.frames[j], d.faces)
+            r.show(d, j, mesh, h.source)
             render.save_png(out / f"frame_{n:04d}.png", r.draw(camera, mode))
             stats.shown(d, time.perf_counter() - t0)
             if progress and stats.frames % 16 == 1:

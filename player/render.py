@@ -170,6 +170,14 @@ class Renderer:
             self.ibo.write(indices)
         self.count, self.size = len(faces) * 3, n
 
+    def show(self, d, j: int, mesh: str, source=None) -> None:
+        """Upload frame ``j`` of a pipeline's ``Decoded`` ``d``: the source mesh (``source``
+        a ``source_mesh.Connectivity``) when ``mesh`` is "source", else the grid."""
+        if mesh == "source":
+            self.upload_source(d.frames[j], source.uv, source.faces, None if d.offsets is None else d.offsets[j])
+        else:
+            self.upload(d.frames[j], d.faces)
+
     def render(self, target, camera: Camera, mode: str = "shaded", background=BACKGROUND) -> None:
         """Draw the current frame as seen by ``camera`` into the framebuffer ``target`` (the
         offscreen one, or a window's ``ctx.screen``), over its whole viewport."""
@@ -186,6 +194,8 @@ class Renderer:
         program["positions"].value = 0
         program["size"].value = self.size
         program["mode"].value = MODES[mode]
+        if "flat_normals" in program:
+            program["flat_normals"].value = source
         program["view"].write(camera.view().T.astype("f4").tobytes())
         program["projection"].write(camera.projection(width / max(1, height)).T.astype("f4").tobytes())
         if source:

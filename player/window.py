@@ -24,9 +24,12 @@ from geovideo.codec import post
 
 from . import render
 from .pipeline import DecodePipeline, PlaybackClock, first_frame, locate
-from .play import Feed, PlayStats, vertices
+from .play import Feed, PlayStats, pick_mesh, vertices
 
-HELP = "keys: space pause, left/right seek a GOF, W wireframe, S smoothing, N normals, Q quit; drag orbits, wheel zooms"
+HELP = (
+    "keys: space pause, left/right seek a GOF, W wireframe, S smoothing, N normals, G source mesh / grid, Q quit; "
+    "drag orbits, wheel zooms"
+)
 
 
 class DisplayError(RuntimeError):
@@ -86,8 +89,9 @@ def can_open() -> bool:
 class _View:
     """The interactive state: camera angles and zoom, mode, pause; set by the callbacks."""
 
-    def __init__(self, view, mode, steps):
+    def __init__(self, view, mode, steps, mesh="grid", can_toggle_mesh=False):
         self.azimuth, self.elevation, self.up = view
+        self.mesh, self.can_toggle_mesh = mesh, can_toggle_mesh
         self.steps = tuple(steps)  # as asked for (S toggles smoothing in it)
         self.zoom, self.mode, self.base_mode = 1.0, mode, mode
         self.dragging, self.last = False, (0.0, 0.0)
@@ -113,6 +117,7 @@ def run(
     lod: int = 0,
     screenshot=None,
     seconds: float = 3600.0,
+    mesh: str | None = None,
 ) -> PlayStats:
     """Play ``source`` in a window until it is closed, or ``frames`` frames were drawn from a
     file (0: no limit), or a stream has played ``frames`` frames of clip time (0: ``seconds``),
@@ -120,10 +125,11 @@ def run(
     stream brings only what was asked for; ``screenshot``: a PNG path for the last picture."""
     feed = Feed(source, bpv)
     h = feed.header
+    mesh = pick_mesh(h, mesh)
     name = source.rsplit("/", 1)[-1]
     glfw, win, ctx = open_window(width, height, f"geovideo - {name}")
     r = render.Renderer(ctx, 16, 16)  # its offscreen target is not used here
-    state = _View(view, mode, steps)
+    state = _View(view, mode, steps, mesh, bool(h.connectivity))
     _callbacks(glfw, win, state)
     stats = PlayStats()
     if progress:
@@ -158,11 +164,11 @@ def run(
                         stalled_at = now
                 else:
                     stalled_at = None
-                    key = (d.index, d.nbytes, d.steps, j)  # a new frame, or the same one decoded better
+                    key = (d.index, d.nbytes, d.steps, j, state.mesh)  # a new frame, or the same one decoded better
                     if key != shown_key or state.changed:
                         t0 = time.perf_counter()
                         if key != shown_key:
-                            r.upload(d.frames[j], d.faces)
+                            r.show(d, j, state.mesh, h.source)
                         fw, fh = glfw.get_framebuffer_size(win)
                         ctx.screen.viewport = (0, 0, max(1, fw), max(1, fh))
                         r.render(ctx.screen, state.camera(h), state.mode)
@@ -218,6 +224,8 @@ def _callbacks(glfw, win, state: _View) -> None:
             state.mode = state.base_mode if state.mode == "normals" else "normals"
         elif k == glfw.KEY_S:
             state.toggle_smooth = True
+        elif k == glfw.KEY_G and state.can_toggle_mesh:
+            state.mesh = "grid" if state.mesh == "source" else "source"
         state.changed = True
 
     def button(_w, b, action, _mods):

@@ -2,7 +2,8 @@
 // One vertex per source-mesh vertex: its position is the geometry image sampled bilinearly
 // at its place in the square (uv: u along columns, v along rows, both in [0, 1]), exactly as
 // codec/source_mesh.sample does on the CPU, plus the refinement that has arrived (offset).
-// The normal comes from the four texels around the sample.
+// Normals are the triangles' own, in the fragment shader: texels around a vertex on the cut
+// would light it from one side of the seam only.
 uniform sampler2D positions;
 uniform int size;
 uniform mat4 view;
@@ -23,9 +24,7 @@ void main() {
     float fx = x - float(j0), fy = y - float(i0);
     vec3 p00 = at(i0, j0), p01 = at(i0, j1), p10 = at(i1, j0), p11 = at(i1, j1);
     vec3 p = mix(mix(p00, p01, fx), mix(p10, p11, fx), fy) + offset;
-    vec3 n = cross((p01 - p00) + (p11 - p10), (p10 - p00) + (p11 - p01));
-    float len = length(n);
-    eye_normal = mat3(view) * (len > 0.0 ? n / len : vec3(0.0, 0.0, 1.0));
+    eye_normal = vec3(0.0, 0.0, 1.0);  // unused: the fragment shader takes each triangle's own (flat_normals)
     vec4 e = view * vec4(p, 1.0);
     eye_position = e.xyz;
     gl_Position = projection * e;

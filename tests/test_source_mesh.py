@@ -227,3 +227,52 @@ def test_the_shader_samples_as_the_cpu_does(encoded):
     assert np.allclose(got, pos[2], atol=1e-5 * h.diagonal)
     for obj in (vao, out, vbo_uv, vbo_off, tex, prog, fbo):
         obj.release()
+
+
+def test_the_pipeline_carries_the_refinement_past_the_head(encoded):
+    from geovideo.player.pipeline import DecodePipeline
+
+    _, f = encoded
+    h = f.header
+    with DecodePipeline(h, [g.length for g in f.gofs], NumpyTransform(), steps=()) as p:
+        p.add(0, f.payload(0, h.heads[0]))
+        d = p.wait_for(0, h.heads[0])
+        assert d is not None and d.offsets is None  # the geometry video alone
+        p.add(0, f.payload(0)[h.heads[0] :])
+        d = p.wait_for(0, f.gofs[0].length)
+        assert d.offsets is not None and d.offsets.shape == (h.gof_frames(0), h.vertices, 3)
+        pos, _, _ = ClipDecoder(h, NumpyTransform()).decode_source(0, f.payload(0))
+        assert np.allclose(source_mesh.sample(d.frames, h.source.uv) + d.offsets, pos, atol=1e-6)
+
+
+def test_headless_play_draws_the_source_mesh(encoded, tmp_path):
+    try:
+        from geovideo.player import play, render
+
+        render.headless_context()
+    except Exception as e:
+        pytest.skip(f"no headless OpenGL: {e}")
+    _, f = encoded
+    images = {}
+    for mesh_kind in ("source", "grid"):
+        out = tmp_path / mesh_kind
+        stats = play.play(str(f.path), out, 3, steps=(), transform=NumpyTransform(), width=96, height=72,
+                          mesh=mesh_kind)  # fmt: skip
+        assert stats.frames == 3
+        from PIL import Image
+
+        images[mesh_kind] = np.asarray(Image.open(out / "frame_0002.png")).astype(int)
+    background = np.round(np.array([0.1, 0.1, 0.12]) * 255)
+    for img in images.values():
+        assert 0.05 < np.mean(np.abs(img - background).max(axis=2) > 30) < 0.9
+    # the same creature from the same camera: the silhouettes nearly agree
+    masks = [np.abs(img - background).max(axis=2) > 30 for img in images.values()]
+    assert np.mean(masks[0] != masks[1]) < 0.05
+    with pytest.raises(ValueError, match="no connectivity"):
+        play.pick_mesh(dataclass_replace(f.header, connectivity=b""), "source")
+
+
+def dataclass_replace(h, **kw):
+    import dataclasses
+
+    return dataclasses.replace(h, **kw)

@@ -100,3 +100,37 @@ def test_keys_pause_seek_and_toggle_smoothing():
     state.seek = 3
     window._apply_input(state, clock, stream_pipe, SimpleNamespace(stream=True), h)
     assert clock.frame() == 8
+
+
+def test_the_window_draws_the_source_mesh_and_g_toggles_the_grid(tmp_path):
+    pytest.importorskip("glfw")
+    if shutil.which("xvfb-run") is None:
+        pytest.skip("no xvfb-run (Debian's xvfb package)")
+    from geovideo.codec import clip, geometry_video, mesh
+
+    v, f = synthetic.creature(8, 3)
+    gv = geometry_video.convert(mesh.Sequence(v, f), 32, cut_rounds=1)
+    path = tmp_path / "c.gvs"
+    path.write_bytes(clip.encode_clip(gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform(),
+                                      source=clip.Source(gv.connectivity, gv.positions, 12)))  # fmt: skip
+    shot = tmp_path / "shot.png"
+    cmd = ["xvfb-run", "-a", "-s", "-screen 0 640x480x24", sys.executable, "-m", "geovideo.player.cli", "play",
+           str(path), "--frames", "6", "--screenshot", str(shot), "--width", "160", "--height", "120",
+           "--up", "z", "--backend", "numpy"]  # fmt: skip
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    img = np.asarray(Image.open(shot)).astype(int)
+    background = np.round(np.array([0.1, 0.1, 0.12]) * 255)
+    assert 0.05 < np.mean(np.abs(img - background).max(axis=2) > 30) < 0.9
+    state = window._View((30.0, 20.0, "z"), "shaded", (), "source", True)
+    keys = SimpleNamespace(PRESS=1, REPEAT=2, KEY_ESCAPE=0, KEY_Q=0, KEY_SPACE=-1, KEY_RIGHT=-2, KEY_LEFT=-3,
+                           KEY_W=-4, KEY_N=-5, KEY_S=-6, KEY_G=7)  # fmt: skip
+    callbacks = {}
+    keys.set_key_callback = lambda w, fn: callbacks.setdefault("key", fn)
+    for name in ("set_mouse_button_callback", "set_cursor_pos_callback", "set_scroll_callback"):
+        setattr(keys, name, lambda w, fn: None)
+    window._callbacks(keys, None, state)
+    callbacks["key"](None, 7, 0, 1, 0)
+    assert state.mesh == "grid" and state.changed
+    callbacks["key"](None, 7, 0, 1, 0)
+    assert state.mesh == "source"

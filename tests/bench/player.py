@@ -4,7 +4,8 @@
                                  [--temporal-filter klt|cdf97|haar]
 
 The clip (from ../shared/data, or $GEOVIDEO_DATA) is converted at 512^2 and encoded with
-side information once, into --cache (default /tmp/geovideo-bench). Then, on 2 cores with
+side information and the source connectivity (with its refinement) once, into --cache
+(default /tmp/geovideo-bench). Then, on 2 cores with
 OpenCL on the default device (PoCL here):
 
 1. Decode pipeline: ``DecodePipeline`` fed as the file player feeds it (each GOF's prefix
@@ -17,11 +18,14 @@ OpenCL on the default device (PoCL here):
 3. Rendering on this machine's OpenGL (llvmpipe without a GPU) of the clip's own frames at
    512^2, 256^2 and 128^2 (the --lod 0/1/2 decodes) into 960 x 720: texture upload + draw +
    finish (what the window does before swapping; the index buffer is the GOF's, uploaded
-   once) and the same + read back (headless), medians of 15 after 3 warm-up frames.
+   once) and the same + read back (headless), medians of 15 after 3 warm-up frames; and the
+   source mesh drawn from the 512^2 texture (texture and refinement offsets uploaded, the
+   source's faces once).
 4. Peak memory (max RSS) of ``geovideo play`` as a process: headless from the file at --bpv
-   (96 frames), and in a 960 x 720 window under Xvfb when xvfb-run exists (96 frames drawn, at
-   --lod 0 and 1; the figure is the largest process of the run, Xvfb included), with the
-   window's frames drawn per second (decoding and drawing share the 2 cores).
+   (96 frames), and in a 960 x 720 window under Xvfb when xvfb-run exists (96 frames drawn:
+   the source mesh, the grid, the grid at --lod 1; the figure is the largest process of the
+   run, Xvfb included), with the window's frames drawn per second (decoding and drawing share
+   the 2 cores; start-up included).
 """
 
 from __future__ import annotations
@@ -39,7 +43,7 @@ from pathlib import Path
 
 from common import data_dir, median_s  # tests/bench/common.py, beside this script
 
-from geovideo.codec import clip, geometry_video, mesh, post
+from geovideo.codec import clip, geometry_video, mesh, post, source_mesh
 from geovideo.codec.container import GvsFile
 from geovideo.codec.dwt_cl import OpenCLTransform
 from geovideo.codec.mesh import split_quads
@@ -56,7 +60,8 @@ def prepare(name: str, cache: Path, temporal_filter: str = "klt") -> Path:
     path = cache / (f"{name}.gvs" if temporal_filter == "klt" else f"{name}-{temporal_filter}.gvs")
     if path.exists():  # unless it is a cache from an older encoder
         h = GvsFile(path).header
-        if (h.temporal_filter, h.spatial_levels) == (temporal_filter, clip.default_spatial_levels(512, 512)):
+        spatial = clip.default_spatial_levels(512, 512)
+        if (h.temporal_filter, h.spatial_levels, bool(h.connectivity)) == (temporal_filter, spatial, True):
             return path
     t0 = time.perf_counter()
     seq = mesh.load(str(data_dir() / name))
@@ -64,7 +69,12 @@ def prepare(name: str, cache: Path, temporal_filter: str = "klt") -> Path:
     side = post.side_info(gv.frames, gv.features)
     path.write_bytes(
         clip.encode_clip(
-            gv.frames, vertices=gv.vertices, transform=OpenCLTransform(), side=side, temporal_filter=temporal_filter
+            gv.frames,
+            vertices=gv.vertices,
+            transform=OpenCLTransform(),
+            side=side,
+            temporal_filter=temporal_filter,
+            source=clip.Source(gv.connectivity, gv.positions),
         )
     )
     print(f"{name}: converted and encoded in {time.perf_counter() - t0:.0f} s into {path}", flush=True)
@@ -129,6 +139,16 @@ def render_speed(f: GvsFile, cuts: list[int], transform) -> dict:
 
         a, b = median_s(window_like, 15, 3), median_s(headless, 15, 3)
         out[f"{n}"] = {"upload_draw_ms": a * 1e3, "fps": 1 / a, "with_readback_ms": b * 1e3, "readback_fps": 1 / b}
+    positions, frames, _ = dec.decode_source(0, f.payload(0, cuts[0]))
+    offsets = positions[0] - source_mesh.sample(frames[:1], h.source.uv)[0]
+
+    def source_like():
+        r.upload_source(frames[0], h.source.uv, h.source.faces, offsets)
+        r.render(r.fbo, cam)
+        ctx.finish()
+
+    a = median_s(source_like, 15, 3)
+    out["source"] = {"upload_draw_ms": a * 1e3, "fps": 1 / a, "faces": len(h.source.faces)}
     r.release()
     return out
 
@@ -154,7 +174,8 @@ def peak_memory(path: Path, bpv: float) -> dict:
         if shutil.which("xvfb-run"):
             xvfb = ["xvfb-run", "-a", "-s", "-screen 0 1280x1024x24"]
             size = ["--width", "960", "--height", "720"]
-            runs += [(f"window, lod {lod}", xvfb + cmd + size + ["--lod", str(lod)]) for lod in (0, 1)]
+            runs += [(f"window, {m}", xvfb + cmd + size + ["--mesh", m]) for m in ("source", "grid")]
+            runs += [("window, grid lod 1", xvfb + cmd + size + ["--mesh", "grid", "--lod", "1"])]
         for name, c in runs:
             t0 = time.perf_counter()
             with tempfile.TemporaryFile("w+") as log:
@@ -217,6 +238,9 @@ def main() -> int:
         e = rs[n]
         print(f"   {n}^2: upload + draw {e['upload_draw_ms']:6.1f} ms ({e['fps']:5.1f} frames/s); with read back "
               f"{e['with_readback_ms']:6.1f} ms ({e['readback_fps']:5.1f} frames/s)", flush=True)  # fmt: skip
+    e = rs["source"]
+    print(f"   the source mesh ({e['faces']} faces) from the 512^2 texture: upload + draw "
+          f"{e['upload_draw_ms']:6.1f} ms ({e['fps']:5.1f} frames/s)", flush=True)  # fmt: skip
 
     mem = peak_memory(path, args.bpv)
     result["memory"] = mem
