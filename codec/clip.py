@@ -41,6 +41,10 @@ LOWEST_BPV = 0.1
 """The lowest rate the encoder weighs when it picks where a GOF's refinement starts
 (``_refined_gof``)."""
 
+TANGENTIAL_SHARE = 0.1
+"""How much the tangential error counts against the normal error when the encoder picks
+where a GOF's refinement starts: the surface distance sees the error along the normal."""
+
 
 @dataclasses.dataclass
 class Source:
@@ -260,13 +264,17 @@ def _refined_gof(dec, k, data, cuts, src, uv, faces, layout, step, basis, budget
     if step == 0:  # connectivity only: the geometry video is the whole payload
         return data, head_points[-1 - container.MAX_BREAKPOINTS + 1 :], len(data)
     n = src.size
+    weight = np.array([1.0, TANGENTIAL_SHARE, TANGENTIAL_SHARE])
+    frames_of = {b: refine.local_frames(samples[b], faces) for b in cuts}
+    seen = {  # what each head leaves, the normal weighed above the tangents: the choice's measure
+        b: float(np.sum(np.einsum("tvij,tvi->tvj", frames_of[b], src - samples[b]) ** 2 * weight)) / n for b in cuts
+    }
     tries = []
     for head in cuts:
         limit = None if budget is None else max(0, budget - head)
-        frames = refine.local_frames(samples[head], faces)
-        tail, points = refine.encode(src - samples[head], layout, step, basis, frames, limit)
-        curve = [p for p in head_points if p[0] <= head] + [(head + b, e / n) for b, e in points]
-        tries.append((head, tail, curve, frames))
+        tail, points = refine.encode(src - samples[head], layout, step, basis, frames_of[head], limit)
+        curve = [(b, seen[b]) for b in cuts if 0 < b <= head] + [(head + b, float(e @ weight) / n) for b, e in points]
+        tries.append((head, tail, curve, frames_of[head], points))
     lo = max(1, int(LOWEST_BPV * src.shape[0] * src.shape[1] / 8))
     hi = max(t[0] + len(t[1]) for t in tries)
     rates = np.geomspace(lo, max(hi, lo + 1), 96)
@@ -277,11 +285,11 @@ def _refined_gof(dec, k, data, cuts, src, uv, faces, layout, step, basis, budget
         at = np.searchsorted(b, rates, side="right") - 1  # the last breakpoint a rate reaches
         return float(np.mean(np.log(e[np.maximum(at, 0)])))
 
-    head, tail, curve, frames = min(tries, key=lambda t: score(t[2]))
+    head, tail, _, frames, points = min(tries, key=lambda t: score(t[2]))
     payload = data[:head] + tail
     if budget is not None:
         payload = payload[:budget]
-    curve = [p for p in curve if p[0] <= head]
+    curve = [p for p in head_points if p[0] <= head]  # the index: what a decoder gets, measured
     for b in sorted({b for b, _ in points} | {len(tail)}):  # the refinement's own errors, measured
         if 0 < b and head + b <= len(payload):
             rec = samples[head] + refine.decode(tail[:b], len(src), layout, step, basis, frames)

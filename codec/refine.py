@@ -133,10 +133,11 @@ def local_frames(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
 def encode(
     residual: np.ndarray, layout: Layout, step: float, basis: np.ndarray | None, frames: np.ndarray,
     max_bytes: int | None = None,
-) -> tuple[bytes, list[tuple[int, float]]]:  # fmt: skip
+) -> tuple[bytes, list[tuple[int, np.ndarray]]]:  # fmt: skip
     """The embedded stream of ``residual (t, V, 3)`` in the ``local_frames`` ``frames`` with
-    normal step ``step``, and its breakpoints ``(bytes, squared error summed over the
-    t * V * 3 coordinates)``. ``basis`` is the ``(t, t)`` synthesis matrix (None: identity);
+    normal step ``step``, and its breakpoints ``(bytes, (3,) squared errors summed over the
+    t * V values of the normal, tangent and bitangent components)``, in squared model
+    units (``plane_errors``). ``basis`` is the ``(t, t)`` synthesis matrix (None: identity);
     the encoder inverts it, a decoder never does."""
     t, V, _ = residual.shape
     r = np.einsum("tvij,tvi->tvj", frames, residual.astype(np.float64)) / _steps(step)  # local components
@@ -145,9 +146,21 @@ def encode(
     grid = np.zeros((3, t, layout.height * layout.width), dtype=np.float32)
     grid[:, :, layout.slots] = np.moveaxis(r, 2, 0)
     data, points = speck.encode(grid.reshape(3, t, layout.height, layout.width), max_bytes=max_bytes)
-    # SPECK's errors are in steps; weigh each block's by its step (an estimate: SPECK sums them)
-    scale = float(np.mean(_steps(step) ** 2))
-    return data, [(p.bytes, p.sqerr * scale) for p in points]
+    errors = plane_errors(grid, data[0] if data else 0) * _steps(step) ** 2
+    return data, [(p.bytes, errors[i]) for i, p in enumerate(points)]
+
+
+def plane_errors(values: np.ndarray, planes: int) -> np.ndarray:
+    """``(planes, 3)``: the squared error of each of the three blocks of ``values (3, ...)``
+    (in steps) once SPECK has coded bit-plane ``planes - 1`` down to ``planes - 1 - i``, as
+    its decoder reconstructs them (``speck.BIAS``). The sums SPECK reports are these, added."""
+    a = np.abs(values.reshape(3, -1).astype(np.float64))
+    out = np.empty((planes, 3))
+    for i in range(planes):
+        T = 2.0 ** (planes - 1 - i)
+        rec = np.where(a >= T, np.floor(a / T) * T + (0.5 + speck.BIAS) * T, 0.0)
+        out[i] = np.sum((a - rec) ** 2, axis=1)
+    return out
 
 
 def decode(

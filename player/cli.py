@@ -402,7 +402,7 @@ def cmd_play(args) -> int:
         raise SystemExit("geovideo: error: --bpv applies to files; a URL is streamed at what the network allows")
     if not 0 <= args.lod <= 8:
         raise SystemExit("geovideo: error: --lod must be in 0..8")
-    steps = _steps(args.post if args.post is not None else ("none" if args.lod else "stitch,smooth"))
+    steps = _steps(args.post) if args.post is not None else None  # None: the player's default for what it draws
     if args.lod and steps:
         _say("note: post-processing works on full-size frames only; --lod plays without it")
         steps = ()
@@ -645,7 +645,10 @@ def build_parser() -> argparse.ArgumentParser:
     y.add_argument("--out", default="frames", help="headless: folder for frame_NNNN.png (default ./frames)")
     y.add_argument("--screenshot", default=None, help="window: save the last picture drawn to this PNG")
     y.add_argument("--bpv", type=float, default=None, help="a file only: play the prefix of B bits per vertex")
-    y.add_argument("--post", default=None, help=POST_HELP + " (default stitch,smooth; none with --lod)")
+    y.add_argument(
+        "--post", default=None,
+        help=POST_HELP + " (default: stitch for the source mesh, stitch,smooth for the grid; none with --lod)",
+    )  # fmt: skip
     y.add_argument(
         "--mesh", choices=["source", "grid"], default=None,
         help="draw the source mesh (positions sampled from the geometry image, plus the refinement as it arrives) "

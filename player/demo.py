@@ -1,10 +1,11 @@
 """``geovideo demo``: the whole chain on the built-in synthetic animation.
 
 The galloping creature (``codec.synthetic``) -> geometry video -> encode (with the
-post-processing's side information) -> served on 127.0.0.1 through a bandwidth trace that
-drops and recovers -> played as it streams (a window where a display exists, PNG frames
-otherwise) -> a summary: frames shown, the bpv of each GOF as shown, stalls, and the surface
-error of what was shown next to the remeshing error (the uncompressed geometry video's).
+post-processing's side information, the creature's own connectivity and the refinement)
+-> served on 127.0.0.1 through a bandwidth trace that drops and recovers -> played as it
+streams (a window where a display exists, PNG frames otherwise), as the creature's own mesh
+-> a summary: frames shown, the bpv of each GOF as shown, stalls, and the surface error of
+what was shown next to the remeshing error (the uncompressed geometry video's).
 
 The trace is set in bpv of this clip (bits per second = bpv x vertices x frame rate), so
 the drop is the same whatever the mesh: ``HIGH_BPV`` for the first third, ``LOW_BPV`` for
@@ -59,7 +60,8 @@ def run(opt: Options, say) -> dict:
                                 progress=lambda m: say(m) if "L-BFGS" not in m else None)  # fmt: skip
     transform = opt.transform or clipmod.default_transform()
     side = post.side_info(gv.frames, gv.features)
-    data = clipmod.encode_clip(gv.frames, vertices=nv, transform=transform, side=side)
+    data = clipmod.encode_clip(gv.frames, vertices=nv, transform=transform, side=side,
+                               source=clipmod.Source(gv.connectivity, gv.positions))  # fmt: skip
     bpv = clipmod.bits_per_vertex(len(data), nv, seq.frames)
     say(f"geometry video {opt.size}x{opt.size}; encoded {len(data)} bytes ({bpv:.2f} bpv), {transform.name} transform")
 
@@ -73,7 +75,7 @@ def run(opt: Options, say) -> dict:
         gvs = GvsFile(Path(tmp) / "creature.gvs")
         say(f"serving on 127.0.0.1 through a trace: {rates[0] / 1e6:.2f} Mbit/s ({HIGH_BPV:g} bpv), from "
             f"{third:.0f} s {rates[1] / 1e6:.2f} Mbit/s ({LOW_BPV:g} bpv), from {2 * third:.0f} s back up")  # fmt: skip
-        steps = ("stitch", "smooth")
+        steps = None  # the player's default for the source mesh
         frames = int(opt.seconds * fps)
         t0 = time.perf_counter()
         with BackgroundServer(Server(tmp, schedule)) as url:
@@ -117,17 +119,22 @@ def _frame_of(h, i: int) -> tuple[int, int]:
 
 def _errors(seq, gvs: GvsFile, frames: np.ndarray, shown: dict[int, int], transform, samples: int):
     """(RMS of what was shown, remeshing RMS, diagonal): means over the GOFs shown, on each
-    one's middle frame, decoded and post-processed from the bytes it was shown from; the
-    floor from the uncompressed geometry video ``frames``; one reference per frame for both."""
+    one's middle frame, decoded and post-processed from the bytes it was shown from (the
+    source mesh where the file has it, as the player draws it); the floor from the
+    uncompressed geometry video ``frames``; one reference per frame for both."""
     h = gvs.header
     dec = clipmod.ClipDecoder(h, transform)
-    proc = post.processor(h, ("stitch", "smooth"), transform)
+    proc = post.processor(h, ("stitch",) if h.connectivity else ("stitch", "smooth"), transform)
     refs, coding, floor = {}, [], []
     for i, nbytes in shown.items():
         k, t = _frame_of(h, i)
         if t not in refs:
             refs[t] = metrics.OriginalFrame(seq.vertices[t], seq.faces, samples)
             floor.append(refs[t].compare_grid(frames[t]))
+        if h.connectivity:
+            pos, _, _ = dec.decode_source(k, gvs.payload(k, nbytes), proc)
+            coding.append(refs[t].compare(pos[t - k * h.gof_size].astype(np.float64), seq.faces))
+            continue
         rec, _ = dec.decode_gof(k, gvs.payload(k, nbytes), proc)
         x = rec[t - k * h.gof_size]
         coding.append(refs[t].compare(x.reshape(-1, 3).astype(np.float64), post.frame_faces(x, None)))

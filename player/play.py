@@ -37,6 +37,15 @@ def pick_mesh(h, mesh: str | None) -> str:
     return mesh
 
 
+def default_steps(mesh: str, lod: int = 0) -> tuple[str, ...]:
+    """The post-processing a player applies unless told: stitch and smooth for the grid (the
+    paper's); stitching only for the source mesh, which has no seam to close and which
+    smoothing does not help (tests/bench/rd.py); none at a coarser level of detail."""
+    if lod:
+        return ()
+    return ("stitch",) if mesh == "source" else ("stitch", "smooth")
+
+
 def is_url(source: str) -> bool:
     return source.startswith(("http://", "https://"))
 
@@ -164,7 +173,7 @@ def play(
     source: str,
     out: Path,
     frames: int,
-    steps: tuple[str, ...] = ("stitch", "smooth"),
+    steps: tuple[str, ...] | None = None,
     bpv: float | None = None,
     transform=None,
     width: int = 640,
@@ -176,11 +185,13 @@ def play(
     mesh: str | None = None,
 ) -> PlayStats:
     """Write ``frames`` PNG frames of ``source`` (a .gvs path or an http URL) into ``out``;
-    ``mesh`` "source" or "grid" (None: the source mesh when the file carries it)."""
+    ``mesh`` "source" or "grid" (None: the source mesh when the file carries it); ``steps``
+    the post-processing (None: ``default_steps``)."""
     out.mkdir(parents=True, exist_ok=True)
     feed = Feed(source, bpv)
     h = feed.header
     mesh = pick_mesh(h, mesh)
+    steps = default_steps(mesh, lod) if steps is None else steps
     stats = PlayStats()
     r = render.Renderer(render.headless_context(), width, height)
     camera = render.orbit_camera(h.bbox_min, h.bbox_max, *view)

@@ -24,7 +24,7 @@ from geovideo.codec import post
 
 from . import render
 from .pipeline import DecodePipeline, PlaybackClock, first_frame, locate
-from .play import Feed, PlayStats, pick_mesh, vertices
+from .play import Feed, PlayStats, default_steps, pick_mesh, vertices
 
 HELP = (
     "keys: space pause, left/right seek a GOF, W wireframe, S smoothing, N normals, G source mesh / grid, Q quit; "
@@ -106,7 +106,7 @@ class _View:
 def run(
     source: str,
     frames: int = 0,
-    steps: tuple[str, ...] = ("stitch", "smooth"),
+    steps: tuple[str, ...] | None = None,
     bpv: float | None = None,
     transform=None,
     width: int = 960,
@@ -126,6 +126,7 @@ def run(
     feed = Feed(source, bpv)
     h = feed.header
     mesh = pick_mesh(h, mesh)
+    steps = default_steps(mesh, lod) if steps is None else steps
     name = source.rsplit("/", 1)[-1]
     glfw, win, ctx = open_window(width, height, f"geovideo - {name}")
     r = render.Renderer(ctx, 16, 16)  # its offscreen target is not used here

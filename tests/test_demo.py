@@ -25,4 +25,5 @@ def test_demo_streams_through_the_bandwidth_drop_and_reports(tmp_path, capsys):
     assert s["frames_shown"] == len(list(out.glob("frame_*.png"))) >= s["frames_due"] // 3
     bpv = s["bpv_per_gof"]
     assert len(bpv) >= 6 and min(bpv) < 0.5 * max(bpv)  # the drop shows, and playback goes on through it
-    assert s["remeshing_rms"] > 0 and s["coding_rms"] >= 0.9 * s["remeshing_rms"]
+    # the source mesh with its refinement may go below the geometry video's floor, never to nothing
+    assert s["remeshing_rms"] > 0 and 0 < s["coding_rms"] < 20 * s["remeshing_rms"]
