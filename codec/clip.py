@@ -354,12 +354,13 @@ class ClipDecoder:
         float32, frames (t, H, W, 3), info)``. Within the geometry video's bytes the frames are
         post-processed by ``processor`` and sampled; past them, the frames are the geometry
         video's own (what the encoder measured its refinement against), the positions their
-        samples plus the refinement decoded from the rest."""
+        samples plus the refinement decoded from the rest (at ``lod`` 0 only: it refines the
+        full-size frames' samples)."""
         h = self.header
         if h.source is None:
             raise ValueError("the file has no connectivity block")
         head = head_bytes(h, k, len(data))
-        refined = len(data) > head and h.refine_step > 0
+        refined = len(data) > head and h.refine_step > 0 and lod == 0  # it refines the full-size samples
         frames, info = self.decode_gof(k, data[:head], None if refined else processor, lod)
         positions = source_mesh.sample(frames, h.source.uv)
         if refined:

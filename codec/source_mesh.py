@@ -14,6 +14,7 @@ the compressed data, so a decoder's allocations are bounded before it inflates a
 
 from __future__ import annotations
 
+import functools
 import lzma
 import struct
 from dataclasses import dataclass
@@ -151,26 +152,117 @@ def _candidates(q: np.ndarray, centre2: np.ndarray, first: np.ndarray, other: np
     return np.where(np.take_along_axis(ok, order, 1), np.take_along_axis(idx, order, 1), -1)
 
 
-def _corner_codes(ranked: np.ndarray, corner: np.ndarray, first: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rank bytes (ESCAPE where the corner is not among the candidates) and the escapes'
-    values (corner - first - 1 >= 0)."""
-    hit = ranked == corner[:, None]
-    found = hit.any(axis=1)
-    rank = np.where(found, np.argmax(hit, axis=1), ESCAPE).astype(np.uint8)
-    return rank, (corner - first - 1)[~found]
+def _walk(q: np.ndarray, a: np.ndarray, near: np.ndarray, sign: int, faces=None, ranks=None, escapes=None):
+    """The faces' corners b and c in canonical order, each as a rank among candidates the
+    decoder knows at that point (FORMAT.md, "face ranks"): first the vertices that the faces
+    so far make likely (for b, the other ends of open edges into a; for c, the common
+    neighbours of a and b, then their other neighbours), then the ``near`` ones
+    (``_candidates``: nearest the first corner in the square). With ``faces`` it encodes:
+    returns (ranks bytes, escapes list); with ``ranks`` and ``escapes`` it decodes: returns
+    the faces (``FormatError`` where a rank names none)."""
+    F = len(a)
+    qx, qy = q[:, 0].tolist(), q[:, 1].tolist()
+    seen: set[tuple[int, int]] = set()  # directed edges of the faces so far
+    around: dict[int, set[int]] = {}  # v -> its neighbours in the faces so far
+    decoding = faces is None
+    code, esc = bytearray(), []
+    result = np.empty((F, 3), np.int64) if decoding else faces
+    pos = e = 0
+    near_l = near.tolist()
+    for i in range(F):
+        ai = int(a[i])
+        known = sorted(
+            (x for x in around.get(ai, ()) if x > ai and (x, ai) in seen and (ai, x) not in seen),
+            key=lambda x, ai=ai: ((qx[x] - qx[ai]) ** 2 + (qy[x] - qy[ai]) ** 2, x),
+        )
+        rest = functools.partial(_rest_b, near_l[i], ai, seen, known)
+        if decoding:
+            bi, pos, e = _pick(ranks, pos, known, rest, escapes, e, ai, len(qx))
+        else:
+            bi = int(faces[i, 1])
+            _rank(code, esc, bi, known, rest, ai)
+        around_a, around_b = around.get(ai, set()), around.get(bi, set())
+        both = around_a & around_b  # a common neighbour of a and b: most often the third corner
+        third = functools.partial(_third, qx, qy, ai, bi, sign, seen)
+        known_c = third(both) + third((around_a | around_b) - both)
+        rest = functools.partial(_rest_c, third, near_l[i], known_c)
+        if decoding:
+            ci, pos, e = _pick(ranks, pos, known_c, rest, escapes, e, ai, len(qx))
+            if ci == bi or ci <= ai or bi <= ai:
+                raise FormatError("connectivity block: a face's corners are not distinct")
+            result[i] = ai, bi, ci
+        else:
+            ci = int(faces[i, 2])
+            _rank(code, esc, ci, known_c, rest, ai)
+        for u, v in ((ai, bi), (bi, ci), (ci, ai)):
+            seen.add((u, v))
+            around.setdefault(u, set()).add(v)
+            around.setdefault(v, set()).add(u)
+    return result if decoding else (bytes(code), esc)
+
+
+def _rest_b(near_row: list, a: int, seen: set, known: list) -> list:
+    """The second corner's candidates after ``known``: the nearest, unless a -> x was seen."""
+    return [x for x in near_row if x >= 0 and (a, x) not in seen and x not in known]
+
+
+def _third(qx: list, qy: list, a: int, b: int, sign: int, seen: set, pool) -> list:
+    """The vertices of ``pool`` that can close the face a -> b on its side, nearest the
+    edge's middle first (ties by index)."""
+    ax, ay, bx, by = qx[a], qy[a], qx[b], qy[b]
+    fits = [
+        y for y in pool
+        if y > a and y != b and (b, y) not in seen and (y, a) not in seen
+        and (((bx - ax) * (qy[y] - ay) - (by - ay) * (qx[y] - ax)) > 0) == (sign > 0)
+    ]  # fmt: skip
+    return sorted(fits, key=lambda y: ((2 * qx[y] - ax - bx) ** 2 + (2 * qy[y] - ay - by) ** 2, y))
+
+
+def _rest_c(third, near_row: list, known: list) -> list:
+    return third([y for y in near_row if y >= 0 and y not in known])
+
+
+def _rank(code: bytearray, esc: list, x: int, known: list, rest, first: int) -> None:
+    """Append the rank of ``x`` among ``known`` then ``rest()`` (built only when needed), or
+    an escape."""
+    if x in known:
+        k = known.index(x)
+    else:
+        r = rest()
+        k = len(known) + r.index(x) if x in r else ESCAPE
+    if k >= ESCAPE:
+        code.append(ESCAPE)
+        esc.append(x - first - 1)
+    else:
+        code.append(k)
+
+
+def _pick(ranks, pos: int, known: list, rest, escapes, e: int, first: int, limit: int) -> tuple[int, int, int]:
+    """The vertex that rank ``ranks[pos]`` names (the inverse of ``_rank``), below ``limit``."""
+    if pos >= len(ranks):
+        raise FormatError("connectivity block: face ranks end early")
+    k = int(ranks[pos])
+    if k == ESCAPE:
+        if e >= len(escapes) or first + 1 + int(escapes[e]) >= limit:
+            raise FormatError("connectivity block: a face escape is missing or names no vertex")
+        return first + 1 + int(escapes[e]), pos + 1, e + 1
+    if k < len(known):
+        return known[k], pos + 1, e
+    r = rest()
+    if k - len(known) >= len(r):
+        raise FormatError("connectivity block: a face corner's rank names no vertex")
+    return r[k - len(known)], pos + 1, e
 
 
 def _encode_faces(faces: np.ndarray, q: np.ndarray, sign: int) -> list[bytes]:
-    """Canonical ``faces`` as three streams: faces per smallest vertex; the second corners'
-    ranks among the vertices nearest the first in the square, then the third corners' among
-    those nearest the middle of the first two; the escapes."""
-    a, b, c = faces[:, 0], faces[:, 1], faces[:, 2]
+    """Canonical ``faces`` as three streams: faces per smallest vertex, the corners' ranks
+    (``_walk``) and the escapes."""
+    a = faces[:, 0]
     counts = np.bincount(a, minlength=len(q))
-    rank_b, esc_b = _corner_codes(_candidates(q, 2 * q[a], a, None, sign), b, a)
-    rank_c, esc_c = _corner_codes(_candidates(q, q[a] + q[b], a, b, sign), c, a)
+    code, esc = _walk(q, a, _candidates(q, 2 * q[a], a, None, sign), sign, faces=faces)
     return [
-        _deflate(_pack_indices(counts, "plain")), _deflate(rank_b.tobytes() + rank_c.tobytes()),
-        _deflate(_pack_indices(np.concatenate([esc_b, esc_c]), "plain")),
+        _deflate(_pack_indices(counts, "plain")), _deflate(code),
+        _deflate(_pack_indices(np.asarray(esc, np.int64), "plain")),
     ]  # fmt: skip
 
 
@@ -183,22 +275,7 @@ def _decode_faces(streams: list[bytes], q: np.ndarray, F: int, sign: int) -> np.
     ranks = np.frombuffer(_inflate(streams[1], 2 * F, "face ranks"), np.uint8)
     n_esc = int(np.sum(ranks == ESCAPE))
     escapes = _unpack_indices(_inflate(streams[2], 4 * n_esc, "face escapes"), n_esc, "plain", V, "face escape")
-    n_b = int(np.sum(ranks[:F] == ESCAPE))
-
-    def corner(rank, esc, ranked):
-        hit = rank != ESCAPE
-        r = np.minimum(rank, ranked.shape[1] - 1).astype(np.int64)
-        out = np.where(hit, np.take_along_axis(ranked, r[:, None], 1)[:, 0], 0)
-        out[~hit] = a[~hit] + 1 + esc
-        if (out < 0).any() or (out >= V).any() or (rank[hit] >= ranked.shape[1]).any():
-            raise FormatError("connectivity block: a face corner's rank or escape names no vertex")
-        return out
-
-    b = corner(ranks[:F], escapes[:n_b], _candidates(q, 2 * q[a], a, None, sign))
-    c = corner(ranks[F:], escapes[n_b:], _candidates(q, q[a] + q[b], a, b, sign))
-    if np.any((b == c) | (b <= a) | (c <= a)):
-        raise FormatError("connectivity block: a face's corners are not distinct")
-    return np.stack([a, b, c], axis=1)
+    return _walk(q, a, _candidates(q, 2 * q[a], a, None, sign), sign, ranks=ranks, escapes=escapes.tolist())
 
 
 # ---------------------------------------------------------------- the block

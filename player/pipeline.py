@@ -195,7 +195,8 @@ class DecodePipeline:
                 t0 = time.perf_counter()
                 k = i % len(self.lengths)
                 offsets = None
-                if self.header.connectivity and len(data) > clipmod.head_bytes(self.header, k, len(data)):
+                head = clipmod.head_bytes(self.header, k, len(data))
+                if self.header.connectivity and len(data) > head and self.lod == 0:
                     positions, frames, _ = self.decoder.decode_source(k, data, proc, self.lod)
                     offsets = positions - source_mesh.sample(frames, self.header.source.uv)
                 else:
