@@ -276,3 +276,41 @@ def dataclass_replace(h, **kw):
     import dataclasses
 
     return dataclasses.replace(h, **kw)
+
+
+def test_max_bpv_counts_the_connectivity_and_the_refinement(creature):
+    _, gv = creature
+    cap = 6.0
+    data = clip.encode_clip(
+        gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform(), max_bpv=cap,
+        source=clip.Source(gv.connectivity, gv.positions, 16),
+    )  # fmt: skip
+    assert clip.bits_per_vertex(len(data), gv.vertices, gv.frames.shape[0]) <= cap
+    h, gofs = container.parse(data, len(data))
+    assert all(0 < head <= g.length for head, g in zip(h.heads, gofs))
+
+
+@settings(max_examples=40, deadline=None)
+@given(data=st.data())
+def test_random_mutations_of_a_file_with_a_source_block(encoded, data):
+    """FormatError, or a file whose source mesh decodes (wrongly) to finite positions."""
+    _, f = encoded
+    b = bytearray(open(f.path, "rb").read())
+    L = f.index_bytes
+    for _ in range(data.draw(st.integers(1, 4))):
+        i = data.draw(st.integers(0, L - 5))  # inside the header and index, CRC fixed after
+        b[i] = data.draw(st.integers(0, 255))
+    b[L - 4 : L] = struct.pack("<I", zlib.crc32(bytes(b[: L - 4])))
+    try:
+        h, gofs = container.parse(bytes(b), len(b))
+    except FormatError:
+        return
+    if not h.connectivity:
+        return
+    dec = ClipDecoder(h, NumpyTransform())
+    for k, g in enumerate(gofs[:1]):
+        try:
+            pos, _, _ = dec.decode_source(k, bytes(b[g.offset : g.offset + g.length]))
+        except FormatError:
+            continue
+        assert pos.shape == (g.frames, h.vertices, 3) and np.all(np.isfinite(pos))

@@ -3,7 +3,8 @@
     pip install atheris && python tests/fuzz/fuzz_container.py [-max_total_time=60]
 
 Every input is a would-be .gvs file: parsing must either succeed or raise FormatError, and
-a parsed file's GOFs must decode to finite frames of the promised shape. Clips too large to
+a parsed file's GOFs must decode to finite frames of the promised shape (and, with a source
+block, to finite positions of the source mesh). Clips too large to
 decode quickly are only parsed, so the fuzzer explores logic rather than allocation. Half
 the inputs get their CRC recomputed, so that mutations reach the checks behind it; the
 corpus (tests/fuzz/corpus-gvs, ignored by git) is seeded with a real stream.
@@ -19,7 +20,7 @@ import atheris
 with atheris.instrument_imports():
     import numpy as np
 
-    from geovideo.codec import FormatError, container, encode_clip, post, synthetic
+    from geovideo.codec import FormatError, clip, container, encode_clip, geometry_video, mesh, post, synthetic
     from geovideo.codec.clip import ClipDecoder, NumpyTransform
 
 CORPUS = os.path.join(os.path.dirname(__file__), "corpus-gvs")
@@ -56,6 +57,12 @@ def one_input(data: bytes) -> None:
             continue
         assert frames.shape == (g.frames, header.height, header.width, 3)
         assert np.all(np.isfinite(frames))
+        if header.connectivity and header.vertices <= 4096:
+            try:
+                positions, _, _ = dec.decode_source(k, data[g.offset : g.offset + g.length])
+            except FormatError:
+                continue
+            assert positions.shape == (g.frames, header.vertices, 3) and np.all(np.isfinite(positions))
 
 
 if __name__ == "__main__":
@@ -63,6 +70,12 @@ if __name__ == "__main__":
         os.makedirs(CORPUS)
         seed = encode_clip(synthetic.wobbling_sphere(9, 8), gof_size=4, transform=NumpyTransform())
         with open(os.path.join(CORPUS, "seed.gvs"), "wb") as f:
+            f.write(seed)
+        v, faces = synthetic.creature(9, 1)  # a small closed mesh: the source block and the refinement
+        gv = geometry_video.convert(mesh.Sequence(v, faces), 8, cut_rounds=1)
+        seed = encode_clip(gv.frames, vertices=gv.vertices, gof_size=4, transform=NumpyTransform(),
+                           source=clip.Source(gv.connectivity, gv.positions, 10))  # fmt: skip
+        with open(os.path.join(CORPUS, "seed-source.gvs"), "wb") as f:
             f.write(seed)
     args = sys.argv + ([CORPUS] if not any(os.path.isdir(a) for a in sys.argv[1:]) else [])
     atheris.Setup(args, one_input)
