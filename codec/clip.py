@@ -34,8 +34,8 @@ that in a one-off script."""
 
 DEFAULT_PRECISION = 16
 """``encode --precision``: the full stream keeps every source vertex within the bounding
-box's diagonal / 2^16 of where it was (about the float32 OBJ's own resolution at a model's
-scale is 2^-23; 16 bits is far below any visible or measurable surface error)."""
+box's diagonal / 2^16 of where it was: near-lossless for meshes, whose OBJ files carry 6 to
+7 significant digits, and where further bytes no longer pay (tests/bench/rd.py)."""
 
 LOWEST_BPV = 0.1
 """The lowest rate the encoder weighs when it picks where a GOF's refinement starts

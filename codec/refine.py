@@ -27,9 +27,8 @@ import numpy as np
 from . import speck
 
 TANGENT_WEIGHT = 4.0
-"""The tangential components' step over the normal's. On horse-gallop (GOF 0, its head at
-the encoder's choice), against one step for x, y and z: the same surface RMS with about a
-third fewer refinement bytes between 1e-4 and 5e-4 (2 and 8 saw less, 16 no more)."""
+"""The tangential components' step over the normal's: the tangents' bit-planes arrive two
+planes after the normal's (chosen with tests/bench/rd.py against one step for x, y, z)."""
 
 
 @dataclass(frozen=True)

@@ -99,6 +99,8 @@ def cmd_convert(args) -> int:
 def cmd_encode(args) -> int:
     if not args.feature_threshold > 0:
         raise SystemExit("geovideo: error: --feature-threshold must be positive")
+    if args.precision and not 4 <= args.precision <= 30:
+        raise SystemExit("geovideo: error: --precision must be 0 or 4..30 bits")
     t0 = time.perf_counter()
     if _is_clip(args.source):
         gv = geometry_video.load(args.source)
@@ -106,12 +108,10 @@ def cmd_encode(args) -> int:
         gv, _ = _convert(args.source, args)
     frames, vertices = gv.frames, gv.vertices
     gof = args.gof or gv.gof or 16
-    if args.precision and not 4 <= args.precision <= 30:
-        raise SystemExit("geovideo: error: --precision must be 0 or 4..30 bits")
     source = None
     if gv.connectivity is not None and not args.no_connectivity:
         source = clipmod.Source(gv.connectivity, gv.positions, args.precision or None)
-    elif not args.quiet:
+    elif gv.connectivity is None and not args.quiet:
         _say("note: no source mesh in the clip (made by an older convert?): the file decodes to the grid only")
     side = None
     if not args.no_side_info:
