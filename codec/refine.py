@@ -23,6 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import sparse
 
 from . import speck
 
@@ -97,35 +98,50 @@ def _steps(step: float) -> np.ndarray:
 
 
 def vertex_normals(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """``(t, V, 3)`` unit area-weighted vertex normals of ``positions (t, V, 3)`` (float64);
+    """``(t, V, 3) float32`` unit area-weighted vertex normals of ``positions (t, V, 3)``;
     (0, 0, 0) where a vertex's faces have no area."""
-    p = positions.astype(np.float64)
-    fn = np.cross(p[:, faces[:, 1]] - p[:, faces[:, 0]], p[:, faces[:, 2]] - p[:, faces[:, 0]])  # (t, F, 3)
+    p = np.asarray(positions, np.float32)
+    fn = _cross(p[:, faces[:, 1]] - p[:, faces[:, 0]], p[:, faces[:, 2]] - p[:, faces[:, 0]])  # (t, F, 3)
     t, V = p.shape[:2]
-    n = np.zeros((t, V, 3))
-    for k in range(3):
-        for c in range(3):
-            n[:, :, c] += np.stack([np.bincount(faces[:, k], fn[i, :, c], V) for i in range(t)])
-    length = np.linalg.norm(n, axis=-1, keepdims=True)
-    return np.where(length > 0, n / np.where(length > 0, length, 1), 0.0)
+    n = (_incidence(faces, V) @ np.moveaxis(fn, 0, 1).reshape(len(faces), -1)).reshape(V, t, 3)
+    return _unit(np.moveaxis(n, 1, 0))  # (t, V, 3): each vertex's sum over its faces, normalized
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    """``v`` over its last axis divided by its length; 0 where that is 0."""
+    length = np.sqrt(np.einsum("...i,...i->...", v, v))[..., None]
+    return np.where(length > 0, v / np.where(length > 0, length, 1), 0).astype(np.float32)
+
+
+def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``u x v`` over the last axis (np.cross, written out: several times faster on large arrays)."""
+    out = np.empty(np.broadcast_shapes(u.shape, v.shape), np.result_type(u, v))
+    out[..., 0] = u[..., 1] * v[..., 2] - u[..., 2] * v[..., 1]
+    out[..., 1] = u[..., 2] * v[..., 0] - u[..., 0] * v[..., 2]
+    out[..., 2] = u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+    return out
+
+
+def _incidence(faces: np.ndarray, vertices: int) -> sparse.csr_matrix:
+    """``(V, F) float32``: 1 where a vertex is a corner of a face."""
+    F = len(faces)
+    ones = np.ones(3 * F, np.float32)
+    return sparse.csr_matrix((ones, (faces.ravel(), np.repeat(np.arange(F), 3))), (vertices, F))
 
 
 def local_frames(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """``(t, V, 3, 3)``: per frame and vertex, orthonormal columns (normal, tangent,
+    """``(t, V, 3, 3) float32``: per frame and vertex, orthonormal columns (normal, tangent,
     bitangent) of the mesh ``positions (t, V, 3)`` with ``faces``. The tangent follows one
     direction per vertex across the GOF (perpendicular to its normal in the middle frame),
     so a residual that moves with the surface keeps its components; a vertex without a
     normal gets the axes x, y, z."""
     n = vertex_normals(positions, faces)
     mid = n[len(n) // 2]
-    axis = np.eye(3)[np.argmin(np.abs(mid), axis=1)]  # (V, 3): the axis least along the normal
-    a = np.cross(mid, axis)
-    t1 = a[None] - np.sum(a[None] * n, -1, keepdims=True) * n
-    length = np.linalg.norm(t1, axis=-1, keepdims=True)
-    ok = (length[..., 0] > 1e-12) & (np.linalg.norm(n, axis=-1) > 0)
-    t1 = t1 / np.where(length > 0, length, 1)
-    frames = np.stack([n, t1, np.cross(n, t1)], axis=-1)
-    frames[~ok] = np.eye(3)
+    axis = np.eye(3, dtype=np.float32)[np.argmin(np.abs(mid), axis=1)]  # (V, 3): the axis least along the normal
+    a = _cross(mid, axis)
+    t1 = _unit(a[None] - np.einsum("tvi,vi->tv", n, a)[..., None] * n)
+    frames = np.stack([n, t1, _cross(n, t1)], axis=-1)
+    frames[~(np.any(t1 != 0, axis=-1) & np.any(n != 0, axis=-1))] = np.eye(3)
     return frames
 
 
