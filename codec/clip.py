@@ -356,16 +356,24 @@ class ClipDecoder:
         video's own (what the encoder measured its refinement against), the positions their
         samples plus the refinement decoded from the rest (at ``lod`` 0 only: it refines the
         full-size frames' samples)."""
+        frames, offsets, info = self.decode_source_parts(k, data, processor, lod)
+        positions = source_mesh.sample(frames, self.header.source.uv)
+        return (positions if offsets is None else positions + offsets), frames, info
+
+    def decode_source_parts(
+        self, k: int, data: bytes, processor: post.PostProcessor | None = None, lod: int = 0
+    ) -> tuple[np.ndarray, np.ndarray | None, speck.DecodeInfo]:
+        """``decode_source`` as a renderer takes it: ``(frames, offsets (t, V, 3) or None,
+        info)``, the positions being the frames' samples plus the offsets (the refinement)."""
         h = self.header
         if h.source is None:
             raise ValueError("the file has no connectivity block")
         head = head_bytes(h, k, len(data))
         refined = len(data) > head and h.refine_step > 0 and lod == 0  # it refines the full-size samples
         frames, info = self.decode_gof(k, data[:head], None if refined else processor, lod)
-        positions = source_mesh.sample(frames, h.source.uv)
-        if refined:
-            positions = positions + self.decode_refinement(k, data[head:], positions)
-        return positions, frames, info
+        if not refined:
+            return frames, None, info
+        return frames, self.decode_refinement(k, data[head:], source_mesh.sample(frames, h.source.uv)), info
 
     def decode_refinement(self, k: int, tail: bytes, head: np.ndarray) -> np.ndarray:
         """``(t, V, 3) float32``: GOF ``k``'s refinement from a prefix of its bytes, on the

@@ -75,17 +75,29 @@ def quantize_uv(uv: np.ndarray, bits: int) -> np.ndarray:
 def sample(frames: np.ndarray, uv: np.ndarray) -> np.ndarray:
     """Bilinear samples ``(T, V, 3) float32`` of geometry images ``frames (T, H, W, 3)`` at
     ``uv (V, 2)``: pixel (row i, column j) sits at uv = (j / (W - 1), i / (H - 1)).
-    The reference for the vertex shader's fetch (shaders/source.vert)."""
+    The reference for the vertex shader's fetch (shaders/source_mesh.vert)."""
     T, H, W, _ = frames.shape
+    index, weight = _bilinear(uv.tobytes(), len(uv), H, W)
+    flat = frames.reshape(T, H * W, 3)
+    out = np.zeros((T, len(uv), 3), np.float32)
+    for corner in range(4):  # (i0, j0), (i0, j1), (i1, j0), (i1, j1)
+        out += flat[:, index[corner]] * weight[corner][None, :, None]
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def _bilinear(uv_bytes: bytes, V: int, H: int, W: int) -> tuple[np.ndarray, np.ndarray]:
+    """The four texels around each place and their weights, ``(4, V)`` each: a decoder
+    samples the same places GOF after GOF."""
+    uv = np.frombuffer(uv_bytes, np.float64).reshape(V, 2)
     x, y = uv[:, 0] * (W - 1), uv[:, 1] * (H - 1)
     j0 = np.clip(np.floor(x).astype(np.int64), 0, max(W - 2, 0))
     i0 = np.clip(np.floor(y).astype(np.int64), 0, max(H - 2, 0))
     j1, i1 = np.minimum(j0 + 1, W - 1), np.minimum(i0 + 1, H - 1)
-    fx = (x - j0).astype(np.float32)[None, :, None]
-    fy = (y - i0).astype(np.float32)[None, :, None]
-    top = frames[:, i0, j0] * (1 - fx) + frames[:, i0, j1] * fx  # (T, V, 3)
-    bottom = frames[:, i1, j0] * (1 - fx) + frames[:, i1, j1] * fx
-    return (top * (1 - fy) + bottom * fy).astype(np.float32)
+    fx, fy = (x - j0).astype(np.float32), (y - i0).astype(np.float32)
+    index = np.stack([i0 * W + j0, i0 * W + j1, i1 * W + j0, i1 * W + j1])
+    weight = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy])
+    return index, weight
 
 
 def source_uv(lift, uv_disk: np.ndarray, vertices: int) -> np.ndarray:

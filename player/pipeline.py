@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from geovideo.codec import clip as clipmod
-from geovideo.codec import post, source_mesh
+from geovideo.codec import post
 from geovideo.codec.container import ClipHeader
 from geovideo.codec.mesh import split_quads
 
@@ -36,7 +36,7 @@ class Decoded:
     index: int  # play index
     nbytes: int  # payload bytes it was decoded from
     frames: np.ndarray  # (t, N, N, 3) float32
-    faces: np.ndarray  # the GOF's index buffer (see DecodePipeline._faces)
+    faces: np.ndarray | None  # the GOF's grid index buffer (see DecodePipeline._faces); None if not asked for
     seconds: float  # how long the decode took
     steps: tuple[str, ...] = ()  # the post-processing it went through
     offsets: np.ndarray | None = None  # (t, V, 3) float32: the refinement at the source vertices, if any
@@ -52,6 +52,7 @@ class DecodePipeline:
         capacity: int = 4,
         growth: float = 1.25,
         lod: int = 0,
+        grid_faces: bool = True,
     ):
         if capacity < 1 or growth <= 1:
             raise ValueError("capacity must be at least 1 and growth above 1")
@@ -59,6 +60,7 @@ class DecodePipeline:
             raise ValueError(f"level of detail must be in 0..{header.spatial_levels}")
         self.header, self.lengths, self.capacity, self.growth = header, list(gof_lengths), capacity, growth
         self.lod = lod
+        self.grid_faces = grid_faces  # False: a player that draws the source mesh needs no grid index buffer
         self.transform = transform or clipmod.default_transform()
         self.decoder = clipmod.ClipDecoder(header, self.transform)
         self._processors: dict[tuple[str, ...], post.PostProcessor | None] = {}
@@ -195,13 +197,11 @@ class DecodePipeline:
                 t0 = time.perf_counter()
                 k = i % len(self.lengths)
                 offsets = None
-                head = clipmod.head_bytes(self.header, k, len(data))
-                if self.header.connectivity and len(data) > head and self.lod == 0:
-                    positions, frames, _ = self.decoder.decode_source(k, data, proc, self.lod)
-                    offsets = positions - source_mesh.sample(frames, self.header.source.uv)
+                if self.header.connectivity:
+                    frames, offsets, _ = self.decoder.decode_source_parts(k, data, proc, self.lod)
                 else:
                     frames, _ = self.decoder.decode_gof(k, data, proc, self.lod)
-                faces = self._faces(frames, proc)
+                faces = self._faces(frames, proc) if self.grid_faces else None
                 d = Decoded(i, len(data), frames, faces, time.perf_counter() - t0, steps, offsets)
                 with self._cv:
                     if i >= self._playhead:

@@ -195,7 +195,7 @@ def play(
     stats = PlayStats()
     r = render.Renderer(render.headless_context(), width, height)
     camera = render.orbit_camera(h.bbox_min, h.bbox_max, *view)
-    with DecodePipeline(h, feed.lengths, transform, steps, lod=lod) as p:
+    with DecodePipeline(h, feed.lengths, transform, steps, lod=lod, grid_faces=mesh == "grid") as p:
         feed.start(p, frames / h.frame_rate + 1.0)
         clock = PlaybackClock(h.frame_rate)
         n, last = 0, -1

@@ -176,7 +176,7 @@ class Renderer:
         if mesh == "source":
             self.upload_source(d.frames[j], source.uv, source.faces, None if d.offsets is None else d.offsets[j])
         else:
-            self.upload(d.frames[j], d.faces)
+            self.upload(d.frames[j], d.faces)  # None (a pipeline that made none): this frame's own split
 
     def render(self, target, camera: Camera, mode: str = "shaded", background=BACKGROUND) -> None:
         """Draw the current frame as seen by ``camera`` into the framebuffer ``target`` (the

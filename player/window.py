@@ -138,7 +138,7 @@ def run(
     if feed.stream and frames:
         seconds = frames / h.frame_rate
     try:
-        with DecodePipeline(h, feed.lengths, transform, steps, lod=lod) as p:
+        with DecodePipeline(h, feed.lengths, transform, steps, lod=lod, grid_faces=mesh == "grid") as p:
             feed.start(p, seconds + 1.0)
             clock = PlaybackClock(h.frame_rate)
             shown_key, stalled_at, title_at, drawn_at = None, None, 0.0, []

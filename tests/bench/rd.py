@@ -413,6 +413,15 @@ def main() -> int:
             line = f"  {mine}: full stream {last['bpv']:.2f} bpv at RMS {last['rms']:.3e}, its remeshing floor / "
             line += f"{own / last['rms']:.1f}"
             bd[mine]["floor_over_full_stream"] = own / last["rms"]
+            size = int(mine.split("-")[1]) if "-" in mine else auto
+            grid = "ours" if size == 512 else f"ours-{size}"  # the grid output at the same size
+            if grid in curves:
+                at = {r["param"]: r["rms"] for r in rows if r["method"] == grid}
+                ratios = [
+                    (r["param"], r["rms"] / at[r["param"]]) for r in rows if r["method"] == mine and r["param"] in at
+                ]
+                print(f"  {mine} RMS / {grid} RMS at equal bpv: " + ", ".join(f"{p:g}: {x:.2f}" for p, x in ratios))
+                bd[mine]["rms_over_grid"] = dict(ratios)
             if "draco" in curves:
                 q12 = next(r for r in rows if r["method"] == "draco" and r["param"] == 12)
                 ratio = rate_at(curves[mine], q12["rms"]) / q12["bpv"]
