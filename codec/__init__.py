@@ -10,7 +10,9 @@ Sect. 4 (``post``: side information and the decoder's steps; ``stitch`` the boun
 stitching, ``smooth`` feature blocks and directional Taubin smoothing, ``post_cl`` both on
 OpenCL, ``triangulate`` the stretch-adaptive triangulation, C core; ``bits`` their bit
 codes), ``metrics`` (RMS surface distance, bpv), ``evaluate`` (rate-distortion) and
-``synthetic`` (built-in test data).
+``synthetic`` (built-in test data); the source mesh in the stream (``source_mesh``: the
+connectivity block, sampling at the source vertices; ``refine``: the refinement layer that
+carries a GOF past the geometry video's floor).
 """
 
 from .clip import ClipDecoder, encode_clip
