@@ -37,8 +37,8 @@ ESCAPE = 255  # a rank byte that says: the corner is in the escape stream instea
 class Connectivity:
     """What a decoder needs to return the source mesh.
 
-    ``faces (F, 3) int64`` the source's triangles, each with its orientation, in the
-    order of ``canonical`` (what the stream stores); ``uv (V, 2) float64`` each vertex's
+    ``faces (F, 3) int64`` the source's triangles, each with its orientation (``pack``
+    stores them in the order of ``canonical``, and ``unpack`` returns that order); ``uv (V, 2) float64`` each vertex's
     position in the parameter square (``u`` along columns, ``v`` along rows, both in [0, 1],
     on the grid of ``uv_bits`` bits: that is what the stream stores); ``texcoords (K, 2)
     float32`` and ``corner_texcoords (F, 3) int64`` the OBJ's ``vt`` and the index of each
