@@ -194,9 +194,9 @@ def _walk(q: np.ndarray, a: np.ndarray, near: np.ndarray, sign: int, faces=None,
             bi = int(faces[i, 1])
             _rank(code, esc, bi, known, rest, ai)
         around_a, around_b = around.get(ai, set()), around.get(bi, set())
-        both = around_a & around_b  # a common neighbour of a and b: most often the third corner
         third = functools.partial(_third, qx, qy, ai, bi, sign, seen)
-        known_c = third(both) + third((around_a | around_b) - both)
+        # a common neighbour of a and b (most often the third corner) first, then their others
+        known_c = third(around_a | around_b, around_a & around_b)
         rest = functools.partial(_rest_c, third, near_l[i], known_c)
         if decoding:
             ci, pos, e = _pick(ranks, pos, known_c, rest, escapes, e, ai, len(qx))
@@ -218,16 +218,19 @@ def _rest_b(near_row: list, a: int, seen: set, known: list) -> list:
     return [x for x in near_row if x >= 0 and (a, x) not in seen and x not in known]
 
 
-def _third(qx: list, qy: list, a: int, b: int, sign: int, seen: set, pool) -> list:
-    """The vertices of ``pool`` that can close the face a -> b on its side, nearest the
-    edge's middle first (ties by index)."""
+def _third(qx: list, qy: list, a: int, b: int, sign: int, seen: set, pool, first=()) -> list:
+    """The vertices of ``pool`` that can close the face a -> b on its side: those in
+    ``first`` before the others, each group nearest the edge's middle first (ties by index)."""
     ax, ay, bx, by = qx[a], qy[a], qx[b], qy[b]
-    fits = [
-        y for y in pool
-        if y > a and y != b and (b, y) not in seen and (y, a) not in seen
-        and (((bx - ax) * (qy[y] - ay) - (by - ay) * (qx[y] - ax)) > 0) == (sign > 0)
+    dx, dy, sx, sy = bx - ax, by - ay, ax + bx, ay + by
+    positive = sign > 0
+    keyed = [
+        (y not in first, (2 * qx[y] - sx) ** 2 + (2 * qy[y] - sy) ** 2, y) for y in pool
+        if y > a and y != b and (dx * (qy[y] - ay) - dy * (qx[y] - ax) > 0) == positive
+        and (b, y) not in seen and (y, a) not in seen
     ]  # fmt: skip
-    return sorted(fits, key=lambda y: ((2 * qx[y] - ax - bx) ** 2 + (2 * qy[y] - ay - by) ** 2, y))
+    keyed.sort()
+    return [k[2] for k in keyed]
 
 
 def _rest_c(third, near_row: list, known: list) -> list:
