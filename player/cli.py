@@ -208,8 +208,7 @@ def _decode_source(f: GvsFile, cuts: list[int], backend: str, steps: tuple[str, 
 def cmd_decode(args) -> int:
     f = GvsFile(args.file)
     h = f.header
-    if args.bpv is not None and not args.bpv > 0:
-        raise SystemExit("geovideo: error: --bpv must be positive")
+    _check_bpv(args)
     if not 0 <= args.fraction <= 1:
         raise SystemExit("geovideo: error: --fraction must be in 0..1")
     use_source = (args.mesh or ("source" if h.connectivity else "grid")) == "source"
@@ -345,6 +344,12 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def _check_bpv(args) -> None:
+    """--bpv, where given, must be a positive finite rate (checked before any work)."""
+    if args.bpv is not None and not 0 < args.bpv < float("inf"):
+        raise SystemExit(f"geovideo: error: --bpv must be a positive rate, got {args.bpv:g}")
+
+
 def _check_view(args) -> None:
     if not (16 <= args.width <= 8192 and 16 <= args.height <= 8192):
         raise SystemExit("geovideo: error: --width and --height must be in 16..8192")
@@ -359,6 +364,7 @@ def cmd_render(args) -> int:
         raise SystemExit(f"geovideo: error: --frame must be in 0..{h.frames - 1}")
     _check_view(args)
     k = args.frame // h.gof_size
+    _check_bpv(args)
     if args.bpv is not None:
         n = clipmod.prefix_for_bpv(h, f.gofs, args.bpv, f.index_bytes)[k]
     else:
@@ -398,6 +404,7 @@ def cmd_play(args) -> int:
     if frames < (1 if args.headless else 0):
         raise SystemExit("geovideo: error: --frames must be positive (0, in a window: until it is closed)")
     _check_view(args)
+    _check_bpv(args)
     if args.bpv is not None and play.is_url(args.source):
         raise SystemExit("geovideo: error: --bpv applies to files; a URL is streamed at what the network allows")
     if not 0 <= args.lod <= 8:

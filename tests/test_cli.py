@@ -107,6 +107,10 @@ def test_convert_encode_decode_eval_end_to_end(creature_files, tmp_path, capsys)
     assert v.shape == (32 * 32, 3) and f.shape == (2 * 31 * 31, 3)
     assert main(["decode", str(gvs), "-o", str(tmp_path / "ply"), "--format", "ply", "--backend", "numpy"]) == 0
     assert len(list((tmp_path / "ply").glob("*.ply"))) == 16
+    for command in (["decode", str(gvs), "-o", str(tmp_path / "x")], ["render", str(gvs), "-o", "x.png"],
+                    ["play", str(gvs), "--headless"]):  # fmt: skip
+        with pytest.raises(SystemExit, match="--bpv must be a positive rate"):
+            main([*command, "--bpv", "-1"])
     with pytest.raises(SystemExit, match="pc2 needs the source mesh"):
         main(["decode", str(gvs), "-o", str(tmp_path / "g.pc2"), "--mesh", "grid"])
     post = tmp_path / "post"  # with every post-processing step: the faces are the adaptive triangulation
