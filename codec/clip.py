@@ -18,18 +18,15 @@ from . import container, dwt, post, refine, source_mesh, speck
 from .container import ClipHeader, GofEntry
 
 DEFAULT_PLANES = 22
-"""Bit-planes below the largest coefficient of the clip that the full stream codes: 20 did
-with 4 spatial levels; each further level doubles the low band's peak, so 6 levels need 2
-more for the full stream to reach the same error (elephant 512^2: 1.10e-4 RMS, its
-remeshing floor 1.07e-4)."""
+"""Bit-planes below the largest coefficient of the clip that the full stream codes: enough
+for the full stream to reach the remeshing floor with ``DEFAULT_SPATIAL_LEVELS`` (each
+spatial level doubles the low band's peak, so it needs one more plane)."""
 
 DEFAULT_SPATIAL_LEVELS = 6
 """CDF 9/7 levels in space, fewer where the coarsest band would be smaller than 4 x 4
 (``default_spatial_levels``). The paper uses 4; 6 leaves the coarsest band 4 x 4 at 256^2
-and 8 x 8 at 512^2. Its BD-rate against 4 (16-frame GOFs, KLT along time; the baseline is
-``tests/bench/rd.py --spatial-levels 4``) is elephant -12.1% (512^2), horse -6.3% (256^2)
-and -25.4% (512^2), samba -2.7% (256^2), most of it below 1 bpv. 5 levels gave about 90% of
-that in a one-off script."""
+and 8 x 8 at 512^2, and needs fewer bits at equal RMS, most of the gain below 1 bpv
+(``tests/bench/rd.py --spatial-levels 4`` is the comparison)."""
 
 
 DEFAULT_PRECISION = 16
@@ -319,9 +316,9 @@ def _budgets(header: ClipHeader, max_bpv: float | None, planes: int) -> list[int
 def prefix_for_bpv(header: ClipHeader, gofs: list[GofEntry], bpv: float, index_bytes: int) -> list[int]:
     """Bytes to take from each GOF so that header, index and prefixes come to ``bpv``: the
     same bpv for every GOF, as the paper does. Sharing them at equal slope of the index's
-    error curves was tried: BD-rate -0.9% on samba, +1.0% on horse (tests/bench/rd.py, 12
-    evaluation frames; the index's errors are in the sample domain, and much of that error
-    lies along the surface, which the surface distance does not see), so not kept."""
+    error curves did no better in tests/bench/rd.py (the index's errors are in the sample
+    domain, and much of that error lies along the surface, which the surface distance does
+    not see), so it was not kept."""
     vertices = header.vertices or header.height * header.width
     total = bpv * vertices * header.frames / 8 - index_bytes
     return [max(0, min(g.length, int(total * g.frames / header.frames))) for g in gofs]

@@ -203,8 +203,8 @@ def _worst_vertex(disk: Disk, start: parametrize.Stretch, faces: np.ndarray, far
     """The vertex of largest stretch in the mean-value map (which exaggerates stretch where
     the surface still needs a cut, as Gu et al. use Floater's) among those ``far`` from the
     cut: next to the cut the largest stretch sits at the tip of the last path, and a path
-    of one or two edges from there rarely helps (measured on horse-gallop: with no minimum
-    distance the search stalls at stretch 2.10; with 8% of the diagonal it reaches 1.73)."""
+    of one or two edges from there rarely helps (without a minimum distance the search
+    stalls; tests/bench/geometry_video.py prints the stretch reached)."""
     per_vertex = np.zeros(len(far))
     np.maximum.at(per_vertex, faces[disk.face_origin].ravel(), np.repeat(start.l2sq, 3))
     per_vertex[~far] = -1
@@ -228,16 +228,15 @@ def global_cut(
     Each of ``rounds`` rounds adds the path to the worst vertex at least ``min_distance`` x
     the bounding-box diagonal from the cut, and re-parametrizes (mean-value start and up to
     ``search_iterations`` reweightings); the cut of least stretch is kept. Gu et al. stop
-    at the first round that does not improve; on elephant-gallop the stretch stays above
-    round 0's 2.42 for five rounds (up to 4.04) before cutting the legs brings it to 1.59
-    in round 8, so every round is tried. When no vertex is that far from the cut any more, the distance
-    is halved (twice at most). The kept map then gets ``refine`` L-BFGS iterations on the
+    at the first round that does not improve; on a long-legged clip the stretch can get
+    worse for several rounds before cutting the legs brings it far below round 0's, so every
+    round is tried. When no vertex is that far from the cut any more, the distance is
+    halved (twice at most). The kept map then gets ``refine`` L-BFGS iterations on the
     stretch itself, each face's term weighted by ``(curvature / mean curvature) ** signal``
     (0 for plain geometric stretch; ``curvature (V,)`` per vertex, from
-    ``curvature_of(xyz, ...)`` unless given). Measured on elephant-gallop, remeshing error over
-    frames 1, 21, 41: 400 plain iterations 1.87e-4, 1500 plain 1.54-1.61e-4, 1500 with
-    signal 1.0 1.11-1.16e-4, 1.5 1.04-1.09e-4, 2.0 1.08-1.15e-4; horse-gallop 9.7-9.8e-5
-    plain, 7.4-7.8e-5 at 1.5; samba 6.8e-5 plain, 4.9-5.0e-5 at 1.5.
+    ``curvature_of(xyz, ...)`` unless given). The weighting spends the grid's samples where
+    the surface bends, which lowers the remeshing error (tests/bench/geometry_video.py prints
+    it; ``signal`` 1.5 was the best of those tried).
     """
     say = progress or (lambda msg: None)
     V = xyz.shape[1]

@@ -7,7 +7,7 @@
 //
 // Every kernel is launched with work-groups of one work-item: each work-item's inner loops
 // run over CB contiguous floats (or a whole row), which the compiler vectorizes, and PoCL
-// then compiles one variant per kernel instead of one per grid size (about 1.5 s each).
+// then compiles one variant per kernel instead of one per grid size (each costs seconds).
 //
 // Lifting uses whole-sample symmetric extension: sample -1 is sample 1 and sample n is
 // sample n - 2, so a boundary sample's two neighbours are the same one.

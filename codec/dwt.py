@@ -11,11 +11,9 @@ what makes the bit-planes of all subbands comparable for 3D-SPECK.
 Along time the paper uses orthonormal Haar (``"haar"``). CDF 9/7 along time too (``"cdf97"``,
 the same lifting as in space) is ours: a pixel of a geometry video follows one point of the
 surface, whose trajectory is smooth, and the longer filter predicts it better than a
-two-frame average does. Measured with ``tests/bench/rd.py`` (BD-rate of the surface RMS
-against bpv, 48 frames, 256^2, elephant 512^2, 4 spatial levels): 16-frame GOFs, horse -2.0%,
-elephant -3.3%, samba -8.6%; 48-frame GOFs with 6 levels along time, horse -11.9%, samba
--18.0%. The sample-domain error falls more (7-23%): much of it lies along the surface, which
-the surface distance does not see.
+two-frame average does (``tests/bench/rd.py --methods ours-cdf97,ours-haar`` compares them;
+the sample-domain error falls more than the surface distance, which does not see the part
+of it that lies along the surface).
 
 Better still, and the encoder's default, is the Karhunen-Loeve transform along time
 (``"klt"``, ours): one orthonormal T x T basis per GOF length for the whole clip, the
@@ -23,10 +21,8 @@ eigenvectors of the samples' second moments along time (``klt_basis``), stored i
 header as float16 (512 bytes for 16 frames) and used as the synthesis matrix, its inverse
 for analysis. A gallop or a dance repeats a few modes of motion, which a fixed filter
 cannot know; the basis learns them. Its components come out by falling energy, so
-3D-SPECK's splits along time separate the strong ones from the weak as they do bands.
-Against CDF 9/7 along time, same BD-rate measurement (still 4 spatial levels), 16-frame
-GOFs: horse -12.9%, elephant -13.6% (512^2), samba -15.2%; 48-frame GOFs (its basis 4.6 KB):
-horse -43.0% (a gallop's whole cycle fits in the GOF), samba -11.3%.
+3D-SPECK's splits along time separate the strong ones from the weak as they do bands. Its
+gain grows with the GOF: 48 frames hold a gallop's whole cycle (tests/bench/rd.py --gof 48).
 
 Layout after the transform, along each axis: ``[low | high]`` with the low band first and
 ``ceil(n / 2)`` long, recursively on the low band (Mallat order). Any length ``n >= 1`` works;

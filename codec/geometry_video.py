@@ -50,13 +50,10 @@ def cut_frames(count: int, limit: int) -> np.ndarray:
 
 def auto_size(vertices: int) -> int:
     """The grid size for a mesh of ``vertices``: the smallest power of two N with N^2 >= 4 x
-    vertices, 64..512. Measured with tests/bench/rd.py (RMS at equal bpv, 3 frames, the
-    default codec: KLT along time, 6 spatial levels), 256^2 against 512^2 on horse-gallop
-    (8431 vertices): 4.78e-3 vs 5.23e-3 at 0.25 bpv, 1.54e-3 vs 1.62e-3 at 1, equal at 2,
-    7.2e-4 vs 6.5e-4 at 3 and 2.4e-4 vs 1.9e-4 at 16, where 256^2 nears its remeshing floor
-    (2.07e-4 against 7.3e-5): BD-rate +1.5% overall, the same on samba (9971 vertices). The
-    smaller grid wins at low rates and costs the player a quarter of the work (with the
-    Haar and 4 levels of before, it won by 23-30% below 3 bpv)."""
+    vertices, 64..512, so that the grid follows the mesh. Against the next size up it wins at
+    low rates, loses near its own (higher) remeshing floor, which the source mesh's refinement
+    goes past anyway, and costs the player a quarter of the work (tests/bench/rd.py,
+    ``--methods ours-256,ours`` and ``source-N``)."""
     n = 64
     while n < 512 and n * n < 4 * vertices:
         n *= 2

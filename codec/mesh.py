@@ -387,8 +387,9 @@ def normal_curvature(xyz: np.ndarray, faces: np.ndarray, edges: np.ndarray) -> n
 def split_quads(grid: np.ndarray) -> np.ndarray:
     """Triangles of geometry image ``grid (H, W, 3)``: each quad split on its shorter 3D diagonal,
     oriented like the grid (counter-clockwise in (column, row)); a quad's two triangles are
-    next to each other, row by row (a renderer's vertex cache then reuses: 90 against 109 ms
-    per 512^2 draw on llvmpipe with all first triangles before all second ones)."""
+    next to each other, row by row, so that a renderer's vertex cache reuses their shared
+    corners (faster on llvmpipe than all first triangles before all second ones, when this
+    order was chosen)."""
     H, W = grid.shape[:2]
     # quad corners a b / c d: a at (row i, column j), b right of it, c below, d below b
     ad = np.sum((grid[:-1, :-1] - grid[1:, 1:]) ** 2, axis=2) <= np.sum((grid[:-1, 1:] - grid[1:, :-1]) ** 2, axis=2)

@@ -215,8 +215,8 @@ def minimize_stretch(
 
 
 def stretch_energy_c(uv: np.ndarray, metric: SurfaceMetric) -> tuple[float, np.ndarray]:
-    """``stretch_energy`` in C (``_geometry.stretch_energy``): 0.40 ms instead of 4.7 ms on
-    horse-gallop's 16843 faces."""
+    """``stretch_energy`` in C (``_geometry.stretch_energy``): the optimizer's inner loop,
+    an order of magnitude faster than the numpy reference it is tested against."""
     energy, grad = _geometry.stretch_energy(np.ascontiguousarray(uv, dtype=np.float64), metric.faces, metric.packed)
     return energy, np.frombuffer(grad, dtype=np.float64).reshape(-1, 2).copy()
 

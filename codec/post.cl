@@ -100,12 +100,8 @@ __kernel void pack(__global const float *frames, __global float4 *a, __global fl
 
 // Global size (ceil(W / CB), H): one Taubin pass over packed frames, dst = src + c * (mean
 // of the two pairs - src); pixels smoothing leaves alone (offsets 0) are skipped: pack made
-// them equal in both buffers. Measured on the elephant at 2 bpv (a 16-frame 512^2 GOF, 2
-// cores, 50 passes, ms per frame, three runs; the frame-at-a-time float4 kernel this replaced
-// took 34.5-40.5 ms in the first two): FP 1: 34.1-42.5, FP 2: 20.4-27.6, FP 4: 14.8-20.2,
-// FP 8: 16.8-17.1 (15.7-17.5 as built here), FP 16: 18.3-22.6. Earlier, frame at a time
-// (horse): three planes and a direction table 86-108 ms, float4 31-42 ms, skipping
-// untouched pixels 26.5 ms.
+// them equal in both buffers. FP frames per work-item: tests/bench/post.py times the
+// smoothing; of 1, 2, 4, 8 and 16, 8 was among the fastest and the steadiest on 2 cores.
 __kernel void taubin(__global const float16 *src, __global float16 *dst, __global const int2 *offsets,
                      float c, int W) {
     const int y = get_global_id(1), x0 = get_global_id(0) * CB;

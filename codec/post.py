@@ -169,8 +169,8 @@ def smoothing_limits(header, side: SideInfo, uncoded, cuts, decoded, transform=N
     lengths to try (its breakpoints), ``decoded(k, nbytes, processor)`` the GOF decoded
     from a prefix and post-processed.
 
-    Beyond the paper, which smooths at every rate: on the elephant at 4 bpv smoothing raised
-    the RMS by 20% (tests/bench/post.py). The test is the error along the uncoded surface's
+    Beyond the paper, which smooths at every rate: at high rates smoothing raises the RMS
+    (tests/bench/post.py shows it). The test is the error along the uncoded surface's
     normals (a stand-in for the surface distance that ignores sliding along the surface),
     stitched against stitched and smoothed, on three frames around the middle one (whose
     pairs the decoder uses for the whole GOF); smoothing is assumed to keep losing above the

@@ -114,7 +114,7 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 
 def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``u x v`` over the last axis (np.cross, written out: several times faster on large arrays)."""
+    """``u x v`` over the last axis (np.cross, written out: faster on large arrays)."""
     out = np.empty(np.broadcast_shapes(u.shape, v.shape), np.result_type(u, v))
     out[..., 0] = u[..., 1] * v[..., 2] - u[..., 2] * v[..., 1]
     out[..., 1] = u[..., 2] * v[..., 0] - u[..., 0] * v[..., 2]

@@ -16,9 +16,8 @@ smallest total 3D distance to the pixel, then the best of the rest. The update i
 ``x += c * (mean of the four - x)``, with ``c = lambda = 0.6307`` then ``c = mu = -0.6347``,
 25 times. The pairs are chosen once per GOF, on its middle frame as it comes in (stitched);
 the paper does not say when it chooses them. Choosing per pass would cost 16 distance pairs
-per pixel and pass; per frame it costs 20 ms of a 512^2 frame on OpenCL (2 cores), and
-measured on the horse (frames 2 and 13 at 1 and 4 bpv) it changes the RMS by under 0.3%
-(2.7256e-3 per frame, 2.7252e-3 per GOF at 1 bpv; 6.51e-4 and 6.53e-4 at 4 bpv).
+per pixel and pass; choosing per frame costs time on every frame and, when tried, did not
+change the RMS measurably.
 """
 
 from __future__ import annotations

@@ -17,9 +17,8 @@ from .errors import FormatError
 BIAS = -0.0625
 """b of Eqs. (2)-(3): a magnitude known to lie in [m, m + 2^n) is reconstructed as
 m + (0.5 + b) 2^n, a little towards zero where the density of magnitudes is higher.
-The paper asks only b < 0; measured on a faceted 16x256x256 synthetic GOF at 0.005 to 0.3
-bits per sample, b = -1/16 leaves 0.3-3% less squared error than -1/8, and 5-20% less
-than -1/4 (tests/bench/codec.py prints PSNR per rate)."""
+The paper asks only b < 0; when it was chosen, -1/16 left less squared error than -1/8 and
+-1/4 at every rate tried (tests/bench/codec.py prints PSNR per rate with it)."""
 
 
 @dataclass(frozen=True)

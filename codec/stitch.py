@@ -15,12 +15,9 @@ all but the pixel's two neighbours on the perimeter: where one side of the cut i
 more densely than the other, the nearest pixel of a dense-side pixel is its own neighbour,
 and the paper's rule would average the two, which stitches nothing. And a pixel with no
 candidate within twice the median perimeter spacing maps to itself (an open mesh's own
-boundary, which has no other side). Measured on the horse (GOF 1 at 1 bpv): the 95th
-percentile of the distance between exact partners across the cut falls to 0.214 of its
-value before stitching, against 0.301 with neighbours allowed as images (and pixels whose
-nearest was a neighbour mapped to themselves); the map then agrees with the exact partners
-within one pixel at 96.4% of the perimeter instead of 93.5%, its code 681 bytes instead
-of 612.
+boundary, which has no other side). Excluding the neighbours closes the cut further and
+agrees with the exact partners more often, for a slightly longer code (tests/bench/post.py
+prints the side information's size and the RMS with and without stitching).
 
 Coding (all fixed-length fields as wide as the largest value needs, see ``bits.width``):
 the number of segments, the minimum and maximum segment lengths; per segment its length

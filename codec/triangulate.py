@@ -5,16 +5,12 @@ with the checks that make a triangulation valid and the dihedral-angle measure i
 ``mesh.split_quads`` (each quad split on its shorter 3D diagonal) is the plain alternative.
 Both give ``(F, 3)`` indices into the ``N * N`` pixels, counter-clockwise in (column, row).
 
-Measured (tests/bench/post.py, 2 cores): 1.1-1.7 s per 512^2 frame, against the paper's
-1774 s. One triangulation per GOF (of its middle frame) serves all 16 frames: on the horse
-and the elephant at 0.5-4 bpv the RMS with per-frame triangulations differs by at most
-0.5% (either way). On the uncoded horse the mean dihedral angle between neighbouring faces
-is 5.7 degrees against 8.1 for quads (99th percentile 93 against 139); on decoded frames
-the elephant keeps that gain at every rate (4.3-4.9 against 4.5-6.2 degrees), but on the
-horse at 0.5-2 bpv, where coding has already smoothed the surface, quads score lower (5.2-
-6.9 against 6.9-7.7 degrees): the region grows long, thin triangles there. ``reach`` caps
-the edges' extent; on frame 8 of each clip, reaches 1 to 4 changed the RMS by under 1.5%
-and none won everywhere, so the default is the paper's: no cap.
+One triangulation per GOF (of its middle frame) serves all its frames: per-frame
+triangulations did not change the RMS measurably. It lowers the dihedral angle between
+neighbouring faces against quads on uncoded frames, but where coding has already smoothed
+the surface quads can score lower: the region grows long, thin triangles there. ``reach``
+caps the edges' extent; no cap won everywhere, so the default is the paper's: no cap.
+tests/bench/post.py prints its speed, RMS and dihedral angles.
 """
 
 from __future__ import annotations

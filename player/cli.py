@@ -506,15 +506,14 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--gof", type=int, default=None,
         help="frames per group of frames, 1..64 (default: the clip's, or 16). For storage rather than streaming, "
-        "--gof 48 needs 22-55%% fewer bits at equal RMS than 16 (BD-rate, tests/bench/rd.py: samba 22%%, horse 50%%, "
-        "elephant 55%%: a gallop's whole cycle fits), at the cost of 48-frame random access and 3x the player's "
-        "memory per GOF",
+        "--gof 48 needs far fewer bits at equal RMS (a gallop's whole cycle fits; tests/bench/rd.py --gof 48), at "
+        "the cost of 48-frame random access and 3x the player's memory per GOF",
     )  # fmt: skip
     e.add_argument(
         "--spatial-levels", type=int, default=None,
         help=f"CDF 9/7 levels in space (default {clipmod.DEFAULT_SPATIAL_LEVELS}, fewer on grids under 256^2 so that "
-        "the coarsest band keeps 4 x 4; with the paper's 4, BD-rate 3-34%% more bits at equal RMS: "
-        "tests/bench/rd.py --spatial-levels 4)",
+        "the coarsest band keeps 4 x 4; the paper's 4 need more bits at equal RMS: tests/bench/rd.py "
+        "--spatial-levels 4)",
     )  # fmt: skip
     e.add_argument(
         "--temporal-levels", type=int, default=4,
@@ -523,10 +522,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--temporal-filter", choices=("klt", "cdf97", "haar"), default="klt",
         help="the transform along time: klt (default; ours: the clip's own Karhunen-Loeve basis, stored in the "
-        "header), cdf97 (ours) or haar (the paper's). Against haar, cdf97 needs 2-9%% fewer bits at equal RMS with "
-        "16-frame GOFs (BD-rate: horse 2.0%%, elephant 3.3%%, samba 8.6%%) and 12-18%% with 48-frame GOFs; klt "
-        "13-15%% fewer than cdf97 with 16-frame GOFs (horse 12.9%%, elephant 13.6%%, samba 15.2%%; tests/bench/rd.py, "
-        "measured with 4 spatial levels)",
+        "header), cdf97 (ours) or haar (the paper's). klt needs the fewest bits at equal RMS, then cdf97, then haar "
+        "(tests/bench/rd.py --methods ours-cdf97,ours-haar)",
     )  # fmt: skip
     e.add_argument(
         "--planes",

@@ -177,8 +177,8 @@ class DecodePipeline:
     @staticmethod
     def _faces(frames: np.ndarray, proc) -> np.ndarray:
         """The GOF's index buffer: the stretch-adaptive triangulation when asked for, else the
-        shorter-diagonal split of its middle frame (once per GOF, not per frame: 40 ms at
-        512^2, and the renderer then uploads only each frame's texture)."""
+        shorter-diagonal split of its middle frame (once per GOF, not per frame: the split costs
+        time, and the renderer then uploads only each frame's texture)."""
         if proc is not None and "triangulate" in proc.active:
             return proc.faces(frames).astype(np.uint32)
         return split_quads(frames[len(frames) // 2]).astype(np.uint32)  # what the renderer uploads

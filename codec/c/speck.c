@@ -186,8 +186,8 @@ static inline gv_prob *pixel_model(gv_speck *s, uint32_t map) {
 }
 
 /* Sign model: by coordinate and the signs (none, +, -) of the neighbours at x - 1 and y - 1,
- * which agree with it far more often than not on geometry (88% along y on the synthetic
- * faceted clip); this context is ours, not the paper's. */
+ * which agree with it far more often than not on geometry; this context is ours, not the
+ * paper's. */
 static inline gv_prob *sign_model(gv_speck *s, gv_pixel p) {
     const uint8_t *m = s->sigmap + p.map;
     unsigned left = (m[-1] + 1u) >> 1, up = (m[-(ptrdiff_t)s->mrow] + 1u) >> 1; /* 0, 1, 3 -> 0, 1, 2 */
@@ -195,8 +195,8 @@ static inline gv_prob *sign_model(gv_speck *s, gv_pixel p) {
 }
 
 /* Larger sets are modelled by depth alone. A context from the significance of the
- * neighbours of a set's first coefficient was tried: 2% fewer bytes at equal error, but
- * 18% more decode time for a 256 KB prefix (its map reads miss the cache), so not kept. */
+ * neighbours of a set's first coefficient was tried: a little fewer bytes at equal error, but
+ * markedly slower decoding (its map reads miss the cache), so not kept. */
 static inline gv_prob *set_model(gv_speck *s, int depth) { return &s->sig[depth]; }
 
 static inline gv_symmodel *pattern_model(gv_speck *s, int depth, int k) { return &s->pat[depth][k - 2]; }
@@ -402,7 +402,7 @@ static int dec_codes(gv_speck *s, const gv_set *r, int depth, int n) {
     if (!gv_dec_ok(&s->dec)) return 1;
     if ((size_t)k == set_size(r)) {
         /* Every offspring is one coefficient (the commonest split): offsets from the first,
-         * without building sets; measured 66 -> 60 ms on a 256 KB prefix of a 16x512x512 GOF. */
+         * without building sets, which decodes faster. */
         gv_pixel first = pixel_of(r);
         int sx = r->nx > 1, sy = r->ny > 1;
         for (int i = 0; i < k; i++) {
