@@ -210,10 +210,9 @@ def head_bytes(header: ClipHeader, k: int, nbytes: int) -> int:
 
 
 def _synthesis(header: ClipHeader, frames: int) -> np.ndarray | None:
-    """The refinement's basis along time for GOFs of ``frames``: the clip's KLT, else None."""
-    if header.temporal_filter != "klt":
-        return None
-    return np.frombuffer(header.basis(frames), np.float32).astype(np.float64).reshape(frames, frames)
+    """The refinement's basis along time for GOFs of ``frames``: the clip's KLT (the plan's
+    synthesis matrix), else None."""
+    return _gof_plan(header, frames).temporal_matrix(True) if header.temporal_filter == "klt" else None
 
 
 def _add_source(header, frames, payloads, breakpoints, source: Source, transform, budgets, progress):
@@ -252,8 +251,9 @@ def _refined_gof(dec, k, data, cuts, src, uv, faces, layout, step, basis, budget
     """GOF ``k``'s payload: its geometry video's first ``head`` bytes, then the refinement
     of what they leave at the source vertices. ``head`` is the one among the geometry
     video's bit-plane ends (and its end) whose combined curve has the lowest mean log error
-    over log-spaced rates from ``LOWEST_BPV`` to the longest candidate: each one is coded
-    (with the refinement's own estimate of its errors; the chosen one's are then measured).
+    over log-spaced rates from ``LOWEST_BPV`` to the longest candidate, the error along the
+    normals weighed above the tangential (``TANGENTIAL_SHARE``): each one is coded, its
+    errors per bit-plane computed exactly; the index gets the chosen one's, measured.
     Returns the payload, its breakpoints and ``head``."""
     cuts = sorted(set(cuts) | {len(data)})
     samples = {b: source_mesh.sample(dec.decode_gof(k, data[:b])[0], uv).astype(np.float64) for b in cuts}
@@ -353,32 +353,33 @@ class ClipDecoder:
         video's own (what the encoder measured its refinement against), the positions their
         samples plus the refinement decoded from the rest (at ``lod`` 0 only: it refines the
         full-size frames' samples)."""
-        frames, offsets, info = self.decode_source_parts(k, data, processor, lod)
-        positions = source_mesh.sample(frames, self.header.source.uv)
-        return (positions if offsets is None else positions + offsets), frames, info
+        frames, samples, offsets, info = self._source_parts(k, data, processor, lod)
+        return (samples if offsets is None else samples + offsets), frames, info
 
     def decode_source_parts(
         self, k: int, data: bytes, processor: post.PostProcessor | None = None, lod: int = 0
     ) -> tuple[np.ndarray, np.ndarray | None, speck.DecodeInfo]:
-        """``decode_source`` as a renderer takes it: ``(frames, offsets (t, V, 3) or None,
-        info)``, the positions being the frames' samples plus the offsets (the refinement)."""
+        """``decode_source`` as a renderer takes it, which samples the frames itself:
+        ``(frames, offsets (t, V, 3) or None, info)``, the offsets being the refinement."""
+        frames, _, offsets, info = self._source_parts(k, data, processor, lod, samples=False)
+        return frames, offsets, info
+
+    def _source_parts(self, k: int, data: bytes, processor, lod: int, samples: bool = True):
+        """(frames, their samples at the source vertices (None where not asked for and not
+        needed), the refinement or None, info)."""
         h = self.header
         if h.source is None:
             raise ValueError("the file has no connectivity block")
         head = head_bytes(h, k, len(data))
         refined = len(data) > head and h.refine_step > 0 and lod == 0  # it refines the full-size samples
         frames, info = self.decode_gof(k, data[:head], None if refined else processor, lod)
+        at = source_mesh.sample(frames, h.source.uv) if samples or refined else None
         if not refined:
-            return frames, None, info
-        return frames, self.decode_refinement(k, data[head:], source_mesh.sample(frames, h.source.uv)), info
-
-    def decode_refinement(self, k: int, tail: bytes, head: np.ndarray) -> np.ndarray:
-        """``(t, V, 3) float32``: GOF ``k``'s refinement from a prefix of its bytes, on the
-        ``head`` positions ``(t, V, 3)`` (the geometry video's samples: they give its frames)."""
-        h = self.header
-        frames = refine.local_frames(head, h.source.faces)
+            return frames, at, None, info
         n = h.gof_frames(k)
-        return refine.decode(tail, n, self._layout, h.refine_step, _synthesis(h, n), frames)
+        offsets = refine.decode(data[head:], n, self._layout, h.refine_step, _synthesis(h, n),
+                                refine.local_frames(at, h.source.faces))  # fmt: skip
+        return frames, at, offsets, info
 
     def decode_gof(
         self, k: int, data: bytes, processor: post.PostProcessor | None = None, lod: int = 0

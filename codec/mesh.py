@@ -57,6 +57,14 @@ def read_obj(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     Polygons are split into triangle fans; texture and normal indices (``f 1/2/3``) and
     negative (relative) indices are understood; every index is range-checked.
     """
+    vertices, faces, _ = read_textured_obj(path, texcoords=False)
+    return vertices, faces
+
+
+def read_textured_obj(path: str | Path, texcoords: bool = True):
+    """``read_obj`` and, read in the same pass, the file's texture coordinates: ``vt (K, 2)
+    float32`` and each face corner's index into them ``(F, 3) int64`` (split into the same
+    fans), or None when the file has no ``vt`` or a face corner lacks one."""
     path = Path(path)
     try:
         lines = path.read_bytes().splitlines()
@@ -74,25 +82,42 @@ def read_obj(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         raise MeshError(f"{path}: a vertex line does not hold three numbers") from None
     if vertices.ndim != 2 or vertices.shape[1] != 3:
         raise MeshError(f"{path}: a vertex line does not hold three numbers")
-    return vertices, _parse_faces(flines, len(vertices), path)
+    faces = _parse_faces(flines, len(vertices), path)
+    vt = [ln.split()[1:3] for ln in lines if ln.startswith(b"vt ")] if texcoords else []
+    if not vt:
+        return vertices, faces, None
+    try:
+        tc = np.array(vt, dtype=np.float64).reshape(-1, 2)
+    except ValueError:
+        raise MeshError(f"{path}: a vt line does not hold two numbers") from None
+    if not np.all(np.isfinite(tc)):
+        raise MeshError(f"{path}: a texture coordinate is not finite")
+    corners = _parse_faces(flines, len(tc), path, field=1)
+    return vertices, faces, None if corners is None else (tc.astype(np.float32), corners)
 
 
-def _parse_faces(flines: list[bytes], n: int, path: Path) -> np.ndarray:
+def _parse_faces(flines: list[bytes], n: int, path: Path, field: int = 0) -> np.ndarray | None:
+    """The ``field``-th index of every face corner (0: the vertex, 1: the vt), split into fans
+    and range-checked against ``n``; for the vt, None where a corner has none."""
     joined = b" ".join(flines)
     tokens = joined.split()
     faces = None
-    if b"/" not in joined and b"-" not in joined and len(tokens) == 3 * len(flines):
+    if field == 0 and b"/" not in joined and b"-" not in joined and len(tokens) == 3 * len(flines):
         try:
             faces = np.array(tokens, dtype=np.int64).reshape(-1, 3) - 1  # the common case: plain triangles
         except ValueError:
             pass  # the slow path below names the bad face
+    what = "an index" if field == 0 else "a vt index"
     if faces is None:
         tri: list[list[int]] = []
         for k, ln in enumerate(flines):
+            parts = [tok.split(b"/") for tok in ln.split()]
+            if field and any(len(p) <= field or not p[field] for p in parts):
+                return None  # some corner has no vt: the mesh is not fully textured
             try:
-                idx = [int(tok.split(b"/")[0]) for tok in ln.split()]
+                idx = [int(p[field]) for p in parts]
             except ValueError:
-                raise MeshError(f"{path}: face {k + 1} has an index that is not an integer") from None
+                raise MeshError(f"{path}: face {k + 1} has {what} that is not an integer") from None
             if len(idx) < 3:
                 raise MeshError(f"{path}: face {k + 1} has {len(idx)} vertices")
             idx = [i - 1 if i > 0 else n + i for i in idx]
@@ -100,43 +125,9 @@ def _parse_faces(flines: list[bytes], n: int, path: Path) -> np.ndarray:
         faces = np.array(tri, dtype=np.int64).reshape(-1, 3)
     bad = np.flatnonzero((faces < 0).any(1) | (faces >= n).any(1))
     if len(bad):
-        raise MeshError(f"{path}: face {bad[0] + 1} refers to a vertex outside 1..{n}")
+        target = "a vertex" if field == 0 else "a vt"
+        raise MeshError(f"{path}: face {bad[0] + 1} refers to {target} outside 1..{n}")
     return faces
-
-
-def read_texcoords(path: str | Path, faces: int) -> tuple[np.ndarray, np.ndarray] | None:
-    """The OBJ's texture coordinates ``vt (K, 2) float32`` and each corner's index into them
-    ``(F, 3) int64``, with polygons split into the same fans as ``read_obj``; None when the
-    file has no ``vt`` or a face lacks them."""
-    path = Path(path)
-    lines = path.read_bytes().splitlines()
-    vt = [ln.split()[1:3] for ln in lines if ln.startswith(b"vt ")]
-    if not vt:
-        return None
-    try:
-        tc = np.array(vt, dtype=np.float64).reshape(-1, 2)
-    except ValueError:
-        raise MeshError(f"{path}: a vt line does not hold two numbers") from None
-    corners: list[list[int]] = []
-    for k, ln in enumerate(ln[2:] for ln in lines if ln.startswith(b"f ")):
-        parts = [tok.split(b"/") for tok in ln.split()]
-        if any(len(p) < 2 or not p[1] for p in parts):
-            return None  # some corner has no vt: the mesh is not fully textured
-        try:
-            idx = [int(p[1]) for p in parts]
-        except ValueError:
-            raise MeshError(f"{path}: face {k + 1} has a vt index that is not an integer") from None
-        idx = [i - 1 if i > 0 else len(tc) + i for i in idx]
-        corners.extend([idx[0], idx[j], idx[j + 1]] for j in range(1, len(idx) - 1))
-    ct = np.array(corners, dtype=np.int64).reshape(-1, 3)
-    if len(ct) != faces:
-        raise MeshError(f"{path}: {len(ct)} faces with texture coordinates, {faces} without")
-    bad = np.flatnonzero((ct < 0).any(1) | (ct >= len(tc)).any(1))
-    if len(bad):
-        raise MeshError(f"{path}: face {bad[0] + 1} refers to a vt outside 1..{len(tc)}")
-    if not np.all(np.isfinite(tc)):
-        raise MeshError(f"{path}: a texture coordinate is not finite")
-    return tc.astype(np.float32), ct
 
 
 def read_pc2(path: str | Path, points: int) -> np.ndarray:
@@ -182,11 +173,11 @@ def load(spec: str | Path) -> Sequence:
     """Load MESHES: a folder or glob of OBJ frames, or an OBJ with a sibling ``.pc2``."""
     files = mesh_files(spec)
     if len(files) == 1 and files[0].with_suffix(".pc2").is_file():
-        vertices, faces = read_obj(files[0])
+        vertices, faces, tex = read_textured_obj(files[0])
         frames = read_pc2(files[0].with_suffix(".pc2"), len(vertices))
         pc2 = files[0].with_suffix(".pc2").name
-        return Sequence(frames, faces, [f"{pc2}[{t}]" for t in range(len(frames))], *_texcoords(files[0], faces))
-    first_v, faces = read_obj(files[0])
+        return Sequence(frames, faces, [f"{pc2}[{t}]" for t in range(len(frames))], *(tex or (None, None)))
+    first_v, faces, tex = read_textured_obj(files[0])
     frames = np.empty((len(files), *first_v.shape))
     frames[0] = first_v
     for t, f in enumerate(files[1:], 1):
@@ -196,12 +187,7 @@ def load(spec: str | Path) -> Sequence:
         if fc.shape != faces.shape or not np.array_equal(fc, faces):
             raise MeshError(f"frame {t + 1} ({f.name}): its faces differ from frame 1's")
         frames[t] = v
-    return Sequence(frames, faces, [f.name for f in files], *_texcoords(files[0], faces))
-
-
-def _texcoords(path: Path, faces: np.ndarray) -> tuple:
-    tex = read_texcoords(path, len(faces))
-    return tex if tex is not None else (None, None)
+    return Sequence(frames, faces, [f.name for f in files], *(tex or (None, None)))
 
 
 # ---------------------------------------------------------------- topology

@@ -15,7 +15,7 @@ land in the same quadtree blocks) and coded by the same 3D-SPECK as the geometry
 
 The full stream leaves every coefficient within its step, hence every vertex within
 ``g * sqrt(s_n^2 + 2 s_t^2)`` of its source position (``g = max_i sum_j |B_ij|``;
-``steps_for`` picks the steps from the tolerance asked for).
+``normal_step`` picks the steps from the tolerance asked for).
 """
 
 from __future__ import annotations

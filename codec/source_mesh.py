@@ -381,7 +381,7 @@ def pack(conn: Connectivity) -> bytes:
     if conn.texcoords is not None:
         tc = np.asarray(conn.texcoords, "<f4")
         K = len(tc)
-        if not 1 <= K <= MAX_TEXCOORDS or ct.shape != faces.shape or ct.min() < 0 or ct.max() >= K:
+        if ct is None or not 1 <= K <= MAX_TEXCOORDS or ct.shape != faces.shape or ct.min() < 0 or ct.max() >= K:
             raise ValueError("texture coordinates must be (K, 2) with (F, 3) corner indices into them")
         vt_method, vt_stream = _best_indices(ct)
         # float32 bit patterns as byte planes, then lzma: exact, and the exponents compress

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from geovideo.codec import clip as clipmod
-from geovideo.codec import geometry_video, mesh, post, smooth, source_mesh
+from geovideo.codec import geometry_video, mesh, post, smooth
 from geovideo.codec.container import GvsFile
 from geovideo.codec.errors import FormatError, MeshError
 
@@ -208,12 +208,8 @@ def _decode_source(f: GvsFile, cuts: list[int], backend: str, steps: tuple[str, 
 def cmd_decode(args) -> int:
     f = GvsFile(args.file)
     h = f.header
-    _check_bpv(args)
-    if not 0 <= args.fraction <= 1:
-        raise SystemExit("geovideo: error: --fraction must be in 0..1")
-    use_source = (args.mesh or ("source" if h.connectivity else "grid")) == "source"
-    if use_source and not h.connectivity:
-        raise SystemExit(f"geovideo: error: {args.file} has no connectivity block: use --mesh grid")
+    _check_bpv(args)  # --fraction is checked in main, for every command
+    use_source = _mesh(h, args) == "source"
     fmt = args.format or ("npz" if _is_clip(args.output) else "pc2" if args.output.lower().endswith(".pc2") else "obj")
     if fmt == "pc2" and not use_source:
         raise SystemExit(
@@ -287,9 +283,7 @@ def cmd_eval(args) -> int:
     floor = geometry_video.load(args.clip).frames if args.clip else None
     transform = _transform(args.backend)
     proc = _processor(f, _steps(args.post), transform)
-    use_source = (args.mesh or ("source" if f.header.connectivity else "grid")) == "source"
-    if use_source and not f.header.connectivity:
-        raise SystemExit(f"geovideo: error: {args.file} has no connectivity block: use --mesh grid")
+    use_source = _mesh(f.header, args) == "source"
     t0 = time.perf_counter()
     points, floor_point = evaluate.rate_distortion(
         seq, f, rates, which, args.samples, transform, floor,
@@ -344,6 +338,16 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def _mesh(h, args) -> str:
+    """--mesh, or by default the source mesh where the file has one (``play.pick_mesh``)."""
+    from geovideo.player.play import pick_mesh
+
+    try:
+        return pick_mesh(h, args.mesh)
+    except ValueError as e:
+        raise SystemExit(f"geovideo: error: {args.file}: {e}") from None
+
+
 def _check_bpv(args) -> None:
     """--bpv, where given, must be a positive finite rate (checked before any work)."""
     if args.bpv is not None and not 0 < args.bpv < float("inf"):
@@ -370,17 +374,14 @@ def cmd_render(args) -> int:
     else:
         n = f.gofs[k].length
     _check_lod(args, h)
-    use_source = (args.mesh or ("source" if h.connectivity else "grid")) == "source"
-    if use_source and not h.connectivity:
-        raise SystemExit(f"geovideo: error: {args.file} has no connectivity block: use --mesh grid")
+    use_source = _mesh(h, args) == "source"
     dec = clipmod.ClipDecoder(h, _transform(args.backend))
     ctx = render.headless_context()
     r = render.Renderer(ctx, args.width, args.height)
     t = args.frame - k * h.gof_size
     if use_source:
-        positions, frames, _ = dec.decode_source(k, f.payload(k, n), lod=args.lod)
-        offsets = positions[t] - source_mesh.sample(frames[t : t + 1], h.source.uv)[0]  # the refinement
-        r.upload_source(frames[t], h.source.uv, h.source.faces, offsets)
+        frames, offsets, _ = dec.decode_source_parts(k, f.payload(k, n), lod=args.lod)
+        r.upload_source(frames[t], h.source.uv, h.source.faces, None if offsets is None else offsets[t])
     else:
         frames, _ = dec.decode_gof(k, f.payload(k, n), lod=args.lod)
         r.upload(frames[t])

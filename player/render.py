@@ -105,6 +105,7 @@ class Renderer:
         self.count = 0
         self.source_program = None
         self._source = None  # (uv vbo, offset vbo, ibo, vao, faces) of the source mesh
+        self._offsets_zero = True  # the offset buffer holds zeros
         self.showing = "grid"
 
     def _texture(self, frame: np.ndarray) -> int:
@@ -129,7 +130,7 @@ class Renderer:
         uploads only the texture and the offsets."""
         self._texture(frame)
         V = len(uv)
-        off = np.zeros((V, 3), "f4") if offsets is None else np.ascontiguousarray(offsets, "f4")
+        off = None if offsets is None else np.ascontiguousarray(offsets, "f4")
         if self._source is None or self._source[4] is not faces:
             if self._source is not None:
                 for obj in self._source[:4]:
@@ -139,15 +140,21 @@ class Renderer:
                     vertex_shader=shader("source_mesh.vert"), fragment_shader=shader("geometry_image.frag")
                 )
             uv_vbo = self.ctx.buffer(np.ascontiguousarray(uv, "f4").tobytes())
-            off_vbo = self.ctx.buffer(off.tobytes())
+            off_vbo = self.ctx.buffer(reserve=12 * V)
+            off_vbo.clear()  # zeros: no refinement yet
             ibo = self.ctx.buffer(np.ascontiguousarray(faces, "u4").tobytes())
             vao = self.ctx.vertex_array(
                 self.source_program, [(uv_vbo, "2f", "uv"), (off_vbo, "3f", "offset")], index_buffer=ibo,
                 index_element_size=4,
             )  # fmt: skip
             self._source = (uv_vbo, off_vbo, ibo, vao, faces)
-        else:
+            self._offsets_zero = True
+        if off is not None:
             self._source[1].write(off.tobytes())
+            self._offsets_zero = False
+        elif not self._offsets_zero:  # back to the geometry video alone: clear once, not every frame
+            self._source[1].clear()
+            self._offsets_zero = True
         self.showing = "source"
 
     def upload(self, frame: np.ndarray, faces: np.ndarray | None = None) -> None:

@@ -144,6 +144,7 @@ def run(
             shown_key, stalled_at, title_at, drawn_at = None, None, 0.0, []
             while not glfw.window_should_close(win) and (feed.stream or not frames or stats.frames < frames):
                 _apply_input(state, clock, p, feed, h)
+                p.grid_faces = state.mesh == "grid"  # G: decodes from now on bring the grid's index buffer
                 n = clock.frame()
                 if feed.stream and n >= seconds * h.frame_rate:
                     break

@@ -149,6 +149,13 @@ def test_the_decoded_source_mesh_is_closed_where_the_source_is(encoded):
     assert _boundary_edges(seq.faces) == 0
     assert np.array_equal(f.header.source.faces, source_mesh.canonical(seq.faces)[0])
     assert _boundary_edges(f.header.source.faces) == 0  # one position per vertex: no seam to open
+    from geovideo.player.cli import main
+
+    for bpv in (2.0, 8.0):  # what a user gets on disk, read back: closed at every rate
+        out = f.path.parent / f"obj-{bpv:g}"
+        assert main(["decode", str(f.path), "-o", str(out), "--bpv", str(bpv), "--backend", "numpy"]) == 0
+        v, faces = mesh.read_obj(out / "frame_0003.obj")
+        assert v.shape == seq.vertices.shape[1:] and _boundary_edges(faces) == 0
 
 
 def test_corrupt_connectivity_in_a_file_is_rejected(encoded, tmp_path):
@@ -314,3 +321,35 @@ def test_random_mutations_of_a_file_with_a_source_block(encoded, data):
         except FormatError:
             continue
         assert pos.shape == (g.frames, h.vertices, 3) and np.all(np.isfinite(pos))
+
+
+def test_plane_errors_are_what_speck_reports():
+    """refine.plane_errors (the encoder's per-block errors) against the C coder's own sums."""
+    from geovideo.codec import refine, speck
+
+    rng = np.random.default_rng(3)
+    values = (rng.laplace(size=(3, 4, 17, 9)) * np.array([40.0, 5.0, 1.0])[:, None, None, None]).astype(np.float32)
+    data, points = speck.encode(values)
+    errors = refine.plane_errors(values, data[0])
+    assert len(points) == len(errors)
+    assert np.allclose([p.sqerr for p in points], errors.sum(axis=1), rtol=1e-5)
+
+
+def test_an_obj_with_vt_round_trips_through_a_decode(tmp_path):
+    """vt read in the same pass as the mesh (quads split into the same fans), written back."""
+    obj = tmp_path / "quad.obj"
+    obj.write_text(
+        "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0.5 0.5 1\n"
+        "vt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nvt 0.5 0.5\n"
+        "f 1/1 4/4 3/3 2/2\nf 1/1 2/2 5/5\nf 2/2 3/3 5/5\nf 3/3 4/4 5/5\nf 4/4 1/1 5/5\n"
+    )
+    seq = mesh.load(obj)
+    assert seq.faces.shape == (6, 3) and np.array_equal(seq.corner_texcoords, seq.faces)  # vt i sits at vertex i
+    assert np.allclose(seq.texcoords[4], [0.5, 0.5])
+    out = tmp_path / "back.obj"
+    mesh.write_obj(out, seq.vertices[0], seq.faces, seq.texcoords, seq.corner_texcoords)
+    v, f, (tc, ct) = mesh.read_textured_obj(out)
+    assert np.array_equal(f, seq.faces) and np.array_equal(ct, seq.corner_texcoords)
+    assert np.array_equal(tc, seq.texcoords)
+    (tmp_path / "partial.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 2 3\n")
+    assert mesh.load(tmp_path / "partial.obj").texcoords is None  # not every corner has a vt

@@ -190,6 +190,9 @@ def peak_memory(path: Path, bpv: float) -> dict:
             m = re.search(r"(showed|wrote) (\d+) frames.* in ([0-9.]+) s", err)
             if m and name.startswith("window"):
                 entry["frames_drawn_per_s"] = int(m.group(2)) / float(m.group(3))
+            stalls, draw = re.search(r": (\d+) stalls", err), re.search(r"draw (\d+) ms per frame", err)
+            if stalls and draw:  # the run's stalls, and the median draw alone (the rate above includes start-up)
+                entry["stalls"], entry["median_draw_ms"] = int(stalls.group(1)), int(draw.group(1))
             out[name] = entry
     return out
 
@@ -249,7 +252,9 @@ def main() -> int:
         if "error" in e:
             print(f"   {name}: failed: {e['error']}")
             continue
-        extra = f", {e['frames_drawn_per_s']:.1f} frames drawn/s" if "frames_drawn_per_s" in e else ""
+        extra = f", {e['frames_drawn_per_s']:.1f} frames drawn/s with start-up" if "frames_drawn_per_s" in e else ""
+        if "median_draw_ms" in e:
+            extra += f", {e['stalls']} stalls, median draw {e['median_draw_ms']} ms"
         print(f"   {name}: peak RSS {e['max_rss_mb']:.0f} MB, {e['seconds']:.1f} s{extra}")
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=1))

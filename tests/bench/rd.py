@@ -369,8 +369,9 @@ def main() -> int:
                 rows += ours_source(seq, path, seconds, sc, transform, m)
                 floors.setdefault(size, sc.grid(g.frames)[0])
             elif m == "famc":
+                diag = float(np.mean([np.linalg.norm(np.ptp(seq.vertices[t], axis=0)) for t in sc.which]))
                 rows += [point("famc", 0, b * seq.vertices.shape[1] * seq.frames / 8, seq.vertices.shape[1], seq.frames,
-                               (e, 1.0), float("nan"), float("nan")) for b, e in FAMC.get(name, [])]  # fmt: skip
+                               (e, diag), float("nan"), float("nan")) for b, e in FAMC.get(name, [])]  # fmt: skip
             elif m == "ours" or m.startswith("ours-"):  # ours-256: on a 256^2 geometry video; ours-haar: Haar in time
                 parts = m.split("-")[1:]
                 size = next((int(p) for p in parts if p.isdigit()), 512)
