@@ -13,13 +13,14 @@ from __future__ import annotations
 
 import asyncio
 import re
-import time
 from dataclasses import dataclass
 
 import aiohttp
 
 from geovideo.codec import FormatError, container
 from geovideo.codec.container import ClipHeader, GofEntry
+
+from .shaping import now
 
 FIRST_REQUEST = 16384  # bytes asked for first: the header, the index of ~90 GOFs, then GOF 0's start
 CHUNK = 16384
@@ -53,6 +54,7 @@ class RangeFetcher:
         self.etag: str | None = None
         self.size: int | None = None
         self.bytes_received = 0
+        self.latency = 0.0  # seconds from the last fetch's request to its first byte
 
     async def __aenter__(self) -> RangeFetcher:
         self.session = aiohttp.ClientSession(
@@ -87,8 +89,9 @@ class RangeFetcher:
         """Bytes ``[start, end)``; fewer if ``deadline`` (monotonic) passes first, or, with
         ``allow_short``, if the file ends before ``end``."""
         got, failures = bytearray(), 0
+        self._asked, self.latency = now(), 0.0
         while start + len(got) < end:
-            if deadline is not None and time.monotonic() >= deadline:
+            if deadline is not None and now() >= deadline:
                 break
             held, done = len(got), False
             try:
@@ -97,7 +100,9 @@ class RangeFetcher:
             except (TimeoutError, aiohttp.ClientError, ConnectionError) as e:
                 failures = 0 if len(got) > held else failures + 1  # progress resets the count
                 if failures > self.retries:
-                    raise StreamError(f"{self.url}: gave up after {self.retries} retries: {e!r}") from e
+                    raise StreamError(
+                        f"{self.url}: gave up after {self.retries} retries: {e or type(e).__name__}"
+                    ) from e
                 await asyncio.sleep(self.backoff * 2 ** (failures - 1))
             if self.size is not None and start + len(got) >= self.size:
                 if not allow_short and start + len(got) < end:
@@ -134,7 +139,7 @@ class RangeFetcher:
                 if deadline is None:
                     chunk = await resp.content.readany()
                 else:
-                    left = deadline - time.monotonic()
+                    left = deadline - now()
                     if left <= 0:
                         return True  # abandoned: what arrived is a valid prefix
                     try:
@@ -143,6 +148,8 @@ class RangeFetcher:
                         return True
                 if not chunk:
                     return False  # the response ended early: the caller resumes, or sees the end
+                if not got and not self.latency:
+                    self.latency = now() - self._asked
                 self.bytes_received += len(chunk)
                 if skip:
                     drop = min(skip, len(chunk))

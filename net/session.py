@@ -15,11 +15,11 @@ from __future__ import annotations
 
 import asyncio
 import math
-import time
 from dataclasses import dataclass, field
 
 from .abr import Download, ThroughputEstimator, rms_at
 from .client import RangeFetcher, RemoteClip
+from .shaping import now
 
 
 @dataclass
@@ -48,8 +48,12 @@ class PlaybackStats:
 
 
 class Session:
-    def __init__(self, url: str, rule, duration_s: float, sink=None, startup_wait: float = 0.8):
+    """``fetcher``: what the bytes come through, a :class:`RangeFetcher` for ``url`` unless
+    given (the simulator's link, :class:`geovideo.net.simulate.SimulatedLink`, is one too)."""
+
+    def __init__(self, url: str, rule, duration_s: float, sink=None, startup_wait: float = 0.8, fetcher=None):
         self.url, self.rule, self.duration_s, self.sink = url, rule, duration_s, sink
+        self.fetcher = fetcher
         self.startup_wait = startup_wait
         self.stats = PlaybackStats()
         self.held: dict[int, int] = {}  # play index -> bytes held
@@ -71,20 +75,19 @@ class Session:
     def _ready_to_start(self, clip, t0: float) -> bool:
         """Start once two GOFs are playable (a second of video at 30 fps), or after
         ``startup_wait`` seconds with the first one: a little patience buys a buffer."""
-        return time.monotonic() - t0 >= self.startup_wait or self._playable(clip, 1)
+        return now() - t0 >= self.startup_wait or self._playable(clip, 1)
 
     def _buffer_s(self, clip, fetched: int) -> float:
         """Seconds of video held ahead of the playhead."""
-        now = time.monotonic()
         ahead = sum(clip.gof_seconds(i % len(clip.gofs)) for i in range(self.playing + 1, fetched))
         if self.playing >= 0:
-            ahead += max(0.0, clip.gof_seconds(self.playing % len(clip.gofs)) - (now - self.gof_started))
+            ahead += max(0.0, clip.gof_seconds(self.playing % len(clip.gofs)) - (now() - self.gof_started))
         return ahead
 
     async def run(self) -> PlaybackStats:
         self._complete: set[int] = set()
-        t0 = time.monotonic()
-        async with RangeFetcher(self.url) as f:
+        t0 = now()
+        async with self.fetcher or RangeFetcher(self.url) as f:
             clip = await f.open()  # not a throughput sample: it is mostly the server's burst
             gof_s = clip.gof_seconds(0)
             total = max(1, math.ceil(self.duration_s / gof_s))
@@ -119,9 +122,10 @@ class Session:
             if nxt < total and buffer_s < self.rule.max_buffer:
                 g = self._file_gof(clip, nxt)
                 want = self.rule.choose(nxt, g.length, buffer_s, self.estimator.estimate)
-                await self._fetch(f, clip, nxt, max(want, self.held.get(nxt, 0)))
-                nxt += 1
-                continue
+                if want is not None:  # None: the rule waits for the buffer to drain
+                    await self._fetch(f, clip, nxt, max(want, self.held.get(nxt, 0)))
+                    nxt += 1
+                    continue
             ahead = {
                 i: (self.held.get(i, 0), self._file_gof(clip, i).breakpoints) for i in range(self.playing + 2, nxt)
             }
@@ -144,10 +148,10 @@ class Session:
             self._got(i, have, None, complete=True)
             return
         deadline = None if urgent else self._deadline(clip, i)
-        t = time.monotonic()
+        t = now()
         data = await f.fetch(g.offset + have, g.offset + want, deadline=deadline)
-        seconds = time.monotonic() - t
-        d = Download(i, len(data), seconds, have + len(data) < want)
+        seconds = now() - t
+        d = Download(i, len(data), seconds, have + len(data) < want, min(seconds, f.latency))
         self.stats.downloads.append(d)
         self.estimator.add(len(data), seconds)
         self.rule.on_download(d)
@@ -156,17 +160,17 @@ class Session:
 
     async def _playback(self, clip: RemoteClip, total: int, t0: float) -> None:
         for i in range(total):
-            waited = time.monotonic()
+            waited = now()
             while not self._playable(clip, i) or (i == 0 and not self._ready_to_start(clip, t0)):
                 await asyncio.sleep(0.005)
-            now = time.monotonic()
+            t = now()
             if self.play_started is None:
-                self.play_started = now
-                self.stats.startup_s = now - t0
-            elif now - waited > 0.01:
+                self.play_started = t
+                self.stats.startup_s = t - t0
+            elif t - waited > 0.01:
                 self.stats.stalls += 1
-                self.stats.stall_s += now - waited
-            self.playing, self.gof_started = i, now
+                self.stats.stall_s += t - waited
+            self.playing, self.gof_started = i, t
             g = self._file_gof(clip, i)
             self.stats.shown_bytes.append(self.held.get(i, 0))
             self.stats.shown_rms.append(rms_at(g.breakpoints, self.held.get(i, 0)))

@@ -1,0 +1,93 @@
+"""Sessions in simulated time: the virtual clock, the link model, outages, and determinism."""
+
+import asyncio
+import math
+
+import pytest
+
+pytest.importorskip("aiohttp")
+
+from geovideo.codec import encode_clip, synthetic  # noqa: E402
+from geovideo.codec.clip import NumpyTransform  # noqa: E402
+from geovideo.net.abr import BolaRule, DynamicRule, EmbeddedRule, ThroughputRule  # noqa: E402
+from geovideo.net.shaping import Schedule, TokenBucket, now  # noqa: E402
+from geovideo.net.simulate import SimulatedLink, SimulationError, VirtualLoop, simulate  # noqa: E402
+
+GOF_S = 16 / 30
+
+
+@pytest.fixture(scope="module")
+def data():
+    return encode_clip(synthetic.wobbling_sphere(32, 64, facets=24), transform=NumpyTransform())
+
+
+def run(coro):
+    with asyncio.Runner(loop_factory=VirtualLoop) as runner:
+        return runner.run(coro)
+
+
+def test_the_virtual_clock_jumps_to_timers():
+    async def sleeps():
+        t0 = now()
+        await asyncio.sleep(100.0)
+        await asyncio.wait_for(asyncio.sleep(1.0), 5.0)
+        return now() - t0
+
+    assert run(sleeps()) == pytest.approx(101.0)
+
+
+def test_a_task_waiting_for_nothing_is_an_error():
+    async def forever():
+        await asyncio.get_running_loop().create_future()
+
+    with pytest.raises(SimulationError):
+        run(forever())
+
+
+def test_the_link_paces_by_the_trace_after_the_round_trip(data):
+    async def fetch():
+        async with SimulatedLink(data, Schedule.constant(1e6), rtt=0.08) as link:
+            t0 = now()
+            got = await link.fetch(0, 125_000)
+            return len(got), now() - t0, link.latency
+
+    n, seconds, latency = run(fetch())
+    assert n == 125_000 and latency == pytest.approx(0.08, abs=0.01)
+    assert seconds == pytest.approx(0.08 + (125_000 - 16384) * 8 / 1e6, abs=0.02)  # past the bucket's first burst
+
+
+def test_a_deadline_keeps_the_prefix(data):
+    async def fetch():
+        async with SimulatedLink(data, Schedule.constant(8e5)) as link:
+            got = await link.fetch(0, 200_000, deadline=now() + 0.58)
+            return len(got)
+
+    assert 60_000 <= run(fetch()) <= 16384 + 50_000  # the first burst, then half a second at 100 KB/s
+
+
+def test_an_outage_stalls_the_ladder_but_the_session_ends(data):
+    trace = Schedule.parse("0 2Mbit\n2 0\n6 2Mbit\n")
+    assert trace.rate_at(3) == 0
+
+    async def take():
+        bucket = TokenBucket(trace, now())
+        await asyncio.sleep(2.5)
+        bucket.tokens = 0
+        await bucket.take(20_000)
+        return now()
+
+    assert run(take()) >= 6.0  # nothing passes until the outage ends
+    for rule in (EmbeddedRule(GOF_S, target=1.0, max_buffer=2.0), ThroughputRule(GOF_S, max_buffer=2.0)):
+        stats = simulate(data, rule, trace, 10.0)
+        assert len(stats.shown_bytes) == math.ceil(10.0 / GOF_S)
+        assert stats.stalls >= 1 and stats.stall_s > 0.5  # the 4 s outage outlasts a 2 s buffer
+
+
+@pytest.mark.parametrize("make", [EmbeddedRule, ThroughputRule, BolaRule, DynamicRule])
+def test_simulated_sessions_play_through_and_repeat_exactly(data, make):
+    trace = Schedule.parse("0 3Mbit\n4 400kbit\n8 3Mbit\n")
+    a, b = simulate(data, make(GOF_S), trace, 12.0), simulate(data, make(GOF_S), trace, 12.0)
+    assert a.shown_bytes == b.shown_bytes and a.stall_s == b.stall_s and a.startup_s == b.startup_s
+    assert len(a.shown_bytes) == math.ceil(12.0 / GOF_S) and all(n > 0 for n in a.shown_bytes)
+    assert 0 < a.startup_s < 1.0
+    assert a.bytes_fetched <= 3e6 * 12 / 8  # never more than the link carried
