@@ -99,6 +99,35 @@ def rate_distortion(
     return points, floor_point
 
 
+def breakpoint_rms(
+    seq: Sequence, gvs: GvsFile, samples: int = metrics.DEFAULT_SAMPLES, transform=None, progress=None
+) -> list[list[tuple[int, float]]]:
+    """Per GOF, ``(bytes, RMS)`` at each of its index breakpoints: the mean over the GOF's
+    frames of the surface RMS of what its first ``bytes`` bytes decode to, in the source
+    connectivity where the file carries it and as the grid otherwise (no post-processing)."""
+    check_match(seq, gvs)
+    h = gvs.header
+    dec = clip.ClipDecoder(h, transform)
+    tables = []
+    for k, g in enumerate(gvs.gofs):
+        first = k * h.gof_size
+        refs = [metrics.OriginalFrame(seq.vertices[first + t], seq.faces, samples) for t in range(g.frames)]
+        row = []
+        for nbytes in sorted({b for b, _ in g.breakpoints if 0 < b <= g.length}):
+            data = gvs.payload(k, nbytes)
+            if h.connectivity:
+                pos, _, _ = dec.decode_source(k, data)
+                errs = [r.compare(pos[t].astype(np.float64), seq.faces) for t, r in enumerate(refs)]
+            else:
+                rec, _ = dec.decode_gof(k, data)
+                errs = [r.compare_grid(rec[t]) for t, r in enumerate(refs)]
+            row.append((nbytes, float(np.mean([e.rms for e in errs]))))
+        tables.append(row)
+        if progress:
+            progress(f"GOF {k + 1}/{len(gvs.gofs)}: {len(row)} breakpoints")
+    return tables
+
+
 def _point(errs: list[metrics.FrameError], bpv: float | None, nbytes: int) -> RatePoint:
     rms_f = float(np.mean([e.rms_f for e in errs]))
     rms_b = float(np.mean([e.rms_b for e in errs]))

@@ -47,8 +47,9 @@ class ThroughputEstimator:
 class Download:
     gof: int  # index in the play order
     nbytes: int
-    seconds: float
+    seconds: float  # from the request to its last byte
     abandoned: bool
+    latency: float = 0.0  # from the request to its first byte
 
 
 class EmbeddedRule:
@@ -87,30 +88,127 @@ class EmbeddedRule:
         pass
 
 
-class LadderRule:
-    """The DASH-like baseline with the same codec: each GOF offered at a fixed ladder of
-    truncation points (one per bitrate), the highest rung under ``safety`` x the estimate,
-    segments played only when complete, no refinement."""
+class DashThroughput:
+    """dash.js's throughput estimate (ThroughputController, EWMA mode): two EWMAs of each
+    download's rate (its bytes over its time after the first byte: the latency is dead time),
+    weighted by download seconds, with half-lives of 3 and 8 s and dash.js's start-up
+    correction; the smaller wins, times the 0.9 safety factor. None before the first sample."""
+
+    def __init__(self, fast: float = 3.0, slow: float = 8.0, safety: float = 0.9):
+        self.half_lives, self.safety = (fast, slow), safety
+        self.sums, self.weight = [0.0, 0.0], 0.0
+
+    def add(self, d: Download) -> None:
+        seconds = d.seconds - d.latency
+        if d.nbytes <= 0 or seconds <= 0:
+            return
+        rate = 8 * d.nbytes / seconds
+        for i, h in enumerate(self.half_lives):
+            a = 0.5 ** (seconds / h)
+            self.sums[i] = a * self.sums[i] + (1 - a) * rate
+        self.weight += seconds
+
+    @property
+    def safe(self) -> float | None:
+        if self.weight <= 0:
+            return None
+        return self.safety * min(s / (1 - 0.5 ** (self.weight / h)) for s, h in zip(self.sums, self.half_lives))
+
+
+class _Ladder:
+    """What the shipped rules share: a ladder of whole GOF segments (the first ``rate x GOF
+    seconds / 8`` bytes of each embedded GOF, one rung per bit rate), played only once complete,
+    never topped up, and dash.js's 18 s buffer target (``bufferTimeDefault``)."""
 
     prefix_is_playable = False
+    DEFAULT_LADDER = (2.5e5, 5e5, 1e6, 2e6, 4e6)  # bits per second
+    INITIAL_BITRATE = 1e6  # dash.js's default first guess for video
 
-    def __init__(
-        self, gof_seconds: float, ladder_bps=(3e5, 8e5, 1.6e6, 3.2e6, 6.4e6), safety: float = 0.9, max_buffer=6.0
-    ):
-        self.gof_seconds, self.ladder, self.safety = gof_seconds, tuple(sorted(ladder_bps)), safety
-        self.max_buffer = max_buffer
+    def __init__(self, gof_seconds: float, ladder_bps=DEFAULT_LADDER, max_buffer: float = 18.0):
+        self.gof_seconds, self.ladder, self.max_buffer = gof_seconds, tuple(sorted(ladder_bps)), max_buffer
+        self.throughput = DashThroughput()
+        self.current: int | None = None  # the rung last chosen
 
-    def choose(self, gof: int, length: int, buffer_s: float, estimate: float | None) -> int:
-        rate = self.ladder[0]
-        if estimate is not None:
-            rate = max([r for r in self.ladder if r <= self.safety * estimate], default=self.ladder[0])
-        return int(min(length, rate * self.gof_seconds / 8))
+    def rung_bytes(self, rung: int, length: int) -> int:
+        return int(min(length, self.ladder[rung] * self.gof_seconds / 8))
+
+    def rung_for(self, bps: float | None) -> int:
+        """dash.js's getOptimalRepresentationForBitrate: the highest rung at most ``bps``."""
+        bps = self.INITIAL_BITRATE if bps is None else bps
+        return max([i for i, r in enumerate(self.ladder) if r <= bps], default=0)
+
+    def choose(self, gof: int, length: int, buffer_s: float, estimate: float) -> int | None:
+        rung = self.pick(buffer_s)
+        if rung is None:
+            return None
+        self.current = rung
+        return self.rung_bytes(rung, length)
 
     def top_up(self, held, buffer_s, estimate):
         return None
 
     def on_download(self, d: Download) -> None:
-        pass
+        self.throughput.add(d)
+
+
+class ThroughputRule(_Ladder):
+    """dash.js's ThroughputRule: the highest rung under the safe throughput."""
+
+    def pick(self, buffer_s: float) -> int | None:
+        return self.rung_for(self.throughput.safe)
+
+
+class BolaRule(_Ladder):
+    """BOLA (Spiteri, Urgaonkar, Sitaraman 2016) as dash.js's BolaRule runs it: utilities
+    ln(bitrate) normalized to 1 at the bottom rung, Vp and gp from the buffer target and
+    dash.js's 10 s minimum buffer; a start-up state on throughput until a GOF's worth of
+    buffer; in steady state the rung of the best score (Vp (u + gp - 1) - buffer) / bitrate,
+    an up-switch no higher than the throughput's rung (or the current one), and a pause
+    while the buffer is above what the chosen rung may hold. dash.js's placeholder buffer
+    (it matters for live streams and seeking) is left out."""
+
+    MINIMUM_BUFFER_S, PER_LEVEL_S = 10.0, 2.0
+
+    def __init__(self, gof_seconds: float, ladder_bps=_Ladder.DEFAULT_LADDER, max_buffer: float = 18.0):
+        super().__init__(gof_seconds, ladder_bps, max_buffer)
+        self.utilities = [math.log(r / self.ladder[0]) + 1 for r in self.ladder]
+        target = max(max_buffer, self.MINIMUM_BUFFER_S + self.PER_LEVEL_S * len(self.ladder))
+        self.gp = (self.utilities[-1] - 1) / (target / self.MINIMUM_BUFFER_S - 1)
+        self.vp = self.MINIMUM_BUFFER_S / self.gp
+        self.steady = False
+
+    def pick(self, buffer_s: float) -> int | None:
+        by_throughput = self.rung_for(self.throughput.safe)
+        if not self.steady:
+            self.steady = buffer_s >= self.gof_seconds and self.current is not None
+            return by_throughput
+        scores = [(self.vp * (u - 1 + self.gp) - buffer_s) / r for u, r in zip(self.utilities, self.ladder)]
+        rung = max(range(len(scores)), key=lambda i: (scores[i], i))
+        if self.current is not None and rung > self.current and rung > by_throughput:
+            rung = max(by_throughput, self.current)
+        top = rung == len(self.ladder) - 1
+        if not top and buffer_s > self.vp * (self.utilities[rung] + self.gp):
+            return None  # dash.js delays the request until the buffer drains to this level
+        return rung
+
+
+class DynamicRule(_Ladder):
+    """dash.js's DYNAMIC strategy: BOLA once the buffer reaches the buffer target, the
+    throughput rule again when it falls under half of it."""
+
+    def __init__(self, gof_seconds: float, ladder_bps=_Ladder.DEFAULT_LADDER, max_buffer: float = 18.0):
+        super().__init__(gof_seconds, ladder_bps, max_buffer)
+        self.bola = BolaRule(gof_seconds, ladder_bps, max_buffer)
+        self.using_bola = False
+
+    def pick(self, buffer_s: float) -> int | None:
+        self.using_bola = buffer_s >= (0.5 if self.using_bola else 1.0) * self.max_buffer
+        self.bola.current = self.current
+        self.bola.throughput = self.throughput
+        if self.using_bola:
+            return self.bola.pick(buffer_s)
+        self.bola.steady = False  # dash.js's BOLA restarts from its start-up state
+        return self.rung_for(self.throughput.safe)
 
 
 def rms_at(breakpoints, nbytes: int) -> float:

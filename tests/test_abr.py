@@ -9,7 +9,17 @@ pytest.importorskip("aiohttp")
 
 from geovideo.codec import encode_clip, synthetic  # noqa: E402
 from geovideo.codec.clip import NumpyTransform  # noqa: E402
-from geovideo.net.abr import EmbeddedRule, LadderRule, ThroughputEstimator, rms_at  # noqa: E402
+from geovideo.net.abr import (  # noqa: E402
+    BolaRule,
+    DashThroughput,
+    Download,
+    DynamicRule,
+    EmbeddedRule,
+    ThroughputEstimator,
+    ThroughputRule,
+    rms_at,
+)
+from geovideo.net.qoe import Quality, qoe  # noqa: E402
 from geovideo.net.server import BackgroundServer, Server  # noqa: E402
 from geovideo.net.session import Session  # noqa: E402
 from geovideo.net.shaping import Schedule  # noqa: E402
@@ -46,10 +56,77 @@ def test_rules_choose_within_the_gof_and_the_throughput():
     k, want = rule.top_up(held, 3.0, 2e6)
     assert k == 4 and 100 < want <= 5000  # the largest error drop per byte
     assert rule.top_up({3: (5000, steep)}, 3.0, 2e6) is None  # nothing left to refine
-    ladder = LadderRule(gof_seconds=0.5)
-    rungs = [ladder.choose(0, 10**7, 1.0, r) for r in (1e5, 1e6, 2e6, 1e8)]
-    assert rungs == [int(3e5 * 0.5 / 8), int(8e5 * 0.5 / 8), int(1.6e6 * 0.5 / 8), int(6.4e6 * 0.5 / 8)]
-    assert ladder.top_up({3: (1, 5)}, 10.0, 1e9) is None
+
+
+def feed(rule, bps: float, n: int = 10, seconds: float = 0.5, latency: float = 0.08):
+    """``n`` downloads at ``bps`` after ``latency`` seconds of dead time each."""
+    for _ in range(n):
+        rule.on_download(Download(0, int(bps * seconds / 8), seconds + latency, False, latency))
+
+
+def test_dash_throughput_is_safe_smoothed_and_ignores_latency():
+    t = DashThroughput()
+    assert t.safe is None
+    t.add(Download(0, 62_500, 0.6, False, 0.1))  # 1 Mbit/s once the 0.1 s of latency is left out
+    assert t.safe == pytest.approx(0.9e6)  # one sample, corrected for start-up, times the safety factor
+    for _ in range(40):
+        t.add(Download(0, 12_500, 0.6, False, 0.1))  # a lasting drop to 200 kbit/s is believed
+    assert t.safe == pytest.approx(0.18e6, rel=0.02)
+
+
+def test_throughput_rule_takes_the_highest_rung_under_the_safe_throughput():
+    rule = ThroughputRule(0.5)
+    assert rule.choose(0, 10**7, 0.0, 0.0) == int(1e6 * 0.5 / 8)  # dash.js's first guess, 1 Mbit/s
+    for bps, rung in ((1e5, 2.5e5), (1.2e6, 1e6), (2.4e6, 2e6), (1e8, 4e6)):
+        rule = ThroughputRule(0.5)
+        feed(rule, bps)
+        assert rule.choose(0, 10**7, 5.0, 0.0) == int(rung * 0.5 / 8)
+    assert rule.choose(0, 1000, 5.0, 0.0) == 1000  # never past the GOF's end
+    assert rule.top_up({3: (1, ((5, 1.0),))}, 10.0, 1e9) is None and not rule.prefix_is_playable
+
+
+def test_bola_follows_the_buffer_and_pauses_when_full():
+    rule = BolaRule(0.5, max_buffer=18.0)  # dash.js: a 20 s buffer time for 5 rungs, gp 2.77, Vp 3.61
+    assert rule.gp == pytest.approx(math.log(16), rel=1e-6) and rule.vp == pytest.approx(10 / math.log(16))
+    feed(rule, 3e6)
+    rung = {b: i for i, b in enumerate(rule.rung_bytes(i, 10**7) for i in range(5))}
+    assert rung[rule.choose(0, 10**7, 0.0, 0.0)] == 3  # start-up: the throughput's rung (2 Mbit/s under 0.9 x 3)
+    assert rung[rule.choose(0, 10**7, 1.0, 0.0)] == 3 and rule.steady  # a GOF buffered: steady from now on
+    assert rule.pick(0.5) == 0  # steady and the buffer nearly empty: the bottom rung
+    rule.current = 3
+    assert rule.pick(18.0) == 3  # BOLA wants the top rung; an up-switch stays at the throughput's rung
+    assert rule.pick(10.0) in (1, 2)  # a draining buffer: lower rungs score best
+    slow = BolaRule(0.5)
+    feed(slow, 2e5)
+    slow.choose(0, 10**7, 0.0, 0.0), slow.choose(0, 10**7, 1.0, 0.0)
+    assert slow.pick(12.0) == 0 and slow.pick(15.0) is None  # past rung 0's level Vp (1 + gp): wait
+    fast = BolaRule(0.5)
+    feed(fast, 1e8)
+    fast.choose(0, 10**7, 0.0, 0.0), fast.choose(0, 10**7, 1.0, 0.0)
+    assert fast.pick(18.0) == 4  # the top rung never waits
+
+
+def test_dynamic_switches_to_bola_on_a_full_buffer_with_hysteresis():
+    rule = DynamicRule(0.5, max_buffer=18.0)
+    feed(rule, 3e6)
+    rule.pick(5.0)
+    assert not rule.using_bola
+    rule.pick(18.0)
+    assert rule.using_bola
+    rule.pick(10.0)
+    assert rule.using_bola  # stays above half the target
+    rule.pick(8.0)
+    assert not rule.using_bola
+
+
+def test_qoe_sums_quality_and_charges_switches_and_stalls():
+    quality = Quality.from_rms([[(100, 1e-2), (1000, 1e-3)], [(100, 1e-2), (1000, 1e-4)]], diagonal=1.0)
+    assert quality.db(0, 100) == pytest.approx(40) and quality.db(1, 1000) == pytest.approx(80)
+    terms = qoe([100, 1000, 1000], stall_s=1.5, startup_s=0.5, quality=quality, mu=10.0)
+    q = [40, 80, 60]  # play index 2 is file GOF 0 again
+    assert terms["mean_quality"] == pytest.approx(60)
+    assert terms["switch_penalty"] == pytest.approx(40 + 20)
+    assert terms["qoe"] == pytest.approx(sum(q) - 60 - 10 * 2.0)
 
 
 def test_rms_from_breakpoints():
@@ -69,7 +146,7 @@ def folder(tmp_path_factory):
     return root
 
 
-@pytest.mark.parametrize("rule", [EmbeddedRule(16 / 30), LadderRule(16 / 30)], ids=["ours", "baseline"])
+@pytest.mark.parametrize("rule", [EmbeddedRule(16 / 30), ThroughputRule(16 / 30)], ids=["ours", "throughput"])
 def test_a_short_session_plays_through(folder, rule):
     with BackgroundServer(Server(folder, Schedule.constant(2e6))) as url:
         stats = asyncio.run(asyncio.wait_for(Session(url + "/c.gvs", rule, 3.0).run(), 30))

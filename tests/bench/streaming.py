@@ -1,118 +1,308 @@
-"""Streaming benchmark: our embedded-stream ABR against a DASH-like ladder, through the
-shaping server on 127.0.0.1, playing a clip at 30 frames/s in real time without rendering.
+"""Streaming benchmark: our embedded-stream ABR against the rules players ship, on real traces.
 
-    python tests/bench/streaming.py [--seconds 120] [--size 512] [--traces constant,step,sawtooth,walk]
+    python tests/bench/streaming.py [--clip FILE.gvs] [--meshes MESHES] [--traces DIR]
+                                    [--json OUT] [--seconds S] [--real-time] [--load N]
 
-Units: rates in bits/s (traces as in geovideo.net.shaping), bytes, seconds. RMS is that of
-the shown GOFs, from the index's breakpoints at the bytes each held when it started
-playing (model units; the clip's diagonal is printed). The baseline uses the same codec:
-5 truncation points per GOF (0.3, 0.8, 1.6, 3.2, 6.4 Mbit/s), the highest under 0.9 x the
-throughput estimate, a GOF played only once its segment is complete, no refinement.
+Each trace (a ``geovideo serve --trace`` file) is played once per client with the clip
+looped to the trace's length (or ``--seconds``): ``ours`` (EmbeddedRule: any byte count of
+each GOF, top-ups in place) and dash.js's ``throughput``, ``bola`` and ``dynamic`` rules on a
+5-rung ladder of whole GOF segments cut from the same embedded streams (0.25-4 Mbit/s).
+By default in simulated time: the player's session, rule and client code on a virtual clock
+over a model of the link (the server's pacing, an 80 ms request round trip);
+``--real-time`` plays the same through ``geovideo serve --trace --latency 80`` instead.
 
-Targets (issue 5): on every trace, stalls no more than the baseline's and mean RMS >= 15%
-lower; startup <= 1 s at 2 Mbit/s; 200 concurrent clients served with no failed request.
+QoE per session (geovideo.net.qoe): sum of q_k - sum |q_{k+1} - q_k| - mu (stall + start-up
+seconds), q_k = 20 log10(diagonal / RMS_k) dB, RMS_k the surface RMS of GOF k's decode
+against the meshes measured at every index breakpoint (once per clip, cached beside it) and
+log-linear between, mu = q(top rung) - q(bottom rung). Without --meshes, the index's own
+estimates stand in. Defaults: an elephant-gallop encode (512^2, cached in --cache) and
+../shared/data/traces.
+
+``--load N``: N concurrent connections asking random single ranges of 10-200 KB of the clip,
+from ``geovideo serve`` and from nginx on the same file side by side (needs wrk and nginx).
+
+Targets (issue 16): ours' QoE >= the best baseline's on >= 90% of traces and its mean QoE
+>= 10% above the best baseline's mean; stalls and stall seconds <= every baseline's on
+every trace; start-up <= 1 s; under load, no failed request and >= 0.5x nginx's throughput.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
-import random
+import json
+import math
+import os
+import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-from geovideo.codec import encode_clip, synthetic
-from geovideo.net.abr import EmbeddedRule, LadderRule
-from geovideo.net.client import RangeFetcher
-from geovideo.net.server import BackgroundServer, Server
+from common import data_dir  # tests/bench/common.py, beside this script
+
+from geovideo.codec import GvsFile, evaluate, mesh
+from geovideo.net.abr import BolaRule, DynamicRule, EmbeddedRule, ThroughputRule
+from geovideo.net.qoe import Quality, qoe
 from geovideo.net.session import Session
 from geovideo.net.shaping import Schedule
+from geovideo.net.simulate import RTT, simulate
+
+CLIENTS = {"ours": EmbeddedRule, "throughput": ThroughputRule, "bola": BolaRule, "dynamic": DynamicRule}
 
 
-def traces(seconds: float) -> dict[str, str]:
-    """The benchmark's bandwidth traces, as trace-file text."""
-    rng = random.Random(5)
-    walk, rate, t = [], 2e6, 0.0
-    while t < seconds:
-        walk.append(f"{t:.1f} {rate:.0f}")
-        rate = min(8e6, max(3e5, rate * 2 ** rng.uniform(-0.6, 0.6)))
-        t += 2.0
-    saw = [f"{t:.1f} {r:.0f}" for t in range(0, int(seconds), 2) for r in [8e6 - (t % 20) / 20 * 7.5e6]]
-    third = seconds / 3
-    return {
-        "constant": "0 2Mbit\n",
-        "step": f"0 4Mbit\n{third:.1f} 700kbit\n{2 * third:.1f} 4Mbit\n",
-        "sawtooth": "\n".join(saw) + "\n",
-        "walk": "\n".join(walk) + "\n",
-    }
+def default_clip(cache: Path) -> tuple[Path, Path]:
+    """elephant-gallop encoded by ``geovideo encode --size 512`` (cached), and its meshes."""
+    meshes = data_dir() / "elephant-gallop"
+    if not meshes.is_dir():
+        sys.exit(f"no --clip given and {meshes} is absent")
+    path = cache / "elephant-gallop-512.gvs"
+    if not path.exists():
+        cache.mkdir(parents=True, exist_ok=True)
+        print(f"encoding {meshes} into {path} ...", flush=True)
+        cmd = [sys.executable, "-m", "geovideo.player.cli", "encode", str(meshes), "-o", str(path), "--size", "512"]
+        subprocess.run(cmd, check=True)
+    return path, meshes
 
 
-async def play(url: str, rule, seconds: float):
-    return await asyncio.wait_for(Session(url, rule, seconds).run(), timeout=3 * seconds + 30)
+def quality_of(clip: Path, gvs: GvsFile, meshes: Path | None) -> Quality:
+    """Measured per-breakpoint RMS (cached beside the clip), or the index's estimates."""
+    if meshes is None:
+        h = gvs.header  # the clip's bounding box stands in for the frames' mean diagonal
+        return Quality.from_index(gvs.gofs, math.dist(h.bbox_min, h.bbox_max))
+    st = clip.stat()
+    cache = clip.with_name(clip.name + ".quality.json")
+    key = {"clip_bytes": st.st_size, "clip_mtime_ns": st.st_mtime_ns, "meshes": str(Path(meshes).resolve())}
+    if cache.exists():
+        saved = json.loads(cache.read_text())
+        if saved.get("key") == key:
+            return Quality.from_rms(saved["tables"], saved["diagonal"])
+    seq = mesh.load(meshes)
+    t0 = time.perf_counter()
+    tables = evaluate.breakpoint_rms(seq, gvs, progress=lambda m: print(f"  quality table: {m}", flush=True))
+    lo, hi = seq.vertices.min(axis=1), seq.vertices.max(axis=1)
+    diagonal = float(((hi - lo) ** 2).sum(axis=1).mean() ** 0.5)
+    print(f"  quality table measured in {time.perf_counter() - t0:.0f} s", flush=True)
+    cache.write_text(json.dumps({"key": key, "tables": tables, "diagonal": diagonal}))
+    return Quality.from_rms(tables, diagonal)
 
 
-async def load_test(url: str, clients: int) -> tuple[int, int, float]:
-    """``clients`` at once, each: header and index, then one GOF prefix. (ok, failed, s)."""
+def trace_length(schedule: Schedule) -> float:
+    return schedule.times[-1] if len(schedule.times) > 1 else 60.0
 
-    async def one(k: int) -> bool:
-        try:
-            async with RangeFetcher(url, retries=0) as f:
-                clip = await f.open()
-                g = clip.gofs[k % len(clip.gofs)]
-                data = await f.fetch(g.offset, g.offset + min(g.length, 20000))
-                return len(data) == min(g.length, 20000)
-        except Exception:
-            return False
 
-    t0 = time.monotonic()
-    results = await asyncio.gather(*(one(k) for k in range(clients)))
-    return sum(results), clients - sum(results), time.monotonic() - t0
+async def _real_session(url: str, rule, seconds: float):
+    return await asyncio.wait_for(Session(url, rule, seconds).run(), timeout=3 * seconds + 60)
+
+
+def play_real_time(clip: Path, trace: Path, rule, seconds: float):
+    """One session through ``geovideo serve --trace`` in a subprocess, started for it."""
+    folder = Path(tempfile.mkdtemp(prefix="geovideo-stream-"))
+    os.symlink(clip.resolve(), folder / "clip.gvs")
+    cmd = [sys.executable, "-m", "geovideo.player.cli", "serve", str(folder), "--port", "0",
+           "--trace", str(trace), "--latency", str(1000 * RTT)]  # fmt: skip
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stderr.readline()
+        port = int(line.split("http://127.0.0.1:")[1].split("/")[0])
+        return asyncio.run(_real_session(f"http://127.0.0.1:{port}/clip.gvs", rule, seconds))
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def row(trace: str, client: str, stats, quality: Quality, mu: float) -> dict:
+    terms = qoe(stats.shown_bytes, stats.stall_s, stats.startup_s, quality, mu)
+    return {"trace": trace, "client": client, **terms, "stalls": stats.stalls, "stall_s": stats.stall_s,
+            "startup_s": stats.startup_s, "bytes": stats.bytes_fetched}  # fmt: skip
+
+
+def summarize(rows: list[dict]) -> None:
+    traces = sorted({r["trace"] for r in rows})
+    by = {(r["trace"], r["client"]): r for r in rows}
+    print(f"\n{'client':10s} {'mean QoE':>10s} {'quality dB':>10s} {'switch dB':>10s} {'stalls':>7s} {'stall s':>8s} "
+          f"{'start-up s':>10s} {'MB':>7s}")  # fmt: skip
+    means = {}
+    for c in CLIENTS:
+        rs = [by[t, c] for t in traces if (t, c) in by]
+        if not rs:
+            continue
+        means[c] = statistics.mean(r["qoe"] for r in rs)
+        m = {k: statistics.mean(r[k] for r in rs) for k in ("mean_quality", "switch_penalty", "stalls", "stall_s",
+                                                            "startup_s", "bytes")}  # fmt: skip
+        print(f"{c:10s} {means[c]:10.0f} {m['mean_quality']:10.2f} {m['switch_penalty']:10.1f} {m['stalls']:7.2f} "
+              f"{m['stall_s']:8.2f} {m['startup_s']:10.2f} {m['bytes'] / 1e6:7.2f}")  # fmt: skip
+    baselines = [c for c in means if c != "ours"]
+    if "ours" not in means or not baselines:
+        return
+    best = max(baselines, key=means.get)
+    wins = sum(1 for t in traces if by[t, "ours"]["qoe"] >= max(by[t, c]["qoe"] for c in baselines))
+    calm = sum(
+        1
+        for t in traces
+        if all(
+            by[t, "ours"]["stalls"] <= by[t, c]["stalls"] and by[t, "ours"]["stall_s"] <= by[t, c]["stall_s"] + 1e-9
+            for c in baselines
+        )  # fmt: skip
+    )
+    print(f"\nours' QoE >= the best baseline's on {wins}/{len(traces)} traces ({100 * wins / len(traces):.0f}%); "
+          f"mean QoE {100 * (means['ours'] / means[best] - 1):+.1f}% against the best baseline ({best}); "
+          f"stalls and stall seconds <= every baseline's on {calm}/{len(traces)} traces; "
+          f"start-up at most {max(by[t, 'ours']['startup_s'] for t in traces):.2f} s")  # fmt: skip
+
+
+WRK_SCRIPT = """
+math.randomseed(7)
+local size = {size}
+request = function()
+  local n = math.random(10000, 200000)
+  local first = math.random(0, size - n)
+  return wrk.format("GET", "/clip.gvs", {{["Range"] = "bytes=" .. first .. "-" .. (first + n - 1)}})
+end
+"""
+
+NGINX_CONF = """
+worker_processes auto;
+pid {dir}/nginx.pid;
+error_log {dir}/error.log;
+events {{ worker_connections 4096; }}
+http {{
+  access_log off;
+  sendfile on;
+  tcp_nopush on;
+  client_body_temp_path {dir}; proxy_temp_path {dir}; fastcgi_temp_path {dir}; uwsgi_temp_path {dir};
+  scgi_temp_path {dir};
+  server {{ listen 127.0.0.1:{port}; root {root}; }}
+}}
+"""
+
+
+def wrk(url: str, connections: int, size: int, seconds: int, folder: Path) -> dict:
+    script = folder / "ranges.lua"
+    script.write_text(WRK_SCRIPT.format(size=size))
+    cmd = ["wrk", "-t", "2", "-c", str(connections), "-d", f"{seconds}s", "--timeout", "10s", "-s", str(script), url]
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
+    fields = {"requests": 0, "bytes": 0.0, "errors": 0, "non2xx": 0}
+    for line in out.splitlines():
+        words = line.split()
+        if "requests in" in line:
+            fields["requests"] = int(words[0])
+            fields["bytes"] = _size(words[4].rstrip(","))
+        elif line.strip().startswith("Socket errors"):
+            fields["errors"] = sum(int(w.rstrip(",")) for w in words if w.rstrip(",").isdigit())
+        elif "Non-2xx" in line:
+            fields["non2xx"] = int(words[-1])
+    fields["MB_per_s"] = fields["bytes"] / 1e6 / seconds
+    return fields
+
+
+def _size(text: str) -> float:
+    for unit, scale in (("GB", 2**30), ("MB", 2**20), ("KB", 2**10), ("B", 1)):
+        if text.endswith(unit):
+            return float(text[: -len(unit)]) * scale
+    return float(text)
+
+
+def load_test(clip: Path, connections: int, seconds: int = 10) -> None:
+    if not (shutil.which("wrk") and shutil.which("nginx")):
+        print("\nload test skipped: it needs wrk and nginx on PATH (Debian: apt-get install wrk nginx-light)")
+        return
+    folder = Path(tempfile.mkdtemp(prefix="geovideo-load-"))
+    root = folder / "root"
+    root.mkdir()
+    shutil.copy(clip, root / "clip.gvs")
+    size = (root / "clip.gvs").stat().st_size
+    ours = subprocess.Popen([sys.executable, "-m", "geovideo.player.cli", "serve", str(root), "--port", "0"],
+                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    port = int(ours.stderr.readline().split("http://127.0.0.1:")[1].split("/")[0])
+    nginx_port = port + 1 if port < 65535 else port - 1
+    (folder / "nginx.conf").write_text(NGINX_CONF.format(dir=folder, port=nginx_port, root=root))
+    subprocess.run(["nginx", "-c", str(folder / "nginx.conf"), "-p", str(folder)], check=True)
+    try:
+        time.sleep(0.5)
+        print(f"\nload: {connections} connections, random single ranges of 10-200 KB of a {size / 1e6:.1f} MB clip, "
+              f"{seconds} s each (wrk -t 2; server and load on the same 2 cores)")  # fmt: skip
+        results = {}
+        for name, url in (
+            ("geovideo serve", f"http://127.0.0.1:{port}/"),
+            ("nginx", f"http://127.0.0.1:{nginx_port}/"),
+        ):
+            r = results[name] = wrk(url, connections, size, seconds, folder)
+            print(f"  {name:15s} {r['requests'] / seconds:8.0f} requests/s {r['MB_per_s']:8.1f} MB/s "
+                  f"socket errors {r['errors']}, non-2xx {r['non2xx']}", flush=True)  # fmt: skip
+        print(f"  geovideo serve / nginx: {results['geovideo serve']['MB_per_s'] / results['nginx']['MB_per_s']:.2f}x")
+    finally:
+        subprocess.run(["nginx", "-c", str(folder / "nginx.conf"), "-p", str(folder), "-s", "stop"], check=False)
+        ours.terminate()
+        ours.wait(timeout=10)
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seconds", type=float, default=120, help="length of each trace (default 120)")
-    ap.add_argument("--size", type=int, default=512, help="grid of the synthetic clip (default 512)")
-    ap.add_argument("--traces", default="constant,step,sawtooth,walk")
-    ap.add_argument("--clients", type=int, default=200, help="concurrent clients in the load test")
+    ap.add_argument("--clip", type=Path, help="the .gvs to stream (default: an elephant-gallop encode)")
+    ap.add_argument("--meshes", type=Path, help="the clip's source meshes, for the measured quality table")
+    ap.add_argument("--traces", type=Path, default=None, help="a folder of trace files (default ../shared/data/traces)")
+    ap.add_argument("--only", default="", help="comma-separated trace names (file stems) to run, default all")
+    ap.add_argument("--json", type=Path, help="write the per-trace, per-client rows here")
+    ap.add_argument("--seconds", type=float, default=None, help="play each trace's first S seconds only")
+    ap.add_argument("--real-time", action="store_true", help="through 'geovideo serve --trace' in real time")
+    ap.add_argument("--clients", default=",".join(CLIENTS), help="which clients (default all)")
+    ap.add_argument("--load", type=int, default=0, help="run the load test with N connections (500 in the issue)")
+    ap.add_argument("--cache", type=Path, default=Path("/tmp/geovideo-bench"))
     args = ap.parse_args()
 
-    folder = Path(tempfile.mkdtemp(prefix="geovideo-bench-"))
-    frames = synthetic.wobbling_sphere(64, args.size, facets=96 * args.size // 512)
-    data = encode_clip(frames, vertices=9216)
-    (folder / "clip.gvs").write_bytes(data)
-    gof_s = 16 / 30
-    print(f"clip: 64 frames of {args.size}^2 looped, {len(data)} bytes, 4 GOFs of {gof_s:.3f} s, "
-          f"diagonal {float(((frames.max((0, 1, 2)) - frames.min((0, 1, 2))) ** 2).sum() ** 0.5):.3f}")  # fmt: skip
-    print(f"{'trace':9s} {'client':9s} {'startup s':>9s} {'stalls':>6s} {'stall s':>8s} {'bytes/GOF':>10s} "
-          f"{'mean RMS':>10s} {'switches':>8s}   RMS vs baseline")  # fmt: skip
-    for name in args.traces.split(","):
-        text = traces(args.seconds)[name]
-        rows = {}
-        for label, rule in (("ours", EmbeddedRule(gof_s)), ("baseline", LadderRule(gof_s))):
-            server = Server(folder, Schedule.parse(text, name))  # a fresh trace clock per run
-            with BackgroundServer(server) as url:
-                st = asyncio.run(play(url + "/clip.gvs", rule, args.seconds))
-            rows[label] = st
-            gain = "" if label == "ours" else f"   ours {100 * (1 - rows['ours'].mean_rms / st.mean_rms):+.1f}% lower"
-            print(f"{name:9s} {label:9s} {st.startup_s:9.2f} {st.stalls:6d} {st.stall_s:8.2f} {st.mean_bytes:10.0f} "
-                  f"{st.mean_rms:10.3e} {st.switches:8d}{gain}", flush=True)  # fmt: skip
+    meshes = args.meshes
+    if args.clip is None:
+        args.clip, meshes = default_clip(args.cache)
+    gvs = GvsFile(args.clip)
+    h = gvs.header
+    gof_s = h.gof_size / h.frame_rate
+    quality = quality_of(args.clip, gvs, meshes)
+    rungs = ThroughputRule(gof_s)
+    top = quality.mean_db(lambda k: rungs.rung_bytes(len(rungs.ladder) - 1, gvs.gofs[k].length))
+    bottom = quality.mean_db(lambda k: rungs.rung_bytes(0, gvs.gofs[k].length))
+    mu = top - bottom
+    source = "measured against the meshes" if quality.measured else "the index's estimates"
+    print(f"clip {args.clip.name}: {h.frames} frames, {len(gvs.gofs)} GOFs of {gof_s:.3f} s, {gvs.size} bytes; "
+          f"quality {source}; ladder {', '.join(f'{r / 1e6:g}' for r in rungs.ladder)} Mbit/s, "
+          f"q {bottom:.1f}..{top:.1f} dB, mu {mu:.1f} per second")  # fmt: skip
 
-    # Startup at 2 Mbit/s (the constant trace) is in the table; the load test is separate.
-    proc = subprocess.Popen([sys.executable, "-m", "geovideo.player.cli", "serve", str(folder), "--port", "0"],
-                            stderr=subprocess.PIPE, text=True)  # fmt: skip
-    try:
-        line = proc.stderr.readline()
-        port = int(line.split("http://127.0.0.1:")[1].split("/")[0])
-        ok, failed, s = asyncio.run(load_test(f"http://127.0.0.1:{port}/clip.gvs", args.clients))
-        print(f"\nload: {args.clients} concurrent clients (index + one 20 KB GOF prefix each): "
-              f"{ok} ok, {failed} failed, {s:.2f} s")  # fmt: skip
-    finally:
-        proc.terminate()
-        proc.wait(timeout=10)
+    folder = args.traces or data_dir() / "traces"
+    paths = sorted(folder.glob("*.trace")) if folder.is_dir() else []
+    if args.only:
+        paths = [p for p in paths if p.stem in args.only.split(",")]
+    if not paths and not args.load:
+        sys.exit(f"no .trace files in {folder}")
+    clients = [c for c in args.clients.split(",") if c]
+    rows = []
+    if paths:
+        print(f"{'trace':18s} {'client':10s} {'QoE':>8s} {'q dB':>6s} {'switch':>7s} {'stalls':>6s} {'stall s':>7s} "
+              f"{'start s':>7s} {'MB':>6s} {'run s':>6s}")  # fmt: skip
+    for path in paths:
+        schedule = Schedule.parse(path.read_text(), path.name)
+        seconds = min(args.seconds or math.inf, trace_length(schedule))
+        for c in clients:
+            rule = CLIENTS[c](gof_s)
+            t0 = time.perf_counter()
+            if args.real_time:
+                stats = play_real_time(args.clip, path, rule, seconds)
+            else:
+                stats = simulate(args.clip, rule, schedule, seconds)
+            r = row(path.stem, c, stats, quality, mu)
+            rows.append(r)
+            print(f"{path.stem:18s} {c:10s} {r['qoe']:8.0f} {r['mean_quality']:6.2f} {r['switch_penalty']:7.1f} "
+                  f"{r['stalls']:6d} {r['stall_s']:7.2f} {r['startup_s']:7.2f} {r['bytes'] / 1e6:6.2f} "
+                  f"{time.perf_counter() - t0:6.1f}", flush=True)  # fmt: skip
+    if rows:
+        summarize(rows)
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=1))
+    if args.load:
+        load_test(args.clip, args.load)
 
 
 if __name__ == "__main__":
