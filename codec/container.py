@@ -218,7 +218,7 @@ def header_length(prefix: bytes) -> int | None:
     return length
 
 
-def parse(prefix: bytes, file_size: int | None = None) -> tuple[ClipHeader, list[GofEntry]]:
+def parse(prefix: bytes, file_size: int | None = None, partial: bool = False) -> tuple[ClipHeader, list[GofEntry]]:
     """Header and index from the start of a file (at least :func:`header_length` bytes).
 
     ``file_size``, when known, bounds every GOF's extent.
@@ -287,13 +287,17 @@ def parse(prefix: bytes, file_size: int | None = None) -> tuple[ClipHeader, list
     _check(pos == length - CRC.size, f"index has {length - CRC.size - pos} stray bytes")
     if header.connectivity:
         header.source  # noqa: B018 -- unpacked once here, so that a bad block is refused on reading
-    if file_size is not None:
+    if file_size is not None and not partial:
         _check(expect <= file_size, f"GOFs end at byte {expect}, past the end of the {file_size}-byte file")
     return header, gofs
 
 
 class GvsFile:
-    """A .gvs file on disk: the parsed header and index, and GOF payloads read on demand."""
+    """A .gvs file on disk: the parsed header and index, and GOF payloads read on demand.
+
+    A file cut short after its index (a partial download) opens: ``held[k]`` is how many of
+    GOF ``k``'s bytes it holds, every prefix of them decodes, and ``missing()`` says what is
+    not there."""
 
     def __init__(self, path):
         self.path = path
@@ -304,13 +308,34 @@ class GvsFile:
             first = fh.read(HEADER.size)
             length = header_length(first)
             _check(length is not None and length <= self.size, "file too short for its header and index")
-            self.header, self.gofs = parse(first + fh.read(length - len(first)), self.size)
+            self.header, self.gofs = parse(first + fh.read(length - len(first)), self.size, partial=True)
         self.index_bytes = length
+        self.held = [max(0, min(g.length, self.size - g.offset)) for g in self.gofs]
+
+    @property
+    def complete(self) -> bool:
+        return all(h == g.length for h, g in zip(self.held, self.gofs))
+
+    def holding(self) -> int:
+        """How many GOFs, from the first, hold at least one byte."""
+        return next((k for k, h in enumerate(self.held) if h == 0), len(self.gofs))
+
+    def missing(self) -> str:
+        """What a file cut short lacks, in a sentence ("" when complete)."""
+        if self.complete:
+            return ""
+        end = self.gofs[-1].offset + self.gofs[-1].length
+        cut = next(k for k, (h, g) in enumerate(zip(self.held, self.gofs)) if h < g.length)
+        what = f"GOF {cut} holds {self.held[cut]} of its {self.gofs[cut].length} bytes"
+        rest = len(self.gofs) - cut - 1
+        if rest:
+            what += f", GOF {cut + 1} nothing" if rest == 1 else f", GOFs {cut + 1}..{len(self.gofs) - 1} nothing"
+        return f"{self.path}: cut short at byte {self.size} of {end}: {what}"
 
     def payload(self, k: int, max_bytes: int | None = None) -> bytes:
         """The first ``max_bytes`` bytes (all by default) of GOF ``k``'s stream."""
         g = self.gofs[k]
-        n = g.length if max_bytes is None else max(0, min(g.length, int(max_bytes)))
+        n = self.held[k] if max_bytes is None else max(0, min(self.held[k], int(max_bytes)))
         with open(self.path, "rb") as fh:
             fh.seek(g.offset)
             return fh.read(n)

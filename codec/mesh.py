@@ -72,33 +72,48 @@ def read_textured_obj(path: str | Path, texcoords: bool = True):
         raise MeshError(f"{path}: cannot read: {e.strerror or e}") from None
     vlines = [ln[2:] for ln in lines if ln.startswith(b"v ")]
     flines = [ln[2:] for ln in lines if ln.startswith(b"f ")]
+
+    def line_of(prefix: bytes, k: int) -> int:  # the file line of the k-th line so marked, for errors
+        return [i for i, ln in enumerate(lines, 1) if ln.startswith(prefix)][k]
+
     tokens = b" ".join(vlines).split()
     try:
         if len(tokens) == 3 * len(vlines):
             vertices = np.array(tokens, dtype=np.float64).reshape(-1, 3)
         else:  # some lines carry w or colours: keep the first three numbers of each
             vertices = np.array([ln.split()[:3] for ln in vlines], dtype=np.float64)
+        if vertices.ndim != 2 or vertices.shape[1] != 3:
+            raise ValueError
     except ValueError:
-        raise MeshError(f"{path}: a vertex line does not hold three numbers") from None
-    if vertices.ndim != 2 or vertices.shape[1] != 3:
-        raise MeshError(f"{path}: a vertex line does not hold three numbers")
-    faces = _parse_faces(flines, len(vertices), path)
+        k = next(k for k, ln in enumerate(vlines) if not _three_numbers(ln))
+        raise MeshError(f"{path}, line {line_of(b'v ', k)}: a vertex line does not hold three numbers") from None
+    faces = _parse_faces(flines, len(vertices), path, where=lambda k: line_of(b"f ", k))
     vt = [ln.split()[1:3] for ln in lines if ln.startswith(b"vt ")] if texcoords else []
     if not vt:
         return vertices, faces, None
     try:
         tc = np.array(vt, dtype=np.float64).reshape(-1, 2)
     except ValueError:
-        raise MeshError(f"{path}: a vt line does not hold two numbers") from None
+        k = next((k for k, v in enumerate(vt) if len(v) != 2 or not _three_numbers(b" ".join(v + [b"0"]))), 0)
+        raise MeshError(f"{path}, line {line_of(b'vt ', k)}: a vt line does not hold two numbers") from None
     if not np.all(np.isfinite(tc)):
         raise MeshError(f"{path}: a texture coordinate is not finite")
-    corners = _parse_faces(flines, len(tc), path, field=1)
+    corners = _parse_faces(flines, len(tc), path, field=1, where=lambda k: line_of(b"f ", k))
     return vertices, faces, None if corners is None else (tc.astype(np.float32), corners)
 
 
-def _parse_faces(flines: list[bytes], n: int, path: Path, field: int = 0) -> np.ndarray | None:
+def _three_numbers(line: bytes) -> bool:
+    try:
+        return len([float(t) for t in line.split()[:3]]) == 3
+    except ValueError:
+        return False
+
+
+def _parse_faces(flines: list[bytes], n: int, path: Path, field: int = 0, where=None) -> np.ndarray | None:
     """The ``field``-th index of every face corner (0: the vertex, 1: the vt), split into fans
-    and range-checked against ``n``; for the vt, None where a corner has none."""
+    and range-checked against ``n``; for the vt, None where a corner has none. ``where(k)``:
+    the file line of face line ``k``, for errors."""
+    where = where or (lambda k: k + 1)
     joined = b" ".join(flines)
     tokens = joined.split()
     faces = None
@@ -108,8 +123,10 @@ def _parse_faces(flines: list[bytes], n: int, path: Path, field: int = 0) -> np.
         except ValueError:
             pass  # the slow path below names the bad face
     what = "an index" if field == 0 else "a vt index"
+    origin = None  # per triangle, its face line (None: one triangle per line)
     if faces is None:
         tri: list[list[int]] = []
+        origin = []
         for k, ln in enumerate(flines):
             parts = [tok.split(b"/") for tok in ln.split()]
             if field and any(len(p) <= field or not p[field] for p in parts):
@@ -117,16 +134,18 @@ def _parse_faces(flines: list[bytes], n: int, path: Path, field: int = 0) -> np.
             try:
                 idx = [int(p[field]) for p in parts]
             except ValueError:
-                raise MeshError(f"{path}: face {k + 1} has {what} that is not an integer") from None
+                raise MeshError(f"{path}, line {where(k)}: face {k + 1} has {what} that is not an integer") from None
             if len(idx) < 3:
-                raise MeshError(f"{path}: face {k + 1} has {len(idx)} vertices")
+                raise MeshError(f"{path}, line {where(k)}: face {k + 1} has {len(idx)} vertices")
             idx = [i - 1 if i > 0 else n + i for i in idx]
             tri.extend([idx[0], idx[j], idx[j + 1]] for j in range(1, len(idx) - 1))
+            origin.extend([k] * (len(idx) - 2))
         faces = np.array(tri, dtype=np.int64).reshape(-1, 3)
     bad = np.flatnonzero((faces < 0).any(1) | (faces >= n).any(1))
     if len(bad):
         target = "a vertex" if field == 0 else "a vt"
-        raise MeshError(f"{path}: face {bad[0] + 1} refers to {target} outside 1..{n}")
+        k = int(bad[0]) if origin is None else origin[bad[0]]
+        raise MeshError(f"{path}, line {where(k)}: face {k + 1} refers to {target} outside 1..{n}")
     return faces
 
 
@@ -164,6 +183,8 @@ def mesh_files(spec: str | Path) -> list[Path]:
         files = [p]
     else:
         files = [Path(f) for f in globmod.glob(str(spec)) if Path(f).is_file()]
+        if not files and not globmod.has_magic(str(spec)):
+            raise MeshError(f"{spec}: does not exist")
     if not files:
         raise MeshError(f"{spec}: no OBJ files there")
     return sorted(files, key=_natural_key)

@@ -94,11 +94,12 @@ def clip_listing(root: Path) -> list[dict]:
 class Server:
     """The request handler and its settings; :meth:`app` builds the aiohttp application."""
 
-    def __init__(self, root, schedule: Schedule | None = None, latency: float = 0.0):
+    def __init__(self, root, schedule: Schedule | None = None, latency: float = 0.0, log=None):
+        """``log``: called with one access-log line per request (None: no log)."""
         self.root = Path(root)
         if not self.root.is_dir():
             raise ValueError(f"{root} is not a directory")
-        self.schedule, self.latency = schedule, latency
+        self.schedule, self.latency, self.log = schedule, latency, log
         self.started = time.monotonic()  # traces run from here
         self._buckets: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
@@ -118,6 +119,16 @@ class Server:
         return self._buckets[conn]
 
     async def handle(self, request: web.Request) -> web.StreamResponse:
+        if self.log is None:
+            return await self._handle(request)
+        t0 = time.monotonic()
+        resp = await self._handle(request)
+        span = request.headers.get("Range", "-")
+        self.log(f'{request.remote} "{request.method} {request.raw_path}" {resp.status} {resp.content_length or 0} '
+                 f'range={span} {time.monotonic() - t0:.3f}s')  # fmt: skip
+        return resp
+
+    async def _handle(self, request: web.Request) -> web.StreamResponse:
         if request.method == "OPTIONS":
             return web.Response(status=204, headers={**CORS, "Allow": "GET, HEAD, OPTIONS"})
         if request.method not in ("GET", "HEAD"):
@@ -161,6 +172,13 @@ class Server:
         bucket = self._bucket(request)
         size = CHUNK
         with open(path, "rb") as fh:
+            if bucket is None and request.transport is not None:  # unpaced: the kernel copies (headers are out)
+                try:
+                    sending = asyncio.get_running_loop().sendfile(request.transport, fh, offset, length)
+                    await asyncio.wait_for(sending, WRITE_TIMEOUT * (1 + length / CHUNK))  # the loop's least rate
+                    return
+                except NotImplementedError:  # a transport without sendfile (TLS): the loop below
+                    pass
             fh.seek(offset)
             while length > 0:
                 if bucket:

@@ -87,6 +87,7 @@ def _report_remeshing(seq: mesh.Sequence, gv: geometry_video.GeometryVideo, coun
 def cmd_convert(args) -> int:
     if not 1 <= args.gof <= 64:
         raise SystemExit("geovideo: error: --gof must be in 1..64")
+    _check_output_folder(args.output)
     t0 = time.perf_counter()
     gv, seq = _convert(args.meshes, args)
     gv.gof = args.gof
@@ -101,6 +102,9 @@ def cmd_encode(args) -> int:
         raise SystemExit("geovideo: error: --feature-threshold must be positive")
     if args.precision and not 4 <= args.precision <= 30:
         raise SystemExit("geovideo: error: --precision must be 0 or 4..30 bits")
+    if args.max_bpv is not None and not args.max_bpv > 0:
+        raise SystemExit("geovideo: error: --max-bpv must be a positive rate")
+    _check_output_folder(args.output)
     t0 = time.perf_counter()
     if _is_clip(args.source):
         gv = geometry_video.load(args.source)
@@ -133,8 +137,28 @@ def cmd_encode(args) -> int:
     return 0
 
 
+def _check_output_folder(output: str) -> None:
+    """Refuse, before any work, an output file whose folder does not exist."""
+    folder = Path(output).resolve().parent
+    if not folder.is_dir():
+        raise SystemExit(f"geovideo: error: {folder} does not exist (the folder of {output})")
+
+
+def _open(path: str) -> GvsFile:
+    """A .gvs file; one cut short (a partial download) opens with a note of what it lacks."""
+    f = GvsFile(path)
+    if not f.complete:
+        _say(f"note: {f.missing()}; using what it holds")
+    return f
+
+
+def _held_frames(f: GvsFile) -> int:
+    """Frames of the GOFs a file holds bytes of, from the first."""
+    return sum(g.frames for g in f.gofs[: f.holding()])
+
+
 def cmd_info(args) -> int:
-    f = GvsFile(args.file)
+    f = _open(args.file)
     h = f.header
     v = h.vertices or h.height * h.width
     print(f"{args.file}: {f.size} bytes, {clipmod.bits_per_vertex(f.size, v, h.frames):.3f} bpv")
@@ -183,9 +207,9 @@ def _decode_all(f: GvsFile, cuts: list[int], backend: str, steps: tuple[str, ...
     transform = _transform(backend)
     dec = clipmod.ClipDecoder(h, transform)
     proc = _processor(f, steps, transform)
-    out = np.empty((h.frames, h.height, h.width, 3), dtype=np.float32)
+    out = np.empty((_held_frames(f), h.height, h.width, 3), dtype=np.float32)
     faces = []
-    for k, n in enumerate(cuts):
+    for k, n in enumerate(cuts[: f.holding()]):
         frames, _ = dec.decode_gof(k, f.payload(k, n), proc)
         out[k * h.gof_size : k * h.gof_size + len(frames)] = frames
         faces.append(proc.faces(frames) if proc is not None else None)
@@ -198,15 +222,15 @@ def _decode_source(f: GvsFile, cuts: list[int], backend: str, steps: tuple[str, 
     transform = _transform(backend)
     dec = clipmod.ClipDecoder(h, transform)
     proc = _processor(f, steps, transform)
-    out = np.empty((h.frames, h.vertices, 3), dtype=np.float32)
-    for k, n in enumerate(cuts):
+    out = np.empty((_held_frames(f), h.vertices, 3), dtype=np.float32)
+    for k, n in enumerate(cuts[: f.holding()]):
         positions, _, _ = dec.decode_source(k, f.payload(k, n), proc)
         out[k * h.gof_size : k * h.gof_size + len(positions)] = positions
     return out
 
 
 def cmd_decode(args) -> int:
-    f = GvsFile(args.file)
+    f = _open(args.file)
     h = f.header
     _check_bpv(args)  # --fraction is checked in main, for every command
     use_source = _mesh(h, args) == "source"
@@ -219,12 +243,14 @@ def cmd_decode(args) -> int:
         cuts = clipmod.prefix_for_bpv(h, f.gofs, args.bpv, f.index_bytes)
     else:
         cuts = [int(g.length * args.fraction) for g in f.gofs]
+    cuts = [min(c, held) for c, held in zip(cuts, f.held)]
     t0 = time.perf_counter()
     used = f.index_bytes + sum(cuts)
+    frames = _held_frames(f)
     if use_source:
         _write_source(args.output, fmt, _decode_source(f, cuts, args.backend, _steps(args.post)), h)
         v = h.vertices
-        _say(f"wrote {args.output}: {h.frames} frames of the source mesh ({fmt}) from {used} bytes "
+        _say(f"wrote {args.output}: {frames} frames of the source mesh ({fmt}) from {used} bytes "
              f"({clipmod.bits_per_vertex(used, v, h.frames):.3f} bpv) in {time.perf_counter() - t0:.2f} s")  # fmt: skip
         return 0
     out, faces = _decode_all(f, cuts, args.backend, _steps(args.post))
@@ -234,11 +260,11 @@ def cmd_decode(args) -> int:
         folder = Path(args.output)
         folder.mkdir(parents=True, exist_ok=True)
         write = mesh.write_obj if fmt == "obj" else mesh.write_ply
-        for t in range(h.frames):
+        for t in range(frames):
             tri = post.frame_faces(out[t], faces[t // h.gof_size])
             write(folder / f"frame_{t + 1:04d}.{fmt}", out[t].reshape(-1, 3), tri)
     v = h.vertices or h.height * h.width
-    _say(f"wrote {args.output}: {h.frames} frames ({fmt}) from {used} bytes "
+    _say(f"wrote {args.output}: {frames} frames ({fmt}) from {used} bytes "
          f"({clipmod.bits_per_vertex(used, v, h.frames):.3f} bpv) in {time.perf_counter() - t0:.2f} s")  # fmt: skip
     return 0
 
@@ -256,7 +282,7 @@ def _write_source(output: str, fmt: str, positions: np.ndarray, h) -> None:
         return
     folder = Path(output)
     folder.mkdir(parents=True, exist_ok=True)
-    for t in range(h.frames):
+    for t in range(len(positions)):
         path = folder / f"frame_{t + 1:04d}.{fmt}"
         if fmt == "obj":
             mesh.write_obj(path, positions[t], conn.faces, conn.texcoords, conn.corner_texcoords)
@@ -277,8 +303,16 @@ def cmd_eval(args) -> int:
         raise SystemExit("geovideo: error: --bpv needs one or more positive rates")
     if args.samples < 100 or args.frames < 0:
         raise SystemExit("geovideo: error: --samples must be at least 100 and --frames at least 0")
+    if args.plot:
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError:
+            raise SystemExit("geovideo: error: --plot needs matplotlib: pip install 'geovideo[plot]'") from None
+        _check_output_folder(args.plot)
     seq = mesh.load(args.meshes)
     f = GvsFile(args.file)
+    if not f.complete:
+        raise SystemExit(f"geovideo: error: {f.missing()}; eval needs the whole file")
     which = None if args.frames == 0 else geometry_video.cut_frames(seq.frames, args.frames)
     floor = geometry_video.load(args.clip).frames if args.clip else None
     transform = _transform(args.backend)
@@ -362,10 +396,13 @@ def _check_view(args) -> None:
 def cmd_render(args) -> int:
     from geovideo.player import render
 
-    f = GvsFile(args.file)
+    f = _open(args.file)
     h = f.header
     if not 0 <= args.frame < h.frames:
         raise SystemExit(f"geovideo: error: --frame must be in 0..{h.frames - 1}")
+    if args.frame >= _held_frames(f):
+        raise SystemExit(f"geovideo: error: frame {args.frame} is in GOF {args.frame // h.gof_size}, which the file "
+                         "does not hold")  # fmt: skip
     _check_view(args)
     k = args.frame // h.gof_size
     _check_bpv(args)
@@ -373,6 +410,7 @@ def cmd_render(args) -> int:
         n = clipmod.prefix_for_bpv(h, f.gofs, args.bpv, f.index_bytes)[k]
     else:
         n = f.gofs[k].length
+    n = min(n, f.held[k])
     _check_lod(args, h)
     use_source = _mesh(h, args) == "source"
     dec = clipmod.ClipDecoder(h, _transform(args.backend))
@@ -420,9 +458,18 @@ def cmd_play(args) -> int:
         mode=args.mode, view=(args.azimuth, args.elevation, args.up), progress=None if args.quiet else _say,
         lod=args.lod, mesh=args.mesh,
     )  # fmt: skip
+    if not play.is_url(args.source):
+        f = _open(args.source)
+        if f.holding() < len(f.gofs):  # the clip would loop into GOFs it lacks: play what it holds, once
+            frames = min(frames, _held_frames(f)) if frames else _held_frames(f)
+            _say(f"note: playing the {_held_frames(f)} frames it holds, once")
+    if args.skip_late and not args.headless:
+        raise SystemExit("geovideo: error: --skip-late applies to --headless (a window always keeps the clock)")
     if args.headless:
-        stats = play.play(args.source, Path(args.out), frames, **common)
+        stats = play.play(args.source, Path(args.out), frames, skip_late=args.skip_late, **common)
         what = f"wrote {stats.frames} frames to {args.out}"
+        if stats.skipped:
+            what += f" (skipped {stats.skipped} that drawing left behind the clock, as --skip-late asks)"
     else:
         from geovideo.player import window
 
@@ -450,7 +497,7 @@ def cmd_serve(args) -> int:
         schedule = Schedule.parse(Path(args.trace).read_text(), args.trace)
     else:
         schedule = Schedule.constant(parse_rate(args.rate)) if args.rate else None
-    server = Server(args.dir, schedule, args.latency / 1000)
+    server = Server(args.dir, schedule, args.latency / 1000, log=_say if args.access_log else None)
     shaping = f", rate {args.rate}" if args.rate else (f", trace {args.trace}" if args.trace else "")
 
     def ready(port):
@@ -648,6 +695,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="frames to show (the clip loops); default 48 headless, and in a window 0: until it is closed",
     )  # fmt: skip
     y.add_argument("--out", default="frames", help="headless: folder for frame_NNNN.png (default ./frames)")
+    y.add_argument(
+        "--skip-late", action="store_true",
+        help="headless, streaming: drop the frames drawing left behind the clock, as a window does (default: write "
+        "every frame asked for, late ones late); the summary counts them",
+    )  # fmt: skip
     y.add_argument("--screenshot", default=None, help="window: save the last picture drawn to this PNG")
     y.add_argument("--bpv", type=float, default=None, help="a file only: play the prefix of B bits per vertex")
     y.add_argument(
@@ -677,6 +729,10 @@ def build_parser() -> argparse.ArgumentParser:
     shape.add_argument("--rate", help="pace every connection at this rate, e.g. 4Mbit or 500kbit")
     shape.add_argument("--trace", help="pace by a bandwidth trace: lines 'SECONDS RATE' (see geovideo.net.shaping)")
     v.add_argument("--latency", type=float, default=0.0, help="milliseconds added before each response")
+    v.add_argument(
+        "--access-log", action="store_true",
+        help="log each request on stderr: client, request line, status, bytes, Range, seconds (default off)",
+    )  # fmt: skip
     v.set_defaults(func=cmd_serve)
 
     m = sub.add_parser(
@@ -709,7 +765,17 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "fraction", None) is not None and not 0 <= args.fraction <= 1:
         raise SystemExit("geovideo: error: --fraction must be in [0, 1]")
     try:
+        from geovideo.net.client import StreamError
+    except ImportError:  # aiohttp missing: nothing can raise it
+        StreamError = OSError  # noqa: N806
+    try:
         return args.func(args)
+    except KeyboardInterrupt:
+        print("geovideo: interrupted", file=sys.stderr)
+        return 130
+    except StreamError as e:
+        print(f"geovideo: error: {e}", file=sys.stderr)
+        return 2
     except FormatError as e:
         print(f"geovideo: error: malformed stream: {e}", file=sys.stderr)
         return 2

@@ -55,6 +55,7 @@ class PlayStats:
     frames: int = 0
     stalls: int = 0
     stall_s: float = 0.0
+    skipped: int = 0  # frames not drawn because drawing lagged the clock (only when asked to skip)
     shown_bytes: dict[int, int] = field(default_factory=dict)  # play index -> payload bytes it was shown from
     decode_s: list[float] = field(default_factory=list)
     render_s: list[float] = field(default_factory=list)
@@ -112,7 +113,8 @@ class Feed:
             self.header, self.index_bytes = self.file.header, self.file.index_bytes
             self.lengths = [g.length for g in self.file.gofs]
             h = self.header
-            self.cuts = clipmod.prefix_for_bpv(h, self.file.gofs, bpv, self.index_bytes) if bpv else self.lengths
+            cuts = clipmod.prefix_for_bpv(h, self.file.gofs, bpv, self.index_bytes) if bpv else self.lengths
+            self.cuts = [min(c, held) for c, held in zip(cuts, self.file.held)]  # a file cut short: what it holds
 
     def start(self, p: DecodePipeline, seconds: float) -> None:
         if not self.stream:
@@ -183,10 +185,13 @@ def play(
     progress=None,
     lod: int = 0,
     mesh: str | None = None,
+    skip_late: bool = False,
 ) -> PlayStats:
     """Write ``frames`` PNG frames of ``source`` (a .gvs path or an http URL) into ``out``;
     ``mesh`` "source" or "grid" (None: the source mesh when the file carries it); ``steps``
-    the post-processing (None: ``default_steps``)."""
+    the post-processing (None: ``default_steps``). A stream plays on the clock: every frame
+    is written, late ones late, unless ``skip_late`` drops those drawing left behind (they
+    are counted in ``skipped``)."""
     out.mkdir(parents=True, exist_ok=True)
     feed = Feed(source, bpv)
     h = feed.header
@@ -198,14 +203,16 @@ def play(
     with DecodePipeline(h, feed.lengths, transform, steps, lod=lod, grid_faces=mesh == "grid") as p:
         feed.start(p, frames / h.frame_rate + 1.0)
         clock = PlaybackClock(h.frame_rate)
-        n, last = 0, -1
+        n = 0
         while n < frames:
-            if feed.stream:  # real time: the clock's frame, each once (later ones are skipped when drawing lags)
-                while clock.frame() <= last:
+            if feed.stream:  # real time: never before the clock's frame; behind it, on at once or skip
+                while clock.frame() < n:
                     time.sleep(clock.until_next())
-                n = last = clock.frame()
-                if n >= frames:
-                    break
+                if skip_late and clock.frame() > n:
+                    stats.skipped += min(clock.frame(), frames) - n
+                    n = clock.frame()
+                    if n >= frames:
+                        break
             i, j = locate(h, n)
             feed.follow(p, i)
             p.set_playhead(i)
@@ -231,7 +238,7 @@ def play(
             stats.shown(d, time.perf_counter() - t0)
             if progress and stats.frames % 16 == 1:
                 progress(f"frame {n + 1}/{frames}: GOF {i}, {d.nbytes} bytes")
-            n += not feed.stream
+            n += 1
         feed.close()
     r.release()
     return stats.finish(h, feed.index_bytes)

@@ -185,8 +185,76 @@ def test_mesh_errors_are_reported(tmp_path, capsys):
     assert main(["convert", str(tmp_path / "a.obj"), "-o", str(tmp_path / "c.npz")]) == 2
     assert "face 1 refers to a vertex outside 1..3" in capsys.readouterr().err
     assert main(["convert", str(tmp_path / "none"), "-o", str(tmp_path / "c.npz")]) == 2
+    assert "none: does not exist" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert main(["convert", str(tmp_path / "empty"), "-o", str(tmp_path / "c.npz")]) == 2
     assert "no OBJ files" in capsys.readouterr().err
+    (tmp_path / "b.obj").write_text("v 0 0 0\nv 1 0 0\n# a comment\nv 0 1 zero\nf 1 2 3\n")
+    assert main(["convert", str(tmp_path / "b.obj"), "-o", str(tmp_path / "c.npz")]) == 2
+    assert "b.obj, line 4: a vertex line" in capsys.readouterr().err
+    (tmp_path / "q.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\n\nf 1 2 3 4\nf 1 2 x\n")
+    assert main(["convert", str(tmp_path / "q.obj"), "-o", str(tmp_path / "c.npz")]) == 2
+    assert "q.obj, line 7: face 2 has an index that is not an integer" in capsys.readouterr().err
     with pytest.raises(SystemExit, match="--bpv"):
         main(["eval", str(tmp_path / "a.obj"), str(tmp_path / "x.gvs"), "--bpv", "one"])
     with pytest.raises(SystemExit, match="--samples must be at least 100"):
         main(["eval", str(tmp_path / "a.obj"), str(tmp_path / "x.gvs"), "--samples", "0"])
+
+
+def test_encode_refuses_bad_options_before_any_work(clip, tmp_path, monkeypatch):
+    from geovideo.player import cli
+
+    monkeypatch.setattr(cli.geometry_video, "load", lambda *a: pytest.fail("worked before checking"))
+    with pytest.raises(SystemExit, match="--max-bpv must be a positive rate"):
+        main(["encode", str(clip), "-o", str(tmp_path / "x.gvs"), "--max-bpv", "-1"])
+    with pytest.raises(SystemExit, match="nowhere does not exist"):
+        main(["encode", str(clip), "-o", str(tmp_path / "nowhere" / "x.gvs")])
+    with pytest.raises(SystemExit, match="nowhere does not exist"):
+        main(["convert", str(clip), "-o", str(tmp_path / "nowhere" / "x.npz")])
+
+
+def test_eval_plot_without_matplotlib_says_which_extra(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # import matplotlib now raises ImportError
+    with pytest.raises(SystemExit, match=r"pip install 'geovideo\[plot\]'"):
+        main(["eval", str(tmp_path / "a.obj"), str(tmp_path / "x.gvs"), "--plot", str(tmp_path / "rd.png")])
+
+
+def test_a_file_cut_short_decodes_what_it_holds(clip, tmp_path, capsys):
+    gvs = tmp_path / "c.gvs"
+    assert main(["encode", str(clip), "-o", str(gvs), "--gof", "8", "--backend", "numpy", "-q"]) == 0
+    from geovideo.codec import GvsFile
+
+    whole = GvsFile(gvs)
+    cut = tmp_path / "cut.gvs"
+    g = whole.gofs[1]
+    cut.write_bytes(gvs.read_bytes()[: g.offset + g.length // 2])  # GOF 1 half there, GOF 2 missing
+    capsys.readouterr()
+    assert main(["info", str(cut)]) == 0
+    assert f"GOF 1 holds {g.length // 2} of its {g.length} bytes, GOF 2 nothing" in capsys.readouterr().err
+    out = tmp_path / "d.npz"
+    assert main(["decode", str(cut), "-o", str(out), "--mesh", "grid", "--backend", "numpy"]) == 0
+    assert "16 frames" in capsys.readouterr().err
+    full = tmp_path / "full.npz"
+    assert main(["decode", str(gvs), "-o", str(full), "--mesh", "grid", "--backend", "numpy"]) == 0
+    with np.load(out) as a, np.load(full) as b:
+        assert a["frames"].shape == (16, 24, 24, 3)
+        assert np.array_equal(a["frames"][:8], b["frames"][:8])  # GOF 0 whole, as from the complete file
+    with pytest.raises(SystemExit, match="does not hold"):
+        main(["render", str(cut), "--frame", "17", "-o", str(tmp_path / "x.png")])
+
+
+def test_network_errors_are_one_line(capsys):
+    assert main(["play", "http://127.0.0.1:9/x.gvs", "--headless", "--frames", "2"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("geovideo: error: http://127.0.0.1:9/x.gvs: gave up") and err.count("\n") == 1
+
+
+def test_ctrl_c_is_one_line(monkeypatch, capsys):
+    from geovideo.player import cli
+
+    def interrupted(args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "cmd_info", interrupted)
+    assert main(["info", "x.gvs"]) == 130
+    assert capsys.readouterr().err == "geovideo: interrupted\n"

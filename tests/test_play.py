@@ -42,7 +42,15 @@ def test_play_a_file_writes_every_frame(player, folder, tmp_path):
 def test_play_a_stream_from_a_local_server(player, folder, tmp_path):
     with BackgroundServer(Server(folder, Schedule.constant(4e6))) as url:
         stats = player.play(url + "/c.gvs", tmp_path, 24, ("stitch",), transform=NumpyTransform(), width=64, height=48)
-    # real time: each frame due is written once, by its number; those due while drawing lagged are skipped
+    # real time, and every frame asked for is written (late ones late)
     names = sorted(f.name for f in tmp_path.glob("frame_*.png"))
-    assert 6 <= stats.frames == len(names) <= 24 and names[-1] <= "frame_0023.png"
+    assert stats.frames == len(names) == 24 and stats.skipped == 0 and names[-1] == "frame_0023.png"
     assert stats.shown_bytes and all(b > 0 for b in stats.shown_bytes.values()) and np.isfinite(stats.bpv)
+
+
+def test_skip_late_drops_only_frames_drawing_left_behind(player, folder, tmp_path):
+    with BackgroundServer(Server(folder, Schedule.constant(4e6))) as url:
+        stats = player.play(url + "/c.gvs", tmp_path, 24, (), transform=NumpyTransform(), width=64, height=48,
+                            skip_late=True)  # fmt: skip
+    names = sorted(f.name for f in tmp_path.glob("frame_*.png"))
+    assert stats.frames == len(names) and stats.frames + stats.skipped == 24

@@ -210,3 +210,13 @@ def test_idle_and_slow_header_clients_are_dropped(folder, monkeypatch):
                 t0 = time.monotonic()
                 assert s.recv(100) == b""  # closed by the server...
                 assert time.monotonic() - t0 < 5  # ...soon after the timeout
+
+
+def test_access_log_has_a_line_per_request(folder):
+    lines = []
+    with BackgroundServer(Server(folder, log=lines.append)) as url:
+        resp, body = request(url, "/a.gvs", headers={"Range": "bytes=0-99"})
+        assert resp.status == 206 and len(body) == 100
+        request(url, "/missing.gvs")
+    assert len(lines) == 2
+    assert '"GET /a.gvs" 206 100 range=bytes=0-99' in lines[0] and '"GET /missing.gvs" 404' in lines[1]
