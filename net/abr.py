@@ -3,9 +3,10 @@
 Units as in :mod:`geovideo.net.shaping`: bytes, bits per second, seconds.
 
 A rule answers two questions, from the buffer level (seconds of video held ahead of the
-playhead) and the throughput estimate: ``choose`` - how many bytes of the next GOF to
-fetch; ``top_up`` - whether to spend spare time refining a GOF already buffered, and up
-to how many bytes. ``on_download`` tells it what each download did. Because every prefix
+playhead) and the session's :class:`ThroughputEstimator`: ``choose`` - how many bytes of
+the next GOF to fetch (None: not yet); ``top_up`` - whether to spend spare time refining a
+GOF already buffered, and up to how many bytes. ``on_download`` tells it what each
+download did; the dash.js rules keep their own estimate from it. Because every prefix
 of a GOF is a valid stream, our rule needs no ladder: any byte count is a quality level,
 and the index's breakpoints say what each costs.
 """
@@ -28,8 +29,13 @@ class ThroughputEstimator:
     def __init__(self, fast: float = 0.4, slow: float = 2.0, prior: float = 1e6):
         self.half_lives = (fast, slow)
         self.averages = [prior, prior]
+        self.rtt: float | None = None  # seconds to a first byte, smoothed
 
-    def add(self, nbytes: int, seconds: float) -> None:
+    def add(self, nbytes: int, seconds: float, latency: float = 0.0) -> None:
+        """A download of ``nbytes`` in ``seconds``, the first ``latency`` of them before its
+        first byte: dead time, which says nothing of the link's rate (it is tracked apart)."""
+        self.rtt = latency if self.rtt is None else 0.8 * self.rtt + 0.2 * latency
+        seconds -= latency
         if nbytes <= 0 or seconds <= 0:
             return
         rate = 8 * nbytes / seconds
@@ -42,6 +48,10 @@ class ThroughputEstimator:
         """Bits per second."""
         return min(self.averages)
 
+    @property
+    def slow(self) -> float:
+        return self.averages[1]
+
 
 @dataclass(frozen=True)
 class Download:
@@ -53,36 +63,38 @@ class Download:
 
 
 class EmbeddedRule:
-    """Ours: fetch each new GOF at a byte budget that tracks the throughput (a little below
-    it while the buffer is under ``target`` seconds), then spend spare time where the index
-    says a byte buys the most: the buffered GOF whose next breakpoint lowers its RMS error
-    the most per byte. Even quality beats even bytes, since the error is convex in them."""
+    """Ours: fetch each new GOF at a byte budget under the throughput (the slow average once
+    the buffer holds ``target`` seconds, so that the buffer, not the quality, absorbs the
+    link's swings; less while it is short), then, with the buffer full, spend the link's
+    spare time on the buffered GOF of the lowest quality, a little at a time: the error is
+    convex in the bytes, so even quality beats even bytes, and small steps keep neighbours'
+    qualities close (the QoE charges every change)."""
 
     prefix_is_playable = True  # a cut-short download still shows
 
-    def __init__(self, gof_seconds: float, target: float = 2.0, max_buffer: float = 4.0, safety: float = 0.9):
+    def __init__(self, gof_seconds: float, target: float = 4.0, max_buffer: float = 18.0, safety: float = 0.9):
         self.gof_seconds, self.target, self.max_buffer, self.safety = gof_seconds, target, max_buffer, safety
 
-    def choose(self, gof: int, length: int, buffer_s: float, estimate: float) -> int:
-        level = min(1.0, max(0.5, 0.5 + 0.5 * buffer_s / self.target))
-        return int(min(length, max(512, self.safety * estimate * self.gof_seconds * level / 8)))
+    def choose(self, gof: int, length: int, buffer_s: float, link: ThroughputEstimator) -> int:
+        rate = link.slow if buffer_s >= self.target else link.estimate
+        level = min(1.0, 0.5 + 0.5 * buffer_s / self.target)
+        seconds = max(self.gof_seconds * level - (link.rtt or 0.0), self.gof_seconds / 4)
+        return int(min(length, max(512, self.safety * rate * seconds / 8)))
 
-    def top_up(self, held: dict, buffer_s: float, estimate: float):
+    def top_up(self, held: dict, buffer_s: float, link: ThroughputEstimator):
         """``held``: play index -> (bytes held, breakpoints) of the GOFs buffered ahead of the
-        one playing. Returns ``(play index, bytes wanted)`` or None."""
+        one playing. Returns ``(play index, bytes wanted)`` or None: the GOF whose index says
+        it is the worst (the earliest among equals), an eighth of a GOF's worth of the link
+        further, or a round trip's worth where that is more."""
         if buffer_s < self.target or not held:
             return None
-        budget = self.safety * estimate * (buffer_s - self.target + self.gof_seconds) / 8
-        best, plan = 0.0, None
-        for k, (have, points) in held.items():
-            nxt = next((b for b, _ in points if b > have), None)
-            if nxt is None:
-                continue
-            want = int(min(nxt, have + budget))
-            gain = (rms_at(points, have) - rms_at(points, want)) / max(1, want - have)
-            if gain > best:
-                best, plan = gain, (k, want)
-        return plan
+        step = max(4096, link.estimate * max(link.rtt or 0.0, self.gof_seconds / 8) / 8)
+        open_ = [(rms_at(points, have), -k, have, points) for k, (have, points) in held.items()
+                 if points and have < points[-1][0]]  # fmt: skip
+        if not open_:
+            return None
+        _, k, have, points = max(open_, key=lambda c: c[:2])
+        return -k, int(min(points[-1][0], have + step))
 
     def on_download(self, d: Download) -> None:
         pass
@@ -137,14 +149,14 @@ class _Ladder:
         bps = self.INITIAL_BITRATE if bps is None else bps
         return max([i for i, r in enumerate(self.ladder) if r <= bps], default=0)
 
-    def choose(self, gof: int, length: int, buffer_s: float, estimate: float) -> int | None:
+    def choose(self, gof: int, length: int, buffer_s: float, link=None) -> int | None:
         rung = self.pick(buffer_s)
         if rung is None:
             return None
         self.current = rung
         return self.rung_bytes(rung, length)
 
-    def top_up(self, held, buffer_s, estimate):
+    def top_up(self, held, buffer_s, link=None):
         return None
 
     def on_download(self, d: Download) -> None:

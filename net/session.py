@@ -121,7 +121,7 @@ class Session:
             buffer_s = self._buffer_s(clip, nxt)
             if nxt < total and buffer_s < self.rule.max_buffer:
                 g = self._file_gof(clip, nxt)
-                want = self.rule.choose(nxt, g.length, buffer_s, self.estimator.estimate)
+                want = self.rule.choose(nxt, g.length, buffer_s, self.estimator)
                 if want is not None:  # None: the rule waits for the buffer to drain
                     await self._fetch(f, clip, nxt, max(want, self.held.get(nxt, 0)))
                     nxt += 1
@@ -129,7 +129,7 @@ class Session:
             ahead = {
                 i: (self.held.get(i, 0), self._file_gof(clip, i).breakpoints) for i in range(self.playing + 2, nxt)
             }
-            plan = self.rule.top_up(ahead, buffer_s, self.estimator.estimate)
+            plan = self.rule.top_up(ahead, buffer_s, self.estimator)
             if plan is None:
                 await asyncio.sleep(0.02)
             else:
@@ -153,7 +153,7 @@ class Session:
         seconds = now() - t
         d = Download(i, len(data), seconds, have + len(data) < want, min(seconds, f.latency))
         self.stats.downloads.append(d)
-        self.estimator.add(len(data), seconds)
+        self.estimator.add(len(data), seconds, d.latency)
         self.rule.on_download(d)
         if i > self.playing:  # bytes for a GOF already on screen come too late to count
             self._got(i, have + len(data), data, complete=not d.abandoned)

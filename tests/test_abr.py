@@ -43,19 +43,35 @@ def test_estimator_believes_drops_at_once_and_rises_slowly():
     assert e.estimate == pytest.approx(2e7, rel=0.05)
 
 
-def test_rules_choose_within_the_gof_and_the_throughput():
+def link(bps: float, rtt: float = 0.0) -> ThroughputEstimator:
+    e = ThroughputEstimator(prior=bps)
+    e.rtt = rtt
+    return e
+
+
+def test_ours_chooses_within_the_gof_and_the_throughput():
     rule = EmbeddedRule(gof_seconds=0.5, target=2.0)
-    low, high = rule.choose(0, 10**6, 0.0, 2e6), rule.choose(0, 10**6, 3.0, 2e6)
+    low, high = rule.choose(0, 10**6, 0.0, link(2e6)), rule.choose(0, 10**6, 3.0, link(2e6))
     assert 512 <= low < high <= 2e6 * 0.5 / 8
-    assert rule.choose(0, 1000, 3.0, 1e9) == 1000  # never past the GOF's end
-    assert rule.top_up({}, 5.0, 2e6) is None
-    steep = ((100, 1e-2), (5000, 1e-6))  # a GOF whose next bytes buy a lot
-    flat = ((100, 1e-6), (5000, 9e-7))  # one already near its floor
-    held = {3: (100, flat), 4: (100, steep)}
-    assert rule.top_up(held, 1.0, 2e6) is None  # buffer below target
-    k, want = rule.top_up(held, 3.0, 2e6)
-    assert k == 4 and 100 < want <= 5000  # the largest error drop per byte
-    assert rule.top_up({3: (5000, steep)}, 3.0, 2e6) is None  # nothing left to refine
+    assert rule.choose(0, 10**6, 3.0, link(2e6, rtt=0.1)) < high  # the round trip is time not spent on bytes
+    assert rule.choose(0, 1000, 3.0, link(1e9)) == 1000  # never past the GOF's end
+    swing = link(2e6)
+    swing.add(12_500, 0.5)  # a dip: the fast average believes it at once, the slow one less
+    assert rule.choose(0, 10**6, 1.0, swing) < rule.choose(0, 10**6, 3.0, swing) * 0.5  # a short buffer: the dip
+    assert rule.top_up({}, 5.0, link(2e6)) is None
+
+
+def test_ours_tops_up_the_worst_gof_a_little_at_a_time():
+    rule = EmbeddedRule(gof_seconds=0.5, target=2.0)
+    poor = ((100, 1e-2), (500_000, 1e-8))
+    good = ((100, 1e-6), (500_000, 9e-7))
+    held = {3: (100, good), 4: (100, poor), 5: (100, poor)}
+    assert rule.top_up(held, 1.0, link(2e6)) is None  # buffer below target
+    k, want = rule.top_up(held, 3.0, link(2e6))
+    assert k == 4 and want == 100 + int(2e6 * 0.5 / 8 / 8)  # the worst, the earliest of equals; 1/8 GOF's worth
+    k, want = rule.top_up(held, 3.0, link(2e6, rtt=0.2))
+    assert want == 100 + int(2e6 * 0.2 / 8)  # or a round trip's worth, when longer
+    assert rule.top_up({3: (500_000, poor)}, 3.0, link(2e6)) is None  # nothing left to refine
 
 
 def feed(rule, bps: float, n: int = 10, seconds: float = 0.5, latency: float = 0.08):
