@@ -114,7 +114,6 @@ CORRUPT = [
     ("too many breakpoints", _gof_field("<B", 14, 200), "breakpoints"),
     ("breakpoint past GOF", _gof_field("<I", 15, 2**31), "outside"),
     ("NaN breakpoint error", _gof_field("<f", 19, float("nan")), "NaN"),
-    ("GOF past end of file", lambda d: d[:-1], "past the end"),
 ]
 
 
@@ -125,6 +124,18 @@ def test_corrupt_file_is_rejected(stream, tmp_path, mutate, reason):
     path.write_bytes(data)
     with pytest.raises(FormatError, match=reason):
         GvsFile(path)
+
+
+def test_a_file_cut_short_holds_prefixes_and_a_stream_cut_short_is_refused(stream, tmp_path):
+    with pytest.raises(FormatError, match="past the end"):
+        container.parse(stream[:-1], len(stream) - 1)  # a server's file whose GOFs outrun it
+    path = tmp_path / "cut.gvs"
+    path.write_bytes(stream[:-1])
+    f = GvsFile(path)
+    assert f.held[-1] == f.gofs[-1].length - 1 and not f.complete and "cut short" in f.missing()
+    assert f.payload(len(f.gofs) - 1) == stream[f.gofs[-1].offset : -1]
+    path.write_bytes(stream)
+    assert GvsFile(path).complete and GvsFile(path).missing() == ""
 
 
 def test_the_transform_along_time_is_two_flag_bits_and_haar_without_them():

@@ -353,3 +353,21 @@ def test_an_obj_with_vt_round_trips_through_a_decode(tmp_path):
     assert np.array_equal(tc, seq.texcoords)
     (tmp_path / "partial.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 2 3\n")
     assert mesh.load(tmp_path / "partial.obj").texcoords is None  # not every corner has a vt
+
+
+def test_breakpoint_rms_is_measured_per_gof_and_falls_with_the_bytes(encoded):
+    from geovideo.codec import evaluate, metrics
+
+    seq, gvs = encoded
+    tables = evaluate.breakpoint_rms(seq, gvs, samples=500, transform=NumpyTransform())
+    assert len(tables) == len(gvs.gofs)
+    for g, table in zip(gvs.gofs, tables):
+        assert [b for b, _ in table] == sorted({b for b, _ in g.breakpoints})
+        rms = [r for _, r in table]
+        assert rms[-1] < 0.05 * rms[0] and all(np.isfinite(rms))
+    k, (b, r) = 1, tables[1][len(tables[1]) // 2]
+    pos, _, _ = clip.ClipDecoder(gvs.header, NumpyTransform()).decode_source(k, gvs.payload(k, b))
+    first = k * gvs.header.gof_size
+    again = np.mean([metrics.surface_rms(seq.vertices[first + t], seq.faces, p, seq.faces, 500).rms
+                     for t, p in enumerate(pos.astype(np.float64))])  # fmt: skip
+    assert again == pytest.approx(r, rel=1e-6)  # the table holds what a decode of those bytes measures

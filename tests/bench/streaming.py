@@ -32,7 +32,6 @@ import argparse
 import asyncio
 import json
 import math
-import os
 import shutil
 import statistics
 import subprocess
@@ -100,7 +99,7 @@ async def _real_session(url: str, rule, seconds: float):
 def play_real_time(clip: Path, trace: Path, rule, seconds: float):
     """One session through ``geovideo serve --trace`` in a subprocess, started for it."""
     folder = Path(tempfile.mkdtemp(prefix="geovideo-stream-"))
-    os.symlink(clip.resolve(), folder / "clip.gvs")
+    shutil.copy(clip, folder / "clip.gvs")  # a copy: serve refuses links that lead out of its folder
     cmd = [sys.executable, "-m", "geovideo.player.cli", "serve", str(folder), "--port", "0",
            "--trace", str(trace), "--latency", str(1000 * RTT)]  # fmt: skip
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
