@@ -6,7 +6,8 @@ A rule answers two questions, from the buffer level (seconds of video held ahead
 playhead) and the session's :class:`ThroughputEstimator`: ``choose`` - how many bytes of
 the next GOF to fetch (None: not yet); ``top_up`` - whether to spend spare time refining a
 GOF already buffered, and up to how many bytes. ``on_download`` tells it what each
-download did; the dash.js rules keep their own estimate from it. Because every prefix
+download did (the dash.js rules keep their own estimate from it), ``on_buffer`` each buffer
+level the download loop sees. Because every prefix
 of a GOF is a valid stream, our rule needs no ladder: any byte count is a quality level,
 and the index's breakpoints say what each costs.
 """
@@ -96,6 +97,9 @@ class EmbeddedRule:
         _, k, have, points = max(open_, key=lambda c: c[:2])
         return -k, int(min(points[-1][0], have + step))
 
+    def on_buffer(self, buffer_s: float) -> None:
+        pass
+
     def on_download(self, d: Download) -> None:
         pass
 
@@ -130,16 +134,22 @@ class DashThroughput:
 class _Ladder:
     """What the shipped rules share: a ladder of whole GOF segments (the first ``rate x GOF
     seconds / 8`` bytes of each embedded GOF, one rung per bit rate), played only once complete,
-    never topped up, and dash.js's 18 s buffer target (``bufferTimeDefault``)."""
+    never topped up, and dash.js's buffer targets: ``bufferTimeDefault`` 18 s, and 30 s
+    (``bufferTimeAtTopQuality``) while on the top rung."""
 
     prefix_is_playable = False
     DEFAULT_LADDER = (2.5e5, 5e5, 1e6, 2e6, 4e6)  # bits per second
     INITIAL_BITRATE = 1e6  # dash.js's default first guess for video
 
-    def __init__(self, gof_seconds: float, ladder_bps=DEFAULT_LADDER, max_buffer: float = 18.0):
-        self.gof_seconds, self.ladder, self.max_buffer = gof_seconds, tuple(sorted(ladder_bps)), max_buffer
+    def __init__(self, gof_seconds: float, ladder_bps=DEFAULT_LADDER, max_buffer: float = 18.0, top: float = 30.0):
+        self.gof_seconds, self.ladder = gof_seconds, tuple(sorted(ladder_bps))
+        self.buffer_time, self.buffer_time_top = max_buffer, max(top, max_buffer)
         self.throughput = DashThroughput()
         self.current: int | None = None  # the rung last chosen
+
+    @property
+    def max_buffer(self) -> float:
+        return self.buffer_time_top if self.current == len(self.ladder) - 1 else self.buffer_time
 
     def rung_bytes(self, rung: int, length: int) -> int:
         return int(min(length, self.ladder[rung] * self.gof_seconds / 8))
@@ -158,6 +168,9 @@ class _Ladder:
 
     def top_up(self, held, buffer_s, link=None):
         return None
+
+    def on_buffer(self, buffer_s: float) -> None:
+        pass
 
     def on_download(self, d: Download) -> None:
         self.throughput.add(d)
@@ -213,8 +226,12 @@ class DynamicRule(_Ladder):
         self.bola = BolaRule(gof_seconds, ladder_bps, max_buffer)
         self.using_bola = False
 
+    def on_buffer(self, buffer_s: float) -> None:
+        """dash.js decides on every buffer-level report, the full buffer's among them."""
+        self.using_bola = buffer_s >= (0.5 if self.using_bola else 1.0) * self.buffer_time
+
     def pick(self, buffer_s: float) -> int | None:
-        self.using_bola = buffer_s >= (0.5 if self.using_bola else 1.0) * self.max_buffer
+        self.on_buffer(buffer_s)
         self.bola.current = self.current
         self.bola.throughput = self.throughput
         if self.using_bola:

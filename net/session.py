@@ -119,6 +119,7 @@ class Session:
                 await self._fetch(f, clip, due, min(g.length, max(4096, self.held.get(due, 0))), urgent=True)
                 continue
             buffer_s = self._buffer_s(clip, nxt)
+            self.rule.on_buffer(buffer_s)
             if nxt < total and buffer_s < self.rule.max_buffer:
                 g = self._file_gof(clip, nxt)
                 want = self.rule.choose(nxt, g.length, buffer_s, self.estimator)

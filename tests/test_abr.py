@@ -127,7 +127,7 @@ def test_dynamic_switches_to_bola_on_a_full_buffer_with_hysteresis():
     feed(rule, 3e6)
     rule.pick(5.0)
     assert not rule.using_bola
-    rule.pick(18.0)
+    rule.on_buffer(18.0)  # a full buffer, seen while the download loop waits
     assert rule.using_bola
     rule.pick(10.0)
     assert rule.using_bola  # stays above half the target

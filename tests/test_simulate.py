@@ -77,7 +77,7 @@ def test_an_outage_stalls_the_ladder_but_the_session_ends(data):
         return now()
 
     assert run(take()) >= 6.0  # nothing passes until the outage ends
-    for rule in (EmbeddedRule(GOF_S, target=1.0, max_buffer=2.0), ThroughputRule(GOF_S, max_buffer=2.0)):
+    for rule in (EmbeddedRule(GOF_S, target=1.0, max_buffer=2.0), ThroughputRule(GOF_S, max_buffer=2.0, top=2.0)):
         stats = simulate(data, rule, trace, 10.0)
         assert len(stats.shown_bytes) == math.ceil(10.0 / GOF_S)
         assert stats.stalls >= 1 and stats.stall_s > 0.5  # the 4 s outage outlasts a 2 s buffer
