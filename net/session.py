@@ -18,7 +18,7 @@ import math
 from dataclasses import dataclass, field
 
 from .abr import Download, ThroughputEstimator, rms_at
-from .client import RangeFetcher, RemoteClip
+from .client import FIRST_REQUEST, RangeFetcher, RemoteClip
 from .shaping import now
 
 
@@ -88,7 +88,10 @@ class Session:
         self._complete: set[int] = set()
         t0 = now()
         async with self.fetcher or RangeFetcher(self.url) as f:
-            clip = await f.open()  # not a throughput sample: it is mostly the server's burst
+            clip = await f.open()
+            rest = clip.index_bytes - FIRST_REQUEST  # an index past the first request came in a second one:
+            if rest > 2 * FIRST_REQUEST:  # when long, a sample of the link (a short one is the server's burst)
+                self.estimator.add(rest, now() - t0, f.latency)
             gof_s = clip.gof_seconds(0)
             total = max(1, math.ceil(self.duration_s / gof_s))
             if clip.first_bytes and self.rule.prefix_is_playable:
