@@ -218,10 +218,14 @@ def header_length(prefix: bytes) -> int | None:
     return length
 
 
-def parse(prefix: bytes, file_size: int | None = None, partial: bool = False) -> tuple[ClipHeader, list[GofEntry]]:
+def parse(
+    prefix: bytes, file_size: int | None = None, partial: bool = False, unpack_source: bool = True
+) -> tuple[ClipHeader, list[GofEntry]]:
     """Header and index from the start of a file (at least :func:`header_length` bytes).
 
-    ``file_size``, when known, bounds every GOF's extent.
+    ``file_size``, when known, bounds every GOF's extent (``partial``: a file cut short may
+    end inside them). ``unpack_source`` False leaves the connectivity block to be unpacked and
+    checked on first use (``ClipHeader.source``).
     """
     length = header_length(prefix)
     _check(length is not None and len(prefix) >= length, "file too short for its header and index")
@@ -285,7 +289,7 @@ def parse(prefix: bytes, file_size: int | None = None, partial: bool = False) ->
     pos += basis
     _check_basis(header)
     _check(pos == length - CRC.size, f"index has {length - CRC.size - pos} stray bytes")
-    if header.connectivity:
+    if header.connectivity and unpack_source:
         header.source  # noqa: B018 -- unpacked once here, so that a bad block is refused on reading
     if file_size is not None and not partial:
         _check(expect <= file_size, f"GOFs end at byte {expect}, past the end of the {file_size}-byte file")

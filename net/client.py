@@ -77,7 +77,9 @@ class RangeFetcher:
                 raise FormatError(f"{len(first)} bytes is too short for a .gvs header")
             if length > len(first):
                 first += await self.fetch(len(first), length)
-            header, gofs = container.parse(first[:length], self.size)
+            # The connectivity block is unpacked (and checked) where it is first used, by the
+            # decoder, so that downloading starts at once; a bad block is a FormatError there.
+            header, gofs = container.parse(first[:length], self.size, unpack_source=False)
         except FormatError as e:
             raise StreamError(f"{self.url}: {e}") from e
         size = self.size or len(first)
