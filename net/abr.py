@@ -66,21 +66,36 @@ class Download:
 class EmbeddedRule:
     """Ours: fetch each new GOF at a byte budget under the throughput (the slow average once
     the buffer holds ``target`` seconds, so that the buffer, not the quality, absorbs the
-    link's swings; less while it is short), then, with the buffer full, spend the link's
+    link's swings; less while it is short), moved towards the bytes at which this GOF reaches
+    the quality such budgets have bought of late (the index's estimate, smoothed over about
+    ``1 / smoothing`` GOFs, within ``spread`` of the budget either way), so that harder and
+    easier content look alike; then, with the buffer full, spend the link's
     spare time on the buffered GOF of the lowest quality, a little at a time: the error is
     convex in the bytes, so even quality beats even bytes, and small steps keep neighbours'
     qualities close (the QoE charges every change)."""
 
     prefix_is_playable = True  # a cut-short download still shows
 
-    def __init__(self, gof_seconds: float, target: float = 4.0, max_buffer: float = 18.0, safety: float = 0.9):
+    def __init__(
+        self, gof_seconds: float, target: float = 4.0, max_buffer: float = 18.0, safety: float = 0.9,
+        smoothing: float = 0.05, spread: float = 1.5,
+    ):  # fmt: skip
         self.gof_seconds, self.target, self.max_buffer, self.safety = gof_seconds, target, max_buffer, safety
+        self.smoothing, self.spread = smoothing, spread
+        self.level: float | None = None  # log RMS that budgets have bought of late, smoothed
 
-    def choose(self, gof: int, length: int, buffer_s: float, link: ThroughputEstimator) -> int:
+    def choose(self, gof: int, length: int, buffer_s: float, link: ThroughputEstimator, points=()) -> int:
+        """``points``: the GOF's index breakpoints, (bytes, MSE)."""
         rate = link.slow if buffer_s >= self.target else link.estimate
         level = min(1.0, 0.5 + 0.5 * buffer_s / self.target)
         seconds = max(self.gof_seconds * level - (link.rtt or 0.0), self.gof_seconds / 4)
-        return int(min(length, max(512, self.safety * rate * seconds / 8)))
+        budget = max(512, self.safety * rate * seconds / 8)
+        if points:
+            bought = math.log(max(rms_at(points, int(budget)), 1e-30))
+            self.level = bought if self.level is None else self.level + self.smoothing * (bought - self.level)
+            alike = bytes_for(points, math.exp(self.level))
+            budget = min(self.spread * budget, max(budget / self.spread, alike))
+        return int(min(length, budget))
 
     def top_up(self, held: dict, buffer_s: float, link: ThroughputEstimator):
         """``held``: play index -> (bytes held, breakpoints) of the GOFs buffered ahead of the
@@ -159,7 +174,7 @@ class _Ladder:
         bps = self.INITIAL_BITRATE if bps is None else bps
         return max([i for i, r in enumerate(self.ladder) if r <= bps], default=0)
 
-    def choose(self, gof: int, length: int, buffer_s: float, link=None) -> int | None:
+    def choose(self, gof: int, length: int, buffer_s: float, link=None, points=()) -> int | None:
         rung = self.pick(buffer_s)
         if rung is None:
             return None
@@ -238,6 +253,22 @@ class DynamicRule(_Ladder):
             return self.bola.pick(buffer_s)
         self.bola.steady = False  # dash.js's BOLA restarts from its start-up state
         return self.rung_for(self.throughput.safe)
+
+
+def bytes_for(breakpoints, rms: float) -> int:
+    """The inverse of :func:`rms_at`: the fewest bytes whose RMS is at most ``rms`` (the
+    GOF's last breakpoint if none is that good)."""
+    if not breakpoints:
+        return 0
+    mse = rms * rms
+    if breakpoints[0][1] <= mse:
+        return breakpoints[0][0]
+    for (b0, e0), (b1, e1) in zip(breakpoints, breakpoints[1:]):
+        if e1 <= mse:
+            lo, hi = math.log(max(e0, 1e-30)), math.log(max(e1, 1e-30))
+            f = (math.log(mse) - lo) / (hi - lo) if hi < lo else 1.0
+            return int(math.ceil(b0 + f * (b1 - b0)))
+    return breakpoints[-1][0]
 
 
 def rms_at(breakpoints, nbytes: int) -> float:

@@ -125,7 +125,7 @@ class Session:
             self.rule.on_buffer(buffer_s)
             if nxt < total and buffer_s < self.rule.max_buffer:
                 g = self._file_gof(clip, nxt)
-                want = self.rule.choose(nxt, g.length, buffer_s, self.estimator)
+                want = self.rule.choose(nxt, g.length, buffer_s, self.estimator, g.breakpoints)
                 if want is not None:  # None: the rule waits for the buffer to drain
                     await self._fetch(f, clip, nxt, max(want, self.held.get(nxt, 0)))
                     nxt += 1

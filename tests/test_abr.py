@@ -17,6 +17,7 @@ from geovideo.net.abr import (  # noqa: E402
     EmbeddedRule,
     ThroughputEstimator,
     ThroughputRule,
+    bytes_for,
     rms_at,
 )
 from geovideo.net.qoe import Quality, qoe  # noqa: E402
@@ -152,6 +153,26 @@ def test_rms_from_breakpoints():
     assert rms_at(points, 55) == pytest.approx(math.sqrt(1e-3), rel=1e-6)  # log-linear halfway
     assert rms_at(points, 10**6) == pytest.approx(1e-3)
     assert math.isnan(rms_at((), 5))
+    for rms in (0.2, 0.1, 0.05, math.sqrt(1e-3), 1e-2, 3e-3, 1e-3):
+        n = bytes_for(points, rms)
+        assert rms_at(points, n) <= rms * (1 + 1e-9) and (n == 10 or rms_at(points, n - 1) > rms * (1 - 1e-3))
+    assert bytes_for(points, 1e-4) == bytes_for(points, 1e-9) == 1000 and bytes_for((), 1.0) == 0  # unreachable
+
+
+def test_ours_gives_harder_content_more_bytes_for_alike_quality():
+    easy = ((100, 1e-4), (200_000, 1e-8))
+    hard = ((100, 1e-2), (200_000, 1e-6))
+    rule = EmbeddedRule(gof_seconds=0.5, target=2.0, smoothing=0.0)  # the level stays at the first GOF's
+    plain = rule.choose(0, 10**6, 3.0, link(2e6))  # no breakpoints: the budget alone
+    assert rule.choose(0, 10**6, 3.0, link(2e6), easy) == plain  # the first sets the level
+    assert rule.choose(1, 10**6, 3.0, link(2e6), hard) == int(1.5 * plain)  # as much as the spread allows
+    rule = EmbeddedRule(gof_seconds=0.5, target=2.0, smoothing=0.0)
+    rule.choose(0, 10**6, 3.0, link(2e6), hard)
+    assert rule.choose(1, 10**6, 3.0, link(2e6), easy) == int(plain / 1.5)
+    rule = EmbeddedRule(gof_seconds=0.5, target=2.0, smoothing=0.0)
+    rule.choose(0, 10**6, 3.0, link(2e6), easy)
+    near = ((100, 1e-4), (200_000, 1e-9))  # a little easier than the first: a little fewer bytes
+    assert plain / 1.5 < rule.choose(1, 10**6, 3.0, link(2e6), near) < plain
 
 
 @pytest.fixture(scope="module")
