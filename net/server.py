@@ -11,8 +11,12 @@ Units as in :mod:`geovideo.net.shaping`.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
+import os
 import re
+import signal
+import socket
 import threading
 import time
 import weakref
@@ -29,6 +33,7 @@ from .shaping import Schedule, TokenBucket
 CHUNK = 16384  # bytes per write at most; at low rates, 50 ms' worth (1 KB at least)
 WRITE_TIMEOUT = 10.0  # a client that takes longer to accept one chunk is dropped
 KEEPALIVE_TIMEOUT = 15.0  # an idle connection, or one whose headers do not complete, closes after this
+SHUTDOWN_TIMEOUT = 2.0  # on Ctrl-C, responses under way get this long to finish
 UNSATISFIABLE = "unsatisfiable"
 CORS = {
     "Access-Control-Allow-Origin": "*",
@@ -192,23 +197,67 @@ class Server:
                 length -= len(chunk)
 
 
-async def _start(server: Server, host: str, port: int) -> tuple[web.AppRunner, int]:
-    runner = web.AppRunner(server.app(), keepalive_timeout=KEEPALIVE_TIMEOUT, access_log=None)
+async def _start(server: Server, host: str, port: int, sock: socket.socket | None = None):
+    runner = web.AppRunner(server.app(), keepalive_timeout=KEEPALIVE_TIMEOUT, access_log=None,
+                           shutdown_timeout=SHUTDOWN_TIMEOUT)  # fmt: skip
     await runner.setup()
-    site = web.TCPSite(runner, host, port)
+    site = web.SockSite(runner, sock) if sock is not None else web.TCPSite(runner, host, port)
     await site.start()
     return runner, site._server.sockets[0].getsockname()[1]
 
 
-async def serve(server: Server, host: str = "127.0.0.1", port: int = 8000, ready=None) -> None:
-    """Serve until cancelled; ``ready(port)`` is called once listening."""
-    runner, port = await _start(server, host, port)
+async def serve(server: Server, host: str = "127.0.0.1", port: int = 8000, ready=None, sock=None) -> None:
+    """Serve until cancelled (on ``sock`` when given); ``ready(port)`` is called once listening."""
+    runner, port = await _start(server, host, port, sock)
     if ready:
         ready(port)
     try:
         await asyncio.Event().wait()
     finally:
         await runner.cleanup()
+
+
+def serve_processes(server: Server, host: str, port: int, workers: int, ready=None) -> None:
+    """Serve until interrupted from ``workers`` processes sharing one listening socket, each
+    with its own event loop (the kernel hands each connection to one of them). This process
+    only watches them: interrupted or terminated, it stops them all."""
+    sock = socket.create_server((host, port), backlog=1024)
+    children = []
+
+    def stop(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        for _ in range(workers):
+            pid = os.fork()
+            if pid == 0:  # a worker: serve until stopped, then leave without the parent's cleanup
+                signal.signal(signal.SIGTERM, signal.SIG_DFL)
+                code = 0
+                try:
+                    asyncio.run(serve(server, sock=sock))
+                except KeyboardInterrupt:
+                    pass
+                except BaseException:
+                    code = 1
+                os._exit(code)
+            children.append(pid)
+        if ready:
+            ready(sock.getsockname()[1])
+        while children:  # until every worker has ended (one that fails ends alone)
+            pid, _ = os.wait()
+            children = [c for c in children if c != pid]
+    except KeyboardInterrupt:
+        pass
+    finally:
+        for pid in children:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGTERM)
+        for pid in children:
+            with contextlib.suppress(ChildProcessError):
+                os.waitpid(pid, 0)
+        sock.close()
+        signal.signal(signal.SIGTERM, previous)
 
 
 class BackgroundServer:

@@ -490,8 +490,11 @@ def cmd_play(args) -> int:
 def cmd_serve(args) -> int:
     import asyncio
 
-    from geovideo.net.server import Server, serve
+    from geovideo.net.server import Server, serve, serve_processes
     from geovideo.net.shaping import Schedule, parse_rate
+
+    if not 1 <= args.workers <= 256:
+        raise SystemExit("geovideo: error: --workers must be in 1..256")
 
     if args.trace:
         schedule = Schedule.parse(Path(args.trace).read_text(), args.trace)
@@ -504,7 +507,10 @@ def cmd_serve(args) -> int:
         _say(f"serving {args.dir} on http://{args.host}:{port}/{shaping} (Ctrl-C stops)")
 
     try:
-        asyncio.run(serve(server, args.host, args.port, ready))
+        if args.workers > 1:
+            serve_processes(server, args.host, args.port, args.workers, ready)
+        else:
+            asyncio.run(serve(server, args.host, args.port, ready))
     except KeyboardInterrupt:
         pass
     return 0
@@ -729,6 +735,11 @@ def build_parser() -> argparse.ArgumentParser:
     shape.add_argument("--rate", help="pace every connection at this rate, e.g. 4Mbit or 500kbit")
     shape.add_argument("--trace", help="pace by a bandwidth trace: lines 'SECONDS RATE' (see geovideo.net.shaping)")
     v.add_argument("--latency", type=float, default=0.0, help="milliseconds added before each response")
+    v.add_argument(
+        "--workers", type=int, default=1,
+        help="serving processes sharing the port, each with its own event loop (default 1; one per core "
+        "serves many clients faster); a shaped connection is paced within its process",
+    )  # fmt: skip
     v.add_argument(
         "--access-log", action="store_true",
         help="log each request on stderr: client, request line, status, bytes, Range, seconds (default off)",

@@ -220,3 +220,26 @@ def test_access_log_has_a_line_per_request(folder):
         request(url, "/missing.gvs")
     assert len(lines) == 2
     assert '"GET /a.gvs" 206 100 range=bytes=0-99' in lines[0] and '"GET /missing.gvs" 404' in lines[1]
+
+
+def test_serve_with_workers_shares_the_port_and_stops_them_all(folder):
+    import shutil
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "geovideo.player.cli", "serve", str(folder), "--port", "0", "--workers", "2"]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+    try:
+        port = int(proc.stderr.readline().split("http://127.0.0.1:")[1].split("/")[0])
+        for _ in range(8):  # new connections each: the kernel spreads them over the workers
+            resp, body = request(f"http://127.0.0.1:{port}", "/a.gvs", headers={"Range": "bytes=0-9"})
+            assert resp.status == 206 and len(body) == 10
+    finally:
+        proc.terminate()
+        assert proc.wait(timeout=20) is not None
+    if shutil.which("pgrep"):
+        gone = subprocess.run(["pgrep", "-f", f"serve {folder} --port 0 --workers 2"], capture_output=True, text=True)
+        assert gone.stdout.strip() == ""  # no worker outlives the parent
+    bad = subprocess.run([sys.executable, "-m", "geovideo.player.cli", "serve", str(folder), "--workers", "0"],
+                         capture_output=True, text=True, timeout=30)  # fmt: skip
+    assert bad.returncode != 0 and "--workers" in bad.stderr

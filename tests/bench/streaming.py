@@ -32,6 +32,7 @@ import argparse
 import asyncio
 import json
 import math
+import os
 import shutil
 import statistics
 import subprocess
@@ -205,7 +206,7 @@ def _size(text: str) -> float:
     return float(text)
 
 
-def load_test(clip: Path, connections: int, seconds: int = 10) -> None:
+def load_test(clip: Path, connections: int, seconds: int = 10, workers: tuple[int, ...] = (1, 2)) -> None:
     if not (shutil.which("wrk") and shutil.which("nginx")):
         print("\nload test skipped: it needs wrk and nginx on PATH (Debian: apt-get install wrk nginx-light)")
         return
@@ -214,30 +215,36 @@ def load_test(clip: Path, connections: int, seconds: int = 10) -> None:
     root.mkdir()
     shutil.copy(clip, root / "clip.gvs")
     size = (root / "clip.gvs").stat().st_size
-    ours = subprocess.Popen([sys.executable, "-m", "geovideo.player.cli", "serve", str(root), "--port", "0"],
-                            stderr=subprocess.PIPE, text=True)  # fmt: skip
-    port = int(ours.stderr.readline().split("http://127.0.0.1:")[1].split("/")[0])
-    nginx_port = port + 1 if port < 65535 else port - 1
-    (folder / "nginx.conf").write_text(NGINX_CONF.format(dir=folder, port=nginx_port, root=root))
+    print(f"\nload: {connections} connections, random single ranges of 10-200 KB of a {size / 1e6:.1f} MB clip, "
+          f"{seconds} s each (wrk -t 2; servers and load on the same machine)")  # fmt: skip
+    port = 18000 + os.getpid() % 1000
+    (folder / "nginx.conf").write_text(NGINX_CONF.format(dir=folder, port=port, root=root))
     subprocess.run(["nginx", "-c", str(folder / "nginx.conf"), "-p", str(folder)], check=True)
+    results = {}
     try:
         time.sleep(0.5)
-        print(f"\nload: {connections} connections, random single ranges of 10-200 KB of a {size / 1e6:.1f} MB clip, "
-              f"{seconds} s each (wrk -t 2; server and load on the same 2 cores)")  # fmt: skip
-        results = {}
-        for name, url in (
-            ("geovideo serve", f"http://127.0.0.1:{port}/"),
-            ("nginx", f"http://127.0.0.1:{nginx_port}/"),
-        ):
-            r = results[name] = wrk(url, connections, size, seconds, folder)
-            print(f"  {name:15s} {r['requests'] / seconds:8.0f} requests/s {r['MB_per_s']:8.1f} MB/s "
-                  f"socket errors {r['errors']}, non-2xx {r['non2xx']}", flush=True)  # fmt: skip
-        print(f"  geovideo serve / nginx: {results['geovideo serve']['MB_per_s'] / results['nginx']['MB_per_s']:.2f}x")
+        results["nginx"] = wrk(f"http://127.0.0.1:{port}/", connections, size, seconds, folder)
     finally:
         subprocess.run(["nginx", "-c", str(folder / "nginx.conf"), "-p", str(folder), "-s", "stop"], check=False)
-        ours.terminate()
-        ours.wait(timeout=10)
-        shutil.rmtree(folder, ignore_errors=True)
+    for n in workers:
+        cmd = [sys.executable, "-m", "geovideo.player.cli", "serve", str(root), "--port", "0", "--workers", str(n)]
+        ours = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+        try:
+            port = int(ours.stderr.readline().split("http://127.0.0.1:")[1].split("/")[0])
+            results[f"geovideo serve --workers {n}"] = wrk(
+                f"http://127.0.0.1:{port}/", connections, size, seconds, folder
+            )
+        finally:
+            ours.terminate()
+            try:
+                ours.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                ours.kill()
+    for name, r in results.items():
+        ratio = r["MB_per_s"] / results["nginx"]["MB_per_s"]
+        print(f"  {name:26s} {r['requests'] / seconds:8.0f} requests/s {r['MB_per_s']:8.1f} MB/s, socket errors "
+              f"{r['errors']}, non-2xx {r['non2xx']}; {ratio:.2f}x nginx", flush=True)  # fmt: skip
+    shutil.rmtree(folder, ignore_errors=True)
 
 
 def main() -> None:
