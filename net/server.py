@@ -34,6 +34,7 @@ CHUNK = 16384  # bytes per write at most; at low rates, 50 ms' worth (1 KB at le
 WRITE_TIMEOUT = 10.0  # a client that takes longer to accept one chunk is dropped
 KEEPALIVE_TIMEOUT = 15.0  # an idle connection, or one whose headers do not complete, closes after this
 SHUTDOWN_TIMEOUT = 2.0  # on Ctrl-C, responses under way get this long to finish
+RESOLVE_TTL = 1.0  # seconds a request path's file is remembered (a file added, removed or relinked shows after it)
 UNSATISFIABLE = "unsatisfiable"
 CORS = {
     "Access-Control-Allow-Origin": "*",
@@ -107,6 +108,20 @@ class Server:
         self.schedule, self.latency, self.log = schedule, latency, log
         self.started = time.monotonic()  # traces run from here
         self._buckets: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+        self._resolved: dict[str, tuple[Path | None, float]] = {}
+
+    def _resolve(self, raw_path: str) -> Path | None:
+        """:func:`resolve`, remembered for ``RESOLVE_TTL`` seconds per request path: the real
+        path takes a system call per path component, the larger part of a short request's time."""
+        t = time.monotonic()
+        hit = self._resolved.get(raw_path)
+        if hit is not None and hit[1] > t:
+            return hit[0]
+        if len(self._resolved) >= 4096:
+            self._resolved.clear()
+        path = resolve(self.root, raw_path)
+        self._resolved[raw_path] = (path, t + RESOLVE_TTL)
+        return path
 
     def app(self) -> web.Application:
         app = web.Application()
@@ -143,10 +158,14 @@ class Server:
         if request.raw_path.split("?", 1)[0] == "/":
             body = json.dumps({"clips": clip_listing(self.root)}, indent=1).encode()
             return web.Response(body=body, content_type="application/json", headers=CORS)
-        path = resolve(self.root, request.raw_path)
-        if path is None:
+        path = self._resolve(request.raw_path)
+        try:
+            stat = path.stat() if path is not None else None
+        except OSError:  # gone since it was resolved
+            self._resolved.pop(request.raw_path, None)
+            stat = None
+        if stat is None:
             return web.Response(status=404, text="not found\n", headers=CORS)
-        stat = path.stat()
         size = stat.st_size
         etag = f'"{size:x}-{stat.st_mtime_ns:x}"'
         last_modified = formatdate(stat.st_mtime, usegmt=True)

@@ -243,3 +243,11 @@ def test_serve_with_workers_shares_the_port_and_stops_them_all(folder):
     bad = subprocess.run([sys.executable, "-m", "geovideo.player.cli", "serve", str(folder), "--workers", "0"],
                          capture_output=True, text=True, timeout=30)  # fmt: skip
     assert bad.returncode != 0 and "--workers" in bad.stderr
+
+
+def test_a_file_removed_after_it_was_served_is_404(tmp_path):
+    (tmp_path / "x.gvs").write_bytes(b"x" * 100)
+    with BackgroundServer(Server(tmp_path)) as url:
+        assert request(url, "/x.gvs")[0].status == 200
+        (tmp_path / "x.gvs").unlink()  # the server still remembers where it was
+        assert request(url, "/x.gvs")[0].status == 404
