@@ -19,7 +19,8 @@ estimates stand in. Defaults: an elephant-gallop encode (512^2, cached in --cach
 ../shared/data/traces.
 
 ``--load N``: N concurrent connections asking random single ranges of 10-200 KB of the clip,
-from ``geovideo serve`` and from nginx on the same file side by side (needs wrk and nginx).
+from nginx and from ``geovideo serve`` (1 and 2 workers) on the same file, one after the
+other on the same machine (needs wrk and nginx).
 
 Targets (issue 16): ours' QoE >= the best baseline's on >= 90% of traces and its mean QoE
 >= 10% above the best baseline's mean; stalls and stall seconds <= every baseline's on
@@ -257,8 +258,10 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=None, help="play each trace's first S seconds only")
     ap.add_argument("--real-time", action="store_true", help="through 'geovideo serve --trace' in real time")
     ap.add_argument("--clients", default=",".join(CLIENTS), help="which clients (default all)")
-    ap.add_argument("--load", type=int, default=0, help="run the load test with N connections (500 in the issue)")
-    ap.add_argument("--cache", type=Path, default=Path("/tmp/geovideo-bench"))
+    ap.add_argument("--load", type=int, default=0,
+                    help="then the load test, N connections (500 in the issue); --only none: it alone")  # fmt: skip
+    ap.add_argument("--cache", type=Path, default=Path("/tmp/geovideo-bench"),
+                    help="where the default clip's encode is kept (default /tmp/geovideo-bench)")  # fmt: skip
     args = ap.parse_args()
 
     meshes = args.meshes
