@@ -303,7 +303,8 @@ class GvsFile:
     GOF ``k``'s bytes it holds, every prefix of them decodes, and ``missing()`` says what is
     not there."""
 
-    def __init__(self, path):
+    def __init__(self, path, unpack_source: bool = True):
+        """``unpack_source`` False: the connectivity block is unpacked on first use (``parse``)."""
         self.path = path
         with open(path, "rb") as fh:
             fh.seek(0, 2)
@@ -312,7 +313,8 @@ class GvsFile:
             first = fh.read(HEADER.size)
             length = header_length(first)
             _check(length is not None and length <= self.size, "file too short for its header and index")
-            self.header, self.gofs = parse(first + fh.read(length - len(first)), self.size, partial=True)
+            index = first + fh.read(length - len(first))
+            self.header, self.gofs = parse(index, self.size, partial=True, unpack_source=unpack_source)
         self.index_bytes = length
         self.held = [max(0, min(g.length, self.size - g.offset)) for g in self.gofs]
 

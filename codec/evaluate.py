@@ -76,16 +76,7 @@ def rate_distortion(
             continue
         refs = {t: metrics.OriginalFrame(seq.vertices[t], seq.faces, samples) for t in mine}
         for r, cut in enumerate(cuts):
-            if source:
-                pos, _, _ = dec.decode_source(k, gvs.payload(k, cut[k]), post)
-                for t in mine:
-                    errors[r].append(refs[t].compare(pos[t - first].astype(np.float64), seq.faces))
-                continue
-            rec, _ = dec.decode_gof(k, gvs.payload(k, cut[k]), post)
-            faces = post.faces(rec) if post is not None else None
-            for t in mine:
-                x = rec[t - first]
-                errors[r].append(refs[t].compare(x.reshape(-1, 3).astype(np.float64), frame_faces(x, faces)))
+            errors[r] += _gof_errors(dec, gvs, k, cut[k], refs, seq.faces, post, source)
         if floor is not None:
             floor_errors += [refs[t].compare_grid(floor[t]) for t in mine]
         if progress:
@@ -111,21 +102,29 @@ def breakpoint_rms(
     tables = []
     for k, g in enumerate(gvs.gofs):
         first = k * h.gof_size
-        refs = [metrics.OriginalFrame(seq.vertices[first + t], seq.faces, samples) for t in range(g.frames)]
+        refs = {first + t: metrics.OriginalFrame(seq.vertices[first + t], seq.faces, samples) for t in range(g.frames)}
         row = []
         for nbytes in sorted({b for b, _ in g.breakpoints if 0 < b <= g.length}):
-            data = gvs.payload(k, nbytes)
-            if h.connectivity:
-                pos, _, _ = dec.decode_source(k, data)
-                errs = [r.compare(pos[t].astype(np.float64), seq.faces) for t, r in enumerate(refs)]
-            else:
-                rec, _ = dec.decode_gof(k, data)
-                errs = [r.compare_grid(rec[t]) for t, r in enumerate(refs)]
+            errs = _gof_errors(dec, gvs, k, nbytes, refs, seq.faces, None, bool(h.connectivity))
             row.append((nbytes, float(np.mean([e.rms for e in errs]))))
         tables.append(row)
         if progress:
             progress(f"GOF {k + 1}/{len(gvs.gofs)}: {len(row)} breakpoints")
     return tables
+
+
+def _gof_errors(dec, gvs: GvsFile, k: int, nbytes: int, refs: dict, faces, post, source: bool) -> list:
+    """GOF ``k``'s first ``nbytes`` bytes decoded (the source mesh, or the grid split into
+    triangles as ``post`` would), one ``FrameError`` per frame of ``refs`` (clip frame ->
+    ``OriginalFrame``)."""
+    first = k * gvs.header.gof_size
+    if source:
+        pos, _, _ = dec.decode_source(k, gvs.payload(k, nbytes), post)
+        return [ref.compare(pos[t - first].astype(np.float64), faces) for t, ref in refs.items()]
+    rec, _ = dec.decode_gof(k, gvs.payload(k, nbytes), post)
+    tri = post.faces(rec) if post is not None else None
+    return [ref.compare(rec[t - first].reshape(-1, 3).astype(np.float64), frame_faces(rec[t - first], tri))
+            for t, ref in refs.items()]  # fmt: skip
 
 
 def _point(errs: list[metrics.FrameError], bpv: float | None, nbytes: int) -> RatePoint:

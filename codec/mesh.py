@@ -85,7 +85,7 @@ def read_textured_obj(path: str | Path, texcoords: bool = True):
         if vertices.ndim != 2 or vertices.shape[1] != 3:
             raise ValueError
     except ValueError:
-        k = next(k for k, ln in enumerate(vlines) if not _three_numbers(ln))
+        k = next(k for k, ln in enumerate(vlines) if not _numbers(ln.split()[:3], 3))
         raise MeshError(f"{path}, line {line_of(b'v ', k)}: a vertex line does not hold three numbers") from None
     faces = _parse_faces(flines, len(vertices), path, where=lambda k: line_of(b"f ", k))
     vt = [ln.split()[1:3] for ln in lines if ln.startswith(b"vt ")] if texcoords else []
@@ -94,7 +94,7 @@ def read_textured_obj(path: str | Path, texcoords: bool = True):
     try:
         tc = np.array(vt, dtype=np.float64).reshape(-1, 2)
     except ValueError:
-        k = next((k for k, v in enumerate(vt) if len(v) != 2 or not _three_numbers(b" ".join(v + [b"0"]))), 0)
+        k = next(k for k, v in enumerate(vt) if not _numbers(v, 2))
         raise MeshError(f"{path}, line {line_of(b'vt ', k)}: a vt line does not hold two numbers") from None
     if not np.all(np.isfinite(tc)):
         raise MeshError(f"{path}: a texture coordinate is not finite")
@@ -102,9 +102,10 @@ def read_textured_obj(path: str | Path, texcoords: bool = True):
     return vertices, faces, None if corners is None else (tc.astype(np.float32), corners)
 
 
-def _three_numbers(line: bytes) -> bool:
+def _numbers(tokens: list[bytes], n: int) -> bool:
+    """Whether ``tokens`` are ``n`` numbers (to find the line a parse error came from)."""
     try:
-        return len([float(t) for t in line.split()[:3]]) == 3
+        return len([float(t) for t in tokens]) == n
     except ValueError:
         return False
 

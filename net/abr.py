@@ -25,11 +25,13 @@ class ThroughputEstimator:
 
     Both start at a modest ``prior`` rate: weighting by duration then makes a first sample
     that is only the sender's burst (a few KB in a millisecond) count for next to nothing.
+    Without a prior (dash.js's way) they start at zero and the start is divided out.
     """
 
-    def __init__(self, fast: float = 0.4, slow: float = 2.0, prior: float = 1e6):
-        self.half_lives = (fast, slow)
-        self.averages = [prior, prior]
+    def __init__(self, fast: float = 0.4, slow: float = 2.0, prior: float | None = 1e6):
+        self.half_lives, self.prior = (fast, slow), prior
+        self.averages = [prior or 0.0, prior or 0.0]
+        self.weight = 0.0  # seconds of downloading seen
         self.rtt: float | None = None  # seconds to a first byte, smoothed
 
     def add(self, nbytes: int, seconds: float, latency: float = 0.0) -> None:
@@ -43,15 +45,24 @@ class ThroughputEstimator:
         for i, h in enumerate(self.half_lives):
             a = 0.5 ** (seconds / h)
             self.averages[i] = a * self.averages[i] + (1 - a) * rate
+        self.weight += seconds
+
+    def _average(self, i: int) -> float | None:
+        if self.prior is not None:
+            return self.averages[i]
+        if self.weight <= 0:
+            return None
+        return self.averages[i] / (1 - 0.5 ** (self.weight / self.half_lives[i]))  # the zero start divided out
 
     @property
-    def estimate(self) -> float:
-        """Bits per second."""
-        return min(self.averages)
+    def estimate(self) -> float | None:
+        """Bits per second (None without a prior, before the first sample)."""
+        fast, slow = self._average(0), self._average(1)
+        return None if fast is None else min(fast, slow)
 
     @property
-    def slow(self) -> float:
-        return self.averages[1]
+    def slow(self) -> float | None:
+        return self._average(1)
 
 
 @dataclass(frozen=True)
@@ -119,31 +130,22 @@ class EmbeddedRule:
         pass
 
 
-class DashThroughput:
-    """dash.js's throughput estimate (ThroughputController, EWMA mode): two EWMAs of each
-    download's rate (its bytes over its time after the first byte: the latency is dead time),
-    weighted by download seconds, with half-lives of 3 and 8 s and dash.js's start-up
-    correction; the smaller wins, times the 0.9 safety factor. None before the first sample."""
+class DashThroughput(ThroughputEstimator):
+    """dash.js's throughput estimate (ThroughputController, EWMA mode): half-lives of 3 and
+    8 s, no prior (its start-up correction), latency left out as dead time, the smaller
+    average times the 0.9 safety factor (``safe``; None before the first sample)."""
 
     def __init__(self, fast: float = 3.0, slow: float = 8.0, safety: float = 0.9):
-        self.half_lives, self.safety = (fast, slow), safety
-        self.sums, self.weight = [0.0, 0.0], 0.0
+        super().__init__(fast, slow, prior=None)
+        self.safety = safety
 
     def add(self, d: Download) -> None:
-        seconds = d.seconds - d.latency
-        if d.nbytes <= 0 or seconds <= 0:
-            return
-        rate = 8 * d.nbytes / seconds
-        for i, h in enumerate(self.half_lives):
-            a = 0.5 ** (seconds / h)
-            self.sums[i] = a * self.sums[i] + (1 - a) * rate
-        self.weight += seconds
+        super().add(d.nbytes, d.seconds, d.latency)
 
     @property
     def safe(self) -> float | None:
-        if self.weight <= 0:
-            return None
-        return self.safety * min(s / (1 - 0.5 ** (self.weight / h)) for s, h in zip(self.sums, self.half_lives))
+        estimate = self.estimate
+        return None if estimate is None else self.safety * estimate
 
 
 class _Ladder:

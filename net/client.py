@@ -20,15 +20,11 @@ import aiohttp
 from geovideo.codec import FormatError, container
 from geovideo.codec.container import ClipHeader, GofEntry
 
+from . import StreamError
 from .shaping import now
 
 FIRST_REQUEST = 16384  # bytes asked for first: the header, the index of ~90 GOFs, then GOF 0's start
 CHUNK = 16384
-
-
-class StreamError(Exception):
-    """A clip could not be fetched: an HTTP error, a malformed file, a file that changed on
-    the server, or a server that stayed unreachable through every retry."""
 
 
 @dataclass(frozen=True)

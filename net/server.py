@@ -17,6 +17,7 @@ import os
 import re
 import signal
 import socket
+import sys
 import threading
 import time
 import weakref
@@ -112,7 +113,7 @@ class Server:
 
     def _resolve(self, raw_path: str) -> Path | None:
         """:func:`resolve`, remembered for ``RESOLVE_TTL`` seconds per request path: the real
-        path takes a system call per path component, the larger part of a short request's time."""
+        path takes a system call per path component, on what is otherwise a short request."""
         t = time.monotonic()
         hit = self._resolved.get(raw_path)
         if hit is not None and hit[1] > t:
@@ -257,7 +258,8 @@ def serve_processes(server: Server, host: str, port: int, workers: int, ready=No
                     asyncio.run(serve(server, sock=sock))
                 except KeyboardInterrupt:
                     pass
-                except BaseException:
+                except BaseException as e:  # said here: this process ends without the parent's handlers
+                    print(f"geovideo: error: serving process {os.getpid()}: {e}", file=sys.stderr, flush=True)
                     code = 1
                 os._exit(code)
             children.append(pid)

@@ -5,8 +5,9 @@ event loop whose clock jumps to the next timer, over a model of the link.
 waits on a timer, the clock moves to the earliest one at once. :class:`SimulatedLink` is a
 :class:`~geovideo.net.client.RangeFetcher` whose requests are answered from the file in
 memory, each after a round-trip time, its bytes paced by the server's own token bucket and
-chunking (``geovideo serve --trace``) over the trace. A 300 s session takes well under a
-second instead of 300. Units as in :mod:`geovideo.net.shaping`.
+chunking (``geovideo serve --trace``) over the trace, so that sessions take the time of
+their computing, not of their video (``tests/bench/streaming.py`` checks them against real
+time). Units as in :mod:`geovideo.net.shaping`.
 """
 
 from __future__ import annotations

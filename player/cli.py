@@ -18,6 +18,7 @@ from geovideo.codec import clip as clipmod
 from geovideo.codec import geometry_video, mesh, post, smooth
 from geovideo.codec.container import GvsFile
 from geovideo.codec.errors import FormatError, MeshError
+from geovideo.net import StreamError
 
 PLAY_KEYS = (
     "space pauses, left/right seek one GOF, W wireframe, S smoothing on/off, N normal colours, G source mesh or "
@@ -144,9 +145,9 @@ def _check_output_folder(output: str) -> None:
         raise SystemExit(f"geovideo: error: {folder} does not exist (the folder of {output})")
 
 
-def _open(path: str) -> GvsFile:
+def _open(path: str, unpack_source: bool = True) -> GvsFile:
     """A .gvs file; one cut short (a partial download) opens with a note of what it lacks."""
-    f = GvsFile(path)
+    f = GvsFile(path, unpack_source)
     if not f.complete:
         _say(f"note: {f.missing()}; using what it holds")
     return f
@@ -444,6 +445,8 @@ def cmd_play(args) -> int:
         raise SystemExit("geovideo: error: --frames must be positive (0, in a window: until it is closed)")
     _check_view(args)
     _check_bpv(args)
+    if args.skip_late and not args.headless:
+        raise SystemExit("geovideo: error: --skip-late applies to --headless (a window always keeps the clock)")
     if args.bpv is not None and play.is_url(args.source):
         raise SystemExit("geovideo: error: --bpv applies to files; a URL is streamed at what the network allows")
     if not 0 <= args.lod <= 8:
@@ -458,13 +461,11 @@ def cmd_play(args) -> int:
         mode=args.mode, view=(args.azimuth, args.elevation, args.up), progress=None if args.quiet else _say,
         lod=args.lod, mesh=args.mesh,
     )  # fmt: skip
-    if not play.is_url(args.source):
-        f = _open(args.source)
+    if not play.is_url(args.source):  # the player opens it again: here only the index, for what it holds
+        f = _open(args.source, unpack_source=False)
         if f.holding() < len(f.gofs):  # the clip would loop into GOFs it lacks: play what it holds, once
             frames = min(frames, _held_frames(f)) if frames else _held_frames(f)
             _say(f"note: playing the {_held_frames(f)} frames it holds, once")
-    if args.skip_late and not args.headless:
-        raise SystemExit("geovideo: error: --skip-late applies to --headless (a window always keeps the clock)")
     if args.headless:
         stats = play.play(args.source, Path(args.out), frames, skip_late=args.skip_late, **common)
         what = f"wrote {stats.frames} frames to {args.out}"
@@ -775,10 +776,6 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if getattr(args, "fraction", None) is not None and not 0 <= args.fraction <= 1:
         raise SystemExit("geovideo: error: --fraction must be in [0, 1]")
-    try:
-        from geovideo.net.client import StreamError
-    except ImportError:  # aiohttp missing: nothing can raise it
-        StreamError = OSError  # noqa: N806
     try:
         return args.func(args)
     except KeyboardInterrupt:
