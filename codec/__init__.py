@@ -1,8 +1,9 @@
 """geovideo.codec: geometry videos to embedded bitstreams and back.
 
-Stages, one module each: ``mesh`` (sequences in and out, validation), ``cut`` (one cut for
-all frames), ``parametrize`` (stretch-minimizing map onto the square), ``sampling`` (the
-N x N grid), ``geometry_video`` (the three together, and the clip file), ``dwt`` (3D wavelet
+Stages, one module each: ``mesh`` (sequences in and out, validation; ``formats`` glTF and
+USD), ``cut`` (one cut for all frames), ``parametrize`` (stretch-minimizing map onto the
+square), ``sampling`` (the N x N grid), ``charts`` (several parts on one grid),
+``geometry_video`` (these together, and the clip file), ``dwt`` (3D wavelet
 transform, numpy reference) and ``dwt_cl`` (the same on OpenCL), ``speck`` (3D-SPECK, C
 core) and ``speck_reference`` (its pure-Python twin), ``container`` (the .gvs file, see
 FORMAT.md), ``clip`` (the pipeline over a whole geometry video), the post-processing of

@@ -14,7 +14,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from . import container, dwt, post, refine, source_mesh, speck
+from . import charts, container, dwt, post, refine, source_mesh, speck
 from .container import ClipHeader, GofEntry
 
 DEFAULT_PLANES = 22
@@ -132,7 +132,8 @@ def encode_clip(
     included. ``side`` is the post-processing's side information (a ``post.SideInfo``, left
     unchanged), stored in the header with the smoothing limits measured here once the GOFs
     are coded (``post.smoothing_limits``). ``source`` (a ``Source``) adds the connectivity
-    block and, with a precision, each GOF's refinement layer after its geometry video.
+    block and, with a precision, each GOF's refinement layer after its geometry video; a
+    multi-chart source (``charts``) leaves uncoded the coefficients that reach no tile pixel.
     """
     frames = np.asarray(frames)
     if frames.ndim != 4 or frames.shape[3] != 3:
@@ -161,11 +162,15 @@ def encode_clip(
         if progress:
             progress(f"KLT along time: {len(probe.temporal_basis)} bytes of basis")
 
+    tiles = source.connectivity.charts if source is not None else None
+    unseen = None if tiles is None else ~charts.seen(charts.labels(tiles, H) >= 0, spatial_levels)
     coeffs = []
     for k in range(probe.gof_count):
         chunk = frames[k * gof_size : k * gof_size + probe.gof_frames(k)]
         gof = np.ascontiguousarray(np.moveaxis(chunk - center, 3, 0), dtype=np.float32)
         coeffs.append(transform.forward(gof, _gof_plan(probe, len(chunk))))
+        if unseen is not None:  # a multi-chart video's coefficients that no tile pixel sees: not worth a bit
+            coeffs[-1][:, :, unseen] = 0
         if progress:
             progress(f"transform GOF {k + 1}/{probe.gof_count}")
     peak = max(float(np.abs(c).max()) for c in coeffs)

@@ -75,7 +75,18 @@ class ClipHeader:
             return None
         from . import source_mesh
 
-        return source_mesh.unpack(self.connectivity, self.vertices)
+        # a multi-chart layout needs a square grid: 0 fails its check otherwise
+        return source_mesh.unpack(self.connectivity, self.vertices, self.height if self.height == self.width else 0)
+
+    @functools.cached_property
+    def chart_labels(self) -> np.ndarray | None:
+        """``(H, W)``: each pixel's tile in a multi-chart video (-1 where empty), else None."""
+        conn = self.source
+        if conn is None or conn.charts is None:
+            return None
+        from . import charts
+
+        return charts.labels(conn.charts, self.height)
 
     @property
     def gof_count(self) -> int:

@@ -149,9 +149,12 @@ class EdgeGraph:
 
 
 def initial_cut(topo: Topology, edges: EdgeGraph) -> np.ndarray:
-    """``(E,) bool``: the boundary loops joined by shortest paths, or the diameter path."""
+    """``(E,) bool``: the boundary loops joined by shortest paths, or the diameter path; of a
+    surface with handles, a cut graph through them (``handle_cut``)."""
     g = edges.graph
     cut = topo.boundary_edges.copy()
+    if topo.euler + len(topo.loops) < 2:  # genus > 0
+        return handle_cut(topo, edges)
     if not topo.loops:
         d = csgraph.dijkstra(g, indices=0)
         a = int(np.argmax(d))
@@ -171,6 +174,51 @@ def initial_cut(topo: Topology, edges: EdgeGraph) -> np.ndarray:
         path = edges.path(pred, v)
         cut[path] = True
         joined |= set(topo.edges[path].ravel().tolist()) | left.pop(k)
+    return cut
+
+
+def handle_cut(topo: Topology, edges: EdgeGraph) -> np.ndarray:
+    """``(E,) bool``: a cut graph that opens a surface of any genus into a disk, by the
+    tree-cotree construction (Eppstein 2003; Erickson & Whittlesey 2005): a shortest-path
+    tree of the vertices, then a spanning tree of the faces across the other edges that
+    crosses the edges of longest loops first; every edge it does not cross is cut (with the
+    boundary), and dangling branches are pruned. What is left is the boundary and one short
+    loop through each handle, joined at the tree's root; ``global_cut`` then adds paths to
+    where the stretch is worst, as for any other start."""
+    V, E = edges.V, len(topo.edges)
+    a, b = topo.edges[:, 0], topo.edges[:, 1]
+    dist, pred = csgraph.dijkstra(edges.graph, indices=0, return_predecessors=True)
+    in_tree = np.zeros(E, bool)
+    child = np.flatnonzero(pred >= 0)
+    in_tree[[edges.index[min(int(p), int(v)) * V + max(int(p), int(v))] for p, v in zip(pred[child], child)]] = True
+    length = np.asarray(edges.graph[a, b]).ravel()
+    loop = dist[a] + dist[b] + length  # the loop each edge closes through the tree
+    dual = np.flatnonzero(~in_tree & ~topo.boundary_edges)
+    F = len(topo.face_edges)
+    weight = loop[dual].max() - loop[dual] + 1.0  # a minimum spanning tree of this crosses long loops first
+    f0, f1 = topo.edge_faces[dual, 0], topo.edge_faces[dual, 1]
+    tree = csgraph.minimum_spanning_tree(sparse.coo_matrix((weight, (f0, f1)), (F, F)).tocsr()).tocoo()
+    crossed = np.zeros(E, bool)
+    pair = {(int(x), int(y)): int(e) for x, y, e in zip(f0, f1, dual)}
+    for x, y in zip(tree.row.tolist(), tree.col.tolist()):
+        crossed[pair[(x, y)] if (x, y) in pair else pair[(y, x)]] = True
+    cut = ~crossed
+    degree = np.bincount(topo.edges[cut].ravel(), minlength=V)
+    at = {}  # vertex -> its cut edges, for the pruning
+    for e in np.flatnonzero(cut).tolist():
+        at.setdefault(int(a[e]), []).append(e)
+        at.setdefault(int(b[e]), []).append(e)
+    leaves = [v for v in range(V) if degree[v] == 1]
+    while leaves:
+        v = leaves.pop()
+        if degree[v] != 1:
+            continue
+        e = next(e for e in at[v] if cut[e])
+        cut[e] = False
+        for w in (int(a[e]), int(b[e])):
+            degree[w] -= 1
+            if degree[w] == 1:
+                leaves.append(w)
     return cut
 
 

@@ -78,7 +78,7 @@ def rate_distortion(
         for r, cut in enumerate(cuts):
             errors[r] += _gof_errors(dec, gvs, k, cut[k], refs, seq.faces, post, source)
         if floor is not None:
-            floor_errors += [refs[t].compare_grid(floor[t]) for t in mine]
+            floor_errors += [refs[t].compare_grid(floor[t], h.chart_labels) for t in mine]
         if progress:
             progress(f"GOF {k + 1}/{len(gvs.gofs)}: {len(mine)} frames at {len(rates)} rates")
     vertices = seq.vertices.shape[1]
@@ -123,7 +123,8 @@ def _gof_errors(dec, gvs: GvsFile, k: int, nbytes: int, refs: dict, faces, post,
         return [ref.compare(pos[t - first].astype(np.float64), faces) for t, ref in refs.items()]
     rec, _ = dec.decode_gof(k, gvs.payload(k, nbytes), post)
     tri = post.faces(rec) if post is not None else None
-    return [ref.compare(rec[t - first].reshape(-1, 3).astype(np.float64), frame_faces(rec[t - first], tri))
+    labels = gvs.header.chart_labels
+    return [ref.compare(rec[t - first].reshape(-1, 3).astype(np.float64), frame_faces(rec[t - first], tri, labels))
             for t, ref in refs.items()]  # fmt: skip
 
 

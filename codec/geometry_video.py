@@ -9,7 +9,8 @@ size asked for at conversion, 0 for the encoder's default). It also carries the 
 for the connectivity block and the refinement (``source_mesh``): ``faces (F, 3) int64``,
 ``uv (V, 2)`` each source vertex's place in the square on a grid of ``uv_bits`` bits,
 ``positions (T, V, 3) float32`` the source frames, and ``texcoords (K, 2)`` with
-``corner_texcoords (F, 3)`` where the source has ``vt``.
+``corner_texcoords (F, 3)`` where the source has ``vt``, and ``charts (C, 3)`` the tiles of
+a multi-chart video (``charts``; ``partners`` is then absent).
 """
 
 from __future__ import annotations
@@ -20,10 +21,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from scipy import sparse
 
-from . import cut, metrics, sampling, source_mesh
-from .errors import MeshError
-from .mesh import Sequence, validate
+from . import charts, cut, metrics, sampling, source_mesh
+from .errors import FormatError, MeshError
+from .mesh import Sequence, face_areas, topology, validate
 
 
 @dataclass
@@ -77,40 +79,108 @@ def convert(
     say = progress or (lambda msg: None)
     times = {}
     t0 = time.perf_counter()
-    topo = validate(seq)
+    topo = validate(seq, warn=say)
     times["validate"] = time.perf_counter() - t0
+    parts = charts.components(seq.faces, seq.vertices.shape[1])
     say(f"validated: {seq.frames} frames, {seq.vertices.shape[1]} vertices, {len(seq.faces)} faces, "
-        f"{len(topo.loops)} boundary loops")  # fmt: skip
+        f"{len(topo.loops)} boundary loops, {len(parts)} part{'s' if len(parts) > 1 else ''}")  # fmt: skip
     sub = seq.vertices[cut_frames(seq.frames, stretch_frames)]
     t0 = time.perf_counter()
     curvature = cut.curvature_of(sub, seq.faces, topo)  # the signal weights and the feature map both use it
-    res = cut.global_cut(sub, seq.faces, topo, rounds=cut_rounds, curvature=curvature, progress=say)
-    times["cut and parametrize"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    smp = sampling.sampler(res.disk, res.uv, size)
-    frames = smp.sample(seq.vertices)
-    partners = sampling.partners(res.disk, res.uv, size)
-    features = sampling.pixel_features(smp, sub[0], seq.faces, curvature)
-    times["sample"] = time.perf_counter() - t0
-    say(f"sampled {seq.frames} frames on {size}x{size}: stretch {res.stretch:.4f}, "
-        f"{int(res.cut.sum())} cut edges, {len(res.disk.boundary)} boundary vertices")  # fmt: skip
-    info = {"times": times, "cut_edges": int(res.cut.sum()), "cut_rounds": res.rounds}
     bits = source_mesh.uv_bits_for(size)
-    uv = source_mesh.quantize_uv(source_mesh.source_uv(res.disk.lift, res.uv, seq.vertices.shape[1]), bits)
-    conn = source_mesh.Connectivity(seq.faces, uv, bits, seq.texcoords, seq.corner_texcoords)
-    return GeometryVideo(frames, seq.vertices.shape[1], partners, features, res.stretch, info=info,
+    if len(parts) == 1:
+        res = cut.global_cut(sub, seq.faces, topo, rounds=cut_rounds, curvature=curvature, progress=say)
+        times["cut and parametrize"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        smp = sampling.sampler(res.disk, res.uv, size)
+        partners = sampling.partners(res.disk, res.uv, size)
+        features = sampling.pixel_features(smp, sub[0], seq.faces, curvature)
+        uv = source_mesh.quantize_uv(source_mesh.source_uv(res.disk.lift, res.uv, seq.vertices.shape[1]), bits)
+        stretch, tiles = res.stretch, None
+        info = {"cut_edges": int(res.cut.sum()), "cut_rounds": res.rounds}
+    else:
+        smp, features, uv, stretch, tiles = _charts(seq, sub, parts, size, cut_rounds, curvature, say)
+        times["cut and parametrize"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        partners = None  # the boundary map stitches one square's perimeter: none here (post.py)
+        uv = charts.snap(source_mesh.quantize_uv(uv, bits), tiles, size)
+        info = {"charts": len(tiles)}
+    frames = smp.sample(seq.vertices)
+    times["sample"] = time.perf_counter() - t0
+    say(f"sampled {seq.frames} frames on {size}x{size}: stretch {stretch:.4f}")
+    info["times"] = times
+    conn = source_mesh.Connectivity(seq.faces, uv, bits, seq.texcoords, seq.corner_texcoords, tiles)
+    return GeometryVideo(frames, seq.vertices.shape[1], partners, features, stretch, info=info,
                          connectivity=conn, positions=seq.vertices.astype(np.float32))  # fmt: skip
 
 
+def _charts(seq: Sequence, sub: np.ndarray, parts: list[np.ndarray], size: int, rounds: int, curvature, say):
+    """A multi-chart geometry video's sampler (its empty pixels filled), feature map, source
+    uv (unquantized), stretch (area-weighted over parts) and tiles: each part cut and
+    parametrized on its own, turned to the same orientation in the square (the connectivity
+    block's face walk assumes one), and placed on its tile (``charts``)."""
+    V = seq.vertices.shape[1]
+    part_of = np.empty(V, np.int64)
+    for k, verts in enumerate(parts):
+        part_of[verts] = k
+    found = []
+    for k, verts in enumerate(parts):
+        remap = np.full(V, -1, np.int64)
+        remap[verts] = np.arange(len(verts))
+        faces = remap[seq.faces[part_of[seq.faces[:, 0]] == k]]
+        xyz = sub[:, verts]
+        res = cut.global_cut(xyz, faces, topology(faces, len(verts), f"part {k + 1}"), rounds=rounds,
+                             curvature=curvature[verts])  # fmt: skip
+        q = res.uv[res.disk.faces]
+        cross = (q[:, 1, 0] - q[:, 0, 0]) * (q[:, 2, 1] - q[:, 0, 1]) - (q[:, 1, 1] - q[:, 0, 1]) * (
+            q[:, 2, 0] - q[:, 0, 0]
+        )
+        if cross.sum() < 0:  # mirrored: turn it over
+            res.uv[:, 0] = 1 - res.uv[:, 0]
+        area = float(face_areas(xyz, faces).sum(axis=-1).mean())
+        found.append((verts, faces, res, area))
+        say(f"part {k + 1}/{len(parts)}: {len(verts)} vertices, {int(res.cut.sum())} cut edges, "
+            f"stretch {res.stretch:.4f}")  # fmt: skip
+    tiles = charts.layout([f[3] for f in found], size)
+    say(
+        f"{len(tiles)} charts packed on {size}x{size}: tiles of {', '.join(str(n) for n in tiles[:8, 2])}"
+        + (" ..." if len(tiles) > 8 else "")
+        + f" pixels, {np.mean(charts.labels(tiles, size) < 0):.1%} empty"
+    )
+    rows, cols, vals = [], [], []
+    features = np.zeros((size, size), np.float32)
+    uv = np.zeros((V, 2))
+    for (verts, faces, res, _), (r, c, n) in zip(found, tiles):
+        smp = sampling.sampler(res.disk, res.uv, int(n))
+        m = smp.matrix.tocoo()
+        i, j = np.divmod(m.row, n)
+        rows.append((r + i) * size + c + j)
+        cols.append(verts[m.col])
+        vals.append(m.data)
+        features[r : r + n, c : c + n] = sampling.pixel_features(smp, sub[0][verts], faces, curvature[verts])
+        uv[verts] = charts.place(source_mesh.source_uv(res.disk.lift, res.uv, len(verts)), (r, c, n), size)
+    matrix = sparse.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), (size * size, V))
+    smp = sampling.Sampler(size, matrix.tocsr(), None, charts.Fill.of(tiles, size))
+    weights = np.array([f[3] for f in found])
+    stretch = float(np.sum(weights * [f[2].stretch for f in found]) / weights.sum())
+    return smp, features, uv, stretch, tiles
+
+
 def remeshing_error(
-    seq: Sequence, frames: np.ndarray, which: np.ndarray | None = None, samples: int = metrics.DEFAULT_SAMPLES
+    seq: Sequence,
+    frames: np.ndarray,
+    which: np.ndarray | None = None,
+    samples: int = metrics.DEFAULT_SAMPLES,
+    tiles: np.ndarray | None = None,
 ) -> list[metrics.FrameError]:
-    """RMS between the original frames ``which`` (all by default) and geometry images ``frames``."""
+    """RMS between the original frames ``which`` (all by default) and geometry images ``frames``
+    (of a multi-chart video when ``tiles`` are given)."""
     which = np.arange(seq.frames) if which is None else which
+    labels = None if tiles is None else charts.labels(tiles, frames.shape[1])
     out = []
     for t in which:
         ref = metrics.OriginalFrame(seq.vertices[t], seq.faces, samples)
-        out.append(ref.compare_grid(frames[t]))
+        out.append(ref.compare_grid(frames[t], labels))
     return out
 
 
@@ -128,6 +198,8 @@ def save(path: str | Path, gv: GeometryVideo) -> None:
         extra.update(faces=c.faces, uv=c.uv, uv_bits=np.int64(c.uv_bits), positions=gv.positions)
         if c.texcoords is not None:
             extra.update(texcoords=c.texcoords, corner_texcoords=c.corner_texcoords)
+        if c.charts is not None:
+            extra.update(charts=c.charts)
     with open(path, "wb") as f:
         np.savez(f, frames=gv.frames, vertices=np.int64(gv.vertices), stretch=np.float64(gv.stretch),
                  gof=np.int64(gv.gof), **extra)  # fmt: skip
@@ -161,14 +233,14 @@ def load(path: str | Path) -> GeometryVideo:
         raise MeshError(f"{path}: 'features' must be {frames.shape[1:3]}, got {features.shape}")
     if not 0 <= gof <= 64:
         raise MeshError(f"{path}: 'gof' must be 0..64, got {gof}")
-    conn, positions = _source(path, source, frames.shape[0], vertices) if source else (None, None)
+    conn, positions = _source(path, source, frames.shape[0], vertices, N) if source else (None, None)
     return GeometryVideo(frames, vertices, partners, features, stretch, gof, connectivity=conn, positions=positions)
 
 
-SOURCE_KEYS = ("faces", "uv", "uv_bits", "positions", "texcoords", "corner_texcoords")
+SOURCE_KEYS = ("faces", "uv", "uv_bits", "positions", "texcoords", "corner_texcoords", "charts")
 
 
-def _source(path, z: dict, frames: int, vertices: int):
+def _source(path, z: dict, frames: int, vertices: int, size: int):
     """The clip file's source mesh, checked; ``MeshError`` naming the array that is wrong."""
     missing = [k for k in SOURCE_KEYS[:4] if k not in z]
     if missing:
@@ -191,5 +263,12 @@ def _source(path, z: dict, frames: int, vertices: int):
         if len(tc) == 0 or ct.min() < 0 or ct.max() >= len(tc):
             raise MeshError(f"{path}: 'corner_texcoords' refer outside 'texcoords'")
         tc, ct = tc.astype(np.float32), ct.astype(np.int64)
-    conn = source_mesh.Connectivity(faces, source_mesh.quantize_uv(uv, bits), bits, tc, ct)
-    return conn, positions.astype(np.float32)
+    tiles, uv = None, source_mesh.quantize_uv(uv, bits)
+    if "charts" in z:
+        tiles = z["charts"].astype(np.int64)
+        try:
+            charts.check(tiles, size)
+            uv = charts.snap(uv, tiles, size)
+        except FormatError as e:
+            raise MeshError(f"{path}: 'charts': {e}") from None
+    return source_mesh.Connectivity(faces, uv, bits, tc, ct, tiles), positions.astype(np.float32)

@@ -4,8 +4,9 @@ A sequence is ``vertices (T, V, 3) float64`` over one ``faces (F, 3) int64``. It
 a folder or glob of OBJ frames (natural order: 2 before 10), or from one OBJ whose sibling
 ``.pc2`` point cache holds every frame; vertex order is kept exactly as in the files.
 ``validate`` checks what a geometry video needs and raises ``MeshError`` naming the frame and
-the problem: one connected, edge- and vertex-manifold, consistently oriented surface of
-genus 0 (boundaries allowed: they join the cut), finite coordinates, no degenerate faces.
+the problem: an edge- and vertex-manifold, consistently oriented surface (of any number of
+parts, any genus, boundaries allowed: they join the cut), finite coordinates, no face that
+repeats a vertex; faces of zero area in some frames only draw a warning.
 """
 
 from __future__ import annotations
@@ -191,8 +192,16 @@ def mesh_files(spec: str | Path) -> list[Path]:
     return sorted(files, key=_natural_key)
 
 
-def load(spec: str | Path) -> Sequence:
-    """Load MESHES: a folder or glob of OBJ frames, or an OBJ with a sibling ``.pc2``."""
+def load(spec: str | Path, frame_rate: float = 30.0) -> Sequence:
+    """Load MESHES: a folder or glob of OBJ frames, an OBJ with a sibling ``.pc2``, a glTF
+    (posed at ``frame_rate``) or a USD file (``formats``)."""
+    suffix = Path(spec).suffix.lower()
+    if suffix in (".glb", ".gltf", ".usd", ".usda", ".usdc"):
+        from . import formats
+
+        if not Path(spec).is_file():
+            raise MeshError(f"{spec}: does not exist")
+        return formats.read_gltf(spec, frame_rate) if suffix in formats.GLTF_SUFFIXES else formats.read_usd(spec)
     files = mesh_files(spec)
     if len(files) == 1 and files[0].with_suffix(".pc2").is_file():
         vertices, faces, tex = read_textured_obj(files[0])
@@ -319,8 +328,9 @@ def _boundary_loops(he: np.ndarray, interior: np.ndarray) -> list[np.ndarray]:
 # ---------------------------------------------------------------- validation
 
 
-def validate(seq: Sequence) -> Topology:
-    """Check ``seq`` for a geometry video; return its topology or raise ``MeshError``."""
+def validate(seq: Sequence, warn=None) -> Topology:
+    """Check ``seq`` for a geometry video; return its topology or raise ``MeshError``. Faces
+    of zero area in some frames are allowed: ``warn(message)`` names them."""
     V, F = seq.vertices.shape[1], len(seq.faces)
     if seq.vertices.ndim != 3 or seq.vertices.shape[2] != 3:
         raise MeshError(f"vertices must be (T, V, 3), got {seq.vertices.shape}")
@@ -340,27 +350,26 @@ def validate(seq: Sequence) -> Topology:
     unused = np.setdiff1d(np.arange(V), seq.faces.ravel())
     if len(unused):
         raise MeshError(f"vertex {unused[0] + 1} is not in any face ({len(unused)} such vertices)")
-    for t in range(seq.frames):
-        area = face_areas(seq.vertices[t], seq.faces)
-        ext = np.ptp(seq.vertices[t], axis=0).max()
-        zero = area <= 1e-14 * ext * ext
+    frames, faces = degenerate_faces(seq.vertices, seq.faces)
+    if len(faces) and warn is not None:
+        names = ", ".join(str(f + 1) for f in faces[:5]) + (" ..." if len(faces) > 5 else "")
+        when = ", ".join(seq.frame_name(t) for t in frames[:3]) + (" ..." if len(frames) > 3 else "")
+        warn(f"warning: {len(faces)} face{'s' if len(faces) > 1 else ''} ({names}) of zero area in "
+             f"{len(frames)} frame{'s' if len(frames) > 1 else ''} ({when}); the stretch counts each face by its "
+             "area, so they weigh nothing there")  # fmt: skip
+    return topology(seq.faces, V)
+
+
+def degenerate_faces(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The frames in which some face has zero area (relative to the frame's extent), and those faces."""
+    hit_frames, hit_faces = [], np.zeros(len(faces), bool)
+    for t in range(len(vertices)):
+        ext = np.ptp(vertices[t], axis=0).max()
+        zero = face_areas(vertices[t], faces) <= 1e-14 * ext * ext
         if zero.any():
-            raise MeshError(f"{seq.frame_name(t)}: face {np.argmax(zero) + 1} is degenerate (zero area)")
-    topo = topology(seq.faces, V)
-    n_comp = csgraph.connected_components(_adjacency(topo.edges, V), directed=False)[0]
-    if n_comp > 1:
-        raise MeshError(f"the mesh has {n_comp} connected components; a geometry video needs one")
-    genus = (2 - topo.euler - len(topo.loops)) // 2
-    if genus > 0:
-        raise MeshError(
-            f"the mesh has genus {genus} (Euler characteristic {topo.euler}, {len(topo.loops)} boundary loops); "
-            "only genus 0 is supported"
-        )
-    return topo
-
-
-def _adjacency(edges: np.ndarray, n: int) -> sparse.csr_matrix:
-    return sparse.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n)).tocsr()
+            hit_frames.append(t)
+            hit_faces |= zero
+    return np.array(hit_frames, np.int64), np.flatnonzero(hit_faces)
 
 
 def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _geometry
+from .charts import grid_faces
 from .clip import bits_per_vertex  # noqa: F401  (defined with the encoder, offered here with the metric)
 from .mesh import face_areas, split_quads
 
@@ -130,9 +131,13 @@ class OriginalFrame:
         rms_b = np.sqrt(self.distance.sqdist(surface_samples(vertices, faces, self.samples, self.seed + 1)).mean())
         return FrameError(float(rms_f), float(rms_b), self.diagonal)
 
-    def compare_grid(self, grid: np.ndarray) -> FrameError:
-        """The same against a geometry image ``grid (N, N, 3)``, quads split on the shorter diagonal."""
-        return self.compare(grid.reshape(-1, 3).astype(np.float64), split_quads(grid))
+    def compare_grid(self, grid: np.ndarray, labels: np.ndarray | None = None) -> FrameError:
+        """The same against a geometry image ``grid (N, N, 3)``, quads split on the shorter
+        diagonal; in a multi-chart video (``labels``, ``charts.labels``) those within one tile."""
+        faces = split_quads(grid)
+        return self.compare(
+            grid.reshape(-1, 3).astype(np.float64), faces if labels is None else grid_faces(faces, labels)
+        )
 
 
 def surface_rms(m_vertices, m_faces, r_vertices, r_faces, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> FrameError:

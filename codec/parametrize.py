@@ -198,8 +198,9 @@ def minimize_stretch(
     start, best, history = st, uv, [st.norm]
     factor, since = np.ones(len(uv)), 0
     for it in range(iterations):
-        factor = factor / np.maximum(st.per_vertex(faces, len(uv)), 1e-12)
-        factor /= factor.max()
+        sigma = np.nan_to_num(st.per_vertex(faces, len(uv)), nan=1e12, posinf=1e12)
+        factor = factor / np.clip(sigma, 1e-12, 1e12)
+        factor = np.maximum(factor / factor.max(), 1e-12)  # a crowded start (stretch overflowing) keeps every weight
         uv = solve(base @ sparse.diags(factor), boundary, uv_boundary)  # w_ij <- w_ij / sigma_j, accumulated
         st = stretch(uv, metric)
         history.append(st.norm)

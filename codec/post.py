@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import mesh, smooth, stitch
+from . import charts, mesh, smooth, stitch
 from .errors import FormatError
 
 STEPS = ("stitch", "smooth", "triangulate")
@@ -221,6 +221,8 @@ def _device(transform):
     return PostCL(transform.queue)
 
 
-def frame_faces(frame: np.ndarray, faces: np.ndarray | None) -> np.ndarray:
-    """``faces`` if given, else the shorter-diagonal split of ``frame``."""
-    return mesh.split_quads(frame) if faces is None else faces
+def frame_faces(frame: np.ndarray, faces: np.ndarray | None, labels: np.ndarray | None = None) -> np.ndarray:
+    """``faces`` if given, else the shorter-diagonal split of ``frame``; of a multi-chart
+    video's (``labels``: ``ClipHeader.chart_labels``), those within one tile."""
+    faces = mesh.split_quads(frame) if faces is None else faces
+    return faces if labels is None else charts.grid_faces(faces, labels)

@@ -24,11 +24,12 @@ from .cut import Disk
 @dataclass
 class Sampler:
     """``matrix (N*N, V)``: pixels from mesh vertices; ``face (N, N)``: the original face
-    each pixel lies in."""
+    each pixel lies in; ``fill`` (a ``charts.Fill``) the empty pixels of a multi-chart grid."""
 
     size: int
     matrix: sparse.csr_matrix
-    face: np.ndarray
+    face: np.ndarray | None
+    fill: object | None = None
 
     def sample(self, xyz: np.ndarray) -> np.ndarray:
         """Frames ``(T, N, N, 3) float32`` from mesh frames ``xyz (T, V, 3)``."""
@@ -37,7 +38,10 @@ class Sampler:
         for t0 in range(0, T, 16):  # 16 frames at a time: float64 temporaries stay small on long clips
             part = xyz[t0 : t0 + 16]
             flat = np.moveaxis(part, 0, 1).reshape(V, -1)
-            img = (self.matrix @ flat).reshape(self.size, self.size, len(part), 3)
+            img = self.matrix @ flat
+            if self.fill is not None:
+                img = self.fill.apply(img)
+            img = img.reshape(self.size, self.size, len(part), 3)
             out[t0 : t0 + len(part)] = np.moveaxis(img, 2, 0)
         return out
 

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import charts
 from .errors import FormatError
 
 FIXED = struct.Struct("<IIBBBBI")  # faces F, texcoords K, uv bits, orientation, vt method, flags, parts
@@ -50,6 +51,7 @@ class Connectivity:
     uv_bits: int = 16
     texcoords: np.ndarray | None = None
     corner_texcoords: np.ndarray | None = None
+    charts: np.ndarray | None = None  # (C, 3) tiles (row, column, side) of a multi-chart video (charts.py)
 
     @property
     def vertices(self) -> int:
@@ -387,13 +389,16 @@ def pack(conn: Connectivity) -> bytes:
         # float32 bit patterns as byte planes, then lzma: exact, and the exponents compress
         streams += [vt_stream, _deflate(tc.view(np.uint8).reshape(-1, 4).T.tobytes())]
         flags |= 1
+    if conn.charts is not None:
+        streams.append(np.asarray(conn.charts, "<u2").tobytes())  # (row, column, side) per tile, as they are
+        flags |= 2
     fixed = FIXED.pack(len(faces), K, conn.uv_bits, 1 if sign > 0 else 0, vt_method, flags, len(streams))
     return fixed + b"".join(PART.pack(len(s)) for s in streams) + b"".join(streams)
 
 
-def unpack(data: bytes, vertices: int) -> Connectivity:
-    """The connectivity of a mesh of ``vertices`` from its block; ``FormatError`` naming the
-    part that is wrong."""
+def unpack(data: bytes, vertices: int, size: int) -> Connectivity:
+    """The connectivity of a mesh of ``vertices`` on a ``size`` x ``size`` grid from its
+    block; ``FormatError`` naming the part that is wrong."""
     if vertices < 3:
         raise FormatError("connectivity block: the header gives fewer than 3 source vertices")
     if len(data) < FIXED.size:
@@ -401,9 +406,9 @@ def unpack(data: bytes, vertices: int) -> Connectivity:
     F, K, bits, orient, vt_method, flags, parts = FIXED.unpack_from(data)
     if not 1 <= F <= MAX_FACES or K > MAX_TEXCOORDS:
         raise FormatError(f"connectivity block: {F} faces or {K} texture coordinates out of range")
-    if not 8 <= bits <= 24 or orient > 1 or vt_method >= len(METHODS) or flags & ~1:
+    if not 8 <= bits <= 24 or orient > 1 or vt_method >= len(METHODS) or flags & ~3:
         raise FormatError("connectivity block: uv bits, a method or the flags are invalid")
-    if parts != (6 if flags & 1 else 4) or (K > 0) != bool(flags & 1):
+    if parts != 4 + (2 if flags & 1 else 0) + (flags & 2) // 2 or (K > 0) != bool(flags & 1):
         raise FormatError(f"connectivity block: {parts} streams do not match its flags")
     pos = FIXED.size + parts * PART.size
     if len(data) < pos:
@@ -429,4 +434,11 @@ def unpack(data: bytes, vertices: int) -> Connectivity:
         if not np.all(np.isfinite(tc)):
             raise FormatError("connectivity block: a texture coordinate is not finite")
         conn.texcoords, conn.corner_texcoords = tc.astype(np.float32), ct.reshape(F, 3)
+    if flags & 2:
+        tiles = streams[-1]
+        if len(tiles) % 6:
+            raise FormatError("charts: the tiles stream is not rows of three uint16")
+        conn.charts = np.frombuffer(tiles, "<u2").reshape(-1, 3).astype(np.int64)
+        charts.check(conn.charts, size)
+        conn.uv = charts.snap(conn.uv, conn.charts, size)
     return conn

@@ -107,3 +107,92 @@ def creature(frames: int = 64, subdivisions: int = 5) -> tuple[np.ndarray, np.nd
             p = base + _rotate(p - base, axis, angle)
         out[k] = p + np.array([0.0, 0.0, 0.05 * np.sin(4 * np.pi * t[k, 0])])
     return out, faces
+
+
+def torus(n: int = 32, m: int = 12, major: float = 1.0, minor: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
+    """A closed genus-1 torus about the z axis: ``vertices (n m, 3)``, ``faces (2 n m, 3)`` (outward)."""
+    i, j = np.meshgrid(np.arange(n), np.arange(m), indexing="ij")
+    a, b = 2 * np.pi * i.ravel() / n, 2 * np.pi * j.ravel() / m
+    v = np.stack([(major + minor * np.cos(b)) * np.cos(a), (major + minor * np.cos(b)) * np.sin(a),
+                  minor * np.sin(b)], -1)  # fmt: skip
+    k = lambda x, y: (x % n) * m + (y % m)  # noqa: E731
+    x, y = i.ravel(), j.ravel()
+    f = np.concatenate([np.stack([k(x, y), k(x + 1, y), k(x + 1, y + 1)], 1),
+                        np.stack([k(x, y), k(x + 1, y + 1), k(x, y + 1)], 1)])  # fmt: skip
+    return v, f.astype(np.int64)
+
+
+def multi_part_creature(frames: int = 64, subdivisions: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """``creature`` with parts as artists make them: two eyes (small closed spheres) that ride
+    on its head, and a detached ring (a torus: genus 1) spinning and bobbing over its back.
+    Four connected components; vertices ``(T, V, 3)`` and faces ``(F, 3)``."""
+    body, faces = creature(frames, subdivisions)
+    head = np.argmax(body[0] @ np.array([1.0, 0.0, 0.8]))  # the head's tip: the eyes follow it
+    ev, ef = icosphere(2)
+    parts, part_faces, count = [body], [faces], len(body[0])
+    for side in (1, -1):
+        offset = np.array([-0.12, 0.14 * side, 0.02])
+        parts.append(body[:, head][:, None, :] + offset + 0.07 * ev[None])
+        part_faces.append(ef + count)
+        count += len(ev)
+    rv, rf = torus(40, 10, 0.45, 0.08)
+    t = np.arange(frames) / 32.0
+    spin = 2 * np.pi * t / 2
+    ring = np.empty((frames, len(rv), 3))
+    for k in range(frames):
+        c, s = np.cos(spin[k]), np.sin(spin[k])
+        tilt = _rotate(rv, np.array([1.0, 0.0, 0.0]), np.full(len(rv), 0.5))  # tilted, so it shows its hole
+        ring[k] = tilt @ np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]]) + [
+            -0.2,
+            0.0,
+            1.1 + 0.1 * np.sin(4 * np.pi * t[k]),
+        ]
+    parts.append(ring)
+    part_faces.append(rf + count)
+    return np.concatenate(parts, axis=1), np.concatenate(part_faces)
+
+
+def double_torus(frames: int = 32, cells: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """An animated genus-2 surface: a plate with two holes (the boundary of a voxel solid,
+    ``cells`` voxels per unit, rounded by Taubin smoothing), bending and twisting over time.
+    Vertices ``(T, V, 3)`` and faces ``(F, 3)`` of one closed piece."""
+    w, h, d = 6 * cells, 3 * cells, cells  # the plate, in voxels
+    solid = np.zeros((w + 2, h + 2, d + 2), bool)
+    solid[1:-1, 1:-1, 1:-1] = True
+    for x0 in (cells, 4 * cells):  # two square holes through the plate
+        solid[1 + x0 : 1 + x0 + cells, 1 + cells : 1 + 2 * cells, :] = False
+    index: dict[tuple[int, int, int], int] = {}
+    quads = []
+    for axis in range(3):
+        step = np.eye(3, dtype=int)[axis]
+        a, b = np.eye(3, dtype=int)[(axis + 1) % 3], np.eye(3, dtype=int)[(axis + 2) % 3]
+        inside = solid & ~np.roll(solid, -1, axis)  # a filled voxel whose + neighbour is empty
+        outside = ~solid & np.roll(solid, -1, axis)
+        for cells_, flip in ((inside, False), (outside, True)):
+            for p in np.argwhere(cells_):
+                o = p + step  # the face lies on the voxel's + side
+                ring = [o, o + a, o + a + b, o + b]
+                if flip:
+                    ring = ring[::-1]
+                quads.append([index.setdefault(tuple(int(c) for c in q), len(index)) for q in ring])
+    q = np.array(quads)
+    faces = np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]]).astype(np.int64)
+    v = np.array(list(index), float) / cells
+    v -= v.mean(axis=0)
+    nb = [set() for _ in range(len(v))]
+    for f in faces:
+        for x in range(3):
+            nb[f[x]].update((f[(x + 1) % 3], f[(x + 2) % 3]))
+    ring_ = [np.array(sorted(s)) for s in nb]
+    for k in range(40):  # Taubin smoothing: rounds the voxel steps without shrinking much
+        lam = 0.5 if k % 2 == 0 else -0.53
+        v = v + lam * (np.array([v[r].mean(axis=0) for r in ring_]) - v)
+    t = np.arange(frames)[:, None] / 16.0
+    out = np.empty((frames, *v.shape))
+    for k in range(frames):
+        bend = 0.25 * np.sin(2 * np.pi * t[k, 0])
+        twist = 0.3 * np.sin(2 * np.pi * t[k, 0] + 1.0) * v[:, 0] / 3
+        p = _rotate(v, np.array([1.0, 0.0, 0.0]), twist)
+        p[:, 2] += bend * p[:, 0] ** 2
+        out[k] = p
+    return out, faces

@@ -63,8 +63,10 @@ def _convert(spec: str, args) -> tuple[geometry_video.GeometryVideo, mesh.Sequen
     """Load MESHES and turn them into a geometry video, with progress on stderr."""
     t0 = time.perf_counter()
     quiet = getattr(args, "quiet", False)
+    if not 0 < args.frame_rate <= 1000:
+        raise SystemExit(f"geovideo: error: --frame-rate must be in (0, 1000], got {args.frame_rate:g}")
     say = (lambda msg: None) if quiet else (lambda msg: _say(f"[{time.perf_counter() - t0:6.1f} s] {msg}"))
-    seq = mesh.load(spec)
+    seq = mesh.load(spec, args.frame_rate)
     say(f"loaded {spec}: {seq.frames} frames")
     size = geometry_video.auto_size(seq.vertices.shape[1]) if args.size == "auto" else int(args.size)
     if args.size == "auto":
@@ -78,7 +80,8 @@ def _report_remeshing(seq: mesh.Sequence, gv: geometry_video.GeometryVideo, coun
         return
     which = geometry_video.cut_frames(seq.frames, count)
     t0 = time.perf_counter()
-    errs = geometry_video.remeshing_error(seq, gv.frames, which)
+    tiles = gv.connectivity.charts if gv.connectivity is not None else None
+    errs = geometry_video.remeshing_error(seq, gv.frames, which, tiles=tiles)
     worst = max(errs, key=lambda e: e.rms)
     mean = float(np.mean([e.rms for e in errs]))
     _say(f"remeshing error (RMS) over {len(which)} of {seq.frames} frames: mean {mean:.3e}, worst {worst.rms:.3e} "
@@ -114,12 +117,19 @@ def cmd_encode(args) -> int:
     frames, vertices = gv.frames, gv.vertices
     gof = args.gof or gv.gof or 16
     source = None
+    multi = gv.connectivity is not None and gv.connectivity.charts is not None
+    if multi and args.no_connectivity:
+        raise SystemExit(f"geovideo: error: {args.source} has {len(gv.connectivity.charts)} charts, whose layout "
+                         "travels in the connectivity block: --no-connectivity cannot apply")  # fmt: skip
     if gv.connectivity is not None and not args.no_connectivity:
         source = clipmod.Source(gv.connectivity, gv.positions, args.precision or None)
     elif gv.connectivity is None and not args.quiet:
         _say("note: no source mesh in the clip (made by an older convert?): the file decodes to the grid only")
     side = None
-    if not args.no_side_info:
+    if multi and not args.no_side_info and not args.quiet:
+        _say("note: no post-processing side information for a multi-chart video (its boundary map stitches one "
+             "square's perimeter)")  # fmt: skip
+    elif not args.no_side_info:
         side = post.side_info(frames, gv.features, args.feature_threshold)
         if not args.quiet:
             what = "boundary map" + (" and feature blocks" if gv.features is not None else " (no features in the clip)")
@@ -235,11 +245,14 @@ def cmd_decode(args) -> int:
     h = f.header
     _check_bpv(args)  # --fraction is checked in main, for every command
     use_source = _mesh(h, args) == "source"
-    fmt = args.format or ("npz" if _is_clip(args.output) else "pc2" if args.output.lower().endswith(".pc2") else "obj")
-    if fmt == "pc2" and not use_source:
-        raise SystemExit(
-            "geovideo: error: --format pc2 needs the source mesh (a point cache of the grid is not a mesh)"
-        )
+    suffix = Path(args.output).suffix.lower()
+    fmt = args.format or ("npz" if _is_clip(args.output) else "pc2" if suffix == ".pc2" else
+                          "usd" if suffix in (".usd", ".usda", ".usdc") else "obj")  # fmt: skip
+    if fmt in ("pc2", "usd") and not use_source:
+        raise SystemExit(f"geovideo: error: --format {fmt} needs the source mesh (a point cache of the grid is not "
+                         "a mesh)")  # fmt: skip
+    if fmt == "usd" and suffix not in (".usd", ".usda", ".usdc"):
+        raise SystemExit("geovideo: error: --format usd writes one file: name it OUT.usd, OUT.usda or OUT.usdc")
     if args.bpv is not None:
         cuts = clipmod.prefix_for_bpv(h, f.gofs, args.bpv, f.index_bytes)
     else:
@@ -262,7 +275,7 @@ def cmd_decode(args) -> int:
         folder.mkdir(parents=True, exist_ok=True)
         write = mesh.write_obj if fmt == "obj" else mesh.write_ply
         for t in range(frames):
-            tri = post.frame_faces(out[t], faces[t // h.gof_size])
+            tri = post.frame_faces(out[t], faces[t // h.gof_size], h.chart_labels)
             write(folder / f"frame_{t + 1:04d}.{fmt}", out[t].reshape(-1, 3), tri)
     v = h.vertices or h.height * h.width
     _say(f"wrote {args.output}: {frames} frames ({fmt}) from {used} bytes "
@@ -277,6 +290,11 @@ def _write_source(output: str, fmt: str, positions: np.ndarray, h) -> None:
     conn = h.source
     if fmt == "pc2":
         mesh.write_pc2(output, positions, 0.0, 1.0)
+        return
+    if fmt == "usd":
+        from geovideo.codec import formats
+
+        formats.write_usd(output, positions, conn.faces, h.frame_rate, conn.texcoords, conn.corner_texcoords)
         return
     if fmt == "npz":
         np.savez(output, positions=positions, faces=conn.faces)
@@ -310,8 +328,8 @@ def cmd_eval(args) -> int:
         except ImportError:
             raise SystemExit("geovideo: error: --plot needs matplotlib: pip install 'geovideo[plot]'") from None
         _check_output_folder(args.plot)
-    seq = mesh.load(args.meshes)
     f = GvsFile(args.file)
+    seq = mesh.load(args.meshes, f.header.frame_rate)  # a glTF is posed at the rate the file plays at
     if not f.complete:
         raise SystemExit(f"geovideo: error: {f.missing()}; eval needs the whole file")
     which = None if args.frames == 0 else geometry_video.cut_frames(seq.frames, args.frames)
@@ -373,12 +391,12 @@ def cmd_demo(args) -> int:
     return 0
 
 
-def _mesh(h, args) -> str:
+def _mesh(h, args, drawing: bool = False) -> str:
     """--mesh, or by default the source mesh where the file has one (``play.pick_mesh``)."""
     from geovideo.player.play import pick_mesh
 
     try:
-        return pick_mesh(h, args.mesh)
+        return pick_mesh(h, args.mesh, drawing)
     except ValueError as e:
         raise SystemExit(f"geovideo: error: {args.file}: {e}") from None
 
@@ -413,7 +431,7 @@ def cmd_render(args) -> int:
         n = f.gofs[k].length
     n = min(n, f.held[k])
     _check_lod(args, h)
-    use_source = _mesh(h, args) == "source"
+    use_source = _mesh(h, args, drawing=True) == "source"
     dec = clipmod.ClipDecoder(h, _transform(args.backend))
     ctx = render.headless_context()
     r = render.Renderer(ctx, args.width, args.height)
@@ -527,8 +545,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     meshes_help = (
-        "MESHES: a folder or glob of OBJ frames (natural order), or an OBJ whose sibling .pc2 holds the frames"
+        "MESHES: a folder or glob of OBJ frames (natural order), an OBJ whose sibling .pc2 holds the frames, a glTF "
+        "2.0 file (.glb/.gltf: every mesh of the scene, morph targets and skins posed at --frame-rate; needs "
+        "geovideo[gltf]) or a USD file (.usd/.usda/.usdc: every UsdGeomMesh at its points' time samples; needs "
+        "geovideo[usd]). Several parts, handles and faces that collapse in some frames are fine."
     )
+    frame_rate = dict(
+        type=float, default=30.0,
+        help="frames per second: the rate a glTF animation is sampled at, and the playback rate an encode stores "
+        "(default 30)",
+    )  # fmt: skip
 
     def conversion(parser):
         parser.add_argument(
@@ -539,6 +565,7 @@ def build_parser() -> argparse.ArgumentParser:
         parser.add_argument(
             "--cut-rounds", type=int, default=8, help="paths the cut search may add to the initial cut (default 8)"
         )
+        parser.add_argument("--frame-rate", **frame_rate)
 
     c = sub.add_parser("convert", help="turn a mesh sequence into a geometry video (CLIP.npz)", description=meshes_help)
     c.add_argument("meshes", help="MESHES (see above)")
@@ -596,7 +623,6 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-connectivity", action="store_true",
         help="leave out the source mesh (faces, uv, vt) and the refinement: the file decodes to the grid only",
     )  # fmt: skip
-    e.add_argument("--frame-rate", type=float, default=30.0, help="playback rate stored in the file (default 30)")
     e.add_argument(
         "--no-side-info", action="store_true",
         help="leave out the post-processing's side information (boundary map and feature blocks: about 2 KB at 512^2)",
@@ -617,7 +643,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("decode", help="decode a .gvs file (or a prefix of each GOF) into meshes or a .npz")
     d.add_argument("file")
-    d.add_argument("-o", "--output", required=True, help="a folder for one mesh per frame, OUT.npz or OUT.pc2")
+    d.add_argument("-o", "--output", required=True,
+                   help="a folder for one mesh per frame, OUT.npz, OUT.pc2 or OUT.usd[a|c]")  # fmt: skip
     d.add_argument(
         "--mesh", choices=["source", "grid"], default=None,
         help="source: the source's own mesh (its vertex order, faces and vt), positions from the geometry video "
@@ -625,11 +652,12 @@ def build_parser() -> argparse.ArgumentParser:
         "connectivity, else grid)",
     )  # fmt: skip
     d.add_argument(
-        "--format", choices=["obj", "ply", "npz", "pc2"], default=None,
+        "--format", choices=["obj", "ply", "npz", "pc2", "usd"], default=None,
         help="obj or ply: one mesh per frame (a grid's quads split on the shorter diagonal, or triangulated, see "
         "--post); npz: float32 'positions' and 'faces' of the source, or 'frames' of the grid; pc2: one point "
-        "cache of the source's frames, as Blender and 3ds Max read it (default: from the output's extension, "
-        "else obj)",
+        "cache of the source's frames, as Blender and 3ds Max read it; usd: one stage (.usd/.usda/.usdc) whose "
+        "mesh has the source's frames as time samples, needs geovideo[usd] (default: from the output's "
+        "extension, else obj)",
     )  # fmt: skip
     d.add_argument("--post", default="none", help=POST_HELP + " (default none)")
     rate = d.add_mutually_exclusive_group()

@@ -25,15 +25,18 @@ from . import render
 from .pipeline import DecodePipeline, PlaybackClock, locate
 
 
-def pick_mesh(h, mesh: str | None) -> str:
-    """What to draw: ``mesh`` as asked ("source" needs the file's connectivity), or by default
-    the source mesh where the file has it, else the grid."""
+def pick_mesh(h, mesh: str | None, drawing: bool = False) -> str:
+    """What to decode or draw: ``mesh`` as asked ("source" needs the file's connectivity), or
+    by default the source mesh where the file has it, else the grid. A renderer draws the
+    grid's every quad, so a multi-chart video is ``drawing`` in the source mesh only."""
     if mesh is None:
         return "source" if h.connectivity else "grid"
     if mesh == "source" and not h.connectivity:
         raise ValueError("the file has no connectivity block: use --mesh grid")
     if mesh not in ("source", "grid"):
         raise ValueError(f"mesh must be source or grid, not {mesh!r}")
+    if mesh == "grid" and drawing and h.chart_labels is not None:
+        raise ValueError("a multi-chart video is drawn as the source mesh (the grid's quads would join its charts)")
     return mesh
 
 
@@ -195,7 +198,7 @@ def play(
     out.mkdir(parents=True, exist_ok=True)
     feed = Feed(source, bpv)
     h = feed.header
-    mesh = pick_mesh(h, mesh)
+    mesh = pick_mesh(h, mesh, drawing=True)
     steps = default_steps(mesh, lod) if steps is None else steps
     stats = PlayStats()
     r = render.Renderer(render.headless_context(), width, height)

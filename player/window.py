@@ -125,12 +125,12 @@ def run(
     stream brings only what was asked for; ``screenshot``: a PNG path for the last picture."""
     feed = Feed(source, bpv)
     h = feed.header
-    mesh = pick_mesh(h, mesh)
+    mesh = pick_mesh(h, mesh, drawing=True)
     steps = default_steps(mesh, lod) if steps is None else steps
     name = source.rsplit("/", 1)[-1]
     glfw, win, ctx = open_window(width, height, f"geovideo - {name}")
     r = render.Renderer(ctx, 16, 16)  # its offscreen target is not used here
-    state = _View(view, mode, steps, mesh, bool(h.connectivity))
+    state = _View(view, mode, steps, mesh, bool(h.connectivity) and h.chart_labels is None)
     _callbacks(glfw, win, state)
     stats = PlayStats()
     if progress:

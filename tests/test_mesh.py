@@ -101,16 +101,6 @@ def test_validation_accepts_closed_and_open_genus_0():
     assert sorted(len(loop) for loop in topo.loops) == [3, 3] and topo.euler == 0
 
 
-def torus(n=8, m=6):
-    i, j = np.mgrid[0:n, 0:m]
-    a, b = 2 * np.pi * i / n, 2 * np.pi * j / m
-    v = np.stack([(2 + np.cos(b)) * np.cos(a), (2 + np.cos(b)) * np.sin(a), np.sin(b)], -1).reshape(-1, 3)
-    k = lambda x, y: (x % n) * m + (y % m)  # noqa: E731
-    f = [[k(x, y), k(x + 1, y), k(x + 1, y + 1)] for x in range(n) for y in range(m)]
-    f += [[k(x, y), k(x + 1, y + 1), k(x, y + 1)] for x in range(n) for y in range(m)]
-    return v, np.array(f)
-
-
 def test_validation_names_each_problem():
     v, f = synthetic.icosphere(1)
     bad = seq_of(v, f)
@@ -121,20 +111,17 @@ def test_validation_names_each_problem():
         mesh.validate(seq_of(v, np.vstack([[0, 0, 1], f])))
     flat = seq_of(v, f)
     flat.vertices[1, f[3, 2]] = (flat.vertices[1, f[3, 0]] + flat.vertices[1, f[3, 1]]) / 2
-    with pytest.raises(MeshError, match=r"frame 2: face \d+ is degenerate \(zero area\)"):
-        mesh.validate(flat)
+    said = []
+    mesh.validate(flat, warn=said.append)  # a face that collapses in one frame is accepted, and named
+    assert len(said) == 1 and "in 1 frame (frame 2)" in said[0] and "(4" in said[0]
     with pytest.raises(MeshError, match="non-manifold edge"):
         mesh.validate(seq_of(np.vstack([v, [[5, 5, 5]]]), np.vstack([f, [[f[0, 0], f[0, 1], len(v)]]])))
     with pytest.raises(MeshError, match="inconsistently oriented"):
         mesh.validate(seq_of(v, np.vstack([f[:1, ::-1], f[1:]])))
-    two = np.vstack([v, v + 5])
-    with pytest.raises(MeshError, match="2 connected components"):
-        mesh.validate(seq_of(two, np.vstack([f, f + len(v)])))
     with pytest.raises(MeshError, match="vertex 43 is not in any face"):
         mesh.validate(seq_of(np.vstack([v, [[9, 9, 9]]]), f))
-    tv, tf = torus()
-    with pytest.raises(MeshError, match="genus 1"):
-        mesh.validate(seq_of(tv, tf))
+    tv, tf = synthetic.torus(8, 6)
+    assert mesh.validate(seq_of(tv, tf)).euler == 0  # a handle is fine: the cut opens it (test_geometry_video)
     # two tetrahedra sharing one vertex: a bowtie
     t = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
     tv = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [-1, 0, 0], [0, -1, 0], [0, 0, -1]], float)

@@ -50,7 +50,7 @@ def _textured(conn: source_mesh.Connectivity, seed: int = 0) -> source_mesh.Conn
 def test_connectivity_round_trips_faces_order_uv_and_vt(creature):
     _, gv = creature
     conn = _textured(gv.connectivity)
-    back = source_mesh.unpack(source_mesh.pack(conn), conn.vertices)
+    back = source_mesh.unpack(source_mesh.pack(conn), conn.vertices, 32)
     faces, corners = source_mesh.canonical(conn.faces, conn.corner_texcoords)
     assert np.array_equal(back.faces, faces) and np.array_equal(back.corner_texcoords, corners)
     assert np.array_equal(back.uv, conn.uv) and back.uv_bits == conn.uv_bits
@@ -72,7 +72,7 @@ def test_a_mesh_whose_uv_all_coincide_still_round_trips():
     """Ties everywhere: every rank falls back to escapes, and nothing is lost."""
     faces = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 1], [1, 3, 2]])
     conn = source_mesh.Connectivity(faces, np.full((4, 2), 0.5), 12)
-    back = source_mesh.unpack(source_mesh.pack(conn), 4)
+    back = source_mesh.unpack(source_mesh.pack(conn), 4, 32)
     assert np.array_equal(back.faces, source_mesh.canonical(faces)[0])
 
 
@@ -91,9 +91,9 @@ def test_corrupt_connectivity_is_a_format_error(creature):
     }
     for reason, bad in cases.items():
         with pytest.raises(FormatError, match=reason):
-            source_mesh.unpack(bad, V)
+            source_mesh.unpack(bad, V, 32)
     with pytest.raises(FormatError):
-        source_mesh.unpack(data, V + 5)  # the header's vertex count disagrees with the block
+        source_mesh.unpack(data, V + 5, 32)  # the header's vertex count disagrees with the block
 
 
 @settings(max_examples=60, deadline=None)
@@ -105,7 +105,7 @@ def test_random_mutations_of_the_block_raise_format_error_or_decode(creature, da
         i = data.draw(st.integers(0, len(b) - 1))
         b[i] = data.draw(st.integers(0, 255))
     try:
-        conn = source_mesh.unpack(bytes(b), gv.connectivity.vertices)
+        conn = source_mesh.unpack(bytes(b), gv.connectivity.vertices, 32)
     except FormatError:
         return
     assert conn.faces.min() >= 0 and conn.faces.max() < gv.connectivity.vertices
