@@ -1,0 +1,413 @@
+"""Animated meshes in the formats users hold them in, beside ``mesh``'s OBJ and PC2: glTF 2.0
+(``.glb``/``.gltf``: morph targets and linear-blend skinning, evaluated at the clip's frame
+rate) and USD (``.usd``/``.usda``/``.usdc``: UsdGeomMesh prims with time-sampled points) in;
+USD time samples out. Every mesh of the scene is one part of the sequence, in scene order.
+
+Both readers are optional extras: ``pygltflib`` (``pip install 'geovideo[gltf]'``) and
+``usd-core`` (``'geovideo[usd]'``); a missing one is named in the ``MeshError``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .errors import MeshError
+from .mesh import Sequence
+
+GLTF_SUFFIXES = (".glb", ".gltf")
+USD_SUFFIXES = (".usd", ".usda", ".usdc")
+MAX_FRAMES = 1 << 20
+COMPONENTS = {5120: "i1", 5121: "u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
+WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
+NORMALIZED = {5120: 127.0, 5121: 255.0, 5122: 32767.0, 5123: 65535.0}
+
+
+def _get(obj, name: str):
+    """A glTF property, whether the library gave its object or the plain JSON dict."""
+    return obj.get(name) if isinstance(obj, dict) else getattr(obj, name, None)
+
+
+def _need(module: str, extra: str):
+    try:
+        return __import__(module)
+    except ImportError:
+        raise MeshError(f"reading this file needs {module}: pip install 'geovideo[{extra}]'") from None
+
+
+# ---------------------------------------------------------------- glTF
+
+
+class _Gltf:
+    """A glTF document's accessors, nodes and animation, every index and offset checked."""
+
+    def __init__(self, path: Path):
+        pygltflib = _need("pygltflib", "gltf")
+        try:
+            self.doc = pygltflib.GLTF2.load(str(path))
+        except Exception as e:  # the library raises whatever its parser meets
+            raise MeshError(f"{path}: not a readable glTF file ({e})") from None
+        if self.doc is None:
+            raise MeshError(f"{path}: not a readable glTF file")
+        self.path = path
+        self.buffers = []
+        for k, b in enumerate(self.doc.buffers):
+            try:
+                data = self.doc.get_data_from_buffer_uri(b.uri)
+            except Exception as e:
+                raise MeshError(f"{path}: buffer {k} cannot be read ({e})") from None
+            if data is None or len(data) < b.byteLength:
+                raise MeshError(f"{path}: buffer {k} holds fewer than its {b.byteLength} bytes")
+            self.buffers.append(bytes(data))
+        self.parent = {}
+        for k, node in enumerate(self.doc.nodes):
+            for c in node.children or []:
+                if not 0 <= c < len(self.doc.nodes) or c in self.parent:
+                    raise MeshError(f"{path}: node {k} has a child that is not a node or has two parents")
+                self.parent[c] = k
+
+    def _view(self, index: int, what: str) -> tuple[bytes, int, int | None]:
+        views = self.doc.bufferViews
+        if index is None or not 0 <= index < len(views):
+            raise MeshError(f"{self.path}: {what} refers to no buffer view")
+        v = views[index]
+        if not 0 <= v.buffer < len(self.buffers):
+            raise MeshError(f"{self.path}: buffer view {index} refers to no buffer")
+        start = v.byteOffset or 0
+        if start < 0 or start + v.byteLength > len(self.buffers[v.buffer]):
+            raise MeshError(f"{self.path}: buffer view {index} runs past its buffer")
+        return self.buffers[v.buffer][start : start + v.byteLength], v.byteLength, v.byteStride
+
+    def _read(self, view: int | None, offset: int, count: int, ctype: int, width: int, what: str) -> np.ndarray:
+        if ctype not in COMPONENTS or count < 0:
+            raise MeshError(f"{self.path}: {what} has component type {ctype} or count {count}")
+        dtype = np.dtype(COMPONENTS[ctype])
+        if view is None:
+            return np.zeros((count, width), dtype)
+        data, _, stride = self._view(view, what)
+        item = dtype.itemsize * width
+        stride = stride or item
+        if offset < 0 or stride < item or (count and offset + (count - 1) * stride + item > len(data)):
+            raise MeshError(f"{self.path}: {what} runs past its buffer view")
+        raw = np.frombuffer(data, np.uint8, count * stride - (stride - item) if count else 0, offset)
+        if stride != item:
+            raw = np.lib.stride_tricks.as_strided(np.pad(raw, (0, stride - item)), (count, stride), (stride, 1))
+        return np.ascontiguousarray(raw.reshape(count, -1)[:, :item]).view(dtype).reshape(count, width)
+
+    def accessor(self, index: int | None, what: str) -> np.ndarray:
+        """Accessor ``index`` as ``(count, width)`` float64 (integers exact, normalized ones
+        scaled to [0, 1] or [-1, 1]), sparse substitutions applied."""
+        acc = self.doc.accessors
+        if index is None or not 0 <= index < len(acc):
+            raise MeshError(f"{self.path}: {what} refers to no accessor")
+        a = acc[index]
+        if a.type not in WIDTH:
+            raise MeshError(f"{self.path}: {what} has accessor type {a.type!r}")
+        width = WIDTH[a.type]
+        out = self._read(a.bufferView, a.byteOffset or 0, a.count, a.componentType, width, what).astype(np.float64)
+        s = a.sparse
+        if s is not None and _get(s, "count"):
+            n, ind, val = int(_get(s, "count")), _get(s, "indices"), _get(s, "values")
+            idx = self._read(_get(ind, "bufferView"), _get(ind, "byteOffset") or 0, n, _get(ind, "componentType"), 1,
+                             f"{what}'s sparse indices").ravel().astype(np.int64)  # fmt: skip
+            if idx.min() < 0 or idx.max() >= a.count:
+                raise MeshError(f"{self.path}: {what}'s sparse indices lie outside its {a.count} elements")
+            out[idx] = self._read(_get(val, "bufferView"), _get(val, "byteOffset") or 0, n, a.componentType, width,
+                                  f"{what}'s sparse values")  # fmt: skip
+        if a.normalized and a.componentType in NORMALIZED:
+            out = np.maximum(out / NORMALIZED[a.componentType], -1.0)
+        if not np.all(np.isfinite(out)):
+            raise MeshError(f"{self.path}: {what} holds a NaN or infinite number")
+        return out
+
+    def local(self, k: int, pose: dict) -> np.ndarray:
+        """Node ``k``'s 4 x 4 local transform, with the animated ``pose[(k, path)]`` in place."""
+        n = self.doc.nodes[k]
+        if n.matrix is not None and not any((k, p) in pose for p in ("translation", "rotation", "scale")):
+            return np.asarray(n.matrix, np.float64).reshape(4, 4).T  # glTF stores columns
+        t = np.asarray(pose.get((k, "translation"), n.translation or (0, 0, 0)), np.float64)
+        q = np.asarray(pose.get((k, "rotation"), n.rotation or (0, 0, 0, 1)), np.float64)
+        s = np.asarray(pose.get((k, "scale"), n.scale or (1, 1, 1)), np.float64)
+        out = np.eye(4)
+        out[:3, :3] = _quaternion_matrix(q) * s[None, :]
+        out[:3, 3] = t
+        return out
+
+    def world(self, k: int, pose: dict) -> np.ndarray:
+        m, seen = self.local(k, pose), {k}
+        while k in self.parent:
+            k = self.parent[k]
+            if k in seen:
+                raise MeshError(f"{self.path}: the node hierarchy has a cycle")
+            seen.add(k)
+            m = self.local(k, pose) @ m
+        return m
+
+
+def _quaternion_matrix(q: np.ndarray) -> np.ndarray:
+    x, y, z, w = q / max(float(np.linalg.norm(q)), 1e-300)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])  # fmt: skip
+
+
+def _slerp(a: np.ndarray, b: np.ndarray, u: float) -> np.ndarray:
+    if np.dot(a, b) < 0:
+        b = -b
+    d = float(np.clip(np.dot(a, b), -1, 1))
+    if d > 0.9995:
+        q = a + u * (b - a)
+    else:
+        th = np.arccos(d)
+        q = (np.sin((1 - u) * th) * a + np.sin(u * th) * b) / np.sin(th)
+    return q / np.linalg.norm(q)
+
+
+def _sample(times: np.ndarray, values: np.ndarray, mode: str, t: float, rotation: bool) -> np.ndarray:
+    """An animation sampler's value at time ``t`` (held before the first key and after the last)."""
+    if mode == "CUBICSPLINE":
+        values = values.reshape(len(times), 3, -1)  # in-tangent, value, out-tangent
+    if t <= times[0] or len(times) == 1:
+        out = values[0, 1] if mode == "CUBICSPLINE" else values[0]
+    elif t >= times[-1]:
+        out = values[-1, 1] if mode == "CUBICSPLINE" else values[-1]
+    else:
+        k = int(np.searchsorted(times, t, side="right")) - 1
+        dt = times[k + 1] - times[k]
+        u = (t - times[k]) / dt if dt > 0 else 0.0
+        if mode == "STEP":
+            out = values[k]
+        elif mode == "CUBICSPLINE":
+            p0, m0, p1, m1 = values[k, 1], dt * values[k, 2], values[k + 1, 1], dt * values[k + 1, 0]
+            u2, u3 = u * u, u * u * u
+            out = (2 * u3 - 3 * u2 + 1) * p0 + (u3 - 2 * u2 + u) * m0 + (-2 * u3 + 3 * u2) * p1 + (u3 - u2) * m1
+        elif rotation:
+            out = _slerp(values[k], values[k + 1], u)
+        else:
+            out = values[k] + u * (values[k + 1] - values[k])
+    return out / np.linalg.norm(out) if rotation else out
+
+
+def read_gltf(path: str | Path, frame_rate: float = 30.0, animation: int = 0) -> Sequence:
+    """Every triangle mesh of a glTF scene, posed by its ``animation`` at ``frame_rate`` from
+    its first key to its last (one frame when it has none): morph targets weighted, skins
+    blended (linear), node transforms applied. TEXCOORD_0 becomes the sequence's ``vt``."""
+    path = Path(path)
+    g = _Gltf(path)
+    doc = g.doc
+    channels = []
+    if doc.animations:
+        if not 0 <= animation < len(doc.animations):
+            raise MeshError(f"{path}: has {len(doc.animations)} animations, not {animation + 1}")
+        anim = doc.animations[animation]
+        for ch in anim.channels:
+            if not 0 <= ch.sampler < len(anim.samplers) or ch.target.node is None:
+                continue
+            s = anim.samplers[ch.sampler]
+            times = g.accessor(s.input, "an animation's key times").ravel()
+            if len(times) == 0 or np.any(np.diff(times) < 0):
+                raise MeshError(f"{path}: an animation's key times are empty or not increasing")
+            values = g.accessor(s.output, "an animation's values")
+            mode = s.interpolation or "LINEAR"
+            if ch.target.path == "weights":
+                values = values.reshape(len(times) * (3 if mode == "CUBICSPLINE" else 1), -1)
+            elif len(values) != len(times) * (3 if mode == "CUBICSPLINE" else 1):
+                raise MeshError(f"{path}: an animation sampler has {len(values)} values for {len(times)} keys")
+            channels.append((ch.target.node, ch.target.path, times, values, mode))
+    if channels:
+        t0, t1 = min(c[2][0] for c in channels), max(c[2][-1] for c in channels)
+        count = int(np.floor((t1 - t0) * frame_rate + 1e-6)) + 1
+        if count > MAX_FRAMES:
+            raise MeshError(f"{path}: {count} frames at {frame_rate:g} fps, more than {MAX_FRAMES}")
+        clock = t0 + np.arange(count) / frame_rate
+    else:
+        clock = np.zeros(1)
+    parts = []  # (node, primitive, positions, faces, uv, targets, joints, weights)
+    for k, node in enumerate(doc.nodes):
+        if node.mesh is None:
+            continue
+        if not 0 <= node.mesh < len(doc.meshes):
+            raise MeshError(f"{path}: node {k} refers to no mesh")
+        for prim in doc.meshes[node.mesh].primitives:
+            if prim.mode not in (None, 4):
+                continue  # points, lines, strips: not triangles
+            attr = prim.attributes
+            pos = g.accessor(attr.POSITION, "POSITION")
+            if pos.shape[1] != 3:
+                raise MeshError(f"{path}: POSITION is not VEC3")
+            faces = (g.accessor(prim.indices, "indices").ravel().astype(np.int64) if prim.indices is not None
+                     else np.arange(len(pos)))  # fmt: skip
+            if len(faces) % 3 or (len(faces) and (faces.min() < 0 or faces.max() >= len(pos))):
+                raise MeshError(f"{path}: a primitive's indices are not triangles of its {len(pos)} vertices")
+            uv = g.accessor(attr.TEXCOORD_0, "TEXCOORD_0") if attr.TEXCOORD_0 is not None else None
+            targets = [g.accessor(_get(t, "POSITION"), "a morph target") if _get(t, "POSITION") is not None
+                       else np.zeros_like(pos) for t in (prim.targets or [])]  # fmt: skip
+            if any(t.shape != pos.shape for t in targets):
+                raise MeshError(f"{path}: a morph target's size differs from its mesh's")
+            skin = None
+            if node.skin is not None:
+                if not 0 <= node.skin < len(doc.skins) or attr.JOINTS_0 is None or attr.WEIGHTS_0 is None:
+                    raise MeshError(f"{path}: node {k}'s skin or its JOINTS_0/WEIGHTS_0 are missing")
+                sk = doc.skins[node.skin]
+                joints = g.accessor(attr.JOINTS_0, "JOINTS_0").astype(np.int64)
+                weights = g.accessor(attr.WEIGHTS_0, "WEIGHTS_0")
+                if joints.shape != (len(pos), 4) or weights.shape != (len(pos), 4):
+                    raise MeshError(f"{path}: JOINTS_0 and WEIGHTS_0 must be VEC4 per vertex")
+                if (
+                    joints.min() < 0
+                    or joints.max() >= len(sk.joints)
+                    or any(not 0 <= j < len(doc.nodes) for j in sk.joints)
+                ):
+                    raise MeshError(f"{path}: a skin joint refers outside the skin or to no node")  # fmt: skip
+                ibm = np.tile(np.eye(4), (len(sk.joints), 1, 1))
+                if sk.inverseBindMatrices is not None:  # column-major in the file
+                    ibm = g.accessor(sk.inverseBindMatrices, "inverseBindMatrices").reshape(-1, 4, 4).transpose(0, 2, 1)
+                if len(ibm) != len(sk.joints):
+                    raise MeshError(f"{path}: {len(ibm)} inverse bind matrices for {len(sk.joints)} joints")
+                skin = (sk.joints, ibm, joints, weights / np.maximum(weights.sum(1, keepdims=True), 1e-300))
+            parts.append((k, node, pos, faces.reshape(-1, 3), uv, targets, skin))
+    if not parts:
+        raise MeshError(f"{path}: no triangle mesh in the scene")
+    frames = np.empty((len(clock), sum(len(p[2]) for p in parts), 3))
+    for t, now in enumerate(clock):
+        pose = {(n, p): _sample(times, values, mode, now, p == "rotation") for n, p, times, values, mode in channels}
+        at = 0
+        for k, node, pos, _, _, targets, skin in parts:
+            x = pos.copy()
+            if targets:
+                w = pose.get((k, "weights"), doc.meshes[node.mesh].weights or [0.0] * len(targets))
+                w = np.asarray(w, np.float64).ravel()
+                if len(w) != len(targets):
+                    raise MeshError(f"{path}: node {k} has {len(w)} morph weights for {len(targets)} targets")
+                x = x + np.tensordot(w, np.stack(targets), axes=1)
+            h = np.concatenate([x, np.ones((len(x), 1))], axis=1)
+            if skin is None:
+                x = (h @ g.world(k, pose).T)[:, :3]
+            else:  # the skinned mesh's own node transform does not apply (glTF 2.0, skins)
+                joint_nodes, ibm, joints, weights = skin
+                mats = np.stack([g.world(j, pose) @ m for j, m in zip(joint_nodes, ibm)])  # (J, 4, 4)
+                blend = np.einsum("vk,vkij->vij", weights, mats[joints])
+                x = np.einsum("vij,vj->vi", blend, h)[:, :3]
+            frames[t, at : at + len(x)] = x
+            at += len(x)
+    faces, uvs, at = [], [], 0
+    for _, _, pos, f, uv, _, _ in parts:
+        faces.append(f + at)
+        uvs.append(uv)
+        at += len(pos)
+    tex = corners = None
+    if all(u is not None for u in uvs):
+        tex = np.concatenate(uvs).astype(np.float32) * [1, -1] + [0, 1]  # glTF's v runs down, OBJ's up
+        tex = tex.astype(np.float32)
+        corners = np.concatenate(faces)
+    names = [f"{path.name} at {now:.3f} s" for now in clock]
+    return Sequence(frames, np.concatenate(faces), names, tex, corners)
+
+
+# ---------------------------------------------------------------- USD
+
+
+def read_usd(path: str | Path) -> Sequence:
+    """Every UsdGeomMesh of a USD stage, in world space, at each of its points' time samples
+    (the union over meshes; one frame when none is animated). Polygons become fans; a
+    left-handed mesh is turned; ``primvars:st`` becomes the sequence's ``vt``."""
+    _need("pxr", "usd")
+    from pxr import Usd, UsdGeom
+
+    path = Path(path)
+    if not path.is_file():
+        raise MeshError(f"{path}: does not exist")
+    stage = Usd.Stage.Open(str(path))
+    if stage is None:
+        raise MeshError(f"{path}: not a readable USD stage")
+    meshes = [UsdGeom.Mesh(p) for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)]
+    if not meshes:
+        raise MeshError(f"{path}: no UsdGeomMesh on the stage")
+    times = sorted({t for m in meshes for t in m.GetPointsAttr().GetTimeSamples()})
+    if len(times) > MAX_FRAMES:
+        raise MeshError(f"{path}: {len(times)} time samples, more than {MAX_FRAMES}")
+    codes = [Usd.TimeCode(t) for t in times] or [Usd.TimeCode.Default()]
+    parts, at = [], 0
+    for m in meshes:
+        counts = np.asarray(m.GetFaceVertexCountsAttr().Get() or [], np.int64)
+        index = np.asarray(m.GetFaceVertexIndicesAttr().Get() or [], np.int64)
+        points0 = m.GetPointsAttr().Get(codes[0])
+        n = 0 if points0 is None else len(points0)
+        name = m.GetPath().pathString
+        if counts.sum() != len(index) or (counts < 3).any() or (len(index) and (index.min() < 0 or index.max() >= n)):
+            raise MeshError(f"{path}: {name}: its face counts and indices do not describe polygons of {n} points")
+        start = np.cumsum(counts) - counts
+        per = counts - 2  # triangles per polygon: a fan from its first corner
+        poly = np.repeat(np.arange(len(counts)), per)
+        j = np.arange(int(per.sum())) - np.repeat(np.cumsum(per) - per, per) + 1
+        corner = np.stack([start[poly], start[poly] + j, start[poly] + j + 1], axis=1)  # into faceVertexIndices
+        if m.GetOrientationAttr().Get() == UsdGeom.Tokens.leftHanded:
+            corner = corner[:, ::-1]
+        frames = []
+        for code in codes:
+            p = m.GetPointsAttr().Get(code)
+            if p is None or len(p) != n:
+                raise MeshError(f"{path}: {name}: its points change count over time")
+            xf = np.asarray(UsdGeom.Xformable(m.GetPrim()).ComputeLocalToWorldTransform(code), np.float64)
+            ph = np.concatenate([np.asarray(p, np.float64), np.ones((n, 1))], axis=1)
+            frames.append((ph @ xf)[:, :3])  # Gf matrices act on row vectors
+        st = UsdGeom.PrimvarsAPI(m).GetPrimvar("st")
+        tex = corners = None
+        if st and st.HasValue():
+            values = np.asarray(st.Get(codes[0]), np.float32).reshape(-1, 2)
+            flat = np.asarray(st.GetIndices() or np.arange(len(values)), np.int64)
+            interp = st.GetInterpolation()
+            if interp == UsdGeom.Tokens.faceVarying and len(flat) == len(index):
+                tex, corners = values, flat[corner]
+            elif interp in (UsdGeom.Tokens.vertex, UsdGeom.Tokens.varying) and len(flat) == n:
+                tex, corners = values, flat[index[corner]]
+            if corners is not None and (corners.min() < 0 or corners.max() >= len(values)):
+                raise MeshError(f"{path}: {name}: its st indices lie outside its st values")
+        parts.append((np.stack(frames), index[corner] + at, tex, corners))
+        at += n
+    frames = np.concatenate([p[0] for p in parts], axis=1)
+    faces = np.concatenate([p[1] for p in parts])
+    tex = corners = None
+    if all(p[2] is not None for p in parts):
+        offsets = np.cumsum([0] + [len(p[2]) for p in parts[:-1]])
+        tex = np.concatenate([p[2] for p in parts])
+        corners = np.concatenate([p[3] + o for p, o in zip(parts, offsets)])
+    names = [f"{path.name} at time {t:g}" for t in times] or [path.name]
+    return Sequence(frames, faces, names, tex, corners)
+
+
+def write_usd(path: str | Path, frames: np.ndarray, faces: np.ndarray, frame_rate: float = 30.0,
+              texcoords: np.ndarray | None = None, corner_texcoords: np.ndarray | None = None) -> None:  # fmt: skip
+    """A USD stage (the format by ``path``'s suffix) with one UsdGeomMesh ``/Mesh`` whose points
+    are time-sampled at codes 0, 1, ... at ``frame_rate`` per second, and ``primvars:st``
+    (face-varying, indexed) when ``texcoords`` are given."""
+    _need("pxr", "usd")
+    from pxr import Sdf, Usd, UsdGeom, Vt
+
+    stage = Usd.Stage.CreateNew(str(path))
+    if stage is None:
+        raise MeshError(f"{path}: cannot create a USD stage there")
+    stage.SetStartTimeCode(0)
+    stage.SetEndTimeCode(len(frames) - 1)
+    stage.SetTimeCodesPerSecond(frame_rate)
+    stage.SetFramesPerSecond(frame_rate)
+    m = UsdGeom.Mesh.Define(stage, "/Mesh")
+    stage.SetDefaultPrim(m.GetPrim())
+    faces = np.asarray(faces, np.int32)
+    m.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(faces), 3, np.int32)))
+    m.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(faces.ravel()))
+    m.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+    points = m.CreatePointsAttr()
+    extent = m.CreateExtentAttr()
+    for t, p in enumerate(np.asarray(frames, np.float32)):
+        points.Set(Vt.Vec3fArray.FromNumpy(p), Usd.TimeCode(t))
+        extent.Set(Vt.Vec3fArray.FromNumpy(np.stack([p.min(0), p.max(0)])), Usd.TimeCode(t))
+    if texcoords is not None:
+        st = UsdGeom.PrimvarsAPI(m).CreatePrimvar("st", Sdf.ValueTypeNames.TexCoord2fArray,
+                                                  UsdGeom.Tokens.faceVarying)  # fmt: skip
+        st.Set(Vt.Vec2fArray.FromNumpy(np.asarray(texcoords, np.float32)))
+        st.SetIndices(Vt.IntArray.FromNumpy(np.asarray(corner_texcoords, np.int32).ravel()))
+    stage.GetRootLayer().Save()
