@@ -234,13 +234,14 @@ def _add_source(header, frames, payloads, breakpoints, source: Source, transform
         gain = max(refine.basis_gain(_synthesis(header, n)) for n in header.basis_lengths)
         step = refine.normal_step(header.diagonal / 2.0**source.precision, gain)
         header = dataclasses.replace(header, refine_step=step)
-    dec, layout = ClipDecoder(dataclasses.replace(header, heads=()), transform), refine.Layout.for_uv(conn.uv)
-    faces = header.source.faces  # as the decoder will have them (canonical order): the same normals
+    dec = ClipDecoder(dataclasses.replace(header, heads=()), transform)
+    layout = refine.Layout.for_uv(header.source.uv, header.source.twins)
+    decoded = header.source  # as the decoder will have it (faces in canonical order): the same normals
     heads, out_payloads, out_points = [], [], []
     for k, (data, points) in enumerate(zip(payloads, breakpoints)):
         a = k * header.gof_size
         src = positions[a : a + header.gof_frames(k)]
-        data, points, head = _refined_gof(dec, k, data, [b for b, _ in points], src, conn.uv, faces, layout, step,
+        data, points, head = _refined_gof(dec, k, data, [b for b, _ in points], src, decoded, layout, step,
                                           _synthesis(header, len(src)), budgets[k])  # fmt: skip
         heads.append(head)
         out_payloads.append(data)
@@ -252,7 +253,7 @@ def _add_source(header, frames, payloads, breakpoints, source: Source, transform
     return dataclasses.replace(header, heads=tuple(heads)), out_payloads, out_points
 
 
-def _refined_gof(dec, k, data, cuts, src, uv, faces, layout, step, basis, budget):
+def _refined_gof(dec, k, data, cuts, src, conn, layout, step, basis, budget):
     """GOF ``k``'s payload: its geometry video's first ``head`` bytes, then the refinement
     of what they leave at the source vertices. ``head`` is the one among the geometry
     video's bit-plane ends (and its end) whose combined curve has the lowest mean log error
@@ -261,13 +262,13 @@ def _refined_gof(dec, k, data, cuts, src, uv, faces, layout, step, basis, budget
     errors per bit-plane computed exactly; the index gets the chosen one's, measured.
     Returns the payload, its breakpoints and ``head``."""
     cuts = sorted(set(cuts) | {len(data)})
-    samples = {b: source_mesh.sample(dec.decode_gof(k, data[:b])[0], uv).astype(np.float64) for b in cuts}
+    samples = {b: source_mesh.sample(dec.decode_gof(k, data[:b])[0], conn.uv).astype(np.float64) for b in cuts}
     head_points = [(b, float(np.mean((src - samples[b]) ** 2))) for b in cuts if b > 0]
     if step == 0:  # connectivity only: the geometry video is the whole payload
         return data, head_points[-1 - container.MAX_BREAKPOINTS + 1 :], len(data)
     n = src.size
     weight = np.array([1.0, TANGENTIAL_SHARE, TANGENTIAL_SHARE])
-    frames_of = {b: refine.local_frames(samples[b], faces) for b in cuts}
+    frames_of = {b: refine.local_frames(samples[b], conn.faces, conn.twins) for b in cuts}
     seen = {  # what each head leaves, the normal weighed above the tangents: the choice's measure
         b: float(np.sum(np.einsum("tvij,tvi->tvj", frames_of[b], src - samples[b]) ** 2 * weight)) / n for b in cuts
     }
@@ -347,7 +348,7 @@ class ClipDecoder:
 
     @functools.cached_property
     def _layout(self) -> refine.Layout:
-        return refine.Layout.for_uv(self.header.source.uv)
+        return refine.Layout.for_uv(self.header.source.uv, self.header.source.twins)
 
     def decode_source(
         self, k: int, data: bytes, processor: post.PostProcessor | None = None, lod: int = 0
@@ -383,7 +384,7 @@ class ClipDecoder:
             return frames, at, None, info
         n = h.gof_frames(k)
         offsets = refine.decode(data[head:], n, self._layout, h.refine_step, _synthesis(h, n),
-                                refine.local_frames(at, h.source.faces))  # fmt: skip
+                                refine.local_frames(at, h.source.faces, h.source.twins))  # fmt: skip
         return frames, at, offsets, info
 
     def decode_gof(

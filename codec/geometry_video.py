@@ -9,8 +9,9 @@ size asked for at conversion, 0 for the encoder's default). It also carries the 
 for the connectivity block and the refinement (``source_mesh``): ``faces (F, 3) int64``,
 ``uv (V, 2)`` each source vertex's place in the square on a grid of ``uv_bits`` bits,
 ``positions (T, V, 3) float32`` the source frames, and ``texcoords (K, 2)`` with
-``corner_texcoords (F, 3)`` where the source has ``vt``, and ``charts (C, 3)`` the tiles of
-a multi-chart video (``charts``; ``partners`` is then absent).
+``corner_texcoords (F, 3)`` where the source has ``vt``, ``charts (C, 3)`` the tiles of a
+multi-chart video (``charts``; ``partners`` is then absent) and ``twins (V,)`` each vertex's
+representative where texture seams duplicated vertices (``mesh.twins``).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from scipy import sparse
 
 from . import charts, cut, metrics, sampling, source_mesh
 from .errors import FormatError, MeshError
-from .mesh import Sequence, face_areas, topology, validate
+from .mesh import Sequence, face_areas, topology, twins, validate
 
 
 @dataclass
@@ -81,8 +82,17 @@ def convert(
     t0 = time.perf_counter()
     topo = validate(seq, warn=say)
     times["validate"] = time.perf_counter() - t0
+    source, V = seq, seq.vertices.shape[1]
+    rep = twins(seq.vertices, seq.faces)
+    if rep is not None:  # one surface across texture seams: parametrized welded, restored in the stream
+        own = np.flatnonzero(rep == np.arange(V))
+        index = np.full(V, -1, np.int64)
+        index[own] = np.arange(len(own))
+        seq = Sequence(seq.vertices[:, own], index[rep[seq.faces]], seq.names)
+        topo = topology(seq.faces, len(own))
+        say(f"welded {V - len(own)} vertices that share their place with another in every frame (texture seams)")
     parts = charts.components(seq.faces, seq.vertices.shape[1])
-    say(f"validated: {seq.frames} frames, {seq.vertices.shape[1]} vertices, {len(seq.faces)} faces, "
+    say(f"validated: {seq.frames} frames, {V} vertices, {len(source.faces)} faces, "
         f"{len(topo.loops)} boundary loops, {len(parts)} part{'s' if len(parts) > 1 else ''}")  # fmt: skip
     sub = seq.vertices[cut_frames(seq.frames, stretch_frames)]
     t0 = time.perf_counter()
@@ -109,9 +119,11 @@ def convert(
     times["sample"] = time.perf_counter() - t0
     say(f"sampled {seq.frames} frames on {size}x{size}: stretch {stretch:.4f}")
     info["times"] = times
-    conn = source_mesh.Connectivity(seq.faces, uv, bits, seq.texcoords, seq.corner_texcoords, tiles)
-    return GeometryVideo(frames, seq.vertices.shape[1], partners, features, stretch, info=info,
-                         connectivity=conn, positions=seq.vertices.astype(np.float32))  # fmt: skip
+    if rep is not None:
+        uv = uv[index[rep]]
+    conn = source_mesh.Connectivity(source.faces, uv, bits, source.texcoords, source.corner_texcoords, tiles, rep)
+    return GeometryVideo(frames, V, partners, features, stretch, info=info, connectivity=conn,
+                         positions=source.vertices.astype(np.float32))  # fmt: skip
 
 
 def _charts(seq: Sequence, sub: np.ndarray, parts: list[np.ndarray], size: int, rounds: int, curvature, say):
@@ -200,6 +212,8 @@ def save(path: str | Path, gv: GeometryVideo) -> None:
             extra.update(texcoords=c.texcoords, corner_texcoords=c.corner_texcoords)
         if c.charts is not None:
             extra.update(charts=c.charts)
+        if c.twins is not None:
+            extra.update(twins=c.twins)
     with open(path, "wb") as f:
         np.savez(f, frames=gv.frames, vertices=np.int64(gv.vertices), stretch=np.float64(gv.stretch),
                  gof=np.int64(gv.gof), **extra)  # fmt: skip
@@ -237,7 +251,7 @@ def load(path: str | Path) -> GeometryVideo:
     return GeometryVideo(frames, vertices, partners, features, stretch, gof, connectivity=conn, positions=positions)
 
 
-SOURCE_KEYS = ("faces", "uv", "uv_bits", "positions", "texcoords", "corner_texcoords", "charts")
+SOURCE_KEYS = ("faces", "uv", "uv_bits", "positions", "texcoords", "corner_texcoords", "charts", "twins")
 
 
 def _source(path, z: dict, frames: int, vertices: int, size: int):
@@ -263,7 +277,12 @@ def _source(path, z: dict, frames: int, vertices: int, size: int):
         if len(tc) == 0 or ct.min() < 0 or ct.max() >= len(tc):
             raise MeshError(f"{path}: 'corner_texcoords' refer outside 'texcoords'")
         tc, ct = tc.astype(np.float32), ct.astype(np.int64)
-    tiles, uv = None, source_mesh.quantize_uv(uv, bits)
+    tiles, uv, rep = None, source_mesh.quantize_uv(uv, bits), None
+    if "twins" in z:
+        rep = z["twins"].astype(np.int64)
+        if rep.shape != (vertices,) or rep.min() < 0 or np.any(rep > np.arange(vertices)) or np.any(rep[rep] != rep):
+            raise MeshError(f"{path}: 'twins' must give each of {vertices} vertices a representative at or before it")
+        uv = uv[rep]
     if "charts" in z:
         tiles = z["charts"].astype(np.int64)
         try:
@@ -271,4 +290,4 @@ def _source(path, z: dict, frames: int, vertices: int, size: int):
             uv = charts.snap(uv, tiles, size)
         except FormatError as e:
             raise MeshError(f"{path}: 'charts': {e}") from None
-    return source_mesh.Connectivity(faces, uv, bits, tc, ct, tiles), positions.astype(np.float32)
+    return source_mesh.Connectivity(faces, uv, bits, tc, ct, tiles, rep), positions.astype(np.float32)

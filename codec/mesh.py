@@ -330,7 +330,9 @@ def _boundary_loops(he: np.ndarray, interior: np.ndarray) -> list[np.ndarray]:
 
 def validate(seq: Sequence, warn=None) -> Topology:
     """Check ``seq`` for a geometry video; return its topology or raise ``MeshError``. Faces
-    of zero area in some frames are allowed: ``warn(message)`` names them."""
+    of zero area in some frames, and vertices that meet in some frames, are allowed:
+    ``warn(message)`` names them (vertices at one place in every frame are twins, see
+    ``twins``)."""
     V, F = seq.vertices.shape[1], len(seq.faces)
     if seq.vertices.ndim != 3 or seq.vertices.shape[2] != 3:
         raise MeshError(f"vertices must be (T, V, 3), got {seq.vertices.shape}")
@@ -350,6 +352,16 @@ def validate(seq: Sequence, warn=None) -> Topology:
     unused = np.setdiff1d(np.arange(V), seq.faces.ravel())
     if len(unused):
         raise MeshError(f"vertex {unused[0] + 1} is not in any face ({len(unused)} such vertices)")
+    apart = int(np.sum(coincident(seq.vertices) == np.arange(V)))  # places that differ in some frame
+    touching = [t for t in range(seq.frames) if len(np.unique(seq.vertices[t], axis=0)) < apart]
+    if touching and warn is not None:
+        t = touching[0]
+        _, first, inverse = np.unique(seq.vertices[t], axis=0, return_index=True, return_inverse=True)
+        v = int(np.flatnonzero(first[inverse.ravel()] != np.arange(V))[0])  # a vertex at another's place
+        w = int(first[inverse.ravel()[v]])
+        when = ", ".join(seq.frame_name(k) for k in touching[:3]) + (" ..." if len(touching) > 3 else "")
+        warn(f"warning: vertices touch in {len(touching)} frame{'s' if len(touching) > 1 else ''} ({when}; "
+             f"e.g. vertices {w + 1} and {v + 1} in {seq.frame_name(t)}); they stay apart")  # fmt: skip
     frames, faces = degenerate_faces(seq.vertices, seq.faces)
     if len(faces) and warn is not None:
         names = ", ".join(str(f + 1) for f in faces[:5]) + (" ..." if len(faces) > 5 else "")
@@ -358,6 +370,37 @@ def validate(seq: Sequence, warn=None) -> Topology:
              f"{len(frames)} frame{'s' if len(frames) > 1 else ''} ({when}); the stretch counts each face by its "
              "area, so they weigh nothing there")  # fmt: skip
     return topology(seq.faces, V)
+
+
+def coincident(vertices: np.ndarray) -> np.ndarray:
+    """``(V,) int64``: for each vertex of ``vertices (T, V, 3)`` the first vertex at the same
+    place in every frame (itself when there is none)."""
+    V = vertices.shape[1]
+    first = np.unique(vertices[0], axis=0, return_index=True, return_inverse=True)[1:]
+    rep = first[0][first[1].ravel()]  # the first vertex at the same place in frame 1
+    cand = np.flatnonzero(rep != np.arange(V))
+    same = np.all(vertices[:, cand] == vertices[:, rep[cand]], axis=(0, 2))  # and in every other frame
+    rep[cand[~same]] = cand[~same]
+    return rep
+
+
+def twins(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray | None:
+    """``(V,) int64``: each vertex's representative, the first vertex at the same place in
+    every frame (itself when there is none), as exporters leave them along texture seams; or
+    None when there are none, or when welding them would not leave a manifold, consistently
+    oriented mesh whose faces keep three corners (the parts then stay apart)."""
+    rep = coincident(vertices)
+    if np.array_equal(rep, np.arange(len(rep))):
+        return None
+    V = len(rep)
+    welded = rep[faces]
+    if np.any((welded[:, 0] == welded[:, 1]) | (welded[:, 1] == welded[:, 2]) | (welded[:, 0] == welded[:, 2])):
+        return None
+    try:
+        topology(welded, V)
+    except MeshError:
+        return None
+    return rep
 
 
 def degenerate_faces(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -42,7 +42,15 @@ class Layout:
     slots: np.ndarray
 
     @classmethod
-    def for_uv(cls, uv: np.ndarray) -> Layout:
+    def for_uv(cls, uv: np.ndarray, twins: np.ndarray | None = None) -> Layout:
+        """Slots in the Morton order of ``uv``; a vertex's twin (its representative, see
+        ``source_mesh.Connectivity``) shares its slot, so both decode to the same offset."""
+        if twins is not None:
+            own = np.flatnonzero(twins == np.arange(len(uv)))
+            inner = cls.for_uv(uv[own])
+            slot_of = np.empty(len(uv), np.int64)
+            slot_of[own] = inner.slots
+            return cls(inner.height, inner.width, slot_of[twins])
         V = len(uv)
         b = 0
         while (1 << (2 * b)) < V:
@@ -129,12 +137,15 @@ def _incidence(faces: np.ndarray, vertices: int) -> sparse.csr_matrix:
     return sparse.csr_matrix((ones, (faces.ravel(), np.repeat(np.arange(F), 3))), (vertices, F))
 
 
-def local_frames(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
+def local_frames(positions: np.ndarray, faces: np.ndarray, twins: np.ndarray | None = None) -> np.ndarray:
     """``(t, V, 3, 3) float32``: per frame and vertex, orthonormal columns (normal, tangent,
     bitangent) of the mesh ``positions (t, V, 3)`` with ``faces``. The tangent follows one
     direction per vertex across the GOF (perpendicular to its normal in the middle frame),
     so a residual that moves with the surface keeps its components; a vertex without a
-    normal gets the axes x, y, z."""
+    normal gets the axes x, y, z. With ``twins`` (``source_mesh.Connectivity``), the normals
+    are those of the surface welded across texture seams, and a twin has its representative's frame."""
+    if twins is not None:
+        return local_frames(positions, twins[faces])[:, twins]
     n = vertex_normals(positions, faces)
     mid = n[len(n) // 2]
     axis = np.eye(3, dtype=np.float32)[np.argmin(np.abs(mid), axis=1)]  # (V, 3): the axis least along the normal

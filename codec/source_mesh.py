@@ -39,11 +39,15 @@ class Connectivity:
     """What a decoder needs to return the source mesh.
 
     ``faces (F, 3) int64`` the source's triangles, each with its orientation (``pack``
-    stores them in the order of ``canonical``, and ``unpack`` returns that order); ``uv (V, 2) float64`` each vertex's
-    position in the parameter square (``u`` along columns, ``v`` along rows, both in [0, 1],
-    on the grid of ``uv_bits`` bits: that is what the stream stores); ``texcoords (K, 2)
-    float32`` and ``corner_texcoords (F, 3) int64`` the OBJ's ``vt`` and the index of each
-    face corner's, or None where the source has none.
+    stores them in the order of ``canonical``, and ``unpack`` returns that order);
+    ``uv (V, 2) float64`` each vertex's position in the parameter square (``u`` along
+    columns, ``v`` along rows, both in [0, 1], on the grid of ``uv_bits`` bits: that is what
+    the stream stores); ``texcoords (K, 2) float32`` and ``corner_texcoords (F, 3) int64``
+    the OBJ's ``vt`` and the index of each face corner's, or None where the source has none;
+    ``charts`` the tiles of a multi-chart geometry video (each vertex's uv then lies on its
+    part's tile: ``charts.snap``), or None; ``twins`` each vertex's representative where a
+    texture seam duplicated vertices (``mesh.twins``: a twin has its representative's uv and
+    decodes to its position at every prefix), or None.
     """
 
     faces: np.ndarray
@@ -52,6 +56,7 @@ class Connectivity:
     texcoords: np.ndarray | None = None
     corner_texcoords: np.ndarray | None = None
     charts: np.ndarray | None = None  # (C, 3) tiles (row, column, side) of a multi-chart video (charts.py)
+    twins: np.ndarray | None = None  # (V,) each vertex's representative (mesh.twins), None if all are their own
 
     @property
     def vertices(self) -> int:
@@ -389,6 +394,9 @@ def pack(conn: Connectivity) -> bytes:
         # float32 bit patterns as byte planes, then lzma: exact, and the exponents compress
         streams += [vt_stream, _deflate(tc.view(np.uint8).reshape(-1, 4).T.tobytes())]
         flags |= 1
+    if conn.twins is not None:
+        streams.append(_deflate(_pack_indices(np.arange(V) - np.asarray(conn.twins, np.int64), "plain")))
+        flags |= 4
     if conn.charts is not None:
         streams.append(np.asarray(conn.charts, "<u2").tobytes())  # (row, column, side) per tile, as they are
         flags |= 2
@@ -406,9 +414,9 @@ def unpack(data: bytes, vertices: int, size: int) -> Connectivity:
     F, K, bits, orient, vt_method, flags, parts = FIXED.unpack_from(data)
     if not 1 <= F <= MAX_FACES or K > MAX_TEXCOORDS:
         raise FormatError(f"connectivity block: {F} faces or {K} texture coordinates out of range")
-    if not 8 <= bits <= 24 or orient > 1 or vt_method >= len(METHODS) or flags & ~3:
+    if not 8 <= bits <= 24 or orient > 1 or vt_method >= len(METHODS) or flags & ~7:
         raise FormatError("connectivity block: uv bits, a method or the flags are invalid")
-    if parts != 4 + (2 if flags & 1 else 0) + (flags & 2) // 2 or (K > 0) != bool(flags & 1):
+    if parts != 4 + (2 if flags & 1 else 0) + (flags & 4) // 4 + (flags & 2) // 2 or (K > 0) != bool(flags & 1):
         raise FormatError(f"connectivity block: {parts} streams do not match its flags")
     pos = FIXED.size + parts * PART.size
     if len(data) < pos:
@@ -434,6 +442,14 @@ def unpack(data: bytes, vertices: int, size: int) -> Connectivity:
         if not np.all(np.isfinite(tc)):
             raise FormatError("connectivity block: a texture coordinate is not finite")
         conn.texcoords, conn.corner_texcoords = tc.astype(np.float32), ct.reshape(F, 3)
+    if flags & 4:
+        d = _unpack_indices(_inflate(streams[6 if flags & 1 else 4], 4 * vertices, "twins"), vertices, "plain",
+                            vertices, "twin")  # fmt: skip
+        twins = np.arange(vertices) - d
+        if twins.min() < 0 or np.any(twins[twins] != twins):
+            raise FormatError("connectivity block: a twin lies before vertex 0 or is itself a twin")
+        conn.twins = twins
+        conn.uv = conn.uv[twins]  # a twin samples where its representative does
     if flags & 2:
         tiles = streams[-1]
         if len(tiles) % 6:

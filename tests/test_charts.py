@@ -187,3 +187,37 @@ def test_wolf_through_the_command_line(tmp_path, capsys):
     assert len(list((tmp_path / "png").glob("*.png"))) == 3
     assert cli.main(["play", str(out), "--headless", "--frames", "1", "--mesh", "grid", "--out", str(tmp_path / "p")])
     assert "a multi-chart video is drawn as the source mesh" in capsys.readouterr().err
+
+
+def _split_along_seam(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The mesh as an exporter leaves it along a texture seam: every vertex shared by faces on
+    both sides of the plane x = 0 duplicated for the faces on the negative side."""
+    neg = v[0][f].mean(axis=1)[:, 0] < 0
+    shared = np.intersect1d(f[neg].ravel(), f[~neg].ravel())
+    copy = np.full(v.shape[1], -1)
+    copy[shared] = v.shape[1] + np.arange(len(shared))
+    f = f.copy()
+    f[neg] = np.where(copy[f[neg]] >= 0, copy[f[neg]], f[neg])
+    return np.concatenate([v, v[:, shared]], axis=1), f
+
+
+def test_texture_seams_are_welded_and_restored():
+    v, f = _split_along_seam(*synthetic.creature(8, 3))
+    seq = mesh.Sequence(v, f)
+    assert len(charts.components(f, v.shape[1])) == 2  # two open halves, as the file has them
+    rep = mesh.twins(v, f)
+    assert rep is not None and np.array_equal(v[:, rep], v)
+    assert mesh.topology(rep[f], v.shape[1]).loops == []  # welded: one closed surface again
+    gv = geometry_video.convert(seq, 32, cut_rounds=2)
+    conn = gv.connectivity
+    assert conn.charts is None and np.array_equal(conn.twins, rep)  # parametrized as one closed piece
+    data = clip.encode_clip(gv.frames, gv.vertices, transform=NumpyTransform(),
+                            source=clip.Source(conn, gv.positions, 14))  # fmt: skip
+    h, gofs, *_ = clip.container.parse(data)
+    assert np.array_equal(h.source.twins, rep) and np.array_equal(h.source.uv, conn.uv)
+    dec, g = ClipDecoder(h, NumpyTransform()), gofs[0]
+    for fraction in (0.1, 0.5, 1.0):
+        pos, _, _ = dec.decode_source(0, data[g.offset : g.offset + int(g.length * fraction)])
+        assert np.array_equal(pos[:, rep], pos)  # each seam vertex where its twin is, at every prefix: no crack
+    assert np.linalg.norm(pos - v, axis=-1).max() <= h.diagonal / 2**14
+    assert mesh.twins(v + np.random.default_rng(0).normal(0, 1e-3, v.shape), f) is None  # apart somewhere: kept

@@ -114,6 +114,11 @@ def test_validation_names_each_problem():
     said = []
     mesh.validate(flat, warn=said.append)  # a face that collapses in one frame is accepted, and named
     assert len(said) == 1 and "in 1 frame (frame 2)" in said[0] and "(4" in said[0]
+    touch = seq_of(v, f, 3)
+    touch.vertices[2, 7] = touch.vertices[2, 30]  # two vertices meet in frame 3 only (no face has both)
+    said = []
+    mesh.validate(touch, warn=said.append)
+    assert any("vertices touch in 1 frame (frame 3; e.g. vertices 8 and 31" in s for s in said), said
     with pytest.raises(MeshError, match="non-manifold edge"):
         mesh.validate(seq_of(np.vstack([v, [[5, 5, 5]]]), np.vstack([f, [[f[0, 0], f[0, 1], len(v)]]])))
     with pytest.raises(MeshError, match="inconsistently oriented"):
