@@ -1,7 +1,8 @@
 """``geovideo demo``: the whole chain on the built-in synthetic animation.
 
-The galloping creature (``codec.synthetic``) -> geometry video -> encode (with the
-post-processing's side information, the creature's own connectivity and the refinement)
+The galloping creature with its eyes and a spinning ring (``codec.synthetic``: four parts,
+one with a handle) -> a multi-chart geometry video -> encode (with the creature's own
+connectivity, the chart layout and the refinement)
 -> served on 127.0.0.1 through a bandwidth trace that drops and recovers -> played as it
 streams (a window where a display exists, PNG frames otherwise), as the creature's own mesh
 -> a summary: frames shown, the bpv of each GOF as shown, stalls, and the surface error of
@@ -31,7 +32,7 @@ HIGH_BPV, LOW_BPV = 6.0, 0.4
 @dataclass
 class Options:
     frames: int = 32  # of the synthetic creature
-    subdivisions: int = 5  # of its icosphere: 10242 vertices
+    subdivisions: int = 5  # of its body's icosphere: 10242 vertices, and 724 in its eyes and ring
     size: int = 128  # geometry image N
     cut_rounds: int = 6
     seconds: float = 9.0  # played
@@ -52,14 +53,14 @@ def run(opt: Options, say) -> dict:
 
     from . import play, window
 
-    v, f = synthetic.creature(opt.frames, opt.subdivisions)
+    v, f = synthetic.multi_part_creature(opt.frames, opt.subdivisions)
     seq = mesh.Sequence(v, f)
     nv = v.shape[1]
-    say(f"synthetic creature: {seq.frames} frames of {nv} vertices")
+    say(f"synthetic creature: {seq.frames} frames of {nv} vertices in 4 parts (a body, two eyes, a ring)")
     gv = geometry_video.convert(seq, opt.size, cut_rounds=opt.cut_rounds,
                                 progress=lambda m: say(m) if "L-BFGS" not in m else None)  # fmt: skip
     transform = opt.transform or clipmod.default_transform()
-    side = post.side_info(gv.frames, gv.features)
+    side = None if gv.connectivity.charts is not None else post.side_info(gv.frames, gv.features)
     data = clipmod.encode_clip(gv.frames, vertices=nv, transform=transform, side=side,
                                source=clipmod.Source(gv.connectivity, gv.positions))  # fmt: skip
     bpv = clipmod.bits_per_vertex(len(data), nv, seq.frames)
@@ -130,14 +131,14 @@ def _errors(seq, gvs: GvsFile, frames: np.ndarray, shown: dict[int, int], transf
         k, t = _frame_of(h, i)
         if t not in refs:
             refs[t] = metrics.OriginalFrame(seq.vertices[t], seq.faces, samples)
-            floor.append(refs[t].compare_grid(frames[t]))
+            floor.append(refs[t].compare_grid(frames[t], h.chart_labels))
         if h.connectivity:
             pos, _, _ = dec.decode_source(k, gvs.payload(k, nbytes), proc)
             coding.append(refs[t].compare(pos[t - k * h.gof_size].astype(np.float64), seq.faces))
             continue
         rec, _ = dec.decode_gof(k, gvs.payload(k, nbytes), proc)
         x = rec[t - k * h.gof_size]
-        coding.append(refs[t].compare(x.reshape(-1, 3).astype(np.float64), post.frame_faces(x, None)))
+        coding.append(refs[t].compare(x.reshape(-1, 3).astype(np.float64), post.frame_faces(x, None, h.chart_labels)))
     if not coding:
         return float("nan"), float("nan"), float("nan")
     return (float(np.mean([e.rms for e in coding])), float(np.mean([e.rms for e in floor])),
