@@ -12,8 +12,9 @@ Pixels in no tile are *empty*. They are filled with the biharmonic extension of 
 tile's edge as well as inside, so that the wavelet coder spends little on them (the
 harmonic extension, smooth inside only, costs more; zeros far more: tests/bench/charts.py),
 and masked out of every output: a source vertex samples only its own tile (``snap``), and
-grid output keeps the quads whose corners lie in one tile (``grid_faces``). The encoder
-leaves uncoded the coefficients whose synthesis reaches no tile pixel (``seen``).
+grid output keeps the quads whose corners lie in one tile (``grid_faces``); stitching runs
+along each tile's own perimeter, a boundary map per tile (``perimeters``; ``post.py``). The
+encoder leaves uncoded the coefficients whose synthesis reaches no tile pixel (``seen``).
 
 The layout is ``(C, 3) int64`` rows ``(row, column, side)``, a tile's top-left pixel and side;
 it travels in the connectivity block (FORMAT.md, "Charts").
@@ -116,6 +117,15 @@ def check(tiles: np.ndarray, size: int) -> None:
         raise FormatError(f"charts: a tile lies outside the {size}x{size} grid")
     if int(np.sum(n * n)) != int(np.sum(labels(tiles, size) >= 0)):
         raise FormatError("charts: two tiles overlap")
+
+
+def perimeters(tiles: np.ndarray) -> np.ndarray:
+    """``(sum 4 (n - 1), 2)`` (row, column) of every tile's perimeter pixels, tile after tile,
+    each counter-clockwise from its top-left pixel (``sampling.perimeter``): where a
+    multi-chart video's stitching runs, each tile's part of it along the tile's own cut."""
+    from .sampling import perimeter
+
+    return np.concatenate([perimeter(int(n)) + [r, c] for r, c, n in np.asarray(tiles, np.int64)])
 
 
 def place(uv: np.ndarray, tile, size: int) -> np.ndarray:

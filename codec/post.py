@@ -20,7 +20,7 @@ from .errors import FormatError
 
 STEPS = ("stitch", "smooth", "triangulate")
 RECORD = struct.Struct("<BI")  # kind, length
-BOUNDARY_MAP, FEATURE_BLOCKS, SMOOTHING_LIMITS = 1, 2, 3
+BOUNDARY_MAP, FEATURE_BLOCKS, SMOOTHING_LIMITS, TILE_MAPS = 1, 2, 3, 4
 ALWAYS = 0xFFFFFFFF  # a smoothing limit that no prefix reaches
 
 
@@ -30,11 +30,21 @@ class SideInfo:
     feature_blocks: np.ndarray | None = None  # (ceil(N / block),) * 2 bool
     block: int = smooth.BLOCK
     smoothing_limits: list[int] | None = None  # per GOF: smooth only prefixes shorter than this
+    tile_maps: list[np.ndarray] | None = None  # a multi-chart video's: each tile's boundary map, on its perimeter
 
 
-def side_info(frames: np.ndarray, features: np.ndarray | None, threshold: float = smooth.THRESHOLD) -> SideInfo:
+def side_info(
+    frames: np.ndarray,
+    features: np.ndarray | None,
+    threshold: float = smooth.THRESHOLD,
+    tiles: np.ndarray | None = None,
+) -> SideInfo:
     """The side information of geometry video ``frames (T, N, N, 3)`` with per-pixel
-    ``features (N, N)`` (no feature blocks when None)."""
+    ``features (N, N)`` (no feature blocks when None). With ``tiles`` (a multi-chart video,
+    ``charts``), a boundary map per tile, each along the tile's own cut, and no feature
+    blocks: smoothing's neighbourhoods would reach across a tile's edge."""
+    if tiles is not None:
+        return SideInfo(tile_maps=[stitch.build_map(frames[:, r : r + n, c : c + n]) for r, c, n in tiles])
     blocks = smooth.feature_blocks(features, threshold) if features is not None else None
     return SideInfo(stitch.build_map(frames), blocks)
 
@@ -50,26 +60,34 @@ def pack_side(side: SideInfo) -> bytes:
     if side.smoothing_limits is not None:
         code = struct.pack(f"<{len(side.smoothing_limits)}I", *side.smoothing_limits)
         out += RECORD.pack(SMOOTHING_LIMITS, len(code)) + code
+    if side.tile_maps is not None:
+        codes = [stitch.encode_map(m) for m in side.tile_maps]
+        code = struct.pack("<I", len(codes)) + b"".join(struct.pack("<I", len(c)) + c for c in codes)
+        out += RECORD.pack(TILE_MAPS, len(code)) + code
     return out
 
 
-def unpack_side(data: bytes, size: int, gofs: int | None = None) -> SideInfo:
-    """The side information of an ``size`` x ``size`` clip of ``gofs`` GOFs (``FormatError``
-    if malformed)."""
+def unpack_side(data: bytes, size: int, gofs: int | None = None, tiles: np.ndarray | None = None) -> SideInfo:
+    """The side information of an ``size`` x ``size`` clip of ``gofs`` GOFs, with ``tiles``
+    where it is a multi-chart video (``FormatError`` if malformed)."""
     side, pos, seen = SideInfo(), 0, set()
     while pos < len(data):
         if pos + RECORD.size > len(data):
             raise FormatError("side information ends inside a record header")
         kind, n = RECORD.unpack_from(data, pos)
         pos += RECORD.size
-        if kind in seen or kind not in (BOUNDARY_MAP, FEATURE_BLOCKS, SMOOTHING_LIMITS):
+        if kind in seen or kind not in (BOUNDARY_MAP, FEATURE_BLOCKS, SMOOTHING_LIMITS, TILE_MAPS):
             raise FormatError(f"side information: unknown or repeated record kind {kind}")
         if n > len(data) - pos:
             raise FormatError(f"side information: record of {n} bytes runs past the end")
         body, pos = data[pos : pos + n], pos + n
         seen.add(kind)
+        if (kind == BOUNDARY_MAP and tiles is not None) or (kind == TILE_MAPS and tiles is None):
+            raise FormatError("side information: a boundary map does not match the file's charts")
         if kind == BOUNDARY_MAP:
             side.boundary_map = stitch.decode_map(body, size)
+        elif kind == TILE_MAPS:
+            side.tile_maps = _tile_maps(body, tiles)
         elif kind == SMOOTHING_LIMITS:
             if len(body) % 4 or (gofs is not None and len(body) != 4 * gofs):
                 raise FormatError(f"smoothing limits: {len(body)} bytes for {gofs} GOFs")
@@ -80,6 +98,24 @@ def unpack_side(data: bytes, size: int, gofs: int | None = None) -> SideInfo:
             side.block = body[0]
             side.feature_blocks = smooth.decode_blocks(body[1:], size, side.block)
     return side
+
+
+def _tile_maps(body: bytes, tiles: np.ndarray) -> list[np.ndarray]:
+    """Each tile's boundary map from a TILE_MAPS record (FORMAT.md)."""
+    if len(body) < 4 or struct.unpack_from("<I", body)[0] != len(tiles):
+        raise FormatError(f"tile boundary maps: the record does not hold one map for each of {len(tiles)} tiles")
+    maps, pos = [], 4
+    for _, _, n in tiles:
+        if pos + 4 > len(body):
+            raise FormatError("tile boundary maps: the record ends inside a map's length")
+        (length,) = struct.unpack_from("<I", body, pos)
+        if length > len(body) - pos - 4:
+            raise FormatError("tile boundary maps: a map runs past the record")
+        maps.append(stitch.decode_map(body[pos + 4 : pos + 4 + length], int(n)))
+        pos += 4 + length
+    if pos != len(body):
+        raise FormatError("tile boundary maps: bytes left after the last map")
+    return maps
 
 
 def parse_steps(spec: str) -> tuple[str, ...]:
@@ -101,20 +137,27 @@ class PostProcessor:
     index buffer. A step whose side information the file lacks is skipped (``active`` says
     which run). ``cl`` is a ``post_cl.PostCL`` (OpenCL) or None for the numpy reference."""
 
-    def __init__(self, size: int, side: SideInfo, steps: tuple[str, ...] = STEPS, cl=None):
+    def __init__(self, size: int, side: SideInfo, steps: tuple[str, ...] = STEPS, cl=None, tiles=None):
         self.size, self.side, self.cl = size, side, cl
         self.active = tuple(
             s for s in steps
-            if (s == "stitch" and side.boundary_map is not None)
+            if (s == "stitch" and (side.boundary_map is not None or side.tile_maps is not None))
             or (s == "smooth" and side.feature_blocks is not None)
             or s == "triangulate"
         )  # fmt: skip
         self.mask = smooth.smooth_mask(side.feature_blocks, size, side.block) if "smooth" in self.active else None
-        self.boundary_map = side.boundary_map if "stitch" in self.active else None
+        self.boundary_map, self.per = side.boundary_map, None  # per: the pixels the map maps (None: the perimeter)
+        if side.tile_maps is not None:  # every tile's map on the tiles' perimeters, one after another
+            start = np.cumsum([0] + [len(m) for m in side.tile_maps[:-1]])
+            self.boundary_map = np.concatenate([m + s for m, s in zip(side.tile_maps, start)])
+            self.per = charts.perimeters(tiles)
+        if "stitch" not in self.active:
+            self.boundary_map = None
 
     @classmethod
     def for_header(cls, header, steps: tuple[str, ...] = STEPS, cl=None) -> PostProcessor:
-        return cls(header.height, unpack_side(header.side, header.height, header.gof_count), steps, cl)
+        tiles = header.source.charts if header.source is not None else None
+        return cls(header.height, unpack_side(header.side, header.height, header.gof_count, tiles), steps, cl, tiles)
 
     def smooths(self, k: int | None, nbytes: int | None) -> bool:
         """Whether GOF ``k`` decoded from ``nbytes`` bytes is smoothed: below the limit the
@@ -131,10 +174,10 @@ class PostProcessor:
         if self.boundary_map is None and mask is None:
             return frames
         if self.cl is not None:
-            return self.cl.apply(frames, self.boundary_map, mask)
+            return self.cl.apply(frames, self.boundary_map, mask, self.per)
         out = frames
         if self.boundary_map is not None:
-            out = stitch.stitch(out, self.boundary_map)
+            out = stitch.stitch(out, self.boundary_map, self.per)
         if mask is not None:
             out = smooth.smooth_gof(out, mask)
         return out
@@ -142,7 +185,7 @@ class PostProcessor:
     def enqueue(self, buffer, frames: int, k: int | None = None, nbytes: int | None = None) -> None:
         """``apply`` on a device buffer ``(3, frames, N, N)`` in place (OpenCL only)."""
         mask = self.mask if self.smooths(k, nbytes) else None
-        self.cl.enqueue(buffer, frames, self.size, self.boundary_map, mask)
+        self.cl.enqueue(buffer, frames, self.size, self.boundary_map, mask, per=self.per)
 
     def faces(self, frames: np.ndarray) -> np.ndarray | None:
         """The index buffer of one GOF's (post-processed) ``frames (T, N, N, 3)``: the

@@ -83,18 +83,20 @@ class PostCL:
         mask: np.ndarray | None,
         iterations: int = smoothing.ITERATIONS,
         pairs: np.ndarray | None = None,
+        per: np.ndarray | None = None,
     ) -> None:
         """Stitch (when ``boundary_map`` is given) and smooth (when ``mask`` is given) the
         ``(3, frames, size, size)`` GOF in buffer ``a``, in place. The pairs are chosen on the
         GOF's middle frame (``smooth.smooth_gof``) unless ``pairs (N, N, 2)`` directions are
-        given."""
+        given; ``per`` the pixels the map maps (``stitch.stitch``)."""
         q, k, i32 = self.queue, self._k, np.int32
         HW = size * size
         plane = i32(frames * HW)
         if boundary_map is not None:
-            per = perimeter(size)
+            per = perimeter(size) if per is None else per
             n = len(per)
-            per_buf = self._buffer(("per", size), (per[:, 0] * size + per[:, 1]).astype(np.int32))
+            flat = (per[:, 0] * size + per[:, 1]).astype(np.int32)
+            per_buf = self._buffer(("per", size, flat.tobytes()), flat)
             m = np.ascontiguousarray(boundary_map, dtype=np.int32)
             map_buf = self._buffer(("map", size, m.tobytes()), m)
             means = self._means(3 * frames * n)
@@ -135,23 +137,24 @@ class PostCL:
         directions = np.argmax(offsets[..., None] == _offset_table(N), axis=-1)  # offsets are distinct for N > 6
         return directions.astype(np.uint8).reshape(N, N, 2)
 
-    def _run(self, frames: np.ndarray, boundary_map, mask, iterations, pairs=None) -> np.ndarray:
+    def _run(self, frames: np.ndarray, boundary_map, mask, iterations, pairs=None, per=None) -> np.ndarray:
         T, N = frames.shape[0], frames.shape[1]
         host = np.array(np.moveaxis(frames, -1, 0), dtype=np.float32, order="C")  # (3, T, N, N), always a copy
         mf = cl.mem_flags.READ_WRITE
         a = cl.Buffer(self.context, mf, host.nbytes)
         cl.enqueue_copy(self.queue, a, host)
-        self.enqueue(a, T, N, boundary_map, mask, iterations, pairs)
+        self.enqueue(a, T, N, boundary_map, mask, iterations, pairs, per)
         cl.enqueue_copy(self.queue, host, a)
         return np.moveaxis(host, 0, -1)
 
-    def apply(self, frames: np.ndarray, boundary_map: np.ndarray | None, mask: np.ndarray | None) -> np.ndarray:
+    def apply(self, frames: np.ndarray, boundary_map: np.ndarray | None, mask: np.ndarray | None,
+              per: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
         """Stitch, then smooth, ``frames (T, N, N, 3)`` (either step skipped when its argument is None)."""
-        return self._run(frames, boundary_map, mask, smoothing.ITERATIONS)
+        return self._run(frames, boundary_map, mask, smoothing.ITERATIONS, per=per)
 
-    def stitch(self, frames: np.ndarray, boundary_map: np.ndarray) -> np.ndarray:
+    def stitch(self, frames: np.ndarray, boundary_map: np.ndarray, per: np.ndarray | None = None) -> np.ndarray:
         """``stitch.stitch`` of ``frames (T, N, N, 3)``."""
-        return self._run(frames, boundary_map, None, 0)
+        return self._run(frames, boundary_map, None, 0, per=per)
 
     def smooth(self, frames: np.ndarray, mask: np.ndarray, pairs: np.ndarray | None = None) -> np.ndarray:
         """``smooth.smooth_gof(frames, mask)`` (or ``smooth.taubin`` of each frame with the

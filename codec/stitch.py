@@ -197,10 +197,11 @@ def decode_map(data: bytes, size: int) -> np.ndarray:
     return m % n
 
 
-def stitch(frames: np.ndarray, m: np.ndarray) -> np.ndarray:
+def stitch(frames: np.ndarray, m: np.ndarray, per: np.ndarray | None = None) -> np.ndarray:
     """Frames ``(..., N, N, 3)`` with each perimeter pixel replaced by the average of itself
-    and its image under ``m`` (all from the values before stitching)."""
-    per = perimeter(frames.shape[-2])
+    and its image under ``m`` (all from the values before stitching); ``per (n, 2)`` the
+    pixels ``m`` maps, the image's perimeter unless given (``charts.perimeters``)."""
+    per = perimeter(frames.shape[-2]) if per is None else per
     src = frames[..., per[:, 0], per[:, 1], :]
     out = frames.copy()
     out[..., per[:, 0], per[:, 1], :] = 0.5 * (src + src[..., m, :])

@@ -126,14 +126,12 @@ def cmd_encode(args) -> int:
     elif gv.connectivity is None and not args.quiet:
         _say("note: no source mesh in the clip (made by an older convert?): the file decodes to the grid only")
     side = None
-    if multi and not args.no_side_info and not args.quiet:
-        _say("note: no post-processing side information for a multi-chart video (its boundary map stitches one "
-             "square's perimeter)")  # fmt: skip
-    elif not args.no_side_info:
-        side = post.side_info(frames, gv.features, args.feature_threshold)
+    if not args.no_side_info:
+        tiles = gv.connectivity.charts if multi else None
+        side = post.side_info(frames, gv.features, args.feature_threshold, tiles)
         if not args.quiet:
             what = "boundary map" + (" and feature blocks" if gv.features is not None else " (no features in the clip)")
-            _say(f"side information: {what}")
+            _say("side information: " + (f"a boundary map for each of {len(tiles)} charts" if multi else what))
     data = clipmod.encode_clip(
         frames, vertices=vertices, gof_size=gof, spatial_levels=args.spatial_levels,
         temporal_levels=args.temporal_levels, temporal_filter=args.temporal_filter, max_bpv=args.max_bpv,
@@ -185,8 +183,9 @@ def cmd_info(args) -> int:
         print(f"  connectivity {len(h.connectivity)} bytes: {len(c.faces)} faces, uv on {c.uv_bits} bits{vt}; "
               f"{refinement}")  # fmt: skip
     if h.side:
-        side = post.unpack_side(h.side, h.height, h.gof_count)
-        parts = [name for name, v in (("boundary map", side.boundary_map), ("feature blocks", side.feature_blocks),
+        side = post.unpack_side(h.side, h.height, h.gof_count, h.source.charts if h.source is not None else None)
+        parts = [name for name, v in (("boundary map", side.boundary_map), ("a boundary map per chart", side.tile_maps),
+                                      ("feature blocks", side.feature_blocks),
                                       ("smoothing limits", side.smoothing_limits)) if v is not None]  # fmt: skip
         print(f"  side information {len(h.side)} bytes: {', '.join(parts)}")
     for k, g in enumerate(f.gofs):

@@ -1,8 +1,8 @@
 """``geovideo demo``: the whole chain on the built-in synthetic animation.
 
 The galloping creature with its eyes and a spinning ring (``codec.synthetic``: four parts,
-one with a handle) -> a multi-chart geometry video -> encode (with the creature's own
-connectivity, the chart layout and the refinement)
+one with a handle) -> a multi-chart geometry video -> encode (with a boundary map per chart, the
+creature's own connectivity, the chart layout and the refinement)
 -> served on 127.0.0.1 through a bandwidth trace that drops and recovers -> played as it
 streams (a window where a display exists, PNG frames otherwise), as the creature's own mesh
 -> a summary: frames shown, the bpv of each GOF as shown, stalls, and the surface error of
@@ -60,7 +60,7 @@ def run(opt: Options, say) -> dict:
     gv = geometry_video.convert(seq, opt.size, cut_rounds=opt.cut_rounds,
                                 progress=lambda m: say(m) if "L-BFGS" not in m else None)  # fmt: skip
     transform = opt.transform or clipmod.default_transform()
-    side = None if gv.connectivity.charts is not None else post.side_info(gv.frames, gv.features)
+    side = post.side_info(gv.frames, gv.features, tiles=gv.connectivity.charts)
     data = clipmod.encode_clip(gv.frames, vertices=nv, transform=transform, side=side,
                                source=clipmod.Source(gv.connectivity, gv.positions))  # fmt: skip
     bpv = clipmod.bits_per_vertex(len(data), nv, seq.frames)

@@ -221,3 +221,31 @@ def test_texture_seams_are_welded_and_restored():
         assert np.array_equal(pos[:, rep], pos)  # each seam vertex where its twin is, at every prefix: no crack
     assert np.linalg.norm(pos - v, axis=-1).max() <= h.diagonal / 2**14
     assert mesh.twins(v + np.random.default_rng(0).normal(0, 1e-3, v.shape), f) is None  # apart somewhere: kept
+
+
+def test_each_tile_is_stitched_along_its_own_cut(multi, cl_transform):
+    """A boundary map per tile: in the side information, round trip; stitching moves only
+    tile perimeter pixels, towards images in the same tile, on numpy and OpenCL alike."""
+    _, gv, _ = multi
+    tiles = gv.connectivity.charts
+    side = post.side_info(gv.frames, gv.features, tiles=tiles)
+    back = post.unpack_side(post.pack_side(side), 64, None, tiles)
+    assert all(np.array_equal(a, b) for a, b in zip(side.tile_maps, back.tile_maps))
+    with pytest.raises(FormatError, match="charts"):
+        post.unpack_side(post.pack_side(side), 64)  # tile maps in a file without charts
+    with pytest.raises(FormatError, match="one map for each"):
+        post.unpack_side(post.pack_side(side), 64, None, tiles[:3])
+    proc = post.PostProcessor(64, back, ("stitch",), None, tiles)
+    lab = charts.labels(tiles, 64)
+    per = charts.perimeters(tiles)
+    assert np.array_equal(lab[per[:, 0], per[:, 1]], lab[per[proc.boundary_map, 0], per[proc.boundary_map, 1]])
+    frames = gv.frames[:4] + np.random.default_rng(0).normal(0, 1e-3, gv.frames[:4].shape).astype(np.float32)
+    out = proc.apply(frames)
+    moved = np.any(out != frames, axis=(0, 3))
+    on_perimeter = np.zeros((64, 64), bool)
+    on_perimeter[per[:, 0], per[:, 1]] = True
+    assert moved.any() and not (moved & ~on_perimeter).any()
+    from geovideo.codec.post_cl import PostCL
+
+    device = post.PostProcessor(64, back, ("stitch",), PostCL(cl_transform.queue), tiles)
+    assert np.allclose(device.apply(frames), out, atol=1e-6)

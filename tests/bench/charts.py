@@ -156,7 +156,7 @@ def main() -> int:
         multi = gv.connectivity.charts is not None
         t0 = time.perf_counter()
         data = clip.encode_clip(gv.frames, V, transform=transform, source=clip.Source(gv.connectivity, gv.positions),
-                                side=None if multi else post.side_info(gv.frames, gv.features))  # fmt: skip
+                                side=post.side_info(gv.frames, gv.features, tiles=gv.connectivity.charts))  # fmt: skip
         encode_s = time.perf_counter() - t0
         path = cache / f"{label}.gvs"
         path.write_bytes(data)
