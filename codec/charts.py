@@ -91,7 +91,9 @@ def layout(areas: np.ndarray, size: int) -> np.ndarray:
         else:
             lo, best = mid, (s, at)
     if best is None:
-        raise ValueError(f"{len(areas)} parts do not fit a {size}x{size} grid with {MIN_SIDE}-pixel tiles")
+        raise ValueError(
+            f"{len(areas)} parts do not fit a {size}x{size} grid with {MIN_SIDE}-pixel tiles: use a larger grid"
+        )
     s, at = best
     out = np.empty((len(areas), 3), np.int64)
     out[order, :2] = at

@@ -34,7 +34,7 @@ class Disk:
     vertices to them (a copy of a vertex, or the midpoint of a split chord);
     ``face_origin (F',)`` the original face each disk face lies in; ``boundary (B,)`` the
     boundary loop (disk vertices, counter-clockwise); ``boundary_source (B,)`` the original
-    vertex of each.
+    vertex of each (a negative id of its own for the midpoint of a split boundary edge).
     """
 
     faces: np.ndarray
@@ -80,15 +80,44 @@ def open_disk(faces: np.ndarray, topo: Topology, cut: np.ndarray) -> Disk:
         )
     dfaces, origin, lift = _split_chords(dfaces, n, source, V)
     loop = topology(dfaces, lift.shape[0], "cut mesh").loops[0]
-    return Disk(dfaces, lift, origin, loop, source[loop])
+    own = np.concatenate([source, -2 - np.arange(len(source), lift.shape[0])])  # a split's midpoint: its own id
+    return Disk(dfaces, lift, origin, loop, own[loop])
 
 
 def _split_chords(faces: np.ndarray, n: int, source: np.ndarray, V: int):
     """Split every interior edge whose two ends are on the boundary at its midpoint, so that
-    every face keeps an interior vertex and none can be flattened onto a side of the square.
-    Returns faces, each face's original face, and the ``(V', V)`` lift."""
+    every face keeps an interior vertex and none can be flattened onto a side of the square;
+    first, while the boundary has fewer than the square's four corners (a part of one or two
+    faces), split a boundary edge. Returns faces, each face's original face, and the
+    ``(V', V)`` lift."""
     rows, cols, vals = list(range(n)), source.tolist(), [1.0] * n
     faces, origin = faces.copy(), np.arange(len(faces))
+    lift_of: dict[int, list[tuple[int, float]]] = {}  # a midpoint's original vertices and weights
+
+    def midpoint(a: int, b: int) -> int:
+        """A new vertex halfway between disk vertices ``a`` and ``b`` (copies or midpoints)."""
+        nonlocal n
+        ends = [lift_of[int(x)] if int(x) in lift_of else [(int(source[x]), 1.0)] for x in (a, b)]
+        lift_of[n] = [(col, 0.5 * w) for end in ends for col, w in end]
+        for col, w in lift_of[n]:
+            rows.append(n)
+            cols.append(col)
+            vals.append(w)
+        n += 1
+        return n - 1
+
+    while len(topology(faces, n).loops[0]) < 4:
+        topo = topology(faces, n)
+        e = int(np.flatnonzero(topo.boundary_edges)[0])
+        a, b = topo.edges[e]
+        f = int(topo.edge_faces[e, 0])
+        m = midpoint(a, b)
+        tri = faces[f]
+        k = int(np.flatnonzero((tri != a) & (tri != b))[0])
+        p, q, c = tri[(k + 1) % 3], tri[(k + 2) % 3], tri[k]
+        faces[f] = (p, m, c)
+        faces = np.concatenate([faces, [[m, q, c]]])
+        origin = np.append(origin, origin[f])
     while True:
         topo = topology(faces, n)
         on_b = np.zeros(n, dtype=bool)
@@ -103,11 +132,8 @@ def _split_chords(faces: np.ndarray, n: int, source: np.ndarray, V: int):
             if touched[pair].any():
                 continue  # split in the next pass, once this face's new halves exist
             touched[pair] = True
-            a, b = topo.edges[e]  # both on the boundary, so both plain copies of an original vertex
-            m, n = n, n + 1
-            rows += [m, m]
-            cols += [int(source[a]), int(source[b])]
-            vals += [0.5, 0.5]
+            a, b = topo.edges[e]  # both on the boundary
+            m = midpoint(a, b)
             for f in pair:
                 tri = faces[f]
                 k = int(np.flatnonzero((tri != a) & (tri != b))[0])  # the corner opposite the chord

@@ -19,6 +19,8 @@ from .mesh import Sequence
 GLTF_SUFFIXES = (".glb", ".gltf")
 USD_SUFFIXES = (".usd", ".usda", ".usdc")
 MAX_FRAMES = 1 << 20
+MAX_ELEMENTS = 1 << 26  # of an accessor that no buffer bounds (all zeros, or sparse)
+MAX_POSITIONS = 1 << 30  # frames x vertices of a clip: 24 GiB as float64, more than any machine here holds
 COMPONENTS = {5120: "i1", 5121: "u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
 WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
 NORMALIZED = {5120: 127.0, 5121: 255.0, 5122: 32767.0, 5123: 65535.0}
@@ -84,6 +86,8 @@ class _Gltf:
             raise MeshError(f"{self.path}: {what} has component type {ctype} or count {count}")
         dtype = np.dtype(COMPONENTS[ctype])
         if view is None:
+            if count > MAX_ELEMENTS:
+                raise MeshError(f"{self.path}: {what} has {count} elements and no buffer view")
             return np.zeros((count, width), dtype)
         data, _, stride = self._view(view, what)
         item = dtype.itemsize * width
@@ -271,6 +275,7 @@ def read_gltf(path: str | Path, frame_rate: float = 30.0, animation: int = 0) ->
             parts.append((k, node, pos, faces.reshape(-1, 3), uv, targets, skin))
     if not parts:
         raise MeshError(f"{path}: no triangle mesh in the scene")
+    _check_size(path, len(clock), sum(len(p[2]) for p in parts))
     frames = np.empty((len(clock), sum(len(p[2]) for p in parts), 3))
     for t, now in enumerate(clock):
         pose = {(n, p): _sample(times, values, mode, now, p == "rotation") for n, p, times, values, mode in channels}
@@ -307,6 +312,12 @@ def read_gltf(path: str | Path, frame_rate: float = 30.0, animation: int = 0) ->
     return Sequence(frames, np.concatenate(faces), names, tex, corners)
 
 
+def _check_size(path: Path, frames: int, vertices: int) -> None:
+    if frames * vertices > MAX_POSITIONS:
+        raise MeshError(f"{path}: {frames} frames of {vertices} vertices are more positions than this reader holds "
+                        f"({MAX_POSITIONS})")  # fmt: skip
+
+
 # ---------------------------------------------------------------- USD
 
 
@@ -330,6 +341,8 @@ def read_usd(path: str | Path) -> Sequence:
     if len(times) > MAX_FRAMES:
         raise MeshError(f"{path}: {len(times)} time samples, more than {MAX_FRAMES}")
     codes = [Usd.TimeCode(t) for t in times] or [Usd.TimeCode.Default()]
+    sizes = [m.GetPointsAttr().Get(codes[0]) for m in meshes]
+    _check_size(path, len(codes), sum(0 if p is None else len(p) for p in sizes))
     parts, at = [], 0
     for m in meshes:
         counts = np.asarray(m.GetFaceVertexCountsAttr().Get() or [], np.int64)

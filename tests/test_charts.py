@@ -249,3 +249,29 @@ def test_each_tile_is_stitched_along_its_own_cut(multi, cl_transform):
 
     device = post.PostProcessor(64, back, ("stitch",), PostCL(cl_transform.queue), tiles)
     assert np.allclose(device.apply(frames), out, atol=1e-6)
+
+
+def test_parts_of_a_few_faces():
+    """A lone triangle, a quad of two triangles and a tetrahedron beside a body: each gets a
+    small tile (a boundary of three vertices is split to reach the square's four corners)."""
+    body, faces = synthetic.creature(4, 2)
+    T, parts, n = 4, [body], body.shape[1]
+    pieces = [
+        (np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]]) + [3, 0, 0], [[0, 1, 2]]),
+        (np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]]) + [-3, 0, 0], [[0, 1, 2], [0, 2, 3]]),
+        (
+            np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]) + [0, 3, 0],
+            [[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]],
+        ),
+    ]
+    faces = [faces]
+    for p, f in pieces:
+        parts.append(np.repeat(p[None].astype(float), T, 0))
+        faces.append(np.array(f) + n)
+        n += len(p)
+    v = np.concatenate(parts, 1) * (1 + 0.01 * np.arange(T))[:, None, None]
+    seq = mesh.Sequence(v, np.concatenate(faces))
+    gv = geometry_video.convert(seq, 64, cut_rounds=1)
+    assert len(gv.connectivity.charts) == 4
+    err = geometry_video.remeshing_error(seq, gv.frames, np.array([0]), 2000, gv.connectivity.charts)[0]
+    assert err.rms < 0.01 * err.diagonal

@@ -147,6 +147,11 @@ def test_gltf_errors_are_clear(tmp_path):
     doc.save(str(tmp_path / "s2.glb"))
     with pytest.raises(MeshError, match="POSITION runs past its buffer view"):
         mesh.load(tmp_path / "s2.glb")
+    doc.accessors[0].bufferView = None  # a billion zeros: refused before anything is allocated
+    doc.accessors[0].count = 10**9
+    doc.save(str(tmp_path / "s3.glb"))
+    with pytest.raises(MeshError, match="POSITION has 1000000000 elements and no buffer view"):
+        mesh.load(tmp_path / "s3.glb")
 
 
 def test_skinned_gltf_round_trips_within_the_precision(tmp_path):
