@@ -21,6 +21,7 @@ USD_SUFFIXES = (".usd", ".usda", ".usdc")
 MAX_FRAMES = 1 << 20
 MAX_ELEMENTS = 1 << 26  # of an accessor that no buffer bounds (all zeros, or sparse)
 MAX_POSITIONS = 1 << 30  # frames x vertices of a clip: 24 GiB as float64, more than any machine here holds
+COMPRESSED = ("KHR_draco_mesh_compression", "EXT_meshopt_compression", "KHR_meshopt_compression")
 COMPONENTS = {5120: "i1", 5121: "u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
 WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
 NORMALIZED = {5120: 127.0, 5121: 255.0, 5122: 32767.0, 5123: 65535.0}
@@ -52,6 +53,10 @@ class _Gltf:
             raise MeshError(f"{path}: not a readable glTF file ({e})") from None
         if self.doc is None:
             raise MeshError(f"{path}: not a readable glTF file")
+        packed = [e for e in self.doc.extensionsRequired or [] if e in COMPRESSED]
+        if packed:
+            raise MeshError(f"{path}: its geometry is compressed ({packed[0]}), which this reader does not decode: "
+                            "write it uncompressed first (e.g. gltf-transform copy)")  # fmt: skip
         self.path = path
         self.buffers = []
         for k, b in enumerate(self.doc.buffers):
@@ -68,6 +73,23 @@ class _Gltf:
                 if not 0 <= c < len(self.doc.nodes) or c in self.parent:
                     raise MeshError(f"{path}: node {k} has a child that is not a node or has two parents")
                 self.parent[c] = k
+
+    def shown(self) -> list[int]:
+        """The nodes of the scene shown (the default one, else the first), depth first; every
+        node where the file has no scene."""
+        doc = self.doc
+        if not doc.scenes:
+            return list(range(len(doc.nodes)))
+        scene = doc.scene if doc.scene is not None and 0 <= doc.scene < len(doc.scenes) else 0
+        out, todo, seen = [], list(reversed(doc.scenes[scene].nodes or [])), set()
+        while todo:
+            k = todo.pop()
+            if not 0 <= k < len(doc.nodes) or k in seen:
+                raise MeshError(f"{self.path}: the scene refers to node {k} twice or to no node")
+            seen.add(k)
+            out.append(k)
+            todo.extend(reversed(doc.nodes[k].children or []))
+        return out
 
     def _view(self, index: int, what: str) -> tuple[bytes, int, int | None]:
         views = self.doc.bufferViews
@@ -196,9 +218,10 @@ def _sample(times: np.ndarray, values: np.ndarray, mode: str, t: float, rotation
 
 
 def read_gltf(path: str | Path, frame_rate: float = 30.0, animation: int = 0) -> Sequence:
-    """Every triangle mesh of a glTF scene, posed by its ``animation`` at ``frame_rate`` from
-    its first key to its last (one frame when it has none): morph targets weighted, skins
-    blended (linear), node transforms applied. TEXCOORD_0 becomes the sequence's ``vt``."""
+    """Every triangle mesh of a glTF scene (the default one), posed by its ``animation`` at
+    ``frame_rate`` from its first key to its last (one frame when it has none): morph targets
+    weighted, skins blended (linear), node transforms applied. TEXCOORD_0 becomes the
+    sequence's ``vt``."""
     path = Path(path)
     g = _Gltf(path)
     doc = g.doc
@@ -229,8 +252,9 @@ def read_gltf(path: str | Path, frame_rate: float = 30.0, animation: int = 0) ->
         clock = t0 + np.arange(count) / frame_rate
     else:
         clock = np.zeros(1)
-    parts = []  # (node, primitive, positions, faces, uv, targets, joints, weights)
-    for k, node in enumerate(doc.nodes):
+    parts = []  # (node index, node, positions, faces, uv, morph targets, skin)
+    for k in g.shown():
+        node = doc.nodes[k]
         if node.mesh is None:
             continue
         if not 0 <= node.mesh < len(doc.meshes):
@@ -283,7 +307,8 @@ def read_gltf(path: str | Path, frame_rate: float = 30.0, animation: int = 0) ->
         for k, node, pos, _, _, targets, skin in parts:
             x = pos.copy()
             if targets:
-                w = pose.get((k, "weights"), doc.meshes[node.mesh].weights or [0.0] * len(targets))
+                w = _get(node, "weights") or doc.meshes[node.mesh].weights or [0.0] * len(targets)
+                w = pose.get((k, "weights"), w)
                 w = np.asarray(w, np.float64).ravel()
                 if len(w) != len(targets):
                     raise MeshError(f"{path}: node {k} has {len(w)} morph weights for {len(targets)} targets")

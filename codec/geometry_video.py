@@ -112,7 +112,7 @@ def convert(
         smp, features, uv, stretch, tiles = _charts(seq, sub, parts, size, cut_rounds, curvature, say)
         times["cut and parametrize"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        partners = None  # the boundary map stitches one square's perimeter: none here (post.py)
+        partners = None  # one square's exact partners; a multi-chart video's stitching maps each tile (post.py)
         uv = charts.snap(source_mesh.quantize_uv(uv, bits), tiles, size)
         info = {"charts": len(tiles)}
     frames = smp.sample(seq.vertices)

@@ -133,6 +133,10 @@ def test_gltf_morph_targets(tmp_path):
     seq = mesh.load(tmp_path / "morph.glb")
     assert seq.frames == 13 and np.array_equal(seq.faces, f)
     assert np.abs(seq.vertices - expected).max() < 1e-5
+    doc = pygltflib.GLTF2.load(str(tmp_path / "morph.glb"))
+    doc.nodes.append(pygltflib.Node(mesh=0))  # a second instance, in no scene: not shown, not read
+    doc.save(str(tmp_path / "morph2.glb"))
+    assert mesh.load(tmp_path / "morph2.glb").vertices.shape == seq.vertices.shape
 
 
 def test_gltf_errors_are_clear(tmp_path):
@@ -147,6 +151,11 @@ def test_gltf_errors_are_clear(tmp_path):
     doc.save(str(tmp_path / "s2.glb"))
     with pytest.raises(MeshError, match="POSITION runs past its buffer view"):
         mesh.load(tmp_path / "s2.glb")
+    doc.extensionsRequired = ["KHR_draco_mesh_compression"]
+    doc.save(str(tmp_path / "draco.glb"))
+    with pytest.raises(MeshError, match="compressed \\(KHR_draco_mesh_compression\\)"):
+        mesh.load(tmp_path / "draco.glb")
+    doc.extensionsRequired = []
     doc.accessors[0].bufferView = None  # a billion zeros: refused before anything is allocated
     doc.accessors[0].count = 10**9
     doc.save(str(tmp_path / "s3.glb"))
