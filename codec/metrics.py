@@ -80,7 +80,8 @@ class MeshDistance:
         out = np.empty(len(points))
         if not len(points):
             return out
-        key = np.floor((points - points.min(axis=0)) / max(4 * self.cell, 1e-300)).astype(np.int64)
+        span = 4 * self.cell  # 0 for a mesh collapsed to a point (a decode from no bytes): any order then
+        key = np.floor((points - points.min(axis=0)) / span).astype(np.int64) if span > 0 else np.zeros_like(points)
         order = np.lexsort((key[:, 2], key[:, 1], key[:, 0]))  # neighbours in space queried one after another
         d = _geometry.closest_sqdist(np.ascontiguousarray(points[order]), self.tri)
         out[order] = np.frombuffer(d, np.float64)
