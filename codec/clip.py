@@ -7,10 +7,12 @@ backend (``dwt`` numpy reference or ``dwt_cl`` OpenCL) with ``forward``/``invers
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import math
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -121,6 +123,7 @@ def encode_clip(
     progress: Callable[[str], None] | None = None,
     side=None,
     source: Source | None = None,
+    workers: int = 1,
 ) -> bytes:
     """Encode a geometry video ``(T, H, W, 3)`` into the bytes of a .gvs file.
 
@@ -134,7 +137,12 @@ def encode_clip(
     are coded (``post.smoothing_limits``). ``source`` (a ``Source``) adds the connectivity
     block and, with a precision, each GOF's refinement layer after its geometry video; a
     multi-chart source (``charts``) leaves uncoded the coefficients that reach no tile pixel.
+    ``workers`` threads code the GOFs' geometry videos, and each GOF's refinement candidates,
+    side by side (the 3D-SPECK coder and numpy release the interpreter); the bytes do not
+    depend on it.
     """
+    if workers < 1:
+        raise ValueError("workers must be at least 1")
     frames = np.asarray(frames)
     if frames.ndim != 4 or frames.shape[3] != 3:
         raise ValueError(f"frames must be (T, H, W, 3), got {frames.shape}")
@@ -183,16 +191,17 @@ def encode_clip(
                                      heads=(0,) * header.gof_count)  # fmt: skip
     budgets = _budgets(header, max_bpv, planes)
     payloads, breakpoints = [], []
-    for k, c in enumerate(coeffs):
-        data, points = speck.encode(c / np.float32(step), max_bytes=budgets[k])
-        payloads.append(data)
-        breakpoints.append([(p.bytes, p.sqerr * step * step / c.size) for p in points])
-        coeffs[k] = None  # free as we go
-        if progress:
-            progress(f"code GOF {k + 1}/{header.gof_count}: {len(data)} bytes")
-    if source is not None:
-        header, payloads, breakpoints = _add_source(header, frames, payloads, breakpoints, source, transform,
-                                                    budgets, progress)  # fmt: skip
+    with _workers(workers) as run:
+        coded = run(lambda k: speck.encode(coeffs[k] / np.float32(step), max_bytes=budgets[k]), range(len(coeffs)))
+        for k, (data, points) in enumerate(coded):
+            payloads.append(data)
+            breakpoints.append([(p.bytes, p.sqerr * step * step / coeffs[k].size) for p in points])
+            coeffs[k] = None  # free as we go
+            if progress:
+                progress(f"code GOF {k + 1}/{header.gof_count}: {len(data)} bytes")
+        if source is not None:
+            header, payloads, breakpoints = _add_source(header, frames, payloads, breakpoints, source, transform,
+                                                        budgets, progress, run)  # fmt: skip
     if side is not None and side.feature_blocks is not None:
         dec = ClipDecoder(header, transform)
 
@@ -209,6 +218,16 @@ def encode_clip(
     return container.pack(header, payloads, breakpoints)
 
 
+@contextlib.contextmanager
+def _workers(count: int):
+    """A ``map`` over ``count`` threads, in order (the builtin ``map`` for one)."""
+    if count == 1:
+        yield map
+        return
+    with ThreadPoolExecutor(count) as pool:
+        yield pool.map
+
+
 def head_bytes(header: ClipHeader, k: int, nbytes: int) -> int:
     """Of the first ``nbytes`` bytes of GOF ``k``'s payload, those of the geometry video."""
     return min(nbytes, header.heads[k]) if header.heads else nbytes
@@ -220,7 +239,7 @@ def _synthesis(header: ClipHeader, frames: int) -> np.ndarray | None:
     return _gof_plan(header, frames).temporal_matrix(True) if header.temporal_filter == "klt" else None
 
 
-def _add_source(header, frames, payloads, breakpoints, source: Source, transform, budgets, progress):
+def _add_source(header, frames, payloads, breakpoints, source: Source, transform, budgets, progress, run=map):
     """The header with the connectivity block, and each GOF's payload and breakpoints with its
     refinement (``_refined_gof``); every breakpoint's error is then measured at the source
     vertices (squared model units per coordinate)."""
@@ -242,7 +261,7 @@ def _add_source(header, frames, payloads, breakpoints, source: Source, transform
         a = k * header.gof_size
         src = positions[a : a + header.gof_frames(k)]
         data, points, head = _refined_gof(dec, k, data, [b for b, _ in points], src, decoded, layout, step,
-                                          _synthesis(header, len(src)), budgets[k])  # fmt: skip
+                                          _synthesis(header, len(src)), budgets[k], run)  # fmt: skip
         heads.append(head)
         out_payloads.append(data)
         out_points.append(points)
@@ -253,14 +272,14 @@ def _add_source(header, frames, payloads, breakpoints, source: Source, transform
     return dataclasses.replace(header, heads=tuple(heads)), out_payloads, out_points
 
 
-def _refined_gof(dec, k, data, cuts, src, conn, layout, step, basis, budget):
+def _refined_gof(dec, k, data, cuts, src, conn, layout, step, basis, budget, run=map):
     """GOF ``k``'s payload: its geometry video's first ``head`` bytes, then the refinement
     of what they leave at the source vertices. ``head`` is the one among the geometry
     video's bit-plane ends (and its end) whose combined curve has the lowest mean log error
     over log-spaced rates from ``LOWEST_BPV`` to the longest candidate, the error along the
     normals weighed above the tangential (``TANGENTIAL_SHARE``): each one is coded, its
     errors per bit-plane computed exactly; the index gets the chosen one's, measured.
-    Returns the payload, its breakpoints and ``head``."""
+    Returns the payload, its breakpoints and ``head``; ``run`` maps the candidates."""
     cuts = sorted(set(cuts) | {len(data)})
     samples = {b: source_mesh.sample(dec.decode_gof(k, data[:b])[0], conn.uv).astype(np.float64) for b in cuts}
     head_points = [(b, float(np.mean((src - samples[b]) ** 2))) for b in cuts if b > 0]
@@ -268,16 +287,18 @@ def _refined_gof(dec, k, data, cuts, src, conn, layout, step, basis, budget):
         return data, head_points[-1 - container.MAX_BREAKPOINTS + 1 :], len(data)
     n = src.size
     weight = np.array([1.0, TANGENTIAL_SHARE, TANGENTIAL_SHARE])
-    frames_of = {b: refine.local_frames(samples[b], conn.faces, conn.twins) for b in cuts}
+    frames_of = dict(zip(cuts, run(lambda b: refine.local_frames(samples[b], conn.faces, conn.twins), cuts)))
     seen = {  # what each head leaves, the normal weighed above the tangents: the choice's measure
         b: float(np.sum(np.einsum("tvij,tvi->tvj", frames_of[b], src - samples[b]) ** 2 * weight)) / n for b in cuts
     }
-    tries = []
-    for head in cuts:
+
+    def attempt(head: int):
         limit = None if budget is None else max(0, budget - head)
         tail, points = refine.encode(src - samples[head], layout, step, basis, frames_of[head], limit)
         curve = [(b, seen[b]) for b in cuts if 0 < b <= head] + [(head + b, float(e @ weight) / n) for b, e in points]
-        tries.append((head, tail, curve, frames_of[head], points))
+        return head, tail, curve, frames_of[head], points
+
+    tries = list(run(attempt, cuts))
     lo = max(1, int(LOWEST_BPV * src.shape[0] * src.shape[1] / 8))
     hi = max(t[0] + len(t[1]) for t in tries)
     rates = np.geomspace(lo, max(hi, lo + 1), 96)
@@ -293,10 +314,13 @@ def _refined_gof(dec, k, data, cuts, src, conn, layout, step, basis, budget):
     if budget is not None:
         payload = payload[:budget]
     curve = [p for p in head_points if p[0] <= head]  # the index: what a decoder gets, measured
-    for b in sorted({b for b, _ in points} | {len(tail)}):  # the refinement's own errors, measured
-        if 0 < b and head + b <= len(payload):
-            rec = samples[head] + refine.decode(tail[:b], len(src), layout, step, basis, frames)
-            curve.append((head + b, float(np.mean((src - rec) ** 2))))
+    ends = [b for b in sorted({b for b, _ in points} | {len(tail)}) if 0 < b and head + b <= len(payload)]
+
+    def measured(b: int) -> float:  # the refinement's own errors, measured
+        rec = samples[head] + refine.decode(tail[:b], len(src), layout, step, basis, frames)
+        return float(np.mean((src - rec) ** 2))
+
+    curve += [(head + b, e) for b, e in zip(ends, run(measured, ends))]
     if len(curve) > container.MAX_BREAKPOINTS:  # keep the refinement's, drop the earliest of the video's
         curve = curve[len(curve) - container.MAX_BREAKPOINTS :]
     return payload, curve, head

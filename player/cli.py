@@ -8,6 +8,7 @@ on a built-in clip.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -108,6 +109,8 @@ def cmd_encode(args) -> int:
         raise SystemExit("geovideo: error: --precision must be 0 or 4..30 bits")
     if args.max_bpv is not None and not args.max_bpv > 0:
         raise SystemExit("geovideo: error: --max-bpv must be a positive rate")
+    if not 1 <= args.workers <= 256:
+        raise SystemExit("geovideo: error: --workers must be in 1..256")
     _check_output_folder(args.output)
     t0 = time.perf_counter()
     if _is_clip(args.source):
@@ -137,7 +140,7 @@ def cmd_encode(args) -> int:
         temporal_levels=args.temporal_levels, temporal_filter=args.temporal_filter, max_bpv=args.max_bpv,
         planes=args.planes,
         frame_rate=args.frame_rate, transform=_transform(args.backend), progress=None if args.quiet else _say,
-        side=side, source=source,
+        side=side, source=source, workers=args.workers,
     )  # fmt: skip
     Path(args.output).write_bytes(data)
     v = vertices or frames.shape[1] * frames.shape[2]
@@ -584,6 +587,11 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("source", help="MESHES, or CLIP.npz: float32 'frames' (T, N, N, 3), optional 'vertices'")
     e.add_argument("-o", "--output", required=True, help="the .gvs file to write")
     e.add_argument("--max-bpv", type=float, default=None, help="cap the whole file at B bits per vertex per frame")
+    e.add_argument(
+        "--workers", type=int, default=len(os.sched_getaffinity(0)),
+        help="threads that code GOFs and their refinement candidates side by side; the file is the same for any "
+        "number (default: the cores this process may use)",
+    )  # fmt: skip
     e.add_argument(
         "--gof", type=int, default=None,
         help="frames per group of frames, 1..64 (default: the clip's, or 16). For storage rather than streaming, "

@@ -371,3 +371,15 @@ def test_breakpoint_rms_is_measured_per_gof_and_falls_with_the_bytes(encoded):
     again = np.mean([metrics.surface_rms(seq.vertices[first + t], seq.faces, p, seq.faces, 500).rms
                      for t, p in enumerate(pos.astype(np.float64))])  # fmt: skip
     assert again == pytest.approx(r, rel=1e-6)  # the table holds what a decode of those bytes measures
+
+
+def test_workers_write_the_same_bytes(creature):
+    """Threads share out the GOFs and the refinement candidates; the file does not change."""
+    _, gv = creature
+    encode = lambda workers: clip.encode_clip(  # noqa: E731
+        gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform(), workers=workers,
+        source=clip.Source(gv.connectivity, gv.positions, 14),
+    )  # fmt: skip
+    assert encode(3) == encode(1)
+    with pytest.raises(ValueError, match="workers"):
+        encode(0)
