@@ -79,14 +79,23 @@ class ClipHeader:
         return source_mesh.unpack(self.connectivity, self.vertices, self.height if self.height == self.width else 0)
 
     @functools.cached_property
+    def charts(self) -> np.ndarray | None:
+        """``(C, 3)`` the tiles of a multi-chart video (``charts``), else None; read from the
+        connectivity block without decoding its faces. ``FormatError`` if malformed."""
+        if not self.connectivity:
+            return None
+        from . import source_mesh
+
+        return source_mesh.tiles(self.connectivity, self.height if self.height == self.width else 0)
+
+    @functools.cached_property
     def chart_labels(self) -> np.ndarray | None:
         """``(H, W)``: each pixel's tile in a multi-chart video (-1 where empty), else None."""
-        conn = self.source
-        if conn is None or conn.charts is None:
+        if self.charts is None:
             return None
         from . import charts
 
-        return charts.labels(conn.charts, self.height)
+        return charts.labels(self.charts, self.height)
 
     @property
     def gof_count(self) -> int:

@@ -156,7 +156,7 @@ class PostProcessor:
 
     @classmethod
     def for_header(cls, header, steps: tuple[str, ...] = STEPS, cl=None) -> PostProcessor:
-        tiles = header.source.charts if header.source is not None else None
+        tiles = header.charts
         return cls(header.height, unpack_side(header.side, header.height, header.gof_count, tiles), steps, cl, tiles)
 
     def smooths(self, k: int | None, nbytes: int | None) -> bool:

@@ -404,14 +404,12 @@ def pack(conn: Connectivity) -> bytes:
     return fixed + b"".join(PART.pack(len(s)) for s in streams) + b"".join(streams)
 
 
-def unpack(data: bytes, vertices: int, size: int) -> Connectivity:
-    """The connectivity of a mesh of ``vertices`` on a ``size`` x ``size`` grid from its
-    block; ``FormatError`` naming the part that is wrong."""
-    if vertices < 3:
-        raise FormatError("connectivity block: the header gives fewer than 3 source vertices")
+def _split(data: bytes) -> tuple[tuple, list[bytes]]:
+    """The block's fixed fields and its streams, the counts checked against each other."""
     if len(data) < FIXED.size:
         raise FormatError("connectivity block: shorter than its fixed part")
-    F, K, bits, orient, vt_method, flags, parts = FIXED.unpack_from(data)
+    fixed = FIXED.unpack_from(data)
+    F, K, bits, orient, vt_method, flags, parts = fixed
     if not 1 <= F <= MAX_FACES or K > MAX_TEXCOORDS:
         raise FormatError(f"connectivity block: {F} faces or {K} texture coordinates out of range")
     if not 8 <= bits <= 24 or orient > 1 or vt_method >= len(METHODS) or flags & ~7:
@@ -428,6 +426,30 @@ def unpack(data: bytes, vertices: int, size: int) -> Connectivity:
     for n in lengths:
         streams.append(data[pos : pos + n])
         pos += n
+    return fixed, streams
+
+
+def tiles(data: bytes, size: int) -> np.ndarray | None:
+    """The chart tiles of a block (None for a one-chart video), checked, without decoding
+    the faces: what a player needs before it knows how to draw the file."""
+    fixed, streams = _split(data)
+    return _tiles(streams[-1], size) if fixed[5] & 2 else None
+
+
+def _tiles(stream: bytes, size: int) -> np.ndarray:
+    if len(stream) % 6:
+        raise FormatError("charts: the tiles stream is not rows of three uint16")
+    out = np.frombuffer(stream, "<u2").reshape(-1, 3).astype(np.int64)
+    charts.check(out, size)
+    return out
+
+
+def unpack(data: bytes, vertices: int, size: int) -> Connectivity:
+    """The connectivity of a mesh of ``vertices`` on a ``size`` x ``size`` grid from its
+    block; ``FormatError`` naming the part that is wrong."""
+    if vertices < 3:
+        raise FormatError("connectivity block: the header gives fewer than 3 source vertices")
+    (F, K, bits, orient, vt_method, flags, parts), streams = _split(data)
     q = _unpack_indices(_inflate(streams[0], 8 * vertices, "uv"), 2 * vertices, "plain", 1 << 32, "uv")
     q = np.cumsum(_unzigzag(q.reshape(2, vertices).T), axis=0)
     scale = (1 << bits) - 1
@@ -451,10 +473,6 @@ def unpack(data: bytes, vertices: int, size: int) -> Connectivity:
         conn.twins = twins
         conn.uv = conn.uv[twins]  # a twin samples where its representative does
     if flags & 2:
-        tiles = streams[-1]
-        if len(tiles) % 6:
-            raise FormatError("charts: the tiles stream is not rows of three uint16")
-        conn.charts = np.frombuffer(tiles, "<u2").reshape(-1, 3).astype(np.int64)
-        charts.check(conn.charts, size)
+        conn.charts = _tiles(streams[-1], size)
         conn.uv = charts.snap(conn.uv, conn.charts, size)
     return conn

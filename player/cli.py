@@ -186,7 +186,7 @@ def cmd_info(args) -> int:
         print(f"  connectivity {len(h.connectivity)} bytes: {len(c.faces)} faces, uv on {c.uv_bits} bits{vt}; "
               f"{refinement}")  # fmt: skip
     if h.side:
-        side = post.unpack_side(h.side, h.height, h.gof_count, h.source.charts if h.source is not None else None)
+        side = post.unpack_side(h.side, h.height, h.gof_count, h.charts)
         parts = [name for name, v in (("boundary map", side.boundary_map), ("a boundary map per chart", side.tile_maps),
                                       ("feature blocks", side.feature_blocks),
                                       ("smoothing limits", side.smoothing_limits)) if v is not None]  # fmt: skip

@@ -89,6 +89,7 @@ def test_multi_part_clip_decodes_to_its_own_mesh(multi):
     assert gv.connectivity.charts.shape == (4, 3) and gv.partners is None
     h = f.header
     assert np.array_equal(h.source.charts, gv.connectivity.charts) and np.array_equal(h.source.uv, gv.connectivity.uv)
+    assert np.array_equal(h.charts, h.source.charts)  # read without decoding the faces, for a player deciding
     assert np.array_equal(h.source.faces, source_mesh.canonical(seq.faces)[0])
     dec = ClipDecoder(h, NumpyTransform())
     for fraction in (0.05, 0.3, 1.0):
