@@ -217,42 +217,39 @@ def _sample(times: np.ndarray, values: np.ndarray, mode: str, t: float, rotation
     return out / np.linalg.norm(out) if rotation else out
 
 
-def read_gltf(path: str | Path, frame_rate: float = 30.0, animation: int = 0) -> Sequence:
-    """Every triangle mesh of a glTF scene (the default one), posed by its ``animation`` at
-    ``frame_rate`` from its first key to its last (one frame when it has none): morph targets
-    weighted, skins blended (linear), node transforms applied. TEXCOORD_0 becomes the
-    sequence's ``vt``."""
-    path = Path(path)
-    g = _Gltf(path)
-    doc = g.doc
-    channels = []
-    if doc.animations:
-        if not 0 <= animation < len(doc.animations):
-            raise MeshError(f"{path}: has {len(doc.animations)} animations, not {animation + 1}")
-        anim = doc.animations[animation]
-        for ch in anim.channels:
-            if not 0 <= ch.sampler < len(anim.samplers) or ch.target.node is None:
-                continue
-            s = anim.samplers[ch.sampler]
-            times = g.accessor(s.input, "an animation's key times").ravel()
-            if len(times) == 0 or np.any(np.diff(times) < 0):
-                raise MeshError(f"{path}: an animation's key times are empty or not increasing")
-            values = g.accessor(s.output, "an animation's values")
-            mode = s.interpolation or "LINEAR"
-            if ch.target.path == "weights":
-                values = values.reshape(len(times) * (3 if mode == "CUBICSPLINE" else 1), -1)
-            elif len(values) != len(times) * (3 if mode == "CUBICSPLINE" else 1):
-                raise MeshError(f"{path}: an animation sampler has {len(values)} values for {len(times)} keys")
-            channels.append((ch.target.node, ch.target.path, times, values, mode))
-    if channels:
-        t0, t1 = min(c[2][0] for c in channels), max(c[2][-1] for c in channels)
-        count = int(np.floor((t1 - t0) * frame_rate + 1e-6)) + 1
-        if count > MAX_FRAMES:
-            raise MeshError(f"{path}: {count} frames at {frame_rate:g} fps, more than {MAX_FRAMES}")
-        clock = t0 + np.arange(count) / frame_rate
-    else:
-        clock = np.zeros(1)
-    parts = []  # (node index, node, positions, faces, uv, morph targets, skin)
+def _channels(g: _Gltf, animation: int) -> list[tuple]:
+    """Animation ``animation``'s channels as (node, path, key times, values, interpolation)."""
+    doc, path, out = g.doc, g.path, []
+    if not doc.animations:
+        return out
+    if not 0 <= animation < len(doc.animations):
+        raise MeshError(f"{path}: has {len(doc.animations)} animations, not {animation + 1}")
+    anim = doc.animations[animation]
+    for ch in anim.channels:
+        if not 0 <= ch.sampler < len(anim.samplers) or ch.target.node is None:
+            continue
+        s = anim.samplers[ch.sampler]
+        times = g.accessor(s.input, "an animation's key times").ravel()
+        if len(times) == 0 or np.any(np.diff(times) < 0):
+            raise MeshError(f"{path}: an animation's key times are empty or not increasing")
+        values = g.accessor(s.output, "an animation's values")
+        mode = s.interpolation or "LINEAR"
+        keys = len(times) * (3 if mode == "CUBICSPLINE" else 1)  # a cubic spline's keys have two tangents
+        if ch.target.path == "weights":  # scalars, one per morph target
+            if values.size % keys:
+                raise MeshError(f"{path}: an animation has {values.size} morph weights for {len(times)} keys")
+            values = values.reshape(keys, -1)
+        elif len(values) != keys:
+            raise MeshError(f"{path}: an animation sampler has {len(values)} values for {len(times)} keys")
+        out.append((ch.target.node, ch.target.path, times, values, mode))
+    return out
+
+
+def _parts(g: _Gltf) -> list[tuple]:
+    """The triangle primitives of the nodes shown, as (node index, node, positions, faces,
+    uv or None, morph targets, skin or None); a skin is (joint nodes, inverse bind matrices,
+    joints (V, 4), weights (V, 4) summing to 1)."""
+    doc, path, parts = g.doc, g.path, []
     for k in g.shown():
         node = doc.nodes[k]
         if node.mesh is None:
@@ -289,14 +286,38 @@ def read_gltf(path: str | Path, frame_rate: float = 30.0, animation: int = 0) ->
                     or joints.max() >= len(sk.joints)
                     or any(not 0 <= j < len(doc.nodes) for j in sk.joints)
                 ):
-                    raise MeshError(f"{path}: a skin joint refers outside the skin or to no node")  # fmt: skip
+                    raise MeshError(f"{path}: a skin joint refers outside the skin or to no node")
                 ibm = np.tile(np.eye(4), (len(sk.joints), 1, 1))
                 if sk.inverseBindMatrices is not None:  # column-major in the file
-                    ibm = g.accessor(sk.inverseBindMatrices, "inverseBindMatrices").reshape(-1, 4, 4).transpose(0, 2, 1)
+                    m = g.accessor(sk.inverseBindMatrices, "inverseBindMatrices")
+                    if m.shape[1] != 16:
+                        raise MeshError(f"{path}: inverseBindMatrices is not MAT4")
+                    ibm = m.reshape(-1, 4, 4).transpose(0, 2, 1)
                 if len(ibm) != len(sk.joints):
                     raise MeshError(f"{path}: {len(ibm)} inverse bind matrices for {len(sk.joints)} joints")
                 skin = (sk.joints, ibm, joints, weights / np.maximum(weights.sum(1, keepdims=True), 1e-300))
             parts.append((k, node, pos, faces.reshape(-1, 3), uv, targets, skin))
+    return parts
+
+
+def read_gltf(path: str | Path, frame_rate: float = 30.0, animation: int = 0) -> Sequence:
+    """Every triangle mesh of a glTF scene (the default one), posed by its ``animation`` at
+    ``frame_rate`` from its first key to its last (one frame when it has none): morph targets
+    weighted, skins blended (linear), node transforms applied. TEXCOORD_0 becomes the
+    sequence's ``vt``."""
+    path = Path(path)
+    g = _Gltf(path)
+    doc = g.doc
+    channels = _channels(g, animation)
+    if channels:
+        t0, t1 = min(c[2][0] for c in channels), max(c[2][-1] for c in channels)
+        count = int(np.floor((t1 - t0) * frame_rate + 1e-6)) + 1
+        if count > MAX_FRAMES:
+            raise MeshError(f"{path}: {count} frames at {frame_rate:g} fps, more than {MAX_FRAMES}")
+        clock = t0 + np.arange(count) / frame_rate
+    else:
+        clock = np.zeros(1)
+    parts = _parts(g)
     if not parts:
         raise MeshError(f"{path}: no triangle mesh in the scene")
     _check_size(path, len(clock), sum(len(p[2]) for p in parts))
@@ -330,8 +351,7 @@ def read_gltf(path: str | Path, frame_rate: float = 30.0, animation: int = 0) ->
         at += len(pos)
     tex = corners = None
     if all(u is not None for u in uvs):
-        tex = np.concatenate(uvs).astype(np.float32) * [1, -1] + [0, 1]  # glTF's v runs down, OBJ's up
-        tex = tex.astype(np.float32)
+        tex = (np.concatenate(uvs) * [1, -1] + [0, 1]).astype(np.float32)  # glTF's v runs down, OBJ's up
         corners = np.concatenate(faces)
     names = [f"{path.name} at {now:.3f} s" for now in clock]
     return Sequence(frames, np.concatenate(faces), names, tex, corners)

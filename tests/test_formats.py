@@ -67,6 +67,7 @@ def skinned_capsule(path, keys=(0.0, 0.5, 1.0), angles=(0.0, 0.8, -0.4)):
     idx = b.add(f.astype(np.uint16).ravel(), 5123, "SCALAR")
     joints = b.add(np.tile(np.array([0, 1, 0, 0], np.uint8), (len(v), 1)), 5121, "VEC4")
     weights = b.add(np.stack([1 - w1, w1, 0 * w1, 0 * w1], 1).astype(np.float32), 5126, "VEC4")
+    uv = b.add(np.stack([v[:, 0] + 0.5, v[:, 1] / 2], 1).astype(np.float32), 5126, "VEC2")
     ibm = np.stack([np.eye(4), np.eye(4)])
     ibm[1, 1, 3] = -1.0  # the upper joint sits at y = 1 (matrices column-major in the file)
     inv = b.add(ibm.transpose(0, 2, 1).astype(np.float32).reshape(2, 16), 5126, "MAT4")
@@ -74,7 +75,8 @@ def skinned_capsule(path, keys=(0.0, 0.5, 1.0), angles=(0.0, 0.8, -0.4)):
     rot = b.add(_quat_z(np.array(angles)).astype(np.float32), 5126, "VEC4")
     doc = b.doc
     doc.meshes = [pygltflib.Mesh(primitives=[pygltflib.Primitive(
-        attributes=pygltflib.Attributes(POSITION=pos, JOINTS_0=joints, WEIGHTS_0=weights), indices=idx)])]  # fmt: skip
+        attributes=pygltflib.Attributes(POSITION=pos, JOINTS_0=joints, WEIGHTS_0=weights, TEXCOORD_0=uv),
+        indices=idx)])]  # fmt: skip
     doc.nodes = [pygltflib.Node(mesh=0, skin=0, translation=[5.0, 0, 0]),  # ignored: the skin places it
                  pygltflib.Node(children=[2]), pygltflib.Node(translation=[0, 1.0, 0])]  # fmt: skip
     doc.skins = [pygltflib.Skin(joints=[1, 2], inverseBindMatrices=inv)]
@@ -126,6 +128,9 @@ def test_gltf_skin_is_posed_per_frame(tmp_path, name):
     seq = mesh.load(tmp_path / name)
     assert seq.frames == 31 and np.array_equal(seq.faces, f)
     assert np.abs(seq.vertices - expected).max() < 1e-5
+    v = _capsule()[0]  # TEXCOORD_0 as OBJ's vt: v flipped (glTF's runs down), one per vertex
+    assert np.array_equal(seq.corner_texcoords, f)
+    assert np.allclose(seq.texcoords, np.stack([v[:, 0] + 0.5, 1 - v[:, 1] / 2], 1), atol=1e-6)
 
 
 def test_gltf_morph_targets(tmp_path):
