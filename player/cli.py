@@ -183,6 +183,10 @@ def cmd_info(args) -> int:
         c = h.source
         vt = f", {len(c.texcoords)} texture coordinates" if c.texcoords is not None else ", no texture coordinates"
         refinement = f"refinement step {h.refine_step:.3e}" if h.refine_step else "no refinement"
+        if c.charts is not None:
+            vt += f", {len(c.charts)} charts"
+        if c.twins is not None:
+            vt += f", {int(np.sum(c.twins != np.arange(c.vertices)))} vertices twinned along texture seams"
         print(f"  connectivity {len(h.connectivity)} bytes: {len(c.faces)} faces, uv on {c.uv_bits} bits{vt}; "
               f"{refinement}")  # fmt: skip
     if h.side:

@@ -276,3 +276,16 @@ def test_parts_of_a_few_faces():
     assert len(gv.connectivity.charts) == 4
     err = geometry_video.remeshing_error(seq, gv.frames, np.array([0]), 2000, gv.connectivity.charts)[0]
     assert err.rms < 0.01 * err.diagonal
+
+
+def test_info_names_the_charts(multi, tmp_path, capsys):
+    from geovideo.player import cli
+
+    _, gv, _ = multi
+    data = clip.encode_clip(gv.frames, gv.vertices, gof_size=8, transform=NumpyTransform(),
+                            side=post.side_info(gv.frames, gv.features, tiles=gv.connectivity.charts),
+                            source=clip.Source(gv.connectivity, gv.positions, 12))  # fmt: skip
+    (tmp_path / "m.gvs").write_bytes(data)
+    assert cli.main(["info", str(tmp_path / "m.gvs")]) == 0
+    out = capsys.readouterr().out
+    assert "4 charts" in out and "a boundary map per chart" in out
