@@ -109,12 +109,12 @@ def convert(
         stretch, tiles = res.stretch, None
         info = {"cut_edges": int(res.cut.sum()), "cut_rounds": res.rounds}
     else:
-        smp, features, uv, stretch, tiles = _charts(seq, sub, parts, size, cut_rounds, curvature, say)
+        smp, features, uv, stretch, tiles, info = _charts(seq, sub, parts, size, cut_rounds, curvature, say)
         times["cut and parametrize"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         partners = None  # one square's exact partners; a multi-chart video's stitching maps each tile (post.py)
         uv = charts.snap(source_mesh.quantize_uv(uv, bits), tiles, size)
-        info = {"charts": len(tiles)}
+        info["charts"] = len(tiles)
     frames = smp.sample(seq.vertices)
     times["sample"] = time.perf_counter() - t0
     say(f"sampled {seq.frames} frames on {size}x{size}: stretch {stretch:.4f}")
@@ -128,7 +128,8 @@ def convert(
 
 def _charts(seq: Sequence, sub: np.ndarray, parts: list[np.ndarray], size: int, rounds: int, curvature, say):
     """A multi-chart geometry video's sampler (its empty pixels filled), feature map, source
-    uv (unquantized), stretch (area-weighted over parts) and tiles: each part cut and
+    uv (unquantized), stretch (area-weighted over parts), tiles and ``info`` (cut edges over
+    all parts, the most rounds any part's cut kept): each part cut and
     parametrized on its own, turned to the same orientation in the square (the connectivity
     block's face walk assumes one), and placed on its tile (``charts``)."""
     V = seq.vertices.shape[1]
@@ -175,7 +176,8 @@ def _charts(seq: Sequence, sub: np.ndarray, parts: list[np.ndarray], size: int, 
     smp = sampling.Sampler(size, matrix.tocsr(), None, charts.Fill.of(tiles, size))
     weights = np.array([f[3] for f in found])
     stretch = float(np.sum(weights * [f[2].stretch for f in found]) / weights.sum())
-    return smp, features, uv, stretch, tiles
+    info = {"cut_edges": sum(int(f[2].cut.sum()) for f in found), "cut_rounds": max(f[2].rounds for f in found)}
+    return smp, features, uv, stretch, tiles, info
 
 
 def remeshing_error(
