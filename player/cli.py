@@ -65,7 +65,7 @@ def _convert(spec: str, args) -> tuple[geometry_video.GeometryVideo, mesh.Sequen
     t0 = time.perf_counter()
     quiet = getattr(args, "quiet", False)
     if not 0 < args.frame_rate <= 1000:
-        raise SystemExit(f"geovideo: error: --frame-rate must be in (0, 1000], got {args.frame_rate:g}")
+        raise ValueError(f"--frame-rate must be in (0, 1000], got {args.frame_rate:g}")
     say = (lambda msg: None) if quiet else (lambda msg: _say(f"[{time.perf_counter() - t0:6.1f} s] {msg}"))
     seq = mesh.load(spec, args.frame_rate)
     say(f"loaded {spec}: {seq.frames} frames")
@@ -102,7 +102,8 @@ def cmd_convert(args) -> int:
     return 0
 
 
-def cmd_encode(args) -> int:
+def check_encoding(args) -> None:
+    """The encoding options (``encode``'s and ``batch``'s), checked before any work."""
     if not args.feature_threshold > 0:
         raise SystemExit("geovideo: error: --feature-threshold must be positive")
     if args.precision and not 4 <= args.precision <= 30:
@@ -111,19 +112,42 @@ def cmd_encode(args) -> int:
         raise SystemExit("geovideo: error: --max-bpv must be a positive rate")
     if not 1 <= args.workers <= 256:
         raise SystemExit("geovideo: error: --workers must be in 1..256")
+    if not 0 < args.frame_rate <= 1000:
+        raise SystemExit(f"geovideo: error: --frame-rate must be in (0, 1000], got {args.frame_rate:g}")
+
+
+def cmd_encode(args) -> int:
+    check_encoding(args)
     _check_output_folder(args.output)
     t0 = time.perf_counter()
-    if _is_clip(args.source):
-        gv = geometry_video.load(args.source)
+    data, frames, vertices = encode_bytes(args.source, args)
+    Path(args.output).write_bytes(data)
+    bpv = clipmod.bits_per_vertex(len(data), vertices, frames)
+    _say(f"wrote {args.output}: {len(data)} bytes, {bpv:.3f} bpv, {time.perf_counter() - t0:.2f} s")
+    return 0
+
+
+def cmd_batch(args) -> int:
+    from geovideo.player import batch
+
+    check_encoding(args)
+    return batch.run(args)
+
+
+def encode_bytes(spec: str, args) -> tuple[bytes, int, int]:
+    """The .gvs bytes of MESHES or CLIP.npz ``spec`` with ``args``' encoding options, its
+    frames and the vertices bpv counts (what ``encode`` writes; ``batch`` runs it per clip)."""
+    if _is_clip(spec):
+        gv = geometry_video.load(spec)
     else:
-        gv, _ = _convert(args.source, args)
+        gv, _ = _convert(spec, args)
     frames, vertices = gv.frames, gv.vertices
     gof = args.gof or gv.gof or 16
     source = None
     multi = gv.connectivity is not None and gv.connectivity.charts is not None
     if multi and args.no_connectivity:
-        raise SystemExit(f"geovideo: error: {args.source} has {len(gv.connectivity.charts)} charts, whose layout "
-                         "travels in the connectivity block: --no-connectivity cannot apply")  # fmt: skip
+        raise ValueError(f"{spec} has {len(gv.connectivity.charts)} charts, whose layout travels in the "
+                         "connectivity block: --no-connectivity cannot apply")  # fmt: skip
     if gv.connectivity is not None and not args.no_connectivity:
         source = clipmod.Source(gv.connectivity, gv.positions, args.precision or None)
     elif gv.connectivity is None and not args.quiet:
@@ -142,11 +166,7 @@ def cmd_encode(args) -> int:
         frame_rate=args.frame_rate, transform=_transform(args.backend), progress=None if args.quiet else _say,
         side=side, source=source, workers=args.workers,
     )  # fmt: skip
-    Path(args.output).write_bytes(data)
-    v = vertices or frames.shape[1] * frames.shape[2]
-    bpv = clipmod.bits_per_vertex(len(data), v, frames.shape[0])
-    _say(f"wrote {args.output}: {len(data)} bytes, {bpv:.3f} bpv, {time.perf_counter() - t0:.2f} s")
-    return 0
+    return data, frames.shape[0], vertices or frames.shape[1] * frames.shape[2]
 
 
 def _check_output_folder(output: str) -> None:
@@ -585,68 +605,89 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     c.set_defaults(func=cmd_convert)
 
+    def encoding(parser):
+        """The options of an encode (``encode``'s and ``batch``'s)."""
+        parser.add_argument(
+            "--max-bpv", type=float, default=None, help="cap the whole file at B bits per vertex per frame"
+        )
+        parser.add_argument(
+            "--workers", type=int, default=len(os.sched_getaffinity(0)),
+            help="threads that code GOFs and their refinement candidates side by side; the file is the same for any "
+            "number (default: the cores this process may use)",
+        )  # fmt: skip
+        parser.add_argument(
+            "--gof", type=int, default=None,
+            help="frames per group of frames, 1..64 (default: the clip's, or 16). For storage rather than streaming, "
+            "--gof 48 needs far fewer bits at equal RMS (a gallop's whole cycle fits; tests/bench/rd.py --gof 48), at "
+            "the cost of 48-frame random access and 3x the player's memory per GOF",
+        )  # fmt: skip
+        parser.add_argument(
+            "--spatial-levels", type=int, default=None,
+            help=f"CDF 9/7 levels in space (default {clipmod.DEFAULT_SPATIAL_LEVELS}, fewer on grids under 256^2 so "
+            "that the coarsest band keeps 4 x 4; the paper's 4 need more bits at equal RMS: tests/bench/rd.py "
+            "--spatial-levels 4)",
+        )  # fmt: skip
+        parser.add_argument(
+            "--temporal-levels", type=int, default=4,
+            help="wavelet levels along time for --temporal-filter cdf97 or haar (default 4; the KLT has none)",
+        )  # fmt: skip
+        parser.add_argument(
+            "--temporal-filter", choices=("klt", "cdf97", "haar"), default="klt",
+            help="the transform along time: klt (default; ours: the clip's own Karhunen-Loeve basis, stored in the "
+            "header), cdf97 (ours) or haar (the paper's). klt needs the fewest bits at equal RMS, then cdf97, then "
+            "haar (tests/bench/rd.py --methods ours-cdf97,ours-haar)",
+        )  # fmt: skip
+        parser.add_argument(
+            "--planes",
+            type=int,
+            default=clipmod.DEFAULT_PLANES,
+            help=f"bit-planes below the largest coefficient (default {clipmod.DEFAULT_PLANES})",
+        )
+        parser.add_argument(
+            "--precision", type=int, default=clipmod.DEFAULT_PRECISION,
+            help="the full stream keeps every source vertex within the bounding box's diagonal / 2^BITS: a refinement "
+            f"layer after each GOF's geometry video codes what it leaves (default {clipmod.DEFAULT_PRECISION}; "
+            "0: no refinement, the file decodes no closer than the geometry video's own floor)",
+        )  # fmt: skip
+        parser.add_argument(
+            "--no-connectivity", action="store_true",
+            help="leave out the source mesh (faces, uv, vt) and the refinement: the file decodes to the grid only",
+        )  # fmt: skip
+        parser.add_argument(
+            "--no-side-info", action="store_true",
+            help="leave out the post-processing's side information (boundary maps and feature blocks)",
+        )  # fmt: skip
+        parser.add_argument(
+            "--feature-threshold", type=float, default=smooth.THRESHOLD,
+            help="4x4 blocks whose feature content exceeds this many times the mean block's are not smoothed "
+            f"(default {smooth.THRESHOLD:g})",
+        )  # fmt: skip
+        conversion(parser)
+        parser.add_argument("--backend", **backend)
+        parser.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+
     e = sub.add_parser(
         "encode", help="encode MESHES or a geometry video (CLIP.npz) into a .gvs file", description=meshes_help
     )
     e.add_argument("source", help="MESHES, or CLIP.npz: float32 'frames' (T, N, N, 3), optional 'vertices'")
     e.add_argument("-o", "--output", required=True, help="the .gvs file to write")
-    e.add_argument("--max-bpv", type=float, default=None, help="cap the whole file at B bits per vertex per frame")
-    e.add_argument(
-        "--workers", type=int, default=len(os.sched_getaffinity(0)),
-        help="threads that code GOFs and their refinement candidates side by side; the file is the same for any "
-        "number (default: the cores this process may use)",
-    )  # fmt: skip
-    e.add_argument(
-        "--gof", type=int, default=None,
-        help="frames per group of frames, 1..64 (default: the clip's, or 16). For storage rather than streaming, "
-        "--gof 48 needs far fewer bits at equal RMS (a gallop's whole cycle fits; tests/bench/rd.py --gof 48), at "
-        "the cost of 48-frame random access and 3x the player's memory per GOF",
-    )  # fmt: skip
-    e.add_argument(
-        "--spatial-levels", type=int, default=None,
-        help=f"CDF 9/7 levels in space (default {clipmod.DEFAULT_SPATIAL_LEVELS}, fewer on grids under 256^2 so that "
-        "the coarsest band keeps 4 x 4; the paper's 4 need more bits at equal RMS: tests/bench/rd.py "
-        "--spatial-levels 4)",
-    )  # fmt: skip
-    e.add_argument(
-        "--temporal-levels", type=int, default=4,
-        help="wavelet levels along time for --temporal-filter cdf97 or haar (default 4; the KLT has none)",
-    )  # fmt: skip
-    e.add_argument(
-        "--temporal-filter", choices=("klt", "cdf97", "haar"), default="klt",
-        help="the transform along time: klt (default; ours: the clip's own Karhunen-Loeve basis, stored in the "
-        "header), cdf97 (ours) or haar (the paper's). klt needs the fewest bits at equal RMS, then cdf97, then haar "
-        "(tests/bench/rd.py --methods ours-cdf97,ours-haar)",
-    )  # fmt: skip
-    e.add_argument(
-        "--planes",
-        type=int,
-        default=clipmod.DEFAULT_PLANES,
-        help=f"bit-planes below the largest coefficient (default {clipmod.DEFAULT_PLANES})",
-    )
-    e.add_argument(
-        "--precision", type=int, default=clipmod.DEFAULT_PRECISION,
-        help="the full stream keeps every source vertex within the bounding box's diagonal / 2^BITS: a refinement "
-        f"layer after each GOF's geometry video codes what it leaves (default {clipmod.DEFAULT_PRECISION}; "
-        "0: no refinement, the file decodes no closer than the geometry video's own floor)",
-    )  # fmt: skip
-    e.add_argument(
-        "--no-connectivity", action="store_true",
-        help="leave out the source mesh (faces, uv, vt) and the refinement: the file decodes to the grid only",
-    )  # fmt: skip
-    e.add_argument(
-        "--no-side-info", action="store_true",
-        help="leave out the post-processing's side information (boundary map and feature blocks: about 2 KB at 512^2)",
-    )  # fmt: skip
-    e.add_argument(
-        "--feature-threshold", type=float, default=smooth.THRESHOLD,
-        help="4x4 blocks whose feature content exceeds this many times the mean block's are not smoothed "
-        f"(default {smooth.THRESHOLD:g})",
-    )  # fmt: skip
-    conversion(e)
-    e.add_argument("--backend", **backend)
-    e.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    encoding(e)
     e.set_defaults(func=cmd_encode)
+
+    bt = sub.add_parser(
+        "batch", help="encode a library of clips, each a task, here or on a Dask cluster; resumable",
+        description=meshes_help,
+    )  # fmt: skip
+    bt.add_argument("clips", help="MANIFEST (a .txt of MESHES or CLIP.npz, one per line) or GLOB (quote it)")
+    bt.add_argument("-o", "--output", required=True, help="the folder for NAME.gvs, one per clip; finished ones are "
+                    "skipped, so a stopped batch goes on where it stopped")  # fmt: skip
+    bt.add_argument(
+        "--scheduler", default=None,
+        help="a running Dask scheduler's address (e.g. tcp://host:8786): each clip a task on its cluster, whose "
+        "workers must see the clips (needs geovideo[cluster]); default: here, one clip after another",
+    )  # fmt: skip
+    encoding(bt)
+    bt.set_defaults(func=cmd_batch)
 
     i = sub.add_parser("info", help="print a .gvs file's header and index")
     i.add_argument("file")
