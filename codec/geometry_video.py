@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 from scipy import sparse
+from threadpoolctl import threadpool_limits
 
 from . import charts, cut, metrics, sampling, source_mesh
 from .errors import FormatError, MeshError
@@ -73,8 +74,16 @@ def convert(
     """The geometry video of ``seq`` on a ``size`` x ``size`` grid.
 
     Cut and parametrization use ``stretch_frames`` evenly spaced frames (all frames of a
-    shorter clip); sampling uses every frame.
+    shorter clip); sampling uses every frame. BLAS runs on one thread here: its sums come out
+    in an order that depends on the thread count, and the stretch search amplifies the last
+    bit, so the same mesh gives the same geometry video in any process (a batch's cluster
+    workers run with other thread counts than a shell).
     """
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _convert(seq, size, cut_rounds, stretch_frames, progress)
+
+
+def _convert(seq: Sequence, size: int, cut_rounds: int, stretch_frames: int, progress) -> GeometryVideo:
     if not 8 <= size <= 4096:
         raise ValueError(f"grid size {size} is outside 8..4096")
     say = progress or (lambda msg: None)

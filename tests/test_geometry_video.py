@@ -186,3 +186,17 @@ def test_auto_size_follows_the_vertex_count():
     assert build_parser().parse_args(["encode", "m", "-o", "c.gvs", "--size", "256"]).size == 256
     with pytest.raises(SystemExit):
         build_parser().parse_args(["convert", "m", "-o", "c.npz", "--size", "big"])
+
+
+def test_convert_is_the_same_whatever_blas_threads():
+    """The map does not depend on how many threads BLAS was given (a cluster worker's
+    count is not a shell's): convert runs it on one."""
+    from threadpoolctl import threadpool_limits
+
+    v, f = synthetic.creature(4, 5)  # large enough for OpenBLAS to split its sums (smaller ones agree anyway)
+    seq = mesh.Sequence(v, f)
+    with threadpool_limits(limits=2, user_api="blas"):
+        a = geometry_video.convert(seq, 32, cut_rounds=1)
+    with threadpool_limits(limits=1, user_api="blas"):
+        b = geometry_video.convert(seq, 32, cut_rounds=1)
+    assert np.array_equal(a.frames, b.frames) and np.array_equal(a.connectivity.uv, b.connectivity.uv)
