@@ -75,8 +75,7 @@ class ClipHeader:
             return None
         from . import source_mesh
 
-        # a multi-chart layout needs a square grid: 0 fails its check otherwise
-        return source_mesh.unpack(self.connectivity, self.vertices, self.height if self.height == self.width else 0)
+        return source_mesh.unpack(self.connectivity, self.vertices, self._chart_grid)
 
     @functools.cached_property
     def charts(self) -> np.ndarray | None:
@@ -86,7 +85,12 @@ class ClipHeader:
             return None
         from . import source_mesh
 
-        return source_mesh.tiles(self.connectivity, self.height if self.height == self.width else 0)
+        return source_mesh.tiles(self.connectivity, self._chart_grid)
+
+    @property
+    def _chart_grid(self) -> int:
+        """The side a chart layout is checked against: a multi-chart grid is square (0 fails the check)."""
+        return self.height if self.height == self.width else 0
 
     @functools.cached_property
     def chart_labels(self) -> np.ndarray | None:

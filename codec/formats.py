@@ -9,6 +9,8 @@ Both readers are optional extras: ``pygltflib`` (``pip install 'geovideo[gltf]'`
 
 from __future__ import annotations
 
+import re
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -48,7 +50,9 @@ class _Gltf:
     def __init__(self, path: Path):
         pygltflib = _need("pygltflib", "gltf")
         try:
-            self.doc = pygltflib.GLTF2.load(str(path))
+            with warnings.catch_warnings():  # its warnings restate what the checks below report
+                warnings.simplefilter("ignore")
+                self.doc = pygltflib.GLTF2.load(str(path))
         except Exception as e:  # the library raises whatever its parser meets
             raise MeshError(f"{path}: not a readable glTF file ({e})") from None
         if self.doc is None:
@@ -61,7 +65,9 @@ class _Gltf:
         self.buffers = []
         for k, b in enumerate(self.doc.buffers):
             try:
-                data = self.doc.get_data_from_buffer_uri(b.uri)
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    data = self.doc.get_data_from_buffer_uri(b.uri)
             except Exception as e:
                 raise MeshError(f"{path}: buffer {k} cannot be read ({e})") from None
             if data is None or len(data) < b.byteLength:
@@ -376,7 +382,11 @@ def read_usd(path: str | Path) -> Sequence:
     path = Path(path)
     if not path.is_file():
         raise MeshError(f"{path}: does not exist")
-    stage = Usd.Stage.Open(str(path))
+    try:
+        stage = Usd.Stage.Open(str(path))
+    except Exception as e:  # pxr's Tf.ErrorException: one "Error in 'where' at ... : 'what'" per line
+        what = [m.group(1) for m in re.finditer(r": '(.*)'\s*$", str(e), re.M)]
+        raise MeshError(f"{path}: not a readable USD stage ({what[0] if what else e})") from None
     if stage is None:
         raise MeshError(f"{path}: not a readable USD stage")
     meshes = [UsdGeom.Mesh(p) for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)]
@@ -386,13 +396,12 @@ def read_usd(path: str | Path) -> Sequence:
     if len(times) > MAX_FRAMES:
         raise MeshError(f"{path}: {len(times)} time samples, more than {MAX_FRAMES}")
     codes = [Usd.TimeCode(t) for t in times] or [Usd.TimeCode.Default()]
-    sizes = [m.GetPointsAttr().Get(codes[0]) for m in meshes]
-    _check_size(path, len(codes), sum(0 if p is None else len(p) for p in sizes))
+    first = [m.GetPointsAttr().Get(codes[0]) for m in meshes]
+    _check_size(path, len(codes), sum(0 if p is None else len(p) for p in first))
     parts, at = [], 0
-    for m in meshes:
+    for m, points0 in zip(meshes, first):
         counts = np.asarray(m.GetFaceVertexCountsAttr().Get() or [], np.int64)
         index = np.asarray(m.GetFaceVertexIndicesAttr().Get() or [], np.int64)
-        points0 = m.GetPointsAttr().Get(codes[0])
         n = 0 if points0 is None else len(points0)
         name = m.GetPath().pathString
         if counts.sum() != len(index) or (counts < 3).any() or (len(index) and (index.min() < 0 or index.max() >= n)):

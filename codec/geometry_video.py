@@ -153,11 +153,7 @@ def _charts(seq: Sequence, sub: np.ndarray, parts: list[np.ndarray], size: int, 
         xyz = sub[:, verts]
         res = cut.global_cut(xyz, faces, topology(faces, len(verts), f"part {k + 1}"), rounds=rounds,
                              curvature=curvature[verts])  # fmt: skip
-        q = res.uv[res.disk.faces]
-        cross = (q[:, 1, 0] - q[:, 0, 0]) * (q[:, 2, 1] - q[:, 0, 1]) - (q[:, 1, 1] - q[:, 0, 1]) * (
-            q[:, 2, 0] - q[:, 0, 0]
-        )
-        if cross.sum() < 0:  # mirrored: turn it over
+        if source_mesh.orientation(res.uv, res.disk.faces) < 0:  # mirrored: turn it over
             res.uv[:, 0] = 1 - res.uv[:, 0]
         area = float(face_areas(xyz, faces).sum(axis=-1).mean())
         found.append((verts, faces, res, area))

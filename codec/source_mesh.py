@@ -138,7 +138,7 @@ def canonical(faces: np.ndarray, corners: np.ndarray | None = None) -> tuple[np.
     return f[order], c
 
 
-def _orientation(q: np.ndarray, faces: np.ndarray) -> int:
+def orientation(q: np.ndarray, faces: np.ndarray) -> int:
     """+1 or -1: the sign most faces have in the square (the parametrization may mirror)."""
     a, b, c = q[faces[:, 0]], q[faces[:, 1]], q[faces[:, 2]]
     cross = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
@@ -381,7 +381,7 @@ def pack(conn: Connectivity) -> bytes:
     scale = (1 << conn.uv_bits) - 1
     q = np.rint(np.clip(conn.uv, 0, 1) * scale).astype(np.int64)  # (V, 2)
     faces, ct = canonical(faces, conn.corner_texcoords)
-    sign = _orientation(q, faces)
+    sign = orientation(q, faces)
     uv_stream = _deflate(_pack_indices(_zigzag(np.diff(q, axis=0, prepend=0)).astype(np.int64).T, "plain"))
     streams = [uv_stream, *_encode_faces(faces, q, sign)]
     K, vt_method, flags = 0, 0, 0

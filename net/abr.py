@@ -241,16 +241,16 @@ class DynamicRule(_Ladder):
     def __init__(self, gof_seconds: float, ladder_bps=_Ladder.DEFAULT_LADDER, max_buffer: float = 18.0):
         super().__init__(gof_seconds, ladder_bps, max_buffer)
         self.bola = BolaRule(gof_seconds, ladder_bps, max_buffer)
+        self.bola.throughput = self.throughput  # one estimate, fed once per download
         self.using_bola = False
 
     def on_buffer(self, buffer_s: float) -> None:
-        """dash.js decides on every buffer-level report, the full buffer's among them."""
+        """dash.js decides on every buffer-level report (the session gives one before each
+        choice, and while it waits on a full buffer)."""
         self.using_bola = buffer_s >= (0.5 if self.using_bola else 1.0) * self.buffer_time
 
     def pick(self, buffer_s: float) -> int | None:
-        self.on_buffer(buffer_s)
         self.bola.current = self.current
-        self.bola.throughput = self.throughput
         if self.using_bola:
             return self.bola.pick(buffer_s)
         self.bola.steady = False  # dash.js's BOLA restarts from its start-up state

@@ -23,17 +23,21 @@ from geovideo.codec.container import GvsFile
 from geovideo.codec.errors import FormatError
 
 
-def clips(spec: str) -> list[str]:
-    """The clips of MANIFEST (a text file: one MESHES or CLIP.npz per line, relative to the
-    manifest's folder, ``#`` comments) or GLOB, in order; ``ValueError`` if there are none."""
-    p = Path(spec)
-    if p.is_file() and p.suffix.lower() in (".txt", ".list", ".manifest"):
-        lines = [ln.split("#", 1)[0].strip() for ln in p.read_text().splitlines()]
-        found = [str(p.parent / ln) if not Path(ln).is_absolute() else ln for ln in lines if ln]
-    else:
-        found = sorted(globmod.glob(spec))
-    if not found:
-        raise ValueError(f"{spec}: no clips (a manifest of MESHES, one per line, or a glob)")
+def clips(specs: list[str]) -> list[str]:
+    """The clips of each spec, in order: a MANIFEST (a text file: one MESHES or CLIP.npz per
+    line, relative to the manifest's folder, ``#`` comments), a GLOB (the shell may have
+    expanded it already) or a clip; ``ValueError`` for a spec that names none."""
+    found = []
+    for spec in specs:
+        p = Path(spec)
+        if p.is_file() and p.suffix.lower() in (".txt", ".list", ".manifest"):
+            lines = [ln.split("#", 1)[0].strip() for ln in p.read_text().splitlines()]
+            some = [str(p.parent / ln) if not Path(ln).is_absolute() else ln for ln in lines if ln]
+        else:
+            some = sorted(globmod.glob(spec))
+        if not some:
+            raise ValueError(f"{spec}: no clips (a manifest of MESHES, one per line, a glob or a clip)")
+        found += some
     return found
 
 

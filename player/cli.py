@@ -64,8 +64,6 @@ def _convert(spec: str, args) -> tuple[geometry_video.GeometryVideo, mesh.Sequen
     """Load MESHES and turn them into a geometry video, with progress on stderr."""
     t0 = time.perf_counter()
     quiet = getattr(args, "quiet", False)
-    if not 0 < args.frame_rate <= 1000:
-        raise ValueError(f"--frame-rate must be in (0, 1000], got {args.frame_rate:g}")
     say = (lambda msg: None) if quiet else (lambda msg: _say(f"[{time.perf_counter() - t0:6.1f} s] {msg}"))
     seq = mesh.load(spec, args.frame_rate)
     say(f"loaded {spec}: {seq.frames} frames")
@@ -92,6 +90,7 @@ def _report_remeshing(seq: mesh.Sequence, gv: geometry_video.GeometryVideo, coun
 def cmd_convert(args) -> int:
     if not 1 <= args.gof <= 64:
         raise SystemExit("geovideo: error: --gof must be in 1..64")
+    _check_frame_rate(args)
     _check_output_folder(args.output)
     t0 = time.perf_counter()
     gv, seq = _convert(args.meshes, args)
@@ -112,6 +111,10 @@ def check_encoding(args) -> None:
         raise SystemExit("geovideo: error: --max-bpv must be a positive rate")
     if not 1 <= args.workers <= 256:
         raise SystemExit("geovideo: error: --workers must be in 1..256")
+    _check_frame_rate(args)
+
+
+def _check_frame_rate(args) -> None:
     if not 0 < args.frame_rate <= 1000:
         raise SystemExit(f"geovideo: error: --frame-rate must be in (0, 1000], got {args.frame_rate:g}")
 
@@ -135,8 +138,8 @@ def cmd_batch(args) -> int:
 
 
 def encode_bytes(spec: str, args) -> tuple[bytes, int, int]:
-    """The .gvs bytes of MESHES or CLIP.npz ``spec`` with ``args``' encoding options, its
-    frames and the vertices bpv counts (what ``encode`` writes; ``batch`` runs it per clip)."""
+    """What ``encode`` writes for MESHES or CLIP.npz ``spec`` with ``args``' options (``batch``
+    runs it per clip): the .gvs bytes, the frames, and the vertices its bpv is counted against."""
     if _is_clip(spec):
         gv = geometry_video.load(spec)
     else:
@@ -156,9 +159,11 @@ def encode_bytes(spec: str, args) -> tuple[bytes, int, int]:
     if not args.no_side_info:
         tiles = gv.connectivity.charts if multi else None
         side = post.side_info(frames, gv.features, args.feature_threshold, tiles)
-        if not args.quiet:
-            what = "boundary map" + (" and feature blocks" if gv.features is not None else " (no features in the clip)")
-            _say("side information: " + (f"a boundary map for each of {len(tiles)} charts" if multi else what))
+        if not args.quiet and multi:
+            _say(f"side information: a boundary map for each of {len(tiles)} charts")
+        elif not args.quiet:
+            _say("side information: boundary map" + (" and feature blocks" if gv.features is not None
+                                                     else " (no features in the clip)"))  # fmt: skip
     data = clipmod.encode_clip(
         frames, vertices=vertices, gof_size=gof, spatial_levels=args.spatial_levels,
         temporal_levels=args.temporal_levels, temporal_filter=args.temporal_filter, max_bpv=args.max_bpv,
@@ -678,7 +683,9 @@ def build_parser() -> argparse.ArgumentParser:
         "batch", help="encode a library of clips, each a task, here or on a Dask cluster; resumable",
         description=meshes_help,
     )  # fmt: skip
-    bt.add_argument("clips", help="MANIFEST (a .txt of MESHES or CLIP.npz, one per line) or GLOB (quote it)")
+    bt.add_argument(
+        "clips", nargs="+", help="one or more: a MANIFEST (a .txt of MESHES or CLIP.npz, one per line), a GLOB, a clip"
+    )
     bt.add_argument("-o", "--output", required=True, help="the folder for NAME.gvs, one per clip; finished ones are "
                     "skipped, so a stopped batch goes on where it stopped")  # fmt: skip
     bt.add_argument(

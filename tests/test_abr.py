@@ -126,13 +126,18 @@ def test_bola_follows_the_buffer_and_pauses_when_full():
 def test_dynamic_switches_to_bola_on_a_full_buffer_with_hysteresis():
     rule = DynamicRule(0.5, max_buffer=18.0)
     feed(rule, 3e6)
-    rule.pick(5.0)
+
+    def pick(buffer_s):  # as the session does: the buffer level, then the choice
+        rule.on_buffer(buffer_s)
+        return rule.pick(buffer_s)
+
+    pick(5.0)
     assert not rule.using_bola
     rule.on_buffer(18.0)  # a full buffer, seen while the download loop waits
     assert rule.using_bola
-    rule.pick(10.0)
+    pick(10.0)
     assert rule.using_bola  # stays above half the target
-    rule.pick(8.0)
+    pick(8.0)
     assert not rule.using_bola
 
 

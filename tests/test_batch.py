@@ -45,7 +45,9 @@ def test_batch_here_is_resumable_and_encodes_as_encode_does(library, tmp_path, c
     assert cli.main(["batch", str(manifest), "-o", str(out), *OPTIONS]) == 0
     assert batch.done(out / "creature.gvs")
     with pytest.raises(ValueError, match="no clips"):
-        batch.clips(str(library / "nothing-*"))
+        batch.clips([str(library / "nothing-*")])
+    assert batch.clips([str(library / "creature"), str(library / "parts")]) == [str(library / "creature"),
+                                                                              str(library / "parts")]  # fmt: skip
 
 
 def test_batch_on_a_local_cluster_writes_the_same_bytes(library, tmp_path):

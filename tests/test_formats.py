@@ -229,3 +229,6 @@ def test_usd_polygons_and_errors(tmp_path):
     stage.GetRootLayer().Save()
     with pytest.raises(MeshError, match="do not describe polygons of 5 points"):
         mesh.load(tmp_path / "quads.usda")
+    (tmp_path / "bad.usda").write_text("not a layer\n")
+    with pytest.raises(MeshError, match="bad.usda: not a readable USD stage"):
+        mesh.load(tmp_path / "bad.usda")
