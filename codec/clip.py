@@ -16,8 +16,12 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from . import charts, container, dwt, post, refine, source_mesh, speck
-from .container import ClipHeader, GofEntry
+from geovideo.codec import container, post, speck
+from geovideo.codec.container import ClipHeader, GofEntry
+from geovideo.codec.remesh import charts
+from geovideo.codec.source import connectivity, refine
+from geovideo.codec.source.connectivity import Connectivity
+from geovideo.codec.transform import default_transform, dwt, footprint
 
 DEFAULT_PLANES = 22
 """Bit-planes below the largest coefficient of the clip that the full stream codes: enough
@@ -48,34 +52,12 @@ where a GOF's refinement starts: the surface distance sees the error along the n
 @dataclasses.dataclass
 class Source:
     """The source mesh an encoder codes beside the geometry video: its ``connectivity`` (a
-    ``source_mesh.Connectivity``) and ``positions (T, V, 3)``; ``precision`` bits (the full
+    ``connectivity.Connectivity``) and ``positions (T, V, 3)``; ``precision`` bits (the full
     stream's worst vertex error is the diagonal / 2^precision), or None for no refinement."""
 
-    connectivity: source_mesh.Connectivity
+    connectivity: Connectivity
     positions: np.ndarray
     precision: int | None = DEFAULT_PRECISION
-
-
-class NumpyTransform:
-    """The reference transform behind the same interface as ``dwt_cl.OpenCLTransform``."""
-
-    name = "numpy"
-
-    def forward(self, gof: np.ndarray, plan: dwt.Plan) -> np.ndarray:
-        return dwt.forward(gof, plan)
-
-    def inverse(self, coeffs: np.ndarray, plan: dwt.Plan, scale: float = 1.0, lod: int = 0) -> np.ndarray:
-        return dwt.inverse(coeffs * np.float32(scale), plan, lod)
-
-
-def default_transform():
-    """OpenCL when a device is available, the numpy reference otherwise."""
-    try:
-        from .dwt_cl import OpenCLTransform
-
-        return OpenCLTransform()
-    except Exception:  # no OpenCL platform: the reference still works, only slower
-        return NumpyTransform()
 
 
 def default_spatial_levels(height: int, width: int) -> int:
@@ -84,11 +66,6 @@ def default_spatial_levels(height: int, width: int) -> int:
     while levels < DEFAULT_SPATIAL_LEVELS and (n + 1) // 2 >= 4:
         n, levels = (n + 1) // 2, levels + 1
     return levels
-
-
-def bits_per_vertex(nbytes: int, vertices: int, frames: int) -> float:
-    """bpv: 8 x bytes / (vertices of the original mesh x frames), every byte counted."""
-    return 8.0 * nbytes / (vertices * frames)
 
 
 def _gof_plan(header: ClipHeader, frames: int) -> dwt.Plan:
@@ -171,7 +148,7 @@ def encode_clip(
             progress(f"KLT along time: {len(probe.temporal_basis)} bytes of basis")
 
     tiles = source.connectivity.charts if source is not None else None
-    unseen = None if tiles is None else ~charts.seen(charts.labels(tiles, H) >= 0, spatial_levels)
+    unseen = None if tiles is None else ~footprint.seen(charts.labels(tiles, H) >= 0, spatial_levels)
     coeffs = []
     for k in range(probe.gof_count):
         chunk = frames[k * gof_size : k * gof_size + probe.gof_frames(k)]
@@ -187,7 +164,7 @@ def encode_clip(
     if source is not None:  # counted in the budgets: the connectivity block is in the index
         if source.precision is not None and not 4 <= source.precision <= 30:
             raise ValueError("precision must be 4..30 bits")
-        header = dataclasses.replace(header, connectivity=source_mesh.pack(source.connectivity),
+        header = dataclasses.replace(header, connectivity=connectivity.pack(source.connectivity),
                                      heads=(0,) * header.gof_count)  # fmt: skip
     budgets = _budgets(header, max_bpv, planes)
     payloads, breakpoints = [], []
@@ -281,7 +258,7 @@ def _refined_gof(dec, k, data, cuts, src, conn, layout, step, basis, budget, run
     errors per bit-plane computed exactly; the index gets the chosen one's, measured.
     Returns the payload, its breakpoints and ``head``; ``run`` maps the candidates."""
     cuts = sorted(set(cuts) | {len(data)})
-    samples = {b: source_mesh.sample(dec.decode_gof(k, data[:b])[0], conn.uv).astype(np.float64) for b in cuts}
+    samples = {b: connectivity.sample(dec.decode_gof(k, data[:b])[0], conn.uv).astype(np.float64) for b in cuts}
     head_points = [(b, float(np.mean((src - samples[b]) ** 2))) for b in cuts if b > 0]
     if step == 0:  # connectivity only: the geometry video is the whole payload
         return data, head_points[-1 - container.MAX_BREAKPOINTS + 1 :], len(data)
@@ -333,7 +310,7 @@ def _budgets(header: ClipHeader, max_bpv: float | None, planes: int) -> list[int
         return [None] * header.gof_count
     if max_bpv <= 0:
         raise ValueError("max_bpv must be positive")
-    vertices = header.vertices or header.height * header.width
+    vertices = header.counted_vertices
     points = container.MAX_BREAKPOINTS if header.connectivity else planes
     worst_index = container.index_size([points] * header.gof_count, len(header.side), len(header.temporal_basis))
     worst_index += container.source_size(header)
@@ -349,7 +326,7 @@ def prefix_for_bpv(header: ClipHeader, gofs: list[GofEntry], bpv: float, index_b
     error curves did no better in tests/bench/rd.py (the index's errors are in the sample
     domain, and much of that error lies along the surface, which the surface distance does
     not see), so it was not kept."""
-    vertices = header.vertices or header.height * header.width
+    vertices = header.counted_vertices
     total = bpv * vertices * header.frames / 8 - index_bytes
     return [max(0, min(g.length, int(total * g.frames / header.frames))) for g in gofs]
 
@@ -403,7 +380,7 @@ class ClipDecoder:
         head = head_bytes(h, k, len(data))
         refined = len(data) > head and h.refine_step > 0 and lod == 0  # it refines the full-size samples
         frames, info = self.decode_gof(k, data[:head], None if refined else processor, lod)
-        at = source_mesh.sample(frames, h.source.uv) if samples or refined else None
+        at = connectivity.sample(frames, h.source.uv) if samples or refined else None
         if not refined:
             return frames, at, None, info
         n = h.gof_frames(k)
@@ -431,7 +408,7 @@ class ClipDecoder:
         coeffs, info = self.decode_coefficients(k, data)
         plan = _gof_plan(self.header, coeffs.shape[1])
         dwt.lod_shape(plan, lod)  # ValueError past the transform's depth
-        queue = getattr(self.transform, "queue", None)
+        queue = self.transform.queue
         on_device = processor is not None and processor.cl is not None and queue is processor.cl.queue
         then = {"then": lambda buf: processor.enqueue(buf, coeffs.shape[1], k, len(data))} if on_device else {}
         if lod:

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import FormatError
+from geovideo.codec.errors import FormatError
 
 MAGIC = b"\x89GVS\r\n\x1a\n"
 VERSION = 1
@@ -32,7 +32,7 @@ MAX_LEVELS = 8
 MAX_BREAKPOINTS = 63  # a bit-plane pass each, of the geometry video and then of the refinement
 MAX_GOF_SAMPLES = 1 << 28  # 3 * gof * height * width: bounds the decoder's buffers (1 GiB)
 MAX_INDEX = GOF_ENTRY.size + MAX_BREAKPOINTS * BREAKPOINT.size  # per GOF
-MAX_SIDE = 1 << 20  # bytes of side information (post-processing; see post.py)
+MAX_SIDE = 1 << 20  # bytes of side information (post-processing; see post/side.py)
 SIDE_LENGTH = struct.Struct("<I")
 HAS_SIDE = 1  # flags bit 0: a side-information block follows the index
 TEMPORAL_SHIFT, TEMPORAL_MASK = 1, 6  # flags bits 1-2: the transform along time (dwt.py), by code:
@@ -60,22 +60,22 @@ class ClipHeader:
     bbox_min: tuple[float, float, float]
     bbox_max: tuple[float, float, float]
     frame_rate: float = 30.0
-    side: bytes = b""  # side information for post-processing (post.py decodes it); b"" if none
+    side: bytes = b""  # side information for post-processing (post/side.py decodes it); b"" if none
     temporal_filter: str = "haar"  # along time: "haar" (the paper's), "cdf97" or "klt" (dwt.TEMPORAL_FILTERS)
     temporal_basis: bytes = b""  # "klt": the synthesis matrices, float16, for each GOF length (basis_lengths)
-    connectivity: bytes = b""  # the source mesh (source_mesh.pack); b"" if the file has none
+    connectivity: bytes = b""  # the source mesh (connectivity.pack); b"" if the file has none
     refine_step: float = 0.0  # the refinement layer's coefficient step (refine.py); 0 if none
     heads: tuple[int, ...] = ()  # with connectivity: per GOF, the geometry video's bytes before the refinement
 
     @functools.cached_property
     def source(self):
-        """The source mesh's ``source_mesh.Connectivity`` (None without a connectivity block);
+        """The source mesh's ``connectivity.Connectivity`` (None without a connectivity block);
         ``FormatError`` if the block is malformed."""
         if not self.connectivity:
             return None
-        from . import source_mesh
+        from geovideo.codec.source import connectivity
 
-        return source_mesh.unpack(self.connectivity, self.vertices, self._chart_grid)
+        return connectivity.unpack(self.connectivity, self.vertices, self._chart_grid)
 
     @functools.cached_property
     def charts(self) -> np.ndarray | None:
@@ -83,9 +83,9 @@ class ClipHeader:
         connectivity block without decoding its faces. ``FormatError`` if malformed."""
         if not self.connectivity:
             return None
-        from . import source_mesh
+        from geovideo.codec.source import connectivity
 
-        return source_mesh.tiles(self.connectivity, self._chart_grid)
+        return connectivity.tiles(self.connectivity, self._chart_grid)
 
     @property
     def _chart_grid(self) -> int:
@@ -97,7 +97,7 @@ class ClipHeader:
         """``(H, W)``: each pixel's tile in a multi-chart video (-1 where empty), else None."""
         if self.charts is None:
             return None
-        from . import charts
+        from geovideo.codec.remesh import charts
 
         return charts.labels(self.charts, self.height)
 
@@ -131,6 +131,20 @@ class ClipHeader:
     @property
     def diagonal(self) -> float:
         return math.dist(self.bbox_min, self.bbox_max)
+
+    @property
+    def counted_vertices(self) -> int:
+        """The vertices bpv counts: the source mesh's, or the grid's where the file does not know it."""
+        return self.vertices or self.height * self.width
+
+    def bpv(self, nbytes: int, frames: int | None = None) -> float:
+        """``nbytes`` of this clip (``frames`` of it; all by default) in bits per vertex per frame."""
+        return bits_per_vertex(nbytes, self.counted_vertices, self.frames if frames is None else frames)
+
+
+def bits_per_vertex(nbytes: int, vertices: int, frames: int) -> float:
+    """bpv: 8 x bytes / (vertices of the original mesh x frames), every byte counted."""
+    return 8.0 * nbytes / (vertices * frames)
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,7 @@ count, for bpv), ``partners (4 (N-1),) int64`` (each perimeter pixel's partner a
 cut, see ``sampling``), ``features (N, N) float32`` (Sect. 4.2.1's feature content), and
 ``stretch`` (the map's normalized L2 stretch, averaged over frames) and ``gof`` (the GOF
 size asked for at conversion, 0 for the encoder's default). It also carries the source mesh
-for the connectivity block and the refinement (``source_mesh``): ``faces (F, 3) int64``,
+for the connectivity block and the refinement (``source/connectivity.py``): ``faces (F, 3) int64``,
 ``uv (V, 2)`` each source vertex's place in the square on a grid of ``uv_bits`` bits,
 ``positions (T, V, 3) float32`` the source frames, and ``texcoords (K, 2)`` with
 ``corner_texcoords (F, 3)`` where the source has ``vt``, ``charts (C, 3)`` the tiles of a
@@ -25,9 +25,11 @@ import numpy as np
 from scipy import sparse
 from threadpoolctl import threadpool_limits
 
-from . import charts, cut, metrics, sampling, source_mesh
-from .errors import FormatError, MeshError
-from .mesh import Sequence, face_areas, topology, twins, validate
+from geovideo.codec.errors import FormatError, MeshError
+from geovideo.codec.mesh import Sequence, face_areas, topology, twins, validate
+from geovideo.codec.remesh import charts, cut, sampling
+from geovideo.codec.source import connectivity
+from geovideo.codec.source.connectivity import Connectivity
 
 
 @dataclass
@@ -39,7 +41,7 @@ class GeometryVideo:
     stretch: float = float("nan")
     gof: int = 0  # frames per GOF the encoder should use; 0 = its default
     info: dict = field(default_factory=dict)  # what convert measured: times, cut, stretch history
-    connectivity: source_mesh.Connectivity | None = None  # the source mesh's faces, uv, vt
+    connectivity: Connectivity | None = None  # the source mesh's faces, uv, vt
     positions: np.ndarray | None = None  # (T, V, 3) float32: the source frames
 
     @property
@@ -106,7 +108,7 @@ def _convert(seq: Sequence, size: int, cut_rounds: int, stretch_frames: int, pro
     sub = seq.vertices[cut_frames(seq.frames, stretch_frames)]
     t0 = time.perf_counter()
     curvature = cut.curvature_of(sub, seq.faces, topo)  # the signal weights and the feature map both use it
-    bits = source_mesh.uv_bits_for(size)
+    bits = connectivity.uv_bits_for(size)
     if len(parts) == 1:
         res = cut.global_cut(sub, seq.faces, topo, rounds=cut_rounds, curvature=curvature, progress=say)
         times["cut and parametrize"] = time.perf_counter() - t0
@@ -114,15 +116,15 @@ def _convert(seq: Sequence, size: int, cut_rounds: int, stretch_frames: int, pro
         smp = sampling.sampler(res.disk, res.uv, size)
         partners = sampling.partners(res.disk, res.uv, size)
         features = sampling.pixel_features(smp, sub[0], seq.faces, curvature)
-        uv = source_mesh.quantize_uv(source_mesh.source_uv(res.disk.lift, res.uv, seq.vertices.shape[1]), bits)
+        uv = connectivity.quantize_uv(connectivity.source_uv(res.disk.lift, res.uv, seq.vertices.shape[1]), bits)
         stretch, tiles = res.stretch, None
         info = {"cut_edges": int(res.cut.sum()), "cut_rounds": res.rounds}
     else:
         smp, features, uv, stretch, tiles, info = _charts(seq, sub, parts, size, cut_rounds, curvature, say)
         times["cut and parametrize"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        partners = None  # one square's exact partners; a multi-chart video's stitching maps each tile (post.py)
-        uv = charts.snap(source_mesh.quantize_uv(uv, bits), tiles, size)
+        partners = None  # one square's exact partners; a multi-chart video's stitching maps each tile (post/side.py)
+        uv = charts.snap(connectivity.quantize_uv(uv, bits), tiles, size)
         info["charts"] = len(tiles)
     frames = smp.sample(seq.vertices)
     times["sample"] = time.perf_counter() - t0
@@ -130,7 +132,7 @@ def _convert(seq: Sequence, size: int, cut_rounds: int, stretch_frames: int, pro
     info["times"] = times
     if rep is not None:
         uv = uv[index[rep]]
-    conn = source_mesh.Connectivity(source.faces, uv, bits, source.texcoords, source.corner_texcoords, tiles, rep)
+    conn = connectivity.Connectivity(source.faces, uv, bits, source.texcoords, source.corner_texcoords, tiles, rep)
     return GeometryVideo(frames, V, partners, features, stretch, info=info, connectivity=conn,
                          positions=source.vertices.astype(np.float32))  # fmt: skip
 
@@ -153,7 +155,7 @@ def _charts(seq: Sequence, sub: np.ndarray, parts: list[np.ndarray], size: int, 
         xyz = sub[:, verts]
         res = cut.global_cut(xyz, faces, topology(faces, len(verts), f"part {k + 1}"), rounds=rounds,
                              curvature=curvature[verts])  # fmt: skip
-        if source_mesh.orientation(res.uv, res.disk.faces) < 0:  # mirrored: turn it over
+        if connectivity.orientation(res.uv, res.disk.faces) < 0:  # mirrored: turn it over
             res.uv[:, 0] = 1 - res.uv[:, 0]
         area = float(face_areas(xyz, faces).sum(axis=-1).mean())
         found.append((verts, faces, res, area))
@@ -176,31 +178,13 @@ def _charts(seq: Sequence, sub: np.ndarray, parts: list[np.ndarray], size: int, 
         cols.append(verts[m.col])
         vals.append(m.data)
         features[r : r + n, c : c + n] = sampling.pixel_features(smp, sub[0][verts], faces, curvature[verts])
-        uv[verts] = charts.place(source_mesh.source_uv(res.disk.lift, res.uv, len(verts)), (r, c, n), size)
+        uv[verts] = charts.place(connectivity.source_uv(res.disk.lift, res.uv, len(verts)), (r, c, n), size)
     matrix = sparse.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), (size * size, V))
     smp = sampling.Sampler(size, matrix.tocsr(), None, charts.Fill.of(tiles, size))
     weights = np.array([f[3] for f in found])
     stretch = float(np.sum(weights * [f[2].stretch for f in found]) / weights.sum())
     info = {"cut_edges": sum(int(f[2].cut.sum()) for f in found), "cut_rounds": max(f[2].rounds for f in found)}
     return smp, features, uv, stretch, tiles, info
-
-
-def remeshing_error(
-    seq: Sequence,
-    frames: np.ndarray,
-    which: np.ndarray | None = None,
-    samples: int = metrics.DEFAULT_SAMPLES,
-    tiles: np.ndarray | None = None,
-) -> list[metrics.FrameError]:
-    """RMS between the original frames ``which`` (all by default) and geometry images ``frames``
-    (of a multi-chart video when ``tiles`` are given)."""
-    which = np.arange(seq.frames) if which is None else which
-    labels = None if tiles is None else charts.labels(tiles, frames.shape[1])
-    out = []
-    for t in which:
-        ref = metrics.OriginalFrame(seq.vertices[t], seq.faces, samples)
-        out.append(ref.compare_grid(frames[t], labels))
-    return out
 
 
 # ---------------------------------------------------------------- the clip file
@@ -284,7 +268,7 @@ def _source(path, z: dict, frames: int, vertices: int, size: int):
         if len(tc) == 0 or ct.min() < 0 or ct.max() >= len(tc):
             raise MeshError(f"{path}: 'corner_texcoords' refer outside 'texcoords'")
         tc, ct = tc.astype(np.float32), ct.astype(np.int64)
-    tiles, uv, rep = None, source_mesh.quantize_uv(uv, bits), None
+    tiles, uv, rep = None, connectivity.quantize_uv(uv, bits), None
     if "twins" in z:
         rep = z["twins"].astype(np.int64)
         if rep.shape != (vertices,) or rep.min() < 0 or np.any(rep > np.arange(vertices)) or np.any(rep[rep] != rep):
@@ -297,4 +281,4 @@ def _source(path, z: dict, frames: int, vertices: int, size: int):
             uv = charts.snap(uv, tiles, size)
         except FormatError as e:
             raise MeshError(f"{path}: 'charts': {e}") from None
-    return source_mesh.Connectivity(faces, uv, bits, tc, ct, tiles, rep), positions.astype(np.float32)
+    return connectivity.Connectivity(faces, uv, bits, tc, ct, tiles, rep), positions.astype(np.float32)

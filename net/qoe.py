@@ -7,7 +7,7 @@ The linear QoE of Yin et al. 2015 (MPC) and Pensieve, per session::
 with q_k = 20 log10(diagonal / RMS_k) in dB for the k-th GOF shown (at the bytes it held
 when it started playing) and mu = q(top rung) - q(bottom rung), per second. RMS_k comes from
 a :class:`Quality` table: per file GOF, the RMS at each of its index breakpoints, measured
-against the source meshes (:func:`geovideo.codec.evaluate.breakpoint_rms`) or, without
+against the source meshes (:func:`geovideo.codec.eval.evaluate.breakpoint_rms`) or, without
 them, the index's own estimates; log-linear between breakpoints.
 """
 

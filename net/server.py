@@ -89,9 +89,8 @@ def clip_listing(root: Path) -> list[dict]:
         try:
             f = GvsFile(path)
             h = f.header
-            vertices = h.vertices or h.height * h.width
             item.update(frames=h.frames, gofs=h.gof_count, grid=[h.height, h.width], vertices=h.vertices,
-                        frame_rate=h.frame_rate, bpv=round(8 * f.size / (vertices * h.frames), 4))  # fmt: skip
+                        frame_rate=h.frame_rate, bpv=round(h.bpv(f.size), 4))  # fmt: skip
         except (FormatError, OSError) as e:
             item["error"] = str(e)
         items.append(item)

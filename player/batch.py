@@ -18,8 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from geovideo.codec.clip import bits_per_vertex
-from geovideo.codec.container import GvsFile
+from geovideo.codec.container import GvsFile, bits_per_vertex
 from geovideo.codec.errors import FormatError
 
 
@@ -56,7 +55,7 @@ def done(path: Path) -> bool:
 
 def encode(clip: str, args) -> tuple[bytes, int, int, float]:
     """One task: the clip's bytes, frames, vertices and seconds (quiet: a worker has no console)."""
-    from geovideo.player.cli import encode_bytes
+    from geovideo.player.commands import encode_bytes
 
     t0 = time.perf_counter()
     data, frames, vertices = encode_bytes(clip, argparse.Namespace(**{**vars(args), "quiet": True}))

@@ -23,8 +23,11 @@ from pathlib import Path
 import numpy as np
 
 from geovideo.codec import clip as clipmod
-from geovideo.codec import geometry_video, mesh, metrics, post, synthetic
+from geovideo.codec import container, decode, geometry_video, mesh, post
 from geovideo.codec.container import GvsFile
+from geovideo.codec.eval import metrics
+from geovideo.codec.mesh import synthetic
+from geovideo.codec.transform import default_transform
 
 HIGH_BPV, LOW_BPV = 6.0, 0.4
 
@@ -59,11 +62,11 @@ def run(opt: Options, say) -> dict:
     say(f"synthetic creature: {seq.frames} frames of {nv} vertices in 4 parts (a body, two eyes, a ring)")
     gv = geometry_video.convert(seq, opt.size, cut_rounds=opt.cut_rounds,
                                 progress=lambda m: say(m) if "L-BFGS" not in m else None)  # fmt: skip
-    transform = opt.transform or clipmod.default_transform()
+    transform = opt.transform or default_transform()
     side = post.side_info(gv.frames, gv.features, tiles=gv.connectivity.charts)
     data = clipmod.encode_clip(gv.frames, vertices=nv, transform=transform, side=side,
                                source=clipmod.Source(gv.connectivity, gv.positions))  # fmt: skip
-    bpv = clipmod.bits_per_vertex(len(data), nv, seq.frames)
+    bpv = container.bits_per_vertex(len(data), nv, seq.frames)
     say(f"geometry video {opt.size}x{opt.size}; encoded {len(data)} bytes ({bpv:.2f} bpv), {transform.name} transform")
 
     fps = 30.0
@@ -95,7 +98,7 @@ def run(opt: Options, say) -> dict:
         shown = dict(sorted(stats.shown_bytes.items()))
         coding, floor, diagonal = _errors(seq, gvs, gv.frames, shown, transform, opt.samples)
     per_gof = [
-        clipmod.bits_per_vertex(b, nv, gvs.header.gof_frames(i % gvs.header.gof_count)) for i, b in shown.items()
+        container.bits_per_vertex(b, nv, gvs.header.gof_frames(i % gvs.header.gof_count)) for i, b in shown.items()
     ]
     summary = {
         "frames_shown": stats.frames,
@@ -132,13 +135,9 @@ def _errors(seq, gvs: GvsFile, frames: np.ndarray, shown: dict[int, int], transf
         if t not in refs:
             refs[t] = metrics.OriginalFrame(seq.vertices[t], seq.faces, samples)
             floor.append(refs[t].compare_grid(frames[t], h.chart_labels))
-        if h.connectivity:
-            pos, _, _ = dec.decode_source(k, gvs.payload(k, nbytes), proc)
-            coding.append(refs[t].compare(pos[t - k * h.gof_size].astype(np.float64), seq.faces))
-            continue
-        rec, _ = dec.decode_gof(k, gvs.payload(k, nbytes), proc)
-        x = rec[t - k * h.gof_size]
-        coding.append(refs[t].compare(x.reshape(-1, 3).astype(np.float64), post.frame_faces(x, None, h.chart_labels)))
+        d = decode.gof(dec, gvs, k, nbytes, proc, bool(h.connectivity))
+        faces = seq.faces if d.source else d.faces(t - d.first)
+        coding.append(refs[t].compare(d.positions[t - d.first].reshape(-1, 3).astype(np.float64), faces))
     if not coding:
         return float("nan"), float("nan"), float("nan")
     return (float(np.mean([e.rms for e in coding])), float(np.mean([e.rms for e in floor])),

@@ -29,6 +29,7 @@ from geovideo.codec import clip as clipmod
 from geovideo.codec import post
 from geovideo.codec.container import ClipHeader
 from geovideo.codec.mesh import split_quads
+from geovideo.codec.transform import default_transform
 
 
 @dataclass(frozen=True)
@@ -61,7 +62,7 @@ class DecodePipeline:
         self.header, self.lengths, self.capacity, self.growth = header, list(gof_lengths), capacity, growth
         self.lod = lod
         self.grid_faces = grid_faces  # False: a player that draws the source mesh needs no grid index buffer
-        self.transform = transform or clipmod.default_transform()
+        self.transform = transform or default_transform()
         self.decoder = clipmod.ClipDecoder(header, self.transform)
         self._processors: dict[tuple[str, ...], post.PostProcessor | None] = {}
         self.steps: tuple[str, ...] = ()

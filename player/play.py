@@ -77,12 +77,8 @@ class PlayStats:
         if shown:
             per_gof = sum(self.shown_bytes.values()) / shown
             frames = sum(h.gof_frames(i % h.gof_count) for i in self.shown_bytes) / shown
-            self.bpv = clipmod.bits_per_vertex(per_gof + index_bytes * h.gof_size / h.frames, vertices(h), frames)
+            self.bpv = h.bpv(per_gof + index_bytes * h.gof_size / h.frames, frames)
         return self
-
-
-def vertices(h) -> int:
-    return h.vertices or h.height * h.width
 
 
 class Feed:

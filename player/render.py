@@ -179,7 +179,7 @@ class Renderer:
 
     def show(self, d, j: int, mesh: str, source=None) -> None:
         """Upload frame ``j`` of a pipeline's ``Decoded`` ``d``: the source mesh (``source``
-        a ``source_mesh.Connectivity``) when ``mesh`` is "source", else the grid."""
+        a ``connectivity.Connectivity``) when ``mesh`` is "source", else the grid."""
         if mesh == "source":
             self.upload_source(d.frames[j], source.uv, source.faces, None if d.offsets is None else d.offsets[j])
         else:

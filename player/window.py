@@ -24,7 +24,7 @@ from geovideo.codec import post
 
 from . import render
 from .pipeline import DecodePipeline, PlaybackClock, first_frame, locate
-from .play import Feed, PlayStats, default_steps, pick_mesh, vertices
+from .play import Feed, PlayStats, default_steps, pick_mesh
 
 HELP = (
     "keys: space pause, left/right seek a GOF, W wireframe, S smoothing, N normals, G source mesh / grid, Q quit; "
@@ -201,7 +201,7 @@ def run(
 
 def _title(name, h, p, i, j, d, drawn_at, clock) -> str:
     fps = (len(drawn_at) - 1) / (drawn_at[-1] - drawn_at[0]) if len(drawn_at) > 1 else 0.0
-    bpv = 8.0 * d.nbytes / (vertices(h) * h.gof_frames(i % h.gof_count)) if d is not None else 0.0
+    bpv = h.bpv(d.nbytes, h.gof_frames(i % h.gof_count)) if d is not None else 0.0
     ahead = p.buffered(i)
     buffered = sum(h.gof_frames(k % h.gof_count) for k in range(i, i + ahead)) - j if ahead else 0
     paused = " - paused" if clock.paused else ""

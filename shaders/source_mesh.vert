@@ -1,7 +1,7 @@
 #version 330
 // One vertex per source-mesh vertex: its position is the geometry image sampled bilinearly
 // at its place in the square (uv: u along columns, v along rows, both in [0, 1]), exactly as
-// codec/source_mesh.sample does on the CPU, plus the refinement that has arrived (offset).
+// codec/source/connectivity.sample does on the CPU, plus the refinement that has arrived (offset).
 // Normals are the triangles' own, in the fragment shader: texels around a vertex on the cut
 // would light it from one side of the seam only.
 uniform sampler2D positions;

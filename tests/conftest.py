@@ -4,13 +4,15 @@ import pytest
 
 @pytest.fixture(scope="session")
 def cl_transform():
-    """One OpenCL transform for the whole session; skip where no OpenCL device exists."""
-    try:
-        from geovideo.codec.dwt_cl import OpenCLTransform
+    """One OpenCL transform for the whole session; skip only where no OpenCL platform exists:
+    a kernel that does not build there is an error (``cl.KernelError``)."""
+    from geovideo.codec import cl
 
-        return OpenCLTransform()
-    except Exception as e:  # no platform, no device, no driver
-        pytest.skip(f"no OpenCL device: {e}")
+    if not cl.available():
+        pytest.skip("no OpenCL platform")
+    from geovideo.codec.transform.dwt_cl import OpenCLTransform
+
+    return OpenCLTransform()
 
 
 @pytest.fixture
@@ -21,7 +23,8 @@ def rng():
 @pytest.fixture(scope="session")
 def creature():
     """A small synthetic animation: 16 frames of the creature at 2562 vertices."""
-    from geovideo.codec import mesh, synthetic
+    from geovideo.codec import mesh
+    from geovideo.codec.mesh import synthetic
 
     v, f = synthetic.creature(16, subdivisions=4)
     return mesh.Sequence(v, f)

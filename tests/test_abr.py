@@ -7,8 +7,9 @@ import pytest
 
 pytest.importorskip("aiohttp")
 
-from geovideo.codec import encode_clip, synthetic  # noqa: E402
-from geovideo.codec.clip import NumpyTransform  # noqa: E402
+from geovideo.codec import encode_clip  # noqa: E402
+from geovideo.codec.mesh import synthetic
+from geovideo.codec.transform import NumpyTransform  # noqa: E402
 from geovideo.net.abr import (  # noqa: E402
     BolaRule,
     DashThroughput,

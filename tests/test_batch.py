@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from geovideo.codec import mesh, synthetic
+from geovideo.codec import mesh
+from geovideo.codec.mesh import synthetic
 from geovideo.player import batch, cli
 
 OPTIONS = ["--size", "32", "--cut-rounds", "1", "--backend", "numpy", "--workers", "1", "--precision", "10"]

@@ -10,8 +10,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from geovideo.codec import FormatError, GvsFile, charts, clip, geometry_video, mesh, post, source_mesh, synthetic
-from geovideo.codec.clip import ClipDecoder, NumpyTransform
+from geovideo.codec import FormatError, GvsFile, clip, geometry_video, mesh, post
+from geovideo.codec.clip import ClipDecoder
+from geovideo.codec.eval import metrics
+from geovideo.codec.mesh import synthetic
+from geovideo.codec.remesh import charts
+from geovideo.codec.source import connectivity
+from geovideo.codec.transform import NumpyTransform
 
 WOLF = Path(__file__).resolve().parents[2] / "shared" / "data" / "wolf"
 
@@ -90,7 +95,7 @@ def test_multi_part_clip_decodes_to_its_own_mesh(multi):
     h = f.header
     assert np.array_equal(h.source.charts, gv.connectivity.charts) and np.array_equal(h.source.uv, gv.connectivity.uv)
     assert np.array_equal(h.charts, h.source.charts)  # read without decoding the faces, for a player deciding
-    assert np.array_equal(h.source.faces, source_mesh.canonical(seq.faces)[0])
+    assert np.array_equal(h.source.faces, connectivity.canonical(seq.faces)[0])
     dec = ClipDecoder(h, NumpyTransform())
     for fraction in (0.05, 0.3, 1.0):
         pos = np.concatenate([dec.decode_source(k, f.payload(k, int(g.length * fraction)))[0]
@@ -111,7 +116,7 @@ def test_grid_output_and_metrics_never_join_charts(multi):
     faces = post.frame_faces(frames[0], None, h.chart_labels)
     k = h.chart_labels.ravel()[faces]
     assert (k >= 0).all() and (k == k[:, :1]).all()
-    err = geometry_video.remeshing_error(seq, gv.frames, np.array([0]), 2000, gv.connectivity.charts)[0]
+    err = metrics.remeshing_error(seq, gv.frames, np.array([0]), 2000, gv.connectivity.charts)[0]
     assert err.rms < 0.02 * err.diagonal
 
 
@@ -135,13 +140,13 @@ def test_the_empty_pixels_are_smooth(multi):
 @given(data=st.data())
 def test_mutated_chart_blocks_raise_format_error_or_decode(multi, data):
     _, gv, _ = multi
-    b = bytearray(source_mesh.pack(gv.connectivity))
+    b = bytearray(connectivity.pack(gv.connectivity))
     tail = len(gv.connectivity.charts) * 6  # the tiles stream is last: aim some mutations at it
     for _ in range(data.draw(st.integers(1, 3))):
         i = data.draw(st.one_of(st.integers(len(b) - tail, len(b) - 1), st.integers(0, len(b) - 1)))
         b[i] = data.draw(st.integers(0, 255))
     try:
-        conn = source_mesh.unpack(bytes(b), gv.connectivity.vertices, 64)
+        conn = connectivity.unpack(bytes(b), gv.connectivity.vertices, 64)
     except FormatError:
         return
     charts.check(conn.charts, 64)
@@ -161,7 +166,7 @@ def test_handles_are_cut_open(genus):
     topo = mesh.validate(seq)
     assert (2 - topo.euler) // 2 == genus
     gv = geometry_video.convert(seq, 32, cut_rounds=2)
-    err = geometry_video.remeshing_error(seq, gv.frames, np.array([0]), 2000)[0]
+    err = metrics.remeshing_error(seq, gv.frames, np.array([0]), 2000)[0]
     assert err.rms < 0.02 * err.diagonal
     data = clip.encode_clip(gv.frames, gv.vertices, transform=NumpyTransform(),
                             source=clip.Source(gv.connectivity, gv.positions, 12))  # fmt: skip
@@ -181,7 +186,7 @@ def test_wolf_through_the_command_line(tmp_path, capsys):
     assert cli.main(["decode", str(out), "-o", str(tmp_path / "dec"), "--backend", "numpy"]) == 0
     src, back = mesh.load(WOLF), mesh.load(tmp_path / "dec")
     assert back.vertices.shape == src.vertices.shape
-    assert np.array_equal(back.faces, source_mesh.canonical(src.faces)[0])
+    assert np.array_equal(back.faces, connectivity.canonical(src.faces)[0])
     loops = [sorted(map(len, mesh.topology(s.faces, s.vertices.shape[1]).loops)) for s in (src, back)]
     assert loops[0] == loops[1]  # the same boundaries: each closed part closed, each open one as open
     assert cli.main(["play", str(out), "--headless", "--frames", "3", "--out", str(tmp_path / "png")]) == 0
@@ -246,7 +251,7 @@ def test_each_tile_is_stitched_along_its_own_cut(multi, cl_transform):
     on_perimeter = np.zeros((64, 64), bool)
     on_perimeter[per[:, 0], per[:, 1]] = True
     assert moved.any() and not (moved & ~on_perimeter).any()
-    from geovideo.codec.post_cl import PostCL
+    from geovideo.codec.post.post_cl import PostCL
 
     device = post.PostProcessor(64, back, ("stitch",), PostCL(cl_transform.queue), tiles)
     assert np.allclose(device.apply(frames), out, atol=1e-6)
@@ -274,7 +279,7 @@ def test_parts_of_a_few_faces():
     seq = mesh.Sequence(v, np.concatenate(faces))
     gv = geometry_video.convert(seq, 64, cut_rounds=1)
     assert len(gv.connectivity.charts) == 4
-    err = geometry_video.remeshing_error(seq, gv.frames, np.array([0]), 2000, gv.connectivity.charts)[0]
+    err = metrics.remeshing_error(seq, gv.frames, np.array([0]), 2000, gv.connectivity.charts)[0]
     assert err.rms < 0.01 * err.diagonal
 
 

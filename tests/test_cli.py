@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from geovideo.codec import source_mesh, synthetic
+from geovideo.codec.mesh import synthetic
+from geovideo.codec.source import connectivity
 from geovideo.player.cli import main
 
 
@@ -16,6 +17,13 @@ def clip(tmp_path):
     path = tmp_path / "clip.npz"
     np.savez(path, frames=synthetic.wobbling_sphere(20, 24), vertices=np.int64(400))
     return path
+
+
+def refused(capsys, argv: list[str], message: str) -> None:
+    """``main(argv)`` stops at the parser (exit status 2) with ``message`` on stderr."""
+    with pytest.raises(SystemExit) as stop:
+        main(argv)
+    assert stop.value.code == 2 and message in capsys.readouterr().err
 
 
 def test_encode_info_decode(clip, tmp_path, capsys):
@@ -46,8 +54,8 @@ def test_bad_inputs_give_clear_errors(tmp_path, capsys):
     np.savez(tmp_path / "flat.npz", frames=np.zeros((3, 4, 4), np.float32))
     assert main(["encode", str(tmp_path / "flat.npz"), "-o", str(tmp_path / "x.gvs")]) == 2
     assert "(T, H, W, 3)" in capsys.readouterr().err
-    with pytest.raises(SystemExit, match="fraction"):
-        main(["decode", str(junk), "-o", str(tmp_path / "x.npz"), "--fraction", "2"])
+    refused(capsys, ["decode", str(junk), "-o", str(tmp_path / "x.npz"), "--fraction", "2"],
+            "argument --fraction: must be in 0.0..1.0, got 2")  # fmt: skip
 
 
 def test_help_explains_every_subcommand():
@@ -97,7 +105,7 @@ def test_convert_encode_decode_eval_end_to_end(creature_files, tmp_path, capsys)
     files = sorted(src.glob("*.obj"))
     assert len(files) == 16 and files[0].name == "frame_0001.obj"
     v, f = mesh.read_obj(files[0])
-    assert v.shape == source_v.shape and np.array_equal(f, source_mesh.canonical(source_f)[0])
+    assert v.shape == source_v.shape and np.array_equal(f, connectivity.canonical(source_f)[0])
     assert main(["decode", str(gvs), "-o", str(tmp_path / "all.pc2"), "--backend", "numpy"]) == 0
     cache = mesh.read_pc2(tmp_path / "all.pc2", len(source_v))
     assert cache.shape == (16, len(source_v), 3)
@@ -109,8 +117,7 @@ def test_convert_encode_decode_eval_end_to_end(creature_files, tmp_path, capsys)
     assert len(list((tmp_path / "ply").glob("*.ply"))) == 16
     for command in (["decode", str(gvs), "-o", str(tmp_path / "x")], ["render", str(gvs), "-o", "x.png"],
                     ["play", str(gvs), "--headless"]):  # fmt: skip
-        with pytest.raises(SystemExit, match="--bpv must be a positive rate"):
-            main([*command, "--bpv", "-1"])
+        refused(capsys, [*command, "--bpv", "-1"], "argument --bpv: must be positive, got -1")
     with pytest.raises(SystemExit, match="pc2 needs the source mesh"):
         main(["decode", str(gvs), "-o", str(tmp_path / "g.pc2"), "--mesh", "grid"])
     post = tmp_path / "post"  # with every post-processing step: the faces are the adaptive triangulation
@@ -195,18 +202,22 @@ def test_mesh_errors_are_reported(tmp_path, capsys):
     (tmp_path / "q.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\n\nf 1 2 3 4\nf 1 2 x\n")
     assert main(["convert", str(tmp_path / "q.obj"), "-o", str(tmp_path / "c.npz")]) == 2
     assert "q.obj, line 7: face 2 has an index that is not an integer" in capsys.readouterr().err
-    with pytest.raises(SystemExit, match="--bpv"):
-        main(["eval", str(tmp_path / "a.obj"), str(tmp_path / "x.gvs"), "--bpv", "one"])
-    with pytest.raises(SystemExit, match="--samples must be at least 100"):
-        main(["eval", str(tmp_path / "a.obj"), str(tmp_path / "x.gvs"), "--samples", "0"])
+    refused(capsys, ["eval", str(tmp_path / "a.obj"), str(tmp_path / "x.gvs"), "--bpv", "one"],
+            "argument --bpv: expected a number, got 'one'")  # fmt: skip
+    refused(capsys, ["eval", str(tmp_path / "a.obj"), str(tmp_path / "x.gvs"), "--samples", "0"],
+            "argument --samples: must be at least 100, got 0")  # fmt: skip
 
 
-def test_encode_refuses_bad_options_before_any_work(clip, tmp_path, monkeypatch):
-    from geovideo.player import cli
+def test_encode_refuses_bad_options_before_any_work(clip, tmp_path, monkeypatch, capsys):
+    from geovideo.player import commands
 
-    monkeypatch.setattr(cli.geometry_video, "load", lambda *a: pytest.fail("worked before checking"))
-    with pytest.raises(SystemExit, match="--max-bpv must be a positive rate"):
-        main(["encode", str(clip), "-o", str(tmp_path / "x.gvs"), "--max-bpv", "-1"])
+    monkeypatch.setattr(commands.geometry_video, "load", lambda *a: pytest.fail("worked before checking"))
+    refused(capsys, ["encode", str(clip), "-o", str(tmp_path / "x.gvs"), "--max-bpv", "-1"],
+            "argument --max-bpv: must be positive, got -1")  # fmt: skip
+    refused(capsys, ["encode", str(clip), "-o", str(tmp_path / "x.gvs"), "--precision", "2"],
+            "argument --precision: must be 0 or 4..30 bits, got 2")  # fmt: skip
+    refused(capsys, ["encode", str(clip), "-o", str(tmp_path / "x.gvs"), "--workers", "0"],
+            "argument --workers: must be in 1..256, got 0")  # fmt: skip
     with pytest.raises(SystemExit, match="nowhere does not exist"):
         main(["encode", str(clip), "-o", str(tmp_path / "nowhere" / "x.gvs")])
     with pytest.raises(SystemExit, match="nowhere does not exist"):
@@ -250,11 +261,11 @@ def test_network_errors_are_one_line(capsys):
 
 
 def test_ctrl_c_is_one_line(monkeypatch, capsys):
-    from geovideo.player import cli
+    from geovideo.player import commands
 
     def interrupted(args):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(cli, "cmd_info", interrupted)
+    monkeypatch.setattr(commands, "cmd_info", interrupted)
     assert main(["info", "x.gvs"]) == 130
     assert capsys.readouterr().err == "geovideo: interrupted\n"

@@ -3,8 +3,11 @@
 import numpy as np
 import pytest
 
-from geovideo.codec import ClipDecoder, container, encode_clip, synthetic
-from geovideo.codec.clip import NumpyTransform, bits_per_vertex, prefix_for_bpv
+from geovideo.codec import ClipDecoder, container, encode_clip
+from geovideo.codec.clip import prefix_for_bpv
+from geovideo.codec.container import bits_per_vertex
+from geovideo.codec.mesh import synthetic
+from geovideo.codec.transform import NumpyTransform
 
 
 def _decode_all(data, transform, bpv=None):

@@ -8,9 +8,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from geovideo.codec import FormatError, GvsFile, container, encode_clip, synthetic
-from geovideo.codec.clip import NumpyTransform
+from geovideo.codec import FormatError, GvsFile, container, encode_clip
 from geovideo.codec.container import HEADER, ClipHeader
+from geovideo.codec.mesh import synthetic
+from geovideo.codec.transform import NumpyTransform
 
 
 @pytest.fixture(scope="module")

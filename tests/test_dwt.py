@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from geovideo.codec import dwt
+from geovideo.codec.transform import dwt
 
 SIZES = [1, 2, 3, 7, 8, 9, 15, 16, 17, 31, 32, 33]
 
@@ -152,13 +152,34 @@ def test_opencl_matches_numpy(shape, temporal_filter, cl_transform, rng):
 
 
 def test_opencl_device_choice_errors_are_clear(monkeypatch, cl_transform):
-    from geovideo.codec import dwt_cl
+    from geovideo.codec import cl
 
     with pytest.raises(RuntimeError, match="matches no device"):
-        dwt_cl.choose_device("no-such-device-anywhere")
+        cl.choose_device("no-such-device-anywhere")
     with pytest.raises(RuntimeError, match="no such platform"):
-        dwt_cl.choose_device("99:0")
-    assert dwt_cl.choose_device("0:0") is not None
+        cl.choose_device("99:0")
+    assert cl.choose_device("0:0") is not None
+
+
+def test_a_kernel_that_does_not_build_is_an_error_and_the_default_warns(tmp_path, monkeypatch, cl_transform):
+    """Only a machine without OpenCL falls back to numpy quietly: a kernel that fails to build
+    raises ``KernelError`` (with the file's name), and ``default_transform`` says so in a
+    ``KernelWarning`` before it takes numpy."""
+    from geovideo.codec import cl, transform
+
+    broken = tmp_path / "broken.cl"
+    broken.write_text("kernel void k(global float *a) { a[0] = undeclared; }")
+    with pytest.raises(cl.KernelError, match="broken.cl does not build"):
+        cl.program(cl_transform.context, broken)
+
+    def fails(context, path, options=()):
+        raise cl.KernelError(f"{path.name} does not build on a test device")
+
+    monkeypatch.setattr(cl, "program", fails)
+    with pytest.warns(cl.KernelWarning, match="dwt.cl does not build"):
+        assert isinstance(transform.default_transform(), transform.NumpyTransform)
+    monkeypatch.setattr(cl, "available", lambda: False)
+    assert isinstance(transform.default_transform(), transform.NumpyTransform)  # no platform: no warning
 
 
 @pytest.mark.parametrize("shape", [(16, 64, 64), (5, 33, 47)])

@@ -6,8 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from geovideo.codec import GvsFile, clip, formats, geometry_video, mesh, synthetic
+from geovideo.codec import GvsFile, clip, geometry_video, mesh
 from geovideo.codec.errors import MeshError
+from geovideo.codec.mesh import formats, synthetic
+from geovideo.codec.transform import NumpyTransform
 
 pygltflib = pytest.importorskip("pygltflib")
 
@@ -175,10 +177,10 @@ def test_skinned_gltf_round_trips_within_the_precision(tmp_path):
     seq = mesh.load(tmp_path / "skin.glb")
     gv = geometry_video.convert(seq, 32, cut_rounds=1)
     source = clip.Source(gv.connectivity, gv.positions, 12)
-    data = clip.encode_clip(gv.frames, gv.vertices, source=source, transform=clip.NumpyTransform())
+    data = clip.encode_clip(gv.frames, gv.vertices, source=source, transform=NumpyTransform())
     (tmp_path / "skin.gvs").write_bytes(data)
     f = GvsFile(tmp_path / "skin.gvs")
-    dec = clip.ClipDecoder(f.header, clip.NumpyTransform())
+    dec = clip.ClipDecoder(f.header, NumpyTransform())
     back = np.concatenate([dec.decode_source(k, f.payload(k, f.gofs[k].length))[0] for k in range(len(f.gofs))])
     assert np.linalg.norm(back - seq.vertices, axis=-1).max() <= f.header.diagonal / 2**12
 
@@ -199,7 +201,7 @@ def test_usd_round_trip(tmp_path):
     assert np.array_equal(seq.texcoords[seq.corner_texcoords], tex[corners])
     gv = geometry_video.convert(seq, 32, cut_rounds=1)
     data = clip.encode_clip(gv.frames, gv.vertices, source=clip.Source(gv.connectivity, gv.positions, 12),
-                            transform=clip.NumpyTransform())  # fmt: skip
+                            transform=NumpyTransform())  # fmt: skip
     (tmp_path / "a.gvs").write_bytes(data)
     from geovideo.player import cli
 

@@ -8,8 +8,11 @@ import numpy as np
 import pytest
 from scipy.spatial import Delaunay
 
-from geovideo.codec import cut, geometry_video, mesh, metrics, parametrize, sampling, synthetic
+from geovideo.codec import geometry_video, mesh
 from geovideo.codec.errors import MeshError
+from geovideo.codec.eval import metrics
+from geovideo.codec.mesh import synthetic
+from geovideo.codec.remesh import cut, parametrize, sampling
 
 DATA = Path(os.environ.get("GEOVIDEO_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
 
@@ -36,7 +39,7 @@ def test_stretch_fast_equals_reference_and_energy_twins(rng):
     d = rng.normal(size=uv.shape) * 1e-7  # the gradient is the energy's derivative
     assert (parametrize.stretch_energy_c(uv + d, metric)[0] - e_c) / np.sum(g_c * d) == pytest.approx(1, abs=0.02)
     step = rng.normal(size=uv.shape) * 0.02
-    from geovideo.codec import _geometry
+    from geovideo.codec.remesh import _geometry
 
     assert _geometry.max_step(uv, step, metric.faces) == pytest.approx(parametrize.max_step(uv, step, f), rel=1e-12)
     weighted = parametrize.SurfaceMetric(xyz, f, rng.random(len(f)) + 0.5)  # signal-specialized weights
@@ -166,7 +169,7 @@ def test_smallest_and_flattest_inputs():
     faces = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
     seq = mesh.Sequence(tet[None], faces)
     gv = geometry_video.convert(seq, 16)
-    err = geometry_video.remeshing_error(seq, gv.frames, samples=2000)[0]
+    err = metrics.remeshing_error(seq, gv.frames, samples=2000)[0]
     assert np.all(np.isfinite(gv.frames)) and err.rms < 0.01 * err.diagonal  # its creases fall between pixels
     # a flat open sheet: no curvature to weight by, one boundary loop, no partners across a cut
     i, j = np.mgrid[0:10, 0:10] / 9.0
@@ -174,7 +177,7 @@ def test_smallest_and_flattest_inputs():
     sheet = mesh.Sequence(grid.reshape(1, -1, 3), mesh.split_quads(grid))
     gv = geometry_video.convert(sheet, 16)
     assert gv.stretch == pytest.approx(1.0, abs=1e-6) and np.all(gv.partners == -1)
-    assert geometry_video.remeshing_error(sheet, gv.frames, samples=2000)[0].rms < 1e-9
+    assert metrics.remeshing_error(sheet, gv.frames, samples=2000)[0].rms < 1e-9
 
 
 def test_auto_size_follows_the_vertex_count():

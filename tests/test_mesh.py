@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
-from geovideo.codec import mesh, synthetic
+from geovideo.codec import mesh
 from geovideo.codec.errors import MeshError
+from geovideo.codec.mesh import synthetic
 
 TETRA = """# a tetrahedron, outward faces
 v 0 0 0

@@ -3,8 +3,10 @@
 import numpy as np
 import pytest
 
-from geovideo.codec import _geometry, metrics, synthetic
-from geovideo.codec.mesh import split_quads
+from geovideo.codec import container
+from geovideo.codec.eval import metrics
+from geovideo.codec.mesh import split_quads, synthetic
+from geovideo.codec.remesh import _geometry
 
 
 def soup(rng, n=80):
@@ -85,11 +87,11 @@ def test_samples_are_area_uniform_and_deterministic(rng):
 
 
 def test_bits_per_vertex():
-    assert metrics.bits_per_vertex(1000, 100, 10) == 8.0
+    assert container.bits_per_vertex(1000, 100, 10) == 8.0
 
 
 def test_bd_rate_of_a_curve_against_itself_scaled():
-    from geovideo.codec.evaluate import bd_rate, pareto
+    from geovideo.codec.eval.evaluate import bd_rate, pareto
 
     ref = [(b, 1e-2 / b**1.3) for b in (0.5, 1, 2, 4, 8)]
     assert bd_rate(ref, [(0.7 * b, r) for b, r in ref]) == pytest.approx(-0.3, abs=1e-9)

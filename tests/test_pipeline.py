@@ -4,13 +4,14 @@ import numpy as np
 import pytest
 
 from geovideo.codec import clip, container, post
+from geovideo.codec.transform import NumpyTransform
 from geovideo.player.pipeline import DecodePipeline, PlaybackClock, locate
 
 
 @pytest.fixture(scope="module")
 def stream(converted):
     gv = converted
-    data = clip.encode_clip(gv.frames, vertices=gv.vertices, gof_size=8, transform=clip.NumpyTransform(),
+    data = clip.encode_clip(gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform(),
                             side=post.side_info(gv.frames, gv.features))  # fmt: skip
     header, gofs = container.parse(data, len(data))
     return data, header, gofs
@@ -19,9 +20,9 @@ def stream(converted):
 def test_growing_bytes_are_decoded_again_and_sharpen(stream):
     data, header, gofs = stream
     g = gofs[0]
-    full, _ = clip.ClipDecoder(header, clip.NumpyTransform()).decode_gof(0, data[g.offset : g.offset + g.length])
+    full, _ = clip.ClipDecoder(header, NumpyTransform()).decode_gof(0, data[g.offset : g.offset + g.length])
     errors = []
-    with DecodePipeline(header, [g.length for g in gofs], clip.NumpyTransform(), steps=()) as p:
+    with DecodePipeline(header, [g.length for g in gofs], NumpyTransform(), steps=()) as p:
         done = 0
         for part in (g.length // 64, g.length // 16, g.length // 4, g.length):
             p.add(0, data[g.offset + done : g.offset + part])
@@ -38,7 +39,7 @@ def test_growing_bytes_are_decoded_again_and_sharpen(stream):
 def test_small_growth_waits_and_the_store_follows_the_playhead(stream):
     data, header, gofs = stream
     lengths = [g.length for g in gofs]
-    with DecodePipeline(header, lengths, clip.NumpyTransform(), capacity=1, growth=2.0) as p:
+    with DecodePipeline(header, lengths, NumpyTransform(), capacity=1, growth=2.0) as p:
         g = gofs[0]
         p.add(0, data[g.offset : g.offset + 1000])
         assert p.wait_for(0, 1000).nbytes == 1000
@@ -50,16 +51,16 @@ def test_small_growth_waits_and_the_store_follows_the_playhead(stream):
         p.set_playhead(1)
         assert p.best(0) is None and p.wait_for(1, 800).nbytes == 800
     with pytest.raises(ValueError):
-        DecodePipeline(header, lengths, clip.NumpyTransform(), capacity=0)
+        DecodePipeline(header, lengths, NumpyTransform(), capacity=0)
 
 
 def test_post_processing_runs_in_the_pipeline(stream):
     data, header, gofs = stream
     g = gofs[0]
     n = g.length // 8
-    proc = post.processor(header, ("stitch", "smooth", "triangulate"), clip.NumpyTransform())
-    ref, _ = clip.ClipDecoder(header, clip.NumpyTransform()).decode_gof(0, data[g.offset : g.offset + n], proc)
-    with DecodePipeline(header, [g.length for g in gofs], clip.NumpyTransform(), steps=post.STEPS) as p:
+    proc = post.processor(header, ("stitch", "smooth", "triangulate"), NumpyTransform())
+    ref, _ = clip.ClipDecoder(header, NumpyTransform()).decode_gof(0, data[g.offset : g.offset + n], proc)
+    with DecodePipeline(header, [g.length for g in gofs], NumpyTransform(), steps=post.STEPS) as p:
         p.add(0, data[g.offset : g.offset + n])
         d = p.wait_for(0, n)
     np.testing.assert_allclose(d.frames, ref, atol=1e-6)
@@ -92,16 +93,16 @@ def test_locate_loops_over_the_clip(stream):
 def test_a_coarser_level_of_detail_decodes_smaller_frames_without_post_processing(stream):
     data, header, gofs = stream
     g = gofs[0]
-    dec = clip.ClipDecoder(header, clip.NumpyTransform())
+    dec = clip.ClipDecoder(header, NumpyTransform())
     full, _ = dec.decode_gof(0, data[g.offset : g.offset + g.length])
-    with DecodePipeline(header, [g.length for g in gofs], clip.NumpyTransform(), ("stitch", "smooth"), lod=1) as p:
+    with DecodePipeline(header, [g.length for g in gofs], NumpyTransform(), ("stitch", "smooth"), lod=1) as p:
         assert p.steps == ()  # the side information is for full-size frames
         p.add(0, data[g.offset : g.offset + g.length])
         d = p.wait_for(0, g.length)
     assert d.frames.shape == (full.shape[0], 32, 32, 3)
     assert np.abs(d.frames - full[:, ::2, ::2]).mean() < 0.1 * np.abs(full - full.mean()).mean()
-    proc = post.processor(header, ("stitch",), clip.NumpyTransform())
+    proc = post.processor(header, ("stitch",), NumpyTransform())
     with pytest.raises(ValueError, match="full-size"):
         dec.decode_gof(0, data[g.offset : g.offset + 100], proc, lod=1)
     with pytest.raises(ValueError, match="level of detail"):
-        DecodePipeline(header, [g.length for g in gofs], clip.NumpyTransform(), lod=9)
+        DecodePipeline(header, [g.length for g in gofs], NumpyTransform(), lod=9)

@@ -4,14 +4,17 @@ the stretch-adaptive triangulation, each OpenCL kernel against its numpy referen
 import numpy as np
 import pytest
 
-from geovideo.codec import clip, container, mesh, post, sampling, smooth, stitch, triangulate
-from geovideo.codec.bits import BitReader, BitWriter
+from geovideo.codec import clip, container, mesh, post
 from geovideo.codec.errors import FormatError
+from geovideo.codec.post import smooth, stitch, triangulate
+from geovideo.codec.post.bits import BitReader, BitWriter
+from geovideo.codec.remesh import sampling
+from geovideo.codec.transform import NumpyTransform
 
 
 @pytest.fixture(scope="module")
 def post_cl(cl_transform):
-    from geovideo.codec.post_cl import PostCL
+    from geovideo.codec.post.post_cl import PostCL
 
     return PostCL(cl_transform.queue)
 
@@ -198,8 +201,8 @@ def test_triangulation_removes_serration_on_an_anisotropic_helix():
 def test_side_information_travels_in_the_header_and_counts_in_the_rate(converted, tmp_path):
     gv = converted
     side = post.side_info(gv.frames, gv.features)
-    plain = clip.encode_clip(gv.frames, vertices=gv.vertices, transform=clip.NumpyTransform())
-    data = clip.encode_clip(gv.frames, vertices=gv.vertices, transform=clip.NumpyTransform(), side=side)
+    plain = clip.encode_clip(gv.frames, vertices=gv.vertices, transform=NumpyTransform())
+    data = clip.encode_clip(gv.frames, vertices=gv.vertices, transform=NumpyTransform(), side=side)
     header, gofs = container.parse(data, len(data))
     blob = header.side  # with the smoothing limits the encoder measured
     back = post.unpack_side(blob, gv.size, header.gof_count)
@@ -217,9 +220,9 @@ def test_side_information_travels_in_the_header_and_counts_in_the_rate(converted
     path = tmp_path / "c.gvs"
     path.write_bytes(data)
     f = container.GvsFile(path)
-    proc = post.processor(f.header, post.STEPS, clip.NumpyTransform())
+    proc = post.processor(f.header, post.STEPS, NumpyTransform())
     assert proc.active == post.STEPS
-    dec = clip.ClipDecoder(f.header, clip.NumpyTransform())
+    dec = clip.ClipDecoder(f.header, NumpyTransform())
     n = f.gofs[0].length // 8
     raw, _ = dec.decode_gof(0, f.payload(0, n))
     done, _ = dec.decode_gof(0, f.payload(0, n), proc)
@@ -238,7 +241,7 @@ def test_decoding_on_the_device_equals_the_host_path(cl_transform, converted):
     payload = data[gofs[0].offset : gofs[0].offset + gofs[0].length // 4]
     dec = clip.ClipDecoder(header, cl_transform)
     on_device, _ = dec.decode_gof(0, payload, post.processor(header, ("stitch", "smooth"), cl_transform))
-    on_host, _ = dec.decode_gof(0, payload, post.processor(header, ("stitch", "smooth"), clip.NumpyTransform()))
+    on_host, _ = dec.decode_gof(0, payload, post.processor(header, ("stitch", "smooth"), NumpyTransform()))
     assert np.abs(on_device - on_host).max() < 1e-3
 
 

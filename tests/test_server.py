@@ -11,8 +11,9 @@ import pytest
 
 pytest.importorskip("aiohttp")
 
-from geovideo.codec import encode_clip, synthetic  # noqa: E402
-from geovideo.codec.clip import NumpyTransform  # noqa: E402
+from geovideo.codec import encode_clip  # noqa: E402
+from geovideo.codec.mesh import synthetic
+from geovideo.codec.transform import NumpyTransform  # noqa: E402
 from geovideo.net.server import BackgroundServer, Server, parse_range, resolve  # noqa: E402
 from geovideo.net.shaping import Schedule, parse_rate  # noqa: E402
 

@@ -10,8 +10,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from geovideo.codec import FormatError, GvsFile, clip, container, geometry_video, mesh, source_mesh, synthetic
-from geovideo.codec.clip import ClipDecoder, NumpyTransform
+from geovideo.codec import FormatError, GvsFile, clip, container, geometry_video, mesh
+from geovideo.codec.clip import ClipDecoder
+from geovideo.codec.mesh import synthetic
+from geovideo.codec.source import connectivity
+from geovideo.codec.transform import NumpyTransform
 
 
 @pytest.fixture(scope="module")
@@ -40,29 +43,29 @@ def _boundary_edges(faces: np.ndarray) -> int:
     return int(np.sum(count == 1))
 
 
-def _textured(conn: source_mesh.Connectivity, seed: int = 0) -> source_mesh.Connectivity:
+def _textured(conn: connectivity.Connectivity, seed: int = 0) -> connectivity.Connectivity:
     rng = np.random.default_rng(seed)
     tc = rng.random((len(conn.faces) + 7, 2)).astype(np.float32)
     ct = rng.integers(0, len(tc), conn.faces.shape)
-    return source_mesh.Connectivity(conn.faces, conn.uv, conn.uv_bits, tc, ct)
+    return connectivity.Connectivity(conn.faces, conn.uv, conn.uv_bits, tc, ct)
 
 
 def test_connectivity_round_trips_faces_order_uv_and_vt(creature):
     _, gv = creature
     conn = _textured(gv.connectivity)
-    back = source_mesh.unpack(source_mesh.pack(conn), conn.vertices, 32)
-    faces, corners = source_mesh.canonical(conn.faces, conn.corner_texcoords)
+    back = connectivity.unpack(connectivity.pack(conn), conn.vertices, 32)
+    faces, corners = connectivity.canonical(conn.faces, conn.corner_texcoords)
     assert np.array_equal(back.faces, faces) and np.array_equal(back.corner_texcoords, corners)
     assert np.array_equal(back.uv, conn.uv) and back.uv_bits == conn.uv_bits
     assert np.array_equal(back.texcoords, conn.texcoords)
     # each corner keeps its vertex and its vt: the same textured triangles
     same = {tuple(np.r_[f, c]) for f, c in zip(faces, corners)}
-    assert same == {tuple(np.r_[f, c]) for f, c in zip(*source_mesh.canonical(back.faces, back.corner_texcoords))}
+    assert same == {tuple(np.r_[f, c]) for f, c in zip(*connectivity.canonical(back.faces, back.corner_texcoords))}
 
 
 def test_canonical_keeps_every_triangle_and_its_orientation():
     faces = np.array([[5, 2, 9], [1, 7, 3], [4, 0, 8]])
-    out, _ = source_mesh.canonical(faces)
+    out, _ = connectivity.canonical(faces)
     assert out.tolist() == [[0, 8, 4], [1, 7, 3], [2, 9, 5]]  # each a rotation of a source face
     for f in out:
         assert any(np.array_equal(np.roll(g, r), f) for g in faces for r in range(3))
@@ -71,41 +74,41 @@ def test_canonical_keeps_every_triangle_and_its_orientation():
 def test_a_mesh_whose_uv_all_coincide_still_round_trips():
     """Ties everywhere: every rank falls back to escapes, and nothing is lost."""
     faces = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 1], [1, 3, 2]])
-    conn = source_mesh.Connectivity(faces, np.full((4, 2), 0.5), 12)
-    back = source_mesh.unpack(source_mesh.pack(conn), 4, 32)
-    assert np.array_equal(back.faces, source_mesh.canonical(faces)[0])
+    conn = connectivity.Connectivity(faces, np.full((4, 2), 0.5), 12)
+    back = connectivity.unpack(connectivity.pack(conn), 4, 32)
+    assert np.array_equal(back.faces, connectivity.canonical(faces)[0])
 
 
 def test_corrupt_connectivity_is_a_format_error(creature):
     _, gv = creature
-    data = source_mesh.pack(_textured(gv.connectivity))
+    data = connectivity.pack(_textured(gv.connectivity))
     V = gv.connectivity.vertices
     cases = {
         "shorter than its fixed part": data[:10],
         "do not add up": data[:-1],
         "out of range": struct.pack("<I", 0) + data[4:],
         "streams do not match": data[:12] + struct.pack("<I", 3) + data[16:],
-        "is corrupt|does not hold": data[: source_mesh.FIXED.size + 24]
+        "is corrupt|does not hold": data[: connectivity.FIXED.size + 24]
         + bytes(40)
-        + data[source_mesh.FIXED.size + 64 :],
+        + data[connectivity.FIXED.size + 64 :],
     }
     for reason, bad in cases.items():
         with pytest.raises(FormatError, match=reason):
-            source_mesh.unpack(bad, V, 32)
+            connectivity.unpack(bad, V, 32)
     with pytest.raises(FormatError):
-        source_mesh.unpack(data, V + 5, 32)  # the header's vertex count disagrees with the block
+        connectivity.unpack(data, V + 5, 32)  # the header's vertex count disagrees with the block
 
 
 @settings(max_examples=60, deadline=None)
 @given(data=st.data())
 def test_random_mutations_of_the_block_raise_format_error_or_decode(creature, data):
     _, gv = creature
-    b = bytearray(source_mesh.pack(gv.connectivity))
+    b = bytearray(connectivity.pack(gv.connectivity))
     for _ in range(data.draw(st.integers(1, 4))):
         i = data.draw(st.integers(0, len(b) - 1))
         b[i] = data.draw(st.integers(0, 255))
     try:
-        conn = source_mesh.unpack(bytes(b), gv.connectivity.vertices, 32)
+        conn = connectivity.unpack(bytes(b), gv.connectivity.vertices, 32)
     except FormatError:
         return
     assert conn.faces.min() >= 0 and conn.faces.max() < gv.connectivity.vertices
@@ -117,8 +120,8 @@ def test_sample_is_bilinear_and_exact_on_pixels():
     frames = rng.random((2, 5, 7, 3)).astype(np.float32)
     rows, cols = np.meshgrid(np.arange(5), np.arange(7), indexing="ij")
     uv = np.stack([cols.ravel() / 6, rows.ravel() / 4], axis=1)
-    assert np.allclose(source_mesh.sample(frames, uv), frames.reshape(2, -1, 3), atol=1e-6)
-    mid = source_mesh.sample(frames, np.array([[0.5 / 6, 0.5 / 4]]))[:, 0]
+    assert np.allclose(connectivity.sample(frames, uv), frames.reshape(2, -1, 3), atol=1e-6)
+    mid = connectivity.sample(frames, np.array([[0.5 / 6, 0.5 / 4]]))[:, 0]
     assert np.allclose(mid, frames[:, :2, :2].mean(axis=(1, 2)), atol=1e-6)
 
 
@@ -147,7 +150,7 @@ def test_every_prefix_decodes_with_falling_error_to_the_precision(encoded):
 def test_the_decoded_source_mesh_is_closed_where_the_source_is(encoded):
     seq, f = encoded
     assert _boundary_edges(seq.faces) == 0
-    assert np.array_equal(f.header.source.faces, source_mesh.canonical(seq.faces)[0])
+    assert np.array_equal(f.header.source.faces, connectivity.canonical(seq.faces)[0])
     assert _boundary_edges(f.header.source.faces) == 0  # one position per vertex: no seam to open
     from geovideo.player.cli import main
 
@@ -202,7 +205,7 @@ def test_without_refinement_the_file_is_the_geometry_video_plus_connectivity(cre
 
 def test_the_shader_samples_as_the_cpu_does(encoded):
     """shaders/source_mesh.vert's positions, read back by transform feedback, against
-    source_mesh.sample plus the refinement."""
+    connectivity.sample plus the refinement."""
     try:
         from geovideo.player import render
 
@@ -214,7 +217,7 @@ def test_the_shader_samples_as_the_cpu_does(encoded):
     dec = ClipDecoder(h, NumpyTransform())
     data = f.payload(0)
     pos, frames, _ = dec.decode_source(0, data)
-    offsets = pos - source_mesh.sample(frames, h.source.uv)  # the refinement
+    offsets = pos - connectivity.sample(frames, h.source.uv)  # the refinement
     uv = h.source.uv
     fbo = ctx.simple_framebuffer((4, 4))  # transform feedback needs a complete framebuffer bound
     fbo.use()
@@ -249,7 +252,7 @@ def test_the_pipeline_carries_the_refinement_past_the_head(encoded):
         d = p.wait_for(0, f.gofs[0].length)
         assert d.offsets is not None and d.offsets.shape == (h.gof_frames(0), h.vertices, 3)
         pos, _, _ = ClipDecoder(h, NumpyTransform()).decode_source(0, f.payload(0))
-        assert np.allclose(source_mesh.sample(d.frames, h.source.uv) + d.offsets, pos, atol=1e-6)
+        assert np.allclose(connectivity.sample(d.frames, h.source.uv) + d.offsets, pos, atol=1e-6)
 
 
 def test_headless_play_draws_the_source_mesh(encoded, tmp_path):
@@ -292,7 +295,7 @@ def test_max_bpv_counts_the_connectivity_and_the_refinement(creature):
         gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform(), max_bpv=cap,
         source=clip.Source(gv.connectivity, gv.positions, 16),
     )  # fmt: skip
-    assert clip.bits_per_vertex(len(data), gv.vertices, gv.frames.shape[0]) <= cap
+    assert container.bits_per_vertex(len(data), gv.vertices, gv.frames.shape[0]) <= cap
     h, gofs = container.parse(data, len(data))
     assert all(0 < head <= g.length for head, g in zip(h.heads, gofs))
 
@@ -325,7 +328,8 @@ def test_random_mutations_of_a_file_with_a_source_block(encoded, data):
 
 def test_plane_errors_are_what_speck_reports():
     """refine.plane_errors (the encoder's per-block errors) against the C coder's own sums."""
-    from geovideo.codec import refine, speck
+    from geovideo.codec import speck
+    from geovideo.codec.source import refine
 
     rng = np.random.default_rng(3)
     values = (rng.laplace(size=(3, 4, 17, 9)) * np.array([40.0, 5.0, 1.0])[:, None, None, None]).astype(np.float32)
@@ -356,7 +360,7 @@ def test_an_obj_with_vt_round_trips_through_a_decode(tmp_path):
 
 
 def test_breakpoint_rms_is_measured_per_gof_and_falls_with_the_bytes(encoded):
-    from geovideo.codec import evaluate, metrics
+    from geovideo.codec.eval import evaluate, metrics
 
     seq, gvs = encoded
     tables = evaluate.breakpoint_rms(seq, gvs, samples=500, transform=NumpyTransform())

@@ -8,7 +8,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from geovideo.codec import FormatError, speck
-from geovideo.codec import speck_reference as ref
+from geovideo.codec.speck import reference as ref
 
 
 def smooth_block(shape, seed=0, planes=12):
@@ -90,7 +90,8 @@ def test_error_never_grows_with_the_prefix(raw):
 
 def test_arithmetic_coding_beats_raw_bits():
     """On a geometry video's coefficients, at every bit-plane end below 1 bit per coefficient."""
-    from geovideo.codec import dwt, synthetic
+    from geovideo.codec.mesh import synthetic
+    from geovideo.codec.transform import dwt
 
     gof = np.moveaxis(synthetic.wobbling_sphere(16, 64), 3, 0).copy()
     plan = dwt.Plan.for_shape(16, 64, 64)
@@ -134,7 +135,7 @@ def test_bad_arguments_and_streams():
         speck.decode(bytes([32, 1, 2, 3]), 1, 2, 2)
     with pytest.raises(ValueError, match="out must be"):
         speck.decode(b"", 1, 2, 2, out=np.zeros((3, 1, 2, 3), np.float32))
-    from geovideo.codec import _speck
+    from geovideo.codec.speck import _speck
 
     with pytest.raises(ValueError, match="must be 48 bytes"):
         _speck.decode(b"", 1, 2, 2, bytearray(47))

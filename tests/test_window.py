@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from geovideo.codec import encode_clip, synthetic
-from geovideo.codec.clip import NumpyTransform
+from geovideo.codec import encode_clip
+from geovideo.codec.mesh import synthetic
+from geovideo.codec.transform import NumpyTransform
 from geovideo.player import window
 from geovideo.player.pipeline import PlaybackClock
 

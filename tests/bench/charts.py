@@ -37,9 +37,13 @@ import numpy as np
 from common import data_dir
 from rd import SOURCE_RATES, Scorer, draco, ours_source
 
-from geovideo.codec import charts, clip, container, evaluate, geometry_video, mesh, post, source_mesh, synthetic
-from geovideo.codec.container import GvsFile
-from geovideo.codec.dwt_cl import OpenCLTransform
+from geovideo.codec import clip, container, geometry_video, mesh, post
+from geovideo.codec.container import GvsFile, bits_per_vertex
+from geovideo.codec.eval import evaluate
+from geovideo.codec.mesh import synthetic
+from geovideo.codec.remesh import charts
+from geovideo.codec.source import connectivity
+from geovideo.codec.transform.dwt_cl import OpenCLTransform
 
 EMPTY_RATES = (0.25, 1.0, 4.0)
 
@@ -62,7 +66,7 @@ def round_trip(seq: mesh.Sequence, f: GvsFile, transform) -> dict:
     dec = clip.ClipDecoder(h, transform)
     pos = np.concatenate([dec.decode_source(k, f.payload(k, g.length))[0] for k, g in enumerate(f.gofs)])
     V = seq.vertices.shape[1]
-    same_faces = bool(np.array_equal(h.source.faces, source_mesh.canonical(seq.faces)[0]))
+    same_faces = bool(np.array_equal(h.source.faces, connectivity.canonical(seq.faces)[0]))
     loops = []
     for part in charts.components(seq.faces, V):  # each part's boundary loops, source and decoded
         keep = np.isin(seq.faces[:, 0], part)
@@ -165,7 +169,7 @@ def main() -> int:
         print(f"{label}: {seq.frames} frames, {V} vertices, {len(seq.faces)} faces, {parts} parts, genus "
               f"{(2 * parts - topo.euler - len(topo.loops)) // 2} (over all parts), "
               f"{size}^2, {len(gv.connectivity.charts) if multi else 1} chart(s); convert {convert_s:.1f} s, "
-              f"encode {encode_s:.1f} s, {len(data)} bytes ({clip.bits_per_vertex(len(data), V, seq.frames):.2f} bpv)",
+              f"encode {encode_s:.1f} s, {len(data)} bytes ({bits_per_vertex(len(data), V, seq.frames):.2f} bpv)",
               flush=True)  # fmt: skip
         row = {"frames": seq.frames, "vertices": V, "size": size, "convert_s": convert_s, "encode_s": encode_s,
                "bytes": len(data)}  # fmt: skip

@@ -24,8 +24,10 @@ import time
 
 import numpy as np
 
-from geovideo.codec import dwt, speck, synthetic
-from geovideo.codec.clip import DEFAULT_PLANES, NumpyTransform
+from geovideo.codec import speck
+from geovideo.codec.clip import DEFAULT_PLANES
+from geovideo.codec.mesh import synthetic
+from geovideo.codec.transform import NumpyTransform, dwt
 
 RD_PLANES = 28
 
@@ -134,7 +136,7 @@ def main() -> None:
     try:
         import pyopencl as cl
 
-        from geovideo.codec.dwt_cl import OpenCLTransform
+        from geovideo.codec.transform.dwt_cl import OpenCLTransform
 
         ocl = OpenCLTransform()
         ocl.inverse(coeffs, plan)  # build and warm

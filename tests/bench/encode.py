@@ -19,7 +19,7 @@ from pathlib import Path
 from common import data_dir
 
 from geovideo.codec import clip, geometry_video, mesh, post
-from geovideo.codec.dwt_cl import OpenCLTransform
+from geovideo.codec.transform.dwt_cl import OpenCLTransform
 
 
 def encode(gv: geometry_video.GeometryVideo, side, transform, workers: int) -> tuple[float, bytes]:

@@ -43,10 +43,11 @@ from pathlib import Path
 
 from common import data_dir, median_s  # tests/bench/common.py, beside this script
 
-from geovideo.codec import clip, geometry_video, mesh, post, source_mesh
+from geovideo.codec import clip, geometry_video, mesh, post
 from geovideo.codec.container import GvsFile
-from geovideo.codec.dwt_cl import OpenCLTransform
 from geovideo.codec.mesh import split_quads
+from geovideo.codec.source import connectivity
+from geovideo.codec.transform.dwt_cl import OpenCLTransform
 from geovideo.player import render
 from geovideo.player.pipeline import DecodePipeline
 from geovideo.player.play import Feed
@@ -140,7 +141,7 @@ def render_speed(f: GvsFile, cuts: list[int], transform) -> dict:
         a, b = median_s(window_like, 15, 3), median_s(headless, 15, 3)
         out[f"{n}"] = {"upload_draw_ms": a * 1e3, "fps": 1 / a, "with_readback_ms": b * 1e3, "readback_fps": 1 / b}
     positions, frames, _ = dec.decode_source(0, f.payload(0, cuts[0]))
-    offsets = positions[0] - source_mesh.sample(frames[:1], h.source.uv)[0]
+    offsets = positions[0] - connectivity.sample(frames[:1], h.source.uv)[0]
 
     def source_like():
         r.upload_source(frames[0], h.source.uv, h.source.faces, offsets)

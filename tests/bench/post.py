@@ -28,10 +28,13 @@ from pathlib import Path
 import numpy as np
 from common import data_dir, median_s  # tests/bench/common.py, beside this script
 
-from geovideo.codec import clip, geometry_video, mesh, metrics, post, sampling, smooth, stitch, triangulate
+from geovideo.codec import clip, container, geometry_video, mesh, post
 from geovideo.codec.container import GvsFile
-from geovideo.codec.dwt_cl import OpenCLTransform
-from geovideo.codec.post_cl import PostCL
+from geovideo.codec.eval import metrics
+from geovideo.codec.post import smooth, stitch, triangulate
+from geovideo.codec.post.post_cl import PostCL
+from geovideo.codec.remesh import sampling
+from geovideo.codec.transform.dwt_cl import OpenCLTransform
 
 RATES = (0.5, 1, 2, 4)
 CONFIGS = {"none": (), "stitch": ("stitch",), "smooth": ("smooth",), "triangulate": ("triangulate",),
@@ -57,7 +60,7 @@ def bench_clip(name: str, frames_k: int, samples: int, tmp: Path, speed_only: bo
     blob = h.side
     side = post.unpack_side(blob, h.height, h.gof_count)  # what a decoder reads, smoothing limits included
     res = {"clip": name, "vertices": gv.vertices, "frames": h.frames,
-           "side_bytes": len(blob), "side_bpv": clip.bits_per_vertex(len(blob) + 4, gv.vertices, h.frames),
+           "side_bytes": len(blob), "side_bpv": container.bits_per_vertex(len(blob) + 4, gv.vertices, h.frames),
            "map_code_bytes": len(stitch.encode_map(side.boundary_map)),
            "block_code_bytes": len(smooth.encode_blocks(side.feature_blocks)),
            "feature_block_fraction": float(side.feature_blocks.mean()), "encode_s": t_encode,

@@ -59,9 +59,10 @@ from pathlib import Path
 import numpy as np
 from common import data_dir
 
-from geovideo.codec import clip, evaluate, geometry_video, mesh, metrics, post
+from geovideo.codec import clip, decode, geometry_video, mesh, post
 from geovideo.codec.container import GvsFile
-from geovideo.codec.dwt_cl import OpenCLTransform
+from geovideo.codec.eval import evaluate, metrics
+from geovideo.codec.transform.dwt_cl import OpenCLTransform
 
 OUR_RATES = (0.25, 0.4, 0.6, 1, 1.5, 2, 3, 4, 6, 8, 11, 16)
 SOURCE_RATES = OUR_RATES + (24,)  # and the full stream
@@ -147,16 +148,13 @@ def encoded(
 def ours(seq, gv, gvs_path, enc_s, sc: Scorer, transform, label: str = "ours") -> list[dict]:
     f = GvsFile(gvs_path)
     h = f.header
-    dec = clip.ClipDecoder(h, transform)
     proc = post.processor(h, ("stitch", "smooth"), transform)
     out = []
     for rate in OUR_RATES:
-        cuts = clip.prefix_for_bpv(h, f.gofs, rate, f.index_bytes)
         t0 = time.perf_counter()
-        frames = np.concatenate([dec.decode_gof(k, f.payload(k, cuts[k]), proc)[0] for k in range(h.gof_count)])
+        d = decode.decode_file(f, decode.cuts(f, rate), False, proc, transform)
         dec_s = time.perf_counter() - t0
-        used = f.index_bytes + sum(cuts)
-        out.append(point(label, rate, used, seq.vertices.shape[1], seq.frames, sc.grid(frames), enc_s,
+        out.append(point(label, rate, d.nbytes, seq.vertices.shape[1], seq.frames, sc.grid(d.positions), enc_s,
                          dec_s))  # fmt: skip
     return out
 
@@ -165,19 +163,15 @@ def ours_source(seq, gvs_path, enc_s, sc: Scorer, transform, label: str) -> list
     """Our default encode decoded to the source mesh, at SOURCE_RATES and the full stream."""
     f = GvsFile(gvs_path)
     h = f.header
-    dec = clip.ClipDecoder(h, transform)
     proc = post.processor(h, ("stitch", "smooth"), transform)
-    full = 8 * f.size / (h.vertices * h.frames)
+    full, least = h.bpv(f.size), h.bpv(f.index_bytes)  # below the header and index nothing decodes
     out = []
-    least = 8 * f.index_bytes / (h.vertices * h.frames)  # header and index: below that nothing decodes
     for rate in [r for r in SOURCE_RATES if least < r < full] + [full]:
-        cuts = clip.prefix_for_bpv(h, f.gofs, rate, f.index_bytes)
         t0 = time.perf_counter()
-        pos = np.concatenate([dec.decode_source(k, f.payload(k, cuts[k]), proc)[0] for k in range(h.gof_count)])
+        d = decode.decode_file(f, decode.cuts(f, rate), True, proc, transform)
         dec_s = time.perf_counter() - t0
-        used = f.index_bytes + sum(cuts)
-        err = sc.mesh({t: (pos[t], seq.faces) for t in sc.which})
-        out.append(point(label, round(rate, 3), used, seq.vertices.shape[1], seq.frames, err, enc_s, dec_s))
+        err = sc.mesh({t: (d.positions[t], seq.faces) for t in sc.which})
+        out.append(point(label, round(rate, 3), d.nbytes, seq.vertices.shape[1], seq.frames, err, enc_s, dec_s))
     return out
 
 

@@ -15,7 +15,7 @@ import sys
 import numpy as np
 from common import median_s  # tests/bench/common.py, beside this script
 
-from geovideo.codec import synthetic
+from geovideo.codec.mesh import synthetic
 from geovideo.player import render
 
 

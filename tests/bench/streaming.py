@@ -44,7 +44,8 @@ from pathlib import Path
 
 from common import data_dir  # tests/bench/common.py, beside this script
 
-from geovideo.codec import GvsFile, evaluate, mesh
+from geovideo.codec import GvsFile, mesh
+from geovideo.codec.eval import evaluate
 from geovideo.net.abr import BolaRule, DynamicRule, EmbeddedRule, ThroughputRule
 from geovideo.net.qoe import Quality, qoe
 from geovideo.net.session import Session

@@ -20,8 +20,10 @@ import atheris
 with atheris.instrument_imports():
     import numpy as np
 
-    from geovideo.codec import FormatError, clip, container, encode_clip, geometry_video, mesh, post, synthetic
-    from geovideo.codec.clip import ClipDecoder, NumpyTransform
+    from geovideo.codec import FormatError, clip, container, encode_clip, geometry_video, mesh, post
+    from geovideo.codec.clip import ClipDecoder
+    from geovideo.codec.mesh import synthetic
+    from geovideo.codec.transform import NumpyTransform
 
 CORPUS = os.path.join(os.path.dirname(__file__), "corpus-gvs")
 

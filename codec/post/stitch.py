@@ -34,9 +34,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .bits import BitReader, BitWriter, width
-from .errors import FormatError
-from .sampling import perimeter
+from geovideo.codec.errors import FormatError
+from geovideo.codec.post.bits import BitReader, BitWriter, width
+from geovideo.codec.remesh.sampling import perimeter
 
 MAX_STEP = 3  # successive images further apart than this start a new segment (Sect. 4.1)
 FAR = 2.0  # a pixel with no other perimeter pixel within this many median spacings maps to itself

@@ -1,49 +1,21 @@
 """The 3D DWT of ``dwt.py`` on OpenCL (kernels in ``dwt.cl``), PoCL by default.
 
-The device is chosen by the environment variable ``GEOVIDEO_CL_DEVICE``: a substring of the
-platform or device name (``"pthread"``, ``"NVIDIA"``), or ``"P:D"`` platform and device
-indices. Unset, the first GPU is taken, else the first device of any kind.
-
-Contexts and queues are passed in or made once per :class:`OpenCLTransform`; programs and
-buffers are cached per transform, so one object should serve a whole clip.
+Queues are passed in or made once per :class:`OpenCLTransform` (``codec/cl.py`` chooses the
+device); buffers are cached per transform, so one object should serve a whole clip.
 """
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 import pyopencl as cl
 
-from . import dwt
+from geovideo.codec import cl as opencl
+from geovideo.codec.transform import dwt
 
-DEVICE_ENV = "GEOVIDEO_CL_DEVICE"
 BLOCK = 16  # CB in dwt.cl: columns or pixels per work-item
 ONE = (1, 1)  # work-group size of every launch (see dwt.cl)
-
-
-def choose_device(spec: str | None = None) -> cl.Device:
-    """The OpenCL device named by ``spec`` (see the module docstring), else the default."""
-    spec = os.environ.get(DEVICE_ENV, "") if spec is None else spec
-    platforms = cl.get_platforms()
-    if not platforms:
-        raise RuntimeError("no OpenCL platform found (pip install pocl-binary-distribution)")
-    devices = [(p, d) for p in platforms for d in p.get_devices()]
-    if spec:
-        if ":" in spec and all(part.isdigit() for part in spec.split(":")):
-            pi, di = (int(v) for v in spec.split(":"))
-            try:
-                return platforms[pi].get_devices()[di]
-            except IndexError:
-                raise RuntimeError(f"{DEVICE_ENV}={spec}: no such platform:device") from None
-        for p, d in devices:
-            if spec.lower() in p.name.lower() or spec.lower() in d.name.lower():
-                return d
-        names = ", ".join(f"{p.name}: {d.name}" for p, d in devices)
-        raise RuntimeError(f"{DEVICE_ENV}={spec!r} matches no device (have: {names})")
-    gpus = [d for _, d in devices if d.type & cl.device_type.GPU]
-    return (gpus or [d for _, d in devices])[0]
 
 
 def _blocks(n: int) -> int:
@@ -61,15 +33,12 @@ class OpenCLTransform:
     name = "opencl"
 
     def __init__(self, queue: cl.CommandQueue | None = None):
-        if queue is None:
-            device = choose_device()
-            queue = cl.CommandQueue(cl.Context([device]))
+        queue = queue or opencl.queue()
         self.queue = queue
         self.context = queue.context
         self.device = queue.device
-        source = (Path(__file__).with_name("dwt.cl")).read_text()
-        self.program = cl.Program(self.context, source).build()
-        self._k = {name: getattr(self.program, name) for name in (
+        self.program = opencl.program(self.context, Path(__file__).with_name("dwt.cl"))
+        self._k = {name: cl.Kernel(self.program, name) for name in (
             "rows_forward", "rows_inverse", "columns_forward", "columns_inverse",
             "time_forward", "time_inverse", "scale")}  # fmt: skip
         self._weights: dict[tuple, tuple] = {}

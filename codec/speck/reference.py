@@ -235,7 +235,7 @@ def _midpoint(mag: int, n: int, bias: float) -> float:
 
 
 def encode(coef: np.ndarray, max_bytes: int, bias: float = -0.0625, raw: bool = False):
-    """Same contract as ``geovideo.codec._speck.encode`` for ``coef`` of shape (3, T, H, W)."""
+    """Same contract as ``geovideo.codec.speck._speck.encode`` for ``coef`` of shape (3, T, H, W)."""
     coef = np.asarray(coef, dtype=np.float32)
     absval = np.abs(coef.astype(np.float64))
     if not np.all(absval < 2.0**31):

@@ -13,8 +13,9 @@ tile's edge as well as inside, so that the wavelet coder spends little on them (
 harmonic extension, smooth inside only, costs more; zeros far more: tests/bench/charts.py),
 and masked out of every output: a source vertex samples only its own tile (``snap``), and
 grid output keeps the quads whose corners lie in one tile (``grid_faces``); stitching runs
-along each tile's own perimeter, a boundary map per tile (``perimeters``; ``post.py``). The
-encoder leaves uncoded the coefficients whose synthesis reaches no tile pixel (``seen``).
+along each tile's own perimeter, a boundary map per tile (``perimeters``; ``post/side.py``). The
+encoder leaves uncoded the coefficients whose synthesis reaches no tile pixel
+(``transform.footprint.seen``).
 
 The layout is ``(C, 3) int64`` rows ``(row, column, side)``, a tile's top-left pixel and side;
 it travels in the connectivity block (FORMAT.md, "Charts").
@@ -29,7 +30,7 @@ from scipy import sparse
 from scipy.sparse import csgraph
 from scipy.sparse.linalg import splu
 
-from .errors import FormatError
+from geovideo.codec.errors import FormatError
 
 GUTTER = 1  # empty pixels between two tiles
 MIN_SIDE = 4  # the smallest tile: a part of a few faces still gets a few pixels
@@ -125,7 +126,7 @@ def perimeters(tiles: np.ndarray) -> np.ndarray:
     """``(sum 4 (n - 1), 2)`` (row, column) of every tile's perimeter pixels, tile after tile,
     each counter-clockwise from its top-left pixel (``sampling.perimeter``): where a
     multi-chart video's stitching runs, each tile's part of it along the tile's own cut."""
-    from .sampling import perimeter
+    from geovideo.codec.remesh.sampling import perimeter
 
     return np.concatenate([perimeter(int(n)) + [r, c] for r, c, n in np.asarray(tiles, np.int64)])
 
@@ -197,57 +198,3 @@ def grid_faces(faces: np.ndarray, lab: np.ndarray) -> np.ndarray:
     flat = lab.ravel()
     k = flat[faces]
     return faces[(k[:, 0] >= 0) & (k[:, 0] == k[:, 1]) & (k[:, 0] == k[:, 2])]
-
-
-def _footprints(n: int, levels: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Along one axis of ``n`` samples transformed ``levels`` times by CDF 9/7 (``dwt``): per
-    level j = 1..levels, the sample intervals ``(k, 2)`` that each low coefficient of level j
-    and each high one reach in synthesis. One level takes low coefficient k to samples
-    2k - 3 .. 2k + 3 and high coefficient k to 2k - 3 .. 2k + 5 of the level below (the 7- and
-    9-tap synthesis filters), clipped to the axis: the symmetric extension folds what lies
-    past an end back inside the same interval."""
-    from .dwt import band_lengths
-
-    lengths = band_lengths(n, levels)
-
-    def down(iv: np.ndarray, j: int) -> np.ndarray:  # intervals at level j's samples -> level 0
-        for m in range(j - 1, 0, -1):  # samples of level m are low coefficients of level m
-            iv = np.stack([np.maximum(2 * iv[:, 0] - 3, 0), np.minimum(2 * iv[:, 1] + 3, lengths[m - 1] - 1)], 1)
-        return iv
-
-    low, high = [None], [None]
-    for j in range(1, levels + 1):
-        k = np.arange(lengths[j])
-        low.append(down(np.stack([np.maximum(2 * k - 3, 0), np.minimum(2 * k + 3, lengths[j - 1] - 1)], 1), j))
-        k = np.arange(lengths[j - 1] - lengths[j])
-        high.append(down(np.stack([np.maximum(2 * k - 3, 0), np.minimum(2 * k + 5, lengths[j - 1] - 1)], 1), j))
-    return low, high
-
-
-def seen(mask: np.ndarray, levels: int) -> np.ndarray:
-    """``(H, W) bool``: the spatial wavelet coefficients (``dwt``'s Mallat layout, ``levels``
-    CDF 9/7 levels) whose synthesis reaches a pixel where ``mask (H, W)`` holds. The others
-    change no tile pixel: the encoder need not code them (what the decoder makes of the
-    empty pixels is masked out anyway)."""
-    H, W = mask.shape
-    s = np.zeros((H + 1, W + 1), np.int64)
-    s[1:, 1:] = mask.astype(np.int64).cumsum(0).cumsum(1)
-    (rlow, rhigh), (clow, chigh) = _footprints(H, levels), _footprints(W, levels)
-    from .dwt import band_lengths
-
-    hl, wl = band_lengths(H, levels), band_lengths(W, levels)
-    out = np.zeros((H, W), bool)
-
-    def block(r0: int, c0: int, rows: np.ndarray, cols: np.ndarray) -> None:
-        a, b = rows[:, :1], rows[:, 1:] + 1
-        c, d = cols[None, :, 0], cols[None, :, 1] + 1
-        out[r0 : r0 + len(rows), c0 : c0 + len(cols)] = (s[b, d] - s[a, d] - s[b, c] + s[a, c]) > 0
-
-    if levels == 0:
-        return mask.astype(bool).copy()
-    block(0, 0, rlow[levels], clow[levels])
-    for j in range(1, levels + 1):
-        block(0, wl[j], rlow[j], chigh[j])  # low along rows, high along columns
-        block(hl[j], 0, rhigh[j], clow[j])
-        block(hl[j], wl[j], rhigh[j], chigh[j])
-    return out

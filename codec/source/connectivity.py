@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import charts
-from .errors import FormatError
+from geovideo.codec.errors import FormatError
+from geovideo.codec.remesh import charts
 
 FIXED = struct.Struct("<IIBBBBI")  # faces F, texcoords K, uv bits, orientation, vt method, flags, parts
 PART = struct.Struct("<I")  # compressed length of each stream that follows

@@ -6,7 +6,7 @@ more bits than it holds, so a truncated or corrupt block can never loop or over-
 
 from __future__ import annotations
 
-from .errors import FormatError
+from geovideo.codec.errors import FormatError
 
 
 def width(n: int) -> int:

@@ -2,7 +2,7 @@
 
 ``encode`` takes the ``(3, T, H, W)`` coefficients in units of the quantization step and
 returns an embedded stream with its rate-distortion breakpoints; ``decode`` turns any prefix
-of such a stream back into coefficients. The pure-Python twin is ``speck_reference``.
+of such a stream back into coefficients. The pure-Python twin is ``reference``.
 """
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _speck
-from .errors import FormatError
+from geovideo.codec.errors import FormatError
+from geovideo.codec.speck import _speck
 
 BIAS = -0.0625
 """b of Eqs. (2)-(3): a magnitude known to lie in [m, m + 2^n) is reconstructed as

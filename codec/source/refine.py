@@ -4,7 +4,7 @@ remeshing floor down to a chosen precision.
 
 For one GOF of ``t`` frames, the residual ``r (t, V, 3)`` is the source positions minus the
 geometry video decoded from its first ``head`` bytes and sampled at the vertices
-(``source_mesh.sample``). Each vertex's residual is expressed in a frame of its own
+(``connectivity.sample``). Each vertex's residual is expressed in a frame of its own
 (``local_frames``: the normal of the head's mesh, then two tangents), so that what the eye
 and the surface distance see, the error along the normal, is coded first: the tangential
 components are divided by a step ``TANGENT_WEIGHT`` times the normal's and so reach each
@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import sparse
 
-from . import speck
+from geovideo.codec import speck
 
 TANGENT_WEIGHT = 4.0
 """The tangential components' step over the normal's: the tangents' bit-planes arrive two
@@ -44,7 +44,7 @@ class Layout:
     @classmethod
     def for_uv(cls, uv: np.ndarray, twins: np.ndarray | None = None) -> Layout:
         """Slots in the Morton order of ``uv``; a vertex's twin (its representative, see
-        ``source_mesh.Connectivity``) shares its slot, so both decode to the same offset."""
+        ``connectivity.Connectivity``) shares its slot, so both decode to the same offset."""
         if twins is not None:
             own = np.flatnonzero(twins == np.arange(len(uv)))
             inner = cls.for_uv(uv[own])
@@ -142,7 +142,7 @@ def local_frames(positions: np.ndarray, faces: np.ndarray, twins: np.ndarray | N
     bitangent) of the mesh ``positions (t, V, 3)`` with ``faces``. The tangent follows one
     direction per vertex across the GOF (perpendicular to its normal in the middle frame),
     so a residual that moves with the surface keeps its components; a vertex without a
-    normal gets the axes x, y, z. With ``twins`` (``source_mesh.Connectivity``), the normals
+    normal gets the axes x, y, z. With ``twins`` (``connectivity.Connectivity``), the normals
     are those of the surface welded across texture seams, and a twin has its representative's frame."""
     if twins is not None:
         return local_frames(positions, twins[faces])[:, twins]

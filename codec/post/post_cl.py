@@ -13,8 +13,9 @@ from pathlib import Path
 import numpy as np
 import pyopencl as cl
 
-from . import smooth as smoothing
-from .sampling import perimeter
+from geovideo.codec import cl as opencl
+from geovideo.codec.post import smooth as smoothing
+from geovideo.codec.remesh.sampling import perimeter
 
 CB = 128  # pixels per work-item, as in post.cl
 ONE = (1, 1)
@@ -33,13 +34,11 @@ def pair_offsets(pairs: np.ndarray) -> np.ndarray:
 
 class PostCL:
     def __init__(self, queue: cl.CommandQueue | None = None):
-        if queue is None:
-            from .dwt_cl import choose_device
-
-            queue = cl.CommandQueue(cl.Context([choose_device()]))
+        queue = queue or opencl.queue()
         self.queue, self.context = queue, queue.context
-        source = Path(__file__).with_name("post.cl").read_text()
-        self.program = cl.Program(self.context, source).build(options=[f"-DG={FRAMES_PER_PASS // 4}"])
+        self.program = opencl.program(
+            self.context, Path(__file__).with_name("post.cl"), (f"-DG={FRAMES_PER_PASS // 4}",)
+        )
         self._k = {
             n: cl.Kernel(self.program, n)
             for n in ("stitch_gather", "stitch_scatter", "xyzw", "choose_pairs", "pack", "taubin", "unpack")

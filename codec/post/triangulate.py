@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _triangulate
+from geovideo.codec.post import _triangulate
 
 MAX_SIZE = 2048
 REACH = 1 << 30

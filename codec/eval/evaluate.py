@@ -1,7 +1,7 @@
 """Rate-distortion of a .gvs file against the mesh sequence it came from.
 
 For each rate, every GOF is decoded from the prefix that rate allows (header and index
-counted, as ``clip.prefix_for_bpv`` cuts it), post-processed when asked (``post.py``),
+counted, as ``decode.cuts`` cuts it), post-processed when asked (``post``),
 each frame's geometry image triangulated (on the shorter diagonal of each quad, or by the
 stretch-adaptive triangulation when that step is asked for), and compared with the
 original frame by
@@ -16,11 +16,12 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from . import clip, metrics
-from .container import GvsFile
-from .errors import MeshError
-from .mesh import Sequence
-from .post import PostProcessor, frame_faces
+from geovideo.codec import clip, container, decode
+from geovideo.codec.container import GvsFile
+from geovideo.codec.errors import MeshError
+from geovideo.codec.eval import metrics
+from geovideo.codec.mesh import Sequence
+from geovideo.codec.post import PostProcessor
 
 
 @dataclass
@@ -66,7 +67,7 @@ def rate_distortion(
     h = gvs.header
     which = np.arange(h.frames) if frames is None else np.asarray(frames)
     dec = clip.ClipDecoder(h, transform)
-    cuts = [clip.prefix_for_bpv(h, gvs.gofs, r, gvs.index_bytes) for r in rates]
+    cuts = [decode.cuts(gvs, r) for r in rates]
     errors = [[] for _ in rates]
     floor_errors = []
     for k, g in enumerate(gvs.gofs):
@@ -85,7 +86,7 @@ def rate_distortion(
     points = []
     for r, cut in enumerate(cuts):
         used = gvs.index_bytes + sum(cut)
-        points.append(_point(errors[r], clip.bits_per_vertex(used, vertices, h.frames), used))
+        points.append(_point(errors[r], container.bits_per_vertex(used, vertices, h.frames), used))
     floor_point = _point(floor_errors, None, 0) if floor is not None else None
     return points, floor_point
 
@@ -114,18 +115,12 @@ def breakpoint_rms(
 
 
 def _gof_errors(dec, gvs: GvsFile, k: int, nbytes: int, refs: dict, faces, post, source: bool) -> list:
-    """GOF ``k``'s first ``nbytes`` bytes decoded (the source mesh, or the grid split into
-    triangles as ``post`` would), one ``FrameError`` per frame of ``refs`` (clip frame ->
-    ``OriginalFrame``)."""
-    first = k * gvs.header.gof_size
-    if source:
-        pos, _, _ = dec.decode_source(k, gvs.payload(k, nbytes), post)
-        return [ref.compare(pos[t - first].astype(np.float64), faces) for t, ref in refs.items()]
-    rec, _ = dec.decode_gof(k, gvs.payload(k, nbytes), post)
-    tri = post.faces(rec) if post is not None else None
-    labels = gvs.header.chart_labels
-    return [ref.compare(rec[t - first].reshape(-1, 3).astype(np.float64), frame_faces(rec[t - first], tri, labels))
-            for t, ref in refs.items()]  # fmt: skip
+    """GOF ``k``'s first ``nbytes`` bytes decoded (``decode.gof``: the source mesh, measured
+    with the meshes' own ``faces``, or the grid split into triangles as ``post`` would), one
+    ``FrameError`` per frame of ``refs`` (clip frame -> ``OriginalFrame``)."""
+    d = decode.gof(dec, gvs, k, nbytes, post, source)
+    return [ref.compare(d.positions[t - d.first].reshape(-1, 3).astype(np.float64),
+                        faces if source else d.faces(t - d.first)) for t, ref in refs.items()]  # fmt: skip
 
 
 def _point(errs: list[metrics.FrameError], bpv: float | None, nbytes: int) -> RatePoint:

@@ -21,7 +21,7 @@ import numpy as np
 from scipy import sparse
 from scipy.sparse.linalg import splu
 
-from . import _geometry
+from geovideo.codec.remesh import _geometry
 
 
 @dataclass

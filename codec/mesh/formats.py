@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import MeshError
-from .mesh import Sequence
+from geovideo.codec.errors import MeshError
+from geovideo.codec.mesh import Sequence
 
 GLTF_SUFFIXES = (".glb", ".gltf")
 USD_SUFFIXES = (".usd", ".usda", ".usdc")

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import sparse
 
-from .cut import Disk
+from geovideo.codec.remesh.cut import Disk
 
 
 @dataclass

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .bits import BitReader, BitWriter
+from geovideo.codec.post.bits import BitReader, BitWriter
 
 BLOCK = 4
 LAMBDA, MU = 0.6307, -0.6347

@@ -21,9 +21,9 @@ import numpy as np
 from scipy import sparse
 from scipy.sparse import csgraph
 
-from . import parametrize
-from .errors import MeshError
-from .mesh import Topology, normal_curvature, topology
+from geovideo.codec.errors import MeshError
+from geovideo.codec.mesh import Topology, normal_curvature, topology
+from geovideo.codec.remesh import parametrize
 
 
 @dataclass

@@ -15,10 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _geometry
-from .charts import grid_faces
-from .clip import bits_per_vertex  # noqa: F401  (defined with the encoder, offered here with the metric)
-from .mesh import face_areas, split_quads
+from geovideo.codec.mesh import face_areas, split_quads
+from geovideo.codec.remesh import _geometry, charts
+from geovideo.codec.remesh.charts import grid_faces
 
 DEFAULT_SAMPLES = 100_000
 
@@ -144,3 +143,21 @@ class OriginalFrame:
 def surface_rms(m_vertices, m_faces, r_vertices, r_faces, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> FrameError:
     """RMS surface distance between two triangle meshes (one frame)."""
     return OriginalFrame(m_vertices, m_faces, samples, seed).compare(r_vertices, r_faces)
+
+
+def remeshing_error(
+    seq,
+    frames: np.ndarray,
+    which: np.ndarray | None = None,
+    samples: int = DEFAULT_SAMPLES,
+    tiles: np.ndarray | None = None,
+) -> list[FrameError]:
+    """RMS between the original frames ``which`` (all by default) and geometry images ``frames``
+    (of a multi-chart video when ``tiles`` are given)."""
+    which = np.arange(seq.frames) if which is None else which
+    labels = None if tiles is None else charts.labels(tiles, frames.shape[1])
+    out = []
+    for t in which:
+        ref = OriginalFrame(seq.vertices[t], seq.faces, samples)
+        out.append(ref.compare_grid(frames[t], labels))
+    return out

@@ -1,0 +1,145 @@
+"""A .gvs file decoded: the bytes a rate allows of each GOF, post-processed, as frames with
+their faces. The one loop every caller shares (the command line, ``eval``, the demo, the
+benchmarks); a player that streams uses ``ClipDecoder`` through its own pipeline instead.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from geovideo.codec import mesh, post
+from geovideo.codec.clip import ClipDecoder, prefix_for_bpv
+from geovideo.codec.container import GvsFile
+from geovideo.codec.post import PostProcessor
+from geovideo.codec.transform import Transform
+
+
+@dataclass
+class Decoded:
+    """Frames of a clip, from frame ``first``: ``positions (T, V, 3)`` at the source vertices
+    (``source``), else ``(T, N, N, 3)`` geometry images; ``nbytes``: header, index and the
+    payload bytes decoded, every byte a bpv counts."""
+
+    positions: np.ndarray
+    source_faces: np.ndarray | None  # the source mesh's, shared by every frame
+    gof_faces: list[np.ndarray | None]  # the grid's: per GOF its triangulation (None: each frame's quads split)
+    labels: np.ndarray | None  # a multi-chart grid's pixel tiles (``ClipHeader.chart_labels``)
+    gof_size: int
+    first: int = 0
+    nbytes: int = 0
+
+    @property
+    def source(self) -> bool:
+        return self.source_faces is not None
+
+    def faces(self, t: int) -> np.ndarray:
+        """``(F, 3) int64`` triangles of frame ``t`` (relative to ``first``): the source's, or
+        its grid's, within tiles (``post.frame_faces``)."""
+        if self.source_faces is not None:
+            return self.source_faces
+        tri = self.gof_faces[(self.first + t) // self.gof_size - self.first // self.gof_size]
+        return post.frame_faces(self.positions[t], tri, self.labels)
+
+
+def cuts(f: GvsFile, bpv: float | None = None, fraction: float = 1.0) -> list[int]:
+    """Payload bytes to decode of each GOF: what ``bpv`` allows, header and index counted
+    (``clip.prefix_for_bpv``), else ``fraction`` of each; never more than the file holds."""
+    if bpv is not None:
+        want = prefix_for_bpv(f.header, f.gofs, bpv, f.index_bytes)
+    else:
+        want = [int(g.length * fraction) for g in f.gofs]
+    return [min(c, held) for c, held in zip(want, f.held)]
+
+
+def gof(
+    dec: ClipDecoder, f: GvsFile, k: int, nbytes: int, processor: PostProcessor | None = None, source: bool = False
+) -> Decoded:
+    """GOF ``k`` of ``f`` decoded from its first ``nbytes`` payload bytes and post-processed
+    by ``processor``: at the source vertices (``source``; the file must carry the source
+    mesh) or as geometry images."""
+    h = dec.header
+    if source and not h.connectivity:
+        raise ValueError(f"{f.path} carries no source mesh: decode it as the grid")
+    data = f.payload(k, nbytes)
+    if source:
+        positions, _, _ = dec.decode_source(k, data, processor)
+        return Decoded(positions, h.source.faces, [], None, h.gof_size, k * h.gof_size, len(data))
+    frames, _ = dec.decode_gof(k, data, processor)
+    tri = processor.faces(frames) if processor is not None else None
+    return Decoded(frames, None, [tri], h.chart_labels, h.gof_size, k * h.gof_size, len(data))
+
+
+def decode_file(
+    f: GvsFile,
+    gof_bytes: list[int],
+    source: bool = False,
+    processor: PostProcessor | None = None,
+    transform: Transform | None = None,
+) -> Decoded:
+    """Every GOF ``f`` holds bytes of, each from its first ``gof_bytes[k]`` bytes (``cuts``),
+    one after another (see ``gof``)."""
+    h = f.header
+    dec = ClipDecoder(h, transform)
+    shape = (h.vertices, 3) if source else (h.height, h.width, 3)
+    held = gof_bytes[: f.holding()]
+    positions = np.empty((sum(h.gof_frames(k) for k in range(len(held))), *shape), np.float32)
+    faces, nbytes = [], f.index_bytes
+    for k, n in enumerate(held):
+        part = gof(dec, f, k, n, processor, source)
+        positions[k * h.gof_size : k * h.gof_size + len(part.positions)] = part.positions
+        faces += part.gof_faces
+        nbytes += part.nbytes
+    return Decoded(positions, h.source.faces if source else None, faces, h.chart_labels, h.gof_size, 0, nbytes)
+
+
+FORMATS = ("obj", "ply", "pc2", "usd", "npz")
+
+
+def output_format(path: str) -> str:
+    """The format a decoded clip is written in when the name ``path`` alone decides it."""
+    suffix = Path(path).suffix.lower()
+    if suffix in (".npz", ".pc2"):
+        return suffix[1:]
+    return "usd" if suffix in (".usd", ".usda", ".usdc") else "obj"
+
+
+def check_output(output: str | Path, fmt: str, source: bool) -> None:
+    """``ValueError`` unless frames of the source mesh (``source``) or of the grid can be
+    written to ``output`` as ``fmt``; for checking before a long decode."""
+    if fmt not in FORMATS:
+        raise ValueError(f"unknown format {fmt!r} (choose from {', '.join(FORMATS)})")
+    if fmt in ("pc2", "usd") and not source:
+        raise ValueError(f"{fmt} needs the source mesh (a point cache of the grid is not a mesh)")
+    if fmt == "usd" and Path(output).suffix.lower() not in (".usd", ".usda", ".usdc"):
+        raise ValueError("usd writes one file: name it OUT.usd, OUT.usda or OUT.usdc")
+
+
+def save(d: Decoded, output: str | Path, fmt: str, header) -> None:
+    """Write ``d`` as ``fmt``: one OBJ (the source's texture coordinates included) or PLY per
+    frame in the folder ``output``; a PC2 point cache or a USD file of the source mesh's
+    frames; or an npz ('positions' and 'faces' of the source mesh, else the grid's 'frames'
+    and the source's 'vertices' count). ``ValueError`` when the format cannot hold ``d``."""
+    check_output(output, fmt, d.source)
+    conn = header.source if d.source else None
+    if fmt == "pc2":
+        mesh.write_pc2(output, d.positions, 0.0, 1.0)
+    elif fmt == "usd":
+        from geovideo.codec.mesh import formats
+
+        formats.write_usd(output, d.positions, conn.faces, header.frame_rate, conn.texcoords, conn.corner_texcoords)
+    elif fmt == "npz" and conn is not None:
+        np.savez(output, positions=d.positions, faces=conn.faces)
+    elif fmt == "npz":
+        np.savez(output, frames=d.positions, vertices=np.int64(header.vertices))
+    else:
+        folder = Path(output)
+        folder.mkdir(parents=True, exist_ok=True)
+        for t in range(len(d.positions)):
+            path, xyz = folder / f"frame_{t + 1:04d}.{fmt}", d.positions[t].reshape(-1, 3)
+            if fmt == "obj" and conn is not None:
+                mesh.write_obj(path, xyz, conn.faces, conn.texcoords, conn.corner_texcoords)
+            else:
+                (mesh.write_obj if fmt == "obj" else mesh.write_ply)(path, xyz, d.faces(t))

@@ -1,0 +1,32 @@
+"""Animated meshes: the sequence and its checks (``sequence``), files in and out (``files``;
+glTF and USD in ``formats``), built-in test animations (``synthetic``)."""
+
+from geovideo.codec.mesh.files import (
+    load,
+    mesh_files,
+    read_obj,
+    read_pc2,
+    read_textured_obj,
+    write_obj,
+    write_pc2,
+    write_ply,
+)
+from geovideo.codec.mesh.sequence import (
+    Sequence,
+    Topology,
+    coincident,
+    degenerate_faces,
+    face_areas,
+    half_edges,
+    normal_curvature,
+    split_quads,
+    topology,
+    twins,
+    validate,
+)
+
+__all__ = [
+    "Sequence", "Topology", "coincident", "degenerate_faces", "face_areas", "half_edges", "load", "mesh_files",
+    "normal_curvature", "read_obj", "read_pc2", "read_textured_obj", "split_quads", "topology", "twins", "validate",
+    "write_obj", "write_pc2", "write_ply",
+]  # fmt: skip

@@ -1,0 +1,235 @@
+"""Mesh files in and out: OBJ frames (natural order: 2 before 10), OBJ + PC2 point caches,
+glTF and USD (``formats``); vertex order kept exactly as in the files."""
+
+from __future__ import annotations
+
+import glob as globmod
+import re
+import struct
+from pathlib import Path
+
+import numpy as np
+
+from geovideo.codec.errors import MeshError
+from geovideo.codec.mesh.sequence import Sequence
+
+PC2_MAGIC = b"POINTCACHE2\0"
+PC2_HEADER = struct.Struct("<12siiffi")  # magic, version, points, start frame, sample rate, samples
+
+# ---------------------------------------------------------------- reading
+
+
+def _natural_key(path: Path) -> list:
+    return [int(s) if s.isdigit() else s.lower() for s in re.split(r"(\d+)", path.name)]
+
+
+def read_obj(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """``vertices (V, 3) float64`` and ``faces (F, 3) int64`` of an OBJ file, in file order.
+
+    Polygons are split into triangle fans; texture and normal indices (``f 1/2/3``) and
+    negative (relative) indices are understood; every index is range-checked.
+    """
+    vertices, faces, _ = read_textured_obj(path, texcoords=False)
+    return vertices, faces
+
+
+def read_textured_obj(path: str | Path, texcoords: bool = True):
+    """``read_obj`` and, read in the same pass, the file's texture coordinates: ``vt (K, 2)
+    float32`` and each face corner's index into them ``(F, 3) int64`` (split into the same
+    fans), or None when the file has no ``vt`` or a face corner lacks one."""
+    path = Path(path)
+    try:
+        lines = path.read_bytes().splitlines()
+    except OSError as e:
+        raise MeshError(f"{path}: cannot read: {e.strerror or e}") from None
+    vlines = [ln[2:] for ln in lines if ln.startswith(b"v ")]
+    flines = [ln[2:] for ln in lines if ln.startswith(b"f ")]
+
+    def line_of(prefix: bytes, k: int) -> int:  # the file line of the k-th line so marked, for errors
+        return [i for i, ln in enumerate(lines, 1) if ln.startswith(prefix)][k]
+
+    tokens = b" ".join(vlines).split()
+    try:
+        if len(tokens) == 3 * len(vlines):
+            vertices = np.array(tokens, dtype=np.float64).reshape(-1, 3)
+        else:  # some lines carry w or colours: keep the first three numbers of each
+            vertices = np.array([ln.split()[:3] for ln in vlines], dtype=np.float64)
+        if vertices.ndim != 2 or vertices.shape[1] != 3:
+            raise ValueError
+    except ValueError:
+        k = next(k for k, ln in enumerate(vlines) if not _numbers(ln.split()[:3], 3))
+        raise MeshError(f"{path}, line {line_of(b'v ', k)}: a vertex line does not hold three numbers") from None
+    faces = _parse_faces(flines, len(vertices), path, where=lambda k: line_of(b"f ", k))
+    vt = [ln.split()[1:3] for ln in lines if ln.startswith(b"vt ")] if texcoords else []
+    if not vt:
+        return vertices, faces, None
+    try:
+        tc = np.array(vt, dtype=np.float64).reshape(-1, 2)
+    except ValueError:
+        k = next(k for k, v in enumerate(vt) if not _numbers(v, 2))
+        raise MeshError(f"{path}, line {line_of(b'vt ', k)}: a vt line does not hold two numbers") from None
+    if not np.all(np.isfinite(tc)):
+        raise MeshError(f"{path}: a texture coordinate is not finite")
+    corners = _parse_faces(flines, len(tc), path, field=1, where=lambda k: line_of(b"f ", k))
+    return vertices, faces, None if corners is None else (tc.astype(np.float32), corners)
+
+
+def _numbers(tokens: list[bytes], n: int) -> bool:
+    """Whether ``tokens`` are ``n`` numbers (to find the line a parse error came from)."""
+    try:
+        return len([float(t) for t in tokens]) == n
+    except ValueError:
+        return False
+
+
+def _parse_faces(flines: list[bytes], n: int, path: Path, field: int = 0, where=None) -> np.ndarray | None:
+    """The ``field``-th index of every face corner (0: the vertex, 1: the vt), split into fans
+    and range-checked against ``n``; for the vt, None where a corner has none. ``where(k)``:
+    the file line of face line ``k``, for errors."""
+    where = where or (lambda k: k + 1)
+    joined = b" ".join(flines)
+    tokens = joined.split()
+    faces = None
+    if field == 0 and b"/" not in joined and b"-" not in joined and len(tokens) == 3 * len(flines):
+        try:
+            faces = np.array(tokens, dtype=np.int64).reshape(-1, 3) - 1  # the common case: plain triangles
+        except ValueError:
+            pass  # the slow path below names the bad face
+    what = "an index" if field == 0 else "a vt index"
+    origin = None  # per triangle, its face line (None: one triangle per line)
+    if faces is None:
+        tri: list[list[int]] = []
+        origin = []
+        for k, ln in enumerate(flines):
+            parts = [tok.split(b"/") for tok in ln.split()]
+            if field and any(len(p) <= field or not p[field] for p in parts):
+                return None  # some corner has no vt: the mesh is not fully textured
+            try:
+                idx = [int(p[field]) for p in parts]
+            except ValueError:
+                raise MeshError(f"{path}, line {where(k)}: face {k + 1} has {what} that is not an integer") from None
+            if len(idx) < 3:
+                raise MeshError(f"{path}, line {where(k)}: face {k + 1} has {len(idx)} vertices")
+            idx = [i - 1 if i > 0 else n + i for i in idx]
+            tri.extend([idx[0], idx[j], idx[j + 1]] for j in range(1, len(idx) - 1))
+            origin.extend([k] * (len(idx) - 2))
+        faces = np.array(tri, dtype=np.int64).reshape(-1, 3)
+    bad = np.flatnonzero((faces < 0).any(1) | (faces >= n).any(1))
+    if len(bad):
+        target = "a vertex" if field == 0 else "a vt"
+        k = int(bad[0]) if origin is None else origin[bad[0]]
+        raise MeshError(f"{path}, line {where(k)}: face {k + 1} refers to {target} outside 1..{n}")
+    return faces
+
+
+def read_pc2(path: str | Path, points: int) -> np.ndarray:
+    """Frames ``(T, points, 3) float64`` of a PC2 point cache, checked against its header."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise MeshError(f"{path}: cannot read: {e.strerror or e}") from None
+    if len(data) < PC2_HEADER.size:
+        raise MeshError(f"{path}: {len(data)} bytes, shorter than the 32-byte PC2 header")
+    magic, version, count, _start, _rate, samples = PC2_HEADER.unpack_from(data)
+    if magic != PC2_MAGIC:
+        raise MeshError(f"{path}: not a PC2 file (no POINTCACHE2 magic)")
+    if version != 1:
+        raise MeshError(f"{path}: PC2 version {version}, only 1 is known")
+    if count != points:
+        raise MeshError(f"{path}: {count} points per frame, the OBJ beside it has {points} vertices")
+    if samples < 1:
+        raise MeshError(f"{path}: {samples} frames")
+    expected = PC2_HEADER.size + samples * count * 12
+    if len(data) != expected:
+        raise MeshError(f"{path}: {len(data)} bytes, the header promises {expected} ({samples} frames)")
+    frames = np.frombuffer(data, dtype="<f4", offset=PC2_HEADER.size).reshape(samples, count, 3)
+    return frames.astype(np.float64)
+
+
+def mesh_files(spec: str | Path) -> list[Path]:
+    """The OBJ frames named by ``spec``: a folder, a glob, or one file; natural order."""
+    p = Path(spec)
+    if p.is_dir():
+        files = [f for f in p.iterdir() if f.suffix.lower() == ".obj" and f.is_file()]
+    elif p.is_file():
+        files = [p]
+    else:
+        files = [Path(f) for f in globmod.glob(str(spec)) if Path(f).is_file()]
+        if not files and not globmod.has_magic(str(spec)):
+            raise MeshError(f"{spec}: does not exist")
+    if not files:
+        raise MeshError(f"{spec}: no OBJ files there")
+    return sorted(files, key=_natural_key)
+
+
+def load(spec: str | Path, frame_rate: float = 30.0) -> Sequence:
+    """Load MESHES: a folder or glob of OBJ frames, an OBJ with a sibling ``.pc2``, a glTF
+    (posed at ``frame_rate``) or a USD file (``formats``)."""
+    suffix = Path(spec).suffix.lower()
+    if suffix in (".glb", ".gltf", ".usd", ".usda", ".usdc"):
+        from geovideo.codec.mesh import formats
+
+        if not Path(spec).is_file():
+            raise MeshError(f"{spec}: does not exist")
+        return formats.read_gltf(spec, frame_rate) if suffix in formats.GLTF_SUFFIXES else formats.read_usd(spec)
+    files = mesh_files(spec)
+    if len(files) == 1 and files[0].with_suffix(".pc2").is_file():
+        vertices, faces, tex = read_textured_obj(files[0])
+        frames = read_pc2(files[0].with_suffix(".pc2"), len(vertices))
+        pc2 = files[0].with_suffix(".pc2").name
+        return Sequence(frames, faces, [f"{pc2}[{t}]" for t in range(len(frames))], *(tex or (None, None)))
+    first_v, faces, tex = read_textured_obj(files[0])
+    frames = np.empty((len(files), *first_v.shape))
+    frames[0] = first_v
+    for t, f in enumerate(files[1:], 1):
+        v, fc = read_obj(f)
+        if len(v) != len(first_v):
+            raise MeshError(f"frame {t + 1} ({f.name}): {len(v)} vertices, frame 1 has {len(first_v)}")
+        if fc.shape != faces.shape or not np.array_equal(fc, faces):
+            raise MeshError(f"frame {t + 1} ({f.name}): its faces differ from frame 1's")
+        frames[t] = v
+    return Sequence(frames, faces, [f.name for f in files], *(tex or (None, None)))
+
+
+# ---------------------------------------------------------------- writing
+
+
+def write_obj(
+    path: str | Path, vertices: np.ndarray, faces: np.ndarray, texcoords: np.ndarray | None = None,
+    corner_texcoords: np.ndarray | None = None,
+) -> None:  # fmt: skip
+    """An OBJ file of ``vertices (V, 3)`` and ``faces (F, 3)`` (0-based), with ``vt`` lines
+    and ``f v/vt`` corners when ``texcoords (K, 2)`` and ``corner_texcoords (F, 3)`` are given."""
+    v = np.asarray(vertices, dtype=np.float64)
+    with open(path, "w") as f:
+        f.write(("v %.7g %.7g %.7g\n" * len(v)) % tuple(v.ravel()))
+        if texcoords is None:
+            f.write(("f %d %d %d\n" * len(faces)) % tuple((np.asarray(faces) + 1).ravel()))
+            return
+        f.write(("vt %.9g %.9g\n" * len(texcoords)) % tuple(np.asarray(texcoords, np.float64).ravel()))
+        both = np.stack([np.asarray(faces) + 1, np.asarray(corner_texcoords) + 1], axis=-1)  # (F, 3, 2)
+        f.write(("f %d/%d %d/%d %d/%d\n" * len(faces)) % tuple(both.ravel()))
+
+
+def write_ply(path: str | Path, vertices: np.ndarray, faces: np.ndarray) -> None:
+    """A binary little-endian PLY file of float32 ``vertices (V, 3)`` and ``faces (F, 3)``."""
+    head = (
+        "ply\nformat binary_little_endian 1.0\n"
+        f"element vertex {len(vertices)}\nproperty float x\nproperty float y\nproperty float z\n"
+        f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n"
+    )
+    rec = np.empty(len(faces), dtype=[("n", "u1"), ("i", "<i4", 3)])
+    rec["n"], rec["i"] = 3, faces
+    with open(path, "wb") as f:
+        f.write(head.encode())
+        f.write(np.asarray(vertices, dtype="<f4").tobytes())
+        f.write(rec.tobytes())
+
+
+def write_pc2(path: str | Path, frames: np.ndarray, start: float = 0.0, rate: float = 1.0) -> None:
+    """A PC2 point cache of ``frames (T, V, 3)`` (float32, the format of ``read_pc2``)."""
+    frames = np.asarray(frames, dtype="<f4")
+    with open(path, "wb") as f:
+        f.write(PC2_HEADER.pack(PC2_MAGIC, 1, frames.shape[1], start, rate, frames.shape[0]))
+        f.write(frames.tobytes())

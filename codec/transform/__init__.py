@@ -1,0 +1,61 @@
+"""The 3D wavelet transform of a GOF (paper, Sect. 3.1): the numpy reference (``dwt``) and
+its OpenCL twin (``dwt_cl``), behind one interface (``Transform``); ``footprint`` says which
+coefficients reach which pixels."""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable
+from typing import Any, Protocol
+
+import numpy as np
+
+from geovideo.codec import cl as opencl
+from geovideo.codec.transform import dwt
+
+
+class Transform(Protocol):
+    """Forward and inverse 3D DWT of ``(3, T, H, W)`` float32 GOFs under a ``dwt.Plan``."""
+
+    name: str
+    queue: Any  # the OpenCL queue it runs on, or None: a post-processor on the same queue joins it there
+
+    def forward(self, gof: np.ndarray, plan: dwt.Plan) -> np.ndarray: ...
+
+    def inverse(
+        self, coeffs: np.ndarray, plan: dwt.Plan, scale: float = 1.0, then: Callable[[Any], None] | None = None,
+        lod: int = 0,
+    ) -> np.ndarray:  # fmt: skip
+        """The inverse at level of detail ``lod`` (``dwt.inverse``), times ``scale``; ``then(buffer)``
+        runs on the result where it lies on ``queue``'s device, before it is read back."""
+        ...
+
+
+class NumpyTransform:
+    """The reference transform (no device: ``queue`` is None, ``then`` is never called)."""
+
+    name = "numpy"
+    queue = None
+
+    def forward(self, gof: np.ndarray, plan: dwt.Plan) -> np.ndarray:
+        return dwt.forward(gof, plan)
+
+    def inverse(self, coeffs: np.ndarray, plan: dwt.Plan, scale: float = 1.0, then=None, lod: int = 0) -> np.ndarray:
+        if then is not None:
+            raise ValueError("the numpy transform has no device buffer to run `then` on")
+        return dwt.inverse(coeffs * np.float32(scale), plan, lod)
+
+
+def default_transform() -> Transform:
+    """OpenCL where a platform exists, the numpy reference where none does. Kernels that do not
+    build there fall back to numpy too, with a ``cl.KernelWarning``: the codec still works,
+    only slower."""
+    if not opencl.available():
+        return NumpyTransform()
+    from geovideo.codec.transform.dwt_cl import OpenCLTransform
+
+    try:
+        return OpenCLTransform()
+    except opencl.KernelError as e:
+        warnings.warn(f"{e}; decoding on numpy instead", opencl.KernelWarning, stacklevel=2)
+        return NumpyTransform()

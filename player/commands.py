@@ -1,0 +1,271 @@
+"""The commands behind ``geovideo``'s file verbs: convert, encode, batch, info, decode, eval.
+Each takes the parsed options (``cli.build_parser`` has validated what it can alone) and
+calls into the codec; what depends on a file is checked here, before any long work."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from geovideo.codec import clip as clipmod
+from geovideo.codec import container, decode, geometry_video, mesh, post
+from geovideo.codec.container import GvsFile
+from geovideo.codec.eval import metrics
+from geovideo.codec.transform import NumpyTransform, default_transform
+
+
+def _say(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _transform(name: str):
+    if name == "numpy":
+        return NumpyTransform()
+    if name == "opencl":
+        from geovideo.codec.transform.dwt_cl import OpenCLTransform
+
+        return OpenCLTransform()
+    return default_transform()
+
+
+def _is_clip(path: str) -> bool:
+    return path.lower().endswith(".npz")
+
+
+def _convert(spec: str, args) -> tuple[geometry_video.GeometryVideo, mesh.Sequence]:
+    """Load MESHES and turn them into a geometry video, with progress on stderr."""
+    t0 = time.perf_counter()
+    quiet = getattr(args, "quiet", False)
+    say = (lambda msg: None) if quiet else (lambda msg: _say(f"[{time.perf_counter() - t0:6.1f} s] {msg}"))
+    seq = mesh.load(spec, args.frame_rate)
+    say(f"loaded {spec}: {seq.frames} frames")
+    size = geometry_video.auto_size(seq.vertices.shape[1]) if args.size == "auto" else int(args.size)
+    if args.size == "auto":
+        say(f"grid size {size} for {seq.vertices.shape[1]} vertices (--size auto)")
+    gv = geometry_video.convert(seq, size, cut_rounds=args.cut_rounds, progress=say)
+    return gv, seq
+
+
+def _report_remeshing(seq: mesh.Sequence, gv: geometry_video.GeometryVideo, count: int) -> None:
+    if count <= 0:
+        return
+    which = geometry_video.cut_frames(seq.frames, count)
+    t0 = time.perf_counter()
+    tiles = gv.connectivity.charts if gv.connectivity is not None else None
+    errs = metrics.remeshing_error(seq, gv.frames, which, tiles=tiles)
+    worst = max(errs, key=lambda e: e.rms)
+    mean = float(np.mean([e.rms for e in errs]))
+    _say(f"remeshing error (RMS) over {len(which)} of {seq.frames} frames: mean {mean:.3e}, worst {worst.rms:.3e} "
+         f"({100 * worst.rms / worst.diagonal:.4f}% of the diagonal), {time.perf_counter() - t0:.1f} s")  # fmt: skip
+
+
+def cmd_convert(args) -> int:
+    _check_output_folder(args.output)
+    t0 = time.perf_counter()
+    gv, seq = _convert(args.meshes, args)
+    gv.gof = args.gof
+    geometry_video.save(args.output, gv)
+    _say(f"wrote {args.output}: {gv.frames.shape[0]} frames of {gv.size}x{gv.size} in {time.perf_counter() - t0:.1f} s")
+    _report_remeshing(seq, gv, args.check_frames)
+    return 0
+
+
+def cmd_encode(args) -> int:
+    _check_output_folder(args.output)
+    t0 = time.perf_counter()
+    data, frames, vertices = encode_bytes(args.source, args)
+    Path(args.output).write_bytes(data)
+    bpv = container.bits_per_vertex(len(data), vertices, frames)
+    _say(f"wrote {args.output}: {len(data)} bytes, {bpv:.3f} bpv, {time.perf_counter() - t0:.2f} s")
+    return 0
+
+
+def cmd_batch(args) -> int:
+    from geovideo.player import batch
+
+    return batch.run(args)
+
+
+def encode_bytes(spec: str, args) -> tuple[bytes, int, int]:
+    """What ``encode`` writes for MESHES or CLIP.npz ``spec`` with ``args``' options (``batch``
+    runs it per clip): the .gvs bytes, the frames, and the vertices its bpv is counted against."""
+    if _is_clip(spec):
+        gv = geometry_video.load(spec)
+    else:
+        gv, _ = _convert(spec, args)
+    frames, vertices = gv.frames, gv.vertices
+    gof = args.gof or gv.gof or 16
+    source = None
+    multi = gv.connectivity is not None and gv.connectivity.charts is not None
+    if multi and args.no_connectivity:
+        raise ValueError(f"{spec} has {len(gv.connectivity.charts)} charts, whose layout travels in the "
+                         "connectivity block: --no-connectivity cannot apply")  # fmt: skip
+    if gv.connectivity is not None and not args.no_connectivity:
+        source = clipmod.Source(gv.connectivity, gv.positions, args.precision or None)
+    elif gv.connectivity is None and not args.quiet:
+        _say("note: no source mesh in the clip (made by an older convert?): the file decodes to the grid only")
+    side = None
+    if not args.no_side_info:
+        tiles = gv.connectivity.charts if multi else None
+        side = post.side_info(frames, gv.features, args.feature_threshold, tiles)
+        if not args.quiet and multi:
+            _say(f"side information: a boundary map for each of {len(tiles)} charts")
+        elif not args.quiet:
+            _say("side information: boundary map" + (" and feature blocks" if gv.features is not None
+                                                     else " (no features in the clip)"))  # fmt: skip
+    data = clipmod.encode_clip(
+        frames, vertices=vertices, gof_size=gof, spatial_levels=args.spatial_levels,
+        temporal_levels=args.temporal_levels, temporal_filter=args.temporal_filter, max_bpv=args.max_bpv,
+        planes=args.planes,
+        frame_rate=args.frame_rate, transform=_transform(args.backend), progress=None if args.quiet else _say,
+        side=side, source=source, workers=args.workers,
+    )  # fmt: skip
+    return data, frames.shape[0], vertices or frames.shape[1] * frames.shape[2]
+
+
+def _check_output_folder(output: str) -> None:
+    """Refuse, before any work, an output file whose folder does not exist."""
+    folder = Path(output).resolve().parent
+    if not folder.is_dir():
+        raise SystemExit(f"geovideo: error: {folder} does not exist (the folder of {output})")
+
+
+def _open(path: str, unpack_source: bool = True) -> GvsFile:
+    """A .gvs file; one cut short (a partial download) opens with a note of what it lacks."""
+    f = GvsFile(path, unpack_source)
+    if not f.complete:
+        _say(f"note: {f.missing()}; using what it holds")
+    return f
+
+
+def _held_frames(f: GvsFile) -> int:
+    """Frames of the GOFs a file holds bytes of, from the first."""
+    return sum(g.frames for g in f.gofs[: f.holding()])
+
+
+def cmd_info(args) -> int:
+    f = _open(args.file)
+    h = f.header
+    print(f"{args.file}: {f.size} bytes, {h.bpv(f.size):.3f} bpv")
+    print(f"  frames {h.frames} at {h.frame_rate:g} fps, grid {h.height}x{h.width}, GOF {h.gof_size}, "
+          f"{h.spatial_levels} spatial levels, along time " + (f"KLT ({len(h.temporal_basis)} bytes of basis)"
+          if h.temporal_filter == "klt" else f"{h.temporal_levels} levels of {h.temporal_filter}"))  # fmt: skip
+    print(f"  source vertices {h.vertices or 'unknown'}, quantization step {h.step:.3e}, diagonal {h.diagonal:.4g}")
+    print(f"  header + index {f.index_bytes} bytes")
+    if h.connectivity:
+        c = h.source
+        vt = f", {len(c.texcoords)} texture coordinates" if c.texcoords is not None else ", no texture coordinates"
+        refinement = f"refinement step {h.refine_step:.3e}" if h.refine_step else "no refinement"
+        if c.charts is not None:
+            vt += f", {len(c.charts)} charts"
+        if c.twins is not None:
+            vt += f", {int(np.sum(c.twins != np.arange(c.vertices)))} vertices twinned along texture seams"
+        print(f"  connectivity {len(h.connectivity)} bytes: {len(c.faces)} faces, uv on {c.uv_bits} bits{vt}; "
+              f"{refinement}")  # fmt: skip
+    if h.side:
+        side = post.unpack_side(h.side, h.height, h.gof_count, h.charts)
+        parts = [name for name, v in (("boundary map", side.boundary_map), ("a boundary map per chart", side.tile_maps),
+                                      ("feature blocks", side.feature_blocks),
+                                      ("smoothing limits", side.smoothing_limits)) if v is not None]  # fmt: skip
+        print(f"  side information {len(h.side)} bytes: {', '.join(parts)}")
+    for k, g in enumerate(f.gofs):
+        last = g.breakpoints[-1] if g.breakpoints else (0, float("nan"))
+        split = f" ({h.heads[k]} of geometry video)" if h.heads else ""
+        print(f"  GOF {k:3d}: {g.frames:2d} frames, {g.length:9d} bytes{split} at {g.offset}, {len(g.breakpoints)} "
+              f"breakpoints, the last at {last[0]} bytes leaving RMS {np.sqrt(last[1]):.3e}")  # fmt: skip
+    return 0
+
+
+def _steps(spec: str) -> tuple[str, ...]:
+    try:
+        return post.parse_steps(spec)
+    except ValueError as e:
+        raise SystemExit(f"geovideo: error: --post: {e}") from None
+
+
+def _processor(f: GvsFile, steps: tuple[str, ...], transform):
+    proc = post.processor(f.header, steps, transform)
+    if proc is not None and set(proc.active) != set(steps):
+        missing = ", ".join(s for s in steps if s not in proc.active)
+        _say(f"note: {f.path} has no side information for {missing}; skipped")
+    return proc
+
+
+def _mesh(h, args, drawing: bool = False) -> str:
+    """--mesh, or by default the source mesh where the file has one (``play.pick_mesh``)."""
+    from geovideo.player.play import pick_mesh
+
+    try:
+        return pick_mesh(h, args.mesh, drawing)
+    except ValueError as e:
+        raise SystemExit(f"geovideo: error: {args.file}: {e}") from None
+
+
+def cmd_decode(args) -> int:
+    f = _open(args.file)
+    h = f.header
+    use_source = _mesh(h, args) == "source"
+    fmt = args.format or ("npz" if _is_clip(args.output) else decode.output_format(args.output))
+    try:
+        decode.check_output(args.output, fmt, use_source)
+    except ValueError as e:
+        raise SystemExit(f"geovideo: error: --format {fmt}: {e}") from None
+    t0 = time.perf_counter()
+    transform = _transform(args.backend)
+    d = decode.decode_file(f, decode.cuts(f, args.bpv, args.fraction), use_source,
+                           _processor(f, _steps(args.post), transform), transform)  # fmt: skip
+    decode.save(d, args.output, fmt, h)
+    what = " of the source mesh" if use_source else ""
+    _say(f"wrote {args.output}: {len(d.positions)} frames{what} ({fmt}) from {d.nbytes} bytes "
+         f"({h.bpv(d.nbytes):.3f} bpv) in {time.perf_counter() - t0:.2f} s")  # fmt: skip
+    return 0
+
+
+def cmd_eval(args) -> int:
+    import json
+
+    from geovideo.codec.eval import evaluate
+
+    rates = args.bpv
+    if args.plot:
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError:
+            raise SystemExit("geovideo: error: --plot needs matplotlib: pip install 'geovideo[plot]'") from None
+        _check_output_folder(args.plot)
+    f = GvsFile(args.file)
+    seq = mesh.load(args.meshes, f.header.frame_rate)  # a glTF is posed at the rate the file plays at
+    if not f.complete:
+        raise SystemExit(f"geovideo: error: {f.missing()}; eval needs the whole file")
+    which = None if args.frames == 0 else geometry_video.cut_frames(seq.frames, args.frames)
+    floor = geometry_video.load(args.clip).frames if args.clip else None
+    transform = _transform(args.backend)
+    proc = _processor(f, _steps(args.post), transform)
+    use_source = _mesh(f.header, args) == "source"
+    t0 = time.perf_counter()
+    points, floor_point = evaluate.rate_distortion(
+        seq, f, rates, which, args.samples, transform, floor,
+        progress=None if args.quiet else lambda m: _say(f"[{time.perf_counter() - t0:6.1f} s] {m}"), post=proc,
+        source=use_source,
+    )  # fmt: skip
+    n = seq.frames if which is None else len(which)
+    steps = ",".join(proc.active) if proc is not None else "none"
+    print(f"{args.file} against {args.meshes} ({n} of {seq.frames} frames, {args.samples} samples per frame and side, "
+          f"{'source mesh' if use_source else 'grid'}, post-processing: {steps})")  # fmt: skip
+    print(f"{'bpv':>8} {'RMS fwd':>10} {'RMS bwd':>10} {'RMS':>10} {'% diag':>8} {'worst':>10}")
+    for p in points + ([floor_point] if floor_point else []):
+        label = f"{p.bpv:8.3f}" if p.bpv is not None else f"{'floor':>8}"
+        print(f"{label} {p.rms_f:10.3e} {p.rms_b:10.3e} {p.rms:10.3e} {100 * p.rms_diag:8.4f} {p.worst_rms:10.3e}")
+    if args.json:
+        table = {"file": str(args.file), "meshes": str(args.meshes), "frames": n, "samples": args.samples,
+                 "post": steps,
+                 "rates": [p.as_dict() for p in points],
+                 "floor": floor_point.as_dict() if floor_point else None}  # fmt: skip
+        Path(args.json).write_text(json.dumps(table, indent=1))
+    if args.plot:
+        evaluate.plot(points, args.plot, Path(args.file).name, floor_point)
+        _say(f"wrote {args.plot}")
+    return 0
