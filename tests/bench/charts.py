@@ -33,6 +33,7 @@ import sys
 import time
 from pathlib import Path
 
+import common  # tests/bench/common.py, beside this script
 import numpy as np
 from common import data_dir
 from rd import SOURCE_RATES, Scorer, draco, ours_source
@@ -195,10 +196,11 @@ def main() -> int:
             for bpv in EMPTY_RATES:
                 print(f"    {bpv:g} bpv: " + ", ".join(f"{k} {v:.3f}x" for k, v in ep[str(bpv)].items()))
         report[label] = row
+    common.keep(report)
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=1))
     return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(common.run(main, "charts"))

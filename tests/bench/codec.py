@@ -22,6 +22,7 @@ import math
 import statistics
 import time
 
+import common  # tests/bench/common.py, beside this script
 import numpy as np
 
 from geovideo.codec import speck
@@ -186,4 +187,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(common.run(main, "codec"))

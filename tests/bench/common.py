@@ -23,3 +23,81 @@ def median_s(fn, runs: int = 5, warmup: int = 0) -> float:
         fn()
         ts.append(time.perf_counter() - t0)
     return statistics.median(ts)
+
+
+RESULTS = Path(__file__).resolve().parents[2] / "docs" / "bench"  # one NAME.json per benchmark, its latest run
+_kept: dict = {}
+
+
+def keep(figures) -> None:
+    """Hand the benchmark's figures (anything JSON can hold) to its record (``run``)."""
+    _kept["figures"] = figures
+
+
+def _machine() -> dict:
+    import platform
+
+    cpu = ""
+    try:
+        cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
+    except (OSError, StopIteration):
+        cpu = platform.processor()
+    try:
+        from geovideo.codec import cl
+
+        device = cl.choose_device().name.strip() if cl.available() else "none"
+    except Exception as e:  # a benchmark's record must not fail on a device it does not use
+        device = f"unknown ({e})"
+    return {"cpu": cpu, "cores": len(os.sched_getaffinity(0)), "python": platform.python_version(),
+            "system": platform.platform(), "opencl": device}  # fmt: skip
+
+
+def _commit() -> dict:
+    import subprocess
+
+    root = RESULTS.parents[1]
+
+    def git(*args: str) -> str:
+        out = subprocess.run(["git", *args], cwd=root, capture_output=True, text=True)
+        return out.stdout.strip() if out.returncode == 0 else ""
+
+    return {"commit": git("rev-parse", "--short=12", "HEAD"), "dirty": bool(git("status", "--porcelain", "-uno"))}
+
+
+class _Tee:
+    def __init__(self, stream):
+        self.stream, self.text = stream, []
+
+    def write(self, s: str) -> int:
+        self.text.append(s)
+        return self.stream.write(s)
+
+    def flush(self) -> None:
+        self.stream.flush()
+
+    def __getattr__(self, name):
+        return getattr(self.stream, name)
+
+
+def run(main, name: str) -> int:
+    """Run a benchmark's ``main()`` and, when it succeeds, record what it printed (and what it
+    ``keep``s) with the commit, the machine and the command line in docs/bench/NAME.json;
+    ``python tests/bench/report.py`` collects the records into docs/benchmarks.md."""
+    import datetime
+    import json
+    import sys
+
+    tee = _Tee(sys.stdout)
+    sys.stdout = tee
+    try:
+        code = main() or 0
+    finally:
+        sys.stdout = tee.stream
+    if code == 0 and not os.environ.get("GEOVIDEO_BENCH_NO_RECORD"):
+        record = {"benchmark": name, "command": " ".join(["python", f"tests/bench/{name}.py", *sys.argv[1:]]),
+                  "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+                  **_commit(), "machine": _machine(), "printed": "".join(tee.text),
+                  "figures": _kept.get("figures")}  # fmt: skip
+        RESULTS.mkdir(parents=True, exist_ok=True)
+        (RESULTS / f"{name}.json").write_text(json.dumps(record, indent=1, default=str) + "\n")
+    return code

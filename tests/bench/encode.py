@@ -16,6 +16,7 @@ import statistics
 import time
 from pathlib import Path
 
+import common  # tests/bench/common.py, beside this script
 from common import data_dir
 
 from geovideo.codec import clip, geometry_video, mesh, post
@@ -69,4 +70,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(common.run(main, "encode"))

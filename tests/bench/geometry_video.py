@@ -24,6 +24,7 @@ import sys
 import time
 from pathlib import Path
 
+import common  # tests/bench/common.py, beside this script
 import numpy as np
 
 DATA = Path(os.environ.get("GEOVIDEO_DATA", Path(__file__).resolve().parents[3] / "shared" / "data"))
@@ -95,10 +96,11 @@ def main() -> int:
               f"(forward {row['rms_f_mean']:.3e}, backward {row['rms_b_mean']:.3e}), worst {row['rms_worst']:.3e} "
               f"at frame {row['worst_frame'] + 1} ({100 * row['worst_diag']:.4f}% of the diagonal){goal}; "
               f"measured in {row['error_s']:.0f} s", flush=True)  # fmt: skip
+    common.keep(rows)
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(common.run(main, "geometry_video"))

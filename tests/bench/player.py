@@ -41,6 +41,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import common
 from common import data_dir, median_s  # tests/bench/common.py, beside this script
 
 from geovideo.codec import clip, geometry_video, mesh, post
@@ -257,10 +258,11 @@ def main() -> int:
         if "median_draw_ms" in e:
             extra += f", {e['stalls']} stalls, median draw {e['median_draw_ms']} ms"
         print(f"   {name}: peak RSS {e['max_rss_mb']:.0f} MB, {e['seconds']:.1f} s{extra}")
+    common.keep(result)
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=1))
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(common.run(main, "player"))

@@ -25,6 +25,7 @@ import statistics
 import time
 from pathlib import Path
 
+import common
 import numpy as np
 from common import data_dir, median_s  # tests/bench/common.py, beside this script
 
@@ -168,9 +169,10 @@ def main() -> None:
                 print(f"{name}: not in {data_dir()}, skipped")
                 continue
             out.append(bench_clip(name, args.frames, args.samples, Path(tmp), args.speed_only))
+    common.keep(out)
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1))
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(common.run(main, "post"))

@@ -52,10 +52,10 @@ from __future__ import annotations
 import argparse
 import io
 import json
-import sys
 import time
 from pathlib import Path
 
+import common
 import numpy as np
 from common import data_dir
 
@@ -431,8 +431,9 @@ def main() -> int:
         (out / "rd.json").write_text(json.dumps(report, indent=1, default=int))
         print(f"  {name}: {time.perf_counter() - t0:.0f} s; wrote {out / f'rd_{name}.png'}", flush=True)
     print(f"all: {time.perf_counter() - t_all:.0f} s")
+    common.keep(report)
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(common.run(main, "rd"))

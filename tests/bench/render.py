@@ -10,8 +10,7 @@ read back). Medians of 15 after 3 warm-up frames.
 
 from __future__ import annotations
 
-import sys
-
+import common
 import numpy as np
 from common import median_s  # tests/bench/common.py, beside this script
 
@@ -42,4 +41,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(common.run(main, "render"))

@@ -42,6 +42,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import common
 from common import data_dir  # tests/bench/common.py, beside this script
 
 from geovideo.codec import GvsFile, mesh
@@ -309,6 +310,7 @@ def main() -> None:
                   f"{time.perf_counter() - t0:6.1f}", flush=True)  # fmt: skip
     if rows:
         summarize(rows)
+    common.keep(rows)
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
     if args.load:
@@ -316,4 +318,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(common.run(main, "streaming"))
