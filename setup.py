@@ -1,26 +1,31 @@
 """Builds the C parts (the 3D-SPECK core, geometry kernels, the stretch-adaptive triangulation);
-the rest is in pyproject.toml."""
+the rest is in pyproject.toml. Compiler flags are the interpreter's own (sysconfig): -O3 and
+NDEBUG with CPython's usual build, so the C asserts run only in the sanitizer builds of
+tests/test_sanitizers.py."""
 
 from setuptools import Extension, setup
+
+C = "codec/c/"
 
 setup(
     ext_modules=[
         Extension(
             "geovideo.codec.speck._speck",
-            sources=["codec/c/_speck.c", "codec/c/speck.c"],
-            depends=["codec/c/speck.h", "codec/c/rangecoder.h"],
-            include_dirs=["codec/c"],
-            extra_compile_args=["-O3", "-std=c11", "-Wall", "-Wextra"],
+            sources=[C + "_speck.c", C + "speck.c"],
+            depends=[C + "speck.h", C + "rangecoder.h"],
+            include_dirs=[C],
         ),
         Extension(
             "geovideo.codec.remesh._geometry",
-            sources=["codec/c/_geometry.c"],
-            extra_compile_args=["-O3", "-std=c11", "-Wall", "-Wextra"],
+            sources=[C + "_geometry.c", C + "geometry.c"],
+            depends=[C + "geometry.h"],
+            include_dirs=[C],
         ),
         Extension(
             "geovideo.codec.post._triangulate",
-            sources=["codec/c/_triangulate.c"],
-            extra_compile_args=["-O3", "-std=c11", "-Wall", "-Wextra"],
+            sources=[C + "_triangulate.c", C + "triangulate.c"],
+            depends=[C + "triangulate.h"],
+            include_dirs=[C],
         ),
     ]
 )

@@ -159,7 +159,9 @@ def test_smoothing_removes_noise_and_keeps_feature_blocks(rng):
 
 @pytest.mark.parametrize("size", [2, 3, 17, 64])
 def test_triangulation_is_valid(rng, size):
-    for g in (rng.normal(size=(size, size, 3)).astype(np.float32), _surface(size, rng)):
+    wild = rng.normal(size=(size, size, 3)).astype(np.float32)
+    wild[rng.random((size, size)) < 0.3] = [np.nan, np.inf, -np.inf]  # a NaN cost once left its pixels out
+    for g in (rng.normal(size=(size, size, 3)).astype(np.float32), _surface(size, rng), wild):
         f = triangulate.triangulate(g)
         assert len(f) == 2 * (size - 1) ** 2 and triangulate.problems(f, size) == []
 

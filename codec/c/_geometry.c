@@ -1,77 +1,33 @@
-/* The inner loops of mesh processing that numpy runs too slowly; each has a numpy twin.
+/* Python binding of geometry.h: buffers in, sizes checked before anything is multiplied or
+ * allocated, the GIL released around each algorithm, error codes mapped to exception types.
  *
- * triangle_sqdist(points, triangles, candidates, k) -> bytes of n float64: for point i, the
- *   least squared distance to the k triangles candidates[i*k .. i*k+k-1]. points is n x 3,
- *   triangles F x 3 x 3 (float64), candidates n x k (int64), all C order; every candidate is
- *   checked against F before it indexes. Twin: metrics.point_triangle_sqdist. The metric itself
- *   goes through closest_sqdist; this entry exposes the kernel to the tests (degenerate cases).
- * stretch_energy(uv, faces, metric) -> (energy, gradient bytes of V x 2 float64): the L2
- *   stretch energy sum_T A_T N_T / (2 det_T^2) and its gradient; metric is F x 4 float64
- *   (m11, m12, m22, area); every face index is checked against V. energy is +inf when a face
- *   has det <= 0. Twin: parametrize.stretch_energy.
- * closest_sqdist(points, triangles) -> bytes of n float64: for each point, the squared
- *   distance to the closest of all F triangles, exact, through a bounding-volume hierarchy
- *   (nearer child first, boxes farther than the best so far skipped). Each point starts from
- *   the bound its predecessor's answer gives, so points given in spatial order (metrics
- *   sorts them) prune most of the tree at once. Twin: metrics.MeshDistance.sqdist_reference.
- * max_step(uv, step, faces) -> the least t > 0 at which a face of uv + t * step has det = 0
- *   (inf if none). Twin: parametrize.max_step.
+ * triangle_sqdist(points, triangles, candidates, k) -> bytes of n float64 (the metric's kernel,
+ *   exposed to the tests); stretch_energy(uv, faces, metric) -> (energy, gradient bytes);
+ *   closest_sqdist(points, triangles) -> bytes of n float64; max_step(uv, step, faces) -> t.
+ * See geometry.h for what each computes.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
-#include <math.h>
-#include <stdint.h>
 
-static double dot3(const double *a, const double *b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+#include "geometry.h"
 
-static double seg_sqdist(const double *p, const double *a, const double *b) {
-    double ab[3] = {b[0] - a[0], b[1] - a[1], b[2] - a[2]}, ap[3] = {p[0] - a[0], p[1] - a[1], p[2] - a[2]};
-    double len = dot3(ab, ab), t = len > 1e-300 ? dot3(ap, ab) / len : 0.0;
-    t = t < 0 ? 0 : (t > 1 ? 1 : t);
-    double d[3] = {ap[0] - t * ab[0], ap[1] - t * ab[1], ap[2] - t * ab[2]};
-    return dot3(d, d);
+/* The Python exception for a failure code of geometry.h; `what` says which input was wrong. */
+static PyObject *geometry_error(int err, const char *what) {
+    switch (err) {
+    case GV_GEO_NOMEM:
+        return PyErr_NoMemory();
+    case GV_GEO_INDEX:
+        PyErr_Format(PyExc_IndexError, "%s", what);
+        return NULL;
+    default:
+        PyErr_Format(PyExc_ValueError, "%s", what);
+        return NULL;
+    }
 }
 
-/* |r - t d|^2: the squared distance from a point to the point t along an edge, both taken from one corner. */
-static double off_sqdist(const double *r, double t, const double *d) {
-    double q[3] = {r[0] - t * d[0], r[1] - t * d[1], r[2] - t * d[2]};
-    return dot3(q, q);
-}
-
-/* Ericson, Real-Time Collision Detection, 5.1.5; degenerate triangles fall back to edges. */
-static double tri_sqdist(const double *p, const double *t) {
-    const double *a = t, *b = t + 3, *c = t + 6;
-    double ab[3], ac[3], ap[3], bp[3], cp[3], q[3];
-    for (int i = 0; i < 3; i++) {
-        ab[i] = b[i] - a[i];
-        ac[i] = c[i] - a[i];
-        ap[i] = p[i] - a[i];
-        bp[i] = p[i] - b[i];
-        cp[i] = p[i] - c[i];
-    }
-    double n[3] = {ab[1] * ac[2] - ab[2] * ac[1], ab[2] * ac[0] - ab[0] * ac[2],
-                   ab[0] * ac[1] - ab[1] * ac[0]};
-    if (dot3(n, n) <= 1e-24 * dot3(ab, ab) * dot3(ac, ac) || dot3(n, n) == 0.0) {
-        double d = seg_sqdist(p, a, b), e = seg_sqdist(p, b, c), f = seg_sqdist(p, c, a);
-        return d < e ? (d < f ? d : f) : (e < f ? e : f);
-    }
-    double d1 = dot3(ab, ap), d2 = dot3(ac, ap);
-    if (d1 <= 0 && d2 <= 0) return dot3(ap, ap);
-    double d3 = dot3(ab, bp), d4 = dot3(ac, bp);
-    if (d3 >= 0 && d4 <= d3) return dot3(bp, bp);
-    double vc = d1 * d4 - d3 * d2;
-    if (vc <= 0 && d1 >= 0 && d3 <= 0) return off_sqdist(ap, d1 / (d1 - d3), ab);
-    double d5 = dot3(ab, cp), d6 = dot3(ac, cp);
-    if (d6 >= 0 && d5 <= d6) return dot3(cp, cp);
-    double vb = d5 * d2 - d1 * d6;
-    if (vb <= 0 && d2 >= 0 && d6 <= 0) return off_sqdist(ap, d2 / (d2 - d6), ac);
-    double va = d3 * d6 - d5 * d4;
-    double bc[3] = {c[0] - b[0], c[1] - b[1], c[2] - b[2]};
-    if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0)
-        return off_sqdist(bp, (d4 - d3) / ((d4 - d3) + (d5 - d6)), bc);
-    double s = 1.0 / (va + vb + vc), v = vb * s, w = vc * s;
-    for (int i = 0; i < 3; i++) q[i] = ap[i] - v * ab[i] - w * ac[i];
-    return dot3(q, q);
+/* Rows of `width` items of `item` bytes in `view`, or -1 when its length is not a whole number of rows. */
+static Py_ssize_t rows(const Py_buffer *view, Py_ssize_t width, Py_ssize_t item) {
+    return view->len % (width * item) ? -1 : view->len / (width * item);
 }
 
 static PyObject *triangle_sqdist(PyObject *self, PyObject *args) {
@@ -80,38 +36,23 @@ static PyObject *triangle_sqdist(PyObject *self, PyObject *args) {
     (void)self;
     if (!PyArg_ParseTuple(args, "y*y*y*n", &pts, &tris, &cand, &k)) return NULL;
     PyObject *out = NULL;
-    Py_ssize_t n = pts.len / (Py_ssize_t)(3 * sizeof(double)),
-               F = tris.len / (Py_ssize_t)(9 * sizeof(double));
-    if (k < 1 || pts.len % (3 * sizeof(double)) || tris.len % (9 * sizeof(double)) ||
+    Py_ssize_t n = rows(&pts, 3, sizeof(double)), F = rows(&tris, 9, sizeof(double));
+    if (k < 1 || n < 0 || F < 0 || n > PY_SSIZE_T_MAX / k / (Py_ssize_t)sizeof(int64_t) ||
         cand.len != n * k * (Py_ssize_t)sizeof(int64_t)) {
-        PyErr_SetString(PyExc_ValueError,
-                        "points must be n x 3 float64, triangles F x 9 float64, candidates n x k int64");
+        geometry_error(GV_GEO_ARGS,
+                       "points must be n x 3 float64, triangles F x 9 float64, candidates n x k int64");
         goto done;
     }
     out = PyBytes_FromStringAndSize(NULL, n * (Py_ssize_t)sizeof(double));
     if (!out) goto done;
-    const double *p = pts.buf, *t = tris.buf;
-    const int64_t *c = cand.buf;
     double *d = (double *)PyBytes_AS_STRING(out);
-    int bad = 0;
+    int err;
     Py_BEGIN_ALLOW_THREADS
-    for (Py_ssize_t i = 0; i < n && !bad; i++) {
-        double best = INFINITY;
-        for (Py_ssize_t j = 0; j < k; j++) {
-            int64_t f = c[i * k + j];
-            if (f < 0 || f >= F) {
-                bad = 1;
-                break;
-            }
-            double e = tri_sqdist(p + 3 * i, t + 9 * f);
-            if (e < best) best = e;
-        }
-        d[i] = best;
-    }
+    err = gv_triangle_sqdist(pts.buf, n, tris.buf, F, cand.buf, k, d);
     Py_END_ALLOW_THREADS
-    if (bad) {
+    if (err) {
         Py_CLEAR(out);
-        PyErr_SetString(PyExc_IndexError, "a candidate triangle index is out of range");
+        geometry_error(err, "a candidate triangle index is out of range");
     }
 done:
     PyBuffer_Release(&pts);
@@ -120,74 +61,27 @@ done:
     return out;
 }
 
-/* Face t's corners (each checked against V) and its uv edges e = (a0, a1, b0, b1), a = uv1 - uv0, b = uv2 -
- * uv0. */
-static int face_uv(const int64_t *f, Py_ssize_t t, Py_ssize_t V, const double *uv, int64_t c[3],
-                   double e[4]) {
-    for (int k = 0; k < 3; k++) {
-        c[k] = f[3 * t + k];
-        if (c[k] < 0 || c[k] >= V) return -1;
-    }
-    e[0] = uv[2 * c[1]] - uv[2 * c[0]];
-    e[1] = uv[2 * c[1] + 1] - uv[2 * c[0] + 1];
-    e[2] = uv[2 * c[2]] - uv[2 * c[0]];
-    e[3] = uv[2 * c[2] + 1] - uv[2 * c[0] + 1];
-    return 0;
-}
-
 static PyObject *stretch_energy(PyObject *self, PyObject *args) {
     Py_buffer uvb, fb, mb;
     (void)self;
     if (!PyArg_ParseTuple(args, "y*y*y*", &uvb, &fb, &mb)) return NULL;
     PyObject *grad = NULL, *result = NULL;
-    Py_ssize_t V = uvb.len / (Py_ssize_t)(2 * sizeof(double)), F = fb.len / (Py_ssize_t)(3 * sizeof(int64_t));
-    if (uvb.len % (2 * sizeof(double)) || fb.len % (3 * sizeof(int64_t)) ||
-        mb.len != F * 4 * (Py_ssize_t)sizeof(double)) {
-        PyErr_SetString(PyExc_ValueError,
-                        "uv must be V x 2 float64, faces F x 3 int64, metric F x 4 float64");
+    Py_ssize_t V = rows(&uvb, 2, sizeof(double)), F = rows(&fb, 3, sizeof(int64_t));
+    if (V < 0 || F < 0 || rows(&mb, 4, sizeof(double)) != F) {
+        geometry_error(GV_GEO_ARGS, "uv must be V x 2 float64, faces F x 3 int64, metric F x 4 float64");
         goto done;
     }
-    grad = PyBytes_FromStringAndSize(NULL, V * 2 * (Py_ssize_t)sizeof(double));
+    grad = PyBytes_FromStringAndSize(NULL, uvb.len);
     if (!grad) goto done;
-    const double *uv = uvb.buf, *m = mb.buf;
-    const int64_t *f = fb.buf;
-    double *g = (double *)PyBytes_AS_STRING(grad), energy = 0.0;
-    int bad = 0;
+    double energy = 0.0;
+    int err;
     Py_BEGIN_ALLOW_THREADS
-    for (Py_ssize_t i = 0; i < 2 * V; i++) g[i] = 0.0;
-    for (Py_ssize_t t = 0; t < F && bad == 0; t++) {
-        int64_t c[3];
-        double e[4];
-        if (face_uv(f, t, V, uv, c, e)) {
-            bad = 1;
-            break;
-        }
-        int64_t i0 = c[0], i1 = c[1], i2 = c[2];
-        double a0 = e[0], a1 = e[1], b0 = e[2], b1 = e[3];
-        double det = a0 * b1 - b0 * a1;
-        if (!(det > 0)) {
-            bad = 2;
-            break;
-        }
-        const double m11 = m[4 * t], m12 = m[4 * t + 1], m22 = m[4 * t + 2], w = m[4 * t + 3];
-        double num = m11 * (b0 * b0 + b1 * b1) - 2 * m12 * (a0 * b0 + a1 * b1) + m22 * (a0 * a0 + a1 * a1);
-        double k1 = 0.5 * w / (det * det), k2 = w * num / (det * det * det);
-        energy += k1 * num;
-        double ga0 = k1 * 2 * (m22 * a0 - m12 * b0) - k2 * b1, ga1 = k1 * 2 * (m22 * a1 - m12 * b1) + k2 * b0;
-        double gb0 = k1 * 2 * (m11 * b0 - m12 * a0) + k2 * a1, gb1 = k1 * 2 * (m11 * b1 - m12 * a1) - k2 * a0;
-        g[2 * i1] += ga0;
-        g[2 * i1 + 1] += ga1;
-        g[2 * i2] += gb0;
-        g[2 * i2 + 1] += gb1;
-        g[2 * i0] -= ga0 + gb0;
-        g[2 * i0 + 1] -= ga1 + gb1;
-    }
+    err = gv_stretch_energy(uvb.buf, V, fb.buf, F, mb.buf, (double *)PyBytes_AS_STRING(grad), &energy);
     Py_END_ALLOW_THREADS
-    if (bad == 1) {
-        PyErr_SetString(PyExc_IndexError, "a face refers to a vertex out of range");
-        goto done;
-    }
-    result = Py_BuildValue("(dO)", bad == 2 ? INFINITY : energy, grad);
+    if (err)
+        geometry_error(err, "a face refers to a vertex out of range");
+    else
+        result = Py_BuildValue("(dO)", energy, grad);
 done:
     Py_XDECREF(grad);
     PyBuffer_Release(&uvb);
@@ -196,165 +90,25 @@ done:
     return result;
 }
 
-/* A bounding-volume hierarchy over triangles: nodes split at the midpoint of their centroids'
- * longest extent (at the median where that leaves one side empty), leaves of <= LEAF triangles. */
-#define LEAF 4
-
-typedef struct {
-    double lo[3], hi[3];
-    int64_t left, right; /* children, or -1; a leaf holds order[first .. first + count - 1] */
-    int64_t first, count;
-} bvh_node;
-
-typedef struct {
-    bvh_node *nodes;
-    int64_t *order, n;
-} bvh;
-
-static double box_sqdist(const bvh_node *b, const double *q) {
-    double d = 0;
-    for (int a = 0; a < 3; a++) {
-        double e = q[a] < b->lo[a] ? b->lo[a] - q[a] : (q[a] > b->hi[a] ? q[a] - b->hi[a] : 0.0);
-        d += e * e;
-    }
-    return d;
-}
-
-static int bvh_build(bvh *h, const double *t, int64_t F) {
-    h->nodes = malloc((size_t)(2 * F) * sizeof(bvh_node));
-    h->order = malloc((size_t)F * sizeof(int64_t));
-    double *cen = malloc((size_t)(3 * F) * sizeof(double));
-    int64_t *stack = malloc((size_t)(2 * F + 1) * sizeof(int64_t));
-    if (!h->nodes || !h->order || !cen || !stack) {
-        free(cen);
-        free(stack);
-        return -1;
-    }
-    for (int64_t f = 0; f < F; f++) {
-        h->order[f] = f;
-        for (int a = 0; a < 3; a++)
-            cen[3 * f + a] = (t[9 * f + a] + t[9 * f + 3 + a] + t[9 * f + 6 + a]) / 3.0;
-    }
-    h->n = 1;
-    h->nodes[0] = (bvh_node){{0}, {0}, -1, -1, 0, F};
-    int64_t top = 0;
-    stack[top++] = 0;
-    while (top) {
-        bvh_node *nd = &h->nodes[stack[--top]];
-        double clo[3] = {INFINITY, INFINITY, INFINITY}, chi[3] = {-INFINITY, -INFINITY, -INFINITY};
-        for (int a = 0; a < 3; a++) nd->lo[a] = INFINITY, nd->hi[a] = -INFINITY;
-        for (int64_t k = nd->first; k < nd->first + nd->count; k++) {
-            int64_t f = h->order[k];
-            for (int a = 0; a < 3; a++) {
-                for (int v = 0; v < 3; v++) {
-                    nd->lo[a] = fmin(nd->lo[a], t[9 * f + 3 * v + a]);
-                    nd->hi[a] = fmax(nd->hi[a], t[9 * f + 3 * v + a]);
-                }
-                clo[a] = fmin(clo[a], cen[3 * f + a]);
-                chi[a] = fmax(chi[a], cen[3 * f + a]);
-            }
-        }
-        if (nd->count <= LEAF) continue;
-        int axis = 0;
-        for (int a = 1; a < 3; a++)
-            if (chi[a] - clo[a] > chi[axis] - clo[axis]) axis = a;
-        double mid = 0.5 * (clo[axis] + chi[axis]);
-        int64_t i = nd->first, j = nd->first + nd->count - 1;
-        while (i <= j) { /* partition by the midpoint */
-            if (cen[3 * h->order[i] + axis] < mid)
-                i++;
-            else {
-                int64_t tmp = h->order[i];
-                h->order[i] = h->order[j];
-                h->order[j--] = tmp;
-            }
-        }
-        int64_t nleft = i - nd->first;
-        if (nleft == 0 || nleft == nd->count) nleft = nd->count / 2; /* all centroids equal: split anyhow */
-        int64_t l = h->n++, r = h->n++;
-        h->nodes[l] = (bvh_node){{0}, {0}, -1, -1, nd->first, nleft};
-        h->nodes[r] = (bvh_node){{0}, {0}, -1, -1, nd->first + nleft, nd->count - nleft};
-        nd->left = l;
-        nd->right = r;
-        stack[top++] = l;
-        stack[top++] = r;
-    }
-    free(cen);
-    free(stack);
-    return 0;
-}
-
-/* Squared distance from q to the closest triangle, pruning with an upper bound `best`. */
-static double bvh_query(const bvh *h, const double *t, const double *q, double best, int64_t *stack) {
-    int64_t top = 0;
-    stack[top++] = 0;
-    while (top) {
-        const bvh_node *nd = &h->nodes[stack[--top]];
-        if (box_sqdist(nd, q) >= best) continue;
-        if (nd->left < 0) {
-            for (int64_t k = nd->first; k < nd->first + nd->count; k++) {
-                double e = tri_sqdist(q, t + 9 * h->order[k]);
-                if (e < best) best = e;
-            }
-            continue;
-        }
-        double dl = box_sqdist(&h->nodes[nd->left], q), dr = box_sqdist(&h->nodes[nd->right], q);
-        if (dl < dr) { /* the nearer child on top of the stack */
-            stack[top++] = nd->right;
-            stack[top++] = nd->left;
-        } else {
-            stack[top++] = nd->left;
-            stack[top++] = nd->right;
-        }
-    }
-    return best;
-}
-
 static PyObject *closest_sqdist(PyObject *self, PyObject *args) {
     Py_buffer pb, tb;
     (void)self;
     if (!PyArg_ParseTuple(args, "y*y*", &pb, &tb)) return NULL;
     PyObject *out = NULL;
-    Py_ssize_t n = pb.len / (Py_ssize_t)(3 * sizeof(double)), F = tb.len / (Py_ssize_t)(9 * sizeof(double));
-    if (pb.len % (3 * sizeof(double)) || tb.len % (9 * sizeof(double)) || F < 1) {
-        PyErr_SetString(PyExc_ValueError, "points must be n x 3 float64, triangles F >= 1 x 9 float64");
+    Py_ssize_t n = rows(&pb, 3, sizeof(double)), F = rows(&tb, 9, sizeof(double));
+    if (n < 0 || F < 1) {
+        geometry_error(GV_GEO_ARGS, "points must be n x 3 float64, triangles F >= 1 x 9 float64");
         goto done;
     }
-    const double *p = pb.buf, *t = tb.buf;
-    for (Py_ssize_t i = 0; i < 9 * F; i++)
-        if (!isfinite(t[i])) {
-            PyErr_SetString(PyExc_ValueError, "a triangle has a NaN or infinite coordinate");
-            goto done;
-        }
     out = PyBytes_FromStringAndSize(NULL, n * (Py_ssize_t)sizeof(double));
     if (!out) goto done;
-    double *d = (double *)PyBytes_AS_STRING(out);
-    bvh h = {0};
-    int64_t *stack = NULL;
     int err;
     Py_BEGIN_ALLOW_THREADS
-    err = bvh_build(&h, t, F);
-    stack = err ? NULL : malloc((size_t)(2 * F + 2) * sizeof(int64_t));
-    if (!stack) err = -1;
-    for (Py_ssize_t i = 0; i < n && !err; i++) {
-        /* the previous point's answer bounds this one's: |q - closest(q_prev)| <= sqrt(prev) + |q - q_prev|
-         */
-        double best = INFINITY;
-        if (i > 0 && isfinite(d[i - 1])) {
-            double dx = p[3 * i] - p[3 * i - 3], dy = p[3 * i + 1] - p[3 * i - 2],
-                   dz = p[3 * i + 2] - p[3 * i - 1];
-            double b = sqrt(d[i - 1]) + sqrt(dx * dx + dy * dy + dz * dz);
-            best = b * b * (1 + 1e-12) + 1e-300;
-        }
-        d[i] = bvh_query(&h, t, p + 3 * i, best, stack);
-    }
+    err = gv_closest_sqdist(pb.buf, n, tb.buf, F, (double *)PyBytes_AS_STRING(out));
     Py_END_ALLOW_THREADS
-    free(h.nodes);
-    free(h.order);
-    free(stack);
     if (err) {
         Py_CLEAR(out);
-        PyErr_NoMemory();
+        geometry_error(err, "a triangle has a NaN or infinite coordinate");
     }
 done:
     PyBuffer_Release(&pb);
@@ -362,54 +116,25 @@ done:
     return out;
 }
 
-/* The least positive root of c0 + c1 t + c2 t^2 (inf if none). */
-static double first_root(double c0, double c1, double c2) {
-    double best = INFINITY;
-    if (fabs(c2) < 1e-30) {
-        if (c1 != 0.0 && -c0 / c1 > 0) best = -c0 / c1;
-        return best;
-    }
-    double disc = c1 * c1 - 4 * c2 * c0;
-    if (disc < 0) return best;
-    double sq = sqrt(disc), r1 = (-c1 - sq) / (2 * c2), r2 = (-c1 + sq) / (2 * c2);
-    if (r1 > 0 && r1 < best) best = r1;
-    if (r2 > 0 && r2 < best) best = r2;
-    return best;
-}
-
 static PyObject *max_step(PyObject *self, PyObject *args) {
     Py_buffer uvb, sb, fb;
     (void)self;
     if (!PyArg_ParseTuple(args, "y*y*y*", &uvb, &sb, &fb)) return NULL;
     PyObject *result = NULL;
-    Py_ssize_t V = uvb.len / (Py_ssize_t)(2 * sizeof(double)), F = fb.len / (Py_ssize_t)(3 * sizeof(int64_t));
-    if (uvb.len % (2 * sizeof(double)) || sb.len != uvb.len || fb.len % (3 * sizeof(int64_t))) {
-        PyErr_SetString(PyExc_ValueError, "uv and step must be V x 2 float64, faces F x 3 int64");
+    Py_ssize_t V = rows(&uvb, 2, sizeof(double)), F = rows(&fb, 3, sizeof(int64_t));
+    if (V < 0 || F < 0 || sb.len != uvb.len) {
+        geometry_error(GV_GEO_ARGS, "uv and step must be V x 2 float64, faces F x 3 int64");
         goto done;
     }
-    const double *uv = uvb.buf, *st = sb.buf;
-    const int64_t *f = fb.buf;
-    double best = INFINITY;
-    int bad = 0;
+    double t = 0.0;
+    int err;
     Py_BEGIN_ALLOW_THREADS
-    for (Py_ssize_t t = 0; t < F; t++) {
-        int64_t c[3];
-        double e[4], d[4];
-        if (face_uv(f, t, V, uv, c, e)) {
-            bad = 1;
-            break;
-        }
-        face_uv(f, t, V, st, c, d); /* the step's edges: the same corners, already checked */
-        double a0 = e[0], a1 = e[1], b0 = e[2], b1 = e[3], da0 = d[0], da1 = d[1], db0 = d[2], db1 = d[3];
-        double r =
-            first_root(a0 * b1 - b0 * a1, a0 * db1 + da0 * b1 - b0 * da1 - db0 * a1, da0 * db1 - db0 * da1);
-        if (r < best) best = r;
-    }
+    err = gv_max_step(uvb.buf, sb.buf, V, fb.buf, F, &t);
     Py_END_ALLOW_THREADS
-    if (bad)
-        PyErr_SetString(PyExc_IndexError, "a face refers to a vertex out of range");
+    if (err)
+        geometry_error(err, "a face refers to a vertex out of range");
     else
-        result = PyFloat_FromDouble(best);
+        result = PyFloat_FromDouble(t);
 done:
     PyBuffer_Release(&uvb);
     PyBuffer_Release(&sb);
@@ -429,7 +154,7 @@ static PyMethodDef methods[] = {
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT,
                                     "_geometry",
-                                    "inner loops of mesh processing",
+                                    "inner loops of mesh processing (geometry.h)",
                                     -1,
                                     methods,
                                     NULL,

@@ -9,6 +9,9 @@
 
 #include "speck.h"
 
+static PyObject *CorruptStream; /* _speck.CorruptStream(ValueError): the stream itself is malformed */
+
+/* The Python exception for a failure code of speck.h: by type, so that callers never match text. */
 static PyObject *speck_error(int err) {
     switch (err) {
     case GV_ERR_NOMEM:
@@ -17,7 +20,7 @@ static PyObject *speck_error(int err) {
         PyErr_SetString(PyExc_ValueError, "a coefficient is NaN, infinite or needs more than 31 bit-planes");
         return NULL;
     case GV_ERR_STREAM:
-        PyErr_SetString(PyExc_ValueError, "corrupt stream: more than 31 bit-planes");
+        PyErr_SetString(CorruptStream, "more than 31 bit-planes");
         return NULL;
     default:
         PyErr_SetString(PyExc_ValueError, "block shape out of range or bias not in (-0.5, 0]");
@@ -25,13 +28,16 @@ static PyObject *speck_error(int err) {
     }
 }
 
+/* Checks the block's shape first, then that `view` holds its 3 x frames x height x width floats
+ * (the product is formed only once each factor is known to be in range). */
 static int expect_floats(Py_buffer *view, const gv_speck_params *p, const char *what) {
-    Py_ssize_t want = (Py_ssize_t)3 * p->frames * p->height * p->width * (Py_ssize_t)sizeof(float);
     if (p->frames < 1 || p->height < 1 || p->width < 1 || p->frames > GV_MAX_DIM || p->height > GV_MAX_DIM ||
-        p->width > GV_MAX_DIM || (uint64_t)3 * p->frames * p->height * p->width > GV_MAX_COEFFS) {
+        p->width > GV_MAX_DIM ||
+        (uint64_t)3 * (uint64_t)p->frames * (uint64_t)p->height * (uint64_t)p->width > GV_MAX_COEFFS) {
         speck_error(GV_ERR_ARGS);
         return -1;
     }
+    Py_ssize_t want = (Py_ssize_t)3 * p->frames * p->height * p->width * (Py_ssize_t)sizeof(float);
     if (view->len != want) { /* any buffer of the right size: its bytes are read as float32 */
         PyErr_Format(PyExc_ValueError, "%s must be %zd bytes of float32 (3 x %d x %d x %d)", what, want,
                      p->frames, p->height, p->width);
@@ -140,4 +146,13 @@ static PyMethodDef methods[] = {
 static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT, "_speck", "3D-SPECK C core.", -1, methods, NULL, NULL, NULL, NULL};
 
-PyMODINIT_FUNC PyInit__speck(void) { return PyModule_Create(&module); }
+PyMODINIT_FUNC PyInit__speck(void) {
+    PyObject *m = PyModule_Create(&module);
+    if (!m) return NULL;
+    CorruptStream = PyErr_NewException("geovideo.codec.speck._speck.CorruptStream", PyExc_ValueError, NULL);
+    if (!CorruptStream || PyModule_AddObjectRef(m, "CorruptStream", CorruptStream) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}

@@ -17,6 +17,7 @@
 #ifndef GV_RANGECODER_H
 #define GV_RANGECODER_H
 
+#include <assert.h>
 #include <stddef.h>
 #include <stdint.h>
 #include <stdlib.h>
@@ -65,6 +66,7 @@ static inline void gv_symmodel_update(gv_symmodel *m, unsigned s) {
 }
 
 static inline void gv_prob_update(gv_prob *p, int bit) {
+    assert(0 < *p && *p < (1u << GV_PROB_BITS)); /* the update keeps it strictly inside */
     if (bit)
         *p -= (gv_prob)(*p >> GV_PROB_SHIFT);
     else
@@ -154,6 +156,7 @@ static inline void gv_enc_bit(gv_enc *e, gv_prob *p, int bit) {
     }
     gv_prob_update(p, bit);
     gv_enc_normalize(e);
+    assert(e->range >= GV_TOP);
 }
 
 static inline void gv_enc_symbol(gv_enc *e, gv_symmodel *m, unsigned s) {
@@ -167,6 +170,25 @@ static inline void gv_enc_symbol(gv_enc *e, gv_symmodel *m, unsigned s) {
     e->range = r * (m->cum[s + 1] - cum);
     gv_symmodel_update(m, s);
     gv_enc_normalize(e);
+}
+
+/* Whether the coder should stop: its final bytes reached the caller's limit, or memory ran out. */
+static inline int gv_enc_full(const gv_enc *e) { return e->len >= e->limit || e->oom; }
+
+/* Whether an allocation failed (the bytes written so far are still valid). */
+static inline int gv_enc_failed(const gv_enc *e) { return e->oom; }
+
+/* The final bytes written so far: *len of them at the returned address (owned by the coder). */
+static inline const uint8_t *gv_enc_bytes(const gv_enc *e, size_t *len) {
+    *len = e->len;
+    return e->buf;
+}
+
+/* Frees the coder's buffer. */
+static inline void gv_enc_free(gv_enc *e) {
+    free(e->buf);
+    e->buf = NULL;
+    e->len = e->cap = 0;
 }
 
 /* Bytes a decoder needs to reproduce every decision coded so far. */

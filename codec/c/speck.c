@@ -22,6 +22,7 @@
  */
 #include "speck.h"
 
+#include <assert.h>
 #include <math.h>
 
 #include "rangecoder.h"
@@ -197,9 +198,15 @@ static inline gv_prob *sign_model(gv_speck *s, gv_pixel p) {
 /* Larger sets are modelled by depth alone. A context from the significance of the
  * neighbours of a set's first coefficient was tried: a little fewer bytes at equal error, but
  * markedly slower decoding (its map reads miss the cache), so not kept. */
-static inline gv_prob *set_model(gv_speck *s, int depth) { return &s->sig[depth]; }
+static inline gv_prob *set_model(gv_speck *s, int depth) {
+    assert(0 <= depth && depth < GV_MAX_DEPTH);
+    return &s->sig[depth];
+}
 
-static inline gv_symmodel *pattern_model(gv_speck *s, int depth, int k) { return &s->pat[depth][k - 2]; }
+static inline gv_symmodel *pattern_model(gv_speck *s, int depth, int k) {
+    assert(0 <= depth && depth < GV_MAX_DEPTH && 2 <= k && k <= 8);
+    return &s->pat[depth][k - 2];
+}
 
 static inline unsigned bit_length(uint32_t v) {
     unsigned n = 0;
@@ -217,6 +224,7 @@ static void lip_push(gv_speck *s, gv_pixel p) {
 }
 
 static void lis_push(gv_speck *s, int depth, const gv_set *r) {
+    assert(0 <= depth && depth < GV_MAX_DEPTH); /* each split halves a dimension <= GV_MAX_DIM */
     if (GV_RESERVE(s, &s->lis[depth])) s->lis[depth].v[s->lis[depth].n++] = *r;
 }
 
@@ -270,7 +278,7 @@ static void enc_codes(gv_speck *s, const gv_set *r, int depth, int n) {
     }
 }
 
-static int enc_full(const gv_speck *s) { return s->enc.len >= s->enc.limit || s->enc.oom || s->oom; }
+static int enc_full(const gv_speck *s) { return gv_enc_full(&s->enc) || s->oom; }
 
 static int enc_run(gv_speck *s, int planes, gv_breakpoint *bp, int *nbp) {
     size_t older_lsp = 0; /* LSP entries from before the previous pass */
@@ -364,9 +372,11 @@ int gv_speck_encode(const float *coef, const gv_speck_params *p, size_t max_byte
         add_roots(s);
         int cut = max_bytes == 0 || enc_run(s, planes, bp, nbp);
         if (!cut) gv_enc_flush(&s->enc);
-        err = (s->enc.oom || s->oom) ? GV_ERR_NOMEM : GV_OK;
+        err = (gv_enc_failed(&s->enc) || s->oom) ? GV_ERR_NOMEM : GV_OK;
     }
-    size_t len = s->enc.len + 1;
+    size_t coded;
+    const uint8_t *bytes = gv_enc_bytes(&s->enc, &coded);
+    size_t len = coded + 1;
     if (len > max_bytes) len = max_bytes; /* a complete stream may pass the cap by its tail */
     while (*nbp > 0 && bp[*nbp - 1].bytes > len) --*nbp;
     if (!err && len > 0) {
@@ -375,11 +385,11 @@ int gv_speck_encode(const float *coef, const gv_speck_params *p, size_t max_byte
             err = GV_ERR_NOMEM;
         } else {
             (*out)[0] = (uint8_t)planes;
-            if (len > 1) memcpy(*out + 1, s->enc.buf, len - 1);
+            if (len > 1) memcpy(*out + 1, bytes, len - 1);
             *out_len = len;
         }
     }
-    free(s->enc.buf);
+    gv_enc_free(&s->enc);
     free(s->mag);
     gv_speck_free(s);
     free(s);

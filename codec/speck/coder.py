@@ -80,8 +80,6 @@ def decode(
         raise ValueError(f"out must be a C-contiguous float32 array of shape {shape}")
     try:
         used, planes, complete = _speck.decode(data, frames, height, width, out, BIAS, raw, scratch)
-    except ValueError as e:
-        if "corrupt stream" in str(e):
-            raise FormatError(f"GOF stream: {e}") from None
-        raise
+    except _speck.CorruptStream as e:
+        raise FormatError(f"GOF stream: corrupt stream: {e}") from None
     return out, DecodeInfo(used, planes, complete)

@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
-# Build the SPECK fuzzer with libFuzzer, AddressSanitizer and UBSan (needs clang), then run
-# it for ${1:-60} seconds. Crashing inputs land in tests/fuzz/crash-*; the corpus grows in
-# tests/fuzz/corpus (both ignored by git).
+# Build a C fuzzing harness with libFuzzer, AddressSanitizer and UBSan (needs clang), then run
+# it for ${2:-60} seconds: tests/fuzz/run.sh [speck|geometry|triangulate] [SECONDS]. Crashing
+# inputs land in tests/fuzz/crash-*; the corpus grows in tests/fuzz/corpus-NAME (both ignored
+# by git). tests/test_sanitizers.py runs the same harnesses in CI, shorter.
 set -euo pipefail
 cd "$(dirname "$0")"
+name="${1:-speck}"
 clang -g -O1 -std=c11 -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=undefined \
-    -I../../codec/c fuzz_speck.c ../../codec/c/speck.c -lm -o fuzz_speck
-mkdir -p corpus
-./fuzz_speck -max_total_time="${1:-60}" -max_len=4096 -artifact_prefix=./ corpus
+    -I../../codec/c "fuzz_$name.c" "../../codec/c/$name.c" -lm -o "fuzz_$name"
+mkdir -p "corpus-$name"
+"./fuzz_$name" -max_total_time="${2:-60}" -max_len=4096 -artifact_prefix=./ "corpus-$name"
