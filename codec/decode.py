@@ -127,9 +127,9 @@ def save(d: Decoded, output: str | Path, fmt: str, header) -> None:
     if fmt == "pc2":
         mesh.write_pc2(output, d.positions, 0.0, 1.0)
     elif fmt == "usd":
-        from geovideo.codec.mesh import formats
+        from geovideo.codec.mesh import usd
 
-        formats.write_usd(output, d.positions, conn.faces, header.frame_rate, conn.texcoords, conn.corner_texcoords)
+        usd.write_usd(output, d.positions, conn.faces, header.frame_rate, conn.texcoords, conn.corner_texcoords)
     elif fmt == "npz" and conn is not None:
         np.savez(output, positions=d.positions, faces=conn.faces)
     elif fmt == "npz":

@@ -8,7 +8,7 @@ import pytest
 
 from geovideo.codec import GvsFile, clip, geometry_video, mesh
 from geovideo.codec.errors import MeshError
-from geovideo.codec.mesh import formats, synthetic
+from geovideo.codec.mesh import synthetic, usd
 from geovideo.codec.transform import NumpyTransform
 
 pygltflib = pytest.importorskip("pygltflib")
@@ -194,7 +194,7 @@ def test_usd_round_trip(tmp_path):
     v, f = synthetic.double_torus(8)
     tex = np.random.default_rng(0).random((len(f) * 3, 2)).astype(np.float32)
     corners = np.arange(len(f) * 3).reshape(-1, 3)
-    formats.write_usd(tmp_path / "a.usda", v, f, 24.0, tex, corners)
+    usd.write_usd(tmp_path / "a.usda", v, f, 24.0, tex, corners)
     seq = mesh.load(tmp_path / "a.usda")
     assert seq.frames == 8 and np.array_equal(seq.faces, f)
     assert np.array_equal(seq.vertices, v.astype(np.float32).astype(np.float64))

@@ -1,5 +1,5 @@
 """Animated meshes: the sequence and its checks (``sequence``), files in and out (``files``;
-glTF and USD in ``formats``), built-in test animations (``synthetic``)."""
+glTF in ``gltf``, USD in ``usd``, their limits in ``formats``), built-in test animations (``synthetic``)."""
 
 from geovideo.codec.mesh.files import (
     load,

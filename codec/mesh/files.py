@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from geovideo.codec.errors import MeshError
+from geovideo.codec.mesh.formats import GLTF_SUFFIXES, USD_SUFFIXES
 from geovideo.codec.mesh.sequence import Sequence
 
 PC2_MAGIC = b"POINTCACHE2\0"
@@ -165,14 +166,18 @@ def mesh_files(spec: str | Path) -> list[Path]:
 
 def load(spec: str | Path, frame_rate: float = 30.0) -> Sequence:
     """Load MESHES: a folder or glob of OBJ frames, an OBJ with a sibling ``.pc2``, a glTF
-    (posed at ``frame_rate``) or a USD file (``formats``)."""
+    (posed at ``frame_rate``, ``gltf``) or a USD file (``usd``)."""
     suffix = Path(spec).suffix.lower()
-    if suffix in (".glb", ".gltf", ".usd", ".usda", ".usdc"):
-        from geovideo.codec.mesh import formats
-
+    if suffix in GLTF_SUFFIXES + USD_SUFFIXES:
         if not Path(spec).is_file():
             raise MeshError(f"{spec}: does not exist")
-        return formats.read_gltf(spec, frame_rate) if suffix in formats.GLTF_SUFFIXES else formats.read_usd(spec)
+        if suffix in GLTF_SUFFIXES:
+            from geovideo.codec.mesh import gltf
+
+            return gltf.read_gltf(spec, frame_rate)
+        from geovideo.codec.mesh import usd
+
+        return usd.read_usd(spec)
     files = mesh_files(spec)
     if len(files) == 1 and files[0].with_suffix(".pc2").is_file():
         vertices, faces, tex = read_textured_obj(files[0])

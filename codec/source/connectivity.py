@@ -8,14 +8,13 @@ source decodes closed (a vertex on the cut takes one side of it, always the same
 
 Layout of the block (FORMAT.md, "Connectivity block"): a small fixed part, then lzma
 streams (raw LZMA2, no container) of the integer arrays, each transformed first so that it
-compresses (``_pack_indices``); sizes come from the fixed part and the header, never from
+compresses (``packing``); sizes come from the fixed part and the header, never from
 the compressed data, so a decoder's allocations are bounded before it inflates anything.
 """
 
 from __future__ import annotations
 
 import functools
-import lzma
 import struct
 from dataclasses import dataclass
 
@@ -23,15 +22,22 @@ import numpy as np
 
 from geovideo.codec.errors import FormatError
 from geovideo.codec.remesh import charts
+from geovideo.codec.source import face_walk
+from geovideo.codec.source.packing import (
+    METHODS,
+    best_indices,
+    deflate,
+    inflate,
+    pack_indices,
+    unpack_indices,
+    unzigzag,
+    zigzag,
+)
 
 FIXED = struct.Struct("<IIBBBBI")  # faces F, texcoords K, uv bits, orientation, vt method, flags, parts
 PART = struct.Struct("<I")  # compressed length of each stream that follows
-FILTERS = [{"id": lzma.FILTER_LZMA2, "preset": 9 | lzma.PRESET_EXTREME}]
 MAX_FACES = 1 << 26
 MAX_TEXCOORDS = 1 << 26
-METHODS = ("plain", "delta", "fresh")  # how an index array is made compressible (_pack_indices)
-NEAR = 32  # candidates a face corner is ranked among (_candidates)
-ESCAPE = 255  # a rank byte that says: the corner is in the escape stream instead
 
 
 @dataclass
@@ -145,232 +151,6 @@ def orientation(q: np.ndarray, faces: np.ndarray) -> int:
     return 1 if np.sum(cross > 0) >= np.sum(cross < 0) else -1
 
 
-def _candidates(q: np.ndarray, centre2: np.ndarray, first: np.ndarray, other: np.ndarray | None, sign: int):
-    """``(F, NEAR)``: each face's candidates for a corner, by rank: vertices after ``first``
-    (the face's smallest) sorted by (squared distance of 2 q[x] to ``centre2``, x), -1 where
-    there are no more. For the third corner, ``other`` is the second: candidates are then
-    also not it and on the face's side (``sign``) of the edge first -> other. Only points
-    strictly nearer than the NEAR-th nearest of all count, so the ranks do not depend on
-    how the search breaks ties."""
-    from scipy.spatial import cKDTree
-
-    V = len(q)
-    k = min(NEAR, V)
-    _, idx = cKDTree(2 * q.astype(np.float64)).query(centre2.astype(np.float64), k=k)
-    idx = np.asarray(idx).reshape(len(centre2), k)
-    d2 = np.sum((2 * q[idx] - centre2[:, None, :]) ** 2, axis=-1)  # exact integers, (F, k)
-    limit = d2.max(axis=1) if k == NEAR else np.full(len(centre2), np.iinfo(np.int64).max)
-    ok = (idx > first[:, None]) & (d2 < limit[:, None])
-    if other is not None:
-        a, b, x = q[first], q[other], q[idx]
-        cross = (b[:, 0] - a[:, 0])[:, None] * (x[..., 1] - a[:, None, 1]) - (b[:, 1] - a[:, 1])[:, None] * (
-            x[..., 0] - a[:, None, 0]
-        )
-        ok &= (idx != other[:, None]) & (np.sign(cross) == sign)
-    order = np.lexsort((np.where(ok, idx, V), np.where(ok, d2, np.iinfo(np.int64).max)), axis=1)
-    return np.where(np.take_along_axis(ok, order, 1), np.take_along_axis(idx, order, 1), -1)
-
-
-def _walk(q: np.ndarray, a: np.ndarray, near: np.ndarray, sign: int, faces=None, ranks=None, escapes=None):
-    """The faces' corners b and c in canonical order, each as a rank among candidates the
-    decoder knows at that point (FORMAT.md, "face ranks"): first the vertices that the faces
-    so far make likely (for b, the other ends of open edges into a; for c, the common
-    neighbours of a and b, then their other neighbours), then the ``near`` ones
-    (``_candidates``: nearest the first corner in the square). With ``faces`` it encodes:
-    returns (ranks bytes, escapes list); with ``ranks`` and ``escapes`` it decodes: returns
-    the faces (``FormatError`` where a rank names none)."""
-    F = len(a)
-    qx, qy = q[:, 0].tolist(), q[:, 1].tolist()
-    seen: set[tuple[int, int]] = set()  # directed edges of the faces so far
-    around: dict[int, set[int]] = {}  # v -> its neighbours in the faces so far
-    decoding = faces is None
-    code, esc = bytearray(), []
-    result = np.empty((F, 3), np.int64) if decoding else faces
-    pos = e = 0
-    near_l = near.tolist()
-    for i in range(F):
-        ai = int(a[i])
-        known = sorted(
-            (x for x in around.get(ai, ()) if x > ai and (x, ai) in seen and (ai, x) not in seen),
-            key=lambda x, ai=ai: ((qx[x] - qx[ai]) ** 2 + (qy[x] - qy[ai]) ** 2, x),
-        )
-        rest = functools.partial(_rest_b, near_l[i], ai, seen, known)
-        if decoding:
-            bi, pos, e = _pick(ranks, pos, known, rest, escapes, e, ai, len(qx))
-        else:
-            bi = int(faces[i, 1])
-            _rank(code, esc, bi, known, rest, ai)
-        around_a, around_b = around.get(ai, set()), around.get(bi, set())
-        third = functools.partial(_third, qx, qy, ai, bi, sign, seen)
-        # a common neighbour of a and b (most often the third corner) first, then their others
-        known_c = third(around_a | around_b, around_a & around_b)
-        rest = functools.partial(_rest_c, third, near_l[i], known_c)
-        if decoding:
-            ci, pos, e = _pick(ranks, pos, known_c, rest, escapes, e, ai, len(qx))
-            if ci == bi or ci <= ai or bi <= ai:
-                raise FormatError("connectivity block: a face's corners are not distinct")
-            result[i] = ai, bi, ci
-        else:
-            ci = int(faces[i, 2])
-            _rank(code, esc, ci, known_c, rest, ai)
-        for u, v in ((ai, bi), (bi, ci), (ci, ai)):
-            seen.add((u, v))
-            around.setdefault(u, set()).add(v)
-            around.setdefault(v, set()).add(u)
-    return result if decoding else (bytes(code), esc)
-
-
-def _rest_b(near_row: list, a: int, seen: set, known: list) -> list:
-    """The second corner's candidates after ``known``: the nearest, unless a -> x was seen."""
-    return [x for x in near_row if x >= 0 and (a, x) not in seen and x not in known]
-
-
-def _third(qx: list, qy: list, a: int, b: int, sign: int, seen: set, pool, first=()) -> list:
-    """The vertices of ``pool`` that can close the face a -> b on its side: those in
-    ``first`` before the others, each group nearest the edge's middle first (ties by index)."""
-    ax, ay, bx, by = qx[a], qy[a], qx[b], qy[b]
-    dx, dy, sx, sy = bx - ax, by - ay, ax + bx, ay + by
-    positive = sign > 0
-    keyed = [
-        (y not in first, (2 * qx[y] - sx) ** 2 + (2 * qy[y] - sy) ** 2, y) for y in pool
-        if y > a and y != b and (dx * (qy[y] - ay) - dy * (qx[y] - ax) > 0) == positive
-        and (b, y) not in seen and (y, a) not in seen
-    ]  # fmt: skip
-    keyed.sort()
-    return [k[2] for k in keyed]
-
-
-def _rest_c(third, near_row: list, known: list) -> list:
-    return third([y for y in near_row if y >= 0 and y not in known])
-
-
-def _rank(code: bytearray, esc: list, x: int, known: list, rest, first: int) -> None:
-    """Append the rank of ``x`` among ``known`` then ``rest()`` (built only when needed), or
-    an escape."""
-    if x in known:
-        k = known.index(x)
-    else:
-        r = rest()
-        k = len(known) + r.index(x) if x in r else ESCAPE
-    if k >= ESCAPE:
-        code.append(ESCAPE)
-        esc.append(x - first - 1)
-    else:
-        code.append(k)
-
-
-def _pick(ranks, pos: int, known: list, rest, escapes, e: int, first: int, limit: int) -> tuple[int, int, int]:
-    """The vertex that rank ``ranks[pos]`` names (the inverse of ``_rank``), below ``limit``."""
-    if pos >= len(ranks):
-        raise FormatError("connectivity block: face ranks end early")
-    k = int(ranks[pos])
-    if k == ESCAPE:
-        if e >= len(escapes) or first + 1 + int(escapes[e]) >= limit:
-            raise FormatError("connectivity block: a face escape is missing or names no vertex")
-        return first + 1 + int(escapes[e]), pos + 1, e + 1
-    if k < len(known):
-        return known[k], pos + 1, e
-    r = rest()
-    if k - len(known) >= len(r):
-        raise FormatError("connectivity block: a face corner's rank names no vertex")
-    return r[k - len(known)], pos + 1, e
-
-
-def _encode_faces(faces: np.ndarray, q: np.ndarray, sign: int) -> list[bytes]:
-    """Canonical ``faces`` as three streams: faces per smallest vertex, the corners' ranks
-    (``_walk``) and the escapes."""
-    a = faces[:, 0]
-    counts = np.bincount(a, minlength=len(q))
-    code, esc = _walk(q, a, _candidates(q, 2 * q[a], a, None, sign), sign, faces=faces)
-    return [
-        _deflate(_pack_indices(counts, "plain")), _deflate(code),
-        _deflate(_pack_indices(np.asarray(esc, np.int64), "plain")),
-    ]  # fmt: skip
-
-
-def _decode_faces(streams: list[bytes], q: np.ndarray, F: int, sign: int) -> np.ndarray:
-    V = len(q)
-    counts = _unpack_indices(_inflate(streams[0], 4 * V, "face counts"), V, "plain", F + 1, "face count")
-    if counts.sum() != F:
-        raise FormatError(f"connectivity block: face counts add up to {counts.sum()}, not {F}")
-    a = np.repeat(np.arange(V), counts)
-    ranks = np.frombuffer(_inflate(streams[1], 2 * F, "face ranks"), np.uint8)
-    n_esc = int(np.sum(ranks == ESCAPE))
-    escapes = _unpack_indices(_inflate(streams[2], 4 * n_esc, "face escapes"), n_esc, "plain", V, "face escape")
-    return _walk(q, a, _candidates(q, 2 * q[a], a, None, sign), sign, ranks=ranks, escapes=escapes.tolist())
-
-
-# ---------------------------------------------------------------- the block
-
-
-def _deflate(data: bytes) -> bytes:
-    return lzma.compress(data, format=lzma.FORMAT_RAW, filters=FILTERS)
-
-
-def _inflate(data: bytes, size: int, what: str) -> bytes:
-    """Exactly ``size`` bytes from an lzma stream; ``FormatError`` naming ``what`` otherwise."""
-    d = lzma.LZMADecompressor(format=lzma.FORMAT_RAW, filters=FILTERS)
-    try:
-        out = d.decompress(data, max_length=size)
-    except lzma.LZMAError as e:
-        raise FormatError(f"connectivity block: {what} is corrupt ({e})") from None
-    if len(out) != size or not d.eof:
-        raise FormatError(f"connectivity block: {what} does not hold {size} bytes")
-    return out
-
-
-def _zigzag(d: np.ndarray) -> np.ndarray:
-    return ((d << 1) ^ (d >> 63)).astype(np.uint64)
-
-
-def _unzigzag(z: np.ndarray) -> np.ndarray:
-    z = z.astype(np.int64)
-    return (z >> 1) ^ -(z & 1)
-
-
-def _pack_indices(idx: np.ndarray, method: str) -> bytes:
-    """Flat non-negative indices as little-endian uint32, after ``method``: ``plain`` as they
-    are, ``delta`` each minus the one before (zigzag), ``fresh`` the distance below one past
-    the largest so far (0 for an index never seen, in files numbered by first use)."""
-    flat = idx.ravel().astype(np.int64)
-    if method == "delta":
-        flat = _zigzag(np.diff(flat, prepend=0)).astype(np.int64)
-    elif method == "fresh":
-        top = np.maximum.accumulate(np.concatenate([[-1], flat[:-1]])) + 1
-        flat = _zigzag(top - flat).astype(np.int64)
-    if flat.size and flat.max() >= 1 << 32:
-        raise ValueError("index too large")
-    # byte planes, most significant last: the high bytes of small numbers are runs of zeros
-    return flat.astype("<u4").view(np.uint8).reshape(-1, 4).T.tobytes()
-
-
-def _unpack_indices(data: bytes, count: int, method: str, limit: int, what: str) -> np.ndarray:
-    planes = np.frombuffer(data, np.uint8).reshape(4, count)
-    flat = np.ascontiguousarray(planes.T).view("<u4").ravel().astype(np.int64)
-    if method == "delta":
-        flat = np.cumsum(_unzigzag(flat))
-    elif method == "fresh":
-        out = np.empty(count, np.int64)
-        d, top = _unzigzag(flat), 0
-        for i in range(count):  # sequential by nature: each index moves the top of the next
-            v = top - int(d[i])
-            if not 0 <= v < limit:
-                raise FormatError(f"connectivity block: {what} {i} is {v}, outside 0..{limit - 1}")
-            out[i] = v
-            top = max(top, v + 1)
-        return out
-    if count and (flat.min() < 0 or flat.max() >= limit):
-        raise FormatError(f"connectivity block: {what} outside 0..{limit - 1}")
-    return flat
-
-
-def _best_indices(idx: np.ndarray) -> tuple[int, bytes]:
-    """The method (index into METHODS) whose stream compresses smallest, and that stream."""
-    packed = [_deflate(_pack_indices(idx, m)) for m in METHODS]
-    best = int(np.argmin([len(p) for p in packed]))
-    return best, packed[best]
-
-
 def pack(conn: Connectivity) -> bytes:
     """The connectivity block's bytes (FORMAT.md)."""
     faces, V = np.asarray(conn.faces, np.int64), conn.vertices
@@ -382,20 +162,20 @@ def pack(conn: Connectivity) -> bytes:
     q = np.rint(np.clip(conn.uv, 0, 1) * scale).astype(np.int64)  # (V, 2)
     faces, ct = canonical(faces, conn.corner_texcoords)
     sign = orientation(q, faces)
-    uv_stream = _deflate(_pack_indices(_zigzag(np.diff(q, axis=0, prepend=0)).astype(np.int64).T, "plain"))
-    streams = [uv_stream, *_encode_faces(faces, q, sign)]
+    uv_stream = deflate(pack_indices(zigzag(np.diff(q, axis=0, prepend=0)).astype(np.int64).T, "plain"))
+    streams = [uv_stream, *face_walk.encode(faces, q, sign)]
     K, vt_method, flags = 0, 0, 0
     if conn.texcoords is not None:
         tc = np.asarray(conn.texcoords, "<f4")
         K = len(tc)
         if ct is None or not 1 <= K <= MAX_TEXCOORDS or ct.shape != faces.shape or ct.min() < 0 or ct.max() >= K:
             raise ValueError("texture coordinates must be (K, 2) with (F, 3) corner indices into them")
-        vt_method, vt_stream = _best_indices(ct)
+        vt_method, vt_stream = best_indices(ct)
         # float32 bit patterns as byte planes, then lzma: exact, and the exponents compress
-        streams += [vt_stream, _deflate(tc.view(np.uint8).reshape(-1, 4).T.tobytes())]
+        streams += [vt_stream, deflate(tc.view(np.uint8).reshape(-1, 4).T.tobytes())]
         flags |= 1
     if conn.twins is not None:
-        streams.append(_deflate(_pack_indices(np.arange(V) - np.asarray(conn.twins, np.int64), "plain")))
+        streams.append(deflate(pack_indices(np.arange(V) - np.asarray(conn.twins, np.int64), "plain")))
         flags |= 4
     if conn.charts is not None:
         streams.append(np.asarray(conn.charts, "<u2").tobytes())  # (row, column, side) per tile, as they are
@@ -450,22 +230,22 @@ def unpack(data: bytes, vertices: int, size: int) -> Connectivity:
     if vertices < 3:
         raise FormatError("connectivity block: the header gives fewer than 3 source vertices")
     (F, K, bits, orient, vt_method, flags, parts), streams = _split(data)
-    q = _unpack_indices(_inflate(streams[0], 8 * vertices, "uv"), 2 * vertices, "plain", 1 << 32, "uv")
-    q = np.cumsum(_unzigzag(q.reshape(2, vertices).T), axis=0)
+    q = unpack_indices(inflate(streams[0], 8 * vertices, "uv"), 2 * vertices, "plain", 1 << 32, "uv")
+    q = np.cumsum(unzigzag(q.reshape(2, vertices).T), axis=0)
     scale = (1 << bits) - 1
     if q.min() < 0 or q.max() > scale:
         raise FormatError("connectivity block: a uv coordinate lies outside the square")
-    faces = _decode_faces(streams[1:4], q, F, 1 if orient else -1)
+    faces = face_walk.decode(streams[1:4], q, F, 1 if orient else -1)
     conn = Connectivity(faces, q / scale, bits)
     if flags & 1:
-        ct = _unpack_indices(_inflate(streams[4], 12 * F, "vt indices"), 3 * F, METHODS[vt_method], K, "vt index")
-        tc = np.frombuffer(_inflate(streams[5], 8 * K, "vt"), np.uint8).reshape(4, 2 * K).T.copy()
+        ct = unpack_indices(inflate(streams[4], 12 * F, "vt indices"), 3 * F, METHODS[vt_method], K, "vt index")
+        tc = np.frombuffer(inflate(streams[5], 8 * K, "vt"), np.uint8).reshape(4, 2 * K).T.copy()
         tc = tc.view("<f4").reshape(K, 2)
         if not np.all(np.isfinite(tc)):
             raise FormatError("connectivity block: a texture coordinate is not finite")
         conn.texcoords, conn.corner_texcoords = tc.astype(np.float32), ct.reshape(F, 3)
     if flags & 4:
-        d = _unpack_indices(_inflate(streams[6 if flags & 1 else 4], 4 * vertices, "twins"), vertices, "plain",
+        d = unpack_indices(inflate(streams[6 if flags & 1 else 4], 4 * vertices, "twins"), vertices, "plain",
                             vertices, "twin")  # fmt: skip
         twins = np.arange(vertices) - d
         if twins.min() < 0 or np.any(twins[twins] != twins):
