@@ -21,7 +21,7 @@ from geovideo.codec.container import ClipHeader, GofEntry
 from geovideo.codec.remesh import charts
 from geovideo.codec.source import connectivity, refine
 from geovideo.codec.source.connectivity import Connectivity
-from geovideo.codec.transform import default_transform, dwt, footprint
+from geovideo.codec.transform import Transform, default_transform, dwt, footprint
 
 DEFAULT_PLANES = 22
 """Bit-planes below the largest coefficient of the clip that the full stream codes: enough
@@ -334,7 +334,7 @@ def prefix_for_bpv(header: ClipHeader, gofs: list[GofEntry], bpv: float, index_b
 class ClipDecoder:
     """Decodes GOFs of one clip from whatever prefix of their payload is at hand."""
 
-    def __init__(self, header: ClipHeader, transform=None):
+    def __init__(self, header: ClipHeader, transform: Transform | None = None):
         self.header = header
         self.transform = transform or default_transform()
         self._buffers: dict[tuple, tuple[np.ndarray, bytearray]] = {}
@@ -352,7 +352,7 @@ class ClipDecoder:
         return refine.Layout.for_uv(self.header.source.uv, self.header.source.twins)
 
     def decode_source(
-        self, k: int, data: bytes, processor: post.PostProcessor | None = None, lod: int = 0
+        self, k: int, data: bytes, processor: post.Processor | None = None, lod: int = 0
     ) -> tuple[np.ndarray, np.ndarray, speck.DecodeInfo]:
         """GOF ``k`` at the source vertices from a prefix of its payload: ``(positions (t, V, 3)
         float32, frames (t, H, W, 3), info)``. Within the geometry video's bytes the frames are
@@ -364,7 +364,7 @@ class ClipDecoder:
         return (samples if offsets is None else samples + offsets), frames, info
 
     def decode_source_parts(
-        self, k: int, data: bytes, processor: post.PostProcessor | None = None, lod: int = 0
+        self, k: int, data: bytes, processor: post.Processor | None = None, lod: int = 0
     ) -> tuple[np.ndarray, np.ndarray | None, speck.DecodeInfo]:
         """``decode_source`` as a renderer takes it, which samples the frames itself:
         ``(frames, offsets (t, V, 3) or None, info)``, the offsets being the refinement."""
@@ -389,7 +389,7 @@ class ClipDecoder:
         return frames, at, offsets, info
 
     def decode_gof(
-        self, k: int, data: bytes, processor: post.PostProcessor | None = None, lod: int = 0
+        self, k: int, data: bytes, processor: post.Processor | None = None, lod: int = 0
     ) -> tuple[np.ndarray, speck.DecodeInfo]:
         """Frames ``(t, H, W, 3)`` float32 of GOF ``k`` from a prefix of its payload, after
         ``processor`` (a ``post.PostProcessor``) when given: on the device, right after the

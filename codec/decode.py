@@ -13,7 +13,7 @@ import numpy as np
 from geovideo.codec import mesh, post
 from geovideo.codec.clip import ClipDecoder, prefix_for_bpv
 from geovideo.codec.container import GvsFile
-from geovideo.codec.post import PostProcessor
+from geovideo.codec.post import Processor
 from geovideo.codec.transform import Transform
 
 
@@ -55,7 +55,7 @@ def cuts(f: GvsFile, bpv: float | None = None, fraction: float = 1.0) -> list[in
 
 
 def gof(
-    dec: ClipDecoder, f: GvsFile, k: int, nbytes: int, processor: PostProcessor | None = None, source: bool = False
+    dec: ClipDecoder, f: GvsFile, k: int, nbytes: int, processor: Processor | None = None, source: bool = False
 ) -> Decoded:
     """GOF ``k`` of ``f`` decoded from its first ``nbytes`` payload bytes and post-processed
     by ``processor``: at the source vertices (``source``; the file must carry the source
@@ -76,7 +76,7 @@ def decode_file(
     f: GvsFile,
     gof_bytes: list[int],
     source: bool = False,
-    processor: PostProcessor | None = None,
+    processor: Processor | None = None,
     transform: Transform | None = None,
 ) -> Decoded:
     """Every GOF ``f`` holds bytes of, each from its first ``gof_bytes[k]`` bytes (``cuts``),

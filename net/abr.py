@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 
 class ThroughputEstimator:
@@ -72,6 +73,26 @@ class Download:
     seconds: float  # from the request to its last byte
     abandoned: bool
     latency: float = 0.0  # from the request to its first byte
+
+
+class Rule(Protocol):
+    """What a session asks of an ABR rule (module docstring); ``EmbeddedRule`` is ours, the
+    ladder rules dash.js's."""
+
+    prefix_is_playable: bool  # whether a GOF cut short still shows (an embedded stream) or waits whole
+    max_buffer: float  # seconds of video ahead beyond which nothing new is fetched
+
+    def choose(self, gof: int, length: int, buffer_s: float, link: ThroughputEstimator, points=()) -> int | None:
+        """Bytes of GOF ``gof`` (``length`` in all; ``points`` its index breakpoints) to fetch, or None: not yet."""
+        ...
+
+    def top_up(self, held: dict, buffer_s: float, link: ThroughputEstimator) -> tuple[int, int] | None:
+        """``(play index, bytes wanted)`` of a buffered GOF to refine, or None."""
+        ...
+
+    def on_buffer(self, buffer_s: float) -> None: ...
+
+    def on_download(self, d: Download) -> None: ...
 
 
 class EmbeddedRule:

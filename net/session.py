@@ -17,7 +17,7 @@ import asyncio
 import math
 from dataclasses import dataclass, field
 
-from .abr import Download, ThroughputEstimator, rms_at
+from .abr import Download, Rule, ThroughputEstimator, rms_at
 from .client import FIRST_REQUEST, RangeFetcher, RemoteClip
 from .shaping import now
 
@@ -51,7 +51,7 @@ class Session:
     """``fetcher``: what the bytes come through, a :class:`RangeFetcher` for ``url`` unless
     given (the simulator's link, :class:`geovideo.net.simulate.SimulatedLink`, is one too)."""
 
-    def __init__(self, url: str, rule, duration_s: float, sink=None, startup_wait: float = 0.8, fetcher=None):
+    def __init__(self, url: str, rule: Rule, duration_s: float, sink=None, startup_wait: float = 0.8, fetcher=None):
         self.url, self.rule, self.duration_s, self.sink = url, rule, duration_s, sink
         self.fetcher = fetcher
         self.startup_wait = startup_wait

@@ -5,9 +5,9 @@ limits (``limits``)."""
 
 from geovideo.codec.post.limits import smoothing_limits
 from geovideo.codec.post.side import ALWAYS, SideInfo, pack_side, side_info, unpack_side
-from geovideo.codec.post.steps import STEPS, PostProcessor, frame_faces, parse_steps, processor
+from geovideo.codec.post.steps import STEPS, PostProcessor, Processor, frame_faces, parse_steps, processor
 
 __all__ = [
-    "ALWAYS", "STEPS", "PostProcessor", "SideInfo", "frame_faces", "pack_side", "parse_steps", "processor",
+    "ALWAYS", "STEPS", "PostProcessor", "Processor", "SideInfo", "frame_faces", "pack_side", "parse_steps", "processor",
     "side_info", "smoothing_limits", "unpack_side",
 ]  # fmt: skip

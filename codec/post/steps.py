@@ -7,6 +7,8 @@ buffer of each GOF.
 
 from __future__ import annotations
 
+from typing import Any, Protocol
+
 import numpy as np
 
 from geovideo.codec import mesh
@@ -29,6 +31,25 @@ def parse_steps(spec: str) -> tuple[str, ...]:
     if bad:
         raise ValueError(f"unknown post-processing step {bad[0]!r} (choose from {', '.join(STEPS)}, all, none)")
     return tuple(s for s in STEPS if s in steps)
+
+
+class Processor(Protocol):
+    """What a decoder asks of post-processing (``PostProcessor`` is the one we have): frames in,
+    frames out, on the host or where the inverse transform left them on the device."""
+
+    cl: Any  # the OpenCL processor (``post_cl.PostCL``) whose queue ``enqueue`` runs on, or None
+
+    def apply(self, frames: np.ndarray, k: int | None = None, nbytes: int | None = None) -> np.ndarray:
+        """GOF ``k``'s ``frames (T, N, N, 3)``, decoded from ``nbytes`` bytes, post-processed."""
+        ...
+
+    def enqueue(self, buffer, frames: int, k: int | None = None, nbytes: int | None = None) -> None:
+        """``apply`` on a device buffer ``(3, frames, N, N)`` in place, on ``cl``'s queue."""
+        ...
+
+    def faces(self, frames: np.ndarray) -> np.ndarray | None:
+        """The index buffer of a GOF's post-processed frames, or None (each frame's quads split)."""
+        ...
 
 
 class PostProcessor:
