@@ -384,6 +384,7 @@ class ClipDecoder:
         if not refined:
             return frames, at, None, info
         n = h.gof_frames(k)
+        assert at is not None  # sampled whenever refined
         offsets = refine.decode(data[head:], n, self._layout, h.refine_step, _synthesis(h, n),
                                 refine.local_frames(at, h.source.faces, h.source.twins))  # fmt: skip
         return frames, at, offsets, info
@@ -409,11 +410,11 @@ class ClipDecoder:
         plan = _gof_plan(self.header, coeffs.shape[1])
         dwt.lod_shape(plan, lod)  # ValueError past the transform's depth
         queue = self.transform.queue
-        on_device = processor is not None and processor.cl is not None and queue is processor.cl.queue
-        then = {"then": lambda buf: processor.enqueue(buf, coeffs.shape[1], k, len(data))} if on_device else {}
-        if lod:
-            then["lod"] = lod
-        samples = self.transform.inverse(coeffs, plan, scale=self.header.step, **then)
+        on_queue = processor is not None and processor.cl is not None and queue is processor.cl.queue
+        device = processor if on_queue else None
+        on_device = device is not None
+        then = None if device is None else (lambda buf: device.enqueue(buf, coeffs.shape[1], k, len(data)))
+        samples = self.transform.inverse(coeffs, plan, scale=self.header.step, then=then, lod=lod)
         frames = np.moveaxis(samples, 0, 3)
         if processor is not None and not on_device:
             # stitching and smoothing commute with the shift to the centre

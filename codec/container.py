@@ -126,7 +126,8 @@ class ClipHeader:
 
     @property
     def center(self) -> tuple[float, float, float]:
-        return tuple((a + b) / 2 for a, b in zip(self.bbox_min, self.bbox_max))
+        (x0, y0, z0), (x1, y1, z1) = self.bbox_min, self.bbox_max
+        return (x0 + x1) / 2, (y0 + y1) / 2, (z0 + z1) / 2
 
     @property
     def diagonal(self) -> float:
@@ -266,7 +267,8 @@ def parse(
     checked on first use (``ClipHeader.source``).
     """
     length = header_length(prefix)
-    _check(length is not None and len(prefix) >= length, "file too short for its header and index")
+    if length is None or len(prefix) < length:
+        raise FormatError("file too short for its header and index")
     f = HEADER.unpack_from(prefix)
     stored = CRC.unpack_from(prefix, length - CRC.size)[0]
     _check(zlib.crc32(prefix[: length - CRC.size]) == stored, "header or index corrupt (CRC mismatch)")
@@ -350,7 +352,8 @@ class GvsFile:
             fh.seek(0)
             first = fh.read(HEADER.size)
             length = header_length(first)
-            _check(length is not None and length <= self.size, "file too short for its header and index")
+            if length is None or length > self.size:
+                raise FormatError("file too short for its header and index")
             index = first + fh.read(length - len(first))
             self.header, self.gofs = parse(index, self.size, partial=True, unpack_source=unpack_source)
         self.index_bytes = length

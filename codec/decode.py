@@ -123,12 +123,13 @@ def save(d: Decoded, output: str | Path, fmt: str, header) -> None:
     frames; or an npz ('positions' and 'faces' of the source mesh, else the grid's 'frames'
     and the source's 'vertices' count). ``ValueError`` when the format cannot hold ``d``."""
     check_output(output, fmt, d.source)
-    conn = header.source if d.source else None
+    conn = header.source if d.source else None  # check_output: pc2 and usd have it
     if fmt == "pc2":
         mesh.write_pc2(output, d.positions, 0.0, 1.0)
     elif fmt == "usd":
         from geovideo.codec.mesh import usd
 
+        assert conn is not None
         usd.write_usd(output, d.positions, conn.faces, header.frame_rate, conn.texcoords, conn.corner_texcoords)
     elif fmt == "npz" and conn is not None:
         np.savez(output, positions=d.positions, faces=conn.faces)

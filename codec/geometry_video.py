@@ -20,6 +20,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy import sparse
@@ -118,7 +119,7 @@ def _convert(seq: Sequence, size: int, cut_rounds: int, stretch_frames: int, pro
         features = sampling.pixel_features(smp, sub[0], seq.faces, curvature)
         uv = connectivity.quantize_uv(connectivity.source_uv(res.disk.lift, res.uv, seq.vertices.shape[1]), bits)
         stretch, tiles = res.stretch, None
-        info = {"cut_edges": int(res.cut.sum()), "cut_rounds": res.rounds}
+        info: dict[str, Any] = {"cut_edges": int(res.cut.sum()), "cut_rounds": res.rounds}
     else:
         smp, features, uv, stretch, tiles, info = _charts(seq, sub, parts, size, cut_rounds, curvature, say)
         times["cut and parametrize"] = time.perf_counter() - t0
@@ -161,7 +162,7 @@ def _charts(seq: Sequence, sub: np.ndarray, parts: list[np.ndarray], size: int, 
         found.append((verts, faces, res, area))
         say(f"part {k + 1}/{len(parts)}: {len(verts)} vertices, {int(res.cut.sum())} cut edges, "
             f"stretch {res.stretch:.4f}")  # fmt: skip
-    tiles = charts.layout([f[3] for f in found], size)
+    tiles = charts.layout(np.array([f[3] for f in found]), size)
     say(
         f"{len(tiles)} charts packed on {size}x{size}: tiles of {', '.join(str(n) for n in tiles[:8, 2])}"
         + (" ..." if len(tiles) > 8 else "")
@@ -183,7 +184,8 @@ def _charts(seq: Sequence, sub: np.ndarray, parts: list[np.ndarray], size: int, 
     smp = sampling.Sampler(size, matrix.tocsr(), None, charts.Fill.of(tiles, size))
     weights = np.array([f[3] for f in found])
     stretch = float(np.sum(weights * [f[2].stretch for f in found]) / weights.sum())
-    info = {"cut_edges": sum(int(f[2].cut.sum()) for f in found), "cut_rounds": max(f[2].rounds for f in found)}
+    info: dict[str, Any] = {"cut_edges": sum(int(f[2].cut.sum()) for f in found),
+                            "cut_rounds": max(f[2].rounds for f in found)}  # fmt: skip
     return smp, features, uv, stretch, tiles, info
 
 
@@ -191,7 +193,7 @@ def _charts(seq: Sequence, sub: np.ndarray, parts: list[np.ndarray], size: int, 
 
 
 def save(path: str | Path, gv: GeometryVideo) -> None:
-    extra = {}
+    extra: dict[str, Any] = {}
     if gv.partners is not None:
         extra["partners"] = gv.partners
     if gv.features is not None:

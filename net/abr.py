@@ -59,7 +59,7 @@ class ThroughputEstimator:
     def estimate(self) -> float | None:
         """Bits per second (None without a prior, before the first sample)."""
         fast, slow = self._average(0), self._average(1)
-        return None if fast is None else min(fast, slow)
+        return None if fast is None or slow is None else min(fast, slow)
 
     @property
     def slow(self) -> float | None:
@@ -119,6 +119,7 @@ class EmbeddedRule:
     def choose(self, gof: int, length: int, buffer_s: float, link: ThroughputEstimator, points=()) -> int:
         """``points``: the GOF's index breakpoints, (bytes, MSE)."""
         rate = link.slow if buffer_s >= self.target else link.estimate
+        rate = 0.0 if rate is None else rate  # only an estimator without a prior, before its first sample
         level = min(1.0, 0.5 + 0.5 * buffer_s / self.target)
         seconds = max(self.gof_seconds * level - (link.rtt or 0.0), self.gof_seconds / 4)
         budget = max(512, self.safety * rate * seconds / 8)
@@ -136,7 +137,7 @@ class EmbeddedRule:
         further, or a round trip's worth where that is more."""
         if buffer_s < self.target or not held:
             return None
-        step = max(4096, link.estimate * max(link.rtt or 0.0, self.gof_seconds / 8) / 8)
+        step = max(4096, (link.estimate or 0.0) * max(link.rtt or 0.0, self.gof_seconds / 8) / 8)
         open_ = [(rms_at(points, have), -k, have, points) for k, (have, points) in held.items()
                  if points and have < points[-1][0]]  # fmt: skip
         if not open_:
@@ -160,8 +161,8 @@ class DashThroughput(ThroughputEstimator):
         super().__init__(fast, slow, prior=None)
         self.safety = safety
 
-    def add(self, d: Download) -> None:
-        super().add(d.nbytes, d.seconds, d.latency)
+    def add_download(self, d: Download) -> None:
+        self.add(d.nbytes, d.seconds, d.latency)
 
     @property
     def safe(self) -> float | None:
@@ -197,6 +198,10 @@ class _Ladder:
         bps = self.INITIAL_BITRATE if bps is None else bps
         return max([i for i, r in enumerate(self.ladder) if r <= bps], default=0)
 
+    def pick(self, buffer_s: float) -> int | None:
+        """The rung to fetch next at ``buffer_s`` seconds buffered, or None: wait."""
+        raise NotImplementedError
+
     def choose(self, gof: int, length: int, buffer_s: float, link=None, points=()) -> int | None:
         rung = self.pick(buffer_s)
         if rung is None:
@@ -211,7 +216,7 @@ class _Ladder:
         pass
 
     def on_download(self, d: Download) -> None:
-        self.throughput.add(d)
+        self.throughput.add_download(d)
 
 
 class ThroughputRule(_Ladder):

@@ -115,6 +115,8 @@ class RangeFetcher:
         headers = {"Range": f"bytes={pos}-{end - 1}", "Accept-Encoding": "identity"}
         if self.etag:
             headers["If-Range"] = self.etag
+        if self.session is None:
+            raise RuntimeError("RangeFetcher used outside 'async with'")
         async with self.session.get(self.url, headers=headers) as resp:
             if resp.status == 416:
                 self._learn_size(resp.headers.get("Content-Range", ""), None)

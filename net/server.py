@@ -164,7 +164,7 @@ class Server:
         except OSError:  # gone since it was resolved
             self._resolved.pop(request.raw_path, None)
             stat = None
-        if stat is None:
+        if stat is None or path is None:
             return web.Response(status=404, text="not found\n", headers=CORS)
         size = stat.st_size
         etag = f'"{size:x}-{stat.st_mtime_ns:x}"'
@@ -189,7 +189,8 @@ class Server:
         try:
             await self._send(request, resp, path, first, last - first + 1)
         except (TimeoutError, ConnectionError):  # the client left, or stopped reading
-            request.transport and request.transport.close()
+            if request.transport is not None:
+                request.transport.close()
         return resp
 
     async def _send(self, request, resp, path: Path, offset: int, length: int) -> None:
@@ -222,7 +223,7 @@ async def _start(server: Server, host: str, port: int, sock: socket.socket | Non
     await runner.setup()
     site = web.SockSite(runner, sock) if sock is not None else web.TCPSite(runner, host, port)
     await site.start()
-    return runner, site._server.sockets[0].getsockname()[1]
+    return runner, runner.addresses[0][1]
 
 
 async def serve(server: Server, host: str = "127.0.0.1", port: int = 8000, ready=None, sock=None) -> None:
@@ -299,7 +300,8 @@ class BackgroundServer:
         return f"http://{self.host}:{self.port}"
 
     def __exit__(self, *exc) -> None:
-        asyncio.run_coroutine_threadsafe(self._runner.cleanup(), self._loop).result(timeout=10)
+        if self._runner is not None:
+            asyncio.run_coroutine_threadsafe(self._runner.cleanup(), self._loop).result(timeout=10)
         self._loop.call_soon_threadsafe(self._loop.stop)
         self._thread.join(timeout=10)
         self._loop.close()

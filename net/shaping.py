@@ -51,7 +51,8 @@ class Schedule:
 
     @classmethod
     def parse(cls, text: str, name: str = "trace") -> Schedule:
-        times, rates = [], []
+        times: list[float] = []
+        rates: list[float] = []
         for number, line in enumerate(text.splitlines(), 1):
             line = line.split("#", 1)[0].strip()
             if not line:

@@ -77,13 +77,15 @@ class SimulatedLink(RangeFetcher):
             return True
         await asyncio.sleep(self.rtt)
         last = min(end, len(self.data))
+        bucket = self.bucket
+        assert bucket is not None, "opened by __aenter__"
         while pos < last:
-            n = min(last - pos, int(min(CHUNK, max(1024, self.bucket.rate() * 0.05 / 8))))  # as the server cuts
+            n = min(last - pos, int(min(CHUNK, max(1024, bucket.rate() * 0.05 / 8))))  # as the server cuts
             try:
                 if deadline is None:
-                    await self.bucket.take(n)
+                    await bucket.take(n)
                 else:
-                    await asyncio.wait_for(self.bucket.take(n), max(0.0, deadline - now()))
+                    await asyncio.wait_for(bucket.take(n), max(0.0, deadline - now()))
             except TimeoutError:
                 return True  # abandoned at the deadline: what arrived is a valid prefix
             if not got:

@@ -85,10 +85,10 @@ def feed(rule, bps: float, n: int = 10, seconds: float = 0.5, latency: float = 0
 def test_dash_throughput_is_safe_smoothed_and_ignores_latency():
     t = DashThroughput()
     assert t.safe is None
-    t.add(Download(0, 62_500, 0.6, False, 0.1))  # 1 Mbit/s once the 0.1 s of latency is left out
+    t.add_download(Download(0, 62_500, 0.6, False, 0.1))  # 1 Mbit/s once the 0.1 s of latency is left out
     assert t.safe == pytest.approx(0.9e6)  # one sample, corrected for start-up, times the safety factor
     for _ in range(40):
-        t.add(Download(0, 12_500, 0.6, False, 0.1))  # a lasting drop to 200 kbit/s is believed
+        t.add_download(Download(0, 12_500, 0.6, False, 0.1))  # a lasting drop to 200 kbit/s is believed
     assert t.safe == pytest.approx(0.18e6, rel=0.02)
 
 

@@ -42,3 +42,16 @@ def test_every_codec_module_is_in_a_layer():
 def test_each_layer_imports_only_those_below_it():
     out = subprocess.run(["lint-imports", "--no-cache"], capture_output=True, text=True, cwd=ROOT)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-2000:]
+
+
+@pytest.mark.skipif(shutil.which("mypy") is None, reason="mypy not installed")
+def test_codec_and_net_type_check(tmp_path):
+    """mypy over geovideo.codec and geovideo.net, as installed: the repository's folders are
+    mapped onto the package's names (pyproject's package-dir) through links."""
+    (tmp_path / "geovideo").mkdir()
+    for name in ("codec", "net", "player"):
+        (tmp_path / "geovideo" / name).symlink_to(ROOT / name, target_is_directory=True)
+    args = ["mypy", "--config-file", str(ROOT / "pyproject.toml"), "--cache-dir", str(tmp_path / "cache"),
+            "-p", "geovideo.codec", "-p", "geovideo.net"]  # fmt: skip
+    out = subprocess.run(args, capture_output=True, text=True, cwd=tmp_path)
+    assert out.returncode == 0, out.stdout[-4000:] + out.stderr[-2000:]

@@ -68,7 +68,7 @@ def rate_distortion(
     which = np.arange(h.frames) if frames is None else np.asarray(frames)
     dec = clip.ClipDecoder(h, transform)
     cuts = [decode.cuts(gvs, r) for r in rates]
-    errors = [[] for _ in rates]
+    errors: list[list[metrics.FrameError]] = [[] for _ in rates]
     floor_errors = []
     for k, g in enumerate(gvs.gofs):
         first = k * h.gof_size
@@ -174,7 +174,8 @@ def plot(points: list[RatePoint], path: str, title: str = "", floor: RatePoint |
     ax.loglog([p.bpv for p in points], [p.rms for p in points], "o-", label="geovideo (3D-SPECK)")
     if floor is not None:
         ax.axhline(floor.rms, ls="--", color="gray", label=f"remeshing floor {floor.rms:.3g}")
-    ax.set_xticks([p.bpv for p in points], [f"{p.bpv:.3g}" for p in points])
+    rates = [p.bpv for p in points if p.bpv is not None]
+    ax.set_xticks(rates, [f"{b:.3g}" for b in rates])
     ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     ax.set_xlabel("bits per vertex per frame")
     ax.set_ylabel("RMS surface distance (model units)")

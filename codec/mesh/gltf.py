@@ -54,7 +54,7 @@ class _Gltf:
             if data is None or len(data) < b.byteLength:
                 raise MeshError(f"{path}: buffer {k} holds fewer than its {b.byteLength} bytes")
             self.buffers.append(bytes(data))
-        self.parent = {}
+        self.parent: dict[int, int] = {}
         for k, node in enumerate(self.doc.nodes):
             for c in node.children or []:
                 if not 0 <= c < len(self.doc.nodes) or c in self.parent:
@@ -206,7 +206,8 @@ def _sample(times: np.ndarray, values: np.ndarray, mode: str, t: float, rotation
 
 def _channels(g: _Gltf, animation: int) -> list[tuple]:
     """Animation ``animation``'s channels as (node, path, key times, values, interpolation)."""
-    doc, path, out = g.doc, g.path, []
+    doc, path = g.doc, g.path
+    out: list[tuple] = []
     if not doc.animations:
         return out
     if not 0 <= animation < len(doc.animations):

@@ -108,8 +108,8 @@ def topology(faces: np.ndarray, vertices: int, what: str = "mesh") -> Topology:
         c1 = corner[f1, np.argmax(faces[f1] == v[:, None], axis=1)]
         rows.append(c0)
         cols.append(c1)
-    rows, cols = np.concatenate(rows), np.concatenate(cols)
-    g = sparse.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(3 * F, 3 * F))
+    r, c = np.concatenate(rows), np.concatenate(cols)
+    g = sparse.coo_matrix((np.ones(len(r)), (r, c)), shape=(3 * F, 3 * F))
     n_groups, labels = csgraph.connected_components(g, directed=False)
     used = np.unique(faces)
     if n_groups != len(used):

@@ -100,11 +100,11 @@ def creature(frames: int = 64, subdivisions: int = 5) -> tuple[np.ndarray, np.nd
         p = shape.copy()
         for (d, length, _, axis, amp, phase), w, base in zip(limbs, weights, bases):
             a = np.array(d) / np.linalg.norm(d)
-            axis = np.cross(a, np.array(axis, float))
-            axis /= np.linalg.norm(axis)
+            bend = np.cross(a, np.array(axis, float))
+            bend /= np.linalg.norm(bend)
             reach = np.clip(((shape - base) @ a) / length, 0, 1)  # 0 at the limb's root, 1 at its tip
             angle = amp * np.sin(2 * np.pi * t[k, 0] + phase) * w * reach
-            p = base + _rotate(p - base, axis, angle)
+            p = base + _rotate(p - base, bend, angle)
         out[k] = p + np.array([0.0, 0.0, 0.05 * np.sin(4 * np.pi * t[k, 0])])
     return out, faces
 
@@ -174,12 +174,12 @@ def double_torus(frames: int = 32, cells: int = 4) -> tuple[np.ndarray, np.ndarr
                 ring = [o, o + a, o + a + b, o + b]
                 if flip:
                     ring = ring[::-1]
-                quads.append([index.setdefault(tuple(int(c) for c in q), len(index)) for q in ring])
+                quads.append([index.setdefault((int(q[0]), int(q[1]), int(q[2])), len(index)) for q in ring])
     q = np.array(quads)
     faces = np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]]).astype(np.int64)
     v = np.array(list(index), float) / cells
     v -= v.mean(axis=0)
-    nb = [set() for _ in range(len(v))]
+    nb: list[set[int]] = [set() for _ in range(len(v))]
     for f in faces:
         for x in range(3):
             nb[f[x]].update((f[(x + 1) % 3], f[(x + 2) % 3]))

@@ -77,15 +77,16 @@ def read_usd(path: str | Path) -> Sequence:
                 raise MeshError(f"{path}: {name}: its st indices lie outside its st values")
         parts.append((np.stack(frames), index[corner] + at, tex, corners))
         at += n
-    frames = np.concatenate([p[0] for p in parts], axis=1)
+    positions = np.concatenate([p[0] for p in parts], axis=1)
     faces = np.concatenate([p[1] for p in parts])
     tex = corners = None
-    if all(p[2] is not None for p in parts):
-        offsets = np.cumsum([0] + [len(p[2]) for p in parts[:-1]])
-        tex = np.concatenate([p[2] for p in parts])
+    texs = [p[2] for p in parts]
+    if all(x is not None for x in texs):
+        offsets = np.cumsum([0] + [len(x) for x in texs[:-1] if x is not None])
+        tex = np.concatenate([x for x in texs if x is not None])
         corners = np.concatenate([p[3] + o for p, o in zip(parts, offsets)])
     names = [f"{path.name} at time {t:g}" for t in times] or [path.name]
-    return Sequence(frames, faces, names, tex, corners)
+    return Sequence(positions, faces, names, tex, corners)
 
 
 def write_usd(path: str | Path, frames: np.ndarray, faces: np.ndarray, frame_rate: float = 30.0,

@@ -44,8 +44,10 @@ class PostCL:
             for n in ("stitch_gather", "stitch_scatter", "xyzw", "choose_pairs", "pack", "taubin", "unpack")
         }
         self._const: dict[tuple, cl.Buffer] = {}
-        self._scratch_size, self._scratch_bufs = 0, ()
-        self._means_count, self._means_buf = 0, None
+        self._scratch_size = 0
+        self._scratch_bufs: tuple[cl.Buffer, cl.Buffer, cl.Buffer] | None = None
+        self._means_count = 0
+        self._means_buf: cl.Buffer | None = None
 
     def _buffer(self, key: tuple, array: np.ndarray) -> cl.Buffer:
         """A read-only device copy of ``array``, made once per ``key``."""
@@ -60,15 +62,16 @@ class PostCL:
     def _scratch(self, size: int) -> tuple[cl.Buffer, cl.Buffer, cl.Buffer]:
         """The smoothing's buffers: pair offsets (int2 per pixel) and two of FRAMES_PER_PASS
         packed float4 frames."""
-        if self._scratch_size != size:
+        if self._scratch_size != size or self._scratch_bufs is None:
             mf, n = cl.mem_flags.READ_WRITE, size * size
             packed = 16 * FRAMES_PER_PASS
-            self._scratch_bufs = tuple(cl.Buffer(self.context, mf, n * b) for b in (8, packed, packed))
+            self._scratch_bufs = (cl.Buffer(self.context, mf, n * 8), cl.Buffer(self.context, mf, n * packed),
+                                  cl.Buffer(self.context, mf, n * packed))  # fmt: skip
             self._scratch_size = size
         return self._scratch_bufs
 
     def _means(self, count: int) -> cl.Buffer:
-        if self._means_count < count:
+        if self._means_count < count or self._means_buf is None:
             self._means_buf = cl.Buffer(self.context, cl.mem_flags.READ_WRITE, 4 * count)
             self._means_count = count
         return self._means_buf
@@ -112,14 +115,14 @@ class PostCL:
             else:
                 cl.enqueue_copy(q, offsets, pair_offsets(pairs))
             for t0 in range(0, frames, FRAMES_PER_PASS):
-                n = i32(min(FRAMES_PER_PASS, frames - t0))
-                k["pack"](q, grid, ONE, a, x4, y4, i32(size), i32(size), i32(t0), n, plane)
+                count = i32(min(FRAMES_PER_PASS, frames - t0))
+                k["pack"](q, grid, ONE, a, x4, y4, i32(size), i32(size), i32(t0), count, plane)
                 src, dst = x4, y4
                 for _ in range(iterations):
                     for c in (smoothing.LAMBDA, smoothing.MU):
                         k["taubin"](q, grid, ONE, src, dst, offsets, np.float32(c), i32(size))
                         src, dst = dst, src
-                k["unpack"](q, grid, ONE, src, a, i32(size), i32(size), i32(t0), n, plane)
+                k["unpack"](q, grid, ONE, src, a, i32(size), i32(size), i32(t0), count, plane)
 
     def choose_pairs(self, frame: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """``smooth.choose_pairs`` on the device: ``(N, N, 2) uint8`` directions."""

@@ -79,7 +79,7 @@ def unpack_side(data: bytes, size: int, gofs: int | None = None, tiles: np.ndarr
             raise FormatError("side information: a boundary map does not match the file's charts")
         if kind == BOUNDARY_MAP:
             side.boundary_map = stitch.decode_map(body, size)
-        elif kind == TILE_MAPS:
+        elif kind == TILE_MAPS and tiles is not None:  # (checked above)
             side.tile_maps = _tile_maps(body, tiles)
         elif kind == SMOOTHING_LIMITS:
             if len(body) % 4 or (gofs is not None and len(body) != 4 * gofs):

@@ -65,7 +65,10 @@ class PostProcessor:
             or (s == "smooth" and side.feature_blocks is not None)
             or s == "triangulate"
         )  # fmt: skip
-        self.mask = smooth.smooth_mask(side.feature_blocks, size, side.block) if "smooth" in self.active else None
+        blocks = side.feature_blocks
+        self.mask = (
+            smooth.smooth_mask(blocks, size, side.block) if "smooth" in self.active and blocks is not None else None
+        )
         self.boundary_map, self.per = side.boundary_map, None  # per: the pixels the map maps (None: the perimeter)
         if side.tile_maps is not None:  # every tile's map on the tiles' perimeters, one after another
             start = np.cumsum([0] + [len(m) for m in side.tile_maps[:-1]])

@@ -24,6 +24,7 @@ it travels in the connectivity block (FORMAT.md, "Charts").
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy import sparse
@@ -172,7 +173,7 @@ class Fill:
 
     empty: np.ndarray  # (E,) flat indices of the empty pixels
     coupling: sparse.csr_matrix  # (E, N*N): minus the empty rows of L^2, at the tiles' columns only
-    lu: object | None  # splu of L^2 on the empty pixels
+    lu: Any  # splu of L^2 on the empty pixels, or None
 
     @classmethod
     def of(cls, tiles: np.ndarray, size: int) -> Fill:

@@ -127,12 +127,12 @@ def _split_chords(faces: np.ndarray, n: int, source: np.ndarray, V: int):
             break
         touched = np.zeros(len(faces), dtype=bool)
         new_faces, new_origin = [], []
-        for e in np.flatnonzero(chord):
-            pair = topo.edge_faces[e]
+        for ei in np.flatnonzero(chord):
+            pair = topo.edge_faces[ei]
             if touched[pair].any():
                 continue  # split in the next pass, once this face's new halves exist
             touched[pair] = True
-            a, b = topo.edges[e]  # both on the boundary
+            a, b = topo.edges[ei]  # both on the boundary
             m = midpoint(a, b)
             for f in pair:
                 tri = faces[f]
@@ -230,7 +230,7 @@ def handle_cut(topo: Topology, edges: EdgeGraph) -> np.ndarray:
         crossed[pair[(x, y)] if (x, y) in pair else pair[(y, x)]] = True
     cut = ~crossed
     degree = np.bincount(topo.edges[cut].ravel(), minlength=V)
-    at = {}  # vertex -> its cut edges, for the pruning
+    at: dict[int, list[int]] = {}  # vertex -> its cut edges, for the pruning
     for e in np.flatnonzero(cut).tolist():
         at.setdefault(int(a[e]), []).append(e)
         at.setdefault(int(b[e]), []).append(e)

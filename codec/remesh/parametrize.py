@@ -104,8 +104,8 @@ def stretch_reference(uv: np.ndarray, xyz: np.ndarray, faces: np.ndarray) -> Str
               + q[:, 2] * (s[:, 1] - s[:, 0])[:, None]) / a2[:, None]  # fmt: skip
         l2sq.append(0.5 * (np.sum(ss * ss, 1) + np.sum(st * st, 1)))
         areas.append(0.5 * np.linalg.norm(np.cross(q[:, 1] - q[:, 0], q[:, 2] - q[:, 0]), axis=1))
-    l2sq, areas = np.array(l2sq), np.array(areas)
-    return Stretch(np.sum(areas * l2sq, 0) / np.sum(areas, 0), areas.mean(0), 0.5 * a2)
+    e, w = np.array(l2sq), np.array(areas)  # (T, F) each
+    return Stretch(np.sum(w * e, 0) / np.sum(w, 0), w.mean(0), 0.5 * a2)
 
 
 def mean_value_weights(xyz: np.ndarray, faces: np.ndarray) -> sparse.csr_matrix:
@@ -293,7 +293,9 @@ def optimize_stretch(
     energy, grad = stretch_energy_c(uv, metric)
     grad[~free] = 0
     history = [norm(energy)]
-    s_list, y_list, small = [], [], 0
+    s_list: list[np.ndarray] = []
+    y_list: list[np.ndarray] = []
+    small = 0
     for _ in range(iterations):
         q = grad.ravel().copy()  # L-BFGS two-loop recursion
         alphas = []

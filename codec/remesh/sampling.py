@@ -14,6 +14,7 @@ cut (``-1`` on the mesh's own boundary, which has no other side).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy import sparse
@@ -29,7 +30,7 @@ class Sampler:
     size: int
     matrix: sparse.csr_matrix
     face: np.ndarray | None
-    fill: object | None = None
+    fill: Any = None
 
     def sample(self, xyz: np.ndarray) -> np.ndarray:
         """Frames ``(T, N, N, 3) float32`` from mesh frames ``xyz (T, V, 3)``."""

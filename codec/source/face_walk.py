@@ -55,15 +55,17 @@ def _walk(q: np.ndarray, a: np.ndarray, near: np.ndarray, sign: int, faces=None,
     seen: set[tuple[int, int]] = set()  # directed edges of the faces so far
     around: dict[int, set[int]] = {}  # v -> its neighbours in the faces so far
     decoding = faces is None
-    code, esc = bytearray(), []
+    code: bytearray = bytearray()
+    esc: list[int] = []
     result = np.empty((F, 3), np.int64) if decoding else faces
     pos = e = 0
     near_l = near.tolist()
     for i in range(F):
         ai = int(a[i])
+        xa, ya = qx[ai], qy[ai]
         known = sorted(
             (x for x in around.get(ai, ()) if x > ai and (x, ai) in seen and (ai, x) not in seen),
-            key=lambda x, ai=ai: ((qx[x] - qx[ai]) ** 2 + (qy[x] - qy[ai]) ** 2, x),
+            key=lambda x: ((qx[x] - xa) ** 2 + (qy[x] - ya) ** 2, x),
         )
         rest = functools.partial(_rest_b, near_l[i], ai, seen, known)
         if decoding:

@@ -48,7 +48,8 @@ def encode(coefficients: np.ndarray, max_bytes: int | None = None, raw: bool = F
         raise ValueError(f"coefficients must be (3, T, H, W), got {c.shape}")
     if max_bytes is None:
         max_bytes = 8 * c.size + 64
-    data, points = _speck.encode(c, *c.shape[1:], int(max_bytes), BIAS, raw)
+    _, T, H, W = c.shape
+    data, points = _speck.encode(c, T, H, W, int(max_bytes), BIAS, raw)
     return data, [Breakpoint(b, e) for b, e in points]
 
 

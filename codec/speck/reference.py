@@ -36,7 +36,8 @@ class Encoder:
     def __init__(self, raw: bool):
         self.out = bytearray()
         self.low, self.range, self.cache, self.cache_size, self.shifts = 0, MASK32, 0, 1, 0
-        self.raw, self.bits = raw, []
+        self.raw = raw
+        self.bits: list[int] = []
 
     def _shift_low(self) -> None:
         if (self.low & MASK32) < 0xFF000000 or (self.low >> 32):

@@ -230,7 +230,7 @@ def klt_basis(gofs) -> np.ndarray:
     ``(3, n, H, W)`` (the eigenvectors of the sum of their n x n second-moment matrices),
     columns by falling eigenvalue, each signed so that its largest entry is positive. The
     synthesis matrix B: samples along time = B @ coefficients."""
-    moment = 0.0
+    moment: np.ndarray | float = 0.0
     for g in gofs:
         x = np.moveaxis(np.asarray(g, np.float64), 1, 0).reshape(g.shape[1], -1)
         moment = moment + x @ x.T

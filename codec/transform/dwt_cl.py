@@ -95,9 +95,9 @@ class OpenCLTransform:
         ``dwt.lod_shape``) holds the positions, as in ``dwt.inverse``."""
         q, k, (T, H, W) = self.queue, self._k, (plan.frames, plan.height, plan.width)
         slices, i32 = 3 * T, np.int32
-        scale = np.float32(scale / dwt.lod_gain(lod))
+        factor = np.float32(scale / dwt.lod_gain(lod))
         spatial, temporal, matrix = self._weight_buffers(plan, inverse=True)
-        k["scale"](q, (_blocks(H * W), slices), ONE, a, spatial, temporal, scale, i32(H * W), i32(T))
+        k["scale"](q, (_blocks(H * W), slices), ONE, a, spatial, temporal, factor, i32(H * W), i32(T))
         for h, w in reversed(self._levels(plan)[lod:]):
             k["columns_inverse"](q, (_blocks(w), slices), ONE, a, b, i32(H), i32(W), i32(h), i32(w))
             k["rows_inverse"](q, (h, slices), ONE, b, a, i32(H), i32(W), i32(w))

@@ -22,7 +22,8 @@ def _footprints(n: int, levels: int) -> tuple[list[np.ndarray], list[np.ndarray]
             iv = np.stack([np.maximum(2 * iv[:, 0] - 3, 0), np.minimum(2 * iv[:, 1] + 3, lengths[m - 1] - 1)], 1)
         return iv
 
-    low, high = [None], [None]
+    low: list = [None]  # level 0 has no coefficients of its own
+    high: list = [None]
     for j in range(1, levels + 1):
         k = np.arange(lengths[j])
         low.append(down(np.stack([np.maximum(2 * k - 3, 0), np.minimum(2 * k + 3, lengths[j - 1] - 1)], 1), j))
