@@ -1,11 +1,13 @@
 """Builds the C parts (the 3D-SPECK core, geometry kernels, the stretch-adaptive triangulation);
 the rest is in pyproject.toml. Compiler flags are the interpreter's own (sysconfig): -O3 and
 NDEBUG with CPython's usual build, so the C asserts run only in the sanitizer builds of
-tests/test_sanitizers.py."""
+tests/test_sanitizers.py. The modules use the stable ABI (3.11's), so one wheel serves every
+later CPython."""
 
 from setuptools import Extension, setup
 
 C = "codec/c/"
+ABI3 = {"py_limited_api": True, "define_macros": [("Py_LIMITED_API", "0x030B0000")]}  # one wheel for 3.11+
 
 setup(
     ext_modules=[
@@ -14,18 +16,22 @@ setup(
             sources=[C + "_speck.c", C + "speck.c"],
             depends=[C + "speck.h", C + "rangecoder.h"],
             include_dirs=[C],
+            **ABI3,
         ),
         Extension(
             "geovideo.codec.remesh._geometry",
             sources=[C + "_geometry.c", C + "geometry.c"],
             depends=[C + "geometry.h"],
             include_dirs=[C],
+            **ABI3,
         ),
         Extension(
             "geovideo.codec.post._triangulate",
             sources=[C + "_triangulate.c", C + "triangulate.c"],
             depends=[C + "triangulate.h"],
             include_dirs=[C],
+            **ABI3,
         ),
-    ]
+    ],
+    options={"bdist_wheel": {"py_limited_api": "cp311"}},
 )

@@ -45,7 +45,7 @@ static PyObject *triangle_sqdist(PyObject *self, PyObject *args) {
     }
     out = PyBytes_FromStringAndSize(NULL, n * (Py_ssize_t)sizeof(double));
     if (!out) goto done;
-    double *d = (double *)PyBytes_AS_STRING(out);
+    double *d = (double *)PyBytes_AsString(out);
     int err;
     Py_BEGIN_ALLOW_THREADS
     err = gv_triangle_sqdist(pts.buf, n, tris.buf, F, cand.buf, k, d);
@@ -76,7 +76,7 @@ static PyObject *stretch_energy(PyObject *self, PyObject *args) {
     double energy = 0.0;
     int err;
     Py_BEGIN_ALLOW_THREADS
-    err = gv_stretch_energy(uvb.buf, V, fb.buf, F, mb.buf, (double *)PyBytes_AS_STRING(grad), &energy);
+    err = gv_stretch_energy(uvb.buf, V, fb.buf, F, mb.buf, (double *)PyBytes_AsString(grad), &energy);
     Py_END_ALLOW_THREADS
     if (err)
         geometry_error(err, "a face refers to a vertex out of range");
@@ -104,7 +104,7 @@ static PyObject *closest_sqdist(PyObject *self, PyObject *args) {
     if (!out) goto done;
     int err;
     Py_BEGIN_ALLOW_THREADS
-    err = gv_closest_sqdist(pb.buf, n, tb.buf, F, (double *)PyBytes_AS_STRING(out));
+    err = gv_closest_sqdist(pb.buf, n, tb.buf, F, (double *)PyBytes_AsString(out));
     Py_END_ALLOW_THREADS
     if (err) {
         Py_CLEAR(out);

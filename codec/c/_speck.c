@@ -78,10 +78,7 @@ static PyObject *speck_encode(PyObject *self, PyObject *args, PyObject *kw) {
     PyObject *points = data ? PyList_New(nbp) : NULL;
     for (int i = 0; points && i < nbp; i++) {
         PyObject *item = Py_BuildValue("(Kd)", (unsigned long long)bp[i].bytes, bp[i].sqerr);
-        if (!item)
-            Py_CLEAR(points);
-        else
-            PyList_SET_ITEM(points, i, item);
+        if (!item || PyList_SetItem(points, i, item) < 0) Py_CLEAR(points); /* SetItem steals item */
     }
     if (!points) {
         Py_XDECREF(data);
