@@ -38,7 +38,7 @@ import numpy as np
 from common import data_dir
 from rd import SOURCE_RATES, Scorer, draco, ours_source
 
-from geovideo.codec import clip, container, geometry_video, mesh, post
+from geovideo.codec import clip, container, decode, geometry_video, mesh, post
 from geovideo.codec.container import GvsFile, bits_per_vertex
 from geovideo.codec.eval import evaluate
 from geovideo.codec.mesh import synthetic
@@ -64,8 +64,7 @@ def sequence(name: str, frames: int) -> mesh.Sequence | None:
 
 def round_trip(seq: mesh.Sequence, f: GvsFile, transform) -> dict:
     h = f.header
-    dec = clip.ClipDecoder(h, transform)
-    pos = np.concatenate([dec.decode_source(k, f.payload(k, g.length))[0] for k, g in enumerate(f.gofs)])
+    pos = decode.decode_file(f, decode.cuts(f), source=True, transform=transform).positions
     V = seq.vertices.shape[1]
     same_faces = bool(np.array_equal(h.source.faces, connectivity.canonical(seq.faces)[0]))
     loops = []
