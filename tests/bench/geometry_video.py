@@ -37,6 +37,7 @@ CLIPS = {
 
 def run_clip(name: str, size: int, frames: int, samples: int, queue) -> None:
     from geovideo.codec import geometry_video, mesh
+    from geovideo.codec.eval import metrics
 
     spec, _, _ = CLIPS[name]
     t0 = time.perf_counter()
@@ -48,7 +49,7 @@ def run_clip(name: str, size: int, frames: int, samples: int, queue) -> None:
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     which = None if frames == 0 else geometry_video.cut_frames(seq.frames, frames)
     t0 = time.perf_counter()
-    errs = geometry_video.remeshing_error(seq, gv.frames, which, samples)
+    errs = metrics.remeshing_error(seq, gv.frames, which, samples)
     t_err = time.perf_counter() - t0
     rms = np.array([e.rms for e in errs])
     worst = int(np.argmax(rms))
