@@ -1,11 +1,10 @@
 """``geovideo``: the command line. Parsers only: each option's type checks it on its own
-(``_ranged`` and friends), and each verb calls into ``commands`` (the file verbs) or
+(``options``), and each verb calls into ``commands`` (the file verbs) or
 ``show`` (render, play, serve, demo)."""
 
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 
@@ -13,7 +12,7 @@ from geovideo.codec import clip as clipmod
 from geovideo.codec.errors import FormatError, MeshError
 from geovideo.codec.post import smooth
 from geovideo.net import StreamError
-from geovideo.player import commands, show
+from geovideo.player import commands, options, show
 
 PLAY_KEYS = (
     "space pauses, left/right seek one GOF, W wireframe, S smoothing on/off, N normal colours, G source mesh or "
@@ -24,59 +23,6 @@ POST_HELP = (
     "post-processing after decoding, comma-separated: stitch (close the cut), smooth (adaptive directional "
     "Taubin smoothing), triangulate (stretch-adaptive index buffer); all; or none"
 )
-
-
-def _ranged(kind, lo, hi=math.inf):
-    """An option type: a ``kind`` (int or float) in ``lo..hi``."""
-
-    def parse(text: str):
-        try:
-            value = kind(text)
-        except ValueError:
-            kind_name = "an integer" if kind is int else "a number"
-            raise argparse.ArgumentTypeError(f"expected {kind_name}, got {text!r}") from None
-        if not lo <= value <= hi:
-            raise argparse.ArgumentTypeError(f"must be in {lo}..{hi}, got {text}" if hi < math.inf else
-                                             f"must be at least {lo}, got {text}")  # fmt: skip
-        return value
-
-    return parse
-
-
-def _positive(text: str) -> float:
-    """An option type: a positive finite number (a rate, a threshold)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not 0 < value < math.inf:
-        raise argparse.ArgumentTypeError(f"must be positive, got {text}")
-    return value
-
-
-def _rates(text: str) -> list[float]:
-    """An option type: positive rates separated by commas."""
-    return [_positive(r) for r in text.split(",") if r.strip()] or [_positive("")]
-
-
-def _size(text: str):
-    """--size: 8..4096 or "auto"."""
-    return text if text == "auto" else _ranged(int, 8, 4096)(text)
-
-
-def _precision(text: str) -> int:
-    """--precision: 0 (no refinement) or 4..30 bits."""
-    bits = _ranged(int, 0, 30)(text)
-    if 0 < bits < 4:
-        raise argparse.ArgumentTypeError(f"must be 0 or 4..30 bits, got {text}")
-    return bits
-
-
-def _frame_rate(text: str) -> float:
-    rate = _positive(text)
-    if rate > 1000:
-        raise argparse.ArgumentTypeError(f"must be in (0, 1000], got {text}")
-    return rate
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -95,20 +41,20 @@ def build_parser() -> argparse.ArgumentParser:
         "geovideo[usd]). Several parts, handles and faces that collapse in some frames are fine."
     )
     frame_rate = dict(
-        type=_frame_rate, default=30.0,
+        type=options.frame_rate, default=30.0,
         help="frames per second: the rate a glTF animation is sampled at, and the playback rate an encode stores "
         "(default 30)",
     )  # fmt: skip
 
     def conversion(parser):
         parser.add_argument(
-            "--size", type=_size, default="auto",
+            "--size", type=options.size, default="auto",
             help="geometry image size N, 8..4096, or auto (the default): the smallest power of two with N^2 >= 4 x "
             "the mesh's vertices, 64..512, so that the grid follows the mesh",
         )  # fmt: skip
         parser.add_argument(
             "--cut-rounds",
-            type=_ranged(int, 0, 64),
+            type=options.ranged(int, 0, 64),
             default=8,
             help="paths the cut search may add to the initial cut (default 8)",
         )
@@ -119,10 +65,13 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("-o", "--output", required=True, help="CLIP.npz to write (frames, partners, features)")
     conversion(c)
     c.add_argument(
-        "--gof", type=_ranged(int, 1, 64), default=16, help="frames per GOF stored for the encoder, 1..64 (default 16)"
+        "--gof",
+        type=options.ranged(int, 1, 64),
+        default=16,
+        help="frames per GOF stored for the encoder, 1..64 (default 16)",
     )
     c.add_argument(
-        "--check-frames", type=_ranged(int, 0), default=3,
+        "--check-frames", type=options.ranged(int, 0), default=3,
         help="frames (evenly spaced) whose remeshing error is reported at the end; 0 skips it (default 3)",
     )  # fmt: skip
     c.add_argument("-q", "--quiet", action="store_true", help="no progress output")
@@ -131,26 +80,26 @@ def build_parser() -> argparse.ArgumentParser:
     def encoding(parser):
         """The options of an encode (``encode``'s and ``batch``'s)."""
         parser.add_argument(
-            "--max-bpv", type=_positive, default=None, help="cap the whole file at B bits per vertex per frame"
+            "--max-bpv", type=options.positive, default=None, help="cap the whole file at B bits per vertex per frame"
         )
         parser.add_argument(
-            "--workers", type=_ranged(int, 1, 256), default=len(os.sched_getaffinity(0)),
+            "--workers", type=options.ranged(int, 1, 256), default=len(os.sched_getaffinity(0)),
             help="threads that code GOFs and their refinement candidates side by side; the file is the same for any "
             "number (default: the cores this process may use)",
         )  # fmt: skip
         parser.add_argument(
-            "--gof", type=_ranged(int, 1, 64), default=None,
+            "--gof", type=options.ranged(int, 1, 64), default=None,
             help="frames per group of frames, 1..64 (default: the clip's, or 16). Longer GOFs suit storage: a whole "
             "motion cycle in one GOF codes in fewer bits (tests/bench/rd.py --gof 48), at the cost of coarser random "
             "access and a player holding more frames per GOF",
         )  # fmt: skip
         parser.add_argument(
-            "--spatial-levels", type=_ranged(int, 0, 8), default=None,
+            "--spatial-levels", type=options.ranged(int, 0, 8), default=None,
             help=f"CDF 9/7 levels in space (default {clipmod.DEFAULT_SPATIAL_LEVELS}, fewer on grids under 256^2 so "
             "that the coarsest band keeps 4 x 4; the paper uses 4: tests/bench/rd.py --spatial-levels 4 compares)",
         )  # fmt: skip
         parser.add_argument(
-            "--temporal-levels", type=_ranged(int, 0, 8), default=4,
+            "--temporal-levels", type=options.ranged(int, 0, 8), default=4,
             help="wavelet levels along time for --temporal-filter cdf97 or haar (default 4; the KLT has none)",
         )  # fmt: skip
         parser.add_argument(
@@ -161,12 +110,12 @@ def build_parser() -> argparse.ArgumentParser:
         )  # fmt: skip
         parser.add_argument(
             "--planes",
-            type=_ranged(int, 1, 31),
+            type=options.ranged(int, 1, 31),
             default=clipmod.DEFAULT_PLANES,
             help=f"bit-planes below the largest coefficient (default {clipmod.DEFAULT_PLANES})",
         )
         parser.add_argument(
-            "--precision", type=_precision, default=clipmod.DEFAULT_PRECISION,
+            "--precision", type=options.precision, default=clipmod.DEFAULT_PRECISION,
             help="the full stream keeps every source vertex within the bounding box's diagonal / 2^BITS: a refinement "
             f"layer after each GOF's geometry video codes what it leaves (default {clipmod.DEFAULT_PRECISION}; "
             "0: no refinement, the file decodes no closer than the geometry video's own floor)",
@@ -180,7 +129,7 @@ def build_parser() -> argparse.ArgumentParser:
             help="leave out the post-processing's side information (boundary maps and feature blocks)",
         )  # fmt: skip
         parser.add_argument(
-            "--feature-threshold", type=_positive, default=smooth.THRESHOLD,
+            "--feature-threshold", type=options.positive, default=smooth.THRESHOLD,
             help="4x4 blocks whose feature content exceeds this many times the mean block's are not smoothed "
             f"(default {smooth.THRESHOLD:g})",
         )  # fmt: skip
@@ -237,9 +186,14 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     d.add_argument("--post", default="none", help=POST_HELP + " (default none)")
     rate = d.add_mutually_exclusive_group()
-    rate.add_argument("--bpv", type=_positive, default=None, help="decode only as many bytes as B bits per vertex")
     rate.add_argument(
-        "--fraction", type=_ranged(float, 0.0, 1.0), default=1.0, help="decode this fraction of each GOF (default 1)"
+        "--bpv", type=options.positive, default=None, help="decode only as many bytes as B bits per vertex"
+    )
+    rate.add_argument(
+        "--fraction",
+        type=options.ranged(float, 0.0, 1.0),
+        default=1.0,
+        help="decode this fraction of each GOF (default 1)",
     )
     d.add_argument("--backend", **backend)
     d.set_defaults(func=commands.cmd_decode)
@@ -251,15 +205,18 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("file", help="the .gvs file")
     x.add_argument(
         "--bpv",
-        type=_rates,
+        type=options.rates,
         default=[0.5, 1.0, 2.0, 4.0],
         help="rates to decode at, comma-separated (default 0.5,1,2,4)",
     )
     x.add_argument(
-        "--frames", type=_ranged(int, 0), default=0, help="evaluate K evenly spaced frames only (default 0: all)"
+        "--frames", type=options.ranged(int, 0), default=0, help="evaluate K evenly spaced frames only (default 0: all)"
     )
     x.add_argument(
-        "--samples", type=_ranged(int, 100), default=100_000, help="surface samples per frame and side (default 100000)"
+        "--samples",
+        type=options.ranged(int, 100),
+        default=100_000,
+        help="surface samples per frame and side (default 100000)",
     )
     x.add_argument("--clip", default=None, help="CLIP.npz the file was encoded from: adds the remeshing floor")
     x.add_argument("--post", default="none", help=POST_HELP + " (default none)")
@@ -279,10 +236,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     def view(parser, width, height, up="y"):  # what render, play and demo draw, and from where
         parser.add_argument(
-            "--width", type=_ranged(int, 16, 8192), default=width, help=f"image width (default {width})"
+            "--width", type=options.ranged(int, 16, 8192), default=width, help=f"image width (default {width})"
         )
         parser.add_argument(
-            "--height", type=_ranged(int, 16, 8192), default=height, help=f"image height (default {height})"
+            "--height", type=options.ranged(int, 16, 8192), default=height, help=f"image height (default {height})"
         )
         parser.add_argument("--mode", choices=["shaded", "normals", "wireframe"], default="shaded", help="shading")
         parser.add_argument(
@@ -296,13 +253,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("render", help="render one frame of a .gvs file to a PNG (headless, through EGL)")
     r.add_argument("file", help="the .gvs file")
-    r.add_argument("--frame", type=_ranged(int, 0), default=0, help="frame K, counted from 0 (default 0)")
+    r.add_argument("--frame", type=options.ranged(int, 0), default=0, help="frame K, counted from 0 (default 0)")
     r.add_argument("-o", "--output", required=True, help="FRAME.png to write")
     r.add_argument(
-        "--bpv", type=_positive, default=None, help="decode only the prefix of B bits per vertex (default: all)"
+        "--bpv", type=options.positive, default=None, help="decode only the prefix of B bits per vertex (default: all)"
     )
     r.add_argument(
-        "--lod", type=_ranged(int, 0, 8), default=0, help="level of detail: 0 full size, 1 N/2, 2 N/4... (default 0)"
+        "--lod",
+        type=options.ranged(int, 0, 8),
+        default=0,
+        help="level of detail: 0 full size, 1 N/2, 2 N/4... (default 0)",
     )
     r.add_argument(
         "--mesh", choices=["source", "grid"], default=None,
@@ -321,7 +281,7 @@ def build_parser() -> argparse.ArgumentParser:
     y.add_argument("source", help="a .gvs file, or an http:// URL served by 'geovideo serve' (streamed with ABR)")
     y.add_argument("--headless", action="store_true", help="no window: render offscreen (EGL) and write PNG frames")
     y.add_argument(
-        "--frames", type=_ranged(int, 0), default=None,
+        "--frames", type=options.ranged(int, 0), default=None,
         help="frames to show (the clip loops); default 48 headless, and in a window 0: until it is closed",
     )  # fmt: skip
     y.add_argument("--out", default="frames", help="headless: folder for frame_NNNN.png (default ./frames)")
@@ -331,7 +291,9 @@ def build_parser() -> argparse.ArgumentParser:
         "every frame asked for, late ones late); the summary counts them",
     )  # fmt: skip
     y.add_argument("--screenshot", default=None, help="window: save the last picture drawn to this PNG")
-    y.add_argument("--bpv", type=_positive, default=None, help="a file only: play the prefix of B bits per vertex")
+    y.add_argument(
+        "--bpv", type=options.positive, default=None, help="a file only: play the prefix of B bits per vertex"
+    )
     y.add_argument(
         "--post", default=None,
         help=POST_HELP + " (default: stitch for the source mesh, stitch,smooth for the grid; none with --lod)",
@@ -342,7 +304,7 @@ def build_parser() -> argparse.ArgumentParser:
         "or the N x N grid; G toggles in the window (default: source when the file carries the connectivity)",
     )  # fmt: skip
     y.add_argument(
-        "--lod", type=_ranged(int, 0, 8), default=0,
+        "--lod", type=options.ranged(int, 0, 8), default=0,
         help="level of detail: 0 full size, 1 half (N/2), 2 a quarter...; the coarse frames come from the wavelet "
         "low band (no finest-level synthesis, no post-processing, a quarter of the vertices per level)",
     )  # fmt: skip
@@ -354,15 +316,20 @@ def build_parser() -> argparse.ArgumentParser:
     v = sub.add_parser("serve", help="serve a folder of .gvs files over HTTP with byte ranges and shaping")
     v.add_argument("dir", help="the folder; nothing outside it is ever served")
     v.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
-    v.add_argument("--port", type=_ranged(int, 0, 65535), default=8000, help="port (default 8000; 0 picks a free one)")
+    v.add_argument(
+        "--port", type=options.ranged(int, 0, 65535), default=8000, help="port (default 8000; 0 picks a free one)"
+    )
     shape = v.add_mutually_exclusive_group()
     shape.add_argument("--rate", help="pace every connection at this rate, e.g. 4Mbit or 500kbit")
     shape.add_argument("--trace", help="pace by a bandwidth trace: lines 'SECONDS RATE' (see geovideo.net.shaping)")
     v.add_argument(
-        "--latency", type=_ranged(float, 0.0, 60_000.0), default=0.0, help="milliseconds added before each response"
+        "--latency",
+        type=options.ranged(float, 0.0, 60_000.0),
+        default=0.0,
+        help="milliseconds added before each response",
     )
     v.add_argument(
-        "--workers", type=_ranged(int, 1, 256), default=1,
+        "--workers", type=options.ranged(int, 1, 256), default=1,
         help="serving processes sharing the port, each with its own event loop (default 1; one per core "
         "for many clients); a shaped connection is paced within its process",
     )  # fmt: skip
@@ -380,24 +347,30 @@ def build_parser() -> argparse.ArgumentParser:
         "summary: frames shown, bpv per GOF, stalls, the surface error of what was shown and the remeshing error.",
     )  # fmt: skip
     m.add_argument(
-        "--frames", type=_ranged(int, 2, 1024), default=32, help="frames of the synthetic creature (default 32)"
+        "--frames", type=options.ranged(int, 2, 1024), default=32, help="frames of the synthetic creature (default 32)"
     )
     m.add_argument(
         "--subdivisions",
-        type=_ranged(int, 1, 7),
+        type=options.ranged(int, 1, 7),
         default=5,
         help="icosphere subdivisions of its mesh (default 5: 10242 vertices)",
     )
-    m.add_argument("--size", type=_ranged(int, 8, 1024), default=128, help="geometry image size N (default 128)")
-    m.add_argument("--cut-rounds", type=_ranged(int, 0, 64), default=6, help="cut search rounds (default 6)")
+    m.add_argument("--size", type=options.ranged(int, 8, 1024), default=128, help="geometry image size N (default 128)")
+    m.add_argument("--cut-rounds", type=options.ranged(int, 0, 64), default=6, help="cut search rounds (default 6)")
     m.add_argument(
-        "--seconds", type=_ranged(float, 1.0, 600.0), default=9.0, help="seconds played, the clip looping (default 9)"
+        "--seconds",
+        type=options.ranged(float, 1.0, 600.0),
+        default=9.0,
+        help="seconds played, the clip looping (default 9)",
     )
     m.add_argument("--headless", action="store_true", help="no window even where a display exists: PNG frames")
     m.add_argument("--out", default=None, help="headless: folder for the PNG frames (default ./demo-frames)")
     m.add_argument("--json", default=None, help="also write the summary as JSON")
     m.add_argument(
-        "--samples", type=_ranged(int, 100), default=20_000, help="surface samples per frame and side (default 20000)"
+        "--samples",
+        type=options.ranged(int, 100),
+        default=20_000,
+        help="surface samples per frame and side (default 20000)",
     )
     view(m, 640, 480, up="z")  # the synthetic creature stands on z
     m.add_argument("--backend", **backend)
