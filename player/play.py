@@ -18,7 +18,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from geovideo.codec import clip as clipmod
+from geovideo.codec import decode
 from geovideo.codec.container import GvsFile
 
 from . import render
@@ -111,9 +111,7 @@ class Feed:
             self.file = GvsFile(source)
             self.header, self.index_bytes = self.file.header, self.file.index_bytes
             self.lengths = [g.length for g in self.file.gofs]
-            h = self.header
-            cuts = clipmod.prefix_for_bpv(h, self.file.gofs, bpv, self.index_bytes) if bpv else self.lengths
-            self.cuts = [min(c, held) for c, held in zip(cuts, self.file.held)]  # a file cut short: what it holds
+            self.cuts = decode.cuts(self.file, bpv)  # a file cut short: what it holds
 
     def start(self, p: DecodePipeline, seconds: float) -> None:
         if not self.stream:
