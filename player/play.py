@@ -1,5 +1,6 @@
-"""Playback of a .gvs file or URL: where the bytes come from (``Feed``) and the headless
-front end (decode pipeline -> renderer -> PNG frames); the window is ``window.py``.
+"""Playback of a .gvs file or URL: where the bytes come from (``Feed``), the one playback
+loop (``run``: decode pipeline -> a target) and its headless target (``PngTarget``: the
+renderer -> PNG frames); the window is the other target (``window.py``).
 
 From a file, every GOF is fed whole (or cut to ``bpv``) a few GOFs ahead of the playhead,
 and headless playback waits for each frame's GOF to decode: the output is the same whatever
@@ -17,6 +18,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 from geovideo.codec import decode
 from geovideo.codec.container import GvsFile
@@ -168,6 +170,126 @@ class Feed:
         self.check()
 
 
+class Target(Protocol):
+    """Where the playback loop draws: PNG frames (``PngTarget``) or a window (``window``).
+
+    ``waits``: every frame asked for is drawn, in order, from its own GOF (a file: its whole
+    cut; a stream: once the clock reaches it), or else the clock says which frame is shown
+    and nothing blocks. ``mesh``: "source" or "grid", as drawn now; ``changed``: the view
+    changed, so the frame on screen is drawn again."""
+
+    waits: bool
+    mesh: str
+    changed: bool
+
+    def running(self) -> bool: ...
+
+    def poll(self, clock: PlaybackClock, p: DecodePipeline, feed: Feed) -> None: ...
+
+    def draw(self, d, j: int, n: int, new: bool) -> None: ...
+
+    def idle(self, clock: PlaybackClock, p: DecodePipeline, i: int, j: int, d) -> None: ...
+
+
+def run(feed: Feed, p: DecodePipeline, target: Target, frames: int, stats: PlayStats, seconds: float = 0.0,
+        skip_late: bool = False, progress=None) -> None:  # fmt: skip
+    """The playback loop, for every target: ``frames`` frames (a stream waited on: frames of
+    clip time; a window: 0 is no limit, and a stream stops after ``seconds``), each frame's
+    best decode from ``p`` as ``feed`` brings the bytes, stalls held on the clock and counted
+    in ``stats``; ``skip_late``: a target that waits drops the frames the clock has passed."""
+    h = feed.header
+    clock = PlaybackClock(h.frame_rate)
+    n, shown, stalled_at = 0, None, None  # the next frame (when waiting); what is on screen; since when nothing is
+    while target.running():
+        target.poll(clock, p, feed)
+        if target.waits:
+            if n >= frames:
+                break
+            if feed.stream:  # real time: never before the clock's frame; behind it, on at once or skip
+                while clock.frame() < n:
+                    time.sleep(clock.until_next())
+                if skip_late and clock.frame() > n:
+                    stats.skipped += min(clock.frame(), frames) - n
+                    n = clock.frame()
+                    if n >= frames:
+                        break
+        else:
+            n = clock.frame()
+            if (feed.stream and n >= seconds * h.frame_rate) or (not feed.stream and frames and stats.frames >= frames):
+                break
+        i, j = locate(h, n)
+        feed.follow(p, i)
+        p.set_playhead(i)
+        d = p.best(i)
+        if target.waits and not feed.stream:  # a file: always the frame's own GOF, as cut
+            d = p.wait_for(i, feed.cuts[i % h.gof_count], timeout=120)
+            if d is None:
+                raise RuntimeError(f"GOF {i % h.gof_count} did not decode")
+        elif target.waits and d is None:  # nothing of this GOF yet: a stall (start-up is not one)
+            t0 = time.monotonic()
+            d = p.wait_for(i, 1, timeout=30)
+            feed.check()
+            if d is None:
+                raise RuntimeError(f"no bytes of GOF {i % h.gof_count} arrived in 30 s")
+            waited = time.monotonic() - t0
+            clock.stall(waited)
+            if stats.frames:
+                stats.stalls += 1
+                stats.stall_s += waited
+        elif d is None:  # never blocking: the last picture stays and the clock holds
+            feed.check()
+            if feed.finished:  # the download has ended: nothing more will come
+                break
+            now = time.monotonic()
+            if stalled_at is None:
+                stats.stalls += shown is not None
+            else:
+                clock.stall(now - stalled_at)
+                stats.stall_s += (now - stalled_at) if shown is not None else 0.0
+            stalled_at = now
+            target.idle(clock, p, i, j, None)
+            continue
+        stalled_at = None
+        key = (d.index, d.nbytes, d.steps, j, target.mesh)  # a new frame, or the same one decoded better
+        if target.waits or key != shown or target.changed:
+            t0 = time.perf_counter()
+            target.draw(d, j, n, key != shown)
+            if target.waits or shown is None or key[0] != shown[0] or key[3] != shown[3]:
+                stats.shown(d, time.perf_counter() - t0)  # counted once per clip frame
+            else:
+                stats.shown_bytes[d.index] = max(stats.shown_bytes[d.index], d.nbytes)
+            shown, target.changed = key, False
+            if progress and target.waits and stats.frames % 16 == 1:
+                progress(f"frame {n + 1}/{frames}: GOF {i}, {d.nbytes} bytes")
+        if target.waits:
+            n += 1
+        target.idle(clock, p, i, j, d)
+
+
+class PngTarget:
+    """Headless: each frame rendered offscreen (EGL) and written as ``out/frame_NNNN.png``."""
+
+    waits, changed = True, False
+
+    def __init__(self, out: Path, h, mesh: str, width: int, height: int, mode: str, view):
+        self.out, self.h, self.mesh, self.mode = out, h, mesh, mode
+        self.renderer = render.Renderer(render.headless_context(), width, height)
+        self.camera = render.orbit_camera(h.bbox_min, h.bbox_max, *view)
+
+    def running(self) -> bool:
+        return True
+
+    def poll(self, clock, p, feed) -> None:
+        pass
+
+    def draw(self, d, j: int, n: int, new: bool) -> None:
+        self.renderer.show(d, j, self.mesh, self.h.source)
+        render.save_png(self.out / f"frame_{n:04d}.png", self.renderer.draw(self.camera, self.mode))
+
+    def idle(self, clock, p, i, j, d) -> None:
+        pass
+
+
 def play(
     source: str,
     out: Path,
@@ -195,47 +317,12 @@ def play(
     mesh = pick_mesh(h, mesh, drawing=True)
     steps = default_steps(mesh, lod) if steps is None else steps
     stats = PlayStats()
-    r = render.Renderer(render.headless_context(), width, height)
-    camera = render.orbit_camera(h.bbox_min, h.bbox_max, *view)
-    with DecodePipeline(h, feed.lengths, transform, steps, lod=lod, grid_faces=mesh == "grid") as p:
-        feed.start(p, frames / h.frame_rate + 1.0)
-        clock = PlaybackClock(h.frame_rate)
-        n = 0
-        while n < frames:
-            if feed.stream:  # real time: never before the clock's frame; behind it, on at once or skip
-                while clock.frame() < n:
-                    time.sleep(clock.until_next())
-                if skip_late and clock.frame() > n:
-                    stats.skipped += min(clock.frame(), frames) - n
-                    n = clock.frame()
-                    if n >= frames:
-                        break
-            i, j = locate(h, n)
-            feed.follow(p, i)
-            p.set_playhead(i)
-            d = p.best(i)
-            if not feed.stream:  # a file: always the frame's own GOF, as cut
-                d = p.wait_for(i, feed.cuts[i % h.gof_count], timeout=120)
-                if d is None:
-                    raise RuntimeError(f"GOF {i % h.gof_count} did not decode")
-            elif d is None:  # nothing of this GOF yet: a stall (start-up is not one)
-                t0 = time.monotonic()
-                d = p.wait_for(i, 1, timeout=30)
-                feed.check()
-                if d is None:
-                    raise RuntimeError(f"no bytes of GOF {i % h.gof_count} arrived in 30 s")
-                waited = time.monotonic() - t0
-                clock.stall(waited)
-                if stats.frames:
-                    stats.stalls += 1
-                    stats.stall_s += waited
-            t0 = time.perf_counter()
-            r.show(d, j, mesh, h.source)
-            render.save_png(out / f"frame_{n:04d}.png", r.draw(camera, mode))
-            stats.shown(d, time.perf_counter() - t0)
-            if progress and stats.frames % 16 == 1:
-                progress(f"frame {n + 1}/{frames}: GOF {i}, {d.nbytes} bytes")
-            n += 1
-        feed.close()
-    r.release()
+    target = PngTarget(out, h, mesh, width, height, mode, view)
+    try:
+        with DecodePipeline(h, feed.lengths, transform, steps, lod=lod, grid_faces=mesh == "grid") as p:
+            feed.start(p, frames / h.frame_rate + 1.0)
+            run(feed, p, target, frames, stats, skip_late=skip_late, progress=progress)
+            feed.close()
+    finally:
+        target.renderer.release()
     return stats.finish(h, feed.index_bytes)

@@ -1,4 +1,5 @@
-"""The player's window: glfw + moderngl, the decode pipeline behind it, never waiting.
+"""The player's window: glfw + moderngl, the decode pipeline behind it, never waiting: a
+target of the one playback loop (``play.run``), as the headless PNG writer is.
 
 Each pass of the loop reads the playback clock, shows the best decode ready for that frame
 (re-drawn only when the frame, its decode, the camera or the mode changed: on a CPU
@@ -22,7 +23,7 @@ import time
 
 from geovideo.codec import post
 
-from . import render
+from . import play, render
 from .pipeline import DecodePipeline, PlaybackClock, first_frame, locate
 from .play import Feed, PlayStats, default_steps, pick_mesh
 
@@ -103,6 +104,58 @@ class _View:
         return render.orbit_camera(h.bbox_min, h.bbox_max, self.azimuth, self.elevation, self.up, margin=zoomed)
 
 
+class WindowTarget:
+    """The window as the playback loop's target (``play.run``): never waiting, input polled
+    each pass, the frame on screen drawn again when the view changed."""
+
+    waits = False
+
+    def __init__(self, glfw, win, ctx, h, name: str, state: _View, screenshot=None):
+        self.glfw, self.win, self.ctx, self.h, self.name, self.state = glfw, win, ctx, h, name, state
+        self.renderer = render.Renderer(ctx, 16, 16)  # its offscreen target is not used here
+        self.screenshot, self.last = screenshot, None
+        self.title_at, self.drawn_at = 0.0, []
+
+    @property
+    def mesh(self) -> str:
+        return self.state.mesh
+
+    @property
+    def changed(self) -> bool:
+        return self.state.changed
+
+    @changed.setter
+    def changed(self, value: bool) -> None:
+        self.state.changed = value
+
+    def running(self) -> bool:
+        return not self.glfw.window_should_close(self.win)
+
+    def poll(self, clock: PlaybackClock, p: DecodePipeline, feed: Feed) -> None:
+        _apply_input(self.state, clock, p, feed, self.h)
+        p.grid_faces = self.state.mesh == "grid"  # G: decodes from now on bring the grid's index buffer
+
+    def draw(self, d, j: int, n: int, new: bool) -> None:
+        if new:
+            self.renderer.show(d, j, self.state.mesh, self.h.source)
+            self.drawn_at.append(time.monotonic())
+        fw, fh = self.glfw.get_framebuffer_size(self.win)
+        self.ctx.screen.viewport = (0, 0, max(1, fw), max(1, fh))
+        self.renderer.render(self.ctx.screen, self.state.camera(self.h), self.state.mode)
+        if self.screenshot is not None:
+            self.ctx.finish()
+            self.last = render.read_pixels(self.ctx.screen)
+        self.glfw.swap_buffers(self.win)
+
+    def idle(self, clock: PlaybackClock, p: DecodePipeline, i: int, j: int, d) -> None:
+        now = time.monotonic()
+        if now - self.title_at > 0.5:
+            self.drawn_at = [t for t in self.drawn_at if t > now - 2.0]
+            self.glfw.set_window_title(self.win, _title(self.name, self.h, p, i, j, d, self.drawn_at, clock))
+            self.title_at = now
+        self.glfw.wait_events_timeout(max(0.001, min(0.05, clock.until_next())))
+
+
 def run(
     source: str,
     frames: int = 0,
@@ -129,9 +182,9 @@ def run(
     steps = default_steps(mesh, lod) if steps is None else steps
     name = source.rsplit("/", 1)[-1]
     glfw, win, ctx = open_window(width, height, f"geovideo - {name}")
-    r = render.Renderer(ctx, 16, 16)  # its offscreen target is not used here
     state = _View(view, mode, steps, mesh, bool(h.connectivity) and h.chart_labels is None)
     _callbacks(glfw, win, state)
+    target = WindowTarget(glfw, win, ctx, h, name, state, screenshot)
     stats = PlayStats()
     if progress:
         progress(HELP)
@@ -140,60 +193,12 @@ def run(
     try:
         with DecodePipeline(h, feed.lengths, transform, steps, lod=lod, grid_faces=mesh == "grid") as p:
             feed.start(p, seconds + 1.0)
-            clock = PlaybackClock(h.frame_rate)
-            shown_key, stalled_at, title_at, drawn_at = None, None, 0.0, []
-            while not glfw.window_should_close(win) and (feed.stream or not frames or stats.frames < frames):
-                _apply_input(state, clock, p, feed, h)
-                p.grid_faces = state.mesh == "grid"  # G: decodes from now on bring the grid's index buffer
-                n = clock.frame()
-                if feed.stream and n >= seconds * h.frame_rate:
-                    break
-                i, j = locate(h, n)
-                feed.follow(p, i)
-                p.set_playhead(i)
-                d = p.best(i)
-                now = time.monotonic()
-                if d is None:  # a stall (start-up, before anything is shown, is not): hold the clock
-                    feed.check()
-                    if feed.finished:  # the download has ended: nothing more will come
-                        break
-                    if stalled_at is None:
-                        stalled_at = now
-                        stats.stalls += shown_key is not None
-                    else:
-                        clock.stall(now - stalled_at)
-                        stats.stall_s += (now - stalled_at) if shown_key is not None else 0.0
-                        stalled_at = now
-                else:
-                    stalled_at = None
-                    key = (d.index, d.nbytes, d.steps, j, state.mesh)  # a new frame, or the same one decoded better
-                    if key != shown_key or state.changed:
-                        t0 = time.perf_counter()
-                        if key != shown_key:
-                            r.show(d, j, state.mesh, h.source)
-                        fw, fh = glfw.get_framebuffer_size(win)
-                        ctx.screen.viewport = (0, 0, max(1, fw), max(1, fh))
-                        r.render(ctx.screen, state.camera(h), state.mode)
-                        if screenshot is not None:
-                            ctx.finish()
-                            last = render.read_pixels(ctx.screen)
-                        glfw.swap_buffers(win)
-                        if shown_key is None or key[0] != shown_key[0] or key[3] != shown_key[3]:
-                            stats.shown(d, time.perf_counter() - t0)  # counted once per clip frame
-                            drawn_at.append(now)
-                        else:
-                            stats.shown_bytes[d.index] = max(stats.shown_bytes[d.index], d.nbytes)
-                        shown_key, state.changed = key, False
-                if now - title_at > 0.5:
-                    drawn_at = [t for t in drawn_at if t > now - 2.0]
-                    glfw.set_window_title(win, _title(name, h, p, i, j, d, drawn_at, clock))
-                    title_at = now
-                glfw.wait_events_timeout(max(0.001, min(0.05, clock.until_next())))
+            play.run(feed, p, target, frames, stats, seconds)
             feed.stop()
-        if screenshot is not None and shown_key is not None:
-            render.save_png(screenshot, last)
+        if screenshot is not None and target.last is not None:
+            render.save_png(screenshot, target.last)
     finally:
-        r.release()
+        target.renderer.release()
         glfw.destroy_window(win)
         glfw.terminate()
     return stats.finish(h, feed.index_bytes)
