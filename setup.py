@@ -13,8 +13,8 @@ setup(
     ext_modules=[
         Extension(
             "geovideo.codec.speck._speck",
-            sources=[C + "_speck.c", C + "speck.c"],
-            depends=[C + "speck.h", C + "rangecoder.h"],
+            sources=[C + "_speck.c", C + "speck.c", C + "speck_encode.c", C + "speck_decode.c"],
+            depends=[C + "speck.h", C + "speck_internal.h", C + "rangecoder.h"],
             include_dirs=[C],
             **ABI3,
         ),

@@ -15,7 +15,8 @@ C = ROOT / "codec" / "c"
 FUZZ = ROOT / "tests" / "fuzz"
 FLAGS = ["-g", "-O1", "-std=c11", "-Wall", "-Wextra", "-Werror", "-fsanitize=address,undefined",
          "-fno-sanitize-recover=undefined", "-fno-omit-frame-pointer", f"-I{C}"]  # fmt: skip
-HARNESSES = ["speck", "geometry", "triangulate"]
+HARNESSES = {"speck": ["speck.c", "speck_encode.c", "speck_decode.c"], "geometry": ["geometry.c"],
+             "triangulate": ["triangulate.c"]}  # fmt: skip
 
 
 def _compiler(tmp: Path) -> tuple[str, bool] | None:
@@ -63,7 +64,7 @@ def _seeds(name: str, folder: Path) -> list[Path]:
 def test_the_c_core_is_clean_under_the_sanitizers(name, toolchain):
     tmp, cc, fuzzer = toolchain
     exe = tmp / f"fuzz_{name}"
-    sources = [str(FUZZ / f"fuzz_{name}.c"), str(C / f"{name}.c")]
+    sources = [str(FUZZ / f"fuzz_{name}.c"), *(str(C / c) for c in HARNESSES[name])]
     extra = ["-fsanitize=fuzzer"] if fuzzer else [str(FUZZ / "replay.c")]
     build = subprocess.run([cc, *FLAGS, *extra, *sources, "-lm", "-o", str(exe)], capture_output=True, text=True)
     assert build.returncode == 0, build.stderr[-3000:]

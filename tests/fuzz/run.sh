@@ -6,7 +6,11 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 name="${1:-speck}"
+case "$name" in
+speck) cores=(speck.c speck_encode.c speck_decode.c) ;;
+*) cores=("$name.c") ;;
+esac
 clang -g -O1 -std=c11 -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=undefined \
-    -I../../codec/c "fuzz_$name.c" "../../codec/c/$name.c" -lm -o "fuzz_$name"
+    -I../../codec/c "fuzz_$name.c" "${cores[@]/#/../../codec/c/}" -lm -o "fuzz_$name"
 mkdir -p "corpus-$name"
 "./fuzz_$name" -max_total_time="${2:-60}" -max_len=4096 -artifact_prefix=./ "corpus-$name"
