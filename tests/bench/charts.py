@@ -36,7 +36,9 @@ from pathlib import Path
 import common  # tests/bench/common.py, beside this script
 import numpy as np
 from common import data_dir
-from rd import SOURCE_RATES, Scorer, draco, ours_source
+from peers import draco
+from rd import SOURCE_RATES, ours_source
+from scoring import Scorer
 
 from geovideo.codec import clip, container, decode, geometry_video, mesh, post
 from geovideo.codec.container import GvsFile, bits_per_vertex

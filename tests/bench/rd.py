@@ -50,7 +50,6 @@ encodes are cached in --cache.
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import time
 from pathlib import Path
@@ -58,10 +57,12 @@ from pathlib import Path
 import common
 import numpy as np
 from common import data_dir
+from peers import draco, jpeg2000, x265, zstd_deltas
+from scoring import Scorer, point
 
 from geovideo.codec import clip, decode, geometry_video, mesh, post
 from geovideo.codec.container import GvsFile
-from geovideo.codec.eval import evaluate, metrics
+from geovideo.codec.eval import evaluate
 from geovideo.codec.transform.dwt_cl import OpenCLTransform
 
 OUR_RATES = (0.25, 0.4, 0.6, 1, 1.5, 2, 3, 4, 6, 8, 11, 16)
@@ -71,35 +72,6 @@ FAMC = {  # ../shared/DESIGN.md, "Anchors": (bpv, RMS) of openFAMC on the first 
     "samba": [(0.72, 3.17e-3), (1.24, 1.19e-3), (2.46, 3.50e-4), (5.10, 9.58e-5), (9.25, 2.88e-5)],
     "elephant-gallop": [(0.37, 1.91e-3), (0.50, 1.40e-3), (0.96, 6.62e-4), (2.18, 2.30e-4), (4.40, 6.40e-5)],
 }
-DRACO_BITS = (8, 9, 10, 11, 12, 13, 14)
-X265_CRF = (0, 6, 12, 18, 24, 30)
-J2K_DB = (40, 50, 60, 70, 80, 90)
-ZSTD_BITS = (12, 16)
-RANGE_BYTES = 24  # the clip's per-axis range (2 x 3 float32) a quantizing method sends
-
-
-class Scorer:
-    """The reference structures of the evaluated frames, shared by every method."""
-
-    def __init__(self, seq: mesh.Sequence, which, samples: int):
-        self.which = list(which)
-        self.refs = {t: metrics.OriginalFrame(seq.vertices[t], seq.faces, samples) for t in self.which}
-
-    def mesh(self, meshes) -> tuple[float, float]:
-        """Mean RMS and mean diagonal over the frames; ``meshes[t]``: (vertices, faces)."""
-        errs = [self.refs[t].compare(np.asarray(meshes[t][0], np.float64), meshes[t][1]) for t in self.which]
-        return float(np.mean([e.rms for e in errs])), float(np.mean([e.diagonal for e in errs]))
-
-    def grid(self, images) -> tuple[float, float]:
-        """The same for geometry images: ``images[t]``: (N, N, 3)."""
-        errs = [self.refs[t].compare_grid(np.asarray(images[t], np.float64)) for t in self.which]
-        return float(np.mean([e.rms for e in errs])), float(np.mean([e.diagonal for e in errs]))
-
-
-def point(method, param, nbytes, vertices, frames, rms_diag, enc_s, dec_s) -> dict:
-    rms, diag = rms_diag
-    return {"method": method, "param": param, "bytes": int(nbytes), "bpv": 8.0 * nbytes / (vertices * frames),
-            "rms": rms, "rms_diag_pct": 100 * rms / diag, "encode_s": enc_s, "decode_s": dec_s}  # fmt: skip
 
 
 def geometry_video_of(name: str, seq: mesh.Sequence, cache: Path, size: int = 512):
@@ -183,107 +155,6 @@ def rate_at(curve: list[tuple[float, float]], rms: float) -> float:
             w = (np.log(rms) - np.log(e0)) / (np.log(e1) - np.log(e0)) if e1 < e0 else 0.0
             return float(np.exp(np.log(b0) + w * (np.log(b1) - np.log(b0))))
     return float("nan")
-
-
-def draco(seq, sc: Scorer) -> list[dict]:
-    import DracoPy
-
-    out = []
-    faces = seq.faces.astype(np.uint32)
-    for bits in DRACO_BITS:
-        t0 = time.perf_counter()
-        blobs = [DracoPy.encode(seq.vertices[t].astype(np.float32), faces, quantization_bits=bits,
-                                compression_level=10) for t in range(seq.frames)]  # fmt: skip
-        enc_s = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        decoded = {t: DracoPy.decode(blobs[t]) for t in range(seq.frames)}
-        dec_s = time.perf_counter() - t0
-        err = sc.mesh({t: (d.points, np.asarray(d.faces).reshape(-1, 3)) for t, d in decoded.items()})
-        out.append(point("draco", bits, sum(map(len, blobs)), seq.vertices.shape[1], seq.frames, err, enc_s, dec_s))
-    return out
-
-
-def quantize(frames: np.ndarray, bits: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Each coordinate to ``bits`` bits over the clip's own range: (codes uint16, lo, step)."""
-    lo = frames.reshape(-1, 3).min(0).astype(np.float64)
-    step = np.maximum(frames.reshape(-1, 3).max(0) - lo, 1e-12) / (2**bits - 1)
-    return np.round((frames - lo) / step).astype(np.uint16), lo, step
-
-
-def x265(seq, gv, sc: Scorer, preset: str, keyint: int = 0) -> list[dict]:
-    """``keyint`` > 0: a closed GOP of that many frames (an intra frame every ``keyint``, no
-    reference across), the random access of our ``keyint``-frame GOFs; 0: x265's default
-    (one intra frame at the start of these 48 frames, open GOPs)."""
-    import av
-
-    codes, lo, step = quantize(gv.frames, 12)
-    N = gv.size
-    out = []
-    for crf in X265_CRF:
-        t0 = time.perf_counter()
-        buf = io.BytesIO()
-        with av.open(buf, "w", format="hevc") as c:
-            s = c.add_stream("libx265", rate=30)
-            s.width = s.height = N
-            s.pix_fmt = "gbrp12le"
-            gop = f"keyint={keyint}:min-keyint={keyint}:open-gop=0:scenecut=0:" if keyint else ""
-            s.options = {"preset": preset, "crf": str(crf), "x265-params": gop + "log-level=error"}
-            for t in range(seq.frames):
-                for p in s.encode(av.VideoFrame.from_ndarray(codes[t], format="gbrp12le")):
-                    c.mux(p)
-            for p in s.encode(None):
-                c.mux(p)
-        data = buf.getvalue()
-        enc_s = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        with av.open(io.BytesIO(data), format="hevc") as d:
-            dec = [fr.to_ndarray(format="gbrp12le") for fr in d.decode(video=0)]
-        dec_s = time.perf_counter() - t0
-        if len(dec) != seq.frames:
-            raise RuntimeError(f"x265 crf {crf}: {len(dec)} frames decoded of {seq.frames}")
-        err = sc.grid({t: lo + dec[t] * step for t in sc.which})
-        out.append(point("x265", crf, len(data) + RANGE_BYTES, seq.vertices.shape[1], seq.frames, err, enc_s, dec_s))
-    return out
-
-
-def jpeg2000(seq, gv, sc: Scorer) -> list[dict]:
-    import imagecodecs
-
-    codes, lo, step = quantize(gv.frames, 12)
-    out = []
-    for db in J2K_DB:
-        t0 = time.perf_counter()
-        blobs = [imagecodecs.jpeg2k_encode(codes[t], level=db, bitspersample=12, reversible=False, mct=False)
-                 for t in range(seq.frames)]  # fmt: skip
-        enc_s = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        dec = {t: imagecodecs.jpeg2k_decode(blobs[t]) for t in range(seq.frames)}
-        dec_s = time.perf_counter() - t0
-        err = sc.grid({t: lo + dec[t] * step for t in sc.which})
-        nbytes = sum(map(len, blobs)) + RANGE_BYTES
-        out.append(point("jpeg2000", db, nbytes, seq.vertices.shape[1], seq.frames, err, enc_s, dec_s))
-    return out
-
-
-def zstd_deltas(seq, sc: Scorer) -> list[dict]:
-    import zstandard
-
-    out = []
-    faces_bytes = len(zstandard.ZstdCompressor(level=19).compress(seq.faces.astype(np.int32).tobytes()))
-    for bits in ZSTD_BITS:
-        t0 = time.perf_counter()
-        codes, lo, step = quantize(seq.vertices, bits)
-        deltas = np.diff(codes.astype(np.int32), axis=0, prepend=0)  # frame 0 intra, then differences
-        data = zstandard.ZstdCompressor(level=19).compress(deltas.astype(np.int32).tobytes())
-        enc_s = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        back = np.cumsum(np.frombuffer(zstandard.ZstdDecompressor().decompress(data), np.int32).reshape(codes.shape),
-                         axis=0)  # fmt: skip
-        dec_s = time.perf_counter() - t0
-        err = sc.mesh({t: (lo + back[t] * step, seq.faces) for t in sc.which})
-        nbytes = len(data) + faces_bytes + RANGE_BYTES
-        out.append(point("zstd", bits, nbytes, seq.vertices.shape[1], seq.frames, err, enc_s, dec_s))
-    return out
 
 
 def plot(name: str, rows: list[dict], floors: dict[int, float], path: Path) -> None:
