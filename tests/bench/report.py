@@ -16,7 +16,8 @@ PAGE = common.RESULTS.parent / "benchmarks.md"
 
 
 def main() -> int:
-    benches = sorted(p.stem for p in Path(__file__).parent.glob("*.py") if p.stem not in ("common", "report"))
+    here = Path(__file__)
+    benches = sorted(p.stem for p in here.parent.glob("*.py") if p != here and "common.run(main" in p.read_text())
     records = {p.stem: json.loads(p.read_text()) for p in sorted(common.RESULTS.glob("*.json"))}
     out = [
         "# Benchmark figures",
