@@ -18,6 +18,11 @@ import pyopencl as cl
 DEVICE_ENV = "GEOVIDEO_CL_DEVICE"
 
 
+class DeviceError(RuntimeError):
+    """No OpenCL device as asked: no platform, or ``GEOVIDEO_CL_DEVICE`` names none, or the
+    device would not give a context."""
+
+
 class KernelError(RuntimeError):
     """An OpenCL program of the codec did not build on the chosen device."""
 
@@ -39,7 +44,7 @@ def choose_device(spec: str | None = None) -> cl.Device:
     spec = os.environ.get(DEVICE_ENV, "") if spec is None else spec
     platforms = cl.get_platforms() if available() else []
     if not platforms:
-        raise RuntimeError("no OpenCL platform found (pip install pocl-binary-distribution)")
+        raise DeviceError("no OpenCL platform found (pip install pocl-binary-distribution)")
     devices = [(p, d) for p in platforms for d in p.get_devices()]
     if spec:
         if ":" in spec and all(part.isdigit() for part in spec.split(":")):
@@ -47,19 +52,23 @@ def choose_device(spec: str | None = None) -> cl.Device:
             try:
                 return platforms[pi].get_devices()[di]
             except IndexError:
-                raise RuntimeError(f"{DEVICE_ENV}={spec}: no such platform:device") from None
+                raise DeviceError(f"{DEVICE_ENV}={spec}: no such platform:device") from None
         for p, d in devices:
             if spec.lower() in p.name.lower() or spec.lower() in d.name.lower():
                 return d
         names = ", ".join(f"{p.name}: {d.name}" for p, d in devices)
-        raise RuntimeError(f"{DEVICE_ENV}={spec!r} matches no device (have: {names})")
+        raise DeviceError(f"{DEVICE_ENV}={spec!r} matches no device (have: {names})")
     gpus = [d for _, d in devices if d.type & cl.device_type.GPU]
     return (gpus or [d for _, d in devices])[0]
 
 
 def queue(device: cl.Device | None = None) -> cl.CommandQueue:
     """A queue on a new context of ``device`` (``choose_device()`` by default)."""
-    return cl.CommandQueue(cl.Context([device or choose_device()]))
+    device = device or choose_device()
+    try:
+        return cl.CommandQueue(cl.Context([device]))
+    except cl.Error as e:
+        raise DeviceError(f"{device.name.strip()}: {e}") from e
 
 
 def program(context: cl.Context, path: Path, options: tuple[str, ...] = ()) -> cl.Program:

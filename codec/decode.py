@@ -40,7 +40,7 @@ class Decoded:
         its grid's, within tiles (``post.frame_faces``)."""
         if self.source_faces is not None:
             return self.source_faces
-        tri = self.gof_faces[(self.first + t) // self.gof_size - self.first // self.gof_size]
+        tri = self.gof_faces[t // self.gof_size]  # ``first`` is always a GOF's first frame
         return post.frame_faces(self.positions[t], tri, self.labels)
 
 

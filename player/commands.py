@@ -25,9 +25,13 @@ def _transform(name: str):
     if name == "numpy":
         return NumpyTransform()
     if name == "opencl":
+        from geovideo.codec import cl
         from geovideo.codec.transform.dwt_cl import OpenCLTransform
 
-        return OpenCLTransform()
+        try:
+            return OpenCLTransform()
+        except (cl.DeviceError, cl.KernelError) as e:
+            raise SystemExit(f"geovideo: error: --backend opencl: {e}") from None
     return default_transform()
 
 
@@ -208,7 +212,7 @@ def cmd_decode(args) -> int:
     f = _open(args.file)
     h = f.header
     use_source = _mesh(h, args) == "source"
-    fmt = args.format or ("npz" if _is_clip(args.output) else decode.output_format(args.output))
+    fmt = args.format or decode.output_format(args.output)
     try:
         decode.check_output(args.output, fmt, use_source)
     except ValueError as e:

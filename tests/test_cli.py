@@ -41,6 +41,14 @@ def test_encode_info_decode(clip, tmp_path, capsys):
     assert main(["decode", str(gvs), "-o", str(out), "--fraction", "0", "--backend", "numpy"]) == 0
 
 
+def test_an_opencl_device_that_is_not_there_is_one_line(clip, tmp_path, monkeypatch):
+    gvs = tmp_path / "c.gvs"
+    assert main(["encode", str(clip), "-o", str(gvs), "-q", "--backend", "numpy"]) == 0
+    monkeypatch.setenv("GEOVIDEO_CL_DEVICE", "no-such-device-anywhere")
+    with pytest.raises(SystemExit, match="geovideo: error: --backend opencl: .*(matches no device|no OpenCL platform)"):
+        main(["decode", str(gvs), "-o", str(tmp_path / "x.npz"), "--backend", "opencl"])
+
+
 def test_bad_inputs_give_clear_errors(tmp_path, capsys):
     junk = tmp_path / "junk.gvs"
     junk.write_bytes(b"\x00" * 100)

@@ -10,7 +10,6 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from geovideo.codec import cl as opencl
 from geovideo.codec.transform import dwt
 
 
@@ -50,6 +49,8 @@ def default_transform() -> Transform:
     """OpenCL where a platform exists, the numpy reference where none does. Kernels that do not
     build there fall back to numpy too, with a ``cl.KernelWarning``: the codec still works,
     only slower."""
+    from geovideo.codec import cl as opencl  # here, not at import: a command that decodes nothing needs no OpenCL
+
     if not opencl.available():
         return NumpyTransform()
     from geovideo.codec.transform.dwt_cl import OpenCLTransform
