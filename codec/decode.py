@@ -20,8 +20,9 @@ from geovideo.codec.transform import Transform
 @dataclass
 class Decoded:
     """Frames of a clip, from frame ``first``: ``positions (T, V, 3)`` at the source vertices
-    (``source``), else ``(T, N, N, 3)`` geometry images; ``nbytes``: header, index and the
-    payload bytes decoded, every byte a bpv counts."""
+    (``source``), else ``(T, N, N, 3)`` geometry images; ``nbytes``: the payload bytes
+    decoded, and for a whole file (``decode_file``) its header and index too: every byte
+    its bpv counts."""
 
     positions: np.ndarray
     source_faces: np.ndarray | None  # the source mesh's, shared by every frame
