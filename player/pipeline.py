@@ -28,6 +28,7 @@ import numpy as np
 from geovideo.codec import clip as clipmod
 from geovideo.codec import post
 from geovideo.codec.container import ClipHeader
+from geovideo.codec.errors import FormatError
 from geovideo.codec.mesh import split_quads
 from geovideo.codec.transform import default_transform
 
@@ -137,6 +138,8 @@ class DecodePipeline:
                 d = self._store.get(i)
                 if d is not None and d.nbytes >= min(nbytes, len(self._held.get(i, b""))):
                     return d
+                if isinstance(self.error, FormatError):  # a malformed stream: the one documented error
+                    raise self.error
                 if self.error is not None:
                     raise RuntimeError("the decode thread failed") from self.error
                 left = end - time.monotonic()

@@ -22,6 +22,7 @@ from typing import Protocol
 
 from geovideo.codec import decode
 from geovideo.codec.container import GvsFile
+from geovideo.net import StreamError
 
 from . import render
 from .pipeline import DecodePipeline, PlaybackClock, locate
@@ -230,7 +231,7 @@ def run(feed: Feed, p: DecodePipeline, target: Target, frames: int, stats: PlayS
             d = p.wait_for(i, 1, timeout=30)
             feed.check()
             if d is None:
-                raise RuntimeError(f"no bytes of GOF {i % h.gof_count} arrived in 30 s")
+                raise StreamError(f"no bytes of GOF {i % h.gof_count} arrived in 30 s")
             waited = time.monotonic() - t0
             clock.stall(waited)
             if stats.frames:

@@ -54,6 +54,18 @@ def test_small_growth_waits_and_the_store_follows_the_playhead(stream):
         DecodePipeline(header, lengths, NumpyTransform(), capacity=0)
 
 
+def test_a_malformed_gof_surfaces_as_the_format_error(stream):
+    """What the decode thread met reaches the display side as the codec's one documented
+    error, so the command line reports it in a line."""
+    from geovideo.codec.errors import FormatError
+
+    _, header, gofs = stream
+    with DecodePipeline(header, [g.length for g in gofs], NumpyTransform()) as p:
+        p.add(0, b"\xff" * 64)  # a first byte naming 255 bit-planes
+        with pytest.raises(FormatError, match="bit-planes"):
+            p.wait_for(0, 64, timeout=30)
+
+
 def test_post_processing_runs_in_the_pipeline(stream):
     data, header, gofs = stream
     g = gofs[0]
