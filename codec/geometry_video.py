@@ -16,7 +16,10 @@ representative where texture seams duplicated vertices (``mesh.twins``).
 
 from __future__ import annotations
 
+import os
+import struct
 import time
+import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,7 +30,7 @@ from scipy import sparse
 from threadpoolctl import threadpool_limits
 
 from geovideo.codec.errors import FormatError, MeshError
-from geovideo.codec.mesh import Sequence, face_areas, topology, twins, validate
+from geovideo.codec.mesh import FileFrames, Frames, Sequence, chunks, columns, face_areas, topology, twins, validate
 from geovideo.codec.remesh import charts, cut, sampling
 from geovideo.codec.source import connectivity
 from geovideo.codec.source.connectivity import Connectivity
@@ -35,7 +38,7 @@ from geovideo.codec.source.connectivity import Connectivity
 
 @dataclass
 class GeometryVideo:
-    frames: np.ndarray  # (T, N, N, 3) float32
+    frames: np.ndarray | Frames  # (T, N, N, 3) float32, held or made on demand (``convert(lazy=True)``, ``load``)
     vertices: int = 0  # of the source mesh; 0 = unknown
     partners: np.ndarray | None = None  # (4 (N-1),) int64
     features: np.ndarray | None = None  # (N, N) float32
@@ -43,7 +46,7 @@ class GeometryVideo:
     gof: int = 0  # frames per GOF the encoder should use; 0 = its default
     info: dict = field(default_factory=dict)  # what convert measured: times, cut, stretch history
     connectivity: Connectivity | None = None  # the source mesh's faces, uv, vt
-    positions: np.ndarray | None = None  # (T, V, 3) float32: the source frames
+    positions: np.ndarray | Frames | None = None  # (T, V, 3) float32 (or read on demand): the source frames
 
     @property
     def size(self) -> int:
@@ -73,20 +76,22 @@ def convert(
     cut_rounds: int = 8,
     stretch_frames: int = 16,
     progress: Callable[[str], None] | None = None,
+    lazy: bool = False,
 ) -> GeometryVideo:
     """The geometry video of ``seq`` on a ``size`` x ``size`` grid.
 
     Cut and parametrization use ``stretch_frames`` evenly spaced frames (all frames of a
-    shorter clip); sampling uses every frame. BLAS runs on one thread here: its sums come out
-    in an order that depends on the thread count, and the stretch search amplifies the last
-    bit, so the same mesh gives the same geometry video in any process (a batch's cluster
-    workers run with other thread counts than a shell).
+    shorter clip); sampling uses every frame, all at once, or with ``lazy`` as the frames are
+    asked for (``sampling.Sampled``: a long clip's video is never held whole). BLAS runs on
+    one thread here: its sums come out in an order that depends on the thread count, and the
+    stretch search amplifies the last bit, so the same mesh gives the same geometry video in
+    any process (a batch's cluster workers run with other thread counts than a shell).
     """
     with threadpool_limits(limits=1, user_api="blas"):
-        return _convert(seq, size, cut_rounds, stretch_frames, progress)
+        return _convert(seq, size, cut_rounds, stretch_frames, progress, lazy)
 
 
-def _convert(seq: Sequence, size: int, cut_rounds: int, stretch_frames: int, progress) -> GeometryVideo:
+def _convert(seq: Sequence, size: int, cut_rounds: int, stretch_frames: int, progress, lazy: bool) -> GeometryVideo:
     if not 8 <= size <= 4096:
         raise ValueError(f"grid size {size} is outside 8..4096")
     say = progress or (lambda msg: None)
@@ -100,7 +105,7 @@ def _convert(seq: Sequence, size: int, cut_rounds: int, stretch_frames: int, pro
         own = np.flatnonzero(rep == np.arange(V))
         index = np.full(V, -1, np.int64)
         index[own] = np.arange(len(own))
-        seq = Sequence(seq.vertices[:, own], index[rep[seq.faces]], seq.names)
+        seq = Sequence(columns(seq.vertices, own), index[rep[seq.faces]], seq.names)
         topo = topology(seq.faces, len(own))
         say(f"welded {V - len(own)} vertices that share their place with another in every frame (texture seams)")
     parts = charts.components(seq.faces, seq.vertices.shape[1])
@@ -127,15 +132,16 @@ def _convert(seq: Sequence, size: int, cut_rounds: int, stretch_frames: int, pro
         partners = None  # one square's exact partners; a multi-chart video's stitching maps each tile (post/side.py)
         uv = charts.snap(connectivity.quantize_uv(uv, bits), tiles, size)
         info["charts"] = len(tiles)
-    frames = smp.sample(seq.vertices)
+    frames = smp.frames(seq.vertices) if lazy else smp.sample(seq.vertices)
     times["sample"] = time.perf_counter() - t0
-    say(f"sampled {seq.frames} frames on {size}x{size}: stretch {stretch:.4f}")
+    say(f"{'sampler for' if lazy else 'sampled'} {seq.frames} frames on {size}x{size}: stretch {stretch:.4f}")
     info["times"] = times
     if rep is not None:
         uv = uv[index[rep]]
     conn = connectivity.Connectivity(source.faces, uv, bits, source.texcoords, source.corner_texcoords, tiles, rep)
+    held = not isinstance(source.vertices, Frames)  # a point cache's are float32 already, read on demand
     return GeometryVideo(frames, V, partners, features, stretch, info=info, connectivity=conn,
-                         positions=source.vertices.astype(np.float32))  # fmt: skip
+                         positions=np.asarray(source.vertices, np.float32) if held else source.vertices)  # fmt: skip
 
 
 def _charts(seq: Sequence, sub: np.ndarray, parts: list[np.ndarray], size: int, rounds: int, curvature, say):
@@ -193,41 +199,61 @@ def _charts(seq: Sequence, sub: np.ndarray, parts: list[np.ndarray], size: int, 
 
 
 def save(path: str | Path, gv: GeometryVideo) -> None:
-    extra: dict[str, Any] = {}
+    """``gv`` as a clip file (an uncompressed ``.npz``); the frames and source positions are
+    written a few frames at a time, so that frames made on demand are never held whole."""
+    arrays: dict[str, Any] = {"frames": gv.frames, "vertices": np.int64(gv.vertices),
+                              "stretch": np.float64(gv.stretch), "gof": np.int64(gv.gof)}  # fmt: skip
     if gv.partners is not None:
-        extra["partners"] = gv.partners
+        arrays["partners"] = gv.partners
     if gv.features is not None:
-        extra["features"] = gv.features
+        arrays["features"] = gv.features
     if gv.connectivity is not None:
         c = gv.connectivity
-        extra.update(faces=c.faces, uv=c.uv, uv_bits=np.int64(c.uv_bits), positions=gv.positions)
+        arrays.update(faces=c.faces, uv=c.uv, uv_bits=np.int64(c.uv_bits), positions=gv.positions)
         if c.texcoords is not None:
-            extra.update(texcoords=c.texcoords, corner_texcoords=c.corner_texcoords)
+            arrays.update(texcoords=c.texcoords, corner_texcoords=c.corner_texcoords)
         if c.charts is not None:
-            extra.update(charts=c.charts)
+            arrays.update(charts=c.charts)
         if c.twins is not None:
-            extra.update(twins=c.twins)
-    with open(path, "wb") as f:
-        np.savez(f, frames=gv.frames, vertices=np.int64(gv.vertices), stretch=np.float64(gv.stretch),
-                 gof=np.int64(gv.gof), **extra)  # fmt: skip
+            arrays.update(twins=c.twins)
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_STORED, allowZip64=True) as z:
+        for name, a in arrays.items():
+            with z.open(f"{name}.npy", "w", force_zip64=True) as f:
+                if name in STREAMED:
+                    header = {"descr": "<f4", "fortran_order": False, "shape": tuple(a.shape)}
+                    np.lib.format.write_array_header_1_0(f, header)
+                    for _, part in chunks(a):
+                        f.write(np.ascontiguousarray(part, "<f4").tobytes())
+                else:
+                    np.lib.format.write_array(f, np.asanyarray(a), allow_pickle=False)
 
 
-def load(path: str | Path) -> GeometryVideo:
-    """A clip file, checked: ``MeshError`` naming what is missing or malformed."""
+STREAMED = ("frames", "positions")
+"""The clip file's arrays that grow with the clip: float32, written and (``load(lazy=True)``)
+read a few frames at a time."""
+
+
+def load(path: str | Path, lazy: bool = False) -> GeometryVideo:
+    """A clip file, checked: ``MeshError`` naming what is missing or malformed. With ``lazy``
+    the frames and source positions are read from the file as they are asked for
+    (``mesh.FileFrames``), where the file stores them uncompressed, as ``save`` does."""
     try:
+        stored = _stored_arrays(path) if lazy else {}
         with np.load(path, allow_pickle=False) as z:
             if "frames" not in z:
                 raise MeshError(f"{path}: no 'frames' array")
-            frames = np.asarray(z["frames"], dtype=np.float32)
+            frames: np.ndarray | Frames = (
+                stored["frames"] if "frames" in stored else np.asarray(z["frames"], dtype=np.float32)
+            )
             vertices = int(z["vertices"]) if "vertices" in z else 0
             partners = np.asarray(z["partners"], dtype=np.int64) if "partners" in z else None
             features = np.asarray(z["features"], dtype=np.float32) if "features" in z else None
             stretch = float(z["stretch"]) if "stretch" in z else float("nan")
             gof = int(z["gof"]) if "gof" in z else 0
-            source = {k: np.asarray(z[k]) for k in SOURCE_KEYS if k in z}
+            source = {k: stored[k] if k in stored else np.asarray(z[k]) for k in SOURCE_KEYS if k in z}
     except MeshError:
         raise
-    except (OSError, ValueError, EOFError) as e:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
         raise MeshError(f"cannot read {path}: {e}") from None
     if frames.ndim != 4 or frames.shape[-1] != 3 or 0 in frames.shape:
         raise MeshError(f"{path}: 'frames' must be (T, H, W, 3), got {frames.shape}")
@@ -244,6 +270,41 @@ def load(path: str | Path) -> GeometryVideo:
     return GeometryVideo(frames, vertices, partners, features, stretch, gof, connectivity=conn, positions=positions)
 
 
+LOCAL_HEADER = struct.Struct("<4s22xHH")  # a zip member's local header: signature ... name and extra lengths
+
+
+def _stored_arrays(path: str | Path) -> dict[str, FileFrames]:
+    """The clip file's ``STREAMED`` arrays that it stores uncompressed as C-order float32, as
+    frames read from the file on demand."""
+    out = {}
+    with zipfile.ZipFile(path) as z, open(path, "rb") as f:
+        size = os.fstat(f.fileno()).st_size
+        for name in STREAMED:
+            try:
+                info = z.getinfo(f"{name}.npy")
+            except KeyError:
+                continue
+            if info.compress_type != zipfile.ZIP_STORED:
+                continue
+            f.seek(info.header_offset)
+            signature, name_length, extra_length = LOCAL_HEADER.unpack(f.read(LOCAL_HEADER.size))
+            if signature != b"PK\x03\x04":
+                raise MeshError(f"{path}: '{name}' has no local zip header")
+            f.seek(info.header_offset + LOCAL_HEADER.size + name_length + extra_length)
+            start = f.tell()
+            version = np.lib.format.read_magic(f)
+            read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+            shape, fortran, dtype = read(f)
+            if fortran or dtype != np.dtype("<f4") or len(shape) < 2:
+                continue
+            offset = f.tell()
+            end = offset + 4 * int(np.prod(shape))
+            if end - start != info.file_size or end > size:
+                raise MeshError(f"{path}: '{name}' is cut short")
+            out[name] = FileFrames(path, offset, shape, np.float32)
+    return out
+
+
 SOURCE_KEYS = ("faces", "uv", "uv_bits", "positions", "texcoords", "corner_texcoords", "charts", "twins")
 
 
@@ -257,7 +318,7 @@ def _source(path, z: dict, frames: int, vertices: int, size: int):
         raise MeshError(f"{path}: 'uv' must be ({vertices}, 2) in [0, 1]")
     if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0 or faces.min() < 0 or faces.max() >= vertices:
         raise MeshError(f"{path}: 'faces' must be (F, 3) indices into {vertices} vertices")
-    if positions.shape != (frames, vertices, 3) or not np.all(np.isfinite(positions)):
+    if positions.shape != (frames, vertices, 3) or not all(np.isfinite(p).all() for _, p in chunks(positions)):
         raise MeshError(f"{path}: 'positions' must be ({frames}, {vertices}, 3) and finite")
     bits = int(z["uv_bits"])
     if not 8 <= bits <= 24:
@@ -283,4 +344,7 @@ def _source(path, z: dict, frames: int, vertices: int, size: int):
             uv = charts.snap(uv, tiles, size)
         except FormatError as e:
             raise MeshError(f"{path}: 'charts': {e}") from None
-    return connectivity.Connectivity(faces, uv, bits, tc, ct, tiles, rep), positions.astype(np.float32)
+    held = not isinstance(positions, Frames)
+    return connectivity.Connectivity(faces, uv, bits, tc, ct, tiles, rep), positions.astype(
+        np.float32
+    ) if held else positions

@@ -1,9 +1,11 @@
-"""Animated meshes: the sequence and its checks (``sequence``), files in and out (``files``;
-glTF in ``gltf``, USD in ``usd``, their limits in ``formats``), built-in test animations (``synthetic``)."""
+"""Animated meshes: the sequence and its checks (``sequence``), frames read on demand
+(``frames``), files in and out (``files``; glTF in ``gltf``, USD in ``usd``, their limits in
+``formats``), built-in test animations (``synthetic``)."""
 
 from geovideo.codec.mesh.files import (
     load,
     mesh_files,
+    open_pc2,
     read_obj,
     read_pc2,
     read_textured_obj,
@@ -11,6 +13,7 @@ from geovideo.codec.mesh.files import (
     write_pc2,
     write_ply,
 )
+from geovideo.codec.mesh.frames import FileFrames, Frames, chunks, columns
 from geovideo.codec.mesh.sequence import (
     Sequence,
     Topology,
@@ -26,7 +29,7 @@ from geovideo.codec.mesh.sequence import (
 )
 
 __all__ = [
-    "Sequence", "Topology", "coincident", "degenerate_faces", "face_areas", "half_edges", "load", "mesh_files",
-    "normal_curvature", "read_obj", "read_pc2", "read_textured_obj", "split_quads", "topology", "twins", "validate",
-    "write_obj", "write_pc2", "write_ply",
+    "FileFrames", "Frames", "Sequence", "Topology", "chunks", "coincident", "columns", "degenerate_faces",
+    "face_areas", "half_edges", "load", "mesh_files", "normal_curvature", "open_pc2", "read_obj", "read_pc2",
+    "read_textured_obj", "split_quads", "topology", "twins", "validate", "write_obj", "write_pc2", "write_ply",
 ]  # fmt: skip

@@ -4,6 +4,7 @@ glTF and USD (``formats``); vertex order kept exactly as in the files."""
 from __future__ import annotations
 
 import glob as globmod
+import os
 import re
 import struct
 from pathlib import Path
@@ -12,6 +13,7 @@ import numpy as np
 
 from geovideo.codec.errors import MeshError
 from geovideo.codec.mesh.formats import GLTF_SUFFIXES, USD_SUFFIXES
+from geovideo.codec.mesh.frames import FileFrames
 from geovideo.codec.mesh.sequence import Sequence
 
 PC2_MAGIC = b"POINTCACHE2\0"
@@ -123,16 +125,19 @@ def _parse_faces(flines: list[bytes], n: int, path: Path, field: int = 0, where=
     return faces
 
 
-def read_pc2(path: str | Path, points: int) -> np.ndarray:
-    """Frames ``(T, points, 3) float64`` of a PC2 point cache, checked against its header."""
+def open_pc2(path: str | Path, points: int) -> FileFrames:
+    """Frames ``(T, points, 3)`` of a PC2 point cache, checked against its header and read on
+    demand (``frames.FileFrames``)."""
     path = Path(path)
     try:
-        data = path.read_bytes()
+        with open(path, "rb") as f:
+            head = f.read(PC2_HEADER.size)
+            size = os.fstat(f.fileno()).st_size
     except OSError as e:
         raise MeshError(f"{path}: cannot read: {e.strerror or e}") from None
-    if len(data) < PC2_HEADER.size:
-        raise MeshError(f"{path}: {len(data)} bytes, shorter than the 32-byte PC2 header")
-    magic, version, count, _start, _rate, samples = PC2_HEADER.unpack_from(data)
+    if len(head) < PC2_HEADER.size:
+        raise MeshError(f"{path}: {len(head)} bytes, shorter than the 32-byte PC2 header")
+    magic, version, count, _start, _rate, samples = PC2_HEADER.unpack(head)
     if magic != PC2_MAGIC:
         raise MeshError(f"{path}: not a PC2 file (no POINTCACHE2 magic)")
     if version != 1:
@@ -142,10 +147,14 @@ def read_pc2(path: str | Path, points: int) -> np.ndarray:
     if samples < 1:
         raise MeshError(f"{path}: {samples} frames")
     expected = PC2_HEADER.size + samples * count * 12
-    if len(data) != expected:
-        raise MeshError(f"{path}: {len(data)} bytes, the header promises {expected} ({samples} frames)")
-    frames = np.frombuffer(data, dtype="<f4", offset=PC2_HEADER.size).reshape(samples, count, 3)
-    return frames.astype(np.float64)
+    if size != expected:
+        raise MeshError(f"{path}: {size} bytes, the header promises {expected} ({samples} frames)")
+    return FileFrames(path, PC2_HEADER.size, (samples, count, 3))
+
+
+def read_pc2(path: str | Path, points: int) -> np.ndarray:
+    """Frames ``(T, points, 3) float64`` of a PC2 point cache, checked against its header."""
+    return np.asarray(open_pc2(path, points))
 
 
 def mesh_files(spec: str | Path) -> list[Path]:
@@ -181,9 +190,9 @@ def load(spec: str | Path, frame_rate: float = 30.0) -> Sequence:
     files = mesh_files(spec)
     if len(files) == 1 and files[0].with_suffix(".pc2").is_file():
         vertices, faces, tex = read_textured_obj(files[0])
-        frames = read_pc2(files[0].with_suffix(".pc2"), len(vertices))
+        cache = open_pc2(files[0].with_suffix(".pc2"), len(vertices))
         pc2 = files[0].with_suffix(".pc2").name
-        return Sequence(frames, faces, [f"{pc2}[{t}]" for t in range(len(frames))], *(tex or (None, None)))
+        return Sequence(cache, faces, [f"{pc2}[{t}]" for t in range(len(cache))], *(tex or (None, None)))
     first_v, faces, tex = read_textured_obj(files[0])
     frames = np.empty((len(files), *first_v.shape))
     frames[0] = first_v

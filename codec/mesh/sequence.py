@@ -1,10 +1,12 @@
 """Animated triangle meshes: the sequence, its validation and topology.
 
 A sequence is ``vertices (T, V, 3) float64`` over one ``faces (F, 3) int64`` (files in and
-out: ``files``). ``validate`` checks what a geometry video needs and raises ``MeshError`` naming the frame and
-the problem: an edge- and vertex-manifold, consistently oriented surface (of any number of
-parts, any genus, boundaries allowed: they join the cut), finite coordinates, no face that
-repeats a vertex; faces of zero area in some frames only draw a warning.
+out: ``files``); the vertices of a long clip may be read on demand (``frames.Frames``), and
+what runs over every frame here takes them a few frames at a time. ``validate`` checks what
+a geometry video needs and raises ``MeshError`` naming the frame and the problem: an edge-
+and vertex-manifold, consistently oriented surface (of any number of parts, any genus,
+boundaries allowed: they join the cut), finite coordinates, no face that repeats a vertex;
+faces of zero area in some frames only draw a warning.
 """
 
 from __future__ import annotations
@@ -16,13 +18,15 @@ from scipy import sparse
 from scipy.sparse import csgraph
 
 from geovideo.codec.errors import MeshError
+from geovideo.codec.mesh.frames import Frames, chunks
 
 
 @dataclass
 class Sequence:
-    """An animated mesh: ``vertices (T, V, 3) float64``, ``faces (F, 3) int64``."""
+    """An animated mesh: ``vertices (T, V, 3) float64`` (an array or ``frames.Frames``),
+    ``faces (F, 3) int64``."""
 
-    vertices: np.ndarray
+    vertices: np.ndarray | Frames
     faces: np.ndarray
     names: list[str] = field(default_factory=list)  # one per frame, for messages
     texcoords: np.ndarray | None = None  # (K, 2) float32: the OBJ's vt, if it has them
@@ -153,10 +157,11 @@ def validate(seq: Sequence, warn=None) -> Topology:
         raise MeshError(f"vertices must be (T, V, 3), got {seq.vertices.shape}")
     if seq.frames < 1 or F < 1:
         raise MeshError(f"{seq.frames} frames and {F} faces: nothing to convert")
-    bad = ~np.isfinite(seq.vertices).all(axis=2)
-    if bad.any():
-        t, v = np.argwhere(bad)[0]
-        raise MeshError(f"{seq.frame_name(t)}: vertex {v + 1} has a NaN or infinite coordinate")
+    for a, part in chunks(seq.vertices):
+        bad = ~np.isfinite(part).all(axis=2)
+        if bad.any():
+            t, v = np.argwhere(bad)[0]
+            raise MeshError(f"{seq.frame_name(a + t)}: vertex {v + 1} has a NaN or infinite coordinate")
     rep = (
         (seq.faces[:, 0] == seq.faces[:, 1])
         | (seq.faces[:, 1] == seq.faces[:, 2])
@@ -168,7 +173,8 @@ def validate(seq: Sequence, warn=None) -> Topology:
     if len(unused):
         raise MeshError(f"vertex {unused[0] + 1} is not in any face ({len(unused)} such vertices)")
     apart = int(np.sum(coincident(seq.vertices) == np.arange(V)))  # places that differ in some frame
-    touching = [t for t in range(seq.frames) if len(np.unique(seq.vertices[t], axis=0)) < apart]
+    touching = [a + k for a, part in chunks(seq.vertices) for k in range(len(part))
+                if len(np.unique(part[k], axis=0)) < apart]  # fmt: skip
     if touching and warn is not None:
         t = touching[0]
         _, first, inverse = np.unique(seq.vertices[t], axis=0, return_index=True, return_inverse=True)
@@ -187,19 +193,21 @@ def validate(seq: Sequence, warn=None) -> Topology:
     return topology(seq.faces, V)
 
 
-def coincident(vertices: np.ndarray) -> np.ndarray:
+def coincident(vertices: np.ndarray | Frames) -> np.ndarray:
     """``(V,) int64``: for each vertex of ``vertices (T, V, 3)`` the first vertex at the same
     place in every frame (itself when there is none)."""
     V = vertices.shape[1]
     first = np.unique(vertices[0], axis=0, return_index=True, return_inverse=True)[1:]
     rep = first[0][first[1].ravel()]  # the first vertex at the same place in frame 1
     cand = np.flatnonzero(rep != np.arange(V))
-    same = np.all(vertices[:, cand] == vertices[:, rep[cand]], axis=(0, 2))  # and in every other frame
+    same = np.ones(len(cand), bool)
+    for _, part in chunks(vertices):  # and in every other frame
+        same &= np.all(part[:, cand] == part[:, rep[cand]], axis=(0, 2))
     rep[cand[~same]] = cand[~same]
     return rep
 
 
-def twins(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray | None:
+def twins(vertices: np.ndarray | Frames, faces: np.ndarray) -> np.ndarray | None:
     """``(V,) int64``: each vertex's representative, the first vertex at the same place in
     every frame (itself when there is none), as exporters leave them along texture seams; or
     None when there are none, or when welding them would not leave a manifold, consistently
@@ -218,15 +226,16 @@ def twins(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray | None:
     return rep
 
 
-def degenerate_faces(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def degenerate_faces(vertices: np.ndarray | Frames, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The frames in which some face has zero area (relative to the frame's extent), and those faces."""
     hit_frames, hit_faces = [], np.zeros(len(faces), bool)
-    for t in range(len(vertices)):
-        ext = np.ptp(vertices[t], axis=0).max()
-        zero = face_areas(vertices[t], faces) <= 1e-14 * ext * ext
-        if zero.any():
-            hit_frames.append(t)
-            hit_faces |= zero
+    for first, part in chunks(vertices):
+        for t, frame in enumerate(part, first):
+            ext = np.ptp(frame, axis=0).max()
+            zero = face_areas(frame, faces) <= 1e-14 * ext * ext
+            if zero.any():
+                hit_frames.append(t)
+                hit_faces |= zero
     return np.array(hit_frames, np.int64), np.flatnonzero(hit_faces)
 
 

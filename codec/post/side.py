@@ -37,7 +37,8 @@ def side_info(
     ``charts``), a boundary map per tile, each along the tile's own cut, and no feature
     blocks: smoothing's neighbourhoods would reach across a tile's edge."""
     if tiles is not None:
-        return SideInfo(tile_maps=[stitch.build_map(frames[:, r : r + n, c : c + n]) for r, c, n in tiles])
+        few = np.asarray(frames[stitch.map_frames(len(frames))])  # the frames every tile's map looks at
+        return SideInfo(tile_maps=[stitch.build_map(few[:, r : r + n, c : c + n]) for r, c, n in tiles])
     blocks = smooth.feature_blocks(features, threshold) if features is not None else None
     return SideInfo(stitch.build_map(frames), blocks)
 

@@ -50,11 +50,15 @@ def _sdiff(a, b, n: int):
 def boundary_positions(frames: np.ndarray, max_frames: int = 8) -> np.ndarray:
     """``(n, 3 t) float64``: each perimeter pixel's positions in up to ``max_frames`` evenly
     spaced frames of ``frames (T, N, N, 3)``, side by side (distances then sum over frames)."""
-    T, N = frames.shape[:2]
-    which = np.unique(np.linspace(0, T - 1, min(T, max_frames)).round().astype(int))
-    per = perimeter(N)
+    which, per = map_frames(len(frames), max_frames), perimeter(frames.shape[1])
     p = np.asarray(frames[which][:, per[:, 0], per[:, 1]], dtype=np.float64)  # (t, n, 3)
     return np.moveaxis(p, 0, 1).reshape(len(per), -1)
+
+
+def map_frames(count: int, max_frames: int = 8) -> np.ndarray:
+    """The frames of a clip of ``count`` that the boundary map looks at: up to ``max_frames``,
+    evenly spaced."""
+    return np.unique(np.linspace(0, count - 1, min(count, max_frames)).round().astype(int))
 
 
 def nearest_map(x: np.ndarray, far: float = FAR) -> np.ndarray:

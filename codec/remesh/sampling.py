@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 from scipy import sparse
 
+from geovideo.codec.mesh.frames import Frames
 from geovideo.codec.remesh.cut import Disk
 
 
@@ -32,7 +33,7 @@ class Sampler:
     face: np.ndarray | None
     fill: Any = None
 
-    def sample(self, xyz: np.ndarray) -> np.ndarray:
+    def sample(self, xyz: np.ndarray | Frames) -> np.ndarray:
         """Frames ``(T, N, N, 3) float32`` from mesh frames ``xyz (T, V, 3)``."""
         T, V, _ = xyz.shape
         out = np.empty((T, self.size, self.size, 3), dtype=np.float32)
@@ -45,6 +46,24 @@ class Sampler:
             img = img.reshape(self.size, self.size, len(part), 3)
             out[t0 : t0 + len(part)] = np.moveaxis(img, 2, 0)
         return out
+
+    def frames(self, xyz) -> Sampled:
+        """The frames of mesh frames ``xyz (T, V, 3)`` (held or ``Frames``), sampled on demand."""
+        return Sampled(self, xyz)
+
+
+class Sampled(Frames):
+    """A geometry video ``(T, N, N, 3) float32``: ``sampler``'s samples of mesh frames
+    ``xyz``, made when asked for."""
+
+    dtype = np.dtype(np.float32)
+
+    def __init__(self, sampler: Sampler, xyz):
+        self.sampler, self.xyz = sampler, xyz
+        self.shape = (len(xyz), sampler.size, sampler.size, 3)
+
+    def take(self, index: np.ndarray) -> np.ndarray:
+        return self.sampler.sample(np.asarray(self.xyz[index]))
 
 
 def rasterize(uv: np.ndarray, faces: np.ndarray, size: int, chunk: int = 20000) -> tuple[np.ndarray, np.ndarray]:
