@@ -7,12 +7,16 @@ backend (``dwt`` numpy reference or ``dwt_cl`` OpenCL) with ``forward``/``invers
 
 from __future__ import annotations
 
-import contextlib
+import collections
 import dataclasses
 import functools
+import io
 import math
+import shutil
+import tempfile
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
+from typing import BinaryIO
 
 import numpy as np
 
@@ -76,18 +80,27 @@ def _gof_plan(header: ClipHeader, frames: int) -> dwt.Plan:
     )  # fmt: skip
 
 
-def _klt_bases(frames: np.ndarray, center: np.ndarray, header: ClipHeader) -> bytes:
-    """The header's KLT bases (float16): one per GOF length, from every GOF of that length."""
+def _klt_bases(gof, center: np.ndarray, header: ClipHeader) -> bytes:
+    """The header's KLT bases (float16): one per GOF length, from every GOF of that length
+    (``gof(k)``: GOF ``k``'s frames)."""
     out = []
     for n in header.basis_lengths:
-        starts = [k * header.gof_size for k in range(header.gof_count) if header.gof_frames(k) == n]
-        gofs = (np.moveaxis(frames[a : a + n] - center, 3, 0) for a in starts)
+        which = [k for k in range(header.gof_count) if header.gof_frames(k) == n]
+        gofs = (np.moveaxis(gof(k) - center, 3, 0) for k in which)
         out.append(dwt.klt_basis(gofs).astype("<f2").tobytes())
     return b"".join(out)
 
 
-def encode_clip(
-    frames: np.ndarray,
+def encode_clip(frames, vertices: int = 0, **options) -> bytes:
+    """The bytes of the .gvs file of geometry video ``frames``: ``write_clip`` into memory."""
+    out = io.BytesIO()
+    write_clip(out, frames, vertices, **options)
+    return out.getvalue()
+
+
+def write_clip(
+    out: BinaryIO,
+    frames,
     vertices: int = 0,
     gof_size: int = 16,
     spatial_levels: int | None = None,
@@ -101,8 +114,15 @@ def encode_clip(
     side=None,
     source: Source | None = None,
     workers: int = 1,
-) -> bytes:
-    """Encode a geometry video ``(T, H, W, 3)`` into the bytes of a .gvs file.
+) -> int:
+    """Encode a geometry video ``frames (T, H, W, 3)`` as a .gvs file written to ``out``;
+    return the bytes written.
+
+    ``frames`` may be made or read on demand (``mesh.Frames``): the encoder takes them a GOF
+    at a time, in three passes (the bounding box; the KLT bases; the largest coefficient,
+    which sets the quantization step; then the coding itself, which transforms each GOF
+    again), and keeps the payloads in a temporary file until the index before them is known,
+    so that its memory depends on the GOF and the grid, not on the clip's length.
 
     ``vertices`` is the source mesh's vertex count (bpv is counted against it; 0 uses the
     grid's H * W). ``spatial_levels`` None is ``default_spatial_levels``. ``temporal_filter``
@@ -110,30 +130,39 @@ def encode_clip(
     clip and stored in the header), ``"cdf97"`` (ours) or ``"haar"`` (the paper's): see
     ``dwt.py`` for what each gains. ``max_bpv`` caps the whole file, header and index
     included. ``side`` is the post-processing's side information (a ``post.SideInfo``, left
-    unchanged), stored in the header with the smoothing limits measured here once the GOFs
-    are coded (``post.smoothing_limits``). ``source`` (a ``Source``) adds the connectivity
-    block and, with a precision, each GOF's refinement layer after its geometry video; a
+    unchanged), stored in the header with the smoothing limits measured here as each GOF is
+    coded (``post.SmoothingLimits``). ``source`` (a ``Source``) adds the connectivity block
+    and, with a precision, each GOF's refinement layer after its geometry video; a
     multi-chart source (``charts``) leaves uncoded the coefficients that reach no tile pixel.
-    ``workers`` threads code the GOFs' geometry videos, and each GOF's refinement candidates,
+    ``workers`` threads code GOFs' geometry videos, and each GOF's refinement candidates,
     side by side (the 3D-SPECK coder and numpy release the interpreter); the bytes do not
     depend on it.
     """
     if workers < 1:
         raise ValueError("workers must be at least 1")
-    frames = np.asarray(frames)
     if frames.ndim != 4 or frames.shape[3] != 3:
         raise ValueError(f"frames must be (T, H, W, 3), got {frames.shape}")
-    if not np.all(np.isfinite(frames)):
-        raise ValueError("frames contain NaN or infinite coordinates")
     if not 1 <= planes <= 30:
         raise ValueError("planes must be in 1..30")
+    if gof_size < 1:
+        raise ValueError("gof_size must be at least 1")
     T, H, W, _ = frames.shape
     if spatial_levels is None:
         spatial_levels = default_spatial_levels(H, W)
     transform = transform or default_transform()
-    lo, hi = frames.min(axis=(0, 1, 2)).astype(np.float64), frames.max(axis=(0, 1, 2)).astype(np.float64)
-    center = ((lo + hi) / 2).astype(np.float32)
     gof_count = -(-T // gof_size)
+
+    def gof(k: int) -> np.ndarray:
+        return np.asarray(frames[k * gof_size : (k + 1) * gof_size])
+
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    for k in range(gof_count):  # pass 1: the bounding box
+        chunk = gof(k)
+        if not np.all(np.isfinite(chunk)):
+            raise ValueError("frames contain NaN or infinite coordinates")
+        lo = np.minimum(lo, chunk.min(axis=(0, 1, 2)).astype(np.float64))
+        hi = np.maximum(hi, chunk.max(axis=(0, 1, 2)).astype(np.float64))
+    center = ((lo + hi) / 2).astype(np.float32)
     if side is not None and side.feature_blocks is not None:  # room for the limits, measured below
         side = dataclasses.replace(side, smoothing_limits=[post.ALWAYS] * gof_count)
     side_bytes = post.pack_side(side) if side is not None else b""
@@ -142,23 +171,27 @@ def encode_clip(
         temporal_filter,
     )  # fmt: skip
     container.validate_header(probe, with_basis=False)
-    if temporal_filter == "klt":
-        probe = dataclasses.replace(probe, temporal_basis=_klt_bases(frames, center, probe))
+    if temporal_filter == "klt":  # pass 2: the bases along time
+        probe = dataclasses.replace(probe, temporal_basis=_klt_bases(gof, center, probe))
         if progress:
             progress(f"KLT along time: {len(probe.temporal_basis)} bytes of basis")
 
     tiles = source.connectivity.charts if source is not None else None
     unseen = None if tiles is None else ~footprint.seen(charts.labels(tiles, H) >= 0, spatial_levels)
-    coeffs = []
-    for k in range(probe.gof_count):
-        chunk = frames[k * gof_size : k * gof_size + probe.gof_frames(k)]
-        gof = np.ascontiguousarray(np.moveaxis(chunk - center, 3, 0), dtype=np.float32)
-        coeffs.append(transform.forward(gof, _gof_plan(probe, len(chunk))))
+
+    def coefficients(k: int) -> np.ndarray:
+        chunk = gof(k)
+        c = transform.forward(np.ascontiguousarray(np.moveaxis(chunk - center, 3, 0), dtype=np.float32),
+                              _gof_plan(probe, len(chunk)))  # fmt: skip
         if unseen is not None:  # a multi-chart video's coefficients that no tile pixel sees: not worth a bit
-            coeffs[-1][:, :, unseen] = 0
+            c[:, :, unseen] = 0
+        return c
+
+    peak = 0.0
+    for k in range(gof_count):  # pass 3: the largest coefficient
+        peak = max(peak, float(np.abs(coefficients(k)).max()))
         if progress:
-            progress(f"transform GOF {k + 1}/{probe.gof_count}")
-    peak = max(float(np.abs(c).max()) for c in coeffs)
+            progress(f"transform GOF {k + 1}/{gof_count}")
     step = 2.0 ** (math.floor(math.log2(peak)) + 1 - planes) if peak > 0 else 1.0
     header = dataclasses.replace(probe, step=step)
     if source is not None:  # counted in the budgets: the connectivity block is in the index
@@ -167,42 +200,82 @@ def encode_clip(
         header = dataclasses.replace(header, connectivity=connectivity.pack(source.connectivity),
                                      heads=(0,) * header.gof_count)  # fmt: skip
     budgets = _budgets(header, max_bpv, planes)
-    payloads, breakpoints = [], []
-    with _workers(workers) as run:
-        coded = run(lambda k: speck.encode(coeffs[k] / np.float32(step), max_bytes=budgets[k]), range(len(coeffs)))
-        for k, (data, points) in enumerate(coded):
-            payloads.append(data)
-            breakpoints.append([(p.bytes, p.sqerr * step * step / coeffs[k].size) for p in points])
-            coeffs[k] = None  # free as we go
+    refiner = None if source is None else _Refiner(header, source, transform)
+    if refiner is not None:
+        header = refiner.header
+    decoder = ClipDecoder(dataclasses.replace(header, heads=()), transform)
+    limits = None if side is None or side.feature_blocks is None else post.SmoothingLimits(header, side, transform)
+    lengths, breakpoints, heads, found = [], [], [], []
+
+    def code(item):
+        k, c = item
+        data, points = speck.encode(c / np.float32(step), max_bytes=budgets[k])
+        return data, [(p.bytes, p.sqerr * step * step / c.size) for p in points]
+
+    with tempfile.SpooledTemporaryFile(SPOOL_BYTES) as spool, _Pool(workers) as pool:
+        for k, (data, points) in enumerate(pool.ahead(code, ((k, coefficients(k)) for k in range(gof_count)))):
             if progress:
                 progress(f"code GOF {k + 1}/{header.gof_count}: {len(data)} bytes")
-        if source is not None:
-            header, payloads, breakpoints = _add_source(header, frames, payloads, breakpoints, source, transform,
-                                                        budgets, progress, run)  # fmt: skip
-    if side is not None and side.feature_blocks is not None:
-        dec = ClipDecoder(header, transform)
+            head = len(data)
+            if refiner is not None:
+                data, points, head = refiner.gof(k, data, points, budgets[k], pool, progress)
+            if limits is not None:
+                cuts = [b for b, _ in points] + [len(data)]
+                video = data[:head]
+                found.append(
+                    limits.of(gof(k), cuts, lambda n, proc, k=k, video=video: decoder.decode_gof(k, video[:n], proc)[0])
+                )
+            spool.write(data)
+            lengths.append(len(data))
+            breakpoints.append(points)
+            heads.append(head)
+        if refiner is not None:
+            header = dataclasses.replace(header, heads=tuple(heads))
+        if limits is not None:
+            header = dataclasses.replace(header, side=post.pack_side(dataclasses.replace(side, smoothing_limits=found)))
+            if progress:
+                progress(f"smoothing limits: {found[:8]}" + (" ..." if len(found) > 8 else ""))
+        index = container.pack_index(header, lengths, breakpoints)
+        out.write(index)
+        spool.seek(0)
+        shutil.copyfileobj(spool, out, 1 << 20)
+    return len(index) + sum(lengths)
 
-        def decoded(k: int, nbytes: int, proc) -> np.ndarray:
-            return dec.decode_gof(k, payloads[k][:nbytes], proc)[0]
 
-        limits = post.smoothing_limits(
-            header, side, lambda k: frames[k * gof_size : k * gof_size + header.gof_frames(k)],
-            [[b for b, _ in points] + [len(data)] for points, data in zip(breakpoints, payloads)], decoded, transform,
-        )  # fmt: skip
-        header = dataclasses.replace(header, side=post.pack_side(dataclasses.replace(side, smoothing_limits=limits)))
-        if progress:
-            progress(f"smoothing limits: {limits}")
-    return container.pack(header, payloads, breakpoints)
+SPOOL_BYTES = 64 << 20
+"""Payload bytes ``write_clip`` keeps in memory before it moves them to a temporary file."""
 
 
-@contextlib.contextmanager
-def _workers(count: int):
-    """A ``map`` over ``count`` threads, in order (the builtin ``map`` for one)."""
-    if count == 1:
-        yield map
-        return
-    with ThreadPoolExecutor(count) as pool:
-        yield pool.map
+class _Pool:
+    """``count`` threads (none for one): ``map`` calls in order; ``ahead`` too, with at most
+    ``count`` calls under way or done ahead of the one its consumer waits for (the items
+    are made as they are needed, so that only that many are held)."""
+
+    def __init__(self, count: int):
+        self.count = count
+        self._pool = ThreadPoolExecutor(count) if count > 1 else None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if self._pool is not None:
+            self._pool.shutdown(cancel_futures=True)
+
+    def map(self, fn, items):
+        return map(fn, items) if self._pool is None else self._pool.map(fn, items)
+
+    def ahead(self, fn, items):
+        if self._pool is None:
+            yield from map(fn, items)
+            return
+        pending: collections.deque = collections.deque()
+        for item in items:
+            pending.append(self._pool.submit(fn, item))
+            if len(pending) >= self.count:
+                yield pending.popleft().result()
+        while pending:
+            yield pending.popleft().result()
 
 
 def head_bytes(header: ClipHeader, k: int, nbytes: int) -> int:
@@ -216,37 +289,38 @@ def _synthesis(header: ClipHeader, frames: int) -> np.ndarray | None:
     return _gof_plan(header, frames).temporal_matrix(True) if header.temporal_filter == "klt" else None
 
 
-def _add_source(header, frames, payloads, breakpoints, source: Source, transform, budgets, progress, run=map):
-    """The header with the connectivity block, and each GOF's payload and breakpoints with its
-    refinement (``_refined_gof``); every breakpoint's error is then measured at the source
+class _Refiner:
+    """Each GOF's refinement of the source mesh (``_refined_gof``) for ``write_clip``: its
+    ``header`` has the refinement's step; every breakpoint's error is measured at the source
     vertices (squared model units per coordinate)."""
-    conn = source.connectivity
-    positions = np.asarray(source.positions, dtype=np.float64)
-    if positions.shape != (header.frames, conn.vertices, 3) or conn.vertices != header.vertices:
-        raise ValueError(f"source positions {positions.shape} do not match {header.frames} frames of "
-                         f"{header.vertices} vertices")  # fmt: skip
-    step = 0.0
-    if source.precision is not None:
-        gain = max(refine.basis_gain(_synthesis(header, n)) for n in header.basis_lengths)
-        step = refine.normal_step(header.diagonal / 2.0**source.precision, gain)
-        header = dataclasses.replace(header, refine_step=step)
-    dec = ClipDecoder(dataclasses.replace(header, heads=()), transform)
-    layout = refine.Layout.for_uv(header.source.uv, header.source.twins)
-    decoded = header.source  # as the decoder will have it (faces in canonical order): the same normals
-    heads, out_payloads, out_points = [], [], []
-    for k, (data, points) in enumerate(zip(payloads, breakpoints)):
-        a = k * header.gof_size
-        src = positions[a : a + header.gof_frames(k)]
-        data, points, head = _refined_gof(dec, k, data, [b for b, _ in points], src, decoded, layout, step,
-                                          _synthesis(header, len(src)), budgets[k], run)  # fmt: skip
-        heads.append(head)
-        out_payloads.append(data)
-        out_points.append(points)
+
+    def __init__(self, header: ClipHeader, source: Source, transform):
+        conn = source.connectivity
+        if source.positions.shape != (header.frames, conn.vertices, 3) or conn.vertices != header.vertices:
+            raise ValueError(f"source positions {source.positions.shape} do not match {header.frames} frames of "
+                             f"{header.vertices} vertices")  # fmt: skip
+        self.step = 0.0
+        if source.precision is not None:
+            gain = max(refine.basis_gain(_synthesis(header, n)) for n in header.basis_lengths)
+            self.step = refine.normal_step(header.diagonal / 2.0**source.precision, gain)
+            header = dataclasses.replace(header, refine_step=self.step)
+        self.header, self.positions = header, source.positions
+        self.decoder = ClipDecoder(dataclasses.replace(header, heads=()), transform)
+        self.layout = refine.Layout.for_uv(header.source.uv, header.source.twins)
+        self.conn = header.source  # as the decoder will have it (faces in canonical order): the same normals
+
+    def gof(self, k: int, data: bytes, points, budget: int | None, pool, progress):
+        """GOF ``k``'s payload, breakpoints and geometry video bytes, refined."""
+        h = self.header
+        a = k * h.gof_size
+        src = np.asarray(self.positions[a : a + h.gof_frames(k)], dtype=np.float64)
+        data, points, head = _refined_gof(self.decoder, k, data, [b for b, _ in points], src, self.conn, self.layout,
+                                          self.step, _synthesis(h, len(src)), budget, pool.map)  # fmt: skip
         if progress:
             rms = np.sqrt(points[-1][1]) if points else 0.0
-            progress(f"refine GOF {k + 1}/{header.gof_count}: geometry video {head} + refinement "
+            progress(f"refine GOF {k + 1}/{h.gof_count}: geometry video {head} + refinement "
                      f"{len(data) - head} bytes, RMS per coordinate {rms:.3e}")  # fmt: skip
-    return dataclasses.replace(header, heads=tuple(heads)), out_payloads, out_points
+        return data, points, head
 
 
 def _refined_gof(dec, k, data, cuts, src, conn, layout, step, basis, budget, run=map):

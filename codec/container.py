@@ -205,8 +205,13 @@ def _check_basis(h: ClipHeader) -> None:
 
 def pack(header: ClipHeader, payloads: list[bytes], breakpoints: list[list[tuple[int, float]]]) -> bytes:
     """The whole file: header, index and payloads."""
+    return pack_index(header, [len(p) for p in payloads], breakpoints) + b"".join(payloads)
+
+
+def pack_index(header: ClipHeader, lengths: list[int], breakpoints: list[list[tuple[int, float]]]) -> bytes:
+    """The file's header and index (with its CRC), for payloads of ``lengths`` bytes that follow it."""
     validate_header(header)
-    _check(len(payloads) == header.gof_count == len(breakpoints), "one payload and breakpoint list per GOF")
+    _check(len(lengths) == header.gof_count == len(breakpoints), "one payload and breakpoint list per GOF")
     head = index_size([len(b) for b in breakpoints], len(header.side), len(header.temporal_basis))
     head += source_size(header)
     flags = (HAS_SIDE if header.side else 0) | TEMPORAL_CODES[header.temporal_filter] << TEMPORAL_SHIFT
@@ -217,13 +222,13 @@ def pack(header: ClipHeader, payloads: list[bytes], breakpoints: list[list[tuple
         *header.bbox_min, *header.bbox_max, header.frame_rate, head,
     )  # fmt: skip
     parts, offset = [fixed], head
-    for k, (data, points) in enumerate(zip(payloads, breakpoints)):
+    for k, (length, points) in enumerate(zip(lengths, breakpoints)):
         _check(len(points) <= MAX_BREAKPOINTS, "too many breakpoints")
-        parts.append(GOF_ENTRY.pack(offset, len(data), header.gof_frames(k), len(points)))
+        parts.append(GOF_ENTRY.pack(offset, length, header.gof_frames(k), len(points)))
         parts.extend(BREAKPOINT.pack(b, e) for b, e in points)
-        offset += len(data)
+        offset += length
         if header.connectivity:
-            _check(header.heads[k] <= len(data), f"GOF {k}'s geometry video is longer than its payload")
+            _check(header.heads[k] <= length, f"GOF {k}'s geometry video is longer than its payload")
     if header.side:
         parts += [SIDE_LENGTH.pack(len(header.side)), header.side]
     if header.connectivity:
@@ -231,7 +236,7 @@ def pack(header: ClipHeader, payloads: list[bytes], breakpoints: list[list[tuple
         parts += [HEAD.pack(n) for n in header.heads] + [header.connectivity]
     parts.append(header.temporal_basis)
     index = b"".join(parts)
-    return index + CRC.pack(zlib.crc32(index)) + b"".join(payloads)
+    return index + CRC.pack(zlib.crc32(index))
 
 
 def source_size(h: ClipHeader) -> int:

@@ -4,9 +4,12 @@ calls into the codec; what depends on a file is checked here, before any long wo
 
 from __future__ import annotations
 
+import io
+import os
 import sys
 import time
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
@@ -40,7 +43,8 @@ def _is_clip(path: str) -> bool:
 
 
 def _convert(spec: str, args) -> tuple[geometry_video.GeometryVideo, mesh.Sequence]:
-    """Load MESHES and turn them into a geometry video, with progress on stderr."""
+    """Load MESHES and turn them into a geometry video (sampled as its frames are asked for),
+    with progress on stderr."""
     t0 = time.perf_counter()
     quiet = getattr(args, "quiet", False)
     say = (lambda msg: None) if quiet else (lambda msg: _say(f"[{time.perf_counter() - t0:6.1f} s] {msg}"))
@@ -49,7 +53,7 @@ def _convert(spec: str, args) -> tuple[geometry_video.GeometryVideo, mesh.Sequen
     size = geometry_video.auto_size(seq.vertices.shape[1]) if args.size == "auto" else int(args.size)
     if args.size == "auto":
         say(f"grid size {size} for {seq.vertices.shape[1]} vertices (--size auto)")
-    gv = geometry_video.convert(seq, size, cut_rounds=args.cut_rounds, progress=say)
+    gv = geometry_video.convert(seq, size, cut_rounds=args.cut_rounds, progress=say, lazy=True)
     return gv, seq
 
 
@@ -80,10 +84,15 @@ def cmd_convert(args) -> int:
 def cmd_encode(args) -> int:
     _check_output_folder(args.output)
     t0 = time.perf_counter()
-    data, frames, vertices = encode_bytes(args.source, args)
-    Path(args.output).write_bytes(data)
-    bpv = container.bits_per_vertex(len(data), vertices, frames)
-    _say(f"wrote {args.output}: {len(data)} bytes, {bpv:.3f} bpv, {time.perf_counter() - t0:.2f} s")
+    part = Path(args.output + ".part")  # the output appears only once complete
+    try:
+        with open(part, "wb") as out:
+            nbytes, frames, vertices = encode_file(args.source, args, out)
+        os.replace(part, args.output)
+    finally:
+        part.unlink(missing_ok=True)
+    bpv = container.bits_per_vertex(nbytes, vertices, frames)
+    _say(f"wrote {args.output}: {nbytes} bytes, {bpv:.3f} bpv, {time.perf_counter() - t0:.2f} s")
     return 0
 
 
@@ -94,10 +103,19 @@ def cmd_batch(args) -> int:
 
 
 def encode_bytes(spec: str, args) -> tuple[bytes, int, int]:
-    """What ``encode`` writes for MESHES or CLIP.npz ``spec`` with ``args``' options (``batch``
-    runs it per clip): the .gvs bytes, the frames, and the vertices its bpv is counted against."""
+    """``encode_file`` into memory (``batch`` runs it per clip): the .gvs bytes, the frames,
+    and the vertices its bpv is counted against."""
+    out = io.BytesIO()
+    _, frames, vertices = encode_file(spec, args, out)
+    return out.getvalue(), frames, vertices
+
+
+def encode_file(spec: str, args, out: BinaryIO) -> tuple[int, int, int]:
+    """Write to ``out`` what ``encode`` makes of MESHES or CLIP.npz ``spec`` with ``args``'
+    options, reading and sampling the frames a GOF at a time: the bytes written, the frames,
+    and the vertices its bpv is counted against."""
     if _is_clip(spec):
-        gv = geometry_video.load(spec)
+        gv = geometry_video.load(spec, lazy=True)
     else:
         gv, _ = _convert(spec, args)
     frames, vertices = gv.frames, gv.vertices
@@ -120,14 +138,14 @@ def encode_bytes(spec: str, args) -> tuple[bytes, int, int]:
         elif not args.quiet:
             _say("side information: boundary map" + (" and feature blocks" if gv.features is not None
                                                      else " (no features in the clip)"))  # fmt: skip
-    data = clipmod.encode_clip(
-        frames, vertices=vertices, gof_size=gof, spatial_levels=args.spatial_levels,
+    nbytes = clipmod.write_clip(
+        out, frames, vertices=vertices, gof_size=gof, spatial_levels=args.spatial_levels,
         temporal_levels=args.temporal_levels, temporal_filter=args.temporal_filter, max_bpv=args.max_bpv,
         planes=args.planes,
         frame_rate=args.frame_rate, transform=_transform(args.backend), progress=None if args.quiet else _say,
         side=side, source=source, workers=args.workers,
     )  # fmt: skip
-    return data, frames.shape[0], vertices or frames.shape[1] * frames.shape[2]
+    return nbytes, frames.shape[0], vertices or frames.shape[1] * frames.shape[2]
 
 
 def _check_output_folder(output: str) -> None:

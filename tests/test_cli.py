@@ -199,6 +199,9 @@ def test_mesh_errors_are_reported(tmp_path, capsys):
     (tmp_path / "a.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n")
     assert main(["convert", str(tmp_path / "a.obj"), "-o", str(tmp_path / "c.npz")]) == 2
     assert "face 1 refers to a vertex outside 1..3" in capsys.readouterr().err
+    assert main(["encode", str(tmp_path / "a.obj"), "-o", str(tmp_path / "c.gvs")]) == 2
+    assert "face 1 refers to a vertex outside 1..3" in capsys.readouterr().err
+    assert not list(tmp_path.glob("c.gvs*"))  # neither the output nor the part written so far
     assert main(["convert", str(tmp_path / "none"), "-o", str(tmp_path / "c.npz")]) == 2
     assert "none: does not exist" in capsys.readouterr().err
     (tmp_path / "empty").mkdir()

@@ -3,11 +3,11 @@
 triangulation; ``post_cl`` runs the first two on OpenCL) and the encoder's smoothing
 limits (``limits``)."""
 
-from geovideo.codec.post.limits import smoothing_limits
+from geovideo.codec.post.limits import SmoothingLimits
 from geovideo.codec.post.side import ALWAYS, SideInfo, pack_side, side_info, unpack_side
 from geovideo.codec.post.steps import STEPS, PostProcessor, Processor, frame_faces, parse_steps, processor
 
 __all__ = [
-    "ALWAYS", "STEPS", "PostProcessor", "Processor", "SideInfo", "frame_faces", "pack_side", "parse_steps", "processor",
-    "side_info", "smoothing_limits", "unpack_side",
+    "ALWAYS", "STEPS", "PostProcessor", "Processor", "SideInfo", "SmoothingLimits", "frame_faces", "pack_side",
+    "parse_steps", "processor", "side_info", "unpack_side",
 ]  # fmt: skip

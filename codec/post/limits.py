@@ -16,11 +16,10 @@ def _normals(frames: np.ndarray) -> np.ndarray:
     return n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-300)
 
 
-def smoothing_limits(header, side: SideInfo, uncoded, cuts, decoded, transform=None) -> list[int]:
-    """Per GOF, the payload bytes from which smoothing stops paying (``ALWAYS`` if never),
-    measured by the encoder: ``uncoded(k)`` gives GOF ``k``'s frames, ``cuts[k]`` the prefix
-    lengths to try (its breakpoints), ``decoded(k, nbytes, processor)`` the GOF decoded
-    from a prefix and post-processed.
+class SmoothingLimits:
+    """The payload bytes, per GOF, from which smoothing stops paying (``ALWAYS`` if never),
+    measured by the encoder one GOF at a time (``of``), with the post-processing of ``side``
+    on ``transform``'s device where it has one.
 
     Beyond the paper, which smooths at every rate: at high rates smoothing raises the RMS
     (tests/bench/post.py shows it). The test is the error along the uncoded surface's
@@ -28,20 +27,23 @@ def smoothing_limits(header, side: SideInfo, uncoded, cuts, decoded, transform=N
     stitched against stitched and smoothed, on three frames around the middle one (whose
     pairs the decoder uses for the whole GOF); smoothing is assumed to keep losing above the
     first prefix where it loses, so the prefixes are searched by bisection."""
-    cl = device(transform)
-    size = header.height
-    stitched = PostProcessor(size, side, ("stitch",), cl)
-    smoothing = PostProcessor(size, side, ("smooth",), cl)
-    limits = []
-    for k, candidates in enumerate(cuts):
-        ref = uncoded(k)
-        T = len(ref)
-        pick = sorted({max(0, T // 2 - 2), T // 2, min(T - 1, T // 2 + 2)})  # centred on frame T // 2
-        ref, normals = ref[pick].astype(np.float64), _normals(ref[pick])
 
-        def loses(nbytes: int, k=k, pick=pick, ref=ref, normals=normals) -> bool:
-            x = decoded(k, nbytes, stitched)[pick]
-            y = smoothing.apply(x)
+    def __init__(self, header, side: SideInfo, transform=None):
+        cl = device(transform)
+        self.stitched = PostProcessor(header.height, side, ("stitch",), cl)
+        self.smoothing = PostProcessor(header.height, side, ("smooth",), cl)
+
+    def of(self, uncoded: np.ndarray, candidates, decoded) -> int:
+        """The limit of a GOF whose frames are ``uncoded``: the first of the prefix lengths
+        ``candidates`` where smoothing loses, ``decoded(nbytes, processor)`` giving the GOF
+        decoded from a prefix and post-processed."""
+        T = len(uncoded)
+        pick = sorted({max(0, T // 2 - 2), T // 2, min(T - 1, T // 2 + 2)})  # centred on frame T // 2
+        ref, normals = uncoded[pick].astype(np.float64), _normals(uncoded[pick])
+
+        def loses(nbytes: int) -> bool:
+            x = decoded(nbytes, self.stitched)[pick]
+            y = self.smoothing.apply(x)
             err = [np.mean(np.sum((z - ref) * normals, axis=-1) ** 2) for z in (x, y)]
             return err[1] > err[0]
 
@@ -53,5 +55,4 @@ def smoothing_limits(header, side: SideInfo, uncoded, cuts, decoded, transform=N
                 hi = mid
             else:
                 lo = mid + 1
-        limits.append(c[lo] if lo < len(c) else ALWAYS)
-    return limits
+        return c[lo] if lo < len(c) else ALWAYS
