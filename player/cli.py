@@ -35,7 +35,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     meshes_help = (
-        "MESHES: a folder or glob of OBJ frames (natural order), an OBJ whose sibling .pc2 holds the frames, a glTF "
+        "MESHES: a folder or glob of OBJ frames (natural order), an OBJ whose sibling .pc2 holds the frames (read a "
+        "range of frames at a time: the format for long clips), a glTF "
         "2.0 file (.glb/.gltf: every mesh of the scene, morph targets and skins posed at --frame-rate; needs "
         "geovideo[gltf]) or a USD file (.usd/.usda/.usdc: every UsdGeomMesh at its points' time samples; needs "
         "geovideo[usd]). Several parts, handles and faces that collapse in some frames are fine."
@@ -141,7 +142,11 @@ def build_parser() -> argparse.ArgumentParser:
         "encode", help="encode MESHES or a geometry video (CLIP.npz) into a .gvs file", description=meshes_help
     )
     e.add_argument("source", help="MESHES, or CLIP.npz: float32 'frames' (T, N, N, 3), optional 'vertices'")
-    e.add_argument("-o", "--output", required=True, help="the .gvs file to write")
+    e.add_argument(
+        "-o", "--output", required=True,
+        help="the .gvs file to write; it appears once complete (OUTPUT.part until then). The frames are read, "
+        "sampled and coded a GOF at a time, so memory does not grow with the clip's length",
+    )  # fmt: skip
     encoding(e)
     e.set_defaults(func=commands.cmd_encode)
 
