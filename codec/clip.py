@@ -14,8 +14,9 @@ import io
 import math
 import shutil
 import tempfile
+import threading
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Executor, Future, ThreadPoolExecutor
 from typing import BinaryIO
 
 import numpy as np
@@ -25,7 +26,7 @@ from geovideo.codec.container import ClipHeader, GofEntry
 from geovideo.codec.remesh import charts
 from geovideo.codec.source import connectivity, refine
 from geovideo.codec.source.connectivity import Connectivity
-from geovideo.codec.transform import Transform, default_transform, dwt, footprint
+from geovideo.codec.transform import Transform, default_transform, dwt, footprint, named_transform
 
 DEFAULT_PLANES = 22
 """Bit-planes below the largest coefficient of the clip that the full stream codes: enough
@@ -114,6 +115,7 @@ def write_clip(
     side=None,
     source: Source | None = None,
     workers: int = 1,
+    executor: Executor | None = None,
 ) -> int:
     """Encode a geometry video ``frames (T, H, W, 3)`` as a .gvs file written to ``out``;
     return the bytes written.
@@ -135,8 +137,10 @@ def write_clip(
     and, with a precision, each GOF's refinement layer after its geometry video; a
     multi-chart source (``charts``) leaves uncoded the coefficients that reach no tile pixel.
     ``workers`` threads code GOFs' geometry videos, and each GOF's refinement candidates,
-    side by side (the 3D-SPECK coder and numpy release the interpreter); the bytes do not
-    depend on it.
+    side by side (the 3D-SPECK coder and numpy release the interpreter). With an
+    ``executor`` (a ``concurrent.futures.Executor``: processes, or a Dask cluster's
+    ``Client.get_executor()``) whole GOFs are coded there instead, ``workers`` of them at a
+    time, each worker on a transform of ``transform``'s kind. The bytes depend on neither.
     """
     if workers < 1:
         raise ValueError("workers must be at least 1")
@@ -179,59 +183,46 @@ def write_clip(
     tiles = source.connectivity.charts if source is not None else None
     unseen = None if tiles is None else ~footprint.seen(charts.labels(tiles, H) >= 0, spatial_levels)
 
-    def coefficients(k: int) -> np.ndarray:
-        chunk = gof(k)
-        c = transform.forward(np.ascontiguousarray(np.moveaxis(chunk - center, 3, 0), dtype=np.float32),
-                              _gof_plan(probe, len(chunk)))  # fmt: skip
-        if unseen is not None:  # a multi-chart video's coefficients that no tile pixel sees: not worth a bit
-            c[:, :, unseen] = 0
-        return c
-
     peak = 0.0
     for k in range(gof_count):  # pass 3: the largest coefficient
-        peak = max(peak, float(np.abs(coefficients(k)).max()))
+        peak = max(peak, float(np.abs(_coefficients(probe, center, unseen, gof(k), transform)).max()))
         if progress:
             progress(f"transform GOF {k + 1}/{gof_count}")
     step = 2.0 ** (math.floor(math.log2(peak)) + 1 - planes) if peak > 0 else 1.0
     header = dataclasses.replace(probe, step=step)
+    layout, positions = None, None
     if source is not None:  # counted in the budgets: the connectivity block is in the index
-        if source.precision is not None and not 4 <= source.precision <= 30:
-            raise ValueError("precision must be 4..30 bits")
-        header = dataclasses.replace(header, connectivity=connectivity.pack(source.connectivity),
-                                     heads=(0,) * header.gof_count)  # fmt: skip
-    budgets = _budgets(header, max_bpv, planes)
-    refiner = None if source is None else _Refiner(header, source, transform)
-    if refiner is not None:
-        header = refiner.header
-    decoder = ClipDecoder(dataclasses.replace(header, heads=()), transform)
-    limits = None if side is None or side.feature_blocks is None else post.SmoothingLimits(header, side, transform)
+        header, layout, positions = _with_source(header, source)
+    limited = side if side is not None and side.feature_blocks is not None else None
+    coder = _GofCoder(dataclasses.replace(header, heads=()), center, unseen, _budgets(header, max_bpv, planes),
+                      transform.name, limited, layout)  # fmt: skip
+
+    def source_of(k: int) -> np.ndarray | None:
+        a = k * gof_size
+        return None if positions is None else np.asarray(positions[a : a + header.gof_frames(k)], dtype=np.float64)
+
     lengths, breakpoints, heads, found = [], [], [], []
-
-    def code(item):
-        k, c = item
-        data, points = speck.encode(c / np.float32(step), max_bytes=budgets[k])
-        return data, [(p.bytes, p.sqerr * step * step / c.size) for p in points]
-
-    with tempfile.SpooledTemporaryFile(SPOOL_BYTES) as spool, _Pool(workers) as pool:
-        for k, (data, points) in enumerate(pool.ahead(code, ((k, coefficients(k)) for k in range(gof_count)))):
+    with tempfile.SpooledTemporaryFile(SPOOL_BYTES) as spool, _Pool(1 if executor else workers) as pool:
+        if executor is None:  # GOFs' geometry videos side by side; then each GOF's refinement, its candidates so
+            tools = coder.tools(transform)
+            coefficients = ((k, _coefficients(header, center, unseen, gof(k), transform)) for k in range(gof_count))
+            coded = _ahead(pool.submit, coder.code, coefficients, workers)
+            results = (coder.finish(k, data, points, gof(k) if limited else None, source_of(k), tools, pool.map,
+                                    progress) for k, (data, points) in enumerate(coded))  # fmt: skip
+        else:  # whole GOFs there
+            whole = ((coder, k, gof(k), source_of(k)) for k in range(gof_count))
+            results = _ahead(executor.submit, _code_whole, whole, workers)
+        for k, (data, points, head, limit) in enumerate(results):
             if progress:
-                progress(f"code GOF {k + 1}/{header.gof_count}: {len(data)} bytes")
-            head = len(data)
-            if refiner is not None:
-                data, points, head = refiner.gof(k, data, points, budgets[k], pool, progress)
-            if limits is not None:
-                cuts = [b for b, _ in points] + [len(data)]
-                video = data[:head]
-                found.append(
-                    limits.of(gof(k), cuts, lambda n, proc, k=k, video=video: decoder.decode_gof(k, video[:n], proc)[0])
-                )
+                progress(f"GOF {k + 1}/{header.gof_count}: {len(data)} bytes")
             spool.write(data)
             lengths.append(len(data))
             breakpoints.append(points)
             heads.append(head)
-        if refiner is not None:
+            found.append(limit)
+        if source is not None:
             header = dataclasses.replace(header, heads=tuple(heads))
-        if limits is not None:
+        if limited is not None:
             header = dataclasses.replace(header, side=post.pack_side(dataclasses.replace(side, smoothing_limits=found)))
             if progress:
                 progress(f"smoothing limits: {found[:8]}" + (" ..." if len(found) > 8 else ""))
@@ -246,13 +237,111 @@ SPOOL_BYTES = 64 << 20
 """Payload bytes ``write_clip`` keeps in memory before it moves them to a temporary file."""
 
 
+def _coefficients(header: ClipHeader, center: np.ndarray, unseen, frames: np.ndarray, transform) -> np.ndarray:
+    """The 3D DWT of a GOF's ``frames`` less ``center``, with the coefficients that no tile
+    pixel of a multi-chart video sees (``unseen``) zeroed: they are not worth a bit."""
+    c = transform.forward(np.ascontiguousarray(np.moveaxis(frames - center, 3, 0), dtype=np.float32),
+                          _gof_plan(header, len(frames)))  # fmt: skip
+    if unseen is not None:
+        c[:, :, unseen] = 0
+    return c
+
+
+def _with_source(header: ClipHeader, source: Source):
+    """The header with the connectivity block and the refinement's step; the refinement's
+    layout; the source positions (checked)."""
+    conn = source.connectivity
+    if source.precision is not None and not 4 <= source.precision <= 30:
+        raise ValueError("precision must be 4..30 bits")
+    if source.positions.shape != (header.frames, conn.vertices, 3) or conn.vertices != header.vertices:
+        raise ValueError(f"source positions {source.positions.shape} do not match {header.frames} frames of "
+                         f"{header.vertices} vertices")  # fmt: skip
+    header = dataclasses.replace(header, connectivity=connectivity.pack(conn), heads=(0,) * header.gof_count)
+    if source.precision is not None:
+        gain = max(refine.basis_gain(_synthesis(header, n)) for n in header.basis_lengths)
+        header = dataclasses.replace(header, refine_step=refine.normal_step(header.diagonal / 2.0**source.precision,
+                                                                            gain))  # fmt: skip
+    return header, refine.Layout.for_uv(header.source.uv, header.source.twins), source.positions
+
+
+@dataclasses.dataclass
+class _GofCoder:
+    """Coding one GOF of a clip, the same for each: 3D-SPECK (``code``), then the source
+    mesh's refinement and the smoothing limit (``finish``). Picklable, for an executor's
+    workers, which make their own transform of the same kind (``_code_whole``)."""
+
+    header: ClipHeader  # step, connectivity and refinement step set; no heads
+    center: np.ndarray
+    unseen: np.ndarray | None
+    budgets: list[int | None]
+    backend: str  # the transform's name
+    side: post.SideInfo | None  # with feature blocks: the smoothing limits are measured
+    layout: refine.Layout | None  # with the source mesh
+
+    def code(self, k: int, coeffs: np.ndarray):
+        """GOF ``k``'s geometry video from its coefficients: payload, breakpoints."""
+        step = self.header.step
+        data, points = speck.encode(coeffs / np.float32(step), max_bytes=self.budgets[k])
+        return data, [(p.bytes, p.sqerr * step * step / coeffs.size) for p in points]
+
+    def tools(self, transform):
+        """What ``finish`` decodes and post-processes with, on ``transform``."""
+        limits = None if self.side is None else post.SmoothingLimits(self.header, self.side, transform)
+        return ClipDecoder(self.header, transform), limits
+
+    def finish(self, k, data, points, frames, positions, tools, run=map, progress=None):
+        """GOF ``k``'s payload, breakpoints, geometry video bytes and smoothing limit, from its
+        geometry video's ``data`` and ``points``: ``positions (t, V, 3)`` float64 refine it
+        (when the clip has a source mesh), and ``frames`` give the limit (when measured);
+        ``run`` maps the refinement's candidates."""
+        decoder, limits = tools
+        h, head, limit = self.header, len(data), post.ALWAYS
+        if self.layout is not None:
+            data, points, head = _refined_gof(decoder, k, data, [b for b, _ in points], positions, h.source,
+                                              self.layout, h.refine_step, _synthesis(h, len(positions)),
+                                              self.budgets[k], run)  # fmt: skip
+            if progress:
+                rms = np.sqrt(points[-1][1]) if points else 0.0
+                progress(f"refine GOF {k + 1}/{h.gof_count}: geometry video {head} + refinement "
+                         f"{len(data) - head} bytes, RMS per coordinate {rms:.3e}")  # fmt: skip
+        if limits is not None:
+            video = data[:head]
+            limit = limits.of(frames, [b for b, _ in points] + [len(data)],
+                              lambda n, proc: decoder.decode_gof(k, video[:n], proc)[0])  # fmt: skip
+        return data, points, head, limit
+
+
+_local = threading.local()
+
+
+def _code_whole(coder: _GofCoder, k: int, frames: np.ndarray, positions: np.ndarray | None):
+    """All of GOF ``k``'s coding, where an executor runs it: on a transform of the coder's
+    kind, one per thread (a transform's buffers are its own)."""
+    made = _local.__dict__.setdefault("transforms", {})
+    if coder.backend not in made:
+        made[coder.backend] = named_transform(coder.backend)
+    transform = made[coder.backend]
+    data, points = coder.code(k, _coefficients(coder.header, coder.center, coder.unseen, frames, transform))
+    return coder.finish(k, data, points, frames if coder.side is not None else None, positions, coder.tools(transform))
+
+
+def _ahead(submit, fn, items, count: int):
+    """``fn(*item)`` for each item, in order, through ``submit`` (an executor's), with at most
+    ``count`` calls under way or done ahead of the one the consumer waits for: the items are
+    made as they are needed, so that only that many are held."""
+    pending: collections.deque = collections.deque()
+    for item in items:
+        pending.append(submit(fn, *item))
+        if len(pending) >= count:
+            yield pending.popleft().result()
+    while pending:
+        yield pending.popleft().result()
+
+
 class _Pool:
-    """``count`` threads (none for one): ``map`` calls in order; ``ahead`` too, with at most
-    ``count`` calls under way or done ahead of the one its consumer waits for (the items
-    are made as they are needed, so that only that many are held)."""
+    """``count`` threads, or none for one, where ``submit`` calls at once."""
 
     def __init__(self, count: int):
-        self.count = count
         self._pool = ThreadPoolExecutor(count) if count > 1 else None
 
     def __enter__(self):
@@ -265,17 +354,12 @@ class _Pool:
     def map(self, fn, items):
         return map(fn, items) if self._pool is None else self._pool.map(fn, items)
 
-    def ahead(self, fn, items):
-        if self._pool is None:
-            yield from map(fn, items)
-            return
-        pending: collections.deque = collections.deque()
-        for item in items:
-            pending.append(self._pool.submit(fn, item))
-            if len(pending) >= self.count:
-                yield pending.popleft().result()
-        while pending:
-            yield pending.popleft().result()
+    def submit(self, fn, *args) -> Future:
+        if self._pool is not None:
+            return self._pool.submit(fn, *args)
+        done: Future = Future()
+        done.set_result(fn(*args))
+        return done
 
 
 def head_bytes(header: ClipHeader, k: int, nbytes: int) -> int:
@@ -287,40 +371,6 @@ def _synthesis(header: ClipHeader, frames: int) -> np.ndarray | None:
     """The refinement's basis along time for GOFs of ``frames``: the clip's KLT (the plan's
     synthesis matrix), else None."""
     return _gof_plan(header, frames).temporal_matrix(True) if header.temporal_filter == "klt" else None
-
-
-class _Refiner:
-    """Each GOF's refinement of the source mesh (``_refined_gof``) for ``write_clip``: its
-    ``header`` has the refinement's step; every breakpoint's error is measured at the source
-    vertices (squared model units per coordinate)."""
-
-    def __init__(self, header: ClipHeader, source: Source, transform):
-        conn = source.connectivity
-        if source.positions.shape != (header.frames, conn.vertices, 3) or conn.vertices != header.vertices:
-            raise ValueError(f"source positions {source.positions.shape} do not match {header.frames} frames of "
-                             f"{header.vertices} vertices")  # fmt: skip
-        self.step = 0.0
-        if source.precision is not None:
-            gain = max(refine.basis_gain(_synthesis(header, n)) for n in header.basis_lengths)
-            self.step = refine.normal_step(header.diagonal / 2.0**source.precision, gain)
-            header = dataclasses.replace(header, refine_step=self.step)
-        self.header, self.positions = header, source.positions
-        self.decoder = ClipDecoder(dataclasses.replace(header, heads=()), transform)
-        self.layout = refine.Layout.for_uv(header.source.uv, header.source.twins)
-        self.conn = header.source  # as the decoder will have it (faces in canonical order): the same normals
-
-    def gof(self, k: int, data: bytes, points, budget: int | None, pool, progress):
-        """GOF ``k``'s payload, breakpoints and geometry video bytes, refined."""
-        h = self.header
-        a = k * h.gof_size
-        src = np.asarray(self.positions[a : a + h.gof_frames(k)], dtype=np.float64)
-        data, points, head = _refined_gof(self.decoder, k, data, [b for b, _ in points], src, self.conn, self.layout,
-                                          self.step, _synthesis(h, len(src)), budget, pool.map)  # fmt: skip
-        if progress:
-            rms = np.sqrt(points[-1][1]) if points else 0.0
-            progress(f"refine GOF {k + 1}/{h.gof_count}: geometry video {head} + refinement "
-                     f"{len(data) - head} bytes, RMS per coordinate {rms:.3e}")  # fmt: skip
-        return data, points, head
 
 
 def _refined_gof(dec, k, data, cuts, src, conn, layout, step, basis, budget, run=map):

@@ -147,6 +147,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="the .gvs file to write; it appears once complete (OUTPUT.part until then). The frames are read, "
         "sampled and coded a GOF at a time, so memory does not grow with the clip's length",
     )  # fmt: skip
+    e.add_argument(
+        "--scheduler", dest="gof_scheduler", default=None, metavar="ADDRESS",
+        help="a running Dask scheduler's address (e.g. tcp://host:8786): its workers code the GOFs, as many at a "
+        "time as the cluster has threads, each on a transform of --backend's kind; the file is the same as here "
+        "(needs geovideo[cluster]; default: here, on --workers threads)",
+    )  # fmt: skip
     encoding(e)
     e.set_defaults(func=commands.cmd_encode)
 

@@ -4,6 +4,7 @@ calls into the codec; what depends on a file is checked here, before any long wo
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
 import sys
@@ -138,14 +139,35 @@ def encode_file(spec: str, args, out: BinaryIO) -> tuple[int, int, int]:
         elif not args.quiet:
             _say("side information: boundary map" + (" and feature blocks" if gv.features is not None
                                                      else " (no features in the clip)"))  # fmt: skip
-    nbytes = clipmod.write_clip(
-        out, frames, vertices=vertices, gof_size=gof, spatial_levels=args.spatial_levels,
-        temporal_levels=args.temporal_levels, temporal_filter=args.temporal_filter, max_bpv=args.max_bpv,
-        planes=args.planes,
-        frame_rate=args.frame_rate, transform=_transform(args.backend), progress=None if args.quiet else _say,
-        side=side, source=source, workers=args.workers,
-    )  # fmt: skip
+    with _gof_executor(getattr(args, "gof_scheduler", None)) as (executor, threads):
+        nbytes = clipmod.write_clip(
+            out, frames, vertices=vertices, gof_size=gof, spatial_levels=args.spatial_levels,
+            temporal_levels=args.temporal_levels, temporal_filter=args.temporal_filter, max_bpv=args.max_bpv,
+            planes=args.planes, frame_rate=args.frame_rate, transform=_transform(args.backend),
+            progress=None if args.quiet else _say, side=side, source=source, workers=threads or args.workers,
+            executor=executor,
+        )  # fmt: skip
     return nbytes, frames.shape[0], vertices or frames.shape[1] * frames.shape[2]
+
+
+@contextlib.contextmanager
+def _gof_executor(address: str | None):
+    """(an executor on the Dask cluster at ``address``, its threads), or (None, 0) for none."""
+    if not address:
+        yield None, 0
+        return
+    try:
+        from distributed import Client
+    except ImportError:
+        raise SystemExit(
+            "geovideo: error: --scheduler needs dask.distributed: pip install 'geovideo[cluster]'"
+        ) from None
+    try:
+        client = Client(address, timeout=30)
+    except OSError as e:
+        raise SystemExit(f"geovideo: error: --scheduler {address}: {e}") from None
+    with client:
+        yield client.get_executor(pure=False), max(1, sum(client.nthreads().values()))
 
 
 def _check_output_folder(output: str) -> None:

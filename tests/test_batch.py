@@ -60,3 +60,23 @@ def test_batch_on_a_local_cluster_writes_the_same_bytes(library, tmp_path):
     for name in ("creature.gvs", "parts.gvs"):
         assert (tmp_path / "cluster" / name).read_bytes() == (tmp_path / "here" / name).read_bytes()
     assert np.all([p.stat().st_size > 0 for p in (tmp_path / "cluster").iterdir()])
+
+
+def test_encode_sends_the_gofs_to_a_local_cluster_and_writes_the_same_bytes(library, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    at = OPTIONS.index("--workers")
+    options = [*OPTIONS[:at], *OPTIONS[at + 2 :], "--gof", "2"]  # three GOFs
+    here, there = tmp_path / "here.gvs", tmp_path / "there.gvs"
+    assert cli.main(["encode", str(library / "parts"), "-o", str(here), *options, "--workers", "1", "-q"]) == 0
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as lc:
+        assert cli.main(["encode", str(library / "parts"), "-o", str(there), "--scheduler", lc.scheduler_address,
+                         *options, "-q"]) == 0  # fmt: skip
+    assert there.read_bytes() == here.read_bytes()
+
+
+def test_encode_with_a_scheduler_that_is_not_there_is_one_line(library, tmp_path):
+    pytest.importorskip("distributed")
+    with pytest.raises(SystemExit, match="--scheduler tcp://127.0.0.1:9"):
+        cli.main(["encode", str(library / "creature"), "-o", str(tmp_path / "x.gvs"), *OPTIONS, "--scheduler",
+                  "tcp://127.0.0.1:9", "-q"])  # fmt: skip
+    assert not list(tmp_path.glob("x.gvs*"))

@@ -1,7 +1,9 @@
 """Long clips in bounded memory: frames read or sampled on demand give what the held arrays
 give, and the encoder writes the same bytes from them as from arrays."""
 
+import concurrent.futures
 import io
+import multiprocessing
 import threading
 
 import numpy as np
@@ -108,6 +110,15 @@ def test_the_encoder_writes_the_same_bytes_from_frames_on_demand(cached, workers
     assert encoded(lazy, out) == len(want) and out.getvalue() == want
 
 
+def test_gofs_coded_in_other_processes_are_the_same_bytes(converted):
+    gv = converted
+    options = dict(gof_size=4, transform=NumpyTransform(), side=post.side_info(gv.frames, gv.features),
+                   source=clip.Source(gv.connectivity, gv.positions, 12))  # fmt: skip
+    want = clip.encode_clip(gv.frames, gv.vertices, **options)
+    with concurrent.futures.ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        assert clip.encode_clip(gv.frames, gv.vertices, workers=2, executor=pool, **options) == want
+
+
 def test_payloads_past_the_spool_go_to_a_file_and_come_back(monkeypatch):
     frames = synthetic.wobbling_sphere(20, 32)
     want = clip.encode_clip(frames, gof_size=4, transform=NumpyTransform())
@@ -126,7 +137,7 @@ def test_the_pool_makes_items_only_as_far_ahead_as_it_has_threads():
             yield k
 
     with clip._Pool(3) as pool:
-        for k, x in enumerate(pool.ahead(lambda x: x * x, items())):
+        for k, x in enumerate(clip._ahead(pool.submit, lambda x: x * x, ((k,) for k in items()), 3)):
             assert x == k * k
             done[0] += 1
     assert worst[0] <= 4  # 3 under way, and the one being made

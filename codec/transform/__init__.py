@@ -45,6 +45,18 @@ class NumpyTransform:
         return dwt.inverse(coeffs * np.float32(scale), plan, lod)
 
 
+def named_transform(name: str) -> Transform:
+    """A new transform of ``name`` (a ``Transform.name``: "numpy", or "opencl" on the
+    default device)."""
+    if name == "numpy":
+        return NumpyTransform()
+    if name != "opencl":
+        raise ValueError(f"no transform is called {name!r}")
+    from geovideo.codec.transform.dwt_cl import OpenCLTransform
+
+    return OpenCLTransform()
+
+
 def default_transform() -> Transform:
     """OpenCL where a platform exists, the numpy reference where none does. Kernels that do not
     build there fall back to numpy too, with a ``cl.KernelWarning``: the codec still works,
