@@ -1,68 +1,25 @@
-"""A geometry video in and out of a .gvs file: GOFs -> 3D DWT -> 3D-SPECK -> container.
-
-``encode_clip`` takes frames ``(T, H, W, 3)`` (xyz per pixel) and returns the file's bytes;
-``ClipDecoder`` turns any prefix of a GOF's payload back into frames. Both take a transform
-backend (``dwt`` numpy reference or ``dwt_cl`` OpenCL) with ``forward``/``inverse`` methods.
+"""A geometry video's GOFs in a .gvs file and back: what the encoder (``encode``) and
+decoders share, and ``ClipDecoder``, which turns any prefix of a GOF's payload back into
+frames (3D-SPECK, then the inverse 3D DWT on a transform backend: ``dwt`` numpy reference
+or ``dwt_cl`` OpenCL).
 """
 
 from __future__ import annotations
 
-import collections
-import dataclasses
 import functools
-import io
-import math
-import shutil
-import tempfile
-import threading
-from collections.abc import Callable
-from concurrent.futures import Executor, Future, ThreadPoolExecutor
-from typing import BinaryIO
 
 import numpy as np
 
-from geovideo.codec import container, post, speck
+from geovideo.codec import post, speck
 from geovideo.codec.container import ClipHeader, GofEntry
-from geovideo.codec.remesh import charts
 from geovideo.codec.source import connectivity, refine
-from geovideo.codec.source.connectivity import Connectivity
-from geovideo.codec.transform import Transform, default_transform, dwt, footprint, named_transform
-
-DEFAULT_PLANES = 22
-"""Bit-planes below the largest coefficient of the clip that the full stream codes: enough
-for the full stream to reach the remeshing floor with ``DEFAULT_SPATIAL_LEVELS`` (each
-spatial level doubles the low band's peak, so it needs one more plane)."""
+from geovideo.codec.transform import Transform, default_transform, dwt
 
 DEFAULT_SPATIAL_LEVELS = 6
 """CDF 9/7 levels in space, fewer where the coarsest band would be smaller than 4 x 4
 (``default_spatial_levels``). The paper uses 4; 6 leaves the coarsest band 4 x 4 at 256^2
 and 8 x 8 at 512^2, and needs fewer bits at equal RMS, most of the gain below 1 bpv
 (``tests/bench/rd.py --spatial-levels 4`` is the comparison)."""
-
-
-DEFAULT_PRECISION = 16
-"""``encode --precision``: the full stream keeps every source vertex within the bounding
-box's diagonal / 2^16 of where it was: near-lossless for meshes, whose OBJ files carry 6 to
-7 significant digits, and where further bytes no longer pay (tests/bench/rd.py)."""
-
-LOWEST_BPV = 0.1
-"""The lowest rate the encoder weighs when it picks where a GOF's refinement starts
-(``_refined_gof``)."""
-
-TANGENTIAL_SHARE = 0.1
-"""How much the tangential error counts against the normal error when the encoder picks
-where a GOF's refinement starts: the surface distance sees the error along the normal."""
-
-
-@dataclasses.dataclass
-class Source:
-    """The source mesh an encoder codes beside the geometry video: its ``connectivity`` (a
-    ``connectivity.Connectivity``) and ``positions (T, V, 3)``; ``precision`` bits (the full
-    stream's worst vertex error is the diagonal / 2^precision), or None for no refinement."""
-
-    connectivity: Connectivity
-    positions: np.ndarray
-    precision: int | None = DEFAULT_PRECISION
 
 
 def default_spatial_levels(height: int, width: int) -> int:
@@ -73,7 +30,8 @@ def default_spatial_levels(height: int, width: int) -> int:
     return levels
 
 
-def _gof_plan(header: ClipHeader, frames: int) -> dwt.Plan:
+def gof_plan(header: ClipHeader, frames: int) -> dwt.Plan:
+    """The 3D DWT's plan for GOFs of ``frames`` of the clip of ``header``."""
     basis = header.basis(frames) if header.temporal_filter == "klt" else b""
     return dwt.Plan.for_shape(
         frames, header.height, header.width, header.spatial_levels, header.temporal_levels, header.temporal_filter,
@@ -81,367 +39,15 @@ def _gof_plan(header: ClipHeader, frames: int) -> dwt.Plan:
     )  # fmt: skip
 
 
-def _klt_bases(gof, center: np.ndarray, header: ClipHeader) -> bytes:
-    """The header's KLT bases (float16): one per GOF length, from every GOF of that length
-    (``gof(k)``: GOF ``k``'s frames)."""
-    out = []
-    for n in header.basis_lengths:
-        which = [k for k in range(header.gof_count) if header.gof_frames(k) == n]
-        gofs = (np.moveaxis(gof(k) - center, 3, 0) for k in which)
-        out.append(dwt.klt_basis(gofs).astype("<f2").tobytes())
-    return b"".join(out)
-
-
-def encode_clip(frames, vertices: int = 0, **options) -> bytes:
-    """The bytes of the .gvs file of geometry video ``frames``: ``write_clip`` into memory."""
-    out = io.BytesIO()
-    write_clip(out, frames, vertices, **options)
-    return out.getvalue()
-
-
-def write_clip(
-    out: BinaryIO,
-    frames,
-    vertices: int = 0,
-    gof_size: int = 16,
-    spatial_levels: int | None = None,
-    temporal_levels: int = 4,
-    temporal_filter: str = "klt",
-    max_bpv: float | None = None,
-    planes: int = DEFAULT_PLANES,
-    frame_rate: float = 30.0,
-    transform=None,
-    progress: Callable[[str], None] | None = None,
-    side=None,
-    source: Source | None = None,
-    workers: int = 1,
-    executor: Executor | None = None,
-) -> int:
-    """Encode a geometry video ``frames (T, H, W, 3)`` as a .gvs file written to ``out``;
-    return the bytes written.
-
-    ``frames`` may be made or read on demand (``mesh.Frames``): the encoder takes them a GOF
-    at a time, in three passes (the bounding box; the KLT bases; the largest coefficient,
-    which sets the quantization step; then the coding itself, which transforms each GOF
-    again), and keeps the payloads in a temporary file until the index before them is known,
-    so that its memory depends on the GOF and the grid, not on the clip's length.
-
-    ``vertices`` is the source mesh's vertex count (bpv is counted against it; 0 uses the
-    grid's H * W). ``spatial_levels`` None is ``default_spatial_levels``. ``temporal_filter``
-    is ``"klt"`` (ours, the default: one basis per GOF length, estimated here from the whole
-    clip and stored in the header), ``"cdf97"`` (ours) or ``"haar"`` (the paper's): see
-    ``dwt.py`` for what each gains. ``max_bpv`` caps the whole file, header and index
-    included. ``side`` is the post-processing's side information (a ``post.SideInfo``, left
-    unchanged), stored in the header with the smoothing limits measured here as each GOF is
-    coded (``post.SmoothingLimits``). ``source`` (a ``Source``) adds the connectivity block
-    and, with a precision, each GOF's refinement layer after its geometry video; a
-    multi-chart source (``charts``) leaves uncoded the coefficients that reach no tile pixel.
-    ``workers`` threads code GOFs' geometry videos, and each GOF's refinement candidates,
-    side by side (the 3D-SPECK coder and numpy release the interpreter). With an
-    ``executor`` (a ``concurrent.futures.Executor``: processes, or a Dask cluster's
-    ``Client.get_executor()``) whole GOFs are coded there instead, ``workers`` of them at a
-    time, each worker on a transform of ``transform``'s kind. The bytes depend on neither.
-    """
-    if workers < 1:
-        raise ValueError("workers must be at least 1")
-    if frames.ndim != 4 or frames.shape[3] != 3:
-        raise ValueError(f"frames must be (T, H, W, 3), got {frames.shape}")
-    if not 1 <= planes <= 30:
-        raise ValueError("planes must be in 1..30")
-    if gof_size < 1:
-        raise ValueError("gof_size must be at least 1")
-    T, H, W, _ = frames.shape
-    if spatial_levels is None:
-        spatial_levels = default_spatial_levels(H, W)
-    transform = transform or default_transform()
-    gof_count = -(-T // gof_size)
-
-    def gof(k: int) -> np.ndarray:
-        return np.asarray(frames[k * gof_size : (k + 1) * gof_size])
-
-    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
-    for k in range(gof_count):  # pass 1: the bounding box
-        chunk = gof(k)
-        if not np.all(np.isfinite(chunk)):
-            raise ValueError("frames contain NaN or infinite coordinates")
-        lo = np.minimum(lo, chunk.min(axis=(0, 1, 2)).astype(np.float64))
-        hi = np.maximum(hi, chunk.max(axis=(0, 1, 2)).astype(np.float64))
-    center = ((lo + hi) / 2).astype(np.float32)
-    if side is not None and side.feature_blocks is not None:  # room for the limits, measured below
-        side = dataclasses.replace(side, smoothing_limits=[post.ALWAYS] * gof_count)
-    side_bytes = post.pack_side(side) if side is not None else b""
-    probe = ClipHeader(
-        T, vertices, H, W, gof_size, spatial_levels, temporal_levels, 1.0, tuple(lo), tuple(hi), frame_rate, side_bytes,
-        temporal_filter,
-    )  # fmt: skip
-    container.validate_header(probe, with_basis=False)
-    if temporal_filter == "klt":  # pass 2: the bases along time
-        probe = dataclasses.replace(probe, temporal_basis=_klt_bases(gof, center, probe))
-        if progress:
-            progress(f"KLT along time: {len(probe.temporal_basis)} bytes of basis")
-
-    tiles = source.connectivity.charts if source is not None else None
-    unseen = None if tiles is None else ~footprint.seen(charts.labels(tiles, H) >= 0, spatial_levels)
-
-    peak = 0.0
-    for k in range(gof_count):  # pass 3: the largest coefficient
-        peak = max(peak, float(np.abs(_coefficients(probe, center, unseen, gof(k), transform)).max()))
-        if progress:
-            progress(f"transform GOF {k + 1}/{gof_count}")
-    step = 2.0 ** (math.floor(math.log2(peak)) + 1 - planes) if peak > 0 else 1.0
-    header = dataclasses.replace(probe, step=step)
-    layout, positions = None, None
-    if source is not None:  # counted in the budgets: the connectivity block is in the index
-        header, layout, positions = _with_source(header, source)
-    limited = side if side is not None and side.feature_blocks is not None else None
-    coder = _GofCoder(dataclasses.replace(header, heads=()), center, unseen, _budgets(header, max_bpv, planes),
-                      transform.name, limited, layout)  # fmt: skip
-
-    def source_of(k: int) -> np.ndarray | None:
-        a = k * gof_size
-        return None if positions is None else np.asarray(positions[a : a + header.gof_frames(k)], dtype=np.float64)
-
-    lengths, breakpoints, heads, found = [], [], [], []
-    with tempfile.SpooledTemporaryFile(SPOOL_BYTES) as spool, _Pool(1 if executor else workers) as pool:
-        if executor is None:  # GOFs' geometry videos side by side; then each GOF's refinement, its candidates so
-            tools = coder.tools(transform)
-            coefficients = ((k, _coefficients(header, center, unseen, gof(k), transform)) for k in range(gof_count))
-            coded = _ahead(pool.submit, coder.code, coefficients, workers)
-            results = (coder.finish(k, data, points, gof(k) if limited else None, source_of(k), tools, pool.map,
-                                    progress) for k, (data, points) in enumerate(coded))  # fmt: skip
-        else:  # whole GOFs there
-            whole = ((coder, k, gof(k), source_of(k)) for k in range(gof_count))
-            results = _ahead(executor.submit, _code_whole, whole, workers)
-        for k, (data, points, head, limit) in enumerate(results):
-            if progress:
-                progress(f"GOF {k + 1}/{header.gof_count}: {len(data)} bytes")
-            spool.write(data)
-            lengths.append(len(data))
-            breakpoints.append(points)
-            heads.append(head)
-            found.append(limit)
-        if source is not None:
-            header = dataclasses.replace(header, heads=tuple(heads))
-        if limited is not None:
-            header = dataclasses.replace(header, side=post.pack_side(dataclasses.replace(side, smoothing_limits=found)))
-            if progress:
-                progress(f"smoothing limits: {found[:8]}" + (" ..." if len(found) > 8 else ""))
-        index = container.pack_index(header, lengths, breakpoints)
-        out.write(index)
-        spool.seek(0)
-        shutil.copyfileobj(spool, out, 1 << 20)
-    return len(index) + sum(lengths)
-
-
-SPOOL_BYTES = 64 << 20
-"""Payload bytes ``write_clip`` keeps in memory before it moves them to a temporary file."""
-
-
-def _coefficients(header: ClipHeader, center: np.ndarray, unseen, frames: np.ndarray, transform) -> np.ndarray:
-    """The 3D DWT of a GOF's ``frames`` less ``center``, with the coefficients that no tile
-    pixel of a multi-chart video sees (``unseen``) zeroed: they are not worth a bit."""
-    c = transform.forward(np.ascontiguousarray(np.moveaxis(frames - center, 3, 0), dtype=np.float32),
-                          _gof_plan(header, len(frames)))  # fmt: skip
-    if unseen is not None:
-        c[:, :, unseen] = 0
-    return c
-
-
-def _with_source(header: ClipHeader, source: Source):
-    """The header with the connectivity block and the refinement's step; the refinement's
-    layout; the source positions (checked)."""
-    conn = source.connectivity
-    if source.precision is not None and not 4 <= source.precision <= 30:
-        raise ValueError("precision must be 4..30 bits")
-    if source.positions.shape != (header.frames, conn.vertices, 3) or conn.vertices != header.vertices:
-        raise ValueError(f"source positions {source.positions.shape} do not match {header.frames} frames of "
-                         f"{header.vertices} vertices")  # fmt: skip
-    header = dataclasses.replace(header, connectivity=connectivity.pack(conn), heads=(0,) * header.gof_count)
-    if source.precision is not None:
-        gain = max(refine.basis_gain(_synthesis(header, n)) for n in header.basis_lengths)
-        header = dataclasses.replace(header, refine_step=refine.normal_step(header.diagonal / 2.0**source.precision,
-                                                                            gain))  # fmt: skip
-    return header, refine.Layout.for_uv(header.source.uv, header.source.twins), source.positions
-
-
-@dataclasses.dataclass
-class _GofCoder:
-    """Coding one GOF of a clip, the same for each: 3D-SPECK (``code``), then the source
-    mesh's refinement and the smoothing limit (``finish``). Picklable, for an executor's
-    workers, which make their own transform of the same kind (``_code_whole``)."""
-
-    header: ClipHeader  # step, connectivity and refinement step set; no heads
-    center: np.ndarray
-    unseen: np.ndarray | None
-    budgets: list[int | None]
-    backend: str  # the transform's name
-    side: post.SideInfo | None  # with feature blocks: the smoothing limits are measured
-    layout: refine.Layout | None  # with the source mesh
-
-    def code(self, k: int, coeffs: np.ndarray):
-        """GOF ``k``'s geometry video from its coefficients: payload, breakpoints."""
-        step = self.header.step
-        data, points = speck.encode(coeffs / np.float32(step), max_bytes=self.budgets[k])
-        return data, [(p.bytes, p.sqerr * step * step / coeffs.size) for p in points]
-
-    def tools(self, transform):
-        """What ``finish`` decodes and post-processes with, on ``transform``."""
-        limits = None if self.side is None else post.SmoothingLimits(self.header, self.side, transform)
-        return ClipDecoder(self.header, transform), limits
-
-    def finish(self, k, data, points, frames, positions, tools, run=map, progress=None):
-        """GOF ``k``'s payload, breakpoints, geometry video bytes and smoothing limit, from its
-        geometry video's ``data`` and ``points``: ``positions (t, V, 3)`` float64 refine it
-        (when the clip has a source mesh), and ``frames`` give the limit (when measured);
-        ``run`` maps the refinement's candidates."""
-        decoder, limits = tools
-        h, head, limit = self.header, len(data), post.ALWAYS
-        if self.layout is not None:
-            data, points, head = _refined_gof(decoder, k, data, [b for b, _ in points], positions, h.source,
-                                              self.layout, h.refine_step, _synthesis(h, len(positions)),
-                                              self.budgets[k], run)  # fmt: skip
-            if progress:
-                rms = np.sqrt(points[-1][1]) if points else 0.0
-                progress(f"refine GOF {k + 1}/{h.gof_count}: geometry video {head} + refinement "
-                         f"{len(data) - head} bytes, RMS per coordinate {rms:.3e}")  # fmt: skip
-        if limits is not None:
-            video = data[:head]
-            limit = limits.of(frames, [b for b, _ in points] + [len(data)],
-                              lambda n, proc: decoder.decode_gof(k, video[:n], proc)[0])  # fmt: skip
-        return data, points, head, limit
-
-
-_local = threading.local()
-
-
-def _code_whole(coder: _GofCoder, k: int, frames: np.ndarray, positions: np.ndarray | None):
-    """All of GOF ``k``'s coding, where an executor runs it: on a transform of the coder's
-    kind, one per thread (a transform's buffers are its own)."""
-    made = _local.__dict__.setdefault("transforms", {})
-    if coder.backend not in made:
-        made[coder.backend] = named_transform(coder.backend)
-    transform = made[coder.backend]
-    data, points = coder.code(k, _coefficients(coder.header, coder.center, coder.unseen, frames, transform))
-    return coder.finish(k, data, points, frames if coder.side is not None else None, positions, coder.tools(transform))
-
-
-def _ahead(submit, fn, items, count: int):
-    """``fn(*item)`` for each item, in order, through ``submit`` (an executor's), with at most
-    ``count`` calls under way or done ahead of the one the consumer waits for: the items are
-    made as they are needed, so that only that many are held."""
-    pending: collections.deque = collections.deque()
-    for item in items:
-        pending.append(submit(fn, *item))
-        if len(pending) >= count:
-            yield pending.popleft().result()
-    while pending:
-        yield pending.popleft().result()
-
-
-class _Pool:
-    """``count`` threads, or none for one, where ``submit`` calls at once."""
-
-    def __init__(self, count: int):
-        self._pool = ThreadPoolExecutor(count) if count > 1 else None
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        if self._pool is not None:
-            self._pool.shutdown(cancel_futures=True)
-
-    def map(self, fn, items):
-        return map(fn, items) if self._pool is None else self._pool.map(fn, items)
-
-    def submit(self, fn, *args) -> Future:
-        if self._pool is not None:
-            return self._pool.submit(fn, *args)
-        done: Future = Future()
-        done.set_result(fn(*args))
-        return done
-
-
 def head_bytes(header: ClipHeader, k: int, nbytes: int) -> int:
     """Of the first ``nbytes`` bytes of GOF ``k``'s payload, those of the geometry video."""
     return min(nbytes, header.heads[k]) if header.heads else nbytes
 
 
-def _synthesis(header: ClipHeader, frames: int) -> np.ndarray | None:
+def synthesis(header: ClipHeader, frames: int) -> np.ndarray | None:
     """The refinement's basis along time for GOFs of ``frames``: the clip's KLT (the plan's
     synthesis matrix), else None."""
-    return _gof_plan(header, frames).temporal_matrix(True) if header.temporal_filter == "klt" else None
-
-
-def _refined_gof(dec, k, data, cuts, src, conn, layout, step, basis, budget, run=map):
-    """GOF ``k``'s payload: its geometry video's first ``head`` bytes, then the refinement
-    of what they leave at the source vertices. ``head`` is the one among the geometry
-    video's bit-plane ends (and its end) whose combined curve has the lowest mean log error
-    over log-spaced rates from ``LOWEST_BPV`` to the longest candidate, the error along the
-    normals weighed above the tangential (``TANGENTIAL_SHARE``): each one is coded, its
-    errors per bit-plane computed exactly; the index gets the chosen one's, measured.
-    Returns the payload, its breakpoints and ``head``; ``run`` maps the candidates."""
-    cuts = sorted(set(cuts) | {len(data)})
-    samples = {b: connectivity.sample(dec.decode_gof(k, data[:b])[0], conn.uv).astype(np.float64) for b in cuts}
-    head_points = [(b, float(np.mean((src - samples[b]) ** 2))) for b in cuts if b > 0]
-    if step == 0:  # connectivity only: the geometry video is the whole payload
-        return data, head_points[-1 - container.MAX_BREAKPOINTS + 1 :], len(data)
-    n = src.size
-    weight = np.array([1.0, TANGENTIAL_SHARE, TANGENTIAL_SHARE])
-    frames_of = dict(zip(cuts, run(lambda b: refine.local_frames(samples[b], conn.faces, conn.twins), cuts)))
-    seen = {  # what each head leaves, the normal weighed above the tangents: the choice's measure
-        b: float(np.sum(np.einsum("tvij,tvi->tvj", frames_of[b], src - samples[b]) ** 2 * weight)) / n for b in cuts
-    }
-
-    def attempt(head: int):
-        limit = None if budget is None else max(0, budget - head)
-        tail, points = refine.encode(src - samples[head], layout, step, basis, frames_of[head], limit)
-        curve = [(b, seen[b]) for b in cuts if 0 < b <= head] + [(head + b, float(e @ weight) / n) for b, e in points]
-        return head, tail, curve, frames_of[head], points
-
-    tries = list(run(attempt, cuts))
-    lo = max(1, int(LOWEST_BPV * src.shape[0] * src.shape[1] / 8))
-    hi = max(t[0] + len(t[1]) for t in tries)
-    rates = np.geomspace(lo, max(hi, lo + 1), 96)
-
-    def score(curve):
-        b = np.array([p[0] for p in curve])
-        e = np.array([max(p[1], 1e-300) for p in curve])
-        at = np.searchsorted(b, rates, side="right") - 1  # the last breakpoint a rate reaches
-        return float(np.mean(np.log(e[np.maximum(at, 0)])))
-
-    head, tail, _, frames, points = min(tries, key=lambda t: score(t[2]))
-    payload = data[:head] + tail
-    if budget is not None:
-        payload = payload[:budget]
-    curve = [p for p in head_points if p[0] <= head]  # the index: what a decoder gets, measured
-    ends = [b for b in sorted({b for b, _ in points} | {len(tail)}) if 0 < b and head + b <= len(payload)]
-
-    def measured(b: int) -> float:  # the refinement's own errors, measured
-        rec = samples[head] + refine.decode(tail[:b], len(src), layout, step, basis, frames)
-        return float(np.mean((src - rec) ** 2))
-
-    curve += [(head + b, e) for b, e in zip(ends, run(measured, ends))]
-    if len(curve) > container.MAX_BREAKPOINTS:  # keep the refinement's, drop the earliest of the video's
-        curve = curve[len(curve) - container.MAX_BREAKPOINTS :]
-    return payload, curve, head
-
-
-def _budgets(header: ClipHeader, max_bpv: float | None, planes: int) -> list[int | None]:
-    """Payload bytes per GOF so that the whole file stays within ``max_bpv`` (the index
-    holds at most one breakpoint per bit-plane)."""
-    if max_bpv is None:
-        return [None] * header.gof_count
-    if max_bpv <= 0:
-        raise ValueError("max_bpv must be positive")
-    vertices = header.counted_vertices
-    points = container.MAX_BREAKPOINTS if header.connectivity else planes
-    worst_index = container.index_size([points] * header.gof_count, len(header.side), len(header.temporal_basis))
-    worst_index += container.source_size(header)
-    total = max_bpv * vertices * header.frames / 8 - worst_index
-    if total <= 0:
-        raise ValueError(f"{max_bpv} bpv does not even pay for the header and index")
-    return [int(total * header.gof_frames(k) / header.frames) for k in range(header.gof_count)]
+    return gof_plan(header, frames).temporal_matrix(True) if header.temporal_filter == "klt" else None
 
 
 def prefix_for_bpv(header: ClipHeader, gofs: list[GofEntry], bpv: float, index_bytes: int) -> list[int]:
@@ -509,7 +115,7 @@ class ClipDecoder:
             return frames, at, None, info
         n = h.gof_frames(k)
         assert at is not None  # sampled whenever refined
-        offsets = refine.decode(data[head:], n, self._layout, h.refine_step, _synthesis(h, n),
+        offsets = refine.decode(data[head:], n, self._layout, h.refine_step, synthesis(h, n),
                                 refine.local_frames(at, h.source.faces, h.source.twins))  # fmt: skip
         return frames, at, offsets, info
 
@@ -531,7 +137,7 @@ class ClipDecoder:
             raise ValueError("post-processing runs on full-size frames only (lod 0)")
         data = data[: head_bytes(self.header, k, len(data))]  # a refinement is not the video's
         coeffs, info = self.decode_coefficients(k, data)
-        plan = _gof_plan(self.header, coeffs.shape[1])
+        plan = gof_plan(self.header, coeffs.shape[1])
         dwt.lod_shape(plan, lod)  # ValueError past the transform's depth
         queue = self.transform.queue
         on_queue = processor is not None and processor.cl is not None and queue is processor.cl.queue

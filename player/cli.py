@@ -9,6 +9,7 @@ import os
 import sys
 
 from geovideo.codec import clip as clipmod
+from geovideo.codec import encode as encodemod
 from geovideo.codec.errors import FormatError, MeshError
 from geovideo.codec.post import smooth
 from geovideo.net import StreamError
@@ -112,13 +113,13 @@ def build_parser() -> argparse.ArgumentParser:
         parser.add_argument(
             "--planes",
             type=options.ranged(int, 1, 31),
-            default=clipmod.DEFAULT_PLANES,
-            help=f"bit-planes below the largest coefficient (default {clipmod.DEFAULT_PLANES})",
+            default=encodemod.DEFAULT_PLANES,
+            help=f"bit-planes below the largest coefficient (default {encodemod.DEFAULT_PLANES})",
         )
         parser.add_argument(
-            "--precision", type=options.precision, default=clipmod.DEFAULT_PRECISION,
+            "--precision", type=options.precision, default=encodemod.DEFAULT_PRECISION,
             help="the full stream keeps every source vertex within the bounding box's diagonal / 2^BITS: a refinement "
-            f"layer after each GOF's geometry video codes what it leaves (default {clipmod.DEFAULT_PRECISION}; "
+            f"layer after each GOF's geometry video codes what it leaves (default {encodemod.DEFAULT_PRECISION}; "
             "0: no refinement, the file decodes no closer than the geometry video's own floor)",
         )  # fmt: skip
         parser.add_argument(

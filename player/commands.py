@@ -14,8 +14,8 @@ from typing import BinaryIO
 
 import numpy as np
 
-from geovideo.codec import clip as clipmod
 from geovideo.codec import container, decode, geometry_video, mesh, post
+from geovideo.codec import encode as encodemod
 from geovideo.codec.container import GvsFile
 from geovideo.codec.eval import metrics
 from geovideo.codec.transform import NumpyTransform, default_transform
@@ -127,7 +127,7 @@ def encode_file(spec: str, args, out: BinaryIO) -> tuple[int, int, int]:
         raise ValueError(f"{spec} has {len(gv.connectivity.charts)} charts, whose layout travels in the "
                          "connectivity block: --no-connectivity cannot apply")  # fmt: skip
     if gv.connectivity is not None and not args.no_connectivity:
-        source = clipmod.Source(gv.connectivity, gv.positions, args.precision or None)
+        source = encodemod.Source(gv.connectivity, gv.positions, args.precision or None)
     elif gv.connectivity is None and not args.quiet:
         _say("note: no source mesh in the clip (made by an older convert?): the file decodes to the grid only")
     side = None
@@ -140,7 +140,7 @@ def encode_file(spec: str, args, out: BinaryIO) -> tuple[int, int, int]:
             _say("side information: boundary map" + (" and feature blocks" if gv.features is not None
                                                      else " (no features in the clip)"))  # fmt: skip
     with _gof_executor(getattr(args, "gof_scheduler", None)) as (executor, threads):
-        nbytes = clipmod.write_clip(
+        nbytes = encodemod.write_clip(
             out, frames, vertices=vertices, gof_size=gof, spatial_levels=args.spatial_levels,
             temporal_levels=args.temporal_levels, temporal_filter=args.temporal_filter, max_bpv=args.max_bpv,
             planes=args.planes, frame_rate=args.frame_rate, transform=_transform(args.backend),

@@ -24,6 +24,7 @@ import numpy as np
 
 from geovideo.codec import clip as clipmod
 from geovideo.codec import container, decode, geometry_video, mesh, post
+from geovideo.codec import encode as encodemod
 from geovideo.codec.container import GvsFile
 from geovideo.codec.eval import metrics
 from geovideo.codec.mesh import synthetic
@@ -64,8 +65,8 @@ def run(opt: Options, say) -> dict:
                                 progress=lambda m: say(m) if "L-BFGS" not in m else None)  # fmt: skip
     transform = opt.transform or default_transform()
     side = post.side_info(gv.frames, gv.features, tiles=gv.connectivity.charts)
-    data = clipmod.encode_clip(gv.frames, vertices=nv, transform=transform, side=side,
-                               source=clipmod.Source(gv.connectivity, gv.positions))  # fmt: skip
+    data = encodemod.encode_clip(gv.frames, vertices=nv, transform=transform, side=side,
+                               source=encodemod.Source(gv.connectivity, gv.positions))  # fmt: skip
     bpv = container.bits_per_vertex(len(data), nv, seq.frames)
     say(f"geometry video {opt.size}x{opt.size}; encoded {len(data)} bytes ({bpv:.2f} bpv), {transform.name} transform")
 

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from geovideo.codec import FormatError, GvsFile, clip, geometry_video, mesh, post
+from geovideo.codec import FormatError, GvsFile, container, encode, geometry_video, mesh, post
 from geovideo.codec.clip import ClipDecoder
 from geovideo.codec.eval import metrics
 from geovideo.codec.mesh import synthetic
@@ -81,8 +81,8 @@ def multi(tmp_path_factory):
     v, f = synthetic.multi_part_creature(16, 3)
     seq = mesh.Sequence(v, f)
     gv = geometry_video.convert(seq, 64, cut_rounds=2)
-    data = clip.encode_clip(gv.frames, gv.vertices, gof_size=8, transform=NumpyTransform(),
-                            source=clip.Source(gv.connectivity, gv.positions, 14))  # fmt: skip
+    data = encode.encode_clip(gv.frames, gv.vertices, gof_size=8, transform=NumpyTransform(),
+                            source=encode.Source(gv.connectivity, gv.positions, 14))  # fmt: skip
     path = tmp_path_factory.mktemp("charts") / "multi.gvs"
     path.write_bytes(data)
     return seq, gv, GvsFile(path)
@@ -129,8 +129,8 @@ def test_the_empty_pixels_are_smooth(multi):
     zero[:, lab < 0] = (gv.frames.min(axis=(0, 1, 2)) + gv.frames.max(axis=(0, 1, 2))) / 2
     err = []
     for frames in (gv.frames, zero):
-        data = clip.encode_clip(frames, gv.vertices, gof_size=8, transform=NumpyTransform())
-        h, gofs = clip.container.parse(data)[:2]
+        data = encode.encode_clip(frames, gv.vertices, gof_size=8, transform=NumpyTransform())
+        h, gofs = container.parse(data)[:2]
         rec, _ = ClipDecoder(h, NumpyTransform()).decode_gof(0, data[gofs[0].offset : gofs[0].offset + 3000])
         err.append(float(np.mean((rec[:, lab >= 0] - gv.frames[:8][:, lab >= 0]) ** 2)))
     assert err[0] < 0.75 * err[1]
@@ -168,9 +168,9 @@ def test_handles_are_cut_open(genus):
     gv = geometry_video.convert(seq, 32, cut_rounds=2)
     err = metrics.remeshing_error(seq, gv.frames, np.array([0]), 2000)[0]
     assert err.rms < 0.02 * err.diagonal
-    data = clip.encode_clip(gv.frames, gv.vertices, transform=NumpyTransform(),
-                            source=clip.Source(gv.connectivity, gv.positions, 12))  # fmt: skip
-    h, gofs, *_ = clip.container.parse(data)
+    data = encode.encode_clip(gv.frames, gv.vertices, transform=NumpyTransform(),
+                            source=encode.Source(gv.connectivity, gv.positions, 12))  # fmt: skip
+    h, gofs, *_ = container.parse(data)
     pos, _, _ = ClipDecoder(h, NumpyTransform()).decode_source(
         0, data[gofs[0].offset : gofs[0].offset + gofs[0].length]
     )
@@ -217,9 +217,9 @@ def test_texture_seams_are_welded_and_restored():
     gv = geometry_video.convert(seq, 32, cut_rounds=2)
     conn = gv.connectivity
     assert conn.charts is None and np.array_equal(conn.twins, rep)  # parametrized as one closed piece
-    data = clip.encode_clip(gv.frames, gv.vertices, transform=NumpyTransform(),
-                            source=clip.Source(conn, gv.positions, 14))  # fmt: skip
-    h, gofs, *_ = clip.container.parse(data)
+    data = encode.encode_clip(gv.frames, gv.vertices, transform=NumpyTransform(),
+                            source=encode.Source(conn, gv.positions, 14))  # fmt: skip
+    h, gofs, *_ = container.parse(data)
     assert np.array_equal(h.source.twins, rep) and np.array_equal(h.source.uv, conn.uv)
     dec, g = ClipDecoder(h, NumpyTransform()), gofs[0]
     for fraction in (0.1, 0.5, 1.0):
@@ -287,9 +287,9 @@ def test_info_names_the_charts(multi, tmp_path, capsys):
     from geovideo.player import cli
 
     _, gv, _ = multi
-    data = clip.encode_clip(gv.frames, gv.vertices, gof_size=8, transform=NumpyTransform(),
+    data = encode.encode_clip(gv.frames, gv.vertices, gof_size=8, transform=NumpyTransform(),
                             side=post.side_info(gv.frames, gv.features, tiles=gv.connectivity.charts),
-                            source=clip.Source(gv.connectivity, gv.positions, 12))  # fmt: skip
+                            source=encode.Source(gv.connectivity, gv.positions, 12))  # fmt: skip
     (tmp_path / "m.gvs").write_bytes(data)
     assert cli.main(["info", str(tmp_path / "m.gvs")]) == 0
     out = capsys.readouterr().out

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from geovideo.codec import GvsFile, clip, geometry_video, mesh
+from geovideo.codec import GvsFile, clip, encode, geometry_video, mesh
 from geovideo.codec.errors import MeshError
 from geovideo.codec.mesh import synthetic, usd
 from geovideo.codec.transform import NumpyTransform
@@ -176,8 +176,8 @@ def test_skinned_gltf_round_trips_within_the_precision(tmp_path):
     _, _ = skinned_capsule(tmp_path / "skin.glb")
     seq = mesh.load(tmp_path / "skin.glb")
     gv = geometry_video.convert(seq, 32, cut_rounds=1)
-    source = clip.Source(gv.connectivity, gv.positions, 12)
-    data = clip.encode_clip(gv.frames, gv.vertices, source=source, transform=NumpyTransform())
+    source = encode.Source(gv.connectivity, gv.positions, 12)
+    data = encode.encode_clip(gv.frames, gv.vertices, source=source, transform=NumpyTransform())
     (tmp_path / "skin.gvs").write_bytes(data)
     f = GvsFile(tmp_path / "skin.gvs")
     dec = clip.ClipDecoder(f.header, NumpyTransform())
@@ -200,7 +200,7 @@ def test_usd_round_trip(tmp_path):
     assert np.array_equal(seq.vertices, v.astype(np.float32).astype(np.float64))
     assert np.array_equal(seq.texcoords[seq.corner_texcoords], tex[corners])
     gv = geometry_video.convert(seq, 32, cut_rounds=1)
-    data = clip.encode_clip(gv.frames, gv.vertices, source=clip.Source(gv.connectivity, gv.positions, 12),
+    data = encode.encode_clip(gv.frames, gv.vertices, source=encode.Source(gv.connectivity, gv.positions, 12),
                             transform=NumpyTransform())  # fmt: skip
     (tmp_path / "a.gvs").write_bytes(data)
     from geovideo.player import cli

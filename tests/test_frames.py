@@ -9,7 +9,7 @@ import threading
 import numpy as np
 import pytest
 
-from geovideo.codec import clip, geometry_video, mesh, post
+from geovideo.codec import encode, geometry_video, mesh, post
 from geovideo.codec.errors import MeshError
 from geovideo.codec.mesh import synthetic
 from geovideo.codec.transform import NumpyTransform
@@ -99,10 +99,10 @@ def test_the_encoder_writes_the_same_bytes_from_frames_on_demand(cached, workers
     def encoded(gv, out=None):
         side = post.side_info(gv.frames, gv.features)
         options = dict(gof_size=6, transform=NumpyTransform(), workers=workers, side=side,
-                       source=clip.Source(gv.connectivity, gv.positions))  # fmt: skip
+                       source=encode.Source(gv.connectivity, gv.positions))  # fmt: skip
         if out is None:
-            return clip.encode_clip(gv.frames, gv.vertices, **options)
-        return clip.write_clip(out, gv.frames, gv.vertices, **options)
+            return encode.encode_clip(gv.frames, gv.vertices, **options)
+        return encode.write_clip(out, gv.frames, gv.vertices, **options)
 
     want = encoded(held)
     assert encoded(lazy) == want
@@ -113,17 +113,17 @@ def test_the_encoder_writes_the_same_bytes_from_frames_on_demand(cached, workers
 def test_gofs_coded_in_other_processes_are_the_same_bytes(converted):
     gv = converted
     options = dict(gof_size=4, transform=NumpyTransform(), side=post.side_info(gv.frames, gv.features),
-                   source=clip.Source(gv.connectivity, gv.positions, 12))  # fmt: skip
-    want = clip.encode_clip(gv.frames, gv.vertices, **options)
+                   source=encode.Source(gv.connectivity, gv.positions, 12))  # fmt: skip
+    want = encode.encode_clip(gv.frames, gv.vertices, **options)
     with concurrent.futures.ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
-        assert clip.encode_clip(gv.frames, gv.vertices, workers=2, executor=pool, **options) == want
+        assert encode.encode_clip(gv.frames, gv.vertices, workers=2, executor=pool, **options) == want
 
 
 def test_payloads_past_the_spool_go_to_a_file_and_come_back(monkeypatch):
     frames = synthetic.wobbling_sphere(20, 32)
-    want = clip.encode_clip(frames, gof_size=4, transform=NumpyTransform())
-    monkeypatch.setattr(clip, "SPOOL_BYTES", 1000)
-    assert clip.encode_clip(frames, gof_size=4, transform=NumpyTransform()) == want
+    want = encode.encode_clip(frames, gof_size=4, transform=NumpyTransform())
+    monkeypatch.setattr(encode, "SPOOL_BYTES", 1000)
+    assert encode.encode_clip(frames, gof_size=4, transform=NumpyTransform()) == want
 
 
 def test_the_pool_makes_items_only_as_far_ahead_as_it_has_threads():
@@ -136,8 +136,8 @@ def test_the_pool_makes_items_only_as_far_ahead_as_it_has_threads():
                 worst[0] = max(worst[0], made[0] - done[0])
             yield k
 
-    with clip._Pool(3) as pool:
-        for k, x in enumerate(clip._ahead(pool.submit, lambda x: x * x, ((k,) for k in items()), 3)):
+    with encode._Pool(3) as pool:
+        for k, x in enumerate(encode._ahead(pool.submit, lambda x: x * x, ((k,) for k in items()), 3)):
             assert x == k * k
             done[0] += 1
     assert worst[0] <= 4  # 3 under way, and the one being made

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from geovideo.codec import clip, container, post
+from geovideo.codec import clip, container, encode, post
 from geovideo.codec.transform import NumpyTransform
 from geovideo.player.pipeline import DecodePipeline, PlaybackClock, locate
 
@@ -11,7 +11,7 @@ from geovideo.player.pipeline import DecodePipeline, PlaybackClock, locate
 @pytest.fixture(scope="module")
 def stream(converted):
     gv = converted
-    data = clip.encode_clip(gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform(),
+    data = encode.encode_clip(gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform(),
                             side=post.side_info(gv.frames, gv.features))  # fmt: skip
     header, gofs = container.parse(data, len(data))
     return data, header, gofs

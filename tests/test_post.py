@@ -4,7 +4,7 @@ the stretch-adaptive triangulation, each OpenCL kernel against its numpy referen
 import numpy as np
 import pytest
 
-from geovideo.codec import clip, container, mesh, post
+from geovideo.codec import clip, container, encode, mesh, post
 from geovideo.codec.errors import FormatError
 from geovideo.codec.post import smooth, stitch, triangulate
 from geovideo.codec.post.bits import BitReader, BitWriter
@@ -203,8 +203,8 @@ def test_triangulation_removes_serration_on_an_anisotropic_helix():
 def test_side_information_travels_in_the_header_and_counts_in_the_rate(converted, tmp_path):
     gv = converted
     side = post.side_info(gv.frames, gv.features)
-    plain = clip.encode_clip(gv.frames, vertices=gv.vertices, transform=NumpyTransform())
-    data = clip.encode_clip(gv.frames, vertices=gv.vertices, transform=NumpyTransform(), side=side)
+    plain = encode.encode_clip(gv.frames, vertices=gv.vertices, transform=NumpyTransform())
+    data = encode.encode_clip(gv.frames, vertices=gv.vertices, transform=NumpyTransform(), side=side)
     header, gofs = container.parse(data, len(data))
     blob = header.side  # with the smoothing limits the encoder measured
     back = post.unpack_side(blob, gv.size, header.gof_count)
@@ -236,7 +236,7 @@ def test_side_information_travels_in_the_header_and_counts_in_the_rate(converted
 
 def test_decoding_on_the_device_equals_the_host_path(cl_transform, converted):
     gv = converted
-    data = clip.encode_clip(
+    data = encode.encode_clip(
         gv.frames, vertices=gv.vertices, transform=cl_transform, side=post.side_info(gv.frames, gv.features)
     )
     header, gofs = container.parse(data, len(data))

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from geovideo.codec import clip
+from geovideo.codec import clip, container, encode
 from geovideo.codec.mesh import synthetic
 from geovideo.codec.transform import NumpyTransform
 
@@ -48,8 +48,8 @@ def test_longer_prefixes_render_closer_to_the_full_stream(renderer):
     from geovideo.player import render
 
     frames = synthetic.wobbling_sphere(8, 64, facets=24)
-    data = clip.encode_clip(frames, transform=NumpyTransform())
-    header, gofs = clip.container.parse(data[: clip.container.header_length(data)], len(data))
+    data = encode.encode_clip(frames, transform=NumpyTransform())
+    header, gofs = container.parse(data[: container.header_length(data)], len(data))
     dec = clip.ClipDecoder(header, NumpyTransform())
     cam = render.orbit_camera(header.bbox_min, header.bbox_max)
     g = gofs[0]
@@ -83,7 +83,7 @@ def test_render_command(renderer, tmp_path, capsys):
     from geovideo.player.cli import main
 
     gvs = tmp_path / "s.gvs"
-    gvs.write_bytes(clip.encode_clip(synthetic.wobbling_sphere(4, 32), transform=NumpyTransform()))
+    gvs.write_bytes(encode.encode_clip(synthetic.wobbling_sphere(4, 32), transform=NumpyTransform()))
     png = tmp_path / "f.png"
     assert main(["render", str(gvs), "--frame", "2", "-o", str(png), "--bpv", "4", "--width", "64", "--height", "48",
                  "--backend", "numpy"]) == 0  # fmt: skip

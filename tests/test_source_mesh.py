@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from geovideo.codec import FormatError, GvsFile, clip, container, geometry_video, mesh
+from geovideo.codec import encode as encoder
 from geovideo.codec.clip import ClipDecoder
 from geovideo.codec.mesh import synthetic
 from geovideo.codec.source import connectivity
@@ -28,9 +29,9 @@ def creature():
 @pytest.fixture(scope="module")
 def encoded(creature, tmp_path_factory):
     seq, gv = creature
-    data = clip.encode_clip(
+    data = encoder.encode_clip(
         gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform(),
-        source=clip.Source(gv.connectivity, gv.positions, 14),
+        source=encoder.Source(gv.connectivity, gv.positions, 14),
     )  # fmt: skip
     path = tmp_path_factory.mktemp("source") / "c.gvs"
     path.write_bytes(data)
@@ -190,10 +191,10 @@ def test_a_head_longer_than_its_gof_is_rejected(encoded, tmp_path):
 
 def test_without_refinement_the_file_is_the_geometry_video_plus_connectivity(creature):
     _, gv = creature
-    plain = clip.encode_clip(gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform())
-    data = clip.encode_clip(
+    plain = encoder.encode_clip(gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform())
+    data = encoder.encode_clip(
         gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform(),
-        source=clip.Source(gv.connectivity, gv.positions, None),
+        source=encoder.Source(gv.connectivity, gv.positions, None),
     )  # fmt: skip
     h, gofs = container.parse(data, len(data))
     h0, gofs0 = container.parse(plain, len(plain))
@@ -291,9 +292,9 @@ def dataclass_replace(h, **kw):
 def test_max_bpv_counts_the_connectivity_and_the_refinement(creature):
     _, gv = creature
     cap = 6.0
-    data = clip.encode_clip(
+    data = encoder.encode_clip(
         gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform(), max_bpv=cap,
-        source=clip.Source(gv.connectivity, gv.positions, 16),
+        source=encoder.Source(gv.connectivity, gv.positions, 16),
     )  # fmt: skip
     assert container.bits_per_vertex(len(data), gv.vertices, gv.frames.shape[0]) <= cap
     h, gofs = container.parse(data, len(data))
@@ -380,9 +381,9 @@ def test_breakpoint_rms_is_measured_per_gof_and_falls_with_the_bytes(encoded):
 def test_workers_write_the_same_bytes(creature):
     """Threads share out the GOFs and the refinement candidates; the file does not change."""
     _, gv = creature
-    encode = lambda workers: clip.encode_clip(  # noqa: E731
+    encode = lambda workers: encoder.encode_clip(  # noqa: E731
         gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform(), workers=workers,
-        source=clip.Source(gv.connectivity, gv.positions, 14),
+        source=encoder.Source(gv.connectivity, gv.positions, 14),
     )  # fmt: skip
     assert encode(3) == encode(1)
     with pytest.raises(ValueError, match="workers"):

@@ -107,13 +107,13 @@ def test_the_window_draws_the_source_mesh_and_g_toggles_the_grid(tmp_path):
     pytest.importorskip("glfw")
     if shutil.which("xvfb-run") is None:
         pytest.skip("no xvfb-run (Debian's xvfb package)")
-    from geovideo.codec import clip, geometry_video, mesh
+    from geovideo.codec import encode, geometry_video, mesh
 
     v, f = synthetic.creature(8, 3)
     gv = geometry_video.convert(mesh.Sequence(v, f), 32, cut_rounds=1)
     path = tmp_path / "c.gvs"
-    path.write_bytes(clip.encode_clip(gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform(),
-                                      source=clip.Source(gv.connectivity, gv.positions, 12)))  # fmt: skip
+    path.write_bytes(encode.encode_clip(gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform(),
+                                      source=encode.Source(gv.connectivity, gv.positions, 12)))  # fmt: skip
     shot = tmp_path / "shot.png"
     cmd = ["xvfb-run", "-a", "-s", "-screen 0 640x480x24", sys.executable, "-m", "geovideo.player.cli", "play",
            str(path), "--frames", "6", "--screenshot", str(shot), "--width", "160", "--height", "120",

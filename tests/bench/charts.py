@@ -40,7 +40,7 @@ from peers import draco
 from rd import SOURCE_RATES, ours_source
 from scoring import Scorer
 
-from geovideo.codec import clip, container, decode, geometry_video, mesh, post
+from geovideo.codec import clip, container, decode, encode, geometry_video, mesh, post
 from geovideo.codec.container import GvsFile, bits_per_vertex
 from geovideo.codec.eval import evaluate
 from geovideo.codec.mesh import synthetic
@@ -78,7 +78,7 @@ def round_trip(seq: mesh.Sequence, f: GvsFile, transform) -> dict:
     err = float(np.linalg.norm(pos - seq.vertices, axis=-1).max())
     return {"faces_identical": same_faces, "vertex_order_kept": pos.shape == seq.vertices.shape,
             "boundaries_kept": sorted(loops) == sorted(back), "closed_parts": sum(not lp for lp in loops),
-            "parts": len(loops), "max_error": err, "bound": h.diagonal / 2**clip.DEFAULT_PRECISION}  # fmt: skip
+            "parts": len(loops), "max_error": err, "bound": h.diagonal / 2**encode.DEFAULT_PRECISION}  # fmt: skip
 
 
 def play(path: Path, out: Path) -> str:
@@ -109,12 +109,12 @@ def empty_pixels(gv: geometry_video.GeometryVideo, transform) -> dict:
     centre = (gv.frames.min(axis=(0, 1, 2)) + gv.frames.max(axis=(0, 1, 2))) / 2
     zeros = frames.copy()
     zeros[:, lab < 0] = centre
-    src = clip.Source(gv.connectivity, gv.positions[:T], None)  # the layout only: no refinement
+    src = encode.Source(gv.connectivity, gv.positions[:T], None)  # the layout only: no refinement
     ways = {"as encoded": (frames, src), "every coefficient": (frames, None),
             "harmonic fill": (_harmonic(frames, tiles), src), "zeros": (zeros, src)}  # fmt: skip
     curves = {}
     for name, (fr, source) in ways.items():
-        data = clip.encode_clip(fr, gv.vertices, gof_size=T, transform=transform, source=source)
+        data = encode.encode_clip(fr, gv.vertices, gof_size=T, transform=transform, source=source)
         h, gofs = container.parse(data)[:2]
         dec, g = clip.ClipDecoder(h, transform), gofs[0]
         head = h.heads[0] if h.heads else g.length
@@ -161,8 +161,9 @@ def main() -> int:
         convert_s = time.perf_counter() - t0
         multi = gv.connectivity.charts is not None
         t0 = time.perf_counter()
-        data = clip.encode_clip(gv.frames, V, transform=transform, source=clip.Source(gv.connectivity, gv.positions),
-                                side=post.side_info(gv.frames, gv.features, tiles=gv.connectivity.charts))  # fmt: skip
+        source = encode.Source(gv.connectivity, gv.positions)
+        side = post.side_info(gv.frames, gv.features, tiles=gv.connectivity.charts)
+        data = encode.encode_clip(gv.frames, V, transform=transform, source=source, side=side)
         encode_s = time.perf_counter() - t0
         path = cache / f"{label}.gvs"
         path.write_bytes(data)

@@ -26,7 +26,7 @@ import common  # tests/bench/common.py, beside this script
 import numpy as np
 
 from geovideo.codec import speck
-from geovideo.codec.clip import DEFAULT_PLANES
+from geovideo.codec.encode import DEFAULT_PLANES
 from geovideo.codec.mesh import synthetic
 from geovideo.codec.transform import NumpyTransform, dwt
 
@@ -174,7 +174,8 @@ def main() -> None:
     print(f"  {'GOF':>4s} {'PSNR':>7s} {'latency ms at 30 fps':>21s}")
     clip = synthetic.wobbling_sphere(64, 128, facets=48)
     from geovideo.codec import container
-    from geovideo.codec.clip import ClipDecoder, encode_clip
+    from geovideo.codec.clip import ClipDecoder
+    from geovideo.codec.encode import encode_clip
 
     for g in (1, 4, 8, 16, 32, 64):
         blob = encode_clip(clip, gof_size=g, transform=ref)

@@ -19,15 +19,16 @@ from pathlib import Path
 import common  # tests/bench/common.py, beside this script
 from common import data_dir
 
-from geovideo.codec import clip, geometry_video, mesh, post
+from geovideo.codec import encode as encoder
+from geovideo.codec import geometry_video, mesh, post
 from geovideo.codec.transform.dwt_cl import OpenCLTransform
 
 
 def encode(gv: geometry_video.GeometryVideo, side, transform, workers: int) -> tuple[float, bytes]:
     """Seconds and bytes of ``gv``'s encode as ``geovideo encode`` makes it, on ``workers`` threads."""
     t0 = time.perf_counter()
-    data = clip.encode_clip(gv.frames, gv.vertices, transform=transform, side=side, workers=workers,
-                            source=clip.Source(gv.connectivity, gv.positions))  # fmt: skip
+    data = encoder.encode_clip(gv.frames, gv.vertices, transform=transform, side=side, workers=workers,
+                            source=encoder.Source(gv.connectivity, gv.positions))  # fmt: skip
     return time.perf_counter() - t0, data
 
 

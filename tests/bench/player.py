@@ -44,7 +44,7 @@ from pathlib import Path
 import common
 from common import data_dir, median_s  # tests/bench/common.py, beside this script
 
-from geovideo.codec import clip, geometry_video, mesh, post
+from geovideo.codec import clip, encode, geometry_video, mesh, post
 from geovideo.codec.container import GvsFile
 from geovideo.codec.mesh import split_quads
 from geovideo.codec.source import connectivity
@@ -70,13 +70,13 @@ def prepare(name: str, cache: Path, temporal_filter: str = "klt") -> Path:
     gv = geometry_video.convert(seq, 512)
     side = post.side_info(gv.frames, gv.features)
     path.write_bytes(
-        clip.encode_clip(
+        encode.encode_clip(
             gv.frames,
             vertices=gv.vertices,
             transform=OpenCLTransform(),
             side=side,
             temporal_filter=temporal_filter,
-            source=clip.Source(gv.connectivity, gv.positions),
+            source=encode.Source(gv.connectivity, gv.positions),
         )
     )
     print(f"{name}: converted and encoded in {time.perf_counter() - t0:.0f} s into {path}", flush=True)
@@ -103,7 +103,7 @@ def stages(f: GvsFile, cuts: list[int], transform) -> dict:
     proc = post.processor(h, ("stitch", "smooth"), transform)
     data = f.payload(0, cuts[0])
     coeffs, _ = dec.decode_coefficients(0, data)
-    plan = clip._gof_plan(h, coeffs.shape[1])
+    plan = clip.gof_plan(h, coeffs.shape[1])
     t = coeffs.shape[1]
     out = {
         "speck_ms": median_s(lambda: dec.decode_coefficients(0, data), 5, 1) * 1e3 / t,

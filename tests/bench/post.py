@@ -29,7 +29,7 @@ import common
 import numpy as np
 from common import data_dir, median_s  # tests/bench/common.py, beside this script
 
-from geovideo.codec import clip, container, geometry_video, mesh, post
+from geovideo.codec import clip, container, encode, geometry_video, mesh, post
 from geovideo.codec.container import GvsFile
 from geovideo.codec.eval import metrics
 from geovideo.codec.post import smooth, stitch, triangulate
@@ -51,7 +51,7 @@ def bench_clip(name: str, frames_k: int, samples: int, tmp: Path, speed_only: bo
     cl = PostCL(transform.queue)
     path = tmp / f"{name}.gvs"
     t0 = time.perf_counter()
-    data = clip.encode_clip(
+    data = encode.encode_clip(
         gv.frames, vertices=gv.vertices, transform=transform, side=post.side_info(gv.frames, gv.features)
     )
     path.write_bytes(data)

@@ -60,7 +60,7 @@ from common import data_dir
 from peers import draco, jpeg2000, x265, zstd_deltas
 from scoring import Scorer, point
 
-from geovideo.codec import clip, decode, geometry_video, mesh, post
+from geovideo.codec import clip, decode, encode, geometry_video, mesh, post
 from geovideo.codec.container import GvsFile
 from geovideo.codec.eval import evaluate
 from geovideo.codec.transform.dwt_cl import OpenCLTransform
@@ -108,8 +108,8 @@ def encoded(
     if stale or bool(cached.connectivity) != source:  # an older encoder's
         t0 = time.perf_counter()
         side = post.side_info(gv.frames, gv.features)
-        src = clip.Source(gv.connectivity, gv.positions) if source else None
-        data = clip.encode_clip(gv.frames, vertices=seq.vertices.shape[1], gof_size=gof[0], temporal_levels=gof[1],
+        src = encode.Source(gv.connectivity, gv.positions) if source else None
+        data = encode.encode_clip(gv.frames, vertices=seq.vertices.shape[1], gof_size=gof[0], temporal_levels=gof[1],
                                 temporal_filter=gof[2], spatial_levels=spatial, transform=transform,
                                 side=side, source=src)  # fmt: skip
         gvs.write_bytes(data)

@@ -20,7 +20,7 @@ import atheris
 with atheris.instrument_imports():
     import numpy as np
 
-    from geovideo.codec import FormatError, clip, container, encode_clip, geometry_video, mesh, post
+    from geovideo.codec import FormatError, container, encode, encode_clip, geometry_video, mesh, post
     from geovideo.codec.clip import ClipDecoder
     from geovideo.codec.mesh import synthetic
     from geovideo.codec.transform import NumpyTransform
@@ -76,7 +76,7 @@ if __name__ == "__main__":
         v, faces = synthetic.creature(9, 1)  # a small closed mesh: the source block and the refinement
         gv = geometry_video.convert(mesh.Sequence(v, faces), 8, cut_rounds=1)
         seed = encode_clip(gv.frames, vertices=gv.vertices, gof_size=4, transform=NumpyTransform(),
-                           source=clip.Source(gv.connectivity, gv.positions, 10))  # fmt: skip
+                           source=encode.Source(gv.connectivity, gv.positions, 10))  # fmt: skip
         with open(os.path.join(CORPUS, "seed-source.gvs"), "wb") as f:
             f.write(seed)
     args = sys.argv + ([CORPUS] if not any(os.path.isdir(a) for a in sys.argv[1:]) else [])
