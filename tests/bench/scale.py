@@ -75,7 +75,7 @@ def encode(meshes: Path, size: int, output: Path) -> tuple[float, float]:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--clip", default="samba", help="a clip of ../shared/data (OBJ + PC2 or OBJ frames)")
+    ap.add_argument("--clip", default="samba", help="a clip of ../shared/data (OBJ + PC2 or OBJ frames); '' skips it")
     ap.add_argument("--frames", type=int, default=3000, help="frames of the long clip (default 3000)")
     ap.add_argument("--short", type=int, default=300, help="frames of the short clip (default 300)")
     ap.add_argument("--size", type=int, default=512, help="grid size of the clip's encodes (default 512)")
@@ -87,7 +87,9 @@ def main() -> int:
     figures = {}
     source = data_dir() / args.clip
     runs = []
-    if source.exists():
+    if not args.clip:
+        pass
+    elif source.exists():
         runs += [(f"{args.clip}-{n}", looped(source, n, work / f"{args.clip}-{n}"), n, args.size)
                  for n in (args.short, args.frames)]  # fmt: skip
     else:
