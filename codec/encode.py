@@ -345,24 +345,29 @@ def _refined_gof(dec, k, data, cuts, src, conn, layout, step, basis, budget, run
     errors per bit-plane computed exactly; the index gets the chosen one's, measured.
     Returns the payload, its breakpoints and ``head``; ``run`` maps the candidates."""
     cuts = sorted(set(cuts) | {len(data)})
-    samples = {b: connectivity.sample(dec.decode_gof(k, data[:b])[0], conn.uv).astype(np.float64) for b in cuts}
+    samples = {b: connectivity.sample(dec.decode_gof(k, data[:b])[0], conn.uv) for b in cuts}  # float32, as decoded
     head_points = [(b, float(np.mean((src - samples[b]) ** 2))) for b in cuts if b > 0]
     if step == 0:  # connectivity only: the geometry video is the whole payload
         return data, head_points[-1 - container.MAX_BREAKPOINTS + 1 :], len(data)
     n = src.size
     weight = np.array([1.0, TANGENTIAL_SHARE, TANGENTIAL_SHARE])
-    frames_of = dict(zip(cuts, run(lambda b: refine.local_frames(samples[b], conn.faces, conn.twins), cuts)))
-    seen = {  # what each head leaves, the normal weighed above the tangents: the choice's measure
-        b: float(np.sum(np.einsum("tvij,tvi->tvj", frames_of[b], src - samples[b]) ** 2 * weight)) / n for b in cuts
-    }
+
+    def frames_at(head: int) -> np.ndarray:  # made again where needed: a GOF's set of them is the encoder's peak
+        return refine.local_frames(samples[head].astype(np.float64), conn.faces, conn.twins)
 
     def attempt(head: int):
+        frames, left = frames_at(head), src - samples[head]
+        seen = float(np.sum(np.einsum("tvij,tvi->tvj", frames, left) ** 2 * weight)) / n  # the choice's measure
         limit = None if budget is None else max(0, budget - head)
-        tail, points = refine.encode(src - samples[head], layout, step, basis, frames_of[head], limit)
-        curve = [(b, seen[b]) for b in cuts if 0 < b <= head] + [(head + b, float(e @ weight) / n) for b, e in points]
-        return head, tail, curve, frames_of[head], points
+        tail, points = refine.encode(left, layout, step, basis, frames, limit)
+        return head, tail, points, seen
 
     tries = list(run(attempt, cuts))
+    seen = {t[0]: t[3] for t in tries}  # what each head leaves, the normal weighed above the tangents
+    curves = {
+        head: [(b, seen[b]) for b in cuts if 0 < b <= head] + [(head + b, float(e @ weight) / n) for b, e in points]
+        for head, _, points, _ in tries
+    }
     lo = max(1, int(LOWEST_BPV * src.shape[0] * src.shape[1] / 8))
     hi = max(t[0] + len(t[1]) for t in tries)
     rates = np.geomspace(lo, max(hi, lo + 1), 96)
@@ -373,7 +378,8 @@ def _refined_gof(dec, k, data, cuts, src, conn, layout, step, basis, budget, run
         at = np.searchsorted(b, rates, side="right") - 1  # the last breakpoint a rate reaches
         return float(np.mean(np.log(e[np.maximum(at, 0)])))
 
-    head, tail, _, frames, points = min(tries, key=lambda t: score(t[2]))
+    head, tail, points, _ = min(tries, key=lambda t: score(curves[t[0]]))
+    frames, base = frames_at(head), samples[head].astype(np.float64)
     payload = data[:head] + tail
     if budget is not None:
         payload = payload[:budget]
@@ -381,7 +387,7 @@ def _refined_gof(dec, k, data, cuts, src, conn, layout, step, basis, budget, run
     ends = [b for b in sorted({b for b, _ in points} | {len(tail)}) if 0 < b and head + b <= len(payload)]
 
     def measured(b: int) -> float:  # the refinement's own errors, measured
-        rec = samples[head] + refine.decode(tail[:b], len(src), layout, step, basis, frames)
+        rec = base + refine.decode(tail[:b], len(src), layout, step, basis, frames)
         return float(np.mean((src - rec) ** 2))
 
     curve += [(head + b, e) for b, e in zip(ends, run(measured, ends))]
