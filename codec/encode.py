@@ -271,7 +271,11 @@ class _GofCoder:
         decoder, limits = tools
         h, head, limit = self.header, len(data), post.ALWAYS
         if self.layout is not None:
-            data, points, head = _refined_gof(decoder, k, data, [b for b, _ in points], positions, h.source,
+
+            def decoded(nbytes: int, video=data) -> np.ndarray:  # on any thread, each on its own transform
+                return ClipDecoder(h, _thread_transform(self.backend)).decode_gof(k, video[:nbytes])[0]
+
+            data, points, head = _refined_gof(decoded, data, [b for b, _ in points], positions, h.source,
                                               self.layout, h.refine_step, synthesis(h, len(positions)),
                                               self.budgets[k], run)  # fmt: skip
             if progress:
@@ -291,12 +295,17 @@ _local = threading.local()
 def _code_whole(coder: _GofCoder, k: int, frames: np.ndarray, positions: np.ndarray | None):
     """All of GOF ``k``'s coding, where an executor runs it: on a transform of the coder's
     kind, one per thread (a transform's buffers are its own)."""
-    made = _local.__dict__.setdefault("transforms", {})
-    if coder.backend not in made:
-        made[coder.backend] = named_transform(coder.backend)
-    transform = made[coder.backend]
+    transform = _thread_transform(coder.backend)
     data, points = coder.code(k, _coefficients(coder.header, coder.center, coder.unseen, frames, transform))
     return coder.finish(k, data, points, frames if coder.side is not None else None, positions, coder.tools(transform))
+
+
+def _thread_transform(kind: str):
+    """This thread's transform of ``kind`` (a transform's buffers are its own)."""
+    made = _local.__dict__.setdefault("transforms", {})
+    if kind not in made:
+        made[kind] = named_transform(kind)
+    return made[kind]
 
 
 def _ahead(submit, fn, items, count: int):
@@ -336,16 +345,17 @@ class _Pool:
         return done
 
 
-def _refined_gof(dec, k, data, cuts, src, conn, layout, step, basis, budget, run=map):
-    """GOF ``k``'s payload: its geometry video's first ``head`` bytes, then the refinement
+def _refined_gof(decoded, data, cuts, src, conn, layout, step, basis, budget, run=map):
+    """A GOF's payload: its geometry video's first ``head`` bytes, then the refinement
     of what they leave at the source vertices. ``head`` is the one among the geometry
     video's bit-plane ends (and its end) whose combined curve has the lowest mean log error
     over log-spaced rates from ``LOWEST_BPV`` to the longest candidate, the error along the
     normals weighed above the tangential (``TANGENTIAL_SHARE``): each one is coded, its
     errors per bit-plane computed exactly; the index gets the chosen one's, measured.
-    Returns the payload, its breakpoints and ``head``; ``run`` maps the candidates."""
+    Returns the payload, its breakpoints and ``head``; ``run`` maps the candidates and the
+    decodes of their heads (``decoded(nbytes)``: frames from the first ``nbytes`` bytes)."""
     cuts = sorted(set(cuts) | {len(data)})
-    samples = {b: connectivity.sample(dec.decode_gof(k, data[:b])[0], conn.uv) for b in cuts}  # float32, as decoded
+    samples = dict(zip(cuts, run(lambda b: connectivity.sample(decoded(b), conn.uv), cuts)))  # float32, as decoded
     head_points = [(b, float(np.mean((src - samples[b]) ** 2))) for b in cuts if b > 0]
     if step == 0:  # connectivity only: the geometry video is the whole payload
         return data, head_points[-1 - container.MAX_BREAKPOINTS + 1 :], len(data)
