@@ -267,7 +267,7 @@ class _GofCoder:
         """GOF ``k``'s payload, breakpoints, geometry video bytes and smoothing limit, from its
         geometry video's ``data`` and ``points``: ``positions (t, V, 3)`` float64 refine it
         (when the clip has a source mesh), and ``frames`` give the limit (when measured);
-        ``run`` maps the refinement's candidates."""
+        ``run`` maps the refinement's candidates and the decodes of their heads."""
         decoder, limits = tools
         h, head, limit = self.header, len(data), post.ALWAYS
         if self.layout is not None:
