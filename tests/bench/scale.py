@@ -9,12 +9,14 @@ first --short frames. A synthetic creature (``mesh.synthetic.creature``, 2,562 v
 --synthetic-frames is encoded at --synthetic-size (0 skips it). Each encode runs in a fresh
 process at the defaults (side information, the source mesh's refinement at --precision 16,
 --workers the cores available). Printed: its peak RSS (the kernel's maxrss of that
-process), seconds, seconds per frame, and the long clip's time per frame over the short one's.
+process, so this process stays small), seconds, seconds per frame, and the long clip's time
+per frame over the short one's.
 """
 
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import os
 import shutil
 import subprocess
@@ -49,14 +51,24 @@ def looped(source: Path, frames: int, folder: Path) -> Path:
 
 
 def creature(frames: int, folder: Path) -> Path:
-    """The synthetic creature's ``frames`` frames as an OBJ + PC2."""
+    """The synthetic creature's ``frames`` frames as an OBJ + PC2, made in another process: an
+    encode's maxrss counts this one's peak too (the kernel carries a parent's high-water mark
+    through fork and exec), and the frames are made whole."""
     folder.mkdir(parents=True, exist_ok=True)
     out = folder / "creature.obj"
     if not out.with_suffix(".pc2").exists():
-        v, f = synthetic.creature(frames, 4)
-        mesh.write_obj(out, v[0], f)
-        mesh.write_pc2(out.with_suffix(".pc2"), v)
+        maker = multiprocessing.get_context("spawn").Process(target=_write_creature, args=(frames, out))
+        maker.start()
+        maker.join()
+        if maker.exitcode:
+            raise SystemExit(f"making the synthetic creature failed: exit {maker.exitcode}")
     return folder
+
+
+def _write_creature(frames: int, out: Path) -> None:
+    v, f = synthetic.creature(frames, 4)
+    mesh.write_obj(out, v[0], f)
+    mesh.write_pc2(out.with_suffix(".pc2"), v)
 
 
 def encode(meshes: Path, size: int, output: Path) -> tuple[float, float]:
