@@ -166,8 +166,16 @@ def _gof_executor(address: str | None):
         client = Client(address, timeout=30)
     except OSError as e:
         raise SystemExit(f"geovideo: error: --scheduler {address}: {e}") from None
+    from geovideo.codec import cl
+
     with client:
-        yield client.get_executor(pure=False), max(1, sum(client.nthreads().values()))
+        try:
+            yield client.get_executor(pure=False), max(1, sum(client.nthreads().values()))
+        except (cl.DeviceError, cl.KernelError) as e:  # raised on a worker, whose device is not this one's
+            raise SystemExit(
+                f"geovideo: error: --scheduler {address}: a worker's transform: {e} "
+                "(--backend numpy needs no OpenCL there)"
+            ) from None
 
 
 def _check_output_folder(output: str) -> None:

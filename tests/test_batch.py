@@ -80,3 +80,18 @@ def test_encode_with_a_scheduler_that_is_not_there_is_one_line(library, tmp_path
         cli.main(["encode", str(library / "creature"), "-o", str(tmp_path / "x.gvs"), *OPTIONS, "--scheduler",
                   "tcp://127.0.0.1:9", "-q"])  # fmt: skip
     assert not list(tmp_path.glob("x.gvs*"))
+
+
+def test_a_worker_without_the_device_is_one_line(library, tmp_path, monkeypatch):
+    distributed = pytest.importorskip("distributed")
+    from geovideo.codec import cl, encode
+
+    def absent(name):
+        raise cl.DeviceError("no OpenCL platform")
+
+    monkeypatch.setattr(encode, "named_transform", absent)  # the workers are threads of this process
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as lc:
+        with pytest.raises(SystemExit, match="a worker's transform: no OpenCL platform"):
+            cli.main(["encode", str(library / "creature"), "-o", str(tmp_path / "x.gvs"), "--scheduler",
+                      lc.scheduler_address, *OPTIONS, "-q"])  # fmt: skip
+    assert not list(tmp_path.glob("x.gvs*"))
