@@ -46,13 +46,29 @@ def test_bvh_distance_equals_brute_force(rng, scale):
     assert md.sqdist(np.zeros((0, 3))).shape == (0,)
 
 
+def test_one_tree_answers_several_threads_at_once(rng):
+    from concurrent.futures import ThreadPoolExecutor
+
+    v, f = soup(rng)
+    md = metrics.MeshDistance(v, f)
+    points = [rng.normal(size=(3000, 3)) for _ in range(8)]
+    with ThreadPoolExecutor(4) as pool:
+        together = list(pool.map(md.sqdist, points))
+    assert all(np.array_equal(t, md.sqdist(p)) for t, p in zip(together, points))
+
+
 def test_bad_inputs_are_refused():
     with pytest.raises(ValueError):
-        _geometry.closest_sqdist(np.zeros(3), np.zeros(8))
+        _geometry.bvh(np.zeros(8))
     t = np.zeros((1, 3, 3))
     t[0, 0, 0] = np.nan
     with pytest.raises(ValueError, match="NaN"):
-        _geometry.closest_sqdist(np.zeros(3), t)
+        _geometry.bvh(t)
+    tree = _geometry.bvh(np.zeros((1, 3, 3)))
+    with pytest.raises(ValueError):
+        _geometry.bvh_sqdist(tree, np.zeros(4))
+    with pytest.raises(ValueError):
+        _geometry.bvh_sqdist(object(), np.zeros(3))
     with pytest.raises(IndexError):
         _geometry.triangle_sqdist(np.zeros(3), np.zeros(9), np.array([5], dtype=np.int64), 1)
 

@@ -3,7 +3,8 @@
  *
  * triangle_sqdist(points, triangles, candidates, k) -> bytes of n float64 (the metric's kernel,
  *   exposed to the tests); stretch_energy(uv, faces, metric) -> (energy, gradient bytes);
- *   closest_sqdist(points, triangles) -> bytes of n float64; max_step(uv, step, faces) -> t.
+ *   bvh(triangles) -> a capsule owning a tree; bvh_sqdist(tree, points) -> bytes of n float64;
+ *   max_step(uv, step, faces) -> t.
  * See geometry.h for what each computes.
  */
 #define PY_SSIZE_T_CLEAN
@@ -90,29 +91,61 @@ done:
     return result;
 }
 
-static PyObject *closest_sqdist(PyObject *self, PyObject *args) {
-    Py_buffer pb, tb;
+static const char *BVH = "geovideo.bvh";
+
+static void bvh_release(PyObject *capsule) { gv_bvh_free(PyCapsule_GetPointer(capsule, BVH)); }
+
+static PyObject *bvh(PyObject *self, PyObject *args) {
+    Py_buffer tb;
     (void)self;
-    if (!PyArg_ParseTuple(args, "y*y*", &pb, &tb)) return NULL;
+    if (!PyArg_ParseTuple(args, "y*", &tb)) return NULL;
     PyObject *out = NULL;
-    Py_ssize_t n = rows(&pb, 3, sizeof(double)), F = rows(&tb, 9, sizeof(double));
-    if (n < 0 || F < 1) {
-        geometry_error(GV_GEO_ARGS, "points must be n x 3 float64, triangles F >= 1 x 9 float64");
+    Py_ssize_t F = rows(&tb, 9, sizeof(double));
+    if (F < 1) {
+        geometry_error(GV_GEO_ARGS, "triangles must be F >= 1 x 9 float64");
+        goto done;
+    }
+    int err;
+    gv_bvh *h;
+    Py_BEGIN_ALLOW_THREADS
+    h = gv_bvh_build(tb.buf, F, &err);
+    Py_END_ALLOW_THREADS
+    if (!h) {
+        geometry_error(err, "a triangle has a NaN or infinite coordinate");
+        goto done;
+    }
+    out = PyCapsule_New(h, BVH, bvh_release);
+    if (!out) gv_bvh_free(h);
+done:
+    PyBuffer_Release(&tb);
+    return out;
+}
+
+static PyObject *bvh_sqdist(PyObject *self, PyObject *args) {
+    PyObject *tree;
+    Py_buffer pb;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "Oy*", &tree, &pb)) return NULL;
+    PyObject *out = NULL;
+    const gv_bvh *h = PyCapsule_GetPointer(tree, BVH); /* NULL unless bvh() made it */
+    Py_ssize_t n = rows(&pb, 3, sizeof(double));
+    if (!h || n < 0) {
+        if (!h) PyErr_Clear();
+        geometry_error(GV_GEO_ARGS, "bvh_sqdist(tree from bvh(), points n x 3 float64)");
         goto done;
     }
     out = PyBytes_FromStringAndSize(NULL, n * (Py_ssize_t)sizeof(double));
     if (!out) goto done;
     int err;
     Py_BEGIN_ALLOW_THREADS
-    err = gv_closest_sqdist(pb.buf, n, tb.buf, F, (double *)PyBytes_AsString(out));
+    err = gv_bvh_sqdist(h, pb.buf, n, (double *)PyBytes_AsString(out));
     Py_END_ALLOW_THREADS
     if (err) {
         Py_CLEAR(out);
-        geometry_error(err, "a triangle has a NaN or infinite coordinate");
+        geometry_error(err, "bvh_sqdist");
     }
 done:
     PyBuffer_Release(&pb);
-    PyBuffer_Release(&tb);
     return out;
 }
 
@@ -146,8 +179,9 @@ static PyMethodDef methods[] = {
     {"triangle_sqdist", triangle_sqdist, METH_VARARGS,
      "least squared distance from each point to its candidate triangles"},
     {"stretch_energy", stretch_energy, METH_VARARGS, "L2 stretch energy of a uv map and its gradient"},
-    {"closest_sqdist", closest_sqdist, METH_VARARGS,
-     "squared distance from each point to the closest triangle"},
+    {"bvh", bvh, METH_VARARGS, "a bounding-volume hierarchy over triangles, for bvh_sqdist"},
+    {"bvh_sqdist", bvh_sqdist, METH_VARARGS,
+     "squared distance from each point to the closest triangle of a tree"},
     {"max_step", max_step, METH_VARARGS, "the step length at which the first face of a uv map flips"},
     {NULL, NULL, 0, NULL},
 };

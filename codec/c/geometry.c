@@ -122,19 +122,21 @@ int gv_stretch_energy(const double *uv, int64_t V, const int64_t *faces, int64_t
 }
 
 /* A bounding-volume hierarchy over triangles: nodes split at the midpoint of their centroids'
- * longest extent (at the median where that leaves one side empty), leaves of <= LEAF triangles. */
+ * longest extent (at the median where that leaves one side empty), leaves of <= LEAF triangles.
+ * The tree keeps its own copy of the triangles in leaf order, so that a leaf's are adjacent. */
 #define LEAF 4
 
 typedef struct {
     double lo[3], hi[3];
-    int64_t left, right; /* children, or -1; a leaf holds order[first .. first + count - 1] */
+    int64_t left, right; /* children, or -1; a leaf holds tri[first .. first + count - 1] */
     int64_t first, count;
 } bvh_node;
 
-typedef struct {
+struct gv_bvh {
     bvh_node *nodes;
-    int64_t *order, n;
-} bvh;
+    double *tri; /* F x 9, in leaf order */
+    int64_t n, F;
+};
 
 static double box_sqdist(const bvh_node *b, const double *q) {
     double d = 0;
@@ -145,38 +147,65 @@ static double box_sqdist(const bvh_node *b, const double *q) {
     return d;
 }
 
-static int bvh_build(bvh *h, const double *t, int64_t F) {
+void gv_bvh_free(gv_bvh *h) {
+    if (!h) return;
+    free(h->nodes);
+    free(h->tri);
+    free(h);
+}
+
+/* A triangle's bounding box and centroid, and which triangle it is: what the build sorts. */
+typedef struct {
+    double lo[3], hi[3], c[3];
+    int64_t f;
+} tri_box;
+
+gv_bvh *gv_bvh_build(const double *t, int64_t F, int *err) {
+    *err = GV_GEO_ARGS;
+    if (F < 1 || F > INT64_MAX / 16) return NULL;
+    for (int64_t i = 0; i < 9 * F; i++)
+        if (!isfinite(t[i])) return NULL;
+    *err = GV_GEO_NOMEM;
+    gv_bvh *h = calloc(1, sizeof(gv_bvh));
+    if (!h) return NULL;
+    h->F = F;
     h->nodes = malloc((size_t)(2 * F) * sizeof(bvh_node));
-    h->order = malloc((size_t)F * sizeof(int64_t));
-    double *cen = malloc((size_t)(3 * F) * sizeof(double));
+    h->tri = malloc((size_t)(9 * F) * sizeof(double));
     int64_t *stack = malloc((size_t)(2 * F + 1) * sizeof(int64_t));
-    if (!h->nodes || !h->order || !cen || !stack) {
-        free(cen);
+    tri_box *box = malloc((size_t)F * sizeof(tri_box));
+    if (!h->nodes || !h->tri || !stack || !box) {
         free(stack);
-        return -1;
+        free(box);
+        gv_bvh_free(h);
+        return NULL;
     }
     for (int64_t f = 0; f < F; f++) {
-        h->order[f] = f;
-        for (int a = 0; a < 3; a++)
-            cen[3 * f + a] = (t[9 * f + a] + t[9 * f + 3 + a] + t[9 * f + 6 + a]) / 3.0;
+        const double *v = t + 9 * f;
+        tri_box *b = &box[f];
+        b->f = f;
+        for (int a = 0; a < 3; a++) {
+            double x = v[a], y = v[3 + a], z = v[6 + a];
+            double lo = x < y ? x : y, hi = x < y ? y : x;
+            b->lo[a] = lo < z ? lo : z;
+            b->hi[a] = hi > z ? hi : z;
+            b->c[a] = (x + y + z) / 3.0;
+        }
     }
+    int64_t top = 0;
     h->n = 1;
     h->nodes[0] = (bvh_node){{0}, {0}, -1, -1, 0, F};
-    int64_t top = 0;
     stack[top++] = 0;
     while (top) {
         bvh_node *nd = &h->nodes[stack[--top]];
         double clo[3] = {INFINITY, INFINITY, INFINITY}, chi[3] = {-INFINITY, -INFINITY, -INFINITY};
         for (int a = 0; a < 3; a++) nd->lo[a] = INFINITY, nd->hi[a] = -INFINITY;
         for (int64_t k = nd->first; k < nd->first + nd->count; k++) {
-            int64_t f = h->order[k];
+            const tri_box *b = &box[k];
             for (int a = 0; a < 3; a++) {
-                for (int v = 0; v < 3; v++) {
-                    nd->lo[a] = fmin(nd->lo[a], t[9 * f + 3 * v + a]);
-                    nd->hi[a] = fmax(nd->hi[a], t[9 * f + 3 * v + a]);
-                }
-                clo[a] = fmin(clo[a], cen[3 * f + a]);
-                chi[a] = fmax(chi[a], cen[3 * f + a]);
+                if (b->lo[a] < nd->lo[a]) nd->lo[a] = b->lo[a];
+                if (b->hi[a] > nd->hi[a]) nd->hi[a] = b->hi[a];
+                if (b->c[a] < clo[a]) clo[a] = b->c[a];
+                if (b->c[a] > chi[a]) chi[a] = b->c[a];
             }
         }
         if (nd->count <= LEAF) continue;
@@ -186,12 +215,12 @@ static int bvh_build(bvh *h, const double *t, int64_t F) {
         double mid = 0.5 * (clo[axis] + chi[axis]);
         int64_t i = nd->first, j = nd->first + nd->count - 1;
         while (i <= j) { /* partition by the midpoint */
-            if (cen[3 * h->order[i] + axis] < mid)
+            if (box[i].c[axis] < mid)
                 i++;
             else {
-                int64_t tmp = h->order[i];
-                h->order[i] = h->order[j];
-                h->order[j--] = tmp;
+                tri_box tmp = box[i];
+                box[i] = box[j];
+                box[j--] = tmp;
             }
         }
         int64_t nleft = i - nd->first;
@@ -206,13 +235,18 @@ static int bvh_build(bvh *h, const double *t, int64_t F) {
         stack[top++] = l;
         stack[top++] = r;
     }
-    free(cen);
+    for (int64_t k = 0; k < F; k++)
+        for (int c = 0; c < 9; c++) h->tri[9 * k + c] = t[9 * box[k].f + c];
     free(stack);
-    return 0;
+    free(box);
+    *err = GV_GEO_OK;
+    return h;
 }
 
+int64_t gv_bvh_triangles(const gv_bvh *h) { return h->F; }
+
 /* Squared distance from q to the closest triangle, pruning with an upper bound `best`. */
-static double bvh_query(const bvh *h, const double *t, const double *q, double best, int64_t *stack) {
+static double bvh_query(const gv_bvh *h, const double *q, double best, int64_t *stack) {
     int64_t top = 0;
     stack[top++] = 0;
     while (top) {
@@ -220,7 +254,7 @@ static double bvh_query(const bvh *h, const double *t, const double *q, double b
         if (box_sqdist(nd, q) >= best) continue;
         if (nd->left < 0) {
             for (int64_t k = nd->first; k < nd->first + nd->count; k++) {
-                double e = tri_sqdist(q, t + 9 * h->order[k]);
+                double e = tri_sqdist(q, h->tri + 9 * k);
                 if (e < best) best = e;
             }
             continue;
@@ -237,15 +271,11 @@ static double bvh_query(const bvh *h, const double *t, const double *q, double b
     return best;
 }
 
-int gv_closest_sqdist(const double *p, int64_t n, const double *t, int64_t F, double *d) {
-    if (n < 0 || F < 1 || F > INT64_MAX / 16) return GV_GEO_ARGS;
-    for (int64_t i = 0; i < 9 * F; i++)
-        if (!isfinite(t[i])) return GV_GEO_ARGS;
-    bvh h = {0};
-    int err = bvh_build(&h, t, F) ? GV_GEO_NOMEM : GV_GEO_OK;
-    int64_t *stack = err ? NULL : malloc((size_t)(2 * F + 2) * sizeof(int64_t));
-    if (!stack) err = GV_GEO_NOMEM;
-    for (int64_t i = 0; i < n && !err; i++) {
+int gv_bvh_sqdist(const gv_bvh *h, const double *p, int64_t n, double *d) {
+    if (n < 0) return GV_GEO_ARGS;
+    int64_t *stack = malloc((size_t)(2 * h->F + 2) * sizeof(int64_t)); /* this query's: trees are shared */
+    if (!stack) return GV_GEO_NOMEM;
+    for (int64_t i = 0; i < n; i++) {
         /* the previous point's answer bounds this one's: |q - closest(q_prev)| <= sqrt(prev) + |q - q_prev|
          */
         double best = INFINITY;
@@ -255,11 +285,19 @@ int gv_closest_sqdist(const double *p, int64_t n, const double *t, int64_t F, do
             double b = sqrt(d[i - 1]) + sqrt(dx * dx + dy * dy + dz * dz);
             best = b * b * (1 + 1e-12) + 1e-300;
         }
-        d[i] = bvh_query(&h, t, p + 3 * i, best, stack);
+        d[i] = bvh_query(h, p + 3 * i, best, stack);
     }
-    free(h.nodes);
-    free(h.order);
     free(stack);
+    return GV_GEO_OK;
+}
+
+int gv_closest_sqdist(const double *p, int64_t n, const double *t, int64_t F, double *d) {
+    if (n < 0) return GV_GEO_ARGS;
+    int err;
+    gv_bvh *h = gv_bvh_build(t, F, &err);
+    if (!h) return err;
+    err = gv_bvh_sqdist(h, p, n, d);
+    gv_bvh_free(h);
     return err;
 }
 

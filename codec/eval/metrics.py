@@ -5,7 +5,7 @@ surface M, of the distance to the exact closest point on the reconstruction R's 
 backward (``rms_b``) the same from R to M; ``rms`` their mean. Samples use a fixed seed.
 
 Closest points are exact, not nearest-vertex approximations: the C core
-(``_geometry.closest_sqdist``) searches a bounding-volume hierarchy of the triangles;
+(``_geometry.bvh_sqdist``) searches a bounding-volume hierarchy of the triangles, built once per mesh;
 ``MeshDistance.sqdist_reference`` is the brute-force numpy twin it is tested against.
 """
 
@@ -67,11 +67,15 @@ def point_triangle_sqdist(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.nda
 
 
 class MeshDistance:
-    """Exact distance from points to one triangle mesh ``vertices (V, 3)``, ``faces (F, 3)``."""
+    """Exact distance from points to one triangle mesh ``vertices (V, 3)``, ``faces (F, 3)``;
+    threads may query one at once."""
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray):
         self.tri = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64)[faces])  # (F, 3, 3)
-        self.cell = float(np.median((self.tri.max(axis=1) - self.tri.min(axis=1)).max(axis=1)))  # a typical triangle
+        a, b, c = self.tri[:, 0], self.tri[:, 1], self.tri[:, 2]
+        ext = np.maximum(np.maximum(a, b), c) - np.minimum(np.minimum(a, b), c)  # (F, 3) bounding boxes
+        self.cell = float(np.median(np.maximum(np.maximum(ext[:, 0], ext[:, 1]), ext[:, 2])))  # a typical triangle
+        self.tree = _geometry.bvh(self.tri)
 
     def sqdist(self, points: np.ndarray) -> np.ndarray:
         """``(n,)`` squared distance from each of ``points (n, 3)`` to the closest triangle (C, BVH)."""
@@ -82,7 +86,7 @@ class MeshDistance:
         span = 4 * self.cell  # 0 for a mesh collapsed to a point (a decode from no bytes): any order then
         key = np.floor((points - points.min(axis=0)) / span).astype(np.int64) if span > 0 else np.zeros_like(points)
         order = np.lexsort((key[:, 2], key[:, 1], key[:, 0]))  # neighbours in space queried one after another
-        d = _geometry.closest_sqdist(np.ascontiguousarray(points[order]), self.tri)
+        d = _geometry.bvh_sqdist(self.tree, np.ascontiguousarray(points[order]))
         out[order] = np.frombuffer(d, np.float64)
         return out
 
