@@ -86,15 +86,22 @@ def quantize_uv(uv: np.ndarray, bits: int) -> np.ndarray:
 
 
 def sample(frames: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """Bilinear samples ``(T, V, 3) float32`` of geometry images ``frames (T, H, W, 3)`` at
-    ``uv (V, 2)``: pixel (row i, column j) sits at uv = (j / (W - 1), i / (H - 1)).
-    The reference for the vertex shader's fetch (shaders/source_mesh.vert)."""
+    """Bilinear samples ``(T, V, 3) float32`` of geometry images ``frames (T, H, W, 3)`` (in
+    float32, as decoded) at ``uv (V, 2)``: pixel (row i, column j) sits at uv = (j / (W - 1),
+    i / (H - 1)). The reference for the vertex shader's fetch (shaders/source_mesh.vert)."""
+    frames = np.asarray(frames, np.float32)
     T, H, W, _ = frames.shape
     index, weight = _bilinear(uv.tobytes(), len(uv), H, W)
     flat = frames.reshape(T, H * W, 3)
-    out = np.zeros((T, len(uv), 3), np.float32)
-    for corner in range(4):  # (i0, j0), (i0, j1), (i1, j0), (i1, j1)
-        out += flat[:, index[corner]] * weight[corner][None, :, None]
+    out = np.empty((T, len(uv), 3), np.float32)
+    tap = np.empty((len(uv), 3), np.float32)
+    for t in range(T):  # a frame at a time, each gather into place: the image stays in cache
+        np.take(flat[t], index[0], axis=0, out=out[t])
+        out[t] *= weight[0][:, None]
+        for corner in range(1, 4):  # (i0, j0), (i0, j1), (i1, j0), (i1, j1)
+            np.take(flat[t], index[corner], axis=0, out=tap)
+            tap *= weight[corner][:, None]
+            out[t] += tap
     return out
 
 
