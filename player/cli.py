@@ -11,6 +11,7 @@ import sys
 from geovideo.codec import clip as clipmod
 from geovideo.codec import encode as encodemod
 from geovideo.codec.errors import FormatError, MeshError
+from geovideo.codec.eval import metrics
 from geovideo.codec.post import smooth
 from geovideo.net import StreamError
 from geovideo.player import commands, options, show
@@ -227,8 +228,9 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument(
         "--samples",
         type=options.ranged(int, 100),
-        default=100_000,
-        help="surface samples per frame and side (default 100000)",
+        default=metrics.DEFAULT_SAMPLES,
+        help=f"surface samples per frame and side (default {metrics.DEFAULT_SAMPLES}; tests/bench/eval.py measures "
+        "how close that comes to a dense sampling)",
     )
     x.add_argument("--clip", default=None, help="CLIP.npz the file was encoded from: adds the remeshing floor")
     x.add_argument("--post", default="none", help=POST_HELP + " (default none)")
@@ -238,6 +240,11 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     x.add_argument("--json", default=None, help="write the table as JSON")
     x.add_argument("--plot", default=None, help="draw RMS against bpv (log-log) into this PNG (needs matplotlib)")
+    x.add_argument(
+        "--workers", type=options.ranged(int, 1, 256), default=len(os.sched_getaffinity(0)),
+        help="threads that compare frames while the next rate decodes; the figures are the same for any number "
+        "(default: the cores this process may use)",
+    )  # fmt: skip
     x.add_argument("--backend", **backend)
     x.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     x.set_defaults(func=commands.cmd_eval)

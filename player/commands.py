@@ -301,7 +301,7 @@ def cmd_eval(args) -> int:
     points, floor_point = evaluate.rate_distortion(
         seq, f, rates, which, args.samples, transform, floor,
         progress=None if args.quiet else lambda m: _say(f"[{time.perf_counter() - t0:6.1f} s] {m}"), post=proc,
-        source=use_source,
+        source=use_source, workers=args.workers,
     )  # fmt: skip
     n = seq.frames if which is None else len(which)
     steps = ",".join(proc.active) if proc is not None else "none"

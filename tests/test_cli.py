@@ -187,9 +187,13 @@ def test_convert_encode_decode_eval_end_to_end(creature_files, tmp_path, capsys)
     assert low["bpv"] < high["bpv"] and high["rms"] < low["rms"] and table["floor"]["rms"] <= high["rms"] * 1.05
     assert "Infinity" not in rd.read_text() and table["floor"]["bpv"] is None  # strict JSON
     # the source mesh goes past the geometry video's floor (the connectivity of 642 vertices costs 2.5 bpv here)
-    assert main(["eval", str(creature_files), str(gvs), "--bpv", "12", "--samples", "5000", "--frames", "4",
-                 "--json", str(rd), "-q", "--backend", "numpy"]) == 0  # fmt: skip
-    assert json.loads(rd.read_text())["rates"][0]["rms"] < table["floor"]["rms"] / 2
+    args = ["eval", str(creature_files), str(gvs), "--bpv", "2,12", "--samples", "5000", "--frames", "4",
+            "--json", str(rd), "-q", "--backend", "numpy"]  # fmt: skip
+    assert main([*args, "--workers", "1"]) == 0
+    one = json.loads(rd.read_text())["rates"]
+    assert one[1]["rms"] < table["floor"]["rms"] / 2
+    assert main([*args, "--workers", "3"]) == 0
+    assert json.loads(rd.read_text())["rates"] == one  # threads compare frames; the figures do not depend on them
     # encode straight from MESHES (converted on the way)
     assert main(["encode", str(creature_files), "-o", str(tmp_path / "d.gvs"), "--size", "16", "--cut-rounds", "1",
                  "-q", "--backend", "numpy"]) == 0  # fmt: skip

@@ -6,12 +6,16 @@ each frame's geometry image triangulated (on the shorter diagonal of each quad, 
 stretch-adaptive triangulation when that step is asked for), and compared with the
 original frame by
 ``metrics`` (forward, backward and mean RMS). One decode per GOF and rate; the original
-frames' samples and distance structures are built once and shared by all rates.
+frames' samples and distance structures are built once and shared by all rates. Frames are
+compared on ``workers`` threads (the C distance queries run without the GIL) while the next
+rate decodes.
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -57,12 +61,14 @@ def rate_distortion(
     progress: Callable[[str], None] | None = None,
     post: PostProcessor | None = None,
     source: bool = False,
+    workers: int | None = None,
 ) -> tuple[list[RatePoint], RatePoint | None]:
     """One ``RatePoint`` per rate in ``rates`` (bpv), over ``frames`` (all by default), and
     the remeshing floor when the uncompressed geometry video ``floor (T, N, N, 3)`` is given
     (never post-processed: it is the geometry video itself). ``source`` measures the source
     mesh a decoder returns (``ClipDecoder.decode_source``: the source faces, positions from
-    the geometry video and its refinement) instead of the grid."""
+    the geometry video and its refinement) instead of the grid. ``workers`` threads compare
+    frames (default: the cores this process may use); the figures do not depend on it."""
     check_match(seq, gvs)
     h = gvs.header
     which = np.arange(h.frames) if frames is None else np.asarray(frames)
@@ -70,18 +76,22 @@ def rate_distortion(
     cuts = [decode.cuts(gvs, r) for r in rates]
     errors: list[list[metrics.FrameError]] = [[] for _ in rates]
     floor_errors = []
-    for k, g in enumerate(gvs.gofs):
-        first = k * h.gof_size
-        mine = [t for t in which if first <= t < first + g.frames]
-        if not mine:
-            continue
-        refs = {t: metrics.OriginalFrame(seq.vertices[t], seq.faces, samples) for t in mine}
-        for r, cut in enumerate(cuts):
-            errors[r] += _gof_errors(dec, gvs, k, cut[k], refs, seq.faces, post, source)
-        if floor is not None:
-            floor_errors += [refs[t].compare_grid(floor[t], h.chart_labels) for t in mine]
-        if progress:
-            progress(f"GOF {k + 1}/{len(gvs.gofs)}: {len(mine)} frames at {len(rates)} rates")
+    with _pool(workers) as pool:
+        for k, g in enumerate(gvs.gofs):
+            first = k * h.gof_size
+            mine = [int(t) for t in which if first <= t < first + g.frames]
+            if not mine:
+                continue
+            refs = _originals(pool, seq, mine, samples)
+            for r, errs in enumerate(
+                _gof_errors(pool, dec, gvs, k, [c[k] for c in cuts], refs, seq.faces, post, source)
+            ):
+                errors[r] += errs
+            if floor is not None:
+                floor_errors += [f.result() for f in [pool.submit(refs[t].compare_grid, floor[t], h.chart_labels)
+                                                      for t in mine]]  # fmt: skip
+            if progress:
+                progress(f"GOF {k + 1}/{len(gvs.gofs)}: {len(mine)} frames at {len(rates)} rates")
     vertices = seq.vertices.shape[1]
     points = []
     for r, cut in enumerate(cuts):
@@ -92,7 +102,12 @@ def rate_distortion(
 
 
 def breakpoint_rms(
-    seq: Sequence, gvs: GvsFile, samples: int = metrics.DEFAULT_SAMPLES, transform=None, progress=None
+    seq: Sequence,
+    gvs: GvsFile,
+    samples: int = metrics.DEFAULT_SAMPLES,
+    transform=None,
+    progress=None,
+    workers: int | None = None,
 ) -> list[list[tuple[int, float]]]:
     """Per GOF, ``(bytes, RMS)`` at each of its index breakpoints: the mean over the GOF's
     frames of the surface RMS of what its first ``bytes`` bytes decode to, in the source
@@ -101,26 +116,47 @@ def breakpoint_rms(
     h = gvs.header
     dec = clip.ClipDecoder(h, transform)
     tables = []
-    for k, g in enumerate(gvs.gofs):
-        first = k * h.gof_size
-        refs = {first + t: metrics.OriginalFrame(seq.vertices[first + t], seq.faces, samples) for t in range(g.frames)}
-        row = []
-        for nbytes in sorted({b for b, _ in g.breakpoints if 0 < b <= g.length}):
-            errs = _gof_errors(dec, gvs, k, nbytes, refs, seq.faces, None, bool(h.connectivity))
-            row.append((nbytes, float(np.mean([e.rms for e in errs]))))
-        tables.append(row)
-        if progress:
-            progress(f"GOF {k + 1}/{len(gvs.gofs)}: {len(row)} breakpoints")
+    with _pool(workers) as pool:
+        for k, g in enumerate(gvs.gofs):
+            first = k * h.gof_size
+            refs = _originals(pool, seq, list(range(first, first + g.frames)), samples)
+            cuts = sorted({b for b, _ in g.breakpoints if 0 < b <= g.length})
+            errs = _gof_errors(pool, dec, gvs, k, cuts, refs, seq.faces, None, bool(h.connectivity))
+            tables.append([(nbytes, float(np.mean([e.rms for e in row]))) for nbytes, row in zip(cuts, errs)])
+            if progress:
+                progress(f"GOF {k + 1}/{len(gvs.gofs)}: {len(cuts)} breakpoints")
     return tables
 
 
-def _gof_errors(dec, gvs: GvsFile, k: int, nbytes: int, refs: dict, faces, post, source: bool) -> list:
-    """GOF ``k``'s first ``nbytes`` bytes decoded (``decode.gof``: the source mesh, measured
-    with the meshes' own ``faces``, or the grid split into triangles as ``post`` would), one
-    ``FrameError`` per frame of ``refs`` (clip frame -> ``OriginalFrame``)."""
-    d = decode.gof(dec, gvs, k, nbytes, post, source)
-    return [ref.compare(d.positions[t - d.first].reshape(-1, 3).astype(np.float64),
-                        faces if source else d.faces(t - d.first)) for t, ref in refs.items()]  # fmt: skip
+def _pool(workers: int | None) -> ThreadPoolExecutor:
+    return ThreadPoolExecutor(workers or len(os.sched_getaffinity(0)), thread_name_prefix="eval")
+
+
+def _originals(pool: ThreadPoolExecutor, seq: Sequence, frames: list[int], samples: int) -> dict:
+    """Clip frame -> ``OriginalFrame`` for ``frames``, read here and built on the pool."""
+    vertices = np.asarray(seq.vertices[frames], dtype=np.float64)
+    built = pool.map(lambda v: metrics.OriginalFrame(v, seq.faces, samples), vertices)
+    return dict(zip(frames, built))
+
+
+def _gof_errors(pool, dec, gvs: GvsFile, k: int, cuts: list[int], refs: dict, faces, post, source: bool) -> list:
+    """For each byte count of ``cuts``, GOF ``k``'s first bytes decoded (``decode.gof``: the
+    source mesh, measured with the meshes' own ``faces``, or the grid split into triangles as
+    ``post`` would), one ``FrameError`` per frame of ``refs`` (clip frame -> ``OriginalFrame``).
+    A decode's frames are compared on the pool while the next decodes; two decodes at most are held."""
+
+    def compare(d: decode.Decoded, t: int) -> metrics.FrameError:
+        i = t - d.first
+        return refs[t].compare(d.positions[i].reshape(-1, 3).astype(np.float64), faces if source else d.faces(i))
+
+    out: list[list[metrics.FrameError]] = []
+    pending: list[Future] = []
+    for nbytes in cuts:
+        d = decode.gof(dec, gvs, k, nbytes, post, source)
+        batch = [pool.submit(compare, d, t) for t in refs]
+        out += [[f.result() for f in pending]] if pending else []
+        pending = batch
+    return out + ([[f.result() for f in pending]] if pending else [])
 
 
 def _point(errs: list[metrics.FrameError], bpv: float | None, nbytes: int) -> RatePoint:

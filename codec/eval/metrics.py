@@ -19,7 +19,7 @@ from geovideo.codec.mesh import face_areas, split_quads
 from geovideo.codec.remesh import _geometry, charts
 from geovideo.codec.remesh.charts import grid_faces
 
-DEFAULT_SAMPLES = 100_000
+DEFAULT_SAMPLES = 25_000  # per frame and side: tests/bench/eval.py measures the precision it gives
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -13,6 +13,23 @@ def data_dir() -> Path:
     return Path(os.environ.get("GEOVIDEO_DATA", Path(__file__).resolve().parents[3] / "shared" / "data"))
 
 
+def default_clip(cache: Path) -> tuple[Path, Path]:
+    """elephant-gallop encoded by ``geovideo encode --size 512`` (cached in ``cache``), and its meshes."""
+    import subprocess
+    import sys
+
+    meshes = data_dir() / "elephant-gallop"
+    if not meshes.is_dir():
+        sys.exit(f"no --clip given and {meshes} is absent")
+    path = cache / "elephant-gallop-512.gvs"
+    if not path.exists():
+        cache.mkdir(parents=True, exist_ok=True)
+        print(f"encoding {meshes} into {path} ...", flush=True)
+        cmd = [sys.executable, "-m", "geovideo.player.cli", "encode", str(meshes), "-o", str(path), "--size", "512"]
+        subprocess.run(cmd, check=True)
+    return path, meshes
+
+
 def median_s(fn, runs: int = 5, warmup: int = 0) -> float:
     """The median of ``runs`` timings of ``fn()`` in seconds, after ``warmup`` untimed calls."""
     for _ in range(warmup):

@@ -46,7 +46,7 @@ import common
 from common import data_dir  # tests/bench/common.py, beside this script
 
 from geovideo.codec import GvsFile, mesh
-from geovideo.codec.eval import evaluate
+from geovideo.codec.eval import evaluate, metrics
 from geovideo.net.abr import BolaRule, DynamicRule, EmbeddedRule, ThroughputRule
 from geovideo.net.qoe import Quality, qoe
 from geovideo.net.session import Session
@@ -56,20 +56,6 @@ from geovideo.net.simulate import RTT, simulate
 CLIENTS = {"ours": EmbeddedRule, "throughput": ThroughputRule, "bola": BolaRule, "dynamic": DynamicRule}
 
 
-def default_clip(cache: Path) -> tuple[Path, Path]:
-    """elephant-gallop encoded by ``geovideo encode --size 512`` (cached), and its meshes."""
-    meshes = data_dir() / "elephant-gallop"
-    if not meshes.is_dir():
-        sys.exit(f"no --clip given and {meshes} is absent")
-    path = cache / "elephant-gallop-512.gvs"
-    if not path.exists():
-        cache.mkdir(parents=True, exist_ok=True)
-        print(f"encoding {meshes} into {path} ...", flush=True)
-        cmd = [sys.executable, "-m", "geovideo.player.cli", "encode", str(meshes), "-o", str(path), "--size", "512"]
-        subprocess.run(cmd, check=True)
-    return path, meshes
-
-
 def quality_of(clip: Path, gvs: GvsFile, meshes: Path | None) -> Quality:
     """Measured per-breakpoint RMS (cached beside the clip), or the index's estimates."""
     if meshes is None:
@@ -77,7 +63,8 @@ def quality_of(clip: Path, gvs: GvsFile, meshes: Path | None) -> Quality:
         return Quality.from_index(gvs.gofs, math.dist(h.bbox_min, h.bbox_max))
     st = clip.stat()
     cache = clip.with_name(clip.name + ".quality.json")
-    key = {"clip_bytes": st.st_size, "clip_mtime_ns": st.st_mtime_ns, "meshes": str(Path(meshes).resolve())}
+    key = {"clip_bytes": st.st_size, "clip_mtime_ns": st.st_mtime_ns, "meshes": str(Path(meshes).resolve()),
+           "samples": metrics.DEFAULT_SAMPLES}  # fmt: skip
     if cache.exists():
         saved = json.loads(cache.read_text())
         if saved.get("key") == key:
@@ -268,7 +255,7 @@ def main() -> None:
 
     meshes = args.meshes
     if args.clip is None:
-        args.clip, meshes = default_clip(args.cache)
+        args.clip, meshes = common.default_clip(args.cache)
     gvs = GvsFile(args.clip)
     h = gvs.header
     gof_s = h.gof_size / h.frame_rate
