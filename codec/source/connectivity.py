@@ -92,16 +92,19 @@ def sample(frames: np.ndarray, uv: np.ndarray) -> np.ndarray:
     frames = np.asarray(frames, np.float32)
     T, H, W, _ = frames.shape
     index, weight = _bilinear(uv.tobytes(), len(uv), H, W)
-    flat = frames.reshape(T, H * W, 3)
+    planes = np.moveaxis(frames, -1, 0)  # (3, T, H, W): a view of the planar frames a decoder returns
     out = np.empty((T, len(uv), 3), np.float32)
-    tap = np.empty((len(uv), 3), np.float32)
-    for t in range(T):  # a frame at a time, each gather into place: the image stays in cache
-        np.take(flat[t], index[0], axis=0, out=out[t])
-        out[t] *= weight[0][:, None]
-        for corner in range(1, 4):  # (i0, j0), (i0, j1), (i1, j0), (i1, j1)
-            np.take(flat[t], index[corner], axis=0, out=tap)
-            tap *= weight[corner][:, None]
-            out[t] += tap
+    acc, tap = np.empty(len(uv), np.float32), np.empty(len(uv), np.float32)
+    for t in range(T):  # an image plane at a time, each corner gathered into place: the plane stays in cache
+        for c in range(3):
+            image = planes[c, t].reshape(-1)
+            np.take(image, index[0], out=acc)
+            acc *= weight[0]
+            for corner in range(1, 4):  # (i0, j0), (i0, j1), (i1, j0), (i1, j1)
+                np.take(image, index[corner], out=tap)
+                tap *= weight[corner]
+                acc += tap
+            out[t, :, c] = acc
     return out
 
 

@@ -108,10 +108,11 @@ def _steps(step: float) -> np.ndarray:
 def vertex_normals(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """``(t, V, 3) float32`` unit area-weighted vertex normals of ``positions (t, V, 3)``;
     (0, 0, 0) where a vertex's faces have no area."""
-    p = np.asarray(positions, np.float32)
-    fn = _cross(p[:, faces[:, 1]] - p[:, faces[:, 0]], p[:, faces[:, 2]] - p[:, faces[:, 0]])  # (t, F, 3)
-    t, V = p.shape[:2]
-    n = (_incidence(faces, V) @ np.moveaxis(fn, 0, 1).reshape(len(faces), -1)).reshape(V, t, 3)
+    t, V = positions.shape[:2]
+    p = np.ascontiguousarray(np.moveaxis(np.asarray(positions, np.float32), 0, 1))  # (V, t, 3): gathers take rows
+    a = p[faces[:, 0]]
+    fn = _cross(p[faces[:, 1]] - a, p[faces[:, 2]] - a)  # (F, t, 3)
+    n = (_incidence(faces, V) @ fn.reshape(len(faces), -1)).reshape(V, t, 3)
     return _unit(np.moveaxis(n, 1, 0))  # (t, V, 3): each vertex's sum over its faces, normalized
 
 
@@ -146,14 +147,20 @@ def local_frames(positions: np.ndarray, faces: np.ndarray, twins: np.ndarray | N
     are those of the surface welded across texture seams, and a twin has its representative's frame."""
     if twins is not None:
         return local_frames(positions, twins[faces])[:, twins]
-    n = vertex_normals(positions, faces)
+    n = np.ascontiguousarray(vertex_normals(positions, faces))
     mid = n[len(n) // 2]
     axis = np.eye(3, dtype=np.float32)[np.argmin(np.abs(mid), axis=1)]  # (V, 3): the axis least along the normal
     a = _cross(mid, axis)
     t1 = _unit(a[None] - np.einsum("tvi,vi->tv", n, a)[..., None] * n)
-    frames = np.stack([n, t1, _cross(n, t1)], axis=-1)
-    frames[~(np.any(t1 != 0, axis=-1) & np.any(n != 0, axis=-1))] = np.eye(3)
+    frames = np.empty((*n.shape, 3), np.float32)
+    frames[..., 0], frames[..., 1], frames[..., 2] = n, t1, _cross(n, t1)
+    frames[~(_nonzero(t1) & _nonzero(n))] = np.eye(3)
     return frames
+
+
+def _nonzero(v: np.ndarray) -> np.ndarray:
+    """Whether each vector of ``v (..., 3)`` has a nonzero component."""
+    return (v[..., 0] != 0) | (v[..., 1] != 0) | (v[..., 2] != 0)
 
 
 def encode(
