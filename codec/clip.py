@@ -71,11 +71,14 @@ class ClipDecoder:
 
     def decode_coefficients(self, k: int, data: bytes) -> tuple[np.ndarray, speck.DecodeInfo]:
         """SPECK-decode GOF ``k`` from a prefix of its payload, in quantization steps."""
-        shape = (3, self.header.gof_frames(k), self.header.height, self.header.width)
+        out, scratch = self._speck_buffers((3, self.header.gof_frames(k), self.header.height, self.header.width))
+        return speck.decode(data, *out.shape[1:], out=out, scratch=scratch)
+
+    def _speck_buffers(self, shape: tuple[int, ...]) -> tuple[np.ndarray, bytearray]:
+        """The SPECK decoder's output and scratch for blocks of ``shape``, made once."""
         if shape not in self._buffers:
             self._buffers[shape] = (np.empty(shape, dtype=np.float32), speck.scratch_for(*shape[1:]))
-        out, scratch = self._buffers[shape]
-        return speck.decode(data, *shape[1:], out=out, scratch=scratch)
+        return self._buffers[shape]
 
     @functools.cached_property
     def _layout(self) -> refine.Layout:
@@ -115,8 +118,10 @@ class ClipDecoder:
             return frames, at, None, info
         n = h.gof_frames(k)
         assert at is not None  # sampled whenever refined
-        offsets = refine.decode(data[head:], n, self._layout, h.refine_step, synthesis(h, n),
-                                refine.local_frames(at, h.source.faces, h.source.twins))  # fmt: skip
+        layout = self._layout
+        out, scratch = self._speck_buffers((3, n, layout.height, layout.width))
+        offsets = refine.decode(data[head:], n, layout, h.refine_step, synthesis(h, n),
+                                refine.local_frames(at, h.source.faces, h.source.twins), out, scratch)  # fmt: skip
         return frames, at, offsets, info
 
     def decode_gof(

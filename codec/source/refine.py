@@ -197,12 +197,18 @@ def plane_errors(values: np.ndarray, planes: int) -> np.ndarray:
 
 
 def decode(
-    data: bytes, count: int, layout: Layout, step: float, basis: np.ndarray | None, frames: np.ndarray
-) -> np.ndarray:
+    data: bytes, count: int, layout: Layout, step: float, basis: np.ndarray | None, frames: np.ndarray,
+    out: np.ndarray | None = None, scratch: bytearray | None = None,
+) -> np.ndarray:  # fmt: skip
     """``(count, V, 3) float32``: the residual from any prefix of its stream, back in x, y, z
-    through the ``local_frames`` ``frames``."""
-    grid, _ = speck.decode(data, count, layout.height, layout.width)
-    c = np.moveaxis(grid.reshape(3, count, -1)[:, :, layout.slots].astype(np.float64), 0, 2)  # (t, V, 3)
+    through the ``local_frames`` ``frames``; ``out`` and ``scratch`` are the SPECK decoder's
+    (``speck.decode``), reused by a caller that decodes GOF after GOF."""
+    grid, _ = speck.decode(data, count, layout.height, layout.width, out=out, scratch=scratch)
+    c = grid.reshape(3, count, -1)[:, :, layout.slots].astype(np.float64)  # (3, t, V)
     if basis is not None:
-        c = np.einsum("ij,jvc->ivc", basis, c)
-    return np.einsum("tvij,tvj->tvi", frames, c * _steps(step)).astype(np.float32)
+        c = (basis @ c.reshape(3, count, -1)).reshape(c.shape)  # along time, each component
+    c *= _steps(step)[:, None, None]
+    r = frames[..., 0] * c[0][..., None]  # (t, V, 3): the columns of each local frame, weighted
+    r += frames[..., 1] * c[1][..., None]
+    r += frames[..., 2] * c[2][..., None]
+    return r.astype(np.float32)
