@@ -150,8 +150,9 @@ class ClipDecoder:
         on_device = device is not None
         then = None if device is None else (lambda buf: device.enqueue(buf, coeffs.shape[1], k, len(data)))
         samples = self.transform.inverse(coeffs, plan, scale=self.header.step, then=then, lod=lod)
-        frames = np.moveaxis(samples, 0, 3)
+        frames = np.moveaxis(samples, 0, 3)  # a view of the transform's new planar array
         if processor is not None and not on_device:
             # stitching and smoothing commute with the shift to the centre
             frames = processor.apply(frames, k, len(data))
-        return frames + np.asarray(self.header.center, dtype=np.float32), info
+        frames += np.asarray(self.header.center, dtype=np.float32)
+        return frames, info

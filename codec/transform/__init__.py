@@ -25,8 +25,9 @@ class Transform(Protocol):
         self, coeffs: np.ndarray, plan: dwt.Plan, scale: float = 1.0, then: Callable[[Any], None] | None = None,
         lod: int = 0,
     ) -> np.ndarray:  # fmt: skip
-        """The inverse at level of detail ``lod`` (``dwt.inverse``), times ``scale``; ``then(buffer)``
-        runs on the result where it lies on ``queue``'s device, before it is read back."""
+        """The inverse at level of detail ``lod`` (``dwt.inverse``), times ``scale``, as a new
+        array the caller owns; ``then(buffer)`` runs on the result where it lies on ``queue``'s
+        device, before it is read back."""
         ...
 
 
