@@ -2,6 +2,30 @@
  * the first decision its bytes do not determine. */
 #include "speck_internal.h"
 
+/* The significance map is read all over, so its reads would miss the cache; each is asked
+ * for ahead (__builtin_prefetch never faults): a pixel's context GV_PREFETCH tests ahead in
+ * the LIP, a set's first rows GV_PREFETCH sets ahead in the LIS, a small set's rows when it
+ * splits (its offspring's signs read them right after), the output GV_PREFETCH writes ahead. */
+#define GV_PREFETCH  16
+#define GV_SMALL_SET 64
+
+static inline void prefetch_neighbours(const gv_speck *s, uint32_t map) {
+    const uint8_t *m = s->sigmap + map;
+    __builtin_prefetch(m);
+    __builtin_prefetch(m - s->mrow);
+    __builtin_prefetch(m + s->mrow);
+    __builtin_prefetch(m - s->mplane);
+    __builtin_prefetch(m + s->mplane);
+}
+
+/* The rows of a set of at most GV_SMALL_SET coefficients, and the row above each. */
+static inline void prefetch_set(const gv_speck *s, const gv_set *r) {
+    if (set_size(r) > GV_SMALL_SET) return;
+    const uint8_t *m = s->sigmap + r->map - s->mrow;
+    for (size_t t = 0; t < r->nt; t++)
+        for (size_t y = 0; y <= r->ny; y++) __builtin_prefetch(m + t * s->mplane + y * s->mrow);
+}
+
 /* Returns nonzero to stop: the input ran out (or memory did). */
 static int dec_significant(gv_speck *s, gv_pixel p, int n) {
     int negative = gv_dec_bit(&s->dec, sign_model(s, p));
@@ -12,6 +36,7 @@ static int dec_significant(gv_speck *s, gv_pixel p, int n) {
 }
 
 static int dec_codes(gv_speck *s, const gv_set *r, int depth, int n) {
+    prefetch_set(s, r);
     int k = offspring(r);
     unsigned pattern = gv_dec_symbol(&s->dec, pattern_model(s, depth, k)) + 1;
     if (!gv_dec_ok(&s->dec)) return 1;
@@ -58,6 +83,7 @@ static int dec_run(gv_speck *s, int planes, gv_decode_info *info) {
     for (int n = planes - 1; n >= 0; n--) {
         size_t old_lsp = s->lsp.n, keep = 0;
         for (size_t i = 0; i < s->lip.n; i++) {
+            if (i + GV_PREFETCH < s->lip.n) prefetch_neighbours(s, s->lip.v[i + GV_PREFETCH].map);
             gv_pixel p = s->lip.v[i];
             int sig = gv_dec_bit(&s->dec, pixel_model(s, p.map));
             if (!gv_dec_ok(&s->dec)) return 1;
@@ -71,6 +97,11 @@ static int dec_run(gv_speck *s, int planes, gv_decode_info *info) {
             gv_setlist *l = &s->lis[d];
             keep = 0;
             for (size_t i = 0; i < l->n; i++) {
+                if (i + GV_PREFETCH < l->n) {
+                    const uint8_t *m = s->sigmap + l->v[i + GV_PREFETCH].map;
+                    __builtin_prefetch(m);
+                    __builtin_prefetch(m - s->mrow);
+                }
                 gv_set r = l->v[i];
                 int sig = gv_dec_bit(&s->dec, set_model(s, d));
                 if (!gv_dec_ok(&s->dec)) return 1;
@@ -113,7 +144,10 @@ int gv_speck_decode(const uint8_t *data, size_t len, const gv_speck_params *p, f
         gv_dec_init(&s->dec, data + 1, len - 1, p->raw);
         gv_add_roots(s);
         if (dec_run(s, info->planes, info)) info->bytes_used = 1 + gv_dec_tell(&s->dec);
-        for (size_t i = 0; i < s->lsp.n; i++) out[s->lsp.v[i].idx] = s->lsp.v[i].value;
+        for (size_t i = 0; i < s->lsp.n; i++) {
+            if (i + GV_PREFETCH < s->lsp.n) __builtin_prefetch(out + s->lsp.v[i + GV_PREFETCH].idx, 1);
+            out[s->lsp.v[i].idx] = s->lsp.v[i].value;
+        }
         err = s->oom ? GV_ERR_NOMEM : GV_OK;
     }
     gv_speck_free(s);
