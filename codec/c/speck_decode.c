@@ -3,20 +3,10 @@
 #include "speck_internal.h"
 
 /* The significance map is read all over, so its reads would miss the cache; each is asked
- * for ahead (__builtin_prefetch never faults): a pixel's context GV_PREFETCH tests ahead in
- * the LIP, a set's first rows GV_PREFETCH sets ahead in the LIS, a small set's rows when it
- * splits (its offspring's signs read them right after), the output GV_PREFETCH writes ahead. */
-#define GV_PREFETCH  16
+ * for ahead (gv_prefetch_neighbours): a pixel's context GV_PREFETCH tests ahead in the LIP, a
+ * set's first rows GV_PREFETCH sets ahead in the LIS, a small set's rows when it splits (its
+ * offspring's signs read them right after), the output GV_PREFETCH writes ahead. */
 #define GV_SMALL_SET 64
-
-static inline void prefetch_neighbours(const gv_speck *s, uint32_t map) {
-    const uint8_t *m = s->sigmap + map;
-    __builtin_prefetch(m);
-    __builtin_prefetch(m - s->mrow);
-    __builtin_prefetch(m + s->mrow);
-    __builtin_prefetch(m - s->mplane);
-    __builtin_prefetch(m + s->mplane);
-}
 
 /* The rows of a set of at most GV_SMALL_SET coefficients, and the row above each. */
 static inline void prefetch_set(const gv_speck *s, const gv_set *r) {
@@ -83,7 +73,7 @@ static int dec_run(gv_speck *s, int planes, gv_decode_info *info) {
     for (int n = planes - 1; n >= 0; n--) {
         size_t old_lsp = s->lsp.n, keep = 0;
         for (size_t i = 0; i < s->lip.n; i++) {
-            if (i + GV_PREFETCH < s->lip.n) prefetch_neighbours(s, s->lip.v[i + GV_PREFETCH].map);
+            if (i + GV_PREFETCH < s->lip.n) gv_prefetch_neighbours(s, s->lip.v[i + GV_PREFETCH].map);
             gv_pixel p = s->lip.v[i];
             int sig = gv_dec_bit(&s->dec, pixel_model(s, p.map));
             if (!gv_dec_ok(&s->dec)) return 1;

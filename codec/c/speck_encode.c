@@ -42,6 +42,11 @@ static int enc_run(gv_speck *s, int planes, gv_breakpoint *bp, int *nbp) {
     for (int n = planes - 1; n >= 0; n--) {
         size_t old_lsp = s->lsp.n, keep = 0;
         for (size_t i = 0; i < s->lip.n; i++) {
+            if (i + GV_PREFETCH < s->lip.n) {
+                gv_pixel q = s->lip.v[i + GV_PREFETCH];
+                __builtin_prefetch(s->mag + q.idx);
+                gv_prefetch_neighbours(s, q.map);
+            }
             gv_pixel p = s->lip.v[i];
             if (enc_full(s)) return 1;
             int sig = (s->mag[p.idx] >> n) != 0;
@@ -68,6 +73,10 @@ static int enc_run(gv_speck *s, int planes, gv_breakpoint *bp, int *nbp) {
             l->n = keep;
         }
         for (size_t i = 0; i < old_lsp; i++) {
+            if (i + GV_PREFETCH < old_lsp) {
+                __builtin_prefetch(s->mag + s->lsp.v[i + GV_PREFETCH].idx);
+                __builtin_prefetch(s->coef + s->lsp.v[i + GV_PREFETCH].idx);
+            }
             if (enc_full(s)) return 1;
             uint32_t idx = s->lsp.v[i].idx, mag = s->mag[idx];
             gv_enc_bit(&s->enc, &s->refine[coord_of(s, idx)][i >= older_lsp], (int)(mag >> n & 1u));

@@ -110,6 +110,21 @@ static inline void child_of(const gv_speck *s, const gv_set *r, int i, gv_set *o
     o->pad = 0;
 }
 
+/* How far ahead in a list the coders ask for what they will read (__builtin_prefetch never
+ * faults): the significance map and the coefficients are read all over, and each read would
+ * otherwise wait on a cache miss. */
+#define GV_PREFETCH 16
+
+/* The significance map around a coefficient: what its pixel_model and sign_model read. */
+static inline void gv_prefetch_neighbours(const gv_speck *s, uint32_t map) {
+    const uint8_t *m = s->sigmap + map;
+    __builtin_prefetch(m);
+    __builtin_prefetch(m - s->mrow);
+    __builtin_prefetch(m + s->mrow);
+    __builtin_prefetch(m - s->mplane);
+    __builtin_prefetch(m + s->mplane);
+}
+
 /* ProcessS model of a single coefficient: its number of significant neighbours, 0..3+. */
 static inline gv_prob *pixel_model(gv_speck *s, uint32_t map) {
     const uint8_t *m = s->sigmap + map;
