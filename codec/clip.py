@@ -71,8 +71,9 @@ class ClipDecoder:
 
     def decode_coefficients(self, k: int, data: bytes) -> tuple[np.ndarray, speck.DecodeInfo]:
         """SPECK-decode GOF ``k`` from a prefix of its payload, in quantization steps."""
-        out, scratch = self._speck_buffers((3, self.header.gof_frames(k), self.header.height, self.header.width))
-        return speck.decode(data, *out.shape[1:], out=out, scratch=scratch)
+        h = self.header
+        out, scratch = self._speck_buffers((3, h.gof_frames(k), h.height, h.width))
+        return speck.decode(data, h.gof_frames(k), h.height, h.width, out=out, scratch=scratch)
 
     def _speck_buffers(self, shape: tuple[int, ...]) -> tuple[np.ndarray, bytearray]:
         """The SPECK decoder's output and scratch for blocks of ``shape``, made once."""
