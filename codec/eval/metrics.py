@@ -71,11 +71,16 @@ class MeshDistance:
     threads may query one at once."""
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray):
-        self.tri = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64)[faces])  # (F, 3, 3)
-        a, b, c = self.tri[:, 0], self.tri[:, 1], self.tri[:, 2]
+        self.vertices, self.faces = np.asarray(vertices, dtype=np.float64), faces
+        tri = self.triangles()
+        a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
         ext = np.maximum(np.maximum(a, b), c) - np.minimum(np.minimum(a, b), c)  # (F, 3) bounding boxes
         self.cell = float(np.median(np.maximum(np.maximum(ext[:, 0], ext[:, 1]), ext[:, 2])))  # a typical triangle
-        self.tree = _geometry.bvh(self.tri)
+        self.tree = _geometry.bvh(tri)  # holds its own copy of the triangles, in leaf order
+
+    def triangles(self) -> np.ndarray:
+        """``(F, 3, 3)`` corner positions."""
+        return np.ascontiguousarray(self.vertices[self.faces])
 
     def sqdist(self, points: np.ndarray) -> np.ndarray:
         """``(n,)`` squared distance from each of ``points (n, 3)`` to the closest triangle (C, BVH)."""
@@ -92,7 +97,7 @@ class MeshDistance:
 
     def sqdist_reference(self, points: np.ndarray, chunk: int = 64) -> np.ndarray:
         """The same by brute force in numpy, every point against every triangle (small inputs)."""
-        t = self.tri
+        t = self.triangles()
         out = [point_triangle_sqdist(points[i : i + chunk, None], t[None, :, 0], t[None, :, 1], t[None, :, 2]).min(1)
                for i in range(0, len(points), chunk)]  # fmt: skip
         return np.concatenate(out) if out else np.zeros(0)
