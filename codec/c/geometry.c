@@ -243,8 +243,6 @@ gv_bvh *gv_bvh_build(const double *t, int64_t F, int *err) {
     return h;
 }
 
-int64_t gv_bvh_triangles(const gv_bvh *h) { return h->F; }
-
 /* Squared distance from q to the closest triangle, pruning with an upper bound `best`. */
 static double bvh_query(const gv_bvh *h, const double *q, double best, int64_t *stack) {
     int64_t top = 0;
@@ -289,16 +287,6 @@ int gv_bvh_sqdist(const gv_bvh *h, const double *p, int64_t n, double *d) {
     }
     free(stack);
     return GV_GEO_OK;
-}
-
-int gv_closest_sqdist(const double *p, int64_t n, const double *t, int64_t F, double *d) {
-    if (n < 0) return GV_GEO_ARGS;
-    int err;
-    gv_bvh *h = gv_bvh_build(t, F, &err);
-    if (!h) return err;
-    err = gv_bvh_sqdist(h, p, n, d);
-    gv_bvh_free(h);
-    return err;
 }
 
 /* The least positive root of c0 + c1 t + c2 t^2 (inf if none). */

@@ -31,16 +31,12 @@ int gv_stretch_energy(const double *uv, int64_t V, const int64_t *faces, int64_t
  * A tree is read-only once built: threads may query one tree at once. */
 typedef struct gv_bvh gv_bvh;
 gv_bvh *gv_bvh_build(const double *t, int64_t F, int *err);
-int64_t gv_bvh_triangles(const gv_bvh *h);
 void gv_bvh_free(gv_bvh *h);
 
 /* For each point of p (n x 3), the squared distance to the closest triangle of h into out,
  * exact; points in spatial order prune most (each starts from the bound its predecessor's
  * answer gives). Twin: metrics.MeshDistance.sqdist_reference. */
 int gv_bvh_sqdist(const gv_bvh *h, const double *p, int64_t n, double *out);
-
-/* gv_bvh_sqdist on a tree of t built for the one call. */
-int gv_closest_sqdist(const double *p, int64_t n, const double *t, int64_t F, double *out);
 
 /* The least t > 0 at which a face of uv + t * step (both V x 2) has det = 0, into *t (inf if
  * none). Twin: parametrize.max_step. */

@@ -46,12 +46,17 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
         for (int64_t i = 0; i < 3 * F; i++) idx[i] = (uint64_t)idx[i] % (uint64_t)(V + 1);
         err = gv_stretch_energy(a, V, idx, F, b, out, &energy);
         break;
-    case 2:
-        err = gv_closest_sqdist(a, n, a + 3 * n, F, out);
+    case 2: {
+        gv_bvh *tree = gv_bvh_build(a + 3 * n, F, &err);
+        if (tree) {
+            err = gv_bvh_sqdist(tree, a, n, out);
+            gv_bvh_free(tree);
+        }
         if (err == GV_GEO_OK && finite)
             for (int64_t i = 0; i < n; i++)
                 if (!(out[i] >= 0)) abort();
         break;
+    }
     default:
         for (int64_t i = 0; i < 3 * F; i++) idx[i] = (uint64_t)idx[i] % (uint64_t)(V + 1);
         err = gv_max_step(a, b, V, idx, F, &t);
