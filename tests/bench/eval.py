@@ -44,15 +44,6 @@ def timed_eval(seq, gvs, rates, samples: int, workers: int, transform) -> tuple[
     return time.perf_counter() - t0, points
 
 
-def rms(pair, n: int, seed: int) -> float:
-    """The surface RMS between the two meshes of ``pair`` ((vertices, faces, MeshDistance) each)
-    from ``n`` samples per side (seeds ``seed`` and ``seed + 1``)."""
-    (v0, f0, d0), (v1, f1, d1) = pair
-    fwd = d1.sqdist(metrics.surface_samples(v0, f0, n, seed)).mean()
-    bwd = d0.sqdist(metrics.surface_samples(v1, f1, n, seed + 1)).mean()
-    return 0.5 * (np.sqrt(fwd) + np.sqrt(bwd))
-
-
 def precision(seq, gvs, rates, frames, transform) -> list[tuple[float, float, float]]:
     """Per rate: the largest relative standard deviation and deviation of a frame's RMS at the
     default count (4 seeds) from a 400,000-sample reference, over ``frames``."""
@@ -69,12 +60,12 @@ def precision(seq, gvs, rates, frames, transform) -> list[tuple[float, float, fl
             rec = d.positions[t - d.first].reshape(-1, 3).astype(np.float64)
             faces = seq.faces if source else d.faces(t - d.first)
             orig = np.asarray(seq.vertices[t], np.float64)
-            pair = (
-                (orig, seq.faces, metrics.MeshDistance(orig, seq.faces)),
-                (rec, faces, metrics.MeshDistance(rec, faces)),
-            )
-            ref = rms(pair, 400_000, 1000)
-            est = np.array([rms(pair, metrics.DEFAULT_SAMPLES, 2 * s) for s in range(4)])
+
+            def rms(n: int, seed: int, orig=orig, rec=rec, faces=faces) -> float:
+                return metrics.surface_rms(orig, seq.faces, rec, faces, n, seed).rms
+
+            ref = rms(400_000, 1000)
+            est = np.array([rms(metrics.DEFAULT_SAMPLES, 2 * s) for s in range(4)])
             sds.append(np.std(est) / ref)
             devs.append(np.max(np.abs(est - ref)) / ref)
         out.append((r, max(sds), max(devs)))

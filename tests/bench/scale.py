@@ -99,12 +99,10 @@ def main() -> int:
     figures = {}
     source = data_dir() / args.clip
     runs = []
-    if not args.clip:
-        pass
-    elif source.exists():
+    if args.clip and source.exists():
         runs += [(f"{args.clip}-{n}", looped(source, n, work / f"{args.clip}-{n}"), n, args.size)
                  for n in (args.short, args.frames)]  # fmt: skip
-    else:
+    elif args.clip:
         print(f"{source}: does not exist, skipped")
     if args.synthetic_frames:
         n = args.synthetic_frames
