@@ -3,8 +3,9 @@ built once per context.
 
 ``GEOVIDEO_CL_DEVICE`` is a substring of the platform or device name (``"pthread"``,
 ``"NVIDIA"``), or ``"P:D"`` platform and device indices. Unset, the first GPU is taken,
-else the first device of any kind. The codec falls back to numpy only where no OpenCL
-platform exists (``available``); a kernel that does not build raises ``KernelError``.
+else the first device of any kind. The codec falls back to numpy only where OpenCL cannot
+run at all (``unusable``: no platform, or a device that compiles no kernel); one of the
+codec's kernels that does not build raises ``KernelError``.
 """
 
 from __future__ import annotations
@@ -31,12 +32,41 @@ class KernelWarning(UserWarning):
     """The codec runs on numpy because its OpenCL kernels did not build (see ``KernelError``)."""
 
 
+class DeviceWarning(UserWarning):
+    """The codec runs on numpy because the OpenCL device here compiles no kernel (``unusable``)."""
+
+
 def available() -> bool:
     """Whether any OpenCL platform with a device exists here."""
     try:
         return any(p.get_devices() for p in cl.get_platforms())
     except cl.Error:  # the ICD loader finds no platform at all
         return False
+
+
+PROBE = "kernel void probe(global float *a) { a[0] = 1.0f; }"
+
+
+def unusable() -> str | None:
+    """Why OpenCL cannot run the codec here, or None: no platform, or a device (the one
+    ``choose_device`` takes) that compiles not even a one-line kernel, as PoCL's LLVM does
+    not on CPUs newer than itself. Checked once per ``GEOVIDEO_CL_DEVICE``."""
+    return _unusable(os.environ.get(DEVICE_ENV, ""))
+
+
+@functools.lru_cache(maxsize=4)
+def _unusable(spec: str) -> str | None:
+    if not available():
+        return "no OpenCL platform"
+    try:
+        device = choose_device(spec)
+        cl.Program(cl.Context([device]), PROBE).build()
+    except DeviceError as e:
+        return str(e)
+    except cl.Error as e:
+        errors = [line.strip() for line in str(e).splitlines() if "error" in line.lower() and "BUILD" not in line]
+        return f"{device.name.strip()} compiles no OpenCL kernel ({errors[0] if errors else 'build failed'})"
+    return None
 
 
 def choose_device(spec: str | None = None) -> cl.Device:

@@ -4,12 +4,14 @@ import pytest
 
 @pytest.fixture(scope="session")
 def cl_transform():
-    """One OpenCL transform for the whole session; skip only where no OpenCL platform exists:
-    a kernel that does not build there is an error (``cl.KernelError``)."""
+    """One OpenCL transform for the whole session; skip only where OpenCL cannot run at all
+    (``cl.unusable``: no platform, or a device that compiles not even a one-line kernel):
+    one of our kernels that does not build there is an error (``cl.KernelError``)."""
     from geovideo.codec import cl
 
-    if not cl.available():
-        pytest.skip("no OpenCL platform")
+    reason = cl.unusable()
+    if reason is not None:
+        pytest.skip(reason)
     from geovideo.codec.transform.dwt_cl import OpenCLTransform
 
     return OpenCLTransform()

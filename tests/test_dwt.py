@@ -1,3 +1,5 @@
+import warnings
+
 import numpy as np
 import pytest
 
@@ -178,8 +180,37 @@ def test_a_kernel_that_does_not_build_is_an_error_and_the_default_warns(tmp_path
     monkeypatch.setattr(cl, "program", fails)
     with pytest.warns(cl.KernelWarning, match="dwt.cl does not build"):
         assert isinstance(transform.default_transform(), transform.NumpyTransform)
+    monkeypatch.setattr(cl, "unusable", lambda: "a device that compiles nothing")
+    with pytest.warns(cl.DeviceWarning, match="compiles nothing"):
+        assert isinstance(transform.default_transform(), transform.NumpyTransform)
     monkeypatch.setattr(cl, "available", lambda: False)
-    assert isinstance(transform.default_transform(), transform.NumpyTransform)  # no platform: no warning
+    monkeypatch.setattr(cl, "unusable", lambda: "no OpenCL platform")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert isinstance(transform.default_transform(), transform.NumpyTransform)  # no platform: no warning
+
+
+def test_a_device_that_compiles_nothing_is_unusable(monkeypatch):
+    """``unusable`` names the device and the compiler's error when not even the probe builds."""
+    from geovideo.codec import cl
+
+    class Refuses:
+        def __init__(self, context, source):
+            pass
+
+        def build(self):
+            raise cl.cl.RuntimeError("clBuildProgram failed\nerror: unknown target CPU 'generic'\n")
+
+    if not cl.available():
+        pytest.skip("no OpenCL platform")
+    monkeypatch.setattr(cl.cl, "Program", Refuses)
+    cl._unusable.cache_clear()
+    try:
+        assert cl.unusable() == f"{cl.choose_device().name.strip()} compiles no OpenCL kernel " + (
+            "(error: unknown target CPU 'generic')"
+        )
+    finally:
+        cl._unusable.cache_clear()
 
 
 @pytest.mark.parametrize("shape", [(16, 64, 64), (5, 33, 47)])

@@ -59,12 +59,16 @@ def named_transform(name: str) -> Transform:
 
 
 def default_transform() -> Transform:
-    """OpenCL where a platform exists, the numpy reference where none does. Kernels that do not
-    build there fall back to numpy too, with a ``cl.KernelWarning``: the codec still works,
-    only slower."""
+    """OpenCL where it runs, the numpy reference where it cannot (``cl.unusable``: quietly
+    without a platform, with a ``cl.DeviceWarning`` where the device compiles nothing).
+    Kernels of ours that do not build fall back to numpy too, with a ``cl.KernelWarning``:
+    the codec still works, only slower."""
     from geovideo.codec import cl as opencl  # here, not at import: a command that decodes nothing needs no OpenCL
 
-    if not opencl.available():
+    reason = opencl.unusable()
+    if reason is not None:
+        if opencl.available():
+            warnings.warn(f"{reason}; decoding on numpy instead", opencl.DeviceWarning, stacklevel=2)
         return NumpyTransform()
     from geovideo.codec.transform.dwt_cl import OpenCLTransform
 
