@@ -1,8 +1,8 @@
-"""Builds the C parts (the 3D-SPECK core, geometry kernels, the stretch-adaptive triangulation);
-the rest is in pyproject.toml. Compiler flags are the interpreter's own (sysconfig): -O3 and
-NDEBUG with CPython's usual build, so the C asserts run only in the sanitizer builds of
-tests/test_sanitizers.py. The modules use the stable ABI (3.11's), so one wheel serves every
-later CPython."""
+"""Builds the C parts (the 3D-SPECK core, geometry kernels, the connectivity block's face
+walk, the stretch-adaptive triangulation); the rest is in pyproject.toml. Compiler flags are
+the interpreter's own (sysconfig): -O3 and NDEBUG with CPython's usual build, so the C
+asserts run only in the sanitizer builds of tests/test_sanitizers.py. The modules use the
+stable ABI (3.11's), so one wheel serves every later CPython."""
 
 from setuptools import Extension, setup
 
@@ -22,6 +22,13 @@ setup(
             "geovideo.codec.remesh._geometry",
             sources=[C + "_geometry.c", C + "geometry.c"],
             depends=[C + "geometry.h"],
+            include_dirs=[C],
+            **ABI3,
+        ),
+        Extension(
+            "geovideo.codec.source._face_walk",
+            sources=[C + "_face_walk.c", C + "face_walk.c"],
+            depends=[C + "face_walk.h"],
             include_dirs=[C],
             **ABI3,
         ),

@@ -1,7 +1,8 @@
 """The connectivity block's faces as a walk over the parameter square: each face's corners
 ranked among the ``NEAR`` vertices nearest the previous corner in uv, so that the ranks,
 mostly small, compress (``connectivity`` packs the streams). The faces come back in the
-canonical order and rotation (``connectivity.canonical``)."""
+canonical order and rotation (``connectivity.canonical``). The walk runs in C
+(c/face_walk.c); ``_walk`` here is its reference, which the tests compare it with."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import functools
 import numpy as np
 
 from geovideo.codec.errors import FormatError
+from geovideo.codec.source import _face_walk
 from geovideo.codec.source.packing import deflate, inflate, pack_indices, unpack_indices
 
 NEAR = 32  # candidates a face corner is ranked among (_candidates)
@@ -152,12 +154,12 @@ def _pick(ranks, pos: int, known: list, rest, escapes, e: int, first: int, limit
 def encode(faces: np.ndarray, q: np.ndarray, sign: int) -> list[bytes]:
     """Canonical ``faces`` as three streams: faces per smallest vertex, the corners' ranks
     (``_walk``) and the escapes."""
-    a = faces[:, 0]
+    a = np.ascontiguousarray(faces[:, 0], np.int64)
     counts = np.bincount(a, minlength=len(q))
-    code, esc = _walk(q, a, _candidates(q, 2 * q[a], a, None, sign), sign, faces=faces)
+    code, esc = _face_walk.encode(_int64(q), a, _near(q, a, sign), sign, _int64(faces))
     return [
         deflate(pack_indices(counts, "plain")), deflate(code),
-        deflate(pack_indices(np.asarray(esc, np.int64), "plain")),
+        deflate(pack_indices(np.frombuffer(esc, np.int64), "plain")),
     ]  # fmt: skip
 
 
@@ -170,7 +172,29 @@ def decode(streams: list[bytes], q: np.ndarray, F: int, sign: int) -> np.ndarray
     ranks = np.frombuffer(inflate(streams[1], 2 * F, "face ranks"), np.uint8)
     n_esc = int(np.sum(ranks == ESCAPE))
     escapes = unpack_indices(inflate(streams[2], 4 * n_esc, "face escapes"), n_esc, "plain", V, "face escape")
-    return _walk(q, a, _candidates(q, 2 * q[a], a, None, sign), sign, ranks=ranks, escapes=escapes.tolist())
+    out = _face_walk.decode(_int64(q), a, _near(q, a, sign), sign, ranks, _int64(escapes))
+    if isinstance(out, int):
+        raise FormatError(f"connectivity block: {DECODE_ERRORS[out]}")
+    return np.frombuffer(out, np.int64).reshape(F, 3).copy()
+
+
+DECODE_ERRORS = {1: "face ranks end early", 2: "a face escape is missing or names no vertex",
+                 3: "a face corner's rank names no vertex", 4: "a face's corners are not distinct"}  # fmt: skip
+"""The C walk's codes (c/face_walk.h), as ``_walk`` words them."""
+
+
+def _near(q: np.ndarray, a: np.ndarray, sign: int) -> np.ndarray:
+    """``(F, NEAR)``: each face's near candidates (``_candidates``, padded with -1 where the
+    mesh has fewer vertices), which depend on its first corner only: searched once per first
+    corner."""
+    firsts, inverse = np.unique(a, return_inverse=True)
+    rows = _candidates(q, 2 * q[firsts], firsts, None, sign)
+    rows = np.pad(rows, ((0, 0), (0, NEAR - rows.shape[1])), constant_values=-1)
+    return _int64(rows[inverse])
+
+
+def _int64(x: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(x, np.int64)
 
 
 # ---------------------------------------------------------------- the block
