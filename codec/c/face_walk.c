@@ -82,6 +82,11 @@ static int by_key(const void *pa, const void *pb) {
     return (a->v > b->v) - (a->v < b->v);
 }
 
+static void sort(list_t *l) {
+    if (l->n > 1)
+        qsort(l->c, (size_t)l->n, sizeof(cand_t), by_key); // (qsort of NULL is undefined, even of 0)
+}
+
 static int64_t index_of(const list_t *l, int64_t x) {
     for (int64_t i = 0; i < l->n; i++)
         if (l->c[i].v == x) return i;
@@ -103,7 +108,7 @@ static int known_b(walk_t *w, int64_t a) {
             push(&w->known, d2(w->q, x, a), x, x))
             return -1;
     }
-    qsort(w->known.c, (size_t)w->known.n, sizeof(cand_t), by_key);
+    sort(&w->known);
     return 0;
 }
 
@@ -148,7 +153,7 @@ static int known_c(walk_t *w, int64_t a, int64_t b) {
         if (!flags_of(w, a, y) && closes(w, a, b, y) && push(&w->known, 1, d2_mid(w->q, a, b, y), y))
             return -1;
     }
-    qsort(w->known.c, (size_t)w->known.n, sizeof(cand_t), by_key);
+    sort(&w->known);
     return 0;
 }
 
@@ -162,7 +167,7 @@ static int rest_c(walk_t *w, int64_t a, int64_t b, const int64_t *near) {
             push(&w->rest, 1, d2_mid(w->q, a, b, y), y))
             return -1;
     }
-    qsort(w->rest.c, (size_t)w->rest.n, sizeof(cand_t), by_key);
+    sort(&w->rest);
     return 0;
 }
 
