@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import warnings
 
 from geovideo.codec import clip as clipmod
 from geovideo.codec import encode as encodemod
@@ -146,7 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("source", help="MESHES, or CLIP.npz: float32 'frames' (T, N, N, 3), optional 'vertices'")
     e.add_argument(
         "-o", "--output", required=True,
-        help="the .gvs file to write; it appears once complete (OUTPUT.part until then). The frames are read, "
+        help="the .gvs file to write; it appears once complete (OUTPUT.PID.part until then). The frames are read, "
         "sampled and coded a GOF at a time, so memory does not grow with the clip's length",
     )  # fmt: skip
     e.add_argument(
@@ -398,8 +399,14 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _one_line(message, category, filename, lineno, file=None, line=None) -> None:
+    """A warning as the command line words everything: ``geovideo: warning: ...`` on one line."""
+    print(f"geovideo: warning: {message}", file=file or sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    warnings.showwarning = _one_line
     try:
         return args.func(args)
     except KeyboardInterrupt:

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from geovideo.codec import GvsFile
 from geovideo.codec.mesh import synthetic
 from geovideo.codec.source import connectivity
 from geovideo.player.cli import main
@@ -47,6 +48,18 @@ def test_an_opencl_device_that_is_not_there_is_one_line(clip, tmp_path, monkeypa
     monkeypatch.setenv("GEOVIDEO_CL_DEVICE", "no-such-device-anywhere")
     with pytest.raises(SystemExit, match="geovideo: error: --backend opencl: .*(matches no device|no OpenCL platform)"):
         main(["decode", str(gvs), "-o", str(tmp_path / "x.npz"), "--backend", "opencl"])
+
+
+def test_a_device_that_compiles_nothing_is_a_one_line_warning(clip, tmp_path, monkeypatch, capsys):
+    """Where OpenCL runs nothing (``cl.unusable``), the default backend is numpy, said once, on one line."""
+    from geovideo.codec import cl
+
+    monkeypatch.setattr(cl, "available", lambda: True)
+    monkeypatch.setattr(cl, "unusable", lambda: "a test device compiles no OpenCL kernel")
+    assert main(["encode", str(clip), "-o", str(tmp_path / "c.gvs"), "--max-bpv", "2", "-q"]) == 0
+    err = capsys.readouterr().err
+    assert "geovideo: warning: a test device compiles no OpenCL kernel; decoding on numpy instead\n" in err
+    assert "default_transform()" not in err  # no source line quoted
 
 
 def test_bad_inputs_give_clear_errors(tmp_path, capsys):
@@ -223,6 +236,15 @@ def test_mesh_errors_are_reported(tmp_path, capsys):
             "argument --samples: must be at least 100, got 0")  # fmt: skip
 
 
+def test_encodes_to_one_output_at_once_do_not_write_into_each_other(clip, tmp_path):
+    """Each encode writes its own part (another writer's, here a stand-in, is left alone); the last to finish wins."""
+    other = tmp_path / "c.gvs.1.part"
+    other.write_bytes(b"another encode, half done")
+    assert main(["encode", str(clip), "-o", str(tmp_path / "c.gvs"), "--max-bpv", "2", "-q", "--backend", "numpy"]) == 0
+    assert other.read_bytes() == b"another encode, half done"
+    assert GvsFile(tmp_path / "c.gvs").complete
+
+
 def test_encode_refuses_bad_options_before_any_work(clip, tmp_path, monkeypatch, capsys):
     from geovideo.player import commands
 
@@ -271,8 +293,8 @@ def test_a_file_cut_short_decodes_what_it_holds(clip, tmp_path, capsys):
 
 def test_network_errors_are_one_line(capsys):
     assert main(["play", "http://127.0.0.1:9/x.gvs", "--headless", "--frames", "2"]) == 2
-    err = capsys.readouterr().err
-    assert err.startswith("geovideo: error: http://127.0.0.1:9/x.gvs: gave up") and err.count("\n") == 1
+    lines = [line for line in capsys.readouterr().err.splitlines() if not line.startswith("geovideo: warning:")]
+    assert len(lines) == 1 and lines[0].startswith("geovideo: error: http://127.0.0.1:9/x.gvs: gave up")
 
 
 def test_ctrl_c_is_one_line(monkeypatch, capsys):

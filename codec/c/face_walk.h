@@ -21,9 +21,9 @@ enum {
     GV_FW_CORNERS = 4, // decoding: a face's corners are not distinct, or not above its first
 };
 
-// The walk over F faces of a mesh of V vertices at integer places q (V x 2), whose first corners
-// a (F, non-decreasing is not required) and near candidates near (F x GV_FW_NEAR, -1 for none)
-// are given, the faces on the side `sign` (+1 or -1) of their first edge in the square.
+// The walk over F faces of a mesh of V vertices at integer places q (V x 2), given each face's
+// first corner a (F) and near candidates (F x GV_FW_NEAR, each above a or -1 for none), the faces
+// on the side `sign` (+1 or -1) of their first edge in the square.
 // Encoding: faces (F x 3) in, ranks (2 F bytes) and escapes (at most 2 F) out, *nesc set.
 // Decoding: ranks (nranks bytes) and escapes (nesc) in, faces (F x 3) out.
 int gv_face_walk_encode(int64_t V, const int64_t *q, int64_t F, const int64_t *a, const int64_t *near,
