@@ -82,7 +82,7 @@ def run(args) -> int:
             say(f"[{k}/{len(todo)}] {clip}: failed: {result}")
             continue
         data, frames, vertices, seconds = result
-        part = out.with_name(out.name + ".part")
+        part = out.with_name(f"{out.name}.{os.getpid()}.part")  # not another writer's
         part.write_bytes(data)
         os.replace(part, out)
         say(f"[{k}/{len(todo)}] {clip}: {out} {len(data)} bytes, {bits_per_vertex(len(data), vertices, frames):.3f} "

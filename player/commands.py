@@ -85,7 +85,7 @@ def cmd_convert(args) -> int:
 def cmd_encode(args) -> int:
     _check_output_folder(args.output)
     t0 = time.perf_counter()
-    part = Path(args.output + ".part")  # the output appears only once complete
+    part = Path(f"{args.output}.{os.getpid()}.part")  # the output appears only once complete; each writer has its own
     try:
         with open(part, "wb") as out:
             nbytes, frames, vertices = encode_file(args.source, args, out)
