@@ -16,12 +16,9 @@ from pathlib import Path
 
 import pyopencl as cl
 
+from geovideo.codec.errors import DeviceError
+
 DEVICE_ENV = "GEOVIDEO_CL_DEVICE"
-
-
-class DeviceError(RuntimeError):
-    """No OpenCL device as asked: no platform, or ``GEOVIDEO_CL_DEVICE`` names none, or the
-    device would not give a context."""
 
 
 class KernelError(RuntimeError):
@@ -50,7 +47,8 @@ PROBE = "kernel void probe(global float *a) { a[0] = 1.0f; }"
 def unusable() -> str | None:
     """Why OpenCL cannot run the codec here, or None: no platform, or a device (the one
     ``choose_device`` takes) that compiles not even a one-line kernel, as PoCL's LLVM does
-    not on CPUs newer than itself. Checked once per ``GEOVIDEO_CL_DEVICE``."""
+    not on CPUs newer than itself. Checked once per ``GEOVIDEO_CL_DEVICE``; a device it
+    names that is not there is a ``DeviceError``, as before."""
     return _unusable(os.environ.get(DEVICE_ENV, ""))
 
 
@@ -58,11 +56,13 @@ def unusable() -> str | None:
 def _unusable(spec: str) -> str | None:
     if not available():
         return "no OpenCL platform"
+    device = choose_device(spec)
     try:
-        device = choose_device(spec)
-        cl.Program(cl.Context([device]), PROBE).build()
-    except DeviceError as e:
-        return str(e)
+        context = cl.Context([device])
+    except cl.Error as e:
+        raise DeviceError(f"{device.name.strip()}: {e}") from e
+    try:
+        cl.Program(context, PROBE).build()
     except cl.Error as e:
         errors = [line.strip() for line in str(e).splitlines() if "error" in line.lower() and "BUILD" not in line]
         return f"{device.name.strip()} compiles no OpenCL kernel ({errors[0] if errors else 'build failed'})"

@@ -1,4 +1,5 @@
-"""The codec's exception types: ``FormatError`` for malformed streams, ``MeshError`` for bad meshes."""
+"""The codec's exception types: ``FormatError`` for malformed streams, ``MeshError`` for bad
+meshes, ``DeviceError`` for an OpenCL device that is not there (``cl.py``)."""
 
 
 class FormatError(ValueError):
@@ -13,3 +14,8 @@ class MeshError(ValueError):
     """A mesh sequence cannot become a geometry video: unreadable, inconsistent between
     frames, or of the wrong topology. The message names the file or frame and the problem
     (for example ``frame 3 (0003.obj): 8431 vertices, frame 1 has 8430``)."""
+
+
+class DeviceError(RuntimeError):
+    """No OpenCL device as asked: no platform, or ``GEOVIDEO_CL_DEVICE`` names none, or the
+    device would not give a context."""

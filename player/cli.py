@@ -11,7 +11,7 @@ import warnings
 
 from geovideo.codec import clip as clipmod
 from geovideo.codec import encode as encodemod
-from geovideo.codec.errors import FormatError, MeshError
+from geovideo.codec.errors import DeviceError, FormatError, MeshError
 from geovideo.codec.eval import metrics
 from geovideo.codec.post import smooth
 from geovideo.net import StreamError
@@ -418,7 +418,7 @@ def main(argv: list[str] | None = None) -> int:
     except FormatError as e:
         print(f"geovideo: error: malformed stream: {e}", file=sys.stderr)
         return 2
-    except MeshError as e:
+    except (MeshError, DeviceError) as e:
         print(f"geovideo: error: {e}", file=sys.stderr)
         return 2
     except (ValueError, OSError) as e:

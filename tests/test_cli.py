@@ -42,12 +42,18 @@ def test_encode_info_decode(clip, tmp_path, capsys):
     assert main(["decode", str(gvs), "-o", str(out), "--fraction", "0", "--backend", "numpy"]) == 0
 
 
-def test_an_opencl_device_that_is_not_there_is_one_line(clip, tmp_path, monkeypatch):
+def test_an_opencl_device_that_is_not_there_is_one_line(clip, tmp_path, monkeypatch, capsys):
     gvs = tmp_path / "c.gvs"
     assert main(["encode", str(clip), "-o", str(gvs), "-q", "--backend", "numpy"]) == 0
     monkeypatch.setenv("GEOVIDEO_CL_DEVICE", "no-such-device-anywhere")
     with pytest.raises(SystemExit, match="geovideo: error: --backend opencl: .*(matches no device|no OpenCL platform)"):
         main(["decode", str(gvs), "-o", str(tmp_path / "x.npz"), "--backend", "opencl"])
+    from geovideo.codec import cl
+
+    if cl.available():  # the default backend: the same one line, where a platform exists to name devices of
+        capsys.readouterr()
+        assert main(["decode", str(gvs), "-o", str(tmp_path / "x.npz")]) == 2
+        assert capsys.readouterr().err.startswith("geovideo: error: GEOVIDEO_CL_DEVICE='no-such-device")
 
 
 def test_a_device_that_compiles_nothing_is_a_one_line_warning(clip, tmp_path, monkeypatch, capsys):
