@@ -3,9 +3,9 @@ built once per context.
 
 ``GEOVIDEO_CL_DEVICE`` is a substring of the platform or device name (``"pthread"``,
 ``"NVIDIA"``), or ``"P:D"`` platform and device indices. Unset, the first GPU is taken,
-else the first device of any kind. The codec falls back to numpy only where OpenCL cannot
-run at all (``unusable``: no platform, or a device that compiles no kernel); one of the
-codec's kernels that does not build raises ``KernelError``.
+else the first device of any kind. A kernel that does not build raises ``KernelError``;
+``unusable`` then says whether the device compiles nothing at all (the codec falls back to
+numpy there, as where no platform exists) or one of the codec's kernels is at fault.
 """
 
 from __future__ import annotations
@@ -47,8 +47,9 @@ PROBE = "kernel void probe(global float *a) { a[0] = 1.0f; }"
 def unusable() -> str | None:
     """Why OpenCL cannot run the codec here, or None: no platform, or a device (the one
     ``choose_device`` takes) that compiles not even a one-line kernel, as PoCL's LLVM does
-    not on CPUs newer than itself. Checked once per ``GEOVIDEO_CL_DEVICE``; a device it
-    names that is not there is a ``DeviceError``, as before."""
+    not on CPUs newer than itself. It builds a probe, so callers ask only once a kernel of
+    theirs has failed; checked once per ``GEOVIDEO_CL_DEVICE``. A device that variable
+    names and is not there is a ``DeviceError``."""
     return _unusable(os.environ.get(DEVICE_ENV, ""))
 
 

@@ -9,12 +9,17 @@ def cl_transform():
     one of our kernels that does not build there is an error (``cl.KernelError``)."""
     from geovideo.codec import cl
 
-    reason = cl.unusable()
-    if reason is not None:
-        pytest.skip(reason)
+    if not cl.available():
+        pytest.skip("no OpenCL platform")
     from geovideo.codec.transform.dwt_cl import OpenCLTransform
 
-    return OpenCLTransform()
+    try:
+        return OpenCLTransform()
+    except cl.KernelError:
+        reason = cl.unusable()
+        if reason is None:
+            raise
+        pytest.skip(reason)
 
 
 @pytest.fixture

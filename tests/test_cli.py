@@ -59,8 +59,13 @@ def test_an_opencl_device_that_is_not_there_is_one_line(clip, tmp_path, monkeypa
 def test_a_device_that_compiles_nothing_is_a_one_line_warning(clip, tmp_path, monkeypatch, capsys):
     """Where OpenCL runs nothing (``cl.unusable``), the default backend is numpy, said once, on one line."""
     from geovideo.codec import cl
+    from geovideo.codec.transform import dwt_cl
+
+    def fails():
+        raise cl.KernelError("dwt.cl does not build on a test device")
 
     monkeypatch.setattr(cl, "available", lambda: True)
+    monkeypatch.setattr(dwt_cl, "OpenCLTransform", fails)
     monkeypatch.setattr(cl, "unusable", lambda: "a test device compiles no OpenCL kernel")
     assert main(["encode", str(clip), "-o", str(tmp_path / "c.gvs"), "--max-bpv", "2", "-q"]) == 0
     err = capsys.readouterr().err

@@ -59,21 +59,22 @@ def named_transform(name: str) -> Transform:
 
 
 def default_transform() -> Transform:
-    """OpenCL where it runs, the numpy reference where it cannot (``cl.unusable``: quietly
-    without a platform, with a ``cl.DeviceWarning`` where the device compiles nothing).
-    Kernels of ours that do not build fall back to numpy too, with a ``cl.KernelWarning``:
-    the codec still works, only slower."""
+    """OpenCL where it runs, the numpy reference where it cannot: quietly without a platform;
+    where a kernel does not build, with a ``cl.DeviceWarning`` if the device compiles nothing
+    at all (``cl.unusable``), else a ``cl.KernelWarning`` (one of ours is broken). The codec
+    still works, only slower."""
     from geovideo.codec import cl as opencl  # here, not at import: a command that decodes nothing needs no OpenCL
 
-    reason = opencl.unusable()
-    if reason is not None:
-        if opencl.available():
-            warnings.warn(f"{reason}; decoding on numpy instead", opencl.DeviceWarning, stacklevel=2)
+    if not opencl.available():
         return NumpyTransform()
     from geovideo.codec.transform.dwt_cl import OpenCLTransform
 
     try:
         return OpenCLTransform()
     except opencl.KernelError as e:
-        warnings.warn(f"{e}; decoding on numpy instead", opencl.KernelWarning, stacklevel=2)
+        reason = opencl.unusable()  # probed only now: a device that builds our kernels needs no probe
+        if reason is not None:
+            warnings.warn(f"{reason}; decoding on numpy instead", opencl.DeviceWarning, stacklevel=2)
+        else:
+            warnings.warn(f"{e}; decoding on numpy instead", opencl.KernelWarning, stacklevel=2)
         return NumpyTransform()
