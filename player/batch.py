@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import glob as globmod
-import os
 import sys
 import time
 from pathlib import Path
@@ -64,6 +63,8 @@ def encode(clip: str, args) -> tuple[bytes, int, int, float]:
 
 def run(args) -> int:
     """The batch: encode what is not done yet, report each clip as it ends; 1 if any failed."""
+    from geovideo.player.commands import written
+
     folder = Path(args.output)
     folder.mkdir(parents=True, exist_ok=True)
     items = clips(args.clips)
@@ -82,9 +83,8 @@ def run(args) -> int:
             say(f"[{k}/{len(todo)}] {clip}: failed: {result}")
             continue
         data, frames, vertices, seconds = result
-        part = out.with_name(f"{out.name}.{os.getpid()}.part")  # not another writer's
-        part.write_bytes(data)
-        os.replace(part, out)
+        with written(out) as f:
+            f.write(data)
         say(f"[{k}/{len(todo)}] {clip}: {out} {len(data)} bytes, {bits_per_vertex(len(data), vertices, frames):.3f} "
             f"bpv, {seconds:.1f} s")  # fmt: skip
     say(f"done: {len(todo) - failed} encoded, {failed} failed, {len(items) - len(todo)} skipped")

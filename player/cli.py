@@ -147,8 +147,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("source", help="MESHES, or CLIP.npz: float32 'frames' (T, N, N, 3), optional 'vertices'")
     e.add_argument(
         "-o", "--output", required=True,
-        help="the .gvs file to write; it appears once complete (OUTPUT.PID.part until then). The frames are read, "
-        "sampled and coded a GOF at a time, so memory does not grow with the clip's length",
+        help="the .gvs file to write; it appears once complete (a part of its own, OUTPUT.PID-N.part, until "
+        "then). The frames are read, sampled and coded a GOF at a time, so memory does not grow with the clip's "
+        "length",
     )  # fmt: skip
     e.add_argument(
         "--scheduler", dest="gof_scheduler", default=None, metavar="ADDRESS",

@@ -6,9 +6,11 @@ from __future__ import annotations
 
 import contextlib
 import io
+import itertools
 import os
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import BinaryIO
 
@@ -85,13 +87,8 @@ def cmd_convert(args) -> int:
 def cmd_encode(args) -> int:
     _check_output_folder(args.output)
     t0 = time.perf_counter()
-    part = Path(f"{args.output}.{os.getpid()}.part")  # the output appears only once complete; each writer has its own
-    try:
-        with open(part, "wb") as out:
-            nbytes, frames, vertices = encode_file(args.source, args, out)
-        os.replace(part, args.output)
-    finally:
-        part.unlink(missing_ok=True)
+    with written(args.output) as out:
+        nbytes, frames, vertices = encode_file(args.source, args, out)
     bpv = container.bits_per_vertex(nbytes, vertices, frames)
     _say(f"wrote {args.output}: {nbytes} bytes, {bpv:.3f} bpv, {time.perf_counter() - t0:.2f} s")
     return 0
@@ -176,6 +173,24 @@ def _gof_executor(address: str | None):
                 f"geovideo: error: --scheduler {address}: a worker's transform: {e} "
                 "(--backend numpy needs no OpenCL there)"
             ) from None
+
+
+_parts = itertools.count()
+
+
+@contextlib.contextmanager
+def written(path: str | Path) -> Iterator[BinaryIO]:
+    """A file to write ``path`` through: it appears there, whole, only when the block ends
+    without an error. Each writer (process or thread) writes a part of its own beside it,
+    ``PATH.PID-N.part``, and renames it into place: two writers of one output never mix."""
+    path = Path(path)
+    part = path.with_name(f"{path.name}.{os.getpid()}-{next(_parts)}.part")
+    try:
+        with open(part, "xb") as out:
+            yield out
+        os.replace(part, path)
+    finally:
+        part.unlink(missing_ok=True)
 
 
 def _check_output_folder(output: str) -> None:

@@ -247,13 +247,28 @@ def test_mesh_errors_are_reported(tmp_path, capsys):
             "argument --samples: must be at least 100, got 0")  # fmt: skip
 
 
-def test_encodes_to_one_output_at_once_do_not_write_into_each_other(clip, tmp_path):
-    """Each encode writes its own part (another writer's, here a stand-in, is left alone); the last to finish wins."""
-    other = tmp_path / "c.gvs.1.part"
+def test_encodes_to_one_output_at_once_do_not_write_into_each_other(clip, tmp_path, monkeypatch):
+    """A second encode of the same output runs (and finishes) while the first is under way:
+    each writes a part of its own, both succeed, and the output is whole."""
+    from geovideo.player import commands
+
+    out = tmp_path / "c.gvs"
+    argv = ["encode", str(clip), "-o", str(out), "--max-bpv", "2", "-q", "--backend", "numpy"]
+    real, nested = commands.encode_file, []
+
+    def with_another_writer(source, args, f):
+        if not nested:
+            nested.append(None)
+            nested[0] = main(argv)  # the other writer, start to end, inside this one's write
+        return real(source, args, f)
+
+    other = tmp_path / "c.gvs.1.part"  # a third writer's, half done, in another process
     other.write_bytes(b"another encode, half done")
-    assert main(["encode", str(clip), "-o", str(tmp_path / "c.gvs"), "--max-bpv", "2", "-q", "--backend", "numpy"]) == 0
+    monkeypatch.setattr(commands, "encode_file", with_another_writer)
+    assert main(argv) == 0 and nested == [0]
     assert other.read_bytes() == b"another encode, half done"
-    assert GvsFile(tmp_path / "c.gvs").complete
+    assert GvsFile(out).complete
+    assert [p.name for p in tmp_path.glob("c.gvs.*part")] == [other.name]  # ours are gone
 
 
 def test_encode_refuses_bad_options_before_any_work(clip, tmp_path, monkeypatch, capsys):
