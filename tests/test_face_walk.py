@@ -84,3 +84,13 @@ def test_the_c_walk_refuses_arguments_outside_the_mesh():
         _face_walk.encode(q, a, near, sign, bad)
     with pytest.raises(ValueError, match="outside the mesh"):
         _face_walk.decode(q, np.full_like(a, len(q)), near, sign, b"", np.zeros(0, np.int64))
+
+
+def test_decode_and_its_reference_read_a_block_alike():
+    """``decode_reference`` (what tests/bench/connectivity.py times against) gives ``decode``'s faces."""
+    q, faces, _ = _mesh("creature")
+    block = connectivity.pack(connectivity.Connectivity(faces, q / 1023.0, 10))
+    fixed, streams = connectivity._split(block)
+    args = (streams[1:4], connectivity.places(streams[0], len(q), fixed[2]), fixed[0], 1 if fixed[3] else -1)
+    assert np.array_equal(face_walk.decode(*args), face_walk.decode_reference(*args))
+    assert np.array_equal(face_walk.decode(*args), faces)

@@ -234,17 +234,24 @@ def _tiles(stream: bytes, size: int) -> np.ndarray:
     return out
 
 
+def places(stream: bytes, vertices: int, bits: int) -> np.ndarray:
+    """``(V, 2) int64``: the vertices' places on the grid of ``bits`` bits, from the uv stream,
+    as the face walk reads them (before any twin or chart moves them)."""
+    q = unpack_indices(inflate(stream, 8 * vertices, "uv"), 2 * vertices, "plain", 1 << 32, "uv")
+    q = np.cumsum(unzigzag(q.reshape(2, vertices).T), axis=0)
+    if q.min() < 0 or q.max() > (1 << bits) - 1:
+        raise FormatError("connectivity block: a uv coordinate lies outside the square")
+    return q
+
+
 def unpack(data: bytes, vertices: int, size: int) -> Connectivity:
     """The connectivity of a mesh of ``vertices`` on a ``size`` x ``size`` grid from its
     block; ``FormatError`` naming the part that is wrong."""
     if vertices < 3:
         raise FormatError("connectivity block: the header gives fewer than 3 source vertices")
     (F, K, bits, orient, vt_method, flags, parts), streams = _split(data)
-    q = unpack_indices(inflate(streams[0], 8 * vertices, "uv"), 2 * vertices, "plain", 1 << 32, "uv")
-    q = np.cumsum(unzigzag(q.reshape(2, vertices).T), axis=0)
+    q = places(streams[0], vertices, bits)
     scale = (1 << bits) - 1
-    if q.min() < 0 or q.max() > scale:
-        raise FormatError("connectivity block: a uv coordinate lies outside the square")
     faces = face_walk.decode(streams[1:4], q, F, 1 if orient else -1)
     conn = Connectivity(faces, q / scale, bits)
     if flags & 1:

@@ -83,7 +83,7 @@ def _walk(q: np.ndarray, a: np.ndarray, near: np.ndarray, sign: int, faces=None,
         if decoding:
             ci, pos, e = _pick(ranks, pos, known_c, rest, escapes, e, ai, len(qx))
             if ci == bi or ci <= ai or bi <= ai:
-                raise FormatError("connectivity block: a face's corners are not distinct")
+                raise FormatError(f"connectivity block: {DECODE_ERRORS[4]}")
             result[i] = ai, bi, ci
         else:
             ci = int(faces[i, 2])
@@ -137,17 +137,17 @@ def _rank(code: bytearray, esc: list, x: int, known: list, rest, first: int) -> 
 def _pick(ranks, pos: int, known: list, rest, escapes, e: int, first: int, limit: int) -> tuple[int, int, int]:
     """The vertex that rank ``ranks[pos]`` names (the inverse of ``_rank``), below ``limit``."""
     if pos >= len(ranks):
-        raise FormatError("connectivity block: face ranks end early")
+        raise FormatError(f"connectivity block: {DECODE_ERRORS[1]}")
     k = int(ranks[pos])
     if k == ESCAPE:
         if e >= len(escapes) or first + 1 + int(escapes[e]) >= limit:
-            raise FormatError("connectivity block: a face escape is missing or names no vertex")
+            raise FormatError(f"connectivity block: {DECODE_ERRORS[2]}")
         return first + 1 + int(escapes[e]), pos + 1, e + 1
     if k < len(known):
         return known[k], pos + 1, e
     r = rest()
     if k - len(known) >= len(r):
-        raise FormatError("connectivity block: a face corner's rank names no vertex")
+        raise FormatError(f"connectivity block: {DECODE_ERRORS[3]}")
     return r[k - len(known)], pos + 1, e
 
 
@@ -164,23 +164,35 @@ def encode(faces: np.ndarray, q: np.ndarray, sign: int) -> list[bytes]:
 
 
 def decode(streams: list[bytes], q: np.ndarray, F: int, sign: int) -> np.ndarray:
-    V = len(q)
-    counts = unpack_indices(inflate(streams[0], 4 * V, "face counts"), V, "plain", F + 1, "face count")
-    if counts.sum() != F:
-        raise FormatError(f"connectivity block: face counts add up to {counts.sum()}, not {F}")
-    a = np.repeat(np.arange(V), counts)
-    ranks = np.frombuffer(inflate(streams[1], 2 * F, "face ranks"), np.uint8)
-    n_esc = int(np.sum(ranks == ESCAPE))
-    escapes = unpack_indices(inflate(streams[2], 4 * n_esc, "face escapes"), n_esc, "plain", V, "face escape")
+    """The ``F`` canonical faces of the three streams ``encode`` wrote, the walk in C."""
+    a, ranks, escapes = _read(streams, len(q), F)
     out = _face_walk.decode(_int64(q), a, _near(q, a, sign), sign, ranks, _int64(escapes))
     if isinstance(out, int):
         raise FormatError(f"connectivity block: {DECODE_ERRORS[out]}")
     return np.frombuffer(out, np.int64).reshape(F, 3).copy()
 
 
+def decode_reference(streams: list[bytes], q: np.ndarray, F: int, sign: int) -> np.ndarray:
+    """``decode`` by the Python walk, the near candidates searched for every face: slow, and
+    the reference the C walk is checked against (tests/test_face_walk.py, tests/bench/connectivity.py)."""
+    a, ranks, escapes = _read(streams, len(q), F)
+    return _walk(q, a, _candidates(q, 2 * q[a], a, None, sign), sign, ranks=ranks, escapes=escapes.tolist())
+
+
+def _read(streams: list[bytes], V: int, F: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each face's first corner, the ranks and the escapes, checked against ``V`` and ``F``."""
+    counts = unpack_indices(inflate(streams[0], 4 * V, "face counts"), V, "plain", F + 1, "face count")
+    if counts.sum() != F:
+        raise FormatError(f"connectivity block: face counts add up to {counts.sum()}, not {F}")
+    ranks = np.frombuffer(inflate(streams[1], 2 * F, "face ranks"), np.uint8)
+    n_esc = int(np.sum(ranks == ESCAPE))
+    escapes = unpack_indices(inflate(streams[2], 4 * n_esc, "face escapes"), n_esc, "plain", V, "face escape")
+    return np.repeat(np.arange(V), counts), ranks, escapes
+
+
 DECODE_ERRORS = {1: "face ranks end early", 2: "a face escape is missing or names no vertex",
                  3: "a face corner's rank names no vertex", 4: "a face's corners are not distinct"}  # fmt: skip
-"""The C walk's codes (c/face_walk.h), as ``_walk`` words them."""
+"""The walk's errors, by the C walk's codes (c/face_walk.h); ``_walk`` words them the same."""
 
 
 def _near(q: np.ndarray, a: np.ndarray, sign: int) -> np.ndarray:

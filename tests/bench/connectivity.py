@@ -2,11 +2,12 @@
 
     python tests/bench/connectivity.py [--clips A.gvs,B.gvs] [--repeat 5] [--cache DIR]
 
-Per clip: each stream's bytes and bits per face; the median seconds of ``connectivity.unpack``
-(the face walk in C, near candidates searched once per first corner) and of the same block
-decoded by the Python reference (``face_walk._walk`` after a search per face, which is how
-unpack ran before the C walk), their ratio, and that both give the same faces; the median
-seconds of ``connectivity.pack`` and that it gives the block's own bytes back.
+Per clip: each stream's bytes and bits per face; the median seconds of the faces' decode
+from the same streams by ``face_walk.decode`` (the walk in C, near candidates searched once
+per first corner) and by ``face_walk.decode_reference`` (the Python walk after a search per
+face, which is how the faces were decoded before the C walk), their ratio and that both
+give the same faces; the median seconds of the whole ``connectivity.unpack`` and of
+``connectivity.pack``, and that packing gives the block's own bytes back.
 
 Default clip: elephant-gallop encoded by ``geovideo encode --size 512`` (cached in --cache).
 """
@@ -21,22 +22,8 @@ import numpy as np
 
 from geovideo.codec import GvsFile
 from geovideo.codec.source import connectivity, face_walk
-from geovideo.codec.source.packing import inflate, unpack_indices
 
 STREAMS = ("uv", "face counts", "face ranks", "face escapes", "vt indices", "vt", "twins", "charts")
-
-
-def reference_faces(block: bytes, conn: connectivity.Connectivity) -> np.ndarray:
-    """The block's faces through the Python walk, from the streams as ``face_walk.decode`` reads them."""
-    (F, _, bits, orient, _, _, _), streams = connectivity._split(block)
-    q = np.rint(conn.uv * ((1 << bits) - 1)).astype(np.int64)  # a one-chart clip: uv as stored
-    V, sign = len(q), 1 if orient else -1
-    a = np.repeat(np.arange(V), unpack_indices(inflate(streams[1], 4 * V, ""), V, "plain", F + 1, ""))
-    ranks = np.frombuffer(inflate(streams[2], 2 * F, ""), np.uint8)
-    n = int(np.sum(ranks == face_walk.ESCAPE))
-    escapes = unpack_indices(inflate(streams[3], 4 * n, ""), n, "plain", V, "")
-    near = face_walk._candidates(q, 2 * q[a], a, None, sign)
-    return face_walk._walk(q, a, near, sign, ranks=ranks, escapes=escapes.tolist())
 
 
 def measure(path: Path, repeat: int) -> dict | None:
@@ -54,20 +41,22 @@ def measure(path: Path, repeat: int) -> dict | None:
           f"({8 * len(block) / F:.2f} bits per face)")  # fmt: skip
     for name, s in zip(names, streams):
         print(f"  {name:13s} {len(s):8d} bytes  {8 * len(s) / F:5.2f} bits per face")
+    q = connectivity.places(streams[0], h.vertices, fixed[2])
+    faces_args = (streams[1:4], q, F, 1 if fixed[3] else -1)
+    faces = face_walk.decode(*faces_args)
+    faces_s = common.median_s(lambda: face_walk.decode(*faces_args), repeat)
+    reference_s = common.median_s(lambda: face_walk.decode_reference(*faces_args), max(1, repeat // 2))
+    same_faces = bool(np.array_equal(face_walk.decode_reference(*faces_args), faces))
     conn = connectivity.unpack(block, h.vertices, h.height)
     unpack_s = common.median_s(lambda: connectivity.unpack(block, h.vertices, h.height), repeat)
-    same_faces, reference_s = True, float("nan")  # the reference reads uv as stored: one chart, no twins
-    if h.charts is None and conn.twins is None:
-        reference_s = common.median_s(lambda: reference_faces(block, conn), max(1, repeat // 2))
-        same_faces = bool(np.array_equal(reference_faces(block, conn), conn.faces))
     pack_s = common.median_s(lambda: connectivity.pack(conn), repeat)
     same_bytes = connectivity.pack(conn) == block
-    print(f"  unpack {unpack_s:.3f} s (C walk); Python reference walk {reference_s:.3f} s: "
-          f"{reference_s / unpack_s:.1f}x; same faces: {same_faces}")  # fmt: skip
-    print(f"  pack {pack_s:.3f} s; the block's own bytes: {same_bytes}")
+    print(f"  faces {faces_s:.3f} s (C walk); Python reference {reference_s:.3f} s: {reference_s / faces_s:.1f}x; "
+          f"same faces: {same_faces}")  # fmt: skip
+    print(f"  whole unpack {unpack_s:.3f} s; pack {pack_s:.3f} s; the block's own bytes: {same_bytes}")
     return {"clip": path.name, "vertices": h.vertices, "faces": F, "block_bytes": len(block),
-            "streams": {n: len(s) for n, s in zip(names, streams)}, "unpack_s": unpack_s,
-            "reference_unpack_s": reference_s, "pack_s": pack_s, "same_faces": same_faces,
+            "streams": {n: len(s) for n, s in zip(names, streams)}, "faces_s": faces_s,
+            "reference_faces_s": reference_s, "unpack_s": unpack_s, "pack_s": pack_s, "same_faces": same_faces,
             "same_bytes": same_bytes}  # fmt: skip
 
 
