@@ -36,8 +36,10 @@ def _transform(name: str):
 
         try:
             return OpenCLTransform()
-        except (cl.DeviceError, cl.KernelError) as e:
+        except cl.DeviceError as e:
             raise SystemExit(f"geovideo: error: --backend opencl: {e}") from None
+        except cl.KernelError as e:  # the device's own failure in one line; ours with its build log
+            raise SystemExit(f"geovideo: error: --backend opencl: {cl.unusable() or e}") from None
     return default_transform()
 
 

@@ -71,6 +71,10 @@ def test_a_device_that_compiles_nothing_is_a_one_line_warning(clip, tmp_path, mo
     err = capsys.readouterr().err
     assert "geovideo: warning: a test device compiles no OpenCL kernel; decoding on numpy instead\n" in err
     assert "default_transform()" not in err  # no source line quoted
+    with pytest.raises(
+        SystemExit, match=r"^geovideo: error: --backend opencl: a test device compiles no OpenCL kernel$"
+    ):
+        main(["encode", str(clip), "-o", str(tmp_path / "d.gvs"), "-q", "--backend", "opencl"])
 
 
 def test_bad_inputs_give_clear_errors(tmp_path, capsys):
