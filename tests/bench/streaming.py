@@ -43,6 +43,7 @@ import time
 from pathlib import Path
 
 import common
+import numpy as np
 from common import data_dir  # tests/bench/common.py, beside this script
 
 from geovideo.codec import GvsFile, mesh
@@ -72,8 +73,8 @@ def quality_of(clip: Path, gvs: GvsFile, meshes: Path | None) -> Quality:
     seq = mesh.load(meshes)
     t0 = time.perf_counter()
     tables = evaluate.breakpoint_rms(seq, gvs, progress=lambda m: print(f"  quality table: {m}", flush=True))
-    lo, hi = seq.vertices.min(axis=1), seq.vertices.max(axis=1)
-    diagonal = float(((hi - lo) ** 2).sum(axis=1).mean() ** 0.5)
+    squares = [(np.ptp(v, axis=1) ** 2).sum(axis=-1) for _, v in mesh.chunks(seq.vertices)]  # frames on demand
+    diagonal = float(np.concatenate(squares).mean() ** 0.5)
     print(f"  quality table measured in {time.perf_counter() - t0:.0f} s", flush=True)
     cache.write_text(json.dumps({"key": key, "tables": tables, "diagonal": diagonal}))
     return Quality.from_rms(tables, diagonal)
@@ -196,45 +197,61 @@ def _size(text: str) -> float:
     return float(text)
 
 
-def load_test(clip: Path, connections: int, seconds: int = 10, workers: tuple[int, ...] = (1, 2)) -> None:
+def load_test(
+    clip: Path, connections: int, seconds: int = 10, workers: tuple[int, ...] = (1, 2), rounds: int = 3
+) -> list[dict]:
+    """nginx and ``geovideo serve`` all listening at once, loaded in turn, ``rounds`` times
+    over; each server's throughput as a ratio to nginx's in the same round, the median quoted."""
     if not (shutil.which("wrk") and shutil.which("nginx")):
         print("\nload test skipped: it needs wrk and nginx on PATH (Debian: apt-get install wrk nginx-light)")
-        return
+        return []
     folder = Path(tempfile.mkdtemp(prefix="geovideo-load-"))
     root = folder / "root"
     root.mkdir()
     shutil.copy(clip, root / "clip.gvs")
     size = (root / "clip.gvs").stat().st_size
     print(f"\nload: {connections} connections, random single ranges of 10-200 KB of a {size / 1e6:.1f} MB clip, "
-          f"{seconds} s each (wrk -t 2; servers and load on the same machine)")  # fmt: skip
+          f"{seconds} s per run, {rounds} rounds (wrk -t 2; servers and load on the same machine)")  # fmt: skip
     port = 18000 + os.getpid() % 1000
     (folder / "nginx.conf").write_text(NGINX_CONF.format(dir=folder, port=port, root=root))
     subprocess.run(["nginx", "-c", str(folder / "nginx.conf"), "-p", str(folder)], check=True)
-    results = {}
+    urls, procs = {"nginx": f"http://127.0.0.1:{port}/"}, []
+    runs: dict[str, list[dict]] = {name: [] for name in ["nginx"] + [f"geovideo serve --workers {n}" for n in workers]}
     try:
+        for n in workers:
+            cmd = [sys.executable, "-m", "geovideo.player.cli", "serve", str(root), "--port", "0", "--workers", str(n)]
+            procs.append(subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True))
+            ours = int(procs[-1].stderr.readline().split("http://127.0.0.1:")[1].split("/")[0])
+            urls[f"geovideo serve --workers {n}"] = f"http://127.0.0.1:{ours}/"
         time.sleep(0.5)
-        results["nginx"] = wrk(f"http://127.0.0.1:{port}/", connections, size, seconds, folder)
+        for _ in range(rounds):
+            for name, url in urls.items():
+                runs[name].append(wrk(url, connections, size, seconds, folder))
     finally:
         subprocess.run(["nginx", "-c", str(folder / "nginx.conf"), "-p", str(folder), "-s", "stop"], check=False)
-    for n in workers:
-        cmd = [sys.executable, "-m", "geovideo.player.cli", "serve", str(root), "--port", "0", "--workers", str(n)]
-        ours = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
-        try:
-            port = int(ours.stderr.readline().split("http://127.0.0.1:")[1].split("/")[0])
-            results[f"geovideo serve --workers {n}"] = wrk(
-                f"http://127.0.0.1:{port}/", connections, size, seconds, folder
-            )
-        finally:
-            ours.terminate()
+        for proc in procs:
+            proc.terminate()
             try:
-                ours.wait(timeout=30)
+                proc.wait(timeout=30)
             except subprocess.TimeoutExpired:
-                ours.kill()
-    for name, r in results.items():
-        ratio = r["MB_per_s"] / results["nginx"]["MB_per_s"]
-        print(f"  {name:26s} {r['requests'] / seconds:8.0f} requests/s {r['MB_per_s']:8.1f} MB/s, socket errors "
-              f"{r['errors']}, non-2xx {r['non2xx']}; {ratio:.2f}x nginx", flush=True)  # fmt: skip
+                proc.kill()
+    figures = []
+    for name, rs in runs.items():
+        if not rs:
+            continue
+        ratios = [r["MB_per_s"] / n["MB_per_s"] for r, n in zip(rs, runs["nginx"])]
+        ratio = statistics.median(ratios)
+        failed = sum(r["errors"] + r["non2xx"] for r in rs)
+        print(f"  {name:26s} {statistics.median(r['requests'] for r in rs) / seconds:8.0f} requests/s "
+              f"{statistics.median(r['MB_per_s'] for r in rs):8.1f} MB/s (medians); failed requests {failed}; "
+              f"{ratio:.2f}x nginx (median of the rounds' ratios: "
+              f"{', '.join(f'{x:.2f}' for x in ratios)})",
+              flush=True)  # fmt: skip
+        figures.append({"server": name, "connections": connections, "MB_per_s": [r["MB_per_s"] for r in rs],
+                        "requests_per_s": [r["requests"] / seconds for r in rs], "failed": failed,
+                        "ratio_to_nginx": ratio})  # fmt: skip
     shutil.rmtree(folder, ignore_errors=True)
+    return figures
 
 
 def main() -> None:
@@ -259,27 +276,26 @@ def main() -> None:
     gvs = GvsFile(args.clip)
     h = gvs.header
     gof_s = h.gof_size / h.frame_rate
-    quality = quality_of(args.clip, gvs, meshes)
-    rungs = ThroughputRule(gof_s)
-    top = quality.mean_db(lambda k: rungs.rung_bytes(len(rungs.ladder) - 1, gvs.gofs[k].length))
-    bottom = quality.mean_db(lambda k: rungs.rung_bytes(0, gvs.gofs[k].length))
-    mu = top - bottom
-    source = "measured against the meshes" if quality.measured else "the index's estimates"
-    print(f"clip {args.clip.name}: {h.frames} frames, {len(gvs.gofs)} GOFs of {gof_s:.3f} s, {gvs.size} bytes; "
-          f"quality {source}; ladder {', '.join(f'{r / 1e6:g}' for r in rungs.ladder)} Mbit/s, "
-          f"q {bottom:.1f}..{top:.1f} dB, mu {mu:.1f} per second")  # fmt: skip
-
     folder = args.traces or data_dir() / "traces"
     paths = sorted(folder.glob("*.trace")) if folder.is_dir() else []
     if args.only:
         paths = [p for p in paths if p.stem in args.only.split(",")]
     if not paths and not args.load:
         sys.exit(f"no .trace files in {folder}")
-    clients = [c for c in args.clients.split(",") if c]
-    rows = []
     if paths:
+        quality = quality_of(args.clip, gvs, meshes)
+        rungs = ThroughputRule(gof_s)
+        top = quality.mean_db(lambda k: rungs.rung_bytes(len(rungs.ladder) - 1, gvs.gofs[k].length))
+        bottom = quality.mean_db(lambda k: rungs.rung_bytes(0, gvs.gofs[k].length))
+        mu = top - bottom
+        source = "measured against the meshes" if quality.measured else "the index's estimates"
+        print(f"clip {args.clip.name}: {h.frames} frames, {len(gvs.gofs)} GOFs of {gof_s:.3f} s, {gvs.size} bytes; "
+              f"quality {source}; ladder {', '.join(f'{r / 1e6:g}' for r in rungs.ladder)} Mbit/s, "
+              f"q {bottom:.1f}..{top:.1f} dB, mu {mu:.1f} per second")  # fmt: skip
         print(f"{'trace':18s} {'client':10s} {'QoE':>8s} {'q dB':>6s} {'switch':>7s} {'stalls':>6s} {'stall s':>7s} "
               f"{'start s':>7s} {'MB':>6s} {'run s':>6s}")  # fmt: skip
+    clients = [c for c in args.clients.split(",") if c]
+    rows = []
     for path in paths:
         schedule = Schedule.parse(path.read_text(), path.name)
         seconds = min(args.seconds or math.inf, trace_length(schedule))
@@ -297,11 +313,10 @@ def main() -> None:
                   f"{time.perf_counter() - t0:6.1f}", flush=True)  # fmt: skip
     if rows:
         summarize(rows)
-    common.keep(rows)
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
-    if args.load:
-        load_test(args.clip, args.load)
+    load = load_test(args.clip, args.load) if args.load else []
+    common.keep({"sessions": rows, "load": load})
 
 
 if __name__ == "__main__":
