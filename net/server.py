@@ -3,15 +3,22 @@
 GET and HEAD of the files in one directory (never outside it), single byte ranges (206 with
 Content-Range, 416 when unsatisfiable; a multi-range or malformed Range header is ignored,
 as RFC 9110 allows), strong ETags and If-Range, CORS for players in browsers, a JSON listing
-of the clips at ``/``. Bodies are streamed in chunks paced by a per-connection token bucket
-(``--rate`` or ``--trace``) after an optional added latency; nothing is buffered whole.
-Units as in :mod:`geovideo.net.shaping`.
+of the clips at ``/``. Bodies are paced by a per-connection token bucket (``--rate`` or
+``--trace``) after an optional added latency; nothing is buffered whole.
+
+The protocol is HTTP/1.1 on an asyncio protocol of its own (keep-alive, pipelining, no
+request bodies): :meth:`Server.reply` decides what a request gets, :class:`_Connection`
+parses requests and writes replies. An unpaced body of up to ``WHOLE`` bytes is read and
+handed to the transport in one go, the player's common case; anything else is sent in
+chunks by a task that waits for the client. Units as in :mod:`geovideo.net.shaping`.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
+import http
 import json
 import os
 import re
@@ -20,19 +27,21 @@ import socket
 import sys
 import threading
 import time
-import weakref
+from dataclasses import dataclass, field
 from email.utils import formatdate
 from pathlib import Path
+from stat import S_ISREG
 from urllib.parse import unquote
-
-from aiohttp import web
 
 from geovideo.codec import FormatError, GvsFile
 
 from .shaping import Schedule, TokenBucket
 
-CHUNK = 16384  # bytes per write at most; at low rates, 50 ms' worth (1 KB at least)
-WRITE_TIMEOUT = 10.0  # a client that takes longer to accept one chunk is dropped
+CHUNK = 16384  # bytes per paced write at most; at low rates, 50 ms' worth (1 KB at least)
+WHOLE = 1 << 18  # an unpaced body up to this size is written at once, longer ones in parts of it (the
+# bytes a connection holds in memory stay near this, whatever it asks for)
+MAX_HEAD = 16384  # bytes of request line and headers at most (431 beyond)
+WRITE_TIMEOUT = 10.0  # a client that accepts nothing of what is sent for this long is dropped
 KEEPALIVE_TIMEOUT = 15.0  # an idle connection, or one whose headers do not complete, closes after this
 SHUTDOWN_TIMEOUT = 2.0  # on Ctrl-C, responses under way get this long to finish
 RESOLVE_TTL = 1.0  # seconds a request path's file is remembered (a file added, removed or relinked shows after it)
@@ -42,6 +51,9 @@ CORS = {
     "Access-Control-Allow-Headers": "Range, If-Range",
     "Access-Control-Expose-Headers": "Content-Range, Content-Length, Accept-Ranges, ETag",
 }
+ALLOW = {**CORS, "Allow": "GET, HEAD, OPTIONS"}
+PHRASES = {s.value: s.phrase for s in http.HTTPStatus}
+TOKEN = re.compile(rb"[!#$%&'*+\-.^_`|~0-9A-Za-z]+")
 
 
 def resolve(root: Path, raw_path: str) -> Path | None:
@@ -97,8 +109,107 @@ def clip_listing(root: Path) -> list[dict]:
     return items
 
 
+@dataclass
+class Request:
+    """One parsed request head; ``headers`` keyed by lower-case name (repeats joined by ", ")."""
+
+    method: str
+    target: str
+    version: str
+    headers: dict[str, str]
+
+    @property
+    def keep_alive(self) -> bool:
+        if "connection" not in self.headers:
+            return self.version == "HTTP/1.1"
+        tokens = {t.strip().lower() for t in self.headers.get("connection", "").split(",")}
+        return "close" not in tokens and (self.version == "HTTP/1.1" or "keep-alive" in tokens)
+
+
+class BadRequest(Exception):
+    """A request that gets ``status`` and the connection closed: it cannot be parsed, or has a body."""
+
+    def __init__(self, status: int, text: str):
+        super().__init__(text)
+        self.status = status
+
+
+def parse_request(head: bytes) -> Request:
+    """The request in ``head`` (its bytes before the blank line), or :class:`BadRequest`."""
+    lines = head.split(b"\r\n")
+    words = lines[0].split(b" ")
+    if len(words) != 3 or not TOKEN.fullmatch(words[0]) or not words[1] or not words[1].isascii():
+        raise BadRequest(400, "malformed request line")
+    method, target, version = (w.decode("ascii") for w in words)
+    if version not in ("HTTP/1.1", "HTTP/1.0"):
+        raise BadRequest(505 if re.fullmatch(r"HTTP/\d\.\d", version) else 400, f"not HTTP/1.x: {version[:20]}")
+    headers: dict[str, str] = {}
+    for line in lines[1:]:
+        name, colon, value = line.partition(b":")
+        if not colon or not TOKEN.fullmatch(name):  # a space before the colon, or a folded line
+            raise BadRequest(400, "malformed header line")
+        key, text = name.decode("ascii").lower(), value.strip(b" \t").decode("latin-1")
+        headers[key] = f"{headers[key]}, {text}" if key in headers else text
+    if "transfer-encoding" in headers or headers.get("content-length", "0") != "0":
+        raise BadRequest(400, "request bodies are not accepted")
+    if version == "HTTP/1.1" and "host" not in headers:
+        raise BadRequest(400, "no Host header")
+    return Request(method, target, version, headers)
+
+
+@dataclass
+class Reply:
+    """What a request gets: status, headers, then ``body`` or ``length`` bytes of the open
+    file ``fd`` from ``offset`` (the connection closes ``fd``)."""
+
+    status: int
+    headers: dict[str, str]
+    body: bytes = b""
+    fd: int = -1
+    offset: int = 0
+    length: int = 0
+    send_body: bool = True  # False for HEAD: the headers say what GET would send
+    close: bool = field(default=False)  # close the connection after this reply
+
+    @property
+    def content_length(self) -> int:
+        return self.length if self.fd >= 0 else len(self.body)
+
+    def head(self, version: str = "HTTP/1.1") -> bytes:
+        """The status line and headers, with Date, Content-Length and Connection (``version``:
+        the request's; an HTTP/1.0 client is told that the connection stays open)."""
+        lines = [f"HTTP/1.1 {self.status} {PHRASES[self.status]}", f"Date: {_date()}"]
+        lines += [f"{k}: {v}" for k, v in self.headers.items()]
+        if self.status != 204:
+            lines.append(f"Content-Length: {self.content_length}")
+        if self.close:
+            lines.append("Connection: close")
+        elif version == "HTTP/1.0":
+            lines.append("Connection: keep-alive")
+        return ("\r\n".join(lines) + "\r\n\r\n").encode("latin-1")
+
+
+_dates: list = [0, ""]
+
+
+def _date() -> str:
+    """The Date header's value, made once a second."""
+    t = int(time.time())
+    if _dates[0] != t:
+        _dates[:] = [t, formatdate(t, usegmt=True)]
+    return _dates[1]
+
+
+@functools.lru_cache(maxsize=1024)
+def _file_headers(size: int, mtime_ns: int) -> dict[str, str]:
+    """A file's headers, its validators among them, by size and time (kept: dates format slowly)."""
+    etag, last_modified = f'"{size:x}-{mtime_ns:x}"', formatdate(mtime_ns / 1e9, usegmt=True)
+    return {**CORS, "Accept-Ranges": "bytes", "ETag": etag, "Last-Modified": last_modified,
+            "Content-Type": "application/octet-stream"}  # fmt: skip
+
+
 class Server:
-    """The request handler and its settings; :meth:`app` builds the aiohttp application."""
+    """The settings and the request semantics; connections to it are :class:`_Connection`."""
 
     def __init__(self, root, schedule: Schedule | None = None, latency: float = 0.0, log=None):
         """``log``: called with one access-log line per request (None: no log)."""
@@ -107,7 +218,6 @@ class Server:
             raise ValueError(f"{root} is not a directory")
         self.schedule, self.latency, self.log = schedule, latency, log
         self.started = time.monotonic()  # traces run from here
-        self._buckets: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
         self._resolved: dict[str, tuple[Path | None, float]] = {}
 
     def _resolve(self, raw_path: str) -> Path | None:
@@ -123,118 +233,292 @@ class Server:
         self._resolved[raw_path] = (path, t + RESOLVE_TTL)
         return path
 
-    def app(self) -> web.Application:
-        app = web.Application()
-        app.router.add_route("*", "/{tail:.*}", self.handle)
-        return app
-
-    def _bucket(self, request: web.Request) -> TokenBucket | None:
-        if self.schedule is None:
-            return None
-        conn = request.transport  # one per connection: keep-alive requests share a bucket
-        if conn is None:
-            return TokenBucket(self.schedule, self.started)
-        if conn not in self._buckets:
-            self._buckets[conn] = TokenBucket(self.schedule, self.started)
-        return self._buckets[conn]
-
-    async def handle(self, request: web.Request) -> web.StreamResponse:
-        if self.log is None:
-            return await self._handle(request)
-        t0 = time.monotonic()
-        resp = await self._handle(request)
-        span = request.headers.get("Range", "-")
-        self.log(f'{request.remote} "{request.method} {request.raw_path}" {resp.status} {resp.content_length or 0} '
-                 f'range={span} {time.monotonic() - t0:.3f}s')  # fmt: skip
-        return resp
-
-    async def _handle(self, request: web.Request) -> web.StreamResponse:
+    def reply(self, request: Request) -> Reply:
+        """What ``request`` gets; a file reply holds the file open (see :class:`Reply`)."""
         if request.method == "OPTIONS":
-            return web.Response(status=204, headers={**CORS, "Allow": "GET, HEAD, OPTIONS"})
+            return Reply(204, ALLOW)
         if request.method not in ("GET", "HEAD"):
-            return web.Response(status=405, headers={**CORS, "Allow": "GET, HEAD, OPTIONS"})
-        if self.latency:
-            await asyncio.sleep(self.latency)
-        if request.raw_path.split("?", 1)[0] == "/":
+            return Reply(405, ALLOW)
+        head_only = request.method == "HEAD"
+        if request.target.split("?", 1)[0] == "/":
             body = json.dumps({"clips": clip_listing(self.root)}, indent=1).encode()
-            return web.Response(body=body, content_type="application/json", headers=CORS)
-        path = self._resolve(request.raw_path)
-        try:
-            stat = path.stat() if path is not None else None
-        except OSError:  # gone since it was resolved
-            self._resolved.pop(request.raw_path, None)
-            stat = None
-        if stat is None or path is None:
-            return web.Response(status=404, text="not found\n", headers=CORS)
-        size = stat.st_size
-        etag = f'"{size:x}-{stat.st_mtime_ns:x}"'
-        last_modified = formatdate(stat.st_mtime, usegmt=True)
-        headers = {**CORS, "Accept-Ranges": "bytes", "ETag": etag, "Last-Modified": last_modified,
-                   "Content-Type": "application/octet-stream"}  # fmt: skip
+            return Reply(200, {**CORS, "Content-Type": "application/json"}, body, send_body=not head_only)
+        opened = self._open(request.target)
+        if opened is None:
+            return Reply(404, {**CORS, "Content-Type": "text/plain"}, b"not found\n", send_body=not head_only)
+        fd, st = opened
+        size = st.st_size
+        headers = dict(_file_headers(size, st.st_mtime_ns))
+        etag, last_modified = headers["ETag"], headers["Last-Modified"]
         span = None
-        if "Range" in request.headers:
-            if_range = request.headers.get("If-Range")
+        if "range" in request.headers:
+            if_range = request.headers.get("if-range")
             if if_range is None or if_range in (etag, last_modified):
-                span = parse_range(request.headers["Range"], size)
+                span = parse_range(request.headers["range"], size)
         if span == UNSATISFIABLE:
-            return web.Response(status=416, headers={**headers, "Content-Range": f"bytes */{size}"})
+            os.close(fd)
+            return Reply(416, {**headers, "Content-Range": f"bytes */{size}"})
         first, last = span if span else (0, size - 1)
         if span:
             headers["Content-Range"] = f"bytes {first}-{last}/{size}"
-        resp = web.StreamResponse(status=206 if span else 200, headers=headers)
-        resp.content_length = last - first + 1
-        await resp.prepare(request)
-        if request.method == "HEAD":
-            return resp
+        return Reply(206 if span else 200, headers, fd=fd, offset=first, length=last - first + 1,
+                     send_body=not head_only)  # fmt: skip
+
+    def _open(self, target: str) -> tuple[int, os.stat_result] | None:
+        """The file ``target`` names, open, and its stat; None where there is none."""
+        path = self._resolve(target)
+        if path is None:
+            return None
         try:
-            await self._send(request, resp, path, first, last - first + 1)
-        except (TimeoutError, ConnectionError):  # the client left, or stopped reading
-            if request.transport is not None:
-                request.transport.close()
-        return resp
+            fd = os.open(path, os.O_RDONLY | getattr(os, "O_CLOEXEC", 0))
+        except OSError:  # gone since it was resolved
+            self._resolved.pop(target, None)
+            return None
+        st = os.fstat(fd)
+        if not S_ISREG(st.st_mode):  # no longer a regular file
+            os.close(fd)
+            return None
+        return fd, st
 
-    async def _send(self, request, resp, path: Path, offset: int, length: int) -> None:
-        bucket = self._bucket(request)
-        size = CHUNK
-        with open(path, "rb") as fh:
-            if bucket is None and request.transport is not None:  # unpaced: the kernel copies (headers are out)
-                try:
-                    sending = asyncio.get_running_loop().sendfile(request.transport, fh, offset, length)
-                    await asyncio.wait_for(sending, WRITE_TIMEOUT * (1 + length / CHUNK))  # the loop's least rate
-                    return
-                except NotImplementedError:  # a transport without sendfile (TLS): the loop below
-                    pass
-            fh.seek(offset)
-            while length > 0:
-                if bucket:
-                    size = int(min(CHUNK, max(1024, bucket.rate() * 0.05 / 8)))
-                chunk = fh.read(min(size, length))
-                if not chunk:  # the file shrank under us: end the response short
+    def bucket(self) -> TokenBucket | None:
+        """A new connection's pacing (one per connection: keep-alive requests share it)."""
+        return None if self.schedule is None else TokenBucket(self.schedule, self.started)
+
+
+class _Connection(asyncio.Protocol):
+    """One client: requests parsed from the bytes received and answered in order.
+
+    A reply that can go at once (unpaced, no added latency, its body at most ``WHOLE``) is
+    written from ``data_received``; any other is a task, and the requests behind it wait.
+    A tick checks the timeouts: an idle connection, or a client that takes nothing of
+    what was written, is closed."""
+
+    def __init__(self, server: Server, connections: set):
+        self.server, self.connections = server, connections
+        self.loop = asyncio.get_running_loop()
+        self.buffer = bytearray()
+        self.busy = False  # a reply task is under way
+        self.eof = False  # the client has sent all it will
+        self.closing = False  # no further request is answered
+        self.writes_paused = self.reads_paused = False
+        self.drained: asyncio.Future | None = None
+        self.task: asyncio.Task | None = None
+        self.sent = self.flushed = 0  # bytes handed to the transport; of those, flushed at the last tick
+        self.progress_at = self.waiting_since = time.monotonic()
+
+    def connection_made(self, transport) -> None:
+        self.transport = transport
+        peer = transport.get_extra_info("peername")
+        self.remote = peer[0] if isinstance(peer, tuple) else str(peer)
+        self.bucket = self.server.bucket()
+        self.connections.add(self)
+        self.ticker = self.loop.call_later(self._tick_s(), self._tick)
+
+    @staticmethod
+    def _tick_s() -> float:
+        return min(1.0, KEEPALIVE_TIMEOUT / 4, WRITE_TIMEOUT / 4)
+
+    def connection_lost(self, exc) -> None:
+        self.connections.discard(self)
+        self.ticker.cancel()
+        self.closing = True
+        if self.task is not None:  # and with it the wait for the client it may be in
+            self.task.cancel()
+
+    def pause_writing(self) -> None:
+        self.writes_paused = True
+
+    def resume_writing(self) -> None:
+        self.writes_paused = False
+        if self.drained is not None and not self.drained.done():
+            self.drained.set_result(None)
+        if not self.busy:
+            self._serve()
+
+    def data_received(self, data: bytes) -> None:
+        self.buffer += data
+        self._serve()
+
+    def eof_received(self) -> bool:
+        self.eof = True  # the client sends no more: answer what it sent, then close
+        self._serve()
+        return True
+
+    def finish(self) -> None:
+        """Answer nothing more; close once the reply under way is out (for shutdown)."""
+        self.closing = True
+        if not self.busy:
+            self.transport.close()
+
+    def _tick(self) -> None:
+        t = time.monotonic()
+        pending = self.transport.get_write_buffer_size()
+        flushed = self.sent - pending
+        if pending == 0 or flushed != self.flushed:
+            self.progress_at, self.flushed = t, flushed
+        if pending and t - self.progress_at > WRITE_TIMEOUT:  # the client takes nothing
+            self.transport.abort()
+            return
+        if pending or self.busy:
+            self.waiting_since = t
+        elif t - self.waiting_since > KEEPALIVE_TIMEOUT:  # idle, or its headers never completed
+            self.transport.close()
+            return
+        self.ticker = self.loop.call_later(self._tick_s(), self._tick)
+
+    def _write(self, data: bytes, more: bytes = b"") -> None:
+        self.sent += len(data) + len(more)
+        if more:
+            self.transport.writelines((data, more))  # one send for a reply's head and body
+        else:
+            self.transport.write(data)
+
+    def _serve(self) -> None:
+        """Answer the complete requests in the buffer, in order, while the client keeps up."""
+        while not (self.busy or self.writes_paused or self.closing):
+            end = self.buffer.find(b"\r\n\r\n", 0, MAX_HEAD + 4)
+            if end < 0:
+                if len(self.buffer) >= MAX_HEAD + 4:
+                    self._refuse(BadRequest(431, "request headers too large"))
+                elif self.eof:
+                    self.closing = True
+                    self.transport.close()
+                break
+            head = bytes(self.buffer[:end])
+            del self.buffer[: end + 4]
+            try:
+                request = parse_request(head)
+            except BadRequest as e:
+                self._refuse(e)
+                break
+            self._answer(request)
+            self.waiting_since = time.monotonic()
+        full = len(self.buffer) >= MAX_HEAD + 4
+        if full != self.reads_paused and not self.transport.is_closing():  # pipelined requests pile up
+            self.transport.pause_reading() if full else self.transport.resume_reading()
+            self.reads_paused = full
+
+    def _refuse(self, e: BadRequest) -> None:
+        reply = Reply(e.status, {**CORS, "Content-Type": "text/plain"}, f"{e}\n".encode(), close=True)
+        self._write(reply.head(), reply.body)
+        self._log("-", "-", reply, "-", time.monotonic())
+        self.closing = True
+        self.transport.close()
+
+    def _answer(self, request: Request) -> None:
+        t0 = time.monotonic()
+        if self.server.latency or self.bucket is not None:
+            self._start(self._answer_later(request, t0))
+            return
+        reply = self.server.reply(request)
+        reply.close = not request.keep_alive
+        if reply.fd >= 0 and reply.send_body and reply.length > WHOLE:
+            self._start(self._send(request, reply, t0))
+            return
+        body = reply.body if reply.send_body else b""
+        if reply.fd >= 0:
+            try:
+                body = os.pread(reply.fd, reply.length, reply.offset) if reply.send_body else b""
+            finally:
+                os.close(reply.fd)
+        self._write(reply.head(request.version), body)
+        self._done(request, reply, t0, short=reply.send_body and len(body) < reply.content_length)
+
+    def _start(self, coro) -> None:
+        self.busy = True
+        self.task = self.loop.create_task(coro)
+
+    async def _answer_later(self, request: Request, t0: float) -> None:
+        if self.server.latency:
+            await asyncio.sleep(self.server.latency)
+        reply = self.server.reply(request)
+        reply.close = not request.keep_alive
+        await self._send(request, reply, t0)
+
+    async def _send(self, request: Request, reply: Reply, t0: float) -> None:
+        """Write ``reply``, its body in chunks as the client and the pacing allow; then go on."""
+        short = False
+        try:
+            self._write(reply.head(request.version), reply.body if reply.send_body else b"")
+            offset, left = reply.offset, reply.length if reply.fd >= 0 and reply.send_body else 0
+            while left > 0:
+                size = WHOLE
+                if self.bucket is not None:
+                    size = int(min(CHUNK, max(1024, self.bucket.rate() * 0.05 / 8)))
+                chunk = os.pread(reply.fd, min(size, left), offset)
+                if not chunk:  # the file shrank under us: end the reply short
+                    short = True
                     break
-                if bucket:
-                    await bucket.take(len(chunk))
-                await asyncio.wait_for(resp.write(chunk), WRITE_TIMEOUT)
-                length -= len(chunk)
+                if self.bucket is not None:
+                    await self.bucket.take(len(chunk))
+                self._write(chunk)
+                offset, left = offset + len(chunk), left - len(chunk)
+                if self.writes_paused:
+                    self.drained = self.loop.create_future()
+                    await self.drained
+        except (ConnectionError, OSError):
+            self.transport.abort()
+            return
+        finally:
+            if reply.fd >= 0:
+                os.close(reply.fd)
+        self.busy, self.task = False, None
+        self._done(request, reply, t0, short)
+        self._serve()
+
+    def _done(self, request: Request, reply: Reply, t0: float, short: bool) -> None:
+        self._log(request.method, request.target, reply, request.headers.get("range", "-"), t0)
+        if reply.close or short:  # a short body leaves the client waiting: only closing ends it
+            self.closing = True
+            self.transport.close()
+        elif self.closing:  # shut down, or the client half-closed, while this was under way
+            self.transport.close()
+
+    def _log(self, method: str, target: str, reply: Reply, span: str, t0: float) -> None:
+        if self.server.log is not None:
+            self.server.log(f'{self.remote} "{method} {target}" {reply.status} {reply.content_length} '
+                            f"range={span} {time.monotonic() - t0:.3f}s")  # fmt: skip
 
 
-async def _start(server: Server, host: str, port: int, sock: socket.socket | None = None):
-    runner = web.AppRunner(server.app(), keepalive_timeout=KEEPALIVE_TIMEOUT, access_log=None,
-                           shutdown_timeout=SHUTDOWN_TIMEOUT)  # fmt: skip
-    await runner.setup()
-    site = web.SockSite(runner, sock) if sock is not None else web.TCPSite(runner, host, port)
-    await site.start()
-    return runner, runner.addresses[0][1]
+class _Listener:
+    """A listening server and its connections: :meth:`stop` lets replies under way finish."""
+
+    def __init__(self, server: Server):
+        self.connections: set[_Connection] = set()
+        self.server = server
+
+    async def start(self, host: str, port: int, sock: socket.socket | None = None) -> int:
+        loop = asyncio.get_running_loop()
+        factory = lambda: _Connection(self.server, self.connections)  # noqa: E731
+        if sock is not None:
+            self.listening = await loop.create_server(factory, sock=sock, backlog=1024)
+        else:
+            self.listening = await loop.create_server(factory, host, port, backlog=1024)
+        return self.listening.sockets[0].getsockname()[1]
+
+    async def stop(self) -> None:
+        self.listening.close()
+        for c in list(self.connections):
+            c.finish()
+        deadline = time.monotonic() + SHUTDOWN_TIMEOUT
+        while self.connections and time.monotonic() < deadline:
+            await asyncio.sleep(0.02)
+        for c in list(self.connections):
+            c.transport.abort()
+        await asyncio.sleep(0)  # let the aborted connections' callbacks run
+        await self.listening.wait_closed()
 
 
 async def serve(server: Server, host: str = "127.0.0.1", port: int = 8000, ready=None, sock=None) -> None:
     """Serve until cancelled (on ``sock`` when given); ``ready(port)`` is called once listening."""
-    runner, port = await _start(server, host, port, sock)
+    listener = _Listener(server)
+    port = await listener.start(host, port, sock)
     if ready:
         ready(port)
     try:
         await asyncio.Event().wait()
     finally:
-        await runner.cleanup()
+        await listener.stop()
 
 
 def serve_processes(server: Server, host: str, port: int, workers: int, ready=None) -> None:
@@ -291,17 +575,20 @@ class BackgroundServer:
         self.server, self.host, self.port = server, host, port
         self._loop = asyncio.new_event_loop()
         self._thread = threading.Thread(target=self._loop.run_forever, daemon=True)
-        self._runner = None
+        self._listener: _Listener | None = None
 
     def __enter__(self) -> str:
         self._thread.start()
-        future = asyncio.run_coroutine_threadsafe(_start(self.server, self.host, self.port), self._loop)
-        self._runner, self.port = future.result(timeout=10)
+        listener = _Listener(self.server)
+        self.port = asyncio.run_coroutine_threadsafe(listener.start(self.host, self.port), self._loop).result(
+            timeout=10
+        )
+        self._listener = listener
         return f"http://{self.host}:{self.port}"
 
     def __exit__(self, *exc) -> None:
-        if self._runner is not None:
-            asyncio.run_coroutine_threadsafe(self._runner.cleanup(), self._loop).result(timeout=10)
+        if self._listener is not None:
+            asyncio.run_coroutine_threadsafe(self._listener.stop(), self._loop).result(timeout=10)
         self._loop.call_soon_threadsafe(self._loop.stop)
         self._thread.join(timeout=10)
         self._loop.close()

@@ -252,3 +252,163 @@ def test_a_file_removed_after_it_was_served_is_404(tmp_path):
         assert request(url, "/x.gvs")[0].status == 200
         (tmp_path / "x.gvs").unlink()  # the server still remembers where it was
         assert request(url, "/x.gvs")[0].status == 404
+
+
+# The protocol: the server parses HTTP/1.1 itself (geovideo.net.server._Connection).
+
+
+def exchange(url, data: bytes, timeout: float = 10) -> bytes:
+    """Send ``data`` on a new connection and read until the server closes it."""
+    u = urlparse(url)
+    out = bytearray()
+    with socket.create_connection((u.hostname, u.port), timeout=timeout) as s:
+        s.sendall(data)
+        while chunk := s.recv(65536):
+            out += chunk
+    return bytes(out)
+
+
+def replies(data: bytes) -> list[tuple[int, dict, bytes]]:
+    """The responses in ``data``, one after another: (status, headers by lower-case name, body)."""
+    out = []
+    while data:
+        end = data.index(b"\r\n\r\n")
+        lines = data[:end].decode("latin-1").split("\r\n")
+        headers = {k.lower(): v.strip() for k, _, v in (line.partition(":") for line in lines[1:])}
+        n = int(headers.get("content-length", 0))
+        out.append((int(lines[0].split()[1]), headers, data[end + 4 : end + 4 + n]))
+        data = data[end + 4 + n :]
+    return out
+
+
+def test_pipelined_requests_are_answered_in_order(url, folder):
+    blob = (folder / "blob.bin").read_bytes()
+    asks = [(7, 9), (0, 0), (255999, 255999)]
+    data = b"".join(f"GET /blob.bin HTTP/1.1\r\nHost: x\r\nRange: bytes={a}-{b}\r\n\r\n".encode() for a, b in asks)
+    got = replies(exchange(url, data + b"GET /blob.bin HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n"))
+    assert [(st, body) for st, _, body in got] == [(206, blob[a : b + 1]) for a, b in asks] + [(200, blob)]
+    assert got[-1][1]["connection"] == "close" and "connection" not in got[0][1]
+
+
+def test_http10_closes_unless_asked_to_keep_alive(url):
+    (status, headers, body), = replies(exchange(url, b"GET /sub/inner.bin HTTP/1.0\r\n\r\n"))  # fmt: skip
+    assert status == 200 and body == b"inner" and headers["connection"] == "close"
+    u = urlparse(url)
+    with socket.create_connection((u.hostname, u.port), timeout=10) as s:
+        s.sendall(b"GET /sub/inner.bin HTTP/1.0\r\nConnection: keep-alive\r\n\r\n")
+        time.sleep(0.3)
+        first = s.recv(65536)
+        s.sendall(b"GET /sub/inner.bin HTTP/1.0\r\n\r\n")  # the same connection still answers
+        rest = b""
+        while chunk := s.recv(65536):
+            rest += chunk
+    assert [r[2] for r in replies(first + rest)] == [b"inner", b"inner"]
+    assert replies(first)[0][1]["connection"] == "keep-alive"
+
+
+def test_a_half_closed_client_gets_its_answers(url):
+    u = urlparse(url)
+    with socket.create_connection((u.hostname, u.port), timeout=10) as s:
+        s.sendall(b"GET /sub/inner.bin HTTP/1.1\r\nHost: x\r\n\r\n" * 2)
+        s.shutdown(socket.SHUT_WR)
+        data = b""
+        while chunk := s.recv(65536):
+            data += chunk
+    assert [r[2] for r in replies(data)] == [b"inner", b"inner"]
+
+
+@pytest.mark.parametrize(
+    "head, status",
+    [(b"GARBAGE\r\n\r\n", 400), (b"GET /blob.bin HTTP/2.0\r\nHost: x\r\n\r\n", 505),
+     (b"GET /blob.bin HTTP/1.1\r\n\r\n", 400), (b"GET /blob.bin FTP/1.1\r\nHost: x\r\n\r\n", 400),
+     (b"GET  /blob.bin HTTP/1.1\r\nHost: x\r\n\r\n", 400), (b"G\xc3\xa9T /blob.bin HTTP/1.1\r\nHost: x\r\n\r\n", 400),
+     (b"GET /blob.bin HTTP/1.1\r\nHost: x\r\nContent-Length: 5\r\n\r\nhello", 400),
+     (b"GET /blob.bin HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: chunked\r\n\r\n0\r\n\r\n", 400),
+     (b"GET /blob.bin HTTP/1.1\r\nHost: x\r\n folded\r\n\r\n", 400),
+     (b"GET /blob.bin HTTP/1.1\r\nHost : x\r\n\r\n", 400),
+     (b"GET /blob.bin HTTP/1.1\r\nHost: x\r\nX: " + b"a" * 20000, 431)],
+)  # fmt: skip
+def test_a_bad_request_gets_its_status_and_a_close(url, head, status):
+    got = replies(exchange(url, head + b"GET /blob.bin HTTP/1.1\r\nHost: x\r\n\r\n"))
+    assert [r[0] for r in got] == [status]  # and nothing after it: the connection closed
+    assert got[0][1]["connection"] == "close"
+
+
+def test_parse_request():
+    from geovideo.net.server import BadRequest, parse_request
+
+    r = parse_request(b"GET /a.gvs?x=1 HTTP/1.1\r\nHost: h\r\nRANGE: bytes=0-1\r\nX-A: 1\r\nx-a: 2")
+    assert (r.method, r.target, r.version) == ("GET", "/a.gvs?x=1", "HTTP/1.1")
+    assert r.headers == {"host": "h", "range": "bytes=0-1", "x-a": "1, 2"} and r.keep_alive
+    assert not parse_request(b"GET / HTTP/1.1\r\nHost: h\r\nConnection: Keep-Alive, close").keep_alive
+    assert not parse_request(b"GET / HTTP/1.0").keep_alive
+    assert parse_request(b"GET / HTTP/1.0\r\nConnection: keep-alive").keep_alive
+    assert parse_request(b"GET / HTTP/1.1\r\nHost: h\r\nContent-Length: 0").method == "GET"
+    with pytest.raises(BadRequest, match="request line"):
+        parse_request(b"GET /\r\nHost: h")
+
+
+def test_random_bytes_never_hurt_the_server(url):
+    import random
+
+    rnd = random.Random(5)
+    u = urlparse(url)
+    pieces = [b"GET ", b"/blob.bin", b" HTTP/1.1", b"\r\n", b"Host: x", b"Range: bytes=", b"-", b"5", b":", b" ",
+              b"\r\n\r\n", b"\x00", b"\xff", b"%2e", b"HEAD", b"Connection: close"]  # fmt: skip
+    for _ in range(60):
+        data = b"".join(rnd.choice(pieces) if rnd.random() < 0.8 else bytes([rnd.randrange(256)]) for _ in range(40))
+        with socket.create_connection((u.hostname, u.port), timeout=10) as s:
+            s.sendall(data)
+            s.shutdown(socket.SHUT_WR)  # all it will send: the server answers what it can and closes
+            while s.recv(65536):
+                pass
+    resp, body = request(url, "/blob.bin", headers={"Range": "bytes=0-3"})
+    assert resp.status == 206 and body == bytes(range(4))
+
+
+def test_a_body_longer_than_one_write_goes_out_in_parts(tmp_path):
+    import geovideo.net.server as srv
+
+    data = os.urandom(3 * srv.WHOLE + 5)
+    (tmp_path / "big.bin").write_bytes(data)
+    with BackgroundServer(Server(tmp_path)) as u:
+        assert request(u, "/big.bin")[1] == data
+        resp, body = request(u, "/big.bin", headers={"Range": f"bytes=10-{2 * srv.WHOLE + 20}"})
+        assert resp.status == 206 and body == data[10 : 2 * srv.WHOLE + 21]
+        resp, body = request(u, "/big.bin", "HEAD")
+        assert resp.getheader("Content-Length") == str(len(data)) and body == b""
+
+
+def test_a_client_that_reads_nothing_is_dropped(tmp_path, monkeypatch):
+    import geovideo.net.server as srv
+
+    monkeypatch.setattr(srv, "WRITE_TIMEOUT", 1.0)
+    (tmp_path / "big.bin").write_bytes(bytes(32 << 20))
+    server = BackgroundServer(Server(tmp_path))
+    u = urlparse(server.__enter__())
+    try:
+        s = socket.socket()
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        s.connect((u.hostname, u.port))
+        s.sendall(b"GET /big.bin HTTP/1.1\r\nHost: x\r\n\r\n")
+        deadline = time.monotonic() + 10
+        while server._listener.connections and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not server._listener.connections  # dropped, though the client is still there
+        s.close()
+    finally:
+        server.__exit__(None, None, None)
+
+
+def test_stopping_lets_a_reply_under_way_finish(folder):
+    import threading
+
+    server = BackgroundServer(Server(folder, Schedule.constant(4e6)))  # the blob takes about 0.5 s
+    url = server.__enter__()
+    got = {}
+    t = threading.Thread(target=lambda: got.update(r=request(url, "/blob.bin")))
+    t.start()
+    time.sleep(0.2)
+    server.__exit__(None, None, None)
+    t.join(timeout=10)
+    assert got["r"][0].status == 200 and len(got["r"][1]) == 256000
