@@ -49,11 +49,15 @@ class PlaybackStats:
 
 class Session:
     """``fetcher``: what the bytes come through, a :class:`RangeFetcher` for ``url`` unless
-    given (the simulator's link, :class:`geovideo.net.simulate.SimulatedLink`, is one too)."""
+    given (the simulator's link, :class:`geovideo.net.simulate.SimulatedLink`, is one too);
+    ``clip``: the header and index when the caller has fetched them already (the player)."""
 
-    def __init__(self, url: str, rule: Rule, duration_s: float, sink=None, startup_wait: float = 0.8, fetcher=None):
+    def __init__(
+        self, url: str, rule: Rule, duration_s: float, sink=None, startup_wait: float = 0.8, fetcher=None,
+        clip: RemoteClip | None = None,
+    ):  # fmt: skip
         self.url, self.rule, self.duration_s, self.sink = url, rule, duration_s, sink
-        self.fetcher = fetcher
+        self.fetcher, self.clip = fetcher, clip
         self.startup_wait = startup_wait
         self.stats = PlaybackStats()
         self.held: dict[int, int] = {}  # play index -> bytes held
@@ -88,10 +92,13 @@ class Session:
         self._complete: set[int] = set()
         t0 = now()
         async with self.fetcher or RangeFetcher(self.url) as f:
-            clip = await f.open()
-            rest = clip.index_bytes - FIRST_REQUEST  # an index past the first request came in a second one:
-            if rest > 2 * FIRST_REQUEST:  # when long, a sample of the link (a short one is the server's burst)
-                self.estimator.add(rest, now() - t0, f.latency)
+            if self.clip is not None:
+                clip, f.etag, f.size = self.clip, self.clip.etag, self.clip.size
+            else:
+                clip = await f.open()
+                rest = clip.index_bytes - FIRST_REQUEST  # an index past the first request came in a second one:
+                if rest > 2 * FIRST_REQUEST:  # when long, a sample of the link (a short one is the server's burst)
+                    self.estimator.add(rest, now() - t0, f.latency)
             gof_s = clip.gof_seconds(0)
             total = max(1, math.ceil(self.duration_s / gof_s))
             if clip.first_bytes and self.rule.prefix_is_playable:

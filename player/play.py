@@ -122,7 +122,8 @@ class Feed:
         from geovideo.net.abr import EmbeddedRule
         from geovideo.net.session import Session
 
-        self._session = Session(self.source, EmbeddedRule(self.remote.gof_seconds(0)), seconds, sink=p.add)
+        rule = EmbeddedRule(self.remote.gof_seconds(0))
+        self._session = Session(self.source, rule, seconds, sink=p.add, clip=self.remote)  # the index once
         self._loop = asyncio.new_event_loop()
         self._task = self._loop.create_task(self._session.run())
 

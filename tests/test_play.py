@@ -41,8 +41,10 @@ def test_play_a_file_writes_every_frame(player, folder, tmp_path):
 
 
 def test_play_a_stream_from_a_local_server(player, folder, tmp_path):
-    with BackgroundServer(Server(folder, Schedule.constant(4e6))) as url:
+    log: list[str] = []
+    with BackgroundServer(Server(folder, Schedule.constant(4e6), log=log.append)) as url:
         stats = player.play(url + "/c.gvs", tmp_path, 24, ("stitch",), transform=NumpyTransform(), width=64, height=48)
+    assert sum("range=bytes=0-" in line for line in log) == 1  # header and index fetched once
     # real time, and every frame asked for is written (late ones late)
     names = sorted(f.name for f in tmp_path.glob("frame_*.png"))
     assert stats.frames == len(names) == 24 and stats.skipped == 0 and names[-1] == "frame_0023.png"
