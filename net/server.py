@@ -27,7 +27,7 @@ import socket
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from email.utils import formatdate
 from pathlib import Path
 from stat import S_ISREG
@@ -122,7 +122,7 @@ class Request:
     def keep_alive(self) -> bool:
         if "connection" not in self.headers:
             return self.version == "HTTP/1.1"
-        tokens = {t.strip().lower() for t in self.headers.get("connection", "").split(",")}
+        tokens = {t.strip().lower() for t in self.headers["connection"].split(",")}
         return "close" not in tokens and (self.version == "HTTP/1.1" or "keep-alive" in tokens)
 
 
@@ -137,6 +137,8 @@ class BadRequest(Exception):
 def parse_request(head: bytes) -> Request:
     """The request in ``head`` (its bytes before the blank line), or :class:`BadRequest`."""
     lines = head.split(b"\r\n")
+    if head.count(b"\r") != len(lines) - 1 or head.count(b"\n") != len(lines) - 1:
+        raise BadRequest(400, "a bare CR or LF in the request head")
     words = lines[0].split(b" ")
     if len(words) != 3 or not TOKEN.fullmatch(words[0]) or not words[1] or not words[1].isascii():
         raise BadRequest(400, "malformed request line")
@@ -169,7 +171,7 @@ class Reply:
     offset: int = 0
     length: int = 0
     send_body: bool = True  # False for HEAD: the headers say what GET would send
-    close: bool = field(default=False)  # close the connection after this reply
+    close: bool = False  # close the connection after this reply
 
     @property
     def content_length(self) -> int:

@@ -325,6 +325,7 @@ def test_a_half_closed_client_gets_its_answers(url):
      (b"GET /blob.bin HTTP/1.1\r\nHost: x\r\nContent-Length: 5\r\n\r\nhello", 400),
      (b"GET /blob.bin HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: chunked\r\n\r\n0\r\n\r\n", 400),
      (b"GET /blob.bin HTTP/1.1\r\nHost: x\r\n folded\r\n\r\n", 400),
+     (b"GET /blob.bin HTTP/1.1\r\nHost: x\nX-Injected: 1\r\n\r\n", 400),
      (b"GET /blob.bin HTTP/1.1\r\nHost : x\r\n\r\n", 400),
      (b"GET /blob.bin HTTP/1.1\r\nHost: x\r\nX: " + b"a" * 20000, 431)],
 )  # fmt: skip
