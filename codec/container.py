@@ -262,21 +262,55 @@ def header_length(prefix: bytes) -> int | None:
     return length
 
 
+def connectivity_span(prefix: bytes) -> tuple[int, int, int]:
+    """``(offset, length, needed)``: where the connectivity block lies in the file (length 0:
+    there is none), read from a prefix of it. ``needed`` > ``len(prefix)``: the prefix ends
+    before that is known; ask again with at least ``needed`` bytes. A client can then fetch
+    the index without the block (:func:`parse` with ``without_connectivity``) and the block
+    later. Only the walk to the block is checked here; :func:`parse` checks the rest."""
+    length = header_length(prefix)
+    if length is None:
+        return 0, 0, HEADER.size
+    f = HEADER.unpack_from(prefix)
+    if not f[10] & HAS_SOURCE:
+        return 0, 0, 0
+    pos = HEADER.size
+    for _ in range(f[11]):  # the GOF entries, each with its breakpoints
+        if len(prefix) < pos + GOF_ENTRY.size:
+            return 0, 0, pos + GOF_ENTRY.size
+        pos += GOF_ENTRY.size + GOF_ENTRY.unpack_from(prefix, pos)[3] * BREAKPOINT.size
+    if f[10] & HAS_SIDE:
+        if len(prefix) < pos + SIDE_LENGTH.size:
+            return 0, 0, pos + SIDE_LENGTH.size
+        pos += SIDE_LENGTH.size + SIDE_LENGTH.unpack_from(prefix, pos)[0]
+    block = pos + SOURCE_FIXED.size + HEAD.size * f[11]
+    if len(prefix) < block:
+        return 0, 0, block
+    n = SOURCE_FIXED.unpack_from(prefix, pos)[0]
+    _check(0 < n <= MAX_SOURCE and block + n <= length - CRC.size, f"connectivity block of {n} bytes does not fit")
+    return block, n, 0
+
+
 def parse(
-    prefix: bytes, file_size: int | None = None, partial: bool = False, unpack_source: bool = True
-) -> tuple[ClipHeader, list[GofEntry]]:
+    prefix: bytes, file_size: int | None = None, partial: bool = False, unpack_source: bool = True,
+    without_connectivity: bool = False,
+) -> tuple[ClipHeader, list[GofEntry]]:  # fmt: skip
     """Header and index from the start of a file (at least :func:`header_length` bytes).
 
     ``file_size``, when known, bounds every GOF's extent (``partial``: a file cut short may
     end inside them). ``unpack_source`` False leaves the connectivity block to be unpacked and
-    checked on first use (``ClipHeader.source``).
+    checked on first use (``ClipHeader.source``). ``without_connectivity``: the block's bytes
+    are not there (any bytes stand in for them, see :func:`connectivity_span`): the header
+    has no connectivity, its refinement heads and step only, and the CRC, which covers the
+    block, is left to a parse with the block in place.
     """
     length = header_length(prefix)
     if length is None or len(prefix) < length:
         raise FormatError("file too short for its header and index")
     f = HEADER.unpack_from(prefix)
     stored = CRC.unpack_from(prefix, length - CRC.size)[0]
-    _check(zlib.crc32(prefix[: length - CRC.size]) == stored, "header or index corrupt (CRC mismatch)")
+    if not without_connectivity:
+        _check(zlib.crc32(prefix[: length - CRC.size]) == stored, "header or index corrupt (CRC mismatch)")
     code = (f[10] & TEMPORAL_MASK) >> TEMPORAL_SHIFT
     _check(
         f[10] & ~(HAS_SIDE | TEMPORAL_MASK | HAS_SOURCE) == 0 and code in TEMPORAL_CODES.values(),
@@ -325,8 +359,8 @@ def parse(
         bad = [k for k, (a, g) in enumerate(zip(heads, gofs)) if a > g.length]
         _check(not bad, f"GOF {bad[0] if bad else 0}'s geometry video is longer than its payload")
         _check(math.isfinite(refine_step), "refinement step is not finite")
-        header = dataclasses.replace(header, connectivity=bytes(prefix[pos : pos + n]), refine_step=refine_step,
-                                     heads=tuple(heads))  # fmt: skip
+        block = b"" if without_connectivity else bytes(prefix[pos : pos + n])
+        header = dataclasses.replace(header, connectivity=block, refine_step=refine_step, heads=tuple(heads))
         pos += n
         validate_header(header, with_basis=False)
     _check(pos + basis <= length - CRC.size, "index ends inside the KLT basis")

@@ -4,7 +4,9 @@ Works against any server that answers HTTP Range requests. Units as in
 :mod:`geovideo.net.shaping` (bytes, bits per second, seconds).
 
 ``RangeFetcher.open()`` reads header and index with one range request (two if the index is
-longer than the first guess); ``fetch(start, end)`` gets bytes ``[start, end)`` of the file,
+longer than the first guess); ``open(defer_connectivity=True)`` leaves out a long connectivity
+block, which only the source mesh needs, for the session to fetch while the grid plays
+(``RemoteClip.pending``, ``with_connectivity``); ``fetch(start, end)`` gets bytes ``[start, end)`` of the file,
 resuming after resets and truncated responses, and stops at a deadline with what it has:
 every prefix of a GOF is a valid stream, so an abandoned download still counts.
 """
@@ -12,6 +14,7 @@ every prefix of a GOF is a valid stream, so an abandoned download still counts.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import re
 from dataclasses import dataclass
 
@@ -19,6 +22,7 @@ import aiohttp
 
 from geovideo.codec import FormatError, container
 from geovideo.codec.container import ClipHeader, GofEntry
+from geovideo.codec.source import connectivity
 
 from . import StreamError
 from .shaping import now
@@ -36,9 +40,27 @@ class RemoteClip:
     gofs: list[GofEntry]
     index_bytes: int
     first_bytes: bytes = b""  # what the first request brought beyond the index: GOF 0's start
+    pending: tuple[int, int] | None = None  # (offset, length) of a connectivity block not fetched yet
+    index: bytes = b""  # with ``pending``: header and index, zeros where the block goes
+    block_start: bytes = b""  # with ``pending``: the block's first bytes, which the first request brought
 
     def gof_seconds(self, k: int) -> float:
         return self.gofs[k].frames / self.header.frame_rate
+
+    def with_connectivity(self, block: bytes) -> RemoteClip:
+        """This clip once its pending connectivity ``block`` has come: the index checked whole
+        (its CRC covers the block); a :class:`StreamError` if it fails."""
+        if self.pending is None:
+            return self
+        at, n = self.pending
+        if len(block) != n:
+            raise StreamError(f"{self.url}: {len(block)} bytes of a {n}-byte connectivity block")
+        try:
+            header, gofs = container.parse(self.index[:at] + block + self.index[at + n :], self.size,
+                                           unpack_source=False)  # fmt: skip
+        except FormatError as e:
+            raise StreamError(f"{self.url}: {e}") from e
+        return dataclasses.replace(self, header=header, gofs=gofs, pending=None, index=b"", block_start=b"")
 
 
 class RangeFetcher:
@@ -64,13 +86,20 @@ class RangeFetcher:
         if self.session:
             await self.session.close()
 
-    async def open(self) -> RemoteClip:
-        """Header and index, validated against the file's size."""
+    async def open(self, defer_connectivity: bool = False) -> RemoteClip:
+        """Header and index, validated against the file's size. ``defer_connectivity``: a
+        connectivity block that the first request did not bring whole is left out (not that
+        of a multi-chart video, which is drawn only as the source mesh): ``pending`` says
+        where it lies, and :meth:`RemoteClip.with_connectivity` takes it in."""
         first = await self.fetch(0, FIRST_REQUEST, allow_short=True)
         try:
             length = container.header_length(first)
             if length is None:
                 raise FormatError(f"{len(first)} bytes is too short for a .gvs header")
+            if defer_connectivity and length > len(first):
+                first, deferred = await self._open_deferred(first, length)
+                if deferred is not None:
+                    return deferred
             if length > len(first):
                 first += await self.fetch(len(first), length)
             # The connectivity block is unpacked (and checked) where it is first used, by the
@@ -82,6 +111,24 @@ class RangeFetcher:
         return RemoteClip(
             self.url, size, self.etag, header, gofs, length, first[length : gofs[0].offset + gofs[0].length]
         )
+
+    async def _open_deferred(self, first: bytes, length: int) -> tuple[bytes, RemoteClip | None]:
+        """:meth:`open` without the connectivity block; None where it must be fetched (with
+        the file's first bytes as far as they were read here)."""
+        at, n, needed = container.connectivity_span(first)
+        while needed > len(first):  # a long index: on to where the block starts
+            first += await self.fetch(len(first), min(length, max(needed, 2 * len(first))))
+            at, n, needed = container.connectivity_span(first)
+        if n == 0 or at + n <= len(first):  # no block, or here already
+            return first, None
+        if len(first) < at + connectivity.FIXED.size:
+            first += await self.fetch(len(first), at + connectivity.FIXED.size)
+        if connectivity.charted(first[at:]):
+            return first, None
+        index = first[:at] + bytes(n) + await self.fetch(at + n, length)  # the KLT basis and the CRC
+        header, gofs = container.parse(index, self.size, without_connectivity=True)
+        return first, RemoteClip(self.url, self.size or length, self.etag, header, gofs, length, b"", (at, n), index,
+                                 first[at:])  # fmt: skip
 
     async def fetch(self, start: int, end: int, deadline: float | None = None, allow_short: bool = False) -> bytes:
         """Bytes ``[start, end)``; fewer if ``deadline`` (monotonic) passes first, or, with

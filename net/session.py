@@ -7,6 +7,11 @@ GOF after GOF at the clip's frame rate as soon as it holds something playable, s
 otherwise; a GOF's quality is what it held when it started playing. A clip shorter than the
 requested duration is played in a loop (GOF i of the play order is GOF i mod n of the file).
 
+A long connectivity block (the source mesh's) is left out of the first requests, so that
+play starts on the grid (``RangeFetcher.open(defer_connectivity=True)``); it is fetched in
+pieces whenever ``SOURCE_BUFFER`` seconds are buffered, and until it is whole every GOF is
+fetched, counted and shown only up to its geometry video's bytes (what the grid can use).
+
 Units as in :mod:`geovideo.net.shaping`. Memory: bytes are counted, not kept, unless a
 ``sink`` is given (the player's decode pipeline), and at most ``max_buffer`` seconds ahead.
 """
@@ -21,6 +26,8 @@ from .abr import Download, Rule, ThroughputEstimator, rms_at
 from .client import FIRST_REQUEST, RangeFetcher, RemoteClip
 from .shaping import now
 
+SOURCE_BUFFER = 2.0  # seconds of video buffered before a piece of a pending connectivity block is fetched
+
 
 @dataclass
 class PlaybackStats:
@@ -31,6 +38,7 @@ class PlaybackStats:
     shown_rms: list[float] = field(default_factory=list)
     downloads: list[Download] = field(default_factory=list)
     bytes_fetched: int = 0
+    source_s: float = math.nan  # when a deferred connectivity block was whole, from the start (nan: never)
 
     @property
     def mean_bytes(self) -> float:
@@ -50,14 +58,17 @@ class PlaybackStats:
 class Session:
     """``fetcher``: what the bytes come through, a :class:`RangeFetcher` for ``url`` unless
     given (the simulator's link, :class:`geovideo.net.simulate.SimulatedLink`, is one too);
-    ``clip``: the header and index when the caller has fetched them already (the player)."""
+    ``clip``: the header and index when the caller has fetched them already (the player);
+    ``on_source(clip)``: called with the clip once a deferred connectivity block is whole;
+    ``fetch_source`` False: never fetch it (a player drawing the grid)."""
 
     def __init__(
         self, url: str, rule: Rule, duration_s: float, sink=None, startup_wait: float = 0.8, fetcher=None,
-        clip: RemoteClip | None = None,
+        clip: RemoteClip | None = None, on_source=None, fetch_source: bool = True,
     ):  # fmt: skip
         self.url, self.rule, self.duration_s, self.sink = url, rule, duration_s, sink
-        self.fetcher, self.clip = fetcher, clip
+        self.fetcher, self.clip, self.on_source, self.fetch_source = fetcher, clip, on_source, fetch_source
+        self.block: bytearray | None = None  # a pending connectivity block's bytes so far
         self.startup_wait = startup_wait
         self.stats = PlaybackStats()
         self.held: dict[int, int] = {}  # play index -> bytes held
@@ -68,6 +79,18 @@ class Session:
 
     def _file_gof(self, clip: RemoteClip, i: int):
         return clip.gofs[i % len(clip.gofs)]
+
+    def _usable(self, clip: RemoteClip, i: int) -> tuple[int, tuple]:
+        """Play index ``i``'s bytes and breakpoints worth fetching: while the connectivity
+        block is pending, its geometry video's only (the refinement needs the block)."""
+        g = self._file_gof(clip, i)
+        if self.block is None or not clip.header.heads:
+            return g.length, g.breakpoints
+        head = clip.header.heads[i % len(clip.gofs)]
+        return head, tuple(p for p in g.breakpoints if p[0] <= head)
+
+    def _shown(self, clip: RemoteClip, i: int) -> int:
+        return min(self.held.get(i, 0), self._usable(clip, i)[0])
 
     def _playable(self, clip, i: int) -> bool:
         g, have = self._file_gof(clip, i), self.held.get(i, 0)
@@ -90,15 +113,17 @@ class Session:
 
     async def run(self) -> PlaybackStats:
         self._complete: set[int] = set()
-        t0 = now()
+        t0 = self.t0 = now()
         async with self.fetcher or RangeFetcher(self.url) as f:
             if self.clip is not None:
                 clip, f.etag, f.size = self.clip, self.clip.etag, self.clip.size
             else:
-                clip = await f.open()
+                clip = await f.open(defer_connectivity=True)
                 rest = clip.index_bytes - FIRST_REQUEST  # an index past the first request came in a second one:
                 if rest > 2 * FIRST_REQUEST:  # when long, a sample of the link (a short one is the server's burst)
                     self.estimator.add(rest, now() - t0, f.latency)
+            if clip.pending is not None:
+                self.block = bytearray(clip.block_start)
             gof_s = clip.gof_seconds(0)
             total = max(1, math.ceil(self.duration_s / gof_s))
             if clip.first_bytes and self.rule.prefix_is_playable:
@@ -125,32 +150,57 @@ class Session:
             await asyncio.sleep(0)  # let the playback clock run between requests
             due = self.playing + 1
             if 0 <= due < nxt and not self._playable(clip, due):  # stalled on a GOF cut to nothing
-                g = self._file_gof(clip, due)
-                await self._fetch(f, clip, due, min(g.length, max(4096, self.held.get(due, 0))), urgent=True)
+                usable = self._usable(clip, due)[0]
+                await self._fetch(f, clip, due, min(usable, max(4096, self.held.get(due, 0))), urgent=True)
                 continue
             buffer_s = self._buffer_s(clip, nxt)
             self.rule.on_buffer(buffer_s)
+            if self.block is not None and self.fetch_source and (buffer_s >= SOURCE_BUFFER or nxt >= total):
+                await self._fetch_block(f, clip)
+                continue
             if nxt < total and buffer_s < self.rule.max_buffer:
-                g = self._file_gof(clip, nxt)
-                want = self.rule.choose(nxt, g.length, buffer_s, self.estimator, g.breakpoints)
+                length, points = self._usable(clip, nxt)
+                want = self.rule.choose(nxt, length, buffer_s, self.estimator, points)
                 if want is not None:  # None: the rule waits for the buffer to drain
-                    await self._fetch(f, clip, nxt, max(want, self.held.get(nxt, 0)))
+                    await self._fetch(f, clip, nxt, max(min(want, length), self.held.get(nxt, 0)))
                     nxt += 1
                     continue
-            ahead = {
-                i: (self.held.get(i, 0), self._file_gof(clip, i).breakpoints) for i in range(self.playing + 2, nxt)
-            }
+            ahead = {i: (self.held.get(i, 0), self._usable(clip, i)[1]) for i in range(self.playing + 2, nxt)}
             plan = self.rule.top_up(ahead, buffer_s, self.estimator)
             if plan is None:
                 await asyncio.sleep(0.02)
             else:
                 await self._fetch(f, clip, *plan)
 
+    async def _fetch_block(self, f: RangeFetcher, clip: RemoteClip) -> None:
+        """The next piece of the pending connectivity block: about half a GOF's time of the link."""
+        assert clip.pending is not None and self.block is not None
+        at, n = clip.pending
+        piece = max(16384, int((self.estimator.estimate or 0.0) * clip.gof_seconds(0) / 16))
+        t = now()
+        data = await f.fetch(at + len(self.block), at + min(n, len(self.block) + piece))
+        self.estimator.add(len(data), now() - t, min(now() - t, f.latency))
+        self.block += data
+        if len(self.block) >= n:
+            whole = clip.with_connectivity(bytes(self.block))
+            self.block = None
+            self.stats.source_s = now() - self.t0
+            if self.on_source is not None:
+                self.on_source(whole)
+
     def _deadline(self, clip, i: int) -> float | None:
-        """When play index ``i`` starts playing, if playback runs; None before start-up."""
-        if self.play_started is None or not self.rule.prefix_is_playable:
+        """When play index ``i`` starts playing: playback runs, or will start with GOF 0 now
+        or at the latest once ``startup_wait`` is over (the clock may not have looked yet);
+        None while GOF 0 cannot play."""
+        if not self.rule.prefix_is_playable:
             return None
-        return self.gof_started + sum(clip.gof_seconds(j % len(clip.gofs)) for j in range(self.playing, i))
+        start, playing = self.gof_started, self.playing
+        if self.play_started is None:
+            if not self._playable(clip, 0):
+                return None
+            ready = self._ready_to_start(clip, self.t0)
+            start, playing = now() if ready else max(now(), self.t0 + self.startup_wait), 0
+        return start + sum(clip.gof_seconds(j % len(clip.gofs)) for j in range(playing, i))
 
     async def _fetch(self, f: RangeFetcher, clip: RemoteClip, i: int, want: int, urgent: bool = False) -> None:
         g = self._file_gof(clip, i)
@@ -183,6 +233,6 @@ class Session:
                 self.stats.stall_s += t - waited
             self.playing, self.gof_started = i, t
             g = self._file_gof(clip, i)
-            self.stats.shown_bytes.append(self.held.get(i, 0))
-            self.stats.shown_rms.append(rms_at(g.breakpoints, self.held.get(i, 0)))
+            self.stats.shown_bytes.append(self._shown(clip, i))
+            self.stats.shown_rms.append(rms_at(g.breakpoints, self._shown(clip, i)))
             await asyncio.sleep(clip.gof_seconds(i % len(clip.gofs)))

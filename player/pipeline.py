@@ -12,7 +12,8 @@ ready and never waits for a better one; :class:`PlaybackClock` turns wall time i
 ``lod`` > 0 decodes coarser frames (N/2, N/4: ``ClipDecoder.decode_gof``), without the
 post-processing, whose side information describes full-size frames. ``set_steps`` switches
 the post-processing while playing: what is stored stays on screen until its GOF has been
-decoded again with the new steps. A file with the source connectivity is also decoded at its
+decoded again with the new steps; ``set_header`` likewise takes a stream's deferred
+connectivity block in. A file with the source connectivity is also decoded at its
 vertices (``ClipDecoder.decode_source``): past the geometry video's bytes, each decode then
 carries the refinement as per-vertex offsets from the geometry image's samples.
 """
@@ -42,6 +43,7 @@ class Decoded:
     seconds: float  # how long the decode took
     steps: tuple[str, ...] = ()  # the post-processing it went through
     offsets: np.ndarray | None = None  # (t, V, 3) float32: the refinement at the source vertices, if any
+    generation: int = 0  # the header it was decoded with (DecodePipeline.set_header counts them)
 
 
 class DecodePipeline:
@@ -73,6 +75,7 @@ class DecodePipeline:
         self._playhead = 0
         self._closed = False
         self.decodes = 0  # decodes done, re-decodes included
+        self.generation = 0  # headers taken in after the first (set_header)
         self.error: BaseException | None = None
         self._cv = threading.Condition()
         self.set_steps(steps)
@@ -113,6 +116,16 @@ class DecodePipeline:
             self.post = self._processors[steps]
             self.steps = tuple(self.post.active) if self.post is not None else ()
             self._cv.notify()
+
+    def set_header(self, header: ClipHeader, steps: tuple[str, ...]) -> None:
+        """Decode with ``header`` from now on (a stream's connectivity block has come) and
+        post-process with ``steps``; the stored GOFs are decoded again, shown until then."""
+        decoder = clipmod.ClipDecoder(header, self.transform)
+        with self._cv:
+            self.header, self.decoder = header, decoder
+            self._processors.clear()
+            self.generation += 1
+        self.set_steps(steps)
 
     def set_playhead(self, i: int) -> None:
         """Play index ``i`` is on screen: what lies behind it is dropped."""
@@ -160,7 +173,7 @@ class DecodePipeline:
         self.close()
 
     # ------------------------------------------------------------ the worker
-    def _job(self) -> tuple[int, bytes] | None:
+    def _job(self) -> tuple | None:
         """The next GOF to decode: within the store's window, not decoded yet or grown by
         ``growth`` (or complete) since; the earliest first."""
         for i in range(self._playhead, self._playhead + self.capacity):
@@ -172,10 +185,11 @@ class DecodePipeline:
             if (
                 done is None
                 or done.steps != self.steps
+                or done.generation != self.generation
                 or len(held) >= self.growth * done.nbytes
                 or (complete and len(held) > done.nbytes)
             ):
-                return i, bytes(held), self.post, self.steps
+                return i, bytes(held), self.post, self.steps, self.decoder, self.generation
         return None
 
     @staticmethod
@@ -197,16 +211,16 @@ class DecodePipeline:
                         job = self._job()
                     if self._closed:
                         return
-                i, data, proc, steps = job
+                i, data, proc, steps, decoder, generation = job
                 t0 = time.perf_counter()
                 k = i % len(self.lengths)
                 offsets = None
-                if self.header.connectivity:
-                    frames, offsets, _ = self.decoder.decode_source_parts(k, data, proc, self.lod)
+                if decoder.header.connectivity:
+                    frames, offsets, _ = decoder.decode_source_parts(k, data, proc, self.lod)
                 else:
-                    frames, _ = self.decoder.decode_gof(k, data, proc, self.lod)
+                    frames, _ = decoder.decode_gof(k, data, proc, self.lod)
                 faces = self._faces(frames, proc) if self.grid_faces else None
-                d = Decoded(i, len(data), frames, faces, time.perf_counter() - t0, steps, offsets)
+                d = Decoded(i, len(data), frames, faces, time.perf_counter() - t0, steps, offsets, generation)
                 with self._cv:
                     if i >= self._playhead:
                         self._store[i] = d

@@ -94,17 +94,21 @@ class Feed:
     download failed with, ``close()`` waits for the download to end, ``stop()`` ends it.
     """
 
-    def __init__(self, source: str, bpv: float | None = None):
-        self.source, self.stream = source, is_url(source)
+    def __init__(self, source: str, bpv: float | None = None, mesh: str | None = None):
+        """``mesh`` as asked (None: the source mesh where the file has it). A stream's long
+        connectivity block is deferred unless "source" was asked for: the grid plays until
+        it has come (``arrived``), or, with "grid", it is never fetched."""
+        self.source, self.stream, self.mesh = source, is_url(source), mesh
         self._fed: set[int] = set()
         self._failed: list[BaseException] = []
         self._thread = self._session = None
+        self._arrived: list = []
         if self.stream:
             from geovideo.net.client import RangeFetcher
 
             async def header():
                 async with RangeFetcher(source) as fetcher:
-                    return await fetcher.open()
+                    return await fetcher.open(defer_connectivity=mesh != "source")
 
             self.remote = asyncio.run(header())
             self.header, self.index_bytes = self.remote.header, self.remote.index_bytes
@@ -122,8 +126,13 @@ class Feed:
         from geovideo.net.abr import EmbeddedRule
         from geovideo.net.session import Session
 
+        def arrived(clip) -> None:  # on the download thread: unpacked here, so that the display never waits
+            clip.header.source  # noqa: B018 -- a bad block is a FormatError here, raised by check()
+            self._arrived.append(clip.header)
+
         rule = EmbeddedRule(self.remote.gof_seconds(0))
-        self._session = Session(self.source, rule, seconds, sink=p.add, clip=self.remote)  # the index once
+        self._session = Session(self.source, rule, seconds, sink=p.add, clip=self.remote, on_source=arrived,
+                                fetch_source=self.mesh != "grid")  # fmt: skip
         self._loop = asyncio.new_event_loop()
         self._task = self._loop.create_task(self._session.run())
 
@@ -149,6 +158,10 @@ class Feed:
                 p.add(ahead, self.file.payload(ahead % n, self.cuts[ahead % n]))
                 self._fed.add(ahead)
         self._fed = {j for j in self._fed if j >= i}
+
+    def arrived(self):
+        """The header with its connectivity, once, when a deferred block has come; else None."""
+        return self._arrived.pop() if self._arrived else None
 
     @property
     def finished(self) -> bool:
@@ -192,17 +205,26 @@ class Target(Protocol):
 
     def idle(self, clock: PlaybackClock, p: DecodePipeline, i: int, j: int, d) -> None: ...
 
+    def use_source(self, h, steps: tuple[str, ...]) -> None: ...
+
 
 def run(feed: Feed, p: DecodePipeline, target: Target, frames: int, stats: PlayStats, seconds: float = 0.0,
-        skip_late: bool = False, progress=None) -> None:  # fmt: skip
+        skip_late: bool = False, progress=None, source_steps: tuple[str, ...] | None = None) -> None:  # fmt: skip
     """The playback loop, for every target: ``frames`` frames (a stream waited on: frames of
     clip time; a window: 0 is no limit, and a stream stops after ``seconds``), each frame's
     best decode from ``p`` as ``feed`` brings the bytes, stalls held on the clock and counted
-    in ``stats``; ``skip_late``: a target that waits drops the frames the clock has passed."""
+    in ``stats``; ``skip_late``: a target that waits drops the frames the clock has passed.
+    When a stream's deferred connectivity block comes, the source mesh is decoded and drawn
+    from then on, post-processed with ``source_steps``."""
     h = feed.header
     clock = PlaybackClock(h.frame_rate)
     n, shown, stalled_at = 0, None, None  # the next frame (when waiting); what is on screen; since when nothing is
     while target.running():
+        arrived = feed.arrived()
+        if arrived is not None and source_steps is not None:
+            target.use_source(arrived, source_steps)
+            p.grid_faces = False
+            p.set_header(arrived, source_steps)
         target.poll(clock, p, feed)
         if target.waits:
             if n >= frames:
@@ -291,6 +313,9 @@ class PngTarget:
     def idle(self, clock, p, i, j, d) -> None:
         pass
 
+    def use_source(self, h, steps) -> None:
+        self.h, self.mesh = h, "source"
+
 
 def play(
     source: str,
@@ -314,8 +339,9 @@ def play(
     is written, late ones late, unless ``skip_late`` drops those drawing left behind (they
     are counted in ``skipped``)."""
     out.mkdir(parents=True, exist_ok=True)
-    feed = Feed(source, bpv)
+    feed = Feed(source, bpv, mesh)
     h = feed.header
+    source_steps = (default_steps("source", lod) if steps is None else steps) if mesh is None else None
     mesh = pick_mesh(h, mesh, drawing=True)
     steps = default_steps(mesh, lod) if steps is None else steps
     stats = PlayStats()
@@ -323,7 +349,7 @@ def play(
     try:
         with DecodePipeline(h, feed.lengths, transform, steps, lod=lod, grid_faces=mesh == "grid") as p:
             feed.start(p, frames / h.frame_rate + 1.0)
-            run(feed, p, target, frames, stats, skip_late=skip_late, progress=progress)
+            run(feed, p, target, frames, stats, skip_late=skip_late, progress=progress, source_steps=source_steps)
             feed.close()
     finally:
         target.renderer.release()

@@ -147,6 +147,11 @@ class WindowTarget:
             self.last = render.read_pixels(self.ctx.screen)
         self.glfw.swap_buffers(self.win)
 
+    def use_source(self, h, steps) -> None:
+        self.h = h
+        self.state.mesh, self.state.steps, self.state.can_toggle_mesh = "source", tuple(steps), True
+        self.state.changed = True
+
     def idle(self, clock: PlaybackClock, p: DecodePipeline, i: int, j: int, d) -> None:
         now = time.monotonic()
         if now - self.title_at > 0.5:
@@ -176,8 +181,9 @@ def run(
     file (0: no limit), or a stream has played ``frames`` frames of clip time (0: ``seconds``),
     as headless playback counts them: drawing slower than the clip skips frames, and the
     stream brings only what was asked for; ``screenshot``: a PNG path for the last picture."""
-    feed = Feed(source, bpv)
+    feed = Feed(source, bpv, mesh)
     h = feed.header
+    source_steps = (default_steps("source", lod) if steps is None else steps) if mesh is None else None
     mesh = pick_mesh(h, mesh, drawing=True)
     steps = default_steps(mesh, lod) if steps is None else steps
     name = source.rsplit("/", 1)[-1]
@@ -193,7 +199,7 @@ def run(
     try:
         with DecodePipeline(h, feed.lengths, transform, steps, lod=lod, grid_faces=mesh == "grid") as p:
             feed.start(p, seconds + 1.0)
-            play.run(feed, p, target, frames, stats, seconds)
+            play.run(feed, p, target, frames, stats, seconds, source_steps=source_steps)
             feed.stop()
         if screenshot is not None and target.last is not None:
             render.save_png(screenshot, target.last)

@@ -43,3 +43,17 @@ def converted(creature):
     from geovideo.codec import geometry_video
 
     return geometry_video.convert(creature, 64, cut_rounds=4)
+
+
+@pytest.fixture(scope="session")
+def source_clip():
+    """A .gvs, as bytes, that carries the source connectivity: a synthetic creature (642
+    vertices, 24 frames) on a 32 x 32 grid in GOFs of 8, with its refinement."""
+    from geovideo.codec import encode, geometry_video, mesh
+    from geovideo.codec.mesh import synthetic
+    from geovideo.codec.transform import NumpyTransform
+
+    v, f = synthetic.creature(24, 3)
+    gv = geometry_video.convert(mesh.Sequence(v, f), 32, cut_rounds=2)
+    return encode.encode_clip(gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform(),
+                              source=encode.Source(gv.connectivity, gv.positions, 14))  # fmt: skip

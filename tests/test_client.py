@@ -251,3 +251,30 @@ def test_a_stalled_response_is_abandoned_at_the_deadline(folder):
     finally:
         sock.close()
     assert got == data[100:1100] and elapsed < 2
+
+
+def test_open_can_leave_a_long_connectivity_block_for_later(source_clip, tmp_path, monkeypatch):
+    import geovideo.net.client as client
+    from geovideo.codec import container
+
+    monkeypatch.setattr(client, "FIRST_REQUEST", 256)  # the block then lies past the first request
+    (tmp_path / "s.gvs").write_bytes(source_clip)
+    full, _ = container.parse(source_clip)
+
+    async def go(defer):
+        with BackgroundServer(Server(tmp_path)) as url:
+            async with RangeFetcher(url + "/s.gvs") as f:
+                return await f.open(defer_connectivity=defer), f.bytes_received
+
+    (clip, got), (whole, got_whole) = run(go(True)), run(go(False))
+    at, n = clip.pending
+    assert whole.pending is None and whole.header.connectivity == full.connectivity
+    assert clip.header.connectivity == b"" and clip.header.heads == full.heads and clip.first_bytes == b""
+    assert got < got_whole and source_clip[at : at + len(clip.block_start)] == clip.block_start
+    assert clip.with_connectivity(source_clip[at : at + n]).header == full
+    bad = bytearray(source_clip[at : at + n])
+    bad[n // 2] ^= 1
+    with pytest.raises(StreamError, match="CRC"):
+        clip.with_connectivity(bytes(bad))
+    monkeypatch.setattr(client.connectivity, "charted", lambda head: True)  # a multi-chart video waits for it
+    assert run(go(True))[0].pending is None

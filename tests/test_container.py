@@ -198,3 +198,21 @@ def test_random_mutations_raise_format_error_or_parse(stream, data):
             continue
         assert frames.shape == (g.frames, header.height, header.width, 3)
         assert np.all(np.isfinite(frames))
+
+
+def test_the_connectivity_block_can_be_left_out_and_checked_later(source_clip, stream):
+    data = source_clip
+    length = container.header_length(data)
+    at, n, needed = container.connectivity_span(data[:length])
+    assert needed == 0 and n > 0 and at + n < length
+    for cut in range(container.HEADER.size, at):  # too short to tell: it says how much more it needs
+        got = container.connectivity_span(data[:cut])
+        assert got == (at, n, 0) or got[2] > cut
+    assert container.connectivity_span(stream[:200]) == (0, 0, 0)  # no block
+    full, gofs = container.parse(data[:length])
+    without = data[:at] + bytes(n) + data[at + n : length]
+    h, g = container.parse(without, without_connectivity=True)
+    assert h.connectivity == b"" and h.heads == full.heads and h.refine_step == full.refine_step and g == gofs
+    assert h.side == full.side and h.temporal_basis == full.temporal_basis
+    with pytest.raises(FormatError, match="CRC"):  # the zeros are not the block: a whole parse says so
+        container.parse(without)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from geovideo.codec import encode_clip
+from geovideo.codec import container, encode_clip
 from geovideo.codec.mesh import synthetic
 from geovideo.codec.transform import NumpyTransform
 from geovideo.net.server import BackgroundServer, Server
@@ -57,3 +57,29 @@ def test_skip_late_drops_only_frames_drawing_left_behind(player, folder, tmp_pat
                             skip_late=True)  # fmt: skip
     names = sorted(f.name for f in tmp_path.glob("frame_*.png"))
     assert stats.frames == len(names) and stats.frames + stats.skipped == 24
+
+
+def test_a_stream_plays_the_grid_until_its_connectivity_comes_then_the_source_mesh(
+    player, source_clip, tmp_path, monkeypatch
+):
+    import geovideo.net.client as client
+
+    monkeypatch.setattr(client, "FIRST_REQUEST", 256)  # the block then lies past the first request
+    switched = []
+    use_source = player.PngTarget.use_source
+    monkeypatch.setattr(player.PngTarget, "use_source", lambda t, h, steps: (switched.append((t.mesh, steps)),
+                                                                             use_source(t, h, steps)))  # fmt: skip
+    (tmp_path / "clips").mkdir()
+    (tmp_path / "clips" / "s.gvs").write_bytes(source_clip)
+    with BackgroundServer(Server(tmp_path / "clips", Schedule.constant(2e6))) as url:
+        stats = player.play(url + "/s.gvs", tmp_path / "out", 48, None, transform=NumpyTransform(), width=64,
+                            height=48)  # fmt: skip
+        assert switched == [("grid", ("stitch",))]  # from the grid to the source mesh, stitched
+    log: list[str] = []
+    with BackgroundServer(Server(tmp_path / "clips", Schedule.constant(2e6), log=log.append)) as url:
+        stats_grid = player.play(url + "/s.gvs", tmp_path / "grid", 24, None, transform=NumpyTransform(), width=64,
+                                 height=48, mesh="grid")  # fmt: skip
+    at, n, _ = container.connectivity_span(source_clip)
+    starts = [int(line.split("range=bytes=")[1].split("-")[0]) for line in log if "range=bytes=" in line]
+    assert stats.frames == 48 and stats.stalls == 0 and len(switched) == 1
+    assert stats_grid.frames == 24 and starts and not any(at < s < at + n for s in starts)  # the grid: never fetched

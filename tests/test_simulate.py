@@ -92,3 +92,16 @@ def test_simulated_sessions_play_through_and_repeat_exactly(data, make):
     assert len(a.shown_bytes) == math.ceil(12.0 / GOF_S) and all(n > 0 for n in a.shown_bytes)
     assert 0 < a.startup_s < 1.0
     assert a.bytes_fetched <= 3e6 * 12 / 8  # never more than the link carried
+
+
+def test_a_deferred_connectivity_block_comes_after_start_up(source_clip, monkeypatch):
+    import geovideo.net.client as client
+    from geovideo.codec import container
+
+    monkeypatch.setattr(client, "FIRST_REQUEST", 256)
+    h, gofs = container.parse(source_clip)
+    stats = simulate(source_clip, EmbeddedRule(8 / 30), Schedule.constant(1e6), 8.0)
+    assert stats.startup_s < stats.source_s < 8.0 and stats.stalls == 0
+    shown_before = [k for k in range(len(stats.shown_bytes)) if stats.startup_s + k * 8 / 30 < stats.source_s]
+    assert shown_before and all(stats.shown_bytes[k] <= h.heads[k % len(gofs)] for k in shown_before)
+    assert max(stats.shown_bytes) > max(h.heads)  # and the refinement after it

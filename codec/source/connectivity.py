@@ -219,6 +219,13 @@ def _split(data: bytes) -> tuple[tuple, list[bytes]]:
     return fixed, streams
 
 
+def charted(head: bytes) -> bool:
+    """Whether a block holds a chart layout (a multi-chart video), from its first ``FIXED.size`` bytes."""
+    if len(head) < FIXED.size:
+        raise FormatError("connectivity block: too short for its fixed fields")
+    return bool(FIXED.unpack_from(head)[5] & 2)
+
+
 def tiles(data: bytes, size: int) -> np.ndarray | None:
     """The chart tiles of a block (None for a one-chart video), checked, without decoding
     the faces: what a player needs before it knows how to draw the file."""
