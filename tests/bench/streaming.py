@@ -18,6 +18,11 @@ log-linear between, mu = q(top rung) - q(bottom rung). Without --meshes, the ind
 estimates stand in. Defaults: an elephant-gallop encode (512^2, cached in --cache) and
 ../shared/data/traces.
 
+Play starts on the grid: a long connectivity block (the source mesh's) is fetched after
+start-up (``source``: when it was whole), and GOFs shown before it count at their geometry
+video's bytes, on the same table (the source mesh sampled from those bytes; the grid shown
+then differs from it by the remeshing, which the table does not see).
+
 ``--load N``: N concurrent connections asking random single ranges of 10-200 KB of the clip,
 from nginx and from ``geovideo serve`` (1 and 2 workers) on the same file, one after the
 other on the same machine (needs wrk and nginx).
@@ -108,7 +113,7 @@ def play_real_time(clip: Path, trace: Path, rule, seconds: float):
 def row(trace: str, client: str, stats, quality: Quality, mu: float) -> dict:
     terms = qoe(stats.shown_bytes, stats.stall_s, stats.startup_s, quality, mu)
     return {"trace": trace, "client": client, **terms, "stalls": stats.stalls, "stall_s": stats.stall_s,
-            "startup_s": stats.startup_s, "bytes": stats.bytes_fetched}  # fmt: skip
+            "startup_s": stats.startup_s, "source_s": stats.source_s, "bytes": stats.bytes_fetched}  # fmt: skip
 
 
 def summarize(rows: list[dict]) -> None:
@@ -143,6 +148,12 @@ def summarize(rows: list[dict]) -> None:
           f"mean QoE {100 * (means['ours'] / means[best] - 1):+.1f}% against the best baseline ({best}); "
           f"stalls and stall seconds <= every baseline's on {calm}/{len(traces)} traces; "
           f"start-up at most {max(by[t, 'ours']['startup_s'] for t in traces):.2f} s")  # fmt: skip
+    source = [by[t, "ours"]["source_s"] for t in traces]
+    if any(math.isfinite(x) for x in source):
+        came = sorted(x for x in source if math.isfinite(x))
+        print(f"ours' source mesh (its connectivity block, fetched after start-up): from "
+              f"{statistics.median(came):.2f} s (median), at most {came[-1]:.2f} s, "
+              f"on {len(came)}/{len(traces)} traces")  # fmt: skip
 
 
 WRK_SCRIPT = """
@@ -293,7 +304,7 @@ def main() -> None:
               f"quality {source}; ladder {', '.join(f'{r / 1e6:g}' for r in rungs.ladder)} Mbit/s, "
               f"q {bottom:.1f}..{top:.1f} dB, mu {mu:.1f} per second")  # fmt: skip
         print(f"{'trace':18s} {'client':10s} {'QoE':>8s} {'q dB':>6s} {'switch':>7s} {'stalls':>6s} {'stall s':>7s} "
-              f"{'start s':>7s} {'MB':>6s} {'run s':>6s}")  # fmt: skip
+              f"{'start s':>7s} {'source':>6s} {'MB':>6s} {'run s':>6s}")  # fmt: skip
     clients = [c for c in args.clients.split(",") if c]
     rows = []
     for path in paths:
@@ -309,8 +320,8 @@ def main() -> None:
             r = row(path.stem, c, stats, quality, mu)
             rows.append(r)
             print(f"{path.stem:18s} {c:10s} {r['qoe']:8.0f} {r['mean_quality']:6.2f} {r['switch_penalty']:7.1f} "
-                  f"{r['stalls']:6d} {r['stall_s']:7.2f} {r['startup_s']:7.2f} {r['bytes'] / 1e6:6.2f} "
-                  f"{time.perf_counter() - t0:6.1f}", flush=True)  # fmt: skip
+                  f"{r['stalls']:6d} {r['stall_s']:7.2f} {r['startup_s']:7.2f} {r['source_s']:6.2f} "
+                  f"{r['bytes'] / 1e6:6.2f} {time.perf_counter() - t0:6.1f}", flush=True)  # fmt: skip
     if rows:
         summarize(rows)
     if args.json:
