@@ -9,8 +9,9 @@ requested duration is played in a loop (GOF i of the play order is GOF i mod n o
 
 A long connectivity block (the source mesh's) is left out of the first requests, so that
 play starts on the grid (``RangeFetcher.open(defer_connectivity=True)``); it is fetched in
-pieces whenever ``SOURCE_BUFFER`` seconds are buffered, and until it is whole every GOF is
-fetched, counted and shown only up to its geometry video's bytes (what the grid can use).
+pieces whenever ``SOURCE_BUFFER`` seconds are buffered, or right after a GOF whose budget
+its geometry video could not use up, and until it is whole every GOF is fetched, counted
+and shown only up to its geometry video's bytes (what the grid can use).
 
 Units as in :mod:`geovideo.net.shaping`. Memory: bytes are counted, not kept, unless a
 ``sink`` is given (the player's decode pipeline), and at most ``max_buffer`` seconds ahead.
@@ -146,6 +147,7 @@ class Session:
 
     async def _downloads(self, f: RangeFetcher, clip: RemoteClip, total: int) -> None:
         nxt = 0  # the next GOF, in play order, not fetched yet
+        capped = False  # the last GOF was cut to its geometry video: the block's turn next
         while self.playing < total - 1:
             await asyncio.sleep(0)  # let the playback clock run between requests
             due = self.playing + 1
@@ -155,14 +157,18 @@ class Session:
                 continue
             buffer_s = self._buffer_s(clip, nxt)
             self.rule.on_buffer(buffer_s)
-            if self.block is not None and self.fetch_source and (buffer_s >= SOURCE_BUFFER or nxt >= total):
+            if self.block is not None and self.fetch_source and (buffer_s >= SOURCE_BUFFER or nxt >= total or capped):
                 await self._fetch_block(f, clip)
+                capped = False
                 continue
             if nxt < total and buffer_s < self.rule.max_buffer:
                 length, points = self._usable(clip, nxt)
                 want = self.rule.choose(nxt, length, buffer_s, self.estimator, points)
                 if want is not None:  # None: the rule waits for the buffer to drain
                     await self._fetch(f, clip, nxt, max(min(want, length), self.held.get(nxt, 0)))
+                    # the link affords bytes that need the block: its turn next (a ladder's segment,
+                    # played only whole and never cut at its deadline, would risk a stall behind it)
+                    capped = self.rule.prefix_is_playable and want >= length < self._file_gof(clip, nxt).length
                     nxt += 1
                     continue
             ahead = {i: (self.held.get(i, 0), self._usable(clip, i)[1]) for i in range(self.playing + 2, nxt)}

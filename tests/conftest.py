@@ -46,14 +46,30 @@ def converted(creature):
 
 
 @pytest.fixture(scope="session")
-def source_clip():
-    """A .gvs, as bytes, that carries the source connectivity: a synthetic creature (642
-    vertices, 24 frames) on a 32 x 32 grid in GOFs of 8, with its refinement."""
-    from geovideo.codec import encode, geometry_video, mesh
+def source_video():
+    """A synthetic creature (642 vertices, 24 frames) as a 32 x 32 geometry video."""
+    from geovideo.codec import geometry_video, mesh
     from geovideo.codec.mesh import synthetic
-    from geovideo.codec.transform import NumpyTransform
 
     v, f = synthetic.creature(24, 3)
-    gv = geometry_video.convert(mesh.Sequence(v, f), 32, cut_rounds=2)
+    return geometry_video.convert(mesh.Sequence(v, f), 32, cut_rounds=2)
+
+
+def _encoded(gv, precision) -> bytes:
+    from geovideo.codec import encode
+    from geovideo.codec.transform import NumpyTransform
+
     return encode.encode_clip(gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform(),
-                              source=encode.Source(gv.connectivity, gv.positions, 14))  # fmt: skip
+                              source=encode.Source(gv.connectivity, gv.positions, precision))  # fmt: skip
+
+
+@pytest.fixture(scope="session")
+def source_clip(source_video):
+    """Its .gvs, as bytes, with the source connectivity and a refinement (most of each GOF)."""
+    return _encoded(source_video, 14)
+
+
+@pytest.fixture(scope="session")
+def source_clip_unrefined(source_video):
+    """The same with the source connectivity but no refinement: every GOF is geometry video."""
+    return _encoded(source_video, None)

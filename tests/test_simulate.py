@@ -94,14 +94,26 @@ def test_simulated_sessions_play_through_and_repeat_exactly(data, make):
     assert a.bytes_fetched <= 3e6 * 12 / 8  # never more than the link carried
 
 
-def test_a_deferred_connectivity_block_comes_after_start_up(source_clip, monkeypatch):
+def test_a_deferred_connectivity_block_comes_when_the_bytes_it_unlocks_are_affordable(source_clip, monkeypatch):
     import geovideo.net.client as client
     from geovideo.codec import container
 
-    monkeypatch.setattr(client, "FIRST_REQUEST", 256)
+    monkeypatch.setattr(client, "FIRST_REQUEST", 256)  # the block then lies past the first request
     h, gofs = container.parse(source_clip)
+    assert all(a < g.length for a, g in zip(h.heads, gofs))  # a refinement follows each GOF's geometry video
     stats = simulate(source_clip, EmbeddedRule(8 / 30), Schedule.constant(1e6), 8.0)
-    assert stats.startup_s < stats.source_s < 8.0 and stats.stalls == 0
-    shown_before = [k for k in range(len(stats.shown_bytes)) if stats.startup_s + k * 8 / 30 < stats.source_s]
-    assert shown_before and all(stats.shown_bytes[k] <= h.heads[k % len(gofs)] for k in shown_before)
-    assert max(stats.shown_bytes) > max(h.heads)  # and the refinement after it
+    # GOF 0 was cut to its geometry video, which the link could more than afford: the block came next
+    assert stats.stalls == 0 and stats.shown_bytes[0] <= h.heads[0] and stats.source_s < stats.startup_s + 8 / 30
+    assert min(stats.shown_bytes[2:]) > max(h.heads)  # the refinement from then on
+
+
+def test_a_deferred_connectivity_block_waits_for_a_buffer_otherwise(source_clip_unrefined, monkeypatch):
+    import geovideo.net.client as client
+    from geovideo.net import session
+
+    monkeypatch.setattr(client, "FIRST_REQUEST", 256)
+    stats = simulate(source_clip_unrefined, EmbeddedRule(8 / 30), Schedule.constant(1e6), 8.0)
+    assert stats.stalls == 0 and stats.startup_s < stats.source_s < 8.0  # after start-up, nothing cut for it
+    monkeypatch.setattr(session, "SOURCE_BUFFER", 2 * session.SOURCE_BUFFER)
+    later = simulate(source_clip_unrefined, EmbeddedRule(8 / 30), Schedule.constant(1e6), 8.0)
+    assert later.source_s > stats.source_s + 0.5  # it waited for the longer buffer
