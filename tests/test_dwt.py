@@ -231,3 +231,20 @@ def test_a_coarser_level_of_detail_is_the_surface_at_every_other_pixel(shape, cl
         np.testing.assert_allclose(cl_transform.inverse(coeffs, plan, lod=lod), coarse, atol=1e-4)
     with pytest.raises(ValueError, match="outside 0..4"):
         dwt.inverse(coeffs, plan, 5)
+
+
+def test_the_reference_goes_an_image_and_a_few_rows_at_a_time_with_the_whole_arrays_arithmetic(rng):
+    # The reference transform works on one image (spatially) or a few rows (along time) at a
+    # time to keep its temporaries small; the lifting is elementwise, so every bit must match
+    # the same steps on the whole array.
+    x = rng.normal(size=(3, 9, 37, 45))
+    whole = x.copy()
+    for a, b in zip(dwt.band_lengths(37, 3)[:-1], dwt.band_lengths(45, 3)[:-1]):
+        whole[..., :a, :b] = dwt.cdf97_forward_1d(whole[..., :a, :b])
+        whole[..., :a, :b] = np.swapaxes(dwt.cdf97_forward_1d(np.swapaxes(whole[..., :a, :b], -1, -2)), -1, -2)
+    parts = x.copy()
+    dwt._spatial(parts, 3, inverse=False)
+    assert np.array_equal(parts, whole)
+    plan = dwt.Plan.for_shape(9, 37, 45, 3, 2, "cdf97")
+    along = dwt._multilevel(x, 1, 2, dwt.cdf97_forward_1d)
+    assert np.array_equal(plan._time(x, inverse=False), along)

@@ -302,24 +302,53 @@ class Plan:
         ``(T, T)``."""
         return _klt_matrix(self.temporal_basis, self.frames, inverse)
 
-    def _time(self, x: np.ndarray, inverse: bool) -> np.ndarray:
+    def _time(self, x: np.ndarray, inverse: bool, dtype=np.float64) -> np.ndarray:
+        """The transform along time of ``x (3, T, H, W)``, a new array of ``dtype``. A lifting
+        filter runs on ``TIME_ROWS`` rows at a time: the same arithmetic as on the whole
+        array (it is elementwise across rows), with a few rows' temporaries."""
         if self.temporal_filter == "klt":
-            return _along_time(x, self.temporal_matrix(inverse))
+            return _along_time(x, self.temporal_matrix(inverse)).astype(dtype)
         steps = {"haar": (haar_forward_1d, haar_inverse_1d), "cdf97": (cdf97_forward_1d, cdf97_inverse_1d)}
         multilevel = _multilevel_inverse if inverse else _multilevel
-        return multilevel(x, 1, self.temporal_levels, steps[self.temporal_filter][inverse])
+        out = np.empty(x.shape, dtype)
+        for r in range(0, x.shape[2], TIME_ROWS):
+            rows = x[:, :, r : r + TIME_ROWS]
+            out[:, :, r : r + TIME_ROWS] = multilevel(
+                rows, 1, self.temporal_levels, steps[self.temporal_filter][inverse]
+            )
+        return out
 
 
 def forward(gof: np.ndarray, plan: Plan) -> np.ndarray:
     """``(3, T, H, W)`` samples -> ``(3, T, H, W)`` float32 energy-preserving coefficients."""
     if gof.shape != plan.shape:
         raise ValueError(f"GOF shape {gof.shape} does not match the plan's {plan.shape}")
-    x = np.array(plan._time(gof, inverse=False), dtype=np.float64)
-    h, w = x.shape[2], x.shape[3]
-    for hl, wl in zip(band_lengths(h, plan.spatial_levels)[:-1], band_lengths(w, plan.spatial_levels)[:-1]):
-        x[..., :hl, :wl] = cdf97_forward_1d(x[..., :hl, :wl])
-        x[..., :hl, :wl] = np.swapaxes(cdf97_forward_1d(np.swapaxes(x[..., :hl, :wl], -1, -2)), -1, -2)
-    return (x * plan.weights() * plan.temporal_weights()[:, None, None]).astype(np.float32)
+    x = plan._time(gof, inverse=False)
+    _spatial(x, plan.spatial_levels, inverse=False)
+    x *= plan.weights()
+    x *= plan.temporal_weights()[:, None, None]
+    return x.astype(np.float32)
+
+
+TIME_ROWS = 16  # image rows per pass of a lifting filter along time
+
+
+def _spatial(x: np.ndarray, levels: int, inverse: bool, lod: int = 0) -> None:
+    """The 2D CDF 9/7 levels of ``x (..., H, W)``, float64, in place: rows then columns per
+    level, coarse levels last (inverse: the reverse, the ``lod`` finest left out). One image
+    at a time: the same arithmetic as on the whole array, with one image's temporaries."""
+    h, w = x.shape[-2:]
+    bands = list(zip(band_lengths(h, levels)[:-1], band_lengths(w, levels)[:-1]))
+    assert x.flags.c_contiguous  # so that the images below are views of x
+    for image in x.reshape(-1, h, w):
+        if inverse:
+            for a, b in reversed(bands[lod:]):
+                image[:a, :b] = cdf97_inverse_1d(image[:a, :b].T).T
+                image[:a, :b] = cdf97_inverse_1d(image[:a, :b])
+        else:
+            for a, b in bands:
+                image[:a, :b] = cdf97_forward_1d(image[:a, :b])
+                image[:a, :b] = cdf97_forward_1d(image[:a, :b].T).T
 
 
 def lod_shape(plan: Plan, lod: int) -> tuple[int, int]:
@@ -347,11 +376,10 @@ def inverse(coeffs: np.ndarray, plan: Plan, lod: int = 0) -> np.ndarray:
     if coeffs.shape != plan.shape:
         raise ValueError(f"coefficient shape {coeffs.shape} does not match the plan's {plan.shape}")
     hl, wl = lod_shape(plan, lod)
-    x = coeffs.astype(np.float64) / plan.weights() / plan.temporal_weights()[:, None, None]
-    h, w = x.shape[2], x.shape[3]
-    levels = list(zip(band_lengths(h, plan.spatial_levels)[:-1], band_lengths(w, plan.spatial_levels)[:-1]))
-    for a, b in reversed(levels[lod:]):
-        x[..., :a, :b] = np.swapaxes(cdf97_inverse_1d(np.swapaxes(x[..., :a, :b], -1, -2)), -1, -2)
-        x[..., :a, :b] = cdf97_inverse_1d(x[..., :a, :b])
-    x = x[..., :hl, :wl] / lod_gain(lod)
-    return plan._time(x, inverse=True).astype(np.float32)
+    x = coeffs.astype(np.float64)
+    x /= plan.weights()
+    x /= plan.temporal_weights()[:, None, None]
+    _spatial(x, plan.spatial_levels, inverse=True, lod=lod)
+    if lod:
+        x = x[..., :hl, :wl] / lod_gain(lod)
+    return plan._time(x, inverse=True, dtype=np.float32)
