@@ -245,6 +245,9 @@ def test_the_reference_goes_an_image_and_a_few_rows_at_a_time_with_the_whole_arr
     parts = x.copy()
     dwt._spatial(parts, 3, inverse=False)
     assert np.array_equal(parts, whole)
+    strided = np.swapaxes(np.swapaxes(x, 0, 1).copy(), 0, 1)  # the same values, not C-contiguous
+    dwt._spatial(strided, 3, inverse=False)
+    assert not strided.flags.c_contiguous and np.array_equal(strided, whole)
     plan = dwt.Plan.for_shape(9, 37, 45, 3, 2, "cdf97")
     along = dwt._multilevel(x, 1, 2, dwt.cdf97_forward_1d)
     assert np.array_equal(plan._time(x, inverse=False), along)

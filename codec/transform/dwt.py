@@ -307,7 +307,7 @@ class Plan:
         filter runs on ``TIME_ROWS`` rows at a time: the same arithmetic as on the whole
         array (it is elementwise across rows), with a few rows' temporaries."""
         if self.temporal_filter == "klt":
-            return _along_time(x, self.temporal_matrix(inverse)).astype(dtype)
+            return _along_time(x, self.temporal_matrix(inverse)).astype(dtype, copy=False)
         steps = {"haar": (haar_forward_1d, haar_inverse_1d), "cdf97": (cdf97_forward_1d, cdf97_inverse_1d)}
         multilevel = _multilevel_inverse if inverse else _multilevel
         out = np.empty(x.shape, dtype)
@@ -339,8 +339,8 @@ def _spatial(x: np.ndarray, levels: int, inverse: bool, lod: int = 0) -> None:
     at a time: the same arithmetic as on the whole array, with one image's temporaries."""
     h, w = x.shape[-2:]
     bands = list(zip(band_lengths(h, levels)[:-1], band_lengths(w, levels)[:-1]))
-    assert x.flags.c_contiguous  # so that the images below are views of x
-    for image in x.reshape(-1, h, w):
+    for index in np.ndindex(x.shape[:-2]):
+        image = x[index]  # a view, whatever the layout
         if inverse:
             for a, b in reversed(bands[lod:]):
                 image[:a, :b] = cdf97_inverse_1d(image[:a, :b].T).T
