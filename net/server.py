@@ -412,8 +412,7 @@ class _Connection(asyncio.Protocol):
         if self.server.latency or self.bucket is not None:
             self._start(self._answer_later(request, t0))
             return
-        reply = self.server.reply(request)
-        reply.close = not request.keep_alive
+        reply = self._reply(request)
         if reply.fd >= 0 and reply.send_body and reply.length > WHOLE:
             self._start(self._send(request, reply, t0))
             return
@@ -426,6 +425,11 @@ class _Connection(asyncio.Protocol):
         self._write(reply.head(request.version), body)
         self._done(request, reply, t0, short=reply.send_body and len(body) < reply.content_length)
 
+    def _reply(self, request: Request) -> Reply:
+        reply = self.server.reply(request)
+        reply.close = not request.keep_alive
+        return reply
+
     def _start(self, coro) -> None:
         self.busy = True
         self.task = self.loop.create_task(coro)
@@ -433,9 +437,7 @@ class _Connection(asyncio.Protocol):
     async def _answer_later(self, request: Request, t0: float) -> None:
         if self.server.latency:
             await asyncio.sleep(self.server.latency)
-        reply = self.server.reply(request)
-        reply.close = not request.keep_alive
-        await self._send(request, reply, t0)
+        await self._send(request, self._reply(request), t0)
 
     async def _send(self, request: Request, reply: Reply, t0: float) -> None:
         """Write ``reply``, its body in chunks as the client and the pacing allow; then go on."""

@@ -9,9 +9,10 @@ requested duration is played in a loop (GOF i of the play order is GOF i mod n o
 
 A long connectivity block (the source mesh's) is left out of the first requests, so that
 play starts on the grid (``RangeFetcher.open(defer_connectivity=True)``); it is fetched in
-pieces whenever ``SOURCE_BUFFER`` seconds are buffered, or right after a GOF whose budget
-its geometry video could not use up, and until it is whole every GOF is fetched, counted
-and shown only up to its geometry video's bytes (what the grid can use).
+pieces whenever ``SOURCE_BUFFER`` seconds are buffered or, with a rule that cuts GOFs at
+their deadlines (ours), right after a GOF whose budget its geometry video could not use up;
+until it is whole, every GOF is fetched, counted and shown only up to its geometry video's
+bytes (what the grid can use).
 
 Units as in :mod:`geovideo.net.shaping`. Memory: bytes are counted, not kept, unless a
 ``sink`` is given (the player's decode pipeline), and at most ``max_buffer`` seconds ahead.

@@ -52,6 +52,15 @@ def default_steps(mesh: str, lod: int = 0) -> tuple[str, ...]:
     return ("stitch",) if mesh == "source" else ("stitch", "smooth")
 
 
+def source_steps(mesh: str | None, steps: tuple[str, ...] | None, lod: int = 0) -> tuple[str, ...] | None:
+    """The post-processing to turn to once a stream's deferred connectivity block has come:
+    ``steps`` as asked, else the source mesh's default; None where a mesh was asked for
+    (the player keeps drawing that one)."""
+    if mesh is not None:
+        return None
+    return default_steps("source", lod) if steps is None else steps
+
+
 def is_url(source: str) -> bool:
     return source.startswith(("http://", "https://"))
 
@@ -341,7 +350,7 @@ def play(
     out.mkdir(parents=True, exist_ok=True)
     feed = Feed(source, bpv, mesh)
     h = feed.header
-    source_steps = (default_steps("source", lod) if steps is None else steps) if mesh is None else None
+    turn = source_steps(mesh, steps, lod)
     mesh = pick_mesh(h, mesh, drawing=True)
     steps = default_steps(mesh, lod) if steps is None else steps
     stats = PlayStats()
@@ -349,7 +358,7 @@ def play(
     try:
         with DecodePipeline(h, feed.lengths, transform, steps, lod=lod, grid_faces=mesh == "grid") as p:
             feed.start(p, frames / h.frame_rate + 1.0)
-            run(feed, p, target, frames, stats, skip_late=skip_late, progress=progress, source_steps=source_steps)
+            run(feed, p, target, frames, stats, skip_late=skip_late, progress=progress, source_steps=turn)
             feed.close()
     finally:
         target.renderer.release()

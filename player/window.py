@@ -183,7 +183,7 @@ def run(
     stream brings only what was asked for; ``screenshot``: a PNG path for the last picture."""
     feed = Feed(source, bpv, mesh)
     h = feed.header
-    source_steps = (default_steps("source", lod) if steps is None else steps) if mesh is None else None
+    turn = play.source_steps(mesh, steps, lod)
     mesh = pick_mesh(h, mesh, drawing=True)
     steps = default_steps(mesh, lod) if steps is None else steps
     name = source.rsplit("/", 1)[-1]
@@ -199,7 +199,7 @@ def run(
     try:
         with DecodePipeline(h, feed.lengths, transform, steps, lod=lod, grid_faces=mesh == "grid") as p:
             feed.start(p, seconds + 1.0)
-            play.run(feed, p, target, frames, stats, seconds, source_steps=source_steps)
+            play.run(feed, p, target, frames, stats, seconds, source_steps=turn)
             feed.stop()
         if screenshot is not None and target.last is not None:
             render.save_png(screenshot, target.last)

@@ -229,8 +229,8 @@ def charted(head: bytes) -> bool:
 def tiles(data: bytes, size: int) -> np.ndarray | None:
     """The chart tiles of a block (None for a one-chart video), checked, without decoding
     the faces: what a player needs before it knows how to draw the file."""
-    fixed, streams = _split(data)
-    return _tiles(streams[-1], size) if fixed[5] & 2 else None
+    streams = _split(data)[1]
+    return _tiles(streams[-1], size) if charted(data) else None
 
 
 def _tiles(stream: bytes, size: int) -> np.ndarray:
