@@ -53,7 +53,9 @@ static inline void gv_symmodel_init(gv_symmodel *m, uint32_t *storage, unsigned 
 
 static inline void gv_symmodel_update(gv_symmodel *m, unsigned s) {
     uint32_t *cum = m->cum;
-    for (unsigned i = s + 1; i <= m->nsym; i++) cum[i] += GV_SYM_INC;
+    /* Every entry, the ones at or below s adding 0: a loop of fixed length vectorizes
+     * without the mispredicted exit that one starting at s + 1 takes. */
+    for (unsigned i = 1; i <= m->nsym; i++) cum[i] += i > s ? GV_SYM_INC : 0;
     if (cum[m->nsym] > GV_SYM_LIMIT) {
         uint32_t prev = 0, total = 0;
         for (unsigned i = 1; i <= m->nsym; i++) {

@@ -83,21 +83,6 @@ int gv_grow(gv_speck *s, void **v, size_t *cap, size_t item) {
     return 1;
 }
 
-void gv_lip_push(gv_speck *s, gv_pixel p) {
-    if (GV_RESERVE(s, &s->lip)) s->lip.v[s->lip.n++] = p;
-}
-
-void gv_lis_push(gv_speck *s, int depth, const gv_set *r) {
-    assert(0 <= depth && depth < GV_MAX_DEPTH); /* each split halves a dimension <= GV_MAX_DIM */
-    if (GV_RESERVE(s, &s->lis[depth])) s->lis[depth].v[s->lis[depth].n++] = *r;
-}
-
-/* A coefficient becomes significant: it joins the LSP and the significance map. */
-void gv_lsp_push(gv_speck *s, gv_pixel p, int negative, float value) {
-    s->sigmap[p.map] = negative ? 3 : 1;
-    if (GV_RESERVE(s, &s->lsp)) s->lsp.v[s->lsp.n++] = (gv_significant){p.idx, value};
-}
-
 uint8_t gv_region_bits(const gv_speck *s, const gv_set *r) {
     uint32_t acc = 0;
     for (size_t t = 0; t < r->nt; t++)

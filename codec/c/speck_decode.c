@@ -17,7 +17,7 @@ static inline void prefetch_set(const gv_speck *s, const gv_set *r) {
 }
 
 /* Returns nonzero to stop: the input ran out (or memory did). */
-static int dec_significant(gv_speck *s, gv_pixel p, int n) {
+static inline __attribute__((always_inline)) int dec_significant(gv_speck *s, gv_pixel p, int n) {
     int negative = gv_dec_bit(&s->dec, sign_model(s, p));
     if (!gv_dec_ok(&s->dec)) return 1;
     float v = (float)((1.5 + s->bias) * (double)(1u << n));

@@ -71,15 +71,28 @@ typedef struct {
 int gv_speck_setup(gv_speck *s, const gv_speck_params *p, uint8_t *scratch, size_t scratch_len);
 void gv_speck_free(gv_speck *s);
 int gv_grow(gv_speck *s, void **v, size_t *cap, size_t item);
-void gv_lip_push(gv_speck *s, gv_pixel p);
-void gv_lis_push(gv_speck *s, int depth, const gv_set *r);
-void gv_lsp_push(gv_speck *s, gv_pixel p, int negative, float value);
 uint8_t gv_region_bits(const gv_speck *s, const gv_set *r);
 void gv_add_roots(gv_speck *s);
 
 /* Room for one more entry in a list, doubling it when full; 0 (and oom) if it cannot grow. */
 #define GV_RESERVE(s, list)                                                                                  \
     ((list)->n < (list)->cap || gv_grow((s), (void **)&(list)->v, &(list)->cap, sizeof *(list)->v))
+
+/* In this header, not speck.c, so that the coders' inner loops inline them. */
+static inline void gv_lip_push(gv_speck *s, gv_pixel p) {
+    if (GV_RESERVE(s, &s->lip)) s->lip.v[s->lip.n++] = p;
+}
+
+static inline void gv_lis_push(gv_speck *s, int depth, const gv_set *r) {
+    assert(0 <= depth && depth < GV_MAX_DEPTH); /* each split halves a dimension <= GV_MAX_DIM */
+    if (GV_RESERVE(s, &s->lis[depth])) s->lis[depth].v[s->lis[depth].n++] = *r;
+}
+
+/* A coefficient becomes significant: it joins the LSP and the significance map. */
+static inline void gv_lsp_push(gv_speck *s, gv_pixel p, int negative, float value) {
+    s->sigmap[p.map] = negative ? 3 : 1;
+    if (GV_RESERVE(s, &s->lsp)) s->lsp.v[s->lsp.n++] = (gv_significant){p.idx, value};
+}
 
 static inline size_t set_size(const gv_set *r) { return (size_t)r->nt * r->ny * r->nx; }
 
