@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from geovideo.codec.errors import FormatError
+from geovideo.codec.mesh.formats import MAX_VERTICES
 
 MAGIC = b"\x89GVS\r\n\x1a\n"
 VERSION = 1
@@ -172,7 +173,7 @@ def validate_header(h: ClipHeader, with_basis: bool = True) -> None:
     _check(1 <= h.frames <= MAX_FRAMES, f"frames {h.frames} not in 1..{MAX_FRAMES}")
     _check(1 <= h.height <= MAX_GRID and 1 <= h.width <= MAX_GRID, f"grid {h.height}x{h.width} not in 1..{MAX_GRID}")
     _check(1 <= h.gof_size <= MAX_GOF, f"GOF size {h.gof_size} not in 1..{MAX_GOF}")
-    _check(0 <= h.vertices < 1 << 32, f"vertex count {h.vertices} out of range")
+    _check(0 <= h.vertices <= MAX_VERTICES, f"vertex count {h.vertices} not in 0..{MAX_VERTICES}")
     _check(3 * h.gof_size * h.height * h.width <= MAX_GOF_SAMPLES, "GOF size x grid exceeds the format's limit")
     _check(h.spatial_levels <= MAX_LEVELS and h.temporal_levels <= MAX_LEVELS, "too many wavelet levels")
     _check(MIN_STEP <= h.step <= MAX_STEP, f"quantization step {h.step} not in [{MIN_STEP}, {MAX_STEP}]")

@@ -108,6 +108,7 @@ CORRUPT = [
     ("infinite bbox", _set("<f", 40, float("inf")), "bounding box"),
     ("inverted bbox", _set("<f", 40, 1e9), "min exceeds max"),
     ("zero frame rate", _set("<f", 64, 0.0), "frame rate"),
+    ("vertex count past the limit", _set("<I", 16, 2**32 - 1), "vertex count"),
     ("index length too small", _set("<I", 68, 10, crc=False), "index length"),
     ("index length absurd", _set("<I", 68, 2**31, crc=False), "index length"),
     ("GOF offset off", _gof_field("<Q", 0, 12345), "starts at"),

@@ -126,6 +126,10 @@ def test_validation_names_each_problem():
         mesh.validate(seq_of(v, np.vstack([f[:1, ::-1], f[1:]])))
     with pytest.raises(MeshError, match="vertex 43 is not in any face"):
         mesh.validate(seq_of(np.vstack([v, [[9, 9, 9]]]), f))
+    with pytest.MonkeyPatch.context() as mp:  # the size limit, without a mesh that large
+        mp.setattr("geovideo.codec.mesh.sequence.MAX_VERTICES", len(v) - 1)
+        with pytest.raises(MeshError, match=f"{len(v)} vertices and {len(f)} faces: a source mesh has at most"):
+            mesh.validate(seq_of(v, f))
     tv, tf = synthetic.torus(8, 6)
     assert mesh.validate(seq_of(tv, tf)).euler == 0  # a handle is fine: the cut opens it (test_geometry_video)
     # two tetrahedra sharing one vertex: a bowtie

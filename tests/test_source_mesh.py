@@ -98,6 +98,10 @@ def test_corrupt_connectivity_is_a_format_error(creature):
             connectivity.unpack(bad, V, 32)
     with pytest.raises(FormatError):
         connectivity.unpack(data, V + 5, 32)  # the header's vertex count disagrees with the block
+    F = connectivity.FIXED.unpack_from(data)[0]
+    for vertices in (3 * F + 1, 2**32 - 1):  # more than the faces can hold: refused before any inflating
+        with pytest.raises(FormatError, match="each in some face"):
+            connectivity.unpack(data, vertices, 32)
 
 
 @settings(max_examples=60, deadline=None)

@@ -12,6 +12,10 @@ GLTF_SUFFIXES = (".glb", ".gltf")
 USD_SUFFIXES = (".usd", ".usda", ".usdc")
 MAX_FRAMES = 1 << 20
 MAX_POSITIONS = 1 << 30  # frames x vertices of a clip (24 GiB as float64)
+# A source mesh's size, the same on the way in (mesh.validate) and in a file's connectivity
+# block, whose streams a decoder inflates to sizes these bound (a few GiB at most).
+MAX_VERTICES = 1 << 24
+MAX_FACES = 1 << 25
 
 
 def need(module: str, extra: str):

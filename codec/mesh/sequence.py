@@ -18,6 +18,7 @@ from scipy import sparse
 from scipy.sparse import csgraph
 
 from geovideo.codec.errors import MeshError
+from geovideo.codec.mesh.formats import MAX_FACES, MAX_VERTICES
 from geovideo.codec.mesh.frames import Frames, chunks
 
 
@@ -157,6 +158,8 @@ def validate(seq: Sequence, warn=None) -> Topology:
         raise MeshError(f"vertices must be (T, V, 3), got {seq.vertices.shape}")
     if seq.frames < 1 or F < 1:
         raise MeshError(f"{seq.frames} frames and {F} faces: nothing to convert")
+    if V > MAX_VERTICES or F > MAX_FACES:
+        raise MeshError(f"{V} vertices and {F} faces: a source mesh has at most {MAX_VERTICES} and {MAX_FACES}")
     for a, part in chunks(seq.vertices):
         bad = ~np.isfinite(part).all(axis=2)
         if bad.any():

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from geovideo.codec.errors import FormatError
+from geovideo.codec.mesh.formats import MAX_FACES, MAX_VERTICES
 from geovideo.codec.remesh import charts
 from geovideo.codec.source import face_walk
 from geovideo.codec.source.packing import (
@@ -36,7 +37,6 @@ from geovideo.codec.source.packing import (
 
 FIXED = struct.Struct("<IIBBBBI")  # faces F, texcoords K, uv bits, orientation, vt method, flags, parts
 PART = struct.Struct("<I")  # compressed length of each stream that follows
-MAX_FACES = 1 << 26
 MAX_TEXCOORDS = 1 << 26
 
 
@@ -168,6 +168,8 @@ def pack(conn: Connectivity) -> bytes:
         raise ValueError(f"faces must be (F, 3) with 1..{MAX_FACES} faces")
     if faces.min() < 0 or faces.max() >= V:
         raise ValueError("a face refers to a vertex outside the mesh")
+    if not 3 <= V <= min(MAX_VERTICES, 3 * len(faces)):
+        raise ValueError(f"{V} vertices for {len(faces)} faces: 3 .. {MAX_VERTICES}, each in some face")
     scale = (1 << conn.uv_bits) - 1
     q = np.rint(np.clip(conn.uv, 0, 1) * scale).astype(np.int64)  # (V, 2)
     faces, ct = canonical(faces, conn.corner_texcoords)
@@ -254,9 +256,11 @@ def places(stream: bytes, vertices: int, bits: int) -> np.ndarray:
 def unpack(data: bytes, vertices: int, size: int) -> Connectivity:
     """The connectivity of a mesh of ``vertices`` on a ``size`` x ``size`` grid from its
     block; ``FormatError`` naming the part that is wrong."""
-    if vertices < 3:
-        raise FormatError("connectivity block: the header gives fewer than 3 source vertices")
     (F, K, bits, orient, vt_method, flags, parts), streams = _split(data)
+    # before anything is inflated to sizes these give: every vertex is in some face
+    if not 3 <= vertices <= min(MAX_VERTICES, 3 * F):
+        raise FormatError(f"connectivity block: {vertices} source vertices for {F} faces "
+                          f"(3 .. {MAX_VERTICES}, each in some face)")  # fmt: skip
     q = places(streams[0], vertices, bits)
     scale = (1 << bits) - 1
     faces = face_walk.decode(streams[1:4], q, F, 1 if orient else -1)
