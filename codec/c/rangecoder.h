@@ -286,11 +286,12 @@ static inline unsigned gv_dec_symbol(gv_dec *d, gv_symmodel *m) {
     }
     gv_dec_normalize(d);
     uint32_t r = d->range / m->cum[m->nsym];
-    uint32_t v = d->code / r;
-    /* s = how many of cum[1 .. nsym - 1] are <= v: the symbol whose interval holds v (the
-     * last one too when a corrupt stream puts v past the total). */
+    /* s = how many of cum[1 .. nsym - 1] are <= code / r: the symbol whose interval holds
+     * it (the last one too when a corrupt stream puts it past the total). cum[i] <= code / r
+     * exactly when r cum[i] <= code (no overflow: r cum[i] <= range), which spares the
+     * second division. */
     unsigned s = 0;
-    for (unsigned i = 1; i < m->nsym; i++) s += m->cum[i] <= v;
+    for (unsigned i = 1; i < m->nsym; i++) s += r * m->cum[i] <= d->code;
     d->code -= r * m->cum[s];
     d->range = r * (m->cum[s + 1] - m->cum[s]);
     gv_symmodel_update(m, s);
