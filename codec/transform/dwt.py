@@ -303,19 +303,20 @@ class Plan:
         return _klt_matrix(self.temporal_basis, self.frames, inverse)
 
     def _time(self, x: np.ndarray, inverse: bool, dtype=np.float64) -> np.ndarray:
-        """The transform along time of ``x (3, T, H, W)``, a new array of ``dtype``. A lifting
-        filter runs on ``TIME_ROWS`` rows at a time: the same arithmetic as on the whole
-        array (it is elementwise across rows), with a few rows' temporaries."""
+        """The transform along time of ``x (3, T, H, W)``, a new array of ``dtype``, on
+        ``TIME_ROWS`` rows at a time: the same arithmetic as on the whole array (it is
+        elementwise across rows), with a few rows' temporaries, which stay in cache."""
         if self.temporal_filter == "klt":
-            return _along_time(x, self.temporal_matrix(inverse)).astype(dtype, copy=False)
-        steps = {"haar": (haar_forward_1d, haar_inverse_1d), "cdf97": (cdf97_forward_1d, cdf97_inverse_1d)}
-        multilevel = _multilevel_inverse if inverse else _multilevel
+            along = functools.partial(_along_time, m=self.temporal_matrix(inverse))
+        else:
+            steps = {"haar": (haar_forward_1d, haar_inverse_1d), "cdf97": (cdf97_forward_1d, cdf97_inverse_1d)}
+            multilevel = _multilevel_inverse if inverse else _multilevel
+            along = functools.partial(
+                multilevel, axis=1, levels=self.temporal_levels, step=steps[self.temporal_filter][inverse]
+            )
         out = np.empty(x.shape, dtype)
         for r in range(0, x.shape[2], TIME_ROWS):
-            rows = x[:, :, r : r + TIME_ROWS]
-            out[:, :, r : r + TIME_ROWS] = multilevel(
-                rows, 1, self.temporal_levels, steps[self.temporal_filter][inverse]
-            )
+            out[:, :, r : r + TIME_ROWS] = along(x[:, :, r : r + TIME_ROWS])
         return out
 
 
@@ -330,7 +331,7 @@ def forward(gof: np.ndarray, plan: Plan) -> np.ndarray:
     return x.astype(np.float32)
 
 
-TIME_ROWS = 16  # image rows per pass of a lifting filter along time
+TIME_ROWS = 16  # image rows per pass of the transform along time
 
 
 def _spatial(x: np.ndarray, levels: int, inverse: bool, lod: int = 0) -> None:
