@@ -43,7 +43,7 @@ class NumpyTransform:
     def inverse(self, coeffs: np.ndarray, plan: dwt.Plan, scale: float = 1.0, then=None, lod: int = 0) -> np.ndarray:
         if then is not None:
             raise ValueError("the numpy transform has no device buffer to run `then` on")
-        return dwt.inverse(coeffs * np.float32(scale), plan, lod)
+        return dwt.inverse(coeffs, plan, lod, scale)
 
 
 def named_transform(name: str) -> Transform:

@@ -366,8 +366,9 @@ def lod_gain(lod: int) -> float:
     return float(cdf97_forward_1d(np.ones(8))[0]) ** (2 * lod)
 
 
-def inverse(coeffs: np.ndarray, plan: Plan, lod: int = 0) -> np.ndarray:
-    """Inverse of :func:`forward`: ``(3, T, H, W)`` coefficients -> float32 samples.
+def inverse(coeffs: np.ndarray, plan: Plan, lod: int = 0, scale: float = 1.0) -> np.ndarray:
+    """Inverse of :func:`forward`: ``(3, T, H, W)`` coefficients, times ``scale`` (in float32,
+    as a device does), -> float32 samples.
 
     With ``lod`` > 0 the ``lod`` finest spatial levels are not synthesized: the result is
     the low band ``(3, T) + lod_shape(plan, lod)``, divided by the low-pass gain so it holds
@@ -377,7 +378,9 @@ def inverse(coeffs: np.ndarray, plan: Plan, lod: int = 0) -> np.ndarray:
     if coeffs.shape != plan.shape:
         raise ValueError(f"coefficient shape {coeffs.shape} does not match the plan's {plan.shape}")
     hl, wl = lod_shape(plan, lod)
-    x = coeffs.astype(np.float64)
+    x = np.empty(coeffs.shape, np.float64)
+    for index in np.ndindex(coeffs.shape[:2]):  # one image at a time: no scaled copy of the whole GOF
+        x[index] = coeffs[index] * np.float32(scale)
     x /= plan.weights()
     x /= plan.temporal_weights()[:, None, None]
     _spatial(x, plan.spatial_levels, inverse=True, lod=lod)
