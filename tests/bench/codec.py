@@ -25,6 +25,7 @@ import time
 import common  # tests/bench/common.py, beside this script
 import numpy as np
 
+from geovideo.codec import cl as codec_cl
 from geovideo.codec import speck
 from geovideo.codec.encode import DEFAULT_PLANES
 from geovideo.codec.mesh import synthetic
@@ -132,8 +133,13 @@ def main() -> None:
     # --- 3D DWT
     ref = NumpyTransform()
     coeffs = ref.forward(gof, plan)
-    rows = [("numpy", median_ms(lambda: ref.forward(gof, plan), args.numpy_repeat),
+    rows = [("numpy, Haar along time", median_ms(lambda: ref.forward(gof, plan), args.numpy_repeat),
              median_ms(lambda: ref.inverse(coeffs, plan), args.numpy_repeat))]  # fmt: skip
+    # the encoder's default along time: a KLT (its cost does not depend on the basis, here a random rotation)
+    basis = np.linalg.qr(np.random.default_rng(0).standard_normal((T, T)))[0].astype(np.float32).tobytes()
+    klt = dwt.Plan.for_shape(T, N, N, temporal_filter="klt", temporal_basis=basis)
+    rows.append(("numpy, KLT along time", median_ms(lambda: ref.forward(gof, klt), args.numpy_repeat),
+                 median_ms(lambda: ref.inverse(coeffs, klt), args.numpy_repeat)))  # fmt: skip
     try:
         import pyopencl as cl
 
@@ -151,8 +157,8 @@ def main() -> None:
         rows.append((f"OpenCL ({ocl.device.name.strip()})", median_ms(lambda: ocl.forward(gof, plan), args.repeat),
                      median_ms(lambda: ocl.inverse(coeffs, plan), args.repeat)))  # fmt: skip
         inv_kernels = median_ms(kernels_only, args.repeat)
-    except Exception as e:  # no OpenCL: report the reference only
-        print(f"OpenCL unavailable: {e}")
+    except Exception as e:  # no OpenCL: report the reference only (in one line where it compiles nothing)
+        print(f"OpenCL unavailable: {codec_cl.unusable() or e}")
         ocl, inv_kernels = None, None
     print("\n3D DWT per GOF (ms, median; OpenCL figures include host<->device copies)")
     print(f"  {'backend':44s} {'forward':>9s} {'inverse':>9s}")
@@ -160,7 +166,7 @@ def main() -> None:
         print(f"  {name:44s} {f:9.1f} {i:9.1f}")
     if ocl is not None:
         print(f"  OpenCL inverse, kernels only: {inv_kernels:.1f} ms; speed-up of inverse over numpy: "
-              f"{rows[0][2] / rows[1][2]:.1f}x (with copies), {rows[0][2] / inv_kernels:.1f}x (kernels)")  # fmt: skip
+              f"{rows[0][2] / rows[-1][2]:.1f}x (with copies), {rows[0][2] / inv_kernels:.1f}x (kernels)")  # fmt: skip
     transform = ocl or ref
 
     for name, facets in (("smooth", None), (f"faceted ({args.facets}x{args.facets} mesh)", args.facets)):
