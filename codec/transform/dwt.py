@@ -68,52 +68,74 @@ def band_lengths(n: int, levels: int) -> list[int]:
 
 
 # --------------------------------------------------------------------------- 1D lifting
-def _neighbours(ns: int, nd: int):
-    """Index arrays implementing whole-sample symmetric extension in the lifting steps.
-
-    For odd sample d[i] (position 2i+1) the right even neighbour s[i+1] mirrors to s[i] past
-    the end; for even sample s[i] the odd neighbours d[i-1], d[i] mirror to d[0] at the start
-    and to d[nd-1] past the end.
-    """
-    s_right = np.minimum(np.arange(1, nd + 1), ns - 1)
-    d_left = np.clip(np.arange(-1, ns - 1), 0, nd - 1)
-    d_right = np.minimum(np.arange(ns), nd - 1)
-    return s_right, d_left, d_right
+def _part(x: np.ndarray, axis: int, start: int | None, stop: int | None, step: int | None = None) -> np.ndarray:
+    """``x[start:stop:step]`` along ``axis`` (a view)."""
+    index = [slice(None)] * x.ndim
+    index[axis] = slice(start, stop, step)
+    return x[tuple(index)]
 
 
-def cdf97_forward_1d(x: np.ndarray) -> np.ndarray:
-    """One level of CDF 9/7 along the last axis: ``(..., n) -> (..., n)`` as [low | high]."""
-    n = x.shape[-1]
+def _right_sums(s: np.ndarray, nd: int, axis: int) -> np.ndarray:
+    """``s[i] + s[i + 1]`` along ``axis`` for the ``nd`` odd samples, by whole-sample
+    symmetric extension: past the end, the right neighbour of d[i] (position 2i + 1) mirrors
+    to s[i] itself."""
+    ns = s.shape[axis]
+    shape = list(s.shape)
+    shape[axis] = nd
+    out = np.empty(shape, np.float64)
+    m = min(nd, ns - 1)
+    np.add(_part(s, axis, 0, m), _part(s, axis, 1, m + 1), out=_part(out, axis, 0, m))
+    if nd > m:
+        np.add(_part(s, axis, ns - 1, ns), _part(s, axis, ns - 1, ns), out=_part(out, axis, m, nd))
+    return out
+
+
+def _left_sums(d: np.ndarray, ns: int, axis: int) -> np.ndarray:
+    """``d[i - 1] + d[i]`` along ``axis`` for the ``ns`` even samples, by whole-sample
+    symmetric extension: d[-1] mirrors to d[0], and past the end d[nd] to d[nd - 1]."""
+    nd = d.shape[axis]
+    shape = list(d.shape)
+    shape[axis] = ns
+    out = np.empty(shape, np.float64)
+    np.add(_part(d, axis, 0, 1), _part(d, axis, 0, 1), out=_part(out, axis, 0, 1))
+    np.add(_part(d, axis, 0, nd - 1), _part(d, axis, 1, nd), out=_part(out, axis, 1, nd))
+    if ns > nd:
+        np.add(_part(d, axis, nd - 1, nd), _part(d, axis, nd - 1, nd), out=_part(out, axis, nd, ns))
+    return out
+
+
+def cdf97_forward_1d(x: np.ndarray, axis: int = -1) -> np.ndarray:
+    """One level of CDF 9/7 along ``axis``: ``n`` samples -> [low | high]. The neighbours are
+    slices, not gathers: along the first axis of an image they are whole rows."""
+    n = x.shape[axis]
     if n < 2:
         return x.copy()
-    s = x[..., 0::2].astype(np.float64)
-    d = x[..., 1::2].astype(np.float64)
-    nd = d.shape[-1]
-    s_right, d_left, d_right = _neighbours(s.shape[-1], nd)
-    d += ALPHA * (s[..., :nd] + s[..., s_right])
-    s += BETA * (d[..., d_left] + d[..., d_right])
-    d += GAMMA * (s[..., :nd] + s[..., s_right])
-    s += DELTA * (d[..., d_left] + d[..., d_right])
-    return np.concatenate([s * LOW_SCALE, d * HIGH_SCALE], axis=-1)
+    s = _part(x, axis, 0, None, 2).astype(np.float64)
+    d = _part(x, axis, 1, None, 2).astype(np.float64)
+    ns, nd = s.shape[axis], d.shape[axis]
+    d += ALPHA * _right_sums(s, nd, axis)
+    s += BETA * _left_sums(d, ns, axis)
+    d += GAMMA * _right_sums(s, nd, axis)
+    s += DELTA * _left_sums(d, ns, axis)
+    return np.concatenate([s * LOW_SCALE, d * HIGH_SCALE], axis=axis)
 
 
-def cdf97_inverse_1d(y: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`cdf97_forward_1d` along the last axis."""
-    n = y.shape[-1]
+def cdf97_inverse_1d(y: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Inverse of :func:`cdf97_forward_1d` along ``axis``."""
+    n = y.shape[axis]
     if n < 2:
         return y.copy()
     ns = (n + 1) // 2
-    s = y[..., :ns].astype(np.float64) / LOW_SCALE
-    d = y[..., ns:].astype(np.float64) / HIGH_SCALE
-    nd = d.shape[-1]
-    s_right, d_left, d_right = _neighbours(ns, nd)
-    s -= DELTA * (d[..., d_left] + d[..., d_right])
-    d -= GAMMA * (s[..., :nd] + s[..., s_right])
-    s -= BETA * (d[..., d_left] + d[..., d_right])
-    d -= ALPHA * (s[..., :nd] + s[..., s_right])
+    s = _part(y, axis, 0, ns).astype(np.float64) / LOW_SCALE
+    d = _part(y, axis, ns, None).astype(np.float64) / HIGH_SCALE
+    nd = d.shape[axis]
+    s -= DELTA * _left_sums(d, ns, axis)
+    d -= GAMMA * _right_sums(s, nd, axis)
+    s -= BETA * _left_sums(d, ns, axis)
+    d -= ALPHA * _right_sums(s, nd, axis)
     x = np.empty(y.shape, dtype=np.float64)
-    x[..., 0::2] = s
-    x[..., 1::2] = d
+    _part(x, axis, 0, None, 2)[...] = s
+    _part(x, axis, 1, None, 2)[...] = d
     return x
 
 
@@ -344,12 +366,12 @@ def _spatial(x: np.ndarray, levels: int, inverse: bool, lod: int = 0) -> None:
         image = x[index]  # a view, whatever the layout
         if inverse:
             for a, b in reversed(bands[lod:]):
-                image[:a, :b] = cdf97_inverse_1d(image[:a, :b].T).T
+                image[:a, :b] = cdf97_inverse_1d(image[:a, :b], axis=0)
                 image[:a, :b] = cdf97_inverse_1d(image[:a, :b])
         else:
             for a, b in bands:
                 image[:a, :b] = cdf97_forward_1d(image[:a, :b])
-                image[:a, :b] = cdf97_forward_1d(image[:a, :b].T).T
+                image[:a, :b] = cdf97_forward_1d(image[:a, :b], axis=0)
 
 
 def lod_shape(plan: Plan, lod: int) -> tuple[int, int]:
