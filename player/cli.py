@@ -317,7 +317,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     y.add_argument(
         "--post", default=None,
-        help=POST_HELP + " (default: stitch for the source mesh, stitch,smooth for the grid; none with --lod)",
+        help=POST_HELP + " (default: stitch for the source mesh, stitch,smooth for the grid; stitch only where no "
+        "OpenCL device can smooth in time; none with --lod)",
     )  # fmt: skip
     y.add_argument(
         "--mesh", choices=["source", "grid"], default=None,

@@ -46,6 +46,22 @@ def cmd_render(args) -> int:
     return 0
 
 
+def _without_smoothing(args) -> tuple[str, ...]:
+    """The default post-processing where no OpenCL device runs: smoothing on numpy, the
+    reference, takes seconds a GOF, which no playback keeps up with. Said where a file plays
+    as the grid (a stream turns to the source mesh soon)."""
+    from geovideo.player import play
+
+    grid = args.mesh == "grid" or (
+        args.mesh is None
+        and not play.is_url(args.source)
+        and not _open(args.source, unpack_source=False).header.connectivity
+    )
+    if grid:
+        _say("note: no OpenCL device here: the grid plays stitched, not smoothed (--post stitch,smooth asks for it)")
+    return play.default_steps("source")
+
+
 def cmd_play(args) -> int:
     from geovideo.player import play
 
@@ -60,9 +76,12 @@ def cmd_play(args) -> int:
     if args.lod and steps:
         _say("note: post-processing works on full-size frames only; --lod plays without it")
         steps = ()
+    transform = _transform(args.backend)
+    if steps is None and transform.queue is None and not args.lod:
+        steps = _without_smoothing(args)
     t0 = time.perf_counter()
     common = dict(
-        steps=steps, bpv=args.bpv, transform=_transform(args.backend), width=args.width, height=args.height,
+        steps=steps, bpv=args.bpv, transform=transform, width=args.width, height=args.height,
         mode=args.mode, view=(args.azimuth, args.elevation, args.up), progress=None if args.quiet else _say,
         lod=args.lod, mesh=args.mesh,
     )  # fmt: skip

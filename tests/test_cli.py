@@ -336,3 +336,18 @@ def test_ctrl_c_is_one_line(monkeypatch, capsys):
     monkeypatch.setattr(commands, "cmd_info", interrupted)
     assert main(["info", "x.gvs"]) == 130
     assert capsys.readouterr().err == "geovideo: interrupted\n"
+
+
+def test_without_an_opencl_device_the_grid_plays_unsmoothed_unless_asked(clip, tmp_path, monkeypatch, capsys):
+    from geovideo.player import play
+
+    gvs = tmp_path / "c.gvs"
+    assert main(["encode", str(clip), "-o", str(gvs), "-q", "--backend", "numpy"]) == 0
+    asked = []
+    monkeypatch.setattr(play, "play", lambda *a, **kw: asked.append(kw["steps"]) or play.PlayStats())
+    base = ["play", str(gvs), "--headless", "--frames", "2", "--out", str(tmp_path / "f"), "--backend", "numpy"]
+    capsys.readouterr()
+    assert main(base) == 0
+    assert asked[-1] == ("stitch",) and "the grid plays stitched, not smoothed" in capsys.readouterr().err
+    assert main(base + ["--post", "stitch,smooth"]) == 0
+    assert asked[-1] == ("stitch", "smooth") and "not smoothed" not in capsys.readouterr().err
