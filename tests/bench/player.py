@@ -5,8 +5,8 @@
 
 The clip (from ../shared/data, or $GEOVIDEO_DATA) is converted at 512^2 and encoded with
 side information and the source connectivity (with its refinement) once, into --cache
-(default /tmp/geovideo-bench). Then, on 2 cores with
-OpenCL on the default device (PoCL here):
+(default /tmp/geovideo-bench). Then, on 2 cores, with the default transform (OpenCL on
+the default device, or numpy where no device compiles our kernels; the first line says which):
 
 1. Decode pipeline: ``DecodePipeline`` fed as the file player feeds it (each GOF's prefix
    for --bpv, up to 4 GOFs ahead of a playhead that advances as soon as its GOF is
@@ -14,7 +14,7 @@ OpenCL on the default device (PoCL here):
    of 3 runs, for stitch + smooth (what the player does by default), stitch only, none,
    --lod 1 and --lod 2.
 2. The same GOF's stages, medians of 5: SPECK decode; inverse DWT (upload, transform, read
-   back); inverse DWT + stitching + smoothing on the device.
+   back); inverse DWT + stitching + smoothing (on the device, if there is one).
 3. Rendering on this machine's OpenGL (llvmpipe without a GPU) of the clip's own frames at
    512^2, 256^2 and 128^2 (the --lod 0/1/2 decodes) into 960 x 720: texture upload + draw +
    finish (what the window does before swapping; the index buffer is the GOF's, uploaded
@@ -25,7 +25,7 @@ OpenCL on the default device (PoCL here):
    (96 frames), and in a 960 x 720 window under Xvfb when xvfb-run exists (96 frames drawn:
    the source mesh, the grid, the grid at --lod 1; the figure is the largest process of the
    run, Xvfb included), with the window's frames drawn per second (decoding and drawing share
-   the 2 cores; start-up included).
+   the 2 cores), over the whole run (start-up included) and from the first frame drawn on.
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ from geovideo.codec import clip, encode, geometry_video, mesh, post
 from geovideo.codec.container import GvsFile
 from geovideo.codec.mesh import split_quads
 from geovideo.codec.source import connectivity
-from geovideo.codec.transform.dwt_cl import OpenCLTransform
+from geovideo.codec.transform import default_transform
 from geovideo.player import render
 from geovideo.player.pipeline import DecodePipeline
 from geovideo.player.play import Feed
@@ -73,7 +73,7 @@ def prepare(name: str, cache: Path, temporal_filter: str = "klt") -> Path:
         encode.encode_clip(
             gv.frames,
             vertices=gv.vertices,
-            transform=OpenCLTransform(),
+            transform=default_transform(),
             side=side,
             temporal_filter=temporal_filter,
             source=encode.Source(gv.connectivity, gv.positions),
@@ -105,17 +105,17 @@ def stages(f: GvsFile, cuts: list[int], transform) -> dict:
     coeffs, _ = dec.decode_coefficients(0, data)
     plan = clip.gof_plan(h, coeffs.shape[1])
     t = coeffs.shape[1]
-    out = {
+
+    def processed():  # as ClipDecoder.decode_gof does, on the device
+        transform.inverse(coeffs, plan, h.step, then=lambda b: proc.enqueue(b, t, 0, len(data)))
+
+    return {
         "speck_ms": median_s(lambda: dec.decode_coefficients(0, data), 5, 1) * 1e3 / t,
         "idwt_ms": median_s(lambda: transform.inverse(coeffs, plan, h.step), 5, 1) * 1e3 / t,
-        "idwt_stitch_smooth_ms": median_s(
-            lambda: transform.inverse(coeffs, plan, h.step, then=lambda b: proc.enqueue(b, t, 0, len(data))), 5, 1
-        )
-        * 1e3
-        / t,  # fmt: skip
+        # numpy smoothing, the reference, is seconds a GOF and not what play does without a device
+        "idwt_stitch_smooth_ms": median_s(processed, 5, 1) * 1e3 / t if transform.queue is not None else None,
         "smoothing_on": bool(proc.smooths(0, len(data))),
     }
-    return out
 
 
 def render_speed(f: GvsFile, cuts: list[int], transform) -> dict:
@@ -190,8 +190,10 @@ def peak_memory(path: Path, bpv: float) -> dict:
                 continue
             entry = {"max_rss_mb": int(rss[-1]) / 1024, "seconds": time.perf_counter() - t0}
             m = re.search(r"(showed|wrote) (\d+) frames.* in ([0-9.]+) s", err)
+            steady = re.search(r"([0-9.]+|nan) frames/s after the first", err)
             if m and name.startswith("window"):
                 entry["frames_drawn_per_s"] = int(m.group(2)) / float(m.group(3))
+                entry["frames_drawn_per_s_after_first"] = float(steady.group(1)) if steady else float("nan")
             stalls, draw = re.search(r": (\d+) stalls", err), re.search(r"draw (\d+) ms per frame", err)
             if stalls and draw:  # the run's stalls, and the median draw alone (the rate above includes start-up)
                 entry["stalls"], entry["median_draw_ms"] = int(stalls.group(1)), int(draw.group(1))
@@ -217,13 +219,17 @@ def main() -> int:
     f = GvsFile(path)
     h = f.header
     cuts = clip.prefix_for_bpv(h, f.gofs, args.bpv, f.index_bytes)
-    transform = OpenCLTransform()
+    transform = default_transform()
+    device = transform.device.name if transform.queue is not None else "numpy (no usable OpenCL device)"
     print(f"{args.clip}: {h.height}^2, {h.frames} frames in {h.gof_count} GOFs, {args.bpv:g} bpv "
-          f"({sum(cuts)} payload bytes); OpenCL on {transform.device.name}", flush=True)  # fmt: skip
-    result = {"clip": args.clip, "bpv": args.bpv, "device": transform.device.name, "pipeline_fps": {}}
+          f"({sum(cuts)} payload bytes); inverse DWT and post-processing on {device}", flush=True)  # fmt: skip
+    result = {"clip": args.clip, "bpv": args.bpv, "device": device, "pipeline_fps": {}}
 
     print("1. decode pipeline, frames/s (medians of 3 runs of", args.gofs, "GOFs)")
     for name, steps, lod in CONFIGS:
+        if "smooth" in steps and transform.queue is None:  # seconds a GOF: not what a player does without a device
+            print(f"   {name:16s} skipped: smoothing on numpy (the reference; play leaves it out there)", flush=True)
+            continue
         runs = [pipeline_fps(path, args.bpv, args.gofs, steps, lod, transform) for _ in range(3)]
         result["pipeline_fps"][name] = {"median": statistics.median(runs), "runs": runs}
         each = ", ".join(f"{x:.1f}" for x in runs)
@@ -231,9 +237,10 @@ def main() -> int:
 
     s = stages(f, cuts, transform)
     result["stages_ms_per_frame"] = s
+    smoothed = "skipped (numpy)" if s["idwt_stitch_smooth_ms"] is None else f"{s['idwt_stitch_smooth_ms']:.1f} ms"
     print(f"2. per frame (GOF 0, medians of 5): SPECK decode {s['speck_ms']:.1f} ms, "
           f"inverse DWT {s['idwt_ms']:.1f} ms, "
-          f"inverse DWT + stitch + smooth {s['idwt_stitch_smooth_ms']:.1f} ms (smoothing "
+          f"inverse DWT + stitch + smooth {smoothed} (smoothing "
           f"{'on' if s['smoothing_on'] else 'off: above the limit'} at this rate)", flush=True)  # fmt: skip
 
     rs = render_speed(f, cuts, transform)
@@ -254,7 +261,10 @@ def main() -> int:
         if "error" in e:
             print(f"   {name}: failed: {e['error']}")
             continue
-        extra = f", {e['frames_drawn_per_s']:.1f} frames drawn/s with start-up" if "frames_drawn_per_s" in e else ""
+        extra = ""
+        if "frames_drawn_per_s" in e:
+            extra = (f", {e['frames_drawn_per_s']:.1f} frames drawn/s with start-up, "
+                     f"{e['frames_drawn_per_s_after_first']:.1f} after the first")  # fmt: skip
         if "median_draw_ms" in e:
             extra += f", {e['stalls']} stalls, median draw {e['median_draw_ms']} ms"
         print(f"   {name}: peak RSS {e['max_rss_mb']:.0f} MB, {e['seconds']:.1f} s{extra}")
