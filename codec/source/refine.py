@@ -108,26 +108,32 @@ def _steps(step: float) -> np.ndarray:
 def vertex_normals(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """``(t, V, 3) float32`` unit area-weighted vertex normals of ``positions (t, V, 3)``;
     (0, 0, 0) where a vertex's faces have no area."""
+    return np.ascontiguousarray(_normals(positions, faces).transpose(2, 1, 0))
+
+
+def _normals(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """``vertex_normals`` as ``(3, V, t)``: a component at a time, the layout the arithmetic
+    here runs on (each operand one contiguous block, where x, y, z interleaved are not)."""
     t, V = positions.shape[:2]
-    p = np.ascontiguousarray(np.moveaxis(np.asarray(positions, np.float32), 0, 1))  # (V, t, 3): gathers take rows
-    a = p[faces[:, 0]]
-    fn = _cross(p[faces[:, 1]] - a, p[faces[:, 2]] - a)  # (F, t, 3)
-    n = (_incidence(faces, V) @ fn.reshape(len(faces), -1)).reshape(V, t, 3)
-    return _unit(np.moveaxis(n, 1, 0))  # (t, V, 3): each vertex's sum over its faces, normalized
+    p = np.ascontiguousarray(np.asarray(positions, np.float32).transpose(2, 1, 0))  # (3, V, t)
+    corner = [np.take(p, faces[:, k], axis=1) for k in range(3)]  # (3, F, t), contiguous as p[:, i] is not
+    fn = _cross(corner[1] - corner[0], corner[2] - corner[0])
+    incidence = _incidence(faces, V)
+    return _unit(np.stack([incidence @ c for c in fn]))  # each vertex's sum over its faces, normalized
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
-    """``v`` over its last axis divided by its length; 0 where that is 0."""
-    length = np.sqrt(np.einsum("...i,...i->...", v, v))[..., None]
+    """``v (3, ...)`` divided by its length; 0 where that is 0."""
+    length = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
     return np.where(length > 0, v / np.where(length > 0, length, 1), 0).astype(np.float32)
 
 
 def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``u x v`` over the last axis (np.cross, written out: faster on large arrays)."""
+    """``u x v`` of vectors ``(3, ...)``."""
     out = np.empty(np.broadcast_shapes(u.shape, v.shape), np.result_type(u, v))
-    out[..., 0] = u[..., 1] * v[..., 2] - u[..., 2] * v[..., 1]
-    out[..., 1] = u[..., 2] * v[..., 0] - u[..., 0] * v[..., 2]
-    out[..., 2] = u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+    out[0] = u[1] * v[2] - u[2] * v[1]
+    out[1] = u[2] * v[0] - u[0] * v[2]
+    out[2] = u[0] * v[1] - u[1] * v[0]
     return out
 
 
@@ -147,20 +153,22 @@ def local_frames(positions: np.ndarray, faces: np.ndarray, twins: np.ndarray | N
     are those of the surface welded across texture seams, and a twin has its representative's frame."""
     if twins is not None:
         return local_frames(positions, twins[faces])[:, twins]
-    n = np.ascontiguousarray(vertex_normals(positions, faces))
-    mid = n[len(n) // 2]
-    axis = np.eye(3, dtype=np.float32)[np.argmin(np.abs(mid), axis=1)]  # (V, 3): the axis least along the normal
-    a = _cross(mid, axis)
-    t1 = _unit(a[None] - np.einsum("tvi,vi->tv", n, a)[..., None] * n)
-    frames = np.empty((*n.shape, 3), np.float32)
-    frames[..., 0], frames[..., 1], frames[..., 2] = n, t1, _cross(n, t1)
-    frames[~(_nonzero(t1) & _nonzero(n))] = np.eye(3)
+    n = _normals(positions, faces)  # (3, V, t), as the rest of the arithmetic
+    mid = n[:, :, n.shape[2] // 2]
+    axis = np.eye(3, dtype=np.float32)[:, np.argmin(np.abs(mid), axis=0)]  # (3, V): the axis least along the normal
+    a = _cross(mid, axis)[:, :, None]
+    t1 = _unit(a - (n[0] * a[0] + n[1] * a[1] + n[2] * a[2]) * n)
+    frames = np.empty((n.shape[2], n.shape[1], 3, 3), np.float32)
+    for k, column in enumerate((n, t1, _cross(n, t1))):
+        for i in range(3):
+            frames[:, :, i, k] = column[i].T
+    frames[~(_nonzero(t1) & _nonzero(n)).T] = np.eye(3)
     return frames
 
 
 def _nonzero(v: np.ndarray) -> np.ndarray:
-    """Whether each vector of ``v (..., 3)`` has a nonzero component."""
-    return (v[..., 0] != 0) | (v[..., 1] != 0) | (v[..., 2] != 0)
+    """Whether each vector of ``v (3, ...)`` has a nonzero component."""
+    return (v[0] != 0) | (v[1] != 0) | (v[2] != 0)
 
 
 def encode(
