@@ -116,8 +116,12 @@ def _normals(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
     here runs on (each operand one contiguous block, where x, y, z interleaved are not)."""
     t, V = positions.shape[:2]
     p = np.ascontiguousarray(np.asarray(positions, np.float32).transpose(2, 1, 0))  # (3, V, t)
-    corner = [np.take(p, faces[:, k], axis=1) for k in range(3)]  # (3, F, t), contiguous as p[:, i] is not
-    fn = _cross(corner[1] - corner[0], corner[2] - corner[0])
+    a = np.take(p, faces[:, 0], axis=1)  # (3, F, t), contiguous as p[:, faces[:, 0]] is not
+    u, v = np.take(p, faces[:, 1], axis=1), np.take(p, faces[:, 2], axis=1)
+    u -= a  # in place: three of these are the largest arrays here
+    v -= a
+    del a
+    fn = _cross(u, v)
     incidence = _incidence(faces, V)
     return _unit(np.stack([incidence @ c for c in fn]))  # each vertex's sum over its faces, normalized
 
