@@ -67,19 +67,20 @@ class ClipDecoder:
     def __init__(self, header: ClipHeader, transform: Transform | None = None):
         self.header = header
         self.transform = transform or default_transform()
-        self._buffers: dict[tuple, tuple[np.ndarray, bytearray]] = {}
+        self._scratch: dict[tuple, bytearray] = {}
 
     def decode_coefficients(self, k: int, data: bytes) -> tuple[np.ndarray, speck.DecodeInfo]:
-        """SPECK-decode GOF ``k`` from a prefix of its payload, in quantization steps."""
+        """SPECK-decode GOF ``k`` from a prefix of its payload, in quantization steps, into a
+        new array (``decode_gof`` has the inverse transform write the frames over it)."""
         h = self.header
         out, scratch = self._speck_buffers((3, h.gof_frames(k), h.height, h.width))
         return speck.decode(data, h.gof_frames(k), h.height, h.width, out=out, scratch=scratch)
 
     def _speck_buffers(self, shape: tuple[int, ...]) -> tuple[np.ndarray, bytearray]:
-        """The SPECK decoder's output and scratch for blocks of ``shape``, made once."""
-        if shape not in self._buffers:
-            self._buffers[shape] = (np.empty(shape, dtype=np.float32), speck.scratch_for(*shape[1:]))
-        return self._buffers[shape]
+        """A new output for the SPECK decoder's blocks of ``shape``, and its scratch, made once."""
+        if shape not in self._scratch:
+            self._scratch[shape] = speck.scratch_for(*shape[1:])
+        return np.empty(shape, dtype=np.float32), self._scratch[shape]
 
     @functools.cached_property
     def _layout(self) -> refine.Layout:
@@ -150,8 +151,10 @@ class ClipDecoder:
         device = processor if on_queue else None
         on_device = device is not None
         then = None if device is None else (lambda buf: device.enqueue(buf, coeffs.shape[1], k, len(data)))
-        samples = self.transform.inverse(coeffs, plan, scale=self.header.step, then=then, lod=lod)
-        frames = np.moveaxis(samples, 0, 3)  # a view of the transform's new planar array
+        # the frames over the coefficients, which are read first: no second GOF-sized array
+        samples = self.transform.inverse(coeffs, plan, scale=self.header.step, then=then, lod=lod,
+                                         out=None if lod else coeffs)  # fmt: skip
+        frames = np.moveaxis(samples, 0, 3)  # a view of the transform's planar array
         if processor is not None and not on_device:
             # stitching and smoothing commute with the shift to the centre
             frames = processor.apply(frames, k, len(data))

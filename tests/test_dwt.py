@@ -3,7 +3,7 @@ import warnings
 import numpy as np
 import pytest
 
-from geovideo.codec.transform import dwt
+from geovideo.codec.transform import NumpyTransform, dwt
 
 SIZES = [1, 2, 3, 7, 8, 9, 15, 16, 17, 31, 32, 33]
 
@@ -151,6 +151,20 @@ def test_opencl_matches_numpy(shape, temporal_filter, cl_transform, rng):
     back = cl_transform.inverse(ref, plan, scale=0.5)
     want = dwt.inverse(ref * np.float32(0.5), plan)
     np.testing.assert_allclose(back, want, atol=2e-5 * np.abs(want).max())
+    over = ref.copy()  # read back over the coefficients, as ClipDecoder asks
+    assert cl_transform.inverse(over, plan, scale=0.5, out=over) is over and np.array_equal(over, back)
+
+
+def test_the_inverse_may_write_over_its_coefficients(rng):
+    transform = NumpyTransform()
+    gof = rng.standard_normal((3, 15, 33, 47)).astype(np.float32)
+    plan = _plan(gof.shape[1:], "klt", gof, temporal=4)
+    coeffs = dwt.forward(gof, plan)
+    want = transform.inverse(coeffs, plan, scale=0.5)
+    over = coeffs.copy()
+    assert transform.inverse(over, plan, scale=0.5, out=over) is over and np.array_equal(over, want)
+    with pytest.raises(ValueError, match="level of detail 0"):
+        transform.inverse(coeffs, plan, lod=1, out=coeffs)
 
 
 def test_opencl_device_choice_errors_are_clear(monkeypatch, cl_transform):

@@ -23,11 +23,12 @@ class Transform(Protocol):
 
     def inverse(
         self, coeffs: np.ndarray, plan: dwt.Plan, scale: float = 1.0, then: Callable[[Any], None] | None = None,
-        lod: int = 0,
+        lod: int = 0, out: np.ndarray | None = None,
     ) -> np.ndarray:  # fmt: skip
         """The inverse at level of detail ``lod`` (``dwt.inverse``), times ``scale``, as a new
-        array the caller owns; ``then(buffer)`` runs on the result where it lies on ``queue``'s
-        device, before it is read back."""
+        array the caller owns, or in ``out`` (at ``lod`` 0: float32 of the plan's shape, which
+        may be ``coeffs`` itself, read before it is written); ``then(buffer)`` runs on the
+        result where it lies on ``queue``'s device, before it is read back."""
         ...
 
 
@@ -40,10 +41,12 @@ class NumpyTransform:
     def forward(self, gof: np.ndarray, plan: dwt.Plan) -> np.ndarray:
         return dwt.forward(gof, plan)
 
-    def inverse(self, coeffs: np.ndarray, plan: dwt.Plan, scale: float = 1.0, then=None, lod: int = 0) -> np.ndarray:
+    def inverse(
+        self, coeffs: np.ndarray, plan: dwt.Plan, scale: float = 1.0, then=None, lod: int = 0, out=None
+    ) -> np.ndarray:
         if then is not None:
             raise ValueError("the numpy transform has no device buffer to run `then` on")
-        return dwt.inverse(coeffs, plan, lod, scale)
+        return dwt.inverse(coeffs, plan, lod, scale, out)
 
 
 def named_transform(name: str) -> Transform:

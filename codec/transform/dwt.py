@@ -324,8 +324,8 @@ class Plan:
         ``(T, T)``."""
         return _klt_matrix(self.temporal_basis, self.frames, inverse)
 
-    def _time(self, x: np.ndarray, inverse: bool, dtype=np.float64) -> np.ndarray:
-        """The transform along time of ``x (3, T, H, W)``, a new array of ``dtype``, on
+    def _time(self, x: np.ndarray, inverse: bool, dtype=np.float64, out: np.ndarray | None = None) -> np.ndarray:
+        """The transform along time of ``x (3, T, H, W)``, a new array of ``dtype`` (or ``out``), on
         ``TIME_ROWS`` rows at a time: the same arithmetic as on the whole array (it is
         elementwise across rows), with a few rows' temporaries, which stay in cache."""
         if self.temporal_filter == "klt":
@@ -336,7 +336,7 @@ class Plan:
             along = functools.partial(
                 multilevel, axis=1, levels=self.temporal_levels, step=steps[self.temporal_filter][inverse]
             )
-        out = np.empty(x.shape, dtype)
+        out = np.empty(x.shape, dtype) if out is None else out
         for r in range(0, x.shape[2], TIME_ROWS):
             out[:, :, r : r + TIME_ROWS] = along(x[:, :, r : r + TIME_ROWS])
         return out
@@ -388,9 +388,12 @@ def lod_gain(lod: int) -> float:
     return float(cdf97_forward_1d(np.ones(8))[0]) ** (2 * lod)
 
 
-def inverse(coeffs: np.ndarray, plan: Plan, lod: int = 0, scale: float = 1.0) -> np.ndarray:
+def inverse(
+    coeffs: np.ndarray, plan: Plan, lod: int = 0, scale: float = 1.0, out: np.ndarray | None = None
+) -> np.ndarray:
     """Inverse of :func:`forward`: ``(3, T, H, W)`` coefficients, times ``scale`` (in float32,
-    as a device does), -> float32 samples.
+    as a device does), -> float32 samples, new or in ``out`` (at ``lod`` 0; ``coeffs`` itself
+    may be given: they are read first).
 
     With ``lod`` > 0 the ``lod`` finest spatial levels are not synthesized: the result is
     the low band ``(3, T) + lod_shape(plan, lod)``, divided by the low-pass gain so it holds
@@ -399,6 +402,8 @@ def inverse(coeffs: np.ndarray, plan: Plan, lod: int = 0, scale: float = 1.0) ->
     """
     if coeffs.shape != plan.shape:
         raise ValueError(f"coefficient shape {coeffs.shape} does not match the plan's {plan.shape}")
+    if out is not None and (lod or out.shape != plan.shape or out.dtype != np.float32):
+        raise ValueError("out must be float32 of the plan's shape, at level of detail 0")
     hl, wl = lod_shape(plan, lod)
     x = np.empty(coeffs.shape, np.float64)
     for index in np.ndindex(coeffs.shape[:2]):  # one image at a time: no scaled copy of the whole GOF
@@ -408,4 +413,4 @@ def inverse(coeffs: np.ndarray, plan: Plan, lod: int = 0, scale: float = 1.0) ->
     _spatial(x, plan.spatial_levels, inverse=True, lod=lod)
     if lod:
         x = x[..., :hl, :wl] / lod_gain(lod)
-    return plan._time(x, inverse=True, dtype=np.float32)
+    return plan._time(x, inverse=True, dtype=np.float32, out=out)

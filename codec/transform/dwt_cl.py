@@ -106,9 +106,13 @@ class OpenCLTransform:
                 q, (_blocks(H * W), 3), ONE, a, i32(T), i32(plan.temporal_levels), i32(H * W), _filter(plan), matrix
             )
 
-    def _run(self, x: np.ndarray, plan: dwt.Plan, inverse: bool, scale: float = 1.0, then=None, lod: int = 0):
+    def _run(self, x: np.ndarray, plan: dwt.Plan, inverse: bool, scale: float = 1.0, then=None, lod: int = 0, out=None):
         if x.shape != plan.shape:
             raise ValueError(f"array shape {x.shape} does not match the plan's {plan.shape}")
+        if out is not None and (
+            lod or out.shape != plan.shape or out.dtype != np.float32 or not out.flags.c_contiguous
+        ):
+            raise ValueError("out must be contiguous float32 of the plan's shape, at level of detail 0")
         hl, wl = dwt.lod_shape(plan, lod)
         if then is not None and lod:
             raise ValueError("post-processing runs on full-size frames only")
@@ -121,15 +125,17 @@ class OpenCLTransform:
                 then(a)
         else:
             self.enqueue_forward(a, b, plan)
-        out = np.empty_like(host)
+        out = np.empty_like(host) if out is None else out  # host was copied to the device: out may be x
         cl.enqueue_copy(self.queue, out, a)
         return out if not lod else np.ascontiguousarray(out[..., :hl, :wl])
 
     def forward(self, gof: np.ndarray, plan: dwt.Plan) -> np.ndarray:
         return self._run(gof, plan, inverse=False)
 
-    def inverse(self, coeffs: np.ndarray, plan: dwt.Plan, scale: float = 1.0, then=None, lod: int = 0) -> np.ndarray:
-        """The inverse transform (at level of detail ``lod``, see ``dwt.inverse``);
-        ``then(buffer)``, when given, is enqueued on the result on the device before it is
-        read back (the decoder's post-processing)."""
-        return self._run(coeffs, plan, inverse=True, scale=scale, then=then, lod=lod)
+    def inverse(
+        self, coeffs: np.ndarray, plan: dwt.Plan, scale: float = 1.0, then=None, lod: int = 0, out=None
+    ) -> np.ndarray:
+        """The inverse transform (at level of detail ``lod``, see ``dwt.inverse``), new or read
+        back into ``out`` (``Transform.inverse``); ``then(buffer)``, when given, is enqueued on
+        the result on the device before it is read back (the decoder's post-processing)."""
+        return self._run(coeffs, plan, inverse=True, scale=scale, then=then, lod=lod, out=out)
