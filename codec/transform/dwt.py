@@ -405,12 +405,14 @@ def inverse(
     if out is not None and (lod or out.shape != plan.shape or out.dtype != np.float32):
         raise ValueError("out must be float32 of the plan's shape, at level of detail 0")
     hl, wl = lod_shape(plan, lod)
-    x = np.empty(coeffs.shape, np.float64)
-    for index in np.ndindex(coeffs.shape[:2]):  # one image at a time: no scaled copy of the whole GOF
-        x[index] = coeffs[index] * np.float32(scale)
-    x /= plan.weights()
-    x /= plan.temporal_weights()[:, None, None]
-    _spatial(x, plan.spatial_levels, inverse=True, lod=lod)
-    if lod:
-        x = x[..., :hl, :wl] / lod_gain(lod)
-    return plan._time(x, inverse=True, dtype=np.float32, out=out)
+    out = np.empty((3, plan.frames, hl, wl), np.float32) if out is None else out
+    block = np.empty((1, *coeffs.shape[1:]), np.float64)  # the coordinates apart (nothing mixes them): one at a time
+    for c in range(3):
+        for t in range(plan.frames):  # one image at a time: no scaled copy of the whole block
+            block[0, t] = coeffs[c, t] * np.float32(scale)
+        block /= plan.weights()
+        block /= plan.temporal_weights()[:, None, None]
+        _spatial(block, plan.spatial_levels, inverse=True, lod=lod)
+        x = block[..., :hl, :wl] / lod_gain(lod) if lod else block
+        plan._time(x, inverse=True, dtype=np.float32, out=out[c : c + 1])  # coefficients c are read: out may be them
+    return out
