@@ -97,9 +97,12 @@ def queue(device: cl.Device | None = None) -> cl.CommandQueue:
     """A queue on a new context of ``device`` (``choose_device()`` by default)."""
     device = device or choose_device()
     try:
-        return cl.CommandQueue(cl.Context([device]))
+        context = cl.Context([device])
+        q = cl.CommandQueue(context)
     except cl.Error as e:
         raise DeviceError(f"{device.name.strip()}: {e}") from e
+    q.held_context = context  # Intel's CPU runtime frees a context whose last handle goes, a queue on it or not
+    return q
 
 
 def program(context: cl.Context, path: Path, options: tuple[str, ...] = ()) -> cl.Program:
