@@ -145,6 +145,23 @@ def test_smoothing_kernels_equal_reference(post_cl, rng, size):
     assert np.abs(out - ref).max() < 1e-3
 
 
+@pytest.mark.parametrize("size", [64, 130])
+def test_no_pair_the_device_chooses_leaves_the_image(post_cl, size):
+    """Every pixel but the outermost ring, on a flat noisy sheet: a pair reaching past the left
+    edge (abs() is unsigned in OpenCL C) wrapped into the row above, and once past the buffer."""
+    v, u = np.meshgrid(np.linspace(0, 1, size), np.linspace(0, 1, size), indexing="ij")
+    frame = np.stack([u, v, 0.05 * np.random.default_rng(5).standard_normal(u.shape)], -1).astype(np.float32)
+    mask = np.zeros((size, size), bool)
+    mask[1:-1, 1:-1] = True
+    got = post_cl.choose_pairs(frame, mask)
+    ys, xs = np.nonzero(mask)
+    offsets = smooth.DIRECTIONS[got[ys, xs].astype(np.int64)]  # (M, 2 pairs, 2)
+    for s in (1, -1):
+        y, x = ys[:, None] + s * offsets[..., 0], xs[:, None] + s * offsets[..., 1]
+        assert np.all((0 <= y) & (y < size) & (0 <= x) & (x < size))
+    assert np.array_equal(got, smooth.choose_pairs(frame, mask))
+
+
 def test_smoothing_removes_noise_and_keeps_feature_blocks(rng):
     clean = _surface(64, rng)
     noisy = clean + rng.normal(0, 0.004, clean.shape).astype(np.float32)

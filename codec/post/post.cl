@@ -62,8 +62,9 @@ __kernel void choose_pairs(__global const float4 *p, __global const uchar *mask,
             const bool inside = y >= 3 && y < H - 3 && x >= 3 && x < W - 3; // every pair in the image
             float c1 = INFINITY, c2 = INFINITY;
             for (int k = 0; k < 16; k++) {
-                const int dy = DY[k], dx = DX[k];
-                if (!inside && (y - dy < 0 || y + dy >= H || x - abs(dx) < 0 || x + abs(dx) >= W)) continue;
+                // |dx| as an int: abs() is unsigned in OpenCL C, and x - abs(dx) < 0 never held
+                const int dy = DY[k], dx = DX[k], ax = dx < 0 ? -dx : dx;
+                if (!inside && (y - dy < 0 || y + dy >= H || x - ax < 0 || x + ax >= W)) continue;
                 const int o = dy * W + dx;
                 const float c = length(p[i + o] - v) + length(p[i - o] - v);
                 if (c < c1) {
