@@ -101,7 +101,8 @@ def queue(device: cl.Device | None = None) -> cl.CommandQueue:
         q = cl.CommandQueue(context)
     except cl.Error as e:
         raise DeviceError(f"{device.name.strip()}: {e}") from e
-    q.held_context = context  # Intel's CPU runtime frees a context whose last handle goes, a queue on it or not
+    # held with the queue: Intel's CPU runtime frees a context once its last handle goes, queues or not
+    q.held_context = context  # type: ignore[attr-defined]
     return q
 
 
