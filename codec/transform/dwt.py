@@ -325,8 +325,8 @@ class Plan:
         return _klt_matrix(self.temporal_basis, self.frames, inverse)
 
     def _time(self, x: np.ndarray, inverse: bool, dtype=np.float64, out: np.ndarray | None = None) -> np.ndarray:
-        """The transform along time of ``x (3, T, H, W)``, a new array of ``dtype`` (or ``out``), on
-        ``TIME_ROWS`` rows at a time: the same arithmetic as on the whole array (it is
+        """The transform along time of ``x (c, T, H, W)``, a new array of ``dtype`` (or ``out``),
+        on ``TIME_ROWS`` rows at a time: the same arithmetic as on the whole array (it is
         elementwise across rows), with a few rows' temporaries, which stay in cache."""
         if self.temporal_filter == "klt":
             along = functools.partial(_along_time, m=self.temporal_matrix(inverse))
