@@ -69,7 +69,7 @@ def test_a_device_that_compiles_nothing_is_a_one_line_warning(clip, tmp_path, mo
     monkeypatch.setattr(cl, "unusable", lambda: "a test device compiles no OpenCL kernel")
     assert main(["encode", str(clip), "-o", str(tmp_path / "c.gvs"), "--max-bpv", "2", "-q"]) == 0
     err = capsys.readouterr().err
-    assert "geovideo: warning: a test device compiles no OpenCL kernel; decoding on numpy instead\n" in err
+    assert "geovideo: warning: a test device compiles no OpenCL kernel; decoding on numpy instead (the README" in err
     assert "default_transform()" not in err  # no source line quoted
     with pytest.raises(
         SystemExit, match=r"^geovideo: error: --backend opencl: a test device compiles no OpenCL kernel$"

@@ -77,7 +77,8 @@ def default_transform() -> Transform:
     except opencl.KernelError as e:
         reason = opencl.unusable()  # probed only now: a device that builds our kernels needs no probe
         if reason is not None:
-            warnings.warn(f"{reason}; decoding on numpy instead", opencl.DeviceWarning, stacklevel=2)
+            warnings.warn(f"{reason}; decoding on numpy instead (the README's OpenCL paragraph names another runtime)",
+                          opencl.DeviceWarning, stacklevel=2)  # fmt: skip
         else:
             warnings.warn(f"{e}; decoding on numpy instead", opencl.KernelWarning, stacklevel=2)
         return NumpyTransform()
