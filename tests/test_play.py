@@ -83,3 +83,17 @@ def test_a_stream_plays_the_grid_until_its_connectivity_comes_then_the_source_me
     starts = [int(line.split("range=bytes=")[1].split("-")[0]) for line in log if "range=bytes=" in line]
     assert stats.frames == 48 and stats.stalls == 0 and len(switched) == 1
     assert stats_grid.frames == 24 and starts and not any(at < s < at + n for s in starts)  # the grid: never fetched
+
+
+def test_the_rate_after_the_first_frame_leaves_start_up_out(monkeypatch):
+    from types import SimpleNamespace
+
+    from geovideo.player import play
+
+    clock = iter([10.0, 10.5, 11.0])  # the first frame 10 s in, then two more half a second apart
+    monkeypatch.setattr(play, "time", SimpleNamespace(monotonic=lambda: next(clock)))
+    stats = play.PlayStats()
+    assert np.isnan(stats.frames_per_s)
+    for _ in range(3):
+        stats.shown(SimpleNamespace(index=0, seconds=0.1, nbytes=1), 0.01)
+    assert stats.frames_per_s == pytest.approx(2.0)
