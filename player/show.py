@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from geovideo.codec import GvsFile, decode
 from geovideo.codec import clip as clipmod
-from geovideo.codec import decode
 from geovideo.player.commands import _held_frames, _mesh, _open, _say, _steps, _transform
 
 
@@ -46,18 +46,13 @@ def cmd_render(args) -> int:
     return 0
 
 
-def _without_smoothing(args) -> tuple[str, ...]:
+def _without_smoothing(mesh: str | None, f: GvsFile | None) -> tuple[str, ...]:
     """The default post-processing where no OpenCL device runs: smoothing on numpy, the
-    reference, takes seconds a GOF, which no playback keeps up with. Said where a file plays
-    as the grid (a stream turns to the source mesh soon)."""
+    reference, is far slower than playback. Said where the grid plays: asked for, or a file's
+    default (a stream, ``f`` None, turns to the source mesh soon)."""
     from geovideo.player import play
 
-    grid = args.mesh == "grid" or (
-        args.mesh is None
-        and not play.is_url(args.source)
-        and not _open(args.source, unpack_source=False).header.connectivity
-    )
-    if grid:
+    if mesh == "grid" or (f is not None and play.pick_mesh(f.header, mesh) == "grid"):
         _say("note: no OpenCL device here: the grid plays stitched, not smoothed (--post stitch,smooth asks for it)")
     return play.default_steps("source")
 
@@ -76,20 +71,19 @@ def cmd_play(args) -> int:
     if args.lod and steps:
         _say("note: post-processing works on full-size frames only; --lod plays without it")
         steps = ()
+    f = None if play.is_url(args.source) else _open(args.source, unpack_source=False)  # the index, for what it holds
     transform = _transform(args.backend)
     if steps is None and transform.queue is None and not args.lod:
-        steps = _without_smoothing(args)
+        steps = _without_smoothing(args.mesh, f)
     t0 = time.perf_counter()
     common = dict(
         steps=steps, bpv=args.bpv, transform=transform, width=args.width, height=args.height,
         mode=args.mode, view=(args.azimuth, args.elevation, args.up), progress=None if args.quiet else _say,
         lod=args.lod, mesh=args.mesh,
     )  # fmt: skip
-    if not play.is_url(args.source):  # the player opens it again: here only the index, for what it holds
-        f = _open(args.source, unpack_source=False)
-        if f.holding() < len(f.gofs):  # the clip would loop into GOFs it lacks: play what it holds, once
-            frames = min(frames, _held_frames(f)) if frames else _held_frames(f)
-            _say(f"note: playing the {_held_frames(f)} frames it holds, once")
+    if f is not None and f.holding() < len(f.gofs):  # it would loop into GOFs it lacks: play what it holds, once
+        frames = min(frames, _held_frames(f)) if frames else _held_frames(f)
+        _say(f"note: playing the {_held_frames(f)} frames it holds, once")
     if args.headless:
         stats = play.play(args.source, Path(args.out), frames, skip_late=args.skip_late, **common)
         what = f"wrote {stats.frames} frames to {args.out}"
