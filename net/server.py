@@ -191,15 +191,15 @@ class Reply:
         return ("\r\n".join(lines) + "\r\n\r\n").encode("latin-1")
 
 
-_dates: list = [0, ""]
-
-
 def _date() -> str:
-    """The Date header's value, made once a second."""
-    t = int(time.time())
-    if _dates[0] != t:
-        _dates[:] = [t, formatdate(t, usegmt=True)]
-    return _dates[1]
+    """The Date header's value."""
+    return _http_date(int(time.time()))
+
+
+@functools.lru_cache(maxsize=2)
+def _http_date(t: int) -> str:
+    """An HTTP date, formatted once per second (formatting is slow)."""
+    return formatdate(t, usegmt=True)
 
 
 @functools.lru_cache(maxsize=1024)

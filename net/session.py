@@ -169,7 +169,8 @@ class Session:
                     await self._fetch(f, clip, nxt, max(min(want, length), self.held.get(nxt, 0)))
                     # the link affords bytes that need the block: its turn next (a ladder's segment,
                     # played only whole and never cut at its deadline, would risk a stall behind it)
-                    capped = self.rule.prefix_is_playable and want >= length < self._file_gof(clip, nxt).length
+                    cut = length < self._file_gof(clip, nxt).length  # to its geometry video, the block pending
+                    capped = self.rule.prefix_is_playable and cut and want >= length
                     nxt += 1
                     continue
             ahead = {i: (self.held.get(i, 0), self._usable(clip, i)[1]) for i in range(self.playing + 2, nxt)}

@@ -112,7 +112,7 @@ def stages(f: GvsFile, cuts: list[int], transform) -> dict:
     return {
         "speck_ms": median_s(lambda: dec.decode_coefficients(0, data), 5, 1) * 1e3 / t,
         "idwt_ms": median_s(lambda: transform.inverse(coeffs, plan, h.step), 5, 1) * 1e3 / t,
-        # numpy smoothing, the reference, is seconds a GOF and not what play does without a device
+        # numpy smoothing, the reference, is far slower than playback, and not what play does without a device
         "idwt_stitch_smooth_ms": median_s(processed, 5, 1) * 1e3 / t if transform.queue is not None else None,
         "smoothing_on": bool(proc.smooths(0, len(data))),
     }
@@ -227,7 +227,9 @@ def main() -> int:
 
     print("1. decode pipeline, frames/s (medians of 3 runs of", args.gofs, "GOFs)")
     for name, steps, lod in CONFIGS:
-        if "smooth" in steps and transform.queue is None:  # seconds a GOF: not what a player does without a device
+        if (
+            "smooth" in steps and transform.queue is None
+        ):  # far slower than playback: not what play does without a device
             print(f"   {name:16s} skipped: smoothing on numpy (the reference; play leaves it out there)", flush=True)
             continue
         runs = [pipeline_fps(path, args.bpv, args.gofs, steps, lod, transform) for _ in range(3)]
