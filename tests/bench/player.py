@@ -11,8 +11,8 @@ the default device, or numpy where no device compiles our kernels; the first lin
 1. Decode pipeline: ``DecodePipeline`` fed as the file player feeds it (each GOF's prefix
    for --bpv, up to 4 GOFs ahead of a playhead that advances as soon as its GOF is
    decoded), over --gofs GOFs (the clip loops): frames per second of decoded output, medians
-   of 3 runs, for stitch + smooth (what the player does by default), stitch only, none,
-   --lod 1 and --lod 2.
+   of 3 runs, for stitch + smooth (the player's default for the grid with a device; skipped
+   on numpy), stitch only, none, --lod 1 and --lod 2.
 2. The same GOF's stages, medians of 5: SPECK decode; inverse DWT (upload, transform, read
    back); inverse DWT + stitching + smoothing (on the device, if there is one).
 3. Rendering on this machine's OpenGL (llvmpipe without a GPU) of the clip's own frames at
