@@ -7,8 +7,8 @@
 // one choice of pairs for the whole GOF.
 //
 // As in dwt.cl, work-groups are one work-item and each work-item handles CB pixels of a
-// row side by side (CB = 128: the fastest of 32, 128 and 512 for the Taubin pass); PoCL
-// then compiles each kernel once, whatever the grid size.
+// row side by side (the Taubin passes: a group of four frames, whole rows); PoCL then
+// compiles each kernel once, whatever the grid size.
 
 #define CB   128
 #define NONE 16
@@ -78,43 +78,54 @@ __kernel void choose_pairs(__global const float4 *p, __global const uchar *mask,
     }
 }
 
-// Smoothing works on FP frames at once (FP = 4 * G), packed per pixel: pixel i's frames
-// are float4s FP * i .. FP * i + FP - 1, (x, y, z, 0) each, so one pass loads each pixel's
-// pair offsets once for all FP frames and each neighbour's FP frames as one run of memory
-// (the operator is the same for every frame of a GOF: one choice of pairs per GOF).
+// Smoothing works on FP frames at once (FP = 4 * G), packed in G groups of four: group g
+// is a frame-sized array of float16s, pixel i's frames 4g .. 4g + 3 as (x, y, z, 0) each,
+// so one load brings a neighbour's four frames (the operator is the same for every frame
+// of a GOF: one choice of pairs per GOF).
 
 // Global size (ceil(W / CB), H): frames t0 .. t0 + n - 1 of the GOF, packed, into both
 // buffers (slots past n are zeros), so that pixels the passes skip hold their value in both.
 __kernel void pack(__global const float *frames, __global float4 *a, __global float4 *b, int H, int W, int t0,
                    int n, int plane) {
-    const int y = get_global_id(1), x0 = get_global_id(0) * CB;
-    for (int x = x0; x < min(x0 + CB, W); x++) {
-        const int i = y * W + x;
-        for (int f = 0; f < FP; f++) {
-            const int s = (t0 + f) * H * W + i;
-            const float4 v =
-                f < n ? (float4)(frames[s], frames[plane + s], frames[2 * plane + s], 0.0f) : 0.0f;
-            a[i * FP + f] = v, b[i * FP + f] = v;
+    const int y = get_global_id(1), x0 = get_global_id(0) * CB, x1 = min(x0 + CB, W), HW = H * W;
+    for (int f = 0; f < FP; f++) { // frame by frame: each plane of the GOF read along a row
+        __global const float *src = frames + (t0 + f) * HW + y * W;
+        __global float4 *da = a + ((f / 4) * HW + y * W) * 4 + f % 4, *db = b + (da - a);
+        for (int x = x0; x < x1; x++) {
+            const float4 v = f < n ? (float4)(src[x], src[plane + x], src[2 * plane + x], 0.0f) : 0.0f;
+            da[4 * x] = v, db[4 * x] = v;
         }
     }
 }
 
-// Global size (ceil(W / CB), H): one Taubin pass over packed frames, dst = src + c * (mean
-// of the two pairs - src); pixels smoothing leaves alone (offsets 0) are skipped: pack made
-// them equal in both buffers. FP frames per work-item: tests/bench/post.py times the
-// smoothing; of 1, 2, 4, 8 and 16, 8 was among the fastest and the steadiest on 2 cores.
-__kernel void taubin(__global const float16 *src, __global float16 *dst, __global const int2 *offsets,
-                     float c, int W) {
-    const int y = get_global_id(1), x0 = get_global_id(0) * CB;
-    for (int x = x0; x < min(x0 + CB, W); x++) {
-        const int i = y * W + x;
-        const int2 o = offsets[i];
-        if (o.x == 0) continue;
-        for (int g = 0; g < G; g++) {
-            const float16 v = src[i * G + g];
-            const float16 mean = 0.25f * ((src[(i + o.x) * G + g] + src[(i - o.x) * G + g]) +
-                                          (src[(i + o.y) * G + g] + src[(i - o.y) * G + g]));
-            dst[i * G + g] = v + c * (mean - v);
+// Global size (G): work-item g runs `passes` Taubin passes on group g, dst = src + c * (mean
+// of the two pairs - src), c = lambda, mu, lambda, ..., passes alternating between buffers
+// a and b (a first; `passes` even leaves the result in a). Pixels smoothing leaves alone
+// (offsets 0) are skipped: pack made them equal in both buffers.
+//
+// The passes sweep down the rows together, pass p on row y - REACH * p while pass 0 is on
+// row y: pass p then reads only rows that pass p - 1 has finished, and overwrites only rows
+// of pass p - 1's input that pass p - 1 is done with. The rows in use at once stay in the
+// cache, where one kernel per pass would stream the whole group through memory every pass.
+#define REACH 3 // the farthest row offset of DIRECTIONS
+__kernel void taubin(__global float16 *a, __global float16 *b, __global const int2 *offsets, int passes,
+                     float lambda, float mu, int H, int W) {
+    const int HW = H * W;
+    __global float16 *const even = a + get_global_id(0) * HW, *const odd = b + get_global_id(0) * HW;
+    for (int step = 0; step < H + REACH * (passes - 1); step++) {
+        for (int p = max(0, (step - H) / REACH); p < passes && step - REACH * p >= 0; p++) {
+            const int y = step - REACH * p;
+            if (y >= H) continue;
+            __global const float16 *src = p & 1 ? odd : even;
+            __global float16 *dst = p & 1 ? even : odd;
+            const float c = p & 1 ? mu : lambda;
+            for (int i = y * W; i < (y + 1) * W; i++) {
+                const int2 o = offsets[i];
+                if (o.x == 0) continue;
+                const float16 v = src[i];
+                const float16 mean = 0.25f * ((src[i + o.x] + src[i - o.x]) + (src[i + o.y] + src[i - o.y]));
+                dst[i] = v + c * (mean - v);
+            }
         }
     }
 }
@@ -122,13 +133,13 @@ __kernel void taubin(__global const float16 *src, __global float16 *dst, __globa
 // Global size (ceil(W / CB), H): the first n packed frames back into frames t0 .. of the GOF.
 __kernel void unpack(__global const float4 *src, __global float *frames, int H, int W, int t0, int n,
                      int plane) {
-    const int y = get_global_id(1), x0 = get_global_id(0) * CB;
-    for (int x = x0; x < min(x0 + CB, W); x++) {
-        const int i = y * W + x;
-        for (int f = 0; f < n; f++) {
-            const int s = (t0 + f) * H * W + i;
-            const float4 v = src[i * FP + f];
-            frames[s] = v.x, frames[plane + s] = v.y, frames[2 * plane + s] = v.z;
+    const int y = get_global_id(1), x0 = get_global_id(0) * CB, x1 = min(x0 + CB, W), HW = H * W;
+    for (int f = 0; f < n; f++) { // frame by frame, as pack
+        __global const float4 *s = src + ((f / 4) * HW + y * W) * 4 + f % 4;
+        __global float *dst = frames + (t0 + f) * HW + y * W;
+        for (int x = x0; x < x1; x++) {
+            const float4 v = s[4 * x];
+            dst[x] = v.x, dst[plane + x] = v.y, dst[2 * plane + x] = v.z;
         }
     }
 }

@@ -19,7 +19,8 @@ from geovideo.codec.remesh.sampling import perimeter
 
 CB = 128  # pixels per work-item, as in post.cl
 ONE = (1, 1)
-FRAMES_PER_PASS = 8  # frames smoothed together (a multiple of 4; see the taubin kernel for the measurements)
+FRAMES_PER_PASS = 8  # frames smoothed together: a multiple of 4, one work-item per 4
+SWEEP = 10  # Taubin passes per kernel (even): few enough that the rows they share stay in a CPU's cache
 
 
 def _offset_table(N: int) -> np.ndarray:
@@ -114,15 +115,16 @@ class PostCL:
                 k["choose_pairs"](q, grid, ONE, x4, mask_buf, offsets, i32(size), i32(size))
             else:
                 cl.enqueue_copy(q, offsets, pair_offsets(pairs))
+            lm = np.float32(smoothing.LAMBDA), np.float32(smoothing.MU)
             for t0 in range(0, frames, FRAMES_PER_PASS):
                 count = i32(min(FRAMES_PER_PASS, frames - t0))
                 k["pack"](q, grid, ONE, a, x4, y4, i32(size), i32(size), i32(t0), count, plane)
-                src, dst = x4, y4
-                for _ in range(iterations):
-                    for c in (smoothing.LAMBDA, smoothing.MU):
-                        k["taubin"](q, grid, ONE, src, dst, offsets, np.float32(c), i32(size))
-                        src, dst = dst, src
-                k["unpack"](q, grid, ONE, src, a, i32(size), i32(size), i32(t0), count, plane)
+                for p0 in range(0, 2 * iterations, SWEEP):
+                    passes = i32(min(SWEEP, 2 * iterations - p0))  # even: every sweep starts and ends in x4
+                    k["taubin"](
+                        q, (FRAMES_PER_PASS // 4,), (1,), x4, y4, offsets, passes, lm[0], lm[1], i32(size), i32(size)
+                    )
+                k["unpack"](q, grid, ONE, x4, a, i32(size), i32(size), i32(t0), count, plane)
 
     def choose_pairs(self, frame: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """``smooth.choose_pairs`` on the device: ``(N, N, 2) uint8`` directions."""
