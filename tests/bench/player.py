@@ -3,18 +3,22 @@
     python tests/bench/player.py [--clip elephant-gallop] [--bpv 2] [--gofs 12] [--cache DIR] [--json F]
                                  [--temporal-filter klt|cdf97|haar]
 
-The clip (from ../shared/data, or $GEOVIDEO_DATA) is converted at 512^2 and encoded with
-side information and the source connectivity (with its refinement) once, into --cache
-(default /tmp/geovideo-bench). Then, on 2 cores, with the default transform (OpenCL on
-the default device, or numpy where no device compiles our kernels; the first line says which):
+The clip (from ../shared/data, or $GEOVIDEO_DATA) is converted at 512^2 and encoded twice
+with side information, once, into --cache (default /tmp/geovideo-bench): with the source
+connectivity (and its refinement), and as the geometry video alone. Then, on 2 cores, with
+the default transform (OpenCL on the default device, or numpy where no device compiles our
+kernels; the first line says which):
 
 1. Decode pipeline: ``DecodePipeline`` fed as the file player feeds it (each GOF's prefix
    for --bpv, up to 4 GOFs ahead of a playhead that advances as soon as its GOF is
    decoded), over --gofs GOFs (the clip loops): frames per second of decoded output, medians
-   of 3 runs, for stitch + smooth (the player's default for the grid with a device; skipped
-   on numpy), stitch only, none, --lod 1 and --lod 2.
-2. The same GOF's stages, medians of 5: SPECK decode; inverse DWT (upload, transform, read
-   back); inverse DWT + stitching + smoothing (on the device, if there is one).
+   of 3 runs. On the geometry video alone: stitch + smooth (the player's default for the
+   grid with a device; skipped on numpy), stitch only, none, --lod 1 and --lod 2. On the file
+   with the source connectivity, as ``play`` decodes it by default: its refinement past the
+   geometry video's bytes (the frames, not post-processed there, are what it refines).
+2. The stages of the geometry video alone, GOF 0, medians of 5: SPECK decode; inverse DWT
+   (upload, transform, read back); inverse DWT + stitching + smoothing (on the device, if
+   there is one).
 3. Rendering on this machine's OpenGL (llvmpipe without a GPU) of the clip's own frames at
    512^2, 256^2 and 128^2 (the --lod 0/1/2 decodes) into 960 x 720: texture upload + draw +
    finish (what the window does before swapping; the index buffer is the GOF's, uploaded
@@ -55,32 +59,35 @@ from geovideo.player.play import Feed
 
 CONFIGS = (("stitch + smooth", ("stitch", "smooth"), 0), ("stitch", ("stitch",), 0), ("none", (), 0),
            ("lod 1 (256^2)", (), 1), ("lod 2 (128^2)", (), 2))  # fmt: skip
+SOURCE = "source, refined"  # the pipeline row of the file with the source connectivity
 
 
-def prepare(name: str, cache: Path, temporal_filter: str = "klt") -> Path:
+def prepare(name: str, cache: Path, temporal_filter: str = "klt") -> tuple[Path, Path]:
+    """The clip encoded with the source connectivity, and as a geometry video alone (what the
+    grid player decodes: no refinement, so stitching and smoothing run), made once."""
     cache.mkdir(parents=True, exist_ok=True)
-    path = cache / (f"{name}.gvs" if temporal_filter == "klt" else f"{name}-{temporal_filter}.gvs")
-    if path.exists():  # unless it is a cache from an older encoder
+    stem = name if temporal_filter == "klt" else f"{name}-{temporal_filter}"
+    paths = cache / f"{stem}.gvs", cache / f"{stem}-grid.gvs"
+    spatial = clip.default_spatial_levels(512, 512)
+
+    def current(path: Path, source: bool) -> bool:  # not a cache from an older encoder
+        if not path.exists():
+            return False
         h = GvsFile(path).header
-        spatial = clip.default_spatial_levels(512, 512)
-        if (h.temporal_filter, h.spatial_levels, bool(h.connectivity)) == (temporal_filter, spatial, True):
-            return path
+        return (h.temporal_filter, h.spatial_levels, bool(h.connectivity)) == (temporal_filter, spatial, source)
+
+    if current(paths[0], True) and current(paths[1], False):
+        return paths
     t0 = time.perf_counter()
     seq = mesh.load(str(data_dir() / name))
     gv = geometry_video.convert(seq, 512)
     side = post.side_info(gv.frames, gv.features)
-    path.write_bytes(
-        encode.encode_clip(
-            gv.frames,
-            vertices=gv.vertices,
-            transform=default_transform(),
-            side=side,
-            temporal_filter=temporal_filter,
-            source=encode.Source(gv.connectivity, gv.positions),
-        )
-    )
-    print(f"{name}: converted and encoded in {time.perf_counter() - t0:.0f} s into {path}", flush=True)
-    return path
+    for path, source in zip(paths, (encode.Source(gv.connectivity, gv.positions), None), strict=True):
+        data = encode.encode_clip(gv.frames, vertices=gv.vertices, transform=default_transform(), side=side,
+                                  temporal_filter=temporal_filter, source=source)  # fmt: skip
+        path.write_bytes(data)
+    print(f"{name}: converted and encoded in {time.perf_counter() - t0:.0f} s into {paths[0]} and {paths[1]}")
+    return paths
 
 
 def pipeline_fps(path: Path, bpv: float, gofs: int, steps, lod: int, transform) -> float:
@@ -215,7 +222,7 @@ def main() -> int:
     if not (data_dir() / args.clip).exists():
         print(f"no {data_dir() / args.clip}: nothing to measure", file=sys.stderr)
         return 1
-    path = prepare(args.clip, Path(args.cache), args.temporal_filter)
+    path, grid_path = prepare(args.clip, Path(args.cache), args.temporal_filter)
     f = GvsFile(path)
     h = f.header
     cuts = clip.prefix_for_bpv(h, f.gofs, args.bpv, f.index_bytes)
@@ -225,22 +232,25 @@ def main() -> int:
           f"({sum(cuts)} payload bytes); inverse DWT and post-processing on {device}", flush=True)  # fmt: skip
     result = {"clip": args.clip, "bpv": args.bpv, "device": device, "pipeline_fps": {}}
 
-    print("1. decode pipeline, frames/s (medians of 3 runs of", args.gofs, "GOFs)")
-    for name, steps, lod in CONFIGS:
+    print(f"1. decode pipeline, frames/s (medians of 3 runs of {args.gofs} GOFs): the geometry video alone "
+          f"(SPECK, inverse DWT, post-processing), then the source mesh as play decodes it by default")  # fmt: skip
+    for name, steps, lod in (*CONFIGS, (SOURCE, ("stitch",), 0)):
         if (
             "smooth" in steps and transform.queue is None
         ):  # far slower than playback: not what play does without a device
             print(f"   {name:16s} skipped: smoothing on numpy (the reference; play leaves it out there)", flush=True)
             continue
-        runs = [pipeline_fps(path, args.bpv, args.gofs, steps, lod, transform) for _ in range(3)]
+        which = path if name == SOURCE else grid_path
+        runs = [pipeline_fps(which, args.bpv, args.gofs, steps, lod, transform) for _ in range(3)]
         result["pipeline_fps"][name] = {"median": statistics.median(runs), "runs": runs}
         each = ", ".join(f"{x:.1f}" for x in runs)
         print(f"   {name:16s} {statistics.median(runs):6.1f}   (runs {each})", flush=True)
 
-    s = stages(f, cuts, transform)
+    g = GvsFile(grid_path)
+    s = stages(g, clip.prefix_for_bpv(g.header, g.gofs, args.bpv, g.index_bytes), transform)
     result["stages_ms_per_frame"] = s
     smoothed = "skipped (numpy)" if s["idwt_stitch_smooth_ms"] is None else f"{s['idwt_stitch_smooth_ms']:.1f} ms"
-    print(f"2. per frame (GOF 0, medians of 5): SPECK decode {s['speck_ms']:.1f} ms, "
+    print(f"2. per frame of the geometry video (GOF 0, medians of 5): SPECK decode {s['speck_ms']:.1f} ms, "
           f"inverse DWT {s['idwt_ms']:.1f} ms, "
           f"inverse DWT + stitch + smooth {smoothed} (smoothing "
           f"{'on' if s['smoothing_on'] else 'off: above the limit'} at this rate)", flush=True)  # fmt: skip
