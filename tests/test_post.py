@@ -145,6 +145,21 @@ def test_smoothing_kernels_equal_reference(post_cl, rng, size):
     assert np.abs(out - ref).max() < 1e-3
 
 
+@pytest.mark.parametrize("iterations", [1, 7])
+def test_smoothing_kernels_equal_reference_for_any_count_of_passes(post_cl, rng, iterations):
+    """The device runs ``post_cl.SWEEP`` passes to a sweep down the rows: here fewer, and a
+    count that leaves a shorter last sweep."""
+    from geovideo.codec.post.post_cl import SWEEP
+
+    assert 2 * iterations < SWEEP or 2 * iterations % SWEEP
+    frames = np.stack([_surface(40, rng, 0.003) for _ in range(5)])
+    mask = smooth.smooth_mask(rng.random(smooth.block_grid(40)) < 0.3, 40)
+    pairs = smooth.choose_pairs(frames[2], mask)
+    ref = np.stack([smooth.taubin(f, pairs, iterations) for f in frames])
+    assert not np.allclose(ref, frames, atol=1e-4)
+    np.testing.assert_allclose(post_cl.smooth(frames, mask, pairs, iterations), ref, atol=2e-6)
+
+
 @pytest.mark.parametrize("size", [64, 130])
 def test_no_pair_the_device_chooses_leaves_the_image(post_cl, size):
     """Every pixel but the outermost ring, on a flat noisy sheet: a pair reaching past the left

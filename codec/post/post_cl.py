@@ -160,7 +160,10 @@ class PostCL:
         """``stitch.stitch`` of ``frames (T, N, N, 3)``."""
         return self._run(frames, boundary_map, None, 0, per=per)
 
-    def smooth(self, frames: np.ndarray, mask: np.ndarray, pairs: np.ndarray | None = None) -> np.ndarray:
+    def smooth(
+        self, frames: np.ndarray, mask: np.ndarray, pairs: np.ndarray | None = None,
+        iterations: int = smoothing.ITERATIONS,
+    ) -> np.ndarray:  # fmt: skip
         """``smooth.smooth_gof(frames, mask)`` (or ``smooth.taubin`` of each frame with the
-        given ``pairs``) of ``frames (T, N, N, 3)``."""
-        return self._run(frames, None, mask, smoothing.ITERATIONS, pairs)
+        given ``pairs`` and ``iterations``) of ``frames (T, N, N, 3)``."""
+        return self._run(frames, None, mask, iterations, pairs)
