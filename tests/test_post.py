@@ -126,8 +126,10 @@ def _surface(size, rng, noise=0.0):
     return (g + rng.normal(0, noise, g.shape)).astype(np.float32)
 
 
+@pytest.mark.parametrize("sweep", [True, False], ids=["sweep", "pass"])
 @pytest.mark.parametrize("size", [31, 32, 33, 130])
-def test_smoothing_kernels_equal_reference(post_cl, rng, size):
+def test_smoothing_kernels_equal_reference(post_cl, rng, size, sweep, monkeypatch):
+    monkeypatch.setattr(post_cl, "sweep", sweep)  # either schedule, whatever the device
     count = 11 if size == 33 else 3  # the device smooths 8 frames per pass: one full group and a partial one
     frames = np.stack([_surface(size, rng, 0.003) for _ in range(count)])
     blocks = rng.random(smooth.block_grid(size)) < 0.3
@@ -145,13 +147,15 @@ def test_smoothing_kernels_equal_reference(post_cl, rng, size):
     assert np.abs(out - ref).max() < 1e-3
 
 
+@pytest.mark.parametrize("sweep", [True, False], ids=["sweep", "pass"])
 @pytest.mark.parametrize("iterations", [1, 7])
-def test_smoothing_kernels_equal_reference_for_any_count_of_passes(post_cl, rng, iterations):
-    """The device runs ``post_cl.SWEEP`` passes to a sweep down the rows: here fewer, and a
-    count that leaves a shorter last sweep."""
+def test_smoothing_kernels_equal_reference_for_any_count_of_passes(post_cl, rng, iterations, sweep, monkeypatch):
+    """A sweep runs ``post_cl.SWEEP`` passes down the rows: here fewer, and a count that
+    leaves a shorter last sweep."""
     from geovideo.codec.post.post_cl import SWEEP
 
     assert 2 * iterations < SWEEP or 2 * iterations % SWEEP
+    monkeypatch.setattr(post_cl, "sweep", sweep)
     frames = np.stack([_surface(40, rng, 0.003) for _ in range(5)])
     mask = smooth.smooth_mask(rng.random(smooth.block_grid(40)) < 0.3, 40)
     pairs = smooth.choose_pairs(frames[2], mask)

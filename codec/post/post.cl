@@ -7,8 +7,8 @@
 // one choice of pairs for the whole GOF.
 //
 // As in dwt.cl, work-groups are one work-item and each work-item handles CB pixels of a
-// row side by side (the Taubin passes: a group of four frames, whole rows); PoCL then
-// compiles each kernel once, whatever the grid size.
+// row side by side (taubin_sweep: a group of four frames, whole rows); PoCL then compiles
+// each kernel once, whatever the grid size.
 
 #define CB   128
 #define NONE 16
@@ -98,34 +98,46 @@ __kernel void pack(__global const float *frames, __global float4 *a, __global fl
     }
 }
 
-// Global size (G): work-item g runs `passes` Taubin passes on group g, dst = src + c * (mean
-// of the two pairs - src), c = lambda, mu, lambda, ..., passes alternating between buffers
-// a and b (a first; `passes` even leaves the result in a). Pixels smoothing leaves alone
-// (offsets 0) are skipped: pack made them equal in both buffers.
+// One Taubin pass over pixels i0 .. i1 - 1 of a packed group, dst = src + c * (mean of the
+// two pairs - src); pixels smoothing leaves alone (offsets 0) are skipped: pack made them
+// equal in both buffers.
+static void taubin_pixels(__global const float16 *src, __global float16 *dst, __global const int2 *offsets,
+                          int i0, int i1, float c) {
+    for (int i = i0; i < i1; i++) {
+        const int2 o = offsets[i];
+        if (o.x == 0) continue;
+        const float16 v = src[i];
+        const float16 mean = 0.25f * ((src[i + o.x] + src[i - o.x]) + (src[i + o.y] + src[i - o.y]));
+        dst[i] = v + c * (mean - v);
+    }
+}
+
+// Global size (ceil(W / CB), H, G): one pass over every group, a into b.
+__kernel void taubin_pass(__global const float16 *a, __global float16 *b, __global const int2 *offsets,
+                          float c, int H, int W) {
+    const int y = get_global_id(1), x0 = get_global_id(0) * CB, g = get_global_id(2) * H * W;
+    taubin_pixels(a + g, b + g, offsets, y * W + x0, y * W + min(x0 + CB, W), c);
+}
+
+// Global size (G): work-item g runs `passes` passes on group g, c = lambda, mu, lambda, ...,
+// alternating between buffers a and b (a first; `passes` even leaves the result in a).
 //
 // The passes sweep down the rows together, pass p on row y - REACH * p while pass 0 is on
 // row y: pass p then reads only rows that pass p - 1 has finished, and overwrites only rows
 // of pass p - 1's input that pass p - 1 is done with. The rows in use at once stay in the
-// cache, where one kernel per pass would stream the whole group through memory every pass.
+// cache, where taubin_pass streams every group through memory every pass; but only G
+// work-items run, so post_cl sweeps on devices with no more compute units than that.
 #define REACH 3 // the farthest row offset of DIRECTIONS
-__kernel void taubin(__global float16 *a, __global float16 *b, __global const int2 *offsets, int passes,
-                     float lambda, float mu, int H, int W) {
+__kernel void taubin_sweep(__global float16 *a, __global float16 *b, __global const int2 *offsets, int passes,
+                           float lambda, float mu, int H, int W) {
     const int HW = H * W;
     __global float16 *const even = a + get_global_id(0) * HW, *const odd = b + get_global_id(0) * HW;
     for (int step = 0; step < H + REACH * (passes - 1); step++) {
         for (int p = max(0, (step - H) / REACH); p < passes && step - REACH * p >= 0; p++) {
             const int y = step - REACH * p;
-            if (y >= H) continue;
-            __global const float16 *src = p & 1 ? odd : even;
-            __global float16 *dst = p & 1 ? even : odd;
-            const float c = p & 1 ? mu : lambda;
-            for (int i = y * W; i < (y + 1) * W; i++) {
-                const int2 o = offsets[i];
-                if (o.x == 0) continue;
-                const float16 v = src[i];
-                const float16 mean = 0.25f * ((src[i + o.x] + src[i - o.x]) + (src[i + o.y] + src[i - o.y]));
-                dst[i] = v + c * (mean - v);
-            }
+            if (y < H)
+                taubin_pixels(p & 1 ? odd : even, p & 1 ? even : odd, offsets, y * W, (y + 1) * W,
+                              p & 1 ? mu : lambda);
         }
     }
 }

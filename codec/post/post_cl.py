@@ -42,8 +42,19 @@ class PostCL:
         )
         self._k = {
             n: cl.Kernel(self.program, n)
-            for n in ("stitch_gather", "stitch_scatter", "xyzw", "choose_pairs", "pack", "taubin", "unpack")
+            for n in (
+                "stitch_gather",
+                "stitch_scatter",
+                "xyzw",
+                "choose_pairs",
+                "pack",
+                "taubin_pass",
+                "taubin_sweep",
+                "unpack",
+            )
         }
+        # the sweep keeps the rows in cache but runs one work-item per group: for small CPUs
+        self.sweep = queue.device.max_compute_units <= FRAMES_PER_PASS // 4
         self._const: dict[tuple, cl.Buffer] = {}
         self._scratch_size = 0
         self._scratch_bufs: tuple[cl.Buffer, cl.Buffer, cl.Buffer] | None = None
@@ -115,16 +126,25 @@ class PostCL:
                 k["choose_pairs"](q, grid, ONE, x4, mask_buf, offsets, i32(size), i32(size))
             else:
                 cl.enqueue_copy(q, offsets, pair_offsets(pairs))
-            lm = np.float32(smoothing.LAMBDA), np.float32(smoothing.MU)
             for t0 in range(0, frames, FRAMES_PER_PASS):
                 count = i32(min(FRAMES_PER_PASS, frames - t0))
                 k["pack"](q, grid, ONE, a, x4, y4, i32(size), i32(size), i32(t0), count, plane)
-                for p0 in range(0, 2 * iterations, SWEEP):
-                    passes = i32(min(SWEEP, 2 * iterations - p0))  # even: every sweep starts and ends in x4
-                    k["taubin"](
-                        q, (FRAMES_PER_PASS // 4,), (1,), x4, y4, offsets, passes, lm[0], lm[1], i32(size), i32(size)
-                    )
+                self._taubin(x4, y4, offsets, iterations, size)
                 k["unpack"](q, grid, ONE, x4, a, i32(size), i32(size), i32(t0), count, plane)
+
+    def _taubin(self, x4: cl.Buffer, y4: cl.Buffer, offsets: cl.Buffer, iterations: int, size: int) -> None:
+        """The passes on the packed frames in ``x4``, which hold the result (``y4``: scratch)."""
+        q, i32, groups = self.queue, np.int32, FRAMES_PER_PASS // 4
+        lm = np.float32(smoothing.LAMBDA), np.float32(smoothing.MU)
+        if self.sweep:
+            for p0 in range(0, 2 * iterations, SWEEP):
+                passes = i32(min(SWEEP, 2 * iterations - p0))  # even: every sweep starts and ends in x4
+                self._k["taubin_sweep"](q, (groups,), (1,), x4, y4, offsets, passes, *lm, i32(size), i32(size))
+            return
+        for _ in range(iterations):
+            for src, dst, c in ((x4, y4, lm[0]), (y4, x4, lm[1])):
+                self._k["taubin_pass"](q, (-(-size // CB), size, groups), (1, 1, 1), src, dst, offsets, c,
+                                       i32(size), i32(size))  # fmt: skip
 
     def choose_pairs(self, frame: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """``smooth.choose_pairs`` on the device: ``(N, N, 2) uint8`` directions."""
