@@ -33,6 +33,14 @@ setup(
             **ABI3,
         ),
         Extension(
+            "geovideo.codec.source._vertices",
+            sources=[C + "_vertices.c", C + "vertices.c"],
+            depends=[C + "vertices.h"],
+            include_dirs=[C],
+            extra_compile_args=["-ffp-contract=off"],  # no fused multiply-adds: the numpy twins' roundings
+            **ABI3,
+        ),
+        Extension(
             "geovideo.codec.post._triangulate",
             sources=[C + "_triangulate.c", C + "triangulate.c"],
             depends=[C + "triangulate.h"],

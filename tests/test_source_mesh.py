@@ -14,7 +14,7 @@ from geovideo.codec import FormatError, GvsFile, clip, container, geometry_video
 from geovideo.codec import encode as encoder
 from geovideo.codec.clip import ClipDecoder
 from geovideo.codec.mesh import synthetic
-from geovideo.codec.source import connectivity
+from geovideo.codec.source import _vertices, connectivity, refine
 from geovideo.codec.transform import NumpyTransform
 
 
@@ -128,6 +128,59 @@ def test_sample_is_bilinear_and_exact_on_pixels():
     assert np.allclose(connectivity.sample(frames, uv), frames.reshape(2, -1, 3), atol=1e-6)
     mid = connectivity.sample(frames, np.array([[0.5 / 6, 0.5 / 4]]))[:, 0]
     assert np.allclose(mid, frames[:, :2, :2].mean(axis=(1, 2)), atol=1e-6)
+
+
+def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+
+
+def test_sampling_in_c_equals_its_reference_to_the_bit(creature):
+    rng = np.random.default_rng(2)
+    frames = rng.normal(0, 1, (3, 9, 11, 3)).astype(np.float32)
+    uv = np.concatenate([rng.random((200, 2)), [[0, 0], [1, 1], [1, 0], [0.5, 1]]])
+    assert _same_bits(connectivity.sample(frames, uv), connectivity.sample_reference(frames, uv))
+    planar = np.moveaxis(np.ascontiguousarray(np.moveaxis(frames, -1, 0)), 0, -1)  # as a decoder returns them
+    assert _same_bits(connectivity.sample(planar, uv), connectivity.sample_reference(frames, uv))
+    gv = creature[1]
+    assert _same_bits(connectivity.sample(gv.frames[:4], gv.connectivity.uv),
+                      connectivity.sample_reference(gv.frames[:4], gv.connectivity.uv))  # fmt: skip
+
+
+def test_local_frames_in_c_equal_their_reference_to_the_bit(creature):
+    """Bit for bit, where an encoder and a decoder on different paths must pick the same
+    tangent: a real mesh with its twins, and the odd cases (a face naming a vertex twice, a
+    flat face, a vertex of no face, normals with two components of equal size, a NaN)."""
+    seq, gv = creature
+    conn = gv.connectivity
+    positions = connectivity.sample(gv.frames[:5], conn.uv)
+    assert _same_bits(refine.local_frames(positions, conn.faces, conn.twins),
+                      refine.local_frames_reference(positions, conn.faces, conn.twins))  # fmt: skip
+    p = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [2, 2, 0], [5, 5, 5], [0, 0, 1], [1, 0, 1],
+                  [3, 3, 3], [3, 4, 2], [4, 2, 2]], np.float32)  # fmt: skip
+    faces = np.array([[0, 1, 2], [1, 3, 2], [0, 0, 1], [0, 3, 4], [1, 2, 6], [6, 7, 1], [2, 1, 1], [8, 9, 10]])
+    assert np.ptp(np.abs(refine._normals(p[None], faces)[1:, 8, 0])) == 0  # (-2, -1, -1): y and z tie
+    rng = np.random.default_rng(3)
+    frames = np.stack([p, p + rng.normal(0, 0.1, p.shape).astype(np.float32), p * 2, p, p])
+    frames[4, 7] = np.nan
+    a, b = refine.local_frames(frames, faces), refine.local_frames_reference(frames, faces)
+    assert np.array_equal(a, b, equal_nan=True)
+    assert _same_bits(a[:4], b[:4])
+    assert np.array_equal(a[:, 5], np.broadcast_to(np.eye(3), (5, 3, 3)))  # vertex 5 has no face: x, y, z
+    with pytest.raises(ValueError):
+        refine.local_frames(frames, np.array([[0, 1, len(p)]]))  # a vertex the positions do not have
+    with pytest.raises(ValueError):
+        refine.local_frames(frames, np.array([[0, -1, 2]]))
+
+
+def test_the_residual_back_in_xyz_in_c_equals_its_reference_to_the_bit():
+    rng = np.random.default_rng(4)
+    frames = rng.normal(0, 1, (4, 50, 3, 3)).astype(np.float32)
+    c = rng.normal(0, 1e-3, (3, 4, 50))
+    out = np.empty((4, 50, 3), np.float32)
+    _vertices.to_xyz(frames, 4, c, out)
+    assert _same_bits(out, refine.to_xyz_reference(frames, c))
+    with pytest.raises(ValueError):
+        _vertices.to_xyz(frames, 4, c[:, :3], out)  # c's size does not match
 
 
 def test_every_prefix_decodes_with_falling_error_to_the_precision(encoded):
@@ -334,7 +387,6 @@ def test_random_mutations_of_a_file_with_a_source_block(encoded, data):
 def test_plane_errors_are_what_speck_reports():
     """refine.plane_errors (the encoder's per-block errors) against the C coder's own sums."""
     from geovideo.codec import speck
-    from geovideo.codec.source import refine
 
     rng = np.random.default_rng(3)
     values = (rng.laplace(size=(3, 4, 17, 9)) * np.array([40.0, 5.0, 1.0])[:, None, None, None]).astype(np.float32)

@@ -23,7 +23,7 @@ import numpy as np
 from geovideo.codec.errors import FormatError
 from geovideo.codec.mesh.formats import MAX_FACES, MAX_VERTICES
 from geovideo.codec.remesh import charts
-from geovideo.codec.source import face_walk
+from geovideo.codec.source import _vertices, face_walk
 from geovideo.codec.source.packing import (
     METHODS,
     best_indices,
@@ -88,7 +88,20 @@ def quantize_uv(uv: np.ndarray, bits: int) -> np.ndarray:
 def sample(frames: np.ndarray, uv: np.ndarray) -> np.ndarray:
     """Bilinear samples ``(T, V, 3) float32`` of geometry images ``frames (T, H, W, 3)`` (in
     float32, as decoded) at ``uv (V, 2)``: pixel (row i, column j) sits at uv = (j / (W - 1),
-    i / (H - 1)). The reference for the vertex shader's fetch (shaders/source_mesh.vert)."""
+    i / (H - 1)). In C (c/vertices.c), equal to the bit to ``sample_reference``, which is also
+    the reference for the vertex shader's fetch (shaders/source_mesh.vert)."""
+    frames = np.asarray(frames, np.float32)
+    T, H, W, _ = frames.shape
+    out = np.empty((T, len(uv), 3), np.float32)
+    if T:
+        index, weight = _bilinear(uv.tobytes(), len(uv), H, W)
+        planes = np.ascontiguousarray(np.moveaxis(frames, -1, 0))  # (3, T, H, W): a decoder's frames as they are
+        _vertices.sample(planes, T, index, weight, out)
+    return out
+
+
+def sample_reference(frames: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """``sample`` in numpy."""
     frames = np.asarray(frames, np.float32)
     T, H, W, _ = frames.shape
     index, weight = _bilinear(uv.tobytes(), len(uv), H, W)

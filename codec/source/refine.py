@@ -26,6 +26,7 @@ import numpy as np
 from scipy import sparse
 
 from geovideo.codec import speck
+from geovideo.codec.source import _vertices
 
 TANGENT_WEIGHT = 4.0
 """The tangential components' step over the normal's: the tangents' bit-planes arrive two
@@ -154,9 +155,22 @@ def local_frames(positions: np.ndarray, faces: np.ndarray, twins: np.ndarray | N
     direction per vertex across the GOF (perpendicular to its normal in the middle frame),
     so a residual that moves with the surface keeps its components; a vertex without a
     normal gets the axes x, y, z. With ``twins`` (``connectivity.Connectivity``), the normals
-    are those of the surface welded across texture seams, and a twin has its representative's frame."""
+    are those of the surface welded across texture seams, and a twin has its representative's
+    frame. In C (c/vertices.c), equal to the bit to ``local_frames_reference``: an encoder and
+    a decoder must choose the same tangents."""
     if twins is not None:
         return local_frames(positions, twins[faces])[:, twins]
+    p = np.ascontiguousarray(positions, np.float32)
+    out = np.empty((*p.shape[:2], 3, 3), np.float32)
+    if len(p):
+        _vertices.local_frames(p, len(p), np.ascontiguousarray(faces, np.int64), out)
+    return out
+
+
+def local_frames_reference(positions: np.ndarray, faces: np.ndarray, twins: np.ndarray | None = None) -> np.ndarray:
+    """``local_frames`` in numpy."""
+    if twins is not None:
+        return local_frames_reference(positions, twins[faces])[:, twins]
     n = _normals(positions, faces)  # (3, V, t), as the rest of the arithmetic
     mid = n[:, :, n.shape[2] // 2]
     axis = np.eye(3, dtype=np.float32)[:, np.argmin(np.abs(mid), axis=0)]  # (3, V): the axis least along the normal
@@ -220,6 +234,14 @@ def decode(
     if basis is not None:
         c = (basis @ c.reshape(3, count, -1)).reshape(c.shape)  # along time, each component
     c *= _steps(step)[:, None, None]
+    xyz = np.empty((count, c.shape[2], 3), np.float32)
+    _vertices.to_xyz(np.ascontiguousarray(frames, np.float32), count, np.ascontiguousarray(c), xyz)
+    return xyz
+
+
+def to_xyz_reference(frames: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """``decode``'s last step (in C there, c/vertices.c) in numpy: ``(t, V, 3) float32`` from
+    the local components ``c (3, t, V) float64`` through ``frames (t, V, 3, 3)``."""
     r = frames[..., 0] * c[0][..., None]  # (t, V, 3): the columns of each local frame, weighted
     r += frames[..., 1] * c[1][..., None]
     r += frames[..., 2] * c[2][..., None]

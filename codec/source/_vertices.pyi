@@ -1,0 +1,9 @@
+"""Geometry at the source vertices (c/_vertices.c over c/vertices.h)."""
+
+from typing import Any
+
+Buffer = Any  # anything with the buffer protocol (numpy arrays, bytes, bytearray)
+
+def sample(planes: Buffer, frames: int, index: Buffer, weight: Buffer, out: Buffer) -> None: ...
+def local_frames(positions: Buffer, frames: int, faces: Buffer, out: Buffer) -> None: ...
+def to_xyz(frames: Buffer, count: int, c: Buffer, out: Buffer) -> None: ...
