@@ -300,6 +300,8 @@ def run(feed: Feed, p: DecodePipeline, target: Target, frames: int, stats: PlayS
                 stats.shown(d, time.perf_counter() - t0)  # counted once per clip frame
             else:
                 stats.shown_bytes[d.index] = max(stats.shown_bytes[d.index], d.nbytes)
+            if shown is None:  # the clock starts with the first picture up: its upload is start-up
+                clock.seek(n)
             shown, target.changed = key, False
             if progress and target.waits and stats.frames % 16 == 1:
                 progress(f"frame {n + 1}/{frames}: GOF {i}, {d.nbytes} bytes")

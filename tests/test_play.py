@@ -1,5 +1,7 @@
 """Headless playback, from a file and streamed from a local server (skipped without EGL)."""
 
+import time
+
 import numpy as np
 import pytest
 from PIL import Image
@@ -97,3 +99,36 @@ def test_the_rate_after_the_first_frame_leaves_start_up_out(monkeypatch):
     for _ in range(3):
         stats.shown(SimpleNamespace(index=0, seconds=0.1, nbytes=1), 0.01)
     assert stats.frames_per_s == pytest.approx(2.0)
+
+
+def test_the_clock_starts_once_the_first_picture_is_up(player, folder):
+    """A window whose first picture takes long (its uploads) goes on with the next frame, not
+    with the frames the clock ran through meanwhile."""
+    from geovideo.player.pipeline import DecodePipeline
+
+    feed = player.Feed(str(folder / "c.gvs"))
+    drawn = []
+
+    class SlowStart:  # the protocol of play.Target, never waiting, as the window
+        waits, mesh, changed = False, "grid", False
+
+        def running(self):
+            return True
+
+        def poll(self, clock, p, feed):
+            pass
+
+        def draw(self, d, j, n, new):
+            if not drawn:
+                time.sleep(0.25)  # over seven frames of the clip's 30 per second
+            drawn.append(n)
+
+        def idle(self, clock, p, i, j, d):
+            time.sleep(clock.until_next())
+
+        def use_source(self, h, steps):
+            pass
+
+    with DecodePipeline(feed.header, feed.lengths, NumpyTransform(), ()) as p:
+        player.run(feed, p, SlowStart(), 4, player.PlayStats())
+    assert drawn == list(range(drawn[0], drawn[0] + 4))
