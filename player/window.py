@@ -158,7 +158,8 @@ class WindowTarget:
             self.drawn_at = [t for t in self.drawn_at if t > now - 2.0]
             self.glfw.set_window_title(self.win, _title(self.name, self.h, p, i, j, d, self.drawn_at, clock))
             self.title_at = now
-        self.glfw.wait_events_timeout(max(0.001, min(0.05, clock.until_next())))
+        behind = locate(self.h, clock.frame()) != (i, j)  # the next frame is due already: no wait for the one after
+        self.glfw.wait_events_timeout(0.001 if behind else max(0.001, min(0.05, clock.until_next())))
 
 
 def run(

@@ -135,3 +135,21 @@ def test_the_window_draws_the_source_mesh_and_g_toggles_the_grid(tmp_path):
     assert state.mesh == "grid" and state.changed
     callbacks["key"](None, 7, 0, 1, 0)
     assert state.mesh == "source"
+
+
+def test_after_a_late_draw_the_window_draws_the_frame_due_without_waiting():
+    """A draw that ends past the next frame's time: the loop goes on to that frame at once,
+    where waiting for the frame after it would skip one."""
+    target = object.__new__(window.WindowTarget)  # its idle step alone: no window, no GL
+    waited = []
+    target.glfw = SimpleNamespace(wait_events_timeout=waited.append, set_window_title=lambda *a: None)
+    target.h = SimpleNamespace(frames=48, gof_size=16, gof_count=3)
+    target.title_at, target.drawn_at = float("inf"), []
+    now = [0.0]
+    clock = PlaybackClock(30.0, now=lambda: now[0])
+    now[0] = 5.2 / 30  # frame 5's draw done before frame 6's time: wait for it
+    target.idle(clock, None, 0, 5, None)
+    assert waited[-1] == pytest.approx(0.8 / 30)
+    now[0] = 6.1 / 30  # frame 5's draw done past frame 6's time: on to frame 6 at once
+    target.idle(clock, None, 0, 5, None)
+    assert waited[-1] <= 0.001
