@@ -257,6 +257,7 @@ class PlaybackClock:
     def __init__(self, frame_rate: float, now=time.monotonic):
         self.rate, self._now = frame_rate, now
         self._origin, self._paused_at = now(), None
+        self.seeks = 0  # how many times it was set to a frame (a jump that is not a frame skipped)
 
     def frame(self) -> int:
         t = self._paused_at if self._paused_at is not None else self._now()
@@ -279,6 +280,7 @@ class PlaybackClock:
         """Continue from ``frame`` (0 or later)."""
         t = self._paused_at if self._paused_at is not None else self._now()
         self._origin = t - max(0, frame) / self.rate
+        self.seeks += 1
 
     def until_next(self) -> float:
         """Seconds until the next frame is due (a long time while paused)."""

@@ -70,7 +70,7 @@ class PlayStats:
     frames: int = 0
     stalls: int = 0
     stall_s: float = 0.0
-    skipped: int = 0  # frames not drawn because drawing lagged the clock (only when asked to skip)
+    skipped: int = 0  # frames not drawn because drawing lagged the clock (a window's, or when asked to skip)
     shown_bytes: dict[int, int] = field(default_factory=dict)  # play index -> payload bytes it was shown from
     decode_s: list[float] = field(default_factory=list)
     render_s: list[float] = field(default_factory=list)
@@ -237,6 +237,7 @@ def run(feed: Feed, p: DecodePipeline, target: Target, frames: int, stats: PlayS
     h = feed.header
     clock = PlaybackClock(h.frame_rate)
     n, shown, stalled_at = 0, None, None  # the next frame (when waiting); what is on screen; since when nothing is
+    drawn = None  # a target that never waits: (the clip frame drawn last, the clock's seeks then)
     while target.running():
         arrived = feed.arrived()
         if arrived is not None and source_steps is not None:
@@ -298,10 +299,13 @@ def run(feed: Feed, p: DecodePipeline, target: Target, frames: int, stats: PlayS
             target.draw(d, j, n, key != shown)
             if target.waits or shown is None or key[0] != shown[0] or key[3] != shown[3]:
                 stats.shown(d, time.perf_counter() - t0)  # counted once per clip frame
+                if not target.waits and drawn is not None and drawn[1] == clock.seeks:
+                    stats.skipped += max(0, n - drawn[0] - 1)  # the frames the clock passed while drawing
             else:
                 stats.shown_bytes[d.index] = max(stats.shown_bytes[d.index], d.nbytes)
             if shown is None:  # the clock starts with the first picture up: its upload is start-up
                 clock.seek(n)
+            drawn = (n, clock.seeks)
             shown, target.changed = key, False
             if progress and target.waits and stats.frames % 16 == 1:
                 progress(f"frame {n + 1}/{frames}: GOF {i}, {d.nbytes} bytes")

@@ -101,34 +101,48 @@ def test_the_rate_after_the_first_frame_leaves_start_up_out(monkeypatch):
     assert stats.frames_per_s == pytest.approx(2.0)
 
 
+class _Slow:
+    """A target of ``play.run`` that never waits, as the window, whose draws number k take
+    ``slow[k]`` seconds (the others none); ``drawn``: the clip frames drawn."""
+
+    waits, mesh, changed = False, "grid", False
+
+    def __init__(self, slow):
+        self.slow, self.drawn = slow, []
+
+    def running(self):
+        return True
+
+    def poll(self, clock, p, feed):
+        pass
+
+    def draw(self, d, j, n, new):
+        time.sleep(self.slow.get(len(self.drawn), 0.0))
+        self.drawn.append(n)
+
+    def idle(self, clock, p, i, j, d):
+        time.sleep(clock.until_next())
+
+    def use_source(self, h, steps):
+        pass
+
+
+def _run_slow(player, folder, slow, frames):
+    from geovideo.player.pipeline import DecodePipeline
+
+    feed, target, stats = player.Feed(str(folder / "c.gvs")), _Slow(slow), player.PlayStats()
+    with DecodePipeline(feed.header, feed.lengths, NumpyTransform(), ()) as p:
+        player.run(feed, p, target, frames, stats)
+    return target.drawn, stats
+
+
 def test_the_clock_starts_once_the_first_picture_is_up(player, folder):
     """A window whose first picture takes long (its uploads) goes on with the next frame, not
     with the frames the clock ran through meanwhile."""
-    from geovideo.player.pipeline import DecodePipeline
+    drawn, stats = _run_slow(player, folder, {0: 0.25}, 4)  # over seven frames of the clip's 30 per second
+    assert drawn == list(range(drawn[0], drawn[0] + 4)) and stats.skipped == 0
 
-    feed = player.Feed(str(folder / "c.gvs"))
-    drawn = []
 
-    class SlowStart:  # the protocol of play.Target, never waiting, as the window
-        waits, mesh, changed = False, "grid", False
-
-        def running(self):
-            return True
-
-        def poll(self, clock, p, feed):
-            pass
-
-        def draw(self, d, j, n, new):
-            if not drawn:
-                time.sleep(0.25)  # over seven frames of the clip's 30 per second
-            drawn.append(n)
-
-        def idle(self, clock, p, i, j, d):
-            time.sleep(clock.until_next())
-
-        def use_source(self, h, steps):
-            pass
-
-    with DecodePipeline(feed.header, feed.lengths, NumpyTransform(), ()) as p:
-        player.run(feed, p, SlowStart(), 4, player.PlayStats())
-    assert drawn == list(range(drawn[0], drawn[0] + 4))
+def test_a_window_counts_the_frames_a_slow_draw_left_behind(player, folder):
+    drawn, stats = _run_slow(player, folder, {2: 0.12}, 5)  # three and a half frames' time
+    assert stats.skipped == drawn[-1] - drawn[0] - (len(drawn) - 1) >= 2  # every frame the clock passed

@@ -29,7 +29,10 @@ kernels; the first line says which):
    (96 frames), and in a 960 x 720 window under Xvfb when xvfb-run exists (96 frames drawn:
    the source mesh, the grid, the grid at --lod 1; the figure is the largest process of the
    run, Xvfb included), with the window's frames drawn per second (decoding and drawing share
-   the 2 cores), over the whole run (start-up included) and from the first frame drawn on.
+   the 2 cores), over the whole run (start-up included) and from the first frame drawn on, and
+   the frames it skipped (the clip's frames the clock passed while the window drew: none is
+   real time; the rate from the first frame on then falls short of the clip's by the last
+   draw's time).
 """
 
 from __future__ import annotations
@@ -201,6 +204,8 @@ def peak_memory(path: Path, bpv: float) -> dict:
             if m and name.startswith("window"):
                 entry["frames_drawn_per_s"] = int(m.group(2)) / float(m.group(3))
                 entry["frames_drawn_per_s_after_first"] = float(steady.group(1)) if steady else float("nan")
+                skipped = re.search(r"\((\d+) skipped", err)  # frames the clock passed while drawing
+                entry["frames_skipped"] = int(skipped.group(1)) if skipped else None
             stalls, draw = re.search(r": (\d+) stalls", err), re.search(r"draw (\d+) ms per frame", err)
             if stalls and draw:  # the run's stalls, and the median draw alone (the rate above includes start-up)
                 entry["stalls"], entry["median_draw_ms"] = int(stalls.group(1)), int(draw.group(1))
@@ -276,7 +281,8 @@ def main() -> int:
         extra = ""
         if "frames_drawn_per_s" in e:
             extra = (f", {e['frames_drawn_per_s']:.1f} frames drawn/s with start-up, "
-                     f"{e['frames_drawn_per_s_after_first']:.1f} after the first")  # fmt: skip
+                     f"{e['frames_drawn_per_s_after_first']:.1f} after the first, "
+                     f"{e['frames_skipped']} skipped")  # fmt: skip
         if "median_draw_ms" in e:
             extra += f", {e['stalls']} stalls, median draw {e['median_draw_ms']} ms"
         print(f"   {name}: peak RSS {e['max_rss_mb']:.0f} MB, {e['seconds']:.1f} s{extra}")
