@@ -96,7 +96,7 @@ def cmd_play(args) -> int:
             stats = window.run(args.source, frames, screenshot=args.screenshot, **common)
         except window.DisplayError as e:
             raise SystemExit(f"geovideo: error: {e}") from None
-        what = f"showed {stats.frames} frames ({stats.skipped} skipped: drawing fell behind the clock)"
+        what = f"showed {stats.frames} frames (skipped {stats.skipped} that drawing left behind the clock)"
     if not stats.frames:
         _say(f"{what} in {time.perf_counter() - t0:.1f} s")
         return 0

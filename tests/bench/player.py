@@ -204,7 +204,7 @@ def peak_memory(path: Path, bpv: float) -> dict:
             if m and name.startswith("window"):
                 entry["frames_drawn_per_s"] = int(m.group(2)) / float(m.group(3))
                 entry["frames_drawn_per_s_after_first"] = float(steady.group(1)) if steady else float("nan")
-                skipped = re.search(r"\((\d+) skipped", err)  # frames the clock passed while drawing
+                skipped = re.search(r"skipped (\d+) that drawing left behind", err)
                 entry["frames_skipped"] = int(skipped.group(1)) if skipped else None
             stalls, draw = re.search(r": (\d+) stalls", err), re.search(r"draw (\d+) ms per frame", err)
             if stalls and draw:  # the run's stalls, and the median draw alone (the rate above includes start-up)
