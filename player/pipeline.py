@@ -20,8 +20,6 @@ carries the refinement as per-vertex offsets from the geometry image's samples.
 
 from __future__ import annotations
 
-import os
-import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -204,7 +202,6 @@ class DecodePipeline:
         return split_quads(frames[len(frames) // 2]).astype(np.uint32)  # what the renderer uploads
 
     def _run(self) -> None:
-        _yield_to_display()
         try:
             while True:
                 with self._cv:
@@ -233,21 +230,6 @@ class DecodePipeline:
             with self._cv:
                 self.error = e
                 self._cv.notify_all()
-
-
-BACKGROUND_NICENESS = 10  # the usual step down for background work (nice(1)'s default)
-
-
-def _yield_to_display() -> None:
-    """Lower the calling thread's priority (Linux sets it per thread): decoding runs GOFs ahead
-    of the display, so where both want the cores, drawing each frame on time comes first."""
-    if not sys.platform.startswith("linux"):
-        return
-    tid = threading.get_native_id()
-    try:
-        os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + BACKGROUND_NICENESS))
-    except OSError:  # not allowed here: decode at the caller's priority
-        pass
 
 
 class PlaybackClock:

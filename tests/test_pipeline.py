@@ -1,16 +1,11 @@
 """The player's decode pipeline and playback clock (no rendering)."""
 
-import os
-import sys
-import threading
-import time
-
 import numpy as np
 import pytest
 
 from geovideo.codec import clip, container, encode, post
 from geovideo.codec.transform import NumpyTransform
-from geovideo.player.pipeline import BACKGROUND_NICENESS, DecodePipeline, PlaybackClock, locate
+from geovideo.player.pipeline import DecodePipeline, PlaybackClock, locate
 
 
 @pytest.fixture(scope="module")
@@ -82,19 +77,6 @@ def test_post_processing_runs_in_the_pipeline(stream):
         d = p.wait_for(0, n)
     np.testing.assert_allclose(d.frames, ref, atol=1e-6)
     assert d.faces is not None and d.faces.shape == (2 * (header.height - 1) ** 2, 3)
-
-
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="a thread's own priority is Linux's")
-def test_the_decode_thread_yields_the_cores_to_the_display(stream):
-    _, header, gofs = stream
-    mine = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
-    with DecodePipeline(header, [g.length for g in gofs], NumpyTransform(), steps=()) as p:
-        tid = p._thread.native_id
-        deadline = time.monotonic() + 5
-        while os.getpriority(os.PRIO_PROCESS, tid) == mine and time.monotonic() < deadline:
-            time.sleep(0.01)  # the thread lowers its priority as it starts
-        assert os.getpriority(os.PRIO_PROCESS, tid) == min(19, mine + BACKGROUND_NICENESS)
-    assert os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) == mine  # the caller's is its own
 
 
 def test_playback_clock_pauses_seeks_and_stalls():
