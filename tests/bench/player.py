@@ -3,9 +3,9 @@
     python tests/bench/player.py [--clip elephant-gallop] [--bpv 2] [--gofs 12] [--cache DIR] [--json F]
                                  [--temporal-filter klt|cdf97|haar]
 
-The clip (from ../shared/data, or $GEOVIDEO_DATA) is converted at 512^2 and encoded twice
-with side information, once, into --cache (default /tmp/geovideo-bench): with the source
-connectivity (and its refinement), and as the geometry video alone. Then, on 2 cores, with
+The clip (from ../shared/data, or $GEOVIDEO_DATA) is converted at 512^2 and encoded with
+side information into --cache (default /tmp/geovideo-bench), once, in two files: with the
+source connectivity (and its refinement), and as the geometry video alone. Then, on 2 cores, with
 the default transform (OpenCL on the default device, or numpy where no device compiles our
 kernels; the first line says which):
 
