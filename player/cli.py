@@ -323,7 +323,8 @@ def build_parser() -> argparse.ArgumentParser:
     y.add_argument(
         "--mesh", choices=["source", "grid"], default=None,
         help="draw the source mesh (positions sampled from the geometry image, plus the refinement as it arrives) "
-        "or the N x N grid; G toggles in the window (default: source when the file carries the connectivity; a "
+        "or the N x N grid (the geometry video alone, post-processed: the refinement is the source vertices'); "
+        "G toggles in the window (default: source when the file carries the connectivity; a "
         "stream then starts on the grid and turns to the source mesh once its connectivity block has come, "
         "fetched after start-up; source: that block is fetched first; grid: never)",
     )  # fmt: skip

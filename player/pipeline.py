@@ -13,9 +13,11 @@ ready and never waits for a better one; :class:`PlaybackClock` turns wall time i
 post-processing, whose side information describes full-size frames. ``set_steps`` switches
 the post-processing while playing: what is stored stays on screen until its GOF has been
 decoded again with the new steps; ``set_header`` likewise takes a stream's deferred
-connectivity block in. A file with the source connectivity is also decoded at its
-vertices (``ClipDecoder.decode_source``): past the geometry video's bytes, each decode then
-carries the refinement as per-vertex offsets from the geometry image's samples.
+connectivity block in, and ``set_mesh`` a switch between what is drawn. For the source mesh,
+a file with the source connectivity is decoded at its vertices (``ClipDecoder.decode_source``):
+past the geometry video's bytes, each decode then carries the refinement as per-vertex
+offsets from the geometry image's samples. For the grid, the geometry video alone is
+decoded (the refinement is the source vertices'), post-processed at every rate.
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ class Decoded:
     steps: tuple[str, ...] = ()  # the post-processing it went through
     offsets: np.ndarray | None = None  # (t, V, 3) float32: the refinement at the source vertices, if any
     generation: int = 0  # the header it was decoded with (DecodePipeline.set_header counts them)
+    mesh: str = "grid"  # what it was decoded for (DecodePipeline.set_mesh)
 
 
 class DecodePipeline:
@@ -56,7 +59,7 @@ class DecodePipeline:
         capacity: int = 4,
         growth: float = 1.25,
         lod: int = 0,
-        grid_faces: bool = True,
+        mesh: str = "grid",
     ):
         if capacity < 1 or growth <= 1:
             raise ValueError("capacity must be at least 1 and growth above 1")
@@ -64,7 +67,7 @@ class DecodePipeline:
             raise ValueError(f"level of detail must be in 0..{header.spatial_levels}")
         self.header, self.lengths, self.capacity, self.growth = header, list(gof_lengths), capacity, growth
         self.lod = lod
-        self.grid_faces = grid_faces  # False: a player that draws the source mesh needs no grid index buffer
+        self.mesh = _mesh(mesh)  # "source": at the source vertices, no grid index buffer; "grid": the video alone
         self.transform = transform or default_transform()
         self.decoder = clipmod.ClipDecoder(header, self.transform)
         self._processors: dict[tuple[str, ...], post.PostProcessor | None] = {}
@@ -116,6 +119,15 @@ class DecodePipeline:
             self.post = self._processors[steps]
             self.steps = tuple(self.post.active) if self.post is not None else ()
             self._cv.notify()
+
+    def set_mesh(self, mesh: str) -> None:
+        """Decode for ``mesh`` ("source" or "grid") from now on; the stored GOFs are decoded
+        again, and shown as they are until then."""
+        mesh = _mesh(mesh)
+        with self._cv:
+            if mesh != self.mesh:
+                self.mesh = mesh
+                self._cv.notify()
 
     def set_header(self, header: ClipHeader, steps: tuple[str, ...]) -> None:
         """Decode with ``header`` from now on (a stream's connectivity block has come) and
@@ -186,10 +198,11 @@ class DecodePipeline:
                 done is None
                 or done.steps != self.steps
                 or done.generation != self.generation
+                or done.mesh != self.mesh
                 or len(held) >= self.growth * done.nbytes
                 or (complete and len(held) > done.nbytes)
             ):
-                return i, bytes(held), self.post, self.steps, self.decoder, self.generation
+                return i, bytes(held), self.post, self.steps, self.decoder, self.generation, self.mesh
         return None
 
     @staticmethod
@@ -211,16 +224,16 @@ class DecodePipeline:
                         job = self._job()
                     if self._closed:
                         return
-                i, data, proc, steps, decoder, generation = job
+                i, data, proc, steps, decoder, generation, mesh = job
                 t0 = time.perf_counter()
                 k = i % len(self.lengths)
                 offsets = None
-                if decoder.header.connectivity:
+                if mesh == "source" and decoder.header.connectivity:
                     frames, offsets, _ = decoder.decode_source_parts(k, data, proc, self.lod)
                 else:
                     frames, _ = decoder.decode_gof(k, data, proc, self.lod)
-                faces = self._faces(frames, proc) if self.grid_faces else None
-                d = Decoded(i, len(data), frames, faces, time.perf_counter() - t0, steps, offsets, generation)
+                faces = self._faces(frames, proc) if mesh == "grid" else None
+                d = Decoded(i, len(data), frames, faces, time.perf_counter() - t0, steps, offsets, generation, mesh)
                 with self._cv:
                     if i >= self._playhead:
                         self._store[i] = d
@@ -230,6 +243,12 @@ class DecodePipeline:
             with self._cv:
                 self.error = e
                 self._cv.notify_all()
+
+
+def _mesh(mesh: str) -> str:
+    if mesh not in ("source", "grid"):
+        raise ValueError(f"mesh must be source or grid, not {mesh!r}")
+    return mesh
 
 
 class PlaybackClock:

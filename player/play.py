@@ -242,7 +242,7 @@ def run(feed: Feed, p: DecodePipeline, target: Target, frames: int, stats: PlayS
         arrived = feed.arrived()
         if arrived is not None and source_steps is not None:
             target.use_source(arrived, source_steps)
-            p.grid_faces = False
+            p.set_mesh("source")
             p.set_header(arrived, source_steps)
         target.poll(clock, p, feed)
         if target.waits:
@@ -371,7 +371,7 @@ def play(
     stats = PlayStats()
     target = PngTarget(out, h, mesh, width, height, mode, view)
     try:
-        with DecodePipeline(h, feed.lengths, transform, steps, lod=lod, grid_faces=mesh == "grid") as p:
+        with DecodePipeline(h, feed.lengths, transform, steps, lod=lod, mesh=mesh) as p:
             feed.start(p, frames / h.frame_rate + 1.0)
             run(feed, p, target, frames, stats, skip_late=skip_late, progress=progress, source_steps=turn)
             feed.close()

@@ -133,7 +133,7 @@ class WindowTarget:
 
     def poll(self, clock: PlaybackClock, p: DecodePipeline, feed: Feed) -> None:
         _apply_input(self.state, clock, p, feed, self.h)
-        p.grid_faces = self.state.mesh == "grid"  # G: decodes from now on bring the grid's index buffer
+        p.set_mesh(self.state.mesh)  # G: the stored GOFs are decoded again for the other mesh
 
     def draw(self, d, j: int, n: int, new: bool) -> None:
         if new:
@@ -198,7 +198,7 @@ def run(
     if feed.stream and frames:
         seconds = frames / h.frame_rate
     try:
-        with DecodePipeline(h, feed.lengths, transform, steps, lod=lod, grid_faces=mesh == "grid") as p:
+        with DecodePipeline(h, feed.lengths, transform, steps, lod=lod, mesh=mesh) as p:
             feed.start(p, seconds + 1.0)
             play.run(feed, p, target, frames, stats, seconds, source_steps=turn)
             feed.stop()

@@ -3,6 +3,7 @@ and the refinement layer (every prefix decodes, the error falls, the full stream
 precision asked for)."""
 
 import struct
+import time
 import zlib
 
 import numpy as np
@@ -10,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from geovideo.codec import FormatError, GvsFile, clip, container, geometry_video, mesh
+from geovideo.codec import FormatError, GvsFile, clip, container, geometry_video, mesh, post
 from geovideo.codec import encode as encoder
 from geovideo.codec.clip import ClipDecoder
 from geovideo.codec.mesh import synthetic
@@ -302,15 +303,40 @@ def test_the_pipeline_carries_the_refinement_past_the_head(encoded):
 
     _, f = encoded
     h = f.header
-    with DecodePipeline(h, [g.length for g in f.gofs], NumpyTransform(), steps=()) as p:
+    with DecodePipeline(h, [g.length for g in f.gofs], NumpyTransform(), steps=(), mesh="source") as p:
         p.add(0, f.payload(0, h.heads[0]))
         d = p.wait_for(0, h.heads[0])
-        assert d is not None and d.offsets is None  # the geometry video alone
+        assert d is not None and d.offsets is None and d.faces is None  # the geometry video alone
         p.add(0, f.payload(0)[h.heads[0] :])
         d = p.wait_for(0, f.gofs[0].length)
         assert d.offsets is not None and d.offsets.shape == (h.gof_frames(0), h.vertices, 3)
         pos, _, _ = ClipDecoder(h, NumpyTransform()).decode_source(0, f.payload(0))
         assert np.allclose(connectivity.sample(d.frames, h.source.uv) + d.offsets, pos, atol=1e-6)
+
+
+def test_for_the_grid_the_pipeline_decodes_the_geometry_video_alone(encoded):
+    """Past the head the refinement is the source vertices': the grid gets the video's own
+    frames, post-processed, and its index buffer; switching mesh decodes the GOF again."""
+    from geovideo.player.pipeline import DecodePipeline
+
+    _, f = encoded
+    h = f.header
+    steps = ("stitch",)
+    with DecodePipeline(h, [g.length for g in f.gofs], NumpyTransform(), steps=steps) as p:
+        p.add(0, f.payload(0))
+        d = p.wait_for(0, f.gofs[0].length)
+        assert d.mesh == "grid" and d.offsets is None and d.faces is not None
+        proc = post.processor(h, steps, NumpyTransform())
+        video, _ = ClipDecoder(h, NumpyTransform()).decode_gof(0, f.payload(0), proc)
+        assert np.array_equal(d.frames, video)
+        p.set_mesh("source")
+        deadline = time.monotonic() + 30
+        while (p.best(0) is None or p.best(0).mesh != "source") and time.monotonic() < deadline:
+            time.sleep(0.01)
+        d = p.best(0)
+        assert d.mesh == "source" and d.offsets is not None and d.faces is None
+        with pytest.raises(ValueError):
+            p.set_mesh("quads")
 
 
 def test_headless_play_draws_the_source_mesh(encoded, tmp_path):

@@ -93,11 +93,11 @@ def prepare(name: str, cache: Path, temporal_filter: str = "klt") -> tuple[Path,
     return paths
 
 
-def pipeline_fps(path: Path, bpv: float, gofs: int, steps, lod: int, transform) -> float:
-    """Frames per second out of the pipeline fed as ``play`` feeds it from a file."""
+def pipeline_fps(path: Path, bpv: float, gofs: int, steps, lod: int, transform, mesh: str = "grid") -> float:
+    """Frames per second out of the pipeline fed as ``play`` feeds it from a file, decoding for ``mesh``."""
     feed = Feed(str(path), bpv)
     h = feed.header
-    with DecodePipeline(h, feed.lengths, transform, steps, lod=lod) as p:
+    with DecodePipeline(h, feed.lengths, transform, steps, lod=lod, mesh=mesh) as p:
         t0 = time.perf_counter()
         frames = 0
         for i in range(gofs):
@@ -245,8 +245,8 @@ def main() -> int:
         ):  # far slower than playback: not what play does without a device
             print(f"   {name:16s} skipped: smoothing on numpy (the reference; play leaves it out there)", flush=True)
             continue
-        which = path if name == SOURCE else grid_path
-        runs = [pipeline_fps(which, args.bpv, args.gofs, steps, lod, transform) for _ in range(3)]
+        which, mesh = (path, "source") if name == SOURCE else (grid_path, "grid")
+        runs = [pipeline_fps(which, args.bpv, args.gofs, steps, lod, transform, mesh) for _ in range(3)]
         result["pipeline_fps"][name] = {"median": statistics.median(runs), "runs": runs}
         each = ", ".join(f"{x:.1f}" for x in runs)
         print(f"   {name:16s} {statistics.median(runs):6.1f}   (runs {each})", flush=True)
