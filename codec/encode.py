@@ -363,7 +363,7 @@ def _refined_gof(decoded, data, cuts, src, conn, layout, step, basis, budget, ru
     weight = np.array([1.0, TANGENTIAL_SHARE, TANGENTIAL_SHARE])
 
     def frames_at(head: int) -> np.ndarray:  # made again where needed: a GOF's set of them is the encoder's peak
-        return refine.local_frames(samples[head].astype(np.float64), conn.faces, conn.twins)
+        return refine.local_frames(samples[head], conn.faces, conn.twins)
 
     def attempt(head: int):
         frames, left = frames_at(head), src - samples[head]

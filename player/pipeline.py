@@ -59,7 +59,7 @@ class DecodePipeline:
         capacity: int = 4,
         growth: float = 1.25,
         lod: int = 0,
-        mesh: str = "grid",
+        mesh: str | None = None,
     ):
         if capacity < 1 or growth <= 1:
             raise ValueError("capacity must be at least 1 and growth above 1")
@@ -67,7 +67,8 @@ class DecodePipeline:
             raise ValueError(f"level of detail must be in 0..{header.spatial_levels}")
         self.header, self.lengths, self.capacity, self.growth = header, list(gof_lengths), capacity, growth
         self.lod = lod
-        self.mesh = _mesh(mesh)  # "source": at the source vertices, no grid index buffer; "grid": the video alone
+        # "source": at the source vertices, no grid index buffer; "grid": the video alone; None: as the header allows
+        self.mesh = checked_mesh(mesh) if mesh is not None else "source" if header.connectivity else "grid"
         self.transform = transform or default_transform()
         self.decoder = clipmod.ClipDecoder(header, self.transform)
         self._processors: dict[tuple[str, ...], post.PostProcessor | None] = {}
@@ -123,7 +124,7 @@ class DecodePipeline:
     def set_mesh(self, mesh: str) -> None:
         """Decode for ``mesh`` ("source" or "grid") from now on; the stored GOFs are decoded
         again, and shown as they are until then."""
-        mesh = _mesh(mesh)
+        mesh = checked_mesh(mesh)
         with self._cv:
             if mesh != self.mesh:
                 self.mesh = mesh
@@ -245,8 +246,12 @@ class DecodePipeline:
                 self._cv.notify_all()
 
 
-def _mesh(mesh: str) -> str:
-    if mesh not in ("source", "grid"):
+MESHES = ("source", "grid")
+
+
+def checked_mesh(mesh: str) -> str:
+    """``mesh`` if it is one of ``MESHES``, else ``ValueError``."""
+    if mesh not in MESHES:
         raise ValueError(f"mesh must be source or grid, not {mesh!r}")
     return mesh
 

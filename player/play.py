@@ -25,7 +25,7 @@ from geovideo.codec.container import GvsFile
 from geovideo.net import StreamError
 
 from . import render
-from .pipeline import DecodePipeline, PlaybackClock, locate
+from .pipeline import DecodePipeline, PlaybackClock, checked_mesh, locate
 
 
 def pick_mesh(h, mesh: str | None, drawing: bool = False) -> str:
@@ -34,10 +34,8 @@ def pick_mesh(h, mesh: str | None, drawing: bool = False) -> str:
     grid's every quad, so a multi-chart video is ``drawing`` in the source mesh only."""
     if mesh is None:
         return "source" if h.connectivity else "grid"
-    if mesh == "source" and not h.connectivity:
+    if checked_mesh(mesh) == "source" and not h.connectivity:
         raise ValueError("the file has no connectivity block: use --mesh grid")
-    if mesh not in ("source", "grid"):
-        raise ValueError(f"mesh must be source or grid, not {mesh!r}")
     if mesh == "grid" and drawing and h.chart_labels is not None:
         raise ValueError("a multi-chart video is drawn as the source mesh (the grid's quads would join its charts)")
     return mesh

@@ -322,7 +322,7 @@ def test_for_the_grid_the_pipeline_decodes_the_geometry_video_alone(encoded):
     _, f = encoded
     h = f.header
     steps = ("stitch",)
-    with DecodePipeline(h, [g.length for g in f.gofs], NumpyTransform(), steps=steps) as p:
+    with DecodePipeline(h, [g.length for g in f.gofs], NumpyTransform(), steps=steps, mesh="grid") as p:
         p.add(0, f.payload(0))
         d = p.wait_for(0, f.gofs[0].length)
         assert d.mesh == "grid" and d.offsets is None and d.faces is not None

@@ -388,6 +388,13 @@ def lod_gain(lod: int) -> float:
     return float(cdf97_forward_1d(np.ones(8))[0]) ** (2 * lod)
 
 
+def check_out(out: np.ndarray | None, plan: Plan, lod: int) -> None:
+    """``ValueError`` unless ``out`` is None or what an inverse may write into: contiguous
+    float32 of the plan's shape, at level of detail 0 (``Transform.inverse``)."""
+    if out is not None and (lod or out.shape != plan.shape or out.dtype != np.float32 or not out.flags.c_contiguous):
+        raise ValueError("out must be contiguous float32 of the plan's shape, at level of detail 0")
+
+
 def inverse(
     coeffs: np.ndarray, plan: Plan, lod: int = 0, scale: float = 1.0, out: np.ndarray | None = None
 ) -> np.ndarray:
@@ -402,8 +409,7 @@ def inverse(
     """
     if coeffs.shape != plan.shape:
         raise ValueError(f"coefficient shape {coeffs.shape} does not match the plan's {plan.shape}")
-    if out is not None and (lod or out.shape != plan.shape or out.dtype != np.float32):
-        raise ValueError("out must be float32 of the plan's shape, at level of detail 0")
+    check_out(out, plan, lod)
     hl, wl = lod_shape(plan, lod)
     out = np.empty((3, plan.frames, hl, wl), np.float32) if out is None else out
     block = np.empty((1, *coeffs.shape[1:]), np.float64)  # the coordinates apart (nothing mixes them): one at a time

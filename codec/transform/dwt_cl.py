@@ -109,10 +109,7 @@ class OpenCLTransform:
     def _run(self, x: np.ndarray, plan: dwt.Plan, inverse: bool, scale: float = 1.0, then=None, lod: int = 0, out=None):
         if x.shape != plan.shape:
             raise ValueError(f"array shape {x.shape} does not match the plan's {plan.shape}")
-        if out is not None and (
-            lod or out.shape != plan.shape or out.dtype != np.float32 or not out.flags.c_contiguous
-        ):
-            raise ValueError("out must be contiguous float32 of the plan's shape, at level of detail 0")
+        dwt.check_out(out, plan, lod)
         hl, wl = dwt.lod_shape(plan, lod)
         if then is not None and lod:
             raise ValueError("post-processing runs on full-size frames only")
