@@ -95,36 +95,20 @@ class ClipDecoder:
         video's own (what the encoder measured its refinement against), the positions their
         samples plus the refinement decoded from the rest (at ``lod`` 0 only: it refines the
         full-size frames' samples)."""
-        frames, samples, offsets, info = self._source_parts(k, data, processor, lod)
-        return (samples if offsets is None else samples + offsets), frames, info
-
-    def decode_source_parts(
-        self, k: int, data: bytes, processor: post.Processor | None = None, lod: int = 0
-    ) -> tuple[np.ndarray, np.ndarray | None, speck.DecodeInfo]:
-        """``decode_source`` as a renderer takes it, which samples the frames itself:
-        ``(frames, offsets (t, V, 3) or None, info)``, the offsets being the refinement."""
-        frames, _, offsets, info = self._source_parts(k, data, processor, lod, samples=False)
-        return frames, offsets, info
-
-    def _source_parts(self, k: int, data: bytes, processor, lod: int, samples: bool = True):
-        """(frames, their samples at the source vertices (None where not asked for and not
-        needed), the refinement or None, info)."""
         h = self.header
         if h.source is None:
             raise ValueError("the file has no connectivity block")
         head = head_bytes(h, k, len(data))
         refined = len(data) > head and h.refine_step > 0 and lod == 0  # it refines the full-size samples
         frames, info = self.decode_gof(k, data[:head], None if refined else processor, lod)
-        at = connectivity.sample(frames, h.source.uv) if samples or refined else None
-        if not refined:
-            return frames, at, None, info
-        n = h.gof_frames(k)
-        assert at is not None  # sampled whenever refined
-        layout = self._layout
-        out, scratch = self._speck_buffers((3, n, layout.height, layout.width))
-        offsets = refine.decode(data[head:], n, layout, h.refine_step, synthesis(h, n),
+        at = connectivity.sample(frames, h.source.uv)
+        if refined:
+            n = h.gof_frames(k)
+            layout = self._layout
+            out, scratch = self._speck_buffers((3, n, layout.height, layout.width))
+            at += refine.decode(data[head:], n, layout, h.refine_step, synthesis(h, n),
                                 refine.local_frames(at, h.source.faces, h.source.twins), out, scratch)  # fmt: skip
-        return frames, at, offsets, info
+        return at, frames, info
 
     def decode_gof(
         self, k: int, data: bytes, processor: post.Processor | None = None, lod: int = 0

@@ -14,9 +14,9 @@ post-processing, whose side information describes full-size frames. ``set_steps`
 the post-processing while playing: what is stored stays on screen until its GOF has been
 decoded again with the new steps; ``set_header`` likewise takes a stream's deferred
 connectivity block in, and ``set_mesh`` a switch between what is drawn. For the source mesh,
-a file with the source connectivity is decoded at its vertices (``ClipDecoder.decode_source``):
-past the geometry video's bytes, each decode then carries the refinement as per-vertex
-offsets from the geometry image's samples. For the grid, the geometry video alone is
+a file with the source connectivity is decoded at its vertices (``ClipDecoder.decode_source``,
+the refinement added past the geometry video's bytes), and only those positions are kept:
+a GOF's frames are many times their size. For the grid, the geometry video alone is
 decoded (the refinement is the source vertices'), post-processed at every rate.
 """
 
@@ -40,13 +40,18 @@ from geovideo.codec.transform import default_transform
 class Decoded:
     index: int  # play index
     nbytes: int  # payload bytes it was decoded from
-    frames: np.ndarray  # (t, N, N, 3) float32
+    frames: np.ndarray | None  # (t, N, N, 3) float32 for the grid; None for the source mesh
     faces: np.ndarray | None  # the GOF's grid index buffer (see DecodePipeline._faces); None if not asked for
     seconds: float  # how long the decode took
     steps: tuple[str, ...] = ()  # the post-processing it went through
-    offsets: np.ndarray | None = None  # (t, V, 3) float32: the refinement at the source vertices, if any
+    positions: np.ndarray | None = None  # (t, V, 3) float32 at the source vertices for the source mesh, else None
     generation: int = 0  # the header it was decoded with (DecodePipeline.set_header counts them)
     mesh: str = "grid"  # what it was decoded for (DecodePipeline.set_mesh)
+
+    @property
+    def count(self) -> int:
+        """How many frames it holds."""
+        return len(self.positions if self.frames is None else self.frames)
 
 
 class DecodePipeline:
@@ -228,13 +233,13 @@ class DecodePipeline:
                 i, data, proc, steps, decoder, generation, mesh = job
                 t0 = time.perf_counter()
                 k = i % len(self.lengths)
-                offsets = None
+                frames = faces = positions = None
                 if mesh == "source" and decoder.header.connectivity:
-                    frames, offsets, _ = decoder.decode_source_parts(k, data, proc, self.lod)
-                else:
+                    positions = decoder.decode_source(k, data, proc, self.lod)[0]  # the frames go at once
+                else:  # the grid, or a source not yet known (a stream's deferred connectivity block)
                     frames, _ = decoder.decode_gof(k, data, proc, self.lod)
-                faces = self._faces(frames, proc) if mesh == "grid" else None
-                d = Decoded(i, len(data), frames, faces, time.perf_counter() - t0, steps, offsets, generation, mesh)
+                    faces = self._faces(frames, proc)
+                d = Decoded(i, len(data), frames, faces, time.perf_counter() - t0, steps, positions, generation, mesh)
                 with self._cv:
                     if i >= self._playhead:
                         self._store[i] = d

@@ -329,7 +329,7 @@ class PngTarget:
         pass
 
     def draw(self, d, j: int, n: int, new: bool) -> None:
-        self.renderer.show(d, j, self.mesh, self.h.source)
+        self.renderer.show(d, j, self.h.source)
         render.save_png(self.out / f"frame_{n:04d}.png", self.renderer.draw(self.camera, self.mode))
 
     def idle(self, clock, p, i, j, d) -> None:

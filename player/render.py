@@ -6,10 +6,9 @@ costs one texture upload; the index buffer says how pixels are joined (the short
 split, recomputed per frame, or any triangulation given). The camera orbits the centre of
 the clip's bounding box at a distance that fits the box's bounding sphere in view.
 
-The source mesh (``upload_source``) is drawn from the same texture: each vertex carries
-its place in the square and fetches its position there (``shaders/source_mesh.vert``),
-plus a per-vertex refinement offset when one has arrived; its index buffer is the source's
-faces, uploaded once.
+The source mesh (``upload_source``) is drawn from the positions the decoder gave its
+vertices, one vertex buffer per frame (``shaders/source_mesh.vert``); its index buffer is
+the source's faces, uploaded once.
 
 ``Renderer`` owns its GL objects; the context is passed in (``headless_context`` makes one
 through EGL, a glfw window provides its own).
@@ -104,8 +103,7 @@ class Renderer:
         self.ibo = self.vao = self._faces = None
         self.count = 0
         self.source_program = None
-        self._source = None  # (uv vbo, offset vbo, ibo, vao, faces) of the source mesh
-        self._offsets_zero = True  # the offset buffer holds zeros
+        self._source = None  # (positions vbo, ibo, vao, faces) of the source mesh
         self.showing = "grid"
 
     def _texture(self, frame: np.ndarray) -> int:
@@ -121,40 +119,26 @@ class Renderer:
         self.size = n
         return n
 
-    def upload_source(
-        self, frame: np.ndarray, uv: np.ndarray, faces: np.ndarray, offsets: np.ndarray | None = None
-    ) -> None:
-        """Make the source mesh current: geometry image ``frame (N, N, 3)`` sampled at each
-        vertex's ``uv (V, 2)``, plus ``offsets (V, 3)`` (the refinement; zeros if None),
-        joined by the source's ``faces (F, 3)``. Passing the same ``faces`` array again
-        uploads only the texture and the offsets."""
-        self._texture(frame)
-        V = len(uv)
-        off = None if offsets is None else np.ascontiguousarray(offsets, "f4")
-        if self._source is None or self._source[4] is not faces:
+    def upload_source(self, positions: np.ndarray, faces: np.ndarray) -> None:
+        """Make the source mesh current: its vertices at ``positions (V, 3)`` (a frame of
+        ``ClipDecoder.decode_source``), joined by the source's ``faces (F, 3)``. Passing the
+        same ``faces`` array again uploads only the positions."""
+        data = np.ascontiguousarray(positions, "f4").tobytes()
+        if self._source is None or self._source[3] is not faces or self._source[0].size != len(data):
             if self._source is not None:
-                for obj in self._source[:4]:
+                for obj in self._source[:3]:
                     obj.release()
             if self.source_program is None:
                 self.source_program = self.ctx.program(
                     vertex_shader=shader("source_mesh.vert"), fragment_shader=shader("geometry_image.frag")
                 )
-            uv_vbo = self.ctx.buffer(np.ascontiguousarray(uv, "f4").tobytes())
-            off_vbo = self.ctx.buffer(reserve=12 * V)
-            off_vbo.clear()  # zeros: no refinement yet
+            vbo = self.ctx.buffer(data)
             ibo = self.ctx.buffer(np.ascontiguousarray(faces, "u4").tobytes())
-            vao = self.ctx.vertex_array(
-                self.source_program, [(uv_vbo, "2f", "uv"), (off_vbo, "3f", "offset")], index_buffer=ibo,
-                index_element_size=4,
-            )  # fmt: skip
-            self._source = (uv_vbo, off_vbo, ibo, vao, faces)
-            self._offsets_zero = True
-        if off is not None:
-            self._source[1].write(off.tobytes())
-            self._offsets_zero = False
-        elif not self._offsets_zero:  # back to the geometry video alone: clear once, not every frame
-            self._source[1].clear()
-            self._offsets_zero = True
+            vao = self.ctx.vertex_array(self.source_program, [(vbo, "3f", "position")], index_buffer=ibo,
+                                        index_element_size=4)  # fmt: skip
+            self._source = (vbo, ibo, vao, faces)
+        else:
+            self._source[0].write(data)
         self.showing = "source"
 
     def upload(self, frame: np.ndarray, faces: np.ndarray | None = None) -> None:
@@ -177,11 +161,11 @@ class Renderer:
             self.ibo.write(indices)
         self.count, self.size = len(faces) * 3, n
 
-    def show(self, d, j: int, mesh: str, source=None) -> None:
+    def show(self, d, j: int, source=None) -> None:
         """Upload frame ``j`` of a pipeline's ``Decoded`` ``d``: the source mesh (``source``
-        a ``connectivity.Connectivity``) when ``mesh`` is "source", else the grid."""
-        if mesh == "source":
-            self.upload_source(d.frames[j], source.uv, source.faces, None if d.offsets is None else d.offsets[j])
+        its ``connectivity.Connectivity``) when ``d`` holds positions at its vertices, else the grid."""
+        if d.positions is not None:
+            self.upload_source(d.positions[j], source.faces)
         else:
             self.upload(d.frames[j], d.faces)  # None (a pipeline that made none): this frame's own split
 
@@ -197,16 +181,17 @@ class Renderer:
         self.ctx.enable(self.ctx.DEPTH_TEST)
         self.ctx.wireframe = mode == "wireframe"
         target.clear(*background, 1.0, depth=1.0)
-        self.texture.use(0)
-        program["positions"].value = 0
-        program["size"].value = self.size
+        if not source:
+            self.texture.use(0)
+            program["positions"].value = 0
+            program["size"].value = self.size
         program["mode"].value = MODES[mode]
         if "flat_normals" in program:
             program["flat_normals"].value = source
         program["view"].write(camera.view().T.astype("f4").tobytes())
         program["projection"].write(camera.projection(width / max(1, height)).T.astype("f4").tobytes())
         if source:
-            self._source[3].render(vertices=3 * len(self._source[4]))
+            self._source[2].render(vertices=3 * len(self._source[3]))
         else:
             self.vao.render(vertices=self.count)
         self.ctx.wireframe = False
@@ -219,7 +204,7 @@ class Renderer:
 
     def release(self) -> None:
         for obj in (self.vao, self.ibo, self.texture, self.fbo, self.program, self.source_program,
-                    *(self._source[:4] if self._source else ())):  # fmt: skip
+                    *(self._source[:3] if self._source else ())):  # fmt: skip
             if obj is not None:
                 obj.release()
 

@@ -33,8 +33,8 @@ def cmd_render(args) -> int:
     r = render.Renderer(ctx, args.width, args.height)
     t = args.frame - k * h.gof_size
     if use_source:
-        frames, offsets, _ = dec.decode_source_parts(k, f.payload(k, n), lod=args.lod)
-        r.upload_source(frames[t], h.source.uv, h.source.faces, None if offsets is None else offsets[t])
+        positions, frames, _ = dec.decode_source(k, f.payload(k, n), lod=args.lod)
+        r.upload_source(positions[t], h.source.faces)
     else:
         frames, _ = dec.decode_gof(k, f.payload(k, n), lod=args.lod)
         r.upload(frames[t])

@@ -137,7 +137,7 @@ class WindowTarget:
 
     def draw(self, d, j: int, n: int, new: bool) -> None:
         if new:
-            self.renderer.show(d, j, self.state.mesh, self.h.source)
+            self.renderer.show(d, j, self.h.source)
             self.drawn_at.append(time.monotonic())
         fw, fh = self.glfw.get_framebuffer_size(self.win)
         self.ctx.screen.viewport = (0, 0, max(1, fw), max(1, fh))

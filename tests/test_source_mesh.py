@@ -262,9 +262,9 @@ def test_without_refinement_the_file_is_the_geometry_video_plus_connectivity(cre
         ClipDecoder(h0, NumpyTransform()).decode_source(0, b"")
 
 
-def test_the_shader_samples_as_the_cpu_does(encoded):
-    """shaders/source_mesh.vert's positions, read back by transform feedback, against
-    connectivity.sample plus the refinement."""
+def test_the_shader_draws_the_decoded_positions(encoded):
+    """shaders/source_mesh.vert's positions, read back by transform feedback, are those of
+    ClipDecoder.decode_source (geometry image samples plus the refinement)."""
     try:
         from geovideo.player import render
 
@@ -272,29 +272,19 @@ def test_the_shader_samples_as_the_cpu_does(encoded):
     except Exception as e:
         pytest.skip(f"no headless OpenGL: {e}")
     _, f = encoded
-    h = f.header
-    dec = ClipDecoder(h, NumpyTransform())
-    data = f.payload(0)
-    pos, frames, _ = dec.decode_source(0, data)
-    offsets = pos - connectivity.sample(frames, h.source.uv)  # the refinement
-    uv = h.source.uv
+    pos = ClipDecoder(f.header, NumpyTransform()).decode_source(0, f.payload(0))[0]
     fbo = ctx.simple_framebuffer((4, 4))  # transform feedback needs a complete framebuffer bound
     fbo.use()
     prog = ctx.program(vertex_shader=render.shader("source_mesh.vert"), varyings=["eye_position"])
-    tex = ctx.texture((h.width, h.height), 3, np.ascontiguousarray(frames[2], "f4").tobytes(), dtype="f4")
-    tex.use(0)
-    prog["positions"].value = 0
-    prog["size"].value = h.height
     prog["view"].write(np.eye(4, dtype="f4").tobytes())
     prog["projection"].write(np.eye(4, dtype="f4").tobytes())
-    vbo_uv = ctx.buffer(np.ascontiguousarray(uv, "f4").tobytes())
-    vbo_off = ctx.buffer(np.ascontiguousarray(offsets[2], "f4").tobytes())
-    vao = ctx.vertex_array(prog, [(vbo_uv, "2f", "uv"), (vbo_off, "3f", "offset")])
-    out = ctx.buffer(reserve=len(uv) * 12)
-    vao.transform(out, vertices=len(uv))
+    vbo = ctx.buffer(np.ascontiguousarray(pos[2], "f4").tobytes())
+    vao = ctx.vertex_array(prog, [(vbo, "3f", "position")])
+    out = ctx.buffer(reserve=pos.shape[1] * 12)
+    vao.transform(out, vertices=pos.shape[1])
     got = np.frombuffer(out.read(), "f4").reshape(-1, 3)
-    assert np.allclose(got, pos[2], atol=1e-5 * h.diagonal)
-    for obj in (vao, out, vbo_uv, vbo_off, tex, prog, fbo):
+    assert np.array_equal(got, pos[2])
+    for obj in (vao, out, vbo, prog, fbo):
         obj.release()
 
 
@@ -305,13 +295,16 @@ def test_the_pipeline_carries_the_refinement_past_the_head(encoded):
     h = f.header
     with DecodePipeline(h, [g.length for g in f.gofs], NumpyTransform(), steps=(), mesh="source") as p:
         p.add(0, f.payload(0, h.heads[0]))
+        dec = ClipDecoder(h, NumpyTransform())
         d = p.wait_for(0, h.heads[0])
-        assert d is not None and d.offsets is None and d.faces is None  # the geometry video alone
+        assert d is not None and d.frames is None and d.faces is None  # the vertices alone, not the frames
+        head = dec.decode_source(0, f.payload(0, h.heads[0]))[0]
+        assert np.array_equal(d.positions, head)  # the geometry video alone, sampled
         p.add(0, f.payload(0)[h.heads[0] :])
         d = p.wait_for(0, f.gofs[0].length)
-        assert d.offsets is not None and d.offsets.shape == (h.gof_frames(0), h.vertices, 3)
-        pos, _, _ = ClipDecoder(h, NumpyTransform()).decode_source(0, f.payload(0))
-        assert np.allclose(connectivity.sample(d.frames, h.source.uv) + d.offsets, pos, atol=1e-6)
+        assert d.positions.shape == (h.gof_frames(0), h.vertices, 3) and d.count == h.gof_frames(0)
+        assert np.array_equal(d.positions, dec.decode_source(0, f.payload(0))[0])
+        assert not np.array_equal(d.positions, head)  # refined
 
 
 def test_for_the_grid_the_pipeline_decodes_the_geometry_video_alone(encoded):
@@ -325,7 +318,7 @@ def test_for_the_grid_the_pipeline_decodes_the_geometry_video_alone(encoded):
     with DecodePipeline(h, [g.length for g in f.gofs], NumpyTransform(), steps=steps, mesh="grid") as p:
         p.add(0, f.payload(0))
         d = p.wait_for(0, f.gofs[0].length)
-        assert d.mesh == "grid" and d.offsets is None and d.faces is not None
+        assert d.mesh == "grid" and d.positions is None and d.faces is not None
         proc = post.processor(h, steps, NumpyTransform())
         video, _ = ClipDecoder(h, NumpyTransform()).decode_gof(0, f.payload(0), proc)
         assert np.array_equal(d.frames, video)
@@ -334,7 +327,7 @@ def test_for_the_grid_the_pipeline_decodes_the_geometry_video_alone(encoded):
         while (p.best(0) is None or p.best(0).mesh != "source") and time.monotonic() < deadline:
             time.sleep(0.01)
         d = p.best(0)
-        assert d.mesh == "source" and d.offsets is not None and d.faces is None
+        assert d.mesh == "source" and d.positions is not None and d.frames is None and d.faces is None
         with pytest.raises(ValueError):
             p.set_mesh("quads")
 

@@ -23,7 +23,7 @@ kernels; the first line says which):
    512^2, 256^2 and 128^2 (the --lod 0/1/2 decodes) into 960 x 720: texture upload + draw +
    finish (what the window does before swapping; the index buffer is the GOF's, uploaded
    once) and the same + read back (headless), medians of 15 after 3 warm-up frames; and the
-   source mesh drawn from the 512^2 texture (texture and refinement offsets uploaded, the
+   source mesh drawn from its decoded positions (one frame's positions uploaded, the
    source's faces once).
 4. Peak memory (max RSS) of ``geovideo play`` as a process: headless from the file at --bpv
    (96 frames), and in a 960 x 720 window under Xvfb when xvfb-run exists (96 frames drawn:
@@ -54,7 +54,6 @@ from common import data_dir, median_s  # tests/bench/common.py, beside this scri
 from geovideo.codec import clip, encode, geometry_video, mesh, post
 from geovideo.codec.container import GvsFile
 from geovideo.codec.mesh import split_quads
-from geovideo.codec.source import connectivity
 from geovideo.codec.transform import default_transform
 from geovideo.player import render
 from geovideo.player.pipeline import DecodePipeline
@@ -103,7 +102,7 @@ def pipeline_fps(path: Path, bpv: float, gofs: int, steps, lod: int, transform, 
         for i in range(gofs):
             feed.follow(p, i)
             p.set_playhead(i)
-            frames += p.wait_for(i, feed.cuts[i % h.gof_count], timeout=120).frames.shape[0]
+            frames += p.wait_for(i, feed.cuts[i % h.gof_count], timeout=120).count
         return frames / (time.perf_counter() - t0)
 
 
@@ -151,11 +150,10 @@ def render_speed(f: GvsFile, cuts: list[int], transform) -> dict:
 
         a, b = median_s(window_like, 15, 3), median_s(headless, 15, 3)
         out[f"{n}"] = {"upload_draw_ms": a * 1e3, "fps": 1 / a, "with_readback_ms": b * 1e3, "readback_fps": 1 / b}
-    positions, frames, _ = dec.decode_source(0, f.payload(0, cuts[0]))
-    offsets = positions[0] - connectivity.sample(frames[:1], h.source.uv)[0]
+    positions = dec.decode_source(0, f.payload(0, cuts[0]))[0]
 
     def source_like():
-        r.upload_source(frames[0], h.source.uv, h.source.faces, offsets)
+        r.upload_source(positions[0], h.source.faces)
         r.render(r.fbo, cam)
         ctx.finish()
 
@@ -268,7 +266,7 @@ def main() -> int:
         print(f"   {n}^2: upload + draw {e['upload_draw_ms']:6.1f} ms ({e['fps']:5.1f} frames/s); with read back "
               f"{e['with_readback_ms']:6.1f} ms ({e['readback_fps']:5.1f} frames/s)", flush=True)  # fmt: skip
     e = rs["source"]
-    print(f"   the source mesh ({e['faces']} faces) from the 512^2 texture: upload + draw "
+    print(f"   the source mesh ({e['faces']} faces) from its positions: upload + draw "
           f"{e['upload_draw_ms']:6.1f} ms ({e['fps']:5.1f} frames/s)", flush=True)  # fmt: skip
 
     mem = peak_memory(path, args.bpv)
