@@ -80,7 +80,7 @@ class ClipDecoder:
         """A new output for the SPECK decoder's blocks of ``shape``, and its scratch, made once."""
         if shape not in self._scratch:
             self._scratch[shape] = speck.scratch_for(*shape[1:])
-        return np.empty(shape, dtype=np.float32), self._scratch[shape]
+        return self.transform.empty(shape), self._scratch[shape]
 
     @functools.cached_property
     def _layout(self) -> refine.Layout:

@@ -155,6 +155,29 @@ def test_opencl_matches_numpy(shape, temporal_filter, cl_transform, rng):
     assert cl_transform.inverse(over, plan, scale=0.5, out=over) is over and np.array_equal(over, back)
 
 
+@pytest.mark.parametrize("shape", [(16, 64, 64), (5, 65, 129), (3, 31, 17)])
+def test_opencl_gives_the_same_floats_in_a_host_array_and_a_device_buffer(shape, cl_transform, monkeypatch, rng):
+    """An inverse in place in ``empty``'s page-aligned array (on a CPU device: the array is
+    the buffer, the spatial passes one coordinate at a time) and through a device copy with
+    the passes over all planes at once give the same floats."""
+    gof = rng.standard_normal((3, *shape)).astype(np.float32)
+    plan = _plan(shape, "klt", gof, temporal=4)
+    coeffs = dwt.forward(gof, plan)
+    got = {}
+    for in_host in (True, False):
+        monkeypatch.setattr(cl_transform, "in_host", in_host)
+        over = cl_transform.empty(coeffs.shape)
+        assert over.ctypes.data % 4096 == 0
+        over[...] = coeffs
+        assert cl_transform.inverse(over, plan, scale=0.5, out=over) is over
+        got[in_host] = over
+        fwd = cl_transform.forward(gof, plan)
+        np.testing.assert_allclose(fwd, coeffs, atol=2e-5 * np.abs(coeffs).max())
+    assert np.array_equal(got[True], got[False])
+    want = dwt.inverse(coeffs * np.float32(0.5), plan)
+    np.testing.assert_allclose(got[True], want, atol=2e-5 * np.abs(want).max())
+
+
 def test_the_inverse_may_write_over_its_coefficients(rng):
     transform = NumpyTransform()
     gof = rng.standard_normal((3, 15, 33, 47)).astype(np.float32)

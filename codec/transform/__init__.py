@@ -21,6 +21,11 @@ class Transform(Protocol):
 
     def forward(self, gof: np.ndarray, plan: dwt.Plan) -> np.ndarray: ...
 
+    def empty(self, shape: tuple[int, ...]) -> np.ndarray:
+        """A new float32 array of ``shape`` that ``inverse`` can transform in place at least
+        as cheaply as any other (a device sharing host memory then works in it directly)."""
+        ...
+
     def inverse(
         self, coeffs: np.ndarray, plan: dwt.Plan, scale: float = 1.0, then: Callable[[Any], None] | None = None,
         lod: int = 0, out: np.ndarray | None = None,
@@ -40,6 +45,9 @@ class NumpyTransform:
 
     def forward(self, gof: np.ndarray, plan: dwt.Plan) -> np.ndarray:
         return dwt.forward(gof, plan)
+
+    def empty(self, shape: tuple[int, ...]) -> np.ndarray:
+        return np.empty(shape, np.float32)
 
     def inverse(
         self, coeffs: np.ndarray, plan: dwt.Plan, scale: float = 1.0, then=None, lod: int = 0, out=None

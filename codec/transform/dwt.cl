@@ -2,8 +2,10 @@
 //
 // A GOF is `slices` = 3 * T planes of H x W floats, plane after plane. One level of the
 // 2D transform works on the top-left h x w region of every plane: rows, then columns
-// (the inverse: columns, then rows). Kernels read `src` and write `dst`, ping-pong buffers
-// of the same layout; outside the region they touch nothing.
+// (the inverse: columns, then rows). Each pass goes between the GOF's buffer and a scratch
+// buffer of the planes one launch covers: the GOF's planes first, first + 1, ... are the
+// scratch's planes 0, 1, ... (one launch may cover some of the planes, to keep the scratch
+// small). Outside the region they touch nothing.
 //
 // Every kernel is launched with work-groups of one work-item: each work-item's inner loops
 // run over CB contiguous floats (or a whole row), which the compiler vectorizes, and PoCL
@@ -50,9 +52,9 @@ static inline void lift_block(__global float *p, int W, int n, int cw, float c, 
 // ---------------------------------------------------------------------------- rows
 // One work-item per row (global size: h x slices): lifting in place in `src`, then the
 // row is written to `dst` split into low and high halves (the inverse: the reverse).
-__kernel void rows_forward(__global float *src, __global float *dst, int H, int W, int w) {
-    const size_t base = ((size_t)get_global_id(1) * H + get_global_id(0)) * W;
-    __global float *r = src + base, *o = dst + base;
+__kernel void rows_forward(__global float *src, __global float *dst, int H, int W, int w, int first) {
+    const size_t s = get_global_id(1), y = get_global_id(0);
+    __global float *r = src + ((first + s) * H + y) * W, *o = dst + (s * H + y) * W; // GOF -> scratch
     const int ns = (w + 1) / 2, nd = w / 2;
     if (w >= 2) {
         lift_line(r, w, ALPHA, 1);
@@ -68,10 +70,10 @@ __kernel void rows_forward(__global float *src, __global float *dst, int H, int 
     for (int j = 0; j < nd; j++) o[ns + j] = r[2 * j + 1] * KAPPA;
 }
 
-__kernel void rows_inverse(__global const float *src, __global float *dst, int H, int W, int w) {
-    const size_t base = ((size_t)get_global_id(1) * H + get_global_id(0)) * W;
-    __global const float *r = src + base;
-    __global float *o = dst + base;
+__kernel void rows_inverse(__global const float *src, __global float *dst, int H, int W, int w, int first) {
+    const size_t s = get_global_id(1), y = get_global_id(0);
+    __global const float *r = src + (s * H + y) * W; // scratch -> GOF
+    __global float *o = dst + ((first + s) * H + y) * W;
     const int ns = (w + 1) / 2, nd = w / 2;
     if (w < 2) {
         for (int j = 0; j < w; j++) o[j] = r[j];
@@ -88,10 +90,10 @@ __kernel void rows_inverse(__global const float *src, __global float *dst, int H
 // ---------------------------------------------------------------------------- columns
 // One work-item per block of CB columns (global size: ceil(w / CB) x slices), so that the
 // inner loops run along rows, contiguous and vectorizable.
-__kernel void columns_forward(__global float *src, __global float *dst, int H, int W, int h, int w) {
+__kernel void columns_forward(__global float *src, __global float *dst, int H, int W, int h, int w, int first) {
     const int x0 = get_global_id(0) * CB, cw = min(CB, w - x0);
-    const size_t base = (size_t)get_global_id(1) * H * W + x0;
-    __global float *p = src + base, *o = dst + base;
+    const size_t s = get_global_id(1);
+    __global float *p = src + s * H * W + x0, *o = dst + (first + s) * H * W + x0; // scratch -> GOF
     const int ns = (h + 1) / 2, nd = h / 2;
     if (h < 2) {
         for (int k = 0; k < cw; k++) o[k] = p[k];
@@ -107,11 +109,12 @@ __kernel void columns_forward(__global float *src, __global float *dst, int H, i
         for (int k = 0; k < cw; k++) o[(size_t)(ns + j) * W + k] = p[(size_t)(2 * j + 1) * W + k] * KAPPA;
 }
 
-__kernel void columns_inverse(__global const float *src, __global float *dst, int H, int W, int h, int w) {
+__kernel void columns_inverse(__global const float *src, __global float *dst, int H, int W, int h, int w,
+                              int first) {
     const int x0 = get_global_id(0) * CB, cw = min(CB, w - x0);
-    const size_t base = (size_t)get_global_id(1) * H * W + x0;
-    __global const float *p = src + base;
-    __global float *o = dst + base;
+    const size_t s = get_global_id(1);
+    __global const float *p = src + (first + s) * H * W + x0; // GOF -> scratch
+    __global float *o = dst + s * H * W + x0;
     const int ns = (h + 1) / 2, nd = h / 2;
     if (h < 2) {
         for (int k = 0; k < cw; k++) o[k] = p[k];

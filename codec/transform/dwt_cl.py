@@ -1,7 +1,9 @@
 """The 3D DWT of ``dwt.py`` on OpenCL (kernels in ``dwt.cl``), PoCL by default.
 
 Queues are passed in or made once per :class:`OpenCLTransform` (``codec/cl.py`` chooses the
-device); buffers are cached per transform, so one object should serve a whole clip.
+device); buffers are cached per transform, so one object should serve a whole clip. On a
+CPU device an inverse in place (``out`` is the coefficients, from :meth:`OpenCLTransform.empty`)
+runs in the host array itself: no device copy of the GOF, no copies to and from it.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from geovideo.codec.transform import dwt
 
 BLOCK = 16  # CB in dwt.cl: columns or pixels per work-item
 ONE = (1, 1)  # work-group size of every launch (see dwt.cl)
+PAGE = 4096  # host arrays a CPU device may use as its buffers start on a page (any runtime's alignment)
 
 
 def _blocks(n: int) -> int:
@@ -42,7 +45,16 @@ class OpenCLTransform:
             "rows_forward", "rows_inverse", "columns_forward", "columns_inverse",
             "time_forward", "time_inverse", "scale")}  # fmt: skip
         self._weights: dict[tuple, tuple] = {}
-        self._buffers: dict[int, tuple[cl.Buffer, cl.Buffer]] = {}
+        self._gofs: dict[int, cl.Buffer] = {}
+        self._scratch: dict[int, cl.Buffer] = {}
+        self.in_host = bool(self.device.type & cl.device_type.CPU)  # its buffers may be host arrays (USE_HOST_PTR)
+
+    def empty(self, shape: tuple[int, ...]) -> np.ndarray:
+        """A new float32 array of ``shape`` on a page boundary (``Transform.empty``)."""
+        n = int(np.prod(shape)) * 4
+        raw = np.empty(n + PAGE, np.uint8)
+        start = -raw.ctypes.data % PAGE
+        return raw[start : start + n].view(np.float32).reshape(shape)
 
     def _weight_buffers(self, plan: dwt.Plan, inverse: bool):
         """(spatial weights, temporal weights, matrix along time) for the forward transform, or
@@ -61,13 +73,25 @@ class OpenCLTransform:
             )
         return self._weights[key]
 
-    def _pair(self, nbytes: int):
-        if nbytes not in self._buffers:
-            if len(self._buffers) > 2:
-                self._buffers.clear()
-            mf = cl.mem_flags.READ_WRITE
-            self._buffers[nbytes] = (cl.Buffer(self.context, mf, nbytes), cl.Buffer(self.context, mf, nbytes))
-        return self._buffers[nbytes]
+    def _chunk(self, plan: dwt.Plan) -> int:
+        """Planes per launch of the spatial passes, hence the scratch's: one coordinate's on a
+        CPU device, whose scratch is host memory, all three elsewhere (more work per launch)."""
+        return plan.frames if self.in_host else 3 * plan.frames
+
+    def _buffer(self, cache: dict, nbytes: int) -> cl.Buffer:
+        if nbytes not in cache:
+            if len(cache) > 2:
+                cache.clear()
+            cache[nbytes] = cl.Buffer(self.context, cl.mem_flags.READ_WRITE, nbytes)
+        return cache[nbytes]
+
+    def scratch(self, plan: dwt.Plan) -> cl.Buffer:
+        """The scratch ``enqueue_forward`` and ``enqueue_inverse`` take, kept for the next GOF."""
+        return self._buffer(self._scratch, self._chunk(plan) * plan.height * plan.width * 4)
+
+    def buffers(self, plan: dwt.Plan) -> tuple[cl.Buffer, cl.Buffer]:
+        """A device buffer for a GOF of ``plan`` and its ``scratch``, both kept for the next GOF."""
+        return self._buffer(self._gofs, 3 * plan.frames * plan.height * plan.width * 4), self.scratch(plan)
 
     def _levels(self, plan: dwt.Plan):
         hs = dwt.band_lengths(plan.height, plan.spatial_levels)[:-1]
@@ -75,8 +99,13 @@ class OpenCLTransform:
         return list(zip(hs, ws))
 
     # The enqueue_* methods work on device buffers, for callers that keep data on the device.
+    def _chunks(self, plan: dwt.Plan):
+        """(first plane, planes) of each launch of a spatial pass."""
+        slices, chunk = 3 * plan.frames, self._chunk(plan)
+        return [(np.int32(first), min(chunk, slices - first)) for first in range(0, slices, chunk)]
+
     def enqueue_forward(self, a: cl.Buffer, b: cl.Buffer, plan: dwt.Plan) -> None:
-        """Transform the GOF in ``a`` in place (``b`` is scratch of the same size)."""
+        """Transform the GOF in ``a`` in place (``b``: the scratch of ``buffers``)."""
         q, k, (T, H, W) = self.queue, self._k, (plan.frames, plan.height, plan.width)
         slices, i32 = 3 * T, np.int32
         spatial, temporal, matrix = self._weight_buffers(plan, inverse=False)
@@ -85,8 +114,9 @@ class OpenCLTransform:
                 q, (_blocks(H * W), 3), ONE, a, i32(T), i32(plan.temporal_levels), i32(H * W), _filter(plan), matrix
             )
         for h, w in self._levels(plan):
-            k["rows_forward"](q, (h, slices), ONE, a, b, i32(H), i32(W), i32(w))
-            k["columns_forward"](q, (_blocks(w), slices), ONE, b, a, i32(H), i32(W), i32(h), i32(w))
+            for first, n in self._chunks(plan):
+                k["rows_forward"](q, (h, n), ONE, a, b, i32(H), i32(W), i32(w), first)
+                k["columns_forward"](q, (_blocks(w), n), ONE, b, a, i32(H), i32(W), i32(h), i32(w), first)
         k["scale"](q, (_blocks(H * W), slices), ONE, a, spatial, temporal, np.float32(1.0), i32(H * W), i32(T))
 
     def enqueue_inverse(self, a: cl.Buffer, b: cl.Buffer, plan: dwt.Plan, scale: float = 1.0, lod: int = 0) -> None:
@@ -99,8 +129,9 @@ class OpenCLTransform:
         spatial, temporal, matrix = self._weight_buffers(plan, inverse=True)
         k["scale"](q, (_blocks(H * W), slices), ONE, a, spatial, temporal, factor, i32(H * W), i32(T))
         for h, w in reversed(self._levels(plan)[lod:]):
-            k["columns_inverse"](q, (_blocks(w), slices), ONE, a, b, i32(H), i32(W), i32(h), i32(w))
-            k["rows_inverse"](q, (h, slices), ONE, b, a, i32(H), i32(W), i32(w))
+            for first, n in self._chunks(plan):
+                k["columns_inverse"](q, (_blocks(w), n), ONE, a, b, i32(H), i32(W), i32(h), i32(w), first)
+                k["rows_inverse"](q, (h, n), ONE, b, a, i32(H), i32(W), i32(w), first)
         if plan.temporal_levels or plan.temporal_filter == "klt":
             k["time_inverse"](
                 q, (_blocks(H * W), 3), ONE, a, i32(T), i32(plan.temporal_levels), i32(H * W), _filter(plan), matrix
@@ -114,7 +145,15 @@ class OpenCLTransform:
         if then is not None and lod:
             raise ValueError("post-processing runs on full-size frames only")
         host = np.ascontiguousarray(x, dtype=np.float32)
-        a, b = self._pair(host.nbytes)
+        if inverse and out is host and self.in_host and host.ctypes.data % PAGE == 0:
+            a = cl.Buffer(self.context, cl.mem_flags.READ_WRITE | cl.mem_flags.USE_HOST_PTR, hostbuf=host)
+            self.enqueue_inverse(a, self.scratch(plan), plan, scale, lod)
+            if then is not None:
+                then(a)
+            mapped, _ = cl.enqueue_map_buffer(self.queue, a, cl.map_flags.READ, 0, host.shape, host.dtype)
+            mapped.base.release(self.queue)  # the map makes the host array hold the device's result
+            return host
+        a, b = self.buffers(plan)
         cl.enqueue_copy(self.queue, a, host)
         if inverse:
             self.enqueue_inverse(a, b, plan, scale, lod)

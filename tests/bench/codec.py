@@ -147,7 +147,7 @@ def main() -> None:
 
         ocl = OpenCLTransform()
         ocl.inverse(coeffs, plan)  # build and warm
-        a, b = ocl._pair(coeffs.nbytes)
+        a, b = ocl.buffers(plan)
 
         def kernels_only():
             ocl.enqueue_inverse(a, b, plan)
