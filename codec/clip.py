@@ -87,27 +87,30 @@ class ClipDecoder:
         return refine.Layout.for_uv(self.header.source.uv, self.header.source.twins)
 
     def decode_source(
-        self, k: int, data: bytes, processor: post.Processor | None = None, lod: int = 0
-    ) -> tuple[np.ndarray, np.ndarray, speck.DecodeInfo]:
+        self, k: int, data: bytes, processor: post.Processor | None = None, lod: int = 0, keep_frames: bool = True
+    ) -> tuple[np.ndarray, np.ndarray | None, speck.DecodeInfo]:
         """GOF ``k`` at the source vertices from a prefix of its payload: ``(positions (t, V, 3)
         float32, frames (t, H, W, 3), info)``. Within the geometry video's bytes the frames are
         post-processed by ``processor`` and sampled; past them, the frames are the geometry
         video's own (what the encoder measured its refinement against), the positions their
         samples plus the refinement decoded from the rest (at ``lod`` 0 only: it refines the
-        full-size frames' samples)."""
+        full-size frames' samples). ``keep_frames`` False drops the frames once sampled (None
+        in their place): what a player asks, which needs the positions alone."""
         h = self.header
         if h.source is None:
             raise ValueError("the file has no connectivity block")
         head = head_bytes(h, k, len(data))
         refined = len(data) > head and h.refine_step > 0 and lod == 0  # it refines the full-size samples
-        frames, info = self.decode_gof(k, data[:head], None if refined else processor, lod)
-        at = connectivity.sample(frames, h.source.uv)
+        decoded, info = self.decode_gof(k, data[:head], None if refined else processor, lod)
+        at = connectivity.sample(decoded, h.source.uv)
+        frames = decoded if keep_frames else None
+        del decoded  # without keep_frames, gone before the refinement's own arrays are made
         if refined:
             n = h.gof_frames(k)
             layout = self._layout
             out, scratch = self._speck_buffers((3, n, layout.height, layout.width))
-            at += refine.decode(data[head:], n, layout, h.refine_step, synthesis(h, n),
-                                refine.local_frames(at, h.source.faces, h.source.twins), out, scratch)  # fmt: skip
+            at += refine.decode_at(data[head:], n, layout, h.refine_step, synthesis(h, n), at, h.source.faces,
+                                   h.source.twins, out, scratch)  # fmt: skip
         return at, frames, info
 
     def decode_gof(

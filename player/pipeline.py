@@ -235,7 +235,7 @@ class DecodePipeline:
                 k = i % len(self.lengths)
                 frames = faces = positions = None
                 if mesh == "source" and decoder.header.connectivity:
-                    positions = decoder.decode_source(k, data, proc, self.lod)[0]  # the frames go at once
+                    positions = decoder.decode_source(k, data, proc, self.lod, keep_frames=False)[0]
                 else:  # the grid, or a source not yet known (a stream's deferred connectivity block)
                     frames, _ = decoder.decode_gof(k, data, proc, self.lod)
                     faces = self._faces(frames, proc)

@@ -171,6 +171,32 @@ def test_local_frames_in_c_equal_their_reference_to_the_bit(creature):
         refine.local_frames(frames, np.array([[0, 1, len(p)]]))  # a vertex the positions do not have
     with pytest.raises(ValueError):
         refine.local_frames(frames, np.array([[0, -1, 2]]))
+    for first, count in ((0, 2), (2, 3), (4, 1), (5, 0)):  # a few frames: the same floats, tangents of the middle frame
+        assert _same_bits(refine.local_frames(frames, faces, None, first, count), a[first : first + count])
+    twins_full = refine.local_frames(positions, conn.faces, conn.twins)
+    assert _same_bits(refine.local_frames(positions, conn.faces, conn.twins, 3, 2), twins_full[3:5])
+    for first, count in ((-1, 2), (4, 2), (0, 6)):
+        with pytest.raises(ValueError):
+            refine.local_frames(frames, faces, None, first, count)
+
+
+def test_decoding_the_refinement_a_few_frames_at_a_time_gives_the_same_floats(encoded):
+    _, f = encoded
+    h = f.header
+    dec = ClipDecoder(h, NumpyTransform())
+    head = h.heads[0]
+    at = connectivity.sample(dec.decode_gof(0, f.payload(0, head))[0], h.source.uv)
+    n = h.gof_frames(0)
+    assert n > refine.FRAMES_AT_ONCE  # several pieces
+    layout = refine.Layout.for_uv(h.source.uv, h.source.twins)
+    basis = clip.synthesis(h, n)
+    tail = f.payload(0)[head:]
+    whole = refine.decode(
+        tail, n, layout, h.refine_step, basis, refine.local_frames(at, h.source.faces, h.source.twins)
+    )
+    assert _same_bits(
+        refine.decode_at(tail, n, layout, h.refine_step, basis, at, h.source.faces, h.source.twins), whole
+    )
 
 
 def test_the_residual_back_in_xyz_in_c_equals_its_reference_to_the_bit():

@@ -1,7 +1,7 @@
 // Python binding of vertices.h: sample(planes, T, index, weight, out),
-// local_frames(positions, T, faces, out) and to_xyz(frames, T, c, out), each writing into `out`. The sizes
-// come from the buffers' lengths and are checked against one another before the C code reads them; the GIL is
-// released.
+// local_frames(positions, T, faces, first, out) and to_xyz(frames, T, c, out), each writing into `out`. The
+// sizes come from the buffers' lengths and are checked against one another before the C code reads them; the
+// GIL is released.
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 
@@ -41,18 +41,20 @@ static PyObject *py_sample(PyObject *self, PyObject *args) {
 static PyObject *py_local_frames(PyObject *self, PyObject *args) {
     (void)self;
     Py_buffer positions, faces, out;
-    int T;
-    if (!PyArg_ParseTuple(args, "y*iy*w*", &positions, &T, &faces, &out)) return NULL;
+    int T, first;
+    if (!PyArg_ParseTuple(args, "y*iy*iw*", &positions, &T, &faces, &first, &out)) return NULL;
     const Py_ssize_t V = T > 0 ? positions.len / (12 * (Py_ssize_t)T) : 0, F = faces.len / 24;
+    const Py_ssize_t count = V > 0 ? out.len / (36 * V) : 0;
     PyObject *result = NULL;
-    if (T < 1 || T > MAX_T || positions.len != 12 * T * V || faces.len % 24 || out.len != 36 * T * V) {
+    if (T < 1 || T > MAX_T || V < 1 || positions.len != 12 * T * V || faces.len % 24 ||
+        out.len != 36 * count * V || first < 0 || count > T - first) {
         PyErr_SetString(PyExc_ValueError,
-                        "positions must be (T, V, 3) float32, faces (F, 3) int64 and out (T, V, 3, 3) "
-                        "float32, T >= 1");
+                        "positions must be (T, V, 3) float32, faces (F, 3) int64 and out (count, V, 3, 3) "
+                        "float32 for frames first .. first + count - 1 of the T >= 1");
     } else {
         int rc;
         Py_BEGIN_ALLOW_THREADS
-        rc = gv_local_frames(positions.buf, T, V, faces.buf, F, out.buf);
+        rc = gv_local_frames(positions.buf, T, V, faces.buf, F, first, (int)count, out.buf);
         Py_END_ALLOW_THREADS
         result = rc == GV_VERTICES_OK ? Py_NewRef(Py_None) : fail(rc);
     }

@@ -60,10 +60,12 @@ static void normals(const float *p, int64_t V, const int64_t *faces, int64_t F, 
 
 static int nonzero(const float *v) { return v[0] != 0 || v[1] != 0 || v[2] != 0; }
 
-int gv_local_frames(const float *positions, int T, int64_t V, const int64_t *faces, int64_t F, float *out) {
+int gv_local_frames(const float *positions, int T, int64_t V, const int64_t *faces, int64_t F, int first,
+                    int count, float *out) {
+    if (first < 0 || count < 0 || first > T - count) return GV_VERTICES_RANGE;
     for (int64_t k = 0; k < 3 * F; k++)
         if (faces[k] < 0 || faces[k] >= V) return GV_VERTICES_RANGE;
-    if (T < 1 || V < 1) return GV_VERTICES_OK;
+    if (count < 1 || V < 1) return GV_VERTICES_OK;
     float *n = malloc((size_t)V * 3 * sizeof(float)), *a = malloc((size_t)V * 3 * sizeof(float));
     if (n == NULL || a == NULL) {
         free(n);
@@ -82,7 +84,7 @@ int gv_local_frames(const float *positions, int T, int64_t V, const int64_t *fac
         const float e[3] = {axis == 0, axis == 1, axis == 2};
         cross(mid, e, a + 3 * x);
     }
-    for (int t = 0; t < T; t++) {
+    for (int t = first; t < first + count; t++) {
         normals(positions + (int64_t)t * V * 3, V, faces, F, n);
         for (int64_t x = 0; x < V; x++) {
             const float *nv = n + 3 * x, *av = a + 3 * x;
@@ -91,7 +93,8 @@ int gv_local_frames(const float *positions, int T, int64_t V, const int64_t *fac
             unit(t1);
             float b[3];
             cross(nv, t1, b);
-            float *m = out + ((int64_t)t * V + x) * 9; // row i, column k: (normal, tangent, bitangent)
+            float *m =
+                out + ((int64_t)(t - first) * V + x) * 9; // row i, column k: (normal, tangent, bitangent)
             const int keep = nonzero(t1) && nonzero(nv);
             for (int i = 0; i < 3; i++) {
                 m[3 * i + 0] = keep ? nv[i] : (i == 0);

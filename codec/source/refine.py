@@ -149,21 +149,27 @@ def _incidence(faces: np.ndarray, vertices: int) -> sparse.csr_matrix:
     return sparse.csr_matrix((ones, (faces.ravel(), np.repeat(np.arange(F), 3))), (vertices, F))
 
 
-def local_frames(positions: np.ndarray, faces: np.ndarray, twins: np.ndarray | None = None) -> np.ndarray:
+def local_frames(
+    positions: np.ndarray, faces: np.ndarray, twins: np.ndarray | None = None, first: int = 0, count: int | None = None
+) -> np.ndarray:  # fmt: skip
     """``(t, V, 3, 3) float32``: per frame and vertex, orthonormal columns (normal, tangent,
     bitangent) of the mesh ``positions (t, V, 3)`` with ``faces``. The tangent follows one
     direction per vertex across the GOF (perpendicular to its normal in the middle frame),
     so a residual that moves with the surface keeps its components; a vertex without a
     normal gets the axes x, y, z. With ``twins`` (``connectivity.Connectivity``), the normals
     are those of the surface welded across texture seams, and a twin has its representative's
-    frame. In C (c/vertices.c), equal to the bit to ``local_frames_reference``: an encoder and
-    a decoder must choose the same tangents."""
+    frame. ``first`` and ``count`` (all by default) ask for frames first .. first + count - 1
+    only, the same floats. In C (c/vertices.c), equal to the bit to ``local_frames_reference``:
+    an encoder and a decoder must choose the same tangents."""
+    count = len(positions) - first if count is None else count
+    if not (0 <= first and 0 <= count <= len(positions) - first):
+        raise ValueError(f"frames {first}..{first + count - 1} of {len(positions)}")
     if twins is not None:
-        return local_frames(positions, twins[faces])[:, twins]
+        return local_frames(positions, twins[faces], None, first, count)[:, twins]
     p = np.ascontiguousarray(positions, np.float32)
-    out = np.empty((*p.shape[:2], 3, 3), np.float32)
-    if len(p):
-        _vertices.local_frames(p, len(p), np.ascontiguousarray(faces, np.int64), out)
+    out = np.empty((count, p.shape[1], 3, 3), np.float32)
+    if count and p.shape[1]:
+        _vertices.local_frames(p, len(p), np.ascontiguousarray(faces, np.int64), first, out)
     return out
 
 
@@ -222,20 +228,55 @@ def plane_errors(values: np.ndarray, planes: int) -> np.ndarray:
     return out
 
 
+FRAMES_AT_ONCE = 4
+"""Frames whose local frames ``decode_at`` holds at a time: a few of a GOF's, not all."""
+
+
+def components(data: bytes, count: int, layout: Layout, step: float, basis: np.ndarray | None,
+               out: np.ndarray | None = None, scratch: bytearray | None = None) -> np.ndarray:  # fmt: skip
+    """``(3, count, V) float64``: each vertex's local components (normal, tangent, bitangent)
+    from any prefix of its stream, along time through ``basis``, in model units; ``out`` and
+    ``scratch`` are the SPECK decoder's (``speck.decode``), reused by a caller that decodes
+    GOF after GOF."""
+    grid, _ = speck.decode(data, count, layout.height, layout.width, out=out, scratch=scratch)
+    grid = grid.reshape(3, count, -1)
+    c = np.empty((3, count, len(layout.slots)))  # a component at a time: no GOF-sized temporaries
+    for i in range(3):
+        values = np.take(grid[i], layout.slots, axis=1).astype(np.float64)
+        if basis is not None:
+            np.matmul(basis, values, out=c[i])  # along time
+        else:
+            c[i] = values
+    c *= _steps(step)[:, None, None]
+    return c
+
+
 def decode(
     data: bytes, count: int, layout: Layout, step: float, basis: np.ndarray | None, frames: np.ndarray,
     out: np.ndarray | None = None, scratch: bytearray | None = None,
 ) -> np.ndarray:  # fmt: skip
     """``(count, V, 3) float32``: the residual from any prefix of its stream, back in x, y, z
-    through the ``local_frames`` ``frames``; ``out`` and ``scratch`` are the SPECK decoder's
-    (``speck.decode``), reused by a caller that decodes GOF after GOF."""
-    grid, _ = speck.decode(data, count, layout.height, layout.width, out=out, scratch=scratch)
-    c = grid.reshape(3, count, -1)[:, :, layout.slots].astype(np.float64)  # (3, t, V)
-    if basis is not None:
-        c = (basis @ c.reshape(3, count, -1)).reshape(c.shape)  # along time, each component
-    c *= _steps(step)[:, None, None]
+    through the ``local_frames`` ``frames`` (``components`` says the rest)."""
+    c = components(data, count, layout, step, basis, out, scratch)
     xyz = np.empty((count, c.shape[2], 3), np.float32)
-    _vertices.to_xyz(np.ascontiguousarray(frames, np.float32), count, np.ascontiguousarray(c), xyz)
+    _vertices.to_xyz(np.ascontiguousarray(frames, np.float32), count, c, xyz)
+    return xyz
+
+
+def decode_at(
+    data: bytes, count: int, layout: Layout, step: float, basis: np.ndarray | None, positions: np.ndarray,
+    faces: np.ndarray, twins: np.ndarray | None = None, out: np.ndarray | None = None,
+    scratch: bytearray | None = None,
+) -> np.ndarray:  # fmt: skip
+    """``decode`` in the local frames of the mesh ``positions (count, V, 3)`` with ``faces``
+    (and ``twins``), made ``FRAMES_AT_ONCE`` frames at a time: a decoder's, in bounded memory.
+    The same floats as ``decode`` with ``local_frames(positions, faces, twins)``."""
+    c = components(data, count, layout, step, basis, out, scratch)
+    xyz = np.empty((count, c.shape[2], 3), np.float32)
+    for first in range(0, count, FRAMES_AT_ONCE):
+        n = min(FRAMES_AT_ONCE, count - first)
+        frames = np.ascontiguousarray(local_frames(positions, faces, twins, first, n))  # with twins: a gather
+        _vertices.to_xyz(frames, n, np.ascontiguousarray(c[:, first : first + n]), xyz[first : first + n])
     return xyz
 
 

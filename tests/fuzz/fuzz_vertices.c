@@ -48,8 +48,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
         produced = (size_t)(3 * T * V);
         break;
     case 1:
-        rc = gv_local_frames(a, T, V, idx, F, out);
-        produced = (size_t)(9 * T * V);
+        rc = gv_local_frames(a, T, V, idx, F, T / 3, T - T / 3, out); // the last frames
+        produced = (size_t)(9 * (T - T / 3) * V);
         break;
     default:
         gv_to_xyz(a, T, V, c, out);
