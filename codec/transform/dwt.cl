@@ -191,15 +191,21 @@ __kernel void time_forward(__global float *x, int T, int levels, int plane, int 
         for (int k = 0; k < cw; k++) p[(size_t)i * plane + k] = v[i][k];
 }
 
-__kernel void time_inverse(__global float *x, int T, int levels, int plane, int filter, __global const float *m) {
+// The inverse reads the coefficients times `scale`'s weights (factor * tweight[i] * weight[pixel]),
+// which saves `scale` its own pass: along time first, then the spatial levels (the two
+// commute: one acts along time at each pixel, the other within each plane).
+__kernel void time_inverse(__global float *x, int T, int levels, int plane, int filter, __global const float *m,
+                           __global const float *weight, __global const float *tweight, float factor) {
     const int i0 = get_global_id(0) * CB, cw = min(CB, plane - i0);
     __global float *p = x + (size_t)get_global_id(1) * T * plane + i0;
     float v[MAX_T][CB], t[MAX_T][CB];
     int len[9];
     len[0] = T;
     for (int l = 0; l < levels; l++) len[l + 1] = (len[l] + 1) / 2;
-    for (int i = 0; i < T; i++)
-        for (int k = 0; k < cw; k++) v[i][k] = p[(size_t)i * plane + k];
+    for (int i = 0; i < T; i++) {
+        const float f = factor * tweight[i];
+        for (int k = 0; k < cw; k++) v[i][k] = p[(size_t)i * plane + k] * (f * weight[i0 + k]);
+    }
     if (filter == 2) matrix_time(v, t, T, m);
     for (int l = filter == 2 ? -1 : levels - 1; l >= 0; l--) {
         const int n = len[l], nd = n / 2, ns = (n + 1) / 2;
@@ -231,7 +237,8 @@ __kernel void time_inverse(__global float *x, int T, int levels, int plane, int 
 
 // ---------------------------------------------------------------------------- weights
 // x[s, y, x] *= factor * tweight[s % T] * weight[y, x] over all slices s (T frames per
-// coordinate); global size: ceil(H * W / CB) x slices.
+// coordinate); global size: ceil(H * W / CB) x slices. The inverse does this in time_inverse,
+// where it runs along time.
 __kernel void scale(__global float *x, __global const float *weight, __global const float *tweight, float factor,
                     int plane, int T) {
     const int i0 = get_global_id(0) * CB, cw = min(CB, plane - i0);

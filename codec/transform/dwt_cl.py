@@ -127,15 +127,15 @@ class OpenCLTransform:
         slices, i32 = 3 * T, np.int32
         factor = np.float32(scale / dwt.lod_gain(lod))
         spatial, temporal, matrix = self._weight_buffers(plan, inverse=True)
-        k["scale"](q, (_blocks(H * W), slices), ONE, a, spatial, temporal, factor, i32(H * W), i32(T))
+        if plan.temporal_levels or plan.temporal_filter == "klt":  # time first, the weights on the way in
+            k["time_inverse"](q, (_blocks(H * W), 3), ONE, a, i32(T), i32(plan.temporal_levels), i32(H * W),
+                              _filter(plan), matrix, spatial, temporal, factor)  # fmt: skip
+        else:
+            k["scale"](q, (_blocks(H * W), slices), ONE, a, spatial, temporal, factor, i32(H * W), i32(T))
         for h, w in reversed(self._levels(plan)[lod:]):
             for first, n in self._chunks(plan):
                 k["columns_inverse"](q, (_blocks(w), n), ONE, a, b, i32(H), i32(W), i32(h), i32(w), first)
                 k["rows_inverse"](q, (h, n), ONE, b, a, i32(H), i32(W), i32(w), first)
-        if plan.temporal_levels or plan.temporal_filter == "klt":
-            k["time_inverse"](
-                q, (_blocks(H * W), 3), ONE, a, i32(T), i32(plan.temporal_levels), i32(H * W), _filter(plan), matrix
-            )
 
     def _run(self, x: np.ndarray, plan: dwt.Plan, inverse: bool, scale: float = 1.0, then=None, lod: int = 0, out=None):
         if x.shape != plan.shape:
