@@ -123,8 +123,8 @@ class Renderer:
         """Make the source mesh current: its vertices at ``positions (V, 3)`` (a frame of
         ``ClipDecoder.decode_source``), joined by the source's ``faces (F, 3)``. Passing the
         same ``faces`` array again uploads only the positions."""
-        data = np.ascontiguousarray(positions, "f4").tobytes()
-        if self._source is None or self._source[3] is not faces or self._source[0].size != len(data):
+        data = np.ascontiguousarray(positions, "f4")
+        if self._source is None or self._source[3] is not faces or self._source[0].size != data.nbytes:
             if self._source is not None:
                 for obj in self._source[:3]:
                     obj.release()

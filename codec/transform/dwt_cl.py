@@ -98,12 +98,12 @@ class OpenCLTransform:
         ws = dwt.band_lengths(plan.width, plan.spatial_levels)[:-1]
         return list(zip(hs, ws))
 
-    # The enqueue_* methods work on device buffers, for callers that keep data on the device.
     def _chunks(self, plan: dwt.Plan):
         """(first plane, planes) of each launch of a spatial pass."""
         slices, chunk = 3 * plan.frames, self._chunk(plan)
         return [(np.int32(first), min(chunk, slices - first)) for first in range(0, slices, chunk)]
 
+    # The enqueue_* methods work on device buffers, for callers that keep data on the device.
     def enqueue_forward(self, a: cl.Buffer, b: cl.Buffer, plan: dwt.Plan) -> None:
         """Transform the GOF in ``a`` in place (``b``: the scratch of ``buffers``)."""
         q, k, (T, H, W) = self.queue, self._k, (plan.frames, plan.height, plan.width)
