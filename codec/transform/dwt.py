@@ -75,6 +75,12 @@ def _part(x: np.ndarray, axis: int, start: int | None, stop: int | None, step: i
     return x[tuple(index)]
 
 
+def _work(x: np.ndarray) -> np.dtype:
+    """The float type an inverse computes ``x`` in: float32 stays float32, as a device
+    computes (the decoder's coefficients are float32), anything else float64."""
+    return np.dtype(np.float32 if x.dtype == np.float32 else np.float64)
+
+
 def _right_sums(s: np.ndarray, nd: int, axis: int) -> np.ndarray:
     """``s[i] + s[i + 1]`` along ``axis`` for the ``nd`` odd samples, by whole-sample
     symmetric extension: past the end, the right neighbour of d[i] (position 2i + 1) mirrors
@@ -82,7 +88,7 @@ def _right_sums(s: np.ndarray, nd: int, axis: int) -> np.ndarray:
     ns = s.shape[axis]
     shape = list(s.shape)
     shape[axis] = nd
-    out = np.empty(shape, np.float64)
+    out = np.empty(shape, s.dtype)
     m = min(nd, ns - 1)
     np.add(_part(s, axis, 0, m), _part(s, axis, 1, m + 1), out=_part(out, axis, 0, m))
     if nd > m:
@@ -96,7 +102,7 @@ def _left_sums(d: np.ndarray, ns: int, axis: int) -> np.ndarray:
     nd = d.shape[axis]
     shape = list(d.shape)
     shape[axis] = ns
-    out = np.empty(shape, np.float64)
+    out = np.empty(shape, d.dtype)
     np.add(_part(d, axis, 0, 1), _part(d, axis, 0, 1), out=_part(out, axis, 0, 1))
     np.add(_part(d, axis, 0, nd - 1), _part(d, axis, 1, nd), out=_part(out, axis, 1, nd))
     if ns > nd:
@@ -121,19 +127,19 @@ def cdf97_forward_1d(x: np.ndarray, axis: int = -1) -> np.ndarray:
 
 
 def cdf97_inverse_1d(y: np.ndarray, axis: int = -1) -> np.ndarray:
-    """Inverse of :func:`cdf97_forward_1d` along ``axis``."""
+    """Inverse of :func:`cdf97_forward_1d` along ``axis``, in ``_work(y)``."""
     n = y.shape[axis]
     if n < 2:
         return y.copy()
-    ns = (n + 1) // 2
-    s = _part(y, axis, 0, ns).astype(np.float64) / LOW_SCALE
-    d = _part(y, axis, ns, None).astype(np.float64) / HIGH_SCALE
+    ns, work = (n + 1) // 2, _work(y)
+    s = _part(y, axis, 0, ns).astype(work) / LOW_SCALE
+    d = _part(y, axis, ns, None).astype(work) / HIGH_SCALE
     nd = d.shape[axis]
     s -= DELTA * _left_sums(d, ns, axis)
     d -= GAMMA * _right_sums(s, nd, axis)
     s -= BETA * _left_sums(d, ns, axis)
     d -= ALPHA * _right_sums(s, nd, axis)
-    x = np.empty(y.shape, dtype=np.float64)
+    x = np.empty(y.shape, dtype=work)
     _part(x, axis, 0, None, 2)[...] = s
     _part(x, axis, 1, None, 2)[...] = d
     return x
@@ -155,14 +161,15 @@ def haar_forward_1d(x: np.ndarray) -> np.ndarray:
 
 
 def haar_inverse_1d(y: np.ndarray) -> np.ndarray:
-    n = y.shape[-1]
+    """Inverse of :func:`haar_forward_1d`, in ``_work(y)``."""
+    n, work = y.shape[-1], _work(y)
     if n < 2:
-        return y.astype(np.float64)
+        return y.astype(work)
     ns, nd = (n + 1) // 2, n // 2
-    low, high = y[..., :nd].astype(np.float64), y[..., ns:].astype(np.float64)
-    x = np.empty(y.shape, dtype=np.float64)
-    x[..., 0 : 2 * nd : 2] = (low + high) * np.sqrt(0.5)
-    x[..., 1 : 2 * nd : 2] = (low - high) * np.sqrt(0.5)
+    low, high = y[..., :nd].astype(work), y[..., ns:].astype(work)
+    x = np.empty(y.shape, dtype=work)
+    x[..., 0 : 2 * nd : 2] = (low + high) * work.type(np.sqrt(0.5))
+    x[..., 1 : 2 * nd : 2] = (low - high) * work.type(np.sqrt(0.5))
     if n % 2:
         x[..., -1] = y[..., ns - 1]
     return x
@@ -177,7 +184,7 @@ def _multilevel(x: np.ndarray, axis: int, levels: int, step) -> np.ndarray:
 
 
 def _multilevel_inverse(x: np.ndarray, axis: int, levels: int, step) -> np.ndarray:
-    x = np.moveaxis(np.array(x, dtype=np.float64), axis, -1)
+    x = np.moveaxis(np.array(x, dtype=_work(x)), axis, -1)
     for n in reversed(band_lengths(x.shape[-1], levels)[:-1]):
         x[..., :n] = step(x[..., :n])
     return np.moveaxis(x, -1, axis)
@@ -272,8 +279,9 @@ def _klt_matrix(basis: bytes, n: int, inverse: bool) -> np.ndarray:
 
 
 def _along_time(x: np.ndarray, m: np.ndarray) -> np.ndarray:
-    """``x`` ``(3, T, ...)`` with every time series multiplied by ``m`` ``(T, T)``."""
-    return np.einsum("ij,cj...->ci...", m, x)
+    """``x`` ``(3, T, ...)`` with every time series multiplied by ``m`` ``(T, T)``, in ``x``'s
+    float type when that is float32 (the inverse's), else float64."""
+    return np.einsum("ij,cj...->ci...", m.astype(_work(x)), x)
 
 
 # --------------------------------------------------------------------------- the 3D transform
@@ -398,9 +406,9 @@ def check_out(out: np.ndarray | None, plan: Plan, lod: int) -> None:
 def inverse(
     coeffs: np.ndarray, plan: Plan, lod: int = 0, scale: float = 1.0, out: np.ndarray | None = None
 ) -> np.ndarray:
-    """Inverse of :func:`forward`: ``(3, T, H, W)`` coefficients, times ``scale`` (in float32,
-    as a device does), -> float32 samples, new or in ``out`` (at ``lod`` 0; ``coeffs`` itself
-    may be given: they are read first).
+    """Inverse of :func:`forward`: ``(3, T, H, W)`` coefficients, times ``scale``, -> float32
+    samples, new or in ``out`` (at ``lod`` 0; ``coeffs`` itself may be given: they are read
+    first). It computes in float32, as a device does (the forward, in float64).
 
     With ``lod`` > 0 the ``lod`` finest spatial levels are not synthesized: the result is
     the low band ``(3, T) + lod_shape(plan, lod)``, divided by the low-pass gain so it holds
@@ -412,7 +420,8 @@ def inverse(
     check_out(out, plan, lod)
     hl, wl = lod_shape(plan, lod)
     out = np.empty((3, plan.frames, hl, wl), np.float32) if out is None else out
-    block = np.empty((1, *coeffs.shape[1:]), np.float64)  # the coordinates apart (nothing mixes them): one at a time
+    # the coordinates apart (nothing mixes them), one at a time; in float32, as a device computes
+    block = np.empty((1, *coeffs.shape[1:]), np.float32)
     for c in range(3):
         for t in range(plan.frames):  # one image at a time: no scaled copy of the whole block
             block[0, t] = coeffs[c, t] * np.float32(scale)
