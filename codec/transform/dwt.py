@@ -365,9 +365,10 @@ TIME_ROWS = 16  # image rows per pass of the transform along time
 
 
 def _spatial(x: np.ndarray, levels: int, inverse: bool, lod: int = 0) -> None:
-    """The 2D CDF 9/7 levels of ``x (..., H, W)``, float64, in place: rows then columns per
-    level, coarse levels last (inverse: the reverse, the ``lod`` finest left out). One image
-    at a time: the same arithmetic as on the whole array, with one image's temporaries."""
+    """The 2D CDF 9/7 levels of ``x (..., H, W)`` in place, in its float type (``forward``'s
+    float64, ``inverse``'s float32): rows then columns per level, coarse levels last
+    (inverse: the reverse, the ``lod`` finest left out). One image at a time: the same
+    arithmetic as on the whole array, with one image's temporaries."""
     h, w = x.shape[-2:]
     bands = list(zip(band_lengths(h, levels)[:-1], band_lengths(w, levels)[:-1]))
     for index in np.ndindex(x.shape[:-2]):
