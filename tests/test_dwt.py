@@ -178,6 +178,15 @@ def test_opencl_gives_the_same_floats_in_a_host_array_and_a_device_buffer(shape,
     np.testing.assert_allclose(got[True], want, atol=2e-5 * np.abs(want).max())
 
 
+@pytest.mark.parametrize("temporal_filter", dwt.TEMPORAL_FILTERS)
+def test_the_forward_computes_in_float64_whatever_its_input(temporal_filter, rng):
+    """Only the inverse works in float32: an encoder's coefficients do not depend on whether
+    its frames came as float32 or float64."""
+    gof = rng.standard_normal((3, 16, 32, 32)).astype(np.float32)
+    plan = _plan(gof.shape[1:], temporal_filter, gof, temporal=4)
+    assert np.array_equal(dwt.forward(gof, plan), dwt.forward(gof.astype(np.float64), plan))
+
+
 def test_the_inverse_may_write_over_its_coefficients(rng):
     transform = NumpyTransform()
     gof = rng.standard_normal((3, 15, 33, 47)).astype(np.float32)

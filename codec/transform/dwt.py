@@ -279,9 +279,8 @@ def _klt_matrix(basis: bytes, n: int, inverse: bool) -> np.ndarray:
 
 
 def _along_time(x: np.ndarray, m: np.ndarray) -> np.ndarray:
-    """``x`` ``(3, T, ...)`` with every time series multiplied by ``m`` ``(T, T)``, in ``x``'s
-    float type when that is float32 (the inverse's), else float64."""
-    return np.einsum("ij,cj...->ci...", m.astype(_work(x)), x)
+    """``x`` ``(3, T, ...)`` with every time series multiplied by ``m`` ``(T, T)``."""
+    return np.einsum("ij,cj...->ci...", m, x)
 
 
 # --------------------------------------------------------------------------- the 3D transform
@@ -336,8 +335,9 @@ class Plan:
         """The transform along time of ``x (c, T, H, W)``, a new array of ``dtype`` (or ``out``),
         on ``TIME_ROWS`` rows at a time: the same arithmetic as on the whole array (it is
         elementwise across rows), with a few rows' temporaries, which stay in cache."""
-        if self.temporal_filter == "klt":
-            along = functools.partial(_along_time, m=self.temporal_matrix(inverse))
+        if self.temporal_filter == "klt":  # the inverse in _work(x), the forward in float64
+            m = self.temporal_matrix(inverse)
+            along = functools.partial(_along_time, m=m.astype(_work(x)) if inverse else m)
         else:
             steps = {"haar": (haar_forward_1d, haar_inverse_1d), "cdf97": (cdf97_forward_1d, cdf97_inverse_1d)}
             multilevel = _multilevel_inverse if inverse else _multilevel
