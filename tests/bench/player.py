@@ -17,8 +17,9 @@ kernels; the first line says which):
    with the source connectivity, as ``play`` decodes it by default: its refinement past the
    geometry video's bytes (the frames, not post-processed there, are what it refines).
 2. The stages of the geometry video alone, GOF 0, medians of 5: SPECK decode; inverse DWT
-   (upload, transform, read back); inverse DWT + stitching + smoothing (on the device, if
-   there is one).
+   as the decoder runs it (in place in its coefficient array, a copy of the coefficients
+   into it included; on a device that is not the CPU, upload and read back included);
+   inverse DWT + stitching + smoothing (on the device, if there is one).
 3. Rendering on this machine's OpenGL (llvmpipe without a GPU) of the clip's own frames at
    512^2, 256^2 and 128^2 (the --lod 0/1/2 decodes) into 960 x 720: texture upload + draw +
    finish (what the window does before swapping; the index buffer is the GOF's, uploaded
@@ -115,12 +116,18 @@ def stages(f: GvsFile, cuts: list[int], transform) -> dict:
     plan = clip.gof_plan(h, coeffs.shape[1])
     t = coeffs.shape[1]
 
-    def processed():  # as ClipDecoder.decode_gof does, on the device
-        transform.inverse(coeffs, plan, h.step, then=lambda b: proc.enqueue(b, t, 0, len(data)))
+    work = transform.empty(coeffs.shape)
+
+    def inverse(then=None):  # as ClipDecoder.decode_gof does: in place, in the transform's own kind of array
+        work[...] = coeffs
+        transform.inverse(work, plan, h.step, then=then, out=work)
+
+    def processed():  # post-processed on the device, right after the inverse
+        inverse(lambda b: proc.enqueue(b, t, 0, len(data)))
 
     return {
         "speck_ms": median_s(lambda: dec.decode_coefficients(0, data), 5, 1) * 1e3 / t,
-        "idwt_ms": median_s(lambda: transform.inverse(coeffs, plan, h.step), 5, 1) * 1e3 / t,
+        "idwt_ms": median_s(inverse, 5, 1) * 1e3 / t,
         # numpy smoothing, the reference, is far slower than playback, and not what play does without a device
         "idwt_stitch_smooth_ms": median_s(processed, 5, 1) * 1e3 / t if transform.queue is not None else None,
         "smoothing_on": bool(proc.smooths(0, len(data))),
