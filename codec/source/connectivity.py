@@ -88,8 +88,7 @@ def quantize_uv(uv: np.ndarray, bits: int) -> np.ndarray:
 def sample(frames: np.ndarray, uv: np.ndarray) -> np.ndarray:
     """Bilinear samples ``(T, V, 3) float32`` of geometry images ``frames (T, H, W, 3)`` (in
     float32, as decoded) at ``uv (V, 2)``: pixel (row i, column j) sits at uv = (j / (W - 1),
-    i / (H - 1)). In C (c/vertices.c), equal to the bit to ``sample_reference``, which is also
-    the reference for the vertex shader's fetch (shaders/source_mesh.vert)."""
+    i / (H - 1)). In C (c/vertices.c), equal to the bit to ``sample_reference``."""
     frames = np.asarray(frames, np.float32)
     T, H, W, _ = frames.shape
     out = np.empty((T, len(uv), 3), np.float32)
