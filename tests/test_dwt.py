@@ -35,6 +35,10 @@ def test_levels_follow_the_sizes():
     assert dwt.Plan.for_shape(64, 64, 64, temporal=6).temporal_levels == 6
 
 
+def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+
+
 def _plan(shape, temporal_filter, gof, temporal=6):
     """A plan for ``gof``; a KLT along time gets ``gof``'s own basis."""
     basis = dwt.klt_basis([gof]).astype(np.float32).tobytes() if temporal_filter == "klt" else b""
@@ -149,8 +153,7 @@ def test_opencl_matches_numpy(shape, temporal_filter, cl_transform, rng):
     got = cl_transform.forward(gof, plan)
     np.testing.assert_allclose(got, ref, atol=2e-5 * np.abs(ref).max())
     back = cl_transform.inverse(ref, plan, scale=0.5)
-    want = dwt.inverse(ref * np.float32(0.5), plan)
-    np.testing.assert_allclose(back, want, atol=2e-5 * np.abs(want).max())
+    assert _same_bits(back, dwt.inverse(ref, plan, scale=0.5))  # every decoder the same floats
     over = ref.copy()  # read back over the coefficients, as ClipDecoder asks
     assert cl_transform.inverse(over, plan, scale=0.5, out=over) is over and np.array_equal(over, back)
 
@@ -173,9 +176,8 @@ def test_opencl_gives_the_same_floats_in_a_host_array_and_a_device_buffer(shape,
         got[in_host] = over
         fwd = cl_transform.forward(gof, plan)
         np.testing.assert_allclose(fwd, coeffs, atol=2e-5 * np.abs(coeffs).max())
-    assert np.array_equal(got[True], got[False])
-    want = dwt.inverse(coeffs * np.float32(0.5), plan)
-    np.testing.assert_allclose(got[True], want, atol=2e-5 * np.abs(want).max())
+    assert _same_bits(got[True], got[False])
+    assert _same_bits(got[True], dwt.inverse(coeffs, plan, scale=0.5))
 
 
 @pytest.mark.parametrize("temporal_filter", dwt.TEMPORAL_FILTERS)
@@ -274,7 +276,7 @@ def test_a_coarser_level_of_detail_is_the_surface_at_every_other_pixel(shape, cl
         step = 2**lod
         sub = gof[..., ::step, ::step]
         assert np.abs(coarse - sub)[..., 2:-2, 2:-2].max() < 0.02  # interior: the smooth surface itself
-        np.testing.assert_allclose(cl_transform.inverse(coeffs, plan, lod=lod), coarse, atol=1e-4)
+        assert _same_bits(cl_transform.inverse(coeffs, plan, lod=lod), coarse)
     with pytest.raises(ValueError, match="outside 0..4"):
         dwt.inverse(coeffs, plan, 5)
 

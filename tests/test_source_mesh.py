@@ -232,6 +232,19 @@ def test_every_prefix_decodes_with_falling_error_to_the_precision(encoded):
         assert g.breakpoints[-1][1] == pytest.approx(errors[-1], rel=0.05)
 
 
+def test_a_stream_decodes_to_the_same_floats_on_numpy_and_opencl(encoded, cl_transform):
+    """The refinement's local frames come from the decoded head: a last-bit difference there
+    may turn a tangent a quarter turn, so every decoder must invert the transform to the bit
+    (FORMAT.md, "GOF stream"). Encoded on numpy, decoded on each."""
+    _, f = encoded
+    h = f.header
+    for k, g in enumerate(f.gofs):
+        for n in (h.heads[k], (h.heads[k] + g.length) // 2, g.length):
+            data = f.payload(k, n)
+            a = ClipDecoder(h, NumpyTransform()).decode_source(k, data)[0]
+            assert _same_bits(a, ClipDecoder(h, cl_transform).decode_source(k, data)[0])
+
+
 def test_the_decoded_source_mesh_is_closed_where_the_source_is(encoded):
     seq, f = encoded
     assert _boundary_edges(seq.faces) == 0

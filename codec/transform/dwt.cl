@@ -13,6 +13,11 @@
 //
 // Lifting uses whole-sample symmetric extension: sample -1 is sample 1 and sample n is
 // sample n - 2, so a boundary sample's two neighbours are the same one.
+//
+// The inverse is dwt.inverse's float32 arithmetic operation for operation (the same sums in
+// the same order, no product and sum contracted into one fma): every decoder gets the same
+// floats, which the refinement's local frames need.
+#pragma OPENCL FP_CONTRACT OFF
 
 #define ALPHA (-1.586134342059924f)
 #define BETA (-0.052980118572961f)
@@ -22,7 +27,7 @@
 #define RSQRT2 (0.70710678118654752f)
 #define MAX_T 64
 
-#define CB 16 // columns (or samples) one work-item handles side by side: the vector width
+#define CB 16 // columns (or samples) one work-item handles side by side: the vector width (float16)
 
 // One lifting step on a contiguous line r[0..n): odd samples (odd = 1) or even samples
 // (odd = 0) get c times the sum of their two neighbours, mirrored at the ends.
@@ -137,13 +142,13 @@ __kernel void columns_inverse(__global const float *src, __global float *dst, in
 // 2 multiplies every time series by the T x T matrix `m` (row-major; the KLT's analysis
 // matrix forward, its synthesis matrix inverse), which the other two do not read.
 
+// Each sum from 0, over j = 0, 1, ... in turn: written on float16 vectors, which an optimizer
+// does not split into partial sums (Intel's CPU compiler does that to the scalar loop over j).
 static inline void matrix_time(float (*v)[CB], float (*t)[CB], int T, __global const float *m) {
     for (int i = 0; i < T; i++) {
-        for (int k = 0; k < CB; k++) t[i][k] = 0.0f;
-        for (int j = 0; j < T; j++) {
-            const float c = m[i * T + j];
-            for (int k = 0; k < CB; k++) t[i][k] += c * v[j][k];
-        }
+        float16 sum = (float16)(0.0f);
+        for (int j = 0; j < T; j++) sum += m[i * T + j] * vload16(0, v[j]);
+        vstore16(sum, 0, t[i]);
     }
     for (int i = 0; i < T; i++)
         for (int k = 0; k < CB; k++) v[i][k] = t[i][k];

@@ -28,7 +28,8 @@ Layout after the transform, along each axis: ``[low | high]`` with the low band 
 ``ceil(n / 2)`` long, recursively on the low band (Mallat order). Any length ``n >= 1`` works;
 an axis shorter than 2 is not split further.
 
-The OpenCL version in ``dwt_cl.py`` computes the same thing; tests compare the two.
+The OpenCL version in ``dwt_cl.py`` computes the same thing, and its inverse the same
+floats (``inverse`` says why); tests compare the two.
 """
 
 from __future__ import annotations
@@ -132,8 +133,8 @@ def cdf97_inverse_1d(y: np.ndarray, axis: int = -1) -> np.ndarray:
     if n < 2:
         return y.copy()
     ns, work = (n + 1) // 2, _work(y)
-    s = _part(y, axis, 0, ns).astype(work) / LOW_SCALE
-    d = _part(y, axis, ns, None).astype(work) / HIGH_SCALE
+    s = _part(y, axis, 0, ns).astype(work) * work.type(KAPPA)  # the device's multiplies, not / LOW_SCALE
+    d = _part(y, axis, ns, None).astype(work) * (work.type(1) / work.type(KAPPA))
     nd = d.shape[axis]
     s -= DELTA * _left_sums(d, ns, axis)
     d -= GAMMA * _right_sums(s, nd, axis)
@@ -250,6 +251,12 @@ def temporal_weights(n: int, levels: int, temporal_filter: str) -> np.ndarray:
     return np.where(lev > levels, low[levels], high[np.minimum(lev, levels)]).astype(np.float32)
 
 
+@functools.lru_cache(maxsize=16)
+def _reciprocals(h: int, w: int, levels: int, n: int, temporal_levels: int, temporal_filter: str):
+    one = np.float32(1)
+    return one / spatial_weights(h, w, levels), one / temporal_weights(n, temporal_levels, temporal_filter)
+
+
 TEMPORAL_FILTERS = ("haar", "cdf97", "klt")
 
 
@@ -281,6 +288,29 @@ def _klt_matrix(basis: bytes, n: int, inverse: bool) -> np.ndarray:
 def _along_time(x: np.ndarray, m: np.ndarray) -> np.ndarray:
     """``x`` ``(3, T, ...)`` with every time series multiplied by ``m`` ``(T, T)``."""
     return np.einsum("ij,cj...->ci...", m, x)
+
+
+def _along_time_in_order(x: np.ndarray, m: np.ndarray, out: np.ndarray) -> None:
+    """``out`` (which may be ``x``) = ``_along_time(x, m)`` in ``x``'s float type, each sum
+    from 0 over j = 0, 1, ... in turn: the device's order (dwt.cl's matrix_time), which a
+    matrix library's need not be. ``ORDERED_ROWS`` image rows at a time, in cache."""
+    c, T, H = x.shape[:3]
+    rows = min(H, ORDERED_ROWS)
+    acc = np.empty((c, T, rows, *x.shape[3:]), x.dtype)
+    term = np.empty((c, rows, *x.shape[3:]), x.dtype)
+    for r in range(0, H, rows):
+        part = x[:, :, r : r + rows]
+        n = part.shape[2]
+        a, t = acc[:, :, :n], term[:, :n]
+        a.fill(0)
+        for i in range(m.shape[0]):
+            for j in range(m.shape[1]):
+                np.multiply(part[:, j], m[i, j], out=t)
+                a[:, i] += t
+        out[:, :, r : r + n] = a
+
+
+ORDERED_ROWS = 64  # image rows per pass of the ordered product along time
 
 
 # --------------------------------------------------------------------------- the 3D transform
@@ -326,6 +356,12 @@ class Plan:
         are orthonormal)."""
         return temporal_weights(self.frames, self.temporal_levels, self.temporal_filter)
 
+    def inverse_weights(self) -> tuple[np.ndarray, np.ndarray]:
+        """The reciprocals of ``weights`` and ``temporal_weights``, float32: what the inverse
+        multiplies by, on every path the same floats."""
+        return _reciprocals(self.height, self.width, self.spatial_levels, self.frames, self.temporal_levels,
+                            self.temporal_filter)  # fmt: skip
+
     def temporal_matrix(self, inverse: bool) -> np.ndarray:
         """The KLT's synthesis matrix along time (``inverse``) or its analysis matrix, float64
         ``(T, T)``."""
@@ -335,16 +371,18 @@ class Plan:
         """The transform along time of ``x (c, T, H, W)``, a new array of ``dtype`` (or ``out``),
         on ``TIME_ROWS`` rows at a time: the same arithmetic as on the whole array (it is
         elementwise across rows), with a few rows' temporaries, which stay in cache."""
-        if self.temporal_filter == "klt":  # the inverse in _work(x), the forward in float64
-            m = self.temporal_matrix(inverse)
-            along = functools.partial(_along_time, m=m.astype(_work(x)) if inverse else m)
+        out = np.empty(x.shape, dtype) if out is None else out
+        if self.temporal_filter == "klt" and inverse:  # in _work(x), in the device's order
+            _along_time_in_order(x, self.temporal_matrix(True).astype(_work(x)), out)
+            return out
+        if self.temporal_filter == "klt":  # the forward, in float64
+            along = functools.partial(_along_time, m=self.temporal_matrix(False))
         else:
             steps = {"haar": (haar_forward_1d, haar_inverse_1d), "cdf97": (cdf97_forward_1d, cdf97_inverse_1d)}
             multilevel = _multilevel_inverse if inverse else _multilevel
             along = functools.partial(
                 multilevel, axis=1, levels=self.temporal_levels, step=steps[self.temporal_filter][inverse]
             )
-        out = np.empty(x.shape, dtype) if out is None else out
         for r in range(0, x.shape[2], TIME_ROWS):
             out[:, :, r : r + TIME_ROWS] = along(x[:, :, r : r + TIME_ROWS])
         return out
@@ -409,7 +447,13 @@ def inverse(
 ) -> np.ndarray:
     """Inverse of :func:`forward`: ``(3, T, H, W)`` coefficients, times ``scale``, -> float32
     samples, new or in ``out`` (at ``lod`` 0; ``coeffs`` itself may be given: they are read
-    first). It computes in float32, as a device does (the forward, in float64).
+    first).
+
+    It computes in float32 (the forward, in float64) exactly as ``dwt.cl`` does, operation
+    for operation: the weights, ``scale`` and the level of detail's gain as one factor per
+    coefficient, then along time, then the spatial levels. So every decoder, numpy or an
+    OpenCL device (IEEE float32 sums and products, not contracted), gets the same floats,
+    and the refinement's local frames (``refine.local_frames``) are the encoder's.
 
     With ``lod`` > 0 the ``lod`` finest spatial levels are not synthesized: the result is
     the low band ``(3, T) + lod_shape(plan, lod)``, divided by the low-pass gain so it holds
@@ -421,14 +465,16 @@ def inverse(
     check_out(out, plan, lod)
     hl, wl = lod_shape(plan, lod)
     out = np.empty((3, plan.frames, hl, wl), np.float32) if out is None else out
-    # the coordinates apart (nothing mixes them), one at a time; in float32, as a device computes
-    block = np.empty((1, *coeffs.shape[1:]), np.float32)
+    factor = np.float32(scale / lod_gain(lod))
+    weight, tweight = plan.inverse_weights()
+    block = np.empty((1, *coeffs.shape[1:]), np.float32)  # one coordinate: nothing mixes them
     for c in range(3):
-        for t in range(plan.frames):  # one image at a time: no scaled copy of the whole block
-            block[0, t] = coeffs[c, t] * np.float32(scale)
-        block /= plan.weights()
-        block /= plan.temporal_weights()[:, None, None]
-        _spatial(block, plan.spatial_levels, inverse=True, lod=lod)
-        x = block[..., :hl, :wl] / lod_gain(lod) if lod else block
-        plan._time(x, inverse=True, dtype=np.float32, out=out[c : c + 1])  # coefficients c are read: out may be them
+        for t in range(plan.frames):  # coefficient * (factor * temporal weight * spatial weight), as dwt.cl
+            np.multiply(coeffs[c, t], (factor * tweight[t]) * weight, out=block[0, t])
+        # along time into out (coefficients c are read: out may be them), or in place for a coarser level
+        into = out[c : c + 1] if not lod else block
+        plan._time(block, inverse=True, dtype=np.float32, out=into)
+        _spatial(into, plan.spatial_levels, inverse=True, lod=lod)
+        if lod:
+            out[c] = block[0, :, :hl, :wl]
     return out

@@ -65,11 +65,10 @@ class OpenCLTransform:
             if len(self._weights) > 8:
                 self._weights.clear()
             flags = cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR
-            sign = -1 if inverse else 1
+            weights = plan.inverse_weights() if inverse else (plan.weights(), plan.temporal_weights())
             matrix = plan.temporal_matrix(inverse) if plan.temporal_filter == "klt" else np.zeros(1)
             self._weights[key] = tuple(
-                cl.Buffer(self.context, flags, hostbuf=np.ascontiguousarray(a, np.float32))
-                for a in (plan.weights() ** sign, plan.temporal_weights() ** sign, matrix)
+                cl.Buffer(self.context, flags, hostbuf=np.ascontiguousarray(a, np.float32)) for a in (*weights, matrix)
             )
         return self._weights[key]
 
