@@ -297,20 +297,20 @@ def _along_time_in_order(x: np.ndarray, m: np.ndarray, out: np.ndarray) -> None:
     c, T, H = x.shape[:3]
     rows = min(H, ORDERED_ROWS)
     acc = np.empty((c, T, rows, *x.shape[3:]), x.dtype)
-    term = np.empty((c, rows, *x.shape[3:]), x.dtype)
+    term = np.empty_like(acc)
+    column = m.T.reshape(T, 1, T, *(1,) * (x.ndim - 2))  # column j of m, along the output's time axis
     for r in range(0, H, rows):
         part = x[:, :, r : r + rows]
         n = part.shape[2]
-        a, t = acc[:, :, :n], term[:, :n]
+        a, t = acc[:, :, :n], term[:, :, :n]
         a.fill(0)
-        for i in range(m.shape[0]):
-            for j in range(m.shape[1]):
-                np.multiply(part[:, j], m[i, j], out=t)
-                a[:, i] += t
+        for j in range(T):  # term j of every output sample's sum at once, in turn
+            np.multiply(column[j], part[:, j : j + 1], out=t)
+            a += t
         out[:, :, r : r + n] = a
 
 
-ORDERED_ROWS = 64  # image rows per pass of the ordered product along time
+ORDERED_ROWS = 32  # image rows per pass of the ordered product along time
 
 
 # --------------------------------------------------------------------------- the 3D transform
