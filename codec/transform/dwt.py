@@ -369,8 +369,9 @@ class Plan:
 
     def _time(self, x: np.ndarray, inverse: bool, dtype=np.float64, out: np.ndarray | None = None) -> np.ndarray:
         """The transform along time of ``x (c, T, H, W)``, a new array of ``dtype`` (or ``out``),
-        on ``TIME_ROWS`` rows at a time: the same arithmetic as on the whole array (it is
-        elementwise across rows), with a few rows' temporaries, which stay in cache."""
+        on ``TIME_ROWS`` rows at a time (the KLT's inverse: ``_along_time_in_order``'s rows):
+        the same arithmetic as on the whole array (it is elementwise across rows), with a few
+        rows' temporaries, which stay in cache."""
         out = np.empty(x.shape, dtype) if out is None else out
         if self.temporal_filter == "klt" and inverse:  # in _work(x), in the device's order
             _along_time_in_order(x, self.temporal_matrix(True).astype(_work(x)), out)
