@@ -8,6 +8,8 @@ playhead on. A GOF is decoded again when its bytes have grown by ``growth`` (or 
 complete), so the picture sharpens in place; the earliest GOF comes first, since its play
 time is nearest. The display side asks :meth:`DecodePipeline.best` for the best decode
 ready and never waits for a better one; :class:`PlaybackClock` turns wall time into frames.
+The worker runs at a lower priority than the display (``DECODE_NICENESS``, on Linux): a
+drawn frame has a deadline, while the decoder works GOFs ahead.
 
 ``lod`` > 0 decodes coarser frames (N/2, N/4: ``ClipDecoder.decode_gof``), without the
 post-processing, whose side information describes full-size frames. ``set_steps`` switches
@@ -22,6 +24,8 @@ decoded (the refinement is the source vertices'), post-processed at every rate.
 
 from __future__ import annotations
 
+import os
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -34,6 +38,23 @@ from geovideo.codec.container import ClipHeader
 from geovideo.codec.errors import FormatError
 from geovideo.codec.mesh import split_quads
 from geovideo.codec.transform import default_transform
+
+DECODE_NICENESS = 10
+"""How much nicer (lower in priority) the decode thread is than the one that made the
+pipeline: on a saturated CPU (a software renderer, 2 cores) the frames due on screen come
+first, so fewer are late; the decoder, GOFs ahead, catches up while the display waits
+(tests/bench/player.py's window runs: skipped frames)."""
+
+
+def _lower_priority() -> None:
+    """This thread ``DECODE_NICENESS`` nicer, where a thread has a nice value of its own (Linux)."""
+    if sys.platform != "linux":  # elsewhere PRIO_PROCESS with a thread id names a process
+        return
+    tid = threading.get_native_id()
+    try:
+        os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + DECODE_NICENESS))
+    except OSError:  # not allowed here: the decoder runs at the display's priority
+        pass
 
 
 @dataclass(frozen=True)
@@ -221,6 +242,7 @@ class DecodePipeline:
         return split_quads(frames[len(frames) // 2]).astype(np.uint32)  # what the renderer uploads
 
     def _run(self) -> None:
+        _lower_priority()
         try:
             while True:
                 with self._cv:

@@ -1,11 +1,14 @@
 """The player's decode pipeline and playback clock (no rendering)."""
 
+import os
+import sys
+
 import numpy as np
 import pytest
 
 from geovideo.codec import clip, container, encode, post
 from geovideo.codec.transform import NumpyTransform
-from geovideo.player.pipeline import DecodePipeline, PlaybackClock, locate
+from geovideo.player.pipeline import DECODE_NICENESS, DecodePipeline, PlaybackClock, locate
 
 
 @pytest.fixture(scope="module")
@@ -34,6 +37,17 @@ def test_growing_bytes_are_decoded_again_and_sharpen(stream):
         p.add(0, data[g.offset : g.offset + 100])  # more than the GOF holds is ignored
         assert p.held(0) == g.length
     assert errors == sorted(errors, reverse=True) and errors[-1] == 0
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="a thread's own nice value is Linux's")
+def test_the_decode_thread_runs_below_the_display(stream):
+    _, header, gofs = stream
+    mine = os.getpriority(os.PRIO_PROCESS, 0)
+    with DecodePipeline(header, [g.length for g in gofs], NumpyTransform(), steps=()) as p:
+        p.add(0, b"")
+        p.wait_for(0, 0)  # the worker has started and set its priority
+        assert os.getpriority(os.PRIO_PROCESS, p._thread.native_id) == min(19, mine + DECODE_NICENESS)
+    assert os.getpriority(os.PRIO_PROCESS, 0) == mine  # the caller's own is untouched
 
 
 def test_small_growth_waits_and_the_store_follows_the_playhead(stream):
