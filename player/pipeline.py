@@ -39,7 +39,7 @@ from geovideo.codec.errors import FormatError
 from geovideo.codec.mesh import split_quads
 from geovideo.codec.transform import default_transform
 
-DECODE_NICENESS = 10
+DECODE_NICENESS = 5
 """How much nicer (lower in priority) the decode thread is than the one that made the
 pipeline: on a saturated CPU (a software renderer, 2 cores) the frames due on screen come
 first, so fewer are late; the decoder, GOFs ahead, catches up while the display waits
