@@ -20,7 +20,8 @@ from geovideo.codec.errors import FormatError
 from geovideo.codec.mesh.formats import MAX_VERTICES
 
 MAGIC = b"\x89GVS\r\n\x1a\n"
-VERSION = 1
+VERSION = 2  # 2: the refinement's values are weighted (WEIGHTED_SINCE); version 1 files still decode
+WEIGHTED_SINCE = 2  # files of this version on weight each vertex's refinement (refine.vertex_weights)
 HEADER = struct.Struct("<8sHHIIHHBBBBId3f3ffI")  # everything up to the index
 GOF_ENTRY = struct.Struct("<QIHB")  # offset, length, frames, breakpoints
 BREAKPOINT = struct.Struct("<If")  # bytes, mean squared error per sample
@@ -67,6 +68,7 @@ class ClipHeader:
     connectivity: bytes = b""  # the source mesh (connectivity.pack); b"" if the file has none
     refine_step: float = 0.0  # the refinement layer's coefficient step (refine.py); 0 if none
     heads: tuple[int, ...] = ()  # with connectivity: per GOF, the geometry video's bytes before the refinement
+    version: int = VERSION  # of the format: what a decoder reads the payloads as (1 .. VERSION)
 
     @functools.cached_property
     def source(self):
@@ -170,6 +172,7 @@ def _check(cond: bool, message: str) -> None:
 
 
 def validate_header(h: ClipHeader, with_basis: bool = True) -> None:
+    _check(1 <= h.version <= VERSION, f"version {h.version} not in 1..{VERSION}")
     _check(1 <= h.frames <= MAX_FRAMES, f"frames {h.frames} not in 1..{MAX_FRAMES}")
     _check(1 <= h.height <= MAX_GRID and 1 <= h.width <= MAX_GRID, f"grid {h.height}x{h.width} not in 1..{MAX_GRID}")
     _check(1 <= h.gof_size <= MAX_GOF, f"GOF size {h.gof_size} not in 1..{MAX_GOF}")
@@ -218,7 +221,7 @@ def pack_index(header: ClipHeader, lengths: list[int], breakpoints: list[list[tu
     flags = (HAS_SIDE if header.side else 0) | TEMPORAL_CODES[header.temporal_filter] << TEMPORAL_SHIFT
     flags |= HAS_SOURCE if header.connectivity else 0
     fixed = HEADER.pack(
-        MAGIC, VERSION, HEADER.size, header.frames, header.vertices, header.height, header.width,
+        MAGIC, header.version, HEADER.size, header.frames, header.vertices, header.height, header.width,
         header.gof_size, header.spatial_levels, header.temporal_levels, flags, header.gof_count, header.step,
         *header.bbox_min, *header.bbox_max, header.frame_rate, head,
     )  # fmt: skip
@@ -251,7 +254,7 @@ def header_length(prefix: bytes) -> int | None:
         return None
     fields = HEADER.unpack_from(prefix)
     _check(fields[0] == MAGIC, "not a .gvs file (bad magic)")
-    _check(fields[1] == VERSION, f"unsupported version {fields[1]} (this reader knows {VERSION})")
+    _check(1 <= fields[1] <= VERSION, f"unsupported version {fields[1]} (this reader knows 1 .. {VERSION})")
     _check(fields[2] == HEADER.size, f"header size {fields[2]} is not {HEADER.size}")
     length, gofs = fields[-1], fields[11]
     _check(1 <= gofs <= MAX_FRAMES, f"GOF count {gofs} out of range")
@@ -320,7 +323,7 @@ def parse(
     header = ClipHeader(
         frames=f[3], vertices=f[4], height=f[5], width=f[6], gof_size=f[7], spatial_levels=f[8],
         temporal_levels=f[9], step=f[12], bbox_min=tuple(f[13:16]), bbox_max=tuple(f[16:19]), frame_rate=f[19],
-        temporal_filter=next(name for name, c in TEMPORAL_CODES.items() if c == code),
+        temporal_filter=next(name for name, c in TEMPORAL_CODES.items() if c == code), version=f[1],
     )  # fmt: skip
     validate_header(header, with_basis=False)
     _check(f[11] == header.gof_count, f"GOF count {f[11]} but {header.frames} frames make {header.gof_count}")

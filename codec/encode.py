@@ -350,7 +350,8 @@ def _refined_gof(decoded, data, cuts, src, conn, layout, step, basis, budget, ru
     of what they leave at the source vertices. ``head`` is the one among the geometry
     video's bit-plane ends (and its end) whose combined curve has the lowest mean log error
     over log-spaced rates from ``LOWEST_BPV`` to the longest candidate, the error along the
-    normals weighed above the tangential (``TANGENTIAL_SHARE``): each one is coded, its
+    normals weighed above the tangential (``TANGENTIAL_SHARE``) and each vertex's as its values
+    are coded (``refine.vertex_weights``, squared): each one is coded, its
     errors per bit-plane computed exactly; the index gets the chosen one's, measured.
     Returns the payload, its breakpoints and ``head``; ``run`` maps the candidates and the
     decodes of their heads (``decoded(nbytes)``: frames from the first ``nbytes`` bytes)."""
@@ -365,11 +366,15 @@ def _refined_gof(decoded, data, cuts, src, conn, layout, step, basis, budget, ru
     def frames_at(head: int) -> np.ndarray:  # made again where needed: a GOF's set of them is the encoder's peak
         return refine.local_frames(samples[head], conn.faces, conn.twins)
 
+    def weights_at(head: int) -> np.ndarray:
+        return refine.vertex_weights(samples[head][len(src) // 2], conn.faces, conn.twins)
+
     def attempt(head: int):
-        frames, left = frames_at(head), src - samples[head]
-        seen = float(np.sum(np.einsum("tvij,tvi->tvj", frames, left) ** 2 * weight)) / n  # the choice's measure
+        frames, left, w = frames_at(head), src - samples[head], weights_at(head)
+        # the choice's measure, each vertex's error weighed as its values are coded
+        seen = float(np.sum(np.einsum("tvij,tvi->tvj", frames, left) ** 2 * weight * (w * w)[None, :, None])) / n
         limit = None if budget is None else max(0, budget - head)
-        tail, points = refine.encode(left, layout, step, basis, frames, limit)
+        tail, points = refine.encode(left, layout, step, basis, frames, limit, w)
         return head, tail, points, seen
 
     tries = list(run(attempt, cuts))
@@ -396,8 +401,10 @@ def _refined_gof(decoded, data, cuts, src, conn, layout, step, basis, budget, ru
     curve = [p for p in head_points if p[0] <= head]  # the index: what a decoder gets, measured
     ends = [b for b in sorted({b for b, _ in points} | {len(tail)}) if 0 < b and head + b <= len(payload)]
 
+    w = weights_at(head)
+
     def measured(b: int) -> float:  # the refinement's own errors, measured
-        rec = base + refine.decode(tail[:b], len(src), layout, step, basis, frames)
+        rec = base + refine.decode(tail[:b], len(src), layout, step, basis, frames, weights=w)
         return float(np.mean((src - rec) ** 2))
 
     curve += [(head + b, e) for b, e in zip(ends, run(measured, ends))]

@@ -218,7 +218,7 @@ def _held_frames(f: GvsFile) -> int:
 def cmd_info(args) -> int:
     f = _open(args.file)
     h = f.header
-    print(f"{args.file}: {f.size} bytes, {h.bpv(f.size):.3f} bpv")
+    print(f"{args.file}: {f.size} bytes, {h.bpv(f.size):.3f} bpv, format version {h.version}")
     print(f"  frames {h.frames} at {h.frame_rate:g} fps, grid {h.height}x{h.width}, GOF {h.gof_size}, "
           f"{h.spatial_levels} spatial levels, along time " + (f"KLT ({len(h.temporal_basis)} bytes of basis)"
           if h.temporal_filter == "klt" else f"{h.temporal_levels} levels of {h.temporal_filter}"))  # fmt: skip

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from geovideo.codec import GvsFile
+from geovideo.codec import GvsFile, container
 from geovideo.codec.mesh import synthetic
 from geovideo.codec.source import connectivity
 from geovideo.player.cli import main
@@ -34,6 +34,7 @@ def test_encode_info_decode(clip, tmp_path, capsys):
     assert main(["info", str(gvs)]) == 0
     text = capsys.readouterr().out
     assert "frames 20" in text and "grid 24x24" in text and "GOF   2:  4 frames" in text
+    assert f"format version {container.VERSION}" in text
     assert main(["decode", str(gvs), "-o", str(out), "--bpv", "2", "--backend", "numpy"]) == 0
     bpv = float(capsys.readouterr().err.split("bytes (")[1].split(" bpv")[0])
     assert 1.8 <= bpv <= 2.0

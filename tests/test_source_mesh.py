@@ -147,6 +147,22 @@ def test_sampling_in_c_equals_its_reference_to_the_bit(creature):
                       connectivity.sample_reference(gv.frames[:4], gv.connectivity.uv))  # fmt: skip
 
 
+def test_a_vertex_weighs_by_its_share_of_the_surface():
+    # a fan of four triangles around vertex 0, one of them 16 times the others' area, and a
+    # vertex (6) that only a flat face holds
+    p = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -4, 0], [4, 0, 0], [9, 9, 9]], np.float64)
+    faces = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 4], [0, 4, 5], [6, 6, 1]])
+    w = refine.vertex_weights(p, faces)
+    share = np.array([(0.5 + 0.5 + 2 + 8) / 3, 0.5 / 3, 1 / 3, 2.5 / 3, 10 / 3, 8 / 3, 0.0])
+    ref = np.quantile(share[share > 0], 0.1)
+    assert np.allclose(w, np.clip(np.sqrt(share / ref), 1, refine.MAX_WEIGHT))
+    assert w[6] == 1 and w.min() >= 1 and w.max() <= refine.MAX_WEIGHT and w[4] > w[2] > 1
+    twins = np.array([0, 1, 2, 3, 4, 5, 1])  # vertex 6 a twin of 1: the faces welded, 6 takes 1's weight
+    wt = refine.vertex_weights(p, faces, twins)
+    assert wt[6] == wt[1] and np.array_equal(refine.vertex_weights(p, faces, np.arange(7)), w)
+    assert np.array_equal(refine.vertex_weights(np.zeros((7, 3)), faces), np.ones(7))  # no area at all
+
+
 def test_local_frames_in_c_equal_their_reference_to_the_bit(creature):
     """Bit for bit, where an encoder and a decoder on different paths must pick the same
     tangent: a real mesh with its twins, and the odd cases (a face naming a vertex twice, a
@@ -243,6 +259,26 @@ def test_a_stream_decodes_to_the_same_floats_on_numpy_and_opencl(encoded, cl_tra
             data = f.payload(k, n)
             a = ClipDecoder(h, NumpyTransform()).decode_source(k, data)[0]
             assert _same_bits(a, ClipDecoder(h, cl_transform).decode_source(k, data)[0])
+
+
+def test_a_version_1_file_still_decodes_its_refinement_unweighted(encoded, tmp_path):
+    import dataclasses
+
+    _, f = encoded
+    h = f.header
+    old = dataclasses.replace(h, version=1)
+    payloads = [f.payload(k) for k in range(h.gof_count)]
+    path = tmp_path / "v1.gvs"
+    path.write_bytes(container.pack(old, payloads, [g.breakpoints for g in f.gofs]))
+    g = GvsFile(path)
+    assert g.header.version == 1
+    n, head = h.gof_frames(0), h.heads[0]
+    at = connectivity.sample(ClipDecoder(h, NumpyTransform()).decode_gof(0, payloads[0][:head])[0], h.source.uv)
+    layout = refine.Layout.for_uv(h.source.uv, h.source.twins)
+    unweighted = at + refine.decode_at(payloads[0][head:], n, layout, h.refine_step, clip.synthesis(h, n), at,
+                                       h.source.faces, h.source.twins)  # fmt: skip
+    assert _same_bits(ClipDecoder(g.header, NumpyTransform()).decode_source(0, payloads[0])[0], unweighted)
+    assert not _same_bits(ClipDecoder(h, NumpyTransform()).decode_source(0, payloads[0])[0], unweighted)
 
 
 def test_the_decoded_source_mesh_is_closed_where_the_source_is(encoded):

@@ -9,7 +9,9 @@ geometry video decoded from its first ``head`` bytes and sampled at the vertices
 and the surface distance see, the error along the normal, is coded first: the tangential
 components are divided by a step ``TANGENT_WEIGHT`` times the normal's and so reach each
 bit-plane that many planes later. It is then transformed along time by the GOF's synthesis
-basis B (the clip's KLT when it has one; the identity otherwise), laid out on a small 2D
+basis B (the clip's KLT when it has one; the identity otherwise), each vertex's values
+multiplied by its weight (``vertex_weights``: its share of the surface, which the surface RMS
+integrates over; tests/bench/rd.py measures what it gains), laid out on a small 2D
 grid in the Morton order of the vertices' places in the square (neighbours on the surface
 land in the same quadtree blocks) and coded by the same 3D-SPECK as the geometry video.
 
@@ -106,6 +108,36 @@ def _steps(step: float) -> np.ndarray:
     return np.array([step, TANGENT_WEIGHT * step, TANGENT_WEIGHT * step])
 
 
+MAX_WEIGHT = 8.0
+"""The largest ``vertex_weights``: no vertex's values more than three bit-planes ahead."""
+
+
+def vertex_weights(positions: np.ndarray, faces: np.ndarray, twins: np.ndarray | None = None) -> np.ndarray:
+    """``(V,) float64``: what each vertex's coded values are multiplied by, from the mesh
+    ``positions (V, 3)`` (the head's middle frame) with ``faces``: the square root of the
+    vertex's share of the surface (a third of its faces' area) over the tenth percentile of
+    the shares, within 1 .. ``MAX_WEIGHT``. The surface RMS is an integral over the surface:
+    a vertex that stands for more of it reaches SPECK's bit-planes sooner. Weights of 1 or
+    more keep the precision's bound. With ``twins``, shares are those of the welded surface,
+    and a twin has its representative's weight."""
+    faces = np.asarray(faces if twins is None else twins[faces], np.int64)
+    p = np.asarray(positions, np.float64)
+    u, v = p[faces[:, 1]] - p[faces[:, 0]], p[faces[:, 2]] - p[faces[:, 0]]
+    x, y, z = (
+        u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1],
+        u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2],
+        u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0],
+    )
+    share = np.zeros(len(p))
+    np.add.at(share, faces.ravel(), np.repeat(np.sqrt(x * x + y * y + z * z) / 6, 3))  # in face order, as written
+    own = share if twins is None else share[twins == np.arange(len(p))]
+    positive = own[own > 0]
+    if not positive.size:
+        return np.ones(len(p))
+    w = np.clip(np.sqrt(share / np.quantile(positive, 0.1)), 1.0, MAX_WEIGHT)
+    return w if twins is None else w[twins]
+
+
 def vertex_normals(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """``(t, V, 3) float32`` unit area-weighted vertex normals of ``positions (t, V, 3)``;
     (0, 0, 0) where a vertex's faces have no area."""
@@ -197,17 +229,20 @@ def _nonzero(v: np.ndarray) -> np.ndarray:
 
 def encode(
     residual: np.ndarray, layout: Layout, step: float, basis: np.ndarray | None, frames: np.ndarray,
-    max_bytes: int | None = None,
+    max_bytes: int | None = None, weights: np.ndarray | None = None,
 ) -> tuple[bytes, list[tuple[int, np.ndarray]]]:  # fmt: skip
     """The embedded stream of ``residual (t, V, 3)`` in the ``local_frames`` ``frames`` with
     normal step ``step``, and its breakpoints ``(bytes, (3,) squared errors summed over the
     t * V values of the normal, tangent and bitangent components)``, in squared model
-    units (``plane_errors``). ``basis`` is the ``(t, t)`` synthesis matrix (None: identity);
-    the encoder inverts it, a decoder never does."""
+    units (``plane_errors``; with ``weights``, each vertex's error times its weight squared).
+    ``basis`` is the ``(t, t)`` synthesis matrix (None: identity); the encoder inverts it, a
+    decoder never does. ``weights (V,)``: ``vertex_weights``, each vertex's values multiplied by it."""
     t, V, _ = residual.shape
     r = np.einsum("tvij,tvi->tvj", frames, residual.astype(np.float64)) / _steps(step)  # local components
     if basis is not None:
         r = np.einsum("ij,jvc->ivc", np.linalg.inv(basis), r)
+    if weights is not None:
+        r *= weights[None, :, None]
     grid = np.zeros((3, t, layout.height * layout.width), dtype=np.float32)
     grid[:, :, layout.slots] = np.moveaxis(r, 2, 0)
     data, points = speck.encode(grid.reshape(3, t, layout.height, layout.width), max_bytes=max_bytes)
@@ -233,16 +268,19 @@ FRAMES_AT_ONCE = 4
 
 
 def components(data: bytes, count: int, layout: Layout, step: float, basis: np.ndarray | None,
-               out: np.ndarray | None = None, scratch: bytearray | None = None) -> np.ndarray:  # fmt: skip
+               out: np.ndarray | None = None, scratch: bytearray | None = None,
+               weights: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
     """``(3, count, V) float64``: each vertex's local components (normal, tangent, bitangent)
-    from any prefix of its stream, along time through ``basis``, in model units; ``out`` and
-    ``scratch`` are the SPECK decoder's (``speck.decode``), reused by a caller that decodes
-    GOF after GOF."""
+    from any prefix of its stream, divided by its ``weights`` (the encoder's: None for 1),
+    along time through ``basis``, in model units; ``out`` and ``scratch`` are the SPECK
+    decoder's (``speck.decode``), reused by a caller that decodes GOF after GOF."""
     grid, _ = speck.decode(data, count, layout.height, layout.width, out=out, scratch=scratch)
     grid = grid.reshape(3, count, -1)
     c = np.empty((3, count, len(layout.slots)))  # a component at a time: no GOF-sized temporaries
     for i in range(3):
         values = np.take(grid[i], layout.slots, axis=1).astype(np.float64)
+        if weights is not None:
+            values /= weights
         if basis is not None:
             np.matmul(basis, values, out=c[i])  # along time
         else:
@@ -253,11 +291,11 @@ def components(data: bytes, count: int, layout: Layout, step: float, basis: np.n
 
 def decode(
     data: bytes, count: int, layout: Layout, step: float, basis: np.ndarray | None, frames: np.ndarray,
-    out: np.ndarray | None = None, scratch: bytearray | None = None,
+    out: np.ndarray | None = None, scratch: bytearray | None = None, weights: np.ndarray | None = None,
 ) -> np.ndarray:  # fmt: skip
     """``(count, V, 3) float32``: the residual from any prefix of its stream, back in x, y, z
     through the ``local_frames`` ``frames`` (``components`` says the rest)."""
-    c = components(data, count, layout, step, basis, out, scratch)
+    c = components(data, count, layout, step, basis, out, scratch, weights)
     xyz = np.empty((count, c.shape[2], 3), np.float32)
     _vertices.to_xyz(np.ascontiguousarray(frames, np.float32), count, c, xyz)
     return xyz
@@ -266,12 +304,12 @@ def decode(
 def decode_at(
     data: bytes, count: int, layout: Layout, step: float, basis: np.ndarray | None, positions: np.ndarray,
     faces: np.ndarray, twins: np.ndarray | None = None, out: np.ndarray | None = None,
-    scratch: bytearray | None = None,
+    scratch: bytearray | None = None, weights: np.ndarray | None = None,
 ) -> np.ndarray:  # fmt: skip
     """``decode`` in the local frames of the mesh ``positions (count, V, 3)`` with ``faces``
     (and ``twins``), made ``FRAMES_AT_ONCE`` frames at a time: a decoder's, in bounded memory.
     The same floats as ``decode`` with ``local_frames(positions, faces, twins)``."""
-    c = components(data, count, layout, step, basis, out, scratch)
+    c = components(data, count, layout, step, basis, out, scratch, weights)
     xyz = np.empty((count, c.shape[2], 3), np.float32)
     for first in range(0, count, FRAMES_AT_ONCE):
         n = min(FRAMES_AT_ONCE, count - first)

@@ -18,11 +18,14 @@ def default_clip(cache: Path) -> tuple[Path, Path]:
     import subprocess
     import sys
 
+    from geovideo.codec import container
+    from geovideo.codec.container import GvsFile
+
     meshes = data_dir() / "elephant-gallop"
     if not meshes.is_dir():
         sys.exit(f"no --clip given and {meshes} is absent")
     path = cache / "elephant-gallop-512.gvs"
-    if not path.exists():
+    if not path.exists() or GvsFile(path).header.version != container.VERSION:  # none, or an older encoder's
         cache.mkdir(parents=True, exist_ok=True)
         print(f"encoding {meshes} into {path} ...", flush=True)
         cmd = [sys.executable, "-m", "geovideo.player.cli", "encode", str(meshes), "-o", str(path), "--size", "512"]

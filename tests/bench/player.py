@@ -52,7 +52,7 @@ from pathlib import Path
 import common
 from common import data_dir, median_s  # tests/bench/common.py, beside this script
 
-from geovideo.codec import clip, encode, geometry_video, mesh, post
+from geovideo.codec import clip, container, encode, geometry_video, mesh, post
 from geovideo.codec.container import GvsFile
 from geovideo.codec.mesh import split_quads
 from geovideo.codec.transform import default_transform
@@ -77,7 +77,12 @@ def prepare(name: str, cache: Path, temporal_filter: str = "klt") -> tuple[Path,
         if not path.exists():
             return False
         h = GvsFile(path).header
-        return (h.temporal_filter, h.spatial_levels, bool(h.connectivity)) == (temporal_filter, spatial, source)
+        return (h.temporal_filter, h.spatial_levels, bool(h.connectivity), h.version) == (
+            temporal_filter,
+            spatial,
+            source,
+            container.VERSION,
+        )
 
     if current(paths[0], True) and current(paths[1], False):
         return paths

@@ -60,7 +60,7 @@ from common import data_dir
 from peers import draco, jpeg2000, x265, zstd_deltas
 from scoring import Scorer, point
 
-from geovideo.codec import clip, decode, encode, geometry_video, mesh, post
+from geovideo.codec import clip, container, decode, encode, geometry_video, mesh, post
 from geovideo.codec.container import GvsFile
 from geovideo.codec.eval import evaluate
 from geovideo.codec.transform.dwt_cl import OpenCLTransform
@@ -104,7 +104,11 @@ def encoded(
     )
     gvs, timing = cache / f"{stem}.gvs", cache / f"{stem}.encode_s"
     cached = GvsFile(gvs).header if gvs.exists() else None
-    stale = not cached or (cached.temporal_filter, cached.spatial_levels) != (gof[2], spatial)
+    stale = not cached or (cached.temporal_filter, cached.spatial_levels, cached.version) != (
+        gof[2],
+        spatial,
+        container.VERSION,
+    )
     if stale or bool(cached.connectivity) != source:  # an older encoder's
         t0 = time.perf_counter()
         side = post.side_info(gv.frames, gv.features)
