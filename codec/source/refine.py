@@ -128,8 +128,8 @@ def vertex_weights(positions: np.ndarray, faces: np.ndarray, twins: np.ndarray |
         u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2],
         u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0],
     )
-    share = np.zeros(len(p))
-    np.add.at(share, faces.ravel(), np.repeat(np.sqrt(x * x + y * y + z * z) / 6, 3))  # in face order, as written
+    # each face's third to its corners, summed in face order (as FORMAT.md writes it)
+    share = np.bincount(faces.ravel(), np.repeat(np.sqrt(x * x + y * y + z * z) / 6, 3), minlength=len(p))
     own = share if twins is None else share[twins == np.arange(len(p))]
     positive = own[own > 0]
     if not positive.size:
