@@ -39,6 +39,11 @@ LOWEST_BPV = 0.1
 """The lowest rate the encoder weighs when it picks where a GOF's refinement starts
 (``_refined_gof``)."""
 
+HIGHEST_BPV = 16.0
+"""The highest rate it weighs: the top of the rates a stream is played at. Past it every
+candidate's refinement goes on to the same precision; weighing those rates as well made the
+choice follow how long each full stream is, not what it gives where it is played."""
+
 TANGENTIAL_SHARE = 0.1
 """How much the tangential error counts against the normal error when the encoder picks
 where a GOF's refinement starts: the surface distance sees the error along the normal."""
@@ -349,10 +354,10 @@ def _refined_gof(decoded, data, cuts, src, conn, layout, step, basis, budget, ru
     """A GOF's payload: its geometry video's first ``head`` bytes, then the refinement
     of what they leave at the source vertices. ``head`` is the one among the geometry
     video's bit-plane ends (and its end) whose combined curve has the lowest mean log error
-    over log-spaced rates from ``LOWEST_BPV`` to the longest candidate, the error along the
-    normals weighed above the tangential (``TANGENTIAL_SHARE``) and each vertex's as its values
-    are coded (``refine.vertex_weights``, squared): each one is coded, its
-    errors per bit-plane computed exactly; the index gets the chosen one's, measured.
+    over log-spaced rates from ``LOWEST_BPV`` to ``HIGHEST_BPV`` (or the longest candidate),
+    the error along the normals weighed above the tangential (``TANGENTIAL_SHARE``) and each
+    vertex's as its values are coded (``refine.vertex_weights``, squared): each one is coded,
+    its errors per bit-plane computed exactly; the index gets the chosen one's, measured.
     Returns the payload, its breakpoints and ``head``; ``run`` maps the candidates and the
     decodes of their heads (``decoded(nbytes)``: frames from the first ``nbytes`` bytes)."""
     cuts = sorted(set(cuts) | {len(data)})
@@ -384,7 +389,7 @@ def _refined_gof(decoded, data, cuts, src, conn, layout, step, basis, budget, ru
         for head, _, points, _ in tries
     }
     lo = max(1, int(LOWEST_BPV * src.shape[0] * src.shape[1] / 8))
-    hi = max(t[0] + len(t[1]) for t in tries)
+    hi = min(max(t[0] + len(t[1]) for t in tries), int(HIGHEST_BPV * src.shape[0] * src.shape[1] / 8))
     rates = np.geomspace(lo, max(hi, lo + 1), 96)
 
     def score(curve):
