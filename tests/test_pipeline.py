@@ -41,11 +41,11 @@ def test_growing_bytes_are_decoded_again_and_sharpen(stream):
 
 @pytest.mark.skipif(sys.platform != "linux", reason="a thread's own nice value is Linux's")
 def test_the_decode_thread_runs_below_the_display(stream):
-    _, header, gofs = stream
+    data, header, gofs = stream
     mine = os.getpriority(os.PRIO_PROCESS, 0)
     with DecodePipeline(header, [g.length for g in gofs], NumpyTransform(), steps=()) as p:
-        p.add(0, b"")
-        p.wait_for(0, 0)  # the worker has started and set its priority
+        p.add(0, data[gofs[0].offset : gofs[0].offset + 100])
+        assert p.wait_for(0, 100) is not None  # the worker has decoded, so it has set its priority
         assert os.getpriority(os.PRIO_PROCESS, p._thread.native_id) == min(19, mine + DECODE_NICENESS)
     assert os.getpriority(os.PRIO_PROCESS, 0) == mine  # the caller's own is untouched
 
