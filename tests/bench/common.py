@@ -13,23 +13,50 @@ def data_dir() -> Path:
     return Path(os.environ.get("GEOVIDEO_DATA", Path(__file__).resolve().parents[3] / "shared" / "data"))
 
 
+def encoder_stamp() -> str:
+    """A digest of the codec's source (geovideo/codec: Python, C, OpenCL): what an encode in a
+    cache was made with, so that a benchmark never measures an older encoder's file."""
+    import hashlib
+
+    import geovideo.codec
+
+    root = Path(geovideo.codec.__file__).parent
+    digest = hashlib.sha256()
+    for f in sorted(p for p in root.rglob("*") if p.suffix in (".py", ".c", ".h", ".cl")):
+        digest.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def _stamp_of(path: Path) -> Path:
+    return path.with_name(path.name + ".encoder")
+
+
+def encoded_here(path: Path) -> bool:
+    """Whether ``path`` exists and was encoded by this code (``mark_encoded``)."""
+    stamp = _stamp_of(path)
+    return path.exists() and stamp.exists() and stamp.read_text() == encoder_stamp()
+
+
+def mark_encoded(path: Path) -> None:
+    """Record that ``path`` was just encoded by this code."""
+    _stamp_of(path).write_text(encoder_stamp())
+
+
 def default_clip(cache: Path) -> tuple[Path, Path]:
     """elephant-gallop encoded by ``geovideo encode --size 512`` (cached in ``cache``), and its meshes."""
     import subprocess
     import sys
 
-    from geovideo.codec import container
-    from geovideo.codec.container import GvsFile
-
     meshes = data_dir() / "elephant-gallop"
     if not meshes.is_dir():
         sys.exit(f"no --clip given and {meshes} is absent")
     path = cache / "elephant-gallop-512.gvs"
-    if not path.exists() or GvsFile(path).header.version != container.VERSION:  # none, or an older encoder's
+    if not encoded_here(path):  # none, or an older encoder's
         cache.mkdir(parents=True, exist_ok=True)
         print(f"encoding {meshes} into {path} ...", flush=True)
         cmd = [sys.executable, "-m", "geovideo.player.cli", "encode", str(meshes), "-o", str(path), "--size", "512"]
         subprocess.run(cmd, check=True)
+        mark_encoded(path)
     return path, meshes
 
 

@@ -4,7 +4,8 @@
                                  [--temporal-filter klt|cdf97|haar]
 
 The clip (from ../shared/data, or $GEOVIDEO_DATA) is converted at 512^2 and encoded with
-side information into --cache (default /tmp/geovideo-bench), once, in two files: with the
+side information into --cache (default /tmp/geovideo-bench), once per state of the codec's source
+(``common.encoded_here``), in two files: with the
 source connectivity (and its refinement), and as the geometry video alone. Then, on 2 cores, with
 the default transform (OpenCL on the default device, or numpy where no device compiles our
 kernels; the first line says which):
@@ -52,7 +53,7 @@ from pathlib import Path
 import common
 from common import data_dir, median_s  # tests/bench/common.py, beside this script
 
-from geovideo.codec import clip, container, encode, geometry_video, mesh, post
+from geovideo.codec import clip, encode, geometry_video, mesh, post
 from geovideo.codec.container import GvsFile
 from geovideo.codec.mesh import split_quads
 from geovideo.codec.transform import default_transform
@@ -67,22 +68,17 @@ SOURCE = "source, refined"  # the pipeline row of the file with the source conne
 
 def prepare(name: str, cache: Path, temporal_filter: str = "klt") -> tuple[Path, Path]:
     """The clip encoded with the source connectivity, and as a geometry video alone (what the
-    grid player decodes: no refinement, so stitching and smoothing run), made once."""
+    grid player decodes: no refinement, so stitching and smoothing run), made once per encoder."""
     cache.mkdir(parents=True, exist_ok=True)
     stem = name if temporal_filter == "klt" else f"{name}-{temporal_filter}"
     paths = cache / f"{stem}.gvs", cache / f"{stem}-grid.gvs"
     spatial = clip.default_spatial_levels(512, 512)
 
-    def current(path: Path, source: bool) -> bool:  # not a cache from an older encoder
-        if not path.exists():
+    def current(path: Path, source: bool) -> bool:  # not a cache from an older encoder or other settings
+        if not common.encoded_here(path):
             return False
         h = GvsFile(path).header
-        return (h.temporal_filter, h.spatial_levels, bool(h.connectivity), h.version) == (
-            temporal_filter,
-            spatial,
-            source,
-            container.VERSION,
-        )
+        return (h.temporal_filter, h.spatial_levels, bool(h.connectivity)) == (temporal_filter, spatial, source)
 
     if current(paths[0], True) and current(paths[1], False):
         return paths
@@ -94,6 +90,7 @@ def prepare(name: str, cache: Path, temporal_filter: str = "klt") -> tuple[Path,
         data = encode.encode_clip(gv.frames, vertices=gv.vertices, transform=default_transform(), side=side,
                                   temporal_filter=temporal_filter, source=source)  # fmt: skip
         path.write_bytes(data)
+        common.mark_encoded(path)
     print(f"{name}: converted and encoded in {time.perf_counter() - t0:.0f} s into {paths[0]} and {paths[1]}")
     return paths
 

@@ -44,7 +44,8 @@ Output: a table per sequence on stdout and in --out/rd.json (bpv, RMS, RMS as % 
 diagonal, encode and decode seconds for the whole sequence), a log-log plot per sequence
 (--out/rd_NAME.png, the remeshing floor of each grid size dashed) and the BD-rate of ours
 against each peer over the RMS range both cover (``evaluate.bd_rate``). Geometry videos and
-encodes are cached in --cache.
+encodes are cached in --cache (encodes again once the codec's source has changed:
+``common.encoded_here``).
 """
 
 from __future__ import annotations
@@ -60,7 +61,7 @@ from common import data_dir
 from peers import draco, jpeg2000, x265, zstd_deltas
 from scoring import Scorer, point
 
-from geovideo.codec import clip, container, decode, encode, geometry_video, mesh, post
+from geovideo.codec import clip, decode, encode, geometry_video, mesh, post
 from geovideo.codec.container import GvsFile
 from geovideo.codec.eval import evaluate
 from geovideo.codec.transform.dwt_cl import OpenCLTransform
@@ -103,13 +104,9 @@ def encoded(
         + ("-source" if source else "")
     )
     gvs, timing = cache / f"{stem}.gvs", cache / f"{stem}.encode_s"
-    cached = GvsFile(gvs).header if gvs.exists() else None
-    stale = not cached or (cached.temporal_filter, cached.spatial_levels, cached.version) != (
-        gof[2],
-        spatial,
-        container.VERSION,
-    )
-    if stale or bool(cached.connectivity) != source:  # an older encoder's
+    cached = GvsFile(gvs).header if common.encoded_here(gvs) else None  # none, or an older encoder's
+    stale = not cached or (cached.temporal_filter, cached.spatial_levels) != (gof[2], spatial)
+    if stale or bool(cached.connectivity) != source:
         t0 = time.perf_counter()
         side = post.side_info(gv.frames, gv.features)
         src = encode.Source(gv.connectivity, gv.positions) if source else None
@@ -117,6 +114,7 @@ def encoded(
                                 temporal_filter=gof[2], spatial_levels=spatial, transform=transform,
                                 side=side, source=src)  # fmt: skip
         gvs.write_bytes(data)
+        common.mark_encoded(gvs)
         timing.write_text(f"{time.perf_counter() - t0:.3f}")
     return gv, gvs, float(timing.read_text()) if timing.exists() else float("nan")
 
