@@ -8,7 +8,9 @@ the clip's bounding box at a distance that fits the box's bounding sphere in vie
 
 The source mesh (``upload_source``) is drawn from the positions the decoder gave its
 vertices, one vertex buffer per frame (``shaders/source_mesh.vert``); its index buffer is
-the source's faces, uploaded once.
+the source's faces, uploaded once. A closed, consistently oriented source is drawn with its
+back faces culled (``front_winding``): they are hidden anyway, and rasterizing them is
+much of what a software renderer spends on it.
 
 ``Renderer`` owns its GL objects; the context is passed in (``headless_context`` makes one
 through EGL, a glfw window provides its own).
@@ -21,6 +23,8 @@ from dataclasses import dataclass
 from importlib import resources
 
 import numpy as np
+from scipy import sparse
+from scipy.sparse import csgraph
 
 from geovideo.codec.mesh import split_quads
 
@@ -88,6 +92,26 @@ def orbit_camera(
     return Camera(center + dist * direction, center, vertical, fov, dist / 100, dist * 3)
 
 
+def front_winding(positions: np.ndarray, faces: np.ndarray, twins: np.ndarray | None = None) -> str | None:
+    """The winding ("ccw" or "cw") of the outside of the mesh ``positions (V, 3)`` with
+    ``faces`` (welded through ``twins``, see ``connectivity.Connectivity``), where every part
+    is closed and every part faces the same way; else None (back faces may show: draw both)."""
+    f = np.asarray(faces if twins is None else twins[faces], np.int64)
+    V = len(positions)
+    directed = np.sort((f[:, [0, 1, 2]] * V + f[:, [1, 2, 0]]).ravel())
+    reverse = np.sort((f[:, [1, 2, 0]] * V + f[:, [0, 1, 2]]).ravel())
+    if len(f) == 0 or np.any(directed[1:] == directed[:-1]) or not np.array_equal(directed, reverse):
+        return None  # an open edge, or an edge two faces walk the same way
+    g = sparse.coo_matrix((np.ones(2 * len(f)), (f[:, :2].ravel(), f[:, 1:].ravel())), (V, V))
+    _, label = csgraph.connected_components(g, directed=False)
+    p = np.asarray(positions, np.float64)
+    a, b, c = p[f[:, 0]], p[f[:, 1]], p[f[:, 2]]
+    volume = np.bincount(label[f[:, 0]], np.einsum("ij,ij->i", a, np.cross(b, c)))[np.unique(label[f[:, 0]])]
+    if np.all(volume > 0):
+        return "ccw"
+    return "cw" if np.all(volume < 0) else None
+
+
 class Renderer:
     """Draws N x N geometry images into an offscreen framebuffer of ``width`` x ``height``."""
 
@@ -104,6 +128,7 @@ class Renderer:
         self.count = 0
         self.source_program = None
         self._source = None  # (positions vbo, ibo, vao, faces) of the source mesh
+        self._front: str | None = None  # the source's outside winding (front_winding), None: draw both sides
         self.showing = "grid"
 
     def _texture(self, frame: np.ndarray) -> int:
@@ -119,10 +144,11 @@ class Renderer:
         self.size = n
         return n
 
-    def upload_source(self, positions: np.ndarray, faces: np.ndarray) -> None:
+    def upload_source(self, positions: np.ndarray, faces: np.ndarray, twins: np.ndarray | None = None) -> None:
         """Make the source mesh current: its vertices at ``positions (V, 3)`` (a frame of
-        ``ClipDecoder.decode_source``), joined by the source's ``faces (F, 3)``. Passing the
-        same ``faces`` array again uploads only the positions."""
+        ``ClipDecoder.decode_source``), joined by the source's ``faces (F, 3)`` (and
+        ``twins``, its texture-seam duplicates). Passing the same ``faces`` array again
+        uploads only the positions; the winding is found on the first (``front_winding``)."""
         data = np.ascontiguousarray(positions, "f4")
         if self._source is None or self._source[3] is not faces or self._source[0].size != data.nbytes:
             if self._source is not None:
@@ -137,6 +163,7 @@ class Renderer:
             vao = self.ctx.vertex_array(self.source_program, [(vbo, "3f", "position")], index_buffer=ibo,
                                         index_element_size=4)  # fmt: skip
             self._source = (vbo, ibo, vao, faces)
+            self._front = front_winding(positions, faces, twins)
         else:
             self._source[0].write(data)
         self.showing = "source"
@@ -165,7 +192,7 @@ class Renderer:
         """Upload frame ``j`` of a pipeline's ``Decoded`` ``d``: the source mesh (``source``
         its ``connectivity.Connectivity``) when ``d`` holds positions at its vertices, else the grid."""
         if d.positions is not None:
-            self.upload_source(d.positions[j], source.faces)
+            self.upload_source(d.positions[j], source.faces, source.twins)
         else:
             self.upload(d.frames[j], d.faces)  # None (a pipeline that made none): this frame's own split
 
@@ -191,7 +218,13 @@ class Renderer:
         program["view"].write(camera.view().T.astype("f4").tobytes())
         program["projection"].write(camera.projection(width / max(1, height)).T.astype("f4").tobytes())
         if source:
+            cull = self._front is not None and mode != "wireframe"  # a wireframe shows the far side too
+            if cull:
+                self.ctx.front_face = self._front
+                self.ctx.enable(self.ctx.CULL_FACE)
             self._source[2].render(vertices=3 * len(self._source[3]))
+            if cull:
+                self.ctx.disable(self.ctx.CULL_FACE)
         else:
             self.vao.render(vertices=self.count)
         self.ctx.wireframe = False

@@ -34,7 +34,7 @@ def cmd_render(args) -> int:
     t = args.frame - k * h.gof_size
     if use_source:
         positions, frames, _ = dec.decode_source(k, f.payload(k, n), lod=args.lod)
-        r.upload_source(positions[t], h.source.faces)
+        r.upload_source(positions[t], h.source.faces, h.source.twins)
     else:
         frames, _ = dec.decode_gof(k, f.payload(k, n), lod=args.lod)
         r.upload(frames[t])

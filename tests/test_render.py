@@ -90,3 +90,39 @@ def test_render_command(renderer, tmp_path, capsys):
     assert Image.open(png).size == (64, 48)
     with pytest.raises(SystemExit, match="--frame must be in 0..3"):
         main(["render", str(gvs), "--frame", "4", "-o", str(png)])
+
+
+def test_front_winding_of_closed_open_and_mixed_meshes():
+    from geovideo.player import render
+
+    p, f = synthetic.icosphere(2)
+    outward = render.front_winding(p, f)
+    assert outward in ("ccw", "cw")
+    assert render.front_winding(p, f[:, ::-1]) == {"ccw": "cw", "cw": "ccw"}[outward]
+    assert render.front_winding(p, f[1:]) is None  # an open edge
+    two = np.concatenate([f, f[:, ::-1] + len(p)])  # a second sphere, inside out
+    assert render.front_winding(np.concatenate([p, p + 3]), two) is None
+    assert render.front_winding(np.concatenate([p, p + 3]), np.concatenate([f, f + len(p)])) == outward
+    # a vertex duplicated along a texture seam: welded through twins, the mesh is closed again
+    split = f.copy()
+    split[0, 0] = len(p)
+    twins = np.append(np.arange(len(p)), f[0, 0])
+    assert render.front_winding(np.concatenate([p, p[f[0, :1]]]), split) is None
+    assert render.front_winding(np.concatenate([p, p[f[0, :1]]]), split, twins) == outward
+
+
+@pytest.mark.parametrize("flip", [False, True])
+def test_culling_the_back_of_a_closed_source_changes_no_pixel_that_counts(renderer, flip):
+    from geovideo.player import render
+
+    p, f = synthetic.icosphere(3)
+    p = p * np.array([1.0, 0.6, 0.8])  # not a sphere: the far side would shade differently
+    f = f[:, ::-1] if flip else f
+    cam = render.orbit_camera(p.min(0), p.max(0))
+    with renderer.ctx:  # current again: test_render_command made a context of its own
+        renderer.upload_source(p, f)
+        assert renderer._front is not None
+        culled = renderer.draw(cam).astype(int)
+        renderer._front = None  # both sides, as for an open mesh
+        both = renderer.draw(cam).astype(int)
+    assert np.mean(np.any(culled != both, axis=2)) < 0.002

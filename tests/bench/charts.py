@@ -46,7 +46,7 @@ from geovideo.codec.eval import evaluate
 from geovideo.codec.mesh import synthetic
 from geovideo.codec.remesh import charts
 from geovideo.codec.source import connectivity
-from geovideo.codec.transform.dwt_cl import OpenCLTransform
+from geovideo.codec.transform import default_transform
 
 EMPTY_RATES = (0.25, 1.0, 4.0)
 
@@ -147,7 +147,7 @@ def main() -> int:
     args = ap.parse_args()
     cache = Path(args.cache)
     cache.mkdir(parents=True, exist_ok=True)
-    transform = OpenCLTransform()
+    transform = default_transform()  # the figures are the same on either: FORMAT.md fixes the arithmetic
     report = {}
     for name in [c for c in args.clips.split(",") + args.meshes.split(",") if c]:
         seq = sequence(name, args.frames)

@@ -162,7 +162,7 @@ def render_speed(f: GvsFile, cuts: list[int], transform) -> dict:
     positions = dec.decode_source(0, f.payload(0, cuts[0]))[0]
 
     def source_like():
-        r.upload_source(positions[0], h.source.faces)
+        r.upload_source(positions[0], h.source.faces, h.source.twins)
         r.render(r.fbo, cam)
         ctx.finish()
 

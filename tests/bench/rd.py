@@ -64,7 +64,7 @@ from scoring import Scorer, point
 from geovideo.codec import clip, decode, encode, geometry_video, mesh, post
 from geovideo.codec.container import GvsFile
 from geovideo.codec.eval import evaluate
-from geovideo.codec.transform.dwt_cl import OpenCLTransform
+from geovideo.codec.transform import default_transform
 
 OUR_RATES = (0.25, 0.4, 0.6, 1, 1.5, 2, 3, 4, 6, 8, 11, 16)
 SOURCE_RATES = OUR_RATES + (24,)  # and the full stream
@@ -208,7 +208,7 @@ def main() -> int:
     out.mkdir(parents=True, exist_ok=True)
     methods = args.methods.split(",")
     gof = (args.gof, args.temporal_levels, args.temporal_filter, args.spatial_levels)
-    transform = OpenCLTransform()
+    transform = default_transform()  # the figures are the same on either: FORMAT.md fixes the arithmetic
     report = {}
     t_all = time.perf_counter()
     for name in args.clips.split(","):
