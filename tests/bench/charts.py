@@ -147,7 +147,7 @@ def main() -> int:
     args = ap.parse_args()
     cache = Path(args.cache)
     cache.mkdir(parents=True, exist_ok=True)
-    transform = default_transform()  # the figures are the same on either: FORMAT.md fixes the arithmetic
+    transform = default_transform()  # OpenCL where its kernels build, else the numpy reference
     report = {}
     for name in [c for c in args.clips.split(",") + args.meshes.split(",") if c]:
         seq = sequence(name, args.frames)

@@ -208,7 +208,7 @@ def main() -> int:
     out.mkdir(parents=True, exist_ok=True)
     methods = args.methods.split(",")
     gof = (args.gof, args.temporal_levels, args.temporal_filter, args.spatial_levels)
-    transform = default_transform()  # the figures are the same on either: FORMAT.md fixes the arithmetic
+    transform = default_transform()  # OpenCL where its kernels build, else the numpy reference
     report = {}
     t_all = time.perf_counter()
     for name in args.clips.split(","):
