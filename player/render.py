@@ -23,10 +23,9 @@ from dataclasses import dataclass
 from importlib import resources
 
 import numpy as np
-from scipy import sparse
-from scipy.sparse import csgraph
 
-from geovideo.codec.mesh import split_quads
+from geovideo.codec.mesh import half_edges, split_quads
+from geovideo.codec.remesh import charts
 
 MODES = {"shaded": 0, "normals": 1, "wireframe": 2}
 BACKGROUND = (0.1, 0.1, 0.12)
@@ -94,22 +93,25 @@ def orbit_camera(
 
 def front_winding(positions: np.ndarray, faces: np.ndarray, twins: np.ndarray | None = None) -> str | None:
     """The winding ("ccw" or "cw") of the outside of the mesh ``positions (V, 3)`` with
-    ``faces`` (welded through ``twins``, see ``connectivity.Connectivity``), where every part
-    is closed and every part faces the same way; else None (back faces may show: draw both)."""
+    ``faces`` (welded through ``twins``, see ``connectivity.Connectivity``), where it is
+    closed and oriented (each directed edge once, and its reverse once) and its parts all
+    face the same way (the sign of each part's volume); else None (back faces may show:
+    draw both)."""
     f = np.asarray(faces if twins is None else twins[faces], np.int64)
-    V = len(positions)
-    directed = np.sort((f[:, [0, 1, 2]] * V + f[:, [1, 2, 0]]).ravel())
-    reverse = np.sort((f[:, [1, 2, 0]] * V + f[:, [0, 1, 2]]).ravel())
-    if len(f) == 0 or np.any(directed[1:] == directed[:-1]) or not np.array_equal(directed, reverse):
-        return None  # an open edge, or an edge two faces walk the same way
-    g = sparse.coo_matrix((np.ones(2 * len(f)), (f[:, :2].ravel(), f[:, 1:].ravel())), (V, V))
-    _, label = csgraph.connected_components(g, directed=False)
+    he, V = half_edges(f), np.int64(len(positions))
+    directed, reverse = np.sort(he[:, 0] * V + he[:, 1]), np.sort(he[:, 1] * V + he[:, 0])
+    if not len(f) or np.any(directed[1:] == directed[:-1]) or not np.array_equal(directed, reverse):
+        return None  # an open edge, or two faces running an edge the same way
     p = np.asarray(positions, np.float64)
-    a, b, c = p[f[:, 0]], p[f[:, 1]], p[f[:, 2]]
-    volume = np.bincount(label[f[:, 0]], np.einsum("ij,ij->i", a, np.cross(b, c)))[np.unique(label[f[:, 0]])]
-    if np.all(volume > 0):
+    volume = np.einsum("ij,ij->i", p[f[:, 0]], np.cross(p[f[:, 1]], p[f[:, 2]]))  # six times each face's share
+    part = np.empty(len(p), np.int64)
+    for k, vertices in enumerate(charts.components(f, len(p))):
+        part[vertices] = k
+    per_part = np.bincount(part[f[:, 0]], volume)
+    per_part = per_part[np.unique(part[f[:, 0]])]  # the parts with faces
+    if np.all(per_part > 0):
         return "ccw"
-    return "cw" if np.all(volume < 0) else None
+    return "cw" if np.all(per_part < 0) else None
 
 
 class Renderer:

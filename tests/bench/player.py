@@ -26,7 +26,7 @@ kernels; the first line says which):
    finish (what the window does before swapping; the index buffer is the GOF's, uploaded
    once) and the same + read back (headless), medians of 15 after 3 warm-up frames; and the
    source mesh drawn from its decoded positions (one frame's positions uploaded, the
-   source's faces once).
+   source's faces once; back faces culled where it is closed, as ``play`` draws it).
 4. Peak memory (max RSS) of ``geovideo play`` as a process: headless from the file at --bpv
    (96 frames), and in a 960 x 720 window under Xvfb when xvfb-run exists (96 frames drawn:
    the source mesh, the grid, the grid at --lod 1; the figure is the largest process of the
