@@ -95,6 +95,7 @@ def write_clip(
     source: Source | None = None,
     workers: int = 1,
     executor: Executor | None = None,
+    reference: Source | None = None,
 ) -> int:
     """Encode a geometry video ``frames (T, H, W, 3)`` as a .gvs file written to ``out``;
     return the bytes written.
@@ -115,6 +116,8 @@ def write_clip(
     coded (``post.SmoothingLimits``). ``source`` (a ``Source``) adds the connectivity block
     and, with a precision, each GOF's refinement layer after its geometry video; a
     multi-chart source (``charts``) leaves uncoded the coefficients that reach no tile pixel.
+    The smoothing limits are measured against the source mesh too where the encoder has one:
+    ``source``'s, or without it ``reference`` (a ``Source`` coded nowhere).
     ``workers`` threads code GOFs' geometry videos, and each GOF's refinement candidates,
     side by side (the 3D-SPECK coder and numpy release the interpreter). With an
     ``executor`` (a ``concurrent.futures.Executor``: processes, or a Dask cluster's
@@ -169,12 +172,16 @@ def write_clip(
             progress(f"transform GOF {k + 1}/{gof_count}")
     step = 2.0 ** (math.floor(math.log2(peak)) + 1 - planes) if peak > 0 else 1.0
     header = dataclasses.replace(probe, step=step)
-    layout, positions = None, None
+    layout, positions, mesh = None, None, source or reference
     if source is not None:  # counted in the budgets: the connectivity block is in the index
         header, layout, positions = _with_source(header, source)
     limited = side if side is not None and side.feature_blocks is not None else None
+    if limited is not None and mesh is not None:
+        if mesh.positions.shape != (T, mesh.connectivity.vertices, 3):
+            raise ValueError(f"source positions {mesh.positions.shape} do not match {T} frames")
+        positions = mesh.positions
     coder = _GofCoder(dataclasses.replace(header, heads=()), center, unseen, _budgets(header, max_bpv, planes),
-                      transform.name, limited, layout)  # fmt: skip
+                      transform.name, limited, layout, None if mesh is None else mesh.connectivity)  # fmt: skip
 
     def source_of(k: int) -> np.ndarray | None:
         a = k * gof_size
@@ -256,6 +263,7 @@ class _GofCoder:
     backend: str  # the transform's name
     side: post.SideInfo | None  # with feature blocks: the smoothing limits are measured
     layout: refine.Layout | None  # with the source mesh
+    mesh: Connectivity | None = None  # the source mesh (coded or not) the smoothing limits are measured against
 
     def code(self, k: int, coeffs: np.ndarray):
         """GOF ``k``'s geometry video from its coefficients: payload, breakpoints."""
@@ -271,7 +279,8 @@ class _GofCoder:
     def finish(self, k, data, points, frames, positions, tools, run=map, progress=None):
         """GOF ``k``'s payload, breakpoints, geometry video bytes and smoothing limit, from its
         geometry video's ``data`` and ``points``: ``positions (t, V, 3)`` float64 refine it
-        (when the clip has a source mesh), and ``frames`` give the limit (when measured);
+        (when the clip has a source mesh), and ``frames`` give the limit (when measured; with
+        ``positions``, against them too);
         ``run`` maps the refinement's candidates and the decodes of their heads."""
         decoder, limits = tools
         h, head, limit = self.header, len(data), post.ALWAYS
@@ -289,12 +298,27 @@ class _GofCoder:
                          f"{len(data) - head} bytes, RMS per coordinate {rms:.3e}")  # fmt: skip
         if limits is not None:
             video = data[:head]
+            forward = None if self.mesh is None else _forward(positions[limits.frames(len(frames))], self.mesh)
             limit = limits.of(frames, [b for b, _ in points] + [len(data)],
-                              lambda n, proc: decoder.decode_gof(k, video[:n], proc)[0])  # fmt: skip
+                              lambda n, proc: decoder.decode_gof(k, video[:n], proc)[0], forward)  # fmt: skip
         return data, points, head, limit
 
 
 _local = threading.local()
+
+
+def _forward(positions: np.ndarray, conn: Connectivity) -> Callable[[np.ndarray], float]:
+    """The smoothing limit's forward distance (``post.limits.loses``) of the source mesh
+    ``positions (t, V, 3)``: each vertex's distance from decoded frames ``(t, H, W, 3)``
+    sampled at its uv, along its normal, squared and averaged."""
+    welded = conn.faces if conn.twins is None else conn.twins[conn.faces]  # a seam's twins share one normal
+    normals = refine.vertex_normals(positions, welded).astype(np.float64)
+
+    def forward(frames: np.ndarray) -> float:
+        gap = connectivity.sample(frames, conn.uv) - positions
+        return float(np.mean(np.sum(gap * normals, axis=-1) ** 2))
+
+    return forward
 
 
 def _code_whole(coder: _GofCoder, k: int, frames: np.ndarray, positions: np.ndarray | None):

@@ -120,13 +120,15 @@ def encode_file(spec: str, args, out: BinaryIO) -> tuple[int, int, int]:
         gv, _ = _convert(spec, args)
     frames, vertices = gv.frames, gv.vertices
     gof = args.gof or gv.gof or 16
-    source = None
+    source = reference = None
     multi = gv.connectivity is not None and gv.connectivity.charts is not None
     if multi and args.no_connectivity:
         raise ValueError(f"{spec} has {len(gv.connectivity.charts)} charts, whose layout travels in the "
                          "connectivity block: --no-connectivity cannot apply")  # fmt: skip
     if gv.connectivity is not None and not args.no_connectivity:
         source = encodemod.Source(gv.connectivity, gv.positions, args.precision or None)
+    elif gv.connectivity is not None:  # not coded, but the smoothing limits are measured against it
+        reference = encodemod.Source(gv.connectivity, gv.positions)
     elif gv.connectivity is None and not args.quiet:
         _say("note: no source mesh in the clip (made by an older convert?): the file decodes to the grid only")
     side = None
@@ -144,7 +146,7 @@ def encode_file(spec: str, args, out: BinaryIO) -> tuple[int, int, int]:
             temporal_levels=args.temporal_levels, temporal_filter=args.temporal_filter, max_bpv=args.max_bpv,
             planes=args.planes, frame_rate=args.frame_rate, transform=_transform(args.backend),
             progress=None if args.quiet else _say, side=side, source=source, workers=threads or args.workers,
-            executor=executor,
+            executor=executor, reference=reference,
         )  # fmt: skip
     return nbytes, frames.shape[0], vertices or frames.shape[1] * frames.shape[2]
 

@@ -6,9 +6,10 @@ import pytest
 
 from geovideo.codec import clip, container, encode, mesh, post
 from geovideo.codec.errors import FormatError
-from geovideo.codec.post import smooth, stitch, triangulate
+from geovideo.codec.post import limits, smooth, stitch, triangulate
 from geovideo.codec.post.bits import BitReader, BitWriter
 from geovideo.codec.remesh import sampling
+from geovideo.codec.source import connectivity
 from geovideo.codec.transform import NumpyTransform
 
 
@@ -248,7 +249,8 @@ def test_side_information_travels_in_the_header_and_counts_in_the_rate(converted
     assert np.array_equal(back.boundary_map, side.boundary_map)
     assert np.array_equal(back.feature_blocks, side.feature_blocks)
     assert side.smoothing_limits is None and len(back.smoothing_limits) == 1  # the caller's side is left alone
-    assert back.smoothing_limits[0] in {b for b, _ in gofs[0].breakpoints} | {gofs[0].length, post.ALWAYS}
+    tried = limits.candidates([b for b, _ in gofs[0].breakpoints] + [gofs[0].length])
+    assert back.smoothing_limits[0] in set(tried) | {post.ALWAYS}
     basis = len(header.temporal_basis)
     assert gofs[0].offset == container.index_size([len(g.breakpoints) for g in gofs], len(blob), basis)
     with pytest.raises(FormatError, match="record"):
@@ -268,6 +270,62 @@ def test_side_information_travels_in_the_header_and_counts_in_the_rate(converted
     np.testing.assert_allclose(done, proc.apply(raw, 0, n), atol=1e-5)
     assert np.array_equal(raw, copy)  # apply leaves its input alone
     assert triangulate.problems(proc.faces(done), gv.size) == []
+
+
+def test_smoothing_limits_are_searched_between_the_breakpoints():
+    points = [100, 200, 400, 1600]
+    c = limits.candidates([0, *points, 400])
+    assert c == sorted(set(c)) and set(points) <= set(c) and 0 not in c and len(c) > len(points)
+    assert len(c) == 1 + 3 * limits.BETWEEN  # BETWEEN - 1 more in each of the 3 intervals
+    steps = np.array(c[1:]) / np.array(c[:-1])
+    assert steps.max() <= 4 ** (1 / limits.BETWEEN) * 1.01  # evenly spaced in log, the widest interval too
+
+
+def test_smoothing_loses_where_it_takes_away_the_sources_detail():
+    """The uncoded geometry video misses a bump the source has; the decode has it back (its
+    coding error) and smoothing removes it: the pixels alone say smoothing wins, the source's
+    vertices say it loses, and so does their mean."""
+    N = 16
+    yy, xx = np.mgrid[0:N, 0:N] / (N - 1)
+    flat = np.stack([xx, yy, np.zeros_like(xx)], axis=-1)[None].repeat(3, 0)  # (3, N, N, 3), z = 0
+    bump = 0.05 * np.exp(-((xx - 0.5) ** 2 + (yy - 0.5) ** 2) / 0.02)
+    stitched = flat.copy()
+    stitched[..., 2] += bump
+    normals = np.broadcast_to([0.0, 0.0, 1.0], flat.shape)
+    uv = np.stack(np.meshgrid(np.linspace(0, 1, 7), np.linspace(0, 1, 7)), -1).reshape(-1, 2)
+    detail = 0.05 * np.exp(-((uv[:, 0] - 0.5) ** 2 + (uv[:, 1] - 0.5) ** 2) / 0.02)  # the source's vertices' z
+
+    def forward(frames):  # each source vertex's distance along z from the frames sampled at its uv
+        return float(np.mean((connectivity.sample(frames, uv)[..., 2] - detail) ** 2))
+
+    f32 = lambda a: np.asarray(a, np.float32)  # noqa: E731  (decoded frames are float32)
+    assert not limits.loses(f32(stitched), f32(flat), flat, normals)
+    assert limits.loses(f32(stitched), f32(flat), flat, normals, forward)
+    assert not limits.loses(f32(stitched), f32(stitched), flat, normals, forward)  # no change: no loss
+
+
+def test_the_smoothing_limits_reference_mesh_is_measured_not_coded(converted, monkeypatch):
+    gv = converted
+    side = post.side_info(gv.frames, gv.features)
+    plain = encode.encode_clip(gv.frames, vertices=gv.vertices, transform=NumpyTransform(), side=side)
+    seen, measure = [], limits.SmoothingLimits.of
+
+    def spy(self, uncoded, breakpoints, decoded, forward=None):
+        seen.append(forward)
+        return measure(self, uncoded, breakpoints, decoded, forward)
+
+    monkeypatch.setattr(limits.SmoothingLimits, "of", spy)
+    ref = encode.Source(gv.connectivity, gv.positions)
+    data = encode.encode_clip(gv.frames, vertices=gv.vertices, transform=NumpyTransform(), side=side, reference=ref)
+    h = container.parse(data)[0]
+    assert len(data) == len(plain) and not h.connectivity  # only a limit's value may differ
+    assert len(seen) == h.gof_count and callable(seen[0])
+    pick = limits.SmoothingLimits.frames(h.gof_frames(0))  # it measures the source at the frames it looks at
+    others = [(t + len(gv.frames) // 2) % len(gv.frames) for t in pick]
+    assert 20 * seen[0](gv.frames[pick]) < seen[0](gv.frames[others])
+    with pytest.raises(ValueError, match="do not match"):
+        encode.encode_clip(gv.frames, vertices=gv.vertices, transform=NumpyTransform(), side=side,
+                           reference=encode.Source(gv.connectivity, gv.positions[:-1]))  # fmt: skip
 
 
 def test_decoding_on_the_device_equals_the_host_path(cl_transform, converted):

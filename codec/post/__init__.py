@@ -8,6 +8,6 @@ from geovideo.codec.post.side import ALWAYS, SideInfo, pack_side, side_info, unp
 from geovideo.codec.post.steps import STEPS, PostProcessor, Processor, frame_faces, parse_steps, processor
 
 __all__ = [
-    "ALWAYS", "STEPS", "PostProcessor", "Processor", "SideInfo", "SmoothingLimits", "frame_faces", "pack_side",
-    "parse_steps", "processor", "side_info", "unpack_side",
+    "ALWAYS", "STEPS", "PostProcessor", "Processor", "SideInfo", "SmoothingLimits", "frame_faces",
+    "pack_side", "parse_steps", "processor", "side_info", "unpack_side",
 ]  # fmt: skip

@@ -109,10 +109,10 @@ def encoded(
     if stale or bool(cached.connectivity) != source:
         t0 = time.perf_counter()
         side = post.side_info(gv.frames, gv.features)
-        src = encode.Source(gv.connectivity, gv.positions) if source else None
+        reference = encode.Source(gv.connectivity, gv.positions)
         data = encode.encode_clip(gv.frames, vertices=seq.vertices.shape[1], gof_size=gof[0], temporal_levels=gof[1],
-                                temporal_filter=gof[2], spatial_levels=spatial, transform=transform,
-                                side=side, source=src)  # fmt: skip
+                                temporal_filter=gof[2], spatial_levels=spatial, transform=transform, side=side,
+                                source=reference if source else None, reference=reference)  # fmt: skip
         gvs.write_bytes(data)
         common.mark_encoded(gvs)
         timing.write_text(f"{time.perf_counter() - t0:.3f}")
