@@ -51,9 +51,10 @@ def bench_clip(name: str, frames_k: int, samples: int, tmp: Path, speed_only: bo
     cl = PostCL(transform.queue)
     path = tmp / f"{name}.gvs"
     t0 = time.perf_counter()
-    data = encode.encode_clip(
-        gv.frames, vertices=gv.vertices, transform=transform, side=post.side_info(gv.frames, gv.features)
-    )
+    data = encode.encode_clip(  # a grid-only file, its smoothing limits measured against the source as `encode` does
+        gv.frames, vertices=gv.vertices, transform=transform, side=post.side_info(gv.frames, gv.features),
+        reference=encode.Source(gv.connectivity, gv.positions),
+    )  # fmt: skip
     path.write_bytes(data)
     t_encode = time.perf_counter() - t0
     f = GvsFile(path)
