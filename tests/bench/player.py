@@ -14,13 +14,15 @@ kernels; the first line says which):
    for --bpv, up to 4 GOFs ahead of a playhead that advances as soon as its GOF is
    decoded), over --gofs GOFs (the clip loops): frames per second of decoded output, medians
    of 3 runs. On the geometry video alone: stitch + smooth (the player's default for the
-   grid with a device; skipped on numpy), stitch only, none, --lod 1 and --lod 2. On the file
+   grid with a device; skipped on numpy; smoothing every GOF, even where the file's limits
+   leave it out because it does not pay there), stitch only, none, --lod 1 and --lod 2. On the file
    with the source connectivity, as ``play`` decodes it by default: its refinement past the
    geometry video's bytes (the frames, not post-processed there, are what it refines).
 2. The stages of the geometry video alone, GOF 0, medians of 5: SPECK decode; inverse DWT
    as the decoder runs it (in place in its coefficient array, a copy of the coefficients
    into it included; on a device that is not the CPU, upload and read back included);
-   inverse DWT + stitching + smoothing (on the device, if there is one).
+   inverse DWT + stitching + smoothing (on the device, if there is one; smoothing forced as
+   in 1, and whether the file's limit smooths at --bpv).
 3. Rendering on this machine's OpenGL (llvmpipe without a GPU) of the clip's own frames at
    512^2, 256^2 and 128^2 (the --lod 0/1/2 decodes) into 960 x 720: texture upload + draw +
    finish (what the window does before swapping; the index buffer is the GOF's, uploaded
@@ -40,6 +42,7 @@ kernels; the first line says which):
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import re
 import shutil
@@ -95,10 +98,20 @@ def prepare(name: str, cache: Path, temporal_filter: str = "klt") -> tuple[Path,
     return paths
 
 
+def smoothing_always(h):
+    """``h`` with its smoothing limits lifted: the pipeline the issue names smooths, whether or
+    not the encoder found that smoothing pays at the rate measured."""
+    side = post.unpack_side(h.side, h.height, h.gof_count, h.charts)
+    if side.smoothing_limits is None:
+        return h
+    return dataclasses.replace(h, side=post.pack_side(dataclasses.replace(side, smoothing_limits=None)))
+
+
 def pipeline_fps(path: Path, bpv: float, gofs: int, steps, lod: int, transform, mesh: str = "grid") -> float:
-    """Frames per second out of the pipeline fed as ``play`` feeds it from a file, decoding for ``mesh``."""
+    """Frames per second out of the pipeline fed as ``play`` feeds it from a file, decoding for
+    ``mesh``; with "smooth" in ``steps``, smoothing every GOF (``smoothing_always``)."""
     feed = Feed(str(path), bpv)
-    h = feed.header
+    h = smoothing_always(feed.header) if "smooth" in steps else feed.header
     with DecodePipeline(h, feed.lengths, transform, steps, lod=lod, mesh=mesh) as p:
         t0 = time.perf_counter()
         frames = 0
@@ -112,7 +125,7 @@ def pipeline_fps(path: Path, bpv: float, gofs: int, steps, lod: int, transform, 
 def stages(f: GvsFile, cuts: list[int], transform) -> dict:
     h = f.header
     dec = clip.ClipDecoder(h, transform)
-    proc = post.processor(h, ("stitch", "smooth"), transform)
+    proc = post.processor(smoothing_always(h), ("stitch", "smooth"), transform)
     data = f.payload(0, cuts[0])
     coeffs, _ = dec.decode_coefficients(0, data)
     plan = clip.gof_plan(h, coeffs.shape[1])
@@ -132,7 +145,7 @@ def stages(f: GvsFile, cuts: list[int], transform) -> dict:
         "idwt_ms": median_s(inverse, 5, 1) * 1e3 / t,
         # numpy smoothing, the reference, is far slower than playback, and not what play does without a device
         "idwt_stitch_smooth_ms": median_s(processed, 5, 1) * 1e3 / t if transform.queue is not None else None,
-        "smoothing_on": bool(proc.smooths(0, len(data))),
+        "smoothing_on": bool(post.processor(h, ("smooth",), transform).smooths(0, len(data))),  # the file's limit
     }
 
 
@@ -264,8 +277,8 @@ def main() -> int:
     smoothed = "skipped (numpy)" if s["idwt_stitch_smooth_ms"] is None else f"{s['idwt_stitch_smooth_ms']:.1f} ms"
     print(f"2. per frame of the geometry video (GOF 0, medians of 5): SPECK decode {s['speck_ms']:.1f} ms, "
           f"inverse DWT {s['idwt_ms']:.1f} ms, "
-          f"inverse DWT + stitch + smooth {smoothed} (smoothing "
-          f"{'on' if s['smoothing_on'] else 'off: above the limit'} at this rate)", flush=True)  # fmt: skip
+          f"inverse DWT + stitch + smooth {smoothed} (smoothing forced; the file's limit has it "
+          f"{'on' if s['smoothing_on'] else 'off'} at this rate)", flush=True)  # fmt: skip
 
     rs = render_speed(f, cuts, transform)
     result["render"] = rs
