@@ -133,6 +133,13 @@ def write_clip(
     if gof_size < 1:
         raise ValueError("gof_size must be at least 1")
     T, H, W, _ = frames.shape
+    if (
+        source is None
+        and reference is not None
+        and reference.positions.shape != (T, reference.connectivity.vertices, 3)
+    ):
+        raise ValueError(f"reference positions {reference.positions.shape} do not match {T} frames of "
+                         f"{reference.connectivity.vertices} vertices")  # fmt: skip
     if spatial_levels is None:
         spatial_levels = default_spatial_levels(H, W)
     transform = transform or default_transform()
@@ -172,16 +179,14 @@ def write_clip(
             progress(f"transform GOF {k + 1}/{gof_count}")
     step = 2.0 ** (math.floor(math.log2(peak)) + 1 - planes) if peak > 0 else 1.0
     header = dataclasses.replace(probe, step=step)
-    layout, positions, mesh = None, None, source or reference
+    layout, positions, measured = None, None, source or reference  # measured: what the limits are measured against
     if source is not None:  # counted in the budgets: the connectivity block is in the index
         header, layout, positions = _with_source(header, source)
     limited = side if side is not None and side.feature_blocks is not None else None
-    if limited is not None and mesh is not None:
-        if mesh.positions.shape != (T, mesh.connectivity.vertices, 3):
-            raise ValueError(f"source positions {mesh.positions.shape} do not match {T} frames")
-        positions = mesh.positions
+    if limited is not None and source is None and reference is not None:
+        positions = reference.positions  # for the smoothing limits only
     coder = _GofCoder(dataclasses.replace(header, heads=()), center, unseen, _budgets(header, max_bpv, planes),
-                      transform.name, limited, layout, None if mesh is None else mesh.connectivity)  # fmt: skip
+                      transform.name, limited, layout, None if measured is None else measured.connectivity)  # fmt: skip
 
     def source_of(k: int) -> np.ndarray | None:
         a = k * gof_size

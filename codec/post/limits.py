@@ -12,8 +12,8 @@ from geovideo.codec.post.steps import PostProcessor, device
 
 BETWEEN = 4
 """Prefix lengths tried per interval between two breakpoints (geometrically spaced): a GOF's
-breakpoints are bit-plane ends, about twice as many bytes apart, and a limit is one of the
-prefixes tried."""
+breakpoints are bit-plane ends, each plane many more bytes than the one before, and a limit
+is one of the prefixes tried."""
 
 
 def _normals(frames: np.ndarray) -> np.ndarray:

@@ -121,19 +121,14 @@ def vertex_weights(positions: np.ndarray, faces: np.ndarray, twins: np.ndarray |
     more keep the precision's bound. With ``twins``, shares are those of the welded surface,
     and a twin has its representative's weight."""
     faces = np.asarray(faces if twins is None else twins[faces], np.int64)
-    p = np.asarray(positions, np.float64)
-    u, v = p[faces[:, 1]] - p[faces[:, 0]], p[faces[:, 2]] - p[faces[:, 0]]
-    x, y, z = (
-        u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1],
-        u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2],
-        u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0],
-    )
+    p = np.asarray(positions, np.float64).T  # (3, V), as _cross takes its vectors
+    x, y, z = _cross(p[:, faces[:, 1]] - p[:, faces[:, 0]], p[:, faces[:, 2]] - p[:, faces[:, 0]])
     # each face's third to its corners, summed in face order (as FORMAT.md writes it)
-    share = np.bincount(faces.ravel(), np.repeat(np.sqrt(x * x + y * y + z * z) / 6, 3), minlength=len(p))
-    own = share if twins is None else share[twins == np.arange(len(p))]
+    share = np.bincount(faces.ravel(), np.repeat(np.sqrt(x * x + y * y + z * z) / 6, 3), minlength=p.shape[1])
+    own = share if twins is None else share[twins == np.arange(len(share))]
     positive = own[own > 0]
     if not positive.size:
-        return np.ones(len(p))
+        return np.ones(len(share))
     w = np.clip(np.sqrt(share / np.quantile(positive, 0.1)), 1.0, MAX_WEIGHT)
     return w if twins is None else w[twins]
 
