@@ -131,7 +131,10 @@ def _surface(size, rng, noise=0.0):
 @pytest.mark.parametrize("size", [31, 32, 33, 130])
 def test_smoothing_kernels_equal_reference(post_cl, rng, size, sweep, monkeypatch):
     monkeypatch.setattr(post_cl, "sweep", sweep)  # either schedule, whatever the device
-    count = 11 if size == 33 else 3  # the device smooths 8 frames per pass: one full group and a partial one
+    from geovideo.codec.post.post_cl import FRAMES_PER_PASS
+
+    # one full pass and a partial one, whose group of eight frames is partial too
+    count = FRAMES_PER_PASS + 3 if size == 33 else 3
     frames = np.stack([_surface(size, rng, 0.003) for _ in range(count)])
     blocks = rng.random(smooth.block_grid(size)) < 0.3
     mask = smooth.smooth_mask(blocks, size)

@@ -3,16 +3,15 @@
 //
 // A GOF is three planes (x, y, z) of T frames of H x W floats, (3, T, H, W) as the inverse
 // DWT leaves it, `plane` = T * H * W floats apart; the kernels run on that buffer as it is,
-// one frame per global id 2, or (smoothing) on a packed copy of FP frames at a time, with
+// one frame per global id 2, or (smoothing) on a packed copy of some frames at a time, with
 // one choice of pairs for the whole GOF.
 //
 // As in dwt.cl, work-groups are one work-item and each work-item handles CB pixels of a
-// row side by side (taubin_sweep: a group of four frames, whole rows); PoCL then compiles
-// each kernel once, whatever the grid size.
+// row side by side (taubin_sweep: one coordinate of eight frames, whole rows); PoCL then
+// compiles each kernel once, whatever the grid size.
 
 #define CB   128
 #define NONE 16
-#define FP   (4 * G) // frames per smoothing pass; G is set when building (post_cl.FRAMES_PER_PASS / 4)
 
 // (row, column) offsets of smooth.DIRECTIONS; entry NONE is (0, 0).
 __constant int DY[17] = {0, 1, 1, 1, 1, 2, 1, 2, 1, 3, 1, 3, 2, 3, 2, 3, 0};
@@ -78,60 +77,61 @@ __kernel void choose_pairs(__global const float4 *p, __global const uchar *mask,
     }
 }
 
-// Smoothing works on FP frames at once (FP = 4 * G), packed in G groups of four: group g
-// is a frame-sized array of float16s, pixel i's frames 4g .. 4g + 3 as (x, y, z, 0) each,
-// so one load brings a neighbour's four frames (the operator is the same for every frame
-// of a GOF: one choice of pairs per GOF).
+// Smoothing works on up to post_cl.FRAMES_PER_PASS frames at once, packed by coordinate in
+// groups of eight frames, three groups (x, y, z) per eight frames or fewer: group g is a frame-sized array of float8s, pixel i's coordinate
+// g % 3 in frames 8 (g / 3) .. 8 (g / 3) + 7, so one load brings a neighbour's eight frames
+// (the operator is the same for every frame and coordinate of a GOF: one choice of pairs per
+// GOF, and the mean of a pixel's pairs is taken coordinate by coordinate).
 
-// Global size (ceil(W / CB), H): frames t0 .. t0 + n - 1 of the GOF, packed, into both
-// buffers (slots past n are zeros), so that pixels the passes skip hold their value in both.
-__kernel void pack(__global const float *frames, __global float4 *a, __global float4 *b, int H, int W, int t0,
-                   int n, int plane) {
+// Global size (ceil(W / CB), H): frames t0 .. t0 + n - 1 of the GOF, packed into a's first
+// 3 ceil(n / 8) groups (slots past n are zeros).
+__kernel void pack(__global const float *frames, __global float8 *a, int H, int W, int t0, int n, int plane) {
     const int y = get_global_id(1), x0 = get_global_id(0) * CB, x1 = min(x0 + CB, W), HW = H * W;
-    for (int f = 0; f < FP; f++) { // frame by frame: each plane of the GOF read along a row
-        __global const float *src = frames + (t0 + f) * HW + y * W;
-        __global float4 *da = a + ((f / 4) * HW + y * W) * 4 + f % 4, *db = b + (da - a);
-        for (int x = x0; x < x1; x++) {
-            const float4 v = f < n ? (float4)(src[x], src[plane + x], src[2 * plane + x], 0.0f) : 0.0f;
-            da[4 * x] = v, db[4 * x] = v;
+    for (int g = 0; g < 3 * ((n + 7) / 8); g++) {
+        const int t = 8 * (g / 3); // the group's first frame
+        __global const float *src = frames + (g % 3) * plane + (t0 + t) * HW + y * W;
+        __global float8 *da = a + g * HW + y * W;
+        for (int x = x0; x < x1; x++) { // eight rows of the plane read side by side
+            float v[8];
+            for (int f = 0; f < 8; f++) v[f] = t + f < n ? src[f * HW + x] : 0.0f;
+            da[x] = vload8(0, v);
         }
     }
 }
 
 // One Taubin pass over pixels i0 .. i1 - 1 of a packed group, dst = src + c * (mean of the
-// two pairs - src); pixels smoothing leaves alone (offsets 0) are skipped: pack made them
-// equal in both buffers.
-static void taubin_pixels(__global const float16 *src, __global float16 *dst, __global const int2 *offsets,
+// two pairs - src). Pixels smoothing leaves alone (offsets 0) take the same path, with no
+// branch: their mean is exactly src, so they are copied unchanged.
+static void taubin_pixels(__global const float8 *src, __global float8 *dst, __global const int2 *offsets,
                           int i0, int i1, float c) {
     for (int i = i0; i < i1; i++) {
         const int2 o = offsets[i];
-        if (o.x == 0) continue;
-        const float16 v = src[i];
-        const float16 mean = 0.25f * ((src[i + o.x] + src[i - o.x]) + (src[i + o.y] + src[i - o.y]));
+        const float8 v = src[i];
+        const float8 mean = 0.25f * ((src[i + o.x] + src[i - o.x]) + (src[i + o.y] + src[i - o.y]));
         dst[i] = v + c * (mean - v);
     }
 }
 
-// Global size (ceil(W / CB), H, G): one pass over every group, a into b.
-__kernel void taubin_pass(__global const float16 *a, __global float16 *b, __global const int2 *offsets,
+// Global size (ceil(W / CB), H, groups): one pass over every group, a into b.
+__kernel void taubin_pass(__global const float8 *a, __global float8 *b, __global const int2 *offsets,
                           float c, int H, int W) {
     const int y = get_global_id(1), x0 = get_global_id(0) * CB, g = get_global_id(2) * H * W;
     taubin_pixels(a + g, b + g, offsets, y * W + x0, y * W + min(x0 + CB, W), c);
 }
 
-// Global size (G): work-item g runs `passes` passes on group g, c = lambda, mu, lambda, ...,
+// Global size (groups): work-item g runs `passes` passes on group g, c = lambda, mu, lambda, ...,
 // alternating between buffers a and b (a first; `passes` even leaves the result in a).
 //
 // The passes sweep down the rows together, pass p on row y - REACH * p while pass 0 is on
 // row y: pass p then reads only rows that pass p - 1 has finished, and overwrites only rows
 // of pass p - 1's input that pass p - 1 is done with. The rows in use at once stay in the
-// cache, where taubin_pass streams every group through memory every pass; but only G
-// work-items run, so post_cl sweeps on devices with no more compute units than that.
+// cache, where taubin_pass streams every group through memory every pass; but only one
+// work-item a group runs, so post_cl sweeps on devices with no more compute units than that.
 #define REACH 3 // the farthest row offset of DIRECTIONS
-__kernel void taubin_sweep(__global float16 *a, __global float16 *b, __global const int2 *offsets, int passes,
+__kernel void taubin_sweep(__global float8 *a, __global float8 *b, __global const int2 *offsets, int passes,
                            float lambda, float mu, int H, int W) {
     const int HW = H * W;
-    __global float16 *const even = a + get_global_id(0) * HW, *const odd = b + get_global_id(0) * HW;
+    __global float8 *const even = a + get_global_id(0) * HW, *const odd = b + get_global_id(0) * HW;
     for (int step = 0; step < H + REACH * (passes - 1); step++) {
         for (int p = max(0, (step - H) / REACH); p < passes && step - REACH * p >= 0; p++) {
             const int y = step - REACH * p;
@@ -143,15 +143,17 @@ __kernel void taubin_sweep(__global float16 *a, __global float16 *b, __global co
 }
 
 // Global size (ceil(W / CB), H): the first n packed frames back into frames t0 .. of the GOF.
-__kernel void unpack(__global const float4 *src, __global float *frames, int H, int W, int t0, int n,
+__kernel void unpack(__global const float8 *src, __global float *frames, int H, int W, int t0, int n,
                      int plane) {
     const int y = get_global_id(1), x0 = get_global_id(0) * CB, x1 = min(x0 + CB, W), HW = H * W;
-    for (int f = 0; f < n; f++) { // frame by frame, as pack
-        __global const float4 *s = src + ((f / 4) * HW + y * W) * 4 + f % 4;
-        __global float *dst = frames + (t0 + f) * HW + y * W;
-        for (int x = x0; x < x1; x++) {
-            const float4 v = s[4 * x];
-            dst[x] = v.x, dst[plane + x] = v.y, dst[2 * plane + x] = v.z;
+    for (int g = 0; g < 3 * ((n + 7) / 8); g++) {
+        const int t = 8 * (g / 3), m = min(8, n - t); // the group's first frame, and its frames to write
+        __global const float8 *s = src + g * HW + y * W;
+        __global float *dst = frames + (g % 3) * plane + (t0 + t) * HW + y * W;
+        for (int x = x0; x < x1; x++) { // as pack
+            float v[8];
+            vstore8(s[x], 0, v);
+            for (int f = 0; f < m; f++) dst[f * HW + x] = v[f];
         }
     }
 }

@@ -19,13 +19,18 @@ from geovideo.codec.remesh.sampling import perimeter
 
 CB = 128  # pixels per work-item, as in post.cl
 ONE = (1, 1)
-FRAMES_PER_PASS = 8  # frames smoothed together: a multiple of 4, one work-item per 4
+FRAMES_PER_PASS = 16  # frames smoothed together (a multiple of 8): a work-item per coordinate of 8 frames
 SWEEP = 10  # Taubin passes per kernel (even): few enough that the rows they share stay in a CPU's cache
 
 
 def _offset_table(N: int) -> np.ndarray:
     """``(17,) int32``: the row-major offset of each direction in an N-wide image (NONE: 0)."""
     return np.append(smoothing.DIRECTIONS[:, 0] * N + smoothing.DIRECTIONS[:, 1], 0).astype(np.int32)
+
+
+def _groups(frames: int) -> int:
+    """Packed groups (``post.cl``) of ``frames`` frames: x, y and z of each eight or fewer."""
+    return 3 * -(-frames // 8)
 
 
 def pair_offsets(pairs: np.ndarray) -> np.ndarray:
@@ -37,9 +42,7 @@ class PostCL:
     def __init__(self, queue: cl.CommandQueue | None = None):
         queue = queue or opencl.queue()
         self.queue, self.context = queue, queue.context
-        self.program = opencl.program(
-            self.context, Path(__file__).with_name("post.cl"), (f"-DG={FRAMES_PER_PASS // 4}",)
-        )
+        self.program = opencl.program(self.context, Path(__file__).with_name("post.cl"))
         self._k = {
             n: cl.Kernel(self.program, n)
             for n in (
@@ -54,7 +57,7 @@ class PostCL:
             )
         }
         # the sweep keeps the rows in cache but runs one work-item per group: for small CPUs
-        self.sweep = queue.device.max_compute_units <= FRAMES_PER_PASS // 4
+        self.sweep = queue.device.max_compute_units <= _groups(FRAMES_PER_PASS)
         self._const: dict[tuple, cl.Buffer] = {}
         self._scratch_size = 0
         self._scratch_bufs: tuple[cl.Buffer, cl.Buffer, cl.Buffer] | None = None
@@ -73,10 +76,10 @@ class PostCL:
 
     def _scratch(self, size: int) -> tuple[cl.Buffer, cl.Buffer, cl.Buffer]:
         """The smoothing's buffers: pair offsets (int2 per pixel) and two of FRAMES_PER_PASS
-        packed float4 frames."""
+        packed frames."""
         if self._scratch_size != size or self._scratch_bufs is None:
             mf, n = cl.mem_flags.READ_WRITE, size * size
-            packed = 16 * FRAMES_PER_PASS
+            packed = 12 * FRAMES_PER_PASS  # three float32 coordinates a frame
             self._scratch_bufs = (cl.Buffer(self.context, mf, n * 8), cl.Buffer(self.context, mf, n * packed),
                                   cl.Buffer(self.context, mf, n * packed))  # fmt: skip
             self._scratch_size = size
@@ -127,14 +130,16 @@ class PostCL:
             else:
                 cl.enqueue_copy(q, offsets, pair_offsets(pairs))
             for t0 in range(0, frames, FRAMES_PER_PASS):
-                count = i32(min(FRAMES_PER_PASS, frames - t0))
-                k["pack"](q, grid, ONE, a, x4, y4, i32(size), i32(size), i32(t0), count, plane)
-                self._taubin(x4, y4, offsets, iterations, size)
-                k["unpack"](q, grid, ONE, x4, a, i32(size), i32(size), i32(t0), count, plane)
+                count = min(FRAMES_PER_PASS, frames - t0)
+                k["pack"](q, grid, ONE, a, x4, i32(size), i32(size), i32(t0), i32(count), plane)
+                self._taubin(x4, y4, offsets, iterations, size, _groups(count))
+                k["unpack"](q, grid, ONE, x4, a, i32(size), i32(size), i32(t0), i32(count), plane)
 
-    def _taubin(self, x4: cl.Buffer, y4: cl.Buffer, offsets: cl.Buffer, iterations: int, size: int) -> None:
-        """The passes on the packed frames in ``x4``, which hold the result (``y4``: scratch)."""
-        q, i32, groups = self.queue, np.int32, FRAMES_PER_PASS // 4
+    def _taubin(self, x4: cl.Buffer, y4: cl.Buffer, offsets: cl.Buffer, iterations: int, size: int,
+                groups: int) -> None:  # fmt: skip
+        """The passes on the first ``groups`` packed groups in ``x4``, which hold the result
+        (``y4``: scratch)."""
+        q, i32 = self.queue, np.int32
         lm = np.float32(smoothing.LAMBDA), np.float32(smoothing.MU)
         if self.sweep:
             for p0 in range(0, 2 * iterations, SWEEP):
