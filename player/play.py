@@ -73,13 +73,14 @@ class PlayStats:
     decode_s: list[float] = field(default_factory=list)
     render_s: list[float] = field(default_factory=list)
     bpv: float = float("nan")  # of what was shown: its GOFs' bytes and the header
-    first_at: float = 0.0  # time.monotonic() of the first frame shown, and of the last
+    second_at: float = 0.0  # time.monotonic() of the second frame shown, and of the last
     last_at: float = 0.0
 
     def shown(self, d, seconds: float) -> None:
         """Count a frame of decode ``d`` on screen, drawn in ``seconds``."""
         self.last_at = time.monotonic()
-        self.first_at = self.first_at or self.last_at
+        if self.frames == 1:
+            self.second_at = self.last_at
         self.render_s.append(seconds)
         if d.index not in self.shown_bytes:
             self.decode_s.append(d.seconds)
@@ -88,8 +89,12 @@ class PlayStats:
 
     @property
     def frames_per_s(self) -> float:
-        """Frames shown per second from the first on: the rate once start-up is over, stalls counted."""
-        return (self.frames - 1) / (self.last_at - self.first_at) if self.last_at > self.first_at else float("nan")
+        """Frames shown per second from the second on: the rate once start-up is over, stalls
+        counted. The first interval is start-up too: the clock starts once the first picture is
+        up, so a target on the clock shows the second frame one draw past its time, and every
+        later frame as late, not later."""
+        span = self.last_at - self.second_at
+        return (self.frames - 2) / span if self.frames > 2 and span > 0 else float("nan")
 
     def finish(self, h, index_bytes: int) -> PlayStats:
         shown = len(self.shown_bytes)

@@ -100,7 +100,7 @@ def cmd_play(args) -> int:
     if not stats.frames:
         _say(f"{what} in {time.perf_counter() - t0:.1f} s")
         return 0
-    rate = f", {stats.frames_per_s:.1f} frames/s after the first" if stats.frames > 1 else ""
+    rate = f", {stats.frames_per_s:.1f} frames/s from the second on" if stats.frames > 2 else ""
     _say(f"{what} in {time.perf_counter() - t0:.1f} s: {stats.stalls} stalls ({stats.stall_s:.2f} s), "
          f"{stats.bpv:.3f} bpv shown{rate}, decode {np.median(stats.decode_s):.3f} s per GOF, "
          f"draw {np.median(stats.render_s) * 1e3:.0f} ms per frame (median)")  # fmt: skip

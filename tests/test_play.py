@@ -87,18 +87,20 @@ def test_a_stream_plays_the_grid_until_its_connectivity_comes_then_the_source_me
     assert stats_grid.frames == 24 and starts and not any(at < s < at + n for s in starts)  # the grid: never fetched
 
 
-def test_the_rate_after_the_first_frame_leaves_start_up_out(monkeypatch):
+def test_the_rate_from_the_second_frame_leaves_start_up_out(monkeypatch):
     from types import SimpleNamespace
 
     from geovideo.player import play
 
-    clock = iter([10.0, 10.5, 11.0])  # the first frame 10 s in, then two more half a second apart
+    # the first frame 10 s in, the second one draw (0.2 s) past its time, then two more on time
+    clock = iter([10.0, 10.7, 11.2, 11.7])
     monkeypatch.setattr(play, "time", SimpleNamespace(monotonic=lambda: next(clock)))
     stats = play.PlayStats()
-    assert np.isnan(stats.frames_per_s)
-    for _ in range(3):
+    rates = []
+    for _ in range(4):
         stats.shown(SimpleNamespace(index=0, seconds=0.1, nbytes=1), 0.01)
-    assert stats.frames_per_s == pytest.approx(2.0)
+        rates.append(stats.frames_per_s)
+    assert np.isnan(rates[:2]).all() and rates[2:] == pytest.approx([2.0, 2.0])
 
 
 class _Slow:

@@ -220,10 +220,10 @@ def peak_memory(path: Path, bpv: float) -> dict:
                 continue
             entry = {"max_rss_mb": int(rss[-1]) / 1024, "seconds": time.perf_counter() - t0}
             m = re.search(r"(showed|wrote) (\d+) frames.* in ([0-9.]+) s", err)
-            steady = re.search(r"([0-9.]+|nan) frames/s after the first", err)
+            steady = re.search(r"([0-9.]+|nan) frames/s from the second on", err)
             if m and name.startswith("window"):
                 entry["frames_drawn_per_s"] = int(m.group(2)) / float(m.group(3))
-                entry["frames_drawn_per_s_after_first"] = float(steady.group(1)) if steady else float("nan")
+                entry["frames_drawn_per_s_from_second"] = float(steady.group(1)) if steady else float("nan")
                 skipped = re.search(r"skipped (\d+) that drawing left behind", err)
                 entry["frames_skipped"] = int(skipped.group(1)) if skipped else None
             stalls, draw = re.search(r": (\d+) stalls", err), re.search(r"draw (\d+) ms per frame", err)
@@ -301,7 +301,7 @@ def main() -> int:
         extra = ""
         if "frames_drawn_per_s" in e:
             extra = (f", {e['frames_drawn_per_s']:.1f} frames drawn/s with start-up, "
-                     f"{e['frames_drawn_per_s_after_first']:.1f} after the first, "
+                     f"{e['frames_drawn_per_s_from_second']:.1f} from the second on, "
                      f"{e['frames_skipped']} skipped")  # fmt: skip
         if "median_draw_ms" in e:
             extra += f", {e['stalls']} stalls, median draw {e['median_draw_ms']} ms"
