@@ -77,11 +77,12 @@ __kernel void choose_pairs(__global const float4 *p, __global const uchar *mask,
     }
 }
 
-// Smoothing works on up to post_cl.FRAMES_PER_PASS frames at once, packed by coordinate in
-// groups of eight frames, three groups (x, y, z) per eight frames or fewer: group g is a frame-sized array of float8s, pixel i's coordinate
-// g % 3 in frames 8 (g / 3) .. 8 (g / 3) + 7, so one load brings a neighbour's eight frames
-// (the operator is the same for every frame and coordinate of a GOF: one choice of pairs per
-// GOF, and the mean of a pixel's pairs is taken coordinate by coordinate).
+// Smoothing works on up to post_cl.FRAMES_PER_PASS frames at once, packed by coordinate,
+// three groups (x, y, z) per eight frames or fewer: group g is a frame-sized array of
+// float8s, pixel i's coordinate g % 3 in frames 8 (g / 3) .. 8 (g / 3) + 7, so one load
+// brings a neighbour's eight frames (the operator is the same for every frame and coordinate
+// of a GOF: one choice of pairs per GOF, and the mean of a pixel's pairs is taken coordinate
+// by coordinate).
 
 // Global size (ceil(W / CB), H): frames t0 .. t0 + n - 1 of the GOF, packed into a's first
 // 3 ceil(n / 8) groups (slots past n are zeros).
