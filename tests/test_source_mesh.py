@@ -528,12 +528,15 @@ def test_breakpoint_rms_is_measured_per_gof_and_falls_with_the_bytes(encoded):
     assert again == pytest.approx(r, rel=1e-6)  # the table holds what a decode of those bytes measures
 
 
-def test_workers_write_the_same_bytes(creature):
-    """Threads share out the GOFs and the refinement candidates; the file does not change."""
+@pytest.mark.parametrize("side", [False, True], ids=["plain", "limits"])
+def test_workers_write_the_same_bytes(creature, side):
+    """Threads share out the GOFs and the refinement candidates, beside (with side
+    information) the smoothing limits' decodes; the file does not change."""
     _, gv = creature
     encode = lambda workers: encoder.encode_clip(  # noqa: E731
         gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform(), workers=workers,
         source=encoder.Source(gv.connectivity, gv.positions, 14),
+        side=post.side_info(gv.frames, gv.features) if side else None,
     )  # fmt: skip
     assert encode(3) == encode(1)
     with pytest.raises(ValueError, match="workers"):
