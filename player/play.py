@@ -365,8 +365,8 @@ def play(
     the post-processing (None: ``default_steps``). A stream plays on the clock: every frame
     is written, late ones late, unless ``skip_late`` drops those drawing left behind (they
     are counted in ``skipped``)."""
-    out.mkdir(parents=True, exist_ok=True)
     feed = Feed(source, bpv, mesh)
+    out.mkdir(parents=True, exist_ok=True)  # once the source opens: a play that fails at once leaves no folder
     h = feed.header
     turn = source_steps(mesh, steps, lod)
     mesh = pick_mesh(h, mesh, drawing=True)

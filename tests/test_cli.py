@@ -322,10 +322,12 @@ def test_a_file_cut_short_decodes_what_it_holds(clip, tmp_path, capsys):
         main(["render", str(cut), "--frame", "17", "-o", str(tmp_path / "x.png")])
 
 
-def test_network_errors_are_one_line(capsys):
+def test_network_errors_are_one_line(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # where --out's default would go
     assert main(["play", "http://127.0.0.1:9/x.gvs", "--headless", "--frames", "2"]) == 2
     lines = [line for line in capsys.readouterr().err.splitlines() if not line.startswith("geovideo: warning:")]
     assert len(lines) == 1 and lines[0].startswith("geovideo: error: http://127.0.0.1:9/x.gvs: gave up")
+    assert not list(tmp_path.iterdir())  # no empty ./frames left behind
 
 
 def test_ctrl_c_is_one_line(monkeypatch, capsys):
