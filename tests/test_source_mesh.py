@@ -530,8 +530,8 @@ def test_breakpoint_rms_is_measured_per_gof_and_falls_with_the_bytes(encoded):
 
 @pytest.mark.parametrize("side", [False, True], ids=["plain", "limits"])
 def test_workers_write_the_same_bytes(creature, side):
-    """Threads share out the GOFs and the refinement candidates, beside (with side
-    information) the smoothing limits' decodes; the file does not change."""
+    """Threads share out the GOFs and the refinement candidates; the file, with side
+    information its smoothing limits too, does not change."""
     _, gv = creature
     encode = lambda workers: encoder.encode_clip(  # noqa: E731
         gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform(), workers=workers,
