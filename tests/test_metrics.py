@@ -115,3 +115,22 @@ def test_bd_rate_of_a_curve_against_itself_scaled():
     # only the RMS range both cover counts; disjoint ranges give NaN
     assert np.isnan(bd_rate(ref, [(b, r * 1e-3) for b, r in ref]))
     assert pareto([(1, 5), (2, 6), (3, 2), (0.5, 9)]) == [(0.5, 9), (1, 5), (3, 2)]
+
+
+def test_samples_are_stratified_along_the_order():
+    # areas 1 and 3 laid end to end: of 4 samples the first lies in the first triangle, the
+    # other three in the second, whatever the seed (independent samples would not)
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 2, 0], [10, 0, 0], [13, 0, 0], [10, 2, 0]], float)
+    f = np.array([[0, 1, 2], [3, 4, 5]])
+    for seed in range(20):
+        assert list(metrics.surface_samples(v, f, 4, seed, np.array([0, 1]))[:, 0] > 5) == [False, True, True, True]
+        assert list(metrics.surface_samples(v, f, 4, seed, np.array([1, 0]))[:, 0] > 5) == [True, True, True, False]
+
+
+def test_spatial_order_is_the_morton_curve_of_the_centroids(rng):
+    v = rng.random((300, 3)) * [4.0, 1.0, 0.5]
+    f = rng.integers(0, 300, (500, 3))
+    c = v[f].mean(axis=1)
+    cells = ((c - c.min(0)) / np.ptp(c, 0) * 1023).astype(np.int64)
+    code = sum(((cells[:, a] >> b) & 1) << (3 * b + a) for b in range(10) for a in range(3))  # bit by bit
+    assert np.array_equal(metrics.spatial_order(v, f), np.argsort(code, kind="stable"))

@@ -2,7 +2,8 @@
 
 RMS forward (``rms_f``) is the root mean square, over area-uniform samples of the original
 surface M, of the distance to the exact closest point on the reconstruction R's triangles;
-backward (``rms_b``) the same from R to M; ``rms`` their mean. Samples use a fixed seed.
+backward (``rms_b``) the same from R to M; ``rms`` their mean. Samples use a fixed seed and are
+stratified along the surface (``surface_samples``).
 
 Closest points are exact, not nearest-vertex approximations: the C core
 (``_geometry.bvh_sqdist``) searches a bounding-volume hierarchy of the triangles, built once per mesh;
@@ -103,15 +104,45 @@ class MeshDistance:
         return np.concatenate(out) if out else np.zeros(0)
 
 
-def surface_samples(vertices: np.ndarray, faces: np.ndarray, count: int, seed: int = 0) -> np.ndarray:
-    """``(count, 3)`` area-uniform random points on a triangle mesh (fixed ``seed``)."""
+def surface_samples(
+    vertices: np.ndarray, faces: np.ndarray, count: int, seed: int = 0, order: np.ndarray | None = None
+) -> np.ndarray:
+    """``(count, 3)`` area-uniform random points on a triangle mesh (fixed ``seed``), stratified:
+    the faces laid end to end in ``order`` (by default ``spatial_order``'s), their area cut into
+    ``count`` equal strata and one uniform point drawn in each. Each point is uniform on its
+    stratum, so a mean over them estimates the surface's mean without bias, and with less
+    variance than independent points: neighbours in the order are neighbours on the surface."""
     rng = np.random.default_rng(seed)
-    area = face_areas(vertices, faces)
-    cdf = np.cumsum(area)
-    f = np.minimum(np.searchsorted(cdf, rng.random(count) * cdf[-1], side="right"), len(faces) - 1)
+    if order is None:
+        order = spatial_order(vertices, faces)
+    faces = faces[order]
+    cdf = np.cumsum(face_areas(vertices, faces))
+    u = (np.arange(count) + rng.random(count)) / max(count, 1)
+    f = np.minimum(np.searchsorted(cdf, u * cdf[-1], side="right"), len(faces) - 1)
     r1, r2 = np.sqrt(rng.random(count)), rng.random(count)
     a, b, c = (vertices[faces[f, k]] for k in range(3))
     return (1 - r1)[:, None] * a + (r1 * (1 - r2))[:, None] * b + (r1 * r2)[:, None] * c
+
+
+def spatial_order(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """The faces' order along a Morton (Z-order) curve through their centroids, quantized to
+    2^10 cells a side of the bounding box: a path that stays near where it has been."""
+    v = np.asarray(vertices, np.float64)
+    centroids = v[faces[:, 0]] + v[faces[:, 1]] + v[faces[:, 2]]
+    lo, span = centroids.min(axis=0), np.ptp(centroids, axis=0)
+    cells = (centroids - lo) / np.where(span > 0, span, 1.0) * 1023
+    return np.argsort(_morton(cells.astype(np.uint32)), kind="stable")
+
+
+def _morton(cells: np.ndarray) -> np.ndarray:
+    """``(n,)`` uint32 codes of ``(n, 3)`` 10-bit cells: their bits interleaved, x lowest."""
+    code = np.zeros(len(cells), np.uint32)
+    for axis in range(3):
+        x = cells[:, axis].astype(np.uint32)
+        for shift, mask in ((16, 0x030000FF), (8, 0x0300F00F), (4, 0x030C30C3), (2, 0x09249249)):
+            x = (x | (x << np.uint32(shift))) & np.uint32(mask)  # two zero bits after each bit, in four steps
+        code |= x << np.uint32(axis)
+    return code
 
 
 @dataclass
@@ -129,24 +160,33 @@ class OriginalFrame:
     """One frame of the original mesh, ready to be compared with reconstructions."""
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, samples: int = DEFAULT_SAMPLES, seed: int = 0):
-        self.points = surface_samples(vertices, faces, samples, seed)
+        self.faces, self.order = faces, spatial_order(vertices, faces)
+        self.points = surface_samples(vertices, faces, samples, seed, self.order)
         self.distance = MeshDistance(vertices, faces)
         self.diagonal = float(np.linalg.norm(np.ptp(vertices, axis=0)))
         self.samples, self.seed = samples, seed
 
-    def compare(self, vertices: np.ndarray, faces: np.ndarray) -> FrameError:
-        """Forward and backward RMS against the reconstruction ``vertices``, ``faces``."""
+    def compare(self, vertices: np.ndarray, faces: np.ndarray, order: np.ndarray | None = None) -> FrameError:
+        """Forward and backward RMS against the reconstruction ``vertices``, ``faces``, whose
+        samples are stratified along ``order``: by default the original's where it has the
+        original's faces, else ``spatial_order``'s."""
         rms_f = np.sqrt(MeshDistance(vertices, faces).sqdist(self.points).mean())
-        rms_b = np.sqrt(self.distance.sqdist(surface_samples(vertices, faces, self.samples, self.seed + 1)).mean())
+        if order is None and (
+            faces is self.faces or (faces.shape == self.faces.shape and np.array_equal(faces, self.faces))
+        ):
+            order = self.order
+        points = surface_samples(vertices, faces, self.samples, self.seed + 1, order)
+        rms_b = np.sqrt(self.distance.sqdist(points).mean())
         return FrameError(float(rms_f), float(rms_b), self.diagonal)
 
     def compare_grid(self, grid: np.ndarray, labels: np.ndarray | None = None) -> FrameError:
         """The same against a geometry image ``grid (N, N, 3)``, quads split on the shorter
         diagonal; in a multi-chart video (``labels``, ``charts.labels``) those within one tile."""
         faces = split_quads(grid)
+        faces = faces if labels is None else grid_faces(faces, labels)
         return self.compare(
-            grid.reshape(-1, 3).astype(np.float64), faces if labels is None else grid_faces(faces, labels)
-        )
+            grid.reshape(-1, 3).astype(np.float64), faces, np.arange(len(faces))
+        )  # raster order: a path too
 
 
 def surface_rms(m_vertices, m_faces, r_vertices, r_faces, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> FrameError:
