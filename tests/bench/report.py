@@ -30,21 +30,22 @@ def main() -> int:
     for name in benches:
         out.append(f"## {name}")
         out.append("")
-        r = records.get(name)
-        if r is None:
+        mine = [key for key in records if key == name or key.startswith(name + "-")]  # NAME-PART: a run of a part
+        if not mine:
             out += [f"Not recorded yet: run `python tests/bench/{name}.py`.", ""]
-            continue
-        m = r["machine"]
-        dirty = " (with uncommitted changes)" if r.get("dirty") else ""
-        out += [
-            f"`{r['command']}` at {r['commit']}{dirty}, {r['date']}; {m['cores']} cores of {m['cpu']}, "
-            f"OpenCL: {m['opencl']}.",
-            "",
-            "```",
-            r["printed"].rstrip(),
-            "```",
-            "",
-        ]
+        for key in mine:
+            r = records[key]
+            m = r["machine"]
+            dirty = " (with uncommitted changes)" if r.get("dirty") else ""
+            out += [
+                f"`{r['command']}` at {r['commit']}{dirty}, {r['date']}; {m['cores']} cores of {m['cpu']}, "
+                f"OpenCL: {m['opencl']}.",
+                "",
+                "```",
+                r["printed"].rstrip(),
+                "```",
+                "",
+            ]
     PAGE.write_text("\n".join(out))
     print(f"wrote {PAGE}: {len(records)} of {len(benches)} benchmarks recorded")
     return 0

@@ -2,11 +2,13 @@
 process) on a long clip and on its first frames, peak resident memory and time per frame.
 
     python tests/bench/scale.py [--clip samba] [--frames 3000] [--short 300] [--size 512]
-                                [--synthetic-frames 18000] [--synthetic-size 256] [--work DIR]
+                                [--synthetic-frames 18000] [--synthetic-short 1800]
+                                [--synthetic-size 256] [--work DIR]
 
 The long clip is ../shared/data's CLIP looped to --frames (OBJ + PC2); the short one is its
 first --short frames. A synthetic creature (``mesh.synthetic.creature``, 2,562 vertices) of
---synthetic-frames is encoded at --synthetic-size (0 skips it). Each encode runs in a fresh
+--synthetic-frames, and its first --synthetic-short, are encoded at --synthetic-size (0 skips
+one; a run with ``--clip ''`` records as scale-synthetic). Each encode runs in a fresh
 process at the defaults (side information, the source mesh's refinement at --precision 16,
 --workers the cores available). Printed: its peak RSS (the kernel's maxrss of that
 process, so this process stays small), seconds, seconds per frame, and the long clip's time
@@ -85,16 +87,27 @@ def encode(meshes: Path, size: int, output: Path) -> tuple[float, float]:
     return usage.ru_maxrss / 1024, seconds
 
 
-def main() -> int:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--clip", default="samba", help="a clip of ../shared/data (OBJ + PC2 or OBJ frames); '' skips it")
     ap.add_argument("--frames", type=int, default=3000, help="frames of the long clip (default 3000)")
     ap.add_argument("--short", type=int, default=300, help="frames of the short clip (default 300)")
     ap.add_argument("--size", type=int, default=512, help="grid size of the clip's encodes (default 512)")
     ap.add_argument("--synthetic-frames", type=int, default=18000, help="frames of the synthetic clip (0: skip it)")
+    ap.add_argument("--synthetic-short", type=int, default=1800, help="frames of its short clip (default 1800)")
     ap.add_argument("--synthetic-size", type=int, default=256, help="its grid size (default 256)")
     ap.add_argument("--work", default="/tmp/geovideo-bench/scale", help="where the clips and outputs go")
-    args = ap.parse_args()
+    return ap
+
+
+def record_name(argv: list[str]) -> str:
+    """The record's name: ``scale``, or ``scale-synthetic`` for a run of the synthetic clip
+    alone (``--clip ''``), which leaves the looped clip's record as it is."""
+    return "scale" if parser().parse_args(argv).clip else "scale-synthetic"
+
+
+def main() -> int:
+    args = parser().parse_args()
     work = Path(args.work)
     figures = {}
     source = data_dir() / args.clip
@@ -105,8 +118,8 @@ def main() -> int:
     elif args.clip:
         print(f"{source}: does not exist, skipped")
     if args.synthetic_frames:
-        n = args.synthetic_frames
-        runs.append((f"creature-{n}", creature(n, work / f"creature-{n}"), n, args.synthetic_size))
+        runs += [(f"creature-{n}", creature(n, work / f"creature-{n}"), n, args.synthetic_size)
+                 for n in (args.synthetic_short, args.synthetic_frames) if n]  # fmt: skip
     for name, folder, frames, size in runs:
         rss, seconds = encode(folder, size, work / f"{name}.gvs")
         figures[name] = {"frames": frames, "size": size, "peak_rss_mb": round(rss, 1), "seconds": round(seconds, 1),
@@ -114,14 +127,16 @@ def main() -> int:
                          "bytes": (work / f"{name}.gvs").stat().st_size}  # fmt: skip
         print(f"{name}: {frames} frames at {size}^2: peak RSS {rss:.0f} MB, {seconds:.1f} s, "
               f"{1000 * seconds / frames:.1f} ms per frame", flush=True)  # fmt: skip
-    short, long = figures.get(f"{args.clip}-{args.short}"), figures.get(f"{args.clip}-{args.frames}")
-    if short and long:
-        ratio = long["ms_per_frame"] / short["ms_per_frame"]
-        figures["time_per_frame_ratio"] = round(ratio, 3)
-        print(f"{args.clip}: time per frame, {args.frames} frames over {args.short}: {ratio:.2f}x")
+    for clip, few, many in ((args.clip, args.short, args.frames),
+                            ("creature", args.synthetic_short, args.synthetic_frames)):  # fmt: skip
+        short, long = figures.get(f"{clip}-{few}"), figures.get(f"{clip}-{many}")
+        if short and long:
+            ratio = long["ms_per_frame"] / short["ms_per_frame"]
+            figures[f"{clip}_time_per_frame_ratio"] = round(ratio, 3)
+            print(f"{clip}: time per frame, {many} frames over {few}: {ratio:.2f}x")
     common.keep(figures)
     return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(common.run(main, "scale"))
+    raise SystemExit(common.run(main, record_name(sys.argv[1:])))
