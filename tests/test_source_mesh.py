@@ -478,16 +478,22 @@ def test_random_mutations_of_a_file_with_a_source_block(encoded, data):
         assert pos.shape == (g.frames, h.vertices, 3) and np.all(np.isfinite(pos))
 
 
-def test_plane_errors_are_what_speck_reports():
-    """refine.plane_errors (the encoder's per-block errors) against the C coder's own sums."""
+def test_speck_reports_each_blocks_error_at_each_plane():
+    """The C coder's per-block squared errors (the refinement's per-component errors) against
+    each block reconstructed as its decoder does it, plane by plane, in numpy."""
     from geovideo.codec import speck
 
     rng = np.random.default_rng(3)
     values = (rng.laplace(size=(3, 4, 17, 9)) * np.array([40.0, 5.0, 1.0])[:, None, None, None]).astype(np.float32)
     data, points = speck.encode(values)
-    errors = refine.plane_errors(values, data[0])
-    assert len(points) == len(errors)
-    assert np.allclose([p.sqerr for p in points], errors.sum(axis=1), rtol=1e-5)
+    a = np.abs(values.reshape(3, -1).astype(np.float64))
+    assert len(points) == data[0] > 1
+    for i, p in enumerate(points):
+        T = 2.0 ** (data[0] - 1 - i)
+        rec = np.where(a >= T, np.floor(a / T) * T + (0.5 + speck.BIAS) * T, 0.0)
+        want = np.sum((a - rec) ** 2, axis=1)
+        assert np.allclose(p.block_sqerr, want, rtol=1e-6, atol=1e-9)
+        assert p.sqerr == pytest.approx(sum(p.block_sqerr), rel=1e-9)
 
 
 def test_an_obj_with_vt_round_trips_through_a_decode(tmp_path):

@@ -34,8 +34,9 @@ def test_c_core_and_python_reference_write_the_same_bytes(c, raw):
     data, points = speck.encode(c, raw=raw)
     want, want_points = ref.encode(c, 8 * c.size + 64, raw=raw)
     assert data == want
-    assert [p.bytes for p in points] == [b for b, _ in want_points]
-    np.testing.assert_allclose([p.sqerr for p in points], [e for _, e in want_points], rtol=1e-6, atol=1e-9)
+    assert [p.bytes for p in points] == [b for b, _, _ in want_points]
+    np.testing.assert_allclose([p.sqerr for p in points], [e for _, e, _ in want_points], rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose([p.block_sqerr for p in points], [b for _, _, b in want_points], rtol=1e-6, atol=1e-9)
     got, info = speck.decode(data, *c.shape[1:], raw=raw)
     expect, used, planes, complete = ref.decode(data, *c.shape[1:], raw=raw)
     np.testing.assert_allclose(got, expect, rtol=1e-6)

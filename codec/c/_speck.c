@@ -78,7 +78,8 @@ static PyObject *speck_encode(PyObject *self, PyObject *args, PyObject *kw) {
     free(out);
     PyObject *points = data ? PyList_New(nbp) : NULL;
     for (int i = 0; points && i < nbp; i++) {
-        PyObject *item = Py_BuildValue("(Kd)", (unsigned long long)bp[i].bytes, bp[i].sqerr);
+        PyObject *item = Py_BuildValue("(Kd(ddd))", (unsigned long long)bp[i].bytes, bp[i].sqerr,
+                                       bp[i].block_sqerr[0], bp[i].block_sqerr[1], bp[i].block_sqerr[2]);
         if (!item || PyList_SetItem(points, i, item) < 0) Py_CLEAR(points); /* SetItem steals item */
     }
     if (!points) {
@@ -128,7 +129,7 @@ static PyObject *speck_scratch_size(PyObject *self, PyObject *args) {
 static PyMethodDef methods[] = {
     {"encode", (PyCFunction)(void (*)(void))speck_encode, METH_VARARGS | METH_KEYWORDS,
      "encode(coefficients, frames, height, width, max_bytes, bias=-0.0625, raw=False) -> (bytes, [(bytes, "
-     "sqerr)])\n"
+     "sqerr, (x, y, z block sqerr))])\n"
      "Code 3 x frames x height x width float32 coefficients (units of the quantization step)."},
     {"decode", (PyCFunction)(void (*)(void))speck_decode, METH_VARARGS | METH_KEYWORDS,
      "decode(data, frames, height, width, out, bias=-0.0625, raw=False, scratch=None) -> (bytes_used, "

@@ -7,7 +7,9 @@ static void enc_significant(gv_speck *s, gv_pixel p, int n) {
     gv_enc_bit(&s->enc, sign_model(s, p), negative);
     gv_lsp_push(s, p, negative, 0.0f);
     double x = fabs((double)s->coef[p.idx]), xh = (1.5 + s->bias) * (double)(1u << n);
-    s->sqerr += (x - xh) * (x - xh) - x * x;
+    double gain = (x - xh) * (x - xh) - x * x;
+    s->sqerr += gain;
+    s->block_sqerr[coord_of(s, p.idx)] += gain;
 }
 
 static void enc_codes(gv_speck *s, const gv_set *r, int depth, int n) {
@@ -82,11 +84,14 @@ static int enc_run(gv_speck *s, int planes, gv_breakpoint *bp, int *nbp) {
             gv_enc_bit(&s->enc, &s->refine[coord_of(s, idx)][i >= older_lsp], (int)(mag >> n & 1u));
             double x = fabs((double)s->coef[idx]);
             double before = x - midpoint(mag, n + 1, s->bias), after = x - midpoint(mag, n, s->bias);
-            s->sqerr += after * after - before * before;
+            double gain = after * after - before * before;
+            s->sqerr += gain;
+            s->block_sqerr[coord_of(s, idx)] += gain;
         }
         older_lsp = old_lsp;
         bp[*nbp].bytes = 1 + gv_enc_tell(&s->enc);
         bp[*nbp].sqerr = s->sqerr > 0 ? s->sqerr : 0;
+        for (int c = 0; c < 3; c++) bp[*nbp].block_sqerr[c] = s->block_sqerr[c] > 0 ? s->block_sqerr[c] : 0;
         ++*nbp;
     }
     return 0;
@@ -118,6 +123,7 @@ int gv_speck_encode(const float *coef, const gv_speck_params *p, size_t max_byte
         s->mag[i] = err ? 0 : (uint32_t)a;
         all |= s->mag[i];
         s->sqerr += a * a;
+        s->block_sqerr[coord_of(s, i)] += a * a;
     }
     int planes = (int)bit_length(all); /* <= 31 since every magnitude < 2^31 */
     gv_enc_init(&s->enc, p->raw, max_bytes > 1 ? max_bytes - 1 : 0);

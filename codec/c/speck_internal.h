@@ -61,7 +61,7 @@ typedef struct {
     gv_enc enc;
     const float *coef;
     uint32_t *mag;
-    double sqerr;
+    double sqerr, block_sqerr[3]; /* the error left, of all the blocks and of each */
     /* decoder */
     gv_dec dec;
 } gv_speck;

@@ -229,7 +229,7 @@ def encode(
     """The embedded stream of ``residual (t, V, 3)`` in the ``local_frames`` ``frames`` with
     normal step ``step``, and its breakpoints ``(bytes, (3,) squared errors summed over the
     t * V values of the normal, tangent and bitangent components)``, in squared model
-    units (``plane_errors``; with ``weights``, each vertex's error times its weight squared).
+    units (SPECK's per block; with ``weights``, each vertex's error times its weight squared).
     ``basis`` is the ``(t, t)`` synthesis matrix (None: identity); the encoder inverts it, a
     decoder never does. ``weights (V,)``: ``vertex_weights``, each vertex's values multiplied by it."""
     t, V, _ = residual.shape
@@ -241,21 +241,7 @@ def encode(
     grid = np.zeros((3, t, layout.height * layout.width), dtype=np.float32)
     grid[:, :, layout.slots] = np.moveaxis(r, 2, 0)
     data, points = speck.encode(grid.reshape(3, t, layout.height, layout.width), max_bytes=max_bytes)
-    errors = plane_errors(grid, data[0] if data else 0) * _steps(step) ** 2
-    return data, [(p.bytes, errors[i]) for i, p in enumerate(points)]
-
-
-def plane_errors(values: np.ndarray, planes: int) -> np.ndarray:
-    """``(planes, 3)``: the squared error of each of the three blocks of ``values (3, ...)``
-    (in steps) once SPECK has coded bit-plane ``planes - 1`` down to ``planes - 1 - i``, as
-    its decoder reconstructs them (``speck.BIAS``). The sums SPECK reports are these, added."""
-    a = np.abs(values.reshape(3, -1).astype(np.float64))
-    out = np.empty((planes, 3))
-    for i in range(planes):
-        T = 2.0 ** (planes - 1 - i)
-        rec = np.where(a >= T, np.floor(a / T) * T + (0.5 + speck.BIAS) * T, 0.0)
-        out[i] = np.sum((a - rec) ** 2, axis=1)
-    return out
+    return data, [(p.bytes, np.array(p.block_sqerr) * _steps(step) ** 2) for p in points]
 
 
 FRAMES_AT_ONCE = 4

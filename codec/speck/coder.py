@@ -24,10 +24,12 @@ The paper asks only b < 0; when it was chosen, -1/16 left less squared error tha
 @dataclass(frozen=True)
 class Breakpoint:
     """End of one bit-plane pass: the stream's first ``bytes`` bytes leave ``sqerr`` (squared
-    error summed over all coefficients, in squared quantization steps)."""
+    error summed over all coefficients, in squared quantization steps), ``block_sqerr`` of
+    the x, y and z blocks each."""
 
     bytes: int
     sqerr: float
+    block_sqerr: tuple[float, float, float]
 
 
 @dataclass(frozen=True)
@@ -50,7 +52,7 @@ def encode(coefficients: np.ndarray, max_bytes: int | None = None, raw: bool = F
         max_bytes = 8 * c.size + 64
     _, T, H, W = c.shape
     data, points = _speck.encode(c, T, H, W, int(max_bytes), BIAS, raw)
-    return data, [Breakpoint(b, e) for b, e in points]
+    return data, [Breakpoint(b, e, blocks) for b, e, blocks in points]
 
 
 def scratch_for(frames: int, height: int, width: int) -> bytearray:

@@ -245,6 +245,7 @@ def encode(coef: np.ndarray, max_bytes: int, bias: float = -0.0625, raw: bool = 
     flat_c, flat_m, block = coef.ravel(), mag.ravel(), coef[0].size
     models, enc, lists = _Models(), Encoder(raw), _Lists(coef.shape)
     sqerr = [float(np.sum(absval**2))]
+    blocks = [float(np.sum(a**2)) for a in absval]  # each block's own
     limit = max(max_bytes - 1, 0)
 
     def bits(b):
@@ -258,6 +259,7 @@ def encode(coef: np.ndarray, max_bytes: int, bias: float = -0.0625, raw: bool = 
         lists.significant(px, negative)
         x, xh = abs(float(flat_c[i])), (1.5 + bias) * 2.0**n
         sqerr[0] += (x - xh) ** 2 - x * x
+        blocks[i // block] += (x - xh) ** 2 - x * x
 
     def codes(b, depth, n):
         kids = _split(b)
@@ -308,9 +310,11 @@ def encode(coef: np.ndarray, max_bytes: int, bias: float = -0.0625, raw: bool = 
                 m = int(flat_m[i])
                 enc.bit(models.refine, 2 * (i // block) + (j >= older), (m >> n) & 1)
                 x = abs(float(flat_c[i]))
-                sqerr[0] += (x - _midpoint(m, n, bias)) ** 2 - (x - _midpoint(m, n + 1, bias)) ** 2
+                gain = (x - _midpoint(m, n, bias)) ** 2 - (x - _midpoint(m, n + 1, bias)) ** 2
+                sqerr[0] += gain
+                blocks[i // block] += gain
             older = old
-            points.append((1 + enc.tell(), max(sqerr[0], 0.0)))
+            points.append((1 + enc.tell(), max(sqerr[0], 0.0), tuple(max(e, 0.0) for e in blocks)))
         return False
 
     cut = max_bytes == 0 or run()
