@@ -386,7 +386,8 @@ def _refined_gof(decoded, data, cuts, src, conn, layout, step, basis, budget, ru
     over log-spaced rates from ``LOWEST_BPV`` to ``HIGHEST_BPV`` (or the longest candidate),
     the error along the normals weighed above the tangential (``TANGENTIAL_SHARE``) and each
     vertex's as its values are coded (``refine.vertex_weights``, squared): each one is coded,
-    its errors per bit-plane computed exactly; the index gets the chosen one's, measured.
+    its errors per bit-plane computed exactly (each coded only as far as ``HIGHEST_BPV``,
+    the chosen one then to its end); the index gets the chosen one's, measured.
     Returns the payload, its breakpoints and ``head``; ``run`` maps the candidates and the
     decodes of their heads (``decoded(nbytes)``: frames from the first ``nbytes`` bytes)."""
     cuts = sorted(set(cuts) | {len(data)})
@@ -403,12 +404,17 @@ def _refined_gof(decoded, data, cuts, src, conn, layout, step, basis, budget, ru
     def weights_at(head: int) -> np.ndarray:
         return refine.vertex_weights(samples[head][len(src) // 2], conn.faces, conn.twins)
 
+    highest = int(HIGHEST_BPV * src.shape[0] * src.shape[1] / 8)
+
+    def limit(head: int, scored: bool) -> int | None:  # a candidate's tail is coded as far as its score looks
+        cap = None if budget is None else max(0, budget - head)
+        return max(0, highest - head) if scored and (cap is None or cap > highest - head) else cap
+
     def attempt(head: int):
         frames, left, w = frames_at(head), src - samples[head], weights_at(head)
         # the choice's measure, each vertex's error weighed as its values are coded
         seen = float(np.sum(np.einsum("tvij,tvi->tvj", frames, left) ** 2 * weight * (w * w)[None, :, None])) / n
-        limit = None if budget is None else max(0, budget - head)
-        tail, points = refine.encode(left, layout, step, basis, frames, limit, w)
+        tail, points = refine.encode(left, layout, step, basis, frames, limit(head, True), w)
         return head, tail, points, seen
 
     tries = list(run(attempt, cuts))
@@ -418,7 +424,7 @@ def _refined_gof(decoded, data, cuts, src, conn, layout, step, basis, budget, ru
         for head, _, points, _ in tries
     }
     lo = max(1, int(LOWEST_BPV * src.shape[0] * src.shape[1] / 8))
-    hi = min(max(t[0] + len(t[1]) for t in tries), int(HIGHEST_BPV * src.shape[0] * src.shape[1] / 8))
+    hi = min(max(t[0] + len(t[1]) for t in tries), highest)  # a tail cut at its limit reaches ``highest``
     rates = np.geomspace(lo, max(hi, lo + 1), 96)
 
     def score(curve):
@@ -429,6 +435,9 @@ def _refined_gof(decoded, data, cuts, src, conn, layout, step, basis, budget, ru
 
     head, tail, points, _ = min(tries, key=lambda t: score(curves[t[0]]))
     frames, base = frames_at(head), samples[head].astype(np.float64)
+    if limit(head, True) != limit(head, False) and len(tail) >= limit(head, True):  # cut for its score: code it all
+        tail, points = refine.encode(src - samples[head], layout, step, basis, frames, limit(head, False),
+                                     weights_at(head))  # fmt: skip
     payload = data[:head] + tail
     if budget is not None:
         payload = payload[:budget]

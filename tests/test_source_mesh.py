@@ -547,3 +547,23 @@ def test_workers_write_the_same_bytes(creature, side):
     assert encode(3) == encode(1)
     with pytest.raises(ValueError, match="workers"):
         encode(0)
+
+
+def test_candidates_coded_to_the_highest_rate_choose_what_whole_ones_would(creature, monkeypatch):
+    """The refinement's candidates are coded only as far as their score looks (HIGHEST_BPV):
+    the file is the one their whole streams give, and some were cut."""
+    _, gv = creature
+    encode = lambda: encoder.encode_clip(  # noqa: E731
+        gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform(),
+        source=encoder.Source(gv.connectivity, gv.positions, 16),
+    )  # fmt: skip
+    real, limits = refine.encode, []
+
+    def whole(residual, layout, step, basis, frames, max_bytes=None, weights=None):
+        limits.append(max_bytes)
+        return real(residual, layout, step, basis, frames, None, weights)
+
+    cut = encode()
+    monkeypatch.setattr(refine, "encode", whole)
+    assert encode() == cut
+    assert any(b is not None for b in limits)  # the cut ones, here coded whole
