@@ -31,8 +31,8 @@ typedef struct {
 } gv_speck_params;
 
 typedef struct {
-    uint64_t bytes; /* stream bytes up to the end of this bit-plane's refinement pass */
-    double sqerr;   /* squared error left then, in squared quantization steps */
+    uint64_t bytes;        /* stream bytes up to the end of this bit-plane's refinement pass */
+    double sqerr;          /* squared error left then, in squared quantization steps */
     double block_sqerr[3]; /* the same of the x, y and z blocks, each on its own */
 } gv_breakpoint;
 
