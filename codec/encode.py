@@ -44,6 +44,10 @@ HIGHEST_BPV = 16.0
 candidate's refinement goes on to the same precision; weighing those rates as well made the
 choice follow how long each full stream is, not what it gives where it is played."""
 
+SEARCH_STEP = 3
+"""The refinement's candidate heads are first tried every ``SEARCH_STEP``-th, then around the
+best: a score that falls to its least and then rises has its least within the steps tried."""
+
 TANGENTIAL_SHARE = 0.1
 """How much the tangential error counts against the normal error when the encoder picks
 where a GOF's refinement starts: the surface distance sees the error along the normal."""
@@ -385,9 +389,10 @@ def _refined_gof(decoded, data, cuts, src, conn, layout, step, basis, budget, ru
     video's bit-plane ends (and its end) whose combined curve has the lowest mean log error
     over log-spaced rates from ``LOWEST_BPV`` to ``HIGHEST_BPV`` (or the longest candidate),
     the error along the normals weighed above the tangential (``TANGENTIAL_SHARE``) and each
-    vertex's as its values are coded (``refine.vertex_weights``, squared): each one is coded,
-    its errors per bit-plane computed exactly (each coded only as far as ``HIGHEST_BPV``,
-    the chosen one then to its end); the index gets the chosen one's, measured.
+    vertex's as its values are coded (``refine.vertex_weights``, squared). The candidates are
+    searched (``SEARCH_STEP``), each tried one coded and its errors per bit-plane computed
+    exactly, as far as ``HIGHEST_BPV`` (the chosen one then to its end); the index gets the
+    chosen one's, measured.
     Returns the payload, its breakpoints and ``head``; ``run`` maps the candidates and the
     decodes of their heads (``decoded(nbytes)``: frames from the first ``nbytes`` bytes)."""
     cuts = sorted(set(cuts) | {len(data)})
@@ -410,21 +415,28 @@ def _refined_gof(decoded, data, cuts, src, conn, layout, step, basis, budget, ru
         cap = None if budget is None else max(0, budget - head)
         return max(0, highest - head) if scored and (cap is None or cap > highest - head) else cap
 
-    def attempt(head: int):
-        frames, left, w = frames_at(head), src - samples[head], weights_at(head)
-        # the choice's measure, each vertex's error weighed as its values are coded
-        seen = float(np.sum(np.einsum("tvij,tvi->tvj", frames, left) ** 2 * weight * (w * w)[None, :, None])) / n
-        tail, points = refine.encode(left, layout, step, basis, frames, limit(head, True), w)
-        return head, tail, points, seen
+    def leaves(head: int) -> float:  # what a head leaves, the normal weighed above the tangents, each
+        frames, w = frames_at(head), weights_at(head)  # vertex's error as its values are coded
+        local = np.einsum("tvij,tvi->tvj", frames, src - samples[head])
+        return float(np.sum(local**2 * weight * (w * w)[None, :, None])) / n
 
-    tries = list(run(attempt, cuts))
-    seen = {t[0]: t[3] for t in tries}  # what each head leaves, the normal weighed above the tangents
-    curves = {
-        head: [(b, seen[b]) for b in cuts if 0 < b <= head] + [(head + b, float(e @ weight) / n) for b, e in points]
-        for head, _, points, _ in tries
-    }
+    def attempt(head: int):
+        tail, points = refine.encode(src - samples[head], layout, step, basis, frames_at(head), limit(head, True),
+                                     weights_at(head))  # fmt: skip
+        curve = [(b, seen[b]) for b in cuts if 0 < b <= head] + [(head + b, float(e @ weight) / n) for b, e in points]
+        return head, tail, points, curve
+
+    seen = dict(zip(cuts, run(leaves, cuts)))
+    tries: dict[int, tuple] = {}
+
+    def attempts(heads) -> None:
+        tries.update((t[0], t) for t in run(attempt, [h for h in heads if h not in tries]))
+
+    attempts(cuts[::SEARCH_STEP] + cuts[-1:])
+    if not any(head + len(t[1]) >= highest for head, t in tries.items()):
+        attempts(cuts)  # the rates scored run to the longest candidate's end: every one is needed
     lo = max(1, int(LOWEST_BPV * src.shape[0] * src.shape[1] / 8))
-    hi = min(max(t[0] + len(t[1]) for t in tries), highest)  # a tail cut at its limit reaches ``highest``
+    hi = min(max(head + len(t[1]) for head, t in tries.items()), highest)
     rates = np.geomspace(lo, max(hi, lo + 1), 96)
 
     def score(curve):
@@ -433,7 +445,13 @@ def _refined_gof(decoded, data, cuts, src, conn, layout, step, basis, budget, ru
         at = np.searchsorted(b, rates, side="right") - 1  # the last breakpoint a rate reaches
         return float(np.mean(np.log(e[np.maximum(at, 0)])))
 
-    head, tail, points, _ = min(tries, key=lambda t: score(curves[t[0]]))
+    while True:  # around the best so far, until it has every candidate within SEARCH_STEP - 1 tried
+        best = cuts.index(min(tries, key=lambda h: (score(tries[h][3]), h)))
+        near = cuts[max(0, best - SEARCH_STEP + 1) : best + SEARCH_STEP]
+        if all(h in tries for h in near):
+            break
+        attempts(near)
+    head, tail, points, _ = tries[cuts[best]]
     frames, base = frames_at(head), samples[head].astype(np.float64)
     if limit(head, True) != limit(head, False) and len(tail) >= limit(head, True):  # cut for its score: code it all
         tail, points = refine.encode(src - samples[head], layout, step, basis, frames, limit(head, False),

@@ -567,3 +567,25 @@ def test_candidates_coded_to_the_highest_rate_choose_what_whole_ones_would(creat
     monkeypatch.setattr(refine, "encode", whole)
     assert encode() == cut
     assert any(b is not None for b in limits)  # the cut ones, here coded whole
+
+
+def test_the_head_search_finds_the_head_that_trying_every_one_finds(creature, monkeypatch):
+    """Candidates tried every SEARCH_STEP-th and then around the best: the file of trying them
+    all, from fewer tries."""
+    _, gv = creature
+    encode = lambda: encoder.encode_clip(  # noqa: E731
+        gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform(),
+        source=encoder.Source(gv.connectivity, gv.positions, 16),
+    )  # fmt: skip
+    real, tried = refine.encode, []
+
+    def counted(*args, **kw):
+        tried.append(1)
+        return real(*args, **kw)
+
+    monkeypatch.setattr(refine, "encode", counted)
+    searched, searches = encode(), len(tried)
+    monkeypatch.setattr(encoder, "SEARCH_STEP", 1)
+    tried.clear()
+    assert encode() == searched
+    assert searches < len(tried)
