@@ -132,6 +132,7 @@ def run(main, name: str) -> int:
     ``python tests/bench/report.py`` collects the records into docs/benchmarks.md."""
     import datetime
     import json
+    import shlex
     import sys
 
     tee = _Tee(sys.stdout)
@@ -141,7 +142,8 @@ def run(main, name: str) -> int:
     finally:
         sys.stdout = tee.stream
     if code == 0 and not os.environ.get("GEOVIDEO_BENCH_NO_RECORD"):
-        record = {"benchmark": name, "command": " ".join(["python", f"tests/bench/{name}.py", *sys.argv[1:]]),
+        command = shlex.join(["python", f"tests/bench/{Path(sys.argv[0]).name}", *sys.argv[1:]])
+        record = {"benchmark": name, "command": command,
                   "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
                   **_commit(), "machine": _machine(), "printed": "".join(tee.text),
                   "figures": _kept.get("figures")}  # fmt: skip

@@ -47,7 +47,8 @@ def main() -> int:
                 "",
             ]
     PAGE.write_text("\n".join(out))
-    print(f"wrote {PAGE}: {len(records)} of {len(benches)} benchmarks recorded")
+    done = sum(any(k == n or k.startswith(n + "-") for k in records) for n in benches)
+    print(f"wrote {PAGE}: {done} of {len(benches)} benchmarks recorded ({len(records)} records)")
     return 0
 
 
