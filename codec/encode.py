@@ -75,6 +75,15 @@ def _klt_bases(gof, center: np.ndarray, header: ClipHeader) -> bytes:
     return b"".join(out)
 
 
+def _extent(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each coordinate's least and greatest value in ``frames (..., W, 3)``, NaN where one is
+    NaN: over whole image rows first, one long inner loop each (a reduction over every axis
+    but the last runs three values at a time)."""
+    rows = frames.reshape(-1, frames.shape[-2] * frames.shape[-1])
+    c = frames.shape[-1]
+    return rows.min(axis=0).reshape(-1, c).min(axis=0), rows.max(axis=0).reshape(-1, c).max(axis=0)
+
+
 def encode_clip(frames, vertices: int = 0, **options) -> bytes:
     """The bytes of the .gvs file of geometry video ``frames``: ``write_clip`` into memory."""
     out = io.BytesIO()
@@ -154,11 +163,11 @@ def write_clip(
 
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
     for k in range(gof_count):  # pass 1: the bounding box
-        chunk = gof(k)
-        if not np.all(np.isfinite(chunk)):
+        least, most = _extent(gof(k))
+        if not (np.all(np.isfinite(least)) and np.all(np.isfinite(most))):  # a NaN or an infinity is either
             raise ValueError("frames contain NaN or infinite coordinates")
-        lo = np.minimum(lo, chunk.min(axis=(0, 1, 2)).astype(np.float64))
-        hi = np.maximum(hi, chunk.max(axis=(0, 1, 2)).astype(np.float64))
+        lo = np.minimum(lo, least.astype(np.float64))
+        hi = np.maximum(hi, most.astype(np.float64))
     center = ((lo + hi) / 2).astype(np.float32)
     if side is not None and side.feature_blocks is not None:  # room for the limits, measured below
         side = dataclasses.replace(side, smoothing_limits=[post.ALWAYS] * gof_count)

@@ -6,6 +6,7 @@ import pytest
 from geovideo.codec import ClipDecoder, container, encode_clip
 from geovideo.codec.clip import prefix_for_bpv
 from geovideo.codec.container import bits_per_vertex
+from geovideo.codec.encode import _extent
 from geovideo.codec.mesh import synthetic
 from geovideo.codec.transform import NumpyTransform
 
@@ -70,8 +71,20 @@ def test_bad_clips_are_refused():
     bad[1, 2, 3, 0] = np.nan
     with pytest.raises(ValueError, match="NaN"):
         encode_clip(bad)
+    bad[1, 2, 3, 0] = -np.inf
+    with pytest.raises(ValueError, match="infinite"):
+        encode_clip(bad)
     with pytest.raises(container.FormatError, match="GOF size"):
         encode_clip(synthetic.wobbling_sphere(4, 8), gof_size=65)
+
+
+def test_extent_is_the_per_coordinate_min_and_max():
+    rng = np.random.default_rng(4)
+    frames = rng.normal(size=(5, 6, 7, 3)).astype(np.float32)
+    for x in (frames, frames[:, ::2, 1:]):  # also a strided view
+        least, most = _extent(x)
+        np.testing.assert_array_equal(least, x.min(axis=(0, 1, 2)))
+        np.testing.assert_array_equal(most, x.max(axis=(0, 1, 2)))
 
 
 def test_constant_clip():
