@@ -318,7 +318,7 @@ class _GofCoder:
             video = data[:head]
             forward = None if self.mesh is None else _forward(positions[limits.frames(len(frames))], self.mesh)
             limit = limits.of(frames, [b for b, _ in points] + [len(data)],
-                              lambda n, proc: decoder.decode_gof(k, video[:n], proc)[0], forward)  # fmt: skip
+                              lambda n, proc: decoder.decode_gof(k, video[:n], proc)[0], forward, head)  # fmt: skip
         return data, points, head, limit
 
 

@@ -284,6 +284,42 @@ def test_smoothing_limits_are_searched_between_the_breakpoints():
     assert steps.max() <= 4 ** (1 / limits.BETWEEN) * 1.01  # evenly spaced in log, the widest interval too
 
 
+def test_a_limit_tests_the_prefixes_past_the_geometry_video_once():
+    """Past ``end`` every prefix decodes as ``end`` does: the same limit, from one test of them."""
+    yy, xx = np.mgrid[0:8, 0:8] / 7
+    uncoded = np.stack([xx, yy, np.zeros_like(xx)], axis=-1)[None].repeat(5, 0)  # planes z = 0
+    searcher = object.__new__(limits.SmoothingLimits)  # its processors are stand-ins
+    searcher.stitched = None
+
+    class Smoothing:  # wins on large errors, loses on small ones: the first prefix past 1 / `at` loses
+        at = 0.0
+
+        def apply(self, x):
+            return x * [1, 1, 0.5 if np.abs(x[..., 2]).max() > self.at else 2]
+
+    searcher.smoothing = Smoothing()
+    points = [100, 200, 400, 1600, 6400]
+
+    def decodes(end, tried):
+        def decoded(n, _):
+            tried.append(n)
+            x = uncoded.astype(np.float32)
+            x[..., 2] += 1 / min(n, end)  # what the geometry video's first `end` bytes give
+            return x
+
+        return decoded
+
+    for end in (150, 500, 1600, 9000):
+        for lose_past in (120, 300, 1000, 3000, 10**6):  # the last: never (the bisection runs up past end)
+            searcher.smoothing.at = 1 / lose_past
+            every, once = [], []
+            assert searcher.of(uncoded, points, decodes(end, once), end=end) == searcher.of(
+                uncoded, points, decodes(end, every)
+            )
+            assert max(once) <= end and len(set(once)) == len(once) <= len(every)
+        assert len(once) < len(every) or end > points[-1]
+
+
 def test_smoothing_loses_where_it_takes_away_the_sources_detail():
     """The uncoded geometry video misses a bump the source has; the decode has it back (its
     coding error) and smoothing removes it: the pixels alone say smoothing wins, the source's
@@ -313,9 +349,9 @@ def test_the_smoothing_limits_reference_mesh_is_measured_not_coded(converted, mo
     plain = encode.encode_clip(gv.frames, vertices=gv.vertices, transform=NumpyTransform(), side=side)
     seen, measure = [], limits.SmoothingLimits.of
 
-    def spy(self, uncoded, breakpoints, decoded, forward=None):
+    def spy(self, uncoded, breakpoints, decoded, forward=None, end=None):
         seen.append(forward)
-        return measure(self, uncoded, breakpoints, decoded, forward)
+        return measure(self, uncoded, breakpoints, decoded, forward, end)
 
     monkeypatch.setattr(limits.SmoothingLimits, "of", spy)
     ref = encode.Source(gv.connectivity, gv.positions)

@@ -78,19 +78,30 @@ class SmoothingLimits:
         return sorted({max(0, T // 2 - 2), T // 2, min(T - 1, T // 2 + 2)})  # centred on frame T // 2
 
     def of(
-        self, uncoded: np.ndarray, breakpoints, decoded, forward: Callable[[np.ndarray], float] | None = None
+        self,
+        uncoded: np.ndarray,
+        breakpoints,
+        decoded,
+        forward: Callable[[np.ndarray], float] | None = None,
+        end: int | None = None,
     ) -> int:
         """The limit of a GOF whose frames are ``uncoded``: the first prefix length
         (``candidates`` of ``breakpoints``) where smoothing loses, ``decoded(nbytes,
         processor)`` giving the GOF decoded from a prefix and post-processed; ``forward``
-        (``loses``) takes the frames ``frames(len(uncoded))`` of such a decode."""
+        (``loses``) takes the frames ``frames(len(uncoded))`` of such a decode. Prefixes
+        past ``end`` decode as ``end`` does (a source mesh's refinement follows the geometry
+        video): each is tested once."""
         pick = self.frames(len(uncoded))
         ref = uncoded[pick].astype(np.float64)
         normals = _normals(ref)
+        verdicts: dict[int, bool] = {}
 
         def loses_at(nbytes: int) -> bool:
-            x = decoded(nbytes, self.stitched)[pick]
-            return loses(x, self.smoothing.apply(x), ref, normals, forward)
+            n = nbytes if end is None else min(nbytes, end)
+            if n not in verdicts:
+                x = decoded(n, self.stitched)[pick]
+                verdicts[n] = loses(x, self.smoothing.apply(x), ref, normals, forward)
+            return verdicts[n]
 
         c = candidates(breakpoints)
         lo, hi = 0, len(c)  # the first candidate where smoothing loses lies in c[lo:hi], or nowhere
