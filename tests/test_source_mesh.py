@@ -549,23 +549,25 @@ def test_workers_write_the_same_bytes(creature, side):
         encode(0)
 
 
+def _refined(gv) -> bytes:
+    """``gv``'s file with its source mesh at precision 16, in 8-frame GOFs."""
+    return encoder.encode_clip(gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform(),
+                               source=encoder.Source(gv.connectivity, gv.positions, 16))  # fmt: skip
+
+
 def test_candidates_coded_to_the_highest_rate_choose_what_whole_ones_would(creature, monkeypatch):
     """The refinement's candidates are coded only as far as their score looks (HIGHEST_BPV):
     the file is the one their whole streams give, and some were cut."""
     _, gv = creature
-    encode = lambda: encoder.encode_clip(  # noqa: E731
-        gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform(),
-        source=encoder.Source(gv.connectivity, gv.positions, 16),
-    )  # fmt: skip
     real, limits = refine.encode, []
 
     def whole(residual, layout, step, basis, frames, max_bytes=None, weights=None):
         limits.append(max_bytes)
         return real(residual, layout, step, basis, frames, None, weights)
 
-    cut = encode()
+    cut = _refined(gv)
     monkeypatch.setattr(refine, "encode", whole)
-    assert encode() == cut
+    assert _refined(gv) == cut
     assert any(b is not None for b in limits)  # the cut ones, here coded whole
 
 
@@ -573,10 +575,6 @@ def test_the_head_search_finds_the_head_that_trying_every_one_finds(creature, mo
     """Candidates tried every SEARCH_STEP-th and then around the best: the file of trying them
     all, from fewer tries."""
     _, gv = creature
-    encode = lambda: encoder.encode_clip(  # noqa: E731
-        gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform(),
-        source=encoder.Source(gv.connectivity, gv.positions, 16),
-    )  # fmt: skip
     real, tried = refine.encode, []
 
     def counted(*args, **kw):
@@ -584,8 +582,8 @@ def test_the_head_search_finds_the_head_that_trying_every_one_finds(creature, mo
         return real(*args, **kw)
 
     monkeypatch.setattr(refine, "encode", counted)
-    searched, searches = encode(), len(tried)
+    searched, searches = _refined(gv), len(tried)
     monkeypatch.setattr(encoder, "SEARCH_STEP", 1)
     tried.clear()
-    assert encode() == searched
+    assert _refined(gv) == searched
     assert searches < len(tried)
