@@ -164,7 +164,7 @@ def write_clip(
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
     for k in range(gof_count):  # pass 1: the bounding box
         least, most = _extent(gof(k))
-        if not (np.all(np.isfinite(least)) and np.all(np.isfinite(most))):  # a NaN or an infinity is either
+        if not (np.all(np.isfinite(least)) and np.all(np.isfinite(most))):  # a NaN or an infinity shows in one
             raise ValueError("frames contain NaN or infinite coordinates")
         lo = np.minimum(lo, least.astype(np.float64))
         hi = np.maximum(hi, most.astype(np.float64))
@@ -439,7 +439,7 @@ def _refined_gof(decoded, data, cuts, src, conn, layout, step, basis, budget, ru
     tries: dict[int, tuple] = {}
 
     def attempts(heads) -> None:
-        tries.update((t[0], t) for t in run(attempt, [h for h in heads if h not in tries]))
+        tries.update((t[0], t) for t in run(attempt, [h for h in dict.fromkeys(heads) if h not in tries]))
 
     attempts(cuts[::SEARCH_STEP] + cuts[-1:])
     if not any(head + len(t[1]) >= highest for head, t in tries.items()):
@@ -461,17 +461,14 @@ def _refined_gof(decoded, data, cuts, src, conn, layout, step, basis, budget, ru
             break
         attempts(near)
     head, tail, points, _ = tries[cuts[best]]
-    frames, base = frames_at(head), samples[head].astype(np.float64)
+    frames, base, w = frames_at(head), samples[head].astype(np.float64), weights_at(head)
     if limit(head, True) != limit(head, False) and len(tail) >= limit(head, True):  # cut for its score: code it all
-        tail, points = refine.encode(src - samples[head], layout, step, basis, frames, limit(head, False),
-                                     weights_at(head))  # fmt: skip
+        tail, points = refine.encode(src - samples[head], layout, step, basis, frames, limit(head, False), w)
     payload = data[:head] + tail
     if budget is not None:
         payload = payload[:budget]
     curve = [p for p in head_points if p[0] <= head]  # the index: what a decoder gets, measured
     ends = [b for b in sorted({b for b, _ in points} | {len(tail)}) if 0 < b and head + b <= len(payload)]
-
-    w = weights_at(head)
 
     def measured(b: int) -> float:  # the refinement's own errors, measured
         rec = base + refine.decode(tail[:b], len(src), layout, step, basis, frames, weights=w)

@@ -559,16 +559,19 @@ def test_candidates_coded_to_the_highest_rate_choose_what_whole_ones_would(creat
     """The refinement's candidates are coded only as far as their score looks (HIGHEST_BPV):
     the file is the one their whole streams give, and some were cut."""
     _, gv = creature
-    real, limits = refine.encode, []
+    real, limits, longer = refine.encode, [], []
 
     def whole(residual, layout, step, basis, frames, max_bytes=None, weights=None):
         limits.append(max_bytes)
-        return real(residual, layout, step, basis, frames, None, weights)
+        tail = real(residual, layout, step, basis, frames, None, weights)
+        longer.append(max_bytes is not None and len(tail[0]) > max_bytes)
+        return tail
 
     cut = _refined(gv)
     monkeypatch.setattr(refine, "encode", whole)
     assert _refined(gv) == cut
     assert any(b is not None for b in limits)  # the cut ones, here coded whole
+    assert any(longer)  # and a cut one was shorter than its whole stream
 
 
 def test_the_head_search_finds_the_head_that_trying_every_one_finds(creature, monkeypatch):

@@ -27,10 +27,11 @@ def main() -> int:
         "different machines or commits are not comparable; ratios inside one run are.",
         "",
     ]
+    parts = {n: [key for key in records if key == n or key.startswith(n + "-")] for n in benches}  # NAME-PART too
     for name in benches:
         out.append(f"## {name}")
         out.append("")
-        mine = [key for key in records if key == name or key.startswith(name + "-")]  # NAME-PART: a run of a part
+        mine = parts[name]
         if not mine:
             out += [f"Not recorded yet: run `python tests/bench/{name}.py`.", ""]
         for key in mine:
@@ -47,8 +48,9 @@ def main() -> int:
                 "",
             ]
     PAGE.write_text("\n".join(out))
-    done = sum(any(k == n or k.startswith(n + "-") for k in records) for n in benches)
-    print(f"wrote {PAGE}: {done} of {len(benches)} benchmarks recorded ({len(records)} records)")
+    print(
+        f"wrote {PAGE}: {sum(map(bool, parts.values()))} of {len(benches)} benchmarks recorded ({len(records)} records)"
+    )
     return 0
 
 
