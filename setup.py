@@ -28,7 +28,7 @@ setup(
         Extension(
             "geovideo.codec.source._face_walk",
             sources=[C + "_face_walk.c", C + "face_walk.c"],
-            depends=[C + "face_walk.h"],
+            depends=[C + "face_walk.h", C + "rangecoder.h"],
             include_dirs=[C],
             **ABI3,
         ),

@@ -10,7 +10,7 @@ import functools
 
 import numpy as np
 
-from geovideo.codec import container, post, speck
+from geovideo.codec import post, speck
 from geovideo.codec.container import ClipHeader, GofEntry
 from geovideo.codec.source import connectivity, refine
 from geovideo.codec.transform import Transform, default_transform, dwt
@@ -109,8 +109,7 @@ class ClipDecoder:
             n = h.gof_frames(k)
             layout = self._layout
             out, scratch = self._speck_buffers((3, n, layout.height, layout.width))
-            weighted = h.version >= container.WEIGHTED_SINCE
-            weights = refine.vertex_weights(at[n // 2], h.source.faces, h.source.twins) if weighted else None
+            weights = refine.vertex_weights(at[n // 2], h.source.faces, h.source.twins)
             at += refine.decode_at(data[head:], n, layout, h.refine_step, synthesis(h, n), at, h.source.faces,
                                    h.source.twins, out, scratch, weights)  # fmt: skip
         return at, frames, info

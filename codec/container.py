@@ -20,8 +20,8 @@ from geovideo.codec.errors import FormatError
 from geovideo.codec.mesh.formats import MAX_VERTICES
 
 MAGIC = b"\x89GVS\r\n\x1a\n"
-VERSION = 2  # 2: the refinement's values are weighted (WEIGHTED_SINCE); version 1 files still decode
-WEIGHTED_SINCE = 2  # files of this version on weight each vertex's refinement (refine.vertex_weights)
+VERSION = 3  # 3: the connectivity block's faces are a range-coded walk; older files are read without one
+SOURCE_SINCE = 3  # the oldest version whose connectivity block (and so refinement) this reader reads
 HEADER = struct.Struct("<8sHHIIHHBBBBId3f3ffI")  # everything up to the index
 GOF_ENTRY = struct.Struct("<QIHB")  # offset, length, frames, breakpoints
 BREAKPOINT = struct.Struct("<If")  # bytes, mean squared error per sample
@@ -189,6 +189,8 @@ def validate_header(h: ClipHeader, with_basis: bool = True) -> None:
     if with_basis:
         _check_basis(h)
     if h.connectivity:
+        _check(h.version >= SOURCE_SINCE, f"a version {h.version} connectivity block (its faces are coded as this "
+               f"reader no longer reads them): re-encode the clip")  # fmt: skip
         _check(len(h.connectivity) <= MAX_SOURCE, f"{len(h.connectivity)} bytes of connectivity (at most {MAX_SOURCE})")
         _check(len(h.heads) == h.gof_count, f"{len(h.heads)} refinement heads for {h.gof_count} GOFs")
         _check(

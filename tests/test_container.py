@@ -81,7 +81,7 @@ CORRUPT = [
     ("truncated header", lambda d: d[:40], "too short"),
     ("truncated index", lambda d: d[: HEADER.size + 5], "too short"),
     ("bad magic", lambda d: b"GIF89a!!" + d[8:], "bad magic"),
-    ("future version", lambda d: d[:8] + b"\x03\x00" + d[10:], "unsupported version"),
+    ("future version", lambda d: d[:8] + bytes([container.VERSION + 1, 0]) + d[10:], "unsupported version"),
     ("wrong header size", lambda d: d[:10] + b"\x10\x00" + d[12:], "header size"),
     (
         "flipped index bit",

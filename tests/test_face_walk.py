@@ -1,6 +1,6 @@
-"""The connectivity block's face walk in C (c/face_walk.c) against its Python reference
-(``face_walk._walk``): the same ranks and escapes from the same faces, and from any ranks the
-same faces or the same error."""
+"""The connectivity block's faces stream in C (c/face_walk.c) against its Python reference
+(``face_walk._walk``): the same bytes from the same faces, and from any bytes the same faces or
+the same error."""
 
 import numpy as np
 import pytest
@@ -13,13 +13,14 @@ from geovideo.codec.source import _face_walk, connectivity, face_walk
 
 
 def _mesh(kind: str):
-    """(q, canonical faces, sign) of a small mesh: a sphere-like creature in a parametrization
-    of its own, or a grid whose places are coarse enough to tie."""
+    """(q, canonical faces, sign) of a small mesh: a sphere-like creature at random places (the
+    walk must not care), a grid whose places are coarse enough to tie, or a few loose parts with
+    a non-manifold edge, a duplicated face and a face turned the other way."""
     if kind == "creature":
         v, f = synthetic.creature(2, 2)
         seq = mesh.Sequence(v, f)
         rng = np.random.default_rng(3)
-        q = rng.integers(0, 1 << 10, (seq.vertices.shape[1], 2))  # any places: the walk must not care
+        q = rng.integers(0, 1 << 10, (seq.vertices.shape[1], 2))
         faces = seq.faces
     else:
         n = 9
@@ -28,62 +29,73 @@ def _mesh(kind: str):
         faces = np.concatenate([np.stack([a, b, d], 1), np.stack([a, d, c], 1)])
         yy, xx = np.divmod(np.arange(n * n), n)
         q = np.stack([xx // 2, yy // 2], 1)  # four vertices to a place: ties and escapes
+        if kind == "odd":
+            q = np.stack([xx * 3, yy * 3], 1)
+            extra = [[0, 1, 80], [0, 1, 79], faces[5], faces[7][::-1], [40, 70, 75]]  # fan, twin, flipped, far
+            faces = np.concatenate([faces[: len(faces) // 3], np.array(extra)])
     faces, _ = connectivity.canonical(faces)
     return q.astype(np.int64), faces, connectivity.orientation(q, faces)
 
 
-def _reference(q, faces, sign):
-    a = np.ascontiguousarray(faces[:, 0])
-    return face_walk._walk(q, a, face_walk._candidates(q, 2 * q[a], a, None, sign), sign, faces=faces)
-
-
-@pytest.mark.parametrize("kind", ["creature", "ties"])
+@pytest.mark.parametrize("kind", ["creature", "ties", "odd"])
 def test_the_c_walk_encodes_and_decodes_as_the_reference(kind):
     q, faces, sign = _mesh(kind)
-    a = np.ascontiguousarray(faces[:, 0])
-    code, esc = _reference(q, faces, sign)
-    ranks, escapes = _face_walk.encode(q, a, face_walk._near(q, a, sign), sign, faces)
-    assert ranks == code and np.frombuffer(escapes, np.int64).tolist() == esc
-    back = _face_walk.decode(q, a, face_walk._near(q, a, sign), sign, ranks, escapes)
-    assert np.array_equal(np.frombuffer(back, np.int64).reshape(-1, 3), faces)
+    code = face_walk._walk(q, sign, len(faces), faces=faces)
+    assert _face_walk.encode(q, sign, faces) == code
+    assert np.array_equal(face_walk.decode(code, q, len(faces), sign), faces)
+    assert np.array_equal(face_walk.decode_reference(code, q, len(faces), sign), faces)
+
+
+def test_the_walk_codes_a_regular_mesh_in_few_bits():
+    """On a regular grid nearly every corner is rank 0: under a bit a face once the models have
+    learnt (the old walk took 6 bits a face on the clips of tests/bench/connectivity.py)."""
+    n = 48
+    idx = np.arange(n * n).reshape(n, n)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
+    faces, _ = connectivity.canonical(np.concatenate([np.stack([a, b, d], 1), np.stack([a, d, c], 1)]))
+    yy, xx = np.divmod(np.arange(n * n), n)
+    q = np.stack([4 * xx, 4 * yy], 1)
+    code = face_walk.encode(faces, q, connectivity.orientation(q, faces))
+    assert 8 * len(code) < 1.0 * len(faces)
 
 
 @settings(max_examples=80, deadline=None)
 @given(data=st.data())
-def test_any_ranks_give_the_references_faces_or_its_error(data):
-    q, faces, sign = _mesh(data.draw(st.sampled_from(["creature", "ties"])))
-    a = np.ascontiguousarray(faces[:, 0])
-    code, esc = _reference(q, faces, sign)
-    ranks = bytearray(code)
+def test_any_bytes_give_the_references_faces_or_its_error(data):
+    q, faces, sign = _mesh(data.draw(st.sampled_from(["creature", "ties", "odd"])))
+    code = bytearray(face_walk._walk(q, sign, len(faces), faces=faces))
     for _ in range(data.draw(st.integers(1, 6))):
-        ranks[data.draw(st.integers(0, len(ranks) - 1))] = data.draw(st.sampled_from([0, 1, 2, 5, 30, 254, 255]))
+        code[data.draw(st.integers(0, len(code) - 1))] = data.draw(st.integers(0, 255))
     if data.draw(st.booleans()):
-        ranks = ranks[: data.draw(st.integers(0, len(ranks)))]
-    escapes = np.asarray(esc + data.draw(st.lists(st.integers(0, len(q)), max_size=3)), np.int64)
+        code = code[: data.draw(st.integers(0, len(code)))]
     try:
-        want = face_walk._walk(q, a, face_walk._candidates(q, 2 * q[a], a, None, sign), sign, ranks=bytes(ranks),
-                               escapes=escapes.tolist())  # fmt: skip
+        want = face_walk.decode_reference(bytes(code), q, len(faces), sign)
     except FormatError as e:
         want = str(e)
-    got = _face_walk.decode(q, a, face_walk._near(q, a, sign), sign, bytes(ranks), escapes)
-    if isinstance(got, int):
-        assert f"connectivity block: {face_walk.DECODE_ERRORS[got]}" == want
+    try:
+        got = face_walk.decode(bytes(code), q, len(faces), sign)
+    except FormatError as e:
+        got = str(e)
+    if isinstance(want, str):
+        assert got == want
     else:
-        assert np.array_equal(np.frombuffer(got, np.int64).reshape(-1, 3), want)
+        assert np.array_equal(got, want)
 
 
 def test_the_c_walk_refuses_arguments_outside_the_mesh():
     q, faces, sign = _mesh("ties")
-    a = np.ascontiguousarray(faces[:, 0])
-    near = face_walk._near(q, a, sign)
-    with pytest.raises(ValueError):
-        _face_walk.encode(q, a, near[:-1], sign, faces)  # sizes disagree
     bad = faces.copy()
     bad[3, 2] = len(q)
     with pytest.raises(ValueError, match="outside the mesh"):
-        _face_walk.encode(q, a, near, sign, bad)
-    with pytest.raises(ValueError, match="outside the mesh"):
-        _face_walk.decode(q, np.full_like(a, len(q)), near, sign, b"", np.zeros(0, np.int64))
+        _face_walk.encode(q, sign, bad)
+    with pytest.raises(ValueError, match="canonical"):
+        _face_walk.encode(q, sign, faces[::-1].copy())  # not sorted
+    bad = faces.copy()
+    bad[0, 2] = bad[0, 1]
+    with pytest.raises(ValueError, match="equal"):
+        _face_walk.encode(q, sign, bad)
+    with pytest.raises(ValueError, match="sign"):
+        _face_walk.decode(q, 0, len(faces), b"")
 
 
 def test_decode_and_its_reference_read_a_block_alike():
@@ -91,6 +103,6 @@ def test_decode_and_its_reference_read_a_block_alike():
     q, faces, _ = _mesh("creature")
     block = connectivity.pack(connectivity.Connectivity(faces, q / 1023.0, 10))
     fixed, streams = connectivity._split(block)
-    args = (streams[1:4], connectivity.places(streams[0], len(q), fixed[2]), fixed[0], 1 if fixed[3] else -1)
+    args = (streams[1], connectivity.places(streams[0], len(q), fixed[2]), fixed[0], 1 if fixed[3] else -1)
     assert np.array_equal(face_walk.decode(*args), face_walk.decode_reference(*args))
     assert np.array_equal(face_walk.decode(*args), faces)

@@ -57,6 +57,19 @@ def _seeds(name: str, folder: Path) -> list[Path]:
             for cut in (len(data), len(data) // 3):
                 seeds.append(folder / f"{t}x{h}x{w}-{cut}")
                 seeds[-1].write_bytes(header + data[:cut])
+    if name == "face_walk":  # small grids' streams, laid out as the harness reads them
+        from geovideo.codec.source import connectivity, face_walk
+
+        for n, m in ((3, 4), (4, 3), (2, 6)):
+            idx = np.arange(n * m).reshape(n, m)
+            a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
+            faces, _ = connectivity.canonical(np.concatenate([np.stack([a, b, d], 1), np.stack([a, d, c], 1)]))
+            yy, xx = np.divmod(np.arange(n * m), m)
+            q = np.stack([3 * xx, 3 * yy], 1)
+            sign = connectivity.orientation(q, faces)
+            header = bytes([n * m - 3, len(faces) - 1, 1 if sign > 0 else 0])
+            seeds.append(folder / f"grid-{n}x{m}")
+            seeds[-1].write_bytes(header + q.astype(np.uint8).tobytes() + face_walk.encode(faces, q, sign))
     return seeds
 
 

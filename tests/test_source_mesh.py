@@ -261,24 +261,32 @@ def test_a_stream_decodes_to_the_same_floats_on_numpy_and_opencl(encoded, cl_tra
             assert _same_bits(a, ClipDecoder(h, cl_transform).decode_source(k, data)[0])
 
 
-def test_a_version_1_file_still_decodes_its_refinement_unweighted(encoded, tmp_path):
+def test_an_older_versions_connectivity_block_is_refused_and_its_grid_still_decodes(encoded, tmp_path):
     import dataclasses
 
     _, f = encoded
     h = f.header
-    old = dataclasses.replace(h, version=1)
     payloads = [f.payload(k) for k in range(h.gof_count)]
-    path = tmp_path / "v1.gvs"
-    path.write_bytes(container.pack(old, payloads, [g.breakpoints for g in f.gofs]))
+    old = dataclasses.replace(h, version=container.SOURCE_SINCE - 1)
+    with pytest.raises(FormatError, match="re-encode"):
+        container.validate_header(old)
+    data = bytearray(f.path.read_bytes())
+    data[8:10] = old.version.to_bytes(2, "little")  # as an older geovideo wrote it: its CRC over the new version
+    L = container.header_length(bytes(data[: container.HEADER.size]))
+    data[L - 4 : L] = container.CRC.pack(zlib.crc32(bytes(data[: L - 4])))
+    (tmp_path / "v2.gvs").write_bytes(bytes(data))
+    with pytest.raises(FormatError, match="re-encode"):
+        GvsFile(tmp_path / "v2.gvs")
+    heads = [p[:n] for p, n in zip(payloads, h.heads)]  # the geometry videos alone: a file without a source block
+    bare = dataclasses.replace(old, connectivity=b"", refine_step=0.0, heads=())
+    path = tmp_path / "bare.gvs"
+    path.write_bytes(
+        container.pack(bare, heads, [[b for b in g.breakpoints if b[0] <= n] for g, n in zip(f.gofs, h.heads)])
+    )
     g = GvsFile(path)
-    assert g.header.version == 1
-    n, head = h.gof_frames(0), h.heads[0]
-    at = connectivity.sample(ClipDecoder(h, NumpyTransform()).decode_gof(0, payloads[0][:head])[0], h.source.uv)
-    layout = refine.Layout.for_uv(h.source.uv, h.source.twins)
-    unweighted = at + refine.decode_at(payloads[0][head:], n, layout, h.refine_step, clip.synthesis(h, n), at,
-                                       h.source.faces, h.source.twins)  # fmt: skip
-    assert _same_bits(ClipDecoder(g.header, NumpyTransform()).decode_source(0, payloads[0])[0], unweighted)
-    assert not _same_bits(ClipDecoder(h, NumpyTransform()).decode_source(0, payloads[0])[0], unweighted)
+    assert g.header.version == container.SOURCE_SINCE - 1 and g.header.source is None
+    want = ClipDecoder(h, NumpyTransform()).decode_gof(0, heads[0])[0]
+    assert _same_bits(ClipDecoder(g.header, NumpyTransform()).decode_gof(0, g.payload(0))[0], want)
 
 
 def test_the_decoded_source_mesh_is_closed_where_the_source_is(encoded):

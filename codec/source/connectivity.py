@@ -6,10 +6,11 @@ A decoder that has the block returns the user's own mesh: the source's vertex co
 order, its faces, its ``vt``; every vertex is one sample of the geometry image, so a closed
 source decodes closed (a vertex on the cut takes one side of it, always the same one).
 
-Layout of the block (FORMAT.md, "Connectivity block"): a small fixed part, then lzma
-streams (raw LZMA2, no container) of the integer arrays, each transformed first so that it
-compresses (``packing``); sizes come from the fixed part and the header, never from
-the compressed data, so a decoder's allocations are bounded before it inflates anything.
+Layout of the block (FORMAT.md, "Connectivity block"): a small fixed part, then the faces
+as a range-coded walk (``face_walk``) and lzma streams (raw LZMA2, no container) of the other
+integer arrays, each transformed first so that it compresses (``packing``); sizes come from
+the fixed part and the header, never from the compressed data, so a decoder's allocations
+are bounded before it inflates anything.
 """
 
 from __future__ import annotations
@@ -187,7 +188,7 @@ def pack(conn: Connectivity) -> bytes:
     faces, ct = canonical(faces, conn.corner_texcoords)
     sign = orientation(q, faces)
     uv_stream = deflate(pack_indices(zigzag(np.diff(q, axis=0, prepend=0)).astype(np.int64).T, "plain"))
-    streams = [uv_stream, *face_walk.encode(faces, q, sign)]
+    streams = [uv_stream, face_walk.encode(faces, q, sign)]
     K, vt_method, flags = 0, 0, 0
     if conn.texcoords is not None:
         tc = np.asarray(conn.texcoords, "<f4")
@@ -218,7 +219,7 @@ def _split(data: bytes) -> tuple[tuple, list[bytes]]:
         raise FormatError(f"connectivity block: {F} faces or {K} texture coordinates out of range")
     if not 8 <= bits <= 24 or orient > 1 or vt_method >= len(METHODS) or flags & ~7:
         raise FormatError("connectivity block: uv bits, a method or the flags are invalid")
-    if parts != 4 + (2 if flags & 1 else 0) + (flags & 4) // 4 + (flags & 2) // 2 or (K > 0) != bool(flags & 1):
+    if parts != 2 + (2 if flags & 1 else 0) + (flags & 4) // 4 + (flags & 2) // 2 or (K > 0) != bool(flags & 1):
         raise FormatError(f"connectivity block: {parts} streams do not match its flags")
     pos = FIXED.size + parts * PART.size
     if len(data) < pos:
@@ -275,17 +276,17 @@ def unpack(data: bytes, vertices: int, size: int) -> Connectivity:
                           f"(3 .. {MAX_VERTICES}, each in some face)")  # fmt: skip
     q = places(streams[0], vertices, bits)
     scale = (1 << bits) - 1
-    faces = face_walk.decode(streams[1:4], q, F, 1 if orient else -1)
+    faces = face_walk.decode(streams[1], q, F, 1 if orient else -1)
     conn = Connectivity(faces, q / scale, bits)
     if flags & 1:
-        ct = unpack_indices(inflate(streams[4], 12 * F, "vt indices"), 3 * F, METHODS[vt_method], K, "vt index")
-        tc = np.frombuffer(inflate(streams[5], 8 * K, "vt"), np.uint8).reshape(4, 2 * K).T.copy()
+        ct = unpack_indices(inflate(streams[2], 12 * F, "vt indices"), 3 * F, METHODS[vt_method], K, "vt index")
+        tc = np.frombuffer(inflate(streams[3], 8 * K, "vt"), np.uint8).reshape(4, 2 * K).T.copy()
         tc = tc.view("<f4").reshape(K, 2)
         if not np.all(np.isfinite(tc)):
             raise FormatError("connectivity block: a texture coordinate is not finite")
         conn.texcoords, conn.corner_texcoords = tc.astype(np.float32), ct.reshape(F, 3)
     if flags & 4:
-        d = unpack_indices(inflate(streams[6 if flags & 1 else 4], 4 * vertices, "twins"), vertices, "plain",
+        d = unpack_indices(inflate(streams[4 if flags & 1 else 2], 4 * vertices, "twins"), vertices, "plain",
                             vertices, "twin")  # fmt: skip
         twins = np.arange(vertices) - d
         if twins.min() < 0 or np.any(twins[twins] != twins):

@@ -3,11 +3,10 @@
     python tests/bench/connectivity.py [--clips A.gvs,B.gvs] [--repeat 5] [--cache DIR]
 
 Per clip: each stream's bytes and bits per face; the median seconds of the faces' decode
-from the same streams by ``face_walk.decode`` (the walk in C, near candidates searched once
-per first corner) and by ``face_walk.decode_reference`` (the Python walk after a search per
-face, which is how the faces were decoded before the C walk), their ratio and that both
-give the same faces; the median seconds of the whole ``connectivity.unpack`` and of
-``connectivity.pack``, and that packing gives the block's own bytes back.
+from the same stream by ``face_walk.decode`` (the walk in C) and the seconds of one decode by
+``face_walk.decode_reference`` (the Python walk), their ratio and that both give the same
+faces; the median seconds of the whole ``connectivity.unpack`` and of ``connectivity.pack``,
+and that packing gives the block's own bytes back.
 
 Default clip: elephant-gallop encoded by ``geovideo encode --size 512`` (cached in --cache).
 """
@@ -15,6 +14,7 @@ Default clip: elephant-gallop encoded by ``geovideo encode --size 512`` (cached 
 from __future__ import annotations
 
 import argparse
+import time
 from pathlib import Path
 
 import common  # tests/bench/common.py, beside this script
@@ -23,7 +23,7 @@ import numpy as np
 from geovideo.codec import GvsFile
 from geovideo.codec.source import connectivity, face_walk
 
-STREAMS = ("uv", "face counts", "face ranks", "face escapes", "vt indices", "vt", "twins", "charts")
+STREAMS = ("uv", "faces", "vt indices", "vt", "twins", "charts")
 
 
 def measure(path: Path, repeat: int) -> dict | None:
@@ -42,11 +42,13 @@ def measure(path: Path, repeat: int) -> dict | None:
     for name, s in zip(names, streams):
         print(f"  {name:13s} {len(s):8d} bytes  {8 * len(s) / F:5.2f} bits per face")
     q = connectivity.places(streams[0], h.vertices, fixed[2])
-    faces_args = (streams[1:4], q, F, 1 if fixed[3] else -1)
+    faces_args = (streams[1], q, F, 1 if fixed[3] else -1)
     faces = face_walk.decode(*faces_args)
     faces_s = common.median_s(lambda: face_walk.decode(*faces_args), repeat)
-    reference_s = common.median_s(lambda: face_walk.decode_reference(*faces_args), max(1, repeat // 2))
-    same_faces = bool(np.array_equal(face_walk.decode_reference(*faces_args), faces))
+    t0 = time.perf_counter()
+    reference = face_walk.decode_reference(*faces_args)  # once: a Python walk is slow
+    reference_s = time.perf_counter() - t0
+    same_faces = bool(np.array_equal(reference, faces))
     conn = connectivity.unpack(block, h.vertices, h.height)
     unpack_s = common.median_s(lambda: connectivity.unpack(block, h.vertices, h.height), repeat)
     pack_s = common.median_s(lambda: connectivity.pack(conn), repeat)
