@@ -16,6 +16,17 @@ def _mesh(kind: str):
     """(q, canonical faces, sign) of a small mesh: a sphere-like creature at random places (the
     walk must not care), a grid whose places are coarse enough to tie, or a few loose parts with
     a non-manifold edge, a duplicated face and a face turned the other way."""
+    if kind == "fan":  # a vertex of 150 faces: more neighbours than the front scan looks at
+        n = 150
+        ang = 2 * np.pi * np.arange(n) / n
+        rim = np.stack([512 + 400 * np.cos(ang), 512 + 400 * np.sin(ang)], 1)
+        q = np.rint(np.concatenate([[[512, 512]], rim, 0.5 * rim + 256])).astype(np.int64)
+        i = np.arange(n)
+        inner = np.stack([np.zeros(n, int), 1 + i, 1 + (i + 1) % n], 1)  # the fan around vertex 0
+        outer = np.stack([1 + i, 1 + n + i, 1 + (i + 1) % n], 1)  # faces on its rim's other side
+        faces = np.concatenate([inner, outer])
+        faces, _ = connectivity.canonical(faces)
+        return q, faces, connectivity.orientation(q, faces)
     if kind == "creature":
         v, f = synthetic.creature(2, 2)
         seq = mesh.Sequence(v, f)
@@ -29,6 +40,8 @@ def _mesh(kind: str):
         faces = np.concatenate([np.stack([a, b, d], 1), np.stack([a, d, c], 1)])
         yy, xx = np.divmod(np.arange(n * n), n)
         q = np.stack([xx // 2, yy // 2], 1)  # four vertices to a place: ties and escapes
+        if kind == "stacked":  # every vertex at one place: the search must stay bounded all the same
+            q = np.full((n * n, 2), 7)
         if kind == "odd":
             q = np.stack([xx * 3, yy * 3], 1)
             extra = [[0, 1, 80], [0, 1, 79], faces[5], faces[7][::-1], [40, 70, 75]]  # fan, twin, flipped, far
@@ -37,7 +50,7 @@ def _mesh(kind: str):
     return q.astype(np.int64), faces, connectivity.orientation(q, faces)
 
 
-@pytest.mark.parametrize("kind", ["creature", "ties", "odd"])
+@pytest.mark.parametrize("kind", ["creature", "ties", "odd", "fan", "stacked"])
 def test_the_c_walk_encodes_and_decodes_as_the_reference(kind):
     q, faces, sign = _mesh(kind)
     code = face_walk._walk(q, sign, len(faces), faces=faces)
@@ -62,7 +75,7 @@ def test_the_walk_codes_a_regular_mesh_in_few_bits():
 @settings(max_examples=80, deadline=None)
 @given(data=st.data())
 def test_any_bytes_give_the_references_faces_or_its_error(data):
-    q, faces, sign = _mesh(data.draw(st.sampled_from(["creature", "ties", "odd"])))
+    q, faces, sign = _mesh(data.draw(st.sampled_from(["creature", "ties", "odd", "fan"])))
     code = bytearray(face_walk._walk(q, sign, len(faces), faces=faces))
     for _ in range(data.draw(st.integers(1, 6))):
         code[data.draw(st.integers(0, len(code) - 1))] = data.draw(st.integers(0, 255))

@@ -1,7 +1,8 @@
 // The faces stream of the connectivity block (face_walk.h; face_walk.py's _walk is the reference,
-// FORMAT.md "faces" the specification). The faces so far are kept per vertex as a list of
-// neighbours, each with the directions of the edges seen between the two; the vertices nearest a
-// point are found in a grid of square cells over the places.
+// FORMAT.md "faces" the specification). The directed edges seen are kept in a hash set, each
+// vertex's neighbours in the order they were met; the vertices nearest a point are found in a
+// quadtree over the places (the vertices in Morton order). A gate looks at GV_FW_FRONT_SCAN
+// neighbours at most, and the search at GV_FW_NEAR vertices of any one place.
 #include "face_walk.h"
 
 #include <stdlib.h>
@@ -9,18 +10,10 @@
 
 #include "rangecoder.h"
 
-#define OUT 1 // u -> v seen
-#define IN  2 // v -> u seen
-
 enum { G_SEED, G_CORNER, G_ESCAPE, G_KINDS }; // what a gamma-coded number is (its own models)
 
 typedef struct {
-    int64_t v;
-    int flags;
-} nb_t;
-
-typedef struct {
-    nb_t *nb;
+    int64_t *v;
     int64_t n, cap;
 } adj_t;
 
@@ -32,52 +25,57 @@ typedef struct {
     int64_t V;
     const int64_t *q;
     int sign;
+    uint64_t *edges; // hash set of the directed edges seen: u << 25 | v, plus 1 (0 is empty)
+    uint64_t mask;
     adj_t *adj;
     uint8_t *visited;
+    int64_t *stamp, gate;       // a candidate is listed once per gate: stamp[v] == gate
     int64_t *gates, head, tail; // FIFO of (x, y, w): an edge x -> y of a face whose third corner is w
-    int shift;                  // cells are 2^shift wide
-    int64_t cells;              // per side
-    int64_t *start, *items;     // vertices of cell k: items[start[k] .. start[k + 1] - 1], by index
+    int levels;                 // the places lie in the square of side 2^levels at (0, 0)
+    uint64_t *codes;            // the vertices' Morton codes, sorted
+    int64_t *items;             // the vertices in that order (ties by index)
     cand_t near[GV_FW_NEAR];
     int64_t nnear;
-    cand_t *cand;
-    int64_t ncand, cap;
+    cand_t cand[2 * GV_FW_FRONT_SCAN + GV_FW_NEAR];
+    int64_t ncand;
     gv_prob across[2];
     gv_prob gamma[G_KINDS][GV_FW_GAMMA + 1];
     uint32_t rank_storage[3][GV_FW_RANKS + 2];
     gv_symmodel rank[3];
 } walk_t;
 
-static int flags_of(const walk_t *w, int64_t u, int64_t x) {
-    const adj_t *l = &w->adj[u];
-    for (int64_t i = 0; i < l->n; i++)
-        if (l->nb[i].v == x) return l->nb[i].flags;
-    return 0;
+static uint64_t *slot(const walk_t *w, int64_t u, int64_t v) {
+    const uint64_t key = ((uint64_t)u << 25 | (uint64_t)v) + 1;
+    uint64_t i = (key * 0x9E3779B97F4A7C15ull) >> 20 & w->mask;
+    while (w->edges[i] && w->edges[i] != key) i = (i + 1) & w->mask;
+    return &w->edges[i];
 }
 
-static int set_flag(walk_t *w, int64_t u, int64_t x, int flag) {
+static int seen(const walk_t *w, int64_t u, int64_t v) { return *slot(w, u, v) != 0; }
+
+static int meet(walk_t *w, int64_t u, int64_t v) {
     adj_t *l = &w->adj[u];
-    for (int64_t i = 0; i < l->n; i++)
-        if (l->nb[i].v == x) {
-            l->nb[i].flags |= flag;
-            return 0;
-        }
     if (l->n == l->cap) {
         int64_t cap = l->cap ? 2 * l->cap : 8;
-        nb_t *nb = realloc(l->nb, (size_t)cap * sizeof(nb_t));
+        int64_t *nb = realloc(l->v, (size_t)cap * sizeof(int64_t));
         if (!nb) return -1;
-        l->nb = nb, l->cap = cap;
+        l->v = nb, l->cap = cap;
     }
-    l->nb[l->n++] = (nb_t){x, flag};
+    l->v[l->n++] = v;
     return 0;
 }
 
-// The face a -> b -> c: its edges seen, its corners visited, its other two edges queued as gates
-// (all three for a seed).
+// The face a -> b -> c: its edges seen (an edge's ends met, in order, if neither direction was
+// seen), its corners visited, its other two edges queued as gates (all three for a seed).
 static int add_face(walk_t *w, int64_t a, int64_t b, int64_t c, int seed) {
     const int64_t e[3][2] = {{a, b}, {b, c}, {c, a}};
-    for (int k = 0; k < 3; k++)
-        if (set_flag(w, e[k][0], e[k][1], OUT) || set_flag(w, e[k][1], e[k][0], IN)) return -1;
+    for (int k = 0; k < 3; k++) {
+        const int64_t u = e[k][0], v = e[k][1];
+        uint64_t *s = slot(w, u, v);
+        if (*s) continue;
+        if (!seen(w, v, u) && (meet(w, u, v) || meet(w, v, u))) return -1;
+        *s = ((uint64_t)u << 25 | (uint64_t)v) + 1;
+    }
     w->visited[a] = w->visited[b] = w->visited[c] = 1;
     int64_t *g = w->gates + 3 * w->tail;
     if (seed) *g++ = a, *g++ = b, *g++ = c, w->tail++;
@@ -94,119 +92,163 @@ static int by_key(const void *pa, const void *pb) {
     return (a->v > b->v) - (a->v < b->v);
 }
 
-static int64_t cell_of(const walk_t *w, int64_t x) {
-    const int64_t c = x < 0 ? 0 : x >> w->shift;
-    return c < w->cells ? c : w->cells - 1;
+static uint64_t spread(uint64_t v) { // the bits of v (below 2^24) to the even places
+    v = (v | v << 16) & 0x0000FFFF0000FFFFull;
+    v = (v | v << 8) & 0x00FF00FF00FF00FFull;
+    v = (v | v << 4) & 0x0F0F0F0F0F0F0F0Full;
+    v = (v | v << 2) & 0x3333333333333333ull;
+    return (v | v << 1) & 0x5555555555555555ull;
 }
 
-static int grid(walk_t *w) {
-    int64_t top = 1;
-    for (int64_t v = 0; v < 2 * w->V; v++) top = w->q[v] > top ? w->q[v] : top;
-    w->shift = 0; // about two vertices per cell
-    while (w->shift < 40 && ((top >> w->shift) + 1) * ((top >> w->shift) + 1) > w->V / 2 + 1) w->shift++;
-    w->cells = (top >> w->shift) + 1;
-    const int64_t n = w->cells * w->cells;
-    w->start = calloc((size_t)(n + 1), sizeof(int64_t));
-    w->items = malloc((size_t)w->V * sizeof(int64_t));
-    if (!w->start || !w->items) return -1;
-    for (int64_t v = 0; v < w->V; v++)
-        w->start[cell_of(w, w->q[2 * v + 1]) * w->cells + cell_of(w, w->q[2 * v]) + 1]++;
-    for (int64_t k = 0; k < n; k++) w->start[k + 1] += w->start[k];
-    for (int64_t v = 0; v < w->V; v++) { // by index within a cell: start[k] counts up to start[k + 1]
-        const int64_t k = cell_of(w, w->q[2 * v + 1]) * w->cells + cell_of(w, w->q[2 * v]);
-        w->items[w->start[k]++] = v;
+static uint64_t morton(int64_t x, int64_t y) { return spread((uint64_t)x) | spread((uint64_t)y) << 1; }
+
+static int by_code(const void *pa, const void *pb) { // (code, vertex) pairs
+    const uint64_t *a = pa, *b = pb;
+    if (a[0] != b[0]) return a[0] < b[0] ? -1 : 1;
+    return (a[1] > b[1]) - (a[1] < b[1]);
+}
+
+// The vertices sorted by (Morton code of their place, index): every square of the quadtree over
+// the 2^24 x 2^24 grid is a run of them.
+static int index_places(walk_t *w) {
+    uint64_t *pairs = malloc((size_t)(w->V > 0 ? w->V : 1) * 2 * sizeof(uint64_t));
+    w->codes = malloc((size_t)(w->V > 0 ? w->V : 1) * sizeof(uint64_t));
+    w->items = malloc((size_t)(w->V > 0 ? w->V : 1) * sizeof(int64_t));
+    if (!pairs || !w->codes || !w->items) {
+        free(pairs);
+        return -1;
     }
-    for (int64_t k = n; k > 0; k--) w->start[k] = w->start[k - 1];
-    w->start[0] = 0;
+    w->levels = 0;
+    for (int64_t v = 0; v < 2 * w->V; v++)
+        while (w->q[v] >> w->levels) w->levels++;
+    for (int64_t v = 0; v < w->V; v++)
+        pairs[2 * v] = morton(w->q[2 * v], w->q[2 * v + 1]), pairs[2 * v + 1] = (uint64_t)v;
+    qsort(pairs, (size_t)w->V, 2 * sizeof(uint64_t), by_code);
+    for (int64_t i = 0; i < w->V; i++) w->codes[i] = pairs[2 * i], w->items[i] = (int64_t)pairs[2 * i + 1];
+    free(pairs);
     return 0;
+}
+
+static int64_t first_at(const walk_t *w, int64_t lo, int64_t hi,
+                        uint64_t code) { // first i in lo..hi with codes[i] >= code
+    while (lo < hi) {
+        const int64_t mid = lo + (hi - lo) / 2;
+        if (w->codes[mid] < code)
+            lo = mid + 1;
+        else
+            hi = mid;
+    }
+    return lo;
+}
+
+static int64_t box_d2(int64_t px, int64_t py, int64_t x0, int64_t y0, int64_t size) {
+    const int64_t dx = px < x0 ? x0 - px : px > x0 + size - 1 ? px - (x0 + size - 1) : 0;
+    const int64_t dy = py < y0 ? y0 - py : py > y0 + size - 1 ? py - (y0 + size - 1) : 0;
+    return dx * dx + dy * dy;
+}
+
+static void insert(walk_t *w, int64_t d, int64_t v) {
+    const cand_t c = {d, 0, v};
+    if (w->nnear == GV_FW_NEAR && by_key(&c, &w->near[GV_FW_NEAR - 1]) >= 0) return;
+    int64_t at = w->nnear < GV_FW_NEAR ? w->nnear++ : GV_FW_NEAR - 1; // into the sorted list
+    while (at > 0 && by_key(&c, &w->near[at - 1]) < 0) w->near[at] = w->near[at - 1], at--;
+    w->near[at] = c;
+}
+
+// The square of side 2^level at (x0, y0), whose vertices are items[lo .. hi - 1]: skipped if it
+// cannot hold a vertex nearer than the GV_FW_NEAR-th so far, else its children nearest first.
+// A square of one place holds its vertices by index: only its first GV_FW_NEAR can count.
+static void visit(walk_t *w, int64_t px, int64_t py, int64_t x0, int64_t y0, int level, int64_t lo,
+                  int64_t hi, uint64_t base) {
+    if (lo >= hi) return;
+    const int64_t size = (int64_t)1 << level;
+    if (w->nnear == GV_FW_NEAR && box_d2(px, py, x0, y0, size) > w->near[GV_FW_NEAR - 1].k0) return;
+    if (level == 0 || hi - lo <= GV_FW_LEAF) {
+        for (int64_t i = lo; i < hi && (level > 0 || i < lo + GV_FW_NEAR); i++) {
+            const int64_t v = w->items[i], dx = w->q[2 * v] - px, dy = w->q[2 * v + 1] - py;
+            insert(w, dx * dx + dy * dy, v);
+        }
+        return;
+    }
+    const int64_t half = size / 2;
+    const uint64_t quarter = (uint64_t)1 << (2 * (level - 1));
+    int64_t cut[5] = {lo, 0, 0, 0, hi}, d[4];
+    for (int k = 1; k < 4; k++) cut[k] = first_at(w, cut[k - 1], hi, base + (uint64_t)k * quarter);
+    int order[4] = {0, 1, 2, 3};
+    for (int k = 0; k < 4; k++) d[k] = box_d2(px, py, x0 + (k & 1) * half, y0 + (k >> 1) * half, half);
+    for (int i = 1; i < 4; i++) // nearest child first (ties in Morton order)
+        for (int j = i; j > 0 && d[order[j]] < d[order[j - 1]]; j--) {
+            const int t = order[j];
+            order[j] = order[j - 1], order[j - 1] = t;
+        }
+    for (int i = 0; i < 4; i++) {
+        const int k = order[i];
+        visit(w, px, py, x0 + (k & 1) * half, y0 + (k >> 1) * half, level - 1, cut[k], cut[k + 1],
+              base + (uint64_t)k * quarter);
+    }
 }
 
 // The GV_FW_NEAR vertices nearest (px, py) by (squared distance, index), into w->near.
 static void nearest(walk_t *w, int64_t px, int64_t py) {
-    const int64_t cx = cell_of(w, px), cy = cell_of(w, py), side = (int64_t)1 << w->shift;
-    const int64_t want = w->V < GV_FW_NEAR ? w->V : GV_FW_NEAR;
     w->nnear = 0;
-    for (int64_t r = 0;; r++) {
-        // every cell of ring r+1 is at least r cells away from (px, py) on some axis
-        if (w->nnear == want && r > 0 && (r - 1) * side * (r - 1) * side > w->near[want - 1].k0) break;
-        if (cx - r < 0 && cy - r < 0 && cx + r >= w->cells && cy + r >= w->cells) break;
-        for (int64_t j = cy - r; j <= cy + r; j++) {
-            if (j < 0 || j >= w->cells) continue;
-            const int64_t step = (j == cy - r || j == cy + r) ? 1 : 2 * r;
-            for (int64_t i = cx - r; i <= cx + r; i += step ? step : 1) {
-                if (i < 0 || i >= w->cells) continue;
-                const int64_t k = j * w->cells + i;
-                for (int64_t t = w->start[k]; t < w->start[k + 1]; t++) {
-                    const int64_t v = w->items[t], dx = w->q[2 * v] - px, dy = w->q[2 * v + 1] - py;
-                    const cand_t c = {dx * dx + dy * dy, 0, v};
-                    if (w->nnear == want && by_key(&c, &w->near[want - 1]) >= 0) continue;
-                    int64_t at = w->nnear < want ? w->nnear++ : want - 1; // insertion into the sorted list
-                    while (at > 0 && by_key(&c, &w->near[at - 1]) < 0) w->near[at] = w->near[at - 1], at--;
-                    w->near[at] = c;
-                }
-                if (r == 0) break;
-            }
-        }
-    }
+    visit(w, px, py, 0, 0, w->levels, 0, w->V, 0);
 }
 
-static int push(walk_t *w, int64_t k0, int64_t k1, int64_t v) {
-    for (int64_t i = 0; i < w->ncand; i++)
-        if (w->cand[i].v == v) return 0;
-    if (w->ncand == w->cap) {
-        int64_t cap = w->cap ? 2 * w->cap : 64;
-        cand_t *c = realloc(w->cand, (size_t)cap * sizeof(cand_t));
-        if (!c) return -1;
-        w->cand = c, w->cap = cap;
-    }
+static void push(walk_t *w, int64_t k0, int64_t k1, int64_t v) {
+    if (w->stamp[v] == w->gate) return;
+    w->stamp[v] = w->gate;
     w->cand[w->ncand++] = (cand_t){k0, k1, v};
-    return 0;
 }
 
 // The candidates for the corner c of the face y -> x -> c across the gate x -> y (whose face has
-// the third corner wv), ranked, in w->cand; returns the context (front vertices, at most 2) or -1.
+// the third corner wv), ranked, in w->cand; returns the context (front vertices, at most 2).
 static int candidates(walk_t *w, int64_t x, int64_t y, int64_t wv) {
     const int64_t *q = w->q;
     const int64_t px = q[2 * x] + q[2 * y] - q[2 * wv], py = q[2 * x + 1] + q[2 * y + 1] - q[2 * wv + 1];
     w->ncand = 0;
-    int front = 0;
-    // the front: c -> x seen but not x -> c, or y -> c seen but not c -> y
+    w->gate++;
+    w->stamp[x] = w->stamp[y] = w->gate;
+    // the front, among the first neighbours met: t -> x seen but not x -> t, or y -> t but not t -> y
     for (int side = 0; side < 2; side++) {
         const adj_t *l = &w->adj[side ? y : x];
-        const int want = side ? OUT : IN;
-        for (int64_t i = 0; i < l->n; i++) {
-            const int64_t t = l->nb[i].v;
-            if (l->nb[i].flags != want || t == x || t == y) continue;
-            const int64_t dx = q[2 * t] - px, dy = q[2 * t + 1] - py, before = w->ncand;
-            if (push(w, 0, dx * dx + dy * dy, t)) return -1;
-            front += w->ncand > before;
+        for (int64_t i = 0; i < l->n && i < GV_FW_FRONT_SCAN; i++) {
+            const int64_t t = l->v[i];
+            if (side ? !seen(w, y, t) || seen(w, t, y) : !seen(w, t, x) || seen(w, x, t)) continue;
+            const int64_t dx = q[2 * t] - px, dy = q[2 * t + 1] - py;
+            push(w, 0, dx * dx + dy * dy, t);
         }
     }
+    const int front = w->ncand < 2 ? (int)w->ncand : 2;
     nearest(w, px, py);
     const int64_t ex = q[2 * x] - q[2 * y], ey = q[2 * x + 1] - q[2 * y + 1];
     for (int64_t i = 0; i < w->nnear; i++) {
         const int64_t t = w->near[i].v, d = w->near[i].k0;
-        if (t == x || t == y) continue;
         const int64_t s = ex * (q[2 * t + 1] - q[2 * y + 1]) - ey * (q[2 * t] - q[2 * y]);
-        const int rc = (w->sign > 0 ? s <= 0 : s >= 0) ? push(w, 1, d, t)
-                       : w->visited[t]                 ? push(w, 0, 100 * d, t)
-                                                       : push(w, 0, 11 * d, t);
-        if (rc) return -1;
+        if (w->sign > 0 ? s <= 0 : s >= 0)
+            push(w, 1, d, t);
+        else
+            push(w, 0, (w->visited[t] ? 100 : 11) * d, t);
     }
     qsort(w->cand, (size_t)w->ncand, sizeof(cand_t), by_key);
     if (w->ncand > GV_FW_RANKS) w->ncand = GV_FW_RANKS;
-    return front < 2 ? front : 2;
+    return front;
 }
 
 static int start(walk_t *w, int64_t V, const int64_t *q, int sign, int64_t F) {
     memset(w, 0, sizeof(*w));
     w->V = V, w->q = q, w->sign = sign;
+    if (V > (1 << 24)) return GV_FW_ARGS;
     for (int64_t v = 0; v < 2 * V; v++)
         if (q[v] < 0 || q[v] >= (1 << 24)) return GV_FW_ARGS;
+    uint64_t size = 16;
+    while (size < 6 * (uint64_t)F + 6) size <<= 1; // at most 3 F edges: half full at most
+    w->mask = size - 1;
+    w->edges = calloc((size_t)size, sizeof(uint64_t));
     w->adj = calloc((size_t)(V > 0 ? V : 1), sizeof(adj_t));
     w->visited = calloc((size_t)(V > 0 ? V : 1), 1);
+    w->stamp = calloc((size_t)(V > 0 ? V : 1), sizeof(int64_t));
     w->gates = malloc((size_t)(3 * F + 3) * 3 * sizeof(int64_t)); // a seed queues 3 gates, a face 2
-    if (!w->adj || !w->visited || !w->gates || grid(w)) return GV_FW_NOMEM;
+    if (!w->edges || !w->adj || !w->visited || !w->stamp || !w->gates || index_places(w)) return GV_FW_NOMEM;
     w->across[0] = w->across[1] = GV_PROB_INIT;
     for (int k = 0; k < G_KINDS; k++)
         for (int i = 0; i <= GV_FW_GAMMA; i++) w->gamma[k][i] = GV_PROB_INIT;
@@ -216,8 +258,9 @@ static int start(walk_t *w, int64_t V, const int64_t *q, int sign, int64_t F) {
 
 static void finish(walk_t *w) {
     if (w->adj)
-        for (int64_t v = 0; v < w->V; v++) free(w->adj[v].nb);
-    free(w->adj), free(w->visited), free(w->gates), free(w->start), free(w->items), free(w->cand);
+        for (int64_t v = 0; v < w->V; v++) free(w->adj[v].v);
+    free(w->edges), free(w->adj), free(w->visited), free(w->stamp), free(w->gates), free(w->codes),
+        free(w->items);
 }
 
 // n >= 0 as Elias gamma: the bit length k of n + 1 in unary (adaptive, one model per place), then
@@ -290,7 +333,7 @@ static int encode_walk(walk_t *w, gv_enc *e, int64_t F, const int64_t *faces, co
         if (add_face(w, s[0], s[1], s[2], 1)) return GV_FW_NOMEM;
         while (coded < F && w->head < w->tail) {
             const int64_t *g = w->gates + 3 * w->head++, x = g[0], y = g[1], wv = g[2];
-            if (flags_of(w, y, x) & OUT) continue; // y -> x seen: the face across is known
+            if (seen(w, y, x)) continue; // the face across is known
             for (int more = 0; coded < F; more = 1) {
                 const int64_t f = face_with(he, 3 * F, done, y, x);
                 gv_enc_bit(e, &w->across[more], f >= 0);
@@ -299,7 +342,6 @@ static int encode_walk(walk_t *w, gv_enc *e, int64_t F, const int64_t *faces, co
                                                       : t[1] != x && t[1] != y ? t[1]
                                                                                : t[2];
                 const int ctx = candidates(w, x, y, wv);
-                if (ctx < 0) return GV_FW_NOMEM;
                 int64_t r = 0;
                 while (r < w->ncand && w->cand[r].v != c) r++;
                 gv_enc_symbol(e, &w->rank[ctx], r < w->ncand ? (unsigned)r : GV_FW_RANKS);
@@ -365,11 +407,10 @@ static int decode_walk(walk_t *w, gv_dec *d, int64_t F, int64_t *faces) {
         if (add_face(w, s[0], s[1], s[2], 1)) return GV_FW_NOMEM;
         while (decoded < F && w->head < w->tail) {
             const int64_t *g = w->gates + 3 * w->head++, x = g[0], y = g[1], wv = g[2];
-            if (flags_of(w, y, x) & OUT) continue;
+            if (seen(w, y, x)) continue;
             for (int more = 0; decoded < F; more = 1) {
                 if (!gv_dec_bit(d, &w->across[more])) break;
                 const int ctx = candidates(w, x, y, wv);
-                if (ctx < 0) return GV_FW_NOMEM;
                 const unsigned r = gv_dec_symbol(d, &w->rank[ctx]);
                 int64_t c;
                 if (r < GV_FW_RANKS) {

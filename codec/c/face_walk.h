@@ -8,9 +8,11 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#define GV_FW_NEAR  24 // vertices nearest the predicted corner that are candidates (face_walk.NEAR)
-#define GV_FW_RANKS 31 // ranks 0 .. 30 name a candidate; rank 31 is an escape (face_walk.RANKS)
-#define GV_FW_GAMMA 32 // most bits a gamma-coded number may have (face_walk.GAMMA)
+#define GV_FW_NEAR       24 // vertices nearest the predicted corner that are candidates (face_walk.NEAR)
+#define GV_FW_RANKS      31 // ranks 0 .. 30 name a candidate; rank 31 is an escape (face_walk.RANKS)
+#define GV_FW_GAMMA      32 // most bits a gamma-coded number may have (face_walk.GAMMA)
+#define GV_FW_FRONT_SCAN 64 // a vertex's first neighbours that can be front candidates (face_walk.FRONT_SCAN)
+#define GV_FW_LEAF 16 // a square of the nearest-vertex search with this many vertices or fewer is a leaf
 
 enum {
     GV_FW_OK = 0,
@@ -24,7 +26,7 @@ enum {
 };
 
 // The walk over the F faces of a mesh of V vertices at integer places q (V x 2, each coordinate in
-// 0 .. 2^24 - 1), most faces on the side `sign` (+1 or -1) of their first edge in the square.
+// 0 .. 2^24 - 1, V <= 2^24), most faces on the side `sign` (+1 or -1) of their first edge in the square.
 // Encoding: faces (F x 3) in canonical order (each face's smallest corner first, sorted), out a
 // buffer *out of *len bytes that the caller frees. Decoding: the stream in, the faces (F x 3) out,
 // in the order the walk meets them.

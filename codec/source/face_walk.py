@@ -21,6 +21,7 @@ from geovideo.codec.speck import reference as rc
 NEAR = 24  # vertices nearest the predicted corner that are candidates
 RANKS = 31  # ranks 0 .. RANKS - 1 name a candidate, RANKS is an escape
 GAMMA = 32  # most bits a gamma-coded number may have
+FRONT_SCAN = 64  # a vertex's first neighbours (in the order met) that can be front candidates
 FRONT, NEW, VISITED = 1, 11, 100  # weights of the squared distance to the prediction, by kind of candidate
 SEED, CORNER, ESCAPE = 0, 1, 2  # the gamma codes' models
 
@@ -63,15 +64,18 @@ class _State:
         self.q, self.sign = q, sign
         self.qx, self.qy = q[:, 0].tolist(), q[:, 1].tolist()
         self.seen: set[tuple[int, int]] = set()
-        self.around: dict[int, set[int]] = {}
+        self.around: dict[int, list[int]] = {}  # each vertex's neighbours in the order met
         self.visited = [False] * len(q)
         self.gates: deque = deque()
 
     def add(self, a: int, b: int, c: int, seed: bool) -> None:
         for u, v in ((a, b), (b, c), (c, a)):
+            if (u, v) in self.seen:
+                continue
+            if (v, u) not in self.seen:  # the two meet
+                self.around.setdefault(u, []).append(v)
+                self.around.setdefault(v, []).append(u)
             self.seen.add((u, v))
-            self.around.setdefault(u, set()).add(v)
-            self.around.setdefault(v, set()).add(u)
         self.visited[a] = self.visited[b] = self.visited[c] = True
         if seed:
             self.gates.append((a, b, c))
@@ -83,8 +87,8 @@ class _State:
         qx, qy, seen = self.qx, self.qy, self.seen
         px, py = qx[x] + qx[y] - qx[w], qy[x] + qy[y] - qy[w]
         keyed: dict[int, tuple] = {}
-        front = [t for t in self.around.get(x, ()) if (t, x) in seen and (x, t) not in seen]
-        front += [t for t in self.around.get(y, ()) if (y, t) in seen and (t, y) not in seen]
+        front = [t for t in self.around.get(x, [])[:FRONT_SCAN] if (t, x) in seen and (x, t) not in seen]
+        front += [t for t in self.around.get(y, [])[:FRONT_SCAN] if (y, t) in seen and (t, y) not in seen]
         for t in front:
             if t not in (x, y):
                 keyed[t] = (0, FRONT * ((qx[t] - px) ** 2 + (qy[t] - py) ** 2), t)
