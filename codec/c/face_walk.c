@@ -12,8 +12,8 @@
 
 enum { G_SEED, G_CORNER, G_ESCAPE, G_KINDS }; // what a gamma-coded number is (its own models)
 
-typedef struct {
-    int64_t *v;
+typedef struct { // vertex indices are below 2^24: int32 halves the lists
+    int32_t *v;
     int64_t n, cap;
 } adj_t;
 
@@ -29,11 +29,12 @@ typedef struct {
     uint64_t mask;
     adj_t *adj;
     uint8_t *visited;
-    int64_t *stamp, gate;       // a candidate is listed once per gate: stamp[v] == gate
-    int64_t *gates, head, tail; // FIFO of (x, y, w): an edge x -> y of a face whose third corner is w
-    int levels;                 // the places lie in the square of side 2^levels at (0, 0)
-    uint64_t *codes;            // the vertices' Morton codes, sorted
-    int64_t *items;             // the vertices in that order (ties by index)
+    int64_t *stamp, gate; // a candidate is listed once per gate: stamp[v] == gate
+    int32_t *gates;       // FIFO of (x, y, w): an edge x -> y of a face whose third corner is w
+    int64_t head, tail;
+    int levels;      // the places lie in the square of side 2^levels at (0, 0)
+    uint64_t *codes; // the vertices' Morton codes, sorted
+    int64_t *items;  // the vertices in that order (ties by index)
     cand_t near[GV_FW_NEAR];
     int64_t nnear;
     cand_t cand[2 * GV_FW_FRONT_SCAN + GV_FW_NEAR];
@@ -57,11 +58,11 @@ static int meet(walk_t *w, int64_t u, int64_t v) {
     adj_t *l = &w->adj[u];
     if (l->n == l->cap) {
         int64_t cap = l->cap ? 2 * l->cap : 8;
-        int64_t *nb = realloc(l->v, (size_t)cap * sizeof(int64_t));
+        int32_t *nb = realloc(l->v, (size_t)cap * sizeof(int32_t));
         if (!nb) return -1;
         l->v = nb, l->cap = cap;
     }
-    l->v[l->n++] = v;
+    l->v[l->n++] = (int32_t)v;
     return 0;
 }
 
@@ -77,10 +78,11 @@ static int add_face(walk_t *w, int64_t a, int64_t b, int64_t c, int seed) {
         *s = ((uint64_t)u << 25 | (uint64_t)v) + 1;
     }
     w->visited[a] = w->visited[b] = w->visited[c] = 1;
-    int64_t *g = w->gates + 3 * w->tail;
-    if (seed) *g++ = a, *g++ = b, *g++ = c, w->tail++;
-    *g++ = b, *g++ = c, *g++ = a;
-    *g++ = c, *g++ = a, *g++ = b;
+    const int32_t ia = (int32_t)a, ib = (int32_t)b, ic = (int32_t)c; // below 2^24 (start)
+    int32_t *g = w->gates + 3 * w->tail;
+    if (seed) *g++ = ia, *g++ = ib, *g++ = ic, w->tail++;
+    *g++ = ib, *g++ = ic, *g++ = ia;
+    *g++ = ic, *g++ = ia, *g++ = ib;
     w->tail += 2;
     return 0;
 }
@@ -247,7 +249,7 @@ static int start(walk_t *w, int64_t V, const int64_t *q, int sign, int64_t F) {
     w->adj = calloc((size_t)(V > 0 ? V : 1), sizeof(adj_t));
     w->visited = calloc((size_t)(V > 0 ? V : 1), 1);
     w->stamp = calloc((size_t)(V > 0 ? V : 1), sizeof(int64_t));
-    w->gates = malloc((size_t)(3 * F + 3) * 3 * sizeof(int64_t)); // a seed queues 3 gates, a face 2
+    w->gates = malloc((size_t)(3 * F + 3) * 3 * sizeof(int32_t)); // a seed queues 3 gates, a face 2
     if (!w->edges || !w->adj || !w->visited || !w->stamp || !w->gates || index_places(w)) return GV_FW_NOMEM;
     w->across[0] = w->across[1] = GV_PROB_INIT;
     for (int k = 0; k < G_KINDS; k++)
@@ -332,7 +334,8 @@ static int encode_walk(walk_t *w, gv_enc *e, int64_t F, const int64_t *faces, co
         prev = s[0], done[seed] = 1, coded++;
         if (add_face(w, s[0], s[1], s[2], 1)) return GV_FW_NOMEM;
         while (coded < F && w->head < w->tail) {
-            const int64_t *g = w->gates + 3 * w->head++, x = g[0], y = g[1], wv = g[2];
+            const int32_t *g = w->gates + 3 * w->head++;
+            const int64_t x = g[0], y = g[1], wv = g[2];
             if (seen(w, y, x)) continue; // the face across is known
             for (int more = 0; coded < F; more = 1) {
                 const int64_t f = face_with(he, 3 * F, done, y, x);
@@ -406,7 +409,8 @@ static int decode_walk(walk_t *w, gv_dec *d, int64_t F, int64_t *faces) {
         s[0] = a, s[1] = a + 1 + (int64_t)n[1], s[2] = a + 1 + (int64_t)n[2], prev = a;
         if (add_face(w, s[0], s[1], s[2], 1)) return GV_FW_NOMEM;
         while (decoded < F && w->head < w->tail) {
-            const int64_t *g = w->gates + 3 * w->head++, x = g[0], y = g[1], wv = g[2];
+            const int32_t *g = w->gates + 3 * w->head++;
+            const int64_t x = g[0], y = g[1], wv = g[2];
             if (seen(w, y, x)) continue;
             for (int more = 0; decoded < F; more = 1) {
                 if (!gv_dec_bit(d, &w->across[more])) break;
