@@ -61,7 +61,7 @@ def test_the_c_walk_encodes_and_decodes_as_the_reference(kind):
 
 def test_the_walk_codes_a_regular_mesh_in_few_bits():
     """On a regular grid nearly every corner is rank 0: under a bit a face once the models have
-    learnt (the old walk took 6 bits a face on the clips of tests/bench/connectivity.py)."""
+    learnt."""
     n = 48
     idx = np.arange(n * n).reshape(n, n)
     a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()

@@ -2,8 +2,8 @@
 seed face, each edge whose other side is not yet known asks whether a face lies across it, and
 that face's third corner is ranked among the vertices a decoder can tell are likely: those that
 would close the front of the faces so far, then those nearest the corner predicted by the
-parallelogram rule in the parameter square. Most ranks are 0 or 1; an adaptive range coder
-(the SPECK coder's) turns them into about 3 to 6 bits per vertex.
+parallelogram rule in the parameter square. Most ranks are 0 or 1, and an adaptive range
+coder (the SPECK coder's) codes them.
 
 The walk runs in C (c/face_walk.c); ``_walk`` here is its reference, with the same coder in
 Python (``speck.reference``), which the tests compare it with."""
