@@ -20,8 +20,8 @@ static int sizes(const Py_buffer *q, int sign, int64_t *V) {
 static PyObject *fail(int rc) {
     if (rc == GV_FW_NOMEM) return PyErr_NoMemory();
     PyErr_SetString(PyExc_ValueError,
-                    "a place is off the 24-bit grid, or a face is outside the mesh, has equal "
-                    "corners or is not in canonical order");
+                    "more than 2^24 vertices, a place off the 24-bit grid, or a face outside the "
+                    "mesh, with equal corners or not in canonical order");
     return NULL;
 }
 

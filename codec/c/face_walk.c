@@ -229,7 +229,7 @@ static int candidates(walk_t *w, int64_t x, int64_t y, int64_t wv) {
         if (w->sign > 0 ? s <= 0 : s >= 0)
             push(w, 1, d, t);
         else
-            push(w, 0, (w->visited[t] ? 100 : 11) * d, t);
+            push(w, 0, (w->visited[t] ? GV_FW_VISITED : GV_FW_NEW) * d, t);
     }
     qsort(w->cand, (size_t)w->ncand, sizeof(cand_t), by_key);
     if (w->ncand > GV_FW_RANKS) w->ncand = GV_FW_RANKS;

@@ -12,16 +12,19 @@
 #define GV_FW_RANKS      31 // ranks 0 .. 30 name a candidate; rank 31 is an escape (face_walk.RANKS)
 #define GV_FW_GAMMA      32 // most bits a gamma-coded number may have (face_walk.GAMMA)
 #define GV_FW_FRONT_SCAN 64 // a vertex's first neighbours that can be front candidates (face_walk.FRONT_SCAN)
-#define GV_FW_LEAF 16 // a square of the nearest-vertex search with this many vertices or fewer is a leaf
+#define GV_FW_LEAF    16  // a square of the nearest-vertex search with this many vertices or fewer is a leaf
+#define GV_FW_NEW     11  // the weight of an unvisited candidate's squared distance (face_walk.NEW)
+#define GV_FW_VISITED 100 // and of a visited one's, not on the front (face_walk.VISITED)
 
 enum {
     GV_FW_OK = 0,
-    GV_FW_NOMEM = -1, // an allocation failed
-    GV_FW_ARGS = -2,  // encoding: a face outside 0 .. V - 1, with equal corners, or not in canonical order
-    GV_FW_SHORT = 1,  // decoding: the stream ends before its faces do
-    GV_FW_SEED = 2,   // decoding: a seed face's corners lie outside the mesh or are not distinct
-    GV_FW_RANK = 3,   // decoding: a rank names no candidate
-    GV_FW_ESCAPE = 4, // decoding: an escaped corner lies outside the mesh or on the edge it closes
+    GV_FW_NOMEM = -1,     // an allocation failed
+    GV_FW_ARGS = -2,      // more than 2^24 vertices, a place off the grid, or (encoding) a face outside
+                          // 0 .. V - 1, with equal corners, or not in canonical order
+    GV_FW_SHORT = 1,      // decoding: the stream ends before its faces do
+    GV_FW_SEED = 2,       // decoding: a seed face's corners lie outside the mesh or are not distinct
+    GV_FW_RANK = 3,       // decoding: a rank names no candidate
+    GV_FW_ESCAPE = 4,     // decoding: an escaped corner lies outside the mesh or on the edge it closes
     GV_FW_GAMMA_LONG = 5, // decoding: a number longer than GV_FW_GAMMA bits
 };
 
