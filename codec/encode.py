@@ -20,6 +20,7 @@ import numpy as np
 from geovideo.codec import container, post, speck
 from geovideo.codec.clip import ClipDecoder, default_spatial_levels, gof_plan, synthesis
 from geovideo.codec.container import ClipHeader
+from geovideo.codec.mesh.formats import MAX_COORDINATE
 from geovideo.codec.remesh import charts
 from geovideo.codec.source import connectivity, refine
 from geovideo.codec.source.connectivity import Connectivity
@@ -168,6 +169,9 @@ def write_clip(
             raise ValueError("frames contain NaN or infinite coordinates")
         lo = np.minimum(lo, least.astype(np.float64))
         hi = np.maximum(hi, most.astype(np.float64))
+    reach = float(np.max(np.abs(np.concatenate([lo, hi]))))
+    if reach > MAX_COORDINATE:
+        raise ValueError(f"coordinates reach {reach:.3g}: a clip's must lie within +-{MAX_COORDINATE:g} (rescale it)")
     center = ((lo + hi) / 2).astype(np.float32)
     if side is not None and side.feature_blocks is not None:  # room for the limits, measured below
         side = dataclasses.replace(side, smoothing_limits=[post.ALWAYS] * gof_count)

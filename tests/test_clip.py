@@ -74,6 +74,9 @@ def test_bad_clips_are_refused():
     bad[1, 2, 3, 0] = -np.inf
     with pytest.raises(ValueError, match="infinite"):
         encode_clip(bad)
+    bad[1, 2, 3, 0] = 3e30  # finite in float32, but no step could span it
+    with pytest.raises(ValueError, match=r"coordinates reach 3e\+30: a clip's must lie within"):
+        encode_clip(bad)
     with pytest.raises(container.FormatError, match="GOF size"):
         encode_clip(synthetic.wobbling_sphere(4, 8), gof_size=65)
 

@@ -108,6 +108,12 @@ def test_validation_names_each_problem():
     bad.vertices[1, 5, 2] = np.nan
     with pytest.raises(MeshError, match="frame 2: vertex 6 has a NaN or infinite coordinate"):
         mesh.validate(bad)
+    far = seq_of(v, f)
+    far.vertices[0, 3, 1] = -2e15
+    with pytest.raises(MeshError, match=r"frame 1: vertex 4 lies beyond \+-1e\+15"):
+        mesh.validate(far)
+    with pytest.raises(MeshError, match="every face has zero area in every frame"):
+        mesh.validate(seq_of(v * 0 + 1, f))  # every vertex at one place
     with pytest.raises(MeshError, match="face 1 is degenerate: it repeats a vertex"):
         mesh.validate(seq_of(v, np.vstack([[0, 0, 1], f])))
     flat = seq_of(v, f)

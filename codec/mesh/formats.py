@@ -16,6 +16,9 @@ MAX_POSITIONS = 1 << 30  # frames x vertices of a clip (24 GiB as float64)
 # block, whose streams a decoder inflates to sizes these bound (a few GiB at most).
 MAX_VERTICES = 1 << 24
 MAX_FACES = 1 << 25
+MAX_COORDINATE = 1e15
+"""The largest coordinate a clip may have: its coefficients and steps then stay well within
+the stream's limits and float32's range."""
 
 
 def need(module: str, extra: str):

@@ -5,8 +5,9 @@ out: ``files``); the vertices of a long clip may be read on demand (``frames.Fra
 what runs over every frame here takes them a few frames at a time. ``validate`` checks what
 a geometry video needs and raises ``MeshError`` naming the frame and the problem: an edge-
 and vertex-manifold, consistently oriented surface (of any number of parts, any genus,
-boundaries allowed: they join the cut), finite coordinates, no face that repeats a vertex;
-faces of zero area in some frames only draw a warning.
+boundaries allowed: they join the cut), finite coordinates within ``MAX_COORDINATE``, no face
+that repeats a vertex; faces of zero area in some frames only draw a warning (in every frame,
+an error: there is no surface).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from scipy import sparse
 from scipy.sparse import csgraph
 
 from geovideo.codec.errors import MeshError
-from geovideo.codec.mesh.formats import MAX_FACES, MAX_VERTICES
+from geovideo.codec.mesh.formats import MAX_COORDINATE, MAX_FACES, MAX_VERTICES
 from geovideo.codec.mesh.frames import Frames, chunks
 
 
@@ -165,6 +166,12 @@ def validate(seq: Sequence, warn=None) -> Topology:
         if bad.any():
             t, v = np.argwhere(bad)[0]
             raise MeshError(f"{seq.frame_name(a + t)}: vertex {v + 1} has a NaN or infinite coordinate")
+        far = (np.abs(part) > MAX_COORDINATE).any(axis=2)
+        if far.any():
+            t, v = np.argwhere(far)[0]
+            raise MeshError(
+                f"{seq.frame_name(a + t)}: vertex {v + 1} lies beyond +-{MAX_COORDINATE:g} (rescale the clip)"
+            )
     rep = (
         (seq.faces[:, 0] == seq.faces[:, 1])
         | (seq.faces[:, 1] == seq.faces[:, 2])
@@ -187,6 +194,8 @@ def validate(seq: Sequence, warn=None) -> Topology:
         warn(f"warning: vertices touch in {len(touching)} frame{'s' if len(touching) > 1 else ''} ({when}; "
              f"e.g. vertices {w + 1} and {v + 1} in {seq.frame_name(t)}); they stay apart")  # fmt: skip
     frames, faces = degenerate_faces(seq.vertices, seq.faces)
+    if len(frames) == seq.frames and len(faces) == F and not _has_area(seq.vertices, seq.faces):
+        raise MeshError("every face has zero area in every frame: there is no surface to parametrize")
     if len(faces) and warn is not None:
         names = ", ".join(str(f + 1) for f in faces[:5]) + (" ..." if len(faces) > 5 else "")
         when = ", ".join(seq.frame_name(t) for t in frames[:3]) + (" ..." if len(frames) > 3 else "")
@@ -234,12 +243,25 @@ def degenerate_faces(vertices: np.ndarray | Frames, faces: np.ndarray) -> tuple[
     hit_frames, hit_faces = [], np.zeros(len(faces), bool)
     for first, part in chunks(vertices):
         for t, frame in enumerate(part, first):
-            ext = np.ptp(frame, axis=0).max()
-            zero = face_areas(frame, faces) <= 1e-14 * ext * ext
+            zero = _zero_area(frame, faces)
             if zero.any():
                 hit_frames.append(t)
                 hit_faces |= zero
     return np.array(hit_frames, np.int64), np.flatnonzero(hit_faces)
+
+
+def _has_area(vertices: np.ndarray | Frames, faces: np.ndarray) -> bool:
+    """Whether some face has area (as ``degenerate_faces`` measures it) in some frame."""
+    for _, part in chunks(vertices):
+        if any(not _zero_area(frame, faces).all() for frame in part):
+            return True
+    return False
+
+
+def _zero_area(frame: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """``(F,) bool``: the faces of zero area in ``frame (V, 3)``, relative to its extent."""
+    ext = np.ptp(frame, axis=0).max()
+    return face_areas(frame, faces) <= 1e-14 * ext * ext
 
 
 def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
