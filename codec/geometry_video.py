@@ -30,7 +30,18 @@ from scipy import sparse
 from threadpoolctl import threadpool_limits
 
 from geovideo.codec.errors import FormatError, MeshError
-from geovideo.codec.mesh import FileFrames, Frames, Sequence, chunks, columns, face_areas, topology, twins, validate
+from geovideo.codec.mesh import (
+    FileFrames,
+    Frames,
+    Sequence,
+    chunks,
+    columns,
+    face_areas,
+    loose_places,
+    topology,
+    twins,
+    validate,
+)
 from geovideo.codec.remesh import charts, cut, sampling
 from geovideo.codec.source import connectivity
 from geovideo.codec.source.connectivity import Connectivity
@@ -108,6 +119,10 @@ def _convert(seq: Sequence, size: int, cut_rounds: int, stretch_frames: int, pro
         seq = Sequence(columns(seq.vertices, own), index[rep[seq.faces]], seq.names)
         topo = topology(seq.faces, len(own))
         say(f"welded {V - len(own)} vertices that share their place with another in every frame (texture seams)")
+    used, place = loose_places(np.asarray(seq.vertices[:1], np.float64)[0], seq.faces)
+    if len(used) < seq.vertices.shape[1]:  # vertices in no face: the surface without them; each samples its nearest
+        seq = Sequence(columns(seq.vertices, used), np.searchsorted(used, seq.faces), seq.names)
+        topo = topology(seq.faces, len(used))
     parts = charts.components(seq.faces, seq.vertices.shape[1])
     say(f"validated: {seq.frames} frames, {V} vertices, {len(source.faces)} faces, "
         f"{len(topo.loops)} boundary loops, {len(parts)} part{'s' if len(parts) > 1 else ''}")  # fmt: skip
@@ -136,6 +151,7 @@ def _convert(seq: Sequence, size: int, cut_rounds: int, stretch_frames: int, pro
     times["sample"] = time.perf_counter() - t0
     say(f"{'sampler for' if lazy else 'sampled'} {seq.frames} frames on {size}x{size}: stretch {stretch:.4f}")
     info["times"] = times
+    uv = uv[place]
     if rep is not None:
         uv = uv[index[rep]]
     conn = connectivity.Connectivity(source.faces, uv, bits, source.texcoords, source.corner_texcoords, tiles, rep)

@@ -130,8 +130,9 @@ def test_validation_names_each_problem():
         mesh.validate(seq_of(np.vstack([v, [[5, 5, 5]]]), np.vstack([f, [[f[0, 0], f[0, 1], len(v)]]])))
     with pytest.raises(MeshError, match="inconsistently oriented"):
         mesh.validate(seq_of(v, np.vstack([f[:1, ::-1], f[1:]])))
-    with pytest.raises(MeshError, match="vertex 43 is not in any face"):
-        mesh.validate(seq_of(np.vstack([v, [[9, 9, 9]]]), f))
+    said = []
+    mesh.validate(seq_of(np.vstack([v, [[9, 9, 9]]]), f), warn=said.append)  # a vertex in no face: named, kept
+    assert any("1 vertex is in no face (43)" in s for s in said), said
     with pytest.MonkeyPatch.context() as mp:  # the size limit, without a mesh that large
         mp.setattr("geovideo.codec.mesh.sequence.MAX_VERTICES", len(v) - 1)
         with pytest.raises(MeshError, match=f"{len(v)} vertices and {len(f)} faces: a source mesh has at most"):

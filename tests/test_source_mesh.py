@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from geovideo.codec import FormatError, GvsFile, clip, container, geometry_video, mesh, post
+from geovideo.codec import FormatError, GvsFile, MeshError, clip, container, geometry_video, mesh, post
 from geovideo.codec import encode as encoder
 from geovideo.codec.clip import ClipDecoder
 from geovideo.codec.mesh import synthetic
@@ -101,7 +101,7 @@ def test_corrupt_connectivity_is_a_format_error(creature):
         connectivity.unpack(data, V + 5, 32)  # the header's vertex count disagrees with the block
     F = connectivity.FIXED.unpack_from(data)[0]
     for vertices in (3 * F + 1, 2**32 - 1):  # more than the faces can hold: refused before any inflating
-        with pytest.raises(FormatError, match="each in some face"):
+        with pytest.raises(FormatError, match="at most three per face"):
             connectivity.unpack(data, vertices, 32)
 
 
@@ -598,3 +598,36 @@ def test_the_head_search_finds_the_head_that_trying_every_one_finds(creature, mo
     tried.clear()
     assert _refined(gv) == searched
     assert searches < len(tried)
+
+
+def test_vertices_in_no_face_keep_their_order_and_reach_their_place(creature, tmp_path):
+    """A vertex in no face (an exporter's leftover) samples the geometry video at the nearest
+    vertex that is in one, and the refinement carries it to its own place: the mesh keeps
+    every vertex in order, faces unchanged, the full stream within the precision."""
+    seq, _ = creature
+    v, f = seq.vertices, seq.faces
+    T = len(v)
+    stray = np.stack([v[:, 0] + [0.5, 0, 0], v[:, 5]], axis=1)  # one apart, one on vertex 5 in every frame (a twin)
+    mover = (np.linspace(0, 0.3, T)[:, None] * [[0, 1, 0]] + v[:, 7])[:, None]  # near vertex 7, moving on its own
+    vertices = np.concatenate([stray[:, :1], v, stray[:, 1:], mover], axis=1)  # one loose vertex before the rest
+    faces = f + 1
+    said = []
+    mesh.validate(mesh.Sequence(vertices, faces), warn=said.append)
+    assert any("3 vertices are in no face (1, 644, 645)" in s for s in said), said
+    gv = geometry_video.convert(mesh.Sequence(vertices, faces), 32, cut_rounds=2)
+    conn = gv.connectivity
+    assert np.allclose(conn.uv[644], conn.uv[8])  # the mover samples at its nearest vertex (7, now 8)
+    data = encoder.encode_clip(gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform(),
+                               source=encoder.Source(conn, gv.positions, 14))  # fmt: skip
+    path = tmp_path / "loose.gvs"
+    path.write_bytes(data)
+    g = GvsFile(path)
+    h = g.header
+    assert np.array_equal(h.source.faces, connectivity.canonical(faces)[0])
+    dec = ClipDecoder(h, NumpyTransform())
+    for k in range(h.gof_count):
+        pos, _, _ = dec.decode_source(k, g.payload(k))
+        src = vertices[k * h.gof_size : k * h.gof_size + len(pos)]
+        assert np.linalg.norm(pos - src, axis=-1).max() <= h.diagonal / 2**14
+    with pytest.raises(MeshError, match="1000 vertices for 4 faces: a source mesh has at most three per face"):
+        mesh.validate(mesh.Sequence(np.zeros((1, 1000, 3)) + np.arange(3000.0).reshape(1, 1000, 3), f[:4]))

@@ -21,6 +21,7 @@ from geovideo.codec.mesh.sequence import (
     degenerate_faces,
     face_areas,
     half_edges,
+    loose_places,
     normal_curvature,
     split_quads,
     topology,
@@ -30,6 +31,7 @@ from geovideo.codec.mesh.sequence import (
 
 __all__ = [
     "FileFrames", "Frames", "Sequence", "Topology", "chunks", "coincident", "columns", "degenerate_faces",
-    "face_areas", "half_edges", "load", "mesh_files", "normal_curvature", "open_pc2", "read_obj", "read_pc2",
-    "read_textured_obj", "split_quads", "topology", "twins", "validate", "write_obj", "write_pc2", "write_ply",
+    "face_areas", "half_edges", "load", "loose_places", "mesh_files", "normal_curvature", "open_pc2", "read_obj",
+    "read_pc2", "read_textured_obj", "split_quads", "topology", "twins", "validate", "write_obj", "write_pc2",
+    "write_ply",
 ]  # fmt: skip

@@ -15,7 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import sparse
+from scipy import sparse, spatial
 from scipy.sparse import csgraph
 
 from geovideo.codec.errors import MeshError
@@ -151,9 +151,9 @@ def _boundary_loops(he: np.ndarray, interior: np.ndarray) -> list[np.ndarray]:
 
 def validate(seq: Sequence, warn=None) -> Topology:
     """Check ``seq`` for a geometry video; return its topology or raise ``MeshError``. Faces
-    of zero area in some frames, and vertices that meet in some frames, are allowed:
-    ``warn(message)`` names them (vertices at one place in every frame are twins, see
-    ``twins``)."""
+    of zero area in some frames, vertices that meet in some frames and vertices in no face
+    are allowed: ``warn(message)`` names them (vertices at one place in every frame are twins,
+    see ``twins``; vertices in no face, ``loose_places``)."""
     V, F = seq.vertices.shape[1], len(seq.faces)
     if seq.vertices.ndim != 3 or seq.vertices.shape[2] != 3:
         raise MeshError(f"vertices must be (T, V, 3), got {seq.vertices.shape}")
@@ -179,9 +179,13 @@ def validate(seq: Sequence, warn=None) -> Topology:
     )
     if rep.any():
         raise MeshError(f"face {np.argmax(rep) + 1} is degenerate: it repeats a vertex")
-    unused = np.setdiff1d(np.arange(V), seq.faces.ravel())
-    if len(unused):
-        raise MeshError(f"vertex {unused[0] + 1} is not in any face ({len(unused)} such vertices)")
+    if V > 3 * F:
+        raise MeshError(f"{V} vertices for {F} faces: a source mesh has at most three per face")
+    loose = np.setdiff1d(np.arange(V), seq.faces.ravel())
+    if len(loose) and warn is not None:
+        names = ", ".join(str(v + 1) for v in loose[:5]) + (" ..." if len(loose) > 5 else "")
+        warn(f"warning: {len(loose)} {'vertices are' if len(loose) > 1 else 'vertex is'} in no face ({names}); "
+             "each decodes at its nearest vertex's place, and the refinement carries it to its own")  # fmt: skip
     apart = int(np.sum(coincident(seq.vertices) == np.arange(V)))  # places that differ in some frame
     touching = [a + k for a, part in chunks(seq.vertices) for k in range(len(part))
                 if len(np.unique(part[k], axis=0)) < apart]  # fmt: skip
@@ -236,6 +240,19 @@ def twins(vertices: np.ndarray | Frames, faces: np.ndarray) -> np.ndarray | None
     except MeshError:
         return None
     return rep
+
+
+def loose_places(first: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The vertices of ``faces`` (sorted) and, for each vertex of ``first (V, 3)`` (a frame),
+    the index among them of the one it samples the geometry video at: itself, or for a
+    vertex in no face the nearest vertex that is in one (in ``first``)."""
+    used = np.unique(faces)
+    place = np.zeros(len(first), np.int64)
+    place[used] = np.arange(len(used))
+    loose = np.setdiff1d(np.arange(len(first)), used)
+    if len(loose):
+        place[loose] = spatial.cKDTree(first[used]).query(first[loose])[1]
+    return used, place
 
 
 def degenerate_faces(vertices: np.ndarray | Frames, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -182,7 +182,7 @@ def pack(conn: Connectivity) -> bytes:
     if faces.min() < 0 or faces.max() >= V:
         raise ValueError("a face refers to a vertex outside the mesh")
     if not 3 <= V <= min(MAX_VERTICES, 3 * len(faces)):
-        raise ValueError(f"{V} vertices for {len(faces)} faces: 3 .. {MAX_VERTICES}, each in some face")
+        raise ValueError(f"{V} vertices for {len(faces)} faces: 3 .. {MAX_VERTICES}, at most three per face")
     scale = (1 << conn.uv_bits) - 1
     q = np.rint(np.clip(conn.uv, 0, 1) * scale).astype(np.int64)  # (V, 2)
     faces, ct = canonical(faces, conn.corner_texcoords)
@@ -270,10 +270,10 @@ def unpack(data: bytes, vertices: int, size: int) -> Connectivity:
     """The connectivity of a mesh of ``vertices`` on a ``size`` x ``size`` grid from its
     block; ``FormatError`` naming the part that is wrong."""
     (F, K, bits, orient, vt_method, flags, parts), streams = _split(data)
-    # before anything is inflated to sizes these give: every vertex is in some face
+    # before anything is inflated to sizes these give: at most three vertices per face
     if not 3 <= vertices <= min(MAX_VERTICES, 3 * F):
         raise FormatError(f"connectivity block: {vertices} source vertices for {F} faces "
-                          f"(3 .. {MAX_VERTICES}, each in some face)")  # fmt: skip
+                          f"(3 .. {MAX_VERTICES}, at most three per face)")  # fmt: skip
     q = places(streams[0], vertices, bits)
     scale = (1 << bits) - 1
     faces = face_walk.decode(streams[1], q, F, 1 if orient else -1)
