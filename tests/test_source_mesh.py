@@ -520,6 +520,13 @@ def test_an_obj_with_vt_round_trips_through_a_decode(tmp_path):
     v, f, (tc, ct) = mesh.read_textured_obj(out)
     assert np.array_equal(f, seq.faces) and np.array_equal(ct, seq.corner_texcoords)
     assert np.array_equal(tc, seq.texcoords)
+    (tmp_path / "repeats.obj").write_text(  # triangles written as quads that repeat a corner, as some exporters do
+        "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nvt 1 1\n"
+        "f 1/1 2/2 3/3 3/3\nf 2/2 2/2 4/4 3/3\nf 1/1 1/1 2/2 2/2\n"
+    )
+    v, f, (tc, ct) = mesh.read_textured_obj(tmp_path / "repeats.obj")
+    assert f.tolist() == [[0, 1, 2], [1, 3, 2], [0, 0, 1], [0, 1, 1]]  # the last has two corners: kept, and refused
+    assert np.array_equal(ct, f)
     (tmp_path / "partial.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 2 3\n")
     assert mesh.load(tmp_path / "partial.obj").texcoords is None  # not every corner has a vt
 

@@ -29,7 +29,8 @@ def _natural_key(path: Path) -> list:
 def read_obj(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """``vertices (V, 3) float64`` and ``faces (F, 3) int64`` of an OBJ file, in file order.
 
-    Polygons are split into triangle fans; texture and normal indices (``f 1/2/3``) and
+    Polygons are split into triangle fans (a corner that repeats the vertex before it left
+    out first, as in a triangle written ``f 1 2 3 3``); texture and normal indices (``f 1/2/3``) and
     negative (relative) indices are understood; every index is range-checked.
     """
     vertices, faces, _ = read_textured_obj(path, texcoords=False)
@@ -109,6 +110,9 @@ def _parse_faces(flines: list[bytes], n: int, path: Path, field: int = 0, where=
                 return None  # some corner has no vt: the mesh is not fully textured
             try:
                 idx = [int(p[field]) for p in parts]
+                if len(parts) > 3:  # a polygon that repeats a corner (a triangle written as "f 1 2 3 3")
+                    parts = _distinct_corners(parts)
+                    idx = [int(p[field]) for p in parts]
             except ValueError:
                 raise MeshError(f"{path}, line {where(k)}: face {k + 1} has {what} that is not an integer") from None
             if len(idx) < 3:
@@ -123,6 +127,14 @@ def _parse_faces(flines: list[bytes], n: int, path: Path, field: int = 0, where=
         k = int(bad[0]) if origin is None else origin[bad[0]]
         raise MeshError(f"{path}, line {where(k)}: face {k + 1} refers to {target} outside 1..{n}")
     return faces
+
+
+def _distinct_corners(parts: list[list[bytes]]) -> list[list[bytes]]:
+    """A polygon's corners without those that repeat the vertex before them (cyclically), so
+    that its fan has no triangle without area; as they were if fewer than three would be left."""
+    v = [int(p[0]) for p in parts]
+    keep = [p for k, p in enumerate(parts) if v[k] != v[k - 1]]
+    return keep if len(keep) >= 3 else parts
 
 
 def open_pc2(path: str | Path, points: int) -> FileFrames:
