@@ -49,9 +49,10 @@ SEARCH_STEP = 3
 """The refinement's candidate heads are first tried every ``SEARCH_STEP``-th, then around the
 best: a score that falls to its least and then rises has its least within the steps tried."""
 
-TANGENTIAL_SHARE = 0.1
+TANGENTIAL_SHARE = 0.0
 """How much the tangential error counts against the normal error when the encoder picks
-where a GOF's refinement starts: the surface distance sees the error along the normal."""
+where a GOF's refinement starts: none, since the surface distance sees the error along the
+normal."""
 
 
 @dataclasses.dataclass

@@ -147,6 +147,7 @@ def _convert(seq: Sequence, size: int, cut_rounds: int, stretch_frames: int, pro
         partners = None  # one square's exact partners; a multi-chart video's stitching maps each tile (post/side.py)
         uv = charts.snap(connectivity.quantize_uv(uv, bits), tiles, size)
         info["charts"] = len(tiles)
+    uv = connectivity.fit_places(smp.sample(sub), sub, uv, bits, tiles)  # on the stretch's frames, as they sample
     frames = smp.frames(seq.vertices) if lazy else smp.sample(seq.vertices)
     times["sample"] = time.perf_counter() - t0
     say(f"{'sampler for' if lazy else 'sampled'} {seq.frames} frames on {size}x{size}: stretch {stretch:.4f}")

@@ -15,6 +15,7 @@ from geovideo.codec import FormatError, GvsFile, MeshError, clip, container, geo
 from geovideo.codec import encode as encoder
 from geovideo.codec.clip import ClipDecoder
 from geovideo.codec.mesh import synthetic
+from geovideo.codec.remesh import charts
 from geovideo.codec.source import _vertices, connectivity, refine
 from geovideo.codec.transform import NumpyTransform
 
@@ -129,6 +130,33 @@ def test_sample_is_bilinear_and_exact_on_pixels():
     assert np.allclose(connectivity.sample(frames, uv), frames.reshape(2, -1, 3), atol=1e-6)
     mid = connectivity.sample(frames, np.array([[0.5 / 6, 0.5 / 4]]))[:, 0]
     assert np.allclose(mid, frames[:, :2, :2].mean(axis=(1, 2)), atol=1e-6)
+
+
+def test_fit_places_finds_where_the_images_pass_through_each_vertex():
+    """Vertices that lie on the images' bilinear surface, a few steps from the places given,
+    are moved exactly there; farther than FIT_RADIUS, or off their tile, they move no closer
+    than the fit may; no vertex ever ends farther from its positions than it started."""
+    size, bits, R = 16, 6, connectivity.FIT_RADIUS
+    scale = (1 << bits) - 1
+    rows, cols = np.meshgrid(np.arange(size), np.arange(size), indexing="ij")
+    images = np.stack([np.stack([cols, rows, np.sin(rows + cols * t)], -1) for t in (1, 2)]).astype(np.float32)
+    rng = np.random.default_rng(2)
+    true = rng.integers(R + 1, scale - R - 1, (50, 2))
+    positions = connectivity.sample(images, true / scale)
+    given = true + rng.integers(-R, R + 1, true.shape)
+    given[0] = true[0] + [R + 2, 0]  # beyond the radius: stops at the window's edge, R steps nearer
+    fit = connectivity.fit_places(images, positions, given / scale, bits)
+    q = np.rint(fit * scale).astype(np.int64)
+    assert np.allclose(fit * scale, q) and np.abs(q - given).max() <= R
+    assert np.array_equal(q[1:], true[1:]) and q[0, 0] == true[0, 0] + 2
+    start = np.sum((connectivity.sample(images, given / scale) - positions) ** 2, axis=(0, 2))
+    assert np.all(np.sum((connectivity.sample(images, fit) - positions) ** 2, axis=(0, 2)) <= start)
+    tiles = np.array([[0, 0, 8], [0, 8, 8], [8, 0, 8]])  # the vertex wants the next tile's first column
+    edge = np.array([[7 / 15 * scale, 2 / 15 * scale]])
+    want = connectivity.sample(images, np.array([[8 / 15, 2 / 15]]))
+    fit = connectivity.fit_places(images, want, np.rint(edge) / scale, bits, tiles)
+    assert fit[0, 0] <= 7 / 15 + 1e-12  # still on its own tile
+    assert np.array_equal(charts.snap(np.rint(fit * scale) / scale, tiles, size), fit)  # as a decoder reads it back
 
 
 def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:

@@ -4,7 +4,9 @@ geometry image back at the source vertices.
 
 A decoder that has the block returns the user's own mesh: the source's vertex count and
 order, its faces, its ``vt``; every vertex is one sample of the geometry image, so a closed
-source decodes closed (a vertex on the cut takes one side of it, always the same one).
+source decodes closed (a vertex on the cut takes one side of it, always the same one). A
+vertex's place is its parametrization's, moved by the encoder to where the geometry image
+passes closest to it (``fit_places``): a decoder only reads it.
 
 Layout of the block (FORMAT.md, "Connectivity block"): a small fixed part, then the faces
 as a range-coded walk (``face_walk``) and lzma streams (raw LZMA2, no container) of the other
@@ -81,6 +83,50 @@ def quantize_uv(uv: np.ndarray, bits: int) -> np.ndarray:
     """``uv`` on the grid of ``bits`` bits, as the decoder will see it."""
     scale = (1 << bits) - 1
     return np.rint(np.clip(uv, 0.0, 1.0) * scale) / scale
+
+
+FIT_RADIUS = 4
+"""How far (in steps of the uv grid) ``fit_places`` looks around a vertex's parametrization."""
+
+
+def fit_places(images: np.ndarray, positions: np.ndarray, uv: np.ndarray, bits: int,
+               tiles: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
+    """``uv (V, 2)`` (on the grid of ``bits`` bits, snapped to ``tiles`` where given) moved, each
+    vertex within ``FIT_RADIUS`` steps, to where the geometry images ``images (T, N, N, 3)``
+    pass closest to it: the least squared distance to its ``positions (T, V, 3)`` summed over
+    the frames, the nearer place on a tie. Bilinear sampling between pixels is not the
+    parametrization's piecewise-linear map, so at the parametrization's own place a vertex
+    samples a point beside it on the surface (tests/bench/rd.py measures what the fit gains);
+    any place is as cheap to store, and a decoder reads the place, not how it was chosen.
+    A vertex stays on the tile it is on, where ``charts.snap`` leaves it."""
+    size, scale = images.shape[1], (1 << bits) - 1
+    q = np.rint(np.clip(uv, 0, 1) * scale).astype(np.int64)
+    positions = np.asarray(positions, np.float32)
+    lab = None if tiles is None else charts.labels(tiles, size)
+
+    def tile(places: np.ndarray) -> np.ndarray:  # the tile of each place's nearest pixel
+        j, i = np.rint(places / scale * (size - 1)).astype(np.int64).T
+        return lab[i, j]
+
+    def cost(places: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        at = places / scale if tiles is None else charts.snap(places / scale, tiles, size)
+        d = sample(images, at) - positions
+        return np.einsum("tvc,tvc->v", d, d, dtype=np.float64), at
+
+    own = None if lab is None else tile(q)
+    best, out = cost(q)
+    steps = [(du, dv) for du in range(-FIT_RADIUS, FIT_RADIUS + 1) for dv in range(-FIT_RADIUS, FIT_RADIUS + 1)]
+    for du, dv in sorted(steps, key=lambda s: (s[0] ** 2 + s[1] ** 2, s))[1:]:  # nearest first: ties keep them
+        cand = np.clip(q + [du, dv], 0, scale)
+        if own is not None:  # never off its tile, nor where snapping would move it (off the uv grid)
+            off = tile(cand) != own
+            cand[off] = q[off]
+            off = np.any(charts.snap(cand / scale, tiles, size) != cand / scale, axis=1)
+            cand[off] = q[off]
+        c, at = cost(cand)
+        better = c < best
+        best[better], out[better] = c[better], at[better]
+    return out
 
 
 # ---------------------------------------------------------------- sampling
