@@ -96,8 +96,8 @@ def fit_places(images: np.ndarray, positions: np.ndarray, uv: np.ndarray, bits: 
     pass closest to it: the least squared distance to its ``positions (T, V, 3)`` summed over
     the frames, the nearer place on a tie. Bilinear sampling between pixels is not the
     parametrization's piecewise-linear map, so at the parametrization's own place a vertex
-    samples a point beside it on the surface (tests/bench/rd.py measures what the fit gains);
-    any place is as cheap to store, and a decoder reads the place, not how it was chosen.
+    samples a point beside it on the surface, an error the refinement would pay for; any
+    place is as cheap to store, and a decoder reads the place, not how it was chosen.
     A vertex stays on the tile it is on, where ``charts.snap`` leaves it."""
     size, scale = images.shape[1], (1 << bits) - 1
     q = np.rint(np.clip(uv, 0, 1) * scale).astype(np.int64)
