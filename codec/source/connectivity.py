@@ -102,7 +102,7 @@ def fit_places(images: np.ndarray, positions: np.ndarray, uv: np.ndarray, bits: 
     size, scale = images.shape[1], (1 << bits) - 1
     q = np.rint(np.clip(uv, 0, 1) * scale).astype(np.int64)
     positions = np.asarray(positions, np.float32)
-    lab = None if tiles is None else charts.labels(tiles, size)
+    lab = np.zeros((size, size), np.int32) if tiles is None else charts.labels(tiles, size)
 
     def tile(places: np.ndarray) -> np.ndarray:  # the tile of each place's nearest pixel
         j, i = np.rint(places / scale * (size - 1)).astype(np.int64).T
@@ -113,12 +113,12 @@ def fit_places(images: np.ndarray, positions: np.ndarray, uv: np.ndarray, bits: 
         d = sample(images, at) - positions
         return np.einsum("tvc,tvc->v", d, d, dtype=np.float64), at
 
-    own = None if lab is None else tile(q)
+    own = tile(q)
     best, out = cost(q)
     steps = [(du, dv) for du in range(-FIT_RADIUS, FIT_RADIUS + 1) for dv in range(-FIT_RADIUS, FIT_RADIUS + 1)]
     for du, dv in sorted(steps, key=lambda s: (s[0] ** 2 + s[1] ** 2, s))[1:]:  # nearest first: ties keep them
         cand = np.clip(q + [du, dv], 0, scale)
-        if own is not None:  # never off its tile, nor where snapping would move it (off the uv grid)
+        if tiles is not None:  # never off its tile, nor where snapping would move it (off the uv grid)
             off = tile(cand) != own
             cand[off] = q[off]
             off = np.any(charts.snap(cand / scale, tiles, size) != cand / scale, axis=1)
