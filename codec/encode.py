@@ -49,11 +49,6 @@ SEARCH_STEP = 3
 """The refinement's candidate heads are first tried every ``SEARCH_STEP``-th, then around the
 best: a score that falls to its least and then rises has its least within the steps tried."""
 
-TANGENTIAL_SHARE = 0.0
-"""How much the tangential error counts against the normal error when the encoder picks
-where a GOF's refinement starts: none, since the surface distance sees the error along the
-normal."""
-
 
 @dataclasses.dataclass
 class Source:
@@ -402,8 +397,8 @@ def _refined_gof(decoded, data, cuts, src, conn, layout, step, basis, budget, ru
     of what they leave at the source vertices. ``head`` is the one among the geometry
     video's bit-plane ends (and its end) whose combined curve has the lowest mean log error
     over log-spaced rates from ``LOWEST_BPV`` to ``HIGHEST_BPV`` (or the longest candidate),
-    the error along the normals weighed above the tangential (``TANGENTIAL_SHARE``) and each
-    vertex's as its values are coded (``refine.vertex_weights``, squared). The candidates are
+    the error along the normals only (what the surface distance sees), each vertex's weighed as
+    its values are coded (``refine.vertex_weights``, squared). The candidates are
     searched (``SEARCH_STEP``), each tried one coded and its errors per bit-plane computed
     exactly, as far as ``HIGHEST_BPV`` (the chosen one then to its end); the index gets the
     chosen one's, measured.
@@ -415,7 +410,6 @@ def _refined_gof(decoded, data, cuts, src, conn, layout, step, basis, budget, ru
     if step == 0:  # connectivity only: the geometry video is the whole payload
         return data, head_points[-1 - container.MAX_BREAKPOINTS + 1 :], len(data)
     n = src.size
-    weight = np.array([1.0, TANGENTIAL_SHARE, TANGENTIAL_SHARE])
 
     def frames_at(head: int) -> np.ndarray:  # made again where needed: a GOF's set of them is the encoder's peak
         return refine.local_frames(samples[head], conn.faces, conn.twins)
@@ -429,15 +423,15 @@ def _refined_gof(decoded, data, cuts, src, conn, layout, step, basis, budget, ru
         cap = None if budget is None else max(0, budget - head)
         return max(0, highest - head) if scored and (cap is None or cap > highest - head) else cap
 
-    def leaves(head: int) -> float:  # what a head leaves, the normal weighed above the tangents, each
-        frames, w = frames_at(head), weights_at(head)  # vertex's error as its values are coded
-        local = np.einsum("tvij,tvi->tvj", frames, src - samples[head])
-        return float(np.sum(local**2 * weight * (w * w)[None, :, None])) / n
+    def leaves(head: int) -> float:  # what a head leaves along the normals, each vertex's error as its values
+        frames, w = frames_at(head), weights_at(head)  # are coded
+        normal = np.einsum("tvi,tvi->tv", frames[..., 0], src - samples[head])
+        return float(np.sum(normal**2 * (w * w)[None, :])) / n
 
     def attempt(head: int):
         tail, points = refine.encode(src - samples[head], layout, step, basis, frames_at(head), limit(head, True),
                                      weights_at(head))  # fmt: skip
-        curve = [(b, seen[b]) for b in cuts if 0 < b <= head] + [(head + b, float(e @ weight) / n) for b, e in points]
+        curve = [(b, seen[b]) for b in cuts if 0 < b <= head] + [(head + b, float(e[0]) / n) for b, e in points]
         return head, tail, points, curve
 
     seen = dict(zip(cuts, run(leaves, cuts)))

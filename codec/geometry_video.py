@@ -119,14 +119,15 @@ def _convert(seq: Sequence, size: int, cut_rounds: int, stretch_frames: int, pro
         seq = Sequence(columns(seq.vertices, own), index[rep[seq.faces]], seq.names)
         topo = topology(seq.faces, len(own))
         say(f"welded {V - len(own)} vertices that share their place with another in every frame (texture seams)")
-    used, place = loose_places(np.asarray(seq.vertices[:1], np.float64)[0], seq.faces)
+    used, place = loose_places(np.asarray(seq.vertices[0], np.float64), seq.faces)
     if len(used) < seq.vertices.shape[1]:  # vertices in no face: the surface without them; each samples its nearest
         seq = Sequence(columns(seq.vertices, used), np.searchsorted(used, seq.faces), seq.names)
         topo = topology(seq.faces, len(used))
     parts = charts.components(seq.faces, seq.vertices.shape[1])
     say(f"validated: {seq.frames} frames, {V} vertices, {len(source.faces)} faces, "
         f"{len(topo.loops)} boundary loops, {len(parts)} part{'s' if len(parts) > 1 else ''}")  # fmt: skip
-    sub = seq.vertices[cut_frames(seq.frames, stretch_frames)]
+    which = cut_frames(seq.frames, stretch_frames)
+    sub = seq.vertices[which]
     t0 = time.perf_counter()
     curvature = cut.curvature_of(sub, seq.faces, topo)  # the signal weights and the feature map both use it
     bits = connectivity.uv_bits_for(size)
@@ -147,8 +148,8 @@ def _convert(seq: Sequence, size: int, cut_rounds: int, stretch_frames: int, pro
         partners = None  # one square's exact partners; a multi-chart video's stitching maps each tile (post/side.py)
         uv = charts.snap(connectivity.quantize_uv(uv, bits), tiles, size)
         info["charts"] = len(tiles)
-    uv = connectivity.fit_places(smp.sample(sub), sub, uv, bits, tiles)  # on the stretch's frames, as they sample
     frames = smp.frames(seq.vertices) if lazy else smp.sample(seq.vertices)
+    uv = connectivity.fit_places(np.asarray(frames[which]), sub, uv, bits, tiles)  # on the stretch's frames
     times["sample"] = time.perf_counter() - t0
     say(f"{'sampler for' if lazy else 'sampled'} {seq.frames} frames on {size}x{size}: stretch {stretch:.4f}")
     info["times"] = times

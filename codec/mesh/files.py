@@ -109,10 +109,9 @@ def _parse_faces(flines: list[bytes], n: int, path: Path, field: int = 0, where=
             if field and any(len(p) <= field or not p[field] for p in parts):
                 return None  # some corner has no vt: the mesh is not fully textured
             try:
-                idx = [int(p[field]) for p in parts]
                 if len(parts) > 3:  # a polygon that repeats a corner (a triangle written as "f 1 2 3 3")
                     parts = _distinct_corners(parts)
-                    idx = [int(p[field]) for p in parts]
+                idx = [int(p[field]) for p in parts]
             except ValueError:
                 raise MeshError(f"{path}, line {where(k)}: face {k + 1} has {what} that is not an integer") from None
             if len(idx) < 3:

@@ -197,8 +197,8 @@ def validate(seq: Sequence, warn=None) -> Topology:
         when = ", ".join(seq.frame_name(k) for k in touching[:3]) + (" ..." if len(touching) > 3 else "")
         warn(f"warning: vertices touch in {len(touching)} frame{'s' if len(touching) > 1 else ''} ({when}; "
              f"e.g. vertices {w + 1} and {v + 1} in {seq.frame_name(t)}); they stay apart")  # fmt: skip
-    frames, faces = degenerate_faces(seq.vertices, seq.faces)
-    if len(frames) == seq.frames and len(faces) == F and not _has_area(seq.vertices, seq.faces):
+    frames, faces, flat = _zero_area_faces(seq.vertices, seq.faces)
+    if flat:
         raise MeshError("every face has zero area in every frame: there is no surface to parametrize")
     if len(faces) and warn is not None:
         names = ", ".join(str(f + 1) for f in faces[:5]) + (" ..." if len(faces) > 5 else "")
@@ -257,28 +257,21 @@ def loose_places(first: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.n
 
 def degenerate_faces(vertices: np.ndarray | Frames, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The frames in which some face has zero area (relative to the frame's extent), and those faces."""
-    hit_frames, hit_faces = [], np.zeros(len(faces), bool)
+    return _zero_area_faces(vertices, faces)[:2]
+
+
+def _zero_area_faces(vertices: np.ndarray | Frames, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+    """``degenerate_faces``, and whether every face has zero area in every frame."""
+    hit_frames, hit_faces, flat = [], np.zeros(len(faces), bool), True
     for first, part in chunks(vertices):
         for t, frame in enumerate(part, first):
-            zero = _zero_area(frame, faces)
+            ext = np.ptp(frame, axis=0).max()
+            zero = face_areas(frame, faces) <= 1e-14 * ext * ext
             if zero.any():
                 hit_frames.append(t)
                 hit_faces |= zero
-    return np.array(hit_frames, np.int64), np.flatnonzero(hit_faces)
-
-
-def _has_area(vertices: np.ndarray | Frames, faces: np.ndarray) -> bool:
-    """Whether some face has area (as ``degenerate_faces`` measures it) in some frame."""
-    for _, part in chunks(vertices):
-        if any(not _zero_area(frame, faces).all() for frame in part):
-            return True
-    return False
-
-
-def _zero_area(frame: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """``(F,) bool``: the faces of zero area in ``frame (V, 3)``, relative to its extent."""
-    ext = np.ptp(frame, axis=0).max()
-    return face_areas(frame, faces) <= 1e-14 * ext * ext
+            flat &= bool(zero.all())
+    return np.array(hit_frames, np.int64), np.flatnonzero(hit_faces), flat
 
 
 def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:

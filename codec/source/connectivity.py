@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import functools
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -102,31 +103,44 @@ def fit_places(images: np.ndarray, positions: np.ndarray, uv: np.ndarray, bits: 
     size, scale = images.shape[1], (1 << bits) - 1
     q = np.rint(np.clip(uv, 0, 1) * scale).astype(np.int64)
     positions = np.asarray(positions, np.float32)
-    lab = np.zeros((size, size), np.int32) if tiles is None else charts.labels(tiles, size)
-
-    def tile(places: np.ndarray) -> np.ndarray:  # the tile of each place's nearest pixel
-        j, i = np.rint(places / scale * (size - 1)).astype(np.int64).T
-        return lab[i, j]
+    stays = None if tiles is None else _stays_on_tile(q, tiles, size, scale)
 
     def cost(places: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         at = places / scale if tiles is None else charts.snap(places / scale, tiles, size)
         d = sample(images, at) - positions
         return np.einsum("tvc,tvc->v", d, d, dtype=np.float64), at
 
-    own = tile(q)
     best, out = cost(q)
     steps = [(du, dv) for du in range(-FIT_RADIUS, FIT_RADIUS + 1) for dv in range(-FIT_RADIUS, FIT_RADIUS + 1)]
     for du, dv in sorted(steps, key=lambda s: (s[0] ** 2 + s[1] ** 2, s))[1:]:  # nearest first: ties keep them
         cand = np.clip(q + [du, dv], 0, scale)
-        if tiles is not None:  # never off its tile, nor where snapping would move it (off the uv grid)
-            off = tile(cand) != own
-            cand[off] = q[off]
-            off = np.any(charts.snap(cand / scale, tiles, size) != cand / scale, axis=1)
+        if stays is not None:
+            off = ~stays(cand)
             cand[off] = q[off]
         c, at = cost(cand)
         better = c < best
         best[better], out[better] = c[better], at[better]
     return out
+
+
+def _stays_on_tile(q: np.ndarray, tiles: np.ndarray, size: int, scale: int) -> Callable[[np.ndarray], np.ndarray]:
+    """For ``fit_places`` on a multi-chart video: which candidate places ``(V, 2)`` on the uv grid
+    lie on the tile of ``q``'s nearest pixel, where ``charts.snap`` leaves them (so that a
+    decoder reads back the place sampled)."""
+    lab = charts.labels(tiles, size)
+
+    def tile(places: np.ndarray) -> np.ndarray:  # the tile of each place's nearest pixel (-1: empty)
+        j, i = np.rint(places / scale * (size - 1)).astype(np.int64).T
+        return lab[i, j]
+
+    own = tile(q)
+
+    def stays(cand: np.ndarray) -> np.ndarray:
+        ok = tile(cand) == own
+        safe = np.where(ok[:, None], cand, q) / scale  # snap needs a tile under every place
+        return ok & np.all(charts.snap(safe, tiles, size) == safe, axis=1)
+
+    return stays
 
 
 # ---------------------------------------------------------------- sampling
