@@ -203,3 +203,28 @@ def test_convert_is_the_same_whatever_blas_threads():
     with threadpool_limits(limits=1, user_api="blas"):
         b = geometry_video.convert(seq, 32, cut_rounds=1)
     assert np.array_equal(a.frames, b.frames) and np.array_equal(a.connectivity.uv, b.connectivity.uv)
+
+
+def test_mean_value_weights_stay_positive_and_finite_where_vertices_touch():
+    v, f = synthetic.icosphere(2)
+    plain = parametrize.mean_value_weights(v, f)
+    a, b = f[0][:2]
+    touching = v.copy()
+    touching[b] = touching[a]  # an edge of no length: two of its corners have no angle
+    w = parametrize.mean_value_weights(touching, f)
+    assert np.all(np.isfinite(w.data)) and w.data.min() > 0 and w.nnz == plain.nnz
+    untouched = np.setdiff1d(np.arange(len(v)), f[(f == b).any(axis=1)])  # no face of theirs has b, which moved
+    assert np.array_equal(w[untouched].toarray(), plain[untouched].toarray())
+
+
+@pytest.mark.parametrize("frames", ["first", "every"])
+def test_vertices_that_touch_in_the_first_frame_or_in_every_one_still_convert(frames):
+    """The mean-value start comes from the first frame: two vertices that meet there (as in
+    every frame) must not leave it singular."""
+    v, f = synthetic.creature(6, 2)
+    a, b = f[0][:2]  # the two ends of an edge
+    touched = [0] if frames == "first" else list(range(len(v)))
+    v = v.copy()
+    v[touched, b] = v[touched, a]
+    gv = geometry_video.convert(mesh.Sequence(v, f), 32, cut_rounds=1)
+    assert np.all(np.isfinite(gv.frames)) and np.all(np.isfinite(gv.connectivity.uv))

@@ -110,14 +110,24 @@ def stretch_reference(uv: np.ndarray, xyz: np.ndarray, faces: np.ndarray) -> Str
 
 def mean_value_weights(xyz: np.ndarray, faces: np.ndarray) -> sparse.csr_matrix:
     """Floater's mean-value weights ``w_ij = (tan(a/2) + tan(b/2)) / |x_i - x_j|`` on
-    ``xyz (V, 3)``: ``(V, V)``, positive on every edge, not symmetric."""
+    ``xyz (V, 3)``: ``(V, V)``, positive and finite on every edge, not symmetric. Where two
+    vertices touch (an edge of no length), the edge counts as one of the mean length and its
+    corners as an equilateral triangle's; a corner of 180 degrees as a little less: the map
+    stays a convex combination, which its solve needs."""
+    xyz = np.asarray(xyz, np.float64)
+    edges = np.linalg.norm(xyz[faces] - xyz[np.roll(faces, 1, axis=1)], axis=2)
+    scale = float(edges[edges > 0].mean()) if np.any(edges > 0) else 1.0
+    tiny = 1e-9 * scale
     rows, cols, vals = [], [], []
     for k in range(3):
         i, j, m = faces[:, k], faces[:, (k + 1) % 3], faces[:, (k + 2) % 3]
         e1, e2 = xyz[j] - xyz[i], xyz[m] - xyz[i]
         n1, n2 = np.linalg.norm(e1, axis=1), np.linalg.norm(e2, axis=1)
-        cos = np.clip(np.einsum("fi,fi->f", e1, e2) / (n1 * n2), -1.0, 1.0)
-        half_tan = np.sqrt((1 - cos) / (1 + cos + 1e-300))  # tan(angle / 2) at corner i
+        sound = (n1 > tiny) & (n2 > tiny)
+        cos = np.einsum("fi,fi->f", e1, e2) / np.where(sound, n1 * n2, 1.0)
+        cos = np.where(sound, np.clip(cos, -1.0 + 1e-12, 1.0), 0.5)  # 0.5: an equilateral triangle's corner
+        n1, n2 = np.where(n1 > tiny, n1, scale), np.where(n2 > tiny, n2, scale)
+        half_tan = np.sqrt((1 - cos) / (1 + cos))  # tan(angle / 2) at corner i
         rows += [i, i]
         cols += [j, m]
         vals += [half_tan / n1, half_tan / n2]
