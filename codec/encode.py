@@ -32,6 +32,10 @@ for the full stream to reach the remeshing floor with ``clip.DEFAULT_SPATIAL_LEV
 spatial level doubles the low band's peak, so it needs one more plane)."""
 
 DEFAULT_PRECISION = 16
+MAX_PRECISION = 24
+"""The finest ``--precision``: decoded positions are float32, whose 24-bit significand cannot
+hold a vertex closer than about the diagonal / 2^24 (and the coefficients past it would need
+more bit-planes than SPECK codes)."""
 """``encode --precision``: the full stream keeps every source vertex within the bounding
 box's diagonal / 2^16 of where it was: near-lossless for meshes, whose OBJ files carry 6 to
 7 significant digits, and where further bytes no longer pay (tests/bench/rd.py)."""
@@ -255,8 +259,8 @@ def _with_source(header: ClipHeader, source: Source):
     """The header with the connectivity block and the refinement's step; the refinement's
     layout; the source positions (checked)."""
     conn = source.connectivity
-    if source.precision is not None and not 4 <= source.precision <= 30:
-        raise ValueError("precision must be 4..30 bits")
+    if source.precision is not None and not 4 <= source.precision <= MAX_PRECISION:
+        raise ValueError(f"precision must be 4..{MAX_PRECISION} bits")
     if source.positions.shape != (header.frames, conn.vertices, 3) or conn.vertices != header.vertices:
         raise ValueError(f"source positions {source.positions.shape} do not match {header.frames} frames of "
                          f"{header.vertices} vertices")  # fmt: skip

@@ -121,7 +121,8 @@ def build_parser() -> argparse.ArgumentParser:
         parser.add_argument(
             "--precision", type=options.precision, default=encodemod.DEFAULT_PRECISION,
             help="the full stream keeps every source vertex within the bounding box's diagonal / 2^BITS: a refinement "
-            f"layer after each GOF's geometry video codes what it leaves (default {encodemod.DEFAULT_PRECISION}; "
+            f"layer after each GOF's geometry video codes what it leaves (4..{encodemod.MAX_PRECISION}, float32's "
+            f"reach; default {encodemod.DEFAULT_PRECISION}; "
             "0: no refinement, the file decodes no closer than the geometry video's own floor)",
         )  # fmt: skip
         parser.add_argument(

@@ -6,6 +6,8 @@ from __future__ import annotations
 import argparse
 import math
 
+from geovideo.codec.encode import MAX_PRECISION
+
 
 def ranged(kind, lo, hi=math.inf):
     """An option type: a ``kind`` (int or float) in ``lo..hi``."""
@@ -46,10 +48,10 @@ def size(text: str):
 
 
 def precision(text: str) -> int:
-    """--precision: 0 (no refinement) or 4..30 bits."""
-    bits = ranged(int, 0, 30)(text)
+    """--precision: 0 (no refinement) or 4..MAX_PRECISION bits."""
+    bits = ranged(int, 0, MAX_PRECISION)(text)
     if 0 < bits < 4:
-        raise argparse.ArgumentTypeError(f"must be 0 or 4..30 bits, got {text}")
+        raise argparse.ArgumentTypeError(f"must be 0 or 4..{MAX_PRECISION} bits, got {text}")
     return bits
 
 

@@ -283,7 +283,9 @@ def test_encode_refuses_bad_options_before_any_work(clip, tmp_path, monkeypatch,
     refused(capsys, ["encode", str(clip), "-o", str(tmp_path / "x.gvs"), "--max-bpv", "-1"],
             "argument --max-bpv: must be positive, got -1")  # fmt: skip
     refused(capsys, ["encode", str(clip), "-o", str(tmp_path / "x.gvs"), "--precision", "2"],
-            "argument --precision: must be 0 or 4..30 bits, got 2")  # fmt: skip
+            "argument --precision: must be 0 or 4..24 bits, got 2")  # fmt: skip
+    refused(capsys, ["encode", str(clip), "-o", str(tmp_path / "x.gvs"), "--precision", "25"],
+            "argument --precision: must be in 0..24, got 25")  # fmt: skip
     refused(capsys, ["encode", str(clip), "-o", str(tmp_path / "x.gvs"), "--workers", "0"],
             "argument --workers: must be in 1..256, got 0")  # fmt: skip
     with pytest.raises(SystemExit, match="nowhere does not exist"):
