@@ -32,6 +32,17 @@ def test_obj_plain_slashes_negative_and_polygons(tmp_path):
     assert v.shape == (4, 3) and f.tolist() == [[0, 1, 2], [0, 2, 3], [0, 2, 3]]
 
 
+def test_obj_relative_indices_count_back_from_their_own_line_and_tabs_separate(tmp_path):
+    """A negative index counts back from the vertices (or vt) defined before its face line,
+    not from the file's last: two objects each written with -3 -2 -1 are two triangles."""
+    text = ("o a\nv 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nf -3/-3 -2/-2 -1/-1\n"
+            "o b\nv 5 0 0\nv 6 0 0\nv 5 1 0\nvt .5 .5\nvt 1 1\nvt 0 .5\nf -3/-3 -2/-2 -1/-1\n")  # fmt: skip
+    v, f, (tc, corners) = mesh.read_textured_obj(write(tmp_path / "r.obj", text))
+    assert v.shape == (6, 3) and f.tolist() == [[0, 1, 2], [3, 4, 5]] and corners.tolist() == f.tolist()
+    v, f = mesh.read_obj(write(tmp_path / "t.obj", "v\t0 0 0\n  v 1\t0 0\n\tv 0 1 0\n f\t1 2 3\n"))
+    assert v.tolist() == [[0, 0, 0], [1, 0, 0], [0, 1, 0]] and f.tolist() == [[0, 1, 2]]
+
+
 @pytest.mark.parametrize(
     "text, message",
     [

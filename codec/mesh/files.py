@@ -43,9 +43,12 @@ def read_textured_obj(path: str | Path, texcoords: bool = True):
     fans), or None when the file has no ``vt`` or a face corner lacks one."""
     path = Path(path)
     try:
-        lines = path.read_bytes().splitlines()
+        data = path.read_bytes()
     except OSError as e:
         raise MeshError(f"{path}: cannot read: {e.strerror or e}") from None
+    lines = data.replace(b"\t", b" ").splitlines()  # a tab separates as a space does
+    if any(ln[:1] == b" " for ln in lines):
+        lines = [ln.lstrip() for ln in lines]
     vlines = [ln[2:] for ln in lines if ln.startswith(b"v ")]
     flines = [ln[2:] for ln in lines if ln.startswith(b"f ")]
 
@@ -63,7 +66,8 @@ def read_textured_obj(path: str | Path, texcoords: bool = True):
     except ValueError:
         k = next(k for k, ln in enumerate(vlines) if not _numbers(ln.split()[:3], 3))
         raise MeshError(f"{path}, line {line_of(b'v ', k)}: a vertex line does not hold three numbers") from None
-    faces = _parse_faces(flines, len(vertices), path, where=lambda k: line_of(b"f ", k))
+    faces = _parse_faces(flines, len(vertices), path, where=lambda k: line_of(b"f ", k),
+                         before=lambda: _before(lines, b"v "))  # fmt: skip
     vt = [ln.split()[1:3] for ln in lines if ln.startswith(b"vt ")] if texcoords else []
     if not vt:
         return vertices, faces, None
@@ -74,7 +78,8 @@ def read_textured_obj(path: str | Path, texcoords: bool = True):
         raise MeshError(f"{path}, line {line_of(b'vt ', k)}: a vt line does not hold two numbers") from None
     if not np.all(np.isfinite(tc)):
         raise MeshError(f"{path}: a texture coordinate is not finite")
-    corners = _parse_faces(flines, len(tc), path, field=1, where=lambda k: line_of(b"f ", k))
+    corners = _parse_faces(flines, len(tc), path, field=1, where=lambda k: line_of(b"f ", k),
+                           before=lambda: _before(lines, b"vt "))  # fmt: skip
     return vertices, faces, None if corners is None else (tc.astype(np.float32), corners)
 
 
@@ -86,10 +91,24 @@ def _numbers(tokens: list[bytes], n: int) -> bool:
         return False
 
 
-def _parse_faces(flines: list[bytes], n: int, path: Path, field: int = 0, where=None) -> np.ndarray | None:
+def _before(lines: list[bytes], prefix: bytes) -> list[int]:
+    """For each face line in ``lines``, how many lines marked ``prefix`` come before it: where a
+    negative (relative) index counts back from."""
+    out, seen = [], 0
+    for ln in lines:
+        if ln.startswith(prefix):
+            seen += 1
+        elif ln.startswith(b"f "):
+            out.append(seen)
+    return out
+
+
+def _parse_faces(flines: list[bytes], n: int, path: Path, field: int = 0, where=None,
+                 before=None) -> np.ndarray | None:  # fmt: skip
     """The ``field``-th index of every face corner (0: the vertex, 1: the vt), split into fans
     and range-checked against ``n``; for the vt, None where a corner has none. ``where(k)``:
-    the file line of face line ``k``, for errors."""
+    the file line of face line ``k``, for errors; ``before()``: per face line, the vertices (or
+    vt) defined before it, which a negative index counts back from (all ``n`` if not given)."""
     where = where or (lambda k: k + 1)
     joined = b" ".join(flines)
     tokens = joined.split()
@@ -104,6 +123,7 @@ def _parse_faces(flines: list[bytes], n: int, path: Path, field: int = 0, where=
     if faces is None:
         tri: list[list[int]] = []
         origin = []
+        counts = before() if before is not None and b"-" in joined else [n] * len(flines)
         for k, ln in enumerate(flines):
             parts = [tok.split(b"/") for tok in ln.split()]
             if field and any(len(p) <= field or not p[field] for p in parts):
@@ -116,7 +136,7 @@ def _parse_faces(flines: list[bytes], n: int, path: Path, field: int = 0, where=
                 raise MeshError(f"{path}, line {where(k)}: face {k + 1} has {what} that is not an integer") from None
             if len(idx) < 3:
                 raise MeshError(f"{path}, line {where(k)}: face {k + 1} has {len(idx)} vertices")
-            idx = [i - 1 if i > 0 else n + i for i in idx]
+            idx = [i - 1 if i > 0 else counts[k] + i for i in idx]
             tri.extend([idx[0], idx[j], idx[j + 1]] for j in range(1, len(idx) - 1))
             origin.extend([k] * (len(idx) - 2))
         faces = np.array(tri, dtype=np.int64).reshape(-1, 3)
