@@ -27,6 +27,15 @@ def _say(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
+def _below_index(f: GvsFile, bpv: float | None) -> None:
+    """A note where ``bpv`` does not even pay for the file's header and index: no GOF byte
+    decodes, and every vertex sits at the clip's centre."""
+    least = f.header.bpv(f.index_bytes)
+    if bpv is not None and bpv < least:
+        _say(f"note: {bpv:g} bpv is below the {least:.3f} bpv of {f.path}'s header and index: no GOF byte is "
+             "decoded, every vertex lies at the clip's centre")  # fmt: skip
+
+
 def _transform(name: str):
     if name == "numpy":
         return NumpyTransform()
@@ -284,13 +293,15 @@ def cmd_decode(args) -> int:
         decode.check_output(args.output, fmt, use_source)
     except ValueError as e:
         raise SystemExit(f"geovideo: error: --format {fmt}: {e}") from None
+    _below_index(f, args.bpv)
     t0 = time.perf_counter()
     transform = _transform(args.backend)
     d = decode.decode_file(f, decode.cuts(f, args.bpv, args.fraction), use_source,
                            _processor(f, _steps(args.post), transform), transform)  # fmt: skip
     decode.save(d, args.output, fmt, h)
     what = " of the source mesh" if use_source else ""
-    _say(f"wrote {args.output}: {len(d.positions)} frames{what} ({fmt}) from {d.nbytes} bytes "
+    count = f"{len(d.positions)} frame" + ("" if len(d.positions) == 1 else "s")
+    _say(f"wrote {args.output}: {count}{what} ({fmt}) from {d.nbytes} bytes "
          f"({h.bpv(d.nbytes):.3f} bpv) in {time.perf_counter() - t0:.2f} s")  # fmt: skip
     return 0
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from geovideo.codec import GvsFile, decode
 from geovideo.codec import clip as clipmod
-from geovideo.player.commands import _held_frames, _mesh, _open, _say, _steps, _transform
+from geovideo.player.commands import _below_index, _held_frames, _mesh, _open, _say, _steps, _transform
 
 
 def cmd_render(args) -> int:
@@ -24,6 +24,7 @@ def cmd_render(args) -> int:
         raise SystemExit(f"geovideo: error: frame {args.frame} is in GOF {args.frame // h.gof_size}, which the file "
                          "does not hold")  # fmt: skip
     k = args.frame // h.gof_size
+    _below_index(f, args.bpv)
     n = decode.cuts(f, args.bpv)[k]
     if args.lod > h.spatial_levels:
         raise SystemExit(f"geovideo: error: --lod must be in 0..{h.spatial_levels} for this clip")
@@ -72,6 +73,8 @@ def cmd_play(args) -> int:
         _say("note: post-processing works on full-size frames only; --lod plays without it")
         steps = ()
     f = None if play.is_url(args.source) else _open(args.source, unpack_source=False)  # the index, for what it holds
+    if f is not None:
+        _below_index(f, args.bpv)
     transform = _transform(args.backend)
     if steps is None and transform.queue is None and not args.lod:
         steps = _without_smoothing(args.mesh, f)

@@ -41,6 +41,9 @@ def test_encode_info_decode(clip, tmp_path, capsys):
     with np.load(out) as z:
         assert z["frames"].shape == (20, 24, 24, 3) and int(z["vertices"]) == 400
     assert main(["decode", str(gvs), "-o", str(out), "--fraction", "0", "--backend", "numpy"]) == 0
+    capsys.readouterr()
+    assert main(["decode", str(gvs), "-o", str(out), "--bpv", "0.01", "--backend", "numpy"]) == 0  # below the index
+    assert "note: 0.01 bpv is below the" in capsys.readouterr().err
 
 
 def test_an_opencl_device_that_is_not_there_is_one_line(clip, tmp_path, monkeypatch, capsys):
