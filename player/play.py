@@ -101,7 +101,7 @@ class PlayStats:
         if shown:
             per_gof = sum(self.shown_bytes.values()) / shown
             frames = sum(h.gof_frames(i % h.gof_count) for i in self.shown_bytes) / shown
-            self.bpv = h.bpv(per_gof + index_bytes * h.gof_size / h.frames, frames)
+            self.bpv = h.bpv(per_gof + index_bytes * frames / h.frames, frames)  # and its frames' share of the index
         return self
 
 

@@ -42,6 +42,16 @@ def test_play_a_file_writes_every_frame(player, folder, tmp_path):
     assert a.shape == (64, 96, 3) and np.abs(a - b).mean() > 0.1  # it moves (and loops past frame 24)
 
 
+@pytest.mark.parametrize("frames, gof", [(20, 8), (1, 16)], ids=["short last GOF", "shorter than a GOF"])
+def test_the_bpv_shown_counts_each_gofs_share_of_the_index(player, frames, gof):
+    """Every GOF shown once: the bpv of the whole file, however its GOFs divide the frames."""
+    data = encode_clip(synthetic.wobbling_sphere(frames, 16), gof_size=gof, transform=NumpyTransform())
+    h, gofs = container.parse(data)
+    stats = player.PlayStats(shown_bytes={k: g.length for k, g in enumerate(gofs)})
+    index = gofs[0].offset
+    assert stats.finish(h, index).bpv == pytest.approx(h.bpv(len(data)), rel=1e-9)
+
+
 def test_play_a_stream_from_a_local_server(player, folder, tmp_path):
     log: list[str] = []
     with BackgroundServer(Server(folder, Schedule.constant(4e6), log=log.append)) as url:
