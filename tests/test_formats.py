@@ -59,16 +59,24 @@ def _quat_z(angle):
     return np.stack([np.zeros_like(angle), np.zeros_like(angle), np.sin(angle / 2), np.cos(angle / 2)], -1)
 
 
-def skinned_capsule(path, keys=(0.0, 0.5, 1.0), angles=(0.0, 0.8, -0.4)):
+def skinned_capsule(path, keys=(0.0, 0.5, 1.0), angles=(0.0, 0.8, -0.4), sets: int = 1):
     """A capsule bent at y = 1 by a two-joint skin whose upper joint turns about z; returns
-    the frames expected at 30 fps (computed here, not by the reader)."""
+    the frames expected at 30 fps (computed here, not by the reader). ``sets`` 2: the upper
+    joint's influence in JOINTS_1 / WEIGHTS_1, as a rig of more than four influences has it."""
     v, f = _capsule()
     w1 = np.clip((v[:, 1] - 0.6) / 0.8, 0, 1)  # the upper joint's weight, blended through the middle
     b = _Builder()
     pos = b.add(v.astype(np.float32), 5126, "VEC3")
     idx = b.add(f.astype(np.uint16).ravel(), 5123, "SCALAR")
-    joints = b.add(np.tile(np.array([0, 1, 0, 0], np.uint8), (len(v), 1)), 5121, "VEC4")
-    weights = b.add(np.stack([1 - w1, w1, 0 * w1, 0 * w1], 1).astype(np.float32), 5126, "VEC4")
+    zero = 0 * w1
+    if sets == 2:
+        joints = b.add(np.zeros((len(v), 4), np.uint8), 5121, "VEC4")
+        weights = b.add(np.stack([1 - w1, zero, zero, zero], 1).astype(np.float32), 5126, "VEC4")
+        more = (b.add(np.tile(np.array([1, 0, 0, 0], np.uint8), (len(v), 1)), 5121, "VEC4"),
+                b.add(np.stack([w1, zero, zero, zero], 1).astype(np.float32), 5126, "VEC4"))  # fmt: skip
+    else:
+        joints = b.add(np.tile(np.array([0, 1, 0, 0], np.uint8), (len(v), 1)), 5121, "VEC4")
+        weights = b.add(np.stack([1 - w1, w1, zero, zero], 1).astype(np.float32), 5126, "VEC4")
     uv = b.add(np.stack([v[:, 0] + 0.5, v[:, 1] / 2], 1).astype(np.float32), 5126, "VEC2")
     ibm = np.stack([np.eye(4), np.eye(4)])
     ibm[1, 1, 3] = -1.0  # the upper joint sits at y = 1 (matrices column-major in the file)
@@ -76,9 +84,10 @@ def skinned_capsule(path, keys=(0.0, 0.5, 1.0), angles=(0.0, 0.8, -0.4)):
     times = b.add(np.array(keys, np.float32), 5126, "SCALAR")
     rot = b.add(_quat_z(np.array(angles)).astype(np.float32), 5126, "VEC4")
     doc = b.doc
-    doc.meshes = [pygltflib.Mesh(primitives=[pygltflib.Primitive(
-        attributes=pygltflib.Attributes(POSITION=pos, JOINTS_0=joints, WEIGHTS_0=weights, TEXCOORD_0=uv),
-        indices=idx)])]  # fmt: skip
+    attributes = pygltflib.Attributes(POSITION=pos, JOINTS_0=joints, WEIGHTS_0=weights, TEXCOORD_0=uv)
+    if sets == 2:
+        attributes.JOINTS_1, attributes.WEIGHTS_1 = more  # pygltflib writes the attributes it does not name too
+    doc.meshes = [pygltflib.Mesh(primitives=[pygltflib.Primitive(attributes=attributes, indices=idx)])]
     doc.nodes = [pygltflib.Node(mesh=0, skin=0, translation=[5.0, 0, 0]),  # ignored: the skin places it
                  pygltflib.Node(children=[2]), pygltflib.Node(translation=[0, 1.0, 0])]  # fmt: skip
     doc.skins = [pygltflib.Skin(joints=[1, 2], inverseBindMatrices=inv)]
@@ -124,9 +133,9 @@ def morphing_sphere(path):
     return v[None] + weight[:, None, None] * delta[None] + [0, 0, 2.0], f
 
 
-@pytest.mark.parametrize("name", ["skin.glb", "skin.gltf"])
-def test_gltf_skin_is_posed_per_frame(tmp_path, name):
-    expected, f = skinned_capsule(tmp_path / name)
+@pytest.mark.parametrize("name, sets", [("skin.glb", 1), ("skin.gltf", 1), ("skin8.glb", 2)])
+def test_gltf_skin_is_posed_per_frame(tmp_path, name, sets):
+    expected, f = skinned_capsule(tmp_path / name, sets=sets)
     seq = mesh.load(tmp_path / name)
     assert seq.frames == 31 and np.array_equal(seq.faces, f)
     assert np.abs(seq.vertices - expected).max() < 1e-5
@@ -144,6 +153,30 @@ def test_gltf_morph_targets(tmp_path):
     doc.nodes.append(pygltflib.Node(mesh=0))  # a second instance, in no scene: not shown, not read
     doc.save(str(tmp_path / "morph2.glb"))
     assert mesh.load(tmp_path / "morph2.glb").vertices.shape == seq.vertices.shape
+
+
+def test_gltf_strips_and_fans_are_triangles(tmp_path):
+    """TRIANGLE_STRIP and TRIANGLE_FAN primitives read as their triangles, in the corner order
+    glTF gives them (all counter-clockwise here); a strip's joins, which repeat a vertex, are
+    left out, and lines are skipped."""
+    b = _Builder()
+    square = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], np.float32)
+    pos, beside = b.add(square, 5126, "VEC3"), b.add((square + [2, 0, 0]).astype(np.float32), 5126, "VEC3")
+    strip = b.add(np.array([0, 1, 2, 3, 3], np.uint16), 5123, "SCALAR")  # a join at its end: no triangle
+    fan = b.add(np.array([0, 1, 3, 2], np.uint16), 5123, "SCALAR")
+    b.doc.meshes = [pygltflib.Mesh(primitives=[
+        pygltflib.Primitive(attributes=pygltflib.Attributes(POSITION=pos), indices=strip, mode=5),
+        pygltflib.Primitive(attributes=pygltflib.Attributes(POSITION=beside), indices=fan, mode=6),
+        pygltflib.Primitive(attributes=pygltflib.Attributes(POSITION=pos), mode=1),  # lines
+    ])]  # fmt: skip
+    b.doc.nodes = [pygltflib.Node(mesh=0)]
+    b.doc.scenes[0].nodes = [0]
+    b.save(tmp_path / "strips.glb")
+    seq = mesh.load(tmp_path / "strips.glb")
+    assert seq.faces.tolist() == [[0, 1, 2], [1, 3, 2], [5, 7, 4], [7, 6, 4]]
+    p = seq.vertices[0]
+    n = np.cross(p[seq.faces[:, 1]] - p[seq.faces[:, 0]], p[seq.faces[:, 2]] - p[seq.faces[:, 0]])
+    assert np.all(n @ n[0] > 0)  # every one facing the way the first does
 
 
 def test_gltf_errors_are_clear(tmp_path):

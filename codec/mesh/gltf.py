@@ -233,10 +233,24 @@ def _channels(g: _Gltf, animation: int) -> list[tuple]:
     return out
 
 
+def _strip_or_fan(index: np.ndarray, mode: int) -> np.ndarray:
+    """The triangles of a TRIANGLE_STRIP (5) or TRIANGLE_FAN (6) as glTF orders their corners
+    (strip: triangle i is v_i, v_{i+1+i%2}, v_{i+2-i%2}; fan: v_{i+1}, v_{i+2}, v_0), flat;
+    those that repeat a vertex (a strip's joins) left out."""
+    n = max(len(index) - 2, 0)
+    i = np.arange(n)
+    if mode == 5:
+        tri = np.stack([index[i], index[i + 1 + i % 2], index[i + 2 - i % 2]], axis=1)
+    else:
+        tri = np.stack([index[i + 1], index[i + 2], np.full(n, index[0] if n else 0)], axis=1)
+    keep = (tri[:, 0] != tri[:, 1]) & (tri[:, 1] != tri[:, 2]) & (tri[:, 0] != tri[:, 2])
+    return tri[keep].ravel()
+
+
 def _parts(g: _Gltf) -> list[tuple]:
     """The triangle primitives of the nodes shown, as (node index, node, positions, faces,
     uv or None, morph targets, skin or None); a skin is (joint nodes, inverse bind matrices,
-    joints (V, 4), weights (V, 4) summing to 1)."""
+    joints (V, 4n), weights (V, 4n) summing to 1, n the JOINTS_n sets)."""
     doc, path, parts = g.doc, g.path, []
     for k in g.shown():
         node = doc.nodes[k]
@@ -245,15 +259,20 @@ def _parts(g: _Gltf) -> list[tuple]:
         if not 0 <= node.mesh < len(doc.meshes):
             raise MeshError(f"{path}: node {k} refers to no mesh")
         for prim in doc.meshes[node.mesh].primitives:
-            if prim.mode not in (None, 4):
-                continue  # points, lines, strips: not triangles
+            mode = 4 if prim.mode is None else prim.mode
+            if mode not in (4, 5, 6):
+                continue  # points and lines: no surface
             attr = prim.attributes
             pos = g.accessor(attr.POSITION, "POSITION")
             if pos.shape[1] != 3:
                 raise MeshError(f"{path}: POSITION is not VEC3")
             faces = (g.accessor(prim.indices, "indices").ravel().astype(np.int64) if prim.indices is not None
                      else np.arange(len(pos)))  # fmt: skip
-            if len(faces) % 3 or (len(faces) and (faces.min() < 0 or faces.max() >= len(pos))):
+            if len(faces) and (faces.min() < 0 or faces.max() >= len(pos)):
+                raise MeshError(f"{path}: a primitive's indices are not triangles of its {len(pos)} vertices")
+            if mode != 4:
+                faces = _strip_or_fan(faces, mode)
+            elif len(faces) % 3:
                 raise MeshError(f"{path}: a primitive's indices are not triangles of its {len(pos)} vertices")
             uv = g.accessor(attr.TEXCOORD_0, "TEXCOORD_0") if attr.TEXCOORD_0 is not None else None
             targets = [g.accessor(_get(t, "POSITION"), "a morph target") if _get(t, "POSITION") is not None
@@ -265,10 +284,18 @@ def _parts(g: _Gltf) -> list[tuple]:
                 if not 0 <= node.skin < len(doc.skins) or attr.JOINTS_0 is None or attr.WEIGHTS_0 is None:
                     raise MeshError(f"{path}: node {k}'s skin or its JOINTS_0/WEIGHTS_0 are missing")
                 sk = doc.skins[node.skin]
-                joints = g.accessor(attr.JOINTS_0, "JOINTS_0").astype(np.int64)
-                weights = g.accessor(attr.WEIGHTS_0, "WEIGHTS_0")
-                if joints.shape != (len(pos), 4) or weights.shape != (len(pos), 4):
-                    raise MeshError(f"{path}: JOINTS_0 and WEIGHTS_0 must be VEC4 per vertex")
+                sets = 1  # JOINTS_n and WEIGHTS_n, four influences each: a rig with more has JOINTS_1 ...
+                while (
+                    getattr(attr, f"JOINTS_{sets}", None) is not None
+                    and getattr(attr, f"WEIGHTS_{sets}", None) is not None
+                ):
+                    sets += 1
+                influences = [g.accessor(getattr(attr, f"{kind}_{n}"), f"{kind}_{n}")
+                              for n in range(sets) for kind in ("JOINTS", "WEIGHTS")]  # fmt: skip
+                if any(a.shape != (len(pos), 4) for a in influences):
+                    raise MeshError(f"{path}: JOINTS_n and WEIGHTS_n must be VEC4 per vertex")
+                joints = np.hstack(influences[0::2]).astype(np.int64)
+                weights = np.hstack(influences[1::2])
                 if (
                     joints.min() < 0
                     or joints.max() >= len(sk.joints)
