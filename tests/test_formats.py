@@ -260,6 +260,14 @@ def test_usd_polygons_and_errors(tmp_path):
     seq = mesh.load(tmp_path / "quads.usda")
     assert seq.frames == 3 and seq.faces.tolist() == [[0, 1, 2], [0, 2, 3], [0, 2, 4]]
     assert seq.vertices[2, 0].tolist() == [10.0, 0.0, 2.0]  # the prim's transform applied
+    parent = UsdGeom.Xform.Define(stage, "/World")  # a rigid animation: the parent moves, not the points
+    lift = parent.AddTranslateOp()
+    for t in (0, 4):
+        lift.Set((0, 0, 100.0 * t), t)
+    stage.GetRootLayer().Save()
+    seq = mesh.load(tmp_path / "quads.usda")
+    assert seq.frames == 4  # the points' samples 0, 1, 2 and the parent's 4
+    assert seq.vertices[:, 1].tolist() == [[11.0, 0, 0], [11.0, 0, 100], [11.0, 0, 200], [11.0, 0, 400]]
     m.CreateFaceVertexIndicesAttr([0, 1, 2, 3, 0, 2, 9])
     stage.GetRootLayer().Save()
     with pytest.raises(MeshError, match="do not describe polygons of 5 points"):

@@ -34,7 +34,9 @@ def read_usd(path: str | Path) -> Sequence:
     meshes = [UsdGeom.Mesh(p) for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)]
     if not meshes:
         raise MeshError(f"{path}: no UsdGeomMesh on the stage")
-    times = sorted({t for m in meshes for t in m.GetPointsAttr().GetTimeSamples()})
+    # a frame wherever a mesh's points or a transform above them (its own or an ancestor's) has a sample
+    times = sorted({t for m in meshes for t in m.GetPointsAttr().GetTimeSamples()} |
+                   {t for m in meshes for t in _transform_times(m.GetPrim())})  # fmt: skip
     if len(times) > MAX_FRAMES:
         raise MeshError(f"{path}: {len(times)} time samples, more than {MAX_FRAMES}")
     codes = [Usd.TimeCode(t) for t in times] or [Usd.TimeCode.Default()]
@@ -121,3 +123,17 @@ def write_usd(path: str | Path, frames: np.ndarray, faces: np.ndarray, frame_rat
         st.Set(Vt.Vec2fArray.FromNumpy(np.asarray(texcoords, np.float32)))
         st.SetIndices(Vt.IntArray.FromNumpy(np.asarray(corner_texcoords, np.int32).ravel()))
     stage.GetRootLayer().Save()
+
+
+def _transform_times(prim) -> set[float]:
+    """The time samples of the transforms that place ``prim``: its own and its ancestors'
+    (a rigid animation moves the prim, not its points)."""
+    from pxr import UsdGeom
+
+    out: set[float] = set()
+    while prim and prim.IsValid() and not prim.IsPseudoRoot():
+        xf = UsdGeom.Xformable(prim)
+        if xf:
+            out.update(xf.GetTimeSamples())
+        prim = prim.GetParent()
+    return out
