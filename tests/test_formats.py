@@ -272,6 +272,18 @@ def test_usd_polygons_and_errors(tmp_path):
     stage.GetRootLayer().Save()
     with pytest.raises(MeshError, match="do not describe polygons of 5 points"):
         mesh.load(tmp_path / "quads.usda")
+    from pxr import UsdSkel
+
+    skinned = Usd.Stage.CreateNew(str(tmp_path / "skinned.usda"))  # a skeleton would move it: not evaluated here
+    skel = UsdSkel.Skeleton.Define(skinned, "/Root/Skel")
+    body = UsdGeom.Mesh.Define(skinned, "/Root/Body")
+    body.CreateFaceVertexCountsAttr([3])
+    body.CreateFaceVertexIndicesAttr([0, 1, 2])
+    body.CreatePointsAttr([(0, 0, 0), (1, 0, 0), (0, 1, 0)])
+    UsdSkel.BindingAPI.Apply(skinned.GetPrimAtPath("/Root")).CreateSkeletonRel().SetTargets([skel.GetPath()])
+    skinned.GetRootLayer().Save()
+    with pytest.raises(MeshError, match="/Root/Body is skinned by a UsdSkel skeleton"):
+        mesh.load(tmp_path / "skinned.usda")
     (tmp_path / "bad.usda").write_text("not a layer\n")
     with pytest.raises(MeshError, match="bad.usda: not a readable USD stage"):
         mesh.load(tmp_path / "bad.usda")
