@@ -41,8 +41,9 @@ def build_parser() -> argparse.ArgumentParser:
         "MESHES: a folder or glob of OBJ frames (natural order), an OBJ whose sibling .pc2 holds the frames (read a "
         "range of frames at a time: the format for long clips), a glTF "
         "2.0 file (.glb/.gltf: every mesh of the scene, morph targets and skins posed at --frame-rate; needs "
-        "geovideo[gltf]) or a USD file (.usd/.usda/.usdc: every UsdGeomMesh at its points' time samples; needs "
-        "geovideo[usd]). Several parts, handles and faces that collapse in some frames are fine."
+        "geovideo[gltf]) or a USD file (.usd/.usda/.usdc: every UsdGeomMesh at its points' and transforms' time "
+        "samples, UsdSkel skinning baked into them; needs geovideo[usd]). Several parts, handles and faces that "
+        "collapse in some frames are fine."
     )
     frame_rate = dict(
         type=options.frame_rate, default=30.0,
