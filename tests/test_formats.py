@@ -272,18 +272,52 @@ def test_usd_polygons_and_errors(tmp_path):
     stage.GetRootLayer().Save()
     with pytest.raises(MeshError, match="do not describe polygons of 5 points"):
         mesh.load(tmp_path / "quads.usda")
-    from pxr import UsdSkel
-
-    skinned = Usd.Stage.CreateNew(str(tmp_path / "skinned.usda"))  # a skeleton would move it: not evaluated here
-    skel = UsdSkel.Skeleton.Define(skinned, "/Root/Skel")
-    body = UsdGeom.Mesh.Define(skinned, "/Root/Body")
-    body.CreateFaceVertexCountsAttr([3])
-    body.CreateFaceVertexIndicesAttr([0, 1, 2])
-    body.CreatePointsAttr([(0, 0, 0), (1, 0, 0), (0, 1, 0)])
-    UsdSkel.BindingAPI.Apply(skinned.GetPrimAtPath("/Root")).CreateSkeletonRel().SetTargets([skel.GetPath()])
-    skinned.GetRootLayer().Save()
-    with pytest.raises(MeshError, match="/Root/Body is skinned by a UsdSkel skeleton"):
-        mesh.load(tmp_path / "skinned.usda")
     (tmp_path / "bad.usda").write_text("not a layer\n")
     with pytest.raises(MeshError, match="bad.usda: not a readable USD stage"):
         mesh.load(tmp_path / "bad.usda")
+
+
+def test_usd_skinning_is_posed_and_the_file_left_as_it_was(tmp_path):
+    """A UsdSkel rig: a two-joint skeleton whose tip turns about z, a strip bound to it (the
+    top two points to the tip). The reader poses it through UsdSkel's baking, frame by frame,
+    and never writes the file."""
+    from pxr import Gf, Usd, UsdGeom, UsdSkel, Vt
+
+    path = tmp_path / "skinned.usda"
+    stage = Usd.Stage.CreateNew(str(path))
+    root = UsdSkel.Root.Define(stage, "/Root")
+    skel = UsdSkel.Skeleton.Define(stage, "/Root/Skel")
+    joints = ["base", "base/tip"]
+    tip = Gf.Matrix4d().SetTranslate(Gf.Vec3d(0, 1, 0))
+    skel.CreateJointsAttr(joints)
+    skel.CreateBindTransformsAttr(Vt.Matrix4dArray([Gf.Matrix4d(1), tip]))  # in world space
+    skel.CreateRestTransformsAttr(Vt.Matrix4dArray([Gf.Matrix4d(1), tip]))  # each in its parent's
+    anim = UsdSkel.Animation.Define(stage, "/Root/Skel/Anim")
+    anim.CreateJointsAttr(joints)
+    anim.CreateTranslationsAttr().Set(Vt.Vec3fArray([Gf.Vec3f(0, 0, 0), Gf.Vec3f(0, 1, 0)]))
+    anim.CreateScalesAttr().Set(Vt.Vec3hArray([Gf.Vec3h(1, 1, 1)] * 2))
+    rotations = anim.CreateRotationsAttr()
+    for t in range(5):
+        half = 0.1 * t  # the tip turns by 0.2 t about z
+        rotations.Set(Vt.QuatfArray([Gf.Quatf(1), Gf.Quatf(float(np.cos(half)), 0, 0, float(np.sin(half)))]), t)
+    UsdSkel.BindingAPI.Apply(skel.GetPrim()).CreateAnimationSourceRel().SetTargets([anim.GetPath()])
+    UsdSkel.BindingAPI.Apply(root.GetPrim()).CreateSkeletonRel().SetTargets([skel.GetPath()])
+    body = UsdGeom.Mesh.Define(stage, "/Root/Body")
+    rest = np.array([[0, 0, 0], [0.1, 0, 0], [0, 1.5, 0], [0.1, 1.5, 0]])
+    body.CreatePointsAttr([tuple(p) for p in rest])
+    body.CreateFaceVertexCountsAttr([3, 3])
+    body.CreateFaceVertexIndicesAttr([0, 1, 3, 0, 3, 2])
+    binding = UsdSkel.BindingAPI.Apply(body.GetPrim())
+    binding.CreateJointIndicesPrimvar(False, 1).Set(Vt.IntArray([0, 0, 1, 1]))
+    binding.CreateJointWeightsPrimvar(False, 1).Set(Vt.FloatArray([1, 1, 1, 1]))
+    binding.CreateGeomBindTransformAttr().Set(Gf.Matrix4d(1))
+    stage.GetRootLayer().Save()
+    written = path.read_bytes()
+    seq = mesh.load(path)
+    assert seq.frames == 5 and path.read_bytes() == written
+    angle = 0.2 * np.arange(5)[:, None]
+    top = rest[2:] - [0, 1, 0]
+    c, s = np.cos(angle), np.sin(angle)
+    turned = np.stack([c * top[:, 0] - s * top[:, 1], s * top[:, 0] + c * top[:, 1] + 1, 0 * angle + top[:, 2]], -1)
+    assert np.abs(seq.vertices[:, :2] - rest[:2]).max() < 1e-6
+    assert np.abs(seq.vertices[:, 2:] - turned).max() < 1e-5

@@ -18,7 +18,8 @@ def read_usd(path: str | Path) -> Sequence:
     """Every UsdGeomMesh of a USD stage, in world space, at each time sample of its points or
     of the transforms that place it (the union over meshes; one frame when none is animated).
     Polygons become fans; a left-handed mesh is turned; ``primvars:st`` becomes the sequence's
-    ``vt``. A mesh skinned by a UsdSkel skeleton is refused: its skinning is not evaluated."""
+    ``vt``. A mesh skinned by a UsdSkel skeleton is posed by UsdSkel's own baking, into an
+    in-memory copy of the stage (the file is never written)."""
     need("pxr", "usd")
     from pxr import Usd, UsdGeom, UsdSkel
 
@@ -35,11 +36,11 @@ def read_usd(path: str | Path) -> Sequence:
     meshes = [UsdGeom.Mesh(p) for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)]
     if not meshes:
         raise MeshError(f"{path}: no UsdGeomMesh on the stage")
-    for m in meshes:
-        if UsdSkel.BindingAPI(m.GetPrim()).GetInheritedSkeleton():
-            raise MeshError(f"{path}: {m.GetPath().pathString} is skinned by a UsdSkel skeleton, whose animation is "
-                            "not evaluated here: bake the skinning into time-sampled points first "
-                            "(UsdSkel.BakeSkinning, or your tool's export option)")  # fmt: skip
+    if any(UsdSkel.BindingAPI(m.GetPrim()).GetInheritedSkeleton() for m in meshes):
+        stage = Usd.Stage.Open(stage.Flatten())  # an anonymous copy: the baking writes into it, not into the file
+        if not UsdSkel.BakeSkinning(stage.Traverse()):
+            raise MeshError(f"{path}: its UsdSkel skinning could not be evaluated (UsdSkel.BakeSkinning failed)")
+        meshes = [UsdGeom.Mesh(p) for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)]
     # a frame wherever a mesh's points or a transform above them (its own or an ancestor's) has a sample
     times = sorted({t for m in meshes for t in m.GetPointsAttr().GetTimeSamples()} |
                    {t for m in meshes for t in _transform_times(m.GetPrim())})  # fmt: skip
