@@ -42,7 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
         "range of frames at a time: the format for long clips), a glTF "
         "2.0 file (.glb/.gltf: every mesh of the scene, morph targets and skins posed at --frame-rate; needs "
         "geovideo[gltf]) or a USD file (.usd/.usda/.usdc: every UsdGeomMesh at its points' and transforms' time "
-        "samples, UsdSkel skinning posed at its own; needs geovideo[usd]). Several parts, handles and faces that "
+        "samples, a UsdSkel rig posed at its animation's; needs geovideo[usd]). Several parts, handles and faces that "
         "collapse in some frames are fine."
     )
     frame_rate = dict(
