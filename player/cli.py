@@ -45,6 +45,11 @@ def build_parser() -> argparse.ArgumentParser:
         "samples, a UsdSkel rig posed at its animation's; needs geovideo[usd]). Several parts, handles and faces that "
         "collapse in some frames are fine."
     )
+    animation = dict(
+        type=options.ranged(int, 0), default=0,
+        help="a glTF's animation to pose, by its index in the file (default 0, the first; a wrong one is refused "
+        "with the file's list)",
+    )  # fmt: skip
     frame_rate = dict(
         type=options.frame_rate, default=30.0,
         help="frames per second: the rate a glTF animation is sampled at, and the playback rate an encode stores "
@@ -64,6 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
             help="paths the cut search may add to the initial cut (default 8)",
         )
         parser.add_argument("--frame-rate", **frame_rate)
+        parser.add_argument("--animation", **animation)
 
     c = sub.add_parser("convert", help="turn a mesh sequence into a geometry video (CLIP.npz)", description=meshes_help)
     c.add_argument("meshes", help="MESHES (see above)")
@@ -237,6 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
         "how close that comes to a dense sampling)",
     )
     x.add_argument("--clip", default=None, help="CLIP.npz the file was encoded from: adds the remeshing floor")
+    x.add_argument("--animation", **animation)
     x.add_argument("--post", default="none", help=POST_HELP + " (default none)")
     x.add_argument(
         "--mesh", choices=["source", "grid"], default=None,

@@ -62,7 +62,7 @@ def _convert(spec: str, args) -> tuple[geometry_video.GeometryVideo, mesh.Sequen
     t0 = time.perf_counter()
     quiet = getattr(args, "quiet", False)
     say = (lambda msg: None) if quiet else (lambda msg: _say(f"[{time.perf_counter() - t0:6.1f} s] {msg}"))
-    seq = mesh.load(spec, args.frame_rate)
+    seq = mesh.load(spec, args.frame_rate, args.animation)
     say(f"loaded {spec}: {seq.frames} frames")
     size = geometry_video.auto_size(seq.vertices.shape[1]) if args.size == "auto" else int(args.size)
     if args.size == "auto":
@@ -319,7 +319,7 @@ def cmd_eval(args) -> int:
             raise SystemExit("geovideo: error: --plot needs matplotlib: pip install 'geovideo[plot]'") from None
         _check_output_folder(args.plot)
     f = GvsFile(args.file)
-    seq = mesh.load(args.meshes, f.header.frame_rate)  # a glTF is posed at the rate the file plays at
+    seq = mesh.load(args.meshes, f.header.frame_rate, args.animation)  # a glTF posed at the rate the file plays at
     if not f.complete:
         raise SystemExit(f"geovideo: error: {f.missing()}; eval needs the whole file")
     which = None if args.frames == 0 else geometry_video.cut_frames(seq.frames, args.frames)

@@ -153,6 +153,23 @@ def test_gltf_morph_targets(tmp_path):
     doc.nodes.append(pygltflib.Node(mesh=0))  # a second instance, in no scene: not shown, not read
     doc.save(str(tmp_path / "morph2.glb"))
     assert mesh.load(tmp_path / "morph2.glb").vertices.shape == seq.vertices.shape
+    first = doc.animations[0]  # a second animation: the same key weights, over twice the time
+    first.name = "bulge"
+    blob, keys = doc.binary_blob(), np.array([0.0, 0.4, 0.8], np.float32).tobytes()
+    doc.bufferViews.append(pygltflib.BufferView(buffer=0, byteOffset=len(blob), byteLength=len(keys)))
+    doc.accessors.append(pygltflib.Accessor(bufferView=len(doc.bufferViews) - 1, componentType=5126, count=3,
+                                            type="SCALAR", min=[0.0], max=[0.8]))  # fmt: skip
+    doc.buffers[0].byteLength = len(blob) + len(keys)
+    doc.set_binary_blob(blob + keys)
+    doc.animations.append(pygltflib.Animation(name="slow", samplers=[pygltflib.AnimationSampler(
+        input=len(doc.accessors) - 1, output=first.samplers[0].output, interpolation="LINEAR")],
+        channels=[pygltflib.AnimationChannel(sampler=0, target=first.channels[0].target)]))  # fmt: skip
+    doc.save(str(tmp_path / "two.glb"))
+    assert np.array_equal(mesh.load(tmp_path / "two.glb").vertices, seq.vertices)  # the first by default
+    slow = mesh.load(tmp_path / "two.glb", animation=1)
+    assert slow.frames == 25 and np.abs(slow.vertices[::2] - expected).max() < 1e-5
+    with pytest.raises(MeshError, match="no animation 2; it has 2: 0 'bulge', 1 'slow'"):
+        mesh.load(tmp_path / "two.glb", animation=2)
 
 
 def test_gltf_strips_and_fans_are_triangles(tmp_path):

@@ -204,9 +204,9 @@ def mesh_files(spec: str | Path) -> list[Path]:
     return sorted(files, key=_natural_key)
 
 
-def load(spec: str | Path, frame_rate: float = 30.0) -> Sequence:
+def load(spec: str | Path, frame_rate: float = 30.0, animation: int = 0) -> Sequence:
     """Load MESHES: a folder or glob of OBJ frames, an OBJ with a sibling ``.pc2``, a glTF
-    (posed at ``frame_rate``, ``gltf``) or a USD file (``usd``)."""
+    (posed by its ``animation``-th animation at ``frame_rate``, ``gltf``) or a USD file (``usd``)."""
     suffix = Path(spec).suffix.lower()
     if suffix in GLTF_SUFFIXES + USD_SUFFIXES:
         if not Path(spec).is_file():
@@ -214,7 +214,7 @@ def load(spec: str | Path, frame_rate: float = 30.0) -> Sequence:
         if suffix in GLTF_SUFFIXES:
             from geovideo.codec.mesh import gltf
 
-            return gltf.read_gltf(spec, frame_rate)
+            return gltf.read_gltf(spec, frame_rate, animation)
         from geovideo.codec.mesh import usd
 
         return usd.read_usd(spec)

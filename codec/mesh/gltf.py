@@ -211,7 +211,8 @@ def _channels(g: _Gltf, animation: int) -> list[tuple]:
     if not doc.animations:
         return out
     if not 0 <= animation < len(doc.animations):
-        raise MeshError(f"{path}: has {len(doc.animations)} animations, not {animation + 1}")
+        names = ", ".join(f"{k} {a.name!r}" if a.name else str(k) for k, a in enumerate(doc.animations))
+        raise MeshError(f"{path}: no animation {animation}; it has {len(doc.animations)}: {names}")
     anim = doc.animations[animation]
     for ch in anim.channels:
         if not 0 <= ch.sampler < len(anim.samplers) or ch.target.node is None:
