@@ -207,10 +207,12 @@ def written(path: str | Path) -> Iterator[BinaryIO]:
 
 
 def _check_output_folder(output: str) -> None:
-    """Refuse, before any work, an output file whose folder does not exist."""
+    """Refuse, before any work, an output file whose folder does not exist, or that is a folder."""
     folder = Path(output).resolve().parent
     if not folder.is_dir():
         raise SystemExit(f"geovideo: error: {folder} does not exist (the folder of {output})")
+    if Path(output).is_dir():
+        raise SystemExit(f"geovideo: error: {output} is a folder; -o names the file to write")
 
 
 def _open(path: str, unpack_source: bool = True) -> GvsFile:

@@ -293,6 +293,8 @@ def test_encode_refuses_bad_options_before_any_work(clip, tmp_path, monkeypatch,
             "argument --workers: must be in 1..256, got 0")  # fmt: skip
     with pytest.raises(SystemExit, match="nowhere does not exist"):
         main(["encode", str(clip), "-o", str(tmp_path / "nowhere" / "x.gvs")])
+    with pytest.raises(SystemExit, match="is a folder; -o names the file to write"):
+        main(["encode", str(clip), "-o", str(tmp_path)])
     with pytest.raises(SystemExit, match="nowhere does not exist"):
         main(["convert", str(clip), "-o", str(tmp_path / "nowhere" / "x.npz")])
 
