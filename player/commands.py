@@ -125,6 +125,12 @@ def encode_file(spec: str, args, out: BinaryIO) -> tuple[int, int, int]:
     and the vertices its bpv is counted against."""
     if _is_clip(spec):
         gv = geometry_video.load(spec, lazy=True)
+        ignored = [name for name, given in (("--size", args.size != "auto"), ("--cut-rounds", args.cut_rounds != 8),
+                                            ("--animation", args.animation != 0)) if given]  # fmt: skip
+        if ignored:
+            one = len(ignored) == 1
+            _say(f"note: {spec} is converted already ({gv.size}x{gv.size}); {', '.join(ignored)} "
+                 f"{'applies' if one else 'apply'} to MESHES only and {'is' if one else 'are'} ignored")  # fmt: skip
     else:
         gv, _ = _convert(spec, args)
     frames, vertices = gv.frames, gv.vertices

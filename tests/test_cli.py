@@ -31,6 +31,9 @@ def test_encode_info_decode(clip, tmp_path, capsys):
     gvs, out = tmp_path / "c.gvs", tmp_path / "d.npz"
     assert main(["encode", str(clip), "-o", str(gvs), "--max-bpv", "8", "--gof", "8", "--backend", "numpy"]) == 0
     assert "transform GOF 1/3" in capsys.readouterr().err
+    assert main(["encode", str(clip), "-o", str(gvs), "--size", "32", "--max-bpv", "8", "--gof", "8", "--backend",
+                 "numpy", "-q"]) == 0  # fmt: skip
+    assert "--size applies to MESHES only and is ignored" in capsys.readouterr().err
     assert main(["info", str(gvs)]) == 0
     text = capsys.readouterr().out
     assert "frames 20" in text and "grid 24x24" in text and "GOF   2:  4 frames" in text
