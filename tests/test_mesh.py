@@ -75,6 +75,13 @@ def test_folder_in_natural_order_and_frame_checks(tmp_path):
         mesh.load(tmp_path)
     with pytest.raises(MeshError, match="no OBJ files"):
         mesh.load(tmp_path / "nothing-*.obj")
+    scans = tmp_path / "scans"  # a format not read: named, with what is
+    scans.mkdir()
+    mesh.write_ply(scans / "0.ply", v, f)
+    with pytest.raises(MeshError, match=r"scans: no OBJ files there \(it holds .ply files\); MESHES is OBJ frames"):
+        mesh.load(scans)
+    with pytest.raises(MeshError, match=r"0.ply: not a mesh format geovideo reads; MESHES is OBJ frames"):
+        mesh.load(scans / "0.ply")
 
 
 def test_pc2_round_trip_and_corruption(tmp_path):

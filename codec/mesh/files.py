@@ -200,8 +200,18 @@ def mesh_files(spec: str | Path) -> list[Path]:
         if not files and not globmod.has_magic(str(spec)):
             raise MeshError(f"{spec}: does not exist")
     if not files:
-        raise MeshError(f"{spec}: no OBJ files there")
-    return sorted(files, key=_natural_key)
+        # what the folder holds instead (an encode's own part file aside), to name it
+        others = sorted({f.suffix.lower() for f in p.iterdir() if f.is_file()} - {"", ".part"}) if p.is_dir() else []
+        held = f" (it holds {', '.join(others)} files)" if others else ""
+        raise MeshError(f"{spec}: no OBJ files there{held}; MESHES is {READABLE}")
+    files = sorted(files, key=_natural_key)
+    foreign = [f for f in files if f.suffix.lower() != ".obj"]
+    if foreign:
+        raise MeshError(f"{foreign[0]}: not a mesh format geovideo reads; MESHES is {READABLE}")
+    return files
+
+
+READABLE = "OBJ frames, an OBJ beside its .pc2, a glTF (.glb/.gltf) or a USD file (.usd/.usda/.usdc)"
 
 
 def load(spec: str | Path, frame_rate: float = 30.0, animation: int = 0) -> Sequence:
