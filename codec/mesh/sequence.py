@@ -158,7 +158,7 @@ def validate(seq: Sequence, warn=None) -> Topology:
     if seq.vertices.ndim != 3 or seq.vertices.shape[2] != 3:
         raise MeshError(f"vertices must be (T, V, 3), got {seq.vertices.shape}")
     if seq.frames < 1 or F < 1:
-        raise MeshError(f"{seq.frames} frames and {F} faces: nothing to convert")
+        raise MeshError(f"{'no frame' if seq.frames < 1 else 'no face'}: nothing to convert")
     if V > MAX_VERTICES or F > MAX_FACES:
         raise MeshError(f"{V} vertices and {F} faces: a source mesh has at most {MAX_VERTICES} and {MAX_FACES}")
     for a, part in chunks(seq.vertices):
