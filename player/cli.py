@@ -38,8 +38,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     meshes_help = (
-        "MESHES: a folder or glob of OBJ frames (natural order), an OBJ whose sibling .pc2 holds the frames (read a "
-        "range of frames at a time: the format for long clips), a glTF "
+        "MESHES: a folder or glob of OBJ or PLY frames (natural order), an OBJ or PLY whose sibling .pc2 holds the "
+        "frames (read a range of frames at a time: the format for long clips), a glTF "
         "2.0 file (.glb/.gltf: every mesh of the scene, morph targets and skins posed at --frame-rate; needs "
         "geovideo[gltf]) or a USD file (.usd/.usda/.usdc: every UsdGeomMesh at its points' and transforms' time "
         "samples, a UsdSkel rig posed at its animation's; needs geovideo[usd]). Several parts, handles and faces that "

@@ -245,7 +245,7 @@ def test_mesh_errors_are_reported(tmp_path, capsys):
     assert "none: does not exist" in capsys.readouterr().err
     (tmp_path / "empty").mkdir()
     assert main(["convert", str(tmp_path / "empty"), "-o", str(tmp_path / "c.npz")]) == 2
-    assert "no OBJ files" in capsys.readouterr().err
+    assert "no OBJ or PLY files" in capsys.readouterr().err
     (tmp_path / "b.obj").write_text("v 0 0 0\nv 1 0 0\n# a comment\nv 0 1 zero\nf 1 2 3\n")
     assert main(["convert", str(tmp_path / "b.obj"), "-o", str(tmp_path / "c.npz")]) == 2
     assert "b.obj, line 4: a vertex line" in capsys.readouterr().err

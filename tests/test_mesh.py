@@ -73,15 +73,65 @@ def test_folder_in_natural_order_and_frame_checks(tmp_path):
     mesh.write_obj(tmp_path / "f11.obj", v, g[[1, 0, *range(2, len(g))]])
     with pytest.raises(MeshError, match="faces differ from frame 1"):
         mesh.load(tmp_path)
-    with pytest.raises(MeshError, match="no OBJ files"):
+    with pytest.raises(MeshError, match="no OBJ or PLY files"):
         mesh.load(tmp_path / "nothing-*.obj")
     scans = tmp_path / "scans"  # a format not read: named, with what is
     scans.mkdir()
-    mesh.write_ply(scans / "0.ply", v, f)
-    with pytest.raises(MeshError, match=r"scans: no OBJ files there \(it holds .ply files\); MESHES is OBJ frames"):
+    (scans / "0.stl").write_bytes(b"solid x\nendsolid x\n")
+    with pytest.raises(MeshError, match=r"scans: no OBJ or PLY files there \(it holds .stl files\); MESHES is"):
         mesh.load(scans)
-    with pytest.raises(MeshError, match=r"0.ply: not a mesh format geovideo reads; MESHES is OBJ frames"):
-        mesh.load(scans / "0.ply")
+    with pytest.raises(MeshError, match=r"0.stl: not a mesh format geovideo reads; MESHES is OBJ or PLY frames"):
+        mesh.load(scans / "0.stl")
+
+
+def _ply(path, fmt: str, vertex_props: str, vertices: list, face_props: str, faces: list) -> None:
+    """A PLY file written by hand: ``vertices`` and ``faces`` as rows of numbers (a face's row
+    starts with its count), each packed by its properties' types."""
+    head = (f"ply\nformat {fmt} 1.0\ncomment by hand\nelement vertex {len(vertices)}\n{vertex_props}"
+            f"element face {len(faces)}\n{face_props}end_header\n")  # fmt: skip
+    if fmt == "ascii":
+        body = "".join(" ".join(str(x) for x in row) + "\n" for row in vertices + faces).encode()
+    else:
+        order = "<" if fmt == "binary_little_endian" else ">"
+        body = b"".join(np.array(row[:3], order + "f4").tobytes() + np.array(row[3:], order + "u1").tobytes()
+                        for row in vertices)  # fmt: skip
+        body += b"".join(np.array(row[:1], "u1").tobytes() + np.array(row[1:], order + "i4").tobytes() for row in faces)
+    path.write_bytes(head.encode() + body)
+
+
+def test_ply_frames_ascii_and_binary_of_both_byte_orders(tmp_path):
+    v, f = synthetic.icosphere(1)
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for t in range(3):
+        mesh.write_ply(frames / f"f{t}.ply", v * (t + 1), f)  # binary little-endian triangles
+    seq = mesh.load(frames)
+    assert seq.frames == 3 and np.array_equal(seq.faces, f)
+    assert np.allclose(seq.vertices[2], (v * 3).astype(np.float32))
+    square = [[0, 0, 0, 9], [1, 0, 0, 9], [1, 1, 0, 9], [0, 1, 0, 9], [2, 0, 0, 9]]
+    props = "property float x\nproperty float y\nproperty float z\nproperty uchar red\n"
+    listed = "property list uchar int vertex_indices\n"
+    for fmt in ("ascii", "binary_little_endian", "binary_big_endian"):  # a quad and a triangle: lists of two lengths
+        _ply(tmp_path / f"{fmt}.ply", fmt, props, square, listed, [[4, 0, 1, 2, 3], [3, 1, 4, 2]])
+        got, faces = mesh.read_ply(tmp_path / f"{fmt}.ply")
+        assert got.tolist() == [r[:3] for r in square] and faces.tolist() == [[0, 1, 2], [0, 2, 3], [1, 4, 2]], fmt
+    edges = "element edge 1\nproperty int vertex1\nproperty int vertex2\n"  # an element between them: skipped
+    (tmp_path / "e.ply").write_text(f"ply\nformat ascii 1.0\nelement vertex 3\n{props}{edges}element face 1\n{listed}"
+                                    "end_header\n0 0 0 1\n1 0 0 1\n0 1 0 1\n0 1\n3 0 1 2\n")  # fmt: skip
+    assert mesh.read_ply(tmp_path / "e.ply")[1].tolist() == [[0, 1, 2]]
+    (tmp_path / "bad.ply").write_bytes(b"ply\nformat ascii 1.0\nelement vertex 1\nproperty fancy x\nend_header\n")
+    with pytest.raises(MeshError, match="line 4: not a PLY header line"):
+        mesh.read_ply(tmp_path / "bad.ply")
+    _ply(tmp_path / "far.ply", "ascii", props, square, listed, [[3, 0, 1, 7]])
+    with pytest.raises(MeshError, match="a face refers to a vertex outside 0..4"):
+        mesh.read_ply(tmp_path / "far.ply")
+    data = (frames / "f0.ply").read_bytes()
+    (tmp_path / "short.ply").write_bytes(data[:-5])
+    with pytest.raises(MeshError, match="ends inside its face element"):
+        mesh.read_ply(tmp_path / "short.ply")
+    (tmp_path / "huge.ply").write_bytes(data.replace(b"element vertex 42", b"element vertex 999999999"))
+    with pytest.raises(MeshError, match="more than a source mesh may have"):
+        mesh.read_ply(tmp_path / "huge.ply")
 
 
 def test_pc2_round_trip_and_corruption(tmp_path):

@@ -1,6 +1,6 @@
 """Animated meshes: the sequence and its checks (``sequence``), frames read on demand
-(``frames``), files in and out (``files``; glTF in ``gltf``, USD in ``usd``, their limits in
-``formats``), built-in test animations (``synthetic``)."""
+(``frames``), files in and out (``files``; PLY in ``ply``, glTF in ``gltf``, USD in ``usd``,
+their limits in ``formats``), built-in test animations (``synthetic``)."""
 
 from geovideo.codec.mesh.files import (
     load,
@@ -14,6 +14,7 @@ from geovideo.codec.mesh.files import (
     write_ply,
 )
 from geovideo.codec.mesh.frames import FileFrames, Frames, chunks, columns
+from geovideo.codec.mesh.ply import read_ply
 from geovideo.codec.mesh.sequence import (
     Sequence,
     Topology,
@@ -32,6 +33,6 @@ from geovideo.codec.mesh.sequence import (
 __all__ = [
     "FileFrames", "Frames", "Sequence", "Topology", "chunks", "coincident", "columns", "degenerate_faces",
     "face_areas", "half_edges", "load", "loose_places", "mesh_files", "normal_curvature", "open_pc2", "read_obj",
-    "read_pc2", "read_textured_obj", "split_quads", "topology", "twins", "validate", "write_obj", "write_pc2",
-    "write_ply",
+    "read_pc2", "read_ply", "read_textured_obj", "split_quads", "topology", "twins", "validate", "write_obj",
+    "write_pc2", "write_ply",
 ]  # fmt: skip

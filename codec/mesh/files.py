@@ -1,5 +1,5 @@
-"""Mesh files in and out: OBJ frames (natural order: 2 before 10), OBJ + PC2 point caches,
-glTF and USD (``formats``); vertex order kept exactly as in the files."""
+"""Mesh files in and out: OBJ or PLY frames (natural order: 2 before 10), OBJ + PC2 point
+caches, glTF and USD (``formats``); vertex order kept exactly as in the files."""
 
 from __future__ import annotations
 
@@ -188,11 +188,16 @@ def read_pc2(path: str | Path, points: int) -> np.ndarray:
     return np.asarray(open_pc2(path, points))
 
 
+FRAME_SUFFIXES = (".obj", ".ply")
+
+
 def mesh_files(spec: str | Path) -> list[Path]:
-    """The OBJ frames named by ``spec``: a folder, a glob, or one file; natural order."""
+    """The OBJ (or PLY) frames named by ``spec``: a folder (its OBJ files, else its PLY files),
+    a glob, or one file; natural order."""
     p = Path(spec)
     if p.is_dir():
-        files = [f for f in p.iterdir() if f.suffix.lower() == ".obj" and f.is_file()]
+        listed = [f for f in p.iterdir() if f.is_file()]
+        files = [f for f in listed if f.suffix.lower() == ".obj"] or [f for f in listed if f.suffix.lower() == ".ply"]
     elif p.is_file():
         files = [p]
     else:
@@ -203,19 +208,31 @@ def mesh_files(spec: str | Path) -> list[Path]:
         # what the folder holds instead (an encode's own part file aside), to name it
         others = sorted({f.suffix.lower() for f in p.iterdir() if f.is_file()} - {"", ".part"}) if p.is_dir() else []
         held = f" (it holds {', '.join(others)} files)" if others else ""
-        raise MeshError(f"{spec}: no OBJ files there{held}; MESHES is {READABLE}")
+        raise MeshError(f"{spec}: no OBJ or PLY files there{held}; MESHES is {READABLE}")
     files = sorted(files, key=_natural_key)
-    foreign = [f for f in files if f.suffix.lower() != ".obj"]
+    foreign = [f for f in files if f.suffix.lower() not in FRAME_SUFFIXES]
     if foreign:
         raise MeshError(f"{foreign[0]}: not a mesh format geovideo reads; MESHES is {READABLE}")
+    if len({f.suffix.lower() for f in files}) > 1:
+        raise MeshError(f"{spec}: both OBJ and PLY frames; name one kind (a glob such as *.obj)")
     return files
 
 
-READABLE = "OBJ frames, an OBJ beside its .pc2, a glTF (.glb/.gltf) or a USD file (.usd/.usda/.usdc)"
+READABLE = ("OBJ or PLY frames, an OBJ or PLY beside its .pc2, a glTF (.glb/.gltf) or a USD file "
+            "(.usd/.usda/.usdc)")  # fmt: skip
+
+
+def _frame(path: Path, texcoords: bool = True):
+    """One frame file's vertices, faces and (an OBJ's) texture coordinates."""
+    if path.suffix.lower() == ".ply":
+        from geovideo.codec.mesh.ply import read_ply
+
+        return (*read_ply(path), None)
+    return read_textured_obj(path, texcoords)
 
 
 def load(spec: str | Path, frame_rate: float = 30.0, animation: int = 0) -> Sequence:
-    """Load MESHES: a folder or glob of OBJ frames, an OBJ with a sibling ``.pc2``, a glTF
+    """Load MESHES: a folder or glob of OBJ (or PLY) frames, an OBJ (or PLY) with a sibling ``.pc2``, a glTF
     (posed by its ``animation``-th animation at ``frame_rate``, ``gltf``) or a USD file (``usd``)."""
     suffix = Path(spec).suffix.lower()
     if suffix in GLTF_SUFFIXES + USD_SUFFIXES:
@@ -230,15 +247,15 @@ def load(spec: str | Path, frame_rate: float = 30.0, animation: int = 0) -> Sequ
         return usd.read_usd(spec)
     files = mesh_files(spec)
     if len(files) == 1 and files[0].with_suffix(".pc2").is_file():
-        vertices, faces, tex = read_textured_obj(files[0])
+        vertices, faces, tex = _frame(files[0])
         cache = open_pc2(files[0].with_suffix(".pc2"), len(vertices))
         pc2 = files[0].with_suffix(".pc2").name
         return Sequence(cache, faces, [f"{pc2}[{t}]" for t in range(len(cache))], *(tex or (None, None)))
-    first_v, faces, tex = read_textured_obj(files[0])
+    first_v, faces, tex = _frame(files[0])
     frames = np.empty((len(files), *first_v.shape))
     frames[0] = first_v
     for t, f in enumerate(files[1:], 1):
-        v, fc = read_obj(f)
+        v, fc, _ = _frame(f, texcoords=False)
         if len(v) != len(first_v):
             raise MeshError(f"frame {t + 1} ({f.name}): {len(v)} vertices, frame 1 has {len(first_v)}")
         if fc.shape != faces.shape or not np.array_equal(fc, faces):
