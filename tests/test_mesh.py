@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from geovideo.codec import mesh
 from geovideo.codec.errors import MeshError
@@ -55,6 +57,32 @@ def test_obj_relative_indices_count_back_from_their_own_line_and_tabs_separate(t
 def test_bad_obj(tmp_path, text, message):
     with pytest.raises(MeshError, match=message):
         mesh.read_obj(write(tmp_path / "bad.obj", text))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.data())
+def test_random_mutations_of_a_ply_raise_mesh_error_or_read(tmp_path_factory, data):
+    """A PLY is untrusted bytes: any change to one, header or body, gives its mesh or a
+    ``MeshError``, never another exception."""
+    v, f = synthetic.icosphere(1)
+    path = tmp_path_factory.mktemp("ply") / "m.ply"
+    mesh.write_ply(path, v, f)
+    raw = bytearray(path.read_bytes())
+    for _ in range(data.draw(st.integers(1, 4))):
+        at = data.draw(st.integers(0, len(raw) - 1))
+        kind = data.draw(st.sampled_from(["set", "cut", "insert"]))
+        if kind == "set":
+            raw[at] = data.draw(st.integers(0, 255))
+        elif kind == "cut":
+            del raw[at : at + data.draw(st.integers(1, 40))]
+        else:
+            raw[at:at] = data.draw(st.binary(min_size=1, max_size=8))
+    path.write_bytes(bytes(raw))
+    try:
+        vertices, faces = mesh.read_ply(path)
+    except MeshError:
+        return
+    assert vertices.shape[1] == 3 and (not len(faces) or (faces.min() >= 0 and faces.max() < len(vertices)))
 
 
 def test_folder_in_natural_order_and_frame_checks(tmp_path):

@@ -69,6 +69,8 @@ def read_ply(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     if not {"x", "y", "z"} <= set(axes) or any(p[2] is not None for p in vertex.props if p[0] in "xyz"):
         raise MeshError(f"{path}: its vertices have no x, y and z")
     face = elements[names.index("face")] if "face" in names else None
+    if face is not None and any(p[2] is not None and np.dtype(p[2]).kind == "f" for p in face.props):
+        raise MeshError(f"{path}: its face index lists are not integers")
     if vertex.count > MAX_VERTICES or (face is not None and face.count > MAX_FACES):
         raise MeshError(f"{path}: {vertex.count} vertices or faces, more than a source mesh may have")
     order = ">" if fmt == "binary_big_endian" else "<"
@@ -79,7 +81,8 @@ def read_ply(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
             tables[element.name], pos = _binary_element(data, pos, element, order, path)
         table = tables[element.name]
         if element is vertex:
-            vertices = np.stack([np.asarray(table[a], np.float64) for a in "xyz"], axis=1)
+            with np.errstate(invalid="ignore"):  # a signalling NaN in the file: validation names it later
+                vertices = np.stack([np.asarray(table[a], np.float64) for a in "xyz"], axis=1)
         elif element is face:
             faces = _fans(table, path)
     faces = np.zeros((0, 3), np.int64) if faces is None else faces
