@@ -133,6 +133,8 @@ def _binary_element(data: bytes, pos: int, e: _Element, order: str, path: Path) 
     keep = _list_name(e) if e.name == "face" else None
     if e.count == 0:
         return {}, pos
+    if pos + e.count * sum(np.dtype(p[1]).itemsize for p in e.props) > len(data):  # its least size, even empty
+        raise short
     # the common case: every list as long as the first, one record type for the whole element
     fields: list[tuple] = []
     at = pos
