@@ -32,13 +32,13 @@ for the full stream to reach the remeshing floor with ``clip.DEFAULT_SPATIAL_LEV
 spatial level doubles the low band's peak, so it needs one more plane)."""
 
 DEFAULT_PRECISION = 16
+"""``encode --precision``: the full stream keeps every source vertex within the bounding
+box's diagonal / 2^16 of where it was: near-lossless for meshes, whose OBJ files carry 6 to
+7 significant digits, and where further bytes no longer pay (tests/bench/rd.py)."""
 MAX_PRECISION = 24
 """The finest ``--precision``: decoded positions are float32, whose 24-bit significand cannot
 hold a vertex closer than about the diagonal / 2^24 (and the coefficients past it would need
 more bit-planes than SPECK codes)."""
-"""``encode --precision``: the full stream keeps every source vertex within the bounding
-box's diagonal / 2^16 of where it was: near-lossless for meshes, whose OBJ files carry 6 to
-7 significant digits, and where further bytes no longer pay (tests/bench/rd.py)."""
 
 LOWEST_BPV = 0.1
 """The lowest rate the encoder weighs when it picks where a GOF's refinement starts

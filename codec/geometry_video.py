@@ -64,6 +64,10 @@ class GeometryVideo:
         return self.frames.shape[1]
 
 
+CUT_ROUNDS = 8
+"""Paths the cut search may add to the initial cut, by default (``convert``, ``--cut-rounds``)."""
+
+
 def cut_frames(count: int, limit: int) -> np.ndarray:
     """The frames the cut and the stretch are averaged over: all, or ``limit`` evenly spaced."""
     return np.unique(np.linspace(0, count - 1, min(count, limit)).round().astype(int))
@@ -84,7 +88,7 @@ def auto_size(vertices: int) -> int:
 def convert(
     seq: Sequence,
     size: int = 512,
-    cut_rounds: int = 8,
+    cut_rounds: int = CUT_ROUNDS,
     stretch_frames: int = 16,
     progress: Callable[[str], None] | None = None,
     lazy: bool = False,

@@ -11,6 +11,7 @@ import warnings
 
 from geovideo.codec import clip as clipmod
 from geovideo.codec import encode as encodemod
+from geovideo.codec import geometry_video
 from geovideo.codec.errors import DeviceError, FormatError, MeshError
 from geovideo.codec.eval import metrics
 from geovideo.codec.post import smooth
@@ -65,8 +66,8 @@ def build_parser() -> argparse.ArgumentParser:
         parser.add_argument(
             "--cut-rounds",
             type=options.ranged(int, 0, 64),
-            default=8,
-            help="paths the cut search may add to the initial cut (default 8)",
+            default=geometry_video.CUT_ROUNDS,
+            help=f"paths the cut search may add to the initial cut (default {geometry_video.CUT_ROUNDS})",
         )
         parser.add_argument("--frame-rate", **frame_rate)
         parser.add_argument("--animation", **animation)

@@ -125,8 +125,9 @@ def encode_file(spec: str, args, out: BinaryIO) -> tuple[int, int, int]:
     and the vertices its bpv is counted against."""
     if _is_clip(spec):
         gv = geometry_video.load(spec, lazy=True)
-        ignored = [name for name, given in (("--size", args.size != "auto"), ("--cut-rounds", args.cut_rounds != 8),
-                                            ("--animation", args.animation != 0)) if given]  # fmt: skip
+        given = {"--size": args.size != "auto", "--cut-rounds": args.cut_rounds != geometry_video.CUT_ROUNDS,
+                 "--animation": args.animation != 0}  # fmt: skip
+        ignored = [name for name, differs in given.items() if differs]
         if ignored:
             one = len(ignored) == 1
             _say(f"note: {spec} is converted already ({gv.size}x{gv.size}); {', '.join(ignored)} "

@@ -46,8 +46,9 @@ def read_textured_obj(path: str | Path, texcoords: bool = True):
         data = path.read_bytes()
     except OSError as e:
         raise MeshError(f"{path}: cannot read: {e.strerror or e}") from None
-    lines = data.replace(b"\t", b" ").splitlines()  # a tab separates as a space does
-    if any(ln[:1] == b" " for ln in lines):
+    data = data.replace(b"\t", b" ")  # a tab separates as a space does
+    lines = data.splitlines()
+    if data[:1] == b" " or b"\n " in data:  # indented lines, found at C speed
         lines = [ln.lstrip() for ln in lines]
     vlines = [ln[2:] for ln in lines if ln.startswith(b"v ")]
     flines = [ln[2:] for ln in lines if ln.startswith(b"f ")]

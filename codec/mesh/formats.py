@@ -1,10 +1,12 @@
-"""What the readers of the formats users hold their animations in share (``gltf``, ``usd``):
-limits on what an untrusted file may make us allocate, and the message naming a missing
-optional extra."""
+"""What the readers of the formats users hold their animations in share (``gltf``, ``usd``,
+``ply``): limits on what an untrusted file may make us allocate, the message naming a missing
+optional extra, and polygons split into fans."""
 
 from __future__ import annotations
 
 from pathlib import Path
+
+import numpy as np
 
 from geovideo.codec.errors import MeshError
 
@@ -34,3 +36,14 @@ def check_size(path: Path, frames: int, vertices: int) -> None:
     if frames * vertices > MAX_POSITIONS:
         raise MeshError(f"{path}: {frames} frames of {vertices} vertices are more positions than this reader holds "
                         f"({MAX_POSITIONS})")  # fmt: skip
+
+
+def fan_corners(counts: np.ndarray) -> np.ndarray:
+    """``(T, 3) int64``: the triangles of polygons of ``counts`` corners each (all at least 3)
+    as fans from each one's first corner, by their positions in the polygons' flat corner list."""
+    counts = np.asarray(counts, np.int64)
+    start = np.cumsum(counts) - counts
+    per = counts - 2  # triangles per polygon
+    poly = np.repeat(np.arange(len(counts)), per)
+    j = np.arange(int(per.sum())) - np.repeat(np.cumsum(per) - per, per) + 1
+    return np.stack([start[poly], start[poly] + j, start[poly] + j + 1], axis=1)

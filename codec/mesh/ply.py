@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from geovideo.codec.errors import MeshError
-from geovideo.codec.mesh.formats import MAX_FACES, MAX_VERTICES
+from geovideo.codec.mesh.formats import MAX_FACES, MAX_VERTICES, fan_corners
 
 TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2", "ushort": "u2",
          "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4", "float": "f4", "float32": "f4",
@@ -101,27 +101,18 @@ def _list_name(e: _Element) -> str | None:
 
 
 def _fans(table: dict, path: Path) -> np.ndarray:
-    polygons = table.get("__list__")
-    if polygons is None:
+    """The faces' polygons (``__list__``: their corner counts and flat corners) as fans."""
+    if "__list__" not in table:
         raise MeshError(f"{path}: its faces have no vertex index list")
-    if isinstance(polygons, np.ndarray):  # every face with the same corner count
-        n = polygons.shape[1]
-        if n < 3:
-            raise MeshError(f"{path}: a face has {n} corners")
-        j = np.arange(1, n - 1)
-        tri = np.stack([np.repeat(polygons[:, :1], n - 2, 1), polygons[:, j], polygons[:, j + 1]], axis=2)
-        return tri.reshape(-1, 3).astype(np.int64)
-    out: list[list[int]] = []
-    for k, corners in enumerate(polygons):
-        if len(corners) < 3:
-            raise MeshError(f"{path}: face {k} has {len(corners)} corners")
-        out.extend([corners[0], corners[j], corners[j + 1]] for j in range(1, len(corners) - 1))
-    return np.array(out, np.int64).reshape(-1, 3)
+    counts, corners = table["__list__"]
+    if len(counts) and counts.min() < 3:
+        raise MeshError(f"{path}: face {int(np.argmin(counts))} has {int(counts.min())} corners")
+    return corners[fan_corners(counts)].reshape(-1, 3)
 
 
 def _binary_element(data: bytes, pos: int, e: _Element, order: str, path: Path) -> tuple[dict, int]:
     """Element ``e``'s properties from ``data[pos:]``: scalars as arrays, the face list as
-    ``__list__`` (an ``(n, k)`` array when every list has k items, else a list of lists)."""
+    ``__list__``: (each list's length, all their items one after another)."""
     listed = [p for p in e.props if p[2] is not None]
     short = MeshError(f"{path}: the file ends inside its {e.name} element")
     if not listed:
@@ -152,12 +143,14 @@ def _binary_element(data: bytes, pos: int, e: _Element, order: str, path: Path) 
     if pos + e.count * dtype.itemsize <= len(data):
         rec = np.frombuffer(data, dtype, e.count, pos)
         if all(np.all(rec[p[0] + "#"] == rec[p[0] + "#"][0]) for p in listed):
-            out = {p[0]: rec[p[0]] for p in e.props if p[2] is None}
+            out: dict = {p[0]: rec[p[0]] for p in e.props if p[2] is None}
             if keep is not None:
-                out["__list__"] = rec[keep].astype(np.int64)
+                items = rec[keep].astype(np.int64)
+                out["__list__"] = (np.full(e.count, items.shape[1], np.int64), items.ravel())
             return out, pos + e.count * dtype.itemsize
     # lists of several lengths: element by element
-    polygons, at = [], pos
+    polygons: list[np.ndarray] = []
+    at = pos
     for _ in range(e.count):
         for p in e.props:
             size = np.dtype(p[1]).itemsize
@@ -171,9 +164,15 @@ def _binary_element(data: bytes, pos: int, e: _Element, order: str, path: Path) 
             if k < 0 or at + size + k * item > len(data):
                 raise short
             if p[0] == keep:
-                polygons.append(np.frombuffer(data, order + p[2], k, at + size).astype(np.int64).tolist())
+                polygons.append(np.frombuffer(data, order + p[2], k, at + size).astype(np.int64))
             at += size + k * item
-    return ({"__list__": polygons} if keep is not None else {}), at
+    return ({"__list__": _flat(polygons)} if keep is not None else {}), at
+
+
+def _flat(polygons: list) -> tuple[np.ndarray, np.ndarray]:
+    """Lists of corners as (their lengths, their items one after another)."""
+    counts = np.array([len(c) for c in polygons], np.int64)
+    return counts, np.concatenate([np.asarray(c, np.int64) for c in polygons]) if polygons else np.zeros(0, np.int64)
 
 
 def _ascii_elements(body: bytes, elements: list[_Element], path: Path) -> dict:
@@ -212,6 +211,6 @@ def _ascii_elements(body: bytes, elements: list[_Element], path: Path) -> dict:
                 except (IndexError, ValueError):
                     raise MeshError(f"{path}: {e.name} {k} is not what the header says") from None
             if keep is not None:
-                table["__list__"] = polygons
+                table["__list__"] = _flat(polygons)
         out[e.name] = table
     return out

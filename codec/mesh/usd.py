@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from geovideo.codec.errors import MeshError
-from geovideo.codec.mesh.formats import MAX_FRAMES, check_size, need
+from geovideo.codec.mesh.formats import MAX_FRAMES, check_size, fan_corners, need
 from geovideo.codec.mesh.sequence import Sequence
 
 
@@ -57,11 +57,7 @@ def read_usd(path: str | Path) -> Sequence:
         name = m.GetPath().pathString
         if counts.sum() != len(index) or (counts < 3).any() or (len(index) and (index.min() < 0 or index.max() >= n)):
             raise MeshError(f"{path}: {name}: its face counts and indices do not describe polygons of {n} points")
-        start = np.cumsum(counts) - counts
-        per = counts - 2  # triangles per polygon: a fan from its first corner
-        poly = np.repeat(np.arange(len(counts)), per)
-        j = np.arange(int(per.sum())) - np.repeat(np.cumsum(per) - per, per) + 1
-        corner = np.stack([start[poly], start[poly] + j, start[poly] + j + 1], axis=1)  # into faceVertexIndices
+        corner = fan_corners(counts)  # into faceVertexIndices
         if m.GetOrientationAttr().Get() == UsdGeom.Tokens.leftHanded:
             corner = corner[:, ::-1]
         frames = []
