@@ -117,8 +117,8 @@ def topology(faces: np.ndarray, vertices: int, what: str = "mesh") -> Topology:
     r, c = np.concatenate(rows), np.concatenate(cols)
     g = sparse.coo_matrix((np.ones(len(r)), (r, c)), shape=(3 * F, 3 * F))
     n_groups, labels = csgraph.connected_components(g, directed=False)
-    used = np.unique(faces)
-    if n_groups != len(used):
+    used = np.count_nonzero(np.bincount(faces.ravel(), minlength=vertices))  # vertices in a face
+    if n_groups != used:
         per_vertex = np.zeros(vertices, dtype=np.int64)
         first_corner = np.unique(labels, return_index=True)[1]
         np.add.at(per_vertex, faces.ravel()[first_corner], 1)

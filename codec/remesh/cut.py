@@ -78,18 +78,18 @@ def open_disk(faces: np.ndarray, topo: Topology, cut: np.ndarray) -> Disk:
         raise MeshError(
             f"the cut leaves {len(dtopo.loops)} boundary loops and Euler characteristic {dtopo.euler}, not a disk"
         )
-    dfaces, origin, lift = _split_chords(dfaces, n, source, V)
-    loop = topology(dfaces, lift.shape[0], "cut mesh").loops[0]
+    dfaces, origin, lift, dtopo = _split_chords(dfaces, dtopo, n, source, V)
+    loop = dtopo.loops[0]
     own = np.concatenate([source, -2 - np.arange(len(source), lift.shape[0])])  # a split's midpoint: its own id
     return Disk(dfaces, lift, origin, loop, own[loop])
 
 
-def _split_chords(faces: np.ndarray, n: int, source: np.ndarray, V: int):
+def _split_chords(faces: np.ndarray, topo: Topology, n: int, source: np.ndarray, V: int):
     """Split every interior edge whose two ends are on the boundary at its midpoint, so that
     every face keeps an interior vertex and none can be flattened onto a side of the square;
     first, while the boundary has fewer than the square's four corners (a part of one or two
-    faces), split a boundary edge. Returns faces, each face's original face, and the
-    ``(V', V)`` lift."""
+    faces), split a boundary edge. ``topo`` is the ``n`` vertices' ``faces``' topology.
+    Returns faces, each face's original face, the ``(V', V)`` lift and the faces' topology."""
     rows, cols, vals = list(range(n)), source.tolist(), [1.0] * n
     faces, origin = faces.copy(), np.arange(len(faces))
     lift_of: dict[int, list[tuple[int, float]]] = {}  # a midpoint's original vertices and weights
@@ -106,8 +106,7 @@ def _split_chords(faces: np.ndarray, n: int, source: np.ndarray, V: int):
         n += 1
         return n - 1
 
-    while len(topology(faces, n).loops[0]) < 4:
-        topo = topology(faces, n)
+    while len(topo.loops[0]) < 4:
         e = int(np.flatnonzero(topo.boundary_edges)[0])
         a, b = topo.edges[e]
         f = int(topo.edge_faces[e, 0])
@@ -118,8 +117,8 @@ def _split_chords(faces: np.ndarray, n: int, source: np.ndarray, V: int):
         faces[f] = (p, m, c)
         faces = np.concatenate([faces, [[m, q, c]]])
         origin = np.append(origin, origin[f])
+        topo = topology(faces, n, "cut mesh")
     while True:
-        topo = topology(faces, n)
         on_b = np.zeros(n, dtype=bool)
         on_b[topo.edges[topo.boundary_edges].ravel()] = True
         chord = ~topo.boundary_edges & on_b[topo.edges[:, 0]] & on_b[topo.edges[:, 1]]
@@ -143,7 +142,8 @@ def _split_chords(faces: np.ndarray, n: int, source: np.ndarray, V: int):
                 new_origin.append(origin[f])
         faces = np.concatenate([faces, np.array(new_faces, dtype=np.int64)])
         origin = np.concatenate([origin, np.array(new_origin, dtype=np.int64)])
-    return faces, origin, sparse.coo_matrix((vals, (rows, cols)), shape=(n, V)).tocsr()
+        topo = topology(faces, n, "cut mesh")
+    return faces, origin, sparse.coo_matrix((vals, (rows, cols)), shape=(n, V)).tocsr(), topo
 
 
 # ---------------------------------------------------------------- the cut itself
