@@ -1,8 +1,9 @@
 """Builds the C parts (the 3D-SPECK core, geometry kernels, the connectivity block's face
-walk, the stretch-adaptive triangulation); the rest is in pyproject.toml. Compiler flags are
-the interpreter's own (sysconfig): -O3 and NDEBUG with CPython's usual build, so the C
-asserts run only in the sanitizer builds of tests/test_sanitizers.py. The modules use the
-stable ABI (3.11's), so one wheel serves every later CPython."""
+walk, the stretch-adaptive triangulation, the smoothing passes); the rest is in
+pyproject.toml. Compiler flags are the interpreter's own (sysconfig): -O3 and NDEBUG with
+CPython's usual build, so the C asserts run only in the sanitizer builds of
+tests/test_sanitizers.py. The modules use the stable ABI (3.11's), so one wheel serves every
+later CPython."""
 
 from setuptools import Extension, setup
 
@@ -45,6 +46,14 @@ setup(
             sources=[C + "_triangulate.c", C + "triangulate.c"],
             depends=[C + "triangulate.h"],
             include_dirs=[C],
+            **ABI3,
+        ),
+        Extension(
+            "geovideo.codec.post._smooth",
+            sources=[C + "_smooth.c", C + "smooth.c"],
+            depends=[C + "smooth.h"],
+            include_dirs=[C],
+            extra_compile_args=["-ffp-contract=off"],  # no fused multiply-adds: the numpy reference's roundings
             **ABI3,
         ),
     ],

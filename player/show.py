@@ -48,9 +48,10 @@ def cmd_render(args) -> int:
 
 
 def _without_smoothing(mesh: str | None, f: GvsFile | None) -> tuple[str, ...]:
-    """The default post-processing where no OpenCL device runs: smoothing on numpy, the
-    reference, is far slower than playback. Said where the grid plays: asked for, or a file's
-    default (a stream, ``f`` None, turns to the source mesh soon)."""
+    """The default post-processing where no OpenCL device runs: smoothing on the CPU (in C)
+    takes about as long again as a GOF's decode, and playback falls behind. Said where the
+    grid plays: asked for, or a file's default (a stream, ``f`` None, turns to the source
+    mesh soon)."""
     from geovideo.player import play
 
     if mesh == "grid" or (f is not None and play.pick_mesh(f.header, mesh) == "grid"):

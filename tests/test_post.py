@@ -185,6 +185,31 @@ def test_no_pair_the_device_chooses_leaves_the_image(post_cl, size):
     assert np.mean(got == smooth.choose_pairs(frame, mask)) > 0.999  # as the other test: float near-ties aside
 
 
+@pytest.mark.parametrize("size", [3, 17, 64, 130])
+@pytest.mark.parametrize("iterations", [0, 1, 25])
+def test_smoothing_in_c_equals_its_numpy_reference_to_the_bit(rng, size, iterations):
+    frame = _surface(size, rng, 0.003)
+    mask = smooth.smooth_mask(rng.random(smooth.block_grid(size)) < 0.3, size)
+    pairs = smooth.choose_pairs(frame, mask)
+    got, ref = smooth.taubin(frame, pairs, iterations), smooth.taubin_reference(frame, pairs, iterations)
+    assert got.dtype == np.float32 and got.shape == frame.shape
+    assert np.array_equal(got.view(np.uint32), ref.view(np.uint32))
+    if iterations and mask.any():
+        assert not np.array_equal(got, frame)
+
+
+def test_smoothing_in_c_refuses_an_index_outside_the_image_and_leaves_the_pixels():
+    from geovideo.codec.post import _smooth
+
+    x = np.arange(12, dtype=np.float32).reshape(4, 3)
+    before = x.copy()
+    with pytest.raises(ValueError, match="outside the image"):
+        _smooth.taubin(x, np.array([1], np.int64), np.array([0, 2, 3, 4], np.int64), 2, 0.5, -0.5)
+    assert np.array_equal(x, before)
+    with pytest.raises(ValueError, match="float32"):
+        _smooth.taubin(x, np.array([1], np.int64), np.array([0, 2, 3], np.int64), 2, 0.5, -0.5)
+
+
 def test_smoothing_removes_noise_and_keeps_feature_blocks(rng):
     clean = _surface(64, rng)
     noisy = clean + rng.normal(0, 0.004, clean.shape).astype(np.float32)

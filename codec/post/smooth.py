@@ -1,5 +1,5 @@
 """Adaptive smoothing (paper, Sect. 4.2): feature blocks, their side-information code, and
-directional Taubin smoothing (numpy reference; ``post_cl`` has the OpenCL twin).
+directional Taubin smoothing (in C, with its numpy reference; ``post_cl`` has the OpenCL twin).
 
 Feature blocks (Sect. 4.2.1): the geometry image is cut into 4 x 4 blocks; a block whose
 total feature content (``GeometryVideo.features``, the per-pixel mean absolute normal
@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from geovideo.codec.post import _smooth
 from geovideo.codec.post.bits import BitReader, BitWriter
 
 BLOCK = 4
@@ -113,13 +114,28 @@ def choose_pairs(frame: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return out
 
 
-def taubin(frame: np.ndarray, pairs: np.ndarray, iterations: int = ITERATIONS) -> np.ndarray:
-    """``frame (N, N, 3)`` after ``iterations`` lambda/mu passes with the given pairs."""
-    N = frame.shape[0]
+def _neighbours(pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The smoothed pixels ``(M,)`` of ``pairs`` and their four neighbours ``(4, M)``, as flat
+    indices: pair 0's two halves, then pair 1's."""
+    N = pairs.shape[0]
     ys, xs = np.nonzero(pairs[..., 0] != NONE)
     offsets = DIRECTIONS[pairs[ys, xs].astype(np.int64)]  # (M, 2 pairs, 2)
-    centre = ys * N + xs
     nb = [((ys + s * offsets[:, j, 0]) * N + xs + s * offsets[:, j, 1]) for j in (0, 1) for s in (1, -1)]
+    return ys * N + xs, np.stack(nb)
+
+
+def taubin(frame: np.ndarray, pairs: np.ndarray, iterations: int = ITERATIONS) -> np.ndarray:
+    """``frame (N, N, 3)`` after ``iterations`` lambda/mu passes with the given pairs; in C
+    (c/smooth.c), equal to the bit to ``taubin_reference``."""
+    centre, nb = _neighbours(pairs)
+    x = np.array(frame, np.float32, order="C")  # a copy, smoothed in place
+    _smooth.taubin(x, centre, np.ascontiguousarray(nb.T), 2 * iterations, LAMBDA, MU)
+    return x
+
+
+def taubin_reference(frame: np.ndarray, pairs: np.ndarray, iterations: int = ITERATIONS) -> np.ndarray:
+    """``taubin`` in numpy."""
+    centre, nb = _neighbours(pairs)
     x = frame.reshape(-1, 3).astype(np.float32).copy()
     for _ in range(iterations):
         for c in (np.float32(LAMBDA), np.float32(MU)):

@@ -1,0 +1,50 @@
+// Python binding of smooth.h: taubin(x, centre, nb, passes, lambda, mu) smooths the float32
+// buffer x in place. Buffer sizes are checked here, every index in C before any pixel
+// moves; the GIL is released.
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+
+#include "smooth.h"
+
+static PyObject *py_taubin(PyObject *self, PyObject *args) {
+    (void)self;
+    Py_buffer x, centre, nb;
+    int passes;
+    float lambda, mu;
+    if (!PyArg_ParseTuple(args, "w*y*y*iff", &x, &centre, &nb, &passes, &lambda, &mu)) return NULL;
+    size_t P = (size_t)x.len / (3 * sizeof(float)), M = (size_t)centre.len / sizeof(int64_t);
+    int sized = x.len % (3 * sizeof(float)) == 0 && centre.len % sizeof(int64_t) == 0 &&
+                (size_t)nb.len == 4 * M * sizeof(int64_t) && passes >= 0;
+    int rc = GV_SMOOTH_OK;
+    if (sized) {
+        Py_BEGIN_ALLOW_THREADS
+        rc = gv_taubin(x.buf, P, centre.buf, nb.buf, M, passes, lambda, mu);
+        Py_END_ALLOW_THREADS
+    }
+    PyBuffer_Release(&x);
+    PyBuffer_Release(&centre);
+    PyBuffer_Release(&nb);
+    if (!sized)
+        return PyErr_Format(PyExc_ValueError,
+                            "x must be (P, 3) float32, centre (M,) and nb (M, 4) int64, passes >= 0");
+    if (rc == GV_SMOOTH_NOMEM) return PyErr_NoMemory();
+    if (rc == GV_SMOOTH_INDEX) return PyErr_Format(PyExc_ValueError, "a pixel index lies outside the image");
+    Py_RETURN_NONE;
+}
+
+static PyMethodDef methods[] = {
+    {"taubin", py_taubin, METH_VARARGS, "Directional Taubin passes over a geometry image, in place."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT,
+                                    "_smooth",
+                                    "directional Taubin smoothing (smooth.h)",
+                                    -1,
+                                    methods,
+                                    NULL,
+                                    NULL,
+                                    NULL,
+                                    NULL};
+
+PyMODINIT_FUNC PyInit__smooth(void) { return PyModule_Create(&module); }
