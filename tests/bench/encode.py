@@ -21,7 +21,6 @@ from common import data_dir
 
 from geovideo.codec import encode as encoder
 from geovideo.codec import geometry_video, mesh, post
-from geovideo.codec.transform.dwt_cl import OpenCLTransform
 
 
 def encode(gv: geometry_video.GeometryVideo, side, transform, workers: int) -> tuple[float, bytes]:
@@ -42,7 +41,8 @@ def main() -> int:
     args = ap.parse_args()
     cache = Path(args.cache)
     cache.mkdir(parents=True, exist_ok=True)
-    transform = OpenCLTransform()
+    transform = encoder.default_transform()  # OpenCL where a device builds the kernels, else numpy
+    print(f"transform: {transform.name}", flush=True)
     paths = [data_dir() / c for c in args.clips.split(",") if c] + [Path(m) for m in args.meshes.split(",") if m]
     for path in paths:
         if not path.exists():

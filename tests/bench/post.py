@@ -6,8 +6,9 @@
 Per clip from ../shared/data (or $GEOVIDEO_DATA): convert (512^2), encode with side
 information, then
 - side information: bytes, bpv (counted in every rate, as the header carries it);
-- times (medians of 5 runs; OpenCL on the default device, numpy reference beside it):
-  stitching and smoothing of a decoded 16-frame GOF per frame, triangulation per frame;
+- times (medians of 5 runs; OpenCL on the default device, where one builds the kernels,
+  then the CPU's: stitching in numpy, smoothing in C and in its numpy reference): stitching
+  and smoothing of a decoded 16-frame GOF per frame, triangulation per frame;
 - at 0.5, 1, 2, 4 bpv, over K evenly spaced frames: RMS with no post-processing, each step
   alone and all three; the triangulation computed once per GOF (its middle frame) and per
   frame; the 95th percentile of the distance between boundary pixels and their partners
@@ -35,7 +36,6 @@ from geovideo.codec.eval import metrics
 from geovideo.codec.post import smooth, stitch, triangulate
 from geovideo.codec.post.post_cl import PostCL
 from geovideo.codec.remesh import sampling
-from geovideo.codec.transform.dwt_cl import OpenCLTransform
 
 RATES = (0.5, 1, 2, 4)
 CONFIGS = {"none": (), "stitch": ("stitch",), "smooth": ("smooth",), "triangulate": ("triangulate",),
@@ -47,8 +47,8 @@ def bench_clip(name: str, frames_k: int, samples: int, tmp: Path, speed_only: bo
     t0 = time.perf_counter()
     gv = geometry_video.convert(seq, 512)
     print(f"{name}: converted in {time.perf_counter() - t0:.1f} s", flush=True)
-    transform = OpenCLTransform()
-    cl = PostCL(transform.queue)
+    transform = encode.default_transform()  # OpenCL where a device builds the kernels, else numpy
+    cl = PostCL(transform.queue) if transform.queue is not None else None
     path = tmp / f"{name}.gvs"
     t0 = time.perf_counter()
     data = encode.encode_clip(  # a grid-only file, its smoothing limits measured against the source as `encode` does
@@ -76,29 +76,34 @@ def bench_clip(name: str, frames_k: int, samples: int, tmp: Path, speed_only: bo
     T = len(gof)
     print(f"  encoded in {t_encode:.1f} s; smoothing limits {side.smoothing_limits} of GOF bytes "
           f"{[g.length for g in f.gofs]}", flush=True)  # fmt: skip
-    import pyopencl
+    t_stitch = t_smooth = float("nan")  # no OpenCL device: its figures are not measured
+    if cl is not None:
+        import pyopencl
 
-    host = np.ascontiguousarray(np.moveaxis(gof - np.float32(h.center), -1, 0))  # (3, T, N, N), as the IDWT leaves it
-    buf = pyopencl.Buffer(cl.context, pyopencl.mem_flags.READ_WRITE, host.nbytes)
+        host = np.ascontiguousarray(
+            np.moveaxis(gof - np.float32(h.center), -1, 0)
+        )  # (3, T, N, N), as the IDWT leaves it
+        buf = pyopencl.Buffer(cl.context, pyopencl.mem_flags.READ_WRITE, host.nbytes)
 
-    def on_device(boundary_map, mask):  # from the inverse DWT's buffer, as the decoder runs it
-        pyopencl.enqueue_copy(cl.queue, buf, host)
-        cl.queue.finish()
-        t0 = time.perf_counter()
-        cl.enqueue(buf, T, h.height, boundary_map, mask)
-        cl.queue.finish()
-        return time.perf_counter() - t0
+        def on_device(boundary_map, mask):  # from the inverse DWT's buffer, as the decoder runs it
+            pyopencl.enqueue_copy(cl.queue, buf, host)
+            cl.queue.finish()
+            t0 = time.perf_counter()
+            cl.enqueue(buf, T, h.height, boundary_map, mask)
+            cl.queue.finish()
+            return time.perf_counter() - t0
 
-    t_stitch = statistics.median(on_device(full.boundary_map, None) for _ in range(7))
-    t_smooth = statistics.median(on_device(None, full.mask) for _ in range(5))
+        t_stitch = statistics.median(on_device(full.boundary_map, None) for _ in range(7))
+        t_smooth = statistics.median(on_device(None, full.mask) for _ in range(5))
     t_stitch_np = median_s(lambda: stitch.stitch(gof, side.boundary_map))
     pairs = smooth.choose_pairs(gof[T // 2], full.mask)
     t_choose_np = median_s(lambda: smooth.choose_pairs(gof[T // 2], full.mask), runs=3)
-    t_smooth_np = T * median_s(lambda: smooth.taubin(gof[0], pairs), runs=3) + t_choose_np  # one GOF, as smooth_gof
+    t_smooth_c = T * median_s(lambda: smooth.taubin(gof[0], pairs), runs=3) + t_choose_np  # one GOF, as smooth_gof
+    t_smooth_np = T * median_s(lambda: smooth.taubin_reference(gof[0], pairs), runs=3) + t_choose_np
     t_tri = median_s(lambda: triangulate.triangulate(gof[T // 2]), runs=3)
     res["ms_per_frame"] = {
-        "stitch_opencl": 1e3 * t_stitch / T, "smooth_opencl": 1e3 * t_smooth / T,
-        "stitch_numpy": 1e3 * t_stitch_np / T, "smooth_numpy": 1e3 * t_smooth_np / T, "triangulate": 1e3 * t_tri,
+        "stitch_opencl": 1e3 * t_stitch / T, "smooth_opencl": 1e3 * t_smooth / T, "stitch_numpy": 1e3 * t_stitch_np / T,
+        "smooth_c": 1e3 * t_smooth_c / T, "smooth_numpy": 1e3 * t_smooth_np / T, "triangulate": 1e3 * t_tri,
     }  # fmt: skip
     print(f"  side information {len(blob)} bytes = {res['side_bpv']:.4f} bpv; ms per frame: "
           + ", ".join(f"{k} {v:.2f}" for k, v in res["ms_per_frame"].items()), flush=True)  # fmt: skip
