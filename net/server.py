@@ -3,8 +3,10 @@
 GET and HEAD of the files in one directory (never outside it), single byte ranges (206 with
 Content-Range, 416 when unsatisfiable; a multi-range or malformed Range header is ignored,
 as RFC 9110 allows), strong ETags and If-Range, CORS for players in browsers, a JSON listing
-of the clips at ``/``. Bodies are paced by a per-connection token bucket (``--rate`` or
-``--trace``) after an optional added latency; nothing is buffered whole.
+of the clips at ``/``. Bodies are paced by a token bucket per client address (``--rate`` or
+``--trace``: each client's link, which all its connections share, so that a client that
+reconnects finds its link as it left it) after an optional added latency; nothing is
+buffered whole.
 
 The protocol is HTTP/1.1 on an asyncio protocol of its own (keep-alive, pipelining, no
 request bodies): :meth:`Server.reply` decides what a request gets, :class:`_Connection`
@@ -16,6 +18,7 @@ chunks by a task that waits for the client. Units as in :mod:`geovideo.net.shapi
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
 import functools
 import http
@@ -44,6 +47,7 @@ MAX_HEAD = 16384  # bytes of request line and headers at most (431 beyond)
 WRITE_TIMEOUT = 10.0  # a client that accepts nothing of what is sent for this long is dropped
 KEEPALIVE_TIMEOUT = 15.0  # an idle connection, or one whose headers do not complete, closes after this
 SHUTDOWN_TIMEOUT = 2.0  # on Ctrl-C, responses under way get this long to finish
+LINKS = 4096  # clients whose paced links are kept (one seen before all of them gets a new one)
 RESOLVE_TTL = 1.0  # seconds a request path's file is remembered (a file added, removed or relinked shows after it)
 UNSATISFIABLE = "unsatisfiable"
 CORS = {
@@ -220,6 +224,7 @@ class Server:
             raise ValueError(f"{root} is not a directory")
         self.schedule, self.latency, self.log = schedule, latency, log
         self.started = time.monotonic()  # traces run from here
+        self._links: collections.OrderedDict[str, TokenBucket] = collections.OrderedDict()  # by client address
         self._resolved: dict[str, tuple[Path | None, float]] = {}
 
     def _resolve(self, raw_path: str) -> Path | None:
@@ -282,9 +287,17 @@ class Server:
             return None
         return fd, st
 
-    def bucket(self) -> TokenBucket | None:
-        """A new connection's pacing (one per connection: keep-alive requests share it)."""
-        return None if self.schedule is None else TokenBucket(self.schedule, self.started)
+    def bucket(self, remote: str) -> TokenBucket | None:
+        """The pacing of a new connection from ``remote``: its client's link, made at its first
+        connection and kept for the ``LINKS`` clients seen last. Per connection instead, a
+        client would get a fresh burst with each connection it opens, even in an outage."""
+        if self.schedule is None:
+            return None
+        link = self._links.pop(remote, None) or TokenBucket(self.schedule, self.started)
+        self._links[remote] = link  # the newest last
+        if len(self._links) > LINKS:
+            self._links.popitem(last=False)
+        return link
 
 
 class _Connection(asyncio.Protocol):
@@ -312,7 +325,7 @@ class _Connection(asyncio.Protocol):
         self.transport = transport
         peer = transport.get_extra_info("peername")
         self.remote = peer[0] if isinstance(peer, tuple) else str(peer)
-        self.bucket = self.server.bucket()
+        self.bucket = self.server.bucket(self.remote)
         self.connections.add(self)
         self.ticker = self.loop.call_later(self._tick_s(), self._tick)
 

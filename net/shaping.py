@@ -87,7 +87,8 @@ def now() -> float:
 
 
 class TokenBucket:
-    """Paces one connection: ``await take(n)`` returns once ``n`` bytes may be sent.
+    """Paces one link (the server's: a client's connections): ``await take(n)`` returns
+    once ``n`` bytes may be sent.
 
     Tokens (bits) accrue at the schedule's rate since ``start``, up to ``burst`` bytes'
     worth, so an idle connection cannot save up more than a short burst.

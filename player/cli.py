@@ -355,8 +355,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--port", type=options.ranged(int, 0, 65535), default=8000, help="port (default 8000; 0 picks a free one)"
     )
     shape = v.add_mutually_exclusive_group()
-    shape.add_argument("--rate", help="pace every connection at this rate, e.g. 4Mbit or 500kbit")
-    shape.add_argument("--trace", help="pace by a bandwidth trace: lines 'SECONDS RATE' (see geovideo.net.shaping)")
+    shape.add_argument(
+        "--rate", help="pace each client (its connections together, by address) at this rate, e.g. 4Mbit or 500kbit"
+    )
+    shape.add_argument(
+        "--trace", help="pace each client by a bandwidth trace: lines 'SECONDS RATE' (see geovideo.net.shaping)"
+    )
     v.add_argument(
         "--latency",
         type=options.ranged(float, 0.0, 60_000.0),
@@ -366,7 +370,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument(
         "--workers", type=options.ranged(int, 1, 256), default=1,
         help="serving processes sharing the port, each with its own event loop (default 1; one per core "
-        "for many clients); a shaped connection is paced within its process",
+        "for many clients); a client's link is paced within each process its connections reach",
     )  # fmt: skip
     v.add_argument(
         "--access-log", action="store_true",

@@ -1,5 +1,6 @@
 """The HTTP server: Range semantics, caching headers, CORS, the listing, path safety, shaping."""
 
+import contextlib
 import http.client
 import json
 import os
@@ -157,6 +158,27 @@ def test_shaping_paces_the_body(folder):
         elapsed = time.monotonic() - t0
     assert resp.status == 200 and len(body) == 256000
     assert elapsed >= 0.8 * (256000 - 16384) * 8 / 2e6  # never faster than the rate
+
+
+def test_a_client_that_reconnects_keeps_its_link(folder):
+    """A trace of nothing but an outage: the link's first burst, then no byte, however many
+    connections the client opens (per connection, each would bring a fresh burst)."""
+    with BackgroundServer(Server(folder, Schedule((0.0,), (0.0,)))) as u:
+        host, port = urlparse(u).hostname, urlparse(u).port
+        got = []
+        for _ in range(3):
+            with socket.create_connection((host, port), timeout=5) as s:
+                s.sendall(b"GET /blob.bin HTTP/1.1\r\nHost: x\r\nRange: bytes=0-9999\r\n\r\n")
+                data, t0 = b"", time.monotonic()
+                s.settimeout(0.3)
+                with contextlib.suppress(TimeoutError):
+                    while time.monotonic() - t0 < 1.0:
+                        chunk = s.recv(65536)
+                        if not chunk:
+                            break
+                        data += chunk
+            got.append(len(data.partition(b"\r\n\r\n")[2]))
+    assert got[0] == 10000 and got[1] < 10000 and got[2] == 0 and sum(got) <= 16384
 
 
 def test_latency_is_added(folder):
