@@ -198,6 +198,14 @@ def test_smoothing_in_c_equals_its_numpy_reference_to_the_bit(rng, size, iterati
         assert not np.array_equal(got, frame)
 
 
+def test_a_gof_is_smoothed_frame_by_frame_with_its_middle_frames_pairs(rng):
+    frames = np.stack([_surface(40, rng, 0.003) for _ in range(5)])
+    mask = smooth.smooth_mask(rng.random(smooth.block_grid(40)) < 0.3, 40)
+    pairs = smooth.choose_pairs(frames[2], mask)
+    ref = np.stack([smooth.taubin_reference(f, pairs) for f in frames])
+    assert np.array_equal(smooth.smooth_gof(frames, mask), ref)  # the frames side by side, the same floats
+
+
 def test_smoothing_in_c_refuses_an_index_outside_the_image_and_leaves_the_pixels():
     from geovideo.codec.post import _smooth
 

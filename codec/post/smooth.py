@@ -22,6 +22,9 @@ change the RMS measurably.
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from geovideo.codec.post import _smooth
@@ -128,8 +131,13 @@ def taubin(frame: np.ndarray, pairs: np.ndarray, iterations: int = ITERATIONS) -
     """``frame (N, N, 3)`` after ``iterations`` lambda/mu passes with the given pairs; in C
     (c/smooth.c), equal to the bit to ``taubin_reference``."""
     centre, nb = _neighbours(pairs)
-    x = np.array(frame, np.float32, order="C")  # a copy, smoothed in place
-    _smooth.taubin(x, centre, np.ascontiguousarray(nb.T), 2 * iterations, LAMBDA, MU)
+    return _taubin(frame, centre, np.ascontiguousarray(nb.T), iterations)
+
+
+def _taubin(frame: np.ndarray, centre: np.ndarray, nb: np.ndarray, iterations: int = ITERATIONS) -> np.ndarray:
+    """``taubin`` from ``_neighbours`` (``nb`` as ``(M, 4)``), on a copy of ``frame``."""
+    x = np.array(frame, np.float32, order="C")
+    _smooth.taubin(x, centre, nb, 2 * iterations, LAMBDA, MU)
     return x
 
 
@@ -145,6 +153,12 @@ def taubin_reference(frame: np.ndarray, pairs: np.ndarray, iterations: int = ITE
 
 
 def smooth_gof(frames: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """Each frame of ``frames (T, N, N, 3)`` smoothed with the pairs of the middle frame."""
-    pairs = choose_pairs(frames[len(frames) // 2], mask)
-    return np.stack([taubin(f, pairs) for f in frames])
+    """Each frame of ``frames (T, N, N, 3)`` smoothed with the pairs of the middle frame, the
+    frames side by side on the cores there are (the C passes release the interpreter)."""
+    centre, nb = _neighbours(choose_pairs(frames[len(frames) // 2], mask))
+    nb = np.ascontiguousarray(nb.T)
+    workers = min(len(frames), len(os.sched_getaffinity(0)))
+    if workers < 2:
+        return np.stack([_taubin(f, centre, nb) for f in frames])
+    with ThreadPoolExecutor(workers, thread_name_prefix="smooth") as pool:
+        return np.stack(list(pool.map(lambda f: _taubin(f, centre, nb), frames)))
