@@ -212,11 +212,9 @@ def write_clip(
     lengths, breakpoints, heads, found = [], [], [], []
     with tempfile.SpooledTemporaryFile(SPOOL_BYTES) as spool, _Pool(1 if executor else workers) as pool:
         if executor is None:  # GOFs' geometry videos side by side; then each GOF's refinement, its candidates so
-            tools = coder.tools(transform)
             coefficients = ((k, _coefficients(header, center, unseen, gof(k), transform)) for k in range(gof_count))
             coded = _ahead(pool.submit, coder.code, coefficients, workers)
-            results = (coder.finish(k, data, points, gof(k) if limited else None, source_of(k), tools, pool.map,
-                                    progress) for k, (data, points) in enumerate(coded))  # fmt: skip
+            results = _finished(coder, coded, gof if limited else None, source_of, pool, progress)
         else:  # whole GOFs there
             whole = ((coder, k, gof(k), source_of(k)) for k in range(gof_count))
             results = _ahead(executor.submit, _code_whole, whole, workers)
@@ -300,12 +298,15 @@ class _GofCoder:
 
     def finish(self, k, data, points, frames, positions, tools, run=map, progress=None):
         """GOF ``k``'s payload, breakpoints, geometry video bytes and smoothing limit, from its
-        geometry video's ``data`` and ``points``: ``positions (t, V, 3)`` float64 refine it
-        (when the clip has a source mesh), and ``frames`` give the limit (when measured; with
-        ``positions``, against them too);
-        ``run`` maps the refinement's candidates and the decodes of their heads."""
-        decoder, limits = tools
-        h, head, limit = self.header, len(data), post.ALWAYS
+        geometry video's ``data`` and ``points``: ``refined``, then ``limit``."""
+        data, points, head = self.refined(k, data, points, positions, run, progress)
+        return data, points, head, self.limit(k, data, points, head, frames, positions, tools)
+
+    def refined(self, k, data, points, positions, run=map, progress=None):
+        """GOF ``k``'s payload, breakpoints and geometry video bytes: ``positions (t, V, 3)``
+        float64 refine its geometry video (when the clip has a source mesh); ``run`` maps the
+        refinement's candidates and the decodes of their heads."""
+        h, head = self.header, len(data)
         if self.layout is not None:
 
             def decoded(nbytes: int, video=data) -> np.ndarray:  # on any thread, each on its own transform
@@ -318,12 +319,23 @@ class _GofCoder:
                 rms = np.sqrt(points[-1][1]) if points else 0.0
                 progress(f"refine GOF {k + 1}/{h.gof_count}: geometry video {head} + refinement "
                          f"{len(data) - head} bytes, RMS per coordinate {rms:.3e}")  # fmt: skip
-        if limits is not None:
-            video = data[:head]
-            forward = None if self.mesh is None else _forward(positions[limits.frames(len(frames))], self.mesh)
-            limit = limits.of(frames, [b for b, _ in points] + [len(data)],
-                              lambda n, proc: decoder.decode_gof(k, video[:n], proc)[0], forward, head)  # fmt: skip
-        return data, points, head, limit
+        return data, points, head
+
+    def limit(self, k, data, points, head, frames, positions, tools) -> int:
+        """GOF ``k``'s smoothing limit (``post.ALWAYS`` where not measured) from ``refined``'s
+        payload, breakpoints and ``head``: ``frames`` give it (when measured; with
+        ``positions``, against them too), decoded and post-processed with ``tools``."""
+        decoder, limits = tools
+        if limits is None:
+            return post.ALWAYS
+        video = data[:head]
+        forward = None if self.mesh is None else _forward(positions[limits.frames(len(frames))], self.mesh)
+        return limits.of(frames, [b for b, _ in points] + [len(data)],
+                         lambda n, proc: decoder.decode_gof(k, video[:n], proc)[0], forward, head)  # fmt: skip
+
+    def limit_here(self, k, data, points, head, frames, positions) -> int:
+        """``limit`` with tools on this thread's transform (a transform's buffers are its own)."""
+        return self.limit(k, data, points, head, frames, positions, self.tools(_thread_transform(self.backend)))
 
 
 _local = threading.local()
@@ -341,6 +353,27 @@ def _forward(positions: np.ndarray, conn: Connectivity) -> Callable[[np.ndarray]
         return float(np.mean(np.sum(gap * normals, axis=-1) ** 2))
 
     return forward
+
+
+def _finished(coder: _GofCoder, coded, gof, source_of, pool: _Pool, progress):
+    """``coder.finish`` of each GOF of ``coded`` (payload and breakpoints, in order), its
+    refinement here (its candidates on ``pool``), its smoothing limit (``gof(k)``'s, where
+    measured) on ``pool`` beside the next GOF's refinement, which it does not wait for."""
+    pending = None  # the last GOF's refinement and its limit under way
+    for k, (data, points) in enumerate(coded):
+        refined = coder.refined(k, data, points, source_of(k), pool.map, progress)
+        if pending is not None:
+            yield *pending[0], pending[1].result()
+        limit = None if gof is None else pool.submit(coder.limit_here, k, *refined, gof(k), source_of(k))
+        pending = refined, limit or _done(post.ALWAYS)
+    if pending is not None:
+        yield *pending[0], pending[1].result()
+
+
+def _done(value) -> Future:
+    done: Future = Future()
+    done.set_result(value)
+    return done
 
 
 def _code_whole(coder: _GofCoder, k: int, frames: np.ndarray, positions: np.ndarray | None):
@@ -391,9 +424,7 @@ class _Pool:
     def submit(self, fn, *args) -> Future:
         if self._pool is not None:
             return self._pool.submit(fn, *args)
-        done: Future = Future()
-        done.set_result(fn(*args))
-        return done
+        return _done(fn(*args))
 
 
 def _refined_gof(decoded, data, cuts, src, conn, layout, step, basis, budget, run=map):
