@@ -198,10 +198,23 @@ def test_smoothing_in_c_equals_its_numpy_reference_to_the_bit(rng, size, iterati
         assert not np.array_equal(got, frame)
 
 
+@pytest.mark.parametrize("size", [1, 2, 5, 17, 130])
+def test_pairs_in_c_equal_their_numpy_reference(rng, size):
+    frame = _surface(size, rng, 0.003)
+    if size == 17:  # not finite, and ties: a column equal to its neighbour
+        frame[3, 4], frame[8, 8, 2], frame[:, 5] = np.nan, np.inf, frame[:, 6]
+    mask = (
+        smooth.smooth_mask(rng.random(smooth.block_grid(size)) < 0.3, size) if size > 5 else np.ones((size, size), bool)
+    )
+    got = smooth.choose_pairs(frame, mask)
+    assert got.dtype == np.uint8 and got.shape == (size, size, 2)
+    assert np.array_equal(got, smooth.choose_pairs_reference(frame, mask))
+
+
 def test_a_gof_is_smoothed_frame_by_frame_with_its_middle_frames_pairs(rng):
     frames = np.stack([_surface(40, rng, 0.003) for _ in range(5)])
     mask = smooth.smooth_mask(rng.random(smooth.block_grid(40)) < 0.3, 40)
-    pairs = smooth.choose_pairs(frames[2], mask)
+    pairs = smooth.choose_pairs_reference(frames[2], mask)
     ref = np.stack([smooth.taubin_reference(f, pairs) for f in frames])
     assert np.array_equal(smooth.smooth_gof(frames, mask), ref)  # the frames side by side, the same floats
 

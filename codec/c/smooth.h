@@ -1,5 +1,6 @@
 // Directional Taubin smoothing of a geometry image (paper, Sect. 4.2.2), in plain C: the
-// passes of smooth.taubin, the same float32 roundings (the binding is _smooth.c).
+// pairs of smooth.choose_pairs and the passes of smooth.taubin, the same float32 roundings
+// (the binding is _smooth.c).
 #ifndef GV_SMOOTH_H
 #define GV_SMOOTH_H
 
@@ -17,5 +18,13 @@ enum {
 // before any pixel moves; `passes` passes alternate the factors lambda, mu, lambda, ...
 int gv_taubin(float *x, size_t P, const int64_t *centre, const int64_t *nb, size_t M, int passes,
               float lambda, float mu);
+
+// Each pixel's two best pairs, the passes' neighbours, on the N x N image frame (N * N * 3
+// floats): for pixel p where mask[p], out[2 p], out[2 p + 1] are the indices k of the `count`
+// (row, column) offsets dirs[2 k], dirs[2 k + 1] whose pixel pair p + offset, p - offset lies
+// closest to p (the two 3D distances summed, each the square root of ((x^2 + y^2) + z^2) in
+// float32; a pair off the image, or not finite, last), the lower k on a tie; elsewhere `none`.
+void gv_choose_pairs(const float *frame, int N, const uint8_t *mask, const int8_t *dirs, int count,
+                     uint8_t none, uint8_t *out);
 
 #endif // GV_SMOOTH_H

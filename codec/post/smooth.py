@@ -102,19 +102,36 @@ def smooth_mask(blocks: np.ndarray, size: int, block: int = BLOCK) -> np.ndarray
 
 def choose_pairs(frame: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """``(N, N, 2) uint8``: each pixel's two best directions (indices into ``DIRECTIONS``),
-    ``NONE`` for pixels outside ``mask``."""
+    ``NONE`` for pixels outside ``mask``; in C (c/smooth.c), equal to ``choose_pairs_reference``."""
     N = frame.shape[0]
-    p = np.pad(frame.astype(np.float32), ((3, 3), (3, 3), (0, 0)), constant_values=np.nan)
+    out = np.empty((N, N, 2), np.uint8)
+    _smooth.choose_pairs(np.ascontiguousarray(frame, np.float32), N, np.ascontiguousarray(mask, np.uint8),
+                         DIRECTIONS.astype(np.int8), out, NONE)  # fmt: skip
+    return out
+
+
+def choose_pairs_reference(frame: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """``choose_pairs`` in numpy: a pair's cost is its two 3D distances from the pixel summed, in
+    float32 (each the root of (x^2 + y^2) + z^2); a pair off the image, or not finite, costs
+    infinity; ties go to the lower index."""
+    N = frame.shape[0]
+    f = frame.astype(np.float32)
+    p = np.pad(f, ((3, 3), (3, 3), (0, 0)), constant_values=np.nan)
     cost = np.empty((len(DIRECTIONS), N, N), dtype=np.float32)
     for k, (dy, dx) in enumerate(DIRECTIONS):
-        a = p[3 + dy : 3 + dy + N, 3 + dx : 3 + dx + N]
-        b = p[3 - dy : 3 - dy + N, 3 - dx : 3 - dx + N]
-        cost[k] = np.linalg.norm(a - frame, axis=-1) + np.linalg.norm(b - frame, axis=-1)
+        a = p[3 + dy : 3 + dy + N, 3 + dx : 3 + dx + N] - f
+        b = p[3 - dy : 3 - dy + N, 3 - dx : 3 - dx + N] - f
+        cost[k] = _length(a) + _length(b)
     cost = np.where(np.isnan(cost), np.inf, cost)
     order = np.argsort(cost, axis=0, kind="stable")[:2]  # (2, N, N): ties to the lower index
     out = np.moveaxis(order, 0, -1).astype(np.uint8)
     out[~mask] = NONE
     return out
+
+
+def _length(d: np.ndarray) -> np.ndarray:
+    """The length of each vector of ``d (..., 3)``, the order of its sums fixed (as c/smooth.c)."""
+    return np.sqrt((d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]) + d[..., 2] * d[..., 2])
 
 
 def _neighbours(pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

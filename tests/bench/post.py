@@ -7,8 +7,9 @@ Per clip from ../shared/data (or $GEOVIDEO_DATA): convert (512^2), encode with s
 information, then
 - side information: bytes, bpv (counted in every rate, as the header carries it);
 - times (medians of 5 runs; OpenCL on the default device, where one builds the kernels,
-  then the CPU's: stitching in numpy, smoothing in C and in its numpy reference): stitching
-  and smoothing of a decoded 16-frame GOF per frame, triangulation per frame;
+  then the CPU's: stitching in numpy, smoothing in C on every core and in its numpy
+  reference on one): stitching and smoothing of a decoded 16-frame GOF per frame,
+  triangulation per frame;
 - at 0.5, 1, 2, 4 bpv, over K evenly spaced frames: RMS with no post-processing, each step
   alone and all three; the triangulation computed once per GOF (its middle frame) and per
   frame; the 95th percentile of the distance between boundary pixels and their partners
@@ -97,9 +98,9 @@ def bench_clip(name: str, frames_k: int, samples: int, tmp: Path, speed_only: bo
         t_smooth = statistics.median(on_device(None, full.mask) for _ in range(5))
     t_stitch_np = median_s(lambda: stitch.stitch(gof, side.boundary_map))
     pairs = smooth.choose_pairs(gof[T // 2], full.mask)
-    t_choose_np = median_s(lambda: smooth.choose_pairs(gof[T // 2], full.mask), runs=3)
-    t_smooth_c = T * median_s(lambda: smooth.taubin(gof[0], pairs), runs=3) + t_choose_np  # one GOF, as smooth_gof
-    t_smooth_np = T * median_s(lambda: smooth.taubin_reference(gof[0], pairs), runs=3) + t_choose_np
+    t_smooth_c = median_s(lambda: smooth.smooth_gof(gof, full.mask), runs=3)  # on every core
+    t_choose_np = median_s(lambda: smooth.choose_pairs_reference(gof[T // 2], full.mask), runs=3)
+    t_smooth_np = T * median_s(lambda: smooth.taubin_reference(gof[0], pairs), runs=3) + t_choose_np  # one GOF
     t_tri = median_s(lambda: triangulate.triangulate(gof[T // 2]), runs=3)
     res["ms_per_frame"] = {
         "stitch_opencl": 1e3 * t_stitch / T, "smooth_opencl": 1e3 * t_smooth / T, "stitch_numpy": 1e3 * t_stitch_np / T,

@@ -3,8 +3,10 @@
  *
  * The first bytes pick the pixel and smoothed-pixel counts and the passes; the rest fill the
  * pixels (any float: NaN and infinities included) and the indices, mostly in range, the odd
- * one past either end. A call must return a code of smooth.h, leave the pixels as they were
- * when it refuses an index, and never read or write out of bounds.
+ * one past either end. The passes must return a code of smooth.h, leave the pixels as they
+ * were when they refuse an index, and never read or write out of bounds; the pairs of the
+ * same pixels as a square image, with offsets that may leave it, must name two distinct
+ * offsets for every masked pixel and none elsewhere.
  */
 #include <stdint.h>
 #include <stdlib.h>
@@ -40,6 +42,23 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
     const int rc = gv_taubin(x, P, centre, nb, M, passes, 0.6307f, -0.6347f);
     if (rc != GV_SMOOTH_OK && rc != GV_SMOOTH_INDEX && rc != GV_SMOOTH_NOMEM) abort();
     if (rc == GV_SMOOTH_INDEX && memcmp(x, before, 3 * P * sizeof *x)) abort();
+
+    // the pairs of the largest square image the pixels fill, offsets of up to +-8 (past its edges too)
+    int N = 1;
+    while ((size_t)(N + 1) * (N + 1) <= P) N++;
+    static const int count = 16;
+    int8_t dirs[2 * 16];
+    uint8_t *mask = malloc((size_t)N * N), *out = malloc(2 * (size_t)N * N);
+    if (!mask || !out) abort();
+    for (int i = 0; i < 2 * count; i++) dirs[i] = (int8_t)(byte(data, size, at++) % 17) - 8;
+    for (int i = 0; i < N * N; i++) mask[i] = byte(data, size, at++) & 1;
+    gv_choose_pairs(before, N, mask, dirs, count, 16, out);
+    for (int i = 0; i < N * N; i++) {
+        if (!mask[i] && (out[2 * i] != 16 || out[2 * i + 1] != 16)) abort();
+        if (mask[i] && (out[2 * i] >= count || out[2 * i + 1] >= count || out[2 * i] == out[2 * i + 1]))
+            abort();
+    }
+    free(mask), free(out);
     free(x), free(before), free(centre), free(nb);
     return 0;
 }
