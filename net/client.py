@@ -28,6 +28,7 @@ from . import StreamError
 from .shaping import now
 
 FIRST_REQUEST = 16384  # bytes asked for first: the header, the index of ~90 GOFs, then GOF 0's start
+OUTAGE_TIMEOUT = 120.0  # seconds without a byte on a live connection before a fetch gives up
 CHUNK = 16384
 
 
@@ -64,10 +65,18 @@ class RemoteClip:
 
 
 class RangeFetcher:
-    """Range requests for one URL over one keep-alive connection."""
+    """Range requests for one URL over one keep-alive connection.
 
-    def __init__(self, url: str, stall_timeout: float = 2.0, retries: int = 5, backoff: float = 0.1):
+    A failed request is retried ``retries`` times in a row, each after twice the last pause
+    (from ``backoff``); bytes received start the count again. A response that stalls, no
+    byte for ``stall_timeout`` on a connection that was made, is a link gone quiet (an
+    outage), not a server gone: it is asked for again, without counting, for as long as
+    ``outage_timeout`` seconds pass without a byte."""
+
+    def __init__(self, url: str, stall_timeout: float = 2.0, retries: int = 5, backoff: float = 0.1,
+                 outage_timeout: float = OUTAGE_TIMEOUT):  # fmt: skip
         self.url, self.stall_timeout, self.retries, self.backoff = url, stall_timeout, retries, backoff
+        self.outage_timeout = outage_timeout
         self.session: aiohttp.ClientSession | None = None
         self.etag: str | None = None
         self.size: int | None = None
@@ -133,7 +142,7 @@ class RangeFetcher:
     async def fetch(self, start: int, end: int, deadline: float | None = None, allow_short: bool = False) -> bytes:
         """Bytes ``[start, end)``; fewer if ``deadline`` (monotonic) passes first, or, with
         ``allow_short``, if the file ends before ``end``."""
-        got, failures = bytearray(), 0
+        got, failures, quiet = bytearray(), 0, None  # quiet: since when the link has sent nothing
         self._asked, self.latency = now(), 0.0
         while start + len(got) < end:
             if deadline is not None and now() >= deadline:
@@ -143,6 +152,13 @@ class RangeFetcher:
                 done = await self._one_request(start + len(got), end, got, deadline)
                 failures = 0
             except (TimeoutError, aiohttp.ClientError, ConnectionError) as e:
+                if len(got) > held:
+                    quiet = None
+                if isinstance(e, aiohttp.SocketTimeoutError):  # connected, then silent: an outage
+                    quiet = now() - self.stall_timeout if quiet is None else quiet
+                    if now() - quiet > self.outage_timeout:
+                        raise StreamError(f"{self.url}: no byte came for {now() - quiet:.0f} s") from e
+                    continue
                 failures = 0 if len(got) > held else failures + 1  # progress resets the count
                 if failures > self.retries:
                     raise StreamError(

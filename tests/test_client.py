@@ -104,6 +104,25 @@ def test_errors_are_stream_errors(folder):
         run(go(f"http://127.0.0.1:{port}", "/a.gvs"))
 
 
+def test_an_outage_is_ridden_out_and_only_a_long_one_gives_up(folder):
+    """Nothing for 1.5 s after the link's first burst, then 4 Mbit/s: many stall timeouts in a
+    row, none of them a failed retry; with an outage timeout under the outage, a StreamError."""
+    size = (folder / "big.gvs").stat().st_size
+    assert size > 40000
+
+    async def go(url, **kw):
+        async with RangeFetcher(url + "/big.gvs", stall_timeout=0.2, retries=1, backoff=0.01, **kw) as f:
+            return await f.fetch(0, 40000)
+
+    with BackgroundServer(Server(folder, Schedule((0.0, 1.5), (0.0, 4e6)))) as url:
+        t0 = time.monotonic()
+        assert run(go(url)) == (folder / "big.gvs").read_bytes()[:40000]
+        assert time.monotonic() - t0 >= 1.0
+    with BackgroundServer(Server(folder, Schedule((0.0, 30.0), (0.0, 4e6)))) as url:
+        with pytest.raises(StreamError, match="no byte came for"):
+            run(go(url, outage_timeout=0.8))
+
+
 class FlakyServer:
     """A raw HTTP server that answers Range requests but resets every connection after
     ``cut`` body bytes: the client must resume where it stopped."""
