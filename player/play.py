@@ -272,11 +272,13 @@ def run(feed: Feed, p: DecodePipeline, target: Target, frames: int, stats: PlayS
             if d is None:
                 raise RuntimeError(f"GOF {i % h.gof_count} did not decode")
         elif target.waits and d is None:  # nothing of this GOF yet: a stall (start-up is not one)
+            from geovideo.net.client import OUTAGE_TIMEOUT  # as long as the fetcher rides an outage out
+
             t0 = time.monotonic()
-            d = p.wait_for(i, 1, timeout=30)
+            d = p.wait_for(i, 1, timeout=OUTAGE_TIMEOUT)
             feed.check()
             if d is None:
-                raise StreamError(f"no bytes of GOF {i % h.gof_count} arrived in 30 s")
+                raise StreamError(f"no bytes of GOF {i % h.gof_count} arrived in {OUTAGE_TIMEOUT:.0f} s")
             waited = time.monotonic() - t0
             clock.stall(waited)
             if stats.frames:
