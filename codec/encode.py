@@ -364,8 +364,10 @@ def _finished(coder: _GofCoder, coded, gof, source_of, pool: _Pool, progress):
         refined = coder.refined(k, data, points, source_of(k), pool.map, progress)
         if pending is not None:
             yield *pending[0], pending[1].result()
-        limit = None if gof is None else pool.submit(coder.limit_here, k, *refined, gof(k), source_of(k))
-        pending = refined, limit or _done(post.ALWAYS)
+        if gof is None:
+            pending = refined, _done(post.ALWAYS)
+        else:
+            pending = refined, pool.submit(coder.limit_here, k, *refined, gof(k), source_of(k))
     if pending is not None:
         yield *pending[0], pending[1].result()
 

@@ -293,11 +293,12 @@ class Server:
         client would get a fresh burst with each connection it opens, even in an outage."""
         if self.schedule is None:
             return None
-        link = self._links.pop(remote, None) or TokenBucket(self.schedule, self.started)
-        self._links[remote] = link  # the newest last
-        if len(self._links) > LINKS:
-            self._links.popitem(last=False)
-        return link
+        if remote not in self._links:
+            self._links[remote] = TokenBucket(self.schedule, self.started)
+            if len(self._links) > LINKS:
+                self._links.popitem(last=False)  # the client seen longest ago
+        self._links.move_to_end(remote)
+        return self._links[remote]
 
 
 class _Connection(asyncio.Protocol):

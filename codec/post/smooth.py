@@ -135,24 +135,23 @@ def _length(d: np.ndarray) -> np.ndarray:
 
 
 def _neighbours(pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The smoothed pixels ``(M,)`` of ``pairs`` and their four neighbours ``(4, M)``, as flat
+    """The smoothed pixels ``(M,)`` of ``pairs`` and their four neighbours ``(M, 4)``, as flat
     indices: pair 0's two halves, then pair 1's."""
     N = pairs.shape[0]
     ys, xs = np.nonzero(pairs[..., 0] != NONE)
     offsets = DIRECTIONS[pairs[ys, xs].astype(np.int64)]  # (M, 2 pairs, 2)
     nb = [((ys + s * offsets[:, j, 0]) * N + xs + s * offsets[:, j, 1]) for j in (0, 1) for s in (1, -1)]
-    return ys * N + xs, np.stack(nb)
+    return ys * N + xs, np.stack(nb, axis=1)
 
 
 def taubin(frame: np.ndarray, pairs: np.ndarray, iterations: int = ITERATIONS) -> np.ndarray:
     """``frame (N, N, 3)`` after ``iterations`` lambda/mu passes with the given pairs; in C
     (c/smooth.c), equal to the bit to ``taubin_reference``."""
-    centre, nb = _neighbours(pairs)
-    return _taubin(frame, centre, np.ascontiguousarray(nb.T), iterations)
+    return _taubin(frame, *_neighbours(pairs), iterations)
 
 
 def _taubin(frame: np.ndarray, centre: np.ndarray, nb: np.ndarray, iterations: int = ITERATIONS) -> np.ndarray:
-    """``taubin`` from ``_neighbours`` (``nb`` as ``(M, 4)``), on a copy of ``frame``."""
+    """``taubin`` from ``_neighbours``, on a copy of ``frame``."""
     x = np.array(frame, np.float32, order="C")
     _smooth.taubin(x, centre, nb, 2 * iterations, LAMBDA, MU)
     return x
@@ -161,6 +160,7 @@ def _taubin(frame: np.ndarray, centre: np.ndarray, nb: np.ndarray, iterations: i
 def taubin_reference(frame: np.ndarray, pairs: np.ndarray, iterations: int = ITERATIONS) -> np.ndarray:
     """``taubin`` in numpy."""
     centre, nb = _neighbours(pairs)
+    nb = nb.T  # (4, M): each neighbour's column
     x = frame.reshape(-1, 3).astype(np.float32).copy()
     for _ in range(iterations):
         for c in (np.float32(LAMBDA), np.float32(MU)):
@@ -173,7 +173,6 @@ def smooth_gof(frames: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """Each frame of ``frames (T, N, N, 3)`` smoothed with the pairs of the middle frame, the
     frames side by side on the cores there are (the C passes release the interpreter)."""
     centre, nb = _neighbours(choose_pairs(frames[len(frames) // 2], mask))
-    nb = np.ascontiguousarray(nb.T)
     workers = min(len(frames), len(os.sched_getaffinity(0)))
     if workers < 2:
         return np.stack([_taubin(f, centre, nb) for f in frames])
