@@ -1,9 +1,9 @@
 """Builds the C parts (the 3D-SPECK core, geometry kernels, the connectivity block's face
-walk, the stretch-adaptive triangulation, the smoothing passes); the rest is in
-pyproject.toml. Compiler flags are the interpreter's own (sysconfig): -O3 and NDEBUG with
-CPython's usual build, so the C asserts run only in the sanitizer builds of
-tests/test_sanitizers.py. The modules use the stable ABI (3.11's), so one wheel serves every
-later CPython."""
+walk, the inverse wavelet transform's spatial levels, the stretch-adaptive triangulation, the
+smoothing passes); the rest is in pyproject.toml. Compiler flags are the interpreter's own
+(sysconfig): -O3 and NDEBUG with CPython's usual build, so the C asserts run only in the
+sanitizer builds of tests/test_sanitizers.py. The modules use the stable ABI (3.11's), so one
+wheel serves every later CPython."""
 
 from setuptools import Extension, setup
 
@@ -17,6 +17,14 @@ setup(
             sources=[C + "_speck.c", C + "speck.c", C + "speck_encode.c", C + "speck_decode.c"],
             depends=[C + "speck.h", C + "speck_internal.h", C + "rangecoder.h"],
             include_dirs=[C],
+            **ABI3,
+        ),
+        Extension(
+            "geovideo.codec.transform._dwt",
+            sources=[C + "_dwt.c", C + "dwt.c"],
+            depends=[C + "dwt.h"],
+            include_dirs=[C],
+            extra_compile_args=["-ffp-contract=off"],  # no fused multiply-adds: the numpy reference's roundings
             **ABI3,
         ),
         Extension(

@@ -299,3 +299,38 @@ def test_the_reference_goes_an_image_and_a_few_rows_at_a_time_with_the_whole_arr
     plan = dwt.Plan.for_shape(9, 37, 45, 3, 2, "cdf97")
     along = dwt._multilevel(x, 1, 2, dwt.cdf97_forward_1d)
     assert np.array_equal(plan._time(x, inverse=False), along)
+
+
+@pytest.mark.parametrize(
+    "shape", [(1, 1, 1), (2, 2, 3), (3, 17, 5), (2, 1, 9), (2, 9, 1), (4, 37, 53), (2, 64, 64), (1, 100, 129)]
+)
+def test_the_c_inverse_gives_the_reference_floats(shape, rng):
+    """The spatial levels of the inverse in C (c/dwt.c) against the numpy reference, to the
+    bit, at every level of detail: the refinement's local frames depend on every decoder
+    getting the encoder's floats. Large and tiny values, and zeros of both signs, too."""
+    gof = (rng.standard_normal((3, *shape)) * 10.0 ** rng.integers(-3, 4, (3, *shape))).astype(np.float32)
+    special = np.float32([0.0, -0.0, 1e30, -1e30, 3e-39])  # (NaN's bits may follow the operands' order)
+    flat = gof.reshape(-1)
+    flat[rng.choice(flat.size, min(flat.size, special.size), replace=False)] = special[: min(flat.size, special.size)]
+    for levels in range(dwt.MAX_LEVELS + 1):
+        plan = dwt.Plan.for_shape(*shape, spatial=levels, temporal=2, temporal_filter="cdf97")
+        for lod in range(plan.spatial_levels + 1):
+            fast = dwt.inverse(gof, plan, lod, scale=0.75)
+            slow = dwt.inverse(gof, plan, lod, scale=0.75, reference=True)
+            assert _same_bits(fast, slow), (levels, lod)
+        x, y = gof.copy(), gof.copy()  # levels past what the sizes allow: each short axis left as it is
+        dwt._spatial(x, levels, inverse=True)
+        dwt._spatial(y, levels, inverse=True, reference=True)
+        assert _same_bits(x, y)
+
+
+def test_the_c_inverse_refuses_what_it_cannot_transform():
+    from geovideo.codec.transform import _dwt
+
+    image = np.zeros((2, 4, 4), np.float32)
+    for args in ((4, 4, 9, 0), (4, 4, 2, 3), (4, 4, -1, 0), (0, 4, 1, 0), (3, 4, 1, 0), (4, 4, 1, -1)):
+        with pytest.raises(ValueError, match="whole h x w float32 images"):
+            _dwt.inverse_2d(image, *args)
+    with pytest.raises(TypeError):
+        _dwt.inverse_2d(b"\0" * 64, 4, 4, 1, 0)  # read-only
+    assert np.all(image == 0)

@@ -17,7 +17,7 @@ FLAGS = ["-g", "-O1", "-std=c11", "-Wall", "-Wextra", "-Werror", "-fsanitize=add
          "-fno-sanitize-recover=undefined", "-fno-omit-frame-pointer", f"-I{C}"]  # fmt: skip
 HARNESSES = {"speck": ["speck.c", "speck_encode.c", "speck_decode.c"], "geometry": ["geometry.c"],
              "triangulate": ["triangulate.c"], "face_walk": ["face_walk.c"], "vertices": ["vertices.c"],
-             "smooth": ["smooth.c"]}  # fmt: skip
+             "smooth": ["smooth.c"], "dwt": ["dwt.c"]}  # fmt: skip
 
 
 def _compiler(tmp: Path) -> tuple[str, bool] | None:

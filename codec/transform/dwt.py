@@ -29,7 +29,9 @@ Layout after the transform, along each axis: ``[low | high]`` with the low band 
 an axis shorter than 2 is not split further.
 
 The OpenCL version in ``dwt_cl.py`` computes the same thing, and its inverse the same
-floats (``inverse`` says why); tests compare the two.
+floats (``inverse`` says why); tests compare the two. So does the C version of the inverse's
+spatial levels (``c/dwt.c``), which the inverse here runs on (``reference=True``: the numpy
+steps, which stay as its reference).
 """
 
 from __future__ import annotations
@@ -38,6 +40,8 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
+
+from geovideo.codec.transform import _dwt
 
 # CDF 9/7 lifting constants (Daubechies & Sweldens 1998; JPEG 2000 Part 1, Annex F).
 ALPHA = -1.586134342059924
@@ -403,12 +407,16 @@ def forward(gof: np.ndarray, plan: Plan) -> np.ndarray:
 TIME_ROWS = 16  # image rows per pass of the transform along time
 
 
-def _spatial(x: np.ndarray, levels: int, inverse: bool, lod: int = 0) -> None:
+def _spatial(x: np.ndarray, levels: int, inverse: bool, lod: int = 0, reference: bool = False) -> None:
     """The 2D CDF 9/7 levels of ``x (..., H, W)`` in place, in its float type (``forward``'s
     float64, ``inverse``'s float32): rows then columns per level, coarse levels last
     (inverse: the reverse, the ``lod`` finest left out). One image at a time: the same
-    arithmetic as on the whole array, with one image's temporaries."""
+    arithmetic as on the whole array, with one image's temporaries. The inverse of contiguous
+    float32 runs in C (c/dwt.c), the same floats as this reference (``reference``: numpy)."""
     h, w = x.shape[-2:]
+    if inverse and not reference and x.dtype == np.float32 and x.flags.c_contiguous and x.size:
+        _dwt.inverse_2d(x, h, w, levels, lod)
+        return
     bands = list(zip(band_lengths(h, levels)[:-1], band_lengths(w, levels)[:-1]))
     for index in np.ndindex(x.shape[:-2]):
         image = x[index]  # a view, whatever the layout
@@ -444,8 +452,9 @@ def check_out(out: np.ndarray | None, plan: Plan, lod: int) -> None:
 
 
 def inverse(
-    coeffs: np.ndarray, plan: Plan, lod: int = 0, scale: float = 1.0, out: np.ndarray | None = None
-) -> np.ndarray:
+    coeffs: np.ndarray, plan: Plan, lod: int = 0, scale: float = 1.0, out: np.ndarray | None = None,
+    reference: bool = False,
+) -> np.ndarray:  # fmt: skip
     """Inverse of :func:`forward`: ``(3, T, H, W)`` coefficients, times ``scale``, -> float32
     samples, new or in ``out`` (at ``lod`` 0; ``coeffs`` itself may be given: they are read
     first).
@@ -460,6 +469,8 @@ def inverse(
     the low band ``(3, T) + lod_shape(plan, lod)``, divided by the low-pass gain so it holds
     positions, sampled at pixels ``0, 2^lod, 2 * 2^lod, ...`` of the full grid (low-pass
     filtered: a coarser surface, not a subsampled one).
+
+    The spatial levels run in C (``_spatial``); ``reference`` runs them in numpy, the same floats.
     """
     if coeffs.shape != plan.shape:
         raise ValueError(f"coefficient shape {coeffs.shape} does not match the plan's {plan.shape}")
@@ -475,7 +486,7 @@ def inverse(
         # along time into out (coefficients c are read: out may be them), or in place for a coarser level
         into = out[c : c + 1] if not lod else block
         plan._time(block, inverse=True, dtype=np.float32, out=into)
-        _spatial(into, plan.spatial_levels, inverse=True, lod=lod)
+        _spatial(into, plan.spatial_levels, inverse=True, lod=lod, reference=reference)
         if lod:
             out[c] = block[0, :, :hl, :wl]
     return out

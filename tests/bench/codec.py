@@ -140,6 +140,7 @@ def main() -> None:
     klt = dwt.Plan.for_shape(T, N, N, temporal_filter="klt", temporal_basis=basis)
     rows.append(("numpy, KLT along time", median_ms(lambda: ref.forward(gof, klt), args.numpy_repeat),
                  median_ms(lambda: ref.inverse(coeffs, klt), args.numpy_repeat)))  # fmt: skip
+    reference = median_ms(lambda: dwt.inverse(coeffs, plan, reference=True), args.numpy_repeat)
     try:
         import pyopencl as cl
 
@@ -164,6 +165,8 @@ def main() -> None:
     print(f"  {'backend':44s} {'forward':>9s} {'inverse':>9s}")
     for name, f, i in rows:
         print(f"  {name:44s} {f:9.1f} {i:9.1f}")
+    print(f"  numpy inverse (Haar) with its spatial levels in C: {rows[0][2]:.1f} ms; with the numpy reference's "
+          f"{reference:.1f} ms ({reference / rows[0][2]:.1f}x)")  # fmt: skip
     if ocl is not None:
         print(f"  OpenCL inverse, kernels only: {inv_kernels:.1f} ms; speed-up of inverse over numpy: "
               f"{rows[0][2] / rows[-1][2]:.1f}x (with copies), {rows[0][2] / inv_kernels:.1f}x (kernels)")  # fmt: skip

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Build a C fuzzing harness with libFuzzer, AddressSanitizer and UBSan (needs clang), then run
-# it for ${2:-60} seconds: tests/fuzz/run.sh [speck|geometry|triangulate|face_walk|vertices|smooth] [SECONDS]. Crashing
+# it for ${2:-60} seconds: tests/fuzz/run.sh [speck|geometry|triangulate|face_walk|vertices|smooth|dwt] [SECONDS]. Crashing
 # inputs land in tests/fuzz/crash-*; the corpus grows in tests/fuzz/corpus-NAME (both ignored
 # by git). tests/test_sanitizers.py runs the same harnesses in CI, shorter.
 set -euo pipefail
