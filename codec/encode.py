@@ -71,8 +71,7 @@ def _klt_bases(gof, center: np.ndarray, header: ClipHeader) -> bytes:
     out = []
     for n in header.basis_lengths:
         which = [k for k in range(header.gof_count) if header.gof_frames(k) == n]
-        gofs = (np.moveaxis(gof(k) - center, 3, 0) for k in which)
-        out.append(dwt.klt_basis(gofs).astype("<f2").tobytes())
+        out.append(dwt.klt_basis(gof(k) - center for k in which).astype("<f2").tobytes())
     return b"".join(out)
 
 
@@ -132,11 +131,12 @@ def write_clip(
     multi-chart source (``charts``) leaves uncoded the coefficients that reach no tile pixel.
     The smoothing limits are measured against the source mesh too where the encoder has one:
     ``source``'s, or without it ``reference`` (a ``Source`` coded nowhere).
-    ``workers`` threads code GOFs' geometry videos, and each GOF's refinement candidates,
-    side by side (the 3D-SPECK coder and numpy release the interpreter). With an
+    ``workers`` threads transform and code GOFs side by side, two GOFs' refinements at once
+    and each one's candidates (the C coders and numpy release the interpreter), each thread on
+    its own transform of ``transform``'s kind (None: ``default_transform``'s). With an
     ``executor`` (a ``concurrent.futures.Executor``: processes, or a Dask cluster's
     ``Client.get_executor()``) whole GOFs are coded there instead, ``workers`` of them at a
-    time, each worker on a transform of ``transform``'s kind. The bytes depend on neither.
+    time. The bytes depend on neither.
     """
     if workers < 1:
         raise ValueError("workers must be at least 1")
@@ -156,7 +156,7 @@ def write_clip(
                          f"{reference.connectivity.vertices} vertices")  # fmt: skip
     if spatial_levels is None:
         spatial_levels = default_spatial_levels(H, W)
-    transform = transform or default_transform()
+    kind = (transform or default_transform()).name  # each thread transforms on its own one of the kind
     gof_count = -(-T // gof_size)
 
     def gof(k: int) -> np.ndarray:
@@ -181,6 +181,8 @@ def write_clip(
         temporal_filter,
     )  # fmt: skip
     container.validate_header(probe, with_basis=False)
+    if source is not None:  # the connectivity block, on a thread of its own while the passes run
+        packing = _beside(workers, _packed, probe, source.connectivity)
     if temporal_filter == "klt":  # pass 2: the bases along time
         probe = dataclasses.replace(probe, temporal_basis=_klt_bases(gof, center, probe))
         if progress:
@@ -189,21 +191,30 @@ def write_clip(
     tiles = source.connectivity.charts if source is not None else None
     unseen = None if tiles is None else ~footprint.seen(charts.labels(tiles, H) >= 0, spatial_levels)
 
-    peak = 0.0
-    for k in range(gof_count):  # pass 3: the largest coefficient
-        peak = max(peak, float(np.abs(_coefficients(probe, center, unseen, gof(k), transform)).max()))
-        if progress:
-            progress(f"transform GOF {k + 1}/{gof_count}")
+    def transformed(k: int, frames: np.ndarray):  # on any thread, each on its own transform of the kind
+        return k, _coefficients(probe, center, unseen, frames, _thread_transform(kind))
+
+    peak, kept = 0.0, {}  # kept: the first GOFs' coefficients, coded first, not transformed again
+    with _Pool(workers) as pool:  # pass 3: the largest coefficient
+        for k, c in _ahead(pool.submit, transformed, ((k, gof(k)) for k in range(gof_count)), workers):
+            peak = max(peak, float(c.max()), -float(c.min()))
+            if executor is None and k < workers:
+                kept[k] = c
+            del c
+            if progress:
+                progress(f"transform GOF {k + 1}/{gof_count}")
     step = 2.0 ** (math.floor(math.log2(peak)) + 1 - planes) if peak > 0 else 1.0
     header = dataclasses.replace(probe, step=step)
-    layout, positions, measured = None, None, source or reference  # measured: what the limits are measured against
+    layout, positions, decoded = None, None, None
+    measured = source or reference  # what the smoothing limits are measured against
     if source is not None:  # counted in the budgets: the connectivity block is in the index
-        header, layout, positions = _with_source(header, source)
+        header, layout, positions, decoded = _with_source(header, source, *packing.result())
     limited = side if side is not None and side.feature_blocks is not None else None
     if limited is not None and source is None and reference is not None:
         positions = reference.positions  # for the smoothing limits only
     coder = _GofCoder(dataclasses.replace(header, heads=()), center, unseen, _budgets(header, max_bpv, planes),
-                      transform.name, limited, layout, None if measured is None else measured.connectivity)  # fmt: skip
+                      kind, limited, layout, decoded,
+                      None if measured is None else measured.connectivity)  # fmt: skip
 
     def source_of(k: int) -> np.ndarray | None:
         a = k * gof_size
@@ -211,10 +222,13 @@ def write_clip(
 
     lengths, breakpoints, heads, found = [], [], [], []
     with tempfile.SpooledTemporaryFile(SPOOL_BYTES) as spool, _Pool(1 if executor else workers) as pool:
-        if executor is None:  # GOFs' geometry videos side by side; then each GOF's refinement, its candidates so
-            coefficients = ((k, _coefficients(header, center, unseen, gof(k), transform)) for k in range(gof_count))
+        if executor is None:  # GOFs' geometry videos side by side; then their refinements, two at once
+            coefficients = ((k, kept.pop(k) if k in kept else transformed(k, gof(k))[1])
+                            for k in range(gof_count))  # fmt: skip
             coded = _ahead(pool.submit, coder.code, coefficients, workers)
-            results = _finished(coder, coded, gof if limited else None, source_of, pool, progress)
+            results = _finished(
+                coder, coded, gof if limited else None, source_of, pool, min(workers, REFINING), progress
+            )
         else:  # whole GOFs there
             whole = ((coder, k, gof(k), source_of(k)) for k in range(gof_count))
             results = _ahead(executor.submit, _code_whole, whole, workers)
@@ -239,6 +253,10 @@ def write_clip(
     return len(index) + sum(lengths)
 
 
+REFINING = 2
+"""GOFs whose refinements ``write_clip`` runs at once, at most: two fill the cores one leaves
+idle; each more holds another GOF's candidates in memory."""
+
 SPOOL_BYTES = 64 << 20
 """Payload bytes ``write_clip`` keeps in memory before it moves them to a temporary file."""
 
@@ -253,21 +271,28 @@ def _coefficients(header: ClipHeader, center: np.ndarray, unseen, frames: np.nda
     return c
 
 
-def _with_source(header: ClipHeader, source: Source):
-    """The header with the connectivity block and the refinement's step; the refinement's
-    layout; the source positions (checked)."""
+def _packed(header: ClipHeader, conn: Connectivity) -> tuple[bytes, Connectivity]:
+    """``conn``'s connectivity block (``connectivity.pack``) in ``header``'s clip, and the
+    connectivity a decoder reads from it (``ClipHeader.source``: the uv as quantized)."""
+    header = dataclasses.replace(header, connectivity=connectivity.pack(conn))
+    return header.connectivity, header.source
+
+
+def _with_source(header: ClipHeader, source: Source, packed: bytes, decoded: Connectivity):
+    """The header with the connectivity block ``packed`` (``_packed``, as is ``decoded``) and
+    the refinement's step; the refinement's layout; the source positions (checked); ``decoded``."""
     conn = source.connectivity
     if source.precision is not None and not 4 <= source.precision <= MAX_PRECISION:
         raise ValueError(f"precision must be 4..{MAX_PRECISION} bits")
     if source.positions.shape != (header.frames, conn.vertices, 3) or conn.vertices != header.vertices:
         raise ValueError(f"source positions {source.positions.shape} do not match {header.frames} frames of "
                          f"{header.vertices} vertices")  # fmt: skip
-    header = dataclasses.replace(header, connectivity=connectivity.pack(conn), heads=(0,) * header.gof_count)
+    header = dataclasses.replace(header, connectivity=packed, heads=(0,) * header.gof_count)
     if source.precision is not None:
         gain = max(refine.basis_gain(synthesis(header, n)) for n in header.basis_lengths)
         header = dataclasses.replace(header, refine_step=refine.normal_step(header.diagonal / 2.0**source.precision,
                                                                             gain))  # fmt: skip
-    return header, refine.Layout.for_uv(header.source.uv, header.source.twins), source.positions
+    return header, refine.Layout.for_uv(decoded.uv, decoded.twins), source.positions, decoded
 
 
 @dataclasses.dataclass
@@ -283,6 +308,7 @@ class _GofCoder:
     backend: str  # the transform's name
     side: post.SideInfo | None  # with feature blocks: the smoothing limits are measured
     layout: refine.Layout | None  # with the source mesh
+    source: Connectivity | None  # the source mesh as a decoder reads it (the header's, decoded once)
     mesh: Connectivity | None = None  # the source mesh (coded or not) the smoothing limits are measured against
 
     def code(self, k: int, coeffs: np.ndarray):
@@ -312,7 +338,7 @@ class _GofCoder:
             def decoded(nbytes: int, video=data) -> np.ndarray:  # on any thread, each on its own transform
                 return ClipDecoder(h, _thread_transform(self.backend)).decode_gof(k, video[:nbytes])[0]
 
-            data, points, head = _refined_gof(decoded, data, [b for b, _ in points], positions, h.source,
+            data, points, head = _refined_gof(decoded, data, [b for b, _ in points], positions, self.source,
                                               self.layout, h.refine_step, synthesis(h, len(positions)),
                                               self.budgets[k], run)  # fmt: skip
             if progress:
@@ -355,21 +381,35 @@ def _forward(positions: np.ndarray, conn: Connectivity) -> Callable[[np.ndarray]
     return forward
 
 
-def _finished(coder: _GofCoder, coded, gof, source_of, pool: _Pool, progress):
-    """``coder.finish`` of each GOF of ``coded`` (payload and breakpoints, in order), its
-    refinement here (its candidates on ``pool``), its smoothing limit (``gof(k)``'s, where
-    measured) on ``pool`` beside the next GOF's refinement, which it does not wait for."""
+def _finished(coder: _GofCoder, coded, gof, source_of, pool: _Pool, count: int, progress):
+    """``coder.finish`` of each GOF of ``coded`` (payload and breakpoints, in order): up to
+    ``count`` GOFs' refinements at once, their candidates and decodes on ``pool``, and each
+    smoothing limit (``gof(k)``'s, where measured) on ``pool`` beside the refinements after
+    it. One refinement alone leaves cores idle where its search narrows and while its tail is
+    coded again; the next fills them."""
     pending = None  # the last GOF's refinement and its limit under way
-    for k, (data, points) in enumerate(coded):
-        refined = coder.refined(k, data, points, source_of(k), pool.map, progress)
-        if pending is not None:
-            yield *pending[0], pending[1].result()
-        if gof is None:
-            pending = refined, _done(post.ALWAYS)
-        else:
-            pending = refined, pool.submit(coder.limit_here, k, *refined, gof(k), source_of(k))
+    with _Pool(count) as gofs:  # their own threads: a refinement waits on what it put on pool
+        items = ((k, *c, source_of(k), pool.map, progress) for k, c in enumerate(coded))
+        for k, refined in enumerate(_ahead(gofs.submit, coder.refined, items, count)):
+            if pending is not None:  # the next refinement is under way: now wait for the last limit
+                yield *pending[0], pending[1].result()
+            if gof is None:
+                pending = refined, _done(post.ALWAYS)
+            else:
+                pending = refined, pool.submit(coder.limit_here, k, *refined, gof(k), source_of(k))
     if pending is not None:
         yield *pending[0], pending[1].result()
+
+
+def _beside(workers: int, fn, *args) -> Future:
+    """``fn(*args)`` on a thread of its own while the caller goes on (with one worker, now)."""
+    if workers == 1:
+        return _done(fn(*args))
+    pool = ThreadPoolExecutor(1)
+    try:
+        return pool.submit(fn, *args)
+    finally:
+        pool.shutdown(wait=False)  # the thread ends with its call
 
 
 def _done(value) -> Future:
