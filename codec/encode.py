@@ -131,7 +131,7 @@ def write_clip(
     multi-chart source (``charts``) leaves uncoded the coefficients that reach no tile pixel.
     The smoothing limits are measured against the source mesh too where the encoder has one:
     ``source``'s, or without it ``reference`` (a ``Source`` coded nowhere).
-    ``workers`` threads transform and code GOFs side by side, two GOFs' refinements at once
+    ``workers`` threads transform and code GOFs side by side, ``REFINING`` GOFs' refinements at once
     and each one's candidates (the C coders and numpy release the interpreter), each thread on
     its own transform of ``transform``'s kind (None: ``default_transform``'s). With an
     ``executor`` (a ``concurrent.futures.Executor``: processes, or a Dask cluster's
@@ -222,12 +222,12 @@ def write_clip(
 
     lengths, breakpoints, heads, found = [], [], [], []
     with tempfile.SpooledTemporaryFile(SPOOL_BYTES) as spool, _Pool(1 if executor else workers) as pool:
-        if executor is None:  # GOFs' geometry videos side by side; then their refinements, two at once
+        if executor is None:  # GOFs' geometry videos side by side; then their refinements, REFINING at once
             coefficients = ((k, kept.pop(k) if k in kept else transformed(k, gof(k))[1])
                             for k in range(gof_count))  # fmt: skip
             coded = _ahead(pool.submit, coder.code, coefficients, workers)
             results = _finished(
-                coder, coded, gof if limited else None, source_of, pool, min(workers, REFINING), progress
+                coder, coded, gof if limited else None, source_of, pool, 1 if workers == 1 else REFINING, progress
             )
         else:  # whole GOFs there
             whole = ((coder, k, gof(k), source_of(k)) for k in range(gof_count))
@@ -253,9 +253,11 @@ def write_clip(
     return len(index) + sum(lengths)
 
 
-REFINING = 2
-"""GOFs whose refinements ``write_clip`` runs at once, at most: two fill the cores one leaves
-idle; each more holds another GOF's candidates in memory."""
+REFINING = 3
+"""GOFs whose refinements ``write_clip`` runs at once with more than one worker: one alone
+leaves cores idle where its search narrows, while its tail is coded again and while its limit
+is measured, and the last GOFs of a clip are each alone but for the others in flight; each
+one more holds another GOF's decoded candidates in memory."""
 
 SPOOL_BYTES = 64 << 20
 """Payload bytes ``write_clip`` keeps in memory before it moves them to a temporary file."""

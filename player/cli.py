@@ -96,8 +96,8 @@ def build_parser() -> argparse.ArgumentParser:
         )
         parser.add_argument(
             "--workers", type=options.ranged(int, 1, 256), default=len(os.sched_getaffinity(0)),
-            help="threads that code GOFs and their refinement candidates side by side; the file is the same for any "
-            "number (default: the cores this process may use)",
+            help="threads that transform and code GOFs, a few GOFs' refinements and their candidates side by side; the "
+            "file is the same for any number (default: the cores this process may use)",
         )  # fmt: skip
         parser.add_argument(
             "--gof", type=options.ranged(int, 1, 64), default=None,
