@@ -253,11 +253,10 @@ def write_clip(
     return len(index) + sum(lengths)
 
 
-REFINING = 3
+REFINING = 2
 """GOFs whose refinements ``write_clip`` runs at once with more than one worker: one alone
-leaves cores idle where its search narrows, while its tail is coded again and while its limit
-is measured, and the last GOFs of a clip are each alone but for the others in flight; each
-one more holds another GOF's decoded candidates in memory."""
+leaves cores idle where its search narrows and while its tail is coded again; each one more
+holds another GOF's decoded candidates in memory (three were no faster on 2 cores)."""
 
 SPOOL_BYTES = 64 << 20
 """Payload bytes ``write_clip`` keeps in memory before it moves them to a temporary file."""
