@@ -71,7 +71,8 @@ def _klt_bases(gof, center: np.ndarray, header: ClipHeader) -> bytes:
     out = []
     for n in header.basis_lengths:
         which = [k for k in range(header.gof_count) if header.gof_frames(k) == n]
-        out.append(dwt.klt_basis(gof(k) - center for k in which).astype("<f2").tobytes())
+        gofs = (np.moveaxis(gof(k) - center, 3, 0) for k in which)
+        out.append(dwt.klt_basis(gofs).astype("<f2").tobytes())
     return b"".join(out)
 
 

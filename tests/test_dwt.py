@@ -41,7 +41,7 @@ def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
 
 def _plan(shape, temporal_filter, gof, temporal=6):
     """A plan for ``gof``; a KLT along time gets ``gof``'s own basis."""
-    basis = dwt.klt_basis([np.moveaxis(gof, 1, 0)]).astype(np.float32).tobytes() if temporal_filter == "klt" else b""
+    basis = dwt.klt_basis([gof]).astype(np.float32).tobytes() if temporal_filter == "klt" else b""
     return dwt.Plan.for_shape(*shape, temporal=temporal, temporal_filter=temporal_filter, temporal_basis=basis)
 
 

@@ -266,23 +266,20 @@ TEMPORAL_FILTERS = ("haar", "cdf97", "klt")
 
 # --------------------------------------------------------------------------- KLT along time
 def klt_basis(gofs) -> np.ndarray:
-    """``(n, n)`` float64 orthonormal: the Karhunen-Loeve basis along time of GOFs whose first
-    axis is time, ``(n, ...)`` (the eigenvectors of the sum of their n x n second-moment
-    matrices, taken in float64), columns by falling eigenvalue, each signed so that its largest
-    entry is positive. The synthesis matrix B: samples along time = B @ coefficients."""
+    """``(n, n)`` float64 orthonormal: the Karhunen-Loeve basis along time of GOFs
+    ``(3, n, H, W)`` (the eigenvectors of the sum of their n x n second-moment matrices),
+    columns by falling eigenvalue, each signed so that its largest entry is positive. The
+    synthesis matrix B: samples along time = B @ coefficients."""
     moment: np.ndarray | float = 0.0
-    for g in gofs:
-        x = np.asarray(g).reshape(len(g), -1)  # in the GOF's own layout: a view, not a copy
-        for a in range(0, x.shape[1], KLT_COLUMNS):
-            part = x[:, a : a + KLT_COLUMNS].astype(np.float64)
-            moment = moment + part @ part.T
+    for g in gofs:  # each as one (n, 3 H W) float64 matrix, made in one copy: its order of sums is the basis's
+        x = np.empty((g.shape[1], *g.shape[:1], *g.shape[2:]))
+        x[...] = np.moveaxis(g, 1, 0)
+        x = x.reshape(g.shape[1], -1)
+        moment = moment + x @ x.T
     _, vectors = np.linalg.eigh(moment)
     vectors = vectors[:, ::-1]
     signs = np.sign(vectors[np.argmax(np.abs(vectors), axis=0), np.arange(vectors.shape[1])])
     return vectors * np.where(signs == 0, 1, signs)
-
-
-KLT_COLUMNS = 1 << 15  # samples of each frame per product of klt_basis: a float64 copy in cache
 
 
 @functools.lru_cache(maxsize=8)
