@@ -1,12 +1,13 @@
 """Encoding on every core (issue 18): ``encode --workers N`` against one worker, same run.
 
     python tests/bench/encode.py [--clips elephant-gallop,horse-gallop] [--meshes DIR,...]
-                                 [--workers 2] [--repeat 3] [--cache DIR]
+                                 [--workers 2] [--repeat 5] [--cache DIR]
 
 Each clip is converted at the default size (cached in --cache) and encoded as ``geovideo
 encode`` does (side information, the source mesh, --precision 16), with one worker and with
 --workers threads, alternately, --repeat times each. Printed: the median seconds of each,
-their ratio, and whether every encode wrote the same bytes.
+their ratio, every run's seconds (this machine's speed drifts between runs), and whether every
+encode wrote the same bytes.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ def main() -> int:
     ap.add_argument("--clips", default="elephant-gallop,horse-gallop", help="clips of ../shared/data, comma-separated")
     ap.add_argument("--meshes", default="", help="more clips: MESHES paths, comma-separated")
     ap.add_argument("--workers", type=int, default=2, help="threads of the parallel encode (default 2)")
-    ap.add_argument("--repeat", type=int, default=3, help="encodes of each kind (default 3)")
+    ap.add_argument("--repeat", type=int, default=5, help="encodes of each kind (default 5)")
     ap.add_argument("--cache", default="/tmp/geovideo-bench/encode")
     args = ap.parse_args()
     cache = Path(args.cache)
@@ -67,6 +68,8 @@ def main() -> int:
               f"{one:.1f} s with 1 worker, {many:.1f} s with {args.workers} ({one / many:.2f}x); "
               f"{'identical bytes' if len(outputs) == 1 else 'BYTES DIFFER'} over {2 * args.repeat} encodes",
               flush=True)  # fmt: skip
+        print(f"  runs, s: 1 worker {', '.join(f'{t:.1f}' for t in times[1])}; {args.workers} workers "
+              f"{', '.join(f'{t:.1f}' for t in times[args.workers])}", flush=True)  # fmt: skip
     return 0
 
 
