@@ -132,9 +132,10 @@ def write_clip(
     multi-chart source (``charts``) leaves uncoded the coefficients that reach no tile pixel.
     The smoothing limits are measured against the source mesh too where the encoder has one:
     ``source``'s, or without it ``reference`` (a ``Source`` coded nowhere).
-    ``workers`` threads transform and code GOFs side by side, ``REFINING`` GOFs' refinements at once
-    and each one's candidates (the C coders and numpy release the interpreter), each thread on
-    its own transform of ``transform``'s kind (None: ``default_transform``'s). With an
+    ``workers`` threads code GOFs side by side, ``REFINING`` GOFs' refinements at once and each
+    one's candidates (the C coders and numpy release the interpreter): ``transform`` (None:
+    ``default_transform()``) transforms the GOFs here, and each thread decodes on its own
+    transform of its kind. With an
     ``executor`` (a ``concurrent.futures.Executor``: processes, or a Dask cluster's
     ``Client.get_executor()``) whole GOFs are coded there instead, ``workers`` of them at a
     time. The bytes depend on neither.
@@ -157,7 +158,7 @@ def write_clip(
                          f"{reference.connectivity.vertices} vertices")  # fmt: skip
     if spatial_levels is None:
         spatial_levels = default_spatial_levels(H, W)
-    kind = (transform or default_transform()).name  # each thread transforms on its own one of the kind
+    transform = transform or default_transform()
     gof_count = -(-T // gof_size)
 
     def gof(k: int) -> np.ndarray:
@@ -192,18 +193,15 @@ def write_clip(
     tiles = source.connectivity.charts if source is not None else None
     unseen = None if tiles is None else ~footprint.seen(charts.labels(tiles, H) >= 0, spatial_levels)
 
-    def transformed(k: int, frames: np.ndarray):  # on any thread, each on its own transform of the kind
-        return k, _coefficients(probe, center, unseen, frames, _thread_transform(kind))
-
     peak, kept = 0.0, {}  # kept: the first GOFs' coefficients, coded first, not transformed again
-    with _Pool(workers) as pool:  # pass 3: the largest coefficient
-        for k, c in _ahead(pool.submit, transformed, ((k, gof(k)) for k in range(gof_count)), workers):
-            peak = max(peak, float(c.max()), -float(c.min()))
-            if executor is None and k < workers:
-                kept[k] = c
-            del c
-            if progress:
-                progress(f"transform GOF {k + 1}/{gof_count}")
+    for k in range(gof_count):  # pass 3: the largest coefficient
+        c = _coefficients(probe, center, unseen, gof(k), transform)
+        peak = max(peak, float(c.max()), -float(c.min()))
+        if executor is None and k < workers:
+            kept[k] = c
+        del c
+        if progress:
+            progress(f"transform GOF {k + 1}/{gof_count}")
     step = 2.0 ** (math.floor(math.log2(peak)) + 1 - planes) if peak > 0 else 1.0
     header = dataclasses.replace(probe, step=step)
     layout, positions, decoded = None, None, None
@@ -214,7 +212,7 @@ def write_clip(
     if limited is not None and source is None and reference is not None:
         positions = reference.positions  # for the smoothing limits only
     coder = _GofCoder(dataclasses.replace(header, heads=()), center, unseen, _budgets(header, max_bpv, planes),
-                      kind, limited, layout, decoded,
+                      transform.name, limited, layout, decoded,
                       None if measured is None else measured.connectivity)  # fmt: skip
 
     def source_of(k: int) -> np.ndarray | None:
@@ -224,11 +222,11 @@ def write_clip(
     lengths, breakpoints, heads, found = [], [], [], []
     with tempfile.SpooledTemporaryFile(SPOOL_BYTES) as spool, _Pool(1 if executor else workers) as pool:
         if executor is None:  # GOFs' geometry videos side by side; then their refinements, REFINING at once
-            coefficients = ((k, kept.pop(k) if k in kept else transformed(k, gof(k))[1])
+            coefficients = ((k, kept.pop(k) if k in kept else _coefficients(header, center, unseen, gof(k), transform))
                             for k in range(gof_count))  # fmt: skip
             coded = _ahead(pool.submit, coder.code, coefficients, workers)
             results = _finished(
-                coder, coded, gof if limited else None, source_of, pool, 1 if workers == 1 else REFINING, progress
+                coder, coded, gof if limited else None, source_of, pool, min(workers, REFINING), progress
             )
         else:  # whole GOFs there
             whole = ((coder, k, gof(k), source_of(k)) for k in range(gof_count))
@@ -255,9 +253,9 @@ def write_clip(
 
 
 REFINING = 2
-"""GOFs whose refinements ``write_clip`` runs at once with more than one worker: one alone
-leaves cores idle where its search narrows and while its tail is coded again; each one more
-holds another GOF's decoded candidates in memory (three were no faster on 2 cores)."""
+"""GOFs whose refinements ``write_clip`` runs at once, at most: one alone leaves cores idle
+where its search narrows and while its tail is coded again; each one more holds another
+GOF's decoded candidates in memory."""
 
 SPOOL_BYTES = 64 << 20
 """Payload bytes ``write_clip`` keeps in memory before it moves them to a temporary file."""

@@ -271,9 +271,9 @@ def klt_basis(gofs) -> np.ndarray:
     columns by falling eigenvalue, each signed so that its largest entry is positive. The
     synthesis matrix B: samples along time = B @ coefficients."""
     moment: np.ndarray | float = 0.0
-    for g in gofs:  # each as one (n, 3 H W) float64 matrix, made in one copy: its order of sums is the basis's
-        x = np.empty((g.shape[1], *g.shape[:1], *g.shape[2:]))
-        x[...] = np.moveaxis(g, 1, 0)
+    for g in gofs:  # one (n, 3 H W) float64 matrix per GOF: the order of its sums is the basis's float16 bytes
+        x = np.empty((g.shape[1], g.shape[0], *g.shape[2:]))
+        x[...] = np.moveaxis(g, 1, 0)  # one copy, cast as it goes
         x = x.reshape(g.shape[1], -1)
         moment = moment + x @ x.T
     _, vectors = np.linalg.eigh(moment)
