@@ -16,6 +16,7 @@ from concurrent.futures import Executor, Future, ThreadPoolExecutor
 from typing import BinaryIO
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from geovideo.codec import container, post, speck
 from geovideo.codec.clip import ClipDecoder, default_spatial_levels, gof_plan, synthesis
@@ -92,6 +93,7 @@ def encode_clip(frames, vertices: int = 0, **options) -> bytes:
     return out.getvalue()
 
 
+@threadpool_limits.wrap(limits=1, user_api="blas")
 def write_clip(
     out: BinaryIO,
     frames,
@@ -138,7 +140,9 @@ def write_clip(
     transform of its kind. With an
     ``executor`` (a ``concurrent.futures.Executor``: processes, or a Dask cluster's
     ``Client.get_executor()``) whole GOFs are coded there instead, ``workers`` of them at a
-    time. The bytes depend on neither.
+    time. The bytes depend on neither. BLAS runs on one thread (here and in ``_code_whole``):
+    the threads are ``workers``', and a BLAS's own inside each would contend for the same
+    cores (idle ones spin) and sum in an order that depends on their count.
     """
     if workers < 1:
         raise ValueError("workers must be at least 1")
@@ -418,6 +422,7 @@ def _done(value) -> Future:
     return done
 
 
+@threadpool_limits.wrap(limits=1, user_api="blas")
 def _code_whole(coder: _GofCoder, k: int, frames: np.ndarray, positions: np.ndarray | None):
     """All of GOF ``k``'s coding, where an executor runs it: on a transform of the coder's
     kind, one per thread (a transform's buffers are its own)."""
