@@ -1,3 +1,4 @@
+import itertools
 import warnings
 
 import numpy as np
@@ -305,19 +306,20 @@ def test_the_reference_goes_an_image_and_a_few_rows_at_a_time_with_the_whole_arr
     "shape", [(1, 1, 1), (2, 2, 3), (3, 17, 5), (2, 1, 9), (2, 9, 1), (4, 37, 53), (2, 64, 64), (1, 100, 129)]
 )
 def test_the_c_inverse_gives_the_reference_floats(shape, rng):
-    """The spatial levels of the inverse in C (c/dwt.c) against the numpy reference, to the
-    bit, at every level of detail: the refinement's local frames depend on every decoder
+    """The KLT along time and the spatial levels of the inverse in C (c/dwt.c) against the
+    numpy reference, to the bit, at every level of detail: the refinement's local frames depend on every decoder
     getting the encoder's floats. Large and tiny values, and zeros of both signs, too."""
     gof = (rng.standard_normal((3, *shape)) * 10.0 ** rng.integers(-3, 4, (3, *shape))).astype(np.float32)
     special = np.float32([0.0, -0.0, 1e30, -1e30, 3e-39])  # (NaN's bits may follow the operands' order)
     flat = gof.reshape(-1)
     flat[rng.choice(flat.size, min(flat.size, special.size), replace=False)] = special[: min(flat.size, special.size)]
-    for levels in range(dwt.MAX_LEVELS + 1):
-        plan = dwt.Plan.for_shape(*shape, spatial=levels, temporal=2, temporal_filter="cdf97")
+    basis = np.linalg.qr(rng.standard_normal((shape[0], shape[0])))[0].astype(np.float32).tobytes()
+    for levels, along in itertools.product(range(dwt.MAX_LEVELS + 1), ("cdf97", "klt")):
+        plan = dwt.Plan.for_shape(*shape, levels, 2, along, basis if along == "klt" else b"")
         for lod in range(plan.spatial_levels + 1):
             fast = dwt.inverse(gof, plan, lod, scale=0.75)
             slow = dwt.inverse(gof, plan, lod, scale=0.75, reference=True)
-            assert _same_bits(fast, slow), (levels, lod)
+            assert _same_bits(fast, slow), (levels, along, lod)
         x, y = gof.copy(), gof.copy()  # levels past what the sizes allow: each short axis left as it is
         dwt._spatial(x, levels, inverse=True)
         dwt._spatial(y, levels, inverse=True, reference=True)
@@ -334,3 +336,14 @@ def test_the_c_inverse_refuses_what_it_cannot_transform():
     with pytest.raises(TypeError):
         _dwt.inverse_2d(b"\0" * 64, 4, 4, 1, 0)  # read-only
     assert np.all(image == 0)
+    x, m = np.ones((3, 8), np.float32), np.eye(3, dtype=np.float32)
+    out = np.zeros_like(x)
+    for args in ((x, out, m, 2), (x, out, m, 0), (x, out[:2], m, 3), (x, out, m[:2], 3), (x[:, :7], out[:, :1], m, 3)):
+        with pytest.raises((ValueError, BufferError), match="t x n float32|contiguous"):
+            _dwt.along_time(*args)
+    with pytest.raises(ValueError, match="one buffer or apart"):  # a shifted view of the same memory
+        flat = np.zeros(32, np.float32)
+        _dwt.along_time(flat[:24], flat[8:], m, 3)
+    assert np.all(out == 0)
+    _dwt.along_time(x, x, 2 * m, 3)  # in place
+    assert np.all(x == 2)

@@ -13,7 +13,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 C = ROOT / "codec" / "c"
 FUZZ = ROOT / "tests" / "fuzz"
-FLAGS = ["-g", "-O1", "-std=c11", "-Wall", "-Wextra", "-Werror", "-fsanitize=address,undefined",
+FLAGS = ["-g", "-O1", "-std=c11", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror", "-fsanitize=address,undefined",
          "-fno-sanitize-recover=undefined", "-fno-omit-frame-pointer", f"-I{C}"]  # fmt: skip
 HARNESSES = {"speck": ["speck.c", "speck_encode.c", "speck_decode.c"], "geometry": ["geometry.c"],
              "triangulate": ["triangulate.c"], "face_walk": ["face_walk.c"], "vertices": ["vertices.c"],

@@ -86,3 +86,27 @@ int gv_cdf97_inverse_2d(float *x, size_t count, int h, int w, int levels, int lo
     free(tmp);
     return GV_DWT_OK;
 }
+
+enum { TIME_CHUNK = 256 }; // samples whose t sums gv_along_time holds at once (in L1)
+
+int gv_along_time(const float *x, float *out, const float *m, int t, size_t n) {
+    if (t < 1) return GV_DWT_ARGS;
+    float *acc = malloc((size_t)t * TIME_CHUNK * sizeof(float));
+    if (acc == NULL) return GV_DWT_NOMEM;
+    for (size_t p0 = 0; p0 < n; p0 += TIME_CHUNK) {
+        const size_t q = n - p0 < TIME_CHUNK ? n - p0 : TIME_CHUNK;
+        memset(acc, 0, (size_t)t * TIME_CHUNK * sizeof(float));
+        for (int j = 0; j < t; j++) { // term j of every sum, in turn: m[i][j] x[j], rounded, then added
+            const float *restrict xj = x + (size_t)j * n + p0;
+            for (int i = 0; i < t; i++) {
+                const float mij = m[(size_t)i * t + j];
+                float *restrict a = acc + (size_t)i * TIME_CHUNK;
+                for (size_t p = 0; p < q; p++) a[p] = a[p] + mij * xj[p];
+            }
+        }
+        for (int i = 0; i < t; i++)
+            memcpy(out + (size_t)i * n + p0, acc + (size_t)i * TIME_CHUNK, q * sizeof(float));
+    }
+    free(acc);
+    return GV_DWT_OK;
+}

@@ -30,8 +30,8 @@ an axis shorter than 2 is not split further.
 
 The OpenCL version in ``dwt_cl.py`` computes the same thing, and its inverse the same
 floats (``inverse`` says why); tests compare the two. So does the C version of the inverse's
-spatial levels (``c/dwt.c``), which the inverse here runs on (``reference=True``: the numpy
-steps, which stay as its reference).
+KLT along time and spatial levels (``c/dwt.c``), which the inverse here runs on
+(``reference=True``: the numpy steps, which stay as its reference).
 """
 
 from __future__ import annotations
@@ -296,11 +296,17 @@ def _along_time(x: np.ndarray, m: np.ndarray) -> np.ndarray:
     return np.einsum("ij,cj...->ci...", m, x)
 
 
-def _along_time_in_order(x: np.ndarray, m: np.ndarray, out: np.ndarray) -> None:
+def _along_time_in_order(x: np.ndarray, m: np.ndarray, out: np.ndarray, reference: bool = False) -> None:
     """``out`` (which may be ``x``) = ``_along_time(x, m)`` in ``x``'s float type, each sum
     from 0 over j = 0, 1, ... in turn: the device's order (dwt.cl's matrix_time), which a
-    matrix library's need not be. ``ORDERED_ROWS`` image rows at a time, in cache."""
+    matrix library's need not be. In C (c/dwt.c) for contiguous float32; else, or with
+    ``reference``, in numpy, ``ORDERED_ROWS`` image rows at a time, in cache: the same floats."""
     c, T, H = x.shape[:3]
+    fast = x.dtype == out.dtype == m.dtype == np.float32 and x.flags.c_contiguous and out.flags.c_contiguous
+    if fast and not reference and x.size:
+        for i in range(c):  # one coordinate's T x (H W) floats each
+            _dwt.along_time(x[i], out[i], np.ascontiguousarray(m), T)
+        return
     rows = min(H, ORDERED_ROWS)
     acc = np.empty((c, T, rows, *x.shape[3:]), x.dtype)
     term = np.empty_like(acc)
@@ -373,14 +379,16 @@ class Plan:
         ``(T, T)``."""
         return _klt_matrix(self.temporal_basis, self.frames, inverse)
 
-    def _time(self, x: np.ndarray, inverse: bool, dtype=np.float64, out: np.ndarray | None = None) -> np.ndarray:
+    def _time(
+        self, x: np.ndarray, inverse: bool, dtype=np.float64, out: np.ndarray | None = None, reference: bool = False
+    ) -> np.ndarray:  # fmt: skip
         """The transform along time of ``x (c, T, H, W)``, a new array of ``dtype`` (or ``out``),
-        on ``TIME_ROWS`` rows at a time (the KLT's inverse: ``_along_time_in_order``'s rows):
-        the same arithmetic as on the whole array (it is elementwise across rows), with a few
-        rows' temporaries, which stay in cache."""
+        on ``TIME_ROWS`` rows at a time (the KLT's inverse: ``_along_time_in_order``, in C
+        unless ``reference``): the same arithmetic as on the whole array (it is elementwise
+        across rows), with a few rows' temporaries, which stay in cache."""
         out = np.empty(x.shape, dtype) if out is None else out
         if self.temporal_filter == "klt" and inverse:  # in _work(x), in the device's order
-            _along_time_in_order(x, self.temporal_matrix(True).astype(_work(x)), out)
+            _along_time_in_order(x, self.temporal_matrix(True).astype(_work(x)), out, reference)
             return out
         if self.temporal_filter == "klt":  # the forward, in float64
             along = functools.partial(_along_time, m=self.temporal_matrix(False))
@@ -472,7 +480,8 @@ def inverse(
     positions, sampled at pixels ``0, 2^lod, 2 * 2^lod, ...`` of the full grid (low-pass
     filtered: a coarser surface, not a subsampled one).
 
-    The spatial levels run in C (``_spatial``); ``reference`` runs them in numpy, the same floats.
+    The KLT's synthesis along time and the spatial levels run in C (``_along_time_in_order``,
+    ``_spatial``); ``reference`` runs them in numpy, the same floats.
     """
     if coeffs.shape != plan.shape:
         raise ValueError(f"coefficient shape {coeffs.shape} does not match the plan's {plan.shape}")
@@ -487,7 +496,7 @@ def inverse(
             np.multiply(coeffs[c, t], (factor * tweight[t]) * weight, out=block[0, t])
         # along time into out (coefficients c are read: out may be them), or in place for a coarser level
         into = out[c : c + 1] if not lod else block
-        plan._time(block, inverse=True, dtype=np.float32, out=into)
+        plan._time(block, inverse=True, dtype=np.float32, out=into, reference=reference)
         _spatial(into, plan.spatial_levels, inverse=True, lod=lod, reference=reference)
         if lod:
             out[c] = block[0, :, :hl, :wl]
