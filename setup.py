@@ -1,9 +1,9 @@
 """Builds the C parts (the 3D-SPECK core, geometry kernels, the connectivity block's face
-walk, the inverse wavelet transform's spatial levels, the stretch-adaptive triangulation, the
-smoothing passes); the rest is in pyproject.toml. Compiler flags are the interpreter's own
-(sysconfig): -O3 and NDEBUG with CPython's usual build, so the C asserts run only in the
-sanitizer builds of tests/test_sanitizers.py. The modules use the stable ABI (3.11's), so one
-wheel serves every later CPython."""
+walk, the inverse wavelet transform along time and in space, the stretch-adaptive
+triangulation, the smoothing passes); the rest is in pyproject.toml. Compiler flags are the
+interpreter's own (sysconfig): -O3 and NDEBUG with CPython's usual build, so the C asserts
+run only in the sanitizer builds of tests/test_sanitizers.py. The modules use the stable ABI
+(3.11's), so one wheel serves every later CPython."""
 
 from setuptools import Extension, setup
 
