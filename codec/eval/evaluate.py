@@ -8,7 +8,8 @@ original frame by
 ``metrics`` (forward, backward and mean RMS). One decode per GOF and rate; the original
 frames' samples and distance structures are built once and shared by all rates. Frames are
 compared on ``workers`` threads (the C distance queries run without the GIL) while the next
-rate decodes.
+rate decodes, with BLAS on one thread: its own threads would spin on the cores the
+comparisons use.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from geovideo.codec import clip, container, decode
 from geovideo.codec.container import GvsFile
@@ -50,6 +52,7 @@ def check_match(seq: Sequence, gvs: GvsFile) -> None:
         raise MeshError(f"the meshes have {seq.vertices.shape[1]} vertices, the stream was made from {h.vertices}")
 
 
+@threadpool_limits.wrap(limits=1, user_api="blas")
 def rate_distortion(
     seq: Sequence,
     gvs: GvsFile,
@@ -101,6 +104,7 @@ def rate_distortion(
     return points, floor_point
 
 
+@threadpool_limits.wrap(limits=1, user_api="blas")
 def breakpoint_rms(
     seq: Sequence,
     gvs: GvsFile,
