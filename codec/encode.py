@@ -140,9 +140,9 @@ def write_clip(
     transform of its kind. With an
     ``executor`` (a ``concurrent.futures.Executor``: processes, or a Dask cluster's
     ``Client.get_executor()``) whole GOFs are coded there instead, ``workers`` of them at a
-    time. The bytes depend on neither. BLAS runs on one thread (here and in ``_code_whole``):
-    the threads are ``workers``', and a BLAS's own inside each would contend for the same
-    cores (idle ones spin) and sum in an order that depends on their count.
+    time. The bytes depend on neither. BLAS runs on one thread here and in ``_code_whole``
+    (a limit on the whole process while they run): the cores are the workers', which BLAS's
+    own threads would contend for (idle ones spin), and its sums would then follow their count.
     """
     if workers < 1:
         raise ValueError("workers must be at least 1")

@@ -307,8 +307,9 @@ def test_the_reference_goes_an_image_and_a_few_rows_at_a_time_with_the_whole_arr
 )
 def test_the_c_inverse_gives_the_reference_floats(shape, rng):
     """The KLT along time and the spatial levels of the inverse in C (c/dwt.c) against the
-    numpy reference, to the bit, at every level of detail: the refinement's local frames depend on every decoder
-    getting the encoder's floats. Large and tiny values, and zeros of both signs, too."""
+    numpy reference, to the bit, at every level of detail: the refinement's local frames
+    depend on every decoder getting the encoder's floats. Large and tiny values, and zeros of
+    both signs, too."""
     gof = (rng.standard_normal((3, *shape)) * 10.0 ** rng.integers(-3, 4, (3, *shape))).astype(np.float32)
     special = np.float32([0.0, -0.0, 1e30, -1e30, 3e-39])  # (NaN's bits may follow the operands' order)
     flat = gof.reshape(-1)

@@ -304,8 +304,9 @@ def _along_time_in_order(x: np.ndarray, m: np.ndarray, out: np.ndarray, referenc
     c, T, H = x.shape[:3]
     fast = x.dtype == out.dtype == m.dtype == np.float32 and x.flags.c_contiguous and out.flags.c_contiguous
     if fast and not reference and x.size:
+        m = np.ascontiguousarray(m)
         for i in range(c):  # one coordinate's T x (H W) floats each
-            _dwt.along_time(x[i], out[i], np.ascontiguousarray(m), T)
+            _dwt.along_time(x[i], out[i], m, T)
         return
     rows = min(H, ORDERED_ROWS)
     acc = np.empty((c, T, rows, *x.shape[3:]), x.dtype)

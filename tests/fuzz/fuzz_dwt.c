@@ -5,8 +5,9 @@
  * past GV_DWT_MAX_LEVELS) and the level of detail (up to one past the levels); the rest fill
  * the pixels (any float: NaN and infinities included). The inverse must refuse exactly the
  * levels out of range, leaving the pixels as they were, and never read or write out of bounds.
- * The same pixels, as t series (t from the first byte too), then go along time through a matrix
- * made of the last pixels: into a buffer of their own and in place, each the sums of a plain loop.
+ * The same pixels, as t series (t of 1 to 5, from the pixel count), then go along time through a
+ * matrix made of the last pixels: into a buffer of their own and in place, each the sums of a
+ * plain loop.
  */
 #include <math.h>
 #include <stdint.h>
