@@ -205,6 +205,16 @@ def test_convert_is_the_same_whatever_blas_threads():
     assert np.array_equal(a.frames, b.frames) and np.array_equal(a.connectivity.uv, b.connectivity.uv)
 
 
+@pytest.mark.parametrize("unit", [1e-3, 1e3, 1e6])
+def test_the_map_does_not_depend_on_the_mesh_unit(unit):
+    """The same animation in millimetres, or kilometres, stretches as little as in metres:
+    the optimizer's steps and stops are lengths in the square, not in the mesh's units."""
+    v, f = synthetic.creature(8, 3)
+    one = geometry_video.convert(mesh.Sequence(v, f), 64).stretch
+    other = geometry_video.convert(mesh.Sequence((v * unit).astype(np.float32), f), 64).stretch
+    assert other == pytest.approx(one, rel=2e-3)
+
+
 def test_mean_value_weights_stay_positive_and_finite_where_vertices_touch():
     v, f = synthetic.icosphere(2)
     plain = parametrize.mean_value_weights(v, f)

@@ -323,11 +323,15 @@ def optimize_stretch(
         if slope >= 0:  # not a descent direction: restart from the gradient
             step, s_list, y_list = -grad, [], []
             slope = float(np.sum(step * grad))
-        t = min(1.0, 0.9 * _geometry.max_step(uv, np.ascontiguousarray(step), metric.faces))
+        reach = 0.9 * _geometry.max_step(uv, np.ascontiguousarray(step), metric.faces)  # short of the first flip
+        longest = max(float(np.abs(step).max()), 1e-300)
+        # a quasi-Newton step has its own length (t = 1); a gradient step's is in the mesh's
+        # units, so it goes as far as no face flips, at most across the square
+        t = min(1.0, reach) if s_list else min(reach, 1.0 / longest)
         while True:
             new = uv + t * step
             e_new, g_new = stretch_energy_c(new, metric)
-            if e_new <= energy + 1e-4 * t * slope or t < 1e-12:
+            if e_new <= energy + 1e-4 * t * slope or t * longest < 1e-12:  # or no vertex moves any more
                 break
             t *= 0.5
         if not e_new < energy:
