@@ -38,6 +38,7 @@ from geovideo.codec.mesh import (
     columns,
     face_areas,
     loose_places,
+    orient,
     topology,
     twins,
     validate,
@@ -112,6 +113,7 @@ def _convert(seq: Sequence, size: int, cut_rounds: int, stretch_frames: int, pro
     say = progress or (lambda msg: None)
     times = {}
     t0 = time.perf_counter()
+    seq, turned = _oriented(seq, say)
     topo = validate(seq, warn=say)
     times["validate"] = time.perf_counter() - t0
     source, V = seq, seq.vertices.shape[1]
@@ -160,10 +162,33 @@ def _convert(seq: Sequence, size: int, cut_rounds: int, stretch_frames: int, pro
     uv = uv[place]
     if rep is not None:
         uv = uv[index[rep]]
-    conn = connectivity.Connectivity(source.faces, uv, bits, source.texcoords, source.corner_texcoords, tiles, rep)
+    conn = connectivity.Connectivity(source.faces, uv, bits, source.texcoords, source.corner_texcoords, tiles, rep,
+                                     turned)  # fmt: skip
     held = not isinstance(source.vertices, Frames)  # a point cache's are float32 already, read on demand
     return GeometryVideo(frames, V, partners, features, stretch, info=info, connectivity=conn,
                          positions=np.asarray(source.vertices, np.float32) if held else source.vertices)  # fmt: skip
+
+
+def _oriented(seq: Sequence, say) -> tuple[Sequence, np.ndarray | None]:
+    """``seq`` with its faces wound consistently (``mesh.orient``: what the cut, the face walk
+    and the normals need), and which faces that turned; ``say`` warns of them. The stream
+    keeps which were turned, and a decoder writes them back as they came."""
+    f, V = np.asarray(seq.faces), seq.vertices.shape[1]
+    if f.ndim != 2 or f.shape[1:] != (3,) or not len(f) or f.min() < 0 or f.max() >= V:
+        return seq, None  # validate names what is wrong
+    if np.any((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])):
+        return seq, None
+    faces, turned = orient(f, V)
+    if turned is None:
+        return seq, None
+    corners = seq.corner_texcoords
+    if corners is not None and np.shape(corners) == np.shape(faces):
+        corners = np.asarray(corners).copy()
+        corners[turned] = corners[turned][:, [0, 2, 1]]
+    n = int(turned.sum())
+    say(f"warning: {n} face{'s are' if n > 1 else ' is'} wound against {'their' if n > 1 else 'its'} neighbours "
+        f"(face {int(np.argmax(turned)) + 1} first): coded turned, and decoded as they came")  # fmt: skip
+    return Sequence(seq.vertices, faces, seq.names, seq.texcoords, corners), turned
 
 
 def _charts(seq: Sequence, sub: np.ndarray, parts: list[np.ndarray], size: int, rounds: int, curvature, say):
@@ -238,6 +263,8 @@ def save(path: str | Path, gv: GeometryVideo) -> None:
             arrays.update(charts=c.charts)
         if c.twins is not None:
             arrays.update(twins=c.twins)
+        if c.turned is not None:
+            arrays.update(turned=c.turned)
     with zipfile.ZipFile(path, "w", zipfile.ZIP_STORED, allowZip64=True) as z:
         for name, a in arrays.items():
             with z.open(f"{name}.npy", "w", force_zip64=True) as f:
@@ -327,7 +354,7 @@ def _stored_arrays(path: str | Path) -> dict[str, FileFrames]:
     return out
 
 
-SOURCE_KEYS = ("faces", "uv", "uv_bits", "positions", "texcoords", "corner_texcoords", "charts", "twins")
+SOURCE_KEYS = ("faces", "uv", "uv_bits", "positions", "texcoords", "corner_texcoords", "charts", "twins", "turned")
 
 
 def _source(path, z: dict, frames: int, vertices: int, size: int):
@@ -366,7 +393,12 @@ def _source(path, z: dict, frames: int, vertices: int, size: int):
             uv = charts.snap(uv, tiles, size)
         except FormatError as e:
             raise MeshError(f"{path}: 'charts': {e}") from None
+    turned = None
+    if "turned" in z:
+        turned = np.asarray(z["turned"])
+        if turned.shape != (len(faces),) or turned.dtype != bool:
+            raise MeshError(f"{path}: 'turned' must be ({len(faces)},) bool")
     held = not isinstance(positions, Frames)
-    return connectivity.Connectivity(faces, uv, bits, tc, ct, tiles, rep), positions.astype(
+    return connectivity.Connectivity(faces, uv, bits, tc, ct, tiles, rep, turned), positions.astype(
         np.float32
     ) if held else positions

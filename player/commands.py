@@ -252,6 +252,8 @@ def cmd_info(args) -> int:
             vt += f", {len(c.charts)} charts"
         if c.twins is not None:
             vt += f", {int(np.sum(c.twins != np.arange(c.vertices)))} vertices twinned along texture seams"
+        if c.turned is not None:
+            vt += f", {int(c.turned.sum())} faces wound the other way in the source (written back so)"
         print(f"  connectivity {len(h.connectivity)} bytes: {len(c.faces)} faces, uv on {c.uv_bits} bits{vt}; "
               f"{refinement}")  # fmt: skip
     if h.side:

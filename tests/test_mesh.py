@@ -243,6 +243,34 @@ def test_validation_names_each_problem():
         mesh.validate(seq_of(tv, np.vstack([t, t2])))
 
 
+def test_orient_turns_the_fewest_faces_and_refuses_a_moebius_strip():
+    v, f = synthetic.icosphere(2)
+    rng = np.random.default_rng(0)
+    assert mesh.orient(f, len(v))[1] is None  # wound one way already: nothing to turn
+    for share in (0.2, 0.8):  # a minority turned back; a majority wound the other way wins
+        wound = f.copy()
+        odd = rng.random(len(f)) < share
+        wound[odd] = wound[odd][:, [0, 2, 1]]
+        out, turned = mesh.orient(wound, len(v))
+        assert np.array_equal(turned, odd if share < 0.5 else ~odd)
+        assert np.array_equal(out, f if share < 0.5 else f[:, [0, 2, 1]])
+        mesh.topology(out, len(v))  # every edge run once each way
+    second = f[:, [0, 2, 1]] + len(v)  # a second part, wound the other way but for three faces
+    second[:3] = second[:3][:, [0, 2, 1]]
+    out, turned = mesh.orient(np.vstack([f, second]), 2 * len(v))  # each part keeps its own majority
+    assert np.flatnonzero(turned).tolist() == [len(f), len(f) + 1, len(f) + 2]
+    n = 12  # a strip of 2n triangles closed with a half twist
+    top, bot = np.arange(n), np.arange(n) + n
+    strip = []
+    for i in range(n):
+        a, b, c, d = top[i], top[(i + 1) % n], bot[i], bot[(i + 1) % n]
+        if i == n - 1:
+            b, d = d, b
+        strip += [[a, b, c], [b, d, c]]
+    with pytest.raises(MeshError, match="not orientable"):
+        mesh.orient(np.array(strip), 2 * n)
+
+
 def test_writers(tmp_path):
     grid = np.random.default_rng(0).random((5, 6, 3))
     faces = mesh.split_quads(grid)

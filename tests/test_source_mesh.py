@@ -11,12 +11,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from geovideo.codec import FormatError, GvsFile, MeshError, clip, container, geometry_video, mesh, post
+from geovideo.codec import FormatError, GvsFile, MeshError, clip, container, decode, geometry_video, mesh, post
 from geovideo.codec import encode as encoder
 from geovideo.codec.clip import ClipDecoder
 from geovideo.codec.mesh import synthetic
 from geovideo.codec.remesh import charts
-from geovideo.codec.source import _vertices, connectivity, refine
+from geovideo.codec.source import _vertices, connectivity, packing, refine
 from geovideo.codec.transform import NumpyTransform
 
 
@@ -557,6 +557,48 @@ def test_an_obj_with_vt_round_trips_through_a_decode(tmp_path):
     assert np.array_equal(ct, f)
     (tmp_path / "partial.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 2 3\n")
     assert mesh.load(tmp_path / "partial.obj").texcoords is None  # not every corner has a vt
+
+
+def test_faces_wound_against_their_neighbours_are_coded_turned_and_written_back(tmp_path):
+    """A source whose faces are not all wound one way converts to the same geometry video
+    as its consistent twin; the block says which faces turned, and a decode writes them
+    (and their vt corners) as the source had them."""
+    v, f = synthetic.creature(4, 2)
+    V = v.shape[1]
+    rng = np.random.default_rng(3)
+    odd = rng.random(len(f)) < 0.1
+    wound = f.copy()
+    wound[odd] = wound[odd][:, [0, 2, 1]]
+    tc = rng.random((V, 2)).astype(np.float32)
+    seq = mesh.Sequence(v.astype(np.float32), wound, texcoords=tc, corner_texcoords=wound.copy())
+    said = []
+    gv = geometry_video.convert(seq, 32, progress=said.append)
+    assert any(f"{odd.sum()} faces are wound against their neighbours" in s for s in said)
+    plain = geometry_video.convert(mesh.Sequence(v.astype(np.float32), f), 32)
+    assert np.array_equal(gv.frames, plain.frames) and np.array_equal(gv.connectivity.uv, plain.connectivity.uv)
+    back = connectivity.unpack(connectivity.pack(gv.connectivity), V, 32)
+    faces, corners = back.as_given()
+    want, want_corners = connectivity.canonical(wound, wound)
+    got, got_corners = connectivity.canonical(faces, corners)
+    assert np.array_equal(got, want) and np.array_equal(got_corners, want_corners)
+    data = encoder.encode_clip(gv.frames, V, source=encoder.Source(gv.connectivity, gv.positions))
+    path = tmp_path / "wound.gvs"
+    path.write_bytes(data)
+    f_ = container.GvsFile(path)
+    decode.save(decode.decode_file(f_, decode.cuts(f_), True), tmp_path / "out", "obj", f_.header)
+    out = mesh.load(tmp_path / "out")
+    assert np.array_equal(connectivity.canonical(out.faces)[0], want)
+    block = connectivity.pack(gv.connectivity)
+    fixed = connectivity.FIXED.unpack_from(block)
+    assert fixed[5] & 8  # the flag; its stream is the last (no charts here): a stream of no turned face
+    parts = fixed[6]
+    lengths = list(struct.unpack_from(f"<{parts}I", block, connectivity.FIXED.size))
+    start = len(block) - lengths[-1]
+    none = packing.deflate(bytes((len(f) + 7) // 8))
+    bad = block[: connectivity.FIXED.size] + struct.pack(f"<{parts}I", *lengths[:-1], len(none))
+    bad += block[connectivity.FIXED.size + 4 * parts : start] + none
+    with pytest.raises(FormatError, match="turned faces"):
+        connectivity.unpack(bad, V, 32)
 
 
 def test_breakpoint_rms_is_measured_per_gof_and_falls_with_the_bytes(encoded):

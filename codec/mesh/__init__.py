@@ -24,6 +24,7 @@ from geovideo.codec.mesh.sequence import (
     half_edges,
     loose_places,
     normal_curvature,
+    orient,
     split_quads,
     topology,
     twins,
@@ -32,7 +33,7 @@ from geovideo.codec.mesh.sequence import (
 
 __all__ = [
     "FileFrames", "Frames", "Sequence", "Topology", "chunks", "coincident", "columns", "degenerate_faces",
-    "face_areas", "half_edges", "load", "loose_places", "mesh_files", "normal_curvature", "open_pc2", "read_obj",
-    "read_pc2", "read_ply", "read_textured_obj", "split_quads", "topology", "twins", "validate", "write_obj",
-    "write_pc2", "write_ply",
+    "face_areas", "half_edges", "load", "loose_places", "mesh_files", "normal_curvature", "open_pc2", "orient",
+    "read_obj", "read_pc2", "read_ply", "read_textured_obj", "split_quads", "topology", "twins", "validate",
+    "write_obj", "write_pc2", "write_ply",
 ]  # fmt: skip

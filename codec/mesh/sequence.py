@@ -74,6 +74,45 @@ def half_edges(faces: np.ndarray) -> np.ndarray:
     return np.stack([faces[:, [1, 2, 0]], faces[:, [2, 0, 1]]], axis=-1).reshape(-1, 2)
 
 
+def orient(faces: np.ndarray, vertices: int, what: str = "mesh") -> tuple[np.ndarray, np.ndarray | None]:
+    """The faces wound consistently (each edge between two faces run once each way), and
+    which were turned (``(F,) bool``; None where none needed it). In each connected part the
+    winding most of its faces have is kept. ``MeshError`` where a part cannot be wound one
+    way (a Moebius strip); edges in three or more faces are left for ``topology`` to refuse."""
+    faces = np.asarray(faces, np.int64)
+    he = half_edges(faces)
+    if len(np.unique(he[:, 0] * np.int64(vertices) + he[:, 1])) == len(he):
+        return faces, None  # every edge already runs each way once
+    F = len(faces)
+    key = he.min(axis=1) * np.int64(vertices) + he.max(axis=1)
+    order = np.argsort(key, kind="stable")
+    k = key[order]
+    pair = np.flatnonzero((k[1:] == k[:-1]) & np.r_[True, k[1:-1] != k[:-2]] & np.r_[k[2:] != k[1:-1], True])
+    a, b = order[pair], order[pair + 1]  # the two half-edges of each edge in exactly two faces
+    same = he[a, 0] == he[b, 0]  # both faces run it the same way: one of them must turn
+    fa, fb = a // 3, b // 3
+    # a face's two windings are nodes f and F + f; an edge joins equal windings, or opposite
+    # ones where the faces disagree; a part that reaches both windings of a face is not orientable
+    rows = np.concatenate([fa, fa + F])
+    cols = np.concatenate([np.where(same, fb + F, fb), np.where(same, fb, fb + F)])
+    g = sparse.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(2 * F, 2 * F))
+    _, label = csgraph.connected_components(g, directed=False)
+    bad = np.flatnonzero(label[:F] == label[F:])
+    if len(bad):
+        raise MeshError(f"{what}: the surface is not orientable (a Moebius strip): face {bad[0] + 1} "
+                        "cannot be wound the same way as its neighbours")  # fmt: skip
+    _, part = csgraph.connected_components(sparse.coo_matrix((np.ones(len(fa)), (fa, fb)), shape=(F, F)),
+                                           directed=False)  # fmt: skip
+    first = np.unique(part, return_index=True)[1]  # each part's first face
+    kept = label[first][part]  # the winding of its part's first face
+    turned = label[:F] != kept
+    flip = np.bincount(part, turned, len(first)) * 2 > np.bincount(part, minlength=len(first))
+    turned ^= flip[part]  # where most of a part would turn, the others do
+    out = faces.copy()
+    out[turned] = out[turned][:, [0, 2, 1]]
+    return out, turned if turned.any() else None
+
+
 def topology(faces: np.ndarray, vertices: int, what: str = "mesh") -> Topology:
     """Edges, their faces and the boundary loops; ``MeshError`` where the mesh is not an
     oriented 2-manifold (an edge in three faces, two faces running an edge the same way,

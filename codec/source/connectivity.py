@@ -48,8 +48,9 @@ MAX_TEXCOORDS = 1 << 26
 class Connectivity:
     """What a decoder needs to return the source mesh.
 
-    ``faces (F, 3) int64`` the source's triangles, each with its orientation (``pack``
-    stores them in the order of ``canonical``, and ``unpack`` returns that order);
+    ``faces (F, 3) int64`` the source's triangles, each with its orientation, all wound
+    one way (``turned`` says which the source winds the other; ``pack`` stores them in the
+    order of ``canonical``, and ``unpack`` returns that order);
     ``uv (V, 2) float64`` each vertex's position in the parameter square (``u`` along
     columns, ``v`` along rows, both in [0, 1], on the grid of ``uv_bits`` bits: that is what
     the stream stores); ``texcoords (K, 2) float32`` and ``corner_texcoords (F, 3) int64``
@@ -67,10 +68,23 @@ class Connectivity:
     corner_texcoords: np.ndarray | None = None
     charts: np.ndarray | None = None  # (C, 3) tiles (row, column, side) of a multi-chart video (charts.py)
     twins: np.ndarray | None = None  # (V,) each vertex's representative (mesh.twins), None if all are their own
+    turned: np.ndarray | None = None  # (F,) bool: faces the source winds against their neighbours (mesh.orient)
 
     @property
     def vertices(self) -> int:
         return len(self.uv)
+
+    def as_given(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """The faces and their ``corner_texcoords`` wound as the source winds them: ``faces``
+        with the ``turned`` ones turned back (``faces`` themselves are wound consistently,
+        as the geometry video, the refinement's normals and a renderer need them)."""
+        if self.turned is None:
+            return self.faces, self.corner_texcoords
+        f, ct = self.faces.copy(), None if self.corner_texcoords is None else self.corner_texcoords.copy()
+        f[self.turned] = f[self.turned][:, [0, 2, 1]]
+        if ct is not None:
+            ct[self.turned] = ct[self.turned][:, [0, 2, 1]]
+        return f, ct
 
 
 def uv_bits_for(size: int) -> int:
@@ -218,13 +232,19 @@ def canonical(faces: np.ndarray, corners: np.ndarray | None = None) -> tuple[np.
     smallest vertex comes first, keeping its orientation, and sorted: the order in which the
     stream stores them. The same triangles; only the order of the list and of each face's
     first corner differ from the source's."""
+    f, c, _ = _canonical(faces, corners)
+    return f, c
+
+
+def _canonical(faces: np.ndarray, corners: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """``canonical``, and the order it sorts the faces in."""
     faces = np.asarray(faces, np.int64)
     turn = np.argmin(faces, axis=1)[:, None]
     idx = (turn + np.arange(3)[None, :]) % 3  # (F, 3) corner positions after turning
     f = np.take_along_axis(faces, idx, axis=1)
     order = np.lexsort((f[:, 2], f[:, 1], f[:, 0]))
     c = None if corners is None else np.take_along_axis(np.asarray(corners, np.int64), idx, axis=1)[order]
-    return f[order], c
+    return f[order], c, order
 
 
 def orientation(q: np.ndarray, faces: np.ndarray) -> int:
@@ -245,7 +265,7 @@ def pack(conn: Connectivity) -> bytes:
         raise ValueError(f"{V} vertices for {len(faces)} faces: 3 .. {MAX_VERTICES}, at most three per face")
     scale = (1 << conn.uv_bits) - 1
     q = np.rint(np.clip(conn.uv, 0, 1) * scale).astype(np.int64)  # (V, 2)
-    faces, ct = canonical(faces, conn.corner_texcoords)
+    faces, ct, order = _canonical(faces, conn.corner_texcoords)
     sign = orientation(q, faces)
     uv_stream = deflate(pack_indices(zigzag(np.diff(q, axis=0, prepend=0)).astype(np.int64).T, "plain"))
     streams = [uv_stream, face_walk.encode(faces, q, sign)]
@@ -262,6 +282,12 @@ def pack(conn: Connectivity) -> bytes:
     if conn.twins is not None:
         streams.append(deflate(pack_indices(np.arange(V) - np.asarray(conn.twins, np.int64), "plain")))
         flags |= 4
+    if conn.turned is not None and np.any(conn.turned):
+        turned = np.asarray(conn.turned, bool)
+        if turned.shape != (len(faces),):
+            raise ValueError("turned must say of each face whether it is turned")
+        streams.append(deflate(np.packbits(turned[order], bitorder="little").tobytes()))
+        flags |= 8
     if conn.charts is not None:
         streams.append(np.asarray(conn.charts, "<u2").tobytes())  # (row, column, side) per tile, as they are
         flags |= 2
@@ -277,9 +303,10 @@ def _split(data: bytes) -> tuple[tuple, list[bytes]]:
     F, K, bits, orient, vt_method, flags, parts = fixed
     if not 1 <= F <= MAX_FACES or K > MAX_TEXCOORDS:
         raise FormatError(f"connectivity block: {F} faces or {K} texture coordinates out of range")
-    if not 8 <= bits <= 24 or orient > 1 or vt_method >= len(METHODS) or flags & ~7:
+    if not 8 <= bits <= 24 or orient > 1 or vt_method >= len(METHODS) or flags & ~15:
         raise FormatError("connectivity block: uv bits, a method or the flags are invalid")
-    if parts != 2 + (2 if flags & 1 else 0) + (flags & 4) // 4 + (flags & 2) // 2 or (K > 0) != bool(flags & 1):
+    extra = (flags & 4) // 4 + (flags & 8) // 8 + (flags & 2) // 2  # twins, turned faces, charts
+    if parts != 2 + (2 if flags & 1 else 0) + extra or (K > 0) != bool(flags & 1):
         raise FormatError(f"connectivity block: {parts} streams do not match its flags")
     pos = FIXED.size + parts * PART.size
     if len(data) < pos:
@@ -345,14 +372,21 @@ def unpack(data: bytes, vertices: int, size: int) -> Connectivity:
         if not np.all(np.isfinite(tc)):
             raise FormatError("connectivity block: a texture coordinate is not finite")
         conn.texcoords, conn.corner_texcoords = tc.astype(np.float32), ct.reshape(F, 3)
+    at = 4 if flags & 1 else 2  # the next stream
     if flags & 4:
-        d = unpack_indices(inflate(streams[4 if flags & 1 else 2], 4 * vertices, "twins"), vertices, "plain",
-                            vertices, "twin")  # fmt: skip
+        d = unpack_indices(inflate(streams[at], 4 * vertices, "twins"), vertices, "plain", vertices, "twin")
+        at += 1
         twins = np.arange(vertices) - d
         if twins.min() < 0 or np.any(twins[twins] != twins):
             raise FormatError("connectivity block: a twin lies before vertex 0 or is itself a twin")
         conn.twins = twins
         conn.uv = conn.uv[twins]  # a twin samples where its representative does
+    if flags & 8:
+        bits8 = np.frombuffer(inflate(streams[at], (F + 7) // 8, "turned faces"), np.uint8)
+        turned = np.unpackbits(bits8, bitorder="little").astype(bool)
+        if turned[F:].any() or not turned[:F].any():
+            raise FormatError("connectivity block: turned faces: bits past the last face, or none set")
+        conn.turned = turned[:F]
     if flags & 2:
         conn.charts = _tiles(streams[-1], size)
         conn.uv = charts.snap(conn.uv, conn.charts, size)

@@ -68,11 +68,12 @@ def round_trip(seq: mesh.Sequence, f: GvsFile, transform) -> dict:
     h = f.header
     pos = decode.decode_file(f, decode.cuts(f), source=True, transform=transform).positions
     V = seq.vertices.shape[1]
-    same_faces = bool(np.array_equal(h.source.faces, connectivity.canonical(seq.faces)[0]))
-    loops = []
+    given = connectivity.canonical(h.source.as_given()[0])[0]  # as the source winds them
+    same_faces = bool(np.array_equal(given, connectivity.canonical(seq.faces)[0]))
+    loops, wound = [], mesh.orient(seq.faces, V)[0]  # loops need faces wound one way
     for part in charts.components(seq.faces, V):  # each part's boundary loops, source and decoded
-        keep = np.isin(seq.faces[:, 0], part)
-        loops.append(sorted(map(len, mesh.topology(seq.faces[keep], V).loops)))
+        keep = np.isin(wound[:, 0], part)
+        loops.append(sorted(map(len, mesh.topology(wound[keep], V).loops)))
     back = [sorted(map(len, mesh.topology(h.source.faces[np.isin(h.source.faces[:, 0], p)], V).loops))
             for p in charts.components(h.source.faces, V)]  # fmt: skip
     err = float(np.linalg.norm(pos - seq.vertices, axis=-1).max())
@@ -168,7 +169,7 @@ def main() -> int:
         path = cache / f"{label}.gvs"
         path.write_bytes(data)
         f = GvsFile(path)
-        topo, parts = mesh.topology(seq.faces, V), len(charts.components(seq.faces, V))
+        topo, parts = mesh.topology(mesh.orient(seq.faces, V)[0], V), len(charts.components(seq.faces, V))
         print(f"{label}: {seq.frames} frames, {V} vertices, {len(seq.faces)} faces, {parts} parts, genus "
               f"{(2 * parts - topo.euler - len(topo.loops)) // 2} (over all parts), "
               f"{size}^2, {len(gv.connectivity.charts) if multi else 1} chart(s); convert {convert_s:.1f} s, "
