@@ -54,6 +54,10 @@ SEARCH_STEP = 3
 """The refinement's candidate heads are first tried every ``SEARCH_STEP``-th, then around the
 best: a score that falls to its least and then rises has its least within the steps tried."""
 
+SPLITS = 4
+"""Then the bit-planes on either side of the best bit-plane end are tried at ``SPLITS - 1``
+points each, evenly spaced in bytes: a head may end inside a bit-plane."""
+
 
 @dataclasses.dataclass
 class Source:
@@ -477,7 +481,8 @@ class _Pool:
 def _refined_gof(decoded, data, cuts, src, conn, layout, step, basis, budget, run=map):
     """A GOF's payload: its geometry video's first ``head`` bytes, then the refinement
     of what they leave at the source vertices. ``head`` is the one among the geometry
-    video's bit-plane ends (and its end) whose combined curve has the lowest mean log error
+    video's bit-plane ends (and its end), or of ``SPLITS`` points inside the planes on either
+    side of the best of those, whose combined curve has the lowest mean log error
     over log-spaced rates from ``LOWEST_BPV`` to ``HIGHEST_BPV`` (or the longest candidate),
     the error along the normals only (what the surface distance sees), each vertex's weighed as
     its values are coded (``refine.vertex_weights``, squared). The candidates are
@@ -513,8 +518,8 @@ def _refined_gof(decoded, data, cuts, src, conn, layout, step, basis, budget, ru
     def attempt(head: int):
         tail, points = refine.encode(src - samples[head], layout, step, basis, frames_at(head), limit(head, True),
                                      weights_at(head))  # fmt: skip
-        curve = [(b, seen[b]) for b in cuts if 0 < b <= head] + [(head + b, float(e[0]) / n) for b, e in points]
-        return head, tail, points, curve
+        curve = [(b, seen[b]) for b in cuts if 0 < b < head] + [(head, seen[head])]
+        return head, tail, points, curve + [(head + b, float(e[0]) / n) for b, e in points]
 
     seen = dict(zip(cuts, run(leaves, cuts)))
     tries: dict[int, tuple] = {}
@@ -541,14 +546,21 @@ def _refined_gof(decoded, data, cuts, src, conn, layout, step, basis, budget, ru
         if all(h in tries for h in near):
             break
         attempts(near)
-    head, tail, points, _ = tries[cuts[best]]
+    inside = [lo + (hi - lo) * j // SPLITS for lo, hi in zip([0, *cuts], cuts) if hi in cuts[max(0, best) : best + 2]
+              for j in range(1, SPLITS)]  # fmt: skip
+    inside = [b for b in dict.fromkeys(inside) if b > 0 and b not in samples]
+    samples.update(zip(inside, run(lambda b: connectivity.sample(decoded(b), conn.uv), inside)))
+    seen.update(zip(inside, run(leaves, inside)))
+    attempts(inside)
+    head, tail, points, _ = tries[min(tries, key=lambda h: (score(tries[h][3]), h))]
     frames, base, w = frames_at(head), samples[head].astype(np.float64), weights_at(head)
     if limit(head, True) != limit(head, False) and len(tail) >= limit(head, True):  # cut for its score: code it all
         tail, points = refine.encode(src - samples[head], layout, step, basis, frames, limit(head, False), w)
     payload = data[:head] + tail
     if budget is not None:
         payload = payload[:budget]
-    curve = [p for p in head_points if p[0] <= head]  # the index: what a decoder gets, measured
+    curve = [p for p in head_points if p[0] < head]  # the index: what a decoder gets, measured
+    curve.append((head, float(np.mean((src - samples[head]) ** 2))))
     ends = [b for b in sorted({b for b, _ in points} | {len(tail)}) if 0 < b and head + b <= len(payload)]
 
     def measured(b: int) -> float:  # the refinement's own errors, measured
