@@ -55,8 +55,8 @@ SEARCH_STEP = 3
 best: a score that falls to its least and then rises has its least within the steps tried."""
 
 SPLITS = 4
-"""Then the bit-planes on either side of the best bit-plane end are tried at ``SPLITS - 1``
-points each, evenly spaced in bytes: a head may end inside a bit-plane."""
+"""Then the bit-plane between the best bit-plane end and the better of its neighbours is tried
+at ``SPLITS - 1`` points, evenly spaced in bytes: a head may end inside a bit-plane."""
 
 
 @dataclasses.dataclass
@@ -481,8 +481,8 @@ class _Pool:
 def _refined_gof(decoded, data, cuts, src, conn, layout, step, basis, budget, run=map):
     """A GOF's payload: its geometry video's first ``head`` bytes, then the refinement
     of what they leave at the source vertices. ``head`` is the one among the geometry
-    video's bit-plane ends (and its end), or of ``SPLITS`` points inside the planes on either
-    side of the best of those, whose combined curve has the lowest mean log error
+    video's bit-plane ends (and its end), or of points inside the plane beside the best of
+    those (``SPLITS``), whose combined curve has the lowest mean log error
     over log-spaced rates from ``LOWEST_BPV`` to ``HIGHEST_BPV`` (or the longest candidate),
     the error along the normals only (what the surface distance sees), each vertex's weighed as
     its values are coded (``refine.vertex_weights``, squared). The candidates are
@@ -546,9 +546,12 @@ def _refined_gof(decoded, data, cuts, src, conn, layout, step, basis, budget, ru
         if all(h in tries for h in near):
             break
         attempts(near)
-    inside = [lo + (hi - lo) * j // SPLITS for lo, hi in zip([0, *cuts], cuts) if hi in cuts[max(0, best) : best + 2]
-              for j in range(1, SPLITS)]  # fmt: skip
-    inside = [b for b in dict.fromkeys(inside) if b > 0 and b not in samples]
+    sides = [i for i in (best - 1, best + 1) if 0 <= i < len(cuts) and cuts[i] in tries]
+    if sides:  # inside the plane between the best end and the better of its neighbours
+        lo, hi = sorted((cuts[best], cuts[min(sides, key=lambda i: score(tries[cuts[i]][3]))]))
+        inside = [b for b in dict.fromkeys(lo + (hi - lo) * j // SPLITS for j in range(1, SPLITS)) if b not in samples]
+    else:
+        inside = []
     samples.update(zip(inside, run(lambda b: connectivity.sample(decoded(b), conn.uv), inside)))
     seen.update(zip(inside, run(leaves, inside)))
     attempts(inside)
