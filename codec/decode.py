@@ -125,17 +125,15 @@ def save(d: Decoded, output: str | Path, fmt: str, header) -> None:
     and the source's 'vertices' count). ``ValueError`` when the format cannot hold ``d``."""
     check_output(output, fmt, d.source)
     conn = header.source if d.source else None  # check_output: pc2 and usd have it
-    faces, corners = (
-        conn.as_given() if conn is not None else (np.empty((0, 3), np.int64), None)
-    )  # as the source winds them
+    faces, corners = conn.as_given() if conn is not None else (None, None)  # as the source winds them
     if fmt == "pc2":
         mesh.write_pc2(output, d.positions, 0.0, 1.0)
     elif fmt == "usd":
         from geovideo.codec.mesh import usd
 
-        assert conn is not None
+        assert conn is not None and faces is not None
         usd.write_usd(output, d.positions, faces, header.frame_rate, conn.texcoords, corners)
-    elif fmt == "npz" and conn is not None:
+    elif fmt == "npz" and faces is not None:
         np.savez(output, positions=d.positions, faces=faces)
     elif fmt == "npz":
         np.savez(output, frames=d.positions, vertices=np.int64(header.vertices))
@@ -144,9 +142,7 @@ def save(d: Decoded, output: str | Path, fmt: str, header) -> None:
         folder.mkdir(parents=True, exist_ok=True)
         for t in range(len(d.positions)):
             path, xyz = folder / f"frame_{t + 1:04d}.{fmt}", d.positions[t].reshape(-1, 3)
-            if fmt == "obj" and conn is not None:
+            if fmt == "obj" and conn is not None and faces is not None:
                 mesh.write_obj(path, xyz, faces, conn.texcoords, corners)
             else:
-                (mesh.write_obj if fmt == "obj" else mesh.write_ply)(
-                    path, xyz, faces if conn is not None else d.faces(t)
-                )
+                (mesh.write_obj if fmt == "obj" else mesh.write_ply)(path, xyz, d.faces(t) if faces is None else faces)

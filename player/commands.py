@@ -253,7 +253,7 @@ def cmd_info(args) -> int:
         if c.twins is not None:
             vt += f", {int(np.sum(c.twins != np.arange(c.vertices)))} vertices twinned along texture seams"
         if c.turned is not None:
-            vt += f", {int(c.turned.sum())} faces wound the other way in the source (written back so)"
+            vt += f", {int(c.turned.sum())} faces the source winds the other way (decoded as it winds them)"
         print(f"  connectivity {len(h.connectivity)} bytes: {len(c.faces)} faces, uv on {c.uv_bits} bits{vt}; "
               f"{refinement}")  # fmt: skip
     if h.side:

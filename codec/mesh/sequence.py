@@ -7,7 +7,8 @@ a geometry video needs and raises ``MeshError`` naming the frame and the problem
 and vertex-manifold, consistently oriented surface (of any number of parts, any genus,
 boundaries allowed: they join the cut), finite coordinates within ``MAX_COORDINATE``, no face
 that repeats a vertex; faces of zero area in some frames only draw a warning (in every frame,
-an error: there is no surface).
+an error: there is no surface). ``orient`` winds an orientable surface's faces one way
+first, which is what conversion does with a source that is not.
 """
 
 from __future__ import annotations
