@@ -45,6 +45,9 @@ HAS_SOURCE = 8  # flags bit 3: a source block (connectivity and refinement) foll
 SOURCE_FIXED = struct.Struct("<Id")  # connectivity bytes, refinement step (0: no refinement)
 HEAD = struct.Struct("<I")  # per GOF: bytes of geometry video before its refinement
 MAX_SOURCE = 1 << 29  # bytes of connectivity
+HAS_ORIGIN = 16  # flags bit 4: the clip's origin ends the index
+ORIGIN = struct.Struct("<3d")  # the origin (x, y, z): what every coordinate of the file is measured from
+MAX_ORIGIN = 1e15  # as far as an input coordinate may lie (mesh.formats.MAX_COORDINATE)
 
 
 @dataclass(frozen=True)
@@ -68,6 +71,7 @@ class ClipHeader:
     connectivity: bytes = b""  # the source mesh (connectivity.pack); b"" if the file has none
     refine_step: float = 0.0  # the refinement layer's coefficient step (refine.py); 0 if none
     heads: tuple[int, ...] = ()  # with connectivity: per GOF, the geometry video's bytes before the refinement
+    origin: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the clip's coordinates, box included, are from here
     version: int = VERSION  # of the format: what a decoder reads the payloads as (1 .. VERSION)
 
     @functools.cached_property
@@ -166,6 +170,10 @@ def index_size(gof_breakpoints: list[int], side: int = 0, basis: int = 0) -> int
     return HEADER.size + entries + (SIDE_LENGTH.size + side if side else 0) + basis + CRC.size
 
 
+def origin_size(h: ClipHeader) -> int:
+    return ORIGIN.size if any(h.origin) else 0
+
+
 def _check(cond: bool, message: str) -> None:
     if not cond:
         raise FormatError(message)
@@ -183,6 +191,7 @@ def validate_header(h: ClipHeader, with_basis: bool = True) -> None:
     box = (*h.bbox_min, *h.bbox_max)
     _check(all(math.isfinite(v) for v in box), "bounding box is not finite")
     _check(all(a <= b for a, b in zip(h.bbox_min, h.bbox_max)), "bounding box min exceeds max")
+    _check(all(math.isfinite(v) and abs(v) <= MAX_ORIGIN for v in h.origin), f"origin {h.origin} out of range")
     _check(math.isfinite(h.frame_rate) and 0 < h.frame_rate <= 1000, f"frame rate {h.frame_rate} out of range")
     _check(len(h.side) <= MAX_SIDE, f"{len(h.side)} bytes of side information (at most {MAX_SIDE})")
     _check(h.temporal_filter in TEMPORAL_CODES, f"temporal filter {h.temporal_filter!r} is not one of {TEMPORAL_CODES}")
@@ -219,9 +228,9 @@ def pack_index(header: ClipHeader, lengths: list[int], breakpoints: list[list[tu
     validate_header(header)
     _check(len(lengths) == header.gof_count == len(breakpoints), "one payload and breakpoint list per GOF")
     head = index_size([len(b) for b in breakpoints], len(header.side), len(header.temporal_basis))
-    head += source_size(header)
+    head += source_size(header) + origin_size(header)
     flags = (HAS_SIDE if header.side else 0) | TEMPORAL_CODES[header.temporal_filter] << TEMPORAL_SHIFT
-    flags |= HAS_SOURCE if header.connectivity else 0
+    flags |= (HAS_SOURCE if header.connectivity else 0) | (HAS_ORIGIN if any(header.origin) else 0)
     fixed = HEADER.pack(
         MAGIC, header.version, HEADER.size, header.frames, header.vertices, header.height, header.width,
         header.gof_size, header.spatial_levels, header.temporal_levels, flags, header.gof_count, header.step,
@@ -241,6 +250,8 @@ def pack_index(header: ClipHeader, lengths: list[int], breakpoints: list[list[tu
         parts.append(SOURCE_FIXED.pack(len(header.connectivity), header.refine_step))
         parts += [HEAD.pack(n) for n in header.heads] + [header.connectivity]
     parts.append(header.temporal_basis)
+    if any(header.origin):
+        parts.append(ORIGIN.pack(*header.origin))
     index = b"".join(parts)
     return index + CRC.pack(zlib.crc32(index))
 
@@ -263,6 +274,7 @@ def header_length(prefix: bytes) -> int | None:
     side = SIDE_LENGTH.size + MAX_SIDE if fields[10] & HAS_SIDE else 0
     side += MAX_BASIS if fields[10] & TEMPORAL_MASK else 0
     side += SOURCE_FIXED.size + HEAD.size * gofs + MAX_SOURCE if fields[10] & HAS_SOURCE else 0
+    side += ORIGIN.size if fields[10] & HAS_ORIGIN else 0
     lo, hi = HEADER.size + gofs * GOF_ENTRY.size + CRC.size, HEADER.size + gofs * MAX_INDEX + side + CRC.size
     _check(lo <= length <= hi, f"index length {length} impossible for {gofs} GOFs")
     return length
@@ -319,7 +331,7 @@ def parse(
         _check(zlib.crc32(prefix[: length - CRC.size]) == stored, "header or index corrupt (CRC mismatch)")
     code = (f[10] & TEMPORAL_MASK) >> TEMPORAL_SHIFT
     _check(
-        f[10] & ~(HAS_SIDE | TEMPORAL_MASK | HAS_SOURCE) == 0 and code in TEMPORAL_CODES.values(),
+        f[10] & ~(HAS_SIDE | TEMPORAL_MASK | HAS_SOURCE | HAS_ORIGIN) == 0 and code in TEMPORAL_CODES.values(),
         f"reserved flags {f[10]:#x}",
     )
     header = ClipHeader(
@@ -373,6 +385,13 @@ def parse(
     header = dataclasses.replace(header, temporal_basis=bytes(prefix[pos : pos + basis]))
     pos += basis
     _check_basis(header)
+    if f[10] & HAS_ORIGIN:
+        _check(pos + ORIGIN.size <= length - CRC.size, "index ends inside the origin")
+        origin = ORIGIN.unpack_from(prefix, pos)
+        pos += ORIGIN.size
+        _check(any(origin), "an origin block holding (0, 0, 0)")
+        header = dataclasses.replace(header, origin=origin)
+        validate_header(header, with_basis=False)
     _check(pos == length - CRC.size, f"index has {length - CRC.size - pos} stray bytes")
     if header.connectivity and unpack_source:
         header.source  # noqa: B018 -- unpacked once here, so that a bad block is refused on reading

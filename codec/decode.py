@@ -5,6 +5,7 @@ benchmarks); a player that streams uses ``ClipDecoder`` through its own pipeline
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,6 +32,13 @@ class Decoded:
     gof_size: int
     first: int = 0
     nbytes: int = 0
+    origin: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the file's: what ``positions`` are measured from
+
+    def absolute(self, t: int | slice = slice(None)) -> np.ndarray:
+        """``positions[t]`` in the source's own coordinates: float64 with the origin added,
+        where the file has one; else ``positions[t]`` itself."""
+        p = self.positions[t]
+        return p.astype(np.float64) + self.origin if any(self.origin) else p
 
     @property
     def source(self) -> bool:
@@ -67,10 +75,10 @@ def gof(
     data = f.payload(k, nbytes)
     if source:
         positions, _, _ = dec.decode_source(k, data, processor)
-        return Decoded(positions, h.source.faces, [], None, h.gof_size, k * h.gof_size, len(data))
+        return Decoded(positions, h.source.faces, [], None, h.gof_size, k * h.gof_size, len(data), h.origin)
     frames, _ = dec.decode_gof(k, data, processor)
     tri = processor.faces(frames) if processor is not None else None
-    return Decoded(frames, None, [tri], h.chart_labels, h.gof_size, k * h.gof_size, len(data))
+    return Decoded(frames, None, [tri], h.chart_labels, h.gof_size, k * h.gof_size, len(data), h.origin)
 
 
 def decode_file(
@@ -93,7 +101,8 @@ def decode_file(
         positions[k * h.gof_size : k * h.gof_size + len(part.positions)] = part.positions
         faces += part.gof_faces
         nbytes += part.nbytes
-    return Decoded(positions, h.source.faces if source else None, faces, h.chart_labels, h.gof_size, 0, nbytes)
+    return Decoded(positions, h.source.faces if source else None, faces, h.chart_labels, h.gof_size, 0, nbytes,
+                   h.origin)  # fmt: skip
 
 
 FORMATS = ("obj", "ply", "pc2", "usd", "npz")
@@ -122,27 +131,42 @@ def save(d: Decoded, output: str | Path, fmt: str, header) -> None:
     """Write ``d`` as ``fmt``: one OBJ (the source's texture coordinates included) or PLY per
     frame in the folder ``output``; a PC2 point cache or a USD file of the source mesh's
     frames; or an npz ('positions' and 'faces' of the source mesh, else the grid's 'frames'
-    and the source's 'vertices' count). ``ValueError`` when the format cannot hold ``d``."""
+    and the source's 'vertices' count). ``ValueError`` when the format cannot hold ``d``.
+    Coordinates are the source's own (``Decoded.absolute``): a USD mesh keeps the file's
+    origin as its translation, OBJ writes the digits the clip's size needs there, PLY and
+    npz are in double precision where the file has an origin; a PC2 holds float32, which
+    rounds coordinates far from 0."""
     check_output(output, fmt, d.source)
     conn = header.source if d.source else None  # check_output: pc2 and usd have it
     faces, corners = conn.as_given() if conn is not None else (None, None)  # as the source winds them
     if fmt == "pc2":
-        mesh.write_pc2(output, d.positions, 0.0, 1.0)
+        mesh.write_pc2(output, d.absolute(), 0.0, 1.0)
     elif fmt == "usd":
         from geovideo.codec.mesh import usd
 
         assert conn is not None and faces is not None
-        usd.write_usd(output, d.positions, faces, header.frame_rate, conn.texcoords, corners)
+        usd.write_usd(output, d.positions, faces, header.frame_rate, conn.texcoords, corners, d.origin)
     elif fmt == "npz" and faces is not None:
-        np.savez(output, positions=d.positions, faces=faces)
+        np.savez(output, positions=d.absolute(), faces=faces)
     elif fmt == "npz":
-        np.savez(output, frames=d.positions, vertices=np.int64(header.vertices))
+        np.savez(output, frames=d.absolute(), vertices=np.int64(header.vertices))
     else:
         folder = Path(output)
         folder.mkdir(parents=True, exist_ok=True)
+        digits = obj_digits(d.origin, header.diagonal)
         for t in range(len(d.positions)):
-            path, xyz = folder / f"frame_{t + 1:04d}.{fmt}", d.positions[t].reshape(-1, 3)
+            path, xyz = folder / f"frame_{t + 1:04d}.{fmt}", d.absolute(t).reshape(-1, 3)
             if fmt == "obj" and conn is not None and faces is not None:
-                mesh.write_obj(path, xyz, faces, conn.texcoords, corners)
+                mesh.write_obj(path, xyz, faces, conn.texcoords, corners, digits)
+            elif fmt == "obj":
+                mesh.write_obj(path, xyz, d.faces(t), digits=digits)
             else:
-                (mesh.write_obj if fmt == "obj" else mesh.write_ply)(path, xyz, d.faces(t) if faces is None else faces)
+                mesh.write_ply(path, xyz, d.faces(t) if faces is None else faces, double=any(d.origin))
+
+
+def obj_digits(origin, diagonal: float) -> int:
+    """Significant digits for an OBJ's coordinates: 7, and one more for each factor of ten
+    the ``origin`` lies farther from 0 than the clip's ``diagonal``, so that the clip's own
+    size keeps 7 wherever it sits (at most 17, float64's)."""
+    far = max(abs(v) for v in origin) / diagonal if diagonal > 0 else 0.0
+    return min(17, 7 + (math.ceil(math.log10(far)) if far > 1 else 0))

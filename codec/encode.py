@@ -116,6 +116,7 @@ def write_clip(
     workers: int = 1,
     executor: Executor | None = None,
     reference: Source | None = None,
+    origin=(0.0, 0.0, 0.0),
 ) -> int:
     """Encode a geometry video ``frames (T, H, W, 3)`` as a .gvs file written to ``out``;
     return the bytes written.
@@ -137,7 +138,9 @@ def write_clip(
     and, with a precision, each GOF's refinement layer after its geometry video; a
     multi-chart source (``charts``) leaves uncoded the coefficients that reach no tile pixel.
     The smoothing limits are measured against the source mesh too where the encoder has one:
-    ``source``'s, or without it ``reference`` (a ``Source`` coded nowhere).
+    ``source``'s, or without it ``reference`` (a ``Source`` coded nowhere). ``origin``: where
+    the coordinates of ``frames`` and ``source`` are measured from (``GeometryVideo.origin``),
+    stored in the header for the decoders to add back.
     ``workers`` threads code GOFs side by side, ``REFINING`` GOFs' refinements at once and each
     one's candidates (the C coders and numpy release the interpreter): ``transform`` (None:
     ``default_transform()``) transforms the GOFs here, and each thread decodes on its own
@@ -188,7 +191,7 @@ def write_clip(
     side_bytes = post.pack_side(side) if side is not None else b""
     probe = ClipHeader(
         T, vertices, H, W, gof_size, spatial_levels, temporal_levels, 1.0, tuple(lo), tuple(hi), frame_rate, side_bytes,
-        temporal_filter,
+        temporal_filter, origin=(float(origin[0]), float(origin[1]), float(origin[2])),
     )  # fmt: skip
     container.validate_header(probe, with_basis=False)
     if source is not None:  # the connectivity block, on a thread of its own while the passes run
@@ -586,7 +589,7 @@ def _budgets(header: ClipHeader, max_bpv: float | None, planes: int) -> list[int
     vertices = header.counted_vertices
     points = container.MAX_BREAKPOINTS if header.connectivity else planes
     worst_index = container.index_size([points] * header.gof_count, len(header.side), len(header.temporal_basis))
-    worst_index += container.source_size(header)
+    worst_index += container.source_size(header) + container.origin_size(header)
     total = max_bpv * vertices * header.frames / 8 - worst_index
     if total <= 0:
         raise ValueError(f"{max_bpv} bpv does not even pay for the header and index")

@@ -11,7 +11,8 @@ for the connectivity block and the refinement (``source/connectivity.py``): ``fa
 ``positions (T, V, 3) float32`` the source frames, and ``texcoords (K, 2)`` with
 ``corner_texcoords (F, 3)`` where the source has ``vt``, ``charts (C, 3)`` the tiles of a
 multi-chart video (``charts``; ``partners`` is then absent) and ``twins (V,)`` each vertex's
-representative where texture seams duplicated vertices (``mesh.twins``).
+representative where texture seams duplicated vertices (``mesh.twins``). Coordinates are
+measured from ``origin (3,) float64`` where the clip has one (a clip far from 0, ``_centred``).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from geovideo.codec.mesh import (
     FileFrames,
     Frames,
     Sequence,
+    Shifted,
     chunks,
     columns,
     face_areas,
@@ -43,6 +45,7 @@ from geovideo.codec.mesh import (
     twins,
     validate,
 )
+from geovideo.codec.mesh.formats import MAX_COORDINATE
 from geovideo.codec.remesh import charts, cut, sampling
 from geovideo.codec.source import connectivity
 from geovideo.codec.source.connectivity import Connectivity
@@ -59,6 +62,7 @@ class GeometryVideo:
     info: dict = field(default_factory=dict)  # what convert measured: times, cut, stretch history
     connectivity: Connectivity | None = None  # the source mesh's faces, uv, vt
     positions: np.ndarray | Frames | None = None  # (T, V, 3) float32 (or read on demand): the source frames
+    origin: np.ndarray = field(default_factory=lambda: np.zeros(3))  # (3,) float64: coordinates are from here
 
     @property
     def size(self) -> int:
@@ -116,6 +120,11 @@ def _convert(seq: Sequence, size: int, cut_rounds: int, stretch_frames: int, pro
     seq, turned = _oriented(seq, say)
     topo = validate(seq, warn=say)
     times["validate"] = time.perf_counter() - t0
+    seq, origin = _centred(seq)
+    if any(origin):
+        at = ", ".join(f"{v:.9g}" for v in origin)
+        say(f"the clip lies farther from 0 than its size: its coordinates are measured from its first frame's "
+            f"centre ({at}), where float32 keeps their precision")  # fmt: skip
     source, V = seq, seq.vertices.shape[1]
     rep = twins(seq.vertices, seq.faces)
     if rep is not None:  # one surface across texture seams: parametrized welded, restored in the stream
@@ -166,7 +175,23 @@ def _convert(seq: Sequence, size: int, cut_rounds: int, stretch_frames: int, pro
                                      turned)  # fmt: skip
     held = not isinstance(source.vertices, Frames)  # a point cache's are float32 already, read on demand
     return GeometryVideo(frames, V, partners, features, stretch, info=info, connectivity=conn,
-                         positions=np.asarray(source.vertices, np.float32) if held else source.vertices)  # fmt: skip
+                         positions=np.asarray(source.vertices, np.float32) if held else source.vertices,
+                         origin=origin)  # fmt: skip
+
+
+def _centred(seq: Sequence) -> tuple[Sequence, np.ndarray]:
+    """``seq`` measured from the centre of its first frame's box, and that centre (float64),
+    where the centre lies farther from 0 than the box's diagonal: every array downstream
+    (the video, the source positions, the decoders' arithmetic) is float32, whose step at
+    the clip's coordinates would otherwise grow with that distance. Else ``seq`` and 0."""
+    first = np.asarray(seq.vertices[0], np.float64)
+    lo, hi = first.min(axis=0), first.max(axis=0)
+    centre = (lo + hi) / 2
+    if not np.linalg.norm(centre) > np.linalg.norm(hi - lo):
+        return seq, np.zeros(3)
+    held = not isinstance(seq.vertices, Frames)
+    moved = np.asarray(seq.vertices, np.float64) - centre if held else Shifted(seq.vertices, centre)
+    return Sequence(moved, seq.faces, seq.names, seq.texcoords, seq.corner_texcoords), centre
 
 
 def _oriented(seq: Sequence, say) -> tuple[Sequence, np.ndarray | None]:
@@ -250,6 +275,8 @@ def save(path: str | Path, gv: GeometryVideo) -> None:
     written a few frames at a time, so that frames made on demand are never held whole."""
     arrays: dict[str, Any] = {"frames": gv.frames, "vertices": np.int64(gv.vertices),
                               "stretch": np.float64(gv.stretch), "gof": np.int64(gv.gof)}  # fmt: skip
+    if any(gv.origin):
+        arrays["origin"] = np.asarray(gv.origin, np.float64)
     if gv.partners is not None:
         arrays["partners"] = gv.partners
     if gv.features is not None:
@@ -299,6 +326,7 @@ def load(path: str | Path, lazy: bool = False) -> GeometryVideo:
             features = np.asarray(z["features"], dtype=np.float32) if "features" in z else None
             stretch = float(z["stretch"]) if "stretch" in z else float("nan")
             gof = int(z["gof"]) if "gof" in z else 0
+            origin = np.asarray(z["origin"], np.float64) if "origin" in z else np.zeros(3)
             source = {k: stored[k] if k in stored else np.asarray(z[k]) for k in SOURCE_KEYS if k in z}
     except MeshError:
         raise
@@ -315,8 +343,11 @@ def load(path: str | Path, lazy: bool = False) -> GeometryVideo:
         raise MeshError(f"{path}: 'features' must be {frames.shape[1:3]}, got {features.shape}")
     if not 0 <= gof <= 64:
         raise MeshError(f"{path}: 'gof' must be 0..64, got {gof}")
+    if origin.shape != (3,) or not np.all(np.abs(origin) <= MAX_COORDINATE):  # NaN fails too
+        raise MeshError(f"{path}: 'origin' must be 3 finite coordinates within +-{MAX_COORDINATE:g}")
     conn, positions = _source(path, source, frames.shape[0], vertices, N) if source else (None, None)
-    return GeometryVideo(frames, vertices, partners, features, stretch, gof, connectivity=conn, positions=positions)
+    return GeometryVideo(frames, vertices, partners, features, stretch, gof, connectivity=conn, positions=positions,
+                         origin=origin)  # fmt: skip
 
 
 LOCAL_HEADER = struct.Struct("<4s22xHH")  # a zip member's local header: signature ... name and extra lengths

@@ -162,7 +162,7 @@ def encode_file(spec: str, args, out: BinaryIO) -> tuple[int, int, int]:
             temporal_levels=args.temporal_levels, temporal_filter=args.temporal_filter, max_bpv=args.max_bpv,
             planes=args.planes, frame_rate=args.frame_rate, transform=_transform(args.backend),
             progress=None if args.quiet else _say, side=side, source=source, workers=threads or args.workers,
-            executor=executor, reference=reference,
+            executor=executor, reference=reference, origin=gv.origin,
         )  # fmt: skip
     return nbytes, frames.shape[0], vertices or frames.shape[1] * frames.shape[2]
 
@@ -243,6 +243,8 @@ def cmd_info(args) -> int:
           f"{h.spatial_levels} spatial levels, along time " + (f"KLT ({len(h.temporal_basis)} bytes of basis)"
           if h.temporal_filter == "klt" else f"{h.temporal_levels} levels of {h.temporal_filter}"))  # fmt: skip
     print(f"  source vertices {h.vertices or 'unknown'}, quantization step {h.step:.3e}, diagonal {h.diagonal:.4g}")
+    if any(h.origin):
+        print(f"  coordinates measured from ({h.origin[0]:.9g}, {h.origin[1]:.9g}, {h.origin[2]:.9g})")
     print(f"  header + index {f.index_bytes} bytes")
     if h.connectivity:
         c = h.source

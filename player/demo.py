@@ -66,7 +66,7 @@ def run(opt: Options, say) -> dict:
     transform = opt.transform or default_transform()
     side = post.side_info(gv.frames, gv.features, tiles=gv.connectivity.charts)
     data = encodemod.encode_clip(gv.frames, vertices=nv, transform=transform, side=side,
-                               source=encodemod.Source(gv.connectivity, gv.positions))  # fmt: skip
+                               source=encodemod.Source(gv.connectivity, gv.positions), origin=gv.origin)  # fmt: skip
     bpv = container.bits_per_vertex(len(data), nv, seq.frames)
     say(f"geometry video {opt.size}x{opt.size}; encoded {len(data)} bytes ({bpv:.2f} bpv), {transform.name} transform")
 
@@ -138,7 +138,7 @@ def _errors(seq, gvs: GvsFile, frames: np.ndarray, shown: dict[int, int], transf
             floor.append(refs[t].compare_grid(frames[t], h.chart_labels))
         d = decode.gof(dec, gvs, k, nbytes, proc, bool(h.connectivity))
         faces = seq.faces if d.source else d.faces(t - d.first)
-        coding.append(refs[t].compare(d.positions[t - d.first].reshape(-1, 3).astype(np.float64), faces))
+        coding.append(refs[t].compare(d.absolute(t - d.first).reshape(-1, 3).astype(np.float64), faces))
     if not coding:
         return float("nan"), float("nan"), float("nan")
     return (float(np.mean([e.rms for e in coding])), float(np.mean([e.rms for e in floor])),

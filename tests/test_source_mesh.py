@@ -2,6 +2,7 @@
 and the refinement layer (every prefix decodes, the error falls, the full stream meets the
 precision asked for)."""
 
+import dataclasses
 import struct
 import time
 import zlib
@@ -708,3 +709,67 @@ def test_vertices_in_no_face_keep_their_order_and_reach_their_place(creature, tm
         assert np.linalg.norm(pos - src, axis=-1).max() <= h.diagonal / 2**14
     with pytest.raises(MeshError, match="1000 vertices for 4 faces: a source mesh has at most three per face"):
         mesh.validate(mesh.Sequence(np.zeros((1, 1000, 3)) + np.arange(3000.0).reshape(1, 1000, 3), f[:4]))
+
+
+def test_a_clip_far_from_the_origin_keeps_its_precision(creature, tmp_path):
+    """A clip far from 0 (world coordinates) is measured from its first frame's centre, kept
+    in float64 in the header: the full stream meets the precision as at 0, and every output
+    holds the source's own coordinates (the OBJ with the digits that needs, PLY and npz in
+    double precision). Centred as before, float32 alone would round its coordinates by more
+    than the precision asked for."""
+    seq, _ = creature
+    offset = np.array([3.0e6, -2.0e6, 1.0e6])  # float32's step there is 0.25: 5% of the clip's size
+    far = mesh.Sequence(seq.vertices + offset, seq.faces)
+    said = []
+    gv = geometry_video.convert(far, 32, cut_rounds=2, progress=said.append)
+    assert any("measured from its first frame's centre" in s for s in said)
+    assert np.abs(gv.origin - offset).max() < 2 and np.abs(np.asarray(gv.frames)).max() < 5
+    clip_file = tmp_path / "far.npz"
+    geometry_video.save(clip_file, gv)
+    assert np.array_equal(geometry_video.load(clip_file).origin, gv.origin)  # float64, exactly
+    data = encoder.encode_clip(gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform(),
+                               source=encoder.Source(gv.connectivity, gv.positions, 14), origin=gv.origin)  # fmt: skip
+    path = tmp_path / "far.gvs"
+    path.write_bytes(data)
+    g = GvsFile(path)
+    assert g.header.origin == tuple(gv.origin)
+    d = decode.decode_file(g, decode.cuts(g), True, transform=NumpyTransform())
+    bound = g.header.diagonal / 2**14
+    assert np.linalg.norm(d.absolute() - far.vertices, axis=-1).max() <= bound
+    assert np.abs(d.positions).max() < 5  # the decoder's own arithmetic stays near 0
+    decode.save(d, tmp_path / "obj", "obj", g.header)
+    decode.save(d, tmp_path / "ply", "ply", g.header)
+    for kind in ("obj", "ply"):
+        back = mesh.load(tmp_path / kind)
+        assert np.linalg.norm(back.vertices - far.vertices, axis=-1).max() <= bound, kind
+    decode.save(d, tmp_path / "out.npz", "npz", g.header)
+    with np.load(tmp_path / "out.npz") as z:
+        assert z["positions"].dtype == np.float64 and np.array_equal(z["positions"], d.absolute())
+    near = geometry_video.convert(seq, 32, cut_rounds=2)
+    assert not np.any(near.origin)  # a clip around 0 keeps its coordinates, and its files their bytes
+
+
+def test_the_origin_is_checked_on_reading(encoded):
+    """The origin block: present exactly when the flag says, finite, never (0, 0, 0)."""
+    _, f = encoded
+    h = f.header
+    index = container.pack_index(h, [g.length for g in f.gofs], [list(g.breakpoints) for g in f.gofs])
+    assert container.parse(index)[0].origin == (0.0, 0.0, 0.0)  # no flag, no block: as every earlier file
+    moved = container.pack_index(dataclasses.replace(h, origin=(1e9, 0.0, -2.5)), [g.length for g in f.gofs],
+                                 [list(g.breakpoints) for g in f.gofs])  # fmt: skip
+    assert len(moved) == len(index) + container.ORIGIN.size
+    assert container.parse(moved)[0].origin == (1e9, 0.0, -2.5)
+
+    def resealed(body: bytes) -> bytes:
+        return body + struct.pack("<I", zlib.crc32(body))
+
+    body = moved[:-4]
+    at = len(body) - container.ORIGIN.size
+    for value, message in ((float("nan"), "origin"), (1e300, "origin")):
+        bad = body[:at] + struct.pack("<3d", value, 0, 0)
+        with pytest.raises(FormatError, match=message):
+            container.parse(resealed(bad))
+    with pytest.raises(FormatError, match=r"origin block holding \(0, 0, 0\)"):
+        container.parse(resealed(body[:at] + bytes(24)))
+    with pytest.raises(FormatError):  # the flag without the block
+        container.parse(resealed(body[:at]))

@@ -91,8 +91,10 @@ def rate_distortion(
             ):
                 errors[r] += errs
             if floor is not None:
-                floor_errors += [f.result() for f in [pool.submit(refs[t].compare_grid, floor[t], h.chart_labels)
-                                                      for t in mine]]  # fmt: skip
+                done = [
+                    pool.submit(refs[t].compare_grid, _from_origin(floor[t], h.origin), h.chart_labels) for t in mine
+                ]
+                floor_errors += [f.result() for f in done]
             if progress:
                 progress(f"GOF {k + 1}/{len(gvs.gofs)}: {len(mine)} frames at {len(rates)} rates")
     vertices = seq.vertices.shape[1]
@@ -132,6 +134,11 @@ def breakpoint_rms(
     return tables
 
 
+def _from_origin(image: np.ndarray, origin) -> np.ndarray:
+    """A clip file's ``image`` in the source's own coordinates (``geometry_video._centred``)."""
+    return np.asarray(image, np.float64) + origin if any(origin) else image
+
+
 def _pool(workers: int | None) -> ThreadPoolExecutor:
     return ThreadPoolExecutor(workers or len(os.sched_getaffinity(0)), thread_name_prefix="eval")
 
@@ -151,7 +158,7 @@ def _gof_errors(pool, dec, gvs: GvsFile, k: int, cuts: list[int], refs: dict, fa
 
     def compare(d: decode.Decoded, t: int) -> metrics.FrameError:
         i = t - d.first
-        return refs[t].compare(d.positions[i].reshape(-1, 3).astype(np.float64), faces if source else d.faces(i))
+        return refs[t].compare(d.absolute(i).reshape(-1, 3).astype(np.float64), faces if source else d.faces(i))
 
     out: list[list[metrics.FrameError]] = []
     pending: list[Future] = []

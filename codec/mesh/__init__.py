@@ -13,7 +13,7 @@ from geovideo.codec.mesh.files import (
     write_pc2,
     write_ply,
 )
-from geovideo.codec.mesh.frames import FileFrames, Frames, chunks, columns
+from geovideo.codec.mesh.frames import FileFrames, Frames, Shifted, chunks, columns
 from geovideo.codec.mesh.ply import read_ply
 from geovideo.codec.mesh.sequence import (
     Sequence,
@@ -32,7 +32,7 @@ from geovideo.codec.mesh.sequence import (
 )
 
 __all__ = [
-    "FileFrames", "Frames", "Sequence", "Topology", "chunks", "coincident", "columns", "degenerate_faces",
+    "FileFrames", "Frames", "Sequence", "Shifted", "Topology", "chunks", "coincident", "columns", "degenerate_faces",
     "face_areas", "half_edges", "load", "loose_places", "mesh_files", "normal_curvature", "open_pc2", "orient",
     "read_obj", "read_pc2", "read_ply", "read_textured_obj", "split_quads", "topology", "twins", "validate",
     "write_obj", "write_pc2", "write_ply",

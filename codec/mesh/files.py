@@ -270,13 +270,14 @@ def load(spec: str | Path, frame_rate: float = 30.0, animation: int = 0) -> Sequ
 
 def write_obj(
     path: str | Path, vertices: np.ndarray, faces: np.ndarray, texcoords: np.ndarray | None = None,
-    corner_texcoords: np.ndarray | None = None,
+    corner_texcoords: np.ndarray | None = None, digits: int = 7,
 ) -> None:  # fmt: skip
     """An OBJ file of ``vertices (V, 3)`` and ``faces (F, 3)`` (0-based), with ``vt`` lines
-    and ``f v/vt`` corners when ``texcoords (K, 2)`` and ``corner_texcoords (F, 3)`` are given."""
+    and ``f v/vt`` corners when ``texcoords (K, 2)`` and ``corner_texcoords (F, 3)`` are given;
+    coordinates to ``digits`` significant digits."""
     v = np.asarray(vertices, dtype=np.float64)
     with open(path, "w") as f:
-        f.write(("v %.7g %.7g %.7g\n" * len(v)) % tuple(v.ravel()))
+        f.write((f"v %.{digits}g %.{digits}g %.{digits}g\n" * len(v)) % tuple(v.ravel()))
         if texcoords is None:
             f.write(("f %d %d %d\n" * len(faces)) % tuple((np.asarray(faces) + 1).ravel()))
             return
@@ -285,18 +286,20 @@ def write_obj(
         f.write(("f %d/%d %d/%d %d/%d\n" * len(faces)) % tuple(both.ravel()))
 
 
-def write_ply(path: str | Path, vertices: np.ndarray, faces: np.ndarray) -> None:
-    """A binary little-endian PLY file of float32 ``vertices (V, 3)`` and ``faces (F, 3)``."""
+def write_ply(path: str | Path, vertices: np.ndarray, faces: np.ndarray, double: bool = False) -> None:
+    """A binary little-endian PLY file of ``vertices (V, 3)`` (as float, or ``double``) and
+    ``faces (F, 3)``."""
+    kind = "double" if double else "float"
     head = (
         "ply\nformat binary_little_endian 1.0\n"
-        f"element vertex {len(vertices)}\nproperty float x\nproperty float y\nproperty float z\n"
+        f"element vertex {len(vertices)}\nproperty {kind} x\nproperty {kind} y\nproperty {kind} z\n"
         f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n"
     )
     rec = np.empty(len(faces), dtype=[("n", "u1"), ("i", "<i4", 3)])
     rec["n"], rec["i"] = 3, faces
     with open(path, "wb") as f:
         f.write(head.encode())
-        f.write(np.asarray(vertices, dtype="<f4").tobytes())
+        f.write(np.asarray(vertices, dtype="<f8" if double else "<f4").tobytes())
         f.write(rec.tobytes())
 
 

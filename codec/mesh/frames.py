@@ -80,10 +80,24 @@ def chunks(frames, size: int = 16) -> Iterator[tuple[int, np.ndarray]]:
 
 def columns(vertices, which: np.ndarray):
     """``vertices[:, which]`` of ``vertices (T, V, 3)``, still on demand where it was."""
+    if isinstance(vertices, Shifted):
+        return Shifted(columns(vertices.base, which), vertices.offset)
     if isinstance(vertices, FileFrames) and len(vertices.shape) == 3:
         picked = np.asarray(which) if vertices.columns is None else vertices.columns[which]
         return FileFrames(vertices.path, vertices.offset, vertices.stored, vertices.dtype, picked)
     return vertices[:, which]
+
+
+class Shifted(Frames):
+    """Frames ``base - offset`` in float64, made as they are asked for: a clip moved to its
+    origin (``geometry_video.convert``) without holding it."""
+
+    def __init__(self, base, offset: np.ndarray):
+        self.base, self.offset = base, np.asarray(offset, np.float64)
+        self.shape, self.dtype = tuple(base.shape), np.dtype(np.float64)
+
+    def take(self, index: np.ndarray) -> np.ndarray:
+        return np.asarray(self.base[index], np.float64) - self.offset
 
 
 class FileFrames(Frames):

@@ -95,10 +95,13 @@ def read_usd(path: str | Path) -> Sequence:
 
 
 def write_usd(path: str | Path, frames: np.ndarray, faces: np.ndarray, frame_rate: float = 30.0,
-              texcoords: np.ndarray | None = None, corner_texcoords: np.ndarray | None = None) -> None:  # fmt: skip
+              texcoords: np.ndarray | None = None, corner_texcoords: np.ndarray | None = None,
+              origin=(0.0, 0.0, 0.0)) -> None:  # fmt: skip
     """A USD stage (the format by ``path``'s suffix) with one UsdGeomMesh ``/Mesh`` whose points
     are time-sampled at codes 0, 1, ... at ``frame_rate`` per second, and ``primvars:st``
-    (face-varying, indexed) when ``texcoords`` are given."""
+    (face-varying, indexed) when ``texcoords`` are given. A nonzero ``origin`` becomes the
+    mesh's translation (double precision), the points being measured from it, as USD's
+    points are float32."""
     need("pxr", "usd")
     from pxr import Sdf, Usd, UsdGeom, Vt
 
@@ -115,6 +118,10 @@ def write_usd(path: str | Path, frames: np.ndarray, faces: np.ndarray, frame_rat
     m.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(faces), 3, np.int32)))
     m.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(faces.ravel()))
     m.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+    if any(origin):
+        from pxr import Gf
+
+        m.AddTranslateOp(UsdGeom.XformOp.PrecisionDouble).Set(Gf.Vec3d(*map(float, origin)))
     points = m.CreatePointsAttr()
     extent = m.CreateExtentAttr()
     for t, p in enumerate(np.asarray(frames, np.float32)):

@@ -66,7 +66,7 @@ def sequence(name: str, frames: int) -> mesh.Sequence | None:
 
 def round_trip(seq: mesh.Sequence, f: GvsFile, transform) -> dict:
     h = f.header
-    pos = decode.decode_file(f, decode.cuts(f), source=True, transform=transform).positions
+    pos = decode.decode_file(f, decode.cuts(f), source=True, transform=transform).absolute()
     V = seq.vertices.shape[1]
     given = connectivity.canonical(h.source.as_given()[0])[0]  # as the source winds them
     same_faces = bool(np.array_equal(given, connectivity.canonical(seq.faces)[0]))
@@ -115,7 +115,7 @@ def empty_pixels(gv: geometry_video.GeometryVideo, transform) -> dict:
             "harmonic fill": (_harmonic(frames, tiles), src), "zeros": (zeros, src)}  # fmt: skip
     curves = {}
     for name, (fr, source) in ways.items():
-        data = encode.encode_clip(fr, gv.vertices, gof_size=T, transform=transform, source=source)
+        data = encode.encode_clip(fr, gv.vertices, gof_size=T, transform=transform, source=source, origin=gv.origin)
         h, gofs = container.parse(data)[:2]
         dec, g = clip.ClipDecoder(h, transform), gofs[0]
         head = h.heads[0] if h.heads else g.length
@@ -164,7 +164,7 @@ def main() -> int:
         t0 = time.perf_counter()
         source = encode.Source(gv.connectivity, gv.positions)
         side = post.side_info(gv.frames, gv.features, tiles=gv.connectivity.charts)
-        data = encode.encode_clip(gv.frames, V, transform=transform, source=source, side=side)
+        data = encode.encode_clip(gv.frames, V, transform=transform, source=source, side=side, origin=gv.origin)
         encode_s = time.perf_counter() - t0
         path = cache / f"{label}.gvs"
         path.write_bytes(data)

@@ -28,7 +28,7 @@ def encode(gv: geometry_video.GeometryVideo, side, transform, workers: int) -> t
     """Seconds and bytes of ``gv``'s encode as ``geovideo encode`` makes it, on ``workers`` threads."""
     t0 = time.perf_counter()
     data = encoder.encode_clip(gv.frames, gv.vertices, transform=transform, side=side, workers=workers,
-                            source=encoder.Source(gv.connectivity, gv.positions))  # fmt: skip
+                            source=encoder.Source(gv.connectivity, gv.positions), origin=gv.origin)  # fmt: skip
     return time.perf_counter() - t0, data
 
 

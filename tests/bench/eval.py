@@ -57,7 +57,7 @@ def precision(seq, gvs, rates, frames, transform) -> list[tuple[float, float, fl
         for t in frames:
             k = t // h.gof_size
             d = decode.gof(dec, gvs, k, cut[k], None, source)
-            rec = d.positions[t - d.first].reshape(-1, 3).astype(np.float64)
+            rec = d.absolute(t - d.first).reshape(-1, 3).astype(np.float64)
             faces = seq.faces if source else d.faces(t - d.first)
             orig = np.asarray(seq.vertices[t], np.float64)
 

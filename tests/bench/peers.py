@@ -73,7 +73,7 @@ def x265(seq, gv, sc: Scorer, preset: str, keyint: int = 0) -> list[dict]:
         dec_s = time.perf_counter() - t0
         if len(dec) != seq.frames:
             raise RuntimeError(f"x265 crf {crf}: {len(dec)} frames decoded of {seq.frames}")
-        err = sc.grid({t: lo + dec[t] * step for t in sc.which})
+        err = sc.grid({t: lo + dec[t] * step for t in sc.which}, gv.origin)
         out.append(point("x265", crf, len(data) + RANGE_BYTES, seq.vertices.shape[1], seq.frames, err, enc_s, dec_s))
     return out
 
@@ -91,7 +91,7 @@ def jpeg2000(seq, gv, sc: Scorer) -> list[dict]:
         t0 = time.perf_counter()
         dec = {t: imagecodecs.jpeg2k_decode(blobs[t]) for t in range(seq.frames)}
         dec_s = time.perf_counter() - t0
-        err = sc.grid({t: lo + dec[t] * step for t in sc.which})
+        err = sc.grid({t: lo + dec[t] * step for t in sc.which}, gv.origin)
         nbytes = sum(map(len, blobs)) + RANGE_BYTES
         out.append(point("jpeg2000", db, nbytes, seq.vertices.shape[1], seq.frames, err, enc_s, dec_s))
     return out

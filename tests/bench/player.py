@@ -91,7 +91,7 @@ def prepare(name: str, cache: Path, temporal_filter: str = "klt") -> tuple[Path,
     side = post.side_info(gv.frames, gv.features)
     for path, source in zip(paths, (encode.Source(gv.connectivity, gv.positions), None), strict=True):
         data = encode.encode_clip(gv.frames, vertices=gv.vertices, transform=default_transform(), side=side,
-                                  temporal_filter=temporal_filter, source=source)  # fmt: skip
+                                  temporal_filter=temporal_filter, source=source, origin=gv.origin)  # fmt: skip
         path.write_bytes(data)
         common.mark_encoded(path)
     print(f"{name}: converted and encoded in {time.perf_counter() - t0:.0f} s into {paths[0]} and {paths[1]}")

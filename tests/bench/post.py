@@ -54,7 +54,7 @@ def bench_clip(name: str, frames_k: int, samples: int, tmp: Path, speed_only: bo
     t0 = time.perf_counter()
     data = encode.encode_clip(  # a grid-only file, its smoothing limits measured against the source as `encode` does
         gv.frames, vertices=gv.vertices, transform=transform, side=post.side_info(gv.frames, gv.features),
-        reference=encode.Source(gv.connectivity, gv.positions),
+        reference=encode.Source(gv.connectivity, gv.positions), origin=gv.origin,
     )  # fmt: skip
     path.write_bytes(data)
     t_encode = time.perf_counter() - t0

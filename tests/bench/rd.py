@@ -112,7 +112,8 @@ def encoded(
         reference = encode.Source(gv.connectivity, gv.positions)
         data = encode.encode_clip(gv.frames, vertices=seq.vertices.shape[1], gof_size=gof[0], temporal_levels=gof[1],
                                 temporal_filter=gof[2], spatial_levels=spatial, transform=transform, side=side,
-                                source=reference if source else None, reference=reference)  # fmt: skip
+                                source=reference if source else None, reference=reference,
+                                origin=gv.origin)  # fmt: skip
         gvs.write_bytes(data)
         common.mark_encoded(gvs)
         timing.write_text(f"{time.perf_counter() - t0:.3f}")
@@ -128,7 +129,7 @@ def ours(seq, gv, gvs_path, enc_s, sc: Scorer, transform, label: str = "ours") -
         t0 = time.perf_counter()
         d = decode.decode_file(f, decode.cuts(f, rate), False, proc, transform)
         dec_s = time.perf_counter() - t0
-        out.append(point(label, rate, d.nbytes, seq.vertices.shape[1], seq.frames, sc.grid(d.positions), enc_s,
+        out.append(point(label, rate, d.nbytes, seq.vertices.shape[1], seq.frames, sc.grid(d.absolute()), enc_s,
                          dec_s))  # fmt: skip
     return out
 
@@ -144,7 +145,7 @@ def ours_source(seq, gvs_path, enc_s, sc: Scorer, transform, label: str) -> list
         t0 = time.perf_counter()
         d = decode.decode_file(f, decode.cuts(f, rate), True, proc, transform)
         dec_s = time.perf_counter() - t0
-        err = sc.mesh({t: (d.positions[t], seq.faces) for t in sc.which})
+        err = sc.mesh({t: (d.absolute(t), seq.faces) for t in sc.which})
         out.append(point(label, round(rate, 3), d.nbytes, seq.vertices.shape[1], seq.frames, err, enc_s, dec_s))
     return out
 
@@ -225,7 +226,7 @@ def main() -> int:
         auto = geometry_video.auto_size(seq.vertices.shape[1])
         gv = geometry_video_of(name, seq, Path(args.cache), 512 if grid_methods else auto)
         sc = Scorer(seq, geometry_video.cut_frames(seq.frames, args.eval_frames), args.samples)
-        floor = sc.grid(gv.frames)
+        floor = sc.grid(gv.frames, gv.origin)
         floors = {gv.size: floor[0]}  # the floor of every grid size used, each a method's own limit
         rows = []
         for m in methods:
@@ -234,7 +235,7 @@ def main() -> int:
                 size = int(m.split("-")[1]) if "-" in m else auto
                 g, path, seconds = encoded(name, seq, Path(args.cache), transform, size, gof, source=True)
                 rows += ours_source(seq, path, seconds, sc, transform, m)
-                floors.setdefault(size, sc.grid(g.frames)[0])
+                floors.setdefault(size, sc.grid(g.frames, g.origin)[0])
             elif m == "famc":
                 diag = float(np.mean([np.linalg.norm(np.ptp(seq.vertices[t], axis=0)) for t in sc.which]))
                 rows += [point("famc", 0, b * seq.vertices.shape[1] * seq.frames / 8, seq.vertices.shape[1], seq.frames,
@@ -247,7 +248,7 @@ def main() -> int:
                     (*gof[:2], next((p for p in parts if p in ("haar", "cdf97")), gof[2]), gof[3]),
                 )  # fmt: skip
                 rows += ours(seq, g, path, seconds, sc, transform, m)
-                floors.setdefault(size, sc.grid(g.frames)[0])
+                floors.setdefault(size, sc.grid(g.frames, g.origin)[0])
             elif m == "draco":
                 rows += draco(seq, sc)
             elif m == "x265" or m.startswith("x265-"):  # x265-256: on the 256^2 video; x265-k16: keyint 16
@@ -256,7 +257,7 @@ def main() -> int:
                 keyint = next((int(p[1:]) for p in parts if p[:1] == "k" and p[1:].isdigit()), 0)
                 g = geometry_video_of(name, seq, Path(args.cache), size)
                 rows += [dict(r, method=m) for r in x265(seq, g, sc, args.x265_preset, keyint)]
-                floors.setdefault(size, sc.grid(g.frames)[0])
+                floors.setdefault(size, sc.grid(g.frames, g.origin)[0])
             elif m == "jpeg2000":
                 rows += jpeg2000(seq, gv, sc)
             elif m == "zstd":

@@ -21,9 +21,9 @@ class Scorer:
         errs = [self.refs[t].compare(np.asarray(meshes[t][0], np.float64), meshes[t][1]) for t in self.which]
         return float(np.mean([e.rms for e in errs])), float(np.mean([e.diagonal for e in errs]))
 
-    def grid(self, images) -> tuple[float, float]:
-        """The same for geometry images: ``images[t]``: (N, N, 3)."""
-        errs = [self.refs[t].compare_grid(np.asarray(images[t], np.float64)) for t in self.which]
+    def grid(self, images, origin=(0.0, 0.0, 0.0)) -> tuple[float, float]:
+        """The same for geometry images: ``images[t]``: (N, N, 3), their coordinates from ``origin``."""
+        errs = [self.refs[t].compare_grid(np.asarray(images[t], np.float64) + origin) for t in self.which]
         return float(np.mean([e.rms for e in errs])), float(np.mean([e.diagonal for e in errs]))
 
 
