@@ -12,9 +12,10 @@ from pathlib import Path
 import numpy as np
 
 from geovideo.codec import mesh, post
-from geovideo.codec.clip import ClipDecoder, prefix_for_bpv
+from geovideo.codec.clip import ClipDecoder, prefix_for_bpv, synthesis
 from geovideo.codec.container import GvsFile
 from geovideo.codec.post import Processor
+from geovideo.codec.source import refine
 from geovideo.codec.transform import Transform
 
 
@@ -133,7 +134,7 @@ def save(d: Decoded, output: str | Path, fmt: str, header) -> None:
     frames; or an npz ('positions' and 'faces' of the source mesh, else the grid's 'frames'
     and the source's 'vertices' count). ``ValueError`` when the format cannot hold ``d``.
     Coordinates are the source's own (``Decoded.absolute``): a USD mesh keeps the file's
-    origin as its translation, OBJ writes the digits the clip's size needs there, PLY and
+    origin as its translation, OBJ writes the digits the file's precision needs (``obj_digits``), PLY and
     npz are in double precision where the file has an origin; a PC2 holds float32, which
     rounds coordinates far from 0."""
     check_output(output, fmt, d.source)
@@ -153,7 +154,7 @@ def save(d: Decoded, output: str | Path, fmt: str, header) -> None:
     else:
         folder = Path(output)
         folder.mkdir(parents=True, exist_ok=True)
-        digits = obj_digits(d.origin, header.diagonal)
+        digits = obj_digits(header)
         for t in range(len(d.positions)):
             path, xyz = folder / f"frame_{t + 1:04d}.{fmt}", d.absolute(t).reshape(-1, 3)
             if fmt == "obj" and conn is not None and faces is not None:
@@ -164,9 +165,14 @@ def save(d: Decoded, output: str | Path, fmt: str, header) -> None:
                 mesh.write_ply(path, xyz, d.faces(t) if faces is None else faces, double=any(d.origin))
 
 
-def obj_digits(origin, diagonal: float) -> int:
-    """Significant digits for an OBJ's coordinates: 7, and one more for each factor of ten
-    the ``origin`` lies farther from 0 than the clip's ``diagonal``, so that the clip's own
-    size keeps 7 wherever it sits (at most 17, float64's)."""
-    far = max(abs(v) for v in origin) / diagonal if diagonal > 0 else 0.0
-    return min(17, 7 + (math.ceil(math.log10(far)) if far > 1 else 0))
+def obj_digits(header) -> int:
+    """Significant digits for an OBJ of the file's frames: 7, or as many as keep rounding
+    within a tenth of what the full stream leaves (the refinement's tolerance, else the
+    coefficient step), at the clip's farthest coordinate, origin included (at most 17)."""
+    reach = max(abs(o) + max(abs(a), abs(b)) for o, a, b in zip(header.origin, header.bbox_min, header.bbox_max))
+    if header.refine_step:
+        gain = max(refine.basis_gain(synthesis(header, n)) for n in header.basis_lengths)
+        finest = refine.tolerance(header.refine_step, gain)
+    else:
+        finest = header.step
+    return max(7, min(17, math.ceil(math.log10(max(reach, 1e-300) / (finest / 10))) + 1))

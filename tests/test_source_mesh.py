@@ -773,3 +773,20 @@ def test_the_origin_is_checked_on_reading(encoded):
         container.parse(resealed(body[:at] + bytes(24)))
     with pytest.raises(FormatError):  # the flag without the block
         container.parse(resealed(body[:at]))
+
+
+def test_an_obj_written_at_a_high_precision_keeps_it(creature, tmp_path):
+    """The OBJ writer's digits follow the file's precision: at 24 bits (float32's), seven significant
+    digits would round the creature's coordinates by more than the bound."""
+    seq, gv = creature
+    data = encoder.encode_clip(gv.frames, vertices=gv.vertices, gof_size=8, transform=NumpyTransform(),
+                               source=encoder.Source(gv.connectivity, gv.positions, 24))  # fmt: skip
+    path = tmp_path / "fine.gvs"
+    path.write_bytes(data)
+    g = GvsFile(path)
+    assert decode.obj_digits(g.header) > 7
+    decode.save(
+        decode.decode_file(g, decode.cuts(g), True, transform=NumpyTransform()), tmp_path / "o", "obj", g.header
+    )
+    back = mesh.load(tmp_path / "o")
+    assert np.linalg.norm(back.vertices - seq.vertices, axis=-1).max() <= g.header.diagonal / 2**24

@@ -104,6 +104,11 @@ def normal_step(tolerance: float, gain: float) -> float:
     return 0.98 * tolerance / (gain * np.sqrt(1 + 2 * TANGENT_WEIGHT**2))
 
 
+def tolerance(step: float, gain: float) -> float:
+    """The tolerance whose ``normal_step`` is ``step``: how far the full stream may leave a vertex."""
+    return step * gain * np.sqrt(1 + 2 * TANGENT_WEIGHT**2) / 0.98
+
+
 def _steps(step: float) -> np.ndarray:
     return np.array([step, TANGENT_WEIGHT * step, TANGENT_WEIGHT * step])
 
