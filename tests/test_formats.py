@@ -262,6 +262,27 @@ def test_usd_round_trip(tmp_path):
     assert np.array_equal(np.sort(np.sort(back.faces, 1), 0), np.sort(np.sort(f, 1), 0))  # the same triangles
 
 
+def test_a_far_clip_decodes_to_usd_and_pc2_in_its_own_coordinates(tmp_path, capsys):
+    """A clip far from 0: USD keeps the file's origin as the mesh's translation (its points
+    are float32), so the stage reads back within the precision; a PC2 is float32 through and
+    through, and ``decode`` says how coarse that is there."""
+    v, f = synthetic.creature(6, 2)
+    far = v + np.array([0.0, 5.0e5, 0.0])
+    gv = geometry_video.convert(mesh.Sequence(far, f), 32, cut_rounds=1)
+    data = encode.encode_clip(gv.frames, gv.vertices, source=encode.Source(gv.connectivity, gv.positions, 12),
+                              transform=NumpyTransform(), origin=gv.origin)  # fmt: skip
+    (tmp_path / "far.gvs").write_bytes(data)
+    from geovideo.player import cli
+
+    assert cli.main(["decode", str(tmp_path / "far.gvs"), "-o", str(tmp_path / "out.usda"), "--backend", "numpy"]) == 0
+    back = mesh.load(tmp_path / "out.usda")
+    h = GvsFile(tmp_path / "far.gvs").header
+    assert np.linalg.norm(back.vertices - far, axis=-1).max() <= h.diagonal / 2**12
+    capsys.readouterr()
+    assert cli.main(["decode", str(tmp_path / "far.gvs"), "-o", str(tmp_path / "out.pc2"), "--backend", "numpy"]) == 0
+    assert "a PC2 holds float32, which rounds coordinates 5e+05 from 0 in steps of 0.031" in capsys.readouterr().err
+
+
 def test_usd_polygons_and_errors(tmp_path):
     from pxr import Usd, UsdGeom
 
