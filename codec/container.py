@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from geovideo.codec.errors import FormatError
-from geovideo.codec.mesh.formats import MAX_VERTICES
+from geovideo.codec.mesh.formats import MAX_COORDINATE, MAX_VERTICES
 
 MAGIC = b"\x89GVS\r\n\x1a\n"
 VERSION = 3  # 3: the connectivity block's faces are a range-coded walk; older files are read without one
@@ -47,7 +47,6 @@ HEAD = struct.Struct("<I")  # per GOF: bytes of geometry video before its refine
 MAX_SOURCE = 1 << 29  # bytes of connectivity
 HAS_ORIGIN = 16  # flags bit 4: the clip's origin ends the index
 ORIGIN = struct.Struct("<3d")  # the origin (x, y, z): what every coordinate of the file is measured from
-MAX_ORIGIN = 1e15  # as far as an input coordinate may lie (mesh.formats.MAX_COORDINATE)
 
 
 @dataclass(frozen=True)
@@ -191,7 +190,7 @@ def validate_header(h: ClipHeader, with_basis: bool = True) -> None:
     box = (*h.bbox_min, *h.bbox_max)
     _check(all(math.isfinite(v) for v in box), "bounding box is not finite")
     _check(all(a <= b for a, b in zip(h.bbox_min, h.bbox_max)), "bounding box min exceeds max")
-    _check(all(math.isfinite(v) and abs(v) <= MAX_ORIGIN for v in h.origin), f"origin {h.origin} out of range")
+    _check(all(math.isfinite(v) and abs(v) <= MAX_COORDINATE for v in h.origin), f"origin {h.origin} out of range")
     _check(math.isfinite(h.frame_rate) and 0 < h.frame_rate <= 1000, f"frame rate {h.frame_rate} out of range")
     _check(len(h.side) <= MAX_SIDE, f"{len(h.side)} bytes of side information (at most {MAX_SIDE})")
     _check(h.temporal_filter in TEMPORAL_CODES, f"temporal filter {h.temporal_filter!r} is not one of {TEMPORAL_CODES}")

@@ -134,9 +134,9 @@ def save(d: Decoded, output: str | Path, fmt: str, header) -> None:
     frames; or an npz ('positions' and 'faces' of the source mesh, else the grid's 'frames'
     and the source's 'vertices' count). ``ValueError`` when the format cannot hold ``d``.
     Coordinates are the source's own (``Decoded.absolute``): a USD mesh keeps the file's
-    origin as its translation, OBJ writes the digits the file's precision needs (``obj_digits``), PLY and
-    npz are in double precision where the file has an origin; a PC2 holds float32, which
-    rounds coordinates far from 0."""
+    origin as its translation, OBJ writes the digits the file's precision needs
+    (``obj_digits``), PLY and npz are in double precision where the file has an origin; a
+    PC2 holds float32, which rounds coordinates far from 0."""
     check_output(output, fmt, d.source)
     conn = header.source if d.source else None  # check_output: pc2 and usd have it
     faces, corners = conn.as_given() if conn is not None else (None, None)  # as the source winds them
