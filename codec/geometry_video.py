@@ -41,6 +41,7 @@ from geovideo.codec.mesh import (
     face_areas,
     loose_places,
     orient,
+    split_fans,
     topology,
     twins,
     validate,
@@ -118,6 +119,8 @@ def _convert(seq: Sequence, size: int, cut_rounds: int, stretch_frames: int, pro
     times = {}
     t0 = time.perf_counter()
     seq, turned = _oriented(seq, say)
+    whole, V = seq, seq.vertices.shape[1]
+    seq, parted = _parted(seq, say)
     topo = validate(seq, warn=say)
     times["validate"] = time.perf_counter() - t0
     seq, origin = _centred(seq)
@@ -125,15 +128,19 @@ def _convert(seq: Sequence, size: int, cut_rounds: int, stretch_frames: int, pro
         at = ", ".join(f"{v:.9g}" for v in origin)
         say(f"the clip lies farther from 0 than its size: its coordinates are measured from its first frame's "
             f"centre ({at}), where float32 keeps their precision")  # fmt: skip
-    source, V = seq, seq.vertices.shape[1]
-    rep = twins(seq.vertices, seq.faces)
+    source = seq  # the mesh the stream carries; seq becomes the surface the video is made of
+    if parted is not None:
+        source = Sequence(columns(seq.vertices, np.arange(V)), whole.faces, whole.names, whole.texcoords,
+                          whole.corner_texcoords)  # fmt: skip
+    rep = twins(seq.vertices, seq.faces, parted)
     if rep is not None:  # one surface across texture seams: parametrized welded, restored in the stream
-        own = np.flatnonzero(rep == np.arange(V))
-        index = np.full(V, -1, np.int64)
+        n = len(rep)
+        own = np.flatnonzero(rep == np.arange(n))
+        index = np.full(n, -1, np.int64)
         index[own] = np.arange(len(own))
         seq = Sequence(columns(seq.vertices, own), index[rep[seq.faces]], seq.names)
         topo = topology(seq.faces, len(own))
-        say(f"welded {V - len(own)} vertices that share their place with another in every frame (texture seams)")
+        say(f"welded {n - len(own)} vertices that share their place with another in every frame (texture seams)")
     used, place = loose_places(np.asarray(seq.vertices[0], np.float64), seq.faces)
     if len(used) < seq.vertices.shape[1]:  # vertices in no face: the surface without them; each samples its nearest
         seq = Sequence(columns(seq.vertices, used), np.searchsorted(used, seq.faces), seq.names)
@@ -171,8 +178,9 @@ def _convert(seq: Sequence, size: int, cut_rounds: int, stretch_frames: int, pro
     uv = uv[place]
     if rep is not None:
         uv = uv[index[rep]]
-    conn = connectivity.Connectivity(source.faces, uv, bits, source.texcoords, source.corner_texcoords, tiles, rep,
-                                     turned)  # fmt: skip
+        rep = rep[:V]  # a source vertex's twin is a source vertex (never one of its fans, which come after)
+    conn = connectivity.Connectivity(source.faces, uv[:V], bits, source.texcoords, source.corner_texcoords, tiles,
+                                     rep, turned)  # fmt: skip
     held = not isinstance(source.vertices, Frames)  # a point cache's are float32 already, read on demand
     return GeometryVideo(frames, V, partners, features, stretch, info=info, connectivity=conn,
                          positions=np.asarray(source.vertices, np.float32) if held else source.vertices,
@@ -194,15 +202,43 @@ def _centred(seq: Sequence) -> tuple[Sequence, np.ndarray]:
     return Sequence(moved, seq.faces, seq.names, seq.texcoords, seq.corner_texcoords), centre
 
 
+def _plain_triangles(seq: Sequence) -> bool:
+    """Whether ``seq``'s faces are triangles of three distinct vertices of its own (else
+    ``validate`` names what is wrong with them)."""
+    f, V = np.asarray(seq.faces), seq.vertices.shape[1]
+    if f.ndim != 2 or f.shape[1:] != (3,) or not len(f) or f.min() < 0 or f.max() >= V:
+        return False
+    return not np.any((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2]))
+
+
+def _parted(seq: Sequence, say) -> tuple[Sequence, np.ndarray | None]:
+    """``seq`` with each vertex whose faces form several fans (a "bowtie") parted into one
+    vertex per fan (``mesh.split_fans``: appended, each at its original's place in every
+    frame), and the new vertices' originals; ``say`` warns of them. The video is made of the
+    parted surface; the stream carries the source's faces, and each such vertex decodes at
+    the place of its first fan."""
+    if not _plain_triangles(seq):
+        return seq, None
+    V = seq.vertices.shape[1]
+    faces, parted = split_fans(seq.faces, V)
+    if parted is None:
+        return seq, None
+    joints = np.unique(parted)
+    names = ", ".join(str(v + 1) for v in joints[:5]) + (" ..." if len(joints) > 5 else "")
+    n = len(joints)
+    say(f"warning: {n} non-manifold vert{'ices' if n > 1 else 'ex'} ({names}), where fans of faces meet at a "
+        f"point: parametrized as one vertex per fan, decoded as one")  # fmt: skip
+    vertices = columns(seq.vertices, np.r_[np.arange(V), parted])
+    return Sequence(vertices, faces, seq.names, seq.texcoords, seq.corner_texcoords), parted
+
+
 def _oriented(seq: Sequence, say) -> tuple[Sequence, np.ndarray | None]:
     """``seq`` with its faces wound consistently (``mesh.orient``: what the cut, the face walk
     and the normals need), and which faces that turned; ``say`` warns of them. The stream
     keeps which were turned, and a decoder writes them back as they came."""
-    f, V = np.asarray(seq.faces), seq.vertices.shape[1]
-    if f.ndim != 2 or f.shape[1:] != (3,) or not len(f) or f.min() < 0 or f.max() >= V:
-        return seq, None  # validate names what is wrong
-    if np.any((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])):
+    if not _plain_triangles(seq):
         return seq, None
+    f, V = np.asarray(seq.faces), seq.vertices.shape[1]
     faces, turned = orient(f, V)
     if turned is None:
         return seq, None

@@ -241,6 +241,11 @@ def test_validation_names_each_problem():
     t2 = np.where(t == 0, 0, t + 3)[:, ::-1]
     with pytest.raises(MeshError, match="non-manifold vertex 1"):
         mesh.validate(seq_of(tv, np.vstack([t, t2])))
+    parted, originals = mesh.split_fans(np.vstack([t, t2]), len(tv))
+    assert originals.tolist() == [0]  # the second fan of vertex 1 (0-based 0) becomes vertex 8
+    assert np.array_equal(parted[:4], t) and np.array_equal(parted[4:], np.where(t2 == 0, 7, t2))
+    mesh.topology(parted, len(tv) + 1)  # a manifold now
+    assert mesh.split_fans(t, 4)[1] is None  # nothing to part
 
 
 def test_orient_turns_the_fewest_faces_and_refuses_a_moebius_strip():

@@ -790,3 +790,45 @@ def test_an_obj_written_at_a_high_precision_keeps_it(creature, tmp_path):
     )
     back = mesh.load(tmp_path / "o")
     assert np.linalg.norm(back.vertices - seq.vertices, axis=-1).max() <= g.header.diagonal / 2**24
+
+
+def _pinched(v: np.ndarray, f: np.ndarray, a: int, b: int) -> tuple[np.ndarray, np.ndarray]:
+    """``v (T, V, 3)``, ``f`` with vertex ``b`` merged into ``a`` (moved to it in every frame)
+    and the vertices after ``b`` renumbered: a surface pinched at ``a``."""
+    keep = np.ones(v.shape[1], bool)
+    keep[b] = False
+    index = np.cumsum(keep) - 1
+    index[b] = index[a]
+    return v[:, keep], index[f]
+
+
+@pytest.mark.parametrize("kind", ["touching parts", "pinched sheet"])
+def test_a_vertex_where_fans_of_faces_meet_is_coded_and_decodes_as_one(kind, tmp_path):
+    """A non-manifold vertex (two spheres touching at a point, or one sphere pinched so that
+    two of its points are one) is parametrized as one vertex per fan and comes back as the
+    source's: faces and order as given, the full stream within the precision, each edge in
+    two faces (closed, as the source is)."""
+    v, f = synthetic.creature(8, 2)
+    if kind == "touching parts":
+        far = int(np.argmax(np.linalg.norm(v[0] - v[0, 0], axis=1)))
+        twin = v + (v[:, :1] - v[:, far : far + 1]) + [0.0, 0.0, 0.0]  # its far point on vertex 0, in every frame
+        both = np.concatenate([v, twin], axis=1)
+        vertices, faces = _pinched(both, np.concatenate([f, f + v.shape[1]]), 0, v.shape[1] + far)
+    else:
+        far = int(np.argmax(np.linalg.norm(v[0] - v[0, 0], axis=1)))
+        moved = v.copy()
+        moved[:, far] = moved[:, 0]  # squeezed until the two points are one
+        vertices, faces = _pinched(moved, f, 0, far)
+    said = []
+    gv = geometry_video.convert(mesh.Sequence(vertices, faces), 32, cut_rounds=2, progress=said.append)
+    assert any("1 non-manifold vertex (1), where fans of faces meet at a point" in m for m in said), said
+    data = encoder.encode_clip(gv.frames, vertices=gv.vertices, transform=NumpyTransform(),
+                               source=encoder.Source(gv.connectivity, gv.positions, 14), origin=gv.origin)  # fmt: skip
+    path = tmp_path / "pinched.gvs"
+    path.write_bytes(data)
+    g = GvsFile(path)
+    assert g.header.vertices == vertices.shape[1]
+    assert np.array_equal(g.header.source.faces, connectivity.canonical(faces)[0])
+    d = decode.decode_file(g, decode.cuts(g), True, transform=NumpyTransform())
+    assert np.linalg.norm(d.positions - vertices, axis=-1).max() <= g.header.diagonal / 2**14
+    assert _boundary_edges(g.header.source.faces) == 0

@@ -25,6 +25,7 @@ from geovideo.codec.mesh.sequence import (
     loose_places,
     normal_curvature,
     orient,
+    split_fans,
     split_quads,
     topology,
     twins,
@@ -34,6 +35,6 @@ from geovideo.codec.mesh.sequence import (
 __all__ = [
     "FileFrames", "Frames", "Sequence", "Shifted", "Topology", "chunks", "coincident", "columns", "degenerate_faces",
     "face_areas", "half_edges", "load", "loose_places", "mesh_files", "normal_curvature", "open_pc2", "orient",
-    "read_obj", "read_pc2", "read_ply", "read_textured_obj", "split_quads", "topology", "twins", "validate",
-    "write_obj", "write_pc2", "write_ply",
+    "read_obj", "read_pc2", "read_ply", "read_textured_obj", "split_fans", "split_quads", "topology", "twins",
+    "validate", "write_obj", "write_pc2", "write_ply",
 ]  # fmt: skip

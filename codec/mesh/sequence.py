@@ -117,12 +117,9 @@ def orient(faces: np.ndarray, vertices: int, what: str = "mesh") -> tuple[np.nda
 def topology(faces: np.ndarray, vertices: int, what: str = "mesh") -> Topology:
     """Edges, their faces and the boundary loops; ``MeshError`` where the mesh is not an
     oriented 2-manifold (an edge in three faces, two faces running an edge the same way,
-    or a vertex whose faces form more than one fan)."""
+    or a vertex whose faces form more than one fan: ``split_fans`` parts those)."""
     F = len(faces)
-    he = half_edges(faces)  # (3F, 2)
-    lo, hi = he.min(axis=1), he.max(axis=1)
-    codes, inverse, counts = np.unique(lo * np.int64(vertices) + hi, return_inverse=True, return_counts=True)
-    edges = np.stack([codes // vertices, codes % vertices], axis=1)
+    he, edges, inverse, counts, edge_faces = _edge_table(faces, vertices)
     if (counts > 2).any():
         a, b = edges[np.argmax(counts > 2)]
         raise MeshError(f"{what}: non-manifold edge ({a + 1}, {b + 1}) is shared by {counts.max()} faces")
@@ -134,29 +131,8 @@ def topology(faces: np.ndarray, vertices: int, what: str = "mesh") -> Topology:
             f"{what}: faces are inconsistently oriented: two faces run edge "
             f"({d // vertices + 1}, {d % vertices + 1}) the same way"
         )
-    order = np.argsort(inverse, kind="stable")
-    first = np.searchsorted(inverse[order], np.arange(len(edges)))
-    edge_faces = np.full((len(edges), 2), -1, dtype=np.int64)
-    edge_faces[:, 0] = order[first] // 3
-    two = counts == 2
-    edge_faces[two, 1] = order[first[two] + 1] // 3
     face_edges = inverse.reshape(F, 3)
-
-    # Vertex manifoldness: corners around a vertex joined across its interior edges must
-    # form one group per vertex (a "bowtie" vertex has two).
-    corner = np.arange(3 * F).reshape(F, 3)
-    e_int = np.flatnonzero(two)
-    f0, f1 = edge_faces[e_int, 0], edge_faces[e_int, 1]
-    rows, cols = [], []
-    for end in (0, 1):
-        v = edges[e_int, end]
-        c0 = corner[f0, np.argmax(faces[f0] == v[:, None], axis=1)]
-        c1 = corner[f1, np.argmax(faces[f1] == v[:, None], axis=1)]
-        rows.append(c0)
-        cols.append(c1)
-    r, c = np.concatenate(rows), np.concatenate(cols)
-    g = sparse.coo_matrix((np.ones(len(r)), (r, c)), shape=(3 * F, 3 * F))
-    n_groups, labels = csgraph.connected_components(g, directed=False)
+    n_groups, labels = _fans(faces, edges, edge_faces)
     used = np.count_nonzero(np.bincount(faces.ravel(), minlength=vertices))  # vertices in a face
     if n_groups != used:
         per_vertex = np.zeros(vertices, dtype=np.int64)
@@ -164,7 +140,63 @@ def topology(faces: np.ndarray, vertices: int, what: str = "mesh") -> Topology:
         np.add.at(per_vertex, faces.ravel()[first_corner], 1)
         v = int(np.argmax(per_vertex > 1))
         raise MeshError(f"{what}: non-manifold vertex {v + 1}: its faces form {per_vertex[v]} separate fans")
-    return Topology(edges, edge_faces, face_edges, _boundary_loops(he, two[inverse]))
+    return Topology(edges, edge_faces, face_edges, _boundary_loops(he, (counts == 2)[inverse]))
+
+
+def _edge_table(faces: np.ndarray, vertices: int):
+    """``(half-edges, edges (E, 2), each half-edge's edge, faces per edge, edge_faces (E, 2))``
+    (``Topology`` says what the last holds; an edge in three faces keeps two of them)."""
+    he = half_edges(faces)  # (3F, 2)
+    lo, hi = he.min(axis=1), he.max(axis=1)
+    codes, inverse, counts = np.unique(lo * np.int64(vertices) + hi, return_inverse=True, return_counts=True)
+    edges = np.stack([codes // vertices, codes % vertices], axis=1)
+    order = np.argsort(inverse, kind="stable")
+    first = np.searchsorted(inverse[order], np.arange(len(edges)))
+    edge_faces = np.full((len(edges), 2), -1, dtype=np.int64)
+    edge_faces[:, 0] = order[first] // 3
+    two = counts == 2
+    edge_faces[two, 1] = order[first[two] + 1] // 3
+    return he, edges, inverse, counts, edge_faces
+
+
+def _fans(faces: np.ndarray, edges: np.ndarray, edge_faces: np.ndarray) -> tuple[int, np.ndarray]:
+    """The fans around the vertices: ``(count, (3F,) each corner's fan)``, corners of one
+    vertex joined across the edges they share with another face (a "bowtie" vertex has two)."""
+    F = len(faces)
+    corner = np.arange(3 * F).reshape(F, 3)
+    e_int = np.flatnonzero(edge_faces[:, 1] >= 0)
+    f0, f1 = edge_faces[e_int, 0], edge_faces[e_int, 1]
+    rows, cols = [], []
+    for end in (0, 1):
+        v = edges[e_int, end]
+        rows.append(corner[f0, np.argmax(faces[f0] == v[:, None], axis=1)])
+        cols.append(corner[f1, np.argmax(faces[f1] == v[:, None], axis=1)])
+    r, c = np.concatenate(rows), np.concatenate(cols)
+    g = sparse.coo_matrix((np.ones(len(r)), (r, c)), shape=(3 * F, 3 * F))
+    return csgraph.connected_components(g, directed=False)
+
+
+def split_fans(faces: np.ndarray, vertices: int) -> tuple[np.ndarray, np.ndarray | None]:
+    """The faces with every vertex whose faces form several fans (a "bowtie": two parts, or
+    two sheets of one, that meet at a point) parted into one vertex per fan, and each new
+    vertex's original (``(V' - vertices,)``, the new ones numbered from ``vertices`` on); or
+    ``faces`` and None where there is no such vertex. A vertex keeps its first fan (in
+    corner order). Edges in three faces are left for ``topology`` to refuse."""
+    faces = np.asarray(faces, np.int64)
+    _, edges, _, counts, edge_faces = _edge_table(faces, vertices)
+    if (counts > 2).any():
+        return faces, None
+    n, labels = _fans(faces, edges, edge_faces)
+    corners = faces.ravel()
+    if n == len(np.unique(corners)):
+        return faces, None
+    first = np.unique(labels, return_index=True)[1]  # each fan's first corner, fans in label order
+    owner = corners[first]  # each fan's vertex
+    order = np.lexsort((first, owner))  # a vertex's fans by first corner
+    extra = np.r_[False, owner[order][1:] == owner[order][:-1]]  # all but each vertex's first fan
+    ids = owner.copy()
+    ids[order[extra]] = vertices + np.arange(int(extra.sum()))
+    return ids[labels].reshape(faces.shape), owner[order[extra]]
 
 
 def _boundary_loops(he: np.ndarray, interior: np.ndarray) -> list[np.ndarray]:
@@ -263,12 +295,17 @@ def coincident(vertices: np.ndarray | Frames) -> np.ndarray:
     return rep
 
 
-def twins(vertices: np.ndarray | Frames, faces: np.ndarray) -> np.ndarray | None:
+def twins(vertices: np.ndarray | Frames, faces: np.ndarray, parted: np.ndarray | None = None) -> np.ndarray | None:
     """``(V,) int64``: each vertex's representative, the first vertex at the same place in
     every frame (itself when there is none), as exporters leave them along texture seams; or
     None when there are none, or when welding them would not leave a manifold, consistently
-    oriented mesh whose faces keep three corners (the parts then stay apart)."""
+    oriented mesh whose faces keep three corners (the parts then stay apart). ``parted``:
+    ``split_fans``' originals of the last vertices, which stay apart from their own."""
     rep = coincident(vertices)
+    if parted is not None:
+        root = np.r_[np.arange(len(rep) - len(parted)), parted]
+        own = root[rep] == root
+        rep[own] = np.arange(len(rep))[own]
     if np.array_equal(rep, np.arange(len(rep))):
         return None
     V = len(rep)
