@@ -212,11 +212,11 @@ def _plain_triangles(seq: Sequence) -> bool:
 
 
 def _parted(seq: Sequence, say) -> tuple[Sequence, np.ndarray | None]:
-    """``seq`` with each vertex whose faces form several fans (a "bowtie") parted into one
-    vertex per fan (``mesh.split_fans``: appended, each at its original's place in every
-    frame), and the new vertices' originals; ``say`` warns of them. The video is made of the
-    parted surface; the stream carries the source's faces, and each such vertex decodes at
-    the place of its first fan."""
+    """``seq`` with each vertex whose faces form several fans (a "bowtie", or the ends of an
+    edge of three faces) parted into one vertex per fan (``mesh.split_fans``: appended, each
+    at its original's place in every frame), and the new vertices' originals; ``say`` warns
+    of them. The video is made of the parted surface; the stream carries the source's faces,
+    and each such vertex decodes at the place of its first fan."""
     if not _plain_triangles(seq):
         return seq, None
     V = seq.vertices.shape[1]
@@ -226,8 +226,9 @@ def _parted(seq: Sequence, say) -> tuple[Sequence, np.ndarray | None]:
     joints = np.unique(parted)
     names = ", ".join(str(v + 1) for v in joints[:5]) + (" ..." if len(joints) > 5 else "")
     n = len(joints)
-    say(f"warning: {n} non-manifold vert{'ices' if n > 1 else 'ex'} ({names}), where fans of faces meet at a "
-        f"point: parametrized as one vertex per fan, decoded as one")  # fmt: skip
+    say(f"warning: {n} non-manifold vert{'ices' if n > 1 else 'ex'} ({names}), where parts or sheets of faces "
+        "meet (at the vertex, or along an edge of three or more faces): parametrized as one vertex per fan of "
+        "faces, decoded as one")  # fmt: skip
     vertices = columns(seq.vertices, np.r_[np.arange(V), parted])
     return Sequence(vertices, faces, seq.names, seq.texcoords, seq.corner_texcoords), parted
 

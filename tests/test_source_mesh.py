@@ -802,14 +802,18 @@ def _pinched(v: np.ndarray, f: np.ndarray, a: int, b: int) -> tuple[np.ndarray, 
     return v[:, keep], index[f]
 
 
-@pytest.mark.parametrize("kind", ["touching parts", "pinched sheet"])
+@pytest.mark.parametrize("kind", ["touching parts", "pinched sheet", "fin"])
 def test_a_vertex_where_fans_of_faces_meet_is_coded_and_decodes_as_one(kind, tmp_path):
-    """A non-manifold vertex (two spheres touching at a point, or one sphere pinched so that
-    two of its points are one) is parametrized as one vertex per fan and comes back as the
-    source's: faces and order as given, the full stream within the precision, each edge in
-    two faces (closed, as the source is)."""
+    """A non-manifold vertex (two spheres touching at a point, one sphere pinched so that two
+    of its points are one, or a fin: a third face on an edge) is parametrized as one vertex
+    per fan and comes back as the source's: faces and order as given, the full stream within
+    the precision, each edge of the closed source in two faces."""
     v, f = synthetic.creature(8, 2)
-    if kind == "touching parts":
+    if kind == "fin":
+        a, b, c = f[10]
+        apex = (v[:, a] + v[:, b]) / 2 + [0.0, 0.0, 0.3]
+        vertices, faces = np.concatenate([v, apex[:, None]], axis=1), np.concatenate([f, [[b, a, v.shape[1]]]])
+    elif kind == "touching parts":
         far = int(np.argmax(np.linalg.norm(v[0] - v[0, 0], axis=1)))
         twin = v + (v[:, :1] - v[:, far : far + 1]) + [0.0, 0.0, 0.0]  # its far point on vertex 0, in every frame
         both = np.concatenate([v, twin], axis=1)
@@ -821,7 +825,8 @@ def test_a_vertex_where_fans_of_faces_meet_is_coded_and_decodes_as_one(kind, tmp
         vertices, faces = _pinched(moved, f, 0, far)
     said = []
     gv = geometry_video.convert(mesh.Sequence(vertices, faces), 32, cut_rounds=2, progress=said.append)
-    assert any("1 non-manifold vertex (1), where fans of faces meet at a point" in m for m in said), said
+    joints = "2 non-manifold vertices" if kind == "fin" else "1 non-manifold vertex (1)"
+    assert any(joints in m and "where parts or sheets of faces meet" in m for m in said), said
     data = encoder.encode_clip(gv.frames, vertices=gv.vertices, transform=NumpyTransform(),
                                source=encoder.Source(gv.connectivity, gv.positions, 14), origin=gv.origin)  # fmt: skip
     path = tmp_path / "pinched.gvs"
@@ -831,4 +836,7 @@ def test_a_vertex_where_fans_of_faces_meet_is_coded_and_decodes_as_one(kind, tmp
     assert np.array_equal(g.header.source.faces, connectivity.canonical(faces)[0])
     d = decode.decode_file(g, decode.cuts(g), True, transform=NumpyTransform())
     assert np.linalg.norm(d.positions - vertices, axis=-1).max() <= g.header.diagonal / 2**14
-    assert _boundary_edges(g.header.source.faces) == 0
+    closed = g.header.source.faces
+    if kind == "fin":  # the sphere without its fin
+        closed = closed[~(closed == v.shape[1]).any(axis=1)]
+    assert _boundary_edges(closed) == 0

@@ -145,7 +145,7 @@ def topology(faces: np.ndarray, vertices: int, what: str = "mesh") -> Topology:
 
 def _edge_table(faces: np.ndarray, vertices: int):
     """``(half-edges, edges (E, 2), each half-edge's edge, faces per edge, edge_faces (E, 2))``
-    (``Topology`` says what the last holds; an edge in three faces keeps two of them)."""
+    (``Topology`` says what the last holds; an edge in three or more faces keeps its first only)."""
     he = half_edges(faces)  # (3F, 2)
     lo, hi = he.min(axis=1), he.max(axis=1)
     codes, inverse, counts = np.unique(lo * np.int64(vertices) + hi, return_inverse=True, return_counts=True)
@@ -181,11 +181,11 @@ def split_fans(faces: np.ndarray, vertices: int) -> tuple[np.ndarray, np.ndarray
     two sheets of one, that meet at a point) parted into one vertex per fan, and each new
     vertex's original (``(V' - vertices,)``, the new ones numbered from ``vertices`` on); or
     ``faces`` and None where there is no such vertex. A vertex keeps its first fan (in
-    corner order). Edges in three faces are left for ``topology`` to refuse."""
+    corner order). Fans do not reach across an edge of three or more faces, so a fin or a
+    sheet that meets another along such an edge comes apart from it; where an edge would
+    still have three faces after the parting, nothing is parted (``topology`` refuses it)."""
     faces = np.asarray(faces, np.int64)
     _, edges, _, counts, edge_faces = _edge_table(faces, vertices)
-    if (counts > 2).any():
-        return faces, None
     n, labels = _fans(faces, edges, edge_faces)
     corners = faces.ravel()
     if n == len(np.unique(corners)):
@@ -196,7 +196,10 @@ def split_fans(faces: np.ndarray, vertices: int) -> tuple[np.ndarray, np.ndarray
     extra = np.r_[False, owner[order][1:] == owner[order][:-1]]  # all but each vertex's first fan
     ids = owner.copy()
     ids[order[extra]] = vertices + np.arange(int(extra.sum()))
-    return ids[labels].reshape(faces.shape), owner[order[extra]]
+    parted = ids[labels].reshape(faces.shape)
+    if (_edge_table(parted, vertices + int(extra.sum()))[3] > 2).any():
+        return faces, None
+    return parted, owner[order[extra]]
 
 
 def _boundary_loops(he: np.ndarray, interior: np.ndarray) -> list[np.ndarray]:
