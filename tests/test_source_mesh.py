@@ -802,14 +802,16 @@ def _pinched(v: np.ndarray, f: np.ndarray, a: int, b: int) -> tuple[np.ndarray, 
     return v[:, keep], index[f]
 
 
-@pytest.mark.parametrize("kind", ["touching parts", "pinched sheet", "fin"])
+@pytest.mark.parametrize("kind", ["touching parts", "pinched sheet", "fin", "duplicated face"])
 def test_a_vertex_where_fans_of_faces_meet_is_coded_and_decodes_as_one(kind, tmp_path):
     """A non-manifold vertex (two spheres touching at a point, one sphere pinched so that two
-    of its points are one, or a fin: a third face on an edge) is parametrized as one vertex
-    per fan and comes back as the source's: faces and order as given, the full stream within
-    the precision, each edge of the closed source in two faces."""
+    of its points are one, a fin: a third face on an edge, or a face given twice) is
+    parametrized as one vertex per fan and comes back as the source's: faces and order as
+    given, the full stream within the precision, each edge of the closed source in two faces."""
     v, f = synthetic.creature(8, 2)
-    if kind == "fin":
+    if kind == "duplicated face":
+        vertices, faces = v, np.concatenate([f, f[10:11]])
+    elif kind == "fin":
         a, b, c = f[10]
         apex = (v[:, a] + v[:, b]) / 2 + [0.0, 0.0, 0.3]
         vertices, faces = np.concatenate([v, apex[:, None]], axis=1), np.concatenate([f, [[b, a, v.shape[1]]]])
@@ -825,7 +827,9 @@ def test_a_vertex_where_fans_of_faces_meet_is_coded_and_decodes_as_one(kind, tmp
         vertices, faces = _pinched(moved, f, 0, far)
     said = []
     gv = geometry_video.convert(mesh.Sequence(vertices, faces), 32, cut_rounds=2, progress=said.append)
-    joints = "2 non-manifold vertices" if kind == "fin" else "1 non-manifold vertex (1)"
+    joints = {"fin": "2 non-manifold vertices", "duplicated face": "3 non-manifold vertices"}.get(
+        kind, "1 non-manifold vertex (1)"
+    )
     assert any(joints in m and "where parts or sheets of faces meet" in m for m in said), said
     data = encoder.encode_clip(gv.frames, vertices=gv.vertices, transform=NumpyTransform(),
                                source=encoder.Source(gv.connectivity, gv.positions, 14), origin=gv.origin)  # fmt: skip
@@ -839,4 +843,6 @@ def test_a_vertex_where_fans_of_faces_meet_is_coded_and_decodes_as_one(kind, tmp
     closed = g.header.source.faces
     if kind == "fin":  # the sphere without its fin
         closed = closed[~(closed == v.shape[1]).any(axis=1)]
+    if kind == "duplicated face":  # the sphere, once
+        closed = np.unique(closed, axis=0)
     assert _boundary_edges(closed) == 0
