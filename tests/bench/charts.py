@@ -64,6 +64,15 @@ def sequence(name: str, frames: int) -> mesh.Sequence | None:
     return seq if seq.frames <= frames else mesh.Sequence(seq.vertices[:frames], seq.faces)
 
 
+def _manifold(faces: np.ndarray, V: int, parts: bool = False):
+    """The topology of ``faces`` with its non-manifold vertices parted per fan, as convert
+    parts them (and with ``parts``, how many connected parts that leaves)."""
+    parted, extra = mesh.split_fans(faces, V)
+    n = V + (0 if extra is None else len(extra))
+    topo = mesh.topology(parted, n)
+    return (topo, len(charts.components(parted, n))) if parts else topo
+
+
 def round_trip(seq: mesh.Sequence, f: GvsFile, transform) -> dict:
     h = f.header
     pos = decode.decode_file(f, decode.cuts(f), source=True, transform=transform).absolute()
@@ -73,8 +82,8 @@ def round_trip(seq: mesh.Sequence, f: GvsFile, transform) -> dict:
     loops, wound = [], mesh.orient(seq.faces, V)[0]  # loops need faces wound one way
     for part in charts.components(seq.faces, V):  # each part's boundary loops, source and decoded
         keep = np.isin(wound[:, 0], part)
-        loops.append(sorted(map(len, mesh.topology(wound[keep], V).loops)))
-    back = [sorted(map(len, mesh.topology(h.source.faces[np.isin(h.source.faces[:, 0], p)], V).loops))
+        loops.append(sorted(map(len, _manifold(wound[keep], V).loops)))
+    back = [sorted(map(len, _manifold(h.source.faces[np.isin(h.source.faces[:, 0], p)], V).loops))
             for p in charts.components(h.source.faces, V)]  # fmt: skip
     err = float(np.linalg.norm(pos - seq.vertices, axis=-1).max())
     return {"faces_identical": same_faces, "vertex_order_kept": pos.shape == seq.vertices.shape,
@@ -169,9 +178,10 @@ def main() -> int:
         path = cache / f"{label}.gvs"
         path.write_bytes(data)
         f = GvsFile(path)
-        topo, parts = mesh.topology(mesh.orient(seq.faces, V)[0], V), len(charts.components(seq.faces, V))
+        topo, pieces = _manifold(mesh.orient(seq.faces, V)[0], V, parts=True)  # the genus of the parted surface
+        parts = len(charts.components(seq.faces, V))
         print(f"{label}: {seq.frames} frames, {V} vertices, {len(seq.faces)} faces, {parts} parts, genus "
-              f"{(2 * parts - topo.euler - len(topo.loops)) // 2} (over all parts), "
+              f"{(2 * pieces - topo.euler - len(topo.loops)) // 2} (over all parts), "
               f"{size}^2, {len(gv.connectivity.charts) if multi else 1} chart(s); convert {convert_s:.1f} s, "
               f"encode {encode_s:.1f} s, {len(data)} bytes ({bits_per_vertex(len(data), V, seq.frames):.2f} bpv)",
               flush=True)  # fmt: skip
