@@ -118,6 +118,7 @@ def _convert(seq: Sequence, size: int, cut_rounds: int, stretch_frames: int, pro
     say = progress or (lambda msg: None)
     times = {}
     t0 = time.perf_counter()
+    given, (seq, collapsed) = seq, _set_aside(seq, say)
     seq, turned = _oriented(seq, say)
     whole, V = seq, seq.vertices.shape[1]
     seq, parted = _parted(seq, say)
@@ -179,8 +180,14 @@ def _convert(seq: Sequence, size: int, cut_rounds: int, stretch_frames: int, pro
     if rep is not None:
         uv = uv[index[rep]]
         rep = rep[:V]  # a source vertex's twin is a source vertex (never one of its fans, which come after)
-    conn = connectivity.Connectivity(source.faces, uv[:V], bits, source.texcoords, source.corner_texcoords, tiles,
-                                     rep, turned)  # fmt: skip
+    faces, corners = source.faces, source.corner_texcoords
+    if collapsed is not None:  # the stream keeps every face, in the source's order
+        faces = _put_back(given.faces, faces, collapsed)
+        turned = _put_back(np.zeros(len(collapsed), bool), turned, collapsed)
+        if corners is not None and given.corner_texcoords is not None:
+            corners = _put_back(given.corner_texcoords, corners, collapsed)
+    conn = connectivity.Connectivity(faces, uv[:V], bits, source.texcoords, corners, tiles, rep,
+                                     None if turned is None or not turned.any() else turned)  # fmt: skip
     held = not isinstance(source.vertices, Frames)  # a point cache's are float32 already, read on demand
     return GeometryVideo(frames, V, partners, features, stretch, info=info, connectivity=conn,
                          positions=np.asarray(source.vertices, np.float32) if held else source.vertices,
@@ -200,6 +207,33 @@ def _centred(seq: Sequence) -> tuple[Sequence, np.ndarray]:
     held = not isinstance(seq.vertices, Frames)
     moved = np.asarray(seq.vertices, np.float64) - centre if held else Shifted(seq.vertices, centre)
     return Sequence(moved, seq.faces, seq.names, seq.texcoords, seq.corner_texcoords), centre
+
+
+def _set_aside(seq: Sequence, say) -> tuple[Sequence, np.ndarray | None]:
+    """``seq`` without the faces that name a vertex twice, and which those were (``(F,)
+    bool``, None where there are none); ``say`` warns of them. They have no surface: the
+    video is made without them, and the stream keeps them as they are. A mesh of nothing
+    else is left to ``validate`` to refuse."""
+    f, V = np.asarray(seq.faces), seq.vertices.shape[1]
+    if f.ndim != 2 or f.shape[1:] != (3,) or not len(f) or f.min() < 0 or f.max() >= V:
+        return seq, None
+    twice = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])
+    if not twice.any() or twice.all():
+        return seq, None
+    n = int(twice.sum())
+    say(f"warning: {n} face{'s name' if n > 1 else ' names'} a vertex twice (face {int(np.argmax(twice)) + 1} "
+        "first): no surface, so left out of the geometry video; decoded as given")  # fmt: skip
+    corners = seq.corner_texcoords
+    corners = np.asarray(corners)[~twice] if corners is not None and np.shape(corners) == f.shape else corners
+    return Sequence(seq.vertices, f[~twice], seq.names, seq.texcoords, corners), twice
+
+
+def _put_back(given: np.ndarray, kept: np.ndarray | None, twice: np.ndarray) -> np.ndarray:
+    """``given`` (one row per source face) with the rows of the faces ``_set_aside`` kept replaced by ``kept``."""
+    out = np.array(given, copy=True)
+    if kept is not None:
+        out[~twice] = kept
+    return out
 
 
 def _plain_triangles(seq: Sequence) -> bool:

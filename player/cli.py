@@ -44,7 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
         "2.0 file (.glb/.gltf: every mesh of the scene, morph targets and skins posed at --frame-rate; needs "
         "geovideo[gltf]) or a USD file (.usd/.usda/.usdc: every UsdGeomMesh at its points' and transforms' time "
         "samples, a UsdSkel rig posed at its animation's; needs geovideo[usd]). Several parts, handles, faces that "
-        "collapse in some frames and parts that touch at a vertex or meet along an edge are fine."
+        "collapse in some frames or name a vertex twice, and parts that touch at a vertex or meet along an edge "
+        "are fine."
     )
     animation = dict(
         type=options.ranged(int, 0), default=0,

@@ -846,3 +846,52 @@ def test_a_vertex_where_fans_of_faces_meet_is_coded_and_decodes_as_one(kind, tmp
     if kind == "duplicated face":  # the sphere, once
         closed = np.unique(closed, axis=0)
     assert _boundary_edges(closed) == 0
+
+
+def test_faces_that_name_a_vertex_twice_are_kept_out_of_the_video_and_decoded_as_given(tmp_path):
+    """An exporter's ``f 1 1 2``: no triangle, so the geometry video is made without it, and
+    the block's collapsed-faces stream brings it back in place (vt corners and turned bits
+    count it like any face); a stream that holds a proper triangle is a ``FormatError``."""
+    v, f = synthetic.creature(6, 2)
+    V = v.shape[1]
+    odd = np.array([[0, 0, 5], [7, 3, 3], [9, 4, 9]])
+    wound = f.copy()
+    wound[::9] = wound[::9][:, [0, 2, 1]]  # and some wound the other way
+    faces = np.concatenate([wound[:40], odd[:1], wound[40:], odd[1:]])
+    tc = np.random.default_rng(1).random((V, 2)).astype(np.float32)
+    said = []
+    seq = mesh.Sequence(v, faces, texcoords=tc, corner_texcoords=faces.copy())
+    gv = geometry_video.convert(seq, 32, cut_rounds=2, progress=said.append)
+    assert any("3 faces name a vertex twice (face 41 first)" in m for m in said), said
+    plain = geometry_video.convert(mesh.Sequence(v, f), 32, cut_rounds=2)
+    assert np.array_equal(np.asarray(gv.frames), np.asarray(plain.frames))  # the same surface
+    block = connectivity.pack(gv.connectivity)
+    back = connectivity.unpack(block, V, 32)
+    want, want_corners = connectivity.canonical(faces, faces)
+    got, got_corners = connectivity.canonical(*back.as_given())  # as the source winds them
+    assert np.array_equal(got, want) and np.array_equal(got_corners, want_corners)
+    assert back.turned is not None and not back.turned[connectivity._collapsed(back.faces)].any()
+    data = encoder.encode_clip(gv.frames, vertices=V, transform=NumpyTransform(),
+                               source=encoder.Source(gv.connectivity, gv.positions, 14))  # fmt: skip
+    path = tmp_path / "twice.gvs"
+    path.write_bytes(data)
+    g = GvsFile(path)
+    d = decode.decode_file(g, decode.cuts(g), True, transform=NumpyTransform())
+    assert np.linalg.norm(d.positions - v, axis=-1).max() <= g.header.diagonal / 2**14
+    decode.save(d, tmp_path / "out", "obj", g.header)
+    out = mesh.files.read_textured_obj(tmp_path / "out" / "frame_0001.obj")
+    assert np.array_equal(connectivity.canonical(out[1])[0], want)
+    fixed = connectivity.FIXED.unpack_from(block)
+    assert fixed[5] & 16
+    parts = fixed[6]
+    lengths = list(struct.unpack_from(f"<{parts}I", block, connectivity.FIXED.size))
+    start = len(block) - lengths[-1]
+    for D, rows in ((1, [[0, 2, 5]]), (len(faces), odd)):  # a proper triangle; as many as all the faces
+        rows = np.asarray(rows)
+        stream = connectivity.COUNT.pack(len(rows) if D == 1 else D) + packing.deflate(
+            packing.pack_indices(rows.T, "plain")
+        )
+        bad = block[: connectivity.FIXED.size] + struct.pack(f"<{parts}I", *lengths[:-1], len(stream))
+        bad += block[connectivity.FIXED.size + 4 * parts : start] + stream
+        with pytest.raises(FormatError, match="collapsed faces"):
+            connectivity.unpack(bad, V, 32)

@@ -41,6 +41,7 @@ from geovideo.codec.source.packing import (
 
 FIXED = struct.Struct("<IIBBBBI")  # faces F, texcoords K, uv bits, orientation, vt method, flags, parts
 PART = struct.Struct("<I")  # compressed length of each stream that follows
+COUNT = struct.Struct("<I")  # the collapsed faces before their stream
 MAX_TEXCOORDS = 1 << 26
 
 
@@ -247,6 +248,11 @@ def _canonical(faces: np.ndarray, corners: np.ndarray | None) -> tuple[np.ndarra
     return f[order], c, order
 
 
+def _collapsed(faces: np.ndarray) -> np.ndarray:
+    """``(F,) bool``: the faces that name a vertex twice (no triangle: the face walk leaves them out)."""
+    return (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
+
+
 def orientation(q: np.ndarray, faces: np.ndarray) -> int:
     """+1 or -1: the sign most faces have in the square (the parametrization may mirror)."""
     a, b, c = q[faces[:, 0]], q[faces[:, 1]], q[faces[:, 2]]
@@ -266,9 +272,13 @@ def pack(conn: Connectivity) -> bytes:
     scale = (1 << conn.uv_bits) - 1
     q = np.rint(np.clip(conn.uv, 0, 1) * scale).astype(np.int64)  # (V, 2)
     faces, ct, order = _canonical(faces, conn.corner_texcoords)
-    sign = orientation(q, faces)
+    collapsed = _collapsed(faces)
+    if collapsed.all():
+        raise ValueError("every face repeats a vertex: there is no triangle")
+    walked = faces[~collapsed]
+    sign = orientation(q, walked)
     uv_stream = deflate(pack_indices(zigzag(np.diff(q, axis=0, prepend=0)).astype(np.int64).T, "plain"))
-    streams = [uv_stream, face_walk.encode(faces, q, sign)]
+    streams = [uv_stream, face_walk.encode(walked, q, sign)]
     K, vt_method, flags = 0, 0, 0
     if conn.texcoords is not None:
         tc = np.asarray(conn.texcoords, "<f4")
@@ -288,6 +298,9 @@ def pack(conn: Connectivity) -> bytes:
             raise ValueError("turned must say of each face whether it is turned")
         streams.append(deflate(np.packbits(turned[order], bitorder="little").tobytes()))
         flags |= 8
+    if collapsed.any():  # their count, then their corners as they are
+        streams.append(COUNT.pack(int(collapsed.sum())) + deflate(pack_indices(faces[collapsed].T, "plain")))
+        flags |= 16
     if conn.charts is not None:
         streams.append(np.asarray(conn.charts, "<u2").tobytes())  # (row, column, side) per tile, as they are
         flags |= 2
@@ -303,9 +316,11 @@ def _split(data: bytes) -> tuple[tuple, list[bytes]]:
     F, K, bits, orient, vt_method, flags, parts = fixed
     if not 1 <= F <= MAX_FACES or K > MAX_TEXCOORDS:
         raise FormatError(f"connectivity block: {F} faces or {K} texture coordinates out of range")
-    if not 8 <= bits <= 24 or orient > 1 or vt_method >= len(METHODS) or flags & ~15:
+    if not 8 <= bits <= 24 or orient > 1 or vt_method >= len(METHODS) or flags & ~31:
         raise FormatError("connectivity block: uv bits, a method or the flags are invalid")
-    extra = (flags & 4) // 4 + (flags & 8) // 8 + (flags & 2) // 2  # twins, turned faces, charts
+    extra = (
+        (flags & 4) // 4 + (flags & 8) // 8 + (flags & 16) // 16 + (flags & 2) // 2
+    )  # twins, turned, collapsed, charts
     if parts != 2 + (2 if flags & 1 else 0) + extra or (K > 0) != bool(flags & 1):
         raise FormatError(f"connectivity block: {parts} streams do not match its flags")
     pos = FIXED.size + parts * PART.size
@@ -353,6 +368,21 @@ def places(stream: bytes, vertices: int, bits: int) -> np.ndarray:
     return q
 
 
+def _collapsed_faces(stream: bytes, F: int, vertices: int) -> np.ndarray:
+    """The collapsed faces' stream: ``(D, 3) int64``, each naming a vertex twice, canonical."""
+    if len(stream) < COUNT.size:
+        raise FormatError("connectivity block: collapsed faces: no count")
+    D = COUNT.unpack_from(stream)[0]
+    if not 1 <= D < F:
+        raise FormatError(f"connectivity block: collapsed faces: {D} of {F} faces")
+    f = unpack_indices(inflate(stream[COUNT.size :], 12 * D, "collapsed faces"), 3 * D, "plain", vertices, "vertex")
+    f = f.reshape(3, D).T.copy()
+    canon = canonical(f)[0]
+    if not _collapsed(f).all() or not np.array_equal(f, canon):
+        raise FormatError("connectivity block: collapsed faces: a face names three vertices, or they are out of order")
+    return f
+
+
 def unpack(data: bytes, vertices: int, size: int) -> Connectivity:
     """The connectivity of a mesh of ``vertices`` on a ``size`` x ``size`` grid from its
     block; ``FormatError`` naming the part that is wrong."""
@@ -363,7 +393,12 @@ def unpack(data: bytes, vertices: int, size: int) -> Connectivity:
                           f"(3 .. {MAX_VERTICES}, at most three per face)")  # fmt: skip
     q = places(streams[0], vertices, bits)
     scale = (1 << bits) - 1
-    faces = face_walk.decode(streams[1], q, F, 1 if orient else -1)
+    collapsed = _collapsed_faces(streams[-2 if flags & 2 else -1], F, vertices) if flags & 16 else None
+    D = 0 if collapsed is None else len(collapsed)
+    faces = face_walk.decode(streams[1], q, F - D, 1 if orient else -1)
+    if collapsed is not None:  # back among the others, in canonical order
+        faces = np.concatenate([faces, collapsed])
+        faces = faces[np.lexsort((faces[:, 2], faces[:, 1], faces[:, 0]))]
     conn = Connectivity(faces, q / scale, bits)
     if flags & 1:
         ct = unpack_indices(inflate(streams[2], 12 * F, "vt indices"), 3 * F, METHODS[vt_method], K, "vt index")
