@@ -318,9 +318,7 @@ def _split(data: bytes) -> tuple[tuple, list[bytes]]:
         raise FormatError(f"connectivity block: {F} faces or {K} texture coordinates out of range")
     if not 8 <= bits <= 24 or orient > 1 or vt_method >= len(METHODS) or flags & ~31:
         raise FormatError("connectivity block: uv bits, a method or the flags are invalid")
-    extra = (
-        (flags & 4) // 4 + (flags & 8) // 8 + (flags & 16) // 16 + (flags & 2) // 2
-    )  # twins, turned, collapsed, charts
+    extra = sum(bool(flags & bit) for bit in (2, 4, 8, 16))  # charts, twins, turned faces, collapsed faces
     if parts != 2 + (2 if flags & 1 else 0) + extra or (K > 0) != bool(flags & 1):
         raise FormatError(f"connectivity block: {parts} streams do not match its flags")
     pos = FIXED.size + parts * PART.size
