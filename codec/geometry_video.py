@@ -37,6 +37,7 @@ from geovideo.codec.mesh import (
     Sequence,
     Shifted,
     chunks,
+    collapsed,
     columns,
     face_areas,
     loose_places,
@@ -118,7 +119,7 @@ def _convert(seq: Sequence, size: int, cut_rounds: int, stretch_frames: int, pro
     say = progress or (lambda msg: None)
     times = {}
     t0 = time.perf_counter()
-    given, (seq, collapsed) = seq, _set_aside(seq, say)
+    given, (seq, twice) = seq, _set_aside(seq, say)
     seq, turned = _oriented(seq, say)
     whole, V = seq, seq.vertices.shape[1]
     seq, parted = _parted(seq, say)
@@ -181,11 +182,11 @@ def _convert(seq: Sequence, size: int, cut_rounds: int, stretch_frames: int, pro
         uv = uv[index[rep]]
         rep = rep[:V]  # a source vertex's twin is a source vertex (never one of its fans, which come after)
     faces, corners = source.faces, source.corner_texcoords
-    if collapsed is not None:  # the stream keeps every face, in the source's order
-        faces = _put_back(given.faces, faces, collapsed)
-        turned = _put_back(np.zeros(len(collapsed), bool), turned, collapsed)
+    if twice is not None:  # the stream keeps every face, in the source's order
+        faces = _put_back(given.faces, faces, twice)
+        turned = _put_back(np.zeros(len(twice), bool), turned, twice)
         if corners is not None and given.corner_texcoords is not None:
-            corners = _put_back(given.corner_texcoords, corners, collapsed)
+            corners = _put_back(given.corner_texcoords, corners, twice)
     conn = connectivity.Connectivity(faces, uv[:V], bits, source.texcoords, corners, tiles, rep,
                                      None if turned is None or not turned.any() else turned)  # fmt: skip
     held = not isinstance(source.vertices, Frames)  # a point cache's are float32 already, read on demand
@@ -217,7 +218,7 @@ def _set_aside(seq: Sequence, say) -> tuple[Sequence, np.ndarray | None]:
     f, V = np.asarray(seq.faces), seq.vertices.shape[1]
     if f.ndim != 2 or f.shape[1:] != (3,) or not len(f) or f.min() < 0 or f.max() >= V:
         return seq, None
-    twice = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])
+    twice = collapsed(f)
     if not twice.any() or twice.all():
         return seq, None
     n = int(twice.sum())
@@ -242,7 +243,7 @@ def _plain_triangles(seq: Sequence) -> bool:
     f, V = np.asarray(seq.faces), seq.vertices.shape[1]
     if f.ndim != 2 or f.shape[1:] != (3,) or not len(f) or f.min() < 0 or f.max() >= V:
         return False
-    return not np.any((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2]))
+    return not collapsed(f).any()
 
 
 def _parted(seq: Sequence, say) -> tuple[Sequence, np.ndarray | None]:

@@ -256,9 +256,9 @@ def cmd_info(args) -> int:
             vt += f", {int(np.sum(c.twins != np.arange(c.vertices)))} vertices twinned along texture seams"
         if c.turned is not None:
             vt += f", {int(c.turned.sum())} faces the source winds the other way (decoded as it winds them)"
-        twice = (c.faces[:, 0] == c.faces[:, 1]) | (c.faces[:, 1] == c.faces[:, 2]) | (c.faces[:, 0] == c.faces[:, 2])
-        if twice.any():
-            vt += f", {int(twice.sum())} naming a vertex twice"
+        twice = int(mesh.collapsed(c.faces).sum())
+        if twice:
+            vt += f", {twice} naming a vertex twice"
         print(f"  connectivity {len(h.connectivity)} bytes: {len(c.faces)} faces, uv on {c.uv_bits} bits{vt}; "
               f"{refinement}")  # fmt: skip
     if h.side:

@@ -24,7 +24,7 @@ from importlib import resources
 
 import numpy as np
 
-from geovideo.codec.mesh import half_edges, split_quads
+from geovideo.codec.mesh import collapsed, half_edges, split_quads
 from geovideo.codec.remesh import charts
 
 MODES = {"shaded": 0, "normals": 1, "wireframe": 2}
@@ -98,7 +98,7 @@ def front_winding(positions: np.ndarray, faces: np.ndarray, twins: np.ndarray | 
     face the same way (the sign of each part's volume); else None (back faces may show:
     draw both)."""
     f = np.asarray(faces if twins is None else twins[faces], np.int64)
-    f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]  # a face naming a vertex twice is none
+    f = f[~collapsed(f)]  # a face naming a vertex twice is no triangle
     he, V = half_edges(f), np.int64(len(positions))
     directed, reverse = np.sort(he[:, 0] * V + he[:, 1]), np.sort(he[:, 1] * V + he[:, 0])
     if not len(f) or np.any(directed[1:] == directed[:-1]) or not np.array_equal(directed, reverse):

@@ -870,7 +870,7 @@ def test_faces_that_name_a_vertex_twice_are_kept_out_of_the_video_and_decoded_as
     want, want_corners = connectivity.canonical(faces, faces)
     got, got_corners = connectivity.canonical(*back.as_given())  # as the source winds them
     assert np.array_equal(got, want) and np.array_equal(got_corners, want_corners)
-    assert back.turned is not None and not back.turned[connectivity._collapsed(back.faces)].any()
+    assert back.turned is not None and not back.turned[mesh.collapsed(back.faces)].any()
     data = encoder.encode_clip(gv.frames, vertices=V, transform=NumpyTransform(),
                                source=encoder.Source(gv.connectivity, gv.positions, 14))  # fmt: skip
     path = tmp_path / "twice.gvs"

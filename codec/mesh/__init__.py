@@ -19,6 +19,7 @@ from geovideo.codec.mesh.sequence import (
     Sequence,
     Topology,
     coincident,
+    collapsed,
     degenerate_faces,
     face_areas,
     half_edges,
@@ -33,8 +34,8 @@ from geovideo.codec.mesh.sequence import (
 )
 
 __all__ = [
-    "FileFrames", "Frames", "Sequence", "Shifted", "Topology", "chunks", "coincident", "columns", "degenerate_faces",
-    "face_areas", "half_edges", "load", "loose_places", "mesh_files", "normal_curvature", "open_pc2", "orient",
-    "read_obj", "read_pc2", "read_ply", "read_textured_obj", "split_fans", "split_quads", "topology", "twins",
-    "validate", "write_obj", "write_pc2", "write_ply",
+    "FileFrames", "Frames", "Sequence", "Shifted", "Topology", "chunks", "coincident", "collapsed", "columns",
+    "degenerate_faces", "face_areas", "half_edges", "load", "loose_places", "mesh_files", "normal_curvature",
+    "open_pc2", "orient", "read_obj", "read_pc2", "read_ply", "read_textured_obj", "split_fans", "split_quads",
+    "topology", "twins", "validate", "write_obj", "write_pc2", "write_ply",
 ]  # fmt: skip

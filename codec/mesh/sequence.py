@@ -70,6 +70,12 @@ class Topology:
         return vertices - len(self.edges) + len(self.face_edges)
 
 
+def collapsed(faces: np.ndarray) -> np.ndarray:
+    """``(F,) bool``: the faces that name a vertex twice (an exporter's ``f 1 1 2``: no triangle)."""
+    faces = np.asarray(faces)
+    return (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
+
+
 def half_edges(faces: np.ndarray) -> np.ndarray:
     """``(3F, 2)`` directed edges; row ``3f + k`` runs opposite corner ``k`` of face ``f``."""
     return np.stack([faces[:, [1, 2, 0]], faces[:, [2, 0, 1]]], axis=-1).reshape(-1, 2)
@@ -247,11 +253,7 @@ def validate(seq: Sequence, warn=None) -> Topology:
             raise MeshError(
                 f"{seq.frame_name(a + t)}: vertex {v + 1} lies beyond +-{MAX_COORDINATE:g} (rescale the clip)"
             )
-    rep = (
-        (seq.faces[:, 0] == seq.faces[:, 1])
-        | (seq.faces[:, 1] == seq.faces[:, 2])
-        | (seq.faces[:, 0] == seq.faces[:, 2])
-    )
+    rep = collapsed(seq.faces)
     if rep.any():
         raise MeshError(f"face {np.argmax(rep) + 1} is degenerate: it repeats a vertex")
     if V > 3 * F:
@@ -313,7 +315,7 @@ def twins(vertices: np.ndarray | Frames, faces: np.ndarray, parted: np.ndarray |
         return None
     V = len(rep)
     welded = rep[faces]
-    if np.any((welded[:, 0] == welded[:, 1]) | (welded[:, 1] == welded[:, 2]) | (welded[:, 0] == welded[:, 2])):
+    if np.any(collapsed(welded)):
         return None
     try:
         topology(welded, V)

@@ -26,6 +26,7 @@ import numpy as np
 
 from geovideo.codec.errors import FormatError
 from geovideo.codec.mesh.formats import MAX_FACES, MAX_VERTICES
+from geovideo.codec.mesh.sequence import collapsed
 from geovideo.codec.remesh import charts
 from geovideo.codec.source import _vertices, face_walk
 from geovideo.codec.source.packing import (
@@ -248,11 +249,6 @@ def _canonical(faces: np.ndarray, corners: np.ndarray | None) -> tuple[np.ndarra
     return f[order], c, order
 
 
-def _collapsed(faces: np.ndarray) -> np.ndarray:
-    """``(F,) bool``: the faces that name a vertex twice (no triangle: the face walk leaves them out)."""
-    return (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
-
-
 def orientation(q: np.ndarray, faces: np.ndarray) -> int:
     """+1 or -1: the sign most faces have in the square (the parametrization may mirror)."""
     a, b, c = q[faces[:, 0]], q[faces[:, 1]], q[faces[:, 2]]
@@ -272,10 +268,10 @@ def pack(conn: Connectivity) -> bytes:
     scale = (1 << conn.uv_bits) - 1
     q = np.rint(np.clip(conn.uv, 0, 1) * scale).astype(np.int64)  # (V, 2)
     faces, ct, order = _canonical(faces, conn.corner_texcoords)
-    collapsed = _collapsed(faces)
-    if collapsed.all():
+    twice = collapsed(faces)  # left out of the walk, in a stream of their own
+    if twice.all():
         raise ValueError("every face repeats a vertex: there is no triangle")
-    walked = faces[~collapsed]
+    walked = faces[~twice]
     sign = orientation(q, walked)
     uv_stream = deflate(pack_indices(zigzag(np.diff(q, axis=0, prepend=0)).astype(np.int64).T, "plain"))
     streams = [uv_stream, face_walk.encode(walked, q, sign)]
@@ -298,8 +294,8 @@ def pack(conn: Connectivity) -> bytes:
             raise ValueError("turned must say of each face whether it is turned")
         streams.append(deflate(np.packbits(turned[order], bitorder="little").tobytes()))
         flags |= 8
-    if collapsed.any():  # their count, then their corners as they are
-        streams.append(COUNT.pack(int(collapsed.sum())) + deflate(pack_indices(faces[collapsed].T, "plain")))
+    if twice.any():  # their count, then their corners as they are
+        streams.append(COUNT.pack(int(twice.sum())) + deflate(pack_indices(faces[twice].T, "plain")))
         flags |= 16
     if conn.charts is not None:
         streams.append(np.asarray(conn.charts, "<u2").tobytes())  # (row, column, side) per tile, as they are
@@ -376,7 +372,7 @@ def _collapsed_faces(stream: bytes, F: int, vertices: int) -> np.ndarray:
     f = unpack_indices(inflate(stream[COUNT.size :], 12 * D, "collapsed faces"), 3 * D, "plain", vertices, "vertex")
     f = f.reshape(3, D).T.copy()
     canon = canonical(f)[0]
-    if not _collapsed(f).all() or not np.array_equal(f, canon):
+    if not collapsed(f).all() or not np.array_equal(f, canon):
         raise FormatError("connectivity block: collapsed faces: a face names three vertices, or they are out of order")
     return f
 
@@ -391,11 +387,11 @@ def unpack(data: bytes, vertices: int, size: int) -> Connectivity:
                           f"(3 .. {MAX_VERTICES}, at most three per face)")  # fmt: skip
     q = places(streams[0], vertices, bits)
     scale = (1 << bits) - 1
-    collapsed = _collapsed_faces(streams[-2 if flags & 2 else -1], F, vertices) if flags & 16 else None
-    D = 0 if collapsed is None else len(collapsed)
+    twice = _collapsed_faces(streams[-2 if flags & 2 else -1], F, vertices) if flags & 16 else None
+    D = 0 if twice is None else len(twice)
     faces = face_walk.decode(streams[1], q, F - D, 1 if orient else -1)
-    if collapsed is not None:  # back among the others, in canonical order
-        faces = np.concatenate([faces, collapsed])
+    if twice is not None:  # back among the others, in canonical order
+        faces = np.concatenate([faces, twice])
         faces = faces[np.lexsort((faces[:, 2], faces[:, 1], faces[:, 0]))]
     conn = Connectivity(faces, q / scale, bits)
     if flags & 1:

@@ -67,7 +67,7 @@ def sequence(name: str, frames: int) -> mesh.Sequence | None:
 def _manifold(faces: np.ndarray, V: int, parts: bool = False):
     """The topology of ``faces`` with its non-manifold vertices parted per fan, as convert
     parts them (and with ``parts``, how many connected parts that leaves)."""
-    faces = faces[(faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])]
+    faces = faces[~mesh.collapsed(faces)]
     parted, extra = mesh.split_fans(faces, V)  # (a face naming a vertex twice has no surface)
     n = V + (0 if extra is None else len(extra))
     topo = mesh.topology(parted, n)
