@@ -140,6 +140,11 @@ class ClipHeader:
         return math.dist(self.bbox_min, self.bbox_max)
 
     @property
+    def reach(self) -> float:
+        """How far from 0 the clip's coordinates go, the origin added (one axis at a time)."""
+        return max(abs(o) + max(abs(a), abs(b)) for o, a, b in zip(self.origin, self.bbox_min, self.bbox_max))
+
+    @property
     def counted_vertices(self) -> int:
         """The vertices bpv counts: the source mesh's, or the grid's where the file does not know it."""
         return self.vertices or self.height * self.width

@@ -36,10 +36,8 @@ class Decoded:
     origin: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the file's: what ``positions`` are measured from
 
     def absolute(self, t: int | slice = slice(None)) -> np.ndarray:
-        """``positions[t]`` in the source's own coordinates: float64 with the origin added,
-        where the file has one; else ``positions[t]`` itself."""
-        p = self.positions[t]
-        return p.astype(np.float64) + self.origin if any(self.origin) else p
+        """``positions[t]`` in the source's own coordinates (``from_origin``)."""
+        return from_origin(self.positions[t], self.origin)
 
     @property
     def source(self) -> bool:
@@ -62,6 +60,12 @@ def cuts(f: GvsFile, bpv: float | None = None, fraction: float = 1.0) -> list[in
     else:
         want = [int(g.length * fraction) for g in f.gofs]
     return [min(c, held) for c, held in zip(want, f.held)]
+
+
+def from_origin(coordinates: np.ndarray, origin) -> np.ndarray:
+    """``coordinates`` of a file measured from its ``origin`` (``ClipHeader.origin``) in the
+    source's own: float64 with the origin added, where there is one; else as they are."""
+    return np.asarray(coordinates, np.float64) + origin if any(origin) else coordinates
 
 
 def gof(
@@ -169,10 +173,9 @@ def obj_digits(header) -> int:
     """Significant digits for an OBJ of the file's frames: 7, or as many as keep rounding
     within a tenth of what the full stream leaves (the refinement's tolerance, else the
     coefficient step), at the clip's farthest coordinate, origin included (at most 17)."""
-    reach = max(abs(o) + max(abs(a), abs(b)) for o, a, b in zip(header.origin, header.bbox_min, header.bbox_max))
     if header.refine_step:
         gain = max(refine.basis_gain(synthesis(header, n)) for n in header.basis_lengths)
         finest = refine.tolerance(header.refine_step, gain)
     else:
         finest = header.step
-    return max(7, min(17, math.ceil(math.log10(max(reach, 1e-300) / (finest / 10))) + 1))
+    return max(7, min(17, math.ceil(math.log10(max(header.reach, 1e-300) / (finest / 10))) + 1))

@@ -215,9 +215,9 @@ def _set_aside(seq: Sequence, say) -> tuple[Sequence, np.ndarray | None]:
     bool``, None where there are none); ``say`` warns of them. They have no surface: the
     video is made without them, and the stream keeps them as they are. A mesh of nothing
     else is left to ``validate`` to refuse."""
-    f, V = np.asarray(seq.faces), seq.vertices.shape[1]
-    if f.ndim != 2 or f.shape[1:] != (3,) or not len(f) or f.min() < 0 or f.max() >= V:
+    if not _indexed(seq):
         return seq, None
+    f = np.asarray(seq.faces)
     twice = collapsed(f)
     if not twice.any() or twice.all():
         return seq, None
@@ -237,13 +237,16 @@ def _put_back(given: np.ndarray, kept: np.ndarray | None, twice: np.ndarray) -> 
     return out
 
 
-def _plain_triangles(seq: Sequence) -> bool:
-    """Whether ``seq``'s faces are triangles of three distinct vertices of its own (else
-    ``validate`` names what is wrong with them)."""
+def _indexed(seq: Sequence) -> bool:
+    """Whether ``seq``'s faces are rows of three indices into its vertices (else ``validate``
+    names what is wrong with them)."""
     f, V = np.asarray(seq.faces), seq.vertices.shape[1]
-    if f.ndim != 2 or f.shape[1:] != (3,) or not len(f) or f.min() < 0 or f.max() >= V:
-        return False
-    return not collapsed(f).any()
+    return f.ndim == 2 and f.shape[1:] == (3,) and len(f) > 0 and f.min() >= 0 and f.max() < V
+
+
+def _plain_triangles(seq: Sequence) -> bool:
+    """Whether ``seq``'s faces are triangles of three distinct vertices of its own."""
+    return _indexed(seq) and not collapsed(seq.faces).any()
 
 
 def _parted(seq: Sequence, say) -> tuple[Sequence, np.ndarray | None]:

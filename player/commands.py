@@ -311,9 +311,8 @@ def cmd_decode(args) -> int:
         raise SystemExit(f"geovideo: error: --format {fmt}: {e}") from None
     _below_index(f, args.bpv)
     if fmt == "pc2" and any(h.origin):
-        reach = max(abs(o) + max(abs(a), abs(b)) for o, a, b in zip(h.origin, h.bbox_min, h.bbox_max))
-        _say(f"note: a PC2 holds float32, which rounds coordinates {reach:.3g} from 0 in steps of "
-             f"{float(np.spacing(np.float32(reach))):.2g} (OBJ, PLY, USD and npz keep them)")  # fmt: skip
+        _say(f"note: a PC2 holds float32, which rounds coordinates {h.reach:.3g} from 0 in steps of "
+             f"{float(np.spacing(np.float32(h.reach))):.2g} (OBJ, PLY, USD and npz keep them)")  # fmt: skip
     t0 = time.perf_counter()
     transform = _transform(args.backend)
     d = decode.decode_file(f, decode.cuts(f, args.bpv, args.fraction), use_source,

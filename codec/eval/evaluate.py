@@ -92,7 +92,8 @@ def rate_distortion(
                 errors[r] += errs
             if floor is not None:
                 done = [
-                    pool.submit(refs[t].compare_grid, _from_origin(floor[t], h.origin), h.chart_labels) for t in mine
+                    pool.submit(refs[t].compare_grid, decode.from_origin(floor[t], h.origin), h.chart_labels)
+                    for t in mine
                 ]
                 floor_errors += [f.result() for f in done]
             if progress:
@@ -132,11 +133,6 @@ def breakpoint_rms(
             if progress:
                 progress(f"GOF {k + 1}/{len(gvs.gofs)}: {len(cuts)} breakpoints")
     return tables
-
-
-def _from_origin(image: np.ndarray, origin) -> np.ndarray:
-    """A clip file's ``image`` in the source's own coordinates (``geometry_video._centred``)."""
-    return np.asarray(image, np.float64) + origin if any(origin) else image
 
 
 def _pool(workers: int | None) -> ThreadPoolExecutor:

@@ -42,7 +42,9 @@ from geovideo.codec.source.packing import (
 
 FIXED = struct.Struct("<IIBBBBI")  # faces F, texcoords K, uv bits, orientation, vt method, flags, parts
 PART = struct.Struct("<I")  # compressed length of each stream that follows
-COUNT = struct.Struct("<I")  # the collapsed faces before their stream
+COUNT = struct.Struct("<I")  # how many collapsed faces, raw, before their lzma stream
+OPTIONAL = (("vt indices", 1), ("vt", 1), ("twins", 4), ("turned faces", 8), ("collapsed faces", 16), ("charts", 2))
+"""The streams after the uv and the faces, in their order, each with the flag that says it is there."""
 MAX_TEXCOORDS = 1 << 26
 
 
@@ -314,8 +316,7 @@ def _split(data: bytes) -> tuple[tuple, list[bytes]]:
         raise FormatError(f"connectivity block: {F} faces or {K} texture coordinates out of range")
     if not 8 <= bits <= 24 or orient > 1 or vt_method >= len(METHODS) or flags & ~31:
         raise FormatError("connectivity block: uv bits, a method or the flags are invalid")
-    extra = sum(bool(flags & bit) for bit in (2, 4, 8, 16))  # charts, twins, turned faces, collapsed faces
-    if parts != 2 + (2 if flags & 1 else 0) + extra or (K > 0) != bool(flags & 1):
+    if parts != 2 + sum(bool(flags & bit) for _, bit in OPTIONAL) or (K > 0) != bool(flags & 1):
         raise FormatError(f"connectivity block: {parts} streams do not match its flags")
     pos = FIXED.size + parts * PART.size
     if len(data) < pos:
@@ -328,6 +329,12 @@ def _split(data: bytes) -> tuple[tuple, list[bytes]]:
         streams.append(data[pos : pos + n])
         pos += n
     return fixed, streams
+
+
+def streams_of(data: bytes) -> tuple[tuple, list[bytes], dict[str, bytes]]:
+    """A block's fixed fields, its streams, and its optional ones by name (``OPTIONAL``)."""
+    fixed, streams = _split(data)
+    return fixed, streams, dict(zip([name for name, bit in OPTIONAL if fixed[5] & bit], streams[2:]))
 
 
 def charted(head: bytes) -> bool:
@@ -380,43 +387,40 @@ def _collapsed_faces(stream: bytes, F: int, vertices: int) -> np.ndarray:
 def unpack(data: bytes, vertices: int, size: int) -> Connectivity:
     """The connectivity of a mesh of ``vertices`` on a ``size`` x ``size`` grid from its
     block; ``FormatError`` naming the part that is wrong."""
-    (F, K, bits, orient, vt_method, flags, parts), streams = _split(data)
+    (F, K, bits, orient, vt_method, flags, parts), streams, part = streams_of(data)
     # before anything is inflated to sizes these give: at most three vertices per face
     if not 3 <= vertices <= min(MAX_VERTICES, 3 * F):
         raise FormatError(f"connectivity block: {vertices} source vertices for {F} faces "
                           f"(3 .. {MAX_VERTICES}, at most three per face)")  # fmt: skip
     q = places(streams[0], vertices, bits)
     scale = (1 << bits) - 1
-    twice = _collapsed_faces(streams[-2 if flags & 2 else -1], F, vertices) if flags & 16 else None
-    D = 0 if twice is None else len(twice)
-    faces = face_walk.decode(streams[1], q, F - D, 1 if orient else -1)
+    twice = _collapsed_faces(part["collapsed faces"], F, vertices) if "collapsed faces" in part else None
+    faces = face_walk.decode(streams[1], q, F - (0 if twice is None else len(twice)), 1 if orient else -1)
     if twice is not None:  # back among the others, in canonical order
-        faces = np.concatenate([faces, twice])
-        faces = faces[np.lexsort((faces[:, 2], faces[:, 1], faces[:, 0]))]
+        faces = canonical(np.concatenate([faces, twice]))[0]
     conn = Connectivity(faces, q / scale, bits)
     if flags & 1:
-        ct = unpack_indices(inflate(streams[2], 12 * F, "vt indices"), 3 * F, METHODS[vt_method], K, "vt index")
-        tc = np.frombuffer(inflate(streams[3], 8 * K, "vt"), np.uint8).reshape(4, 2 * K).T.copy()
+        ct = unpack_indices(inflate(part["vt indices"], 12 * F, "vt indices"), 3 * F, METHODS[vt_method], K,
+                            "vt index")  # fmt: skip
+        tc = np.frombuffer(inflate(part["vt"], 8 * K, "vt"), np.uint8).reshape(4, 2 * K).T.copy()
         tc = tc.view("<f4").reshape(K, 2)
         if not np.all(np.isfinite(tc)):
             raise FormatError("connectivity block: a texture coordinate is not finite")
         conn.texcoords, conn.corner_texcoords = tc.astype(np.float32), ct.reshape(F, 3)
-    at = 4 if flags & 1 else 2  # the next stream
-    if flags & 4:
-        d = unpack_indices(inflate(streams[at], 4 * vertices, "twins"), vertices, "plain", vertices, "twin")
-        at += 1
+    if "twins" in part:
+        d = unpack_indices(inflate(part["twins"], 4 * vertices, "twins"), vertices, "plain", vertices, "twin")
         twins = np.arange(vertices) - d
         if twins.min() < 0 or np.any(twins[twins] != twins):
             raise FormatError("connectivity block: a twin lies before vertex 0 or is itself a twin")
         conn.twins = twins
         conn.uv = conn.uv[twins]  # a twin samples where its representative does
-    if flags & 8:
-        bits8 = np.frombuffer(inflate(streams[at], (F + 7) // 8, "turned faces"), np.uint8)
+    if "turned faces" in part:
+        bits8 = np.frombuffer(inflate(part["turned faces"], (F + 7) // 8, "turned faces"), np.uint8)
         turned = np.unpackbits(bits8, bitorder="little").astype(bool)
         if turned[F:].any() or not turned[:F].any():
             raise FormatError("connectivity block: turned faces: bits past the last face, or none set")
         conn.turned = turned[:F]
-    if flags & 2:
-        conn.charts = _tiles(streams[-1], size)
+    if "charts" in part:
+        conn.charts = _tiles(part["charts"], size)
         conn.uv = charts.snap(conn.uv, conn.charts, size)
     return conn

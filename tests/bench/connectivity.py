@@ -23,8 +23,6 @@ import numpy as np
 from geovideo.codec import GvsFile
 from geovideo.codec.source import connectivity, face_walk
 
-STREAMS = ("uv", "faces", "vt indices", "vt", "twins", "charts")
-
 
 def measure(path: Path, repeat: int) -> dict | None:
     """One clip's row (printed as it goes), or None where the file has no connectivity block."""
@@ -33,16 +31,16 @@ def measure(path: Path, repeat: int) -> dict | None:
     if not block:
         print(f"{path}: no connectivity block")
         return None
-    fixed, streams = connectivity._split(block)
-    F, flags = fixed[0], fixed[5]
-    names = [n for n in STREAMS if (n not in ("vt indices", "vt") or flags & 1) and (n != "twins" or flags & 4)]
-    names = [n for n in names if n != "charts" or flags & 2]
+    fixed, streams, part = connectivity.streams_of(block)
+    F = fixed[0]
+    names = ["uv", "faces", *part]
     print(f"{path.name}: {h.vertices} vertices, {F} faces, block {len(block)} bytes "
           f"({8 * len(block) / F:.2f} bits per face)")  # fmt: skip
     for name, s in zip(names, streams):
-        print(f"  {name:13s} {len(s):8d} bytes  {8 * len(s) / F:5.2f} bits per face")
+        print(f"  {name:15s} {len(s):8d} bytes  {8 * len(s) / F:5.2f} bits per face")
     q = connectivity.places(streams[0], h.vertices, fixed[2])
-    faces_args = (streams[1], q, F, 1 if fixed[3] else -1)
+    twice = connectivity.COUNT.unpack_from(part["collapsed faces"])[0] if "collapsed faces" in part else 0
+    faces_args = (streams[1], q, F - twice, 1 if fixed[3] else -1)  # the walk leaves the collapsed faces out
     faces = face_walk.decode(*faces_args)
     faces_s = common.median_s(lambda: face_walk.decode(*faces_args), repeat)
     t0 = time.perf_counter()
