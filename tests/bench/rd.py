@@ -34,7 +34,12 @@ intra at frame 0):
   stream, every byte counted (connectivity included);
 - famc: the MPEG-4 FAMC reference's points as measured in ../shared/DESIGN.md ("anchors":
   openFAMC, 20-cluster affine partition, 48 frames, frame 0 as Draco 14-bit counted, surface
-  RMS of frames 0/23/47): fixed numbers, for the BD-rate only (no encode here).
+  RMS of frames 0/23/47): fixed numbers, for the BD-rate only (no encode here). All 48 frames
+  are one FAMC segment, one key frame for the clip: the random access of ours with ``--gof 48``;
+- famc-k16: the same FAMC with a key frame every 16 frames (our default GOFs' random access):
+  ../shared/famc's scripts run on frames 1-16, 17-32 and 33-48 as three clips, each with its
+  first frame as Draco 14-bit, bytes summed, the RMS averaged over frames 0/8/15 of each (a
+  key frame one in three, as 0/23/47 are); measured here (FAMC_K16).
 
 Beside the BD-rates, for each ``source`` method: the BD-rate against Draco over Draco's whole
 range (our curve covers it), the fraction of Draco q12's bits at which we reach its RMS, and
@@ -52,6 +57,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -72,6 +78,11 @@ FAMC = {  # ../shared/DESIGN.md, "Anchors": (bpv, RMS) of openFAMC on the first 
     "horse-gallop": [(0.64, 2.22e-3), (0.87, 1.40e-3), (1.61, 7.02e-4), (3.46, 1.93e-4), (6.59, 5.1e-5)],
     "samba": [(0.72, 3.17e-3), (1.24, 1.19e-3), (2.46, 3.50e-4), (5.10, 9.58e-5), (9.25, 2.88e-5)],
     "elephant-gallop": [(0.37, 1.91e-3), (0.50, 1.40e-3), (0.96, 6.62e-4), (2.18, 2.30e-4), (4.40, 6.40e-5)],
+}
+FAMC_K16 = {  # the same settings, a key frame every 16 frames (famc-k16 above), qCoord 1, 3, 5, 7, 9
+    "horse-gallop": [(1.685, 3.039e-3), (2.326, 1.255e-3), (3.742, 3.884e-4), (6.307, 1.066e-4), (10.181, 3.208e-5)],
+    "samba": [(1.951, 2.434e-3), (2.815, 7.857e-4), (4.475, 2.299e-4), (7.509, 6.669e-5), (12.115, 2.160e-5)],
+    "elephant-gallop": [(1.087, 3.101e-3), (1.458, 1.416e-3), (2.337, 4.655e-4), (4.176, 1.452e-4), (7.086, 4.231e-5)],
 }
 
 
@@ -183,7 +194,7 @@ def plot(name: str, rows: list[dict], floors: dict[int, float], path: Path) -> N
     plt.close(fig)
 
 
-def main() -> int:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--clips", default="horse-gallop,elephant-gallop,samba")
     ap.add_argument("--max-frames", type=int, default=48, help="frames of each sequence used (default 48)")
@@ -193,7 +204,8 @@ def main() -> int:
     ap.add_argument(
         "--methods", default="ours,draco,x265,jpeg2000,zstd",
         help="comma-separated; source and source-N: the default encode decoded to the source mesh (at the "
-        "encoder's --size auto, or N^2); famc: the FAMC anchors of DESIGN.md; "
+        "encoder's --size auto, or N^2); famc: the FAMC anchors of DESIGN.md (one key frame); famc-k16: "
+        "FAMC with a key frame every 16 frames, measured here; "
         "ours-N and x265-N add ours and x265 on an N x N geometry video (default: 512^2), "
         "ours-haar and ours-N-haar ours with the paper's Haar along time (ours-cdf97: CDF 9/7); "
         "x265-kK and x265-N-kK x265 with a closed GOP of K frames (our K-frame GOFs' random access)",
@@ -204,7 +216,18 @@ def main() -> int:
     ap.add_argument("--spatial-levels", type=int, default=None, help="ours in space (default: the encoder's)")
     ap.add_argument("--cache", default="/tmp/geovideo-bench")
     ap.add_argument("--out", default="rd-out")
-    args = ap.parse_args()
+    return ap
+
+
+def record_name(argv: list[str]) -> str:
+    """The record's name: ``rd`` at the default 16-frame GOFs, ``rd-gofN`` for another
+    length, which leaves the default's record as it is (both are in docs/benchmarks.md)."""
+    gof = parser().parse_args(argv).gof
+    return "rd" if gof == 16 else f"rd-gof{gof}"
+
+
+def main() -> int:
+    args = parser().parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     methods = args.methods.split(",")
@@ -222,7 +245,7 @@ def main() -> int:
         if seq.frames > args.max_frames:
             seq = mesh.Sequence(seq.vertices[: args.max_frames], seq.faces)
         print(f"{name}: {seq.frames} frames of {seq.vertices.shape[1]} vertices", flush=True)
-        grid_methods = [m for m in methods if not m.startswith("source") and m != "famc"]
+        grid_methods = [m for m in methods if not m.startswith(("source", "famc"))]
         auto = geometry_video.auto_size(seq.vertices.shape[1])
         gv = geometry_video_of(name, seq, Path(args.cache), 512 if grid_methods else auto)
         sc = Scorer(seq, geometry_video.cut_frames(seq.frames, args.eval_frames), args.samples)
@@ -236,10 +259,11 @@ def main() -> int:
                 g, path, seconds = encoded(name, seq, Path(args.cache), transform, size, gof, source=True)
                 rows += ours_source(seq, path, seconds, sc, transform, m)
                 floors.setdefault(size, sc.grid(g.frames, g.origin)[0])
-            elif m == "famc":
+            elif m in ("famc", "famc-k16"):
                 diag = float(np.mean([np.linalg.norm(np.ptp(seq.vertices[t], axis=0)) for t in sc.which]))
-                rows += [point("famc", 0, b * seq.vertices.shape[1] * seq.frames / 8, seq.vertices.shape[1], seq.frames,
-                               (e, diag), float("nan"), float("nan")) for b, e in FAMC.get(name, [])]  # fmt: skip
+                anchors = (FAMC if m == "famc" else FAMC_K16).get(name, [])
+                rows += [point(m, 0, b * seq.vertices.shape[1] * seq.frames / 8, seq.vertices.shape[1], seq.frames,
+                               (e, diag), float("nan"), float("nan")) for b, e in anchors]  # fmt: skip
             elif m == "ours" or m.startswith("ours-"):  # ours-256: on a 256^2 geometry video; ours-haar: Haar in time
                 parts = m.split("-")[1:]
                 size = next((int(p) for p in parts if p.isdigit()), 512)
@@ -310,4 +334,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(common.run(main, "rd"))
+    raise SystemExit(common.run(main, record_name(sys.argv[1:])))
