@@ -7,7 +7,8 @@ a parsed file's GOFs must decode to finite frames of the promised shape (and, wi
 block, to finite positions of the source mesh). Clips too large to
 decode quickly are only parsed, so the fuzzer explores logic rather than allocation. Half
 the inputs get their CRC recomputed, so that mutations reach the checks behind it; the
-corpus (tests/fuzz/corpus-gvs, ignored by git) is seeded with a real stream.
+corpus (tests/fuzz/corpus-gvs, ignored by git) is seeded with small real streams
+that reach every optional block (``seeds``).
 """
 
 import os
@@ -67,18 +68,32 @@ def one_input(data: bytes) -> None:
             assert positions.shape == (g.frames, header.vertices, 3) and np.all(np.isfinite(positions))
 
 
+def seeds():
+    """Small clips whose source blocks hold every optional part: the plain one (a closed mesh,
+    its refinement), one far from 0 (the origin block), one with vt, a face wound against its
+    neighbours and a face naming a vertex twice, and one of several parts (the chart tiles)."""
+    v, faces = synthetic.creature(9, 1)
+    yield "source", mesh.Sequence(v, faces), 8
+    yield "origin", mesh.Sequence(v + 1e5, faces), 8
+    odd = np.concatenate([faces[:1, [0, 2, 1]], faces[1:], [[faces[1, 0], faces[1, 0], faces[1, 1]]]])
+    corners = np.arange(3 * len(odd)).reshape(-1, 3)
+    texcoords = np.random.default_rng(0).random((corners.size, 2)).astype(np.float32)
+    yield "imperfect", mesh.Sequence(v, odd, texcoords=texcoords, corner_texcoords=corners), 8
+    yield "charts", mesh.Sequence(*synthetic.multi_part_creature(9, 1)), 16
+
+
 if __name__ == "__main__":
     if not os.path.isdir(CORPUS):
         os.makedirs(CORPUS)
         seed = encode_clip(synthetic.wobbling_sphere(9, 8), gof_size=4, transform=NumpyTransform())
         with open(os.path.join(CORPUS, "seed.gvs"), "wb") as f:
             f.write(seed)
-        v, faces = synthetic.creature(9, 1)  # a small closed mesh: the source block and the refinement
-        gv = geometry_video.convert(mesh.Sequence(v, faces), 8, cut_rounds=1)
-        seed = encode_clip(gv.frames, vertices=gv.vertices, gof_size=4, transform=NumpyTransform(),
-                           source=encode.Source(gv.connectivity, gv.positions, 10))  # fmt: skip
-        with open(os.path.join(CORPUS, "seed-source.gvs"), "wb") as f:
-            f.write(seed)
+        for name, seq, size in seeds():
+            gv = geometry_video.convert(seq, size, cut_rounds=1)
+            seed = encode_clip(gv.frames, vertices=gv.vertices, gof_size=4, transform=NumpyTransform(),
+                               source=encode.Source(gv.connectivity, gv.positions, 10), origin=gv.origin)  # fmt: skip
+            with open(os.path.join(CORPUS, f"seed-{name}.gvs"), "wb") as f:
+                f.write(seed)
     args = sys.argv + ([CORPUS] if not any(os.path.isdir(a) for a in sys.argv[1:]) else [])
     atheris.Setup(args, one_input)
     atheris.Fuzz()
