@@ -35,7 +35,7 @@ def gof_plan(header: ClipHeader, frames: int) -> dwt.Plan:
     basis = header.basis(frames) if header.temporal_filter == "klt" else b""
     return dwt.Plan.for_shape(
         frames, header.height, header.width, header.spatial_levels, header.temporal_levels, header.temporal_filter,
-        basis,
+        basis, header.weights(frames),
     )  # fmt: skip
 
 

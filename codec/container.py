@@ -47,6 +47,9 @@ HEAD = struct.Struct("<I")  # per GOF: bytes of geometry video before its refine
 MAX_SOURCE = 1 << 29  # bytes of connectivity
 HAS_ORIGIN = 16  # flags bit 4: the clip's origin ends the index
 ORIGIN = struct.Struct("<3d")  # the origin (x, y, z): what every coordinate of the file is measured from
+HAS_WEIGHTS = 32  # flags bit 5: a factor per KLT component follows the KLT basis
+MAX_WEIGHTS = 2 * 2 * MAX_GOF  # bytes of component weights: at most two GOF lengths, float16
+WEIGHT_RANGE = (1 / 256, 256)  # a component weight's bounds
 
 
 @dataclass(frozen=True)
@@ -67,6 +70,7 @@ class ClipHeader:
     side: bytes = b""  # side information for post-processing (post/side.py decodes it); b"" if none
     temporal_filter: str = "haar"  # along time: "haar" (the paper's), "cdf97" or "klt" (dwt.TEMPORAL_FILTERS)
     temporal_basis: bytes = b""  # "klt": the synthesis matrices, float16, for each GOF length (basis_lengths)
+    temporal_weights: bytes = b""  # "klt": a factor per component, float16, for each GOF length; b"": all 1
     connectivity: bytes = b""  # the source mesh (connectivity.pack); b"" if the file has none
     refine_step: float = 0.0  # the refinement layer's coefficient step (refine.py); 0 if none
     heads: tuple[int, ...] = ()  # with connectivity: per GOF, the geometry video's bytes before the refinement
@@ -129,6 +133,18 @@ class ClipHeader:
                 return np.frombuffer(self.temporal_basis, "<f2", n * n, offset).astype(np.float32).tobytes()
             offset += 2 * n * n
         raise ValueError(f"no basis for {frames}-frame GOFs")
+
+    def weights(self, frames: int) -> bytes:
+        """The KLT components' factors for GOFs of ``frames`` frames, as float32 bytes (dwt.Plan's
+        ``component_weights``), or b"" where the file has none."""
+        if not self.temporal_weights:
+            return b""
+        offset = 0
+        for n in self.basis_lengths:
+            if n == frames:
+                return np.frombuffer(self.temporal_weights, "<f2", n, offset).astype(np.float32).tobytes()
+            offset += 2 * n
+        raise ValueError(f"no weights for {frames}-frame GOFs")
 
     @property
     def center(self) -> tuple[float, float, float]:
@@ -220,6 +236,19 @@ def _check_basis(h: ClipHeader) -> None:
     want = _basis_size(h)
     _check(len(h.temporal_basis) == want, f"{len(h.temporal_basis)} bytes of KLT basis, expected {want}")
     _check(bool(np.all(np.isfinite(np.frombuffer(h.temporal_basis, "<f2")))), "KLT basis is not finite")
+    if h.temporal_weights:
+        want = _weights_size(h)
+        _check(h.temporal_filter == "klt", "component weights without the KLT along time")
+        _check(
+            len(h.temporal_weights) == want, f"{len(h.temporal_weights)} bytes of component weights, expected {want}"
+        )
+        w = np.frombuffer(h.temporal_weights, "<f2").astype(np.float64)
+        lo, hi = WEIGHT_RANGE
+        _check(bool(np.all(np.isfinite(w) & (w >= lo) & (w <= hi))), f"a component weight is not in [{lo}, {hi}]")
+
+
+def _weights_size(h: ClipHeader) -> int:
+    return 2 * sum(h.basis_lengths)
 
 
 def pack(header: ClipHeader, payloads: list[bytes], breakpoints: list[list[tuple[int, float]]]) -> bytes:
@@ -232,9 +261,10 @@ def pack_index(header: ClipHeader, lengths: list[int], breakpoints: list[list[tu
     validate_header(header)
     _check(len(lengths) == header.gof_count == len(breakpoints), "one payload and breakpoint list per GOF")
     head = index_size([len(b) for b in breakpoints], len(header.side), len(header.temporal_basis))
-    head += source_size(header) + origin_size(header)
+    head += source_size(header) + origin_size(header) + len(header.temporal_weights)
     flags = (HAS_SIDE if header.side else 0) | TEMPORAL_CODES[header.temporal_filter] << TEMPORAL_SHIFT
     flags |= (HAS_SOURCE if header.connectivity else 0) | (HAS_ORIGIN if any(header.origin) else 0)
+    flags |= HAS_WEIGHTS if header.temporal_weights else 0
     fixed = HEADER.pack(
         MAGIC, header.version, HEADER.size, header.frames, header.vertices, header.height, header.width,
         header.gof_size, header.spatial_levels, header.temporal_levels, flags, header.gof_count, header.step,
@@ -253,7 +283,7 @@ def pack_index(header: ClipHeader, lengths: list[int], breakpoints: list[list[tu
     if header.connectivity:
         parts.append(SOURCE_FIXED.pack(len(header.connectivity), header.refine_step))
         parts += [HEAD.pack(n) for n in header.heads] + [header.connectivity]
-    parts.append(header.temporal_basis)
+    parts += [header.temporal_basis, header.temporal_weights]
     if any(header.origin):
         parts.append(ORIGIN.pack(*header.origin))
     index = b"".join(parts)
@@ -279,6 +309,7 @@ def header_length(prefix: bytes) -> int | None:
     side += MAX_BASIS if fields[10] & TEMPORAL_MASK else 0
     side += SOURCE_FIXED.size + HEAD.size * gofs + MAX_SOURCE if fields[10] & HAS_SOURCE else 0
     side += ORIGIN.size if fields[10] & HAS_ORIGIN else 0
+    side += MAX_WEIGHTS if fields[10] & HAS_WEIGHTS else 0
     lo, hi = HEADER.size + gofs * GOF_ENTRY.size + CRC.size, HEADER.size + gofs * MAX_INDEX + side + CRC.size
     _check(lo <= length <= hi, f"index length {length} impossible for {gofs} GOFs")
     return length
@@ -335,7 +366,8 @@ def parse(
         _check(zlib.crc32(prefix[: length - CRC.size]) == stored, "header or index corrupt (CRC mismatch)")
     code = (f[10] & TEMPORAL_MASK) >> TEMPORAL_SHIFT
     _check(
-        f[10] & ~(HAS_SIDE | TEMPORAL_MASK | HAS_SOURCE | HAS_ORIGIN) == 0 and code in TEMPORAL_CODES.values(),
+        f[10] & ~(HAS_SIDE | TEMPORAL_MASK | HAS_SOURCE | HAS_ORIGIN | HAS_WEIGHTS) == 0
+        and code in TEMPORAL_CODES.values(),
         f"reserved flags {f[10]:#x}",
     )
     header = ClipHeader(
@@ -388,6 +420,12 @@ def parse(
     _check(pos + basis <= length - CRC.size, "index ends inside the KLT basis")
     header = dataclasses.replace(header, temporal_basis=bytes(prefix[pos : pos + basis]))
     pos += basis
+    if f[10] & HAS_WEIGHTS:
+        _check(header.temporal_filter == "klt", "component weights without the KLT along time")
+        n = _weights_size(header)
+        _check(pos + n <= length - CRC.size, "index ends inside the component weights")
+        header = dataclasses.replace(header, temporal_weights=bytes(prefix[pos : pos + n]))
+        pos += n
     _check_basis(header)
     if f[10] & HAS_ORIGIN:
         _check(pos + ORIGIN.size <= length - CRC.size, "index ends inside the origin")

@@ -58,6 +58,22 @@ SPLITS = 4
 """Then the bit-plane between the best bit-plane end and the better of its neighbours is tried
 at ``SPLITS - 1`` points, evenly spaced in bytes: a head may end inside a bit-plane."""
 
+COMPONENT_WEIGHT = math.sqrt(2)
+"""With a refinement layer, the factor of a GOF's KLT components past its first few
+(``component_weights``): their bit-planes arrive half a plane sooner in the geometry video.
+What a head leaves of them, the motion, the refinement pays for at every vertex and frame,
+coefficient by coefficient, where the video codes it in far fewer, smooth coefficients; what
+it leaves of the first ones, the mean shape, costs the refinement little."""
+
+
+def component_weights(frames: int) -> np.ndarray:
+    """``(frames,)`` float16: the KLT components' factors in a clip with a refinement layer:
+    1 for the first ``max(1, frames // 8)`` (a GOF's mean and slowest motion), then
+    ``COMPONENT_WEIGHT``, as the header stores them."""
+    w = np.full(frames, COMPONENT_WEIGHT)
+    w[: max(1, frames // 8)] = 1.0
+    return w.astype("<f2")
+
 
 @dataclasses.dataclass
 class Source:
@@ -200,6 +216,9 @@ def write_clip(
         probe = dataclasses.replace(probe, temporal_basis=_klt_bases(gof, center, probe))
         if progress:
             progress(f"KLT along time: {len(probe.temporal_basis)} bytes of basis")
+        if source is not None and source.precision is not None:  # then the head's motion counts more
+            weights = b"".join(component_weights(n).tobytes() for n in probe.basis_lengths)
+            probe = dataclasses.replace(probe, temporal_weights=weights)
 
     tiles = source.connectivity.charts if source is not None else None
     unseen = None if tiles is None else ~footprint.seen(charts.labels(tiles, H) >= 0, spatial_levels)
@@ -323,7 +342,9 @@ class _GofCoder:
     mesh: Connectivity | None = None  # the source mesh (coded or not) the smoothing limits are measured against
 
     def code(self, k: int, coeffs: np.ndarray):
-        """GOF ``k``'s geometry video from its coefficients: payload, breakpoints."""
+        """GOF ``k``'s geometry video from its coefficients: payload, breakpoints (with component
+        weights, a refinement's file, the errors are the weighted coefficients': ``_refined_gof``
+        then takes only their bytes and measures the errors at the source vertices)."""
         step = self.header.step
         data, points = speck.encode(coeffs / np.float32(step), max_bytes=self.budgets[k])
         return data, [(p.bytes, p.sqerr * step * step / coeffs.size) for p in points]
@@ -589,6 +610,7 @@ def _budgets(header: ClipHeader, max_bpv: float | None, planes: int) -> list[int
     vertices = header.counted_vertices
     points = container.MAX_BREAKPOINTS if header.connectivity else planes
     worst_index = container.index_size([points] * header.gof_count, len(header.side), len(header.temporal_basis))
+    worst_index += len(header.temporal_weights)
     worst_index += container.source_size(header) + container.origin_size(header)
     total = max_bpv * vertices * header.frames / 8 - worst_index
     if total <= 0:

@@ -142,6 +142,7 @@ def test_convert_encode_decode_eval_end_to_end(creature_files, tmp_path, capsys)
     assert "GOF   1:  8 frames" in text  # the clip's GOF size was used
     assert "side information" in text and "boundary map, feature blocks, smoothing limits" in text
     assert "connectivity" in text and "faces" in text
+    assert "KLT component weights (8 frames): 1 1.414 1.414" in text  # a refinement's: see encode.component_weights
     source_v, source_f = mesh.read_obj(creature_files)
     src = tmp_path / "source"  # by default the source mesh: its vertex count and order, its triangles
     assert main(["decode", str(gvs), "-o", str(src), "--bpv", "4", "--backend", "numpy"]) == 0

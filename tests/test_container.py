@@ -95,7 +95,7 @@ CORRUPT = [
     ("GOF size 0", _set("<B", 24, 0), "GOF size"),
     ("GOF size 65", _set("<B", 24, 65), "GOF size"),
     ("too many levels", _set("<B", 25, 40), "levels"),
-    ("reserved flag bit", _set("<B", 27, 32 | 4), "flags"),
+    ("reserved flag bit", _set("<B", 27, 64 | 4), "flags"),
     ("reserved transform along time", _set("<B", 27, 6), "flags"),
     ("Haar flags on a KLT file", _set("<B", 27, 0), "stray bytes"),
     ("NaN in the KLT basis", _nan_basis, "basis is not finite"),

@@ -1,3 +1,4 @@
+import dataclasses
 import itertools
 import warnings
 
@@ -132,6 +133,36 @@ def test_the_klt_decorrelates_time_and_orders_by_energy(rng):
         dwt.Plan.for_shape(11, 8, 8, temporal_filter="klt", temporal_basis=plan.temporal_basis)
 
 
+def _weighted(plan: dwt.Plan) -> tuple[dwt.Plan, np.ndarray]:
+    """``plan`` with the encoder's KLT component weights (1, 1, then sqrt 2), and the weights."""
+    w = np.where(np.arange(plan.frames) < 2, 1, np.sqrt(2)).astype(np.float32)
+    return dataclasses.replace(plan, component_weights=w.tobytes()), w
+
+
+def test_klt_component_weights_scale_the_coefficients_and_come_back(rng):
+    """The forward multiplies the KLT's component j by w_j, the inverse divides it back, the C
+    inverse to the reference's bit; a plan refuses weights that are not the KLT's, that are of
+    another length, or that are not finite and positive."""
+    shape = (16, 17, 20)
+    gof = rng.standard_normal((3, *shape)).astype(np.float32)
+    plain = _plan(shape, "klt", gof)
+    weighted, w = _weighted(plain)
+    a, b = dwt.forward(gof, plain), dwt.forward(gof, weighted)
+    np.testing.assert_allclose(b, a * w[:, None, None], rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(dwt.inverse(b, weighted), gof, atol=1e-5)
+    for lod in (0, 1):
+        assert _same_bits(dwt.inverse(b, weighted, lod, 0.5), dwt.inverse(b, weighted, lod, 0.5, reference=True))
+    with pytest.raises(ValueError, match="KLT's"):
+        dataclasses.replace(_plan(shape, "cdf97", gof), component_weights=w.tobytes())
+    with pytest.raises(ValueError, match="KLT's"):
+        dataclasses.replace(plain, component_weights=w[:8].tobytes())
+    for bad in (0.0, -1.0, np.inf, np.nan):
+        with pytest.raises(ValueError, match="finite and positive"):
+            dataclasses.replace(
+                plain, component_weights=np.where(np.arange(16) == 3, bad, w).astype(np.float32).tobytes()
+            )
+
+
 def test_smooth_data_compacts_into_the_low_band():
     t, y, x = np.meshgrid(np.arange(16), np.arange(64), np.arange(64), indexing="ij")
     gof = np.stack([np.sin(x / 20.0 + t / 10.0), np.cos(y / 15.0), x * y / 4096.0]).astype(np.float32)
@@ -157,6 +188,14 @@ def test_opencl_matches_numpy(shape, temporal_filter, cl_transform, rng):
     assert _same_bits(back, dwt.inverse(ref, plan, scale=0.5))  # every decoder the same floats
     over = ref.copy()  # read back over the coefficients, as ClipDecoder asks
     assert cl_transform.inverse(over, plan, scale=0.5, out=over) is over and np.array_equal(over, back)
+
+
+def test_opencl_applies_the_component_weights(cl_transform, rng):
+    gof = rng.standard_normal((3, 16, 33, 40)).astype(np.float32)
+    plan, _ = _weighted(_plan(gof.shape[1:], "klt", gof, temporal=4))
+    ref = dwt.forward(gof, plan)
+    np.testing.assert_allclose(cl_transform.forward(gof, plan), ref, atol=2e-5 * np.abs(ref).max())
+    assert _same_bits(cl_transform.inverse(ref, plan, scale=0.5), dwt.inverse(ref, plan, scale=0.5))
 
 
 @pytest.mark.parametrize("shape", [(16, 64, 64), (5, 65, 129), (3, 31, 17)])

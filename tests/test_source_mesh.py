@@ -775,6 +775,43 @@ def test_the_origin_is_checked_on_reading(encoded):
         container.parse(resealed(body[:at]))
 
 
+def test_the_component_weights_are_written_for_a_refinement_and_checked_on_reading(creature, encoded):
+    """A file with a refinement weights its KLT components as ``component_weights`` says, for
+    each GOF length (8, and the last GOF's 4); a grid's file, or one without a refinement,
+    has none. A weight that is not finite or out of range, the block without the KLT, or the
+    flag without the block is a ``FormatError``."""
+    seq, f = encoded
+    h = f.header
+    assert h.temporal_weights == b"".join(encoder.component_weights(n).tobytes() for n in (8, 4))
+    assert np.array_equal(np.frombuffer(h.weights(8), np.float32), encoder.component_weights(8).astype(np.float32))
+    assert clip.gof_plan(h, 8).component_weights == h.weights(8)
+    _, gv = creature
+    for source in (None, encoder.Source(gv.connectivity, gv.positions, None)):
+        data = encoder.encode_clip(gv.frames[:8], vertices=gv.vertices, gof_size=8, transform=NumpyTransform(),
+                                   source=None if source is None else dataclasses.replace(source,
+                                   positions=gv.positions[:8]))  # fmt: skip
+        assert container.parse(data, len(data))[0].temporal_weights == b""
+
+    lengths, points = [g.length for g in f.gofs], [list(g.breakpoints) for g in f.gofs]
+    index = container.pack_index(h, lengths, points)
+    plain = container.pack_index(dataclasses.replace(h, temporal_weights=b""), lengths, points)
+    assert len(index) == len(plain) + 2 * (8 + 4) and container.parse(plain)[0].temporal_weights == b""
+    body = index[:-4]
+    at = len(body) - 2 * (8 + 4)  # the weights end the index: this file has no origin
+
+    def resealed(b: bytes) -> bytes:
+        return b + struct.pack("<I", zlib.crc32(b))
+
+    for value in (np.nan, 0.0, -1.0, 1000.0):
+        bad = body[:at] + np.float16(value).tobytes() + body[at + 2 :]
+        with pytest.raises(FormatError, match="component weight"):
+            container.parse(resealed(bad))
+    with pytest.raises(FormatError):  # the flag without the block
+        container.parse(resealed(body[:at]))
+    with pytest.raises(FormatError, match="without the KLT"):
+        container.pack_index(dataclasses.replace(h, temporal_filter="haar", temporal_basis=b""), lengths, points)
+
+
 def test_an_obj_written_at_a_high_precision_keeps_it(creature, tmp_path):
     """The OBJ writer's digits follow the file's precision: at 24 bits (float32's), seven significant
     digits would round the creature's coordinates by more than the bound."""

@@ -338,23 +338,30 @@ class Plan:
     temporal_levels: int = 4
     temporal_filter: str = "haar"  # one of TEMPORAL_FILTERS
     temporal_basis: bytes = b""  # "klt": the (frames, frames) float32 synthesis matrix, row-major
+    component_weights: bytes = b""  # "klt": a float32 factor per component (temporal_weights); b"": all 1
 
     def __post_init__(self):
         if self.temporal_filter not in TEMPORAL_FILTERS:
             raise ValueError(f"temporal filter {self.temporal_filter!r} is not one of {TEMPORAL_FILTERS}")
         if (self.temporal_filter == "klt") != (len(self.temporal_basis) == 4 * self.frames**2):
             raise ValueError(f"a KLT along time needs a {self.frames}x{self.frames} float32 basis, and only it")
+        if self.component_weights:
+            w = np.frombuffer(self.component_weights, np.float32)
+            if self.temporal_filter != "klt" or len(self.component_weights) != 4 * self.frames:
+                raise ValueError(f"component weights are the KLT's, one float32 per frame ({self.frames})")
+            if not np.all(np.isfinite(w) & (w > 0)):
+                raise ValueError("component weights must be finite and positive")
 
     @classmethod
     def for_shape(
         cls, frames: int, height: int, width: int, spatial: int = 4, temporal: int = 4, temporal_filter: str = "haar",
-        temporal_basis: bytes = b"",
+        temporal_basis: bytes = b"", component_weights: bytes = b"",
     ):  # fmt: skip
         """The plan with as many levels as requested and the sizes allow (a KLT along time
         has no levels: ``temporal_levels`` is then 0)."""
         spatial = min(spatial, max_levels(height), max_levels(width))
         temporal = 0 if temporal_filter == "klt" else min(temporal, max_levels(frames))
-        return cls(frames, height, width, spatial, temporal, temporal_filter, temporal_basis)
+        return cls(frames, height, width, spatial, temporal, temporal_filter, temporal_basis, component_weights)
 
     @property
     def shape(self) -> tuple[int, int, int, int]:
@@ -365,15 +372,18 @@ class Plan:
         return spatial_weights(self.height, self.width, self.spatial_levels)
 
     def temporal_weights(self) -> np.ndarray:
-        """``(T,)`` float32: the temporal subbands' factors (all 1 for Haar and the KLT, which
-        are orthonormal)."""
+        """``(T,)`` float32: the temporal subbands' factors: all 1 for Haar and the KLT, which
+        are orthonormal, unless the KLT's components carry ``component_weights``."""
+        if self.component_weights:
+            return np.frombuffer(self.component_weights, np.float32)
         return temporal_weights(self.frames, self.temporal_levels, self.temporal_filter)
 
     def inverse_weights(self) -> tuple[np.ndarray, np.ndarray]:
         """The reciprocals of ``weights`` and ``temporal_weights``, float32: what the inverse
         multiplies by, on every path the same floats."""
-        return _reciprocals(self.height, self.width, self.spatial_levels, self.frames, self.temporal_levels,
-                            self.temporal_filter)  # fmt: skip
+        spatial, temporal = _reciprocals(self.height, self.width, self.spatial_levels, self.frames,
+                                         self.temporal_levels, self.temporal_filter)  # fmt: skip
+        return spatial, np.float32(1) / self.temporal_weights() if self.component_weights else temporal
 
     def temporal_matrix(self, inverse: bool) -> np.ndarray:
         """The KLT's synthesis matrix along time (``inverse``) or its analysis matrix, float64

@@ -60,7 +60,7 @@ class OpenCLTransform:
         """(spatial weights, temporal weights, matrix along time) for the forward transform, or
         their inverses for the inverse transform (the matrix: the KLT's, else a placeholder)."""
         key = (plan.frames, plan.height, plan.width, plan.spatial_levels, plan.temporal_levels, plan.temporal_filter,
-               plan.temporal_basis, inverse)  # fmt: skip
+               plan.temporal_basis, plan.component_weights, inverse)  # fmt: skip
         if key not in self._weights:
             if len(self._weights) > 8:
                 self._weights.clear()
