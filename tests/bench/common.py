@@ -108,7 +108,9 @@ def _commit() -> dict:
         out = subprocess.run(["git", *args], cwd=root, capture_output=True, text=True)
         return out.stdout.strip() if out.returncode == 0 else ""
 
-    return {"commit": git("rev-parse", "--short=12", "HEAD"), "dirty": bool(git("status", "--porcelain", "-uno"))}
+    # the records themselves (this run's and earlier runs') are outputs: a tree changed only there is clean
+    changed = git("status", "--porcelain", "-uno", "--", ".", ":!docs/bench", ":!docs/benchmarks.md")
+    return {"commit": git("rev-parse", "--short=12", "HEAD"), "dirty": bool(changed)}
 
 
 class _Tee:
