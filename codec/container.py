@@ -420,8 +420,7 @@ def parse(
     _check(pos + basis <= length - CRC.size, "index ends inside the KLT basis")
     header = dataclasses.replace(header, temporal_basis=bytes(prefix[pos : pos + basis]))
     pos += basis
-    if f[10] & HAS_WEIGHTS:
-        _check(header.temporal_filter == "klt", "component weights without the KLT along time")
+    if f[10] & HAS_WEIGHTS:  # checked with the basis, below
         n = _weights_size(header)
         _check(pos + n <= length - CRC.size, "index ends inside the component weights")
         header = dataclasses.replace(header, temporal_weights=bytes(prefix[pos : pos + n]))
