@@ -44,6 +44,12 @@ def head_bytes(header: ClipHeader, k: int, nbytes: int) -> int:
     return min(nbytes, header.heads[k]) if header.heads else nbytes
 
 
+def refinement_gain(header: ClipHeader) -> float:
+    """How far a refinement coefficient's error of 1 can move a sample, at worst over the
+    clip's GOF lengths (``refine.basis_gain`` of each one's ``synthesis``)."""
+    return max(refine.basis_gain(synthesis(header, n)) for n in header.basis_lengths)
+
+
 def synthesis(header: ClipHeader, frames: int) -> np.ndarray | None:
     """The refinement's basis along time for GOFs of ``frames``: the clip's KLT (the plan's
     synthesis matrix), else None."""

@@ -127,24 +127,22 @@ class ClipHeader:
 
     def basis(self, frames: int) -> bytes:
         """The KLT synthesis matrix for GOFs of ``frames`` frames, as float32 bytes (dwt.Plan)."""
-        offset = 0
-        for n in self.basis_lengths:
-            if n == frames:
-                return np.frombuffer(self.temporal_basis, "<f2", n * n, offset).astype(np.float32).tobytes()
-            offset += 2 * n * n
-        raise ValueError(f"no basis for {frames}-frame GOFs")
+        return self._per_length(self.temporal_basis, frames, lambda n: n * n, "basis")
 
     def weights(self, frames: int) -> bytes:
         """The KLT components' factors for GOFs of ``frames`` frames, as float32 bytes (dwt.Plan's
         ``component_weights``), or b"" where the file has none."""
-        if not self.temporal_weights:
-            return b""
+        return self._per_length(self.temporal_weights, frames, lambda n: n, "weights") if self.temporal_weights else b""
+
+    def _per_length(self, blob: bytes, frames: int, count, what: str) -> bytes:
+        """The float16 values ``blob`` holds for GOFs of ``frames`` frames, as float32 bytes: one
+        run of ``count(n)`` values per GOF length n of ``basis_lengths``, in that order."""
         offset = 0
         for n in self.basis_lengths:
             if n == frames:
-                return np.frombuffer(self.temporal_weights, "<f2", n, offset).astype(np.float32).tobytes()
-            offset += 2 * n
-        raise ValueError(f"no weights for {frames}-frame GOFs")
+                return np.frombuffer(blob, "<f2", count(n), offset).astype(np.float32).tobytes()
+            offset += 2 * count(n)
+        raise ValueError(f"no {what} for {frames}-frame GOFs")
 
     @property
     def center(self) -> tuple[float, float, float]:

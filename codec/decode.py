@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from geovideo.codec import mesh, post
-from geovideo.codec.clip import ClipDecoder, prefix_for_bpv, synthesis
+from geovideo.codec.clip import ClipDecoder, prefix_for_bpv, refinement_gain
 from geovideo.codec.container import GvsFile
 from geovideo.codec.post import Processor
 from geovideo.codec.source import refine
@@ -174,8 +174,7 @@ def obj_digits(header) -> int:
     within a tenth of what the full stream leaves (the refinement's tolerance, else the
     coefficient step), at the clip's farthest coordinate, origin included (at most 17)."""
     if header.refine_step:
-        gain = max(refine.basis_gain(synthesis(header, n)) for n in header.basis_lengths)
-        finest = refine.tolerance(header.refine_step, gain)
+        finest = refine.tolerance(header.refine_step, refinement_gain(header))
     else:
         finest = header.step
     return max(7, min(17, math.ceil(math.log10(max(header.reach, 1e-300) / (finest / 10))) + 1))

@@ -19,7 +19,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from geovideo.codec import container, post, speck
-from geovideo.codec.clip import ClipDecoder, default_spatial_levels, gof_plan, synthesis
+from geovideo.codec.clip import ClipDecoder, default_spatial_levels, gof_plan, refinement_gain, synthesis
 from geovideo.codec.container import ClipHeader
 from geovideo.codec.mesh.formats import MAX_COORDINATE
 from geovideo.codec.remesh import charts
@@ -216,9 +216,9 @@ def write_clip(
         probe = dataclasses.replace(probe, temporal_basis=_klt_bases(gof, center, probe))
         if progress:
             progress(f"KLT along time: {len(probe.temporal_basis)} bytes of basis")
-        if source is not None and source.precision is not None:  # then the head's motion counts more
-            weights = b"".join(component_weights(n).tobytes() for n in probe.basis_lengths)
-            probe = dataclasses.replace(probe, temporal_weights=weights)
+        weights = [component_weights(n) for n in probe.basis_lengths]
+        if source is not None and source.precision is not None and any((w != 1).any() for w in weights):
+            probe = dataclasses.replace(probe, temporal_weights=b"".join(w.tobytes() for w in weights))
 
     tiles = source.connectivity.charts if source is not None else None
     unseen = None if tiles is None else ~footprint.seen(charts.labels(tiles, H) >= 0, spatial_levels)
@@ -319,9 +319,8 @@ def _with_source(header: ClipHeader, source: Source, packed: bytes, decoded: Con
                          f"{header.vertices} vertices")  # fmt: skip
     header = dataclasses.replace(header, connectivity=packed, heads=(0,) * header.gof_count)
     if source.precision is not None:
-        gain = max(refine.basis_gain(synthesis(header, n)) for n in header.basis_lengths)
-        header = dataclasses.replace(header, refine_step=refine.normal_step(header.diagonal / 2.0**source.precision,
-                                                                            gain))  # fmt: skip
+        step = refine.normal_step(header.diagonal / 2.0**source.precision, refinement_gain(header))
+        header = dataclasses.replace(header, refine_step=step)
     return header, refine.Layout.for_uv(decoded.uv, decoded.twins), source.positions, decoded
 
 

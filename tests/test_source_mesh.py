@@ -749,6 +749,11 @@ def test_a_clip_far_from_the_origin_keeps_its_precision(creature, tmp_path):
     assert not np.any(near.origin)  # a clip around 0 keeps its coordinates, and its files their bytes
 
 
+def resealed(body: bytes) -> bytes:
+    """A header and index ``body`` (without its CRC) with the CRC that makes it read."""
+    return body + struct.pack("<I", zlib.crc32(body))
+
+
 def test_the_origin_is_checked_on_reading(encoded):
     """The origin block: present exactly when the flag says, finite, never (0, 0, 0)."""
     _, f = encoded
@@ -759,9 +764,6 @@ def test_the_origin_is_checked_on_reading(encoded):
                                  [list(g.breakpoints) for g in f.gofs])  # fmt: skip
     assert len(moved) == len(index) + container.ORIGIN.size
     assert container.parse(moved)[0].origin == (1e9, 0.0, -2.5)
-
-    def resealed(body: bytes) -> bytes:
-        return body + struct.pack("<I", zlib.crc32(body))
 
     body = moved[:-4]
     at = len(body) - container.ORIGIN.size
@@ -777,9 +779,9 @@ def test_the_origin_is_checked_on_reading(encoded):
 
 def test_the_component_weights_are_written_for_a_refinement_and_checked_on_reading(creature, encoded):
     """A file with a refinement weights its KLT components as ``component_weights`` says, for
-    each GOF length (8, and the last GOF's 4); a grid's file, or one without a refinement,
-    has none. A weight that is not finite or out of range, the block without the KLT, or the
-    flag without the block is a ``FormatError``."""
+    each GOF length (8, and the last GOF's 4); a grid's file, one without a refinement, or one
+    whose weights would all be 1, has none. A weight that is not finite or out of range, the
+    block without the KLT, or the flag without the block is a ``FormatError``."""
     seq, f = encoded
     h = f.header
     assert h.temporal_weights == b"".join(encoder.component_weights(n).tobytes() for n in (8, 4))
@@ -791,6 +793,9 @@ def test_the_component_weights_are_written_for_a_refinement_and_checked_on_readi
                                    source=None if source is None else dataclasses.replace(source,
                                    positions=gv.positions[:8]))  # fmt: skip
         assert container.parse(data, len(data))[0].temporal_weights == b""
+    one = encoder.encode_clip(gv.frames[:2], vertices=gv.vertices, gof_size=1, transform=NumpyTransform(),
+                              source=encoder.Source(gv.connectivity, gv.positions[:2]))  # fmt: skip
+    assert container.parse(one, len(one))[0].temporal_weights == b""  # one-frame GOFs: every weight would be 1
 
     lengths, points = [g.length for g in f.gofs], [list(g.breakpoints) for g in f.gofs]
     index = container.pack_index(h, lengths, points)
@@ -798,9 +803,6 @@ def test_the_component_weights_are_written_for_a_refinement_and_checked_on_readi
     assert len(index) == len(plain) + 2 * (8 + 4) and container.parse(plain)[0].temporal_weights == b""
     body = index[:-4]
     at = len(body) - 2 * (8 + 4)  # the weights end the index: this file has no origin
-
-    def resealed(b: bytes) -> bytes:
-        return b + struct.pack("<I", zlib.crc32(b))
 
     for value in (np.nan, 0.0, -1.0, 1000.0):
         bad = body[:at] + np.float16(value).tobytes() + body[at + 2 :]
