@@ -16,6 +16,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from .abr import rms_at
 
 
@@ -55,3 +57,46 @@ def qoe(shown_bytes: list[int], stall_s: float, startup_s: float, quality: Quali
         "mean_quality": sum(q) / max(1, len(q)),
         "switch_penalty": switches,
     }
+
+
+def _hull(table: tuple[tuple[int, float], ...], quality: Quality, gof: int) -> list[tuple[float, float]]:
+    """The upper concave hull of a GOF's (bytes, q) curve, from 0 bytes (q is linear in the
+    bytes between breakpoints, as ``rms_at`` interpolates, and flat below the first)."""
+    points = [(0.0, quality.db(gof, 0))] + [(float(b), quality.db(gof, b)) for b, _ in table]
+    hull: list[tuple[float, float]] = []
+    for p in points:
+        while len(hull) >= 2:
+            (b0, q0), (b1, q1) = hull[-2], hull[-1]
+            if (q1 - q0) * (p[0] - b0) <= (p[1] - q0) * (b1 - b0):  # hull[-1] lies on or under the chord
+                hull.pop()
+            else:
+                break
+        if hull and p[0] == hull[-1][0]:
+            hull[-1] = (p[0], max(p[1], hull[-1][1]))
+        else:
+            hull.append(p)
+    while len(hull) >= 2 and hull[-1][1] <= hull[-2][1]:  # past the top, bytes buy nothing
+        hull.pop()
+    return hull
+
+
+def ceiling(quality: Quality, shown: int, link_bytes, mu: float, longest: float, step: float = 0.05) -> float:
+    """A QoE that no client waiting at most ``longest`` seconds in all (start-up and stalls)
+    can pass: ``shown`` GOFs in play order given, with hindsight, every byte the link delivers
+    before the last of them starts (``link_bytes(w)`` after ``w`` seconds of waits, each
+    charged mu), spread to maximize the sum of q, and no switch charged.
+
+    Each GOF's curve is taken at its concave hull (at least q at every byte count), and the
+    sum's maximum under a byte budget B is its Lagrangian dual, exact on hulls: the minimum
+    over the hulls' slopes lambda of sum_k max_b (q_k(b) - lambda b) + lambda B. Waits are
+    tried ``step`` apart, each credited the next one's bytes, so that the figure stays a bound
+    between them.
+    """
+    n = len(quality.tables)
+    hulls = [np.array(_hull(t, quality, k)) for k, t in enumerate(quality.tables)]
+    counts = [shown // n + (1 if k < shown % n else 0) for k in range(n)]
+    lam = np.unique(np.concatenate([[0.0]] + [np.diff(h[:, 1]) / np.diff(h[:, 0]) for h in hulls]))
+    fixed = sum(c * (h[None, :, 1] - lam[:, None] * h[None, :, 0]).max(axis=1) for c, h in zip(counts, hulls) if c)
+    waits = np.linspace(0.0, longest, max(2, math.ceil(longest / step) + 1))
+    best = [float((lam * link_bytes(w) + fixed).min()) for w in waits]
+    return max(b - mu * w for b, w in zip(best[1:], waits))

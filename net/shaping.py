@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import asyncio
 import bisect
+import math
 import re
 import time
 from dataclasses import dataclass
@@ -77,6 +78,11 @@ class Schedule:
     def rate_at(self, t: float) -> float:
         return self.rates[max(0, bisect.bisect_right(self.times, t) - 1)]
 
+    def bits_until(self, t: float) -> float:
+        """The bits the rate carries from 0 to ``t`` (the last rate holds on past the end)."""
+        edges = [*self.times, math.inf]
+        return sum(r * max(0.0, min(t, b) - a) for a, b, r in zip(edges, edges[1:], self.rates))
+
 
 def now() -> float:
     """Seconds on the running event loop's clock (the monotonic clock outside one)."""
@@ -84,6 +90,10 @@ def now() -> float:
         return asyncio.get_running_loop().time()
     except RuntimeError:
         return time.monotonic()
+
+
+BURST = 16384
+"""Bytes a link may send at once, after an idle spell (the token bucket's depth)."""
 
 
 class TokenBucket:
@@ -94,7 +104,7 @@ class TokenBucket:
     worth, so an idle connection cannot save up more than a short burst.
     """
 
-    def __init__(self, schedule: Schedule, start: float, burst: int = 16384):
+    def __init__(self, schedule: Schedule, start: float, burst: int = BURST):
         self.schedule, self.start, self.burst_bits = schedule, start, 8 * burst
         self.tokens, self.stamp = float(self.burst_bits), now()
 

@@ -21,7 +21,7 @@ from geovideo.net.abr import (  # noqa: E402
     bytes_for,
     rms_at,
 )
-from geovideo.net.qoe import Quality, qoe  # noqa: E402
+from geovideo.net.qoe import Quality, ceiling, qoe  # noqa: E402
 from geovideo.net.server import BackgroundServer, Server  # noqa: E402
 from geovideo.net.session import Session  # noqa: E402
 from geovideo.net.shaping import Schedule  # noqa: E402
@@ -150,6 +150,17 @@ def test_qoe_sums_quality_and_charges_switches_and_stalls():
     assert terms["mean_quality"] == pytest.approx(60)
     assert terms["switch_penalty"] == pytest.approx(40 + 20)
     assert terms["qoe"] == pytest.approx(sum(q) - 60 - 10 * 2.0)
+
+
+def test_the_ceiling_spreads_the_link_s_bytes_with_hindsight():
+    quality = Quality.from_rms([[(100, 1e-2), (1000, 1e-4)]], diagonal=1.0)  # q: 40 up to 100 B, 80 at 1000
+    link = lambda w: 1000 + 1000 * w  # noqa: E731  (1000 B before the last GOF starts, then 1000 B/s)
+    # no wait: two GOFs share 1000 B, at best one whole and one empty (the hull's line: 120)
+    assert ceiling(quality, 2, link, mu=5.0, longest=0.0) == pytest.approx(120)
+    # a wait of 1 s buys both whole GOFs (160 - 5); waits are tried 0.05 s apart, each credited the next
+    assert 155 <= ceiling(quality, 2, link, mu=5.0, longest=10.0) <= 155 + 5 * 0.05 + 1e-9
+    assert 120 <= ceiling(quality, 2, link, mu=500.0, longest=10.0) <= 120 + 0.04 * 50  # waits too dear (+ a step's)
+    assert ceiling(quality, 3, lambda w: 1e12, mu=5.0, longest=1.0) == pytest.approx(3 * 80)  # all of it
 
 
 def test_rms_from_breakpoints():

@@ -2,6 +2,8 @@
 
 import asyncio
 import math
+import tempfile
+from pathlib import Path
 
 import pytest
 
@@ -11,7 +13,7 @@ from geovideo.codec import encode_clip  # noqa: E402
 from geovideo.codec.mesh import synthetic
 from geovideo.codec.transform import NumpyTransform  # noqa: E402
 from geovideo.net.abr import BolaRule, DynamicRule, EmbeddedRule, ThroughputRule  # noqa: E402
-from geovideo.net.shaping import Schedule, TokenBucket, now  # noqa: E402
+from geovideo.net.shaping import BURST, Schedule, TokenBucket, now  # noqa: E402
 from geovideo.net.simulate import SimulatedLink, SimulationError, VirtualLoop, simulate  # noqa: E402
 
 GOF_S = 16 / 30
@@ -68,7 +70,7 @@ def test_a_deadline_keeps_the_prefix(data):
 
 def test_an_outage_stalls_the_ladder_but_the_session_ends(data):
     trace = Schedule.parse("0 2Mbit\n2 0\n6 2Mbit\n")
-    assert trace.rate_at(3) == 0
+    assert trace.rate_at(3) == 0 and trace.bits_until(7) == 2e6 * 2 + 2e6 * 1
 
     async def take():
         bucket = TokenBucket(trace, now())
@@ -92,6 +94,23 @@ def test_simulated_sessions_play_through_and_repeat_exactly(data, make):
     assert len(a.shown_bytes) == math.ceil(12.0 / GOF_S) and all(n > 0 for n in a.shown_bytes)
     assert 0 < a.startup_s < 1.0
     assert a.bytes_fetched <= 3e6 * 12 / 8  # never more than the link carried
+
+
+@pytest.mark.parametrize("make", [EmbeddedRule, ThroughputRule, BolaRule, DynamicRule])
+def test_no_session_passes_the_qoe_ceiling(data, make):
+    from geovideo.codec import GvsFile
+    from geovideo.net.qoe import Quality, ceiling, qoe
+
+    trace = Schedule.parse("0 400kbit\n4 100kbit\n6 0\n7 400kbit\n")
+    stats = simulate(data, make(GOF_S), trace, 12.0)
+    path = Path(tempfile.mkdtemp()) / "c.gvs"
+    path.write_bytes(data)
+    quality, shown = Quality.from_index(GvsFile(path).gofs, 1.0), len(stats.shown_bytes)
+    got = qoe(stats.shown_bytes, stats.stall_s, stats.startup_s, quality, mu=10.0)["qoe"]
+    bound = ceiling(quality, shown, lambda w: BURST + trace.bits_until(w + (shown - 1) * GOF_S) / 8, 10.0,
+                    longest=stats.stall_s + stats.startup_s)  # fmt: skip
+    assert got <= bound
+    assert bound < ceiling(quality, shown, lambda w: 1e12, 10.0, longest=0.0)  # the link, not the clip, binds
 
 
 def test_a_deferred_connectivity_block_comes_when_the_bytes_it_unlocks_are_affordable(source_clip, monkeypatch):

@@ -15,8 +15,10 @@ QoE per session (geovideo.net.qoe): sum of q_k - sum |q_{k+1} - q_k| - mu (stall
 seconds), q_k = 20 log10(diagonal / RMS_k) dB, RMS_k the surface RMS of GOF k's decode
 against the meshes measured at every index breakpoint (once per clip, cached beside it) and
 log-linear between, mu = q(top rung) - q(bottom rung). Without --meshes, the index's own
-estimates stand in. Defaults: an elephant-gallop encode (512^2, cached in --cache) and
-../shared/data/traces.
+estimates stand in. Beside the clients, each trace's ceiling (geovideo.net.qoe.ceiling): a
+QoE that no client waiting no longer than the longest one did can pass, which says how much
+the link leaves to any ABR rule. Defaults: an elephant-gallop encode (512^2, cached in
+--cache) and ../shared/data/traces.
 
 Play starts on the grid: a long connectivity block (the source mesh's) is fetched after
 start-up (``source``: when it was whole), and GOFs shown before it count at their geometry
@@ -54,9 +56,9 @@ from common import data_dir  # tests/bench/common.py, beside this script
 from geovideo.codec import GvsFile, mesh
 from geovideo.codec.eval import evaluate, metrics
 from geovideo.net.abr import BolaRule, DynamicRule, EmbeddedRule, ThroughputRule
-from geovideo.net.qoe import Quality, qoe
+from geovideo.net.qoe import Quality, ceiling, qoe
 from geovideo.net.session import Session
-from geovideo.net.shaping import Schedule
+from geovideo.net.shaping import BURST, Schedule
 from geovideo.net.simulate import RTT, simulate
 
 CLIENTS = {"ours": EmbeddedRule, "throughput": ThroughputRule, "bola": BolaRule, "dynamic": DynamicRule}
@@ -116,7 +118,7 @@ def row(trace: str, client: str, stats, quality: Quality, mu: float) -> dict:
             "startup_s": stats.startup_s, "source_s": stats.source_s, "bytes": stats.bytes_fetched}  # fmt: skip
 
 
-def summarize(rows: list[dict]) -> None:
+def summarize(rows: list[dict], ceilings: dict[str, float]) -> None:
     traces = sorted({r["trace"] for r in rows})
     by = {(r["trace"], r["client"]): r for r in rows}
     print(f"\n{'client':10s} {'mean QoE':>10s} {'quality dB':>10s} {'switch dB':>10s} {'stalls':>7s} {'stall s':>8s} "
@@ -148,6 +150,15 @@ def summarize(rows: list[dict]) -> None:
           f"mean QoE {100 * (means['ours'] / means[best] - 1):+.1f}% against the best baseline ({best}); "
           f"stalls and stall seconds <= every baseline's on {calm}/{len(traces)} traces; "
           f"start-up at most {max(by[t, 'ours']['startup_s'] for t in traces):.2f} s")  # fmt: skip
+    top = statistics.mean(ceilings[t] for t in traces)
+    above = sum(1 for t in traces if 1.1 * max(by[t, c]["qoe"] for c in baselines) > ceilings[t])
+    print(f"ceiling (a bound: every byte the link carries, spread with hindsight, no switch charged, waits no longer "
+          f"than the longest client's): mean QoE {top:.0f}, {100 * (top / means[best] - 1):+.1f}% against {best}; "
+          f"ours reaches {100 * means['ours'] / top:.1f}% of it, {best} {100 * means[best] / top:.1f}%; "
+          f"1.1x the best baseline's QoE lies above it on {above}/{len(traces)} traces")  # fmt: skip
+    passed = [(t, c) for t in traces for c in CLIENTS if (t, c) in by and by[t, c]["qoe"] > ceilings[t] + 1e-6]
+    if passed:
+        print(f"error: a session passed its ceiling (a bug in the bound or the QoE): {passed}")
     source = [by[t, "ours"]["source_s"] for t in traces]
     if any(math.isfinite(x) for x in source):
         came = sorted(x for x in source if math.isfinite(x))
@@ -306,7 +317,7 @@ def main() -> None:
         print(f"{'trace':18s} {'client':10s} {'QoE':>8s} {'q dB':>6s} {'switch':>7s} {'stalls':>6s} {'stall s':>7s} "
               f"{'start s':>7s} {'source':>6s} {'MB':>6s} {'run s':>6s}")  # fmt: skip
     clients = [c for c in args.clients.split(",") if c]
-    rows = []
+    rows, ceilings = [], {}
     for path in paths:
         schedule = Schedule.parse(path.read_text(), path.name)
         seconds = min(args.seconds or math.inf, trace_length(schedule))
@@ -322,12 +333,17 @@ def main() -> None:
             print(f"{path.stem:18s} {c:10s} {r['qoe']:8.0f} {r['mean_quality']:6.2f} {r['switch_penalty']:7.1f} "
                   f"{r['stalls']:6d} {r['stall_s']:7.2f} {r['startup_s']:7.2f} {r['source_s']:6.2f} "
                   f"{r['bytes'] / 1e6:6.2f} {time.perf_counter() - t0:6.1f}", flush=True)  # fmt: skip
+        shown = max(1, math.ceil(seconds / gof_s))
+        last = (shown - 1) * gof_s  # the last GOF starts this long after the first, plus the waits
+        waits = max([1.0] + [r["stall_s"] + r["startup_s"] for r in rows if r["trace"] == path.stem])
+        link = lambda w, s=schedule, last=last: BURST + s.bits_until(w + last) / 8  # noqa: E731
+        ceilings[path.stem] = ceiling(quality, shown, link, mu, waits)
     if rows:
-        summarize(rows)
+        summarize(rows, ceilings)
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
     load = load_test(args.clip, args.load) if args.load else []
-    common.keep({"sessions": rows, "load": load})
+    common.keep({"sessions": rows, "ceilings": ceilings, "load": load})
 
 
 if __name__ == "__main__":
