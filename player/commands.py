@@ -242,9 +242,9 @@ def cmd_info(args) -> int:
     print(f"  frames {h.frames} at {h.frame_rate:g} fps, grid {h.height}x{h.width}, GOF {h.gof_size}, "
           f"{h.spatial_levels} spatial levels, along time " + (f"KLT ({len(h.temporal_basis)} bytes of basis)"
           if h.temporal_filter == "klt" else f"{h.temporal_levels} levels of {h.temporal_filter}"))  # fmt: skip
-    if h.temporal_weights:
-        w = np.frombuffer(h.weights(h.gof_size), np.float32)
-        print(f"  KLT component weights ({h.gof_size} frames): " + " ".join(f"{x:.4g}" for x in w))
+    for n in h.basis_lengths if h.temporal_weights else ():  # the GOF size's, then a shorter last GOF's
+        w = np.frombuffer(h.weights(n), np.float32)
+        print(f"  KLT component weights ({n} frames): " + " ".join(f"{x:.4g}" for x in w))
     print(f"  source vertices {h.vertices or 'unknown'}, quantization step {h.step:.3e}, diagonal {h.diagonal:.4g}")
     if any(h.origin):
         print(f"  coordinates measured from ({h.origin[0]:.9g}, {h.origin[1]:.9g}, {h.origin[2]:.9g})")

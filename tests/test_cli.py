@@ -143,6 +143,11 @@ def test_convert_encode_decode_eval_end_to_end(creature_files, tmp_path, capsys)
     assert "side information" in text and "boundary map, feature blocks, smoothing limits" in text
     assert "connectivity" in text and "faces" in text
     assert "KLT component weights (8 frames): 1 1.414 1.414" in text  # a refinement's: see encode.component_weights
+    short = tmp_path / "short.gvs"  # GOFs of 12 and 4 frames: a basis and weights for each length
+    assert main(["encode", str(clip_path), "-o", str(short), "-q", "--backend", "numpy", "--gof", "12"]) == 0
+    assert main(["info", str(short)]) == 0
+    text = capsys.readouterr().out
+    assert "KLT component weights (12 frames): 1 1.414" in text and "KLT component weights (4 frames): 1 1.414" in text
     source_v, source_f = mesh.read_obj(creature_files)
     src = tmp_path / "source"  # by default the source mesh: its vertex count and order, its triangles
     assert main(["decode", str(gvs), "-o", str(src), "--bpv", "4", "--backend", "numpy"]) == 0
