@@ -16,7 +16,8 @@ seconds), q_k = 20 log10(diagonal / RMS_k) dB, RMS_k the surface RMS of GOF k's 
 against the meshes measured at every index breakpoint (once per clip, cached beside it) and
 log-linear between, mu = q(top rung) - q(bottom rung). Without --meshes, the index's own
 estimates stand in. Beside the clients, each trace's ceiling (geovideo.net.qoe.ceiling): a
-QoE that no client waiting no longer than the longest one did can pass, which says how much
+QoE that no client can pass that waits (start-up and stalls) no longer than the longest one
+did or than the targets allow (1 s of start-up, the stalls of a baseline), which says how much
 the link leaves to any ABR rule. Defaults: an elephant-gallop encode (512^2, cached in
 --cache) and ../shared/data/traces.
 
@@ -153,7 +154,8 @@ def summarize(rows: list[dict], ceilings: dict[str, float]) -> None:
     top = statistics.mean(ceilings[t] for t in traces)
     above = sum(1 for t in traces if 1.1 * max(by[t, c]["qoe"] for c in baselines) > ceilings[t])
     print(f"ceiling (a bound: every byte the link carries, spread with hindsight, no switch charged, waits no longer "
-          f"than the longest client's): mean QoE {top:.0f}, {100 * (top / means[best] - 1):+.1f}% against {best}; "
+          f"than any client's or the targets allow): mean QoE {top:.0f}, "
+          f"{100 * (top / means[best] - 1):+.1f}% against {best}; "
           f"ours reaches {100 * means['ours'] / top:.1f}% of it, {best} {100 * means[best] / top:.1f}%; "
           f"1.1x the best baseline's QoE lies above it on {above}/{len(traces)} traces")  # fmt: skip
     passed = [(t, c) for t in traces for c in CLIENTS if (t, c) in by and by[t, c]["qoe"] > ceilings[t] + 1e-6]
@@ -335,7 +337,8 @@ def main() -> None:
                   f"{r['bytes'] / 1e6:6.2f} {time.perf_counter() - t0:6.1f}", flush=True)  # fmt: skip
         shown = max(1, math.ceil(seconds / gof_s))
         last = (shown - 1) * gof_s  # the last GOF starts this long after the first, plus the waits
-        waits = max([1.0] + [r["stall_s"] + r["startup_s"] for r in rows if r["trace"] == path.stem])
+        mine = [r for r in rows if r["trace"] == path.stem]  # waits: any client's, or the targets' (1 s, a stall's)
+        waits = max([1.0 + max(r["stall_s"] for r in mine)] + [r["stall_s"] + r["startup_s"] for r in mine])
         link = lambda w, s=schedule, last=last: BURST + s.bits_until(w + last) / 8  # noqa: E731
         ceilings[path.stem] = ceiling(quality, shown, link, mu, waits)
     if rows:
