@@ -8,7 +8,8 @@ with q_k = 20 log10(diagonal / RMS_k) in dB for the k-th GOF shown (at the bytes
 when it started playing) and mu = q(top rung) - q(bottom rung), per second. RMS_k comes from
 a :class:`Quality` table: per file GOF, the RMS at each of its index breakpoints, measured
 against the source meshes (:func:`geovideo.codec.eval.evaluate.breakpoint_rms`) or, without
-them, the index's own estimates; log-linear between breakpoints.
+them, the index's own estimates; log-linear between breakpoints. :func:`ceiling` bounds the
+QoE any client can reach on a trace, so that a rule's figures can be read against it.
 """
 
 from __future__ import annotations

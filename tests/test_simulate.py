@@ -2,8 +2,6 @@
 
 import asyncio
 import math
-import tempfile
-from pathlib import Path
 
 import pytest
 
@@ -97,13 +95,13 @@ def test_simulated_sessions_play_through_and_repeat_exactly(data, make):
 
 
 @pytest.mark.parametrize("make", [EmbeddedRule, ThroughputRule, BolaRule, DynamicRule])
-def test_no_session_passes_the_qoe_ceiling(data, make):
+def test_no_session_passes_the_qoe_ceiling(data, make, tmp_path):
     from geovideo.codec import GvsFile
     from geovideo.net.qoe import Quality, ceiling, qoe
 
     trace = Schedule.parse("0 400kbit\n4 100kbit\n6 0\n7 400kbit\n")
     stats = simulate(data, make(GOF_S), trace, 12.0)
-    path = Path(tempfile.mkdtemp()) / "c.gvs"
+    path = tmp_path / "c.gvs"
     path.write_bytes(data)
     quality, shown = Quality.from_index(GvsFile(path).gofs, 1.0), len(stats.shown_bytes)
     got = qoe(stats.shown_bytes, stats.stall_s, stats.startup_s, quality, mu=10.0)["qoe"]

@@ -336,7 +336,7 @@ def main() -> None:
                   f"{r['stalls']:6d} {r['stall_s']:7.2f} {r['startup_s']:7.2f} {r['source_s']:6.2f} "
                   f"{r['bytes'] / 1e6:6.2f} {time.perf_counter() - t0:6.1f}", flush=True)  # fmt: skip
         shown = max(1, math.ceil(seconds / gof_s))
-        last = (shown - 1) * gof_s  # the last GOF starts this long after the first, plus the waits
+        last = (shown - 1) * gof_s  # when the last GOF starts, plus the waits (a short GOF only brings it sooner)
         mine = [r for r in rows if r["trace"] == path.stem]  # waits: any client's, or the targets' (1 s, a stall's)
         waits = max([1.0 + max(r["stall_s"] for r in mine)] + [r["stall_s"] + r["startup_s"] for r in mine])
         link = lambda w, s=schedule, last=last: BURST + s.bits_until(w + last) / 8  # noqa: E731
