@@ -441,7 +441,10 @@ def main(argv: list[str] | None = None) -> int:
     except (MeshError, DeviceError) as e:
         print(f"geovideo: error: {e}", file=sys.stderr)
         return 2
-    except (ValueError, OSError) as e:
+    except OSError as e:  # the file's name and the system's words, not "[Errno 2] ...: 'name'"
+        print(f"geovideo: error: {f'{e.filename}: ' if e.filename else ''}{e.strerror or e}", file=sys.stderr)
+        return 2
+    except ValueError as e:
         print(f"geovideo: error: {e}", file=sys.stderr)
         return 2
 

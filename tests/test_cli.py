@@ -90,7 +90,7 @@ def test_bad_inputs_give_clear_errors(tmp_path, capsys):
     assert main(["info", str(junk)]) == 2
     assert "malformed stream: not a .gvs file" in capsys.readouterr().err
     assert main(["info", str(tmp_path / "missing.gvs")]) == 2
-    assert "No such file" in capsys.readouterr().err
+    assert capsys.readouterr().err == f"geovideo: error: {tmp_path / 'missing.gvs'}: No such file or directory\n"
     np.savez(tmp_path / "nofr.npz", other=np.zeros(3))
     assert main(["encode", str(tmp_path / "nofr.npz"), "-o", str(tmp_path / "x.gvs")]) == 2
     assert "nofr.npz: no 'frames' array" in capsys.readouterr().err
