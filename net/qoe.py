@@ -60,10 +60,10 @@ def qoe(shown_bytes: list[int], stall_s: float, startup_s: float, quality: Quali
     }
 
 
-def _hull(table: tuple[tuple[int, float], ...], quality: Quality, gof: int) -> list[tuple[float, float]]:
-    """The upper concave hull of a GOF's (bytes, q) curve, from 0 bytes (q is linear in the
-    bytes between breakpoints, as ``rms_at`` interpolates, and flat below the first)."""
-    points = [(0.0, quality.db(gof, 0))] + [(float(b), quality.db(gof, b)) for b, _ in table]
+def _hull(quality: Quality, gof: int) -> list[tuple[float, float]]:
+    """The upper concave hull of file GOF ``gof``'s (bytes, q) curve, from 0 bytes (q is linear
+    in the bytes between breakpoints, as ``rms_at`` interpolates, and flat below the first)."""
+    points = [(0.0, quality.db(gof, 0))] + [(float(b), quality.db(gof, b)) for b, _ in quality.tables[gof]]
     hull: list[tuple[float, float]] = []
     for p in points:
         while len(hull) >= 2:
@@ -94,7 +94,7 @@ def ceiling(quality: Quality, shown: int, link_bytes, mu: float, longest: float,
     between them.
     """
     n = len(quality.tables)
-    hulls = [np.array(_hull(t, quality, k)) for k, t in enumerate(quality.tables)]
+    hulls = [np.array(_hull(quality, k)) for k in range(n)]
     counts = [shown // n + (1 if k < shown % n else 0) for k in range(n)]
     lam = np.unique(np.concatenate([[0.0]] + [np.diff(h[:, 1]) / np.diff(h[:, 0]) for h in hulls]))
     fixed = sum(c * (h[None, :, 1] - lam[:, None] * h[None, :, 0]).max(axis=1) for c, h in zip(counts, hulls) if c)

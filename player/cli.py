@@ -441,8 +441,9 @@ def main(argv: list[str] | None = None) -> int:
     except (MeshError, DeviceError) as e:
         print(f"geovideo: error: {e}", file=sys.stderr)
         return 2
-    except OSError as e:  # the file's name and the system's words, not "[Errno 2] ...: 'name'"
-        print(f"geovideo: error: {f'{e.filename}: ' if e.filename else ''}{e.strerror or e}", file=sys.stderr)
+    except OSError as e:  # the file's name (and a rename's target) and the system's words, not "[Errno 2] ..."
+        names = " -> ".join(str(n) for n in (e.filename, e.filename2) if n is not None)
+        print(f"geovideo: error: {f'{names}: ' if names else ''}{e.strerror or e}", file=sys.stderr)
         return 2
     except ValueError as e:
         print(f"geovideo: error: {e}", file=sys.stderr)

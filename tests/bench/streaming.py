@@ -18,8 +18,9 @@ log-linear between, mu = q(top rung) - q(bottom rung). Without --meshes, the ind
 estimates stand in. Beside the clients, each trace's ceiling (geovideo.net.qoe.ceiling): a
 QoE that no client can pass that waits (start-up and stalls) no longer than the longest one
 did or than the targets allow (1 s of start-up, the stalls of a baseline), which says how much
-the link leaves to any ABR rule. Defaults: an elephant-gallop encode (512^2, cached in
---cache) and ../shared/data/traces.
+the link leaves to any ABR rule. It follows the simulated link's clock; with --real-time the
+server's link starts a moment before the session, which the bound does not count.
+Defaults: an elephant-gallop encode (512^2, cached in --cache) and ../shared/data/traces.
 
 Play starts on the grid: a long connectivity block (the source mesh's) is fetched after
 start-up (``source``: when it was whole), and GOFs shown before it count at their geometry
@@ -331,11 +332,13 @@ def main() -> None:
             else:
                 stats = simulate(args.clip, rule, schedule, seconds)
             r = row(path.stem, c, stats, quality, mu)
+            shown = len(stats.shown_bytes)  # GOFs scored: the session's count, the same for every client
             rows.append(r)
             print(f"{path.stem:18s} {c:10s} {r['qoe']:8.0f} {r['mean_quality']:6.2f} {r['switch_penalty']:7.1f} "
                   f"{r['stalls']:6d} {r['stall_s']:7.2f} {r['startup_s']:7.2f} {r['source_s']:6.2f} "
                   f"{r['bytes'] / 1e6:6.2f} {time.perf_counter() - t0:6.1f}", flush=True)  # fmt: skip
-        shown = max(1, math.ceil(seconds / gof_s))
+        if not clients:
+            continue
         last = (shown - 1) * gof_s  # when the last GOF starts, plus the waits (a short GOF only brings it sooner)
         mine = [r for r in rows if r["trace"] == path.stem]  # waits: any client's, or the targets' (1 s, a stall's)
         waits = max([1.0 + max(r["stall_s"] for r in mine)] + [r["stall_s"] + r["startup_s"] for r in mine])
