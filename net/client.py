@@ -16,7 +16,8 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import re
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import aiohttp
 
@@ -30,6 +31,7 @@ from .shaping import now
 FIRST_REQUEST = 16384  # bytes asked for first: the header, the index of ~90 GOFs, then GOF 0's start
 OUTAGE_TIMEOUT = 120.0  # seconds without a byte on a live connection before a fetch gives up
 CHUNK = 16384
+CONNECTIONS = 2
 
 
 @dataclass(frozen=True)
@@ -64,8 +66,28 @@ class RemoteClip:
         return dataclasses.replace(self, header=header, gofs=gofs, pending=None, index=b"", block_start=b"")
 
 
+@dataclass
+class Received:
+    """What one :meth:`RangeFetcher.fetch` call has received so far; ``progress`` (if any) is
+    called with the byte count after each chunk, so that a caller can overlap its next request
+    with this one's end."""
+
+    asked: float  # when the fetch began
+    progress: Callable[[int], None] | None = None
+    got: bytearray = field(default_factory=bytearray)
+    latency: float = 0.0  # from ``asked`` to the first byte
+
+    def add(self, chunk: bytes) -> None:
+        if not self.got:
+            self.latency = now() - self.asked
+        self.got += chunk
+        if self.progress is not None:
+            self.progress(len(self.got))
+
+
 class RangeFetcher:
-    """Range requests for one URL over one keep-alive connection.
+    """Range requests for one URL over keep-alive connections: one per fetch in flight, at
+    most ``CONNECTIONS`` (a session overlaps a request with the end of the one before).
 
     A failed request is retried ``retries`` times in a row, each after twice the last pause
     (from ``backoff``); bytes received start the count again. A response that stalls, no
@@ -81,11 +103,11 @@ class RangeFetcher:
         self.etag: str | None = None
         self.size: int | None = None
         self.bytes_received = 0
-        self.latency = 0.0  # seconds from the last fetch's request to its first byte
+        self.latency = 0.0  # seconds from the last fetch's request to its first byte (per call: Received)
 
     async def __aenter__(self) -> RangeFetcher:
         self.session = aiohttp.ClientSession(
-            connector=aiohttp.TCPConnector(limit=1, force_close=False),
+            connector=aiohttp.TCPConnector(limit=CONNECTIONS, force_close=False),
             timeout=aiohttp.ClientTimeout(total=None, sock_connect=5, sock_read=self.stall_timeout),
             auto_decompress=False,
         )
@@ -139,17 +161,31 @@ class RangeFetcher:
         return first, RemoteClip(self.url, self.size or length, self.etag, header, gofs, length, b"", (at, n), index,
                                  first[at:])  # fmt: skip
 
-    async def fetch(self, start: int, end: int, deadline: float | None = None, allow_short: bool = False) -> bytes:
+    async def fetch(self, start: int, end: int, deadline: float | None = None, allow_short: bool = False,
+                    progress: Callable[[int], None] | None = None) -> bytes:  # fmt: skip
         """Bytes ``[start, end)``; fewer if ``deadline`` (monotonic) passes first, or, with
-        ``allow_short``, if the file ends before ``end``."""
-        got, failures, quiet = bytearray(), 0, None  # quiet: since when the link has sent nothing
-        self._asked, self.latency = now(), 0.0
+        ``allow_short``, if the file ends before ``end``. ``progress``: as in :class:`Received`."""
+        call = Received(now(), progress)
+        await self._fetch(start, end, call, deadline, allow_short)
+        self.latency = call.latency
+        return bytes(call.got)
+
+    async def fetch_received(self, start: int, end: int, deadline: float | None = None,
+                             progress: Callable[[int], None] | None = None) -> Received:  # fmt: skip
+        """:meth:`fetch`, with its latency: what an overlapping caller needs (``self.latency``
+        is the last fetch to finish)."""
+        call = Received(now(), progress)
+        await self._fetch(start, end, call, deadline, False)
+        return call
+
+    async def _fetch(self, start: int, end: int, call: Received, deadline: float | None, allow_short: bool) -> None:
+        got, failures, quiet = call.got, 0, None  # quiet: since when the link has sent nothing
         while start + len(got) < end:
             if deadline is not None and now() >= deadline:
                 break
             held, done = len(got), False
             try:
-                done = await self._one_request(start + len(got), end, got, deadline)
+                done = await self._one_request(start + len(got), end, call, deadline)
                 failures = 0
             except (TimeoutError, aiohttp.ClientError, ConnectionError) as e:
                 if len(got) > held:
@@ -171,10 +207,9 @@ class RangeFetcher:
                 break
             if done:
                 break
-        return bytes(got)
 
-    async def _one_request(self, pos: int, end: int, got: bytearray, deadline: float | None) -> bool:
-        """One GET from ``pos``; appends to ``got``. True when no further request can help."""
+    async def _one_request(self, pos: int, end: int, call: Received, deadline: float | None) -> bool:
+        """One GET from ``pos``; adds to ``call``. True when no further request can help."""
         headers = {"Range": f"bytes={pos}-{end - 1}", "Accept-Encoding": "identity"}
         if self.etag:
             headers["If-Range"] = self.etag
@@ -211,14 +246,13 @@ class RangeFetcher:
                         return True
                 if not chunk:
                     return False  # the response ended early: the caller resumes, or sees the end
-                if not got and not self.latency:
-                    self.latency = now() - self._asked
                 self.bytes_received += len(chunk)
                 if skip:
                     drop = min(skip, len(chunk))
                     chunk, skip = chunk[drop:], skip - drop
                 take = chunk[:remaining]
-                got += take
+                if take:
+                    call.add(take)
                 remaining -= len(take)
         return True
 

@@ -16,7 +16,7 @@ import asyncio
 import selectors
 from pathlib import Path
 
-from .client import RangeFetcher
+from .client import RangeFetcher, Received
 from .server import CHUNK
 from .session import Session
 from .shaping import Schedule, TokenBucket, now
@@ -55,8 +55,9 @@ class VirtualLoop(asyncio.SelectorEventLoop):
 
 
 class SimulatedLink(RangeFetcher):
-    """One connection to a server holding ``data`` (a .gvs file's bytes) behind a link that
-    follows ``schedule`` from the moment the link is opened."""
+    """Connections to a server holding ``data`` (a .gvs file's bytes) behind one link that
+    follows ``schedule`` from the moment the link is opened: fetches in flight at once share
+    its token bucket, as the server's connections from one client do."""
 
     def __init__(self, data: bytes, schedule: Schedule, rtt: float = RTT, url: str = "sim://clip.gvs"):
         super().__init__(url, retries=0)
@@ -70,7 +71,7 @@ class SimulatedLink(RangeFetcher):
     async def __aexit__(self, *exc) -> None:
         pass
 
-    async def _one_request(self, pos: int, end: int, got: bytearray, deadline: float | None) -> bool:
+    async def _one_request(self, pos: int, end: int, call: Received, deadline: float | None) -> bool:
         self.size, self.etag = len(self.data), '"sim"'
         if deadline is not None and now() + self.rtt >= deadline:
             await asyncio.sleep(max(0.0, deadline - now()))
@@ -88,17 +89,18 @@ class SimulatedLink(RangeFetcher):
                     await asyncio.wait_for(bucket.take(n), max(0.0, deadline - now()))
             except TimeoutError:
                 return True  # abandoned at the deadline: what arrived is a valid prefix
-            if not got:
-                self.latency = now() - self._asked
-            got += self.data[pos : pos + n]
+            call.add(self.data[pos : pos + n])
             self.bytes_received += n
             pos += n
         return True
 
 
-def simulate(path: str | Path | bytes, rule, schedule: Schedule, duration_s: float, rtt: float = RTT):
-    """One session of ``duration_s`` seconds of video in simulated time; its PlaybackStats."""
+def simulate(path: str | Path | bytes, rule, schedule: Schedule, duration_s: float, rtt: float = RTT,
+             overlap: bool = True):  # fmt: skip
+    """One session of ``duration_s`` seconds of video in simulated time; its PlaybackStats.
+    ``overlap``: as :class:`~geovideo.net.session.Session` takes it."""
     data = path if isinstance(path, bytes) else Path(path).read_bytes()
-    session = Session("sim://clip.gvs", rule, duration_s, fetcher=SimulatedLink(data, schedule, rtt))
+    link = SimulatedLink(data, schedule, rtt)
+    session = Session("sim://clip.gvs", rule, duration_s, fetcher=link, overlap=overlap)
     with asyncio.Runner(loop_factory=VirtualLoop) as runner:
         return runner.run(session.run())

@@ -54,6 +54,27 @@ def test_open_and_fetch_gof_prefixes_then_top_up(folder):
     assert head + rest == data[g.offset : g.offset + g.length]
 
 
+def test_fetches_in_flight_at_once_share_the_client_s_link(folder):
+    """Two fetches overlap on two connections; the server paces them as one link, and each
+    call reports its own time to a first byte."""
+    data = (folder / "big.gvs").read_bytes()
+    a, b = (0, 35_000), (35_000, 70_000)
+
+    async def go(url):
+        async with RangeFetcher(url + "/big.gvs") as f:
+            t0 = time.monotonic()
+            first = asyncio.create_task(f.fetch_received(*a))
+            await asyncio.sleep(0.1)
+            second = await f.fetch_received(*b)
+            return await first, second, time.monotonic() - t0
+
+    with BackgroundServer(Server(folder, Schedule.constant(1.6e6), latency=0.05)) as url:
+        first, second, seconds = run(go(url))
+    assert bytes(first.got) == data[slice(*a)] and bytes(second.got) == data[slice(*b)]
+    assert 0.04 < first.latency < 0.09 and 0.04 < second.latency < 0.3
+    assert seconds > (70_000 - 16384) * 8 / 1.6e6  # one link's rate, not one per connection
+
+
 def test_deadline_abandons_with_the_prefix_kept(folder):
     async def go(url):
         async with RangeFetcher(url + "/big.gvs") as f:
