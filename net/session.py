@@ -2,7 +2,9 @@
 
 The download loop asks the rule for the next GOF's byte budget, fetches it (abandoning at
 the GOF's play time when the rule's streams are playable from any prefix), tells the
-estimator and the rule, and in spare time tops up buffered GOFs. The playback clock shows
+estimator and the rule, and in spare time tops up buffered GOFs. Each request goes out
+while the one before is a round trip from its end (``overlap``, on a second connection),
+so that the link does not idle through every round trip; never two for one GOF at once. The playback clock shows
 GOF after GOF at the clip's frame rate as soon as it holds something playable, stalling
 otherwise; a GOF's quality is what it held when it started playing. A clip shorter than the
 requested duration is played in a loop (GOF i of the play order is GOF i mod n of the file).
@@ -25,7 +27,7 @@ import math
 from dataclasses import dataclass, field
 
 from .abr import Download, Rule, ThroughputEstimator, rms_at
-from .client import FIRST_REQUEST, RangeFetcher, RemoteClip
+from .client import FIRST_REQUEST, RangeFetcher, Received, RemoteClip
 from .shaping import now
 
 SOURCE_BUFFER = 2.0  # seconds of video buffered before a piece of a pending connectivity block is fetched
@@ -62,13 +64,20 @@ class Session:
     given (the simulator's link, :class:`geovideo.net.simulate.SimulatedLink`, is one too);
     ``clip``: the header and index when the caller has fetched them already (the player);
     ``on_source(clip)``: called with the clip once a deferred connectivity block is whole;
-    ``fetch_source`` False: never fetch it (a player drawing the grid)."""
+    ``fetch_source`` False: never fetch it (a player drawing the grid); ``overlap`` False: one
+    request at a time, each asked for once the last has ended (as dash.js does)."""
 
     def __init__(
         self, url: str, rule: Rule, duration_s: float, sink=None, startup_wait: float = 0.8, fetcher=None,
-        clip: RemoteClip | None = None, on_source=None, fetch_source: bool = True,
+        clip: RemoteClip | None = None, on_source=None, fetch_source: bool = True, overlap: bool = True,
     ):  # fmt: skip
         self.url, self.rule, self.duration_s, self.sink = url, rule, duration_s, sink
+        self.overlap = overlap
+        self.asked: dict[int, int] = {}  # play index -> the bytes a fetch in flight will end at
+        self.block_busy = False  # a piece of the connectivity block is in flight
+        self.receiving = 0  # fetches in flight whose bytes have begun to come
+        self.since: float | None = None  # since when the link has been receiving, unsampled (None: idle)
+        self.unsampled = 0  # bytes come since then
         self.fetcher, self.clip, self.on_source, self.fetch_source = fetcher, clip, on_source, fetch_source
         self.block: bytearray | None = None  # a pending connectivity block's bytes so far
         self.startup_wait = startup_wait
@@ -147,48 +156,106 @@ class Session:
             self.sink(i, data)
 
     async def _downloads(self, f: RangeFetcher, clip: RemoteClip, total: int) -> None:
-        nxt = 0  # the next GOF, in play order, not fetched yet
-        capped = False  # the last GOF was cut to its geometry video: the block's turn next
-        while self.playing < total - 1:
-            await asyncio.sleep(0)  # let the playback clock run between requests
-            due = self.playing + 1
-            if 0 <= due < nxt and not self._playable(clip, due):  # stalled on a GOF cut to nothing
-                usable = self._usable(clip, due)[0]
-                await self._fetch(f, clip, due, min(usable, max(4096, self.held.get(due, 0))), urgent=True)
-                continue
-            buffer_s = self._buffer_s(clip, nxt)
-            self.rule.on_buffer(buffer_s)
-            if self.block is not None and self.fetch_source and (buffer_s >= SOURCE_BUFFER or nxt >= total or capped):
-                await self._fetch_block(f, clip)
-                capped = False
-                continue
-            if nxt < total and buffer_s < self.rule.max_buffer:
-                length, points = self._usable(clip, nxt)
-                want = self.rule.choose(nxt, length, buffer_s, self.estimator, points)
-                if want is not None:  # None: the rule waits for the buffer to drain
-                    await self._fetch(f, clip, nxt, max(min(want, length), self.held.get(nxt, 0)))
-                    # the link affords bytes that need the block: its turn next (a ladder's segment,
-                    # played only whole and never cut at its deadline, would risk a stall behind it)
-                    cut = length < self._file_gof(clip, nxt).length  # to its geometry video, the block pending
-                    capped = self.rule.prefix_is_playable and cut and want >= length
-                    nxt += 1
+        """Plans request after request; with ``overlap``, once playing, the next one goes out
+        while the last is a round trip from its end, so that the link does not idle through
+        the round trip (before, a second request would slow the first GOFs, which start-up
+        waits for)."""
+        self.nxt = 0  # the next GOF, in play order, not asked for yet
+        self.capped = False  # the last GOF was cut to its geometry video: the block's turn next
+        flight: list[tuple[asyncio.Task, asyncio.Future]] = []  # (fetch, set near its end)
+        try:
+            while self.playing < total - 1:
+                await asyncio.sleep(0)  # let the playback clock run between requests
+                for task, _ in flight:
+                    if task.done():
+                        task.result()  # a failed fetch fails the session
+                flight = [(t, n) for t, n in flight if not t.done()]
+                early = self.overlap and self.play_started is not None  # before, the first GOFs' ends gate start-up
+                if len(flight) > 1 or (flight and not (early and flight[0][1].done())):
+                    waits = [t for t, _ in flight] + [n for _, n in flight if not n.done()]
+                    await asyncio.wait(waits, return_when=asyncio.FIRST_COMPLETED)
                     continue
-            ahead = {i: (self.held.get(i, 0), self._usable(clip, i)[1]) for i in range(self.playing + 2, nxt)}
-            plan = self.rule.top_up(ahead, buffer_s, self.estimator)
-            if plan is None:
-                await asyncio.sleep(0.02)
-            else:
-                await self._fetch(f, clip, *plan)
+                fetch = self._plan(f, clip, total)
+                if fetch is None:
+                    await asyncio.sleep(0.02)
+                    continue
+                near = asyncio.get_running_loop().create_future()
+                flight.append((asyncio.create_task(fetch(near)), near))
+        finally:
+            for task, _ in flight:
+                task.cancel()
 
-    async def _fetch_block(self, f: RangeFetcher, clip: RemoteClip) -> None:
+    def _plan(self, f: RangeFetcher, clip: RemoteClip, total: int):
+        """The next request, as a coroutine function of its near-the-end future, or None:
+        nothing to fetch now. A GOF or the block already in flight is not asked for again."""
+        due = self.playing + 1
+        if 0 <= due < self.nxt and due not in self.asked and not self._playable(clip, due):  # stalled on a
+            usable, points = self._usable(clip, due)  # GOF cut short of playable: up to its first breakpoint
+            want = min(usable, max(points[0][0] if points else 0, 4096, self.held.get(due, 0) + 1))
+            return lambda near: self._fetch(f, clip, due, want, near, True)
+        buffer_s = self._buffer_s(clip, self.nxt)
+        self.rule.on_buffer(buffer_s)
+        if (self.block is not None and self.fetch_source and not self.block_busy
+                and (buffer_s >= SOURCE_BUFFER or self.nxt >= total or self.capped)):  # fmt: skip
+            self.capped, self.block_busy = False, True
+            return lambda near: self._fetch_block(f, clip, near)
+        if self.nxt < total and buffer_s < self.rule.max_buffer:
+            i = self.nxt
+            length, points = self._usable(clip, i)
+            want = self.rule.choose(i, length, buffer_s, self.estimator, points)
+            if want is not None:  # None: the rule waits for the buffer to drain
+                # the link affords bytes that need the block: its turn next (a ladder's segment,
+                # played only whole and never cut at its deadline, would risk a stall behind it)
+                cut = length < self._file_gof(clip, i).length  # to its geometry video, the block pending
+                self.capped = self.capped or (self.rule.prefix_is_playable and cut and want >= length)
+                self.nxt += 1
+                want = max(min(want, length), self.held.get(i, 0))
+                return lambda near: self._fetch(f, clip, i, want, near)
+        ahead = {i: (self.asked.get(i, self.held.get(i, 0)), self._usable(clip, i)[1])  # in flight: as it
+                 for i in range(self.playing + 2, self.nxt)}  # fmt: skip  # will be
+        plan = self.rule.top_up(ahead, buffer_s, self.estimator)
+        if plan is None or plan[0] in self.asked:  # the one to refine is in flight: its end first
+            return None
+        return lambda near: self._fetch(f, clip, *plan, near)
+
+    async def _request(self, f: RangeFetcher, start: int, end: int, near: asyncio.Future,
+                       deadline: float | None = None) -> Received:  # fmt: skip
+        """Bytes ``[start, end)`` of the file; ``near`` is set once at most a round trip's worth
+        of the link remains to come. The estimator learns the link's rate from the bytes that
+        came since its last sample, over the time some fetch was receiving: fetches that
+        overlap share the link, so each one's own rate would understate it."""
+        left = (self.estimator.estimate or 0.0) * (self.estimator.rtt or 0.0) / 8
+        seen = 0
+
+        def progress(n: int) -> None:
+            nonlocal seen
+            if not seen:
+                self.receiving += 1
+                self.since = now() if self.since is None else self.since
+            self.unsampled += n - seen
+            seen = n
+            if end - start - n <= left and not near.done():
+                near.set_result(None)
+
+        try:
+            got = await f.fetch_received(start, end, deadline, progress)
+        finally:
+            self.receiving -= 1 if seen else 0
+        if self.since is not None:
+            self.estimator.add(self.unsampled, now() - self.since + got.latency, got.latency)
+        self.unsampled, self.since = 0, now() if self.receiving else None
+        return got
+
+    async def _fetch_block(self, f: RangeFetcher, clip: RemoteClip, near: asyncio.Future) -> None:
         """The next piece of the pending connectivity block: about half a GOF's time of the link."""
         assert clip.pending is not None and self.block is not None
         at, n = clip.pending
         piece = max(16384, int((self.estimator.estimate or 0.0) * clip.gof_seconds(0) / 16))
-        t = now()
-        data = await f.fetch(at + len(self.block), at + min(n, len(self.block) + piece))
-        self.estimator.add(len(data), now() - t, min(now() - t, f.latency))
-        self.block += data
+        try:
+            got = await self._request(f, at + len(self.block), at + min(n, len(self.block) + piece), near)
+        finally:
+            self.block_busy = False
+        self.block += got.got
         if len(self.block) >= n:
             whole = clip.with_connectivity(bytes(self.block))
             self.block = None
@@ -197,32 +264,39 @@ class Session:
                 self.on_source(whole)
 
     def _deadline(self, clip, i: int) -> float | None:
-        """When play index ``i`` starts playing: playback runs, or will start with GOF 0 now
-        or at the latest once ``startup_wait`` is over (the clock may not have looked yet);
-        None while GOF 0 cannot play."""
+        """When play index ``i`` starts playing at the earliest: playback runs (the GOF after
+        the one on screen starts when that one ends, or now if play has stalled), or will
+        start with GOF 0 now or at the latest once ``startup_wait`` is over (the clock may not
+        have looked yet); None while GOF 0 cannot play."""
         if not self.rule.prefix_is_playable:
             return None
-        start, playing = self.gof_started, self.playing
         if self.play_started is None:
             if not self._playable(clip, 0):
                 return None
             ready = self._ready_to_start(clip, self.t0)
-            start, playing = now() if ready else max(now(), self.t0 + self.startup_wait), 0
-        return start + sum(clip.gof_seconds(j % len(clip.gofs)) for j in range(playing, i))
+            start, first = now() if ready else max(now(), self.t0 + self.startup_wait), 0
+        else:
+            start = max(now(), self.gof_started + clip.gof_seconds(self.playing % len(clip.gofs)))
+            first = self.playing + 1
+        return start + sum(clip.gof_seconds(j % len(clip.gofs)) for j in range(first, i))
 
-    async def _fetch(self, f: RangeFetcher, clip: RemoteClip, i: int, want: int, urgent: bool = False) -> None:
+    async def _fetch(self, f: RangeFetcher, clip: RemoteClip, i: int, want: int, near: asyncio.Future,
+                     urgent: bool = False) -> None:  # fmt: skip
         g = self._file_gof(clip, i)
         have = self.held.get(i, 0)
         if want <= have:
             self._got(i, have, None, complete=True)
             return
         deadline = None if urgent else self._deadline(clip, i)
+        self.asked[i] = want
         t = now()
-        data = await f.fetch(g.offset + have, g.offset + want, deadline=deadline)
-        seconds = now() - t
-        d = Download(i, len(data), seconds, have + len(data) < want, min(seconds, f.latency))
+        try:
+            got = await self._request(f, g.offset + have, g.offset + want, near, deadline)
+        finally:
+            del self.asked[i]
+        seconds, data = now() - t, bytes(got.got)
+        d = Download(i, len(data), seconds, have + len(data) < want, min(seconds, got.latency))
         self.stats.downloads.append(d)
-        self.estimator.add(len(data), seconds, d.latency)
         self.rule.on_download(d)
         if i > self.playing:  # bytes for a GOF already on screen come too late to count
             self._got(i, have + len(data), data, complete=not d.abandoned)

@@ -2,11 +2,14 @@
 
     python tests/bench/streaming.py [--clip FILE.gvs] [--meshes MESHES] [--traces DIR]
                                     [--json OUT] [--seconds S] [--real-time] [--load N]
+                                    [--overlap ours|all|none]
 
 Each trace (a ``geovideo serve --trace`` file) is played once per client with the clip
 looped to the trace's length (or ``--seconds``): ``ours`` (EmbeddedRule: any byte count of
-each GOF, top-ups in place) and dash.js's ``throughput``, ``bola`` and ``dynamic`` rules on a
-5-rung ladder of whole GOF segments cut from the same embedded streams (0.25-4 Mbit/s).
+each GOF, top-ups in place, each request sent a round trip before the last one ends) and
+dash.js's ``throughput``, ``bola`` and ``dynamic`` rules on a 5-rung ladder of whole GOF
+segments cut from the same embedded streams (0.25-4 Mbit/s), one request at a time as dash.js
+asks (``--overlap all`` lets them overlap too, to tell the transport's share from the rule's).
 By default in simulated time: the player's session, rule and client code on a virtual clock
 over a model of the link (the server's pacing, an 80 ms request round trip);
 ``--real-time`` plays the same through ``geovideo serve --trace --latency 80`` instead.
@@ -93,11 +96,11 @@ def trace_length(schedule: Schedule) -> float:
     return schedule.times[-1] if len(schedule.times) > 1 else 60.0
 
 
-async def _real_session(url: str, rule, seconds: float):
-    return await asyncio.wait_for(Session(url, rule, seconds).run(), timeout=3 * seconds + 60)
+async def _real_session(url: str, rule, seconds: float, overlap: bool):
+    return await asyncio.wait_for(Session(url, rule, seconds, overlap=overlap).run(), timeout=3 * seconds + 60)
 
 
-def play_real_time(clip: Path, trace: Path, rule, seconds: float):
+def play_real_time(clip: Path, trace: Path, rule, seconds: float, overlap: bool):
     """One session through ``geovideo serve --trace`` in a subprocess, started for it."""
     folder = Path(tempfile.mkdtemp(prefix="geovideo-stream-"))
     shutil.copy(clip, folder / "clip.gvs")  # a copy: serve refuses links that lead out of its folder
@@ -107,7 +110,7 @@ def play_real_time(clip: Path, trace: Path, rule, seconds: float):
     try:
         line = proc.stderr.readline()
         port = int(line.split("http://127.0.0.1:")[1].split("/")[0])
-        return asyncio.run(_real_session(f"http://127.0.0.1:{port}/clip.gvs", rule, seconds))
+        return asyncio.run(_real_session(f"http://127.0.0.1:{port}/clip.gvs", rule, seconds, overlap))
     finally:
         proc.terminate()
         proc.wait(timeout=10)
@@ -289,6 +292,9 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=None, help="play each trace's first S seconds only")
     ap.add_argument("--real-time", action="store_true", help="through 'geovideo serve --trace' in real time")
     ap.add_argument("--clients", default=",".join(CLIENTS), help="which clients (default all)")
+    ap.add_argument("--overlap", choices=("ours", "all", "none"), default="ours",
+                    help="which clients send a request a round trip before the last one ends (default ours; "
+                         "dash.js asks for one segment at a time)")  # fmt: skip
     ap.add_argument("--load", type=int, default=0,
                     help="then the load test, N connections (500 in the issue); --only none: it alone")  # fmt: skip
     ap.add_argument("--cache", type=Path, default=Path("/tmp/geovideo-bench"),
@@ -325,12 +331,12 @@ def main() -> None:
         schedule = Schedule.parse(path.read_text(), path.name)
         seconds = min(args.seconds or math.inf, trace_length(schedule))
         for c in clients:
-            rule = CLIENTS[c](gof_s)
+            rule, overlap = CLIENTS[c](gof_s), args.overlap == "all" or (args.overlap == "ours" and c == "ours")
             t0 = time.perf_counter()
             if args.real_time:
-                stats = play_real_time(args.clip, path, rule, seconds)
+                stats = play_real_time(args.clip, path, rule, seconds, overlap)
             else:
-                stats = simulate(args.clip, rule, schedule, seconds)
+                stats = simulate(args.clip, rule, schedule, seconds, overlap=overlap)
             r = row(path.stem, c, stats, quality, mu)
             shown = len(stats.shown_bytes)  # GOFs scored: the session's count, the same for every client
             rows.append(r)
