@@ -104,17 +104,26 @@ class EmbeddedRule:
     easier content look alike; then, with the buffer full, spend the link's
     spare time on the buffered GOF of the lowest quality, a little at a time: the error is
     convex in the bytes, so even quality beats even bytes, and small steps keep neighbours'
-    qualities close (the QoE charges every change)."""
+    qualities close (the QoE charges every change). Of GOFs within ``tie`` of the lowest
+    quality (in RMS), the earliest goes first: passed over, it may play before its turn."""
 
     prefix_is_playable = True  # a cut-short download still shows
 
     def __init__(
         self, gof_seconds: float, target: float = 4.0, max_buffer: float = 18.0, safety: float = 0.9,
-        smoothing: float = 0.05, spread: float = 1.5,
+        smoothing: float = 0.05, spread: float = 1.5, tie: float = 1.15, top: float = 30.0,
     ):  # fmt: skip
-        self.gof_seconds, self.target, self.max_buffer, self.safety = gof_seconds, target, max_buffer, safety
-        self.smoothing, self.spread = smoothing, spread
+        self.gof_seconds, self.target, self.safety = gof_seconds, target, safety
+        self.buffer_time, self.buffer_time_top = max_buffer, max(top, max_buffer)
+        self.smoothing, self.spread, self.tie = smoothing, spread, tie
         self.level: float | None = None  # log RMS that budgets have bought of late, smoothed
+        self.whole = False  # the GOFs buffered and the last one asked for are whole: nothing to refine
+
+    @property
+    def max_buffer(self) -> float:
+        """``max_buffer`` seconds, or ``top`` while every GOF held is whole (dash.js's
+        ``bufferTimeAtTopQuality``: a buffer at top quality costs no quality to grow)."""
+        return self.buffer_time_top if self.whole else self.buffer_time
 
     def choose(self, gof: int, length: int, buffer_s: float, link: ThroughputEstimator, points=()) -> int:
         """``points``: the GOF's index breakpoints, (bytes, MSE)."""
@@ -128,21 +137,25 @@ class EmbeddedRule:
             self.level = bought if self.level is None else self.level + self.smoothing * (bought - self.level)
             alike = bytes_for(points, math.exp(self.level))
             budget = min(self.spread * budget, max(budget / self.spread, alike))
+        self.whole = self.whole and budget >= length
         return int(min(length, budget))
 
     def top_up(self, held: dict, buffer_s: float, link: ThroughputEstimator):
         """``held``: play index -> (bytes held, breakpoints) of the GOFs buffered ahead of the
-        one playing. Returns ``(play index, bytes wanted)`` or None: the GOF whose index says
-        it is the worst (the earliest among equals), an eighth of a GOF's worth of the link
-        further, or a round trip's worth where that is more."""
+        one playing. Returns ``(play index, bytes wanted)`` or None: the earliest GOF that
+        its index says is about the worst (within ``tie``), an eighth of a GOF's worth of the
+        link further, or a round trip's worth where that is more."""
         if buffer_s < self.target or not held:
             return None
         step = max(4096, (link.estimate or 0.0) * max(link.rtt or 0.0, self.gof_seconds / 8) / 8)
         open_ = [(rms_at(points, have), -k, have, points) for k, (have, points) in held.items()
                  if points and have < points[-1][0]]  # fmt: skip
+        self.whole = not open_
         if not open_:
             return None
-        _, k, have, points = max(open_, key=lambda c: c[:2])
+        worst = max(c[0] for c in open_)
+        _, k, have, points = max((c for c in open_ if c[0] >= worst / self.tie), key=lambda c: c[1])  # the earliest
+        # of those about as bad: a GOF about to play is not passed over for a neighbour a little worse
         return -k, int(min(points[-1][0], have + step))
 
     def on_buffer(self, buffer_s: float) -> None:

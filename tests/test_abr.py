@@ -74,6 +74,10 @@ def test_ours_tops_up_the_worst_gof_a_little_at_a_time():
     k, want = rule.top_up(held, 3.0, link(2e6, rtt=0.2))
     assert want == 100 + int(2e6 * 0.2 / 8)  # or a round trip's worth, when longer
     assert rule.top_up({3: (500_000, poor)}, 3.0, link(2e6)) is None  # nothing left to refine
+    near = ((100, 1.1e-2), (500_000, 1e-8))  # RMS 5% worse than poor's: about as bad
+    assert rule.top_up({3: (100, poor), 4: (100, near)}, 3.0, link(2e6))[0] == 3  # the earlier goes first
+    assert EmbeddedRule(0.5, target=2.0, tie=1.0).top_up({3: (100, poor), 4: (100, near)}, 3.0, link(2e6))[0] == 4
+    assert rule.top_up({3: (100, poor), 4: (100, ((100, 2e-2), (500_000, 1e-8)))}, 3.0, link(2e6))[0] == 4  # 41% worse
 
 
 def feed(rule, bps: float, n: int = 10, seconds: float = 0.5, latency: float = 0.08):

@@ -78,7 +78,7 @@ def test_an_outage_stalls_the_ladder_but_the_session_ends(data):
         return now()
 
     assert run(take()) >= 6.0  # nothing passes until the outage ends
-    for rule in (EmbeddedRule(GOF_S, target=1.0, max_buffer=2.0), ThroughputRule(GOF_S, max_buffer=2.0, top=2.0)):
+    for rule in (EmbeddedRule(GOF_S, 1.0, max_buffer=2.0, top=2.0), ThroughputRule(GOF_S, max_buffer=2.0, top=2.0)):
         stats = simulate(data, rule, trace, 10.0)
         assert len(stats.shown_bytes) == math.ceil(10.0 / GOF_S)
         assert stats.stalls >= 1 and stats.stall_s > 0.5  # the 4 s outage outlasts a 2 s buffer
@@ -109,6 +109,31 @@ def test_no_session_passes_the_qoe_ceiling(data, make, tmp_path):
                     longest=stats.stall_s + stats.startup_s)  # fmt: skip
     assert got <= bound
     assert bound < ceiling(quality, shown, lambda w: 1e12, 10.0, longest=0.0)  # the link, not the clip, binds
+
+
+def test_overlapping_requests_keep_the_link_busy_and_each_gof_a_prefix(data):
+    """With a request sent a round trip before the last one ends, the link idles less, and
+    every GOF still arrives as one run of its bytes from the start (what a decoder needs)."""
+    from geovideo.codec import container
+    from geovideo.net.session import Session
+
+    header, gofs = container.parse(data)
+    trace, rtt = Schedule.constant(1.5e6), 0.2
+
+    def session(overlap):
+        got: dict[int, bytearray] = {}
+        sink = lambda i, chunk: got.setdefault(i, bytearray()).extend(chunk)  # noqa: E731
+        s = Session(
+            "sim://c", EmbeddedRule(GOF_S), 16.0, sink, fetcher=SimulatedLink(data, trace, rtt), overlap=overlap
+        )
+        return run(s.run()), got
+
+    (one, _), (two, got) = session(False), session(True)
+    assert two.stalls == 0 and two.bytes_fetched > 1.05 * one.bytes_fetched  # the round trips were idle
+    assert two.bytes_fetched <= BURST + 1.5e6 * (16.0 + 2) / 8
+    for i, chunks in got.items():
+        g = gofs[i % len(gofs)]
+        assert bytes(chunks) == data[g.offset : g.offset + len(chunks)]
 
 
 def test_a_deferred_connectivity_block_comes_when_the_bytes_it_unlocks_are_affordable(source_clip, monkeypatch):
