@@ -69,11 +69,11 @@ class RemoteClip:
 @dataclass
 class Received:
     """What one :meth:`RangeFetcher.fetch` call has received so far; ``progress`` (if any) is
-    called with the byte count after each chunk, so that a caller can overlap its next request
-    with this one's end."""
+    called with each chunk as it comes, so that a caller can use a prefix at once and overlap
+    its next request with this one's end."""
 
     asked: float  # when the fetch began
-    progress: Callable[[int], None] | None = None
+    progress: Callable[[bytes], None] | None = None
     got: bytearray = field(default_factory=bytearray)
     latency: float = 0.0  # from ``asked`` to the first byte
 
@@ -82,7 +82,7 @@ class Received:
             self.latency = now() - self.asked
         self.got += chunk
         if self.progress is not None:
-            self.progress(len(self.got))
+            self.progress(chunk)
 
 
 class RangeFetcher:
@@ -162,7 +162,7 @@ class RangeFetcher:
                                  first[at:])  # fmt: skip
 
     async def fetch(self, start: int, end: int, deadline: float | None = None, allow_short: bool = False,
-                    progress: Callable[[int], None] | None = None) -> bytes:  # fmt: skip
+                    progress: Callable[[bytes], None] | None = None) -> bytes:  # fmt: skip
         """Bytes ``[start, end)``; fewer if ``deadline`` (monotonic) passes first, or, with
         ``allow_short``, if the file ends before ``end``. ``progress``: as in :class:`Received`."""
         call = Received(now(), progress)
@@ -171,7 +171,7 @@ class RangeFetcher:
         return bytes(call.got)
 
     async def fetch_received(self, start: int, end: int, deadline: float | None = None,
-                             progress: Callable[[int], None] | None = None) -> Received:  # fmt: skip
+                             progress: Callable[[bytes], None] | None = None) -> Received:  # fmt: skip
         """:meth:`fetch`, with its latency: what an overlapping caller needs (``self.latency``
         is the last fetch to finish)."""
         call = Received(now(), progress)

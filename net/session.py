@@ -6,7 +6,8 @@ estimator and the rule, and in spare time tops up buffered GOFs. Each request go
 while the one before is a round trip from its end (``overlap``, on a second connection),
 so that the link does not idle through every round trip; never two for one GOF at once. The playback clock shows
 GOF after GOF at the clip's frame rate as soon as it holds something playable, stalling
-otherwise; a GOF's quality is what it held when it started playing. A clip shorter than the
+otherwise; a GOF's quality is what it held when it started playing (its bytes count as
+they come: an embedded GOF plays from any prefix). A clip shorter than the
 requested duration is played in a loop (GOF i of the play order is GOF i mod n of the file).
 
 A long connectivity block (the source mesh's) is left out of the first requests, so that
@@ -219,22 +220,25 @@ class Session:
         return lambda near: self._fetch(f, clip, *plan, near)
 
     async def _request(self, f: RangeFetcher, start: int, end: int, near: asyncio.Future,
-                       deadline: float | None = None) -> Received:  # fmt: skip
-        """Bytes ``[start, end)`` of the file; ``near`` is set once at most a round trip's worth
-        of the link remains to come. The estimator learns the link's rate from the bytes that
-        came since its last sample, over the time some fetch was receiving: fetches that
-        overlap share the link, so each one's own rate would understate it."""
+                       deadline: float | None = None, on_bytes=None) -> Received:  # fmt: skip
+        """Bytes ``[start, end)`` of the file, each chunk passed to ``on_bytes`` as it comes;
+        ``near`` is set once at most a round trip's worth of the link remains to come. The
+        estimator learns the link's rate from the bytes that came since its last sample, over
+        the time some fetch was receiving: fetches that overlap share the link, so each
+        one's own rate would understate it."""
         left = (self.estimator.estimate or 0.0) * (self.estimator.rtt or 0.0) / 8
         seen = 0
 
-        def progress(n: int) -> None:
+        def progress(chunk: bytes) -> None:
             nonlocal seen
             if not seen:
                 self.receiving += 1
                 self.since = now() if self.since is None else self.since
-            self.unsampled += n - seen
-            seen = n
-            if end - start - n <= left and not near.done():
+            self.unsampled += len(chunk)
+            seen += len(chunk)
+            if on_bytes is not None:
+                on_bytes(chunk)
+            if end - start - seen <= left and not near.done():
                 near.set_result(None)
 
         try:
@@ -290,16 +294,21 @@ class Session:
         deadline = None if urgent else self._deadline(clip, i)
         self.asked[i] = want
         t = now()
+
+        def arrived(chunk: bytes) -> None:  # playable at once: every prefix of a GOF is a stream
+            if i > self.playing:  # bytes for a GOF already on screen come too late to count
+                self._got(i, self.held.get(i, 0) + len(chunk), chunk)
+
         try:
-            got = await self._request(f, g.offset + have, g.offset + want, near, deadline)
+            got = await self._request(f, g.offset + have, g.offset + want, near, deadline, arrived)
         finally:
             del self.asked[i]
-        seconds, data = now() - t, bytes(got.got)
-        d = Download(i, len(data), seconds, have + len(data) < want, min(seconds, got.latency))
+        seconds, n = now() - t, len(got.got)
+        d = Download(i, n, seconds, have + n < want, min(seconds, got.latency))
         self.stats.downloads.append(d)
         self.rule.on_download(d)
-        if i > self.playing:  # bytes for a GOF already on screen come too late to count
-            self._got(i, have + len(data), data, complete=not d.abandoned)
+        if i > self.playing and not d.abandoned:
+            self._complete.add(i)
 
     async def _playback(self, clip: RemoteClip, total: int, t0: float) -> None:
         for i in range(total):

@@ -136,6 +136,23 @@ def test_overlapping_requests_keep_the_link_busy_and_each_gof_a_prefix(data):
         assert bytes(chunks) == data[g.offset : g.offset + len(chunks)]
 
 
+def test_a_gof_plays_from_the_bytes_that_came_before_its_fetch_ends(data, monkeypatch):
+    """Every prefix of a GOF is a stream: play starts on what came of a long first fetch."""
+    import geovideo.net.client as client
+    from geovideo.codec import container
+
+    monkeypatch.setattr(client, "FIRST_REQUEST", 256)  # GOF 0's bytes come by its own fetch
+
+    class Greedy(EmbeddedRule):
+        def choose(self, gof, length, buffer_s, link, points=()):
+            return length  # the whole GOF, whatever the link
+
+    header, gofs = container.parse(data)
+    stats = simulate(data, Greedy(GOF_S), Schedule.constant(2e5), 3.0)
+    assert gofs[0].length * 8 / 2e5 > 2.0  # the first fetch alone takes over 2 s
+    assert stats.startup_s <= 0.81 and 0 < stats.shown_bytes[0] < gofs[0].length
+
+
 def test_a_deferred_connectivity_block_comes_when_the_bytes_it_unlocks_are_affordable(source_clip, monkeypatch):
     import geovideo.net.client as client
     from geovideo.codec import container
