@@ -2,13 +2,14 @@
 
 The download loop asks the rule for the next GOF's byte budget, fetches it (abandoning at
 the GOF's play time when the rule's streams are playable from any prefix), tells the
-estimator and the rule, and in spare time tops up buffered GOFs. Each request goes out
-while the one before is a round trip from its end (``overlap``, on a second connection),
-so that the link does not idle through every round trip; never two for one GOF at once. The playback clock shows
-GOF after GOF at the clip's frame rate as soon as it holds something playable, stalling
-otherwise; a GOF's quality is what it held when it started playing (its bytes count as
-they come: an embedded GOF plays from any prefix). A clip shorter than the
-requested duration is played in a loop (GOF i of the play order is GOF i mod n of the file).
+estimator and the rule, and in spare time tops up buffered GOFs. Once playing, each
+request goes out while the one before is a round trip from its end (``overlap``, on a
+second connection), so that the link does not idle through every round trip; never two
+for one GOF at once. The playback clock shows GOF after GOF at the clip's frame rate as
+soon as it holds something playable, stalling otherwise; a GOF's quality is what it held
+when it started playing (its bytes count as they come: an embedded GOF plays from any
+prefix). A clip shorter than the requested duration is played in a loop (GOF i of the
+play order is GOF i mod n of the file).
 
 A long connectivity block (the source mesh's) is left out of the first requests, so that
 play starts on the grid (``RangeFetcher.open(defer_connectivity=True)``); it is fetched in
@@ -159,8 +160,8 @@ class Session:
     async def _downloads(self, f: RangeFetcher, clip: RemoteClip, total: int) -> None:
         """Plans request after request; with ``overlap``, once playing, the next one goes out
         while the last is a round trip from its end, so that the link does not idle through
-        the round trip (before, a second request would slow the first GOFs, which start-up
-        waits for)."""
+        the round trip (before, a second request would share the link with the first GOFs,
+        which start-up waits for; from the start measured no better)."""
         self.nxt = 0  # the next GOF, in play order, not asked for yet
         self.capped = False  # the last GOF was cut to its geometry video: the block's turn next
         flight: list[tuple[asyncio.Task, asyncio.Future]] = []  # (fetch, set near its end)
