@@ -143,11 +143,12 @@ class EmbeddedRule:
     def top_up(self, held: dict, buffer_s: float, link: ThroughputEstimator):
         """``held``: play index -> (bytes held, breakpoints) of the GOFs buffered ahead of the
         one playing. Returns ``(play index, bytes wanted)`` or None: the earliest GOF that
-        its index says is about the worst (within ``tie``), an eighth of a GOF's worth of the
-        link further, or a round trip's worth where that is more."""
+        its index says is about the worst (within ``tie``), a quarter of a GOF's worth of the
+        link further (the session sends the next request before this one ends, so a step
+        need not outlast a round trip)."""
         if buffer_s < self.target or not held:
             return None
-        step = max(4096, (link.estimate or 0.0) * max(link.rtt or 0.0, self.gof_seconds / 8) / 8)
+        step = max(4096, (link.estimate or 0.0) * self.gof_seconds / 4 / 8)
         open_ = [(rms_at(points, have), -k, have, points) for k, (have, points) in held.items()
                  if points and have < points[-1][0]]  # fmt: skip
         self.whole = not open_

@@ -70,9 +70,7 @@ def test_ours_tops_up_the_worst_gof_a_little_at_a_time():
     held = {3: (100, good), 4: (100, poor), 5: (100, poor)}
     assert rule.top_up(held, 1.0, link(2e6)) is None  # buffer below target
     k, want = rule.top_up(held, 3.0, link(2e6))
-    assert k == 4 and want == 100 + int(2e6 * 0.5 / 8 / 8)  # the worst, the earliest of equals; 1/8 GOF's worth
-    k, want = rule.top_up(held, 3.0, link(2e6, rtt=0.2))
-    assert want == 100 + int(2e6 * 0.2 / 8)  # or a round trip's worth, when longer
+    assert k == 4 and want == 100 + int(2e6 * 0.5 / 4 / 8)  # the worst, the earliest of equals; 1/4 GOF's worth
     assert rule.top_up({3: (500_000, poor)}, 3.0, link(2e6)) is None  # nothing left to refine
     near = ((100, 1.1e-2), (500_000, 1e-8))  # RMS 5% worse than poor's: about as bad
     assert rule.top_up({3: (100, poor), 4: (100, near)}, 3.0, link(2e6))[0] == 3  # the earlier goes first
