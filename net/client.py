@@ -31,7 +31,7 @@ from .shaping import now
 FIRST_REQUEST = 16384  # bytes asked for first: the header, the index of ~90 GOFs, then GOF 0's start
 OUTAGE_TIMEOUT = 120.0  # seconds without a byte on a live connection before a fetch gives up
 CHUNK = 16384
-CONNECTIONS = 2
+CONNECTIONS = 2  # fetches in flight at once: the one ending and the next (Session's overlap)
 
 
 @dataclass(frozen=True)
@@ -161,24 +161,19 @@ class RangeFetcher:
         return first, RemoteClip(self.url, self.size or length, self.etag, header, gofs, length, b"", (at, n), index,
                                  first[at:])  # fmt: skip
 
-    async def fetch(self, start: int, end: int, deadline: float | None = None, allow_short: bool = False,
-                    progress: Callable[[bytes], None] | None = None) -> bytes:  # fmt: skip
+    async def fetch(self, start: int, end: int, deadline: float | None = None, allow_short: bool = False) -> bytes:
         """Bytes ``[start, end)``; fewer if ``deadline`` (monotonic) passes first, or, with
-        ``allow_short``, if the file ends before ``end``. ``progress``: as in :class:`Received`."""
-        call = Received(now(), progress)
-        await self._fetch(start, end, call, deadline, allow_short)
+        ``allow_short``, if the file ends before ``end``."""
+        call = await self.fetch_received(start, end, deadline, allow_short=allow_short)
         self.latency = call.latency
         return bytes(call.got)
 
     async def fetch_received(self, start: int, end: int, deadline: float | None = None,
-                             progress: Callable[[bytes], None] | None = None) -> Received:  # fmt: skip
-        """:meth:`fetch`, with its latency: what an overlapping caller needs (``self.latency``
-        is the last fetch to finish)."""
+                             progress: Callable[[bytes], None] | None = None,
+                             allow_short: bool = False) -> Received:  # fmt: skip
+        """:meth:`fetch` with its own latency, each chunk passed to ``progress`` as it comes:
+        what a caller that overlaps fetches needs (``self.latency`` is the last to finish)."""
         call = Received(now(), progress)
-        await self._fetch(start, end, call, deadline, False)
-        return call
-
-    async def _fetch(self, start: int, end: int, call: Received, deadline: float | None, allow_short: bool) -> None:
         got, failures, quiet = call.got, 0, None  # quiet: since when the link has sent nothing
         while start + len(got) < end:
             if deadline is not None and now() >= deadline:
@@ -207,6 +202,7 @@ class RangeFetcher:
                 break
             if done:
                 break
+        return call
 
     async def _one_request(self, pos: int, end: int, call: Received, deadline: float | None) -> bool:
         """One GET from ``pos``; adds to ``call``. True when no further request can help."""
