@@ -192,6 +192,13 @@ def origin_size(h: ClipHeader) -> int:
     return ORIGIN.size if any(h.origin) else 0
 
 
+def header_size(h: ClipHeader, gof_breakpoints: list[int]) -> int:
+    """Bytes of ``h``'s header + index, every block included, for GOFs with these numbers of
+    breakpoints."""
+    head = index_size(gof_breakpoints, len(h.side), len(h.temporal_basis))
+    return head + source_size(h) + origin_size(h) + len(h.temporal_weights)
+
+
 def _check(cond: bool, message: str) -> None:
     if not cond:
         raise FormatError(message)
@@ -258,8 +265,7 @@ def pack_index(header: ClipHeader, lengths: list[int], breakpoints: list[list[tu
     """The file's header and index (with its CRC), for payloads of ``lengths`` bytes that follow it."""
     validate_header(header)
     _check(len(lengths) == header.gof_count == len(breakpoints), "one payload and breakpoint list per GOF")
-    head = index_size([len(b) for b in breakpoints], len(header.side), len(header.temporal_basis))
-    head += source_size(header) + origin_size(header) + len(header.temporal_weights)
+    head = header_size(header, [len(b) for b in breakpoints])
     flags = (HAS_SIDE if header.side else 0) | TEMPORAL_CODES[header.temporal_filter] << TEMPORAL_SHIFT
     flags |= (HAS_SOURCE if header.connectivity else 0) | (HAS_ORIGIN if any(header.origin) else 0)
     flags |= HAS_WEIGHTS if header.temporal_weights else 0

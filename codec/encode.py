@@ -608,9 +608,7 @@ def _budgets(header: ClipHeader, max_bpv: float | None, planes: int) -> list[int
         raise ValueError("max_bpv must be positive")
     vertices = header.counted_vertices
     points = container.MAX_BREAKPOINTS if header.connectivity else planes
-    worst_index = container.index_size([points] * header.gof_count, len(header.side), len(header.temporal_basis))
-    worst_index += len(header.temporal_weights)
-    worst_index += container.source_size(header) + container.origin_size(header)
+    worst_index = container.header_size(header, [points] * header.gof_count)
     total = max_bpv * vertices * header.frames / 8 - worst_index
     if total <= 0:
         raise ValueError(f"{max_bpv} bpv does not even pay for the header and index")

@@ -36,7 +36,12 @@ def main() -> None:
     ap.add_argument("--count", type=int, default=12, help="how many traces (default 12)")
     ap.add_argument("--seed", type=int, default=2026, help="the random seed (default 2026)")
     args = ap.parse_args()
-    args.out.mkdir(parents=True, exist_ok=True)
+    if args.count < 1:
+        ap.error("--count must be at least 1")
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        ap.error(f"{args.out}: {e.strerror or e}")
     rng = np.random.default_rng(args.seed)
     for i in range(args.count):
         name = f"walk_{args.seed}_{i:02d}"
