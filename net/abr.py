@@ -26,12 +26,17 @@ class ThroughputEstimator:
 
     Both start at a modest ``prior`` rate: weighting by duration then makes a first sample
     that is only the sender's burst (a few KB in a millisecond) count for next to nothing.
+    The fast average starts as if it had always seen the prior (its half-life soon forgets
+    it); the slow one as if it had seen ``prior_s`` seconds of it, so that a link far from
+    the prior is believed after a few seconds of downloading, not after a history of it
+    (on a fast link the short downloads of a start-up accrue those seconds slowly).
     Without a prior (dash.js's way) they start at zero and the start is divided out.
     """
 
-    def __init__(self, fast: float = 0.4, slow: float = 2.0, prior: float | None = 1e6):
+    def __init__(self, fast: float = 0.4, slow: float = 2.0, prior: float | None = 1e6, prior_s: float = 0.5):
         self.half_lives, self.prior = (fast, slow), prior
-        self.averages = [prior or 0.0, prior or 0.0]
+        self.held = (math.inf, prior_s) if prior is not None else (0.0, 0.0)  # seconds the prior counts for
+        self._sums = [(prior or 0.0) * (1 - 0.5 ** (held / h)) for held, h in zip(self.held, self.half_lives)]
         self.weight = 0.0  # seconds of downloading seen
         self.rtt: float | None = None  # seconds to a first byte, smoothed
 
@@ -45,21 +50,24 @@ class ThroughputEstimator:
         rate = 8 * nbytes / seconds
         for i, h in enumerate(self.half_lives):
             a = 0.5 ** (seconds / h)
-            self.averages[i] = a * self.averages[i] + (1 - a) * rate
+            self._sums[i] = a * self._sums[i] + (1 - a) * rate
         self.weight += seconds
 
     def _average(self, i: int) -> float | None:
-        if self.prior is not None:
-            return self.averages[i]
         if self.weight <= 0:
-            return None
-        return self.averages[i] / (1 - 0.5 ** (self.weight / self.half_lives[i]))  # the zero start divided out
+            return self.prior  # None without one
+        seen = self.weight + self.held[i]  # seconds of samples, the prior's included
+        return self._sums[i] / (1 - 0.5 ** (seen / self.half_lives[i]))  # the zero start divided out
 
     @property
     def estimate(self) -> float | None:
         """Bits per second (None without a prior, before the first sample)."""
         fast, slow = self._average(0), self._average(1)
         return None if fast is None or slow is None else min(fast, slow)
+
+    @property
+    def fast(self) -> float | None:
+        return self._average(0)
 
     @property
     def slow(self) -> float | None:

@@ -35,7 +35,7 @@ def test_estimator_believes_drops_at_once_and_rises_slowly():
     e.add(12_500, 0.5)  # one slow download: 200 kbit/s, believed at once
     assert e.estimate < 1.0e6
     e.add(1_250_000, 0.5)  # one fast one: 20 Mbit/s; the slow average holds the estimate back
-    fast, slow = e.averages
+    fast, slow = e.fast, e.slow
     assert e.estimate == slow < fast and e.estimate < 1e7
     before = e.estimate
     e.add(16384, 0.001)  # a burst: weighted by its millisecond, it hardly counts
@@ -45,8 +45,21 @@ def test_estimator_believes_drops_at_once_and_rises_slowly():
     assert e.estimate == pytest.approx(2e7, rel=0.05)
 
 
+def test_estimator_believes_a_link_far_from_its_prior_after_a_second_of_downloading():
+    e = ThroughputEstimator(prior=1e6)
+    assert e.estimate == pytest.approx(1e6)  # before any sample: the prior
+    for _ in range(10):
+        e.add(100_000, 0.1)  # 8 Mbit/s, in short downloads, a second of them in all
+    assert e.estimate > 5e6  # the prior counted for half a second of downloading, not for ever
+    held = ThroughputEstimator(prior=1e6, prior_s=math.inf)  # a prior as a long history
+    for _ in range(10):
+        held.add(100_000, 0.1)
+    assert held.estimate < 3.5e6
+
+
 def link(bps: float, rtt: float = 0.0) -> ThroughputEstimator:
-    e = ThroughputEstimator(prior=bps)
+    """An estimator that has seen ``bps`` for a long time."""
+    e = ThroughputEstimator(prior=bps, prior_s=math.inf)
     e.rtt = rtt
     return e
 
