@@ -516,7 +516,8 @@ def _refined_gof(decoded, data, cuts, src, conn, layout, step, basis, budget, ru
     decodes of their heads (``decoded(nbytes)``: frames from the first ``nbytes`` bytes)."""
     cuts = sorted(set(cuts) | {len(data)})
     samples = dict(zip(cuts, run(lambda b: connectivity.sample(decoded(b), conn.uv), cuts)))  # float32, as decoded
-    head_points = [(b, float(np.mean((src - samples[b]) ** 2))) for b in cuts if b > 0]
+    error = refine.SurfaceError(src, conn.faces, conn.twins)  # the index's: what the surface distance sees
+    head_points = [(b, error(samples[b])) for b in cuts if b > 0]
     if step == 0:  # connectivity only: the geometry video is the whole payload
         return data, head_points[-1 - container.MAX_BREAKPOINTS + 1 :], len(data)
     n = src.size
@@ -586,12 +587,11 @@ def _refined_gof(decoded, data, cuts, src, conn, layout, step, basis, budget, ru
     if budget is not None:
         payload = payload[:budget]
     curve = [p for p in head_points if p[0] < head]  # the index: what a decoder gets, measured
-    curve.append((head, float(np.mean((src - samples[head]) ** 2))))
+    curve.append((head, error(samples[head])))
     ends = [b for b in sorted({b for b, _ in points} | {len(tail)}) if 0 < b and head + b <= len(payload)]
 
     def measured(b: int) -> float:  # the refinement's own errors, measured
-        rec = base + refine.decode(tail[:b], len(src), layout, step, basis, frames, weights=w)
-        return float(np.mean((src - rec) ** 2))
+        return error(base + refine.decode(tail[:b], len(src), layout, step, basis, frames, weights=w))
 
     curve += [(head + b, e) for b, e in zip(ends, run(measured, ends))]
     if len(curve) > container.MAX_BREAKPOINTS:  # keep the refinement's, drop the earliest of the video's

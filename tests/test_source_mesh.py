@@ -266,15 +266,16 @@ def test_every_prefix_decodes_with_falling_error_to_the_precision(encoded):
         assert 0 < head < g.length  # a refinement follows the geometry video
         cuts = sorted({0, 1, head // 2, head, head + 1, *np.linspace(head, g.length, 12).astype(int)[1:]})
         cuts += [b for b, _ in g.breakpoints]
-        errors = []
+        errors, along = [], refine.SurfaceError(src, h.source.faces, h.source.twins)
         for n in sorted(set(cuts)):
             pos, frames, _ = dec.decode_source(k, f.payload(k, n))
             assert pos.shape == src.shape and np.all(np.isfinite(pos))
             errors.append(float(np.mean((pos - src) ** 2)))
         assert all(b <= a * 1.01 + 1e-12 for a, b in zip(errors, errors[1:])), errors
         assert np.linalg.norm(pos - src, axis=-1).max() <= tolerance  # the full stream meets --precision
-        # the index's errors are measured at the source vertices
-        assert g.breakpoints[-1][1] == pytest.approx(errors[-1], rel=0.05)
+        # the index's errors are measured at the source vertices, along their normals
+        for b, e in g.breakpoints[-3:]:
+            assert e == pytest.approx(along(dec.decode_source(k, f.payload(k, b))[0]), rel=1e-3)
 
 
 def test_a_stream_decodes_to_the_same_floats_on_numpy_and_opencl(encoded, cl_transform):
@@ -934,3 +935,20 @@ def test_faces_that_name_a_vertex_twice_are_kept_out_of_the_video_and_decoded_as
         bad += block[connectivity.FIXED.size + 4 * parts : start] + stream
         with pytest.raises(FormatError, match="collapsed faces"):
             connectivity.unpack(bad, V, 32)
+
+
+def test_the_index_error_counts_what_the_surface_distance_sees():
+    """Along the normals, each vertex by its share of the surface; a move along the surface is free."""
+    xs, ys = np.meshgrid(np.arange(4.0), np.arange(4.0))
+    flat = np.stack([xs.ravel(), ys.ravel(), np.zeros(16)], axis=1)[None].repeat(2, axis=0)  # two frames, z = 0
+    faces = np.array([[i + 4 * j, i + 1 + 4 * j, i + 5 + 4 * j] for j in range(3) for i in range(3)]
+                     + [[i + 4 * j, i + 5 + 4 * j, i + 4 + 4 * j] for j in range(3) for i in range(3)])  # fmt: skip
+    error = refine.SurfaceError(flat, faces)
+    assert error.shares.mean(axis=1) == pytest.approx([1.0, 1.0])
+    assert error(flat + [0.3, -0.2, 0.0]) == pytest.approx(0.0, abs=1e-12)  # along the surface
+    assert error(flat + [0.0, 0.0, 0.1]) == pytest.approx(0.01)  # along the normal: d^2
+    one = flat.copy()
+    one[:, 5, 2] = 0.1  # an inner vertex (six faces) against a corner one with a single face
+    corner = flat.copy()
+    corner[:, 3, 2] = 0.1
+    assert error(one) > 5 * error(corner) > 0

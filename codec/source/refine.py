@@ -138,6 +138,35 @@ def vertex_weights(positions: np.ndarray, faces: np.ndarray, twins: np.ndarray |
     return w if twins is None else w[twins]
 
 
+class SurfaceError:
+    """The error the index's breakpoints give a decode of the source mesh: the mean over frames
+    and vertices of the squared distance along the source's vertex normal, each vertex
+    weighted by its share of the surface (a third of its faces' area, the shares averaging 1
+    in each frame). The surface distance sees that, where an error per coordinate also counts
+    the moves along the surface, which it hardly sees and which the refinement's tangents,
+    coded planes later, leave for long: the ABR, which equalizes the index's errors across
+    GOFs, would then take a GOF whose refinement has begun for worse than it is
+    (tests/bench/streaming.py prints how closely the index follows the measured RMS).
+    ``source (t, V, 3)`` with ``faces``; with ``twins``, normals are those of the surface
+    welded across texture seams."""
+
+    def __init__(self, source: np.ndarray, faces: np.ndarray, twins: np.ndarray | None = None):
+        faces = np.asarray(faces, np.int64)
+        self.source = np.asarray(source, np.float64)
+        self.normals = vertex_normals(self.source, faces if twins is None else twins[faces])
+        p = np.ascontiguousarray(self.source.transpose(2, 1, 0))  # (3, V, t)
+        cross = _cross(p[:, faces[:, 1]] - p[:, faces[:, 0]], p[:, faces[:, 2]] - p[:, faces[:, 0]])
+        area = np.sqrt(cross[0] ** 2 + cross[1] ** 2 + cross[2] ** 2) / 6  # (F, t): a third of each face's
+        share = (_incidence(faces, p.shape[1]).astype(np.float64) @ area).T  # (t, V)
+        mean = share.mean(axis=1, keepdims=True)
+        self.shares = np.where(mean > 0, share / np.where(mean > 0, mean, 1), 1.0)
+
+    def __call__(self, decoded: np.ndarray) -> float:
+        """The error of ``decoded (t, V, 3)`` against the source."""
+        along = np.einsum("tvi,tvi->tv", np.asarray(decoded, np.float64) - self.source, self.normals)
+        return float(np.mean(along * along * self.shares))
+
+
 def vertex_normals(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """``(t, V, 3) float32`` unit area-weighted vertex normals of ``positions (t, V, 3)``;
     (0, 0, 0) where a vertex's faces have no area."""

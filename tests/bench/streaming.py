@@ -60,7 +60,7 @@ from common import data_dir  # tests/bench/common.py, beside this script
 
 from geovideo.codec import GvsFile, mesh
 from geovideo.codec.eval import evaluate, metrics
-from geovideo.net.abr import BolaRule, DynamicRule, EmbeddedRule, ThroughputRule
+from geovideo.net.abr import BolaRule, DynamicRule, EmbeddedRule, ThroughputRule, rms_at
 from geovideo.net.qoe import Quality, ceiling, qoe
 from geovideo.net.session import Session
 from geovideo.net.shaping import BURST, Schedule
@@ -90,6 +90,21 @@ def quality_of(clip: Path, gvs: GvsFile, meshes: Path | None) -> Quality:
     print(f"  quality table measured in {time.perf_counter() - t0:.0f} s", flush=True)
     cache.write_text(json.dumps({"key": key, "tables": tables, "diagonal": diagonal}))
     return Quality.from_rms(tables, diagonal)
+
+
+def index_against_measured(gvs: GvsFile, quality: Quality) -> str:
+    """How closely the index's RMS (what the ABR sees) follows the measured one: the spread of
+    log(measured / index) over every GOF's breakpoints, the ratio's median and range. A spread
+    of 0 is a constant ratio, which ranks the GOFs' prefixes as the measured RMS would."""
+    ratios = [math.log(math.sqrt(mse) / rms_at(g.breakpoints, b)) for g, table in zip(gvs.gofs, quality.tables)
+              for b, mse in table if b > 0 and mse > 0 and rms_at(g.breakpoints, b) > 0]  # fmt: skip
+    if not ratios:
+        return "the index against the measured RMS: no breakpoints to compare"
+    r = np.exp(ratios)
+    return (
+        f"the index against the measured RMS at {len(ratios)} breakpoints: measured / index median "
+        f"{np.median(r):.3f}, {r.min():.3f}..{r.max():.3f}, spread of the log ratio {np.std(ratios):.3f}"
+    )
 
 
 def trace_length(schedule: Schedule) -> float:
@@ -323,6 +338,8 @@ def main() -> None:
         print(f"clip {args.clip.name}: {h.frames} frames, {len(gvs.gofs)} GOFs of {gof_s:.3f} s, {gvs.size} bytes; "
               f"quality {source}; ladder {', '.join(f'{r / 1e6:g}' for r in rungs.ladder)} Mbit/s, "
               f"q {bottom:.1f}..{top:.1f} dB, mu {mu:.1f} per second")  # fmt: skip
+        if quality.measured:
+            print(index_against_measured(gvs, quality))
         print(f"{'trace':18s} {'client':10s} {'QoE':>8s} {'q dB':>6s} {'switch':>7s} {'stalls':>6s} {'stall s':>7s} "
               f"{'start s':>7s} {'source':>6s} {'MB':>6s} {'run s':>6s}")  # fmt: skip
     clients = [c for c in args.clients.split(",") if c]
