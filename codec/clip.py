@@ -59,9 +59,9 @@ def synthesis(header: ClipHeader, frames: int) -> np.ndarray | None:
 def prefix_for_bpv(header: ClipHeader, gofs: list[GofEntry], bpv: float, index_bytes: int) -> list[int]:
     """Bytes to take from each GOF so that header, index and prefixes come to ``bpv``: the
     same bpv for every GOF, as the paper does. Sharing them at equal slope of the index's
-    error curves did no better in tests/bench/rd.py (the index's errors are in the sample
-    domain, and much of that error lies along the surface, which the surface distance does
-    not see), so it was not kept."""
+    error curves did no better in tests/bench/rd.py, with the errors per sample and again
+    with a source mesh's errors along the normals (``refine.SurfaceError``), so it was not
+    kept."""
     vertices = header.counted_vertices
     total = bpv * vertices * header.frames / 8 - index_bytes
     return [max(0, min(g.length, int(total * g.frames / header.frames))) for g in gofs]
