@@ -952,3 +952,5 @@ def test_the_index_error_counts_what_the_surface_distance_sees():
     corner = flat.copy()
     corner[:, 3, 2] = 0.1
     assert error(one) > 5 * error(corner) > 0
+    gone = np.zeros_like(flat)  # a frame collapsed to a point has no normal: its error counts per coordinate
+    assert refine.SurfaceError(gone, faces)(gone + [0.3, 0.0, 0.0]) == pytest.approx(0.03)

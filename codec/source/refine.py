@@ -160,11 +160,16 @@ class SurfaceError:
         share = (_incidence(faces, p.shape[1]).astype(np.float64) @ area).T  # (t, V)
         mean = share.mean(axis=1, keepdims=True)
         self.shares = np.where(mean > 0, share / np.where(mean > 0, mean, 1), 1.0)
+        self.bare = ~_nonzero(self.normals.transpose(2, 0, 1))  # (t, V): no normal (its faces have no area)
 
     def __call__(self, decoded: np.ndarray) -> float:
-        """The error of ``decoded (t, V, 3)`` against the source."""
-        along = np.einsum("tvi,tvi->tv", np.asarray(decoded, np.float64) - self.source, self.normals)
-        return float(np.mean(along * along * self.shares))
+        """The error of ``decoded (t, V, 3)`` against the source; a vertex without a normal
+        counts its error per coordinate."""
+        gap = np.asarray(decoded, np.float64) - self.source
+        along = np.einsum("tvi,tvi->tv", gap, self.normals) ** 2
+        if self.bare.any():
+            along[self.bare] = np.sum(gap[self.bare] ** 2, axis=-1) / 3
+        return float(np.mean(along * self.shares))
 
 
 def vertex_normals(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
