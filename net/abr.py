@@ -113,17 +113,19 @@ class EmbeddedRule:
     spare time on the buffered GOF of the lowest quality, a little at a time: the error is
     convex in the bytes, so even quality beats even bytes, and small steps keep neighbours'
     qualities close (the QoE charges every change). Of GOFs within ``tie`` of the lowest
-    quality (in RMS), the earliest goes first: passed over, it may play before its turn."""
+    quality (in RMS), the earliest goes first: passed over, it may play before its turn. A
+    step may grow to ``reach`` steps to bring its GOF level with the one before it."""
 
     prefix_is_playable = True  # a cut-short download still shows
 
     def __init__(
         self, gof_seconds: float, target: float = 4.0, max_buffer: float = 18.0, safety: float = 0.9,
         smoothing: float = 0.05, spread: float = 1.5, tie: float = 1.15, top: float = 30.0,
+        reach: float = 2.0,
     ):  # fmt: skip
         self.gof_seconds, self.target, self.safety = gof_seconds, target, safety
         self.buffer_time, self.buffer_time_top = max_buffer, max(top, max_buffer)
-        self.smoothing, self.spread, self.tie = smoothing, spread, tie
+        self.smoothing, self.spread, self.tie, self.reach = smoothing, spread, tie, reach
         self.level: float | None = None  # log RMS that budgets have bought of late, smoothed
         self.whole = False  # the GOFs buffered and the last one asked for are whole: nothing to refine
 
@@ -153,7 +155,10 @@ class EmbeddedRule:
         one playing. Returns ``(play index, bytes wanted)`` or None: the earliest GOF that
         its index says is about the worst (within ``tie``), a quarter of a GOF's worth of the
         link further (the session sends the next request before this one ends, so a step
-        need not outlast a round trip)."""
+        need not outlast a round trip), or as far as the RMS of the GOF before it where that
+        takes more, up to ``reach`` steps: top-ups sweep forward GOF by GOF, and equal byte
+        steps left a GOF whose geometry video runs longer (still in it where its neighbours'
+        refinements had begun) a few dB below both."""
         if buffer_s < self.target or not held:
             return None
         step = max(4096, (link.estimate or 0.0) * self.gof_seconds / 4 / 8)
@@ -165,6 +170,9 @@ class EmbeddedRule:
         worst = max(c[0] for c in open_)
         _, k, have, points = max((c for c in open_ if c[0] >= worst / self.tie), key=lambda c: c[1])  # the earliest
         # of those about as bad: a GOF about to play is not passed over for a neighbour a little worse
+        if -k - 1 in held:  # the GOF before it, buffered: level with it
+            before, before_points = held[-k - 1]
+            step = max(step, min(self.reach * step, bytes_for(points, rms_at(before_points, before)) - have))
         return -k, int(min(points[-1][0], have + step))
 
     def on_buffer(self, buffer_s: float) -> None:

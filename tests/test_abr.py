@@ -82,8 +82,13 @@ def test_ours_tops_up_the_worst_gof_a_little_at_a_time():
     good = ((100, 1e-6), (500_000, 9e-7))
     held = {3: (100, good), 4: (100, poor), 5: (100, poor)}
     assert rule.top_up(held, 1.0, link(2e6)) is None  # buffer below target
-    k, want = rule.top_up(held, 3.0, link(2e6))
-    assert k == 4 and want == 100 + int(2e6 * 0.5 / 4 / 8)  # the worst, the earliest of equals; 1/4 GOF's worth
+    step = int(2e6 * 0.5 / 4 / 8)  # a quarter of a GOF's worth of the link
+    assert rule.top_up({4: (100, poor), 5: (100, poor)}, 3.0, link(2e6)) == (4, 100 + step)  # the earliest of equals
+    k, want = rule.top_up(held, 3.0, link(2e6))  # the worst; GOF 3 before it is far better: two steps towards it
+    assert k == 4 and want == 100 + 2 * step
+    level = ((100, 1e-2), (40_100, 1e-4), (500_000, 1e-8))  # GOF 4 reaches GOF 3's RMS at 40,100 bytes
+    assert rule.top_up({3: (100, ((100, 1e-4),)), 4: (100, level)}, 3.0, link(2e6)) == (4, 40_100)  # level with it
+    assert EmbeddedRule(0.5, target=2.0, reach=1.0).top_up(held, 3.0, link(2e6)) == (4, 100 + step)
     assert rule.top_up({3: (500_000, poor)}, 3.0, link(2e6)) is None  # nothing left to refine
     near = ((100, 1.1e-2), (500_000, 1e-8))  # RMS 5% worse than poor's: about as bad
     assert rule.top_up({3: (100, poor), 4: (100, near)}, 3.0, link(2e6))[0] == 3  # the earlier goes first
