@@ -170,8 +170,8 @@ class EmbeddedRule:
         worst = max(c[0] for c in open_)
         _, k, have, points = max((c for c in open_ if c[0] >= worst / self.tie), key=lambda c: c[1])  # the earliest
         # of those about as bad: a GOF about to play is not passed over for a neighbour a little worse
-        if -k - 1 in held:  # the GOF before it, buffered: level with it
-            before, before_points = held[-k - 1]
+        before, before_points = held.get(-k - 1, (0, ()))
+        if before_points:  # the GOF before it, buffered: level with it
             step = max(step, min(self.reach * step, bytes_for(points, rms_at(before_points, before)) - have))
         return -k, int(min(points[-1][0], have + step))
 
