@@ -35,8 +35,8 @@ class ThroughputEstimator:
 
     def __init__(self, fast: float = 0.4, slow: float = 2.0, prior: float | None = 1e6, prior_s: float = 0.5):
         self.half_lives, self.prior = (fast, slow), prior
-        self.held = (math.inf, prior_s) if prior is not None else (0.0, 0.0)  # seconds the prior counts for
-        self._sums = [(prior or 0.0) * (1 - 0.5 ** (held / h)) for held, h in zip(self.held, self.half_lives)]
+        self.prior_seconds = (math.inf, prior_s) if prior is not None else (0.0, 0.0)  # what the prior counts for
+        self._sums = [(prior or 0.0) * (1 - 0.5 ** (s / h)) for s, h in zip(self.prior_seconds, self.half_lives)]
         self.weight = 0.0  # seconds of downloading seen
         self.rtt: float | None = None  # seconds to a first byte, smoothed
 
@@ -56,7 +56,7 @@ class ThroughputEstimator:
     def _average(self, i: int) -> float | None:
         if self.weight <= 0:
             return self.prior  # None without one
-        seen = self.weight + self.held[i]  # seconds of samples, the prior's included
+        seen = self.weight + self.prior_seconds[i]  # seconds of samples, the prior's included
         return self._sums[i] / (1 - 0.5 ** (seen / self.half_lives[i]))  # the zero start divided out
 
     @property

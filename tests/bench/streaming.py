@@ -96,8 +96,9 @@ def index_against_measured(gvs: GvsFile, quality: Quality) -> str:
     """How closely the index's RMS (what the ABR sees) follows the measured one: the spread of
     log(measured / index) over every GOF's breakpoints, the ratio's median and range. A spread
     of 0 is a constant ratio, which ranks the GOFs' prefixes as the measured RMS would."""
-    ratios = [math.log(math.sqrt(mse) / rms_at(g.breakpoints, b)) for g, table in zip(gvs.gofs, quality.tables)
-              for b, mse in table if b > 0 and mse > 0 and rms_at(g.breakpoints, b) > 0]  # fmt: skip
+    pairs = [(math.sqrt(mse), rms_at(g.breakpoints, b)) for g, table in zip(gvs.gofs, quality.tables)
+             for b, mse in table if b > 0]  # fmt: skip
+    ratios = [math.log(measured / index) for measured, index in pairs if measured > 0 and index > 0]
     if not ratios:
         return "the index against the measured RMS: no breakpoints to compare"
     r = np.exp(ratios)
