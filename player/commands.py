@@ -77,7 +77,7 @@ def _report_remeshing(seq: mesh.Sequence, gv: geometry_video.GeometryVideo, coun
     which = geometry_video.cut_frames(seq.frames, count)
     t0 = time.perf_counter()
     tiles = gv.connectivity.charts if gv.connectivity is not None else None
-    errs = metrics.remeshing_error(seq, gv.frames, which, tiles=tiles)
+    errs = metrics.remeshing_error(seq, gv.frames, which, tiles=tiles, origin=gv.origin)
     worst = max(errs, key=lambda e: e.rms)
     mean = float(np.mean([e.rms for e in errs]))
     _say(f"remeshing error (RMS) over {len(which)} of {seq.frames} frames: mean {mean:.3e}, worst {worst.rms:.3e} "

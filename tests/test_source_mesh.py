@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 from geovideo.codec import FormatError, GvsFile, MeshError, clip, container, decode, geometry_video, mesh, post
 from geovideo.codec import encode as encoder
 from geovideo.codec.clip import ClipDecoder
+from geovideo.codec.eval import metrics
 from geovideo.codec.mesh import synthetic
 from geovideo.codec.remesh import charts
 from geovideo.codec.source import _vertices, connectivity, packing, refine
@@ -748,6 +749,10 @@ def test_a_clip_far_from_the_origin_keeps_its_precision(creature, tmp_path):
         assert z["positions"].dtype == np.float64 and np.array_equal(z["positions"], d.absolute())
     near = geometry_video.convert(seq, 32, cut_rounds=2)
     assert not np.any(near.origin)  # a clip around 0 keeps its coordinates, and its files their bytes
+    # convert's report of the remeshing error: the frames are measured from the origin
+    far_err = metrics.remeshing_error(far, gv.frames, np.array([0]), 2000, origin=gv.origin)[0].rms
+    near_err = metrics.remeshing_error(seq, near.frames, np.array([0]), 2000)[0].rms
+    assert far_err == pytest.approx(near_err, rel=0.05)
 
 
 def resealed(body: bytes) -> bytes:

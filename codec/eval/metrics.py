@@ -200,13 +200,16 @@ def remeshing_error(
     which: np.ndarray | None = None,
     samples: int = DEFAULT_SAMPLES,
     tiles: np.ndarray | None = None,
+    origin: np.ndarray | None = None,
 ) -> list[FrameError]:
     """RMS between the original frames ``which`` (all by default) and geometry images ``frames``
-    (of a multi-chart video when ``tiles`` are given)."""
+    (of a multi-chart video when ``tiles`` are given; measured from ``origin`` where the clip
+    has one, ``GeometryVideo.origin``)."""
     which = np.arange(seq.frames) if which is None else which
     labels = None if tiles is None else charts.labels(tiles, frames.shape[1])
     out = []
     for t in which:
         ref = OriginalFrame(seq.vertices[t], seq.faces, samples)
-        out.append(ref.compare_grid(frames[t], labels))
+        grid = frames[t] if origin is None or not np.any(origin) else np.asarray(frames[t], np.float64) + origin
+        out.append(ref.compare_grid(grid, labels))
     return out

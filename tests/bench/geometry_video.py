@@ -49,7 +49,7 @@ def run_clip(name: str, size: int, frames: int, samples: int, queue) -> None:
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     which = None if frames == 0 else geometry_video.cut_frames(seq.frames, frames)
     t0 = time.perf_counter()
-    errs = metrics.remeshing_error(seq, gv.frames, which, samples)
+    errs = metrics.remeshing_error(seq, gv.frames, which, samples, origin=gv.origin)
     t_err = time.perf_counter() - t0
     rms = np.array([e.rms for e in errs])
     worst = int(np.argmax(rms))
