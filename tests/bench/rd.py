@@ -35,7 +35,10 @@ intra at frame 0):
 - famc: the MPEG-4 FAMC reference's points as measured in ../shared/DESIGN.md ("anchors":
   openFAMC, 20-cluster affine partition, 48 frames, frame 0 as Draco 14-bit counted, surface
   RMS of frames 0/23/47): fixed numbers, for the BD-rate only (no encode here). All 48 frames
-  are one FAMC segment, one key frame for the clip: the random access of ours with ``--gof 48``;
+  are one FAMC segment, one key frame for the clip: the random access of ours with ``--gof 48``.
+  With ``--max-frames 24``, horse's first gallop cycle (its 48 frames are that cycle played
+  twice, which one segment codes the second time for less): the same scripts on frames 1-24,
+  RMS of frames 0/11/23, measured here. Other frame counts have no anchors;
 - famc-k16: the same FAMC with a key frame every 16 frames (our default GOFs' random access):
   ../shared/famc's scripts run on frames 1-16, 17-32 and 33-48 as three clips, each with its
   first frame as Draco 14-bit, bytes summed, the RMS averaged over frames 0/8/15 of each (a
@@ -74,15 +77,34 @@ from geovideo.codec.transform import default_transform
 
 OUR_RATES = (0.25, 0.4, 0.6, 1, 1.5, 2, 3, 4, 6, 8, 11, 16)
 SOURCE_RATES = OUR_RATES + (24,)  # and the full stream
-FAMC = {  # ../shared/DESIGN.md, "Anchors": (bpv, RMS) of openFAMC on the first 48 frames
-    "horse-gallop": [(0.64, 2.22e-3), (0.87, 1.40e-3), (1.61, 7.02e-4), (3.46, 1.93e-4), (6.59, 5.1e-5)],
-    "samba": [(0.72, 3.17e-3), (1.24, 1.19e-3), (2.46, 3.50e-4), (5.10, 9.58e-5), (9.25, 2.88e-5)],
-    "elephant-gallop": [(0.37, 1.91e-3), (0.50, 1.40e-3), (0.96, 6.62e-4), (2.18, 2.30e-4), (4.40, 6.40e-5)],
+FAMC = {  # (clip, frames): (bpv, RMS) of openFAMC; 48 frames: ../shared/DESIGN.md, "Anchors"
+    ("horse-gallop", 48): [(0.64, 2.22e-3), (0.87, 1.40e-3), (1.61, 7.02e-4), (3.46, 1.93e-4), (6.59, 5.1e-5)],
+    ("samba", 48): [(0.72, 3.17e-3), (1.24, 1.19e-3), (2.46, 3.50e-4), (5.10, 9.58e-5), (9.25, 2.88e-5)],
+    ("elephant-gallop", 48): [(0.37, 1.91e-3), (0.50, 1.40e-3), (0.96, 6.62e-4), (2.18, 2.30e-4), (4.40, 6.40e-5)],
+    ("horse-gallop", 24): [
+        (1.159, 2.100e-3),
+        (1.575, 1.651e-3),
+        (2.588, 6.011e-4),
+        (4.715, 1.582e-4),
+        (8.095, 4.525e-5),
+    ],
 }
 FAMC_K16 = {  # the same settings, a key frame every 16 frames (famc-k16 above), qCoord 1, 3, 5, 7, 9
-    "horse-gallop": [(1.685, 3.039e-3), (2.326, 1.255e-3), (3.742, 3.884e-4), (6.307, 1.066e-4), (10.181, 3.208e-5)],
-    "samba": [(1.951, 2.434e-3), (2.815, 7.857e-4), (4.475, 2.299e-4), (7.509, 6.669e-5), (12.115, 2.160e-5)],
-    "elephant-gallop": [(1.087, 3.101e-3), (1.458, 1.416e-3), (2.337, 4.655e-4), (4.176, 1.452e-4), (7.086, 4.231e-5)],
+    ("horse-gallop", 48): [
+        (1.685, 3.039e-3),
+        (2.326, 1.255e-3),
+        (3.742, 3.884e-4),
+        (6.307, 1.066e-4),
+        (10.181, 3.208e-5),
+    ],
+    ("samba", 48): [(1.951, 2.434e-3), (2.815, 7.857e-4), (4.475, 2.299e-4), (7.509, 6.669e-5), (12.115, 2.160e-5)],
+    ("elephant-gallop", 48): [
+        (1.087, 3.101e-3),
+        (1.458, 1.416e-3),
+        (2.337, 4.655e-4),
+        (4.176, 1.452e-4),
+        (7.086, 4.231e-5),
+    ],
 }
 
 
@@ -261,7 +283,9 @@ def main() -> int:
                 floors.setdefault(size, sc.grid(g.frames, g.origin)[0])
             elif m in ("famc", "famc-k16"):
                 diag = float(np.mean([np.linalg.norm(np.ptp(seq.vertices[t], axis=0)) for t in sc.which]))
-                anchors = (FAMC if m == "famc" else FAMC_K16).get(name, [])
+                anchors = (FAMC if m == "famc" else FAMC_K16).get((name, seq.frames), [])
+                if not anchors:
+                    print(f"  {m}: no anchors for {seq.frames} frames of {name}, left out", flush=True)
                 rows += [point(m, 0, b * seq.vertices.shape[1] * seq.frames / 8, seq.vertices.shape[1], seq.frames,
                                (e, diag), float("nan"), float("nan")) for b, e in anchors]  # fmt: skip
             elif m == "ours" or m.startswith("ours-"):  # ours-256: on a 256^2 geometry video; ours-haar: Haar in time
@@ -298,7 +322,7 @@ def main() -> int:
         curves = {m: [(r["bpv"], r["rms"]) for r in rows if r["method"] == m] for m in methods}
         bd = {}
         for mine in (m for m in methods if m.startswith(("ours", "source"))):
-            bd[mine] = {m: evaluate.bd_rate(c, curves[mine]) for m, c in curves.items() if m != mine}
+            bd[mine] = {m: evaluate.bd_rate(c, curves[mine]) for m, c in curves.items() if m != mine and c}
             print(f"  BD-rate of {mine} against: " + ", ".join(f"{m} {100 * v:+.1f}%" for m, v in bd[mine].items()))
         for mine in (m for m in methods if m.startswith("source")):
             last = [r for r in rows if r["method"] == mine][-1]
