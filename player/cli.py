@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import select
 import sys
 import warnings
 
@@ -424,6 +425,23 @@ def _one_line(message, category, filename, lineno, file=None, line=None) -> None
     print(f"geovideo: warning: {message}", file=file or sys.stderr)
 
 
+def _stdout_closed() -> bool:
+    """Whether standard output's reader has gone; if so, it is pointed at /dev/null, so that
+    the interpreter's flush at exit does not fail a second time."""
+    try:
+        sys.stdout.flush()
+        poll = select.poll()  # a pipe whose reader has gone reports an error even with nothing left to write
+        poll.register(sys.stdout.fileno(), select.POLLOUT)
+        if not any(events & select.POLLERR for _, events in poll.poll(0)):
+            return False
+    except BrokenPipeError:
+        pass
+    except (OSError, ValueError):  # not a file (a test's capture): not a pipe either
+        return False
+    os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    return True
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     warnings.showwarning = _one_line
@@ -432,6 +450,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("geovideo: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError as e:
+        if _stdout_closed():  # its reader stopped early (geovideo info F | head): quiet, as Unix tools are
+            return 141  # 128 + SIGPIPE, what a shell reports for them
+        print(f"geovideo: error: {e.strerror or e}", file=sys.stderr)
+        return 2
     except StreamError as e:
         print(f"geovideo: error: {e}", file=sys.stderr)
         return 2

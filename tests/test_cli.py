@@ -1,5 +1,6 @@
 """The command line, called as a user would (through main(), and once as a process)."""
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -106,6 +107,21 @@ def test_help_explains_every_subcommand():
     assert out.returncode == 0
     for word in ("encode", "info", "decode", "demo"):
         assert word in out.stdout
+
+
+def test_a_reader_that_stops_early_ends_the_command_quietly(clip, tmp_path):
+    """``geovideo info F | head -1``: the pipe's reader is gone before the command writes, and
+    the command exits as Unix tools do (141, nothing on stderr), not with a Broken pipe error."""
+    gvs = tmp_path / "c.gvs"
+    assert main(["encode", str(clip), "-o", str(gvs), "--max-bpv", "2", "--gof", "8", "--backend", "numpy", "-q"]) == 0
+    r, w = os.pipe()
+    os.close(r)
+    try:
+        out = subprocess.run([sys.executable, "-m", "geovideo.player.cli", "info", str(gvs)], stdout=w,
+                             stderr=subprocess.PIPE, text=True)  # fmt: skip
+    finally:
+        os.close(w)
+    assert (out.returncode, out.stderr) == (141, "")
 
 
 def test_readme_and_ci_run_the_same_test_command():
