@@ -344,6 +344,8 @@ def cmd_eval(args) -> int:
     seq = mesh.load(args.meshes, f.header.frame_rate, args.animation)  # a glTF posed at the rate the file plays at
     if not f.complete:
         raise SystemExit(f"geovideo: error: {f.missing()}; eval needs the whole file")
+    for bpv in rates:
+        _below_index(f, bpv)
     which = None if args.frames == 0 else geometry_video.cut_frames(seq.frames, args.frames)
     floor = geometry_video.load(args.clip).frames if args.clip else None
     transform = _transform(args.backend)

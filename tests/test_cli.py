@@ -202,6 +202,10 @@ def test_convert_encode_decode_eval_end_to_end(creature_files, tmp_path, capsys)
     assert main(["eval", str(creature_files), str(gvs), "--bpv", "1", "--samples", "2000", "--frames", "2",
                  "--post", "stitch,smooth", "-q", "--backend", "numpy"]) == 0  # fmt: skip
     assert "post-processing: stitch,smooth" in capsys.readouterr().out
+    assert main(["eval", str(creature_files), str(gvs), "--bpv", "0.001,4", "--samples", "500", "--frames", "1", "-q",
+                 "--backend", "numpy"]) == 0  # fmt: skip
+    said = capsys.readouterr().err
+    assert "note: 0.001 bpv is below the" in said and "note: 4 bpv" not in said
     rd = tmp_path / "rd.json"
     assert (
         main(
