@@ -313,7 +313,7 @@ def run(feed: Feed, p: DecodePipeline, target: Target, frames: int, stats: PlayS
             drawn = (n, clock.seeks)
             shown, target.changed = key, False
             if progress and target.waits and stats.frames % 16 == 1:
-                progress(f"frame {n + 1}/{frames}: GOF {i}, {d.nbytes} bytes")
+                progress(f"frame {n + 1}/{frames}: GOF {i % h.gof_count}, {d.nbytes} bytes")
         if target.waits:
             n += 1
         target.idle(clock, p, i, j, d)
