@@ -35,14 +35,18 @@ intra at frame 0):
 - famc: the MPEG-4 FAMC reference's points as measured in ../shared/DESIGN.md ("anchors":
   openFAMC, 20-cluster affine partition, 48 frames, frame 0 as Draco 14-bit counted, surface
   RMS of frames 0/23/47): fixed numbers, for the BD-rate only (no encode here). All 48 frames
-  are one FAMC segment, one key frame for the clip: the random access of ours with ``--gof 48``.
-  With ``--max-frames 24``, horse's first gallop cycle (its 48 frames are that cycle played
-  twice, which one segment codes the second time for less): the same scripts on frames 1-24,
-  RMS of frames 0/11/23, measured here. Other frame counts have no anchors;
+  are one FAMC segment, one key frame for the clip: the random access of ours with ``--gof 48``;
 - famc-k16: the same FAMC with a key frame every 16 frames (our default GOFs' random access):
   ../shared/famc's scripts run on frames 1-16, 17-32 and 33-48 as three clips, each with its
   first frame as Draco 14-bit, bytes summed, the RMS averaged over frames 0/8/15 of each (a
-  key frame one in three, as 0/23/47 are); measured here (FAMC_K16).
+  key frame one in three, as 0/23/47 are); measured here (FAMC_K16);
+- famc-all, famc-k16-all: the same FAMC streams, their decoded frames scored by this file's
+  ``Scorer`` (100,000 samples) on every frame, so the mean counts a key frame once per
+  segment, as it plays. The anchors above give a key frame, coded almost losslessly, a third of
+  the mean, which puts FAMC's error below its mean over the clip. Measured here; with
+  ``--max-frames 24``, horse's first gallop cycle (its 48 frames are that cycle played twice,
+  which one segment codes the second time for less), frames 1-24 as one segment. A peer
+  without anchors for the clip and frame count is left out.
 
 Beside the BD-rates, for each ``source`` method: the BD-rate against Draco over Draco's whole
 range (our curve covers it), the fraction of Draco q12's bits at which we reach its RMS, and
@@ -77,35 +81,68 @@ from geovideo.codec.transform import default_transform
 
 OUR_RATES = (0.25, 0.4, 0.6, 1, 1.5, 2, 3, 4, 6, 8, 11, 16)
 SOURCE_RATES = OUR_RATES + (24,)  # and the full stream
-FAMC = {  # (clip, frames): (bpv, RMS) of openFAMC; 48 frames: ../shared/DESIGN.md, "Anchors"
-    ("horse-gallop", 48): [(0.64, 2.22e-3), (0.87, 1.40e-3), (1.61, 7.02e-4), (3.46, 1.93e-4), (6.59, 5.1e-5)],
-    ("samba", 48): [(0.72, 3.17e-3), (1.24, 1.19e-3), (2.46, 3.50e-4), (5.10, 9.58e-5), (9.25, 2.88e-5)],
-    ("elephant-gallop", 48): [(0.37, 1.91e-3), (0.50, 1.40e-3), (0.96, 6.62e-4), (2.18, 2.30e-4), (4.40, 6.40e-5)],
-    ("horse-gallop", 24): [
-        (1.159, 2.100e-3),
-        (1.575, 1.651e-3),
-        (2.588, 6.011e-4),
-        (4.715, 1.582e-4),
-        (8.095, 4.525e-5),
-    ],
+FAMC = {  # frames: clip: (bpv, RMS) of openFAMC; ../shared/DESIGN.md, "Anchors"
+    48: {
+        "horse-gallop": [(0.64, 2.22e-3), (0.87, 1.40e-3), (1.61, 7.02e-4), (3.46, 1.93e-4), (6.59, 5.1e-5)],
+        "samba": [(0.72, 3.17e-3), (1.24, 1.19e-3), (2.46, 3.50e-4), (5.10, 9.58e-5), (9.25, 2.88e-5)],
+        "elephant-gallop": [(0.37, 1.91e-3), (0.50, 1.40e-3), (0.96, 6.62e-4), (2.18, 2.30e-4), (4.40, 6.40e-5)],
+    },
 }
 FAMC_K16 = {  # the same settings, a key frame every 16 frames (famc-k16 above), qCoord 1, 3, 5, 7, 9
-    ("horse-gallop", 48): [
-        (1.685, 3.039e-3),
-        (2.326, 1.255e-3),
-        (3.742, 3.884e-4),
-        (6.307, 1.066e-4),
-        (10.181, 3.208e-5),
-    ],
-    ("samba", 48): [(1.951, 2.434e-3), (2.815, 7.857e-4), (4.475, 2.299e-4), (7.509, 6.669e-5), (12.115, 2.160e-5)],
-    ("elephant-gallop", 48): [
-        (1.087, 3.101e-3),
-        (1.458, 1.416e-3),
-        (2.337, 4.655e-4),
-        (4.176, 1.452e-4),
-        (7.086, 4.231e-5),
-    ],
+    48: {
+        "horse-gallop": [
+            (1.685, 3.039e-3),
+            (2.326, 1.255e-3),
+            (3.742, 3.884e-4),
+            (6.307, 1.066e-4),
+            (10.181, 3.208e-5),
+        ],
+        "samba": [(1.951, 2.434e-3), (2.815, 7.857e-4), (4.475, 2.299e-4), (7.509, 6.669e-5), (12.115, 2.160e-5)],
+        "elephant-gallop": [
+            (1.087, 3.101e-3),
+            (1.458, 1.416e-3),
+            (2.337, 4.655e-4),
+            (4.176, 1.452e-4),
+            (7.086, 4.231e-5),
+        ],
+    },
 }
+FAMC_ALL = {  # famc's streams (qCoord 1, 3, 5, 7, 9), the RMS over every frame (famc-all above)
+    48: {
+        "horse-gallop": [(0.640, 4.430e-3), (0.873, 2.314e-3), (1.605, 9.444e-4), (3.457, 2.799e-4), (6.586, 6.613e-5)],
+        "samba": [(0.715, 3.709e-3), (1.241, 1.383e-3), (2.460, 4.492e-4), (5.097, 1.337e-4), (9.253, 3.291e-5)],
+        "elephant-gallop": [
+            (0.367, 3.955e-3),
+            (0.503, 2.121e-3),
+            (0.954, 9.284e-4),
+            (2.176, 3.325e-4),
+            (4.404, 8.2e-5),
+        ],
+    },
+    24: {
+        "horse-gallop": [(1.159, 4.842e-3), (1.575, 2.324e-3), (2.588, 7.964e-4), (4.715, 2.251e-4), (8.095, 5.468e-5)],
+    },
+}
+FAMC_K16_ALL = {  # famc-k16's streams, the RMS over every frame
+    48: {
+        "horse-gallop": [
+            (1.685, 3.695e-3),
+            (2.326, 1.640e-3),
+            (3.742, 5.279e-4),
+            (6.307, 1.417e-4),
+            (10.181, 3.498e-5),
+        ],
+        "samba": [(1.951, 2.750e-3), (2.815, 9.907e-4), (4.475, 3.003e-4), (7.509, 8.605e-5), (12.115, 2.210e-5)],
+        "elephant-gallop": [
+            (1.087, 3.854e-3),
+            (1.458, 1.870e-3),
+            (2.337, 6.338e-4),
+            (4.176, 1.958e-4),
+            (7.086, 5.012e-5),
+        ],
+    },
+}
+ANCHORS = {"famc": FAMC, "famc-k16": FAMC_K16, "famc-all": FAMC_ALL, "famc-k16-all": FAMC_K16_ALL}
 
 
 def geometry_video_of(name: str, seq: mesh.Sequence, cache: Path, size: int = 512):
@@ -227,7 +264,8 @@ def parser() -> argparse.ArgumentParser:
         "--methods", default="ours,draco,x265,jpeg2000,zstd",
         help="comma-separated; source and source-N: the default encode decoded to the source mesh (at the "
         "encoder's --size auto, or N^2); famc: the FAMC anchors of DESIGN.md (one key frame); famc-k16: "
-        "FAMC with a key frame every 16 frames, measured here; "
+        "FAMC with a key frame every 16 frames, measured here; famc-all, famc-k16-all: the same FAMC streams "
+        "scored on every frame; "
         "ours-N and x265-N add ours and x265 on an N x N geometry video (default: 512^2), "
         "ours-haar and ours-N-haar ours with the paper's Haar along time (ours-cdf97: CDF 9/7); "
         "x265-kK and x265-N-kK x265 with a closed GOP of K frames (our K-frame GOFs' random access)",
@@ -281,9 +319,9 @@ def main() -> int:
                 g, path, seconds = encoded(name, seq, Path(args.cache), transform, size, gof, source=True)
                 rows += ours_source(seq, path, seconds, sc, transform, m)
                 floors.setdefault(size, sc.grid(g.frames, g.origin)[0])
-            elif m in ("famc", "famc-k16"):
+            elif m in ANCHORS:
                 diag = float(np.mean([np.linalg.norm(np.ptp(seq.vertices[t], axis=0)) for t in sc.which]))
-                anchors = (FAMC if m == "famc" else FAMC_K16).get((name, seq.frames), [])
+                anchors = ANCHORS[m].get(seq.frames, {}).get(name, [])
                 if not anchors:
                     print(f"  {m}: no anchors for {seq.frames} frames of {name}, left out", flush=True)
                 rows += [point(m, 0, b * seq.vertices.shape[1] * seq.frames / 8, seq.vertices.shape[1], seq.frames,
