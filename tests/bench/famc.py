@@ -66,7 +66,8 @@ def segment(seq: mesh.Sequence, first: int, count: int, work: Path, python: str,
                                   env={**os.environ, "FAMC": famc})  # fmt: skip
         if done.returncode:
             raise SystemExit(f"famc.py: the FAMC scripts failed on {work}: see {log}")
-    sys.path.insert(0, str(SHARED))
+    if str(SHARED) not in sys.path:
+        sys.path.insert(0, str(SHARED))  # its VRML reader, numpy only
     from wrlio import read_interpolator
 
     key = np.load(prep / "frame0_draco.npy")
