@@ -81,7 +81,9 @@ def segment(seq: mesh.Sequence, first: int, count: int, work: Path, python: str,
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--clips", default="horse-gallop,elephant-gallop,samba")
+    ap.add_argument(
+        "--clips", default="horse-gallop,elephant-gallop,samba", help="clips of ../shared/data, comma-separated"
+    )
     ap.add_argument("--frames", type=int, default=48, help="the first F frames of each clip (default 48)")
     ap.add_argument("--segment", type=int, default=0, help="frames per FAMC segment (0: all in one, the default)")
     ap.add_argument("--python", default=sys.executable, help="the interpreter for ../shared/famc's scripts")
