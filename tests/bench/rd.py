@@ -1,16 +1,17 @@
 """Rate-distortion against the peers a user would pick (issue 7), on ../shared/data.
 
     python tests/bench/rd.py [--clips horse-gallop,elephant-gallop,samba] [--max-frames 48]
-                             [--eval-frames 3] [--samples 100000] [--x265-preset slow]
+                             [--eval-frames 16] [--samples 100000] [--x265-preset slow]
                              [--methods ours,draco,...] [--gof 16] [--temporal-levels 4]
                              [--temporal-filter klt] [--spatial-levels N] [--cache DIR] [--out DIR]
 
 Per sequence (its first --max-frames frames: samba has 175, the others 48), every method is
 measured with the same metric (``metrics``: RMS of the METRO-style two-sided distance to the
 original meshes, --samples per frame and side, on --eval-frames evenly spaced frames, the
-same reference structures for every method) and the same bpv (8 x bytes / (original
-vertices x frames), every frame's bytes counted, the first frame's included: all methods are
-intra at frame 0):
+same reference structures for every method; sixteen, so that a peer's key frame, x265's intra
+frame or zstd's first, weighs about what it does in the clip, not a third as with three) and
+the same bpv (8 x bytes / (original vertices x frames), every frame's bytes counted, the first
+frame's included: all methods are intra at frame 0):
 
 - ours: one encode at 512^2 with side information (header, index and side information
   counted), truncated to 12 rates from 0.25 to 16 bpv (``clip.prefix_for_bpv``), stitched
@@ -257,7 +258,9 @@ def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--clips", default="horse-gallop,elephant-gallop,samba")
     ap.add_argument("--max-frames", type=int, default=48, help="frames of each sequence used (default 48)")
-    ap.add_argument("--eval-frames", type=int, default=3, help="evenly spaced frames the RMS is measured on")
+    ap.add_argument(
+        "--eval-frames", type=int, default=16, help="evenly spaced frames the RMS is measured on (default 16)"
+    )
     ap.add_argument("--samples", type=int, default=100_000, help="surface samples per frame and side")
     ap.add_argument("--x265-preset", default="slow", help="x265 preset (the paper: veryslow, ~5x slower here)")
     ap.add_argument(
