@@ -20,6 +20,7 @@ from geovideo.codec.mesh import synthetic
 from geovideo.codec.remesh import charts
 from geovideo.codec.source import _vertices, connectivity, packing, refine
 from geovideo.codec.transform import NumpyTransform
+from geovideo.player import commands
 
 
 @pytest.fixture(scope="module")
@@ -713,7 +714,7 @@ def test_vertices_in_no_face_keep_their_order_and_reach_their_place(creature, tm
         mesh.validate(mesh.Sequence(np.zeros((1, 1000, 3)) + np.arange(3000.0).reshape(1, 1000, 3), f[:4]))
 
 
-def test_a_clip_far_from_the_origin_keeps_its_precision(creature, tmp_path):
+def test_a_clip_far_from_the_origin_keeps_its_precision(creature, tmp_path, capsys):
     """A clip far from 0 (world coordinates) is measured from its first frame's centre, kept
     in float64 in the header: the full stream meets the precision as at 0, and every output
     holds the source's own coordinates (the OBJ with the digits that needs, PLY and npz in
@@ -749,10 +750,12 @@ def test_a_clip_far_from_the_origin_keeps_its_precision(creature, tmp_path):
         assert z["positions"].dtype == np.float64 and np.array_equal(z["positions"], d.absolute())
     near = geometry_video.convert(seq, 32, cut_rounds=2)
     assert not np.any(near.origin)  # a clip around 0 keeps its coordinates, and its files their bytes
-    # convert's report of the remeshing error: the frames are measured from the origin
-    far_err = metrics.remeshing_error(far, gv.frames, np.array([0]), 2000, origin=gv.origin)[0].rms
+    # what convert reports of the remeshing error: the far frames measured from their origin
     near_err = metrics.remeshing_error(seq, near.frames, np.array([0]), 2000)[0].rms
-    assert far_err == pytest.approx(near_err, rel=0.05)
+    capsys.readouterr()
+    commands._report_remeshing(far, gv, 1)
+    reported = float(capsys.readouterr().err.split("mean ")[1].split(",")[0])
+    assert reported == pytest.approx(near_err, rel=0.05)
 
 
 def resealed(body: bytes) -> bytes:
