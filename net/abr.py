@@ -157,8 +157,7 @@ class EmbeddedRule:
         link further (the session sends the next request before this one ends, so a step
         need not outlast a round trip), or as far as the RMS of the GOF before it where that
         takes more, up to ``reach`` steps: top-ups sweep forward GOF by GOF, and equal byte
-        steps left a GOF whose geometry video runs longer (still in it where its neighbours'
-        refinements had begun) a few dB below both."""
+        steps leave a GOF whose geometry video runs longer behind its neighbours."""
         if buffer_s < self.target or not held:
             return None
         step = max(4096, (link.estimate or 0.0) * self.gof_seconds / 4 / 8)

@@ -51,10 +51,10 @@ def test_estimator_believes_a_link_far_from_its_prior_after_a_second_of_download
     for _ in range(10):
         e.add(100_000, 0.1)  # 8 Mbit/s, in short downloads, a second of them in all
     assert e.estimate > 5e6  # the prior counted for half a second of downloading, not for ever
-    held = ThroughputEstimator(prior=1e6, prior_s=math.inf)  # a prior as a long history
+    history = ThroughputEstimator(prior=1e6, prior_s=math.inf)  # a prior as a long history
     for _ in range(10):
-        held.add(100_000, 0.1)
-    assert held.estimate < 3.5e6
+        history.add(100_000, 0.1)
+    assert history.estimate < 3.5e6
 
 
 def link(bps: float, rtt: float = 0.0) -> ThroughputEstimator:

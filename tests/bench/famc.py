@@ -11,10 +11,11 @@ partition, qCoord 1, 3, 5, 7, 9, qAT 12, ratioWeights 1.0, each segment's first 
 ``--segment 16`` as segments of 16 frames, each its own clip, bytes summed (famc-k16-all).
 Each decoded frame, the key frames included, is then scored by rd.py's ``Scorer`` (100,000
 surface samples per side) and the mean taken over every frame, as it plays; beside it, the
-mean over the frames 0, middle and last of each segment, the anchors' way, which gives a key
-frame, coded almost losslessly, a third of the weight. Prints each rate and the anchors in
-rd.py's form. ../shared/famc's scripts need DracoPy, trimesh and libigl: ``--python`` names an
-interpreter that has them (by default this one).
+mean over frames 0, L/2 - 1 and L - 1 of each segment of L (DESIGN.md's 0/23/47; rd.py's
+famc-k16 took 0/8/15), which gives a key frame, coded almost losslessly, a third of the
+weight. Prints each rate and the clip's line of rd.py's anchors. ../shared/famc's scripts
+need DracoPy, trimesh and libigl: ``--python`` names an interpreter that has them (by default
+this one).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -79,7 +81,7 @@ def segment(seq: mesh.Sequence, first: int, count: int, work: Path, python: str,
     return result
 
 
-def main() -> int:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument(
         "--clips", default="horse-gallop,elephant-gallop,samba", help="clips of ../shared/data, comma-separated"
@@ -91,7 +93,16 @@ def main() -> int:
         "--work", default="/tmp/geovideo-bench/famc", help="FAMC's inputs and outputs (kept: a rerun scores them again)"
     )
     ap.add_argument("--samples", type=int, default=100_000, help="surface samples per frame and side")
+    return ap
+
+
+def main() -> int:
+    ap = parser()
     args = ap.parse_args()
+    if args.segment < 0 or args.frames < 1:
+        ap.error("--segment must be 0 or more and --frames 1 or more")
+    if shutil.which(args.python) is None:
+        raise SystemExit(f"famc.py: --python {args.python}: no such interpreter")
     famc = os.environ.get("FAMC", "")
     if not (Path(famc) / "build-linux/bin/FAMCEncoder").exists():
         raise SystemExit("famc.py: set FAMC to the folder ../shared/famc/build.sh built (build-linux/bin/FAMCEncoder)")
@@ -124,7 +135,8 @@ def main() -> int:
             rows.append({"qcoord": q, "bytes": nbytes, "bpv": bpv, "rms": rms, "rms_anchor_frames": theirs})
             print(f"  qCoord {q}: {bpv:.3f} bpv, RMS over every frame {rms:.3e}, over frames {anchors_way} "
                   f"{theirs:.3e} ({rms / theirs:.2f}x)", flush=True)  # fmt: skip
-        print(f'  rd.py: {n}: {{"{name}": [' + ", ".join(f"({r['bpv']:.3f}, {r['rms']:.3e})" for r in rows) + "]}")
+        points = ", ".join(f"({r['bpv']:.4g}, {r['rms']:.3e})".replace("e-0", "e-") for r in rows)
+        print(f'  rd.py\'s anchors ({n} frames): "{name}": [{points}],')
         print(f"  {name}: {time.perf_counter() - t0:.0f} s", flush=True)
         figures[name] = {"frames": n, "segment": length, "rows": rows}
     common.keep(figures)
@@ -133,9 +145,7 @@ def main() -> int:
 
 def record_name(argv: list[str]) -> str:
     """famc, or famc-kL for segments of L frames: one record for each."""
-    ap = argparse.ArgumentParser(add_help=False)
-    ap.add_argument("--segment", type=int, default=0)
-    length = ap.parse_known_args(argv)[0].segment
+    length = parser().parse_args(argv).segment
     return "famc" if length == 0 else f"famc-k{length}"
 
 

@@ -82,68 +82,37 @@ from geovideo.codec.transform import default_transform
 
 OUR_RATES = (0.25, 0.4, 0.6, 1, 1.5, 2, 3, 4, 6, 8, 11, 16)
 SOURCE_RATES = OUR_RATES + (24,)  # and the full stream
-FAMC = {  # frames: clip: (bpv, RMS) of openFAMC; ../shared/DESIGN.md, "Anchors"
-    48: {
-        "horse-gallop": [(0.64, 2.22e-3), (0.87, 1.40e-3), (1.61, 7.02e-4), (3.46, 1.93e-4), (6.59, 5.1e-5)],
-        "samba": [(0.72, 3.17e-3), (1.24, 1.19e-3), (2.46, 3.50e-4), (5.10, 9.58e-5), (9.25, 2.88e-5)],
-        "elephant-gallop": [(0.37, 1.91e-3), (0.50, 1.40e-3), (0.96, 6.62e-4), (2.18, 2.30e-4), (4.40, 6.40e-5)],
-    },
+FAMC = {  # (bpv, RMS) of openFAMC on the first 48 frames; ../shared/DESIGN.md, "Anchors"
+    "horse-gallop": [(0.64, 2.22e-3), (0.87, 1.40e-3), (1.61, 7.02e-4), (3.46, 1.93e-4), (6.59, 5.1e-5)],
+    "samba": [(0.72, 3.17e-3), (1.24, 1.19e-3), (2.46, 3.50e-4), (5.10, 9.58e-5), (9.25, 2.88e-5)],
+    "elephant-gallop": [(0.37, 1.91e-3), (0.50, 1.40e-3), (0.96, 6.62e-4), (2.18, 2.30e-4), (4.40, 6.40e-5)],
 }
 FAMC_K16 = {  # the same settings, a key frame every 16 frames (famc-k16 above), qCoord 1, 3, 5, 7, 9
-    48: {
-        "horse-gallop": [
-            (1.685, 3.039e-3),
-            (2.326, 1.255e-3),
-            (3.742, 3.884e-4),
-            (6.307, 1.066e-4),
-            (10.181, 3.208e-5),
-        ],
-        "samba": [(1.951, 2.434e-3), (2.815, 7.857e-4), (4.475, 2.299e-4), (7.509, 6.669e-5), (12.115, 2.160e-5)],
-        "elephant-gallop": [
-            (1.087, 3.101e-3),
-            (1.458, 1.416e-3),
-            (2.337, 4.655e-4),
-            (4.176, 1.452e-4),
-            (7.086, 4.231e-5),
-        ],
-    },
+    "horse-gallop": [(1.685, 3.039e-3), (2.326, 1.255e-3), (3.742, 3.884e-4), (6.307, 1.066e-4), (10.18, 3.208e-5)],
+    "samba": [(1.951, 2.434e-3), (2.815, 7.857e-4), (4.475, 2.299e-4), (7.509, 6.669e-5), (12.12, 2.160e-5)],
+    "elephant-gallop": [(1.087, 3.101e-3), (1.458, 1.416e-3), (2.337, 4.655e-4), (4.176, 1.452e-4), (7.086, 4.231e-5)],
 }
-FAMC_ALL = {  # famc's streams (qCoord 1, 3, 5, 7, 9), the RMS over every frame (famc-all above)
-    48: {
-        "horse-gallop": [(0.640, 4.430e-3), (0.873, 2.314e-3), (1.605, 9.444e-4), (3.457, 2.799e-4), (6.586, 6.613e-5)],
-        "samba": [(0.715, 3.709e-3), (1.241, 1.383e-3), (2.460, 4.492e-4), (5.097, 1.337e-4), (9.253, 3.291e-5)],
-        "elephant-gallop": [
-            (0.367, 3.955e-3),
-            (0.503, 2.121e-3),
-            (0.954, 9.284e-4),
-            (2.176, 3.325e-4),
-            (4.404, 8.2e-5),
-        ],
-    },
-    24: {
-        "horse-gallop": [(1.159, 4.842e-3), (1.575, 2.324e-3), (2.588, 7.964e-4), (4.715, 2.251e-4), (8.095, 5.468e-5)],
-    },
+FAMC_ALL = {  # famc's streams, the RMS over every frame (famc-all above; tests/bench/famc.py)
+    "horse-gallop": [(0.640, 4.430e-3), (0.873, 2.314e-3), (1.605, 9.444e-4), (3.457, 2.799e-4), (6.586, 6.613e-5)],
+    "samba": [(0.715, 3.709e-3), (1.241, 1.383e-3), (2.460, 4.492e-4), (5.097, 1.337e-4), (9.253, 3.291e-5)],
+    "elephant-gallop": [(0.367, 3.955e-3), (0.503, 2.121e-3), (0.954, 9.284e-4), (2.176, 3.325e-4), (4.404, 8.200e-5)],
 }
-FAMC_K16_ALL = {  # famc-k16's streams, the RMS over every frame
-    48: {
-        "horse-gallop": [
-            (1.685, 3.695e-3),
-            (2.326, 1.640e-3),
-            (3.742, 5.279e-4),
-            (6.307, 1.417e-4),
-            (10.181, 3.498e-5),
-        ],
-        "samba": [(1.951, 2.750e-3), (2.815, 9.907e-4), (4.475, 3.003e-4), (7.509, 8.605e-5), (12.115, 2.210e-5)],
-        "elephant-gallop": [
-            (1.087, 3.854e-3),
-            (1.458, 1.870e-3),
-            (2.337, 6.338e-4),
-            (4.176, 1.958e-4),
-            (7.086, 5.012e-5),
-        ],
-    },
+FAMC_ALL_24 = {  # the same on frames 1-24 as one segment: horse's first gallop cycle
+    "horse-gallop": [(1.159, 4.842e-3), (1.575, 2.324e-3), (2.588, 7.964e-4), (4.715, 2.251e-4), (8.095, 5.468e-5)],
 }
-ANCHORS = {"famc": FAMC, "famc-k16": FAMC_K16, "famc-all": FAMC_ALL, "famc-k16-all": FAMC_K16_ALL}
+FAMC_K16_ALL = {  # famc-k16's streams, the RMS over every frame (tests/bench/famc.py --segment 16)
+    "horse-gallop": [(1.685, 3.695e-3), (2.326, 1.640e-3), (3.742, 5.279e-4), (6.307, 1.417e-4), (10.18, 3.498e-5)],
+    "samba": [(1.951, 2.750e-3), (2.815, 9.907e-4), (4.475, 3.003e-4), (7.509, 8.605e-5), (12.12, 2.210e-5)],
+    "elephant-gallop": [(1.087, 3.854e-3), (1.458, 1.870e-3), (2.337, 6.338e-4), (4.176, 1.958e-4), (7.086, 5.012e-5)],
+}
+ANCHORS = {  # (method, frames of the clip): the anchors
+    ("famc", 48): FAMC,
+    ("famc-k16", 48): FAMC_K16,
+    ("famc-all", 48): FAMC_ALL,
+    ("famc-all", 24): FAMC_ALL_24,
+    ("famc-k16-all", 48): FAMC_K16_ALL,
+}
+PEERS_WITH_ANCHORS = {m for m, _ in ANCHORS}
 
 
 def geometry_video_of(name: str, seq: mesh.Sequence, cache: Path, size: int = 512):
@@ -322,9 +291,9 @@ def main() -> int:
                 g, path, seconds = encoded(name, seq, Path(args.cache), transform, size, gof, source=True)
                 rows += ours_source(seq, path, seconds, sc, transform, m)
                 floors.setdefault(size, sc.grid(g.frames, g.origin)[0])
-            elif m in ANCHORS:
+            elif m in PEERS_WITH_ANCHORS:
                 diag = float(np.mean([np.linalg.norm(np.ptp(seq.vertices[t], axis=0)) for t in sc.which]))
-                anchors = ANCHORS[m].get(seq.frames, {}).get(name, [])
+                anchors = ANCHORS.get((m, seq.frames), {}).get(name, [])
                 if not anchors:
                     print(f"  {m}: no anchors for {seq.frames} frames of {name}, left out", flush=True)
                 rows += [point(m, 0, b * seq.vertices.shape[1] * seq.frames / 8, seq.vertices.shape[1], seq.frames,
