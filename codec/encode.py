@@ -274,7 +274,10 @@ def write_clip(
         if limited is not None:
             header = dataclasses.replace(header, side=post.pack_side(dataclasses.replace(side, smoothing_limits=found)))
             if progress:
-                progress(f"smoothing limits: {found[:8]}" + (" ..." if len(found) > 8 else ""))
+                shown = ", ".join(
+                    "always" if x == post.ALWAYS else "never" if x == 0 else f"below {x} bytes" for x in found[:8]
+                )
+                progress(f"smoothing limits: {shown}" + (" ..." if len(found) > 8 else ""))
         index = container.pack_index(header, lengths, breakpoints)
         out.write(index)
         spool.seek(0)

@@ -290,7 +290,9 @@ def test_side_information_travels_in_the_header_and_counts_in_the_rate(converted
     gv = converted
     side = post.side_info(gv.frames, gv.features)
     plain = encode.encode_clip(gv.frames, vertices=gv.vertices, transform=NumpyTransform())
-    data = encode.encode_clip(gv.frames, vertices=gv.vertices, transform=NumpyTransform(), side=side)
+    said: list[str] = []
+    data = encode.encode_clip(gv.frames, vertices=gv.vertices, transform=NumpyTransform(), side=side,
+                              progress=said.append)  # fmt: skip
     header, gofs = container.parse(data, len(data))
     blob = header.side  # with the smoothing limits the encoder measured
     back = post.unpack_side(blob, gv.size, header.gof_count)
@@ -300,6 +302,9 @@ def test_side_information_travels_in_the_header_and_counts_in_the_rate(converted
     assert side.smoothing_limits is None and len(back.smoothing_limits) == 1  # the caller's side is left alone
     tried = limits.candidates([b for b, _ in gofs[0].breakpoints] + [gofs[0].length])
     assert back.smoothing_limits[0] in set(tried) | {post.ALWAYS}
+    limit = back.smoothing_limits[0]  # said in words, not as the stored 2^32 - 1
+    words = "always" if limit == post.ALWAYS else "never" if limit == 0 else f"below {limit} bytes"
+    assert f"smoothing limits: {words}" in said
     basis = len(header.temporal_basis)
     assert gofs[0].offset == container.index_size([len(g.breakpoints) for g in gofs], len(blob), basis)
     with pytest.raises(FormatError, match="record"):
