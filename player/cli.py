@@ -28,6 +28,7 @@ POST_HELP = (
     "post-processing after decoding, comma-separated: stitch (close the cut), smooth (adaptive directional "
     "Taubin smoothing), triangulate (stretch-adaptive index buffer); all; or none"
 )
+POST_DEFAULT = " (default: what play shows, stitch for the source mesh and stitch,smooth for the grid)"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -210,7 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
         "mesh has the source's frames as time samples, needs geovideo[usd] (default: from the output's "
         "extension, else obj)",
     )  # fmt: skip
-    d.add_argument("--post", default="none", help=POST_HELP + " (default none)")
+    d.add_argument("--post", default=None, help=POST_HELP + POST_DEFAULT)
     rate = d.add_mutually_exclusive_group()
     rate.add_argument(
         "--bpv", type=options.positive, default=None, help="decode only as many bytes as B bits per vertex"
@@ -247,7 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     x.add_argument("--clip", default=None, help="CLIP.npz the file was encoded from: adds the remeshing floor")
     x.add_argument("--animation", **animation)
-    x.add_argument("--post", default="none", help=POST_HELP + " (default none)")
+    x.add_argument("--post", default=None, help=POST_HELP + POST_DEFAULT)
     x.add_argument(
         "--mesh", choices=["source", "grid"], default=None,
         help="measure the source mesh a decoder returns, or the grid (default: source when the file has one)",

@@ -285,9 +285,12 @@ def _steps(spec: str) -> tuple[str, ...]:
         raise SystemExit(f"geovideo: error: --post: {e}") from None
 
 
-def _processor(f: GvsFile, steps: tuple[str, ...], transform):
+def _processor(f: GvsFile, spec: str | None, mesh: str, transform):
+    """The post-processing ``--post`` asks for (``spec``), else what play shows of ``mesh``;
+    a step asked for that the file has no side information for is noted and skipped."""
+    steps = post.default_steps(mesh) if spec is None else _steps(spec)
     proc = post.processor(f.header, steps, transform)
-    if proc is not None and set(proc.active) != set(steps):
+    if spec is not None and proc is not None and set(proc.active) != set(steps):
         missing = ", ".join(s for s in steps if s not in proc.active)
         _say(f"note: {f.path} has no side information for {missing}; skipped")
     return proc
@@ -318,8 +321,8 @@ def cmd_decode(args) -> int:
              f"{float(np.spacing(np.float32(h.reach))):.2g} (OBJ, PLY, USD and npz keep them)")  # fmt: skip
     t0 = time.perf_counter()
     transform = _transform(args.backend)
-    d = decode.decode_file(f, decode.cuts(f, args.bpv, args.fraction), use_source,
-                           _processor(f, _steps(args.post), transform), transform)  # fmt: skip
+    proc = _processor(f, args.post, "source" if use_source else "grid", transform)
+    d = decode.decode_file(f, decode.cuts(f, args.bpv, args.fraction), use_source, proc, transform)
     decode.save(d, args.output, fmt, h)
     what = " of the source mesh" if use_source else ""
     count = f"{len(d.positions)} frame" + ("" if len(d.positions) == 1 else "s")
@@ -349,8 +352,8 @@ def cmd_eval(args) -> int:
     which = None if args.frames == 0 else geometry_video.cut_frames(seq.frames, args.frames)
     floor = geometry_video.load(args.clip).frames if args.clip else None
     transform = _transform(args.backend)
-    proc = _processor(f, _steps(args.post), transform)
     use_source = _mesh(f.header, args) == "source"
+    proc = _processor(f, args.post, "source" if use_source else "grid", transform)
     t0 = time.perf_counter()
     points, floor_point = evaluate.rate_distortion(
         seq, f, rates, which, args.samples, transform, floor,

@@ -129,7 +129,7 @@ def _errors(seq, gvs: GvsFile, frames: np.ndarray, shown: dict[int, int], transf
     uncompressed geometry video ``frames``; one reference per frame for both."""
     h = gvs.header
     dec = clipmod.ClipDecoder(h, transform)
-    proc = post.processor(h, ("stitch",) if h.connectivity else ("stitch", "smooth"), transform)
+    proc = post.processor(h, post.default_steps("source" if h.connectivity else "grid"), transform)
     refs, coding, floor = {}, [], []
     for i, nbytes in shown.items():
         k, t = _frame_of(h, i)

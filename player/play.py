@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
 
-from geovideo.codec import decode
+from geovideo.codec import decode, post
 from geovideo.codec.container import GvsFile
 from geovideo.net import StreamError
 
@@ -42,12 +42,9 @@ def pick_mesh(h, mesh: str | None, drawing: bool = False) -> str:
 
 
 def default_steps(mesh: str, lod: int = 0) -> tuple[str, ...]:
-    """The post-processing a player applies unless told: stitch and smooth for the grid (the
-    paper's); stitching only for the source mesh, which has no seam to close and which
-    smoothing does not help (tests/bench/rd.py); none at a coarser level of detail."""
-    if lod:
-        return ()
-    return ("stitch",) if mesh == "source" else ("stitch", "smooth")
+    """The post-processing a player applies unless told: ``post.default_steps``, none at a
+    coarser level of detail (its side information describes full-size frames)."""
+    return () if lod else post.default_steps(mesh)
 
 
 def source_steps(mesh: str | None, steps: tuple[str, ...] | None, lod: int = 0) -> tuple[str, ...] | None:

@@ -178,6 +178,12 @@ def test_convert_encode_decode_eval_end_to_end(creature_files, tmp_path, capsys)
     assert main(["decode", str(gvs), "-o", str(out), "--mesh", "grid", "--bpv", "4", "--backend", "numpy"]) == 0
     v, f = mesh.read_obj(sorted(out.glob("*.obj"))[3])
     assert v.shape == (32 * 32, 3) and f.shape == (2 * 31 * 31, 3)
+    for spec, same in (("stitch,smooth", True), ("none", False)):  # by default the grid as play shows it
+        assert main(["decode", str(gvs), "-o", str(tmp_path / spec), "--mesh", "grid", "--bpv", "4", "--post", spec,
+                     "--backend", "numpy"]) == 0  # fmt: skip
+        got = mesh.read_obj(tmp_path / spec / "frame_0004.obj")[0]
+        assert np.array_equal(got, v) == same, spec
+    raw = got
     assert main(["decode", str(gvs), "-o", str(tmp_path / "ply"), "--format", "ply", "--backend", "numpy"]) == 0
     assert len(list((tmp_path / "ply").glob("*.ply"))) == 16
     for command in (["decode", str(gvs), "-o", str(tmp_path / "x")], ["render", str(gvs), "-o", "x.png"],
@@ -189,7 +195,8 @@ def test_convert_encode_decode_eval_end_to_end(creature_files, tmp_path, capsys)
     assert main(["decode", str(gvs), "-o", str(post), "--mesh", "grid", "--bpv", "4", "--post", "all",
                  "--backend", "numpy"]) == 0  # fmt: skip
     v2, f2 = mesh.read_obj(post / "frame_0004.obj")
-    assert v2.shape == v.shape and f2.shape == f.shape and not np.array_equal(v2, v)
+    assert v2.shape == v.shape and f2.shape == f.shape and np.array_equal(v2, v) and not np.array_equal(v2, raw)
+    assert not np.array_equal(f2, f)
     with pytest.raises(SystemExit, match="unknown post-processing step"):
         main(["decode", str(gvs), "-o", str(post), "--post", "sharpen"])
     with pytest.MonkeyPatch.context() as m, pytest.raises(SystemExit, match="no display.*--headless"):
@@ -204,8 +211,9 @@ def test_convert_encode_decode_eval_end_to_end(creature_files, tmp_path, capsys)
     assert "post-processing: stitch,smooth" in capsys.readouterr().out
     assert main(["eval", str(creature_files), str(gvs), "--bpv", "0.001,4", "--samples", "500", "--frames", "1", "-q",
                  "--backend", "numpy"]) == 0  # fmt: skip
-    said = capsys.readouterr().err
-    assert "note: 0.001 bpv is below the" in said and "note: 4 bpv" not in said
+    said = capsys.readouterr()
+    assert "note: 0.001 bpv is below the" in said.err and "note: 4 bpv" not in said.err
+    assert "source mesh, post-processing: stitch)" in said.out  # by default what play shows
     rd = tmp_path / "rd.json"
     assert (
         main(
@@ -233,7 +241,7 @@ def test_convert_encode_decode_eval_end_to_end(creature_files, tmp_path, capsys)
         == 0
     )
     text = capsys.readouterr().out
-    assert "RMS fwd" in text and "floor" in text
+    assert "RMS fwd" in text and "floor" in text and "grid, post-processing: stitch,smooth)" in text
     table = json.loads(rd.read_text())
     try:
         import matplotlib  # noqa: F401  (the 'plot' extra)

@@ -5,9 +5,17 @@ limits (``limits``)."""
 
 from geovideo.codec.post.limits import SmoothingLimits
 from geovideo.codec.post.side import ALWAYS, SideInfo, pack_side, side_info, unpack_side
-from geovideo.codec.post.steps import STEPS, PostProcessor, Processor, frame_faces, parse_steps, processor
+from geovideo.codec.post.steps import (
+    STEPS,
+    PostProcessor,
+    Processor,
+    default_steps,
+    frame_faces,
+    parse_steps,
+    processor,
+)
 
 __all__ = [
     "ALWAYS", "STEPS", "PostProcessor", "Processor", "SideInfo", "SmoothingLimits", "frame_faces",
-    "pack_side", "parse_steps", "processor", "side_info", "unpack_side",
+    "pack_side", "parse_steps", "default_steps", "processor", "side_info", "unpack_side",
 ]  # fmt: skip

@@ -33,6 +33,13 @@ def parse_steps(spec: str) -> tuple[str, ...]:
     return tuple(s for s in STEPS if s in steps)
 
 
+def default_steps(mesh: str) -> tuple[str, ...]:
+    """The steps applied unless asked otherwise, by play, decode and eval alike: stitch and
+    smooth for the grid (the paper's); stitching alone for the source mesh, which smoothing
+    helps by a few percent at most inside the geometry video's bytes, and not on every clip."""
+    return ("stitch",) if mesh == "source" else ("stitch", "smooth")
+
+
 class Processor(Protocol):
     """What a decoder asks of post-processing (``PostProcessor`` is the one we have): frames in,
     frames out, on the host or where the inverse transform left them on the device."""

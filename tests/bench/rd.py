@@ -30,8 +30,8 @@ frame's included: all methods are intra at frame 0):
   connectivity (the faces, zstd-19) counted once;
 - source (``source-N`` at N^2; plain ``source`` at the encoder's default size, ``--size
   auto``): the default encode, which carries the source connectivity and a refinement layer
-  to ``--precision 16``, decoded to the source mesh (its faces; positions sampled from the
-  stitched and smoothed geometry video, plus the refinement), at SOURCE_RATES and the full
+  to ``--precision 16``, decoded to the source mesh as decode and play give it by default (its faces;
+  positions sampled from the stitched geometry video, plus the refinement), at SOURCE_RATES and the full
   stream, every byte counted (connectivity included);
 - famc: the MPEG-4 FAMC reference's points as measured in ../shared/DESIGN.md ("anchors":
   openFAMC, 20-cluster affine partition, 48 frames, frame 0 as Draco 14-bit counted, surface
@@ -163,7 +163,7 @@ def encoded(
 def ours(seq, gv, gvs_path, enc_s, sc: Scorer, transform, label: str = "ours") -> list[dict]:
     f = GvsFile(gvs_path)
     h = f.header
-    proc = post.processor(h, ("stitch", "smooth"), transform)
+    proc = post.processor(h, post.default_steps("grid"), transform)
     out = []
     for rate in OUR_RATES:
         t0 = time.perf_counter()
@@ -175,10 +175,11 @@ def ours(seq, gv, gvs_path, enc_s, sc: Scorer, transform, label: str = "ours") -
 
 
 def ours_source(seq, gvs_path, enc_s, sc: Scorer, transform, label: str) -> list[dict]:
-    """Our default encode decoded to the source mesh, at SOURCE_RATES and the full stream."""
+    """Our default encode decoded to the source mesh as decode and play do by default
+    (``post.default_steps``), at SOURCE_RATES and the full stream."""
     f = GvsFile(gvs_path)
     h = f.header
-    proc = post.processor(h, ("stitch", "smooth"), transform)
+    proc = post.processor(h, post.default_steps("source"), transform)
     full, least = h.bpv(f.size), h.bpv(f.index_bytes)  # below the header and index nothing decodes
     out = []
     for rate in [r for r in SOURCE_RATES if least < r < full] + [full]:
