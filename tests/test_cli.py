@@ -181,9 +181,8 @@ def test_convert_encode_decode_eval_end_to_end(creature_files, tmp_path, capsys)
     for spec, same in (("stitch,smooth", True), ("none", False)):  # by default the grid as play shows it
         assert main(["decode", str(gvs), "-o", str(tmp_path / spec), "--mesh", "grid", "--bpv", "4", "--post", spec,
                      "--backend", "numpy"]) == 0  # fmt: skip
-        got = mesh.read_obj(tmp_path / spec / "frame_0004.obj")[0]
-        assert np.array_equal(got, v) == same, spec
-    raw = got
+        assert np.array_equal(mesh.read_obj(tmp_path / spec / "frame_0004.obj")[0], v) == same, spec
+    raw = mesh.read_obj(tmp_path / "none" / "frame_0004.obj")[0]
     assert main(["decode", str(gvs), "-o", str(tmp_path / "ply"), "--format", "ply", "--backend", "numpy"]) == 0
     assert len(list((tmp_path / "ply").glob("*.ply"))) == 16
     for command in (["decode", str(gvs), "-o", str(tmp_path / "x")], ["render", str(gvs), "-o", "x.png"],

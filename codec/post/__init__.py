@@ -16,6 +16,6 @@ from geovideo.codec.post.steps import (
 )
 
 __all__ = [
-    "ALWAYS", "STEPS", "PostProcessor", "Processor", "SideInfo", "SmoothingLimits", "frame_faces",
-    "pack_side", "parse_steps", "default_steps", "processor", "side_info", "unpack_side",
+    "ALWAYS", "STEPS", "PostProcessor", "Processor", "SideInfo", "SmoothingLimits", "default_steps",
+    "frame_faces", "pack_side", "parse_steps", "processor", "side_info", "unpack_side",
 ]  # fmt: skip

@@ -30,9 +30,9 @@ frame's included: all methods are intra at frame 0):
   connectivity (the faces, zstd-19) counted once;
 - source (``source-N`` at N^2; plain ``source`` at the encoder's default size, ``--size
   auto``): the default encode, which carries the source connectivity and a refinement layer
-  to ``--precision 16``, decoded to the source mesh as decode and play give it by default (its faces;
-  positions sampled from the stitched geometry video, plus the refinement), at SOURCE_RATES and the full
-  stream, every byte counted (connectivity included);
+  to ``--precision 16``, decoded to the source mesh as decode and play give it by default
+  (its faces; positions sampled from the stitched geometry video, plus the refinement), at
+  SOURCE_RATES and the full stream, every byte counted (connectivity included);
 - famc: the MPEG-4 FAMC reference's points as measured in ../shared/DESIGN.md ("anchors":
   openFAMC, 20-cluster affine partition, 48 frames, frame 0 as Draco 14-bit counted, surface
   RMS of frames 0/23/47): fixed numbers, for the BD-rate only (no encode here). All 48 frames
