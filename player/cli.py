@@ -28,7 +28,7 @@ POST_HELP = (
     "post-processing after decoding, comma-separated: stitch (close the cut), smooth (adaptive directional "
     "Taubin smoothing), triangulate (stretch-adaptive index buffer); all; or none"
 )
-POST_DEFAULT = " (default: what play shows, stitch for the source mesh and stitch,smooth for the grid)"
+POST_DEFAULT = " (default: stitch for the source mesh, stitch,smooth for the grid: play's, where it can smooth in time)"
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -286,8 +286,8 @@ def _steps(spec: str) -> tuple[str, ...]:
 
 
 def _processor(f: GvsFile, spec: str | None, mesh: str, transform):
-    """The post-processing ``--post`` asks for (``spec``), else what play shows of ``mesh``;
-    a step asked for that the file has no side information for is noted and skipped."""
+    """The post-processing ``--post`` asks for (``spec``), else ``post.default_steps`` of
+    ``mesh``; a step asked for that the file has no side information for is noted and skipped."""
     steps = post.default_steps(mesh) if spec is None else _steps(spec)
     proc = post.processor(f.header, steps, transform)
     if spec is not None and proc is not None and set(proc.active) != set(steps):

@@ -178,7 +178,7 @@ def test_convert_encode_decode_eval_end_to_end(creature_files, tmp_path, capsys)
     assert main(["decode", str(gvs), "-o", str(out), "--mesh", "grid", "--bpv", "4", "--backend", "numpy"]) == 0
     v, f = mesh.read_obj(sorted(out.glob("*.obj"))[3])
     assert v.shape == (32 * 32, 3) and f.shape == (2 * 31 * 31, 3)
-    for spec, same in (("stitch,smooth", True), ("none", False)):  # by default the grid as play shows it
+    for spec, same in (("stitch,smooth", True), ("none", False)):  # by default the grid stitched and smoothed
         assert main(["decode", str(gvs), "-o", str(tmp_path / spec), "--mesh", "grid", "--bpv", "4", "--post", spec,
                      "--backend", "numpy"]) == 0  # fmt: skip
         assert np.array_equal(mesh.read_obj(tmp_path / spec / "frame_0004.obj")[0], v) == same, spec
@@ -212,7 +212,7 @@ def test_convert_encode_decode_eval_end_to_end(creature_files, tmp_path, capsys)
                  "--backend", "numpy"]) == 0  # fmt: skip
     said = capsys.readouterr()
     assert "note: 0.001 bpv is below the" in said.err and "note: 4 bpv" not in said.err
-    assert "source mesh, post-processing: stitch)" in said.out  # by default what play shows
+    assert "source mesh, post-processing: stitch)" in said.out  # by default stitched only
     rd = tmp_path / "rd.json"
     assert (
         main(

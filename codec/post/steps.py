@@ -34,9 +34,9 @@ def parse_steps(spec: str) -> tuple[str, ...]:
 
 
 def default_steps(mesh: str) -> tuple[str, ...]:
-    """The steps applied unless asked otherwise, by play, decode and eval alike: stitch and
-    smooth for the grid (the paper's); stitching alone for the source mesh, which smoothing
-    helps by a few percent at most inside the geometry video's bytes, and not on every clip."""
+    """The steps decode, eval and play apply unless asked otherwise (play leaves smoothing out
+    where no device can smooth in time): stitch and smooth for the grid (the paper's);
+    stitching alone for the source mesh, where smoothing helps some clips and not others."""
     return ("stitch",) if mesh == "source" else ("stitch", "smooth")
 
 
